@@ -1,0 +1,326 @@
+"""The TWSBR-v0 contract of shared/spec/env.md."""
+
+import math
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+import twsbr_gym
+from twsbr_gym.params import PlantParams, derive
+from twsbr_gym.vector_env import TWSBRVectorEnv
+
+
+def test_make_without_prior_import():
+    code = "import gymnasium as gym; e = gym.make('twsbr_gym:TWSBR-v0'); print(e.spec.max_episode_steps)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "1000"
+
+
+def test_spaces_and_start_state():
+    env = gym.make("TWSBR-v0")
+    assert env.action_space == gym.spaces.Box(-1, 1, (1,), np.float32)
+    assert env.observation_space.shape == (7,) and env.observation_space.dtype == np.float64
+    high = env.observation_space.high
+    assert np.all(np.isfinite(high)) and high[2] >= 1.0 and high[0] >= 10
+    tilts = []
+    for seed in range(50):
+        obs, info = env.reset(seed=seed)
+        assert obs[0] == obs[1] == obs[3] == 0.0
+        tilts.append(obs[2])
+        assert info["tracking_error"] == obs[4] - obs[0]
+    assert max(np.abs(tilts)) <= 0.05 and np.std(tilts) > 0.01
+    obs2, _ = env.reset(seed=7)
+    obs3, _ = env.reset(seed=7)
+    np.testing.assert_array_equal(obs2, obs3)
+
+
+def test_gymnasium_check_env_passes_with_render():
+    pytest.importorskip("pygame")
+    env = gym.make("TWSBR-v0", render_mode="rgb_array").unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env)
+    env.reset(seed=0)
+    env.step(np.array([0.5], dtype=np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 3  # more than a blank canvas
+
+
+def test_sb3_check_env_passes():
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = gym.make("TWSBR-v0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(env, warn=True)
+
+
+def _spec_step(s, va, force_top, force_axle, c, z, dt=0.01):
+    """model.md's equations written out again, independently of twsbr_gym.dynamics."""
+    def f(st):
+        x, xd, th, thd = st
+        omega = xd / c.r - thd
+        t2 = c.a * (va - c.Ke * omega)
+        fx = t2 / c.r + c.mL * thd**2 * math.sin(th) + force_top + force_axle
+        fth = c.mL * c.g * math.sin(th) - t2 + force_top * z * math.cos(th)
+        m12 = c.mL * math.cos(th)
+        d = c.beta * c.J - m12**2
+        return np.array([xd, (c.J * fx - m12 * fth) / d, thd, (c.beta * fth - m12 * fx) / d])
+
+    s = np.asarray(s, dtype=float)
+    k1 = f(s)
+    k2 = f(s + dt / 2 * k1)
+    k3 = f(s + dt / 2 * k2)
+    k4 = f(s + dt * k3)
+    return s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def test_step_is_one_rk4_step_of_the_spec_equations():
+    from twsbr_gym.uncertainty import Force
+
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        mass, y = rng.uniform(0, 3), rng.uniform(0.5, 2)
+        f_top, f_axle = rng.uniform(-30, 30), rng.uniform(-30, 30)
+        models = [Force(profile="step", amplitude=f_top, start=0.0, point="top"),
+                  Force(profile="step", amplitude=f_axle, start=0.0, point="axle")]
+        env = twsbr_gym.TWSBREnv(payload_mass=mass, payload_position=y, uncertainties=models)
+        s = rng.uniform([-1, -1, -0.3, -1], [1, 1, 0.3, 1])
+        env.reset(seed=1, options={"state": s})
+        a = rng.uniform(-1.5, 1.5)
+        obs, _, _, _, info = env.step(np.array([a], dtype=np.float32))
+        va = float(np.clip(np.float32(a), -1, 1)) * 24.0
+        expected = _spec_step(s, va, f_top, f_axle, derive(PlantParams(), mass, y), z=0.4)
+        np.testing.assert_allclose(obs[:4], expected, rtol=1e-12, atol=1e-14)
+        assert info["voltage"] == pytest.approx(va)
+        assert info["saturated"] == (abs(np.float32(a)) > 1)
+        assert info["force"] == pytest.approx(f_top + f_axle)
+
+
+def test_termination_truncation_and_info():
+    env = gym.make("TWSBR-v0")
+    env.reset(seed=0, options={"state": [0, 0, 0.49, 2.0]})
+    _, r, term, trunc, info = env.step(np.array([0.0], dtype=np.float32))
+    assert term and not trunc and info["fallen"] and r == 0.0 and info["t"] == 0.01
+    env.reset(seed=0, options={"state": [-4.999, -1.0, 0.0, 0.0]})
+    _, _, term, _, info = env.step(np.array([0.0], dtype=np.float32))
+    assert term and info["lost"] and not info["fallen"]
+    # a controller that balances reaches the time limit: 1000 steps
+    from twsbr_gym.dynamics import linearize  # noqa: F401
+    g = np.array([17.3205, 29.5269, 263.1277, 48.3097])
+    obs, _ = env.reset(seed=0)
+    steps = 0
+    while True:
+        va = g @ (obs[:4] - [obs[4], obs[5], 0, 0])
+        obs, r, term, trunc, info = env.step(np.array([va / 24], dtype=np.float32))
+        steps += 1
+        assert 0 < r <= 1
+        if term or trunc:
+            break
+    assert trunc and not term and steps == 1000 and info["t"] == pytest.approx(10.0)
+    assert abs(info["tracking_error"]) < 0.02
+
+
+def test_reward_formula():
+    from twsbr_gym.task import RewardWeights, reward
+
+    w = RewardWeights()
+    assert reward(0.0, 0.0, 0.0, w) == 1.0
+    assert reward(0.25, 0.0, 0.0, w) == pytest.approx(0.75)
+    assert reward(0.0, 0.0, 0.5, w) == pytest.approx(0.6)
+    assert reward(0.0, 1.0, 0.0, w) == pytest.approx(0.99)
+    # slope 1.6 per metre at zero error; never saturates
+    assert (1 - reward(0.0, 0.0, 1e-6, w)) / 1e-6 == pytest.approx(1.6, rel=1e-4)
+    assert reward(0.0, 0.0, 4.0, w) > reward(0.0, 0.0, 4.5, w) > 0.2
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_raises(bad):
+    env = gym.make("TWSBR-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.unwrapped.step(np.array([bad]))
+    venv = gym.make_vec("TWSBR-v0", num_envs=3)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\]"):
+        venv.step(np.array([[0.0], [bad], [0.1]]))
+
+
+def test_out_of_range_action_is_clipped_and_flagged():
+    env = gym.make("TWSBR-v0").unwrapped
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([3.0]))
+    assert info["saturated"] and info["voltage"] == 24.0
+    _, _, _, _, info = env.step(np.array([-0.5]))
+    assert not info["saturated"] and info["voltage"] == -12.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"body_mass": -1.0}, "body_mass must be > 0"),
+    ({"wheel_mass": -0.1}, "wheel_mass must be >= 0"),
+    ({"wheel_radius": 0.0}, "wheel_radius must be > 0"),
+    ({"payload_mass": -2.0}, "payload_mass must be >= 0"),
+    ({"reference": "zigzag"}, r"unknown reference 'zigzag'; allowed: \['step', 'sine', 's-curve', 'zero'\]"),
+    ({"bogus": 1.0}, "unknown plant parameter"),
+    ({"max_voltage": 0.0}, "max_voltage must be > 0"),
+    ({"substeps": 0}, "substeps must be an integer"),
+    ({"render_mode": "ascii"}, "render_mode must be one of"),
+])
+def test_invalid_constructor_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        twsbr_gym.TWSBREnv(**kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # gym.make warns of an unknown render_mode first
+        with pytest.raises(ValueError, match=match):
+            gym.make("TWSBR-v0", **kwargs)
+
+
+@pytest.mark.parametrize("state", [[0, 0, 0], [0, 0, np.nan, 0], "up", [[0, 0, 0, 0]], [0, 0, 10, 0]])
+def test_malformed_state_option(state):
+    env = gym.make("TWSBR-v0")
+    with pytest.raises(ValueError, match=r"options\['state'\]"):
+        env.reset(seed=0, options={"state": state})
+
+
+def test_unknown_reset_option():
+    env = gym.make("TWSBR-v0")
+    with pytest.raises(ValueError, match="allowed: \\['state', 'reference'\\]"):
+        env.reset(options={"stat": [0, 0, 0, 0]})
+
+
+@pytest.mark.parametrize("name", ["step", "sine", "s-curve", "zero"])
+def test_reference_in_the_observation(name):
+    env = gym.make("TWSBR-v0", reference=name).unwrapped
+    obs, _ = env.reset(seed=0)
+    ref = env.config.reference
+    for k in range(1, 300):
+        obs, *_ = env.step(np.array([0.0]))
+        if _[1] or _[0]:
+            break
+        np.testing.assert_allclose(obs[4:], [v[0] for v in ref(np.array([k * 0.01]))])
+
+
+def test_references_have_analytic_derivatives():
+    from twsbr_gym.references import make_reference
+
+    t = np.linspace(0, 6, 6001)
+    for name in ("sine", "s-curve"):
+        r, rd, rdd = make_reference(name)(t)
+        np.testing.assert_allclose(np.gradient(r, t)[5:-5], rd[5:-5], atol=2e-5)
+        np.testing.assert_allclose(np.gradient(rd, t)[5:-5], rdd[5:-5], atol=1e-3)
+    r, rd, _ = make_reference("s-curve")(t)
+    assert r[0] == 0 and r[-1] == pytest.approx(1.0) and r[1000] == 0
+    step = make_reference("step")(np.array([0.99, 1.0]))
+    assert step[0].tolist() == [0.0, 1.0] and not step[1].any()
+    env = gym.make("TWSBR-v0", reference=lambda tt: (0.3 * tt, 0.3 + 0 * tt, 0 * tt)).unwrapped
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(np.array([0.0]))
+    assert obs[4] == pytest.approx(0.003) and obs[5] == pytest.approx(0.3)
+
+
+def test_render_without_pygame_message(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def fake(name, *args, **kwargs):
+        if name.startswith("pygame"):
+            raise ImportError("no pygame")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    env = gym.make("TWSBR-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r"twsbr-gym\[render\]"):
+        env.render()
+
+
+# ----------------------------------------------------------------------------- vector env
+def test_make_vec_returns_the_native_env():
+    venv = gym.make_vec("TWSBR-v0", num_envs=5)
+    assert isinstance(venv, TWSBRVectorEnv)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    obs, info = venv.reset(seed=3)
+    assert obs.shape == (5, 7) and venv.observation_space.contains(obs)
+    sync = gym.make_vec("TWSBR-v0", num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, SyncVectorEnv)
+
+
+def _compare(native, sync, actions_fn, steps, same_step):
+    o1, i1 = native.reset(seed=11)
+    o2, i2 = sync.reset(seed=11)
+    np.testing.assert_allclose(o1, o2, rtol=1e-12, atol=1e-12)
+    resets = 0
+    for k in range(steps):
+        act = actions_fn(o1, k)
+        r1 = native.step(act)
+        r2 = sync.step(act)
+        np.testing.assert_allclose(r1[0], r2[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(r1[1], r2[1], rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(r1[2], r2[2])
+        np.testing.assert_array_equal(r1[3], r2[3])
+        done = r1[2] | r1[3]
+        resets += done.sum()
+        if same_step and done.any():
+            np.testing.assert_array_equal(r1[4]["_final_obs"], r2[4]["_final_obs"])
+            for i in np.flatnonzero(done):
+                np.testing.assert_allclose(r1[4]["final_obs"][i], r2[4]["final_obs"][i], rtol=1e-12, atol=1e-12)
+        for key in ("voltage", "tracking_error", "payload_mass"):
+            m = r2[4].get(f"_{key}", np.zeros(0, bool))
+            if m.any():
+                np.testing.assert_allclose(r1[4][key][m], r2[4][key][m], rtol=1e-12, atol=1e-12)
+        o1 = r1[0]
+    return resets
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_equals_single_envs(mode):
+    n = 6
+    payload = np.array([0.0, 0.5, 1.0, 2.0, 0.0, 3.0])
+    position = np.array([1.0, 1.5, 0.5, 1.5, 1.0, 1.0])
+    native = TWSBRVectorEnv(n, autoreset_mode=mode, payload_mass=payload, payload_position=position,
+                            max_episode_steps=150)
+    sync = SyncVectorEnv([
+        (lambda i=i: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(payload_mass=payload[i], payload_position=position[i]), 150))
+        for i in range(n)], autoreset_mode=mode)
+    g = np.array([17.3205, 29.5269, 263.1277, 48.3097])
+    rng = np.random.default_rng(0)
+
+    def policy(obs, k):  # LQR for most, random kicks so that some fall
+        va = (obs[:, :4] - np.c_[obs[:, 4], obs[:, 5], 0 * obs[:, :2]]) @ g / 24
+        va[:2] += rng.uniform(-2, 2, 2) * (k % 97 > 60)
+        return va[:, None]
+
+    resets = _compare(native, sync, policy, 420, mode == AutoresetMode.SAME_STEP)
+    assert resets >= n * 2  # truncations and falls crossed several resets
+
+
+def test_reset_mask_resets_only_the_masked():
+    venv = TWSBRVectorEnv(4)
+    obs, _ = venv.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = venv.step(np.zeros((4, 1)))
+    mask = np.array([True, False, True, False])
+    new, info = venv.reset(options={"reset_mask": mask})
+    assert np.all(new[mask, 1] == 0) and np.all(new[~mask] == obs[~mask])
+    assert info["_t"].tolist() == mask.tolist()
+    with pytest.raises(ValueError, match="reset_mask"):
+        venv.reset(options={"reset_mask": np.zeros(4, bool)})
+
+
+def test_vector_state_option_and_bad_input():
+    venv = TWSBRVectorEnv(3)
+    obs, _ = venv.reset(seed=0, options={"state": [[0, 0, 0.1, 0], [0, 0, 0.0, 0], [1, 0, 0, 0]]})
+    assert obs[:, 2].tolist() == [0.1, 0.0, 0.0] and obs[2, 0] == 1
+    with pytest.raises(ValueError, match="shape"):
+        venv.reset(options={"state": np.zeros((2, 4))})
+    with pytest.raises(ValueError, match="num_envs"):
+        TWSBRVectorEnv(0)
+    with pytest.raises(ValueError, match=r"payload_mass must be a number or an array of shape \(3,\)"):
+        TWSBRVectorEnv(3, payload_mass=np.ones(2))

@@ -1,0 +1,318 @@
+"""The two-wheeled self-balancing robot as a Gymnasium environment (``TWSBR-v0``)."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from twsbr_gym.dynamics import SCALAR
+from twsbr_gym.params import PlantConstants, PlantParams
+from twsbr_gym.references import make_reference
+from twsbr_gym.scenarios import resolve_scenario
+from twsbr_gym.task import OBS_HIGH, EnvConfig, episode_plant, outcome, reward
+from twsbr_gym.uncertainty import Model, UncertaintySet, actuate, force_terms
+
+__all__ = ["TWSBREnv", "action_to_float", "merge_scenario"]
+
+RESET_OPTIONS = ("state", "reference")
+
+
+def action_to_float(action: Any) -> float:
+    """The single action as a float; NaN/inf or a wrong shape raise ``ValueError`` naming it."""
+    try:
+        arr = np.asarray(action, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be a number or an array of shape (1,), got {action!r}") from None
+    if arr.size != 1:
+        raise ValueError(f"action must have shape (1,), got shape {arr.shape}: {action!r}")
+    value = float(arr.reshape(()))
+    if not math.isfinite(value):
+        raise ValueError(f"action must be finite, got {value!r} (normalised voltage in [-1, 1])")
+    return value
+
+
+def parse_state(state: Any, n: int | None = None) -> np.ndarray:
+    """Validate a start state ``[x, x_dot, theta, theta_dot]`` (or ``(n, 4)`` for a batch)."""
+    try:
+        arr = np.asarray(state, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"options['state'] must be 4 numbers [x, x_dot, theta, theta_dot], got {state!r}") from None
+    shapes = [(4,)] if n is None else [(4,), (n, 4)]
+    if arr.shape not in shapes:
+        raise ValueError(f"options['state'] must have shape {' or '.join(map(str, shapes))} "
+                         f"([x, x_dot, theta, theta_dot]), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"options['state'] must be finite, got {arr.tolist()}")
+    if np.any(np.abs(arr) > OBS_HIGH[:4]):
+        raise ValueError(f"options['state'] must lie within the observation bounds +-{OBS_HIGH[:4].tolist()}, got {arr.tolist()}")
+    return arr
+
+
+def merge_scenario(scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any
+                   ) -> tuple[Any, Any, list[Model]]:
+    """Combine a scenario with explicit arguments (explicit ones win; models add up)."""
+    if isinstance(uncertainties, Model):
+        uncertainties = [uncertainties]
+    models = list(uncertainties.models if isinstance(uncertainties, UncertaintySet) else uncertainties)
+    if scenario is None:
+        return reference, initial_tilt, models
+    sc = resolve_scenario(scenario)
+    return (reference if reference is not None else sc.reference,
+            initial_tilt if initial_tilt is not None else sc.initial_tilt,
+            [*sc.uncertainties, *models])
+
+
+def check_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict with keys {list(allowed)}, got {options!r}")
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed)}")
+    return dict(options)
+
+
+class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
+    """
+    ## Description
+
+    A two-wheeled self-balancing robot: a body (an inverted pendulum) on one axle with two wheels,
+    each driven by a DC motor with the same voltage. The goal is to keep the body upright and make
+    the axle position ``x`` track a reference ``x_ref(t)`` (by default a 1 m step at t = 1 s). The
+    model is that of Karam, Habeeb and Mjeed (Table I parameters), with the paper's sign errors
+    corrected (``shared/spec/model.md``): full DC-motor model with back-EMF, no inductance or
+    friction. Units are SI: m, s, rad, V, N, kg.
+
+    Sign conventions: ``x`` is positive forward; the tilt ``theta`` is measured from upright and is
+    **positive when the top of the body leans forward (towards +x)**, as in CartPole. The paper's
+    tilt is the negative of this. A positive voltage drives the wheels forward.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``: the normalised motor voltage, ``Va = action * max_voltage``
+    (24 V by default). Values outside [-1, 1] are clipped (the amplifier saturates) and reported
+    in ``info["saturated"]``; NaN or inf raise ``ValueError``.
+
+    ## Observation Space
+
+    ``Box(7,) float64``:
+
+    | Num | Observation   | Unit   | Bound  |
+    |-----|---------------|--------|--------|
+    | 0   | x             | m      | +-1e3  |
+    | 1   | x_dot         | m/s    | +-1e3  |
+    | 2   | theta         | rad    | +-pi   |
+    | 3   | theta_dot     | rad/s  | +-1e3  |
+    | 4   | x_ref         | m      | +-1e3  |
+    | 5   | x_ref_dot     | m/s    | +-1e3  |
+    | 6   | x_ref_ddot    | m/s^2  | +-1e4  |
+
+    With a sensor-noise model the returned observation is noisy; the true state is not.
+
+    ## Rewards
+
+    ``r = (1 - min(1, (theta / 0.5)^2 + 0.01 a^2)) * (1 - 0.8 |e| / (|e| + 0.5))`` with
+    ``e = x_ref - x`` and ``a`` the clipped action, on the state after the step. Every upright step
+    earns in (0, 1], so falling never beats staying up. The weights are the ``reward_weights``
+    argument (:class:`twsbr_gym.task.RewardWeights`).
+
+    ## Starting State
+
+    ``x = x_dot = theta_dot = 0`` and ``theta ~ U(-0.05, 0.05)`` rad (``initial_tilt`` argument,
+    a number or a distribution). ``reset(options={"state": [x, x_dot, theta, theta_dot]})`` sets an
+    exact start; ``reset(options={"reference": ...})`` changes the reference (it persists).
+
+    ## Episode End
+
+    Termination: ``|theta| > 0.5`` rad (fallen, ``info["fallen"]``), ``|x - x_ref| > 5`` m
+    (lost, ``info["lost"]``), or a state that is non-finite or outside the observation bounds
+    (``info["numerical_blowup"]``; the observation is then clipped into the bounds).
+    Truncation: 1000 steps (10 s) through ``TimeLimit`` when made with ``gym.make``.
+
+    ## Step
+
+    ``dt = 0.01`` s; one classical RK4 step (``substeps`` of them if asked) with the voltage held.
+    ``info`` holds ``t`` [s], ``voltage`` (applied, after clipping and the actuator) [V],
+    ``saturated``, ``tracking_error`` [m] (at the new time), ``fallen``, ``lost``,
+    ``numerical_blowup``, ``force`` [N] (the disturbance held over the step) and the episode's
+    ``payload_mass`` [kg] and ``payload_position``. ``reset`` returns ``tracking_error`` and the
+    sampled uncertainty values, so the episode's ISE ``sum e_k^2 dt`` is recoverable from info.
+
+    ## Arguments
+
+    * every Table I parameter by its readable name (``body_mass``, ``wheel_mass``,
+      ``wheel_inertia``, ``body_inertia``, ``com_height``, ``wheel_radius``, ``torque_constant``,
+      ``back_emf_constant``, ``resistance``, ``gravity``), see :class:`twsbr_gym.params.PlantParams`;
+    * ``max_voltage`` (24 V), ``simplified_motor`` (False: back-EMF on the wheel speed only if
+      True, the paper's printed model), ``payload_mass`` [kg] and ``payload_position`` (a factor of
+      ``com_height``), ``force_height`` [m] (where a "top" force acts, default ``2 com_height``),
+      ``substeps`` (1), ``dt`` (0.01 s);
+    * ``reference``: ``"step"``, ``"sine"``, ``"s-curve"``, ``"zero"``, a dict with parameters,
+      or a callable ``t_array -> (x_ref, x_ref_dot, x_ref_ddot)``;
+    * ``scenario``: a registered name (``twsbr scenarios``), a ``.json``/``.toml`` file or a
+      :class:`twsbr_gym.scenarios.Scenario`; ``uncertainties``: extra models;
+    * ``tilt_limit`` (0.5 rad), ``error_limit`` (5 m), ``reward_weights``, ``render_mode``
+      (``"rgb_array"`` or ``"human"``; needs pygame, the ``render`` extra).
+
+    Invalid values raise ``ValueError`` naming the argument and what is allowed.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(self, render_mode: str | None = None, *, scenario: Any = None, reference: Any = None,
+                 initial_tilt: Any = None, uncertainties: Any = (), **kwargs: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        reference, initial_tilt, models = merge_scenario(scenario, reference, initial_tilt, uncertainties)
+        for name in ("payload_mass", "payload_position", "force_height"):
+            if name in kwargs and kwargs[name] is not None and np.ndim(kwargs[name]) != 0:
+                raise ValueError(f"{name} must be a number for the single env, got {kwargs[name]!r}")
+        self.config = EnvConfig.build(reference=reference if reference is not None else "step",
+                                      initial_tilt=initial_tilt, uncertainties=models, **kwargs)
+        self.render_mode = render_mode
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
+        self.state: tuple[float, float, float, float] | None = None
+        self.plant: PlantConstants | None = None
+        self._renderer = None
+        self._k = 0
+        self._ref_table: list[list[float]] = []
+        self._last_force = 0.0
+
+    # -- configuration seams used by the wrappers (one implementation of each model) --------
+    def add_uncertainty(self, model: Model) -> None:
+        """Attach an uncertainty model; it acts from the next ``reset``."""
+        self.config.uncertainties = self.config.uncertainties.add(model)
+
+    @property
+    def params(self) -> PlantParams:
+        """The nominal plant parameters."""
+        return self.config.params
+
+    @property
+    def dt(self) -> float:
+        return self.config.dt
+
+    @property
+    def max_voltage(self) -> float:
+        return self.config.max_voltage
+
+    # -- gymnasium API ------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = check_options(options, RESET_OPTIONS)
+        cfg = self.config
+        if "reference" in options:
+            cfg.reference = make_reference(options["reference"])
+        if "state" in options:
+            x, x_dot, theta, theta_dot = (float(v) for v in parse_state(options["state"]))
+        else:
+            x = x_dot = theta_dot = 0.0
+            theta = float(cfg.initial_tilt.sample(self.np_random, 1)[0])
+        self.draw = cfg.uncertainties.sample_episode(self.np_random, 1)
+        consts, heights = episode_plant(cfg, self.draw)
+        self.plant = PlantConstants(*(float(v[0]) for v in consts))
+        self._heights = heights
+        self._terms = self.draw["force_terms"]
+        self._noisy = cfg.uncertainties.has_noise
+        self._limit = float(self.draw["voltage_limit"][0])
+        self._dead_zone = float(self.draw["dead_zone"][0])
+        delay = int(self.draw["delay"][0])
+        self._delay = deque([0.0] * delay) if delay else None
+        self.state = (x, x_dot, theta, theta_dot)
+        self._k = 0
+        self._last_force = 0.0
+        self._last_voltage = 0.0
+        times = np.arange(1001) * cfg.dt
+        self._ref_table = np.stack(cfg.reference(times), axis=1).tolist()
+        obs = self._observation()
+        info = {"t": 0.0, "tracking_error": self._ref(0)[0] - x, **self.episode_info()}
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def episode_info(self) -> dict[str, Any]:
+        """The sampled uncertainty values of this episode."""
+        d = self.draw
+        return {"payload_mass": float(d["payload_mass"][0]) if any(m.kind == "payload" for m in self.config.uncertainties)
+                else float(self.config.payload_mass),
+                "payload_position": float(d["payload_position"][0]) if any(m.kind == "payload" for m in self.config.uncertainties)
+                else float(self.config.payload_position),
+                "mismatch_factors": dict(zip(PlantParams.names(), d["factors"][0].tolist(), strict=True))}
+
+    def step(self, action: Any):
+        if self.state is None or self.plant is None:
+            raise gym.error.ResetNeeded("Call reset before step.")
+        a = action_to_float(action)
+        saturated = a > 1.0 or a < -1.0
+        a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
+        cfg = self.config
+        voltage = a * cfg.max_voltage
+        if self._limit < math.inf or self._dead_zone > 0.0:
+            saturated = saturated or abs(voltage) > self._limit
+            voltage = float(actuate(voltage, self._limit, self._dead_zone))
+        if self._delay is not None:
+            self._delay.append(voltage)
+            voltage = self._delay.popleft()
+        t = self._k * cfg.dt
+        force = moment = 0.0
+        if self._terms.shape[1]:
+            f, m = force_terms(np.array([t]), self._terms, self._heights)
+            force, moment = float(f[0]), float(m[0])
+        x, x_dot, theta, theta_dot = SCALAR.advance(*self.state, voltage, force, moment, self.plant,
+                                                    cfg.dt, cfg.substeps)
+        self._k += 1
+        self.state = (x, x_dot, theta, theta_dot)
+        self._last_force, self._last_voltage = force, voltage
+        error = self._ref(self._k)[0] - x
+        fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
+        obs = self._observation()
+        if blown:
+            obs = np.clip(np.nan_to_num(obs, nan=0.0), -OBS_HIGH, OBS_HIGH)
+            r = 0.0
+        else:
+            r = reward(theta, a, error, cfg.weights)
+        info = {"t": self._k * cfg.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
+                "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force}
+        if self.render_mode == "human":
+            self.render()
+        return obs, r, bool(fallen or lost or blown), False, info
+
+    def _ref(self, k: int) -> list[float]:
+        if k < len(self._ref_table):
+            return self._ref_table[k]
+        return [float(v[0]) for v in self.config.reference(np.array([k * self.config.dt]))]
+
+    def _observation(self) -> np.ndarray:
+        obs = np.array([*self.state, *self._ref(self._k)])
+        if self._noisy:
+            obs += self.draw["noise_bias"][0] + self.draw["noise_std"][0] * self.np_random.standard_normal(7)
+        return obs
+
+    def render(self):
+        if self.render_mode is None:
+            assert self.spec is not None
+            gym.logger.warn("You are calling render without specifying any render mode. Set "
+                            f'render_mode at initialization, e.g. gym.make("{self.spec.id}", render_mode="rgb_array")')
+            return None
+        if self.state is None:
+            return None
+        from twsbr_gym.rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
+        ref = self._ref(self._k)[0]
+        frame = self._renderer.draw(self.state, ref, self.params, self.episode_info()["payload_mass"],
+                                    self.episode_info()["payload_position"], self._last_force)
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,183 @@
+"""Reference trajectories for the axle position: ``t`` [s] -> ``(x_ref, x_ref_dot, x_ref_ddot)``.
+
+Every reference is evaluated on numpy arrays of times (one per sub-env) and returns arrays of the
+same shape; the derivatives are analytic. ``step`` reports zero derivatives (its jump at ``t0`` is
+not represented). A user may pass any callable of the same form.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Reference", "StepReference", "SineReference", "SCurveReference", "ZeroReference",
+           "CallableReference", "make_reference", "REFERENCE_NAMES"]
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"reference parameter {name} must be finite, got {value!r}")
+    return value
+
+
+class Reference:
+    """Base class: ``ref(t)`` returns ``(x_ref [m], x_ref_dot [m/s], x_ref_ddot [m/s^2])``."""
+
+    name = "reference"
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    @property
+    def amplitude_for_metrics(self) -> float:
+        """The step amplitude used by settling time and overshoot."""
+        return float(getattr(self, "amplitude", 0.0))
+
+    @property
+    def start_time(self) -> float:
+        return float(getattr(self, "t0", 0.0))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, **asdict(self)}  # type: ignore[call-overload]
+
+
+@dataclass(frozen=True)
+class StepReference(Reference):
+    """``x_ref = amplitude`` for ``t >= t0``, else 0 (Simulink's Step block: 1 m at 1 s)."""
+
+    amplitude: float = 1.0
+    t0: float = 1.0
+    name = "step"
+
+    def __post_init__(self) -> None:
+        _finite("amplitude", self.amplitude)
+        _finite("t0", self.t0)
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        zero = np.zeros_like(t)
+        return np.where(t >= self.t0, self.amplitude, 0.0), zero, zero.copy()
+
+
+@dataclass(frozen=True)
+class SineReference(Reference):
+    """``x_ref = amplitude sin(2 pi frequency t)``; ``frequency`` in Hz."""
+
+    amplitude: float = 0.5
+    frequency: float = 0.1
+    name = "sine"
+
+    def __post_init__(self) -> None:
+        _finite("amplitude", self.amplitude)
+        if not _finite("frequency", self.frequency) > 0:
+            raise ValueError(f"sine frequency must be > 0 Hz, got {self.frequency}")
+
+    @property
+    def amplitude_for_metrics(self) -> float:
+        return 0.0
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        w = 2.0 * math.pi * self.frequency
+        s, c = np.sin(w * t), np.cos(w * t)
+        return self.amplitude * s, self.amplitude * w * c, -self.amplitude * w * w * s
+
+
+@dataclass(frozen=True)
+class SCurveReference(Reference):
+    """Quintic smooth step from 0 to ``amplitude`` over ``[t0, t0 + duration]``."""
+
+    amplitude: float = 1.0
+    t0: float = 1.0
+    duration: float = 3.0
+    name = "s-curve"
+
+    def __post_init__(self) -> None:
+        _finite("amplitude", self.amplitude)
+        _finite("t0", self.t0)
+        if not _finite("duration", self.duration) > 0:
+            raise ValueError(f"s-curve duration must be > 0 s, got {self.duration}")
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        u = np.clip((t - self.t0) / self.duration, 0.0, 1.0)
+        inside = (t > self.t0) & (t < self.t0 + self.duration)
+        a, d = self.amplitude, self.duration
+        pos = a * u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+        vel = np.where(inside, a / d * 30.0 * u**2 * (1.0 - u) ** 2, 0.0)
+        acc = np.where(inside, a / d**2 * 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u), 0.0)
+        return pos, vel, acc
+
+
+@dataclass(frozen=True)
+class ZeroReference(Reference):
+    """Regulation at ``x = 0``."""
+
+    name = "zero"
+
+    def __call__(self, t):
+        zero = np.zeros_like(np.asarray(t, dtype=float))
+        return zero, zero.copy(), zero.copy()
+
+
+class CallableReference(Reference):
+    """Wraps a user function ``fn(t_array) -> (x_ref, x_ref_dot, x_ref_ddot)``."""
+
+    name = "callable"
+
+    def __init__(self, fn: Callable[[np.ndarray], Any]):
+        if not callable(fn):
+            raise ValueError(f"reference must be a name or a callable, got {fn!r}")
+        self.fn = fn
+
+    def __call__(self, t):
+        t = np.asarray(t, dtype=float)
+        out = self.fn(t)
+        try:
+            r, rd, rdd = (np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy() for v in out)
+        except (TypeError, ValueError) as exc:
+            raise ValueError("a callable reference must return (x_ref, x_ref_dot, x_ref_ddot) "
+                             f"broadcastable to the shape of t; got {out!r}") from exc
+        return r, rd, rdd
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "fn": getattr(self.fn, "__name__", repr(self.fn))}
+
+
+_REFERENCES: dict[str, type[Reference]] = {
+    "step": StepReference,
+    "sine": SineReference,
+    "s-curve": SCurveReference,
+    "zero": ZeroReference,
+}
+REFERENCE_NAMES = tuple(_REFERENCES)
+
+
+def make_reference(spec: str | dict[str, Any] | Reference | Callable[..., Any] | None) -> Reference:
+    """A reference from a name (``step``, ``sine``, ``s-curve``, ``zero``), a dict
+    ``{"name": ..., **parameters}``, a :class:`Reference`, or a callable."""
+    if spec is None:
+        return StepReference()
+    if isinstance(spec, Reference):
+        return spec
+    if isinstance(spec, str):
+        if spec not in _REFERENCES:
+            raise ValueError(f"unknown reference {spec!r}; allowed: {list(REFERENCE_NAMES)} or a callable")
+        return _REFERENCES[spec]()
+    if isinstance(spec, dict):
+        params = dict(spec)
+        name = params.pop("name", None)
+        if name not in _REFERENCES:
+            raise ValueError(f"unknown reference {name!r}; allowed: {list(REFERENCE_NAMES)}")
+        try:
+            return _REFERENCES[name](**params)
+        except TypeError as exc:
+            raise ValueError(f"bad parameters for reference {name!r}: {exc}") from exc
+    if callable(spec):
+        return CallableReference(spec)
+    raise ValueError(f"unknown reference {spec!r}; allowed: {list(REFERENCE_NAMES)} or a callable")

@@ -1,0 +1,202 @@
+"""Named scenarios: a reference, a start tilt and a set of uncertainties, serialisable to JSON/TOML.
+
+``gym.make("TWSBR-v0", scenario="payload")`` and ``gym.make_vec(..., scenario=...)`` apply one;
+``twsbr scenarios`` lists the registry. :func:`monte_carlo` draws a reproducible set.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twsbr_gym.references import make_reference
+from twsbr_gym.uncertainty import (Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise,
+                                   UncertaintySet, as_distribution)
+
+__all__ = ["Scenario", "SCENARIOS", "get_scenario", "scenario_names", "register_scenario",
+           "monte_carlo", "load_scenario_file", "resolve_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named episode setting.
+
+    Args:
+        name, description: for listings.
+        reference: a reference spec (name or ``{"name": ..., **parameters}``); None keeps the env's.
+        initial_tilt: start tilt [rad], a number or a distribution spec; None keeps the env's
+            default ``U(-0.05, 0.05)``.
+        uncertainties: uncertainty models (see :mod:`twsbr_gym.uncertainty`).
+    """
+
+    name: str
+    description: str = ""
+    reference: Any = None
+    initial_tilt: Any = None
+    uncertainties: tuple[Model, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"a scenario needs a non-empty name, got {self.name!r}")
+        if self.reference is not None:
+            make_reference(self.reference)
+        if self.initial_tilt is not None:
+            as_distribution(self.initial_tilt, "initial_tilt")
+        object.__setattr__(self, "uncertainties", tuple(UncertaintySet(list(self.uncertainties)).models))
+
+    def to_dict(self) -> dict[str, Any]:
+        ref = self.reference
+        if ref is not None and not isinstance(ref, str | dict):
+            ref = make_reference(ref).to_dict()
+        tilt = self.initial_tilt
+        if tilt is not None:
+            tilt = as_distribution(tilt).to_dict()
+        return {"name": self.name, "description": self.description, "reference": ref,
+                "initial_tilt": tilt, "uncertainties": [m.to_dict() for m in self.uncertainties]}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: expected a table/object with keys name, description, reference, "
+                             f"initial_tilt, uncertainties; got {type(data).__name__}")
+        allowed = {"name", "description", "reference", "initial_tilt", "uncertainties"}
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            raise ValueError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+        if "name" not in data:
+            raise ValueError(f"{source}: key 'name' is missing (a non-empty string)")
+        unc = data.get("uncertainties", [])
+        if not isinstance(unc, list):
+            raise ValueError(f"{source}: key 'uncertainties' must be a list of models, got {unc!r}")
+        try:
+            models = UncertaintySet.from_list(unc).models
+            return cls(name=data["name"], description=str(data.get("description", "")),
+                       reference=data.get("reference"), initial_tilt=data.get("initial_tilt"),
+                       uncertainties=tuple(models))
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
+
+
+PUSH = Force(profile="pulse", amplitude=20.0, start=5.0, duration=0.1, point="top")
+PAYLOAD = Payload(mass=2.0, position=1.5)
+
+SCENARIOS: dict[str, Scenario] = {}
+
+
+def register_scenario(scenario: Scenario, overwrite: bool = False) -> Scenario:
+    if scenario.name in SCENARIOS and not overwrite:
+        raise ValueError(f"scenario {scenario.name!r} is already registered")
+    SCENARIOS[scenario.name] = scenario
+    return scenario
+
+
+for _s in (
+    Scenario("nominal", "Table I plant, 1 m step at t = 1 s, no uncertainty"),
+    Scenario("payload", "2 kg payload at y = 1.5 (0.3 m up the body)", uncertainties=(PAYLOAD,)),
+    Scenario("push", "20 N push at the top for 0.1 s at t = 5 s", uncertainties=(PUSH,)),
+    Scenario("mismatch", "every physical parameter scaled by U(0.9, 1.1) per episode",
+             uncertainties=(ParameterMismatch(relative=0.1),)),
+    Scenario("noisy", "Gaussian sensor noise (5 mm, 0.02 m/s, 5 mrad, 0.02 rad/s)",
+             uncertainties=(SensorNoise(),)),
+    Scenario("hard-12v", "the amplifier saturates at 12 V", uncertainties=(Actuator(voltage_limit=12.0),)),
+    Scenario("paper", "the paper's uncertainties: step reference with the payload and the push",
+             reference="step", uncertainties=(PAYLOAD, PUSH)),
+    Scenario("gusts", "random gusts at the top (0.5 per second, 10 N rms, 0.2 s each)",
+             uncertainties=(Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0,
+                                  rate=0.5, gust_duration=0.2),)),
+    Scenario("delay", "one control step of actuator delay", uncertainties=(Actuator(delay=1),)),
+    Scenario("sine", "sine reference, 0.5 m at 0.1 Hz", reference="sine"),
+    Scenario("s-curve", "quintic s-curve reference, 1 m over 3 s from t = 1 s", reference="s-curve"),
+):
+    register_scenario(_s)
+
+
+def scenario_names() -> list[str]:
+    return list(SCENARIOS)
+
+
+def get_scenario(name: str) -> Scenario:
+    if name not in SCENARIOS:
+        raise ValueError(f"unknown scenario {name!r}; allowed: {scenario_names()}")
+    return SCENARIOS[name]
+
+
+def load_scenario_file(path: str | Path) -> list[Scenario]:
+    """Scenarios from a JSON or TOML file: one scenario table, or ``{"scenarios": [...]}``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+    try:
+        if path.suffix.lower() == ".toml":
+            try:
+                import tomllib
+            except ImportError:  # pragma: no cover - Python 3.10
+                raise ValueError(f"{path}: TOML needs Python >= 3.11; use JSON") from None
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, ValueError) and str(exc).startswith(str(path)):
+            raise
+        raise ValueError(f"{path}: not valid {'TOML' if path.suffix.lower() == '.toml' else 'JSON'}: {exc}") from None
+    items = data.get("scenarios", [data]) if isinstance(data, dict) else data
+    if not isinstance(items, list) or not items:
+        raise ValueError(f"{path}: key 'scenarios' must be a non-empty list of scenario tables")
+    return [Scenario.from_dict(d, source=f"{path}: scenarios[{i}]") for i, d in enumerate(items)]
+
+
+def resolve_scenario(spec: Any) -> Scenario:
+    """A scenario from a registered name, a file path (``.json``/``.toml``), a dict or a Scenario."""
+    if isinstance(spec, Scenario):
+        return spec
+    if isinstance(spec, dict):
+        return Scenario.from_dict(spec)
+    if isinstance(spec, str):
+        if spec in SCENARIOS:
+            return SCENARIOS[spec]
+        if spec.endswith((".json", ".toml")):
+            found = load_scenario_file(spec)
+            if len(found) != 1:
+                raise ValueError(f"{spec}: holds {len(found)} scenarios; name one file per scenario here")
+            return found[0]
+    raise ValueError(f"unknown scenario {spec!r}; allowed: {scenario_names()} or a .json/.toml file")
+
+
+def monte_carlo(n: int, seed: int, *, payload_mass: tuple[float, float] = (0.0, 3.0),
+                payload_position: tuple[float, float] = (0.5, 2.0), push: tuple[float, float] = (-30.0, 30.0),
+                push_time: tuple[float, float] = (2.0, 8.0), mismatch: float = 0.1,
+                initial_tilt: tuple[float, float] = (-0.1, 0.1), noise: bool = True) -> list[Scenario]:
+    """``n`` concrete scenarios, each a random draw of every uncertainty, from one seed.
+
+    Every value is drawn here and stored as a fixed number, so the set serialises and replays
+    exactly (the mismatch factors included)."""
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"monte_carlo needs n >= 1, got {n!r}")
+    rng = np.random.default_rng(seed)
+    from twsbr_gym.params import PlantParams
+
+    out = []
+    for i in range(n):
+        mass = float(rng.uniform(*payload_mass))
+        pos = float(rng.uniform(*payload_position))
+        amp = float(rng.uniform(*push))
+        start = float(rng.uniform(*push_time))
+        factors = {k: float(rng.uniform(1 - mismatch, 1 + mismatch)) for k in PlantParams.names()}
+        tilt = float(rng.uniform(*initial_tilt))
+        models: list[Model] = [Payload(mass=mass, position=pos),
+                               Force(profile="pulse", amplitude=amp, start=start, duration=0.1),
+                               ParameterMismatch(relative=0.0, factors=factors)]
+        if noise:
+            models.append(SensorNoise())
+        out.append(Scenario(f"mc-{seed}-{i}", f"Monte-Carlo draw {i} of seed {seed}", reference=None,
+                            initial_tilt=tilt, uncertainties=tuple(models)))
+    return out
+
+

@@ -1,0 +1,160 @@
+"""The task shared by the single env and the vector env: configuration, reward, termination.
+
+Everything both faces of the env need beyond the dynamics lives here once: the validated
+configuration (:class:`EnvConfig`), the per-episode true plant (:func:`episode_plant`), the
+reward and the termination rule, the observation bounds and the start-state distribution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from twsbr_gym.params import PlantConstants, PlantParams, derive
+from twsbr_gym.references import Reference, make_reference
+from twsbr_gym.uncertainty import Distribution, Model, UncertaintySet, as_distribution
+
+__all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH",
+           "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT"]
+
+DEFAULT_DT = 0.01
+TILT_LIMIT = 0.5
+ERROR_LIMIT = 5.0
+START_TILT = 0.05
+# Finite observation bounds, far beyond the termination limits (|theta| 0.5 rad, |e| 5 m).
+OBS_HIGH = np.array([1e3, 1e3, math.pi, 1e3, 1e3, 1e3, 1e4])
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """``r = (1 - min(1, (theta/tilt_scale)^2 + action_weight a^2)) (1 - tracking_weight |e|/(|e| + tracking_scale))``."""
+
+    tilt_scale: float = 0.5
+    action_weight: float = 0.01
+    tracking_weight: float = 0.8
+    tracking_scale: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.tilt_scale > 0 and self.tracking_scale > 0 and self.action_weight >= 0
+                and 0 <= self.tracking_weight < 1):
+            raise ValueError("reward weights: tilt_scale > 0, tracking_scale > 0, action_weight >= 0 and "
+                             f"0 <= tracking_weight < 1 are allowed, got {self}")
+
+
+def reward(theta: Any, action: Any, error: Any, w: RewardWeights, minimum: Any = min) -> Any:
+    """Per-step reward (pass ``np.minimum`` for arrays): upright steps earn in (0, 1]."""
+    upright = 1.0 - minimum(1.0, (theta / w.tilt_scale) ** 2 + w.action_weight * action * action)
+    e = abs(error)
+    return upright * (1.0 - w.tracking_weight * e / (e + w.tracking_scale))
+
+
+def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_limit: float,
+            error_limit: float) -> tuple[Any, Any, Any]:
+    """``(fallen, lost, blown_up)`` on floats or arrays; ``blown_up`` flags a non-finite state or
+    one outside the observation bounds."""
+    fallen = abs(theta) > tilt_limit
+    lost = abs(error) > error_limit
+    inside = ((abs(x) <= OBS_HIGH[0]) & (abs(x_dot) <= OBS_HIGH[1]) & (abs(theta) <= OBS_HIGH[2])
+              & (abs(theta_dot) <= OBS_HIGH[3]))  # False for NaN
+    return fallen, lost, inside ^ True
+
+
+def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return v
+
+
+@dataclass
+class EnvConfig:
+    """Validated constructor arguments common to :class:`TWSBREnv` and :class:`TWSBRVectorEnv`."""
+
+    params: PlantParams = field(default_factory=PlantParams)
+    max_voltage: float = 24.0
+    simplified_motor: bool = False
+    payload_mass: Any = 0.0
+    payload_position: Any = 1.0
+    force_height: Any = None
+    substeps: int = 1
+    dt: float = DEFAULT_DT
+    reference: Reference = field(default_factory=make_reference)
+    uncertainties: UncertaintySet = field(default_factory=UncertaintySet)
+    initial_tilt: Distribution = field(default_factory=lambda: as_distribution({"uniform": [-START_TILT, START_TILT]}))
+    tilt_limit: float = TILT_LIMIT
+    error_limit: float = ERROR_LIMIT
+    weights: RewardWeights = field(default_factory=RewardWeights)
+
+    @classmethod
+    def build(cls, *, max_voltage: float = 24.0, simplified_motor: bool = False,
+              payload_mass: Any = 0.0, payload_position: Any = 1.0, force_height: Any = None,
+              substeps: int = 1, dt: float = DEFAULT_DT, reference: Any = "step",
+              uncertainties: Any = (), initial_tilt: Any = None, tilt_limit: float = TILT_LIMIT,
+              error_limit: float = ERROR_LIMIT, reward_weights: RewardWeights | dict | None = None,
+              **plant: Any) -> EnvConfig:
+        params = PlantParams.from_kwargs(**plant)
+        pm = np.asarray(payload_mass, dtype=float)
+        if not np.all(np.isfinite(pm)) or np.any(pm < 0):
+            raise ValueError(f"payload_mass must be >= 0 kg, got {payload_mass!r}")
+        py = np.asarray(payload_position, dtype=float)
+        if not np.all(np.isfinite(py)):
+            raise ValueError(f"payload_position must be finite (a multiple of com_height), got {payload_position!r}")
+        if force_height is not None:
+            fh = np.asarray(force_height, dtype=float)
+            if not np.all(np.isfinite(fh)) or np.any(fh < 0):
+                raise ValueError(f"force_height must be >= 0 m, got {force_height!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or not 1 <= substeps <= 1000:
+            raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
+        if isinstance(uncertainties, Model):
+            uncertainties = [uncertainties]
+        if not isinstance(uncertainties, UncertaintySet):
+            uncertainties = UncertaintySet(list(uncertainties))
+        if isinstance(reward_weights, dict):
+            reward_weights = RewardWeights(**reward_weights)
+        tilt = (as_distribution({"uniform": [-START_TILT, START_TILT]}) if initial_tilt is None
+                else as_distribution(initial_tilt, "initial_tilt"))
+        return cls(params=params, max_voltage=_positive("max_voltage", max_voltage),
+                   simplified_motor=bool(simplified_motor), payload_mass=payload_mass,
+                   payload_position=payload_position, force_height=force_height,
+                   substeps=int(substeps), dt=_positive("dt", dt), reference=make_reference(reference),
+                   uncertainties=uncertainties, initial_tilt=tilt,
+                   tilt_limit=_positive("tilt_limit", tilt_limit),
+                   error_limit=_positive("error_limit", error_limit),
+                   weights=reward_weights or RewardWeights())
+
+
+def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)
+                  ) -> tuple[PlantConstants, np.ndarray]:
+    """The true plant of the sub-envs ``index`` for one episode draw (arrays of their length).
+
+    Returns the derived constants and the force heights ``(n, 3)`` [m] of the top, CoM and axle.
+    The mismatch factors multiply the parameters; a payload model's draw replaces the
+    constructor's payload."""
+    n = draw["factors"].shape[0]
+    p = config.params
+    names = PlantParams.names()
+    values = {k: np.asarray(getattr(p, k), dtype=float) for k in names}
+    scaled = {k: (np.broadcast_to(values[k], (n,)) if values[k].ndim == 0 else values[k][index]) * draw["factors"][:, j]
+              for j, k in enumerate(names)}
+    true = PlantParams(**scaled)
+    has_payload = any(m.kind == "payload" for m in config.uncertainties)
+    if has_payload:
+        pm, py = draw["payload_mass"], draw["payload_position"]
+    else:
+        pm = _take(config.payload_mass, index, n)
+        py = _take(config.payload_position, index, n)
+    c = derive(true, pm, py, config.simplified_motor)
+    top = 2.0 * true.com_height if config.force_height is None else _take(config.force_height, index, n)
+    heights = np.stack([np.broadcast_to(top, (n,)), true.com_height, np.zeros(n)], axis=1)
+    return c, heights
+
+
+def _take(value: Any, index: Any, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    return np.full(n, float(arr)) if arr.ndim == 0 else arr[index]

@@ -1,0 +1,478 @@
+"""Uncertainty models: payload, disturbance forces, parameter mismatch, sensor noise, actuator.
+
+Each model is a small, serialisable object with ``sample(rng, n)``: it draws its per-episode values
+for ``n`` sub-envs from the caller's :class:`numpy.random.Generator` and returns arrays with a
+leading axis of length ``n``. Where the values act is fixed and the same for both faces of the env:
+
+=================  ==========================================================================
+model              applied
+=================  ==========================================================================
+Payload            plant constants at reset (``derive`` with the sampled mass and position)
+ParameterMismatch  plant constants at reset (every named parameter times its factor)
+Force              inside the integration, held over each control step (``force_terms``)
+SensorNoise        on the returned observation after each step (the true state is untouched)
+Actuator           on the commanded voltage before integration (limit, dead-zone, delay)
+=================  ==========================================================================
+
+The single env (:class:`twsbr_gym.env.TWSBREnv`), its wrappers and the vector env
+(:class:`twsbr_gym.vector_env.TWSBRVectorEnv`) all call :meth:`UncertaintySet.sample_episode`,
+which draws the models in one canonical order, and the pure functions :func:`force_terms` and
+:func:`actuate`; that is what makes a vector env equal to N seeded single envs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from twsbr_gym.params import PlantParams
+
+__all__ = ["Distribution", "Fixed", "Uniform", "Normal", "as_distribution", "Payload", "Force",
+           "ParameterMismatch", "SensorNoise", "Actuator", "UncertaintySet", "force_terms",
+           "actuate", "FORCE_KINDS", "FORCE_POINTS", "model_from_dict", "MODEL_NAMES",
+           "OBS_NAMES"]
+
+OBS_NAMES = ("x", "x_dot", "theta", "theta_dot", "x_ref", "x_ref_dot", "x_ref_ddot")
+FORCE_KINDS = ("step", "pulse", "impulse", "sine", "gusts")
+FORCE_POINTS = ("top", "com", "axle")
+MAX_GUSTS = 16
+# columns of a force term: shape code (0 constant while active, 1 sine), amplitude [N], start [s],
+# end [s], frequency [Hz], point code (0 top, 1 com, 2 axle)
+TERM_FIELDS = 6
+
+
+# ---------------------------------------------------------------- distributions
+class Distribution:
+    """A scalar distribution drawn once per episode and sub-env."""
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def to_dict(self) -> Any:
+        raise NotImplementedError
+
+    @property
+    def bounds(self) -> tuple[float, float]:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Fixed(Distribution):
+    value: float
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(float(self.value)):
+            raise ValueError(f"value must be finite, got {self.value!r}")
+
+    def sample(self, rng, n):
+        return np.full(n, float(self.value))
+
+    def to_dict(self):
+        return float(self.value)
+
+    @property
+    def bounds(self):
+        return float(self.value), float(self.value)
+
+
+@dataclass(frozen=True)
+class Uniform(Distribution):
+    low: float
+    high: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.low) and math.isfinite(self.high)) or self.low > self.high:
+            raise ValueError(f"uniform needs finite low <= high, got [{self.low}, {self.high}]")
+
+    def sample(self, rng, n):
+        return rng.uniform(self.low, self.high, size=n)
+
+    def to_dict(self):
+        return {"uniform": [self.low, self.high]}
+
+    @property
+    def bounds(self):
+        return self.low, self.high
+
+
+@dataclass(frozen=True)
+class Normal(Distribution):
+    mean: float
+    std: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mean) and math.isfinite(self.std)) or self.std < 0:
+            raise ValueError(f"normal needs a finite mean and std >= 0, got ({self.mean}, {self.std})")
+
+    def sample(self, rng, n):
+        return self.mean + self.std * rng.standard_normal(n)
+
+    def to_dict(self):
+        return {"normal": [self.mean, self.std]}
+
+    @property
+    def bounds(self):
+        return -math.inf if self.std else self.mean, math.inf if self.std else self.mean
+
+
+def as_distribution(value: Any, name: str = "value") -> Distribution:
+    """``3.0`` -> Fixed, ``{"uniform": [lo, hi]}`` -> Uniform, ``{"normal": [mean, std]}`` -> Normal."""
+    if isinstance(value, Distribution):
+        return value
+    if isinstance(value, bool):
+        raise ValueError(f"{name}: expected a number or {{'uniform': [lo, hi]}} / {{'normal': [mean, std]}}, got {value!r}")
+    if isinstance(value, int | float | np.floating | np.integer):
+        return Fixed(float(value))
+    if isinstance(value, dict) and len(value) == 1:
+        (kind, args), = value.items()
+        try:
+            lo, hi = (float(v) for v in args)
+        except (TypeError, ValueError):
+            lo = hi = None
+        if lo is not None and kind == "uniform":
+            return Uniform(lo, hi)
+        if lo is not None and kind == "normal":
+            return Normal(lo, hi)
+    raise ValueError(f"{name}: expected a number or {{'uniform': [lo, hi]}} / {{'normal': [mean, std]}}, got {value!r}")
+
+
+# ---------------------------------------------------------------- models
+class Model:
+    """Base of the uncertainty models."""
+
+    kind = "model"
+
+    def sample(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def to_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Payload(Model):
+    """A point mass ``mass`` [kg] at ``position * com_height`` along the body (``y`` of the paper).
+
+    Either may be a distribution (sampled per episode)."""
+
+    mass: Any = 0.0
+    position: Any = 1.0
+    kind = "payload"
+
+    def __post_init__(self) -> None:
+        m = as_distribution(self.mass, "payload mass")
+        y = as_distribution(self.position, "payload position")
+        if m.bounds[0] < 0:
+            raise ValueError(f"payload mass must be >= 0 kg (a distribution's support too), got {m.to_dict()!r}")
+        object.__setattr__(self, "mass", m)
+        object.__setattr__(self, "position", y)
+
+    def sample(self, rng, n):
+        return {"payload_mass": self.mass.sample(rng, n), "payload_position": self.position.sample(rng, n)}
+
+    def to_dict(self):
+        return {"type": self.kind, "mass": self.mass.to_dict(), "position": self.position.to_dict()}
+
+
+@dataclass(frozen=True)
+class Force(Model):
+    """A horizontal disturbance force (positive towards +x).
+
+    Args:
+        profile: ``step`` (``amplitude`` from ``start`` on), ``pulse`` (for ``duration``),
+            ``impulse`` (``amplitude`` is an impulse [N s] delivered over one control step),
+            ``sine`` (``amplitude sin(2 pi frequency (t - start))`` over ``duration``), or
+            ``gusts`` (random pulses: Poisson arrivals at ``rate`` per second over
+            ``[start, start + duration]``, amplitudes ``N(0, amplitude^2)``, each
+            ``gust_duration`` long).
+        amplitude: [N] (or [N s] for an impulse); may be a distribution.
+        start: [s]; may be a distribution. duration: [s] (``inf`` for ever).
+        point: ``top`` (the env's ``force_height``, default ``2 com_height``), ``com``, ``axle``.
+    """
+
+    profile: str = "pulse"
+    amplitude: Any = 20.0
+    start: Any = 5.0
+    duration: float = 0.1
+    point: str = "top"
+    frequency: float = 1.0
+    rate: float = 0.5
+    gust_duration: float = 0.2
+    dt: float = 0.01
+    kind = "force"
+
+    def __post_init__(self) -> None:
+        if self.profile not in FORCE_KINDS:
+            raise ValueError(f"unknown force profile {self.profile!r}; allowed: {list(FORCE_KINDS)}")
+        if self.point not in FORCE_POINTS:
+            raise ValueError(f"unknown force point {self.point!r}; allowed: {list(FORCE_POINTS)}")
+        object.__setattr__(self, "amplitude", as_distribution(self.amplitude, "force amplitude"))
+        object.__setattr__(self, "start", as_distribution(self.start, "force start"))
+        for name in ("duration", "gust_duration", "dt", "frequency", "rate"):
+            value = float(getattr(self, name))
+            if math.isnan(value) or value < 0 or (name == "dt" and value == 0):
+                raise ValueError(f"force {name} must be >= 0 (dt > 0), got {value!r}")
+            object.__setattr__(self, name, value)
+        if self.profile == "gusts" and not math.isfinite(self.duration):
+            raise ValueError("gusts need a finite duration (the window in which they arrive)")
+
+    @property
+    def n_terms(self) -> int:
+        return MAX_GUSTS if self.profile == "gusts" else 1
+
+    def sample(self, rng, n):
+        terms = np.zeros((n, self.n_terms, TERM_FIELDS))
+        terms[..., 5] = FORCE_POINTS.index(self.point)
+        if self.profile == "gusts":
+            count = rng.poisson(self.rate * self.duration, size=n)
+            t_start = self.start.sample(rng, n)
+            starts = t_start[:, None] + rng.uniform(0.0, self.duration, size=(n, MAX_GUSTS))
+            amps = self.amplitude.sample(rng, n)[:, None] * rng.standard_normal((n, MAX_GUSTS))
+            amps[np.arange(MAX_GUSTS)[None, :] >= count[:, None]] = 0.0
+            terms[..., 1] = amps
+            terms[..., 2] = starts
+            terms[..., 3] = starts + self.gust_duration
+            return {"force_terms": terms}
+        amp = self.amplitude.sample(rng, n)
+        start = self.start.sample(rng, n)
+        duration = {"step": math.inf, "impulse": self.dt}.get(self.profile, self.duration)
+        terms[:, 0, 0] = 1.0 if self.profile == "sine" else 0.0
+        terms[:, 0, 1] = amp / self.dt if self.profile == "impulse" else amp
+        terms[:, 0, 2] = start
+        terms[:, 0, 3] = start + duration
+        terms[:, 0, 4] = self.frequency
+        return {"force_terms": terms}
+
+    def to_dict(self):
+        return {"type": self.kind, "profile": self.profile, "amplitude": self.amplitude.to_dict(),
+                "start": self.start.to_dict(), "duration": self.duration, "point": self.point,
+                "frequency": self.frequency, "rate": self.rate, "gust_duration": self.gust_duration,
+                "dt": self.dt}
+
+
+@dataclass(frozen=True)
+class ParameterMismatch(Model):
+    """Every named physical parameter of the true plant times a factor ``U(1 - relative, 1 + relative)``.
+
+    ``factors`` fixes some factors instead (``{"body_mass": 1.1}``); ``parameters`` limits which
+    are drawn (default: all ten). Factors must stay > 0."""
+
+    relative: float = 0.1
+    parameters: tuple[str, ...] | None = None
+    factors: dict[str, float] = field(default_factory=dict)
+    kind = "mismatch"
+
+    def __post_init__(self) -> None:
+        rel = float(self.relative)
+        if not (0 <= rel < 1):
+            raise ValueError(f"mismatch relative must be in [0, 1) so that factors stay > 0, got {self.relative!r}")
+        names = PlantParams.names()
+        params = tuple(self.parameters) if self.parameters is not None else names
+        unknown = sorted(set(params) - set(names)) + sorted(set(self.factors) - set(names))
+        if unknown:
+            raise ValueError(f"unknown plant parameter(s) {unknown}; allowed: {list(names)}")
+        for k, v in self.factors.items():
+            if not (math.isfinite(float(v)) and float(v) > 0):
+                raise ValueError(f"mismatch factor for {k} must be > 0, got {v!r}")
+        object.__setattr__(self, "relative", rel)
+        object.__setattr__(self, "parameters", params)
+        object.__setattr__(self, "factors", {k: float(v) for k, v in self.factors.items()})
+
+    def sample(self, rng, n):
+        names = PlantParams.names()
+        out = np.ones((n, len(names)))
+        for j, name in enumerate(names):
+            if name in self.factors:
+                out[:, j] = self.factors[name]
+            elif name in self.parameters:
+                out[:, j] = rng.uniform(1.0 - self.relative, 1.0 + self.relative, size=n)
+        return {"factors": out}
+
+    def to_dict(self):
+        return {"type": self.kind, "relative": self.relative, "parameters": list(self.parameters),
+                "factors": dict(self.factors)}
+
+
+def _per_component(value: Any, name: str) -> np.ndarray:
+    if isinstance(value, dict):
+        unknown = sorted(set(value) - set(OBS_NAMES))
+        if unknown:
+            raise ValueError(f"{name}: unknown observation component(s) {unknown}; allowed: {list(OBS_NAMES)}")
+        arr = np.array([float(value.get(k, 0.0)) for k in OBS_NAMES])
+    else:
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 0:
+            arr = np.concatenate([np.full(4, float(arr)), np.zeros(3)])
+        elif arr.shape == (4,):
+            arr = np.concatenate([arr, np.zeros(3)])
+        elif arr.shape != (7,):
+            raise ValueError(f"{name}: expected a scalar, 4 or 7 values, or a dict by component, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class SensorNoise(Model):
+    """Gaussian noise ``std`` and a constant ``bias`` (plus a per-episode bias ``N(0, bias_std^2)``)
+    on the observation. A scalar applies to the four measured state components; a dict names
+    components (``x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot``). Units as observed."""
+
+    std: Any = (0.005, 0.02, 0.005, 0.02)
+    bias: Any = 0.0
+    bias_std: Any = 0.0
+    kind = "noise"
+
+    def __post_init__(self) -> None:
+        for name in ("std", "bias", "bias_std"):
+            arr = _per_component(getattr(self, name), f"sensor noise {name}")
+            if name != "bias" and np.any(arr < 0):
+                raise ValueError(f"sensor noise {name} must be >= 0, got {arr.tolist()}")
+            object.__setattr__(self, name, tuple(float(v) for v in arr))
+
+    def sample(self, rng, n):
+        bias = np.asarray(self.bias) + np.asarray(self.bias_std) * rng.standard_normal((n, 7))
+        return {"noise_std": np.tile(np.asarray(self.std), (n, 1)), "noise_bias": bias}
+
+    def to_dict(self):
+        return {"type": self.kind, "std": list(self.std), "bias": list(self.bias), "bias_std": list(self.bias_std)}
+
+
+@dataclass(frozen=True)
+class Actuator(Model):
+    """Amplifier limit ``voltage_limit`` [V] (below the env's ``max_voltage``), a dead-zone
+    ``dead_zone`` [V] (output 0 inside, shifted linear outside) and a delay of ``delay`` control
+    steps (the first ``delay`` steps apply 0 V)."""
+
+    voltage_limit: float | None = None
+    dead_zone: float = 0.0
+    delay: int = 0
+    kind = "actuator"
+
+    def __post_init__(self) -> None:
+        if self.voltage_limit is not None and not (float(self.voltage_limit) > 0 and math.isfinite(float(self.voltage_limit))):
+            raise ValueError(f"actuator voltage_limit must be > 0 V, got {self.voltage_limit!r}")
+        if not (float(self.dead_zone) >= 0 and math.isfinite(float(self.dead_zone))):
+            raise ValueError(f"actuator dead_zone must be >= 0 V, got {self.dead_zone!r}")
+        if int(self.delay) != self.delay or self.delay < 0 or self.delay > 100:
+            raise ValueError(f"actuator delay must be an integer number of steps in [0, 100], got {self.delay!r}")
+        object.__setattr__(self, "delay", int(self.delay))
+
+    def sample(self, rng, n):
+        limit = math.inf if self.voltage_limit is None else float(self.voltage_limit)
+        return {"voltage_limit": np.full(n, limit), "dead_zone": np.full(n, float(self.dead_zone)),
+                "delay": np.full(n, self.delay, dtype=np.int64)}
+
+    def to_dict(self):
+        return {"type": self.kind, "voltage_limit": self.voltage_limit, "dead_zone": self.dead_zone, "delay": self.delay}
+
+
+_MODELS: dict[str, type[Model]] = {"payload": Payload, "force": Force, "mismatch": ParameterMismatch,
+                                   "noise": SensorNoise, "actuator": Actuator}
+MODEL_NAMES = tuple(_MODELS)
+_ORDER = {name: i for i, name in enumerate(MODEL_NAMES)}
+
+
+def model_from_dict(data: dict[str, Any]) -> Model:
+    """Inverse of ``model.to_dict()``."""
+    if not isinstance(data, dict) or "type" not in data:
+        raise ValueError(f"an uncertainty model needs a 'type' key, one of {list(MODEL_NAMES)}; got {data!r}")
+    args = dict(data)
+    kind = args.pop("type")
+    if kind not in _MODELS:
+        raise ValueError(f"unknown uncertainty model {kind!r}; allowed: {list(MODEL_NAMES)}")
+    if kind == "mismatch" and args.get("parameters") is not None:
+        args["parameters"] = tuple(args["parameters"])
+    try:
+        return _MODELS[kind](**args)
+    except TypeError as exc:
+        raise ValueError(f"bad arguments for uncertainty model {kind!r}: {exc}") from exc
+
+
+# ---------------------------------------------------------------- the set, and where values act
+class UncertaintySet:
+    """An ordered collection of models. At most one payload, mismatch, noise and actuator model;
+    any number of forces. ``sample_episode`` draws them in canonical order
+    (payload, forces, mismatch, noise, actuator), whatever order they were given in."""
+
+    def __init__(self, models: list[Model] | tuple[Model, ...] = ()):
+        models = list(models)
+        for m in models:
+            if not isinstance(m, Model):
+                raise ValueError(f"expected uncertainty models ({list(MODEL_NAMES)}), got {m!r}")
+        for kind in ("payload", "mismatch", "noise", "actuator"):
+            if sum(m.kind == kind for m in models) > 1:
+                raise ValueError(f"at most one {kind} model per env, got several")
+        self.models = sorted(models, key=lambda m: _ORDER[m.kind])
+
+    def __bool__(self) -> bool:
+        return bool(self.models)
+
+    def __iter__(self):
+        return iter(self.models)
+
+    def add(self, model: Model) -> UncertaintySet:
+        return UncertaintySet([*(m for m in self.models if m.kind == "force" or m.kind != model.kind), model])
+
+    @property
+    def n_force_terms(self) -> int:
+        return sum(m.n_terms for m in self.models if isinstance(m, Force))
+
+    @property
+    def has_noise(self) -> bool:
+        return any(m.kind == "noise" for m in self.models)
+
+    def sample_episode(self, rng: np.random.Generator, n: int = 1) -> dict[str, np.ndarray]:
+        """All per-episode values for ``n`` sub-envs, with neutral defaults for absent models."""
+        draw: dict[str, np.ndarray] = {
+            "payload_mass": np.zeros(n), "payload_position": np.ones(n),
+            "factors": np.ones((n, len(PlantParams.names()))),
+            "force_terms": np.zeros((n, 0, TERM_FIELDS)),
+            "noise_std": np.zeros((n, 7)), "noise_bias": np.zeros((n, 7)),
+            "voltage_limit": np.full(n, math.inf), "dead_zone": np.zeros(n),
+            "delay": np.zeros(n, dtype=np.int64),
+        }
+        terms = []
+        for m in self.models:
+            values = m.sample(rng, n)
+            if "force_terms" in values:
+                terms.append(values.pop("force_terms"))
+            draw.update(values)
+        if terms:
+            draw["force_terms"] = np.concatenate(terms, axis=1)
+        return draw
+
+    def to_list(self) -> list[dict[str, Any]]:
+        return [m.to_dict() for m in self.models]
+
+    @classmethod
+    def from_list(cls, data: list[dict[str, Any]]) -> UncertaintySet:
+        if not isinstance(data, list):
+            raise ValueError(f"uncertainties must be a list of models, got {data!r}")
+        return cls([model_from_dict(d) for d in data])
+
+
+def force_terms(t: np.ndarray, terms: np.ndarray, heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Generalised forces of the sampled force terms at times ``t`` (shape ``(n,)``).
+
+    ``terms`` has shape ``(n, K, 6)`` (see ``TERM_FIELDS``); ``heights`` ``(n, 3)`` holds the
+    height [m] of the top, the CoM and the axle per sub-env. Returns ``(force [N], force_moment
+    [N m])``, each ``(n,)``."""
+    if terms.shape[1] == 0:
+        zero = np.zeros(t.shape)
+        return zero, zero.copy()
+    tt = t[:, None]
+    active = (tt >= terms[..., 2]) & (tt < terms[..., 3])
+    shape = np.where(terms[..., 0] == 1.0, np.sin(2.0 * math.pi * terms[..., 4] * (tt - terms[..., 2])), 1.0)
+    value = np.where(active, terms[..., 1] * shape, 0.0)
+    z = np.take_along_axis(heights, terms[..., 5].astype(np.int64), axis=1)
+    return value.sum(axis=1), (value * z).sum(axis=1)
+
+
+def actuate(voltage: Any, voltage_limit: Any, dead_zone: Any) -> Any:
+    """The amplifier: clip to ``+-voltage_limit`` then a shifted dead-zone of ``dead_zone`` [V]."""
+    v = np.clip(voltage, -voltage_limit, voltage_limit)
+    return np.sign(v) * np.maximum(np.abs(v) - dead_zone, 0.0)

@@ -1,0 +1,339 @@
+"""``TWSBRVectorEnv``: ``num_envs`` robots stepped together, one array per state component."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from twsbr_gym.dynamics import BATCHED
+from twsbr_gym.env import check_options, merge_scenario, parse_state
+from twsbr_gym.params import PlantConstants, PlantParams
+from twsbr_gym.references import make_reference
+from twsbr_gym.task import OBS_HIGH, EnvConfig, episode_plant, outcome, reward
+from twsbr_gym.uncertainty import TERM_FIELDS, actuate, force_terms
+
+__all__ = ["TWSBRVectorEnv"]
+
+INFO_KEYS = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "numerical_blowup",
+             "force", "payload_mass", "payload_position")
+
+
+class TWSBRVectorEnv(VectorEnv):
+    """The :class:`twsbr_gym.env.TWSBREnv` task for ``num_envs`` robots at once, natively batched.
+
+    Spaces, reward, termination and info are those of the single env (batched: actions
+    ``(num_envs, 1)``, observations ``(num_envs, 7)``, info a dict of arrays with ``_key``
+    masks). Sub-env ``i`` behaves exactly like a single env reset with seed ``seed + i``: each
+    sub-env owns a generator, and the same dynamics code steps both (tested to 1e-12).
+
+    Args:
+        num_envs: number of sub-envs.
+        max_episode_steps: truncation limit (1000 steps = 10 s), a counter per sub-env.
+        autoreset_mode: ``NEXT_STEP`` (default), ``SAME_STEP`` (what SB3 expects; the final
+            observation is in ``info["final_obs"]`` with mask ``info["_final_obs"]`` and the final
+            info in ``info["final_info"]``) or ``DISABLED``.
+        scenario: a scenario for all sub-envs, or a list of ``m`` scenarios: sub-env ``i`` gets
+            ``scenario[i % m]`` (so a population of candidates times ``m`` episodes tiles as
+            candidate-major). All scenarios must share one reference.
+        common_random_numbers: ``m`` or None. When set, ``reset(seed=s)`` seeds sub-env ``i`` with
+            ``s + i % m`` instead of ``s + i``: sub-env ``k`` of every group of ``m`` sees the
+            same draw (common random numbers for comparing a population).
+        Every other argument (plant parameters, ``max_voltage``, ``payload_mass``, ...) is that of
+        the single env; ``payload_mass``, ``payload_position``, ``force_height`` and any plant
+        parameter may also be an array of shape ``(num_envs,)`` (one value per sub-env).
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, *, max_episode_steps: int = 1000,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, scenario: Any = None,
+                 reference: Any = None, initial_tilt: Any = None, uncertainties: Any = (),
+                 common_random_numbers: int | None = None, render_mode: str | None = None, **kwargs: Any):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int | np.integer) or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
+        if render_mode is not None:
+            raise ValueError(f"the vector env does not render; render_mode must be None, got {render_mode!r}")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") from None
+        n = int(num_envs)
+        for name, value in kwargs.items():
+            if np.ndim(value) not in (0,) and np.shape(value) != (n,):
+                raise ValueError(f"{name} must be a number or an array of shape ({n},), got shape {np.shape(value)}")
+        if common_random_numbers is not None and (isinstance(common_random_numbers, bool) or int(common_random_numbers) < 1):
+            raise ValueError(f"common_random_numbers must be None or an integer >= 1, got {common_random_numbers!r}")
+        slots = scenario if isinstance(scenario, list | tuple) else [scenario]
+        if not slots:
+            raise ValueError("scenario list must not be empty")
+        self.configs: list[EnvConfig] = []
+        for sc in slots:
+            ref, tilt, models = merge_scenario(sc, reference, initial_tilt, uncertainties)
+            self.configs.append(EnvConfig.build(reference=ref if ref is not None else "step",
+                                                initial_tilt=tilt, uncertainties=models, **kwargs))
+        refs = {repr(c.reference) for c in self.configs}
+        if len(refs) > 1:
+            raise ValueError(f"all scenarios of one vector env must share a reference, got {sorted(refs)}")
+        self.config = self.configs[0]
+        self.num_envs = n
+        self.max_episode_steps = int(max_episode_steps)
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
+        self.render_mode = None
+        self.common_random_numbers = None if common_random_numbers is None else int(common_random_numbers)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.single_observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        m = len(self.configs)
+        self._slot_index = [np.arange(k, n, m) for k in range(m)]
+        self._slot_of = np.arange(n) % m
+        n_terms = max(c.uncertainties.n_force_terms for c in self.configs)
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._x = np.zeros(n)
+        self._x_dot = np.zeros(n)
+        self._theta = np.zeros(n)
+        self._theta_dot = np.zeros(n)
+        self._k = np.zeros(n, dtype=np.int64)
+        self._terms = np.zeros((n, n_terms, TERM_FIELDS))
+        self._heights = np.zeros((n, 3))
+        self._noise_std = np.zeros((n, 7))
+        self._noise_bias = np.zeros((n, 7))
+        self._noisy = np.zeros(n, dtype=bool)
+        self._limit = np.full(n, math.inf)
+        self._dead_zone = np.zeros(n)
+        self._delay = np.zeros(n, dtype=np.int64)
+        self._max_delay = 0
+        self._payload = np.zeros((n, 2))
+        self._factors = np.ones((n, len(PlantParams.names())))
+        self.plant = PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields))
+        self._done = np.zeros(n, dtype=bool)
+        self._has_reset = False
+        self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
+
+    # -----------------------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        return self.config.dt
+
+    @property
+    def max_voltage(self) -> float:
+        return self.config.max_voltage
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true states, shape ``(num_envs, 4)``."""
+        return np.stack([self._x, self._x_dot, self._theta, self._theta_dot], axis=1)
+
+    def _seeds(self, seed: Any, mask: np.ndarray) -> list[Any]:
+        n = self.num_envs
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            group = self.common_random_numbers
+            return [int(seed) + (i % group if group else i) for i in range(n)]
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"seed must be None, an int or a list of {n} seeds, got a list of {len(seeds)}")
+        return seeds
+
+    def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None):
+        options = check_options(options, ("state", "reference", "reset_mask"))
+        n = self.num_envs
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n, dtype=bool)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with at least one True, got {mask!r}")
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool) and mask.all():
+            super().reset(seed=int(seed))
+        seeds = self._seeds(seed, mask)
+        if "reference" in options:
+            ref = make_reference(options["reference"])
+            for c in self.configs:
+                c.reference = ref
+        states = parse_state(options["state"], n) if "state" in options else None
+        if states is not None and states.ndim == 1:
+            states = np.tile(states, (n, 1))
+        self._reset_subset(mask, seeds, states)
+        self._done[mask] = False
+        self._has_reset = True
+        obs = self._observation(mask, np.ones(n, dtype=bool))
+        info = {"t": self._k * self.dt, "tracking_error": obs[:, 4] - self._x,
+                "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
+        return obs, _with_masks(info, mask)
+
+    def _reset_subset(self, mask: np.ndarray, seeds: list[Any], states: np.ndarray | None) -> None:
+        idx = np.flatnonzero(mask)
+        tilt = np.zeros(idx.size)
+        draws = []
+        for j, i in enumerate(idx):
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+            cfg = self.configs[self._slot_of[i]]
+            if states is None:
+                tilt[j] = cfg.initial_tilt.sample(self._rngs[i], 1)[0]
+            draws.append(cfg.uncertainties.sample_episode(self._rngs[i], 1))
+        if states is None:
+            self._x[idx] = 0.0
+            self._x_dot[idx] = 0.0
+            self._theta[idx] = tilt
+            self._theta_dot[idx] = 0.0
+        else:
+            self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx] = states[idx].T
+        self._k[idx] = 0
+        for slot, cfg in enumerate(self.configs):
+            sel = self._slot_of[idx] == slot
+            if not sel.any():
+                continue
+            sub = idx[sel]
+            stacked = {key: np.concatenate([draws[j][key] for j in np.flatnonzero(sel)]) for key in draws[0]}
+            consts, heights = episode_plant(cfg, stacked, sub)
+            for field, value in zip(PlantConstants._fields, consts, strict=True):
+                getattr(self.plant, field)[sub] = value
+            self._heights[sub] = heights
+            k = stacked["force_terms"].shape[1]
+            self._terms[sub] = 0.0
+            self._terms[sub, :k] = stacked["force_terms"]
+            self._noise_std[sub] = stacked["noise_std"]
+            self._noise_bias[sub] = stacked["noise_bias"]
+            self._noisy[sub] = cfg.uncertainties.has_noise
+            self._limit[sub] = stacked["voltage_limit"]
+            self._dead_zone[sub] = stacked["dead_zone"]
+            self._delay[sub] = stacked["delay"]
+            has_payload = any(m.kind == "payload" for m in cfg.uncertainties)
+            self._payload[sub, 0] = stacked["payload_mass"] if has_payload else _at(cfg.payload_mass, sub)
+            self._payload[sub, 1] = stacked["payload_position"] if has_payload else _at(cfg.payload_position, sub)
+            self._factors[sub] = stacked["factors"]
+        max_delay = int(self._delay.max(initial=0))
+        if max_delay != self._max_delay or not hasattr(self, "_delay_buffer"):
+            self._delay_buffer = np.zeros((self.num_envs, max(max_delay, 1)))
+            self._max_delay = max_delay
+        self._delay_buffer[idx] = 0.0
+
+    def _reference(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.config.reference(k * self.dt)
+
+    def _observation(self, noise_mask: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        r, rd, rdd = self._reference(self._k)
+        obs = np.stack([self._x, self._x_dot, self._theta, self._theta_dot, r, rd, rdd], axis=1)
+        noisy = np.flatnonzero(self._noisy & noise_mask & rows)
+        for i in noisy:
+            obs[i] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
+        return obs
+
+    def step(self, actions: Any):
+        if not self._has_reset:
+            from gymnasium.error import ResetNeeded
+
+            raise ResetNeeded("Call reset before step.")
+        n = self.num_envs
+        try:
+            a = np.asarray(actions, dtype=float).reshape(n)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must have shape ({n}, 1), got {np.shape(actions)}") from None
+        bad = ~np.isfinite(a)
+        if bad.any():
+            raise ValueError(f"actions must be finite; sub-env(s) {np.flatnonzero(bad).tolist()} got {a[bad].tolist()}")
+        saturated = np.abs(a) > 1.0
+        a = np.clip(a, -1.0, 1.0)
+        voltage = a * self.max_voltage
+        if self._actuated:
+            saturated |= np.abs(voltage) > self._limit
+            voltage = actuate(voltage, self._limit, self._dead_zone)
+            if self._max_delay:
+                voltage = self._apply_delay(voltage)
+        t = self._k * self.dt
+        force, moment = force_terms(t, self._terms, self._heights)
+        cfg = self.config
+        x, x_dot, theta, theta_dot = BATCHED.advance(self._x, self._x_dot, self._theta, self._theta_dot,
+                                                     voltage, force, moment, self.plant, cfg.dt, cfg.substeps)
+        self._x, self._x_dot, self._theta, self._theta_dot = x, x_dot, theta, theta_dot
+        self._k = self._k + 1
+        restart = self._done if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
+        live = ~restart
+        obs = self._observation(live, live)
+        error = obs[:, 4] - x if not self._noisy.any() else self._reference(self._k)[0] - x
+        fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
+        if blown.any():
+            obs[blown] = np.clip(np.nan_to_num(obs[blown], nan=0.0), -OBS_HIGH, OBS_HIGH)
+        rew = np.where(blown, 0.0, reward(theta, a, error, cfg.weights, np.minimum))
+        terminated = fallen | lost | blown
+        truncated = self._k >= self.max_episode_steps
+        info = {"t": self._k * self.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
+                "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force,
+                "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
+        done = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            if restart.any():
+                self._reset_subset(restart, [None] * n, None)
+                obs[restart] = self._observation(restart, restart)[restart]
+                rew[restart] = 0.0
+                terminated[restart] = False
+                truncated[restart] = False
+                done[restart] = False
+                info["t"][restart] = 0.0
+                info["tracking_error"][restart] = obs[restart, 4] - self._x[restart]
+                info["payload_mass"][restart] = self._payload[restart, 0]
+                info["payload_position"][restart] = self._payload[restart, 1]
+            info = _with_masks(info, np.ones(n, dtype=bool))
+            for key in ("voltage", "saturated", "fallen", "lost", "numerical_blowup", "force"):
+                info[f"_{key}"] = live.copy()
+            self._done = done
+        elif self.autoreset_mode == AutoresetMode.SAME_STEP:
+            info = _with_masks(info, np.ones(n, dtype=bool))
+            if done.any():
+                final_obs = np.zeros_like(obs)
+                final_obs[done] = obs[done]
+                info["final_obs"] = final_obs
+                info["_final_obs"] = done.copy()
+                info["final_info"] = _with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done)
+                info["_final_info"] = done.copy()
+                self._reset_subset(done, [None] * n, None)
+                obs[done] = self._observation(done, done)[done]
+                info["t"][done] = 0.0
+                info["tracking_error"][done] = obs[done, 4] - self._x[done]
+                info["payload_mass"][done] = self._payload[done, 0]
+                info["payload_position"][done] = self._payload[done, 1]
+            self._done = np.zeros(n, dtype=bool)
+        else:
+            info = _with_masks(info, np.ones(n, dtype=bool))
+            self._done = done
+        return obs, rew, terminated, truncated, info
+
+    def _apply_delay(self, voltage: np.ndarray) -> np.ndarray:
+        """A per-sub-env FIFO of ``delay`` steps (sub-envs without delay pass straight through)."""
+        d = self._delay
+        out = voltage.copy()
+        rows = np.flatnonzero(d > 0)
+        buf = self._delay_buffer
+        out[rows] = buf[rows, 0]
+        buf[rows, :-1] = buf[rows, 1:]
+        buf[rows, d[rows] - 1] = voltage[rows]
+        return out
+
+    def close_extras(self, **kwargs: Any) -> None:
+        pass
+
+
+def _at(value: Any, idx: np.ndarray) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    return np.full(idx.size, float(arr)) if arr.ndim == 0 else arr[idx]
+
+
+def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        out[key] = value
+        out[f"_{key}"] = mask.copy()
+    return out
