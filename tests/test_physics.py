@@ -8,8 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
-from twsbr_gym.dynamics import (BATCHED, SCALAR, linearize, mechanical_energy, motor_power,
-                                static_tilt_limit)
+from twsbr_gym.dynamics import BATCHED, SCALAR, linearize, mechanical_energy, motor_power, static_tilt_limit
 from twsbr_gym.params import PlantConstants, PlantParams, derive, payload_geometry
 
 A_SPEC = np.array([[0, 1, 0, 0],

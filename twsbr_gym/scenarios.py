@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,8 +14,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.references import make_reference
-from twsbr_gym.uncertainty import (Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise,
-                                   UncertaintySet, as_distribution)
+from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise, UncertaintySet, as_distribution
 
 __all__ = ["Scenario", "SCENARIOS", "get_scenario", "scenario_names", "register_scenario",
            "monte_carlo", "load_scenario_file", "resolve_scenario"]

@@ -11,7 +11,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from twsbr_gym.dynamics import BATCHED
+from twsbr_gym import kernels
 from twsbr_gym.env import check_options, merge_scenario, parse_state
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
@@ -69,7 +69,8 @@ class TWSBRVectorEnv(VectorEnv):
         for name, value in kwargs.items():
             if np.ndim(value) not in (0,) and np.shape(value) != (n,):
                 raise ValueError(f"{name} must be a number or an array of shape ({n},), got shape {np.shape(value)}")
-        if common_random_numbers is not None and (isinstance(common_random_numbers, bool) or int(common_random_numbers) < 1):
+        crn = common_random_numbers
+        if crn is not None and (isinstance(crn, bool) or int(crn) < 1):
             raise ValueError(f"common_random_numbers must be None or an integer >= 1, got {common_random_numbers!r}")
         slots = scenario if isinstance(scenario, list | tuple) else [scenario]
         if not slots:
@@ -154,7 +155,8 @@ class TWSBRVectorEnv(VectorEnv):
         else:
             mask = np.asarray(mask)
             if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
-                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with at least one True, got {mask!r}")
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) "
+                                 f"with at least one True, got {mask!r}")
         if isinstance(seed, int | np.integer) and not isinstance(seed, bool) and mask.all():
             super().reset(seed=int(seed))
         seeds = self._seeds(seed, mask)
@@ -221,6 +223,10 @@ class TWSBRVectorEnv(VectorEnv):
             self._max_delay = max_delay
         self._delay_buffer[idx] = 0.0
 
+    def tracking_error(self) -> np.ndarray:
+        """The true ``x_ref - x`` [m] of every sub-env now (noise-free)."""
+        return self._reference(self._k)[0] - self._x
+
     def _reference(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.config.reference(k * self.dt)
 
@@ -256,14 +262,14 @@ class TWSBRVectorEnv(VectorEnv):
         t = self._k * self.dt
         force, moment = force_terms(t, self._terms, self._heights)
         cfg = self.config
-        x, x_dot, theta, theta_dot = BATCHED.advance(self._x, self._x_dot, self._theta, self._theta_dot,
+        x, x_dot, theta, theta_dot = kernels.advance(self._x, self._x_dot, self._theta, self._theta_dot,
                                                      voltage, force, moment, self.plant, cfg.dt, cfg.substeps)
         self._x, self._x_dot, self._theta, self._theta_dot = x, x_dot, theta, theta_dot
         self._k = self._k + 1
         restart = self._done if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
         live = ~restart
         obs = self._observation(live, live)
-        error = obs[:, 4] - x if not self._noisy.any() else self._reference(self._k)[0] - x
+        error = obs[:, 4] - x if not self._noisy.any() else self.tracking_error()
         fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
         if blown.any():
             obs[blown] = np.clip(np.nan_to_num(obs[blown], nan=0.0), -OBS_HIGH, OBS_HIGH)

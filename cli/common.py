@@ -1,0 +1,104 @@
+"""What every command shares: Rich on stderr, one JSON document on stdout, run folders, and
+one-line usage errors (exit code 2)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+import typer
+from rich.console import Console
+
+SCHEMA_VERSION = 1
+console = Console(stderr=True)
+
+
+class UsageFailure(Exception):
+    """A bad argument: reported as one line, exit code 2."""
+
+
+def fail(message: str) -> NoReturn:
+    raise UsageFailure(message)
+
+
+def choice(option: str, value: str, allowed: list[str] | tuple[str, ...]) -> str:
+    if value not in allowed:
+        fail(f"{option}: unknown value {value!r}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def jsonable(obj: Any) -> Any:
+    """Python values for JSON (no NaN/inf: they become null)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return jsonable(obj.item())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False))
+    os.replace(tmp, path)
+
+
+def emit(data: dict[str, Any]) -> None:
+    """The one JSON document on stdout."""
+    sys.stdout.write(json.dumps(jsonable({"schema_version": SCHEMA_VERSION, **data}), allow_nan=False) + "\n")
+    sys.stdout.flush()
+
+
+def run_folder(command: str, out: Path | None) -> Path:
+    """``out`` (must not exist yet, or be empty) or a new ``runs/<command>-<timestamp>/``."""
+    if out is not None:
+        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+            fail(f"--out: {out} already exists and is not empty; choose a new folder (runs are never overwritten)")
+        out.mkdir(parents=True, exist_ok=True)
+        return out
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = Path("runs") / f"{command}-{stamp}"
+    path, k = base, 1
+    while path.exists():
+        path = Path(f"{base}-{k}")
+        k += 1
+    path.mkdir(parents=True)
+    return path
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import scipy
+
+    import twsbr_gym
+
+    return {"twsbr_gym": twsbr_gym.__version__, "python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "gymnasium": gymnasium.__version__}
+
+
+def fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def exit_ok() -> None:
+    raise typer.Exit(0)

@@ -1,0 +1,56 @@
+"""``twsbr info``: parameters, derived constants, A, B and the open-loop poles."""
+
+from __future__ import annotations
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from cli.common import console, emit, fail, fmt
+from twsbr_gym.dynamics import linearize, static_tilt_limit
+from twsbr_gym.params import PARAMETER_UNITS, PlantParams, derive, payload_geometry
+
+
+def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload mass M [kg]"),
+         payload_position: float = typer.Option(1.0, "--payload-position", help="payload position factor y (Q = y l)"),
+         simplified_motor: bool = typer.Option(False, "--simplified-motor", help="back-EMF on the wheel speed only"),
+         json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+    """Print the plant parameters, derived constants, the linearisation (A, B) and its poles."""
+    if not np.isfinite(payload_mass) or payload_mass < 0:
+        fail(f"--payload-mass: must be >= 0 kg, got {payload_mass}")
+    if not np.isfinite(payload_position):
+        fail(f"--payload-position: must be finite, got {payload_position}")
+    p = PlantParams()
+    c = derive(p, payload_mass, payload_position, simplified_motor)
+    g = payload_geometry(p, payload_mass, payload_position)
+    a, b = linearize(p, payload_mass, payload_position, simplified_motor)
+    poles = np.linalg.eigvals(a)
+    poles = poles[np.argsort(poles.real)]
+    derived = {"beta": c.beta, "mL": c.mL, "J": c.J, "a": c.a, "Lg": g.Lg, "Ig": g.Ig, "Q": g.Q,
+               "det_min": c.beta * c.J - c.mL**2}
+    limits = {"12": static_tilt_limit(12.0, p, payload_mass, payload_position),
+              "24": static_tilt_limit(24.0, p, payload_mass, payload_position)}
+    if json_out:
+        emit({"command": "info", "params": p.to_dict(), "units": PARAMETER_UNITS,
+              "payload": {"mass": payload_mass, "position": payload_position}, "simplified_motor": simplified_motor,
+              "derived": derived, "A": a, "B": b, "poles_real": poles.real, "poles_imag": poles.imag,
+              "static_tilt_limit": limits})
+        return
+    t = Table(title="Plant parameters (Table I)")
+    t.add_column("parameter")
+    t.add_column("value", justify="right")
+    t.add_column("unit")
+    for k, v in p.to_dict().items():
+        t.add_row(k, fmt(v, 6), PARAMETER_UNITS[k])
+    console.print(t)
+    d = Table(title=f"Derived (payload {payload_mass:g} kg at y = {payload_position:g})")
+    d.add_column("constant")
+    d.add_column("value", justify="right")
+    for k, v in derived.items():
+        d.add_row(k, fmt(float(v), 7))
+    console.print(d)
+    console.print("A =", np.array2string(a, precision=7, suppress_small=True))
+    console.print("B =", np.array2string(b, precision=7))
+    console.print("open-loop poles [1/s]:", ", ".join(f"{z.real:+.5f}" + (f"{z.imag:+.5f}j" if abs(z.imag) > 1e-12 else "")
+                                                      for z in poles))
+    console.print(f"static tilt limit: {limits['12']:.4f} rad at 12 V, {limits['24']:.4f} rad at 24 V")

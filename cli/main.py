@@ -1,0 +1,63 @@
+"""The ``twsbr`` command line (Typer). Thin: parses, calls the packages, prints.
+
+Usage errors print one line naming the argument and what is allowed, and exit with code 2."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from cli.common import UsageFailure
+from cli.info import info
+from cli.scenarios import scenarios
+from cli.simulate import simulate
+from cli.tune import HELP as TUNE_HELP
+from cli.tune import tune
+
+app = typer.Typer(name="twsbr", help="Two-wheeled self-balancing robot: simulate, tune and compare controllers.",
+                  add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None, no_args_is_help=True)
+app.command("info")(info)
+app.command("scenarios")(scenarios)
+app.command("simulate")(simulate)
+app.command("tune", help=TUNE_HELP)(tune)
+
+
+@app.command("train-ppo")
+def train_ppo_cmd(ctx: typer.Context) -> None:
+    """Train the stable-baselines3 PPO baseline (needs the rl extra)."""
+    from cli.train_ppo import run
+
+    run(ctx)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: Typer with one-line usage errors (exit 2) and no tracebacks."""
+    try:
+        rc = app(args=argv, standalone_mode=False, prog_name="twsbr")
+    except UsageFailure as exc:
+        print(f"twsbr: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("twsbr: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # click's usage errors (bad option, missing value) reach us here
+        message = getattr(exc, "format_message", None)
+        if message is not None and getattr(exc, "exit_code", None) is not None:
+            ctx = getattr(exc, "ctx", None)
+            cmd = f" {ctx.info_name}" if ctx is not None and ctx.info_name != "twsbr" else ""
+            print(f"twsbr{cmd}: error: {' '.join(message().split())}", file=sys.stderr)
+            return int(exc.exit_code)
+        if type(exc).__name__ == "Abort":
+            print("twsbr: interrupted", file=sys.stderr)
+            return 130
+        raise
+    return int(rc or 0)
+
+
+def run() -> None:
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    run()

@@ -1,0 +1,76 @@
+"""``twsbr simulate``: one episode of one controller, with metrics, figure, CSV and JSON."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from cli.common import choice, console, emit, fail, fmt, run_folder, versions, write_json
+from cli.loading import build_policy
+from twsbr_gym import metrics
+from twsbr_gym.plotting import response_figure
+from twsbr_gym.references import REFERENCE_NAMES
+from twsbr_gym.rollout import make_rollout_env, rollout
+from twsbr_gym.scenarios import resolve_scenario, scenario_names
+
+
+def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(list(columns))
+        for row in zip(*columns.values(), strict=True):
+            w.writerow([repr(float(v)) for v in row])
+
+
+def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfsmc | smc | ppo"),
+             variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
+             params: str = typer.Option(None, "--params", help="a preset name or a result.json of `twsbr tune`"),
+             scenario: str = typer.Option("nominal", "--scenario", help="a scenario name (twsbr scenarios) or file"),
+             reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
+             theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad]"),
+             max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
+             seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
+             out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
+             json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+    """Run one episode, print its metrics, write response.png, trajectory.csv and result.json."""
+    if reference is not None:
+        choice("--reference", reference, REFERENCE_NAMES)
+    if not np.isfinite(theta0) or abs(theta0) >= 0.5:
+        fail(f"--theta0: must be a finite tilt with |theta0| < 0.5 rad, got {theta0}")
+    if not np.isfinite(max_voltage) or max_voltage <= 0:
+        fail(f"--max-voltage: must be > 0 V, got {max_voltage}")
+    try:
+        sc = resolve_scenario(scenario)
+    except ValueError as exc:
+        if not scenario.endswith((".json", ".toml")):
+            exc = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
+        fail(f"--scenario: {exc}")
+    policy, source = build_policy(controller, variant, params, max_voltage)
+    folder = run_folder("simulate", out)
+    env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=theta0, max_voltage=max_voltage)
+    tr = rollout(policy, env, seed=seed)
+    m = metrics.row(metrics.summarize(tr))
+    label = controller + (f" ({getattr(policy, 'variant', '')})" if controller == "smc" else "")
+    response_figure([(label, tr, 0)], folder / "response.png",
+                    title=f"{label}, scenario {sc.name}, theta0 = {theta0} rad, {max_voltage:g} V")
+    write_csv(folder / "trajectory.csv", tr.to_columns(0))
+    result = {"command": "simulate", "controller": controller, "variant": getattr(policy, "variant", None),
+              "params": policy.params_dict() if hasattr(policy, "space") else None, "params_source": source,
+              "scenario": sc.to_dict(), "reference": env.config.reference.to_dict(), "theta0": theta0,
+              "max_voltage": max_voltage, "seed": seed, "metrics": m, "versions": versions(),
+              "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}
+    write_json(folder / "result.json", {"schema_version": 1, **result})
+    t = Table(title=f"{label} on {sc.name}")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    t.add_column("unit")
+    for k, v in m.items():
+        t.add_row(k, fmt(v), metrics.METRIC_UNITS.get(k, ""))
+    console.print(t)
+    console.print(f"wrote {folder}/result.json, response.png, trajectory.csv")
+    if json_out:
+        emit(result)

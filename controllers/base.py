@@ -1,0 +1,165 @@
+"""The policy contract shared by every controller: batched ``act``, SB3-style ``predict``, and a
+parameter space that builds (batched) controllers from ``(n, d)`` arrays."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from twsbr_gym.params import PlantConstants, PlantParams, derive
+
+__all__ = ["ParameterSpace", "Policy", "sat", "errors", "nominal_plant"]
+
+
+def sat(z: Any) -> Any:
+    """``clip(z, -1, 1)``, the boundary-layer saturation."""
+    return np.clip(z, -1.0, 1.0)
+
+
+def errors(obs: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``(e_x, e_x_dot, e_th, e_th_dot, x_ref_ddot)`` from observations ``(n, 7)``."""
+    return (obs[:, 4] - obs[:, 0], obs[:, 5] - obs[:, 1], -obs[:, 2], -obs[:, 3], obs[:, 6])
+
+
+def nominal_plant(params: PlantParams | None = None, payload_mass: float = 0.0,
+                  payload_position: float = 1.0) -> PlantConstants:
+    """The model a model-based controller believes in (never the env's true plant)."""
+    return derive(params or PlantParams(), payload_mass, payload_position)
+
+
+@dataclass(frozen=True)
+class ParameterSpace:
+    """Names, units, bounds and defaults of a controller's tunable parameters."""
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    defaults: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        d = len(self.names)
+        if not (len(self.units) == len(self.lower) == len(self.upper) == len(self.defaults) == d):
+            raise ValueError("parameter space: names, units, lower, upper and defaults must have the same length")
+        lo, hi = np.asarray(self.lower, float), np.asarray(self.upper, float)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(lo >= hi):
+            bad = [self.names[i] for i in np.flatnonzero(~(lo < hi))]
+            raise ValueError(f"parameter space: lower must be < upper for every parameter; not so for {bad}")
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.lower, float), np.asarray(self.upper, float)
+
+    def validate(self, x: Any, strict: bool = True) -> np.ndarray:
+        """``x`` as an ``(n, d)`` float array; raise ``ValueError`` naming what is wrong."""
+        try:
+            arr = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameters must be numbers {list(self.names)}, got {x!r}") from None
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != self.dim:
+            raise ValueError(f"expected {self.dim} parameters {list(self.names)}, got shape {np.shape(x)}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"parameters must be finite, got {arr.tolist()}")
+        if strict:
+            lo, hi = self.bounds
+            bad = np.flatnonzero(np.any((arr < lo) | (arr > hi), axis=0))
+            if bad.size:
+                j = int(bad[0])
+                raise ValueError(f"parameter {self.names[j]} must lie in [{lo[j]:g}, {hi[j]:g}] {self.units[j]}, "
+                                 f"got {arr[:, j].tolist()}")
+        return arr
+
+    def as_dict(self, x: Any) -> dict[str, float]:
+        arr = np.asarray(x, dtype=float).ravel()
+        return {name: float(v) for name, v in zip(self.names, arr, strict=True)}
+
+    def from_dict(self, values: dict[str, Any]) -> np.ndarray:
+        unknown = sorted(set(values) - set(self.names))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown}; allowed: {list(self.names)}")
+        missing = [n for n in self.names if n not in values]
+        if missing:
+            raise ValueError(f"missing parameter(s) {missing}; expected {list(self.names)}")
+        return np.array([float(values[n]) for n in self.names])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"names": list(self.names), "units": list(self.units), "lower": list(self.lower),
+                "upper": list(self.upper), "defaults": list(self.defaults)}
+
+
+class Policy:
+    """A fixed policy: observations ``(n, 7)`` (or ``(7,)``) -> normalised voltages ``(n, 1)``.
+
+    Subclasses implement :meth:`voltage`; ``act`` divides by ``max_voltage`` (the env clips).
+    Parameters are stored as ``(n_rows, d)``: one row serves every observation row, ``n`` rows
+    serve one observation row each (a population in one vector env)."""
+
+    name = "policy"
+    space: ParameterSpace
+
+    def __init__(self, params: Any, max_voltage: float = 24.0, strict: bool = True):
+        self.theta = self.space.validate(params, strict=strict)
+        if not (isinstance(max_voltage, int | float) and math.isfinite(max_voltage) and max_voltage > 0):
+            raise ValueError(f"max_voltage must be > 0 V, got {max_voltage!r}")
+        self.max_voltage = float(max_voltage)
+
+    @classmethod
+    def from_vector(cls, x: Any, max_voltage: float = 24.0, strict: bool = True, **kwargs: Any) -> Policy:
+        """The (batched) controller with parameters ``x`` of shape ``(n, d)`` or ``(d,)``."""
+        return cls(x, max_voltage=max_voltage, strict=strict, **kwargs)
+
+    @property
+    def n_rows(self) -> int:
+        return self.theta.shape[0]
+
+    def column(self, j: int) -> np.ndarray:
+        return self.theta[:, j]
+
+    def _obs(self, obs: Any) -> tuple[np.ndarray, bool]:
+        arr = np.asarray(obs, dtype=float)
+        single = arr.ndim == 1
+        if single:
+            arr = arr[None, :]
+        if arr.ndim != 2 or arr.shape[1] != 7:
+            raise ValueError(f"observations must have shape (n, 7) or (7,), got {np.shape(obs)}")
+        if self.n_rows not in (1, arr.shape[0]):
+            raise ValueError(f"controller holds {self.n_rows} parameter rows but got {arr.shape[0]} observations")
+        return arr, single
+
+    def voltage(self, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def act(self, obs: Any) -> np.ndarray:
+        """Normalised actions ``Va / max_voltage``: ``(n, 1)`` float64 (``(1,)`` for one observation)."""
+        arr, single = self._obs(obs)
+        a = (self.voltage(arr) / self.max_voltage)[:, None]
+        return a[0] if single else a
+
+    __call__ = act
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """Stable-baselines3's signature, so ``evaluate_policy`` scores it unchanged (float32
+        actions, as the action space)."""
+        return self.act(observation).astype(np.float32), None
+
+    def sliding_variable(self, obs: Any) -> np.ndarray | None:
+        """The sliding variable and its boundary layer (sliding-mode controllers), else None."""
+        return None
+
+    boundary_layer: float | None = None
+
+    def params_dict(self, row: int = 0) -> dict[str, float]:
+        return self.space.as_dict(self.theta[row])
+
+    def describe(self) -> dict[str, Any]:
+        return {"controller": self.name, "params": self.params_dict(), "max_voltage": self.max_voltage}

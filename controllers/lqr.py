@@ -1,0 +1,53 @@
+"""LQR baseline: ``Va = G (s - s_ref)``, ``G = -K`` from the continuous Riccati equation on the
+linearisation of the nominal plant; ``s_ref = [x_ref, x_ref_dot, 0, 0]``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.linalg import solve_continuous_are
+
+from controllers.base import ParameterSpace, Policy
+from twsbr_gym.dynamics import linearize
+from twsbr_gym.params import PlantParams
+
+__all__ = ["LQR", "lqr_gain"]
+
+
+def lqr_gain(q: Any = (300.0, 0.0, 10.0, 0.0), r: float = 1.0, params: PlantParams | None = None,
+             payload_mass: float = 0.0, payload_position: float = 1.0) -> np.ndarray:
+    """``G`` [V/m, V s/m, V/rad, V s/rad] with ``Va = G (s - s_ref)``."""
+    a, b = linearize(params or PlantParams(), payload_mass, payload_position)
+    qm = np.diag(np.asarray(q, dtype=float))
+    if r <= 0:
+        raise ValueError(f"LQR r must be > 0, got {r}")
+    try:
+        p = solve_continuous_are(a, b[:, None], qm, np.array([[r]]))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(f"no stabilising LQR solution for Q = diag({list(q)}), R = {r}: {exc}") from None
+    return -(b[None, :] @ p).ravel() / r
+
+
+class LQR(Policy):
+    """Linear-quadratic regulator; tunable parameters are the diagonal of ``Q`` (``R`` fixed)."""
+
+    name = "lqr"
+    space = ParameterSpace(
+        names=("q_x", "q_x_dot", "q_theta", "q_theta_dot"),
+        units=("1/m^2", "s^2/m^2", "1/rad^2", "s^2/rad^2"),
+        lower=(0.01, 0.0, 0.0, 0.0), upper=(1000.0, 1000.0, 1000.0, 1000.0),
+        defaults=(300.0, 0.0, 10.0, 0.0))
+
+    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True,
+                 r: float = 1.0, plant: PlantParams | None = None):
+        super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
+        self.r = float(r)
+        self.gain = np.stack([lqr_gain(row, self.r, plant) for row in self.theta])  # (rows, 4)
+
+    def voltage(self, obs):
+        ds = obs[:, :4] - np.stack([obs[:, 4], obs[:, 5], 0 * obs[:, 4], 0 * obs[:, 4]], axis=1)
+        return np.einsum("ij,ij->i", np.broadcast_to(self.gain, ds.shape), ds)
+
+    def describe(self):
+        return {**super().describe(), "gain": self.gain[0].tolist(), "r": self.r}

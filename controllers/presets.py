@@ -1,0 +1,39 @@
+"""Named parameter sets, and where each came from.
+
+* ``default``: tuned on the ``robust`` objective by the project's feasibility study and re-checked
+  with an independent simulator (shared/spec/controllers.md, "Suggested default presets"); the
+  LQR's default is ``Q = diag(300, 0, 10, 0)``, ``R = 1``.
+* ``paper-mpso`` / ``paper-mcs``: the paper's printed gains (Tables IV and V). On the correct
+  model they fall (model.md: the tilt gains are ~100x too small; the printed SMC has the
+  minimum-phase sign on its position channel). Kept to show it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["PRESETS", "preset_names", "get_preset"]
+
+PRESETS: dict[tuple[str, str], dict[str, Any]] = {
+    ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (model.md)"},
+    ("sfsmc", "default"): {"params": [78.24, 90.46, 441.1, 150.0, 0.1, 19.30],
+                           "source": "robust objective, feasibility study (controllers.md)"},
+    ("sfsmc", "paper-mpso"): {"params": [44.0, 23.0, 1.45, 0.1, 2.0, 44.38], "source": "paper, Table IV (MPSO)"},
+    ("sfsmc", "paper-mcs"): {"params": [44.0, 20.0, 1.7, 0.1, 1.8, 44.27], "source": "paper, Table V (MCS)"},
+    ("smc", "default"): {"params": [0.764, 2.534, 12.607, 50.0], "variant": "decoupled",
+                         "source": "robust objective, feasibility study (controllers.md)"},
+    ("smc", "aggregated"): {"params": [0.828, 2.936, 0.790, 40.12], "variant": "aggregated",
+                            "source": "robust objective, feasibility study (controllers.md)"},
+    ("smc", "paper-mpso"): {"params": [1.3, 1.0, 44.58, 1.0], "variant": "printed", "source": "paper, Table IV (MPSO)"},
+    ("smc", "paper-mcs"): {"params": [1.32, 1.0, 43.24, 1.0], "variant": "printed", "source": "paper, Table V (MCS)"},
+}
+
+
+def preset_names(controller: str) -> list[str]:
+    return [name for (c, name) in PRESETS if c == controller]
+
+
+def get_preset(controller: str, name: str) -> dict[str, Any]:
+    if (controller, name) not in PRESETS:
+        raise ValueError(f"unknown preset {name!r} for {controller}; allowed: {preset_names(controller)}")
+    return dict(PRESETS[(controller, name)])

@@ -1,0 +1,78 @@
+"""SFSMC, the paper's proposal: state feedback in place of the equivalent control, plus switching.
+
+``s_x = lambda_x e_x + e_x_dot`` and
+``Va = K1 (x - x_ref) + K2 (x_dot - x_ref_dot) + K3 theta + K4 theta_dot - k_x sat(s_x / phi)``
+(shared/spec/controllers.md: with ``K >= 0`` and the **minus** sign the switching term reinforces
+the non-minimum-phase position feedback). Model-free: it needs no plant."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.base import ParameterSpace, Policy, errors, sat
+
+__all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]
+
+SFSMC_SPACE = ParameterSpace(
+    names=("K1", "K2", "K3", "K4", "lambda_x", "k_x"),
+    units=("V/m", "V s/m", "V/rad", "V s/rad", "1/s", "V"),
+    lower=(0.0, 0.0, 0.0, 0.0, 0.1, 0.0), upper=(100.0, 100.0, 600.0, 150.0, 10.0, 50.0),
+    defaults=(78.24, 90.46, 441.1, 150.0, 0.1, 19.30))
+
+STATE_FEEDBACK_SPACE = ParameterSpace(
+    names=("K1", "K2", "K3", "K4"), units=("V/m", "V s/m", "V/rad", "V s/rad"),
+    lower=(0.0, 0.0, 0.0, 0.0), upper=(100.0, 100.0, 600.0, 150.0), defaults=(78.24, 90.46, 441.1, 150.0))
+
+
+class SFSMC(Policy):
+    """State-feedback sliding-mode controller.
+
+    Args:
+        params: ``[K1, K2, K3, K4, lambda_x, k_x]`` (or 4 gains with ``switching=False``), one row
+            or one row per observation.
+        phi: boundary layer [m/s] (1 by default).
+        switching: False gives the pure state-feedback ablation (``k_x = 0``, 4 parameters).
+    """
+
+    name = "sfsmc"
+
+    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True,
+                 phi: float = 1.0, switching: bool = True):
+        self.switching = bool(switching)
+        self.space = SFSMC_SPACE if self.switching else STATE_FEEDBACK_SPACE
+        if not phi > 0:
+            raise ValueError(f"phi must be > 0, got {phi}")
+        self.phi = float(phi)
+        self.boundary_layer = self.phi
+        super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
+
+    @classmethod
+    def from_vector(cls, x, max_voltage=24.0, strict=True, **kwargs):
+        return cls(x, max_voltage=max_voltage, strict=strict, **kwargs)
+
+    def _lam(self) -> Any:
+        return self.column(4) if self.switching else 0.0
+
+    def sliding_variable(self, obs):
+        arr, single = self._obs(obs)
+        e_x, e_xd, *_ = errors(arr)
+        s = self._lam() * e_x + e_xd
+        return s[0] if single else s
+
+    def voltage(self, obs):
+        e_x, e_xd, e_th, e_thd, _ = errors(obs)
+        k1, k2, k3, k4 = (self.column(j) for j in range(4))
+        va = -k1 * e_x - k2 * e_xd - k3 * e_th - k4 * e_thd
+        if self.switching:
+            va = va - self.column(5) * sat((self.column(4) * e_x + e_xd) / self.phi)
+        return va
+
+
+def linear_stability_gap(k: np.ndarray) -> float:
+    """Largest real part of the closed-loop poles of ``A + B K`` for state feedback ``K``."""
+    from twsbr_gym.dynamics import linearize
+
+    a, b = linearize()
+    return float(np.max(np.linalg.eigvals(a + np.outer(b, k)).real))

@@ -1,0 +1,254 @@
+"""The ask/tell core shared by MPSO and MCS: bounds, the inertia schedule, the non-finite rule,
+results, and checkpoints that resume bit-identically.
+
+An optimiser is a small state machine. ``ask()`` returns the next population ``(n, d)`` to
+evaluate (drawing any random numbers it needs), ``tell(X, costs)`` takes their costs. After each
+``tell`` its whole state (arrays, the generator's ``bit_generator.state``, the phase, the history)
+serialises with :meth:`Optimizer.state_dict`, so a run resumes from any checkpoint to the same
+result as an uninterrupted run. ``minimize(f)`` drives it with a batched objective.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Optimizer", "Result", "inertia_schedule", "sanitize_costs", "save_checkpoint",
+           "load_checkpoint", "CHECKPOINT_VERSION", "lockstep_minimize"]
+
+CHECKPOINT_VERSION = 1
+
+
+def inertia_schedule(iterations: int, w_max: float = 0.9, w_min: float = 0.4) -> np.ndarray:
+    """``w_t = w_max - (w_max - w_min) t / (T - 1)`` for ``t = 0..T-1`` (``w_max`` if ``T = 1``)."""
+    if iterations == 1:
+        return np.array([w_max])
+    t = np.arange(iterations)
+    return w_max - (w_max - w_min) * t / (iterations - 1)
+
+
+def sanitize_costs(costs: Any, n: int) -> np.ndarray:
+    """Costs as a float array of shape ``(n,)`` with NaN and +-inf mapped to +inf."""
+    arr = np.asarray(costs, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"the objective must return {n} costs (one per candidate), got shape {np.shape(costs)}")
+    return np.where(np.isfinite(arr), arr, np.inf)
+
+
+@dataclass
+class Result:
+    """What a finished run returns; ``history[t]`` is the best cost after iteration ``t``
+    (``history[0]`` after the initial evaluation; length ``T + 1``, non-increasing)."""
+
+    best_x: np.ndarray
+    best_cost: float
+    history: list[float]
+    evaluations: int
+    iterations: int
+    seconds: float
+    algorithm: str
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["best_x"] = self.best_x.tolist()
+        return d
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+class Optimizer:
+    """Base class. Subclasses define ``_ask`` / ``_tell`` per phase and the state arrays."""
+
+    algorithm = "base"
+    _arrays: tuple[str, ...] = ()
+
+    def __init__(self, lower: Any, upper: Any, *, iterations: int = 20, population: int = 30,
+                 seed: int | None = 0):
+        lo, hi = np.asarray(lower, dtype=float).ravel(), np.asarray(upper, dtype=float).ravel()
+        if lo.shape != hi.shape or lo.size == 0:
+            raise ValueError(f"bounds: lower and upper must be non-empty and of equal length, got {lo.size} and {hi.size}")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValueError("bounds must be finite")
+        if np.any(lo >= hi):
+            j = int(np.flatnonzero(lo >= hi)[0])
+            raise ValueError(f"bounds: lower must be < upper for every parameter; parameter {j} has [{lo[j]}, {hi[j]}]")
+        self.lower, self.upper = lo, hi
+        self.dim = lo.size
+        self.iterations = _check_int("iterations", iterations, 1)
+        self.population = _check_int("population", population, 2)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.w = inertia_schedule(self.iterations)
+        self.t = 0  # completed iterations
+        self.phase = "init"
+        self.evaluations = 0
+        self.history: list[float] = []
+        self.best_x = np.full(self.dim, np.nan)
+        self.best_cost = math.inf
+        self._pending: np.ndarray | None = None
+        self.seconds = 0.0
+
+    # -- the ask/tell protocol ----------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.phase == "done"
+
+    def ask(self) -> np.ndarray:
+        """The next population to evaluate, shape ``(n, d)``, inside the box."""
+        if self.done:
+            raise RuntimeError("the optimiser has finished; read .result()")
+        if self._pending is None:
+            self._pending = np.clip(self._ask(), self.lower, self.upper)
+        return self._pending.copy()
+
+    def tell(self, x: np.ndarray, costs: Any) -> None:
+        if self._pending is None:
+            raise RuntimeError("tell() without a matching ask()")
+        if np.shape(x) != self._pending.shape or not np.array_equal(np.asarray(x), self._pending):
+            raise ValueError("tell() must receive the population returned by the last ask()")
+        f = sanitize_costs(costs, self._pending.shape[0])
+        self.evaluations += f.size
+        self._pending = None
+        self._phase_boundary = False
+        self._tell(x, f)
+
+    def _ask(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _tell(self, x: np.ndarray, f: np.ndarray) -> None:
+        raise NotImplementedError
+
+    # -- driving it -----------------------------------------------------------------------------
+    def minimize(self, objective: Callable[[np.ndarray], Any],
+                 callback: Callable[[Optimizer], None] | None = None) -> Result:
+        """Run to the end: one batched ``objective(X) -> costs`` call per population and phase.
+        ``callback(self)`` runs after the initial evaluation and after every iteration
+        (checkpoints, progress)."""
+        while not self.done:
+            start = time.perf_counter()
+            x = self.ask()
+            self.tell(x, objective(x))
+            self.seconds += time.perf_counter() - start
+            if callback is not None and self._phase_boundary:
+                callback(self)
+        return self.result()
+
+    _phase_boundary = False
+
+    def _finish_iteration(self, best_x: np.ndarray, best_cost: float) -> None:
+        """Record the best-so-far after the initial evaluation or a whole iteration."""
+        if best_cost < self.best_cost or not self.history:
+            self.best_cost, self.best_x = float(best_cost), np.array(best_x, dtype=float)
+        self.history.append(self.best_cost)
+        self._phase_boundary = True
+        if self.phase != "init":
+            self.t += 1
+        self.phase = "done" if self.t >= self.iterations else "iterate"
+
+    def result(self) -> Result:
+        return Result(best_x=self.best_x.copy(), best_cost=float(self.best_cost), history=list(self.history),
+                      evaluations=self.evaluations, iterations=self.t, seconds=self.seconds,
+                      algorithm=self.algorithm, settings=self.settings())
+
+    def settings(self) -> dict[str, Any]:
+        return {"iterations": self.iterations, "population": self.population, "seed": self.seed}
+
+    # -- checkpoints ------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        if self._pending is not None:
+            raise RuntimeError("checkpoint between tell() and the next ask() only")
+        arrays = {k: getattr(self, k).tolist() for k in self._arrays if getattr(self, k, None) is not None}
+        return {"version": CHECKPOINT_VERSION, "algorithm": self.algorithm, "settings": self.settings(),
+                "lower": self.lower.tolist(), "upper": self.upper.tolist(), "t": self.t, "phase": self.phase,
+                "evaluations": self.evaluations, "history": self.history, "best_x": self.best_x.tolist(),
+                "best_cost": self.best_cost, "seconds": self.seconds, "arrays": arrays,
+                "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("version") != CHECKPOINT_VERSION or state.get("algorithm") != self.algorithm:
+            raise ValueError(f"checkpoint is for {state.get('algorithm')!r} v{state.get('version')}, "
+                             f"not {self.algorithm!r} v{CHECKPOINT_VERSION}")
+        if state["settings"] != self.settings():
+            raise ValueError(f"checkpoint settings {state['settings']} differ from this run's {self.settings()}")
+        if not (np.array_equal(state["lower"], self.lower) and np.array_equal(state["upper"], self.upper)):
+            raise ValueError("checkpoint bounds differ from this run's")
+        self.t, self.phase, self.evaluations = int(state["t"]), state["phase"], int(state["evaluations"])
+        self.history = [float(v) for v in state["history"]]
+        self.best_x = np.asarray(state["best_x"], dtype=float)
+        self.best_cost = float(state["best_cost"])
+        self.seconds = float(state.get("seconds", 0.0))
+        for k, v in state["arrays"].items():
+            if k not in self._arrays:
+                raise ValueError(f"checkpoint has an unknown array {k!r}")
+            setattr(self, k, np.asarray(v, dtype=float))
+        self.rng.bit_generator.state = state["rng"]
+        self._pending = None
+
+
+def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
+    """Write JSON atomically: a temporary file in the same folder, fsync, rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(payload, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        with open(path) as fh:
+            data = json.load(fh)
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read checkpoint ({exc.strerror})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not a twsbr checkpoint (invalid JSON: {exc.msg})") from None
+    if not isinstance(data, dict) or "optimizer" not in data:
+        raise ValueError(f"{path}: not a twsbr checkpoint (no 'optimizer' state)")
+    return data
+
+
+def lockstep_minimize(optimizers: list[Optimizer], objective: Callable[[np.ndarray], Any],
+                      callback: Callable[[list[Optimizer]], None] | None = None) -> list[Result]:
+    """Run several optimisers (e.g. seeds) in lockstep: each phase, one objective call on their
+    stacked populations. Results equal separate runs exactly."""
+    while not all(o.done for o in optimizers):
+        live = [o for o in optimizers if not o.done]
+        start = time.perf_counter()
+        xs = [o.ask() for o in live]
+        costs = sanitize_costs(objective(np.concatenate(xs)), sum(len(x) for x in xs))
+        share = (time.perf_counter() - start) / len(live)
+        pos = 0
+        for o, x in zip(live, xs, strict=True):
+            o.tell(x, costs[pos: pos + len(x)])
+            o.seconds += share
+            pos += len(x)
+        if callback is not None and any(o._phase_boundary for o in live):
+            callback(optimizers)
+    return [o.result() for o in optimizers]

@@ -1,0 +1,133 @@
+"""Run a (batched) policy on the vector env and record what the metrics and plots need."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from twsbr_gym.vector_env import TWSBRVectorEnv
+
+__all__ = ["Trajectory", "rollout", "make_rollout_env"]
+
+
+@dataclass
+class Trajectory:
+    """Arrays over time for ``n`` sub-envs; index ``k`` is the observation before action ``k``.
+
+    ``x, x_dot, theta, theta_dot, x_ref, error`` [m, m/s, rad, rad/s, m, m] have shape
+    ``(T + 1, n)`` (true states, noise-free); ``voltage`` [V] and ``action`` ``(T, n)``;
+    ``sliding`` ``(T + 1, n)`` or None. ``steps`` is how many steps each sub-env took before it
+    terminated (``T`` if it never did), ``fell`` whether it terminated, ``dt`` [s]."""
+
+    t: np.ndarray
+    x: np.ndarray
+    x_dot: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    x_ref: np.ndarray
+    error: np.ndarray
+    voltage: np.ndarray
+    action: np.ndarray
+    sliding: np.ndarray | None
+    boundary_layer: float | None
+    steps: np.ndarray
+    fell: np.ndarray
+    dt: float
+    step_amplitude: float
+    step_time: float
+
+    @property
+    def n(self) -> int:
+        return self.x.shape[1]
+
+    @property
+    def horizon(self) -> float:
+        """Episode length ``T`` [s]."""
+        return self.voltage.shape[0] * self.dt
+
+    def alive(self) -> np.ndarray:
+        """``(T + 1, n)``: True where sample ``k`` was observed before termination."""
+        k = np.arange(self.x.shape[0])[:, None]
+        return k <= self.steps[None, :]
+
+    def select(self, idx: Any) -> Trajectory:
+        """The trajectory of some sub-envs."""
+        def pick(a):
+            return None if a is None else a[:, idx]
+
+        return Trajectory(self.t, pick(self.x), pick(self.x_dot), pick(self.theta), pick(self.theta_dot),
+                          pick(self.x_ref), pick(self.error), pick(self.voltage), pick(self.action),
+                          pick(self.sliding), self.boundary_layer, self.steps[idx], self.fell[idx], self.dt,
+                          self.step_amplitude, self.step_time)
+
+    def to_columns(self, i: int = 0) -> dict[str, np.ndarray]:
+        """One sub-env's trajectory as CSV-ready columns (cut at its termination)."""
+        n = int(self.steps[i]) + 1
+        cols = {"t": self.t[:n], "x": self.x[:n, i], "x_dot": self.x_dot[:n, i], "theta": self.theta[:n, i],
+                "theta_dot": self.theta_dot[:n, i], "x_ref": self.x_ref[:n, i], "error": self.error[:n, i],
+                "voltage": np.append(self.voltage[: n - 1, i], np.nan)}
+        if self.sliding is not None:
+            cols["sliding"] = self.sliding[:n, i]
+        return cols
+
+
+def make_rollout_env(num_envs: int, **kwargs: Any) -> TWSBRVectorEnv:
+    """A vector env without autoreset, for recorded episodes."""
+    return TWSBRVectorEnv(num_envs, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
+
+
+def rollout(policy: Any, env: TWSBRVectorEnv, *, seed: Any = None, options: dict | None = None,
+            max_steps: int | None = None) -> Trajectory:
+    """Run ``policy.act`` (observations ``(n, 7)`` -> actions ``(n, 1)``) for one episode per
+    sub-env. Sub-envs that terminate are held at zero action and masked from then on."""
+    if env.autoreset_mode != AutoresetMode.DISABLED:
+        raise ValueError("rollout needs a vector env with autoreset_mode=DISABLED (see make_rollout_env)")
+    obs, _ = env.reset(seed=seed, options=options)
+    n = env.num_envs
+    horizon = int(max_steps or env.max_episode_steps)
+    rec = {k: np.full((horizon + 1, n), np.nan) for k in ("x", "x_dot", "theta", "theta_dot", "x_ref", "error")}
+    volt = np.zeros((horizon, n))
+    act = np.zeros((horizon, n))
+    slide_fn = getattr(policy, "sliding_variable", None)
+    sliding = np.full((horizon + 1, n), np.nan) if slide_fn is not None and slide_fn(obs[:1]) is not None else None
+    alive = np.ones(n, dtype=bool)
+    steps = np.full(n, horizon)
+    fell = np.zeros(n, dtype=bool)
+
+    def record(k, o):
+        st = env.state
+        for j, key in enumerate(("x", "x_dot", "theta", "theta_dot")):
+            rec[key][k] = np.where(alive, st[:, j], rec[key][k - 1] if k else np.nan)
+        ref = env._reference(env._k)[0]
+        rec["x_ref"][k] = np.where(alive, ref, rec["x_ref"][k - 1] if k else np.nan)
+        rec["error"][k] = rec["x_ref"][k] - rec["x"][k]
+        if sliding is not None:
+            sliding[k] = np.where(alive, slide_fn(o), sliding[k - 1] if k else np.nan)
+
+    record(0, obs)
+    k_end = horizon
+    for k in range(horizon):
+        a = np.asarray(policy.act(obs), dtype=float).reshape(n, 1)
+        a = np.where(alive[:, None], np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0), 0.0)
+        obs, _, term, _, info = env.step(a)
+        volt[k] = np.where(alive, info["voltage"], 0.0)
+        act[k] = a[:, 0]
+        newly = alive & term
+        steps[newly] = k + 1
+        fell |= newly
+        record(k + 1, obs)
+        alive &= ~term
+        if not alive.any():
+            k_end = k + 1
+            break
+    for key in rec:
+        rec[key][k_end + 1:] = rec[key][k_end]
+    if sliding is not None:
+        sliding[k_end + 1:] = sliding[k_end]
+    ref = env.config.reference
+    return Trajectory(t=np.arange(horizon + 1) * env.dt, voltage=volt, action=act, sliding=sliding,
+                      boundary_layer=getattr(policy, "boundary_layer", None), steps=steps, fell=fell, dt=env.dt,
+                      step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time, **rec)
