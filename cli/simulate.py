@@ -45,7 +45,7 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
         fail(f"--max-voltage: must be > 0 V, got {max_voltage}")
     try:
         sc = resolve_scenario(scenario)
-    except ValueError as exc:
+    except ValueError:
         if not scenario.endswith((".json", ".toml")):
             exc = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
         fail(f"--scenario: {exc}")

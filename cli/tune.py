@@ -64,7 +64,7 @@ def tune(algo: str = typer.Option("mcs", "--algo", help="mcs | mpso"),
         for sc in scenario or []:
             try:
                 resolve_scenario(sc)
-            except ValueError as exc:
+            except ValueError:
                 if not sc.endswith((".json", ".toml")):
                     exc = f"unknown value {sc!r}; allowed: {', '.join(scenario_names())}"
                 fail(f"--scenario: {exc}")

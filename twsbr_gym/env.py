@@ -231,8 +231,10 @@ class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_voltage = 0.0
         times = np.arange(1001) * cfg.dt
         self._ref_table = np.stack(cfg.reference(times), axis=1).tolist()
+        episode = self.episode_info()
+        self._payload = (episode["payload_mass"], episode["payload_position"])
         obs = self._observation()
-        info = {"t": 0.0, "tracking_error": self._ref(0)[0] - x, **self.episode_info()}
+        info = {"t": 0.0, "tracking_error": self._ref(0)[0] - x, **episode}
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -279,7 +281,8 @@ class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             r = reward(theta, a, error, cfg.weights)
         info = {"t": self._k * cfg.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
-                "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force}
+                "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force,
+                "payload_mass": self._payload[0], "payload_position": self._payload[1]}
         if self.render_mode == "human":
             self.render()
         return obs, r, bool(fallen or lost or blown), False, info

@@ -92,7 +92,7 @@ def rollout(policy: Any, env: TWSBRVectorEnv, *, seed: Any = None, options: dict
     volt = np.zeros((horizon, n))
     act = np.zeros((horizon, n))
     slide_fn = getattr(policy, "sliding_variable", None)
-    sliding = np.full((horizon + 1, n), np.nan) if slide_fn is not None and slide_fn(obs[:1]) is not None else None
+    sliding = np.full((horizon + 1, n), np.nan) if slide_fn is not None and slide_fn(obs) is not None else None
     alive = np.ones(n, dtype=bool)
     steps = np.full(n, horizon)
     fell = np.zeros(n, dtype=bool)

@@ -64,7 +64,8 @@ class TWSBRVectorEnv(VectorEnv):
         try:
             autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:
-            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") from None
+            allowed = [m.value for m in AutoresetMode]
+            raise ValueError(f"autoreset_mode must be one of {allowed}, got {autoreset_mode!r}") from None
         n = int(num_envs)
         for name, value in kwargs.items():
             if np.ndim(value) not in (0,) and np.shape(value) != (n,):

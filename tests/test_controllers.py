@@ -1,0 +1,164 @@
+"""Controllers (shared/spec/controllers.md) and metrics (experiments.md)."""
+
+import numpy as np
+import pytest
+
+from controllers import LQR, SFSMC, SMC, make_controller
+from controllers.smc import aggregated_alpha_limit, aggregated_sliding_poles
+from twsbr_gym import metrics
+from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
+
+STARTS = {"state": [[0, 0, 0.1, 0], [0, 0, 0.0, 0]]}
+
+
+def run(policy, n=2, options=STARTS, **env_kwargs):
+    env = make_rollout_env(n, **env_kwargs)
+    return rollout(policy, env, options=options)
+
+
+def test_lqr_gain_and_ise():
+    pol = LQR()
+    np.testing.assert_allclose(pol.gain[0], [17.3205, 29.5269, 263.1277, 48.3097], rtol=1e-5)
+    m = metrics.summarize(run(pol))
+    assert m["ise"][0] == pytest.approx(1.0453, rel=2e-3)
+    assert m["ise"][1] == pytest.approx(1.3427, rel=2e-3)
+
+
+@pytest.mark.parametrize("scenario, vmax", [("payload", 24.0), ("push", 24.0), ("nominal", 12.0), ("hard-12v", 24.0)])
+def test_lqr_survives_payload_push_and_12v(scenario, vmax):
+    pol = LQR(max_voltage=vmax)
+    m = metrics.summarize(run(pol, scenario=scenario, max_voltage=vmax))
+    assert not m["fell"].any() and np.all(m["final_error"] < 0.05)
+
+
+@pytest.mark.parametrize("controller, preset, variant", [("lqr", None, None), ("sfsmc", None, None),
+                                                         ("smc", None, None), ("smc", "aggregated", None)])
+def test_default_presets_balance_and_settle(controller, preset, variant):
+    pol = make_controller(controller, preset, variant=variant)
+    m = metrics.summarize(run(pol))
+    assert not m["fell"].any()
+    assert np.all(m["final_error"] < 0.02) and np.all(np.isfinite(m["settling_time"]))
+
+
+@pytest.mark.parametrize("controller", ["sfsmc", "smc"])
+@pytest.mark.parametrize("preset", ["paper-mpso", "paper-mcs"])
+def test_paper_presets_fall_within_1_5_s(controller, preset):
+    m = metrics.summarize(run(make_controller(controller, preset)))
+    assert m["fell"].all() and np.all(m["fall_time"] <= 1.5)
+
+
+def test_batched_equals_per_row():
+    rng = np.random.default_rng(0)
+    base = np.array([78.24, 90.46, 441.1, 150.0, 0.1, 19.30])
+    pop = base * rng.uniform(0.7, 1.0, (32, 6))
+    pop[:, 4] = rng.uniform(0.1, 3, 32)
+    batched = run(SFSMC(pop), n=32, options={"state": np.tile([0, 0, 0.1, 0], (32, 1))})
+    for i in range(0, 32, 5):
+        single = run(SFSMC(pop[i]), n=1, options={"state": [0, 0, 0.1, 0]})
+        np.testing.assert_allclose(batched.x[:, i], single.x[:, 0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(batched.voltage[:, i], single.voltage[:, 0], rtol=1e-12, atol=1e-12)
+    # and the same through gym.make single envs
+    import gymnasium as gym
+
+    env = gym.make("TWSBR-v0", initial_tilt=0.1)
+    obs, _ = env.reset(seed=0)
+    pol = SMC(np.array([0.764, 2.534, 12.607, 50.0]))
+    tr = run(pol, n=1, options={"state": [0, 0, 0.1, 0]})
+    for k in range(300):
+        np.testing.assert_allclose(obs[0], tr.x[k, 0], rtol=1e-12, atol=1e-12)
+        obs, *_ = env.step(pol.act(obs))
+
+
+def test_sliding_condition_of_the_aggregated_smc():
+    assert aggregated_alpha_limit() == pytest.approx(2.8155, abs=1e-4)
+    for lx, lth, alpha, stable in [(0.8, 2.9, 0.8, True), (2.0, 1.0, 0.8, False), (0.8, 2.9, 2.9, False),
+                                   (0.8, 2.9, -0.1, False), (0.5, 5.0, 2.7, True)]:
+        poles = aggregated_sliding_poles(lx, lth, alpha)
+        assert (np.max(poles.real) < 0) == stable, (lx, lth, alpha, poles)
+
+
+def test_decoupled_boundary_layer_chattering():
+    p = [0.764, 2.534, 12.607, 50.0]
+    smooth = metrics.summarize(run(SMC(p, phi=1.0)))
+    sharp = metrics.summarize(run(SMC(p, phi=0.1)))
+    assert np.all(smooth["chattering"] < 100)
+    assert np.all(sharp["chattering"] > 10 * smooth["chattering"])
+
+
+def test_printed_smc_falls():
+    m = metrics.summarize(run(SMC([0.764, 2.534, 12.607, 50.0], variant="printed")))
+    assert m["fell"].all()
+
+
+def test_policy_contract_and_bad_input():
+    pol = SFSMC()
+    obs = np.zeros(7)
+    assert pol.act(obs).shape == (1,) and pol.act(np.zeros((5, 7))).shape == (5, 1)
+    a, state = pol.predict(np.zeros((3, 7)))
+    assert a.dtype == np.float32 and a.shape == (3, 1) and state is None
+    with pytest.raises(ValueError, match="expected 6 parameters"):
+        SFSMC([1, 2, 3])
+    with pytest.raises(ValueError, match="K3 must lie in"):
+        SFSMC([1, 1, 1000, 1, 1, 1])
+    with pytest.raises(ValueError, match="finite"):
+        SFSMC([1, 1, np.nan, 1, 1, 1])
+    with pytest.raises(ValueError, match="unknown SMC variant"):
+        SMC(variant="fancy")
+    with pytest.raises(ValueError, match="unknown preset"):
+        make_controller("sfsmc", "paper-xyz")
+    with pytest.raises(ValueError, match="unknown controller"):
+        make_controller("pid")
+    assert SFSMC(switching=False).space.dim == 4
+    assert pol.sliding_variable(np.array([0, 0, 0, 0, 1.0, 0, 0])) == pytest.approx(0.1)
+
+
+def test_sb3_evaluate_policy_scores_a_fixed_controller():
+    evaluation = pytest.importorskip("stable_baselines3.common.evaluation")
+    import gymnasium as gym
+
+    from stable_baselines3.common.monitor import Monitor
+
+    env = Monitor(gym.make("TWSBR-v0"))
+    mean, std = evaluation.evaluate_policy(LQR(), env, n_eval_episodes=2, deterministic=True)
+    assert mean > 500  # 1000 upright steps, each in (0, 1]
+
+
+def _synthetic(x, theta=None, volt=None, dt=0.01, amp=1.0, t0=0.0, sliding=None, steps=None, fell=False):
+    x = np.asarray(x, float)[:, None]
+    n = x.shape[0]
+    z = np.zeros_like(x)
+    th = z if theta is None else np.asarray(theta, float)[:, None]
+    v = np.zeros((n - 1, 1)) if volt is None else np.asarray(volt, float)[:, None]
+    ref = np.where(np.arange(n)[:, None] * dt >= t0, amp, 0.0)
+    return Trajectory(t=np.arange(n) * dt, x=x, x_dot=z, theta=th, theta_dot=z, x_ref=ref, error=ref - x,
+                      voltage=v, action=v / 24, sliding=None if sliding is None else np.asarray(sliding, float)[:, None],
+                      boundary_layer=1.0, steps=np.array([n - 1 if steps is None else steps]), fell=np.array([fell]),
+                      dt=dt, step_amplitude=amp, step_time=t0)
+
+
+def test_metrics_on_known_signals():
+    dt, tau = 0.01, 0.5
+    t = np.arange(1001) * dt
+    x = 1 - np.exp(-t / tau)  # first-order step response from t0 = 0
+    tr = _synthetic(x, volt=np.ones(1000) * 2.0)
+    # ISE = sum e_k^2 dt, e_k = exp(-t_k / tau): a geometric series
+    q = np.exp(-2 * dt / tau)
+    assert metrics.ise(tr)[0] == pytest.approx(dt * (1 - q**1000) / (1 - q), rel=1e-12)
+    # settling into 2 %: t = tau ln 50 = 1.956 s, on the sample grid
+    assert metrics.settling_time(tr)[0] == pytest.approx(np.ceil(tau * np.log(50) / dt) * dt, abs=1e-9)
+    assert metrics.overshoot(tr)[0] == 0.0
+    assert metrics.control_energy(tr)[0] == pytest.approx(4 * 10.0)
+    assert metrics.chattering(tr)[0] == 0.0
+    assert metrics.peak_voltage(tr)[0] == 2.0
+    over = _synthetic(np.r_[np.zeros(10), 1.25 * np.ones(91)])
+    assert metrics.overshoot(over)[0] == pytest.approx(25.0)
+    saw = _synthetic(np.ones(11), volt=[0, 1, 0, 1, 0, 1, 0, 1, 0, 1])
+    assert metrics.chattering(saw)[0] == pytest.approx(9 / 0.1)
+    hit = _synthetic(np.ones(11), sliding=[3, 3, 2, 0.5, 2, 0.1, 0, 0, 0, 0, 0])
+    assert metrics.hitting_time(hit)[0] == pytest.approx(0.03)
+    fell = _synthetic(np.zeros(101), steps=40, fell=True, theta=np.linspace(0, 0.6, 101))
+    assert metrics.fall_time(fell)[0] == pytest.approx(0.4)
+    assert metrics.ise(fell)[0] == pytest.approx(40 * dt)
+    assert metrics.fitness(fell)[0] == pytest.approx(1000 + 100 * (1.0 - 0.4) + 0.4)
+    assert metrics.settling_time(fell)[0] == np.inf
+    assert metrics.max_tilt(fell)[0] == pytest.approx(0.6 * 40 / 100)
