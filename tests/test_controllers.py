@@ -115,7 +115,6 @@ def test_policy_contract_and_bad_input():
 def test_sb3_evaluate_policy_scores_a_fixed_controller():
     evaluation = pytest.importorskip("stable_baselines3.common.evaluation")
     import gymnasium as gym
-
     from stable_baselines3.common.monitor import Monitor
 
     env = Monitor(gym.make("TWSBR-v0"))

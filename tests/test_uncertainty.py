@@ -14,8 +14,7 @@ from twsbr_gym.dynamics import linearize
 from twsbr_gym.scenarios import SCENARIOS, Scenario, load_scenario_file, monte_carlo
 from twsbr_gym.uncertainty import Actuator, Force, ParameterMismatch, Payload, SensorNoise
 from twsbr_gym.vector_env import TWSBRVectorEnv
-from twsbr_gym.wrappers import (ActuatorWrapper, DisturbanceWrapper, ParameterMismatchWrapper,
-                                PayloadWrapper, SensorNoiseWrapper)
+from twsbr_gym.wrappers import ActuatorWrapper, DisturbanceWrapper, ParameterMismatchWrapper, PayloadWrapper, SensorNoiseWrapper
 
 G = np.array([17.3205, 29.5269, 263.1277, 48.3097])
 

@@ -1,0 +1,18 @@
+"""Regenerate docs/response.png (the README's picture): python docs/make_response.py"""
+
+from pathlib import Path
+
+from controllers import make_controller
+from twsbr_gym.plotting import response_figure
+from twsbr_gym.rollout import make_rollout_env, rollout
+
+CURVES = [("LQR", "lqr", None), ("SFSMC (default preset)", "sfsmc", None), ("SMC decoupled", "smc", None),
+          ("SFSMC, the paper's gains", "sfsmc", "paper-mpso")]
+
+if __name__ == "__main__":
+    curves = []
+    for label, controller, preset in CURVES:
+        tr = rollout(make_controller(controller, preset), make_rollout_env(1), options={"state": [0, 0, 0.1, 0]})
+        curves.append((label, tr, 0))
+    response_figure(curves, Path(__file__).with_name("response.png"),
+                    title="1 m step at t = 1 s from theta0 = 0.1 rad, 24 V")

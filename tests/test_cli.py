@@ -1,0 +1,132 @@
+"""The `twsbr` CLI: one JSON document on stdout, one-line usage errors (exit 2), run folders,
+resume after SIGKILL."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from cli.main import main
+
+TWSBR = [sys.executable, "-m", "cli.main"]
+ENV = {**os.environ, "MPLBACKEND": "Agg"}
+
+
+def cli(*args, check=True):
+    out = subprocess.run([*TWSBR, *args], capture_output=True, text=True, env=ENV, cwd=Path(__file__).parents[1])
+    if check:
+        assert out.returncode == 0, out.stderr
+    return out
+
+
+def test_info_json_is_one_document():
+    out = cli("info", "--json", "--payload-mass", "2", "--payload-position", "1")
+    doc = json.loads(out.stdout)
+    assert doc["schema_version"] == 1 and max(doc["poles_real"]) == pytest.approx(6.860, abs=1e-3)
+    assert out.stdout.count("\n") == 1
+
+
+def test_scenarios_lists_the_registry():
+    doc = json.loads(cli("scenarios", "--json").stdout)
+    names = [s["name"] for s in doc["scenarios"]]
+    assert {"nominal", "payload", "push", "mismatch", "noisy", "hard-12v", "paper"} <= set(names)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["tune", "--algo", "ga"], "--algo: unknown value 'ga'; allowed: mcs, mpso"),
+    (["tune", "--controller", "pid"], "--controller: unknown value 'pid'; allowed: lqr, sfsmc, smc"),
+    (["tune", "--scenario", "windy"], "--scenario: unknown value 'windy'; allowed: nominal"),
+    (["tune", "--iterations", "0"], "--iterations: must be an integer >= 1"),
+    (["tune", "--population", "-5"], "--population: must be an integer >= 2"),
+    (["tune", "--iterations", "abc"], "'--iterations'"),
+    (["tune", "--objective", "fast"], "--objective: unknown value 'fast'; allowed: benchmark, robust, single"),
+    (["tune", "--resume", "/nonexistent/run"], "--resume: /nonexistent/run is not a folder"),
+    (["simulate", "--controller", "sfsmc", "--params", "paper-xyz"], "--params: 'paper-xyz' is neither a file nor a preset"),
+    (["simulate", "--controller", "smc", "--variant", "fancy"], "--variant: unknown value 'fancy'"),
+    (["simulate", "--controller", "sfsmc", "--params", "/nonexistent.json"], "--params: cannot read"),
+    (["simulate", "--controller", "lqr", "--reference", "zigzag"], "--reference: unknown value 'zigzag'"),
+    (["info", "--payload-mass", "-1"], "--payload-mass: must be >= 0 kg"),
+    (["frobnicate"], "No such command"),
+])
+def test_usage_errors_are_one_line_exit_2(args, needle, tmp_path):
+    out = cli(*args, "--out", str(tmp_path / "o"), check=False) if args[0] in ("tune", "simulate") and \
+        "--resume" not in args else cli(*args, check=False)
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], out.stderr
+    assert "Traceback" not in out.stderr and out.stdout == ""
+
+
+def test_params_file_with_the_wrong_length(tmp_path):
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps({"controller": "sfsmc", "best_params": [1, 2, 3]}))
+    out = cli("simulate", "--controller", "sfsmc", "--params", str(f), "--out", str(tmp_path / "o"), check=False)
+    assert out.returncode == 2 and "expected 6 parameters" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    f.write_text(json.dumps({"controller": "sfsmc", "best_params": [1, 1, 1000, 1, 1, 1]}))
+    out = cli("simulate", "--controller", "sfsmc", "--params", str(f), "--out", str(tmp_path / "o2"), check=False)
+    assert out.returncode == 2 and "K3 must lie in [0, 600]" in out.stderr
+
+
+def test_simulate_writes_figure_csv_and_json(tmp_path):
+    out = cli("simulate", "--controller", "lqr", "--theta0", "0.1", "--out", str(tmp_path / "s"), "--json")
+    doc = json.loads(out.stdout)
+    assert doc["metrics"]["ise"] == pytest.approx(1.0453, rel=2e-3) and not doc["metrics"]["fell"]
+    folder = tmp_path / "s"
+    assert (folder / "response.png").stat().st_size > 20000
+    lines = (folder / "trajectory.csv").read_text().splitlines()
+    assert lines[0].startswith("t,x,x_dot,theta") and len(lines) == 1002
+    assert json.loads((folder / "result.json").read_text())["metrics"] == doc["metrics"]
+    again = cli("simulate", "--controller", "lqr", "--out", str(folder), check=False)
+    assert again.returncode == 2 and "already exists" in again.stderr
+
+
+def test_tune_is_reproducible_and_replayable(tmp_path):
+    args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "3", "--population", "8", "--json"]
+    a = json.loads(cli(*args, "--out", str(tmp_path / "a")).stdout)
+    b = json.loads(cli(*args, "--out", str(tmp_path / "b")).stdout)
+    for key in ("best_params", "best_cost", "history", "evaluations", "env_steps", "metrics"):
+        assert a[key] == b[key], key
+    assert a["evaluations"] == 8 * 4 and len(a["history"]) == 4
+    for f in ("result.json", "checkpoint.json", "convergence.png", "response.png"):
+        assert (tmp_path / "a" / f).exists()
+    replay = json.loads(cli("simulate", "--controller", "sfsmc", "--params", str(tmp_path / "a" / "result.json"),
+                            "--out", str(tmp_path / "r"), "--json").stdout)
+    assert replay["metrics"]["ise"] == pytest.approx(a["metrics"]["ise"], rel=1e-12)
+
+
+def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path):
+    args = ["tune", "--algo", "mcs", "--controller", "smc", "--iterations", "6", "--population", "6"]
+    full = tmp_path / "full"
+    cli(*args, "--out", str(full))
+    expected = json.loads((full / "result.json").read_text())
+    for kill_at in (1, 3, 5):
+        folder = tmp_path / f"k{kill_at}"
+        proc = subprocess.Popen([*TWSBR, *args, "--out", str(folder)], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, env=ENV, cwd=Path(__file__).parents[1])
+        ckpt = folder / "checkpoint.json"
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            try:
+                t = json.loads(ckpt.read_text())["optimizer"]["t"]
+            except (OSError, ValueError, KeyError):
+                t = -1
+            if t >= kill_at or proc.poll() is not None:
+                break
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        assert not (folder / "result.json").exists() or proc.returncode == 0
+        out = cli("tune", "--resume", str(folder), "--json")
+        got = json.loads(out.stdout)
+        assert got["best_params"] == expected["best_params"] and got["history"] == expected["history"]
+        assert got["evaluations"] == expected["evaluations"]
+
+
+def test_main_returns_exit_codes_in_process(capsys):
+    assert main(["tune", "--algo", "nope"]) == 2
+    assert "allowed: mcs, mpso" in capsys.readouterr().err
