@@ -127,6 +127,16 @@ def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path):
         assert got["evaluations"] == expected["evaluations"]
 
 
+def test_foreign_resume_folder(tmp_path):
+    (tmp_path / "checkpoint.json").write_text('{"hello": 1}')
+    out = cli("tune", "--resume", str(tmp_path), check=False)
+    assert out.returncode == 2 and "not a twsbr checkpoint" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    out = cli("tune", "--resume", str(empty), check=False)
+    assert out.returncode == 2 and "cannot read checkpoint" in out.stderr
+
+
 def test_main_returns_exit_codes_in_process(capsys):
     assert main(["tune", "--algo", "nope"]) == 2
     assert "allowed: mcs, mpso" in capsys.readouterr().err

@@ -53,7 +53,7 @@ def test_batched_equals_per_row():
     pop = base * rng.uniform(0.7, 1.0, (32, 6))
     pop[:, 4] = rng.uniform(0.1, 3, 32)
     batched = run(SFSMC(pop), n=32, options={"state": np.tile([0, 0, 0.1, 0], (32, 1))})
-    for i in range(0, 32, 5):
+    for i in range(32):
         single = run(SFSMC(pop[i]), n=1, options={"state": [0, 0, 0.1, 0]})
         np.testing.assert_allclose(batched.x[:, i], single.x[:, 0], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(batched.voltage[:, i], single.voltage[:, 0], rtol=1e-12, atol=1e-12)
