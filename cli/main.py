@@ -12,6 +12,7 @@ from cli.common import UsageFailure
 from cli.info import info
 from cli.scenarios import scenarios
 from cli.simulate import simulate
+from cli.train_ppo import train_ppo
 from cli.tune import HELP as TUNE_HELP
 from cli.tune import tune
 
@@ -23,12 +24,7 @@ app.command("simulate")(simulate)
 app.command("tune", help=TUNE_HELP)(tune)
 
 
-@app.command("train-ppo")
-def train_ppo_cmd(ctx: typer.Context) -> None:
-    """Train the stable-baselines3 PPO baseline (needs the rl extra)."""
-    from cli.train_ppo import run
-
-    run(ctx)
+app.command("train-ppo")(train_ppo)
 
 
 def main(argv: list[str] | None = None) -> int:

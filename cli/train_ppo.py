@@ -1,9 +1,62 @@
-"""``twsbr train-ppo``: not yet built (issue: PPO baseline)."""
+"""``twsbr train-ppo``: the stable-baselines3 PPO baseline on the native vector env."""
 
 from __future__ import annotations
 
-from cli.common import fail
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from cli.common import console, emit, fail, fmt, run_folder, write_json
+from twsbr_gym.scenarios import resolve_scenario, scenario_names
 
 
-def run(ctx) -> None:  # pragma: no cover - placeholder until the PPO issue lands
-    fail("train-ppo: the PPO baseline is not in this release yet (it needs the rl extra: pip install 'twsbr-gym[rl]')")
+def train_ppo(timesteps: int = typer.Option(1_500_000, "--timesteps", help="environment steps"),
+              n_envs: int = typer.Option(8, "--n-envs", help="sub-envs of the native vector env"),
+              seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
+              scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation"),
+              device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
+              eval_every: int = typer.Option(65_536, "--eval-every", help="steps between evaluations"),
+              eval_episodes: int = typer.Option(100, "--eval-episodes", help="seeded evaluation episodes"),
+              out: Path = typer.Option(None, "--out", help="run folder (default runs/train-ppo-<timestamp>)"),
+              json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+    """Train PPO (SB3 defaults, 8 envs, no VecNormalize); keep the best evaluated model."""
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError:
+        fail("train-ppo: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
+    from tuners.ppo import PPOSettings
+    from tuners.ppo import train_ppo as run
+
+    if scenario is not None:
+        try:
+            resolve_scenario(scenario)
+        except ValueError:
+            fail(f"--scenario: unknown value {scenario!r}; allowed: {', '.join(scenario_names())}")
+    try:
+        settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
+                               eval_every=eval_every, eval_episodes=eval_episodes)
+    except ValueError as exc:
+        fail(str(exc))
+    folder = run_folder("train-ppo", out)
+    try:
+        import contextlib
+        import sys
+
+        with contextlib.redirect_stdout(sys.stderr):  # SB3's progress bar prints to stdout; keep it for JSON
+            result = run(settings, folder, log=console.print, progress_bar=True)
+    except KeyboardInterrupt:
+        console.print(f"interrupted; the best model so far is in {folder}/model.zip (PPO training restarts from scratch)")
+        raise SystemExit(130) from None
+    write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
+    t = Table(title="PPO, deterministic evaluation")
+    for col in ("model", "steps", "balance", "track", "mean ISE", "fall rate"):
+        t.add_column(col, justify="right")
+    for name in ("best", "final"):
+        r = result[name]
+        t.add_row(name, str(r["timesteps"]), fmt(r["balance"]), fmt(r["track"]), fmt(r["ise_mean"]), fmt(r["fall_rate"]))
+    console.print(t)
+    console.print(f"wrote {folder}/model.zip, result.json, learning.png ({result['seconds']:.0f} s)")
+    if json_out:
+        emit({**result, "folder": str(folder)})

@@ -1,0 +1,101 @@
+"""An SB3 ``VecEnv`` over the native :class:`twsbr_gym.vector_env.TWSBRVectorEnv` (the ``rl`` extra).
+
+Stable-baselines3 does not accept a Gymnasium ``VectorEnv``; this adapter gives it the semantics
+of SB3's own ``DummyVecEnv`` over the same env (tested against it): the vector env runs with
+``SAME_STEP`` autoreset, ``infos[i]["terminal_observation"]`` holds the final observation of a
+finished episode, ``infos[i]["TimeLimit.truncated"]`` tells a time limit from a fall, ``seed``
+and ``set_options`` apply at the next ``reset``. ``get_attr``/``set_attr``/``env_method`` act on
+the vector env itself (one value per index), ``env_is_wrapped`` is False (no Gymnasium wrappers).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from twsbr_gym.vector_env import TWSBRVectorEnv
+
+__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
+
+_SCALAR_INFO = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "numerical_blowup", "force",
+                "payload_mass", "payload_position")
+
+
+class SB3VecEnv(VecEnv):
+    """SB3 view of a native TWSBR vector env (which must use ``SAME_STEP`` autoreset)."""
+
+    def __init__(self, venv: TWSBRVectorEnv):
+        if venv.autoreset_mode != AutoresetMode.SAME_STEP:
+            raise ValueError("SB3VecEnv needs the vector env in SAME_STEP autoreset mode "
+                             "(TWSBRVectorEnv(..., autoreset_mode=AutoresetMode.SAME_STEP))")
+        self.venv = venv
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self._actions: np.ndarray | None = None
+        self.render_mode = None
+
+    @staticmethod
+    def _per_env(info: dict[str, Any], i: int) -> dict[str, Any]:
+        return {k: info[k][i].item() for k in _SCALAR_INFO if k in info and info.get(f"_{k}", np.ones(1, bool))[i]}
+
+    def reset(self) -> np.ndarray:
+        seeds = list(self._seeds)
+        seed: Any = None if all(s is None for s in seeds) else seeds
+        groups: dict[str, list[int]] = {}
+        for i, opt in enumerate(self._options):
+            groups.setdefault(repr(sorted(opt.items())) if opt else "", []).append(i)
+        if len(groups) == 1:
+            obs, info = self.venv.reset(seed=seed, options=dict(self._options[0]) or None)
+        else:  # different options per env: reset each group with its mask
+            for key, idx in groups.items():
+                mask = np.zeros(self.num_envs, dtype=bool)
+                mask[idx] = True
+                opts = {**self._options[idx[0]], "reset_mask": mask}
+                obs, info = self.venv.reset(seed=seed, options=opts)
+        self.reset_infos = [self._per_env(info, i) for i in range(self.num_envs)]
+        self._reset_seeds()
+        self._reset_options()
+        return obs.astype(np.float32)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
+
+    def step_wait(self):
+        obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
+        dones = terminated | truncated
+        infos: list[dict[str, Any]] = []
+        for i in range(self.num_envs):
+            d = self._per_env(info, i)
+            d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            if dones[i]:
+                d["terminal_observation"] = info["final_obs"][i].astype(np.float32)
+                self.reset_infos[i] = {"t": 0.0}
+            infos.append(d)
+        return obs.astype(np.float32), rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None] * self.num_envs
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_sb3_vec_env(n_envs: int = 8, **kwargs: Any) -> SB3VecEnv:
+    """The adapter over ``TWSBRVectorEnv(n_envs, autoreset_mode=SAME_STEP, **kwargs)``."""
+    return SB3VecEnv(TWSBRVectorEnv(n_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs))

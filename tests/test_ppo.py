@@ -1,0 +1,98 @@
+"""The PPO baseline: the SB3 adapter against DummyVecEnv, a short training, reproducibility."""
+
+import json
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import twsbr_gym
+
+sb3 = pytest.importorskip("stable_baselines3")
+
+from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
+from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
+
+from controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env  # noqa: E402
+
+
+def test_twsbr_gym_and_the_cli_import_without_torch_or_sb3():
+    code = ("import sys; import twsbr_gym, controllers, tuners.objective, tuners.session, cli.main; "
+            "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False False"
+
+
+def test_train_ppo_without_the_rl_extra_says_which_extra():
+    code = ("import sys; sys.modules['stable_baselines3'] = None; sys.modules['torch'] = None; "
+            "from cli.main import main; sys.exit(main(['train-ppo', '--timesteps', '10']))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 2 and "rl extra" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_adapter_matches_dummy_vec_env():
+    n = 4
+    ours = make_sb3_vec_env(n, payload_mass=1.0)
+    ref = DummyVecEnv([lambda: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(payload_mass=1.0), 1000) for _ in range(n)])
+    ours.seed(3)
+    ref.seed(3)
+    o1, o2 = ours.reset(), ref.reset()
+    np.testing.assert_allclose(o1, o2, rtol=1e-6)
+    rng = np.random.default_rng(0)
+    dones_seen = 0
+    for k in range(1500):
+        a = rng.uniform(-1, 1, (n, 1)).astype(np.float32) * (0.2 if k % 300 < 200 else 1.0)
+        ours.step_async(a)
+        ref.step_async(a)
+        r1, r2 = ours.step_wait(), ref.step_wait()
+        np.testing.assert_allclose(r1[0], r2[0], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(r1[1], r2[1], rtol=1e-6)
+        np.testing.assert_array_equal(r1[2], r2[2])
+        for i in range(n):
+            assert r1[3][i]["TimeLimit.truncated"] == r2[3][i]["TimeLimit.truncated"]
+            if r1[2][i]:
+                dones_seen += 1
+                np.testing.assert_allclose(r1[3][i]["terminal_observation"], r2[3][i]["terminal_observation"],
+                                           rtol=1e-5, atol=1e-6)
+    assert dones_seen >= n
+    assert ours.env_is_wrapped(gym.Wrapper) == [False] * n
+    assert ours.get_attr("max_voltage") == [24.0] * n
+    ours.set_options({"state": [0, 0, 0.1, 0]})
+    assert np.allclose(ours.reset()[:, 2], 0.1)
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        SB3VecEnv(twsbr_gym.TWSBRVectorEnv(2))
+
+
+def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
+    from controllers.ppo import PPOPolicy
+    from tuners.ppo import PPOSettings, evaluate_policy_batched, train_ppo
+
+    s = PPOSettings(timesteps=2048 * 2, n_envs=2, seed=1, eval_every=2048, eval_episodes=8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
+    (tmp_path / "b").mkdir()
+    b = train_ppo(s, tmp_path / "b", log=lambda m: None, progress_bar=False)
+    strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
+    assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
+    assert (tmp_path / "model.zip").exists() and (tmp_path / "learning.png").exists()
+    here = evaluate_policy_batched(PPOPolicy.load(tmp_path / "model.zip"), 8)
+    code = ("import json; from controllers.ppo import PPOPolicy; from tuners.ppo import evaluate_policy_batched; "
+            f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))")
+    there = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
+    assert here == there
+
+
+def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
+    from stable_baselines3 import PPO
+
+    env = make_vec_env(lambda: twsbr_gym.TWSBREnv(), n_envs=1)
+    PPO("MlpPolicy", env, seed=0, n_steps=64, batch_size=32).save(tmp_path / "m.zip")
+    from cli.main import main
+
+    assert main(["simulate", "--controller", "ppo", "--params", str(tmp_path / "m.zip"), "--out", str(tmp_path / "s")]) == 0
+    (tmp_path / "bad.zip").write_bytes(b"not a zip")
+    assert main(["simulate", "--controller", "ppo", "--params", str(tmp_path / "bad.zip"), "--out", str(tmp_path / "t")]) == 2
