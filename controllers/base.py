@@ -135,8 +135,18 @@ class Policy:
             raise ValueError(f"controller holds {self.n_rows} parameter rows but got {arr.shape[0]} observations")
         return arr, single
 
-    def voltage(self, obs: np.ndarray) -> np.ndarray:
+    law_name: str = ""
+
+    def law_params(self) -> np.ndarray:
+        """The parameters of :attr:`law_name` per row, ``(rows, d')``."""
         raise NotImplementedError
+
+    def voltage(self, obs: np.ndarray) -> np.ndarray:
+        """Motor voltage [V] per observation row, from the pure law of :mod:`controllers.laws`."""
+        from controllers.laws import LAWS
+
+        law = getattr(LAWS, self.law_name)
+        return np.broadcast_to(law(*obs.T, self.law_params().T), (obs.shape[0],))
 
     def act(self, obs: Any) -> np.ndarray:
         """Normalised actions ``Va / max_voltage``: ``(n, 1)`` float64 (``(1,)`` for one observation)."""

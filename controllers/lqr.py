@@ -45,9 +45,10 @@ class LQR(Policy):
         self.r = float(r)
         self.gain = np.stack([lqr_gain(row, self.r, plant) for row in self.theta])  # (rows, 4)
 
-    def voltage(self, obs):
-        ds = obs[:, :4] - np.stack([obs[:, 4], obs[:, 5], 0 * obs[:, 4], 0 * obs[:, 4]], axis=1)
-        return np.einsum("ij,ij->i", np.broadcast_to(self.gain, ds.shape), ds)
+    law_name = "lqr"
+
+    def law_params(self):
+        return self.gain
 
     def describe(self):
         return {**super().describe(), "gain": self.gain[0].tolist(), "r": self.r}

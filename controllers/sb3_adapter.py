@@ -50,7 +50,7 @@ class SB3VecEnv(VecEnv):
         if len(groups) == 1:
             obs, info = self.venv.reset(seed=seed, options=dict(self._options[0]) or None)
         else:  # different options per env: reset each group with its mask
-            for key, idx in groups.items():
+            for idx in groups.values():
                 mask = np.zeros(self.num_envs, dtype=bool)
                 mask[idx] = True
                 opts = {**self._options[idx[0]], "reset_mask": mask}

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy, errors, sat
+from controllers.base import ParameterSpace, Policy, errors
 
 __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]
 
@@ -61,13 +61,13 @@ class SFSMC(Policy):
         s = self._lam() * e_x + e_xd
         return s[0] if single else s
 
-    def voltage(self, obs):
-        e_x, e_xd, e_th, e_thd, _ = errors(obs)
-        k1, k2, k3, k4 = (self.column(j) for j in range(4))
-        va = -k1 * e_x - k2 * e_xd - k3 * e_th - k4 * e_thd
+    law_name = "state_feedback_smc"
+
+    def law_params(self):
+        rows = self.theta.shape[0]
         if self.switching:
-            va = va - self.column(5) * sat((self.column(4) * e_x + e_xd) / self.phi)
-        return va
+            return np.column_stack([self.theta, np.full(rows, self.phi)])
+        return np.column_stack([self.theta, np.zeros(rows), np.zeros(rows), np.full(rows, self.phi)])
 
 
 def linear_stability_gap(k: np.ndarray) -> float:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy, errors, nominal_plant, sat
+from controllers.base import ParameterSpace, Policy, errors, nominal_plant
 from twsbr_gym.dynamics import affine_split
 from twsbr_gym.params import PlantParams
 
@@ -82,18 +82,14 @@ class SMC(Policy):
         s = self.column(2) * s_x + s_th if self.variant == "aggregated" else s_x
         return s[0] if single else s
 
-    def voltage(self, obs):
-        e_x, e_xd, e_th, e_thd, r_dd, s_x, s_th = self._surfaces(obs)
-        f_x, f_th, b_x, b_th = affine_split(obs[:, 1], obs[:, 2], obs[:, 3], self.nominal)
-        lam_x, lam_th = self.column(0), self.column(1)
-        eq_x = lam_x * e_xd + r_dd - f_x
-        eq_th = lam_th * e_thd - f_th
-        if self.variant == "aggregated":
-            alpha, k = self.column(2), self.column(3)
-            return (alpha * eq_x + eq_th + k * sat((alpha * s_x + s_th) / self.phi)) / (alpha * b_x + b_th)
-        u_x = (eq_x + self.column(2) * sat(s_x / self.phi)) / b_x
-        u_th = (eq_th + self.column(3) * sat(s_th / self.phi)) / b_th
-        return u_x + u_th if self.variant == "printed" else -u_x + u_th
+    @property
+    def law_name(self) -> str:  # type: ignore[override]
+        return f"smc_{self.variant}"
+
+    def law_params(self):
+        rows = self.theta.shape[0]
+        nominal = np.tile(np.array([float(v) for v in self.nominal]), (rows, 1))
+        return np.column_stack([self.theta, np.full(rows, self.phi), nominal])
 
     def describe(self):
         return {**super().describe(), "variant": self.variant, "phi": self.phi}

@@ -181,3 +181,22 @@ def test_objective_population_is_one_batched_rollout():
     assert costs[0] == costs[2]
     assert len(obj._envs) == 1 and next(iter(obj._envs.values())).num_envs == 6
     assert costs[0] == pytest.approx(1.0453 + 1.3427, abs=2e-3)
+
+
+@pytest.mark.parametrize("controller, variant, objective", [("sfsmc", None, "robust"), ("lqr", None, "benchmark"),
+                                                            ("smc", "decoupled", "robust"), ("smc", "aggregated", "benchmark"),
+                                                            ("smc", "printed", "benchmark")])
+def test_fused_kernel_equals_the_step_by_step_path(controller, variant, objective):
+    from tuners.objective import ControllerObjective
+    from twsbr_gym import kernels
+
+    if not kernels.use_numba():
+        pytest.skip("numba path disabled")
+    fused = ControllerObjective(controller, objective, variant=variant)
+    loop = ControllerObjective(controller, objective, variant=variant, fused=False)
+    lo, hi = fused.space.bounds
+    x = np.random.default_rng(0).uniform(lo, hi, (10, len(lo)))
+    x[0] = fused.space.defaults
+    a, b = fused.episode_costs(x), loop.episode_costs(x)
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-12)
+    assert np.array_equal(a[2], b[2]) and fused.env_steps == loop.env_steps

@@ -19,6 +19,7 @@ from gymnasium.vector import AutoresetMode
 
 from controllers import make_controller, parameter_space
 from controllers.base import ParameterSpace, Policy
+from twsbr_gym import kernels
 from twsbr_gym.metrics import FALL_PENALTY
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
 from twsbr_gym.vector_env import TWSBRVectorEnv
@@ -72,6 +73,7 @@ class ControllerObjective:
     seed: int = 0
     max_episode_steps: int = 1000
     controller_kwargs: dict[str, Any] = field(default_factory=dict)
+    fused: bool = True
 
     def __post_init__(self) -> None:
         self.episodes = objective_episodes(self.objective, self.scenarios)
@@ -112,6 +114,13 @@ class ControllerObjective:
         policy = self.make_policy(np.repeat(x, m, axis=0))
         env = self.env(n)
         obs, _ = env.reset(seed=self.seed)
+        if self.fused and kernels.fused_supported(env):
+            from controllers.laws import make_laws
+
+            ise, steps = kernels.fused_episodes(make_laws, policy.law_name, policy.law_params(), env,
+                                                self.max_episode_steps)
+            self.env_steps += int(steps.sum())
+            return self._costs(ise, steps, n, m)
         ise = np.zeros(n * m)
         alive = np.ones(n * m, dtype=bool)
         steps = np.full(n * m, self.max_episode_steps)
@@ -128,8 +137,11 @@ class ControllerObjective:
             self.env_steps += int(alive.sum() + newly.sum())
             if not alive.any():
                 break
+        return self._costs(ise * dt, steps, n, m)
+
+    def _costs(self, ise: np.ndarray, steps: np.ndarray, n: int, m: int) -> tuple[np.ndarray, ...]:
         self.episodes_run += n * m
-        ise *= dt
+        dt = self.episodes[0] and self.env(n).dt
         fell = steps < self.max_episode_steps
         horizon = self.max_episode_steps * dt
         j = np.where(fell, FALL_PENALTY + 100.0 * (horizon - steps * dt) + ise, ise)

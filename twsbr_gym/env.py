@@ -24,6 +24,10 @@ RESET_OPTIONS = ("state", "reference")
 
 def action_to_float(action: Any) -> float:
     """The single action as a float; NaN/inf or a wrong shape raise ``ValueError`` naming it."""
+    if type(action) is np.ndarray and action.shape == (1,):  # the common case, fast
+        value = float(action[0])
+        if value - value == 0.0:  # finite
+            return value
     try:
         arr = np.asarray(action, dtype=float)
     except (TypeError, ValueError):
@@ -184,6 +188,8 @@ class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._ref_table: list[list[float]] = []
         self._last_force = 0.0
+        self._plant_cache: tuple[Any, Any, Any] = (None, None, None)
+        self._ref_cache: tuple[Any, Any] = (None, None)
 
     # -- configuration seams used by the wrappers (one implementation of each model) --------
     def add_uncertainty(self, model: Model) -> None:
@@ -216,9 +222,11 @@ class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
             x = x_dot = theta_dot = 0.0
             theta = float(cfg.initial_tilt.sample(self.np_random, 1)[0])
         self.draw = cfg.uncertainties.sample_episode(self.np_random, 1)
-        consts, heights = episode_plant(cfg, self.draw)
-        self.plant = PlantConstants(*(float(v[0]) for v in consts))
-        self._heights = heights
+        key = (id(cfg.uncertainties), cfg.params, cfg.simplified_motor)
+        if cfg.uncertainties or self._plant_cache[0] != key:  # random plants are derived every episode
+            consts, heights = episode_plant(cfg, self.draw)
+            self._plant_cache = (key, PlantConstants(*(float(v[0]) for v in consts)), heights)
+        _, self.plant, self._heights = self._plant_cache
         self._terms = self.draw["force_terms"]
         self._noisy = cfg.uncertainties.has_noise
         self._limit = float(self.draw["voltage_limit"][0])
@@ -229,8 +237,10 @@ class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._last_force = 0.0
         self._last_voltage = 0.0
-        times = np.arange(1001) * cfg.dt
-        self._ref_table = np.stack(cfg.reference(times), axis=1).tolist()
+        if self._ref_cache[0] is not cfg.reference:  # references are pure functions of time
+            times = np.arange(1001) * cfg.dt
+            self._ref_cache = (cfg.reference, np.stack(cfg.reference(times), axis=1).tolist())
+        self._ref_table = self._ref_cache[1]
         episode = self.episode_info()
         self._payload = (episode["payload_mass"], episode["payload_position"])
         obs = self._observation()

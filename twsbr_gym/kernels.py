@@ -65,3 +65,81 @@ def advance(x: np.ndarray, x_dot: np.ndarray, theta: np.ndarray, theta_dot: np.n
     _kernel(x, x_dot, theta, theta_dot, b[0], b[1], b[2], *(np.ascontiguousarray(v, dtype=float) for v in c),
             float(dt), int(substeps), *out)
     return out
+
+
+# ----------------------------------------------------------------------------- fused episodes
+_fused: dict[tuple[Any, str], Any] = {}
+
+
+def _build_fused(law_factory: Any, law_name: str):
+    import numba
+
+    from twsbr_gym.task import outcome
+
+    jit = numba.njit(cache=False)
+    dyn = make_dynamics(math.sin, math.cos, jit=jit)
+    law = getattr(law_factory(dyn.accel, jit=jit), law_name)
+    finished = jit(outcome)
+
+    @jit
+    def run(x0, xd0, th0, thd0, beta, ml, j, a, ke, r, g, coupling, params, ref, force, moment, limit, vmax, dt,
+            substeps, tilt_limit, error_limit, out_ise, out_steps):
+        horizon = ref.shape[0] - 1
+        for i in range(x0.shape[0]):
+            c = PlantConstants(beta[i], ml[i], j[i], a[i], ke[i], r[i], g[i], coupling[i])
+            x, xd, th, thd = x0[i], xd0[i], th0[i], thd0[i]
+            p = params[i]
+            ise = 0.0
+            taken = horizon
+            for k in range(horizon):
+                e = ref[k, 0] - x
+                ise += e * e
+                act = law(x, xd, th, thd, ref[k, 0], ref[k, 1], ref[k, 2], p) / vmax
+                if not (act - act == 0.0):  # NaN or inf: the objective applies 0
+                    act = 0.0
+                act = min(1.0, max(-1.0, act))
+                v = min(limit[i], max(-limit[i], act * vmax))
+                x, xd, th, thd = dyn.advance(x, xd, th, thd, v, force[k, i], moment[k, i], c, dt, substeps)
+                fallen, lost, blown = finished(x, xd, th, thd, ref[k + 1, 0] - x, tilt_limit, error_limit)
+                if fallen or lost or blown:
+                    taken = k + 1
+                    break
+            out_ise[i] = ise * dt
+            out_steps[i] = taken
+
+    return run
+
+
+def fused_supported(env: Any) -> bool:
+    """Whether :func:`fused_episodes` can run this env's episodes (no noise, dead-zone or delay)."""
+    return use_numba() and not env._noisy.any() and not env._dead_zone.any() and not env._delay.any()
+
+
+def fused_episodes(law_factory: Any, law_name: str, params: np.ndarray, env: Any, horizon: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Whole episodes of a batched control law on a freshly reset vector env in one compiled call.
+
+    The law (from ``law_factory(accel, jit)``, e.g. :func:`controllers.laws.make_laws`) and the
+    plant are the same formulas as the step-by-step path; the forces and the reference come from
+    the env's own functions, tabulated over the horizon. Returns ``(ISE [m^2 s], steps taken)``."""
+    key = (law_factory, law_name)
+    if key not in _fused:
+        _fused[key] = _build_fused(law_factory, law_name)
+    from twsbr_gym.uncertainty import force_terms
+
+    n = env.num_envs
+    ks = np.arange(horizon + 1)
+    ref = np.ascontiguousarray(np.stack(env.config.reference(ks * env.dt), axis=1))
+    force = np.zeros((horizon, n))
+    moment = np.zeros((horizon, n))
+    if env._terms.shape[1]:
+        for k in range(horizon):
+            force[k], moment[k] = force_terms(np.full(n, k * env.dt), env._terms, env._heights)
+    out_ise = np.empty(n)
+    out_steps = np.empty(n, dtype=np.int64)
+    cfg = env.config
+    _fused[key](env._x.copy(), env._x_dot.copy(), env._theta.copy(), env._theta_dot.copy(),
+                *(np.ascontiguousarray(v, dtype=float) for v in env.plant), np.ascontiguousarray(params, dtype=float),
+                ref, force, moment, np.ascontiguousarray(env._limit), float(cfg.max_voltage), float(cfg.dt),
+                int(cfg.substeps), float(cfg.tilt_limit), float(cfg.error_limit), out_ise, out_steps)
+    return out_ise, out_steps

@@ -26,6 +26,7 @@ ERROR_LIMIT = 5.0
 START_TILT = 0.05
 # Finite observation bounds, far beyond the termination limits (|theta| 0.5 rad, |e| 5 m).
 OBS_HIGH = np.array([1e3, 1e3, math.pi, 1e3, 1e3, 1e3, 1e4])
+_STATE_HIGH = tuple(float(v) for v in OBS_HIGH[:4])
 
 
 @dataclass(frozen=True)
@@ -57,8 +58,8 @@ def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_lim
     one outside the observation bounds."""
     fallen = abs(theta) > tilt_limit
     lost = abs(error) > error_limit
-    inside = ((abs(x) <= OBS_HIGH[0]) & (abs(x_dot) <= OBS_HIGH[1]) & (abs(theta) <= OBS_HIGH[2])
-              & (abs(theta_dot) <= OBS_HIGH[3]))  # False for NaN
+    hx, hxd, hth, hthd = _STATE_HIGH
+    inside = (abs(x) <= hx) & (abs(x_dot) <= hxd) & (abs(theta) <= hth) & (abs(theta_dot) <= hthd)  # False for NaN
     return fallen, lost, inside ^ True
 
 

@@ -118,6 +118,7 @@ class TWSBRVectorEnv(VectorEnv):
         self._factors = np.ones((n, len(PlantParams.names())))
         self.plant = PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields))
         self._done = np.zeros(n, dtype=bool)
+        self._static_ready = [False] * m
         self._has_reset = False
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
 
@@ -177,16 +178,20 @@ class TWSBRVectorEnv(VectorEnv):
         return obs, _with_masks(info, mask)
 
     def _reset_subset(self, mask: np.ndarray, seeds: list[Any], states: np.ndarray | None) -> None:
+        """Reset the sub-envs in ``mask``: each draws from its own generator in the single env's
+        order (start tilt, then the episode's uncertainty values)."""
         idx = np.flatnonzero(mask)
         tilt = np.zeros(idx.size)
-        draws = []
+        draws: dict[int, dict[str, np.ndarray]] = {}
         for j, i in enumerate(idx):
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
-            cfg = self.configs[self._slot_of[i]]
+            slot = self._slot_of[i]
+            cfg = self.configs[slot]
             if states is None:
                 tilt[j] = cfg.initial_tilt.sample(self._rngs[i], 1)[0]
-            draws.append(cfg.uncertainties.sample_episode(self._rngs[i], 1))
+            if cfg.uncertainties:
+                draws[i] = cfg.uncertainties.sample_episode(self._rngs[i], 1)
         if states is None:
             self._x[idx] = 0.0
             self._x_dot[idx] = 0.0
@@ -196,33 +201,41 @@ class TWSBRVectorEnv(VectorEnv):
             self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx] = states[idx].T
         self._k[idx] = 0
         for slot, cfg in enumerate(self.configs):
-            sel = self._slot_of[idx] == slot
-            if not sel.any():
+            if not cfg.uncertainties:
+                if not self._static_ready[slot]:  # a plant without randomness is derived once
+                    sub = self._slot_index[slot]
+                    self._apply_draw(slot, sub, cfg.uncertainties.sample_episode(None, sub.size))  # type: ignore[arg-type]
+                    self._static_ready[slot] = True
                 continue
-            sub = idx[sel]
-            stacked = {key: np.concatenate([draws[j][key] for j in np.flatnonzero(sel)]) for key in draws[0]}
-            consts, heights = episode_plant(cfg, stacked, sub)
-            for field, value in zip(PlantConstants._fields, consts, strict=True):
-                getattr(self.plant, field)[sub] = value
-            self._heights[sub] = heights
-            k = stacked["force_terms"].shape[1]
-            self._terms[sub] = 0.0
-            self._terms[sub, :k] = stacked["force_terms"]
-            self._noise_std[sub] = stacked["noise_std"]
-            self._noise_bias[sub] = stacked["noise_bias"]
-            self._noisy[sub] = cfg.uncertainties.has_noise
-            self._limit[sub] = stacked["voltage_limit"]
-            self._dead_zone[sub] = stacked["dead_zone"]
-            self._delay[sub] = stacked["delay"]
-            has_payload = any(m.kind == "payload" for m in cfg.uncertainties)
-            self._payload[sub, 0] = stacked["payload_mass"] if has_payload else _at(cfg.payload_mass, sub)
-            self._payload[sub, 1] = stacked["payload_position"] if has_payload else _at(cfg.payload_position, sub)
-            self._factors[sub] = stacked["factors"]
+            sub = idx[self._slot_of[idx] == slot]
+            if sub.size:
+                stacked = {key: np.concatenate([draws[i][key] for i in sub]) for key in draws[int(sub[0])]}
+                self._apply_draw(slot, sub, stacked)
         max_delay = int(self._delay.max(initial=0))
         if max_delay != self._max_delay or not hasattr(self, "_delay_buffer"):
             self._delay_buffer = np.zeros((self.num_envs, max(max_delay, 1)))
             self._max_delay = max_delay
         self._delay_buffer[idx] = 0.0
+
+    def _apply_draw(self, slot: int, sub: np.ndarray, stacked: dict[str, np.ndarray]) -> None:
+        cfg = self.configs[slot]
+        consts, heights = episode_plant(cfg, stacked, sub)
+        for field, value in zip(PlantConstants._fields, consts, strict=True):
+            getattr(self.plant, field)[sub] = value
+        self._heights[sub] = heights
+        k = stacked["force_terms"].shape[1]
+        self._terms[sub] = 0.0
+        self._terms[sub, :k] = stacked["force_terms"]
+        self._noise_std[sub] = stacked["noise_std"]
+        self._noise_bias[sub] = stacked["noise_bias"]
+        self._noisy[sub] = cfg.uncertainties.has_noise
+        self._limit[sub] = stacked["voltage_limit"]
+        self._dead_zone[sub] = stacked["dead_zone"]
+        self._delay[sub] = stacked["delay"]
+        has_payload = any(m.kind == "payload" for m in cfg.uncertainties)
+        self._payload[sub, 0] = stacked["payload_mass"] if has_payload else _at(cfg.payload_mass, sub)
+        self._payload[sub, 1] = stacked["payload_position"] if has_payload else _at(cfg.payload_position, sub)
+        self._factors[sub] = stacked["factors"]
 
     def tracking_error(self) -> np.ndarray:
         """The true ``x_ref - x`` [m] of every sub-env now (noise-free)."""

@@ -1,0 +1,260 @@
+"""Speed benchmarks B1-B6 of shared/spec/experiments.md, each against its peer in the same process.
+
+    python benchmarks/run.py [--quick] [--json FILE] [--skip-ppo] [--plot benchmarks/scaling.png]
+
+Every figure is a median over interleaved repeats (ours, peer, ours, peer, ...). Nothing here is
+asserted by the tests: the numbers go to stdout (a table) and to the JSON file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import twsbr_gym  # noqa: E402,F401
+from controllers import make_controller  # noqa: E402
+from tuners.mcs import MCS  # noqa: E402
+from tuners.objective import ControllerObjective  # noqa: E402
+from twsbr_gym import kernels  # noqa: E402
+
+
+def interleave(fns: dict[str, callable], repeats: int) -> dict[str, float]:
+    """Median of each function's figure over interleaved repeats."""
+    runs: dict[str, list[float]] = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            runs[k].append(f())
+    return {k: statistics.median(v) for k, v in runs.items()}
+
+
+def single_env_rate(env_id: str, steps: int) -> float:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    start = time.perf_counter()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def vector_rate(make, steps: int) -> float:
+    env = make()
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    env.step(actions[0])
+    start = time.perf_counter()
+    for a in actions:
+        env.step(a)
+    rate = env.num_envs * steps / (time.perf_counter() - start)
+    env.close()
+    return rate
+
+
+def b1(quick: bool) -> dict:
+    steps = 10_000 if quick else 40_000
+    r = interleave({"twsbr": lambda: single_env_rate("TWSBR-v0", steps),
+                    "cartpole": lambda: single_env_rate("CartPole-v1", steps)}, 3 if quick else 5)
+    return {"id": "B1", "what": "gym.make single env, random actions, steps/s", "ours": r["twsbr"],
+            "peer": r["cartpole"], "peer_name": "CartPole-v1", "ratio": r["twsbr"] / r["cartpole"], "target": 0.7}
+
+
+def b2(quick: bool) -> list[dict]:
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    out = []
+    sizes = (16, 256, 1024) if quick else (16, 256, 1024, 16384)
+    for n in sizes:
+        steps = max(20, 200_000 // n) if quick else max(50, 1_000_000 // n)
+        r = interleave({"twsbr": lambda n=n, s=steps: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), s),
+                        "cartpole": lambda n=n, s=steps: vector_rate(lambda: CartPoleVectorEnv(num_envs=n), s)},
+                       3)
+        out.append({"id": "B2", "what": f"native vector env env-steps/s, N = {n}", "ours": r["twsbr"],
+                    "peer": r["cartpole"], "peer_name": "CartPoleVectorEnv", "ratio": r["twsbr"] / r["cartpole"],
+                    "target": 0.5 if n == 1024 else None})
+    n = 256
+    r = interleave({"native": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), 400),
+                    "sync": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n, vectorization_mode="sync"),
+                                                40 if quick else 100)}, 3)
+    out.append({"id": "B2", "what": "native vs SyncVectorEnv of TWSBR, N = 256", "ours": r["native"], "peer": r["sync"],
+                "peer_name": "SyncVectorEnv(TWSBR)", "ratio": r["native"] / r["sync"], "target": 30.0})
+    return out
+
+
+def loop_baseline_seconds_per_candidate(episodes: int = 2) -> float:
+    """The same fitness through a per-step Python loop over gym.make envs (one candidate)."""
+    x = np.array([78.24, 90.46, 441.1, 150.0, 0.1, 19.30])
+    start = time.perf_counter()
+    for tilt in (0.1, 0.0)[:episodes]:
+        env = gym.make("TWSBR-v0", initial_tilt=tilt)
+        pol = make_controller("sfsmc", x)
+        obs, _ = env.reset(seed=0)
+        ise = 0.0
+        for _ in range(1000):
+            ise += (obs[4] - obs[0]) ** 2 * 0.01
+            obs, _, term, trunc, _ = env.step(pol.act(obs).astype(np.float32))
+            if term or trunc:
+                break
+    return time.perf_counter() - start
+
+
+def b3(quick: bool) -> dict:
+    obj = ControllerObjective("sfsmc")
+    lo, hi = obj.space.bounds
+    obj(np.tile(obj.space.defaults, (2, 1)))  # warm-up (kernel compile)
+    start = time.perf_counter()
+    res = MCS(lo, hi, seed=0).minimize(obj)
+    ours = time.perf_counter() - start
+    per_candidate = statistics.median(loop_baseline_seconds_per_candidate() for _ in range(3 if quick else 5))
+    baseline = per_candidate * res.evaluations
+    return {"id": "B3", "what": "MCS/SFSMC tuning at the paper's settings (1,025 evaluations), wall s",
+            "ours": ours, "peer": baseline, "peer_name": "per-step loop over gym.make (scaled by evaluations)",
+            "ratio": baseline / ours, "target": 50.0, "target_wall_s": 10.0, "best_cost": res.best_cost}
+
+
+def b4(quick: bool) -> dict:
+    if quick:
+        return {"id": "B4", "what": "twsbr reproduce --skip-ppo, wall s", "skipped": "run without --quick"}
+    import tempfile
+
+    out = Path(tempfile.mkdtemp()) / "reproduce"
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True)
+    seconds = time.perf_counter() - start
+    if proc.returncode != 0:
+        return {"id": "B4", "what": "twsbr reproduce --skip-ppo, wall s", "skipped": proc.stderr.strip()[-300:]}
+    return {"id": "B4", "what": "twsbr reproduce --skip-ppo, wall s", "ours": seconds, "target_wall_s": 120.0}
+
+
+def b5(quick: bool) -> dict:
+    try:
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env
+    except ImportError:
+        return {"id": "B5", "what": "PPO env-steps/s", "skipped": "the rl extra is not installed"}
+    from controllers.sb3_adapter import make_sb3_vec_env
+
+    torch.set_num_threads(1)
+    steps = 16_384 if quick else 49_152
+
+    def rate(make_env):
+        model = PPO("MlpPolicy", make_env(), seed=0, device="cpu", verbose=0)
+        start = time.perf_counter()
+        model.learn(total_timesteps=steps)
+        return model.num_timesteps / (time.perf_counter() - start)
+
+    r = interleave({"twsbr": lambda: rate(lambda: make_sb3_vec_env(8)),
+                    "cartpole": lambda: rate(lambda: make_vec_env("CartPole-v1", n_envs=8, seed=0))}, 1 if quick else 2)
+    return {"id": "B5", "what": "PPO (SB3 defaults, 8 envs) env-steps/s", "ours": r["twsbr"], "peer": r["cartpole"],
+            "peer_name": "same PPO on CartPole-v1 (DummyVecEnv)", "ratio": r["twsbr"] / r["cartpole"], "target": 0.8}
+
+
+def kernel_rate(n: int, steps: int) -> float:
+    from twsbr_gym.params import PlantParams, derive
+
+    c = derive(PlantParams(body_mass=np.full(n, 6.0)))
+    x, th, v = np.zeros(n), np.full(n, 0.01), np.zeros(n)
+    kernels.advance(x, x, th, x, v, v, v, c, 0.01, 1)
+    start = time.perf_counter()
+    for _ in range(steps):
+        kernels.advance(x, x, th, x, v, v, v, c, 0.01, 1)
+    return n * steps / (time.perf_counter() - start)
+
+
+def b6(quick: bool) -> list[dict]:
+    out = []
+    for n in (1024, 65536):
+        steps = max(5, 2_000_000 // n)
+        numba_rate = statistics.median(kernel_rate(n, steps) for _ in range(3))
+        os.environ["TWSBR_NUMBA"] = "0"
+        numpy_rate = statistics.median(kernel_rate(n, steps) for _ in range(3))
+        os.environ.pop("TWSBR_NUMBA")
+        out.append({"id": "B6", "what": f"RK4 kernel env-steps/s, N = {n} (numba; numpy fallback as peer)",
+                    "ours": numba_rate, "peer": numpy_rate, "peer_name": "numpy path", "ratio": numba_rate / numpy_rate,
+                    "fraction_of_bandwidth_bound": numba_rate / 2.5e8, "numba": kernels.use_numba()})
+    return out
+
+
+def scaling(path: Path, quick: bool) -> dict:
+    sizes = [1, 4, 16, 64, 256, 1024, 4096, 16384] + ([] if quick else [65536])
+    rates = [vector_rate(lambda n=n: gym.make_vec("TWSBR-v0", num_envs=n), max(10, 200_000 // n)) for n in sizes]
+    pops = [5, 10, 25, 50, 100]
+    obj = ControllerObjective("sfsmc")
+    times = []
+    for p in pops:
+        x = np.tile(obj.space.defaults, (p, 1))
+        start = time.perf_counter()
+        obj(x)
+        times.append(time.perf_counter() - start)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    a1.loglog(sizes, rates, marker="o")
+    a1.set_xlabel("num_envs N")
+    a1.set_ylabel("env-steps/s (random actions, autoreset)")
+    a1.grid(True, which="both", alpha=0.3)
+    a2.plot(pops, times, marker="o")
+    a2.set_xlabel("population (x 2 episodes, 10 s each)")
+    a2.set_ylabel("one fitness evaluation [s]")
+    a2.grid(True, alpha=0.3)
+    fig.suptitle("TWSBR native vector env scaling")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return {"sizes": sizes, "env_steps_per_s": rates, "populations": pops, "evaluation_seconds": times}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="smaller budgets (under 2 minutes)")
+    ap.add_argument("--json", type=Path, default=None, help="write the results here")
+    ap.add_argument("--skip-ppo", action="store_true", help="skip B5")
+    ap.add_argument("--plot", type=Path, default=ROOT / "benchmarks" / "scaling.png")
+    args = ap.parse_args()
+    start = time.perf_counter()
+    rows = [b1(args.quick), *b2(args.quick), b3(args.quick), b4(args.quick)]
+    if not args.skip_ppo:
+        rows.append(b5(args.quick))
+    rows += b6(args.quick)
+    scale = scaling(args.plot, args.quick)
+    machine = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
+               "numpy": np.__version__, "gymnasium": gym.__version__, "numba": kernels.use_numba()}
+    print(f"{'id':<4} {'what':<66} {'ours':>12} {'peer':>12} {'ratio':>8} {'target':>8}")
+    for r in rows:
+        if "skipped" in r:
+            print(f"{r['id']:<4} {r['what']:<66} skipped: {r['skipped']}")
+            continue
+        peer = f"{r['peer']:.4g}" if "peer" in r else "-"
+        ratio = f"{r['ratio']:.2f}" if "ratio" in r else "-"
+        target = r.get("target") or r.get("target_wall_s") or "-"
+        print(f"{r['id']:<4} {r['what']:<66} {r['ours']:>12.4g} {peer:>12} {ratio:>8} {target!s:>8}")
+    total = time.perf_counter() - start
+    print(f"total {total:.0f} s; scaling plot: {args.plot}")
+    if args.json:
+        args.json.write_text(json.dumps({"machine": machine, "rows": rows, "scaling": scale, "seconds": total,
+                                         "quick": args.quick}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
