@@ -10,6 +10,7 @@ import typer
 
 from cli.common import UsageFailure
 from cli.info import info
+from cli.reproduce import reproduce
 from cli.scenarios import scenarios
 from cli.simulate import simulate
 from cli.train_ppo import train_ppo
@@ -25,6 +26,7 @@ app.command("tune", help=TUNE_HELP)(tune)
 
 
 app.command("train-ppo")(train_ppo)
+app.command("reproduce")(reproduce)
 
 
 def main(argv: list[str] | None = None) -> int:

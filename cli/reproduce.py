@@ -1,0 +1,52 @@
+"""``twsbr reproduce``: the paper's experiment over several seeds, judged."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import typer
+
+from cli.common import console, emit, fail, run_folder
+
+
+def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
+              out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
+              skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
+              ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
+              json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+    """Tune SMC and SFSMC with MPSO and MCS over the seeds, evaluate everything, write report.md."""
+    if seeds < 1 or seeds > 100:
+        fail(f"--seeds: must be an integer in [1, 100], got {seeds}")
+    if skip_ppo and ppo_model is not None:
+        fail("--ppo-model: not with --skip-ppo")
+    if not skip_ppo and ppo_model is None:
+        fail("--ppo-model: give a model.zip from `twsbr train-ppo`, or pass --skip-ppo")
+    if ppo_model is not None:
+        if not ppo_model.is_file():
+            fail(f"--ppo-model: no file {ppo_model}")
+        try:
+            from controllers.ppo import PPOPolicy
+
+            PPOPolicy.load(ppo_model)
+        except (ValueError, ImportError) as exc:
+            fail(f"--ppo-model: {exc}")
+    from tuners.report import write_outputs
+    from tuners.study import run_study
+
+    folder = run_folder("reproduce", out)
+    start = time.perf_counter()
+    try:
+        results, timings, extras = run_study(list(range(seeds)), str(ppo_model) if ppo_model else None,
+                                             log=lambda m: console.print(m))
+    except KeyboardInterrupt:
+        console.print(f"interrupted; nothing complete was written to {folder} (rerun the command: it takes about a minute)")
+        raise SystemExit(130) from None
+    timings["total_seconds"] = time.perf_counter() - start
+    files = write_outputs(folder, results, timings, extras)
+    for c in results["claims"]:
+        console.print(f"[{'green' if c['holds'] else 'red'}]{'holds' if c['holds'] else 'does not hold'}[/]: {c['claim']}")
+    console.print(f"wrote {', '.join(files)} to {folder} in {timings['total_seconds']:.1f} s")
+    if json_out:
+        emit({"command": "reproduce", "folder": str(folder), "files": files, "claims": results["claims"],
+              "seconds": timings["total_seconds"]})

@@ -1,0 +1,47 @@
+"""`twsbr reproduce`: every file, readable, bit-identical for the same seeds, and the checked-in
+docs/results are what the code produces for the documented seeds (slow: it runs the study)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[1]
+DOCS = ROOT / "docs" / "results"
+
+
+def run(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--out", str(out), "--json", *extra],
+                          capture_output=True, text=True, cwd=ROOT)
+
+
+def test_reproduce_needs_a_ppo_choice_and_valid_seeds(tmp_path):
+    out = run(tmp_path / "a")
+    assert out.returncode == 2 and "--ppo-model" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    out = run(tmp_path / "b", "--skip-ppo", "--seeds", "0")
+    assert out.returncode == 2 and "--seeds" in out.stderr
+
+
+@pytest.mark.slow
+def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
+    meta = json.loads((DOCS / "command.json").read_text())
+    extra = meta["args"]
+    out = run(tmp_path / "r", *extra)
+    assert out.returncode == 0, out.stderr[-2000:]
+    doc = json.loads(out.stdout)
+    folder = Path(doc["folder"])
+    for f in ("report.md", "results.json", "results.csv", "timings.json", "response_nominal.png",
+              "response_paper.png", "convergence.png"):
+        assert (folder / f).exists(), f
+    assert (folder / "results.json").read_bytes() == (DOCS / "results.json").read_bytes()
+    assert (folder / "results.csv").read_bytes() == (DOCS / "results.csv").read_bytes()
+    report = (folder / "report.md").read_text().splitlines()
+    checked = (DOCS / "report.md").read_text().splitlines()
+    assert [line for line in report if "took" not in line and "per seed" not in line] == \
+        [line for line in checked if "took" not in line and "per seed" not in line]
+    results = json.loads((folder / "results.json").read_text())
+    verdicts = {c["claim"]: c["holds"] for c in results["claims"]}
+    assert verdicts["MCS beats MPSO (SFSMC, benchmark objective)"] is False
+    assert verdicts["The paper's printed gains balance and track the robot"] is False
