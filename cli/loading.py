@@ -67,8 +67,8 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
         if controller == "sfsmc" and data.get("switching") is False:
             switching = False
         p = data.get("best_params", data.get("params"))
-        space = parameter_space(controller, variant, switching)
         try:
+            space = parameter_space(controller, variant, switching)
             values = space.from_dict(p) if isinstance(p, dict) else p
         except ValueError as exc:
             fail(f"--params: {exc}")

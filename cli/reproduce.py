@@ -2,20 +2,31 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
 import typer
 
-from cli.common import console, emit, fail, run_folder
+from cli.common import console, emit, fail, run_folder, write_json
 
 
 def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
               out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
               ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
+              resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
               json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Tune SMC and SFSMC with MPSO and MCS over the seeds, evaluate everything, write report.md."""
+    if resume is not None:
+        if out is not None:
+            fail("--resume: continues in its own folder; do not pass --out with it")
+        try:
+            saved = json.loads((resume / "study.json").read_text())
+            seeds, skip_ppo = int(saved["seeds"]), bool(saved["skip_ppo"])
+            ppo_model = Path(saved["ppo_model"]) if saved["ppo_model"] else None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            fail(f"--resume: {resume} is not an interrupted `twsbr reproduce` folder ({type(exc).__name__})")
     if seeds < 1 or seeds > 100:
         fail(f"--seeds: must be an integer in [1, 100], got {seeds}")
     if skip_ppo and ppo_model is not None:
@@ -34,13 +45,19 @@ def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configura
     from tuners.report import write_outputs
     from tuners.study import run_study
 
-    folder = run_folder("reproduce", out)
+    if resume is None:
+        folder = run_folder("reproduce", out)
+        write_json(folder / "study.json", {"seeds": seeds, "skip_ppo": skip_ppo,
+                                           "ppo_model": str(ppo_model) if ppo_model else None})
+    else:
+        folder = resume
+    (folder / "partial").mkdir(exist_ok=True)
     start = time.perf_counter()
     try:
         results, timings, extras = run_study(list(range(seeds)), str(ppo_model) if ppo_model else None,
-                                             log=lambda m: console.print(m))
+                                             log=lambda m: console.print(m), checkpoint_dir=folder / "partial")
     except KeyboardInterrupt:
-        console.print(f"interrupted; nothing complete was written to {folder} (rerun the command: it takes about a minute)")
+        console.print(f"interrupted; finished configurations are saved; resume with: twsbr reproduce --resume {folder}")
         raise SystemExit(130) from None
     timings["total_seconds"] = time.perf_counter() - start
     files = write_outputs(folder, results, timings, extras)

@@ -45,10 +45,11 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
         fail(f"--max-voltage: must be > 0 V, got {max_voltage}")
     try:
         sc = resolve_scenario(scenario)
-    except ValueError:
+    except ValueError as exc:
+        detail = str(exc)
         if not scenario.endswith((".json", ".toml")):
-            exc = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
-        fail(f"--scenario: {exc}")
+            detail = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
+        fail(f"--scenario: {detail}")
     policy, source = build_policy(controller, variant, params, max_voltage)
     folder = run_folder("simulate", out)
     env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=theta0, max_voltage=max_voltage)

@@ -64,10 +64,11 @@ def tune(algo: str = typer.Option("mcs", "--algo", help="mcs | mpso"),
         for sc in scenario or []:
             try:
                 resolve_scenario(sc)
-            except ValueError:
+            except ValueError as exc:
+                detail = str(exc)
                 if not sc.endswith((".json", ".toml")):
-                    exc = f"unknown value {sc!r}; allowed: {', '.join(scenario_names())}"
-                fail(f"--scenario: {exc}")
+                    detail = f"unknown value {sc!r}; allowed: {', '.join(scenario_names())}"
+                fail(f"--scenario: {detail}")
         try:
             settings = TuneSettings(algo=algo, controller=controller, variant=variant, switching=not no_switching,
                                     iterations=iterations, population=population, seed=seed, objective=objective,

@@ -100,11 +100,12 @@ def test_tune_is_reproducible_and_replayable(tmp_path):
 
 
 def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path):
-    args = ["tune", "--algo", "mcs", "--controller", "smc", "--iterations", "6", "--population", "6"]
+    args = ["tune", "--algo", "mcs", "--controller", "smc", "--iterations", "6", "--population", "150"]
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = json.loads((full / "result.json").read_text())
-    for kill_at in (1, 3, 5):
+    killed_mid_run = 0
+    for kill_at in (1, 2, 3, 4, 5):
         folder = tmp_path / f"k{kill_at}"
         proc = subprocess.Popen([*TWSBR, *args, "--out", str(folder)], stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, env=ENV, cwd=Path(__file__).parents[1])
@@ -117,14 +118,16 @@ def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path):
                 t = -1
             if t >= kill_at or proc.poll() is not None:
                 break
-            time.sleep(0.02)
+            time.sleep(0.005)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
+        killed_mid_run += proc.returncode == -signal.SIGKILL and not (folder / "result.json").exists()
         assert not (folder / "result.json").exists() or proc.returncode == 0
         out = cli("tune", "--resume", str(folder), "--json")
         got = json.loads(out.stdout)
         assert got["best_params"] == expected["best_params"] and got["history"] == expected["history"]
         assert got["evaluations"] == expected["evaluations"]
+    assert killed_mid_run >= 4  # the kills landed inside the runs, not after them
 
 
 def test_foreign_resume_folder(tmp_path):

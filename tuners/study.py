@@ -10,16 +10,18 @@ function of the seeds (wall times go to ``timings.json``), so the same seeds giv
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from controllers import make_controller
 from controllers.base import Policy
-from tuners.base import lockstep_minimize
+from tuners.base import Result, lockstep_minimize, save_checkpoint
 from tuners.mcs import MCS
 from tuners.mpso import MPSO
 from tuners.objective import ControllerObjective
@@ -173,13 +175,38 @@ class _Repeat:
         return None
 
 
-def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str], None] = print
-              ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """Returns ``(results, timings, trajectories)``; ``results`` depends on the seeds only."""
+def _save_partial(path: Path, t: dict[str, Any]) -> None:
+    save_checkpoint(path, {"key": t["config"].key, "results": [r.to_dict() for r in t["results"]],
+                           "seconds": t["seconds"], "env_steps": t["env_steps"]})
+
+
+def _load_partial(path: Path, cfg: Config, seeds: list[int]) -> dict[str, Any]:
+    data = json.loads(path.read_text())
+    results = [Result(**{**r, "best_x": np.asarray(r["best_x"], dtype=float)}) for r in data["results"]]
+    if data.get("key") != cfg.key or [r.settings.get("seed") for r in results] != list(seeds):
+        raise ValueError(f"{path}: not a partial result of {cfg.key} for seeds {list(seeds)}")
+    obj = ControllerObjective(cfg.controller, cfg.objective, variant=cfg.variant, switching=cfg.switching)
+    return {"config": cfg, "space": obj.space, "results": results, "seconds": data["seconds"],
+            "env_steps": data["env_steps"]}
+
+
+def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str], None] = print,
+              checkpoint_dir: Path | None = None) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """Returns ``(results, timings, trajectories)``; ``results`` depends on the seeds only.
+
+    With ``checkpoint_dir`` each configuration's tuning results are saved there as it finishes
+    (atomically) and reused when present, so an interrupted study resumes where it stopped."""
     t0 = time.perf_counter()
     tuned = []
     for cfg in CONFIGS:
+        partial = Path(checkpoint_dir) / f"{cfg.key}.json" if checkpoint_dir is not None else None
+        if partial is not None and partial.exists():
+            tuned.append(_load_partial(partial, cfg, seeds))
+            log(f"reused {cfg.label} from {partial}")
+            continue
         tuned.append(tune_config(cfg, seeds))
+        if partial is not None:
+            _save_partial(partial, tuned[-1])
         log(f"tuned {cfg.label} in {tuned[-1]['seconds']:.1f} s")
     parts: list[tuple[str, Any, int]] = []
     for t in tuned:
@@ -276,7 +303,8 @@ def _claims(results) -> list[dict[str, Any]]:
         rs = results["robustness"]
         a = rs[f"sfsmc-sw-{algo}-benchmark"]["mismatch"]["fall_rate"]
         b = rs[f"smc-decoupled-{algo}-benchmark"]["mismatch"]["fall_rate"]
-        ia, ib = rs[f"sfsmc-sw-{algo}-benchmark"]["mismatch"]["ise"]["median"], rs[f"smc-decoupled-{algo}-benchmark"]["mismatch"]["ise"]["median"]
+        ia = rs[f"sfsmc-sw-{algo}-benchmark"]["mismatch"]["ise"]["median"]
+        ib = rs[f"smc-decoupled-{algo}-benchmark"]["mismatch"]["ise"]["median"]
         claims.append({"claim": f"SFSMC is more robust than the model-based SMC to parameter mismatch ({algo.upper()})",
                        "holds": bool(a < b or (a == b and ia is not None and ib is not None and ia < ib)),
                        "evidence": f"+-10 % mismatch, 5 draws per seed: fall rate SFSMC {a:.2f} vs SMC {b:.2f}, "

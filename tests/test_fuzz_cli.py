@@ -1,0 +1,112 @@
+"""Fuzzing the CLI: random and malformed arguments and files give one-line errors (exit 2), never
+a traceback, and never a partial output left looking complete."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from cli.main import main
+
+ROOT = Path(__file__).parents[1]
+OPTIONS = {
+    "info": ["--payload-mass", "--payload-position", "--json", "--simplified-motor", "--bogus"],
+    "simulate": ["--controller", "--variant", "--params", "--scenario", "--reference", "--theta0", "--max-voltage",
+                 "--seed", "--bogus"],
+    "tune": ["--algo", "--controller", "--variant", "--iterations", "--population", "--objective", "--scenario",
+             "--max-voltage", "--phi", "--resume", "--bogus"],
+    "reproduce": ["--seeds", "--ppo-model", "--bogus"],
+    "train-ppo": ["--timesteps", "--n-envs", "--device", "--scenario", "--bogus"],
+}
+VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e309", "", "lqr", "ppo", "mcs", "x" * 50, "-5",
+                                    "decoupled", "paper-xyz", "/nonexistent", "3.5", "--json"]),
+                   st.text(max_size=12))
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(sorted(OPTIONS)), st.data())
+def test_random_arguments_never_traceback(capsys, tmp_path, command, data):
+    opts = data.draw(st.lists(st.sampled_from(OPTIONS[command]), min_size=1, max_size=3))
+    argv = [command]
+    for o in opts:
+        argv.append(o)
+        if o not in ("--json", "--simplified-motor"):
+            argv.append(data.draw(VALUES))
+    if command in ("simulate", "tune", "reproduce", "train-ppo"):
+        argv += ["--out", str(tmp_path / f"o{abs(hash(tuple(argv)))}")]
+    if command == "tune" and "--iterations" not in opts:
+        argv += ["--iterations", "1", "--population", "2"]
+    if command == "train-ppo" and "--timesteps" not in opts:
+        argv += ["--timesteps", "0"]
+    if command == "reproduce" and "--seeds" not in opts:
+        argv += ["--seeds", "0"]
+    rc = main(argv)  # an unexpected exception would fail the test with its traceback
+    err = capsys.readouterr().err
+    assert rc in (0, 2), (argv, rc, err)
+    if rc == 2:
+        assert len(err.strip().splitlines()) == 1 and "error" in err, (argv, err)
+
+
+@pytest.mark.parametrize("content", ["", "{", "[]", '{"best_params": "x"}', '{"controller": "lqr", "best_params": [1]}',
+                                     '{"controller": "smc", "variant": "zzz", "best_params": [1, 1, 1, 1]}',
+                                     '{"params": {"K1": 1}}', "\x00\x01binary"])
+def test_malformed_params_files(tmp_path, capsys, content):
+    f = tmp_path / "result.json"
+    f.write_text(content)
+    for controller in ("sfsmc", "smc", "lqr"):
+        out = tmp_path / f"out-{controller}"
+        assert main(["simulate", "--controller", controller, "--params", str(f), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1
+        assert not (out / "result.json").exists()
+
+
+@pytest.mark.parametrize("content", ["", "{", '{"optimizer": {}}', '{"optimizer": {"version": 99}, "settings": {}}',
+                                     '{"kind": "twsbr-tune", "settings": {"algo": "ga"}, "optimizer": {}}'])
+def test_malformed_checkpoints(tmp_path, capsys, content):
+    (tmp_path / "checkpoint.json").write_text(content)
+    assert main(["tune", "--resume", str(tmp_path)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("content, suffix", [("{", ".json"), ('{"name": 3}', ".json"), ("name = ", ".toml"),
+                                             ('{"name": "x", "uncertainties": [{"type": "laser"}]}', ".json"),
+                                             ('{"name": "x", "initial_tilt": "up"}', ".json")])
+def test_malformed_scenario_files(tmp_path, capsys, content, suffix):
+    f = tmp_path / f"s{suffix}"
+    f.write_text(content)
+    assert main(["simulate", "--controller", "lqr", "--scenario", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and str(f) in err
+
+
+def test_sigint_stops_tune_cleanly_and_resumes(tmp_path):
+    folder = tmp_path / "run"
+    args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "40", "--population", "300"]
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", *args, "--out", str(folder)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            if json.loads((folder / "checkpoint.json").read_text())["optimizer"]["t"] >= 2:
+                break
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "resume with: twsbr tune --resume" in err and "Traceback" not in err
+    assert not (folder / "result.json").exists()
+    resumed = subprocess.run([sys.executable, "-m", "cli.main", "tune", "--resume", str(folder), "--json"], cwd=ROOT,
+                             capture_output=True, text=True)
+    full = subprocess.run([sys.executable, "-m", "cli.main", *args, "--out", str(tmp_path / "full"), "--json"], cwd=ROOT,
+                          capture_output=True, text=True)
+    a, b = json.loads(resumed.stdout), json.loads(full.stdout)
+    assert a["best_params"] == b["best_params"] and a["history"] == b["history"]
