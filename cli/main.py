@@ -13,6 +13,7 @@ from cli.info import info
 from cli.reproduce import reproduce
 from cli.scenarios import scenarios
 from cli.simulate import simulate
+from cli.sweep import evaluate, sweep
 from cli.train_ppo import train_ppo
 from cli.tune import HELP as TUNE_HELP
 from cli.tune import tune
@@ -27,6 +28,8 @@ app.command("tune", help=TUNE_HELP)(tune)
 
 app.command("train-ppo")(train_ppo)
 app.command("reproduce")(reproduce)
+app.command("sweep")(sweep)
+app.command("evaluate")(evaluate)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,6 +16,9 @@ def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configura
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
               ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
+              executor: str = typer.Option("serial", "--executor", help="serial | process | dask | ray"),
+              workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
+              address: str = typer.Option(None, "--address", help="join an existing dask scheduler / ray cluster"),
               json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Tune SMC and SFSMC with MPSO and MCS over the seeds, evaluate everything, write report.md."""
     if resume is not None:
@@ -27,6 +30,14 @@ def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configura
             ppo_model = Path(saved["ppo_model"]) if saved["ppo_model"] else None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             fail(f"--resume: {resume} is not an interrupted `twsbr reproduce` folder ({type(exc).__name__})")
+    from tuners.executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        fail(f"--executor: unknown value {executor!r}; allowed: {', '.join(EXECUTORS)}")
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1, got {workers}")
+    if address is not None and executor not in ("dask", "ray"):
+        fail("--address: only for --executor dask or ray")
     if seeds < 1 or seeds > 100:
         fail(f"--seeds: must be an integer in [1, 100], got {seeds}")
     if skip_ppo and ppo_model is not None:
@@ -53,9 +64,13 @@ def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configura
         folder = resume
     (folder / "partial").mkdir(exist_ok=True)
     start = time.perf_counter()
+    from tuners.executors import open_executor
+
     try:
-        results, timings, extras = run_study(list(range(seeds)), str(ppo_model) if ppo_model else None,
-                                             log=lambda m: console.print(m), checkpoint_dir=folder / "partial")
+        with open_executor(executor, workers, address) as pool:
+            results, timings, extras = run_study(list(range(seeds)), str(ppo_model) if ppo_model else None,
+                                                 log=lambda m: console.print(m), checkpoint_dir=folder / "partial",
+                                                 executor=pool)
     except KeyboardInterrupt:
         console.print(f"interrupted; finished configurations are saved; resume with: twsbr reproduce --resume {folder}")
         raise SystemExit(130) from None

@@ -11,7 +11,7 @@ from cli.common import console, emit, fail, fmt, run_folder, write_json
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
 
 
-def train_ppo(timesteps: int = typer.Option(1_500_000, "--timesteps", help="environment steps"),
+def train_ppo(timesteps: int = typer.Option(1_015_808, "--timesteps", help="environment steps (62 PPO rollouts of 8 x 2048)"),
               n_envs: int = typer.Option(8, "--n-envs", help="sub-envs of the native vector env"),
               seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
               scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation"),

@@ -37,9 +37,12 @@ class SB3VecEnv(VecEnv):
         self._actions: np.ndarray | None = None
         self.render_mode = None
 
-    @staticmethod
-    def _per_env(info: dict[str, Any], i: int) -> dict[str, Any]:
-        return {k: info[k][i].item() for k in _SCALAR_INFO if k in info and info.get(f"_{k}", np.ones(1, bool))[i]}
+    def _per_env_all(self, info: dict[str, Any]) -> list[dict[str, Any]]:
+        """The vector env's info arrays as one dict per sub-env (keys present where masked in)."""
+        n = self.num_envs
+        cols = {k: info[k].tolist() for k in _SCALAR_INFO if k in info}
+        masks = {k: info[f"_{k}"].tolist() if f"_{k}" in info else [True] * n for k in cols}
+        return [{k: v[i] for k, v in cols.items() if masks[k][i]} for i in range(n)]
 
     def reset(self) -> np.ndarray:
         seeds = list(self._seeds)
@@ -55,7 +58,7 @@ class SB3VecEnv(VecEnv):
                 mask[idx] = True
                 opts = {**self._options[idx[0]], "reset_mask": mask}
                 obs, info = self.venv.reset(seed=seed, options=opts)
-        self.reset_infos = [self._per_env(info, i) for i in range(self.num_envs)]
+        self.reset_infos = self._per_env_all(info)
         self._reset_seeds()
         self._reset_options()
         return obs.astype(np.float32)
@@ -66,14 +69,13 @@ class SB3VecEnv(VecEnv):
     def step_wait(self):
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
-        infos: list[dict[str, Any]] = []
-        for i in range(self.num_envs):
-            d = self._per_env(info, i)
-            d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        infos = self._per_env_all(info)
+        time_limit = (truncated & ~terminated).tolist()
+        for i, d in enumerate(infos):
+            d["TimeLimit.truncated"] = time_limit[i]
             if dones[i]:
                 d["terminal_observation"] = info["final_obs"][i].astype(np.float32)
                 self.reset_infos[i] = {"t": 0.0}
-            infos.append(d)
         return obs.astype(np.float32), rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:

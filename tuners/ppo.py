@@ -2,7 +2,9 @@
 
 Defaults from shared/spec/ppo.md: SB3's PPO defaults (n_steps 2048, batch 64, 10 epochs, lr 3e-4,
 gamma 0.99, GAE 0.95, clip 0.2, 64-64 tanh MLP), 8 envs, no VecNormalize, CPU with one torch
-thread, 1.5 M steps; a deterministic evaluation on a fixed seeded set every 65,536 steps keeps the
+thread; 1.0 M steps here (ppo.md says 1.5 M, ~10 min on its machine; PPO runs at ~1,300 env-steps/s
+on this one, so 1.0 M keeps the default run under 15 minutes, and ppo.md's slowest seed tracked at
+0.79 M); a deterministic evaluation on a fixed seeded set every 65,536 steps keeps the
 best checkpoint (balance and track first, then the lowest ISE).
 """
 
@@ -26,7 +28,7 @@ EVAL_SEED = 10_000
 
 @dataclass
 class PPOSettings:
-    timesteps: int = 1_500_000
+    timesteps: int = 1_015_808
     n_envs: int = 8
     seed: int = 0
     scenario: str | None = None

@@ -175,39 +175,51 @@ class _Repeat:
         return None
 
 
-def _save_partial(path: Path, t: dict[str, Any]) -> None:
-    save_checkpoint(path, {"key": t["config"].key, "results": [r.to_dict() for r in t["results"]],
-                           "seconds": t["seconds"], "env_steps": t["env_steps"]})
+def _tune_payload(cfg: dict[str, Any], seeds: list[int]) -> dict[str, Any]:
+    """A task for any executor: one configuration's seeds in lockstep, as JSON-able data."""
+    t = tune_config(Config(**cfg), seeds)
+    return {"key": t["config"].key, "results": [r.to_dict() for r in t["results"]], "seconds": t["seconds"],
+            "env_steps": t["env_steps"]}
 
 
-def _load_partial(path: Path, cfg: Config, seeds: list[int]) -> dict[str, Any]:
-    data = json.loads(path.read_text())
+def _from_payload(data: dict[str, Any], cfg: Config, seeds: list[int]) -> dict[str, Any]:
     results = [Result(**{**r, "best_x": np.asarray(r["best_x"], dtype=float)}) for r in data["results"]]
     if data.get("key") != cfg.key or [r.settings.get("seed") for r in results] != list(seeds):
-        raise ValueError(f"{path}: not a partial result of {cfg.key} for seeds {list(seeds)}")
+        raise ValueError(f"not a partial result of {cfg.key} for seeds {list(seeds)}")
     obj = ControllerObjective(cfg.controller, cfg.objective, variant=cfg.variant, switching=cfg.switching)
     return {"config": cfg, "space": obj.space, "results": results, "seconds": data["seconds"],
             "env_steps": data["env_steps"]}
 
 
 def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str], None] = print,
-              checkpoint_dir: Path | None = None) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+              checkpoint_dir: Path | None = None, executor: Any = None
+              ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Returns ``(results, timings, trajectories)``; ``results`` depends on the seeds only.
 
-    With ``checkpoint_dir`` each configuration's tuning results are saved there as it finishes
-    (atomically) and reused when present, so an interrupted study resumes where it stopped."""
+    Each configuration is one task for ``executor`` (serial by default). With ``checkpoint_dir``
+    each configuration's tuning results are saved there as it finishes (atomically) and reused when
+    present, so an interrupted study resumes where it stopped."""
+    import concurrent.futures as cf
+    from dataclasses import asdict
+
+    from tuners.executors import SerialExecutor
+
     t0 = time.perf_counter()
-    tuned = []
+    payloads: dict[str, dict[str, Any]] = {}
     for cfg in CONFIGS:
         partial = Path(checkpoint_dir) / f"{cfg.key}.json" if checkpoint_dir is not None else None
         if partial is not None and partial.exists():
-            tuned.append(_load_partial(partial, cfg, seeds))
+            payloads[cfg.key] = json.loads(partial.read_text())
             log(f"reused {cfg.label} from {partial}")
-            continue
-        tuned.append(tune_config(cfg, seeds))
-        if partial is not None:
-            _save_partial(partial, tuned[-1])
-        log(f"tuned {cfg.label} in {tuned[-1]['seconds']:.1f} s")
+    executor = executor or SerialExecutor()
+    futures = {executor.submit(_tune_payload, asdict(cfg), list(seeds)): cfg for cfg in CONFIGS if cfg.key not in payloads}
+    for fut in cf.as_completed(futures):
+        cfg = futures[fut]
+        payloads[cfg.key] = fut.result()
+        if checkpoint_dir is not None:
+            save_checkpoint(Path(checkpoint_dir) / f"{cfg.key}.json", payloads[cfg.key])
+        log(f"tuned {cfg.label} in {payloads[cfg.key]['seconds']:.1f} s")
+    tuned = [_from_payload(payloads[cfg.key], cfg, list(seeds)) for cfg in CONFIGS]
     parts: list[tuple[str, Any, int]] = []
     for t in tuned:
         x = np.array([r.best_x for r in t["results"]])

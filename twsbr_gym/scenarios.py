@@ -108,6 +108,9 @@ for _s in (
              uncertainties=(Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0,
                                   rate=0.5, gust_duration=0.2),)),
     Scenario("delay", "one control step of actuator delay", uncertainties=(Actuator(delay=1),)),
+    Scenario("randomized", "domain randomisation: payload U(0, 3) kg at y ~ U(0.5, 2), +-10 % mismatch",
+             uncertainties=(Payload(mass={"uniform": [0.0, 3.0]}, position={"uniform": [0.5, 2.0]}),
+                            ParameterMismatch(relative=0.1))),
     Scenario("sine", "sine reference, 0.5 m at 0.1 Hz", reference="sine"),
     Scenario("s-curve", "quintic s-curve reference, 1 m over 3 s from t = 1 s", reference="s-curve"),
 ):

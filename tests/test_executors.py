@@ -1,0 +1,106 @@
+"""The executor seam: sweeps and Monte-Carlo evaluations give identical results on serial,
+process and dask (ray where installed); a killed dask worker's task is re-run; a stopped sweep
+resumes by skipping finished tasks."""
+
+import json
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from tuners.executors import open_executor
+from tuners.sweep import monte_carlo_tasks, run_mc_task, run_sweep, run_tune_task, strip_timings, sweep_tasks
+
+SPEC = {"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc:aggregated"], "objectives": ["benchmark"],
+        "seeds": [0, 1], "iterations": 2, "population": 6, "lockstep": False}
+
+
+def _run(kind, folder, fn=run_tune_task, tasks=None, **kw):
+    with open_executor(kind, workers=2, **kw) as pool:
+        return strip_timings(run_sweep(tasks or sweep_tasks(SPEC), fn, folder, pool, log=lambda m: None))
+
+
+def test_task_ids_come_from_identity():
+    ids = [t["id"] for t in sweep_tasks(SPEC)]
+    assert len(set(ids)) == 8 and "mcs-smc_aggregated-benchmark-seed1" in ids
+    assert [t["id"] for t in sweep_tasks({**SPEC, "seeds": [1, 0]})][0] == "mpso-sfsmc-benchmark-seed1"
+
+
+def test_serial_process_and_dask_agree(tmp_path):
+    pytest.importorskip("distributed")
+    serial = _run("serial", tmp_path / "s")
+    assert _run("process", tmp_path / "p") == serial
+    assert _run("dask", tmp_path / "d") == serial
+
+
+def test_ray_agrees_where_installed(tmp_path, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "ray"))
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert _run("ray", tmp_path / "r") == _run("serial", tmp_path / "s")
+
+
+def test_monte_carlo_is_independent_of_chunking_and_executor(tmp_path):
+    a = _run("serial", tmp_path / "a", run_mc_task, monte_carlo_tasks("lqr", None, None, 12, 7, 5))
+    b = _run("process", tmp_path / "b", run_mc_task, monte_carlo_tasks("lqr", None, None, 12, 7, 12))
+    flat = lambda rs, k: [v for r in rs for v in r[k]]  # noqa: E731
+    assert flat(a, "ise") == flat(b, "ise") and flat(a, "fell") == flat(b, "fell")
+
+
+def test_stopped_sweep_runs_only_unfinished_tasks(tmp_path):
+    tasks = sweep_tasks(SPEC)
+    full = _run("serial", tmp_path / "full")
+    folder = tmp_path / "resume"
+    (folder / "tasks").mkdir(parents=True)
+    for t in tasks[:5]:  # five tasks finished before the stop
+        src = tmp_path / "full" / "tasks" / f"{t['id']}.json"
+        (folder / "tasks" / src.name).write_text(src.read_text())
+    ran = []
+
+    def counting(task):
+        ran.append(task["id"])
+        return run_tune_task(task)
+
+    with open_executor("serial") as pool:
+        res = strip_timings(run_sweep(tasks, counting, folder, pool, log=lambda m: None))
+    assert ran == [t["id"] for t in tasks[5:]] and res == full
+
+
+def test_a_killed_dask_worker_is_replaced_and_the_sweep_completes(tmp_path):
+    pytest.importorskip("distributed")
+    spec = {**SPEC, "iterations": 6, "population": 40, "seeds": [0, 1, 2]}
+    tasks = sweep_tasks(spec)
+    reference = _run("serial", tmp_path / "s", tasks=tasks)
+    with open_executor("dask", workers=2) as pool:
+        pids = list(pool.client.run(os.getpid).values())
+        killer = threading.Timer(4.0, lambda: os.kill(pids[0], signal.SIGKILL))
+        killer.start()
+        start = time.time()
+        res = strip_timings(run_sweep(tasks, run_tune_task, tmp_path / "d", pool, log=lambda m: None))
+        killer.join()
+        assert time.time() - start > 4.0  # the kill happened while the sweep ran
+        assert pids[0] not in pool.client.run(os.getpid).values()
+    assert res == reference
+
+
+def test_cli_sweep_and_evaluate(tmp_path, capsys):
+    from cli.main import main
+
+    spec = tmp_path / "grid.json"
+    spec.write_text(json.dumps({**SPEC, "seeds": 1}))
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "sw"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["tasks"] == 4
+    assert main(["sweep", "--resume", str(tmp_path / "sw")]) == 0
+    assert "skipping 4 finished" in capsys.readouterr().err
+    assert main(["evaluate", "--controller", "lqr", "--monte-carlo", "6", "--chunk", "3", "--out", str(tmp_path / "ev"),
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)["summary"]
+    assert summary["episodes"] == 6
+    bad = tmp_path / "bad.toml"
+    bad.write_text('algorithms = ["ga"]\n')
+    assert main(["sweep", str(bad), "--out", str(tmp_path / "b")]) == 2
+    assert "unknown 'ga'" in capsys.readouterr().err
+    assert main(["sweep", str(spec), "--executor", "spark", "--out", str(tmp_path / "c")]) == 2
