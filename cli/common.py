@@ -17,7 +17,7 @@ import typer
 from rich.console import Console
 
 SCHEMA_VERSION = 1
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)
 
 
 class UsageFailure(Exception):

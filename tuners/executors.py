@@ -27,7 +27,7 @@ class SerialExecutor(cf.Executor):
         fut: cf.Future = cf.Future()
         try:
             fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - a future carries any failure
+        except Exception as exc:  # a future carries a failure; Ctrl-C and exits propagate at once
             fut.set_exception(exc)
         return fut
 

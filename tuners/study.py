@@ -211,14 +211,20 @@ def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str
         if partial is not None and partial.exists():
             payloads[cfg.key] = json.loads(partial.read_text())
             log(f"reused {cfg.label} from {partial}")
-    executor = executor or SerialExecutor()
-    futures = {executor.submit(_tune_payload, asdict(cfg), list(seeds)): cfg for cfg in CONFIGS if cfg.key not in payloads}
-    for fut in cf.as_completed(futures):
-        cfg = futures[fut]
-        payloads[cfg.key] = fut.result()
+    def finished(cfg: Config, payload: dict[str, Any]) -> None:
+        payloads[cfg.key] = payload
         if checkpoint_dir is not None:
-            save_checkpoint(Path(checkpoint_dir) / f"{cfg.key}.json", payloads[cfg.key])
-        log(f"tuned {cfg.label} in {payloads[cfg.key]['seconds']:.1f} s")
+            save_checkpoint(Path(checkpoint_dir) / f"{cfg.key}.json", payload)
+        log(f"tuned {cfg.label} in {payload['seconds']:.1f} s")
+
+    todo = [cfg for cfg in CONFIGS if cfg.key not in payloads]
+    if executor is None or isinstance(executor, SerialExecutor):  # one at a time, each saved as it ends
+        for cfg in todo:
+            finished(cfg, _tune_payload(asdict(cfg), list(seeds)))
+    else:
+        futures = {executor.submit(_tune_payload, asdict(cfg), list(seeds)): cfg for cfg in todo}
+        for fut in cf.as_completed(futures):
+            finished(futures[fut], fut.result())
     tuned = [_from_payload(payloads[cfg.key], cfg, list(seeds)) for cfg in CONFIGS]
     parts: list[tuple[str, Any, int]] = []
     for t in tuned:
