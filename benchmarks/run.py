@@ -231,6 +231,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
     ap.add_argument("--skip-ppo", action="store_true", help="skip B5")
     ap.add_argument("--plot", type=Path, default=ROOT / "benchmarks" / "scaling.png")
+    ap.add_argument("--markdown", type=Path, default=None, help="write the table as markdown (benchmarks/README.md)")
     args = ap.parse_args()
     start = time.perf_counter()
     rows = [b1(args.quick), *b2(args.quick), b3(args.quick), b4(args.quick)]
@@ -251,6 +252,24 @@ def main() -> None:
         print(f"{r['id']:<4} {r['what']:<66} {r['ours']:>12.4g} {peer:>12} {ratio:>8} {target!s:>8}")
     total = time.perf_counter() - start
     print(f"total {total:.0f} s; scaling plot: {args.plot}")
+    if args.markdown:
+        lines = ["# Benchmarks", "", "`python benchmarks/run.py --markdown benchmarks/README.md` (full run; `--quick` for a",
+                 "smaller one). Medians over interleaved repeats, ours and the peer in the same process.", "",
+                 f"Machine: {machine['cpus']} CPUs, {machine['machine']}, Python {machine['python']}, numpy "
+                 f"{machine['numpy']}, gymnasium {machine['gymnasium']}, numba kernel {'on' if machine['numba'] else 'off'}; "
+                 f"run took {total:.0f} s.", "",
+                 "| id | what | ours | peer | ratio | target |", "|---|---|---|---|---|---|"]
+        for r in rows:
+            if "skipped" in r:
+                lines.append(f"| {r['id']} | {r['what']} | skipped: {r['skipped']} | | | |")
+                continue
+            peer = f"{r['peer']:.4g} ({r['peer_name']})" if "peer" in r else "-"
+            ratio = f"{r['ratio']:.2f}" if "ratio" in r else "-"
+            target = r.get("target") or r.get("target_wall_s") or "-"
+            lines.append(f"| {r['id']} | {r['what']} | {r['ours']:.4g} | {peer} | {ratio} | {target} |")
+        lines += ["", "Scaling (env-steps/s of the native vector env against N, and one fitness evaluation against",
+                  "the population): `benchmarks/scaling.png`.", ""]
+        args.markdown.write_text("\n".join(lines))
     if args.json:
         args.json.write_text(json.dumps({"machine": machine, "rows": rows, "scaling": scale, "seconds": total,
                                          "quick": args.quick}, indent=2))

@@ -69,3 +69,14 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     fresh = run(tmp_path / "fresh", "--skip-ppo", "--seeds", "2")
     assert fresh.returncode == 0
     assert (folder / "results.json").read_bytes() == (Path(json.loads(fresh.stdout)["folder"]) / "results.json").read_bytes()
+
+
+@pytest.mark.slow
+def test_reproduce_is_identical_on_every_executor(tmp_path):
+    pytest.importorskip("distributed")
+    docs = {}
+    for kind in ("serial", "process", "dask"):
+        out = run(tmp_path / kind, "--skip-ppo", "--seeds", "1", "--executor", kind, "--workers", "2")
+        assert out.returncode == 0, out.stderr[-1500:]
+        docs[kind] = (Path(json.loads(out.stdout)["folder"]) / "results.json").read_bytes()
+    assert docs["serial"] == docs["process"] == docs["dask"]

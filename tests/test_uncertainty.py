@@ -208,3 +208,12 @@ def test_info_reports_the_sampled_values():
     assert info["payload_mass"] == 2.0 and info["payload_position"] == 1.5
     _, _, _, _, info = env.step(np.array([0.0], dtype=np.float32))
     assert info["payload_mass"] == 2.0
+
+
+def test_single_draw_fast_path_equals_numpy_uniform():
+    from twsbr_gym.uncertainty import Uniform
+
+    for lo, hi in ((-0.05, 0.05), (0.9, 1.1), (0.0, 3.0), (-7.5, 1e3)):
+        u = Uniform(lo, hi)
+        a, b = np.random.default_rng(11), np.random.default_rng(11)
+        assert all(u.sample(a, 1)[0] == b.uniform(lo, hi, size=1)[0] for _ in range(2000))

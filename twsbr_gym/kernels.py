@@ -38,9 +38,9 @@ def use_numba() -> bool:
 def _build_kernel():
     import numba
 
-    dyn = make_dynamics(math.sin, math.cos, jit=numba.njit(cache=True))
+    dyn = make_dynamics(math.sin, math.cos, jit=numba.njit(cache=True, error_model="numpy"))
 
-    @numba.njit(cache=True)
+    @numba.njit(cache=True, error_model="numpy")
     def kernel(x, xd, th, thd, volt, force, moment, beta, ml, j, a, ke, r, g, coupling, dt, substeps,
                ox, oxd, oth, othd):
         for i in range(x.shape[0]):
@@ -76,7 +76,7 @@ def _build_fused(law_factory: Any, law_name: str):
 
     from twsbr_gym.task import outcome
 
-    jit = numba.njit(cache=False)
+    jit = numba.njit(cache=False, error_model="numpy")
     dyn = make_dynamics(math.sin, math.cos, jit=jit)
     law = getattr(law_factory(dyn.accel, jit=jit), law_name)
     finished = jit(outcome)

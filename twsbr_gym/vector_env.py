@@ -119,6 +119,7 @@ class TWSBRVectorEnv(VectorEnv):
         self.plant = PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields))
         self._done = np.zeros(n, dtype=bool)
         self._static_ready = [False] * m
+        self._ref_table: tuple[Any, Any] = (None, None)
         self._has_reset = False
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
 
@@ -242,7 +243,24 @@ class TWSBRVectorEnv(VectorEnv):
         return self._reference(self._k)[0] - self._x
 
     def _reference(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return self.config.reference(k * self.dt)
+        """``x_ref, x_ref_dot, x_ref_ddot`` at steps ``k``, from a table over the episode (a
+        reference is a pure function of time; the table holds the same values)."""
+        ref = self.config.reference
+        if self._ref_table[0] is not ref:
+            self._ref_table = (ref, np.stack(ref(np.arange(self.max_episode_steps + 1) * self.dt)))
+        table = self._ref_table[1]
+        if k.size and k.max() >= table.shape[1]:
+            return ref(k * self.dt)
+        return table[0][k], table[1][k], table[2][k]
+
+    def _observation_rows(self, idx: np.ndarray) -> np.ndarray:
+        """Observations of the sub-envs ``idx`` only (noise drawn for them)."""
+        r, rd, rdd = self._reference(self._k[idx])
+        obs = np.stack([self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx], r, rd, rdd], axis=1)
+        for j, i in enumerate(idx):
+            if self._noisy[i]:
+                obs[j] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
+        return obs
 
     def _observation(self, noise_mask: np.ndarray, rows: np.ndarray) -> np.ndarray:
         r, rd, rdd = self._reference(self._k)
@@ -297,7 +315,7 @@ class TWSBRVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             if restart.any():
                 self._reset_subset(restart, [None] * n, None)
-                obs[restart] = self._observation(restart, restart)[restart]
+                obs[restart] = self._observation_rows(np.flatnonzero(restart))
                 rew[restart] = 0.0
                 terminated[restart] = False
                 truncated[restart] = False
@@ -320,7 +338,7 @@ class TWSBRVectorEnv(VectorEnv):
                 info["final_info"] = _with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done)
                 info["_final_info"] = done.copy()
                 self._reset_subset(done, [None] * n, None)
-                obs[done] = self._observation(done, done)[done]
+                obs[done] = self._observation_rows(np.flatnonzero(done))
                 info["t"][done] = 0.0
                 info["tracking_error"][done] = obs[done, 4] - self._x[done]
                 info["payload_mass"][done] = self._payload[done, 0]
