@@ -34,6 +34,18 @@ def choice(option: str, value: str, allowed: list[str] | tuple[str, ...]) -> str
     return value
 
 
+def check_executor(executor: str, workers: int | None, address: str | None) -> None:
+    """``--executor``, ``--workers`` and ``--address`` of the commands that distribute work."""
+    from tuners.executors import EXECUTORS
+
+    if executor not in EXECUTORS:
+        fail(f"--executor: unknown value {executor!r}; allowed: {', '.join(EXECUTORS)}")
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1, got {workers}")
+    if address is not None and executor not in ("dask", "ray"):
+        fail("--address: only for --executor dask or ray")
+
+
 def jsonable(obj: Any) -> Any:
     """Python values for JSON (no NaN/inf: they become null)."""
     if isinstance(obj, dict):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from cli.common import console, emit, fail, run_folder, write_json
+from cli.common import check_executor, console, emit, fail, run_folder, write_json
 
 
 def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
@@ -30,14 +30,7 @@ def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configura
             ppo_model = Path(saved["ppo_model"]) if saved["ppo_model"] else None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             fail(f"--resume: {resume} is not an interrupted `twsbr reproduce` folder ({type(exc).__name__})")
-    from tuners.executors import EXECUTORS
-
-    if executor not in EXECUTORS:
-        fail(f"--executor: unknown value {executor!r}; allowed: {', '.join(EXECUTORS)}")
-    if workers is not None and workers < 1:
-        fail(f"--workers: must be >= 1, got {workers}")
-    if address is not None and executor not in ("dask", "ray"):
-        fail("--address: only for --executor dask or ray")
+    check_executor(executor, workers, address)
     if seeds < 1 or seeds > 100:
         fail(f"--seeds: must be an integer in [1, 100], got {seeds}")
     if skip_ppo and ppo_model is not None:

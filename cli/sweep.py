@@ -8,17 +8,8 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
+from cli.common import check_executor as _check_executor
 from cli.common import console, emit, fail, fmt, run_folder, write_json
-from tuners.executors import EXECUTORS
-
-
-def _check_executor(executor: str, workers: int | None, address: str | None) -> None:
-    if executor not in EXECUTORS:
-        fail(f"--executor: unknown value {executor!r}; allowed: {', '.join(EXECUTORS)}")
-    if workers is not None and workers < 1:
-        fail(f"--workers: must be >= 1, got {workers}")
-    if address is not None and executor not in ("dask", "ray"):
-        fail("--address: only for --executor dask or ray")
 
 
 def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),

@@ -14,7 +14,7 @@ from twsbr_gym.dynamics import SCALAR
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.task import OBS_HIGH, EnvConfig, episode_plant, outcome, reward
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_plant, outcome, reward
 from twsbr_gym.uncertainty import Model, UncertaintySet, actuate, force_terms
 
 __all__ = ["TWSBREnv", "action_to_float", "merge_scenario"]
@@ -82,7 +82,7 @@ def check_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
     return dict(options)
 
 
-class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
+class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
@@ -195,19 +195,6 @@ class TWSBREnv(gym.Env[np.ndarray, np.ndarray]):
     def add_uncertainty(self, model: Model) -> None:
         """Attach an uncertainty model; it acts from the next ``reset``."""
         self.config.uncertainties = self.config.uncertainties.add(model)
-
-    @property
-    def params(self) -> PlantParams:
-        """The nominal plant parameters."""
-        return self.config.params
-
-    @property
-    def dt(self) -> float:
-        return self.config.dt
-
-    @property
-    def max_voltage(self) -> float:
-        return self.config.max_voltage
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -130,6 +130,27 @@ class EnvConfig:
                    weights=reward_weights or RewardWeights())
 
 
+class ConfiguredEnv:
+    """What both faces of the env read from their :class:`EnvConfig` (``self.config``)."""
+
+    config: EnvConfig
+
+    @property
+    def dt(self) -> float:
+        """Control period [s]."""
+        return self.config.dt
+
+    @property
+    def max_voltage(self) -> float:
+        """Voltage [V] of action 1."""
+        return self.config.max_voltage
+
+    @property
+    def params(self) -> PlantParams:
+        """The nominal plant parameters."""
+        return self.config.params
+
+
 def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)
                   ) -> tuple[PlantConstants, np.ndarray]:
     """The true plant of the sub-envs ``index`` for one episode draw (arrays of their length).

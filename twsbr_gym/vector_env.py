@@ -15,7 +15,7 @@ from twsbr_gym import kernels
 from twsbr_gym.env import check_options, merge_scenario, parse_state
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.task import OBS_HIGH, EnvConfig, episode_plant, outcome, reward
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_plant, outcome, reward
 from twsbr_gym.uncertainty import TERM_FIELDS, actuate, force_terms
 
 __all__ = ["TWSBRVectorEnv"]
@@ -24,7 +24,7 @@ INFO_KEYS = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "n
              "force", "payload_mass", "payload_position")
 
 
-class TWSBRVectorEnv(VectorEnv):
+class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
     """The :class:`twsbr_gym.env.TWSBREnv` task for ``num_envs`` robots at once, natively batched.
 
     Spaces, reward, termination and info are those of the single env (batched: actions
@@ -124,14 +124,6 @@ class TWSBRVectorEnv(VectorEnv):
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
 
     # -----------------------------------------------------------------------------------------
-    @property
-    def dt(self) -> float:
-        return self.config.dt
-
-    @property
-    def max_voltage(self) -> float:
-        return self.config.max_voltage
-
     @property
     def state(self) -> np.ndarray:
         """The true states, shape ``(num_envs, 4)``."""
