@@ -16,6 +16,8 @@ import numpy as np
 import typer
 from rich.console import Console
 
+from twsbr_gym.serialization import jsonable
+
 SCHEMA_VERSION = 1
 console = Console(stderr=True, soft_wrap=True)
 
@@ -44,21 +46,6 @@ def check_executor(executor: str, workers: int | None, address: str | None) -> N
         fail(f"--workers: must be >= 1, got {workers}")
     if address is not None and executor not in ("dask", "ray"):
         fail("--address: only for --executor dask or ray")
-
-
-def jsonable(obj: Any) -> Any:
-    """Python values for JSON (no NaN/inf: they become null)."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def write_json(path: Path, data: Any) -> None:

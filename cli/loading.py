@@ -48,12 +48,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
     values: Any = None
     kwargs: dict[str, Any] = {}
     if params is None:
-        source["source"] = "default preset"
-        values = "default" if variant in (None, "decoupled") or controller != "smc" else None
-        if controller == "smc" and variant == "aggregated":
-            values = "aggregated"
-        if controller == "smc" and variant == "printed":
-            values = "paper-mpso"
+        source["source"] = "default preset"  # the parameter space's defaults (of the SMC's variant)
     elif Path(params).suffix == ".json" or Path(params).exists():
         data = load_params_file(Path(params))
         saved = data.get("controller")

@@ -51,14 +51,5 @@ def make_controller(controller: str, params: Any = None, *, variant: str | None 
         return LQR(params, max_voltage=max_voltage, strict=strict, **kwargs)
     if controller == "sfsmc":
         return SFSMC(params, max_voltage=max_voltage, strict=strict, **kwargs)
-    if params is None and variant not in (None, "decoupled"):
-        params = SMC_default(variant)
     return SMC(params, max_voltage=max_voltage, strict=strict, variant=variant or "decoupled", **kwargs)
 
-
-def SMC_default(variant: str) -> list[float]:  # noqa: N802
-    from controllers.smc import SMC_SPACES
-
-    if variant not in SMC_SPACES:
-        raise ValueError(f"unknown SMC variant {variant!r}; allowed: {list(VARIANTS)}")
-    return list(SMC_SPACES[variant].defaults)

@@ -11,12 +11,7 @@ import numpy as np
 
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["ParameterSpace", "Policy", "sat", "errors", "nominal_plant"]
-
-
-def sat(z: Any) -> Any:
-    """``clip(z, -1, 1)``, the boundary-layer saturation."""
-    return np.clip(z, -1.0, 1.0)
+__all__ = ["ParameterSpace", "Policy", "errors", "nominal_plant"]
 
 
 def errors(obs: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -85,12 +85,21 @@ def test_simulate_writes_figure_csv_and_json(tmp_path):
     assert again.returncode == 2 and "already exists" in again.stderr
 
 
-def test_tune_is_reproducible_and_replayable(tmp_path):
-    args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "3", "--population", "8", "--json"]
+@pytest.mark.parametrize("algo, evaluations", [("mcs", 1025), ("mpso", 630)])
+def test_tune_at_the_papers_settings_tracks_and_is_reproducible(tmp_path, algo, evaluations):
+    """`twsbr tune --algo mcs|mpso --controller sfsmc --seed 0`, as issued, twice."""
+    args = ["tune", "--algo", algo, "--controller", "sfsmc", "--seed", "0", "--json"]
     a = json.loads(cli(*args, "--out", str(tmp_path / "a")).stdout)
     b = json.loads(cli(*args, "--out", str(tmp_path / "b")).stdout)
     for key in ("best_params", "best_cost", "history", "evaluations", "env_steps", "metrics"):
         assert a[key] == b[key], key
+    assert a["evaluations"] == evaluations and len(a["history"]) == 21
+    assert a["metrics"]["success"] and not a["metrics"]["fell"] and a["metrics"]["final_error"] < 0.02
+
+
+def test_tune_folder_and_replay(tmp_path):
+    args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "3", "--population", "8", "--json"]
+    a = json.loads(cli(*args, "--out", str(tmp_path / "a")).stdout)
     assert a["evaluations"] == 8 * 4 and len(a["history"]) == 4
     for f in ("result.json", "checkpoint.json", "convergence.png", "response.png"):
         assert (tmp_path / "a" / f).exists()

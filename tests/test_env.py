@@ -112,7 +112,6 @@ def test_termination_truncation_and_info():
     _, _, term, _, info = env.step(np.array([0.0], dtype=np.float32))
     assert term and info["lost"] and not info["fallen"]
     # a controller that balances reaches the time limit: 1000 steps
-    from twsbr_gym.dynamics import linearize  # noqa: F401
     g = np.array([17.3205, 29.5269, 263.1277, 48.3097])
     obs, _ = env.reset(seed=0)
     steps = 0

@@ -1,7 +1,6 @@
 """Pins the facts of shared/spec/model.md."""
 
 import itertools
-import math
 
 import numpy as np
 import pytest
@@ -148,13 +147,14 @@ def test_energy_balance_and_conservation():
 
 def test_full_motor_model_is_passive_and_simplified_is_not():
     """With Va = 0 the full motor model only dissipates; the simplified one can inject energy."""
-    s = (0.0, 0.0, 0.1, 2.0)
-    full = derive(PlantParams())
-    assert motor_power(s[1], s[3], 0.0, full) <= 0
-    simp = derive(PlantParams(), simplified_motor=True)
-    # T2 * omega_wheel with omega_true differing: the simplified torque opposes wheel speed only
-    xdd, tdd = SCALAR.accel(s[1], s[2], s[3], 0.0, 0.0, 0.0, simp)
-    assert math.isfinite(xdd) and math.isfinite(tdd)
+    # wheels rolling forward at 1 rad/s while the body pitches at 5 rad/s, motors shorted (Va = 0)
+    s = (0.0, 0.077, 0.0, 5.0)
+    for simplified, gains in ((False, False), (True, True)):
+        c = derive(PlantParams(), simplified_motor=simplified)
+        e0 = mechanical_energy(s[1], s[2], s[3], c)
+        x = SCALAR.rk4_step(*s, 0.0, 0.0, 0.0, c, 1e-4)
+        assert (mechanical_energy(x[1], x[2], x[3], c) > e0) == gains
+    assert motor_power(s[1], s[3], 0.0, derive(PlantParams())) <= 0
 
 
 @pytest.mark.parametrize("vmax, limit", [(12.0, 0.1187), (24.0, 0.2356)])

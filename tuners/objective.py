@@ -120,7 +120,7 @@ class ControllerObjective:
             ise, steps = kernels.fused_episodes(make_laws, policy.law_name, policy.law_params(), env,
                                                 self.max_episode_steps)
             self.env_steps += int(steps.sum())
-            return self._costs(ise, steps, n, m)
+            return self._costs(ise, steps, n, m, env.dt)
         ise = np.zeros(n * m)
         alive = np.ones(n * m, dtype=bool)
         steps = np.full(n * m, self.max_episode_steps)
@@ -137,11 +137,10 @@ class ControllerObjective:
             self.env_steps += int(alive.sum() + newly.sum())
             if not alive.any():
                 break
-        return self._costs(ise * dt, steps, n, m)
+        return self._costs(ise * dt, steps, n, m, dt)
 
-    def _costs(self, ise: np.ndarray, steps: np.ndarray, n: int, m: int) -> tuple[np.ndarray, ...]:
+    def _costs(self, ise: np.ndarray, steps: np.ndarray, n: int, m: int, dt: float) -> tuple[np.ndarray, ...]:
         self.episodes_run += n * m
-        dt = self.episodes[0] and self.env(n).dt
         fell = steps < self.max_episode_steps
         horizon = self.max_episode_steps * dt
         j = np.where(fell, FALL_PENALTY + 100.0 * (horizon - steps * dt) + ise, ise)

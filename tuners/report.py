@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from tuners.study import EVAL_SCENARIOS, PAPER_TABLES
+from twsbr_gym.serialization import jsonable
 
 __all__ = ["write_outputs"]
 
@@ -32,22 +33,10 @@ def _miq(q: dict[str, Any], digits: int = 3) -> str:
     return f"{_f(q['median'], digits)} [{_f(q['q1'], digits)}, {_f(q['q3'], digits)}]"
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any], extras: dict[str, Any]) -> list[str]:
     folder = Path(folder)
-    (folder / "results.json").write_text(json.dumps(_jsonable(results), indent=1, sort_keys=True, allow_nan=False) + "\n")
-    (folder / "timings.json").write_text(json.dumps(_jsonable(timings), indent=1) + "\n")
+    (folder / "results.json").write_text(json.dumps(jsonable(results), indent=1, sort_keys=True, allow_nan=False) + "\n")
+    (folder / "timings.json").write_text(json.dumps(jsonable(timings), indent=1) + "\n")
     _csv(folder / "results.csv", results)
     _figures(folder, results, extras)
     (folder / "report.md").write_text(_report(results, timings))

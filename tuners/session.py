@@ -3,7 +3,6 @@ result (``result.json``) and the figures. Used by ``twsbr tune``; the CLI only p
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -155,7 +154,3 @@ class TuningRun:
             "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
         }
         return result
-
-
-def read_result(path: Path) -> dict[str, Any]:
-    return json.loads(Path(path).read_text())

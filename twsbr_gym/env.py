@@ -14,7 +14,7 @@ from twsbr_gym.dynamics import SCALAR
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_plant, outcome, reward
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, outcome, reward
 from twsbr_gym.uncertainty import Model, UncertaintySet, actuate, force_terms
 
 __all__ = ["TWSBREnv", "action_to_float", "merge_scenario"]
@@ -239,10 +239,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     def episode_info(self) -> dict[str, Any]:
         """The sampled uncertainty values of this episode."""
         d = self.draw
-        return {"payload_mass": float(d["payload_mass"][0]) if any(m.kind == "payload" for m in self.config.uncertainties)
-                else float(self.config.payload_mass),
-                "payload_position": float(d["payload_position"][0]) if any(m.kind == "payload" for m in self.config.uncertainties)
-                else float(self.config.payload_position),
+        mass, position = episode_payload(self.config, d)
+        return {"payload_mass": float(mass[0]), "payload_position": float(position[0]),
                 "mismatch_factors": dict(zip(PlantParams.names(), d["factors"][0].tolist(), strict=True))}
 
     def step(self, action: Any):
@@ -308,8 +306,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         if self._renderer is None:
             self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
         ref = self._ref(self._k)[0]
-        frame = self._renderer.draw(self.state, ref, self.params, self.episode_info()["payload_mass"],
-                                    self.episode_info()["payload_position"], self._last_force)
+        frame = self._renderer.draw(self.state, ref, self.params, *self._payload, self._last_force)
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self):

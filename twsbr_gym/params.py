@@ -8,7 +8,6 @@ Mjeed; see ``shared/spec/model.md`` for what each one means here (``wheel_mass``
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
@@ -171,14 +170,3 @@ def derive(params: PlantParams, payload_mass: Any = 0.0, payload_position: Any =
     return PlantConstants(*(np.broadcast_to(np.asarray(v, dtype=float), shape).copy() for v in
                             (beta, ml, j, a, p.back_emf_constant, r, p.gravity, coupling)))
 
-
-def mass_matrix_margin(c: PlantConstants) -> float:
-    """``beta J - mL^2``, the smallest value of the mass-matrix determinant (> 0: never singular)."""
-    return float(np.min(c.beta * c.J - c.mL**2))
-
-
-def is_finite_number(value: Any) -> bool:
-    try:
-        return math.isfinite(float(value))
-    except (TypeError, ValueError):
-        return False

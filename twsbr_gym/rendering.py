@@ -89,8 +89,3 @@ class Renderer:
             self.pygame.display.quit()
         self.pygame.quit()
 
-
-def frame_shape() -> tuple[int, int, int]:
-    return HEIGHT, WIDTH, 3
-
-

@@ -165,16 +165,21 @@ def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = s
     scaled = {k: (np.broadcast_to(values[k], (n,)) if values[k].ndim == 0 else values[k][index]) * draw["factors"][:, j]
               for j, k in enumerate(names)}
     true = PlantParams(**scaled)
-    has_payload = any(m.kind == "payload" for m in config.uncertainties)
-    if has_payload:
-        pm, py = draw["payload_mass"], draw["payload_position"]
-    else:
-        pm = _take(config.payload_mass, index, n)
-        py = _take(config.payload_position, index, n)
+    pm, py = episode_payload(config, draw, index)
     c = derive(true, pm, py, config.simplified_motor)
     top = 2.0 * true.com_height if config.force_height is None else _take(config.force_height, index, n)
     heights = np.stack([np.broadcast_to(top, (n,)), true.com_height, np.zeros(n)], axis=1)
     return c, heights
+
+
+def episode_payload(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """``(payload_mass [kg], payload_position)`` of the sub-envs ``index``: a payload model's draw,
+    else the constructor's payload."""
+    if any(m.kind == "payload" for m in config.uncertainties):
+        return draw["payload_mass"], draw["payload_position"]
+    n = draw["factors"].shape[0]
+    return _take(config.payload_mass, index, n), _take(config.payload_position, index, n)
 
 
 def _take(value: Any, index: Any, n: int) -> np.ndarray:

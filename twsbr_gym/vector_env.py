@@ -15,7 +15,7 @@ from twsbr_gym import kernels
 from twsbr_gym.env import check_options, merge_scenario, parse_state
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_plant, outcome, reward
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, outcome, reward
 from twsbr_gym.uncertainty import TERM_FIELDS, actuate, force_terms
 
 __all__ = ["TWSBRVectorEnv"]
@@ -165,7 +165,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._reset_subset(mask, seeds, states)
         self._done[mask] = False
         self._has_reset = True
-        obs = self._observation(mask, np.ones(n, dtype=bool))
+        obs = self._observation(mask)
         info = {"t": self._k * self.dt, "tracking_error": obs[:, 4] - self._x,
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
         return obs, _with_masks(info, mask)
@@ -225,9 +225,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._limit[sub] = stacked["voltage_limit"]
         self._dead_zone[sub] = stacked["dead_zone"]
         self._delay[sub] = stacked["delay"]
-        has_payload = any(m.kind == "payload" for m in cfg.uncertainties)
-        self._payload[sub, 0] = stacked["payload_mass"] if has_payload else _at(cfg.payload_mass, sub)
-        self._payload[sub, 1] = stacked["payload_position"] if has_payload else _at(cfg.payload_position, sub)
+        self._payload[sub, 0], self._payload[sub, 1] = episode_payload(cfg, stacked, sub)
         self._factors[sub] = stacked["factors"]
 
     def tracking_error(self) -> np.ndarray:
@@ -254,10 +252,11 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 obs[j] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
         return obs
 
-    def _observation(self, noise_mask: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    def _observation(self, noise_mask: np.ndarray) -> np.ndarray:
+        """Observations of every sub-env; noise is drawn for the noisy ones in ``noise_mask``."""
         r, rd, rdd = self._reference(self._k)
         obs = np.stack([self._x, self._x_dot, self._theta, self._theta_dot, r, rd, rdd], axis=1)
-        noisy = np.flatnonzero(self._noisy & noise_mask & rows)
+        noisy = np.flatnonzero(self._noisy & noise_mask)
         for i in noisy:
             obs[i] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
         return obs
@@ -292,7 +291,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._k = self._k + 1
         restart = self._done if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
         live = ~restart
-        obs = self._observation(live, live)
+        obs = self._observation(live)
         error = obs[:, 4] - x if not self._noisy.any() else self.tracking_error()
         fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
         if blown.any():
@@ -354,11 +353,6 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         pass
-
-
-def _at(value: Any, idx: np.ndarray) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    return np.full(idx.size, float(arr)) if arr.ndim == 0 else arr[idx]
 
 
 def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
