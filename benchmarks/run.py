@@ -67,6 +67,16 @@ def vector_rate(make, steps: int) -> float:
     return rate
 
 
+def one_thread(fn):
+    """``fn()`` with the vector env's step kept on one thread (no numba ``prange``)."""
+    saved = kernels.PARALLEL_MIN_ENVS
+    kernels.PARALLEL_MIN_ENVS = 1 << 62
+    try:
+        return fn()
+    finally:
+        kernels.PARALLEL_MIN_ENVS = saved
+
+
 def b1(quick: bool) -> dict:
     steps = 10_000 if quick else 40_000
     r = interleave({"twsbr": lambda: single_env_rate("TWSBR-v0", steps),
@@ -88,6 +98,12 @@ def b2(quick: bool) -> list[dict]:
         out.append({"id": "B2", "what": f"native vector env env-steps/s, N = {n}", "ours": r["twsbr"],
                     "peer": r["cartpole"], "peer_name": "CartPoleVectorEnv", "ratio": r["twsbr"] / r["cartpole"],
                     "target": 0.5 if n == 1024 else None})
+    n, steps = 1024, 200 if quick else 1000
+    r = interleave({"twsbr": lambda: one_thread(lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), steps)),
+                    "cartpole": lambda: vector_rate(lambda: CartPoleVectorEnv(num_envs=n), steps)}, 3)
+    out.append({"id": "B2", "what": f"native vector env on one thread, N = {n}", "ours": r["twsbr"],
+                "peer": r["cartpole"], "peer_name": "CartPoleVectorEnv", "ratio": r["twsbr"] / r["cartpole"],
+                "target": None})
     n = 256
     r = interleave({"native": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), 400),
                     "sync": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n, vectorization_mode="sync"),

@@ -19,6 +19,8 @@ def train_ppo(timesteps: int = typer.Option(1_015_808, "--timesteps", help="envi
               eval_every: int = typer.Option(65_536, "--eval-every", help="steps between evaluations"),
               eval_episodes: int = typer.Option(100, "--eval-episodes", help="seeded evaluation episodes"),
               out: Path = typer.Option(None, "--out", help="run folder (default runs/train-ppo-<timestamp>)"),
+              resume: Path = typer.Option(None, "--resume", help="continue an interrupted run in its folder "
+                                          "from its checkpoint (its own settings)"),
               json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Train PPO (SB3 defaults, 8 envs, no VecNormalize); keep the best evaluated model."""
     try:
@@ -26,28 +28,43 @@ def train_ppo(timesteps: int = typer.Option(1_015_808, "--timesteps", help="envi
         import torch  # noqa: F401
     except ImportError:
         fail("train-ppo: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
-    from tuners.ppo import PPOSettings
+    from tuners.ppo import PPOSettings, load_ppo_checkpoint
     from tuners.ppo import train_ppo as run
 
+    if resume is not None:
+        if out is not None:
+            fail("--resume: continues in its own folder; do not pass --out with it")
+        if (resume / "result.json").exists():
+            fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
+        try:
+            saved = load_ppo_checkpoint(resume)["settings"]
+            settings = PPOSettings(**saved)
+        except (ValueError, TypeError) as exc:
+            fail(f"--resume: {exc}")
+        scenario = None
     if scenario is not None:
         try:
             resolve_scenario(scenario)
         except ValueError:
             fail(f"--scenario: unknown value {scenario!r}; allowed: {', '.join(scenario_names())}")
-    try:
-        settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
-                               eval_every=eval_every, eval_episodes=eval_episodes)
-    except ValueError as exc:
-        fail(str(exc))
-    folder = run_folder("train-ppo", out)
+    if resume is None:
+        try:
+            settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
+                                   eval_every=eval_every, eval_episodes=eval_episodes)
+        except ValueError as exc:
+            fail(str(exc))
+        folder = run_folder("train-ppo", out)
+    else:
+        folder = resume
     try:
         import contextlib
         import sys
 
         with contextlib.redirect_stdout(sys.stderr):  # SB3's progress bar prints to stdout; keep it for JSON
-            result = run(settings, folder, log=console.print, progress_bar=True)
+            result = run(settings, folder, log=console.print, progress_bar=True, resume=resume is not None)
     except KeyboardInterrupt:
-        console.print(f"interrupted; the best model so far is in {folder}/model.zip (PPO training restarts from scratch)")
+        console.print(f"interrupted; the training state of the last rollout is in {folder}/checkpoint.pkl; "
+                      f"resume with: twsbr train-ppo --resume {folder}")
         raise SystemExit(130) from None
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
     t = Table(title="PPO, deterministic evaluation")

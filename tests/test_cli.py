@@ -2,26 +2,11 @@
 resume after SIGKILL."""
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import pytest
+from killing import cli, kill_and_resume
 
 from cli.main import main
-
-TWSBR = [sys.executable, "-m", "cli.main"]
-ENV = {**os.environ, "MPLBACKEND": "Agg"}
-
-
-def cli(*args, check=True):
-    out = subprocess.run([*TWSBR, *args], capture_output=True, text=True, env=ENV, cwd=Path(__file__).parents[1])
-    if check:
-        assert out.returncode == 0, out.stderr
-    return out
 
 
 def test_info_json_is_one_document():
@@ -113,30 +98,14 @@ def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path):
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = json.loads((full / "result.json").read_text())
-    killed_mid_run = 0
-    for kill_at in (1, 2, 3, 4, 5):
-        folder = tmp_path / f"k{kill_at}"
-        proc = subprocess.Popen([*TWSBR, *args, "--out", str(folder)], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, env=ENV, cwd=Path(__file__).parents[1])
-        ckpt = folder / "checkpoint.json"
-        deadline = time.time() + 120
-        while time.time() < deadline:
-            try:
-                t = json.loads(ckpt.read_text())["optimizer"]["t"]
-            except (OSError, ValueError, KeyError):
-                t = -1
-            if t >= kill_at or proc.poll() is not None:
-                break
-            time.sleep(0.005)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        killed_mid_run += proc.returncode == -signal.SIGKILL and not (folder / "result.json").exists()
-        assert not (folder / "result.json").exists() or proc.returncode == 0
-        out = cli("tune", "--resume", str(folder), "--json")
-        got = json.loads(out.stdout)
+    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: ["tune", "--resume", str(f), "--json"],
+                               lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"],
+                               lambda f: (f / "result.json").exists(), tmp_path)
+    for _, resumed, _ in outcomes:
+        got = json.loads(resumed.stdout)
         assert got["best_params"] == expected["best_params"] and got["history"] == expected["history"]
         assert got["evaluations"] == expected["evaluations"]
-    assert killed_mid_run >= 4  # the kills landed inside the runs, not after them
+    assert sum(killed for *_, killed in outcomes) >= 4  # the kills landed inside the runs, not after them
 
 
 def test_foreign_resume_folder(tmp_path):

@@ -323,3 +323,31 @@ def test_vector_state_option_and_bad_input():
         TWSBRVectorEnv(0)
     with pytest.raises(ValueError, match=r"payload_mass must be a number or an array of shape \(3,\)"):
         TWSBRVectorEnv(3, payload_mass=np.ones(2))
+
+
+def test_fast_step_paths_equal_the_numpy_path(monkeypatch):
+    """The compiled step on numba's threads, the compiled serial loop and the numpy path give the
+    same numbers (1e-12) on a batch large enough for the parallel kernel, with forces, noise,
+    actuator limits, delays and autoresets in play."""
+    from twsbr_gym import kernels
+
+    n = kernels.PARALLEL_MIN_ENVS + 40
+    scenarios = ["nominal", "push", "noisy", "hard-12v", "delay", "mismatch"]
+
+    def run(numba_on: str, parallel_min: int):
+        monkeypatch.setenv("TWSBR_NUMBA", numba_on)
+        monkeypatch.setattr(kernels, "PARALLEL_MIN_ENVS", parallel_min)
+        env = TWSBRVectorEnv(n, scenario=scenarios, max_episode_steps=120)
+        obs, _ = env.reset(seed=5)
+        rng = np.random.default_rng(1)
+        out = [obs]
+        for _ in range(300):
+            obs, rew, term, trunc, info = env.step(rng.uniform(-1.2, 1.2, (n, 1)))
+            out += [obs, rew[:, None], term[:, None], trunc[:, None], info["tracking_error"][:, None]]
+        return np.concatenate(out, axis=1)
+
+    reference = run("0", n + 1)
+    if not kernels.numba_available():
+        pytest.skip("numba not installed")
+    for parallel_min in (n + 1, 1):
+        np.testing.assert_allclose(run("1", parallel_min), reference, rtol=1e-12, atol=1e-12)

@@ -81,7 +81,7 @@ def test_a_killed_dask_worker_is_replaced_and_the_sweep_completes(tmp_path):
         res = strip_timings(run_sweep(tasks, run_tune_task, tmp_path / "d", pool, log=lambda m: None))
         killer.join()
         assert time.time() - start > 4.0  # the kill happened while the sweep ran
-        assert pids[0] not in pool.client.run(os.getpid).values()
+        assert pids[0] not in pool.client.run(os.getpid, on_error="ignore").values()  # a dying comm may still be listed
     assert res == reference
 
 

@@ -2,19 +2,14 @@
 a traceback, and never a partial output left looking complete."""
 
 import json
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from killing import cli, interrupt
 
 from cli.main import main
 
-ROOT = Path(__file__).parents[1]
 OPTIONS = {
     "info": ["--payload-mass", "--payload-position", "--json", "--simplified-motor", "--bogus"],
     "simulate": ["--controller", "--variant", "--params", "--scenario", "--reference", "--theta0", "--max-voltage",
@@ -22,23 +17,28 @@ OPTIONS = {
     "tune": ["--algo", "--controller", "--variant", "--iterations", "--population", "--objective", "--scenario",
              "--max-voltage", "--phi", "--resume", "--bogus"],
     "reproduce": ["--seeds", "--ppo-model", "--bogus"],
-    "train-ppo": ["--timesteps", "--n-envs", "--device", "--scenario", "--bogus"],
+    "train-ppo": ["--timesteps", "--n-envs", "--device", "--scenario", "--resume", "--bogus"],
+    "sweep": ["--executor", "--workers", "--address", "--resume", "--json", "--bogus"],
+    "evaluate": ["--controller", "--variant", "--params", "--monte-carlo", "--seed", "--chunk", "--executor",
+                 "--workers", "--bogus"],
 }
 VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e309", "", "lqr", "ppo", "mcs", "x" * 50, "-5",
                                     "decoupled", "paper-xyz", "/nonexistent", "3.5", "--json"]),
                    st.text(max_size=12))
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=160, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.sampled_from(sorted(OPTIONS)), st.data())
 def test_random_arguments_never_traceback(capsys, tmp_path, command, data):
     opts = data.draw(st.lists(st.sampled_from(OPTIONS[command]), min_size=1, max_size=3))
     argv = [command]
+    if command == "sweep" and data.draw(st.booleans()):
+        argv.append(data.draw(VALUES))  # the SPEC argument
     for o in opts:
         argv.append(o)
         if o not in ("--json", "--simplified-motor"):
             argv.append(data.draw(VALUES))
-    if command in ("simulate", "tune", "reproduce", "train-ppo"):
+    if command in ("simulate", "tune", "reproduce", "train-ppo", "sweep", "evaluate"):
         argv += ["--out", str(tmp_path / f"o{abs(hash(tuple(argv)))}")]
     if command == "tune" and "--iterations" not in opts:
         argv += ["--iterations", "1", "--population", "2"]
@@ -46,6 +46,9 @@ def test_random_arguments_never_traceback(capsys, tmp_path, command, data):
         argv += ["--timesteps", "0"]
     if command == "reproduce" and "--seeds" not in opts:
         argv += ["--seeds", "0"]
+    if command == "evaluate":
+        argv += [] if "--controller" in opts else ["--controller", "lqr"]
+        argv += [] if "--monte-carlo" in opts else ["--monte-carlo", "2"]
     rc = main(argv)  # an unexpected exception would fail the test with its traceback
     err = capsys.readouterr().err
     assert rc in (0, 2), (argv, rc, err)
@@ -75,6 +78,17 @@ def test_malformed_checkpoints(tmp_path, capsys, content):
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize("content", [b"", b"garbage", b"\x80\x04\x95", b"\x80\x04}\x94.",
+                                     b"\x80\x04\x95\x0b\x00\x00\x00\x00\x00\x00\x00]\x94K\x01a."])
+def test_malformed_ppo_checkpoints(tmp_path, capsys, content):
+    pytest.importorskip("stable_baselines3")
+    (tmp_path / "checkpoint.pkl").write_bytes(content)
+    assert main(["train-ppo", "--resume", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--resume" in err[0]
+    assert not (tmp_path / "result.json").exists()
+
+
 @pytest.mark.parametrize("content, suffix", [("{", ".json"), ('{"name": 3}', ".json"), ("name = ", ".toml"),
                                              ('{"name": "x", "uncertainties": [{"type": "laser"}]}', ".json"),
                                              ('{"name": "x", "initial_tilt": "up"}', ".json")])
@@ -89,24 +103,12 @@ def test_malformed_scenario_files(tmp_path, capsys, content, suffix):
 def test_sigint_stops_tune_cleanly_and_resumes(tmp_path):
     folder = tmp_path / "run"
     args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "40", "--population", "300"]
-    proc = subprocess.Popen([sys.executable, "-m", "cli.main", *args, "--out", str(folder)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        try:
-            if json.loads((folder / "checkpoint.json").read_text())["optimizer"]["t"] >= 2:
-                break
-        except (OSError, ValueError, KeyError):
-            pass
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    rc, err = interrupt([*args, "--out", str(folder)],
+                        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], folder, 2)
+    assert rc == 130, err
     assert "resume with: twsbr tune --resume" in err and "Traceback" not in err
     assert not (folder / "result.json").exists()
-    resumed = subprocess.run([sys.executable, "-m", "cli.main", "tune", "--resume", str(folder), "--json"], cwd=ROOT,
-                             capture_output=True, text=True)
-    full = subprocess.run([sys.executable, "-m", "cli.main", *args, "--out", str(tmp_path / "full"), "--json"], cwd=ROOT,
-                          capture_output=True, text=True)
+    resumed = cli("tune", "--resume", str(folder), "--json")
+    full = cli(*args, "--out", str(tmp_path / "full"), "--json")
     a, b = json.loads(resumed.stdout), json.loads(full.stdout)
     assert a["best_params"] == b["best_params"] and a["history"] == b["history"]

@@ -86,6 +86,27 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     assert here == there
 
 
+def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path):
+    """The checkpoint taken at the start of the last rollout, resumed in another folder, ends in
+    exactly the run that never stopped (same evaluations, same final policy)."""
+    import shutil
+
+    from tuners.ppo import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
+
+    s = PPOSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6)
+    a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
+    assert load_ppo_checkpoint(tmp_path)["algorithm"]["num_timesteps"] == 2048 * 2
+    (tmp_path / "b").mkdir()
+    shutil.copy(tmp_path / CHECKPOINT, tmp_path / "b" / CHECKPOINT)
+    b = train_ppo(s, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
+    strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
+    assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
+    assert {k: v for k, v in a["final"].items() if k != "seconds"} == {k: v for k, v in b["final"].items() if k != "seconds"}
+    other = PPOSettings(timesteps=2048 * 4, n_envs=1, seed=2, eval_every=2048, eval_episodes=6)
+    with pytest.raises(ValueError, match="settings"):
+        train_ppo(other, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
+
+
 def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
     from stable_baselines3 import PPO
 

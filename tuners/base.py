@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Optimizer", "Result", "inertia_schedule", "sanitize_costs", "save_checkpoint",
+__all__ = ["Optimizer", "Result", "inertia_schedule", "sanitize_costs", "save_checkpoint", "atomic_write",
            "load_checkpoint", "CHECKPOINT_VERSION", "lockstep_minimize"]
 
 CHECKPOINT_VERSION = 1
@@ -200,12 +200,19 @@ class Optimizer:
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """Write JSON atomically: a temporary file in the same folder, fsync, rename."""
+    """Write JSON atomically (see :func:`atomic_write`)."""
+    atomic_write(path, json.dumps(payload).encode())
+
+
+def atomic_write(path: str | Path, data: bytes) -> None:
+    """Write bytes atomically: a temporary file in the same folder, fsync, rename, fsync the
+    folder. A reader (or a run killed at any point) sees the old file or the new one, never a part."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(payload, fh)
+        os.chmod(tmp, 0o644)  # like any file we write (mkstemp makes it private)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

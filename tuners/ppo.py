@@ -6,10 +6,19 @@ thread; 1.0 M steps here (ppo.md says 1.5 M, ~10 min on its machine; PPO runs at
 on this one, so 1.0 M keeps the default run under 15 minutes, and ppo.md's slowest seed tracked at
 0.79 M); a deterministic evaluation on a fixed seeded set every 65,536 steps keeps the
 best checkpoint (balance and track first, then the lowest ISE).
+
+Training is resumable: at the start of every rollout (after each PPO update) the whole training
+state - the model with its optimizer, the env with its generators, the last observations, the
+torch/numpy/python random states and the evaluation history - is written atomically to
+``checkpoint.pkl``; :func:`train_ppo` with ``resume=True`` continues from it to the bit-identical
+result of an uninterrupted run (on the same machine and library versions; tested).
 """
 
 from __future__ import annotations
 
+import io
+import pickle
+import random
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -21,9 +30,11 @@ import numpy as np
 from twsbr_gym import metrics
 from twsbr_gym.rollout import make_rollout_env, rollout
 
-__all__ = ["PPOSettings", "evaluate_policy_batched", "train_ppo"]
+__all__ = ["PPOSettings", "evaluate_policy_batched", "train_ppo", "load_ppo_checkpoint", "CHECKPOINT"]
 
 EVAL_SEED = 10_000
+CHECKPOINT = "checkpoint.pkl"
+CHECKPOINT_FORMAT = ("twsbr-ppo-checkpoint", 1)
 
 
 @dataclass
@@ -69,46 +80,109 @@ def _better(a: dict[str, Any], b: dict[str, Any] | None) -> bool:
     return ka > kb
 
 
+def load_ppo_checkpoint(folder: str | Path) -> dict[str, Any]:
+    """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
+    file is missing, truncated or not a twsbr PPO checkpoint."""
+    path = Path(folder) / CHECKPOINT
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the PPO checkpoint ({exc.strerror})") from None
+    try:
+        state = pickle.loads(data)
+    except Exception as exc:  # truncated or foreign bytes raise many kinds
+        raise ValueError(f"{path}: not a twsbr PPO checkpoint ({type(exc).__name__})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a twsbr PPO checkpoint (format {CHECKPOINT_FORMAT})")
+    return state
+
+
 def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = print,
-              progress_bar: bool = True) -> dict[str, Any]:
+              progress_bar: bool = True, resume: bool = False) -> dict[str, Any]:
     """Train, evaluate periodically, keep the best model; write ``model.zip``, ``result.json``
-    data (returned) and ``learning.png``."""
+    data (returned) and ``learning.png``; checkpoint every rollout (``resume=True`` continues from
+    ``folder/checkpoint.pkl``, whose settings must equal ``settings``)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
     from controllers.ppo import PPOPolicy
     from controllers.sb3_adapter import make_sb3_vec_env
+    from tuners.base import atomic_write
 
     torch.set_num_threads(1)
     folder = Path(folder)
-    env = make_sb3_vec_env(settings.n_envs, scenario=settings.scenario)
-    model = PPO("MlpPolicy", env, seed=settings.seed, device=settings.device, verbose=0)
     curve: list[dict[str, Any]] = []
     best: dict[str, Any] | None = None
-    start = time.perf_counter()
+    next_eval = settings.eval_every
+    seconds_before = 0.0
+    if resume:
+        state = load_ppo_checkpoint(folder)
+        if state["settings"] != asdict(settings):
+            raise ValueError(f"--resume: the checkpoint's settings {state['settings']} differ from {asdict(settings)}")
+        env = pickle.loads(state["env"])
+        model = PPO.load(io.BytesIO(state["model"]), env=None, device=settings.device)
+        model.set_env(env, force_reset=False)
+        for key, value in state["algorithm"].items():
+            setattr(model, key, value)
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+        curve, best, next_eval = state["curve"], state["best"], state["next_eval"]
+        seconds_before = state["seconds"]
+        log(f"resuming at {model.num_timesteps} steps from {folder / CHECKPOINT}")
+    else:
+        env = make_sb3_vec_env(settings.n_envs, scenario=settings.scenario)
+        model = PPO("MlpPolicy", env, seed=settings.seed, device=settings.device, verbose=0)
+    start = time.perf_counter() - seconds_before
+
+    def save_model(path: Path) -> None:
+        buf = io.BytesIO()
+        model.save(buf)
+        atomic_write(path, buf.getvalue())
 
     class Evaluate(BaseCallback):
         def __init__(self):
             super().__init__()
-            self.next_eval = settings.eval_every
+            self.saved_at = model.num_timesteps
+
+        def _on_rollout_start(self) -> None:
+            m = self.model
+            if m.num_timesteps == self.saved_at:  # nothing new since the last checkpoint (or the start)
+                return
+            self.saved_at = m.num_timesteps
+            buf = io.BytesIO()
+            m.save(buf)
+            algorithm = {k: getattr(m, k) for k in ("num_timesteps", "_n_updates", "_episode_num", "_last_obs",
+                                                     "_last_episode_starts", "_last_original_obs",
+                                                     "ep_info_buffer", "ep_success_buffer")}
+            state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": buf.getvalue(),
+                     "env": pickle.dumps(m.get_env()), "algorithm": algorithm,
+                     "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                             "python": random.getstate()},
+                     "curve": curve, "best": best, "next_eval": next_eval,
+                     "seconds": time.perf_counter() - start}
+            atomic_write(folder / CHECKPOINT, pickle.dumps(state))
 
         def _on_step(self) -> bool:
-            nonlocal best
-            if self.num_timesteps >= self.next_eval:
-                self.next_eval += settings.eval_every
+            nonlocal best, next_eval
+            if self.num_timesteps >= next_eval:
+                next_eval += settings.eval_every
                 ev = evaluate_policy_batched(PPOPolicy(self.model), settings.eval_episodes)
                 ev["timesteps"] = int(self.num_timesteps)
                 ev["seconds"] = time.perf_counter() - start
                 curve.append(ev)
                 if _better(ev, best):
                     best = ev
-                    self.model.save(folder / "model.zip")
+                    save_model(folder / "model.zip")
                 log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
                     f"ISE {ev['ise_mean']:.3f}")
             return True
 
-    model.learn(total_timesteps=settings.timesteps, callback=Evaluate(), progress_bar=progress_bar)
+    remaining = settings.timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar,
+                    reset_num_timesteps=not resume)
     seconds = time.perf_counter() - start
     final = evaluate_policy_batched(PPOPolicy(model), settings.eval_episodes)
     final["timesteps"] = int(model.num_timesteps)
@@ -117,11 +191,11 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         curve.append(final)
     if _better(final, best):
         best = final
-        model.save(folder / "model.zip")
+        save_model(folder / "model.zip")
     _learning_figure(curve, folder / "learning.png")
     return {"command": "train-ppo", "settings": asdict(settings), "best": best, "final": final, "curve": curve,
             "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,
-            "files": {"model": "model.zip", "learning": "learning.png"}}
+            "resumed": resume, "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT}}
 
 
 def _learning_figure(curve: list[dict[str, Any]], path: Path) -> None:

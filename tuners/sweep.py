@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from tuners.base import lockstep_minimize, save_checkpoint
+from tuners.executors import SerialExecutor
 from tuners.session import ALGORITHMS, DEFAULT_POPULATION
 
 __all__ = ["load_sweep_spec", "sweep_tasks", "run_tune_task", "run_sweep", "monte_carlo_tasks", "run_mc_task"]
@@ -144,11 +145,17 @@ def run_sweep(tasks: list[dict[str, Any]], fn: Callable[[dict[str, Any]], dict[s
     pending = [t for t in tasks if not (done_dir / f"{t['id']}.json").exists()]
     if len(pending) < len(tasks):
         log(f"skipping {len(tasks) - len(pending)} finished task(s)")
-    futures = {executor.submit(fn, t): t for t in pending}
-    for fut in cf.as_completed(futures):
-        res = fut.result()
+
+    def finished(res: dict[str, Any]) -> None:
         save_checkpoint(done_dir / f"{res['id']}.json", res)
         log(f"finished {res['id']}")
+
+    if isinstance(executor, SerialExecutor):  # one at a time, each saved as it ends
+        for t in pending:
+            finished(fn(t))
+    else:
+        for fut in cf.as_completed([executor.submit(fn, t) for t in pending]):
+            finished(fut.result())
     return [json.loads((done_dir / f"{t['id']}.json").read_text()) for t in tasks]
 
 

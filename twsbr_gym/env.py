@@ -207,7 +207,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
             x, x_dot, theta, theta_dot = (float(v) for v in parse_state(options["state"]))
         else:
             x = x_dot = theta_dot = 0.0
-            theta = float(cfg.initial_tilt.sample(self.np_random, 1)[0])
+            theta = cfg.initial_tilt.sample_one(self.np_random)
         self.draw = cfg.uncertainties.sample_episode(self.np_random, 1)
         key = (id(cfg.uncertainties), cfg.params, cfg.simplified_motor)
         if cfg.uncertainties or self._plant_cache[0] != key:  # random plants are derived every episode

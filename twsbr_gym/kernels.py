@@ -2,22 +2,27 @@
 
 :func:`advance` steps a batch with the compiled closures of :func:`twsbr_gym.dynamics.make_dynamics`
 (``math.sin``/``math.cos``, one loop over sub-envs) when numba is installed, and falls back to the
-numpy path (:data:`twsbr_gym.dynamics.BATCHED`) otherwise or when ``TWSBR_NUMBA=0``. Both are
-tested equal to 1e-12 against the scalar path.
+numpy path (:data:`twsbr_gym.dynamics.BATCHED`) otherwise or when ``TWSBR_NUMBA=0``.
+:func:`step_batch` is the vector env's whole step (dynamics, reference, termination, reward,
+observation) in one compiled loop, on numba's threads for large batches; :func:`fused_episodes`
+runs whole episodes of a control law. Every compiled path is tested equal to 1e-12 against the
+numpy and scalar paths.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from typing import Any
+import threading
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from twsbr_gym.dynamics import BATCHED, make_dynamics
 from twsbr_gym.params import PlantConstants
+from twsbr_gym.task import outcome, reward
 
-__all__ = ["advance", "numba_available", "use_numba"]
+__all__ = ["advance", "step_batch", "numba_available", "use_numba"]
 
 _kernel = None
 
@@ -67,14 +72,127 @@ def advance(x: np.ndarray, x_dot: np.ndarray, theta: np.ndarray, theta_dot: np.n
     return out
 
 
+# ----------------------------------------------------------------------------- one vector-env step
+_step: dict[bool, Any] = {}
+_parallel_lock = threading.Lock()  # numba's default (workqueue) threading layer is not thread-safe
+PARALLEL_MIN_ENVS = 512
+"""Batches of at least this many sub-envs are stepped on all of numba's threads (``prange``): each
+sub-env is computed alone, so the result is the same on any number of threads."""
+
+
+class _Weights(NamedTuple):  # RewardWeights as numba sees it (same field names)
+    tilt_scale: float
+    action_weight: float
+    tracking_weight: float
+    tracking_scale: float
+
+
+def _build_step(parallel: bool):
+    import numba
+
+    jit = numba.njit(cache=True, error_model="numpy")
+    prange = numba.prange
+    dyn = make_dynamics(math.sin, math.cos, jit=jit)
+    finished = jit(outcome)
+    score = numba.njit(cache=False, error_model="numpy")(reward)  # takes the builtin min: not cacheable alone
+
+    def step(x, xd, th, thd, act, volt, force, moment, beta, ml, j, a, ke, r, g, coupling, k, restart, table,
+             dt, substeps, tilt_limit, error_limit, w, max_steps, obs, rew, term, trunc, fallen, lost, blown, error):
+        for i in prange(x.shape[0]):
+            f = lo = b = False
+            rw = 0.0
+            if restart[i]:
+                ki = k[i]
+                e = table[0, ki] - x[i]
+            else:
+                c = PlantConstants(beta[i], ml[i], j[i], a[i], ke[i], r[i], g[i], coupling[i])
+                x[i], xd[i], th[i], thd[i] = dyn.advance(x[i], xd[i], th[i], thd[i], volt[i], force[i], moment[i],
+                                                         c, dt, substeps)
+                ki = k[i] + 1
+                k[i] = ki
+                e = table[0, ki] - x[i]
+                f, lo, b = finished(x[i], xd[i], th[i], thd[i], e, tilt_limit, error_limit)
+                if not b:
+                    rw = score(th[i], act[i], e, w, min)
+            obs[i, 0] = x[i]
+            obs[i, 1] = xd[i]
+            obs[i, 2] = th[i]
+            obs[i, 3] = thd[i]
+            obs[i, 4] = table[0, ki]
+            obs[i, 5] = table[1, ki]
+            obs[i, 6] = table[2, ki]
+            rew[i] = rw
+            fallen[i] = f
+            lost[i] = lo
+            blown[i] = b
+            term[i] = f or lo or b
+            trunc[i] = ki >= max_steps and not restart[i]
+            error[i] = e
+
+    return numba.njit(cache=True, error_model="numpy", parallel=parallel)(step)
+
+
+class StepResult(NamedTuple):
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    fallen: np.ndarray
+    lost: np.ndarray
+    blown: np.ndarray
+    error: np.ndarray
+
+
+def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], action: np.ndarray,
+               voltage: np.ndarray, force: np.ndarray, moment: np.ndarray, c: PlantConstants, k: np.ndarray,
+               restart: np.ndarray, table: np.ndarray, config: Any, max_steps: int,
+               parallel: bool | None = None) -> StepResult:
+    """One control period of the vector env's task for every sub-env not in ``restart``.
+
+    ``state`` (four float arrays) and the step counters ``k`` are updated in place; the sub-envs in
+    ``restart`` (already reset) keep their state and report their first observation, reward 0
+    and no termination. ``table`` holds the reference ``(3, K)`` at steps ``0..K-1`` and must
+    cover ``k + 1``. Returns the noise-free observation, reward, ``terminated``, ``truncated``,
+    the three outcome flags and the true tracking error [m]. The compiled loop and the numpy path
+    compute the same formulas (tested equal to 1e-12); ``parallel`` (default: at least
+    :data:`PARALLEL_MIN_ENVS` sub-envs) runs the compiled loop on numba's threads."""
+    x, x_dot, theta, theta_dot = state
+    n = x.shape[0]
+    w = config.weights
+    if not use_numba():
+        live = ~restart
+        new = BATCHED.advance(x, x_dot, theta, theta_dot, voltage, force, moment, c, config.dt, config.substeps)
+        for old, value in zip(state, new, strict=True):
+            np.copyto(old, value, where=live)
+        k += live
+        ref = table[:, k]
+        error = ref[0] - x
+        fallen, lost, blown = (flag & live for flag in outcome(x, x_dot, theta, theta_dot, error,
+                                                                 config.tilt_limit, config.error_limit))
+        rew = np.where(blown | restart, 0.0, reward(theta, action, error, w, np.minimum))
+        obs = np.stack([x, x_dot, theta, theta_dot, ref[0], ref[1], ref[2]], axis=1)
+        return StepResult(obs, rew, fallen | lost | blown, live & (k >= max_steps), fallen, lost, blown, error)
+    parallel = n >= PARALLEL_MIN_ENVS if parallel is None else parallel
+    if parallel not in _step:
+        _step[parallel] = _build_step(parallel)
+    out = StepResult(np.empty((n, 7)), np.empty(n), *(np.empty(n, dtype=bool) for _ in range(5)), np.empty(n))
+    args = (x, x_dot, theta, theta_dot, action, voltage, force, moment, *c, k, restart, table, float(config.dt),
+            int(config.substeps), float(config.tilt_limit), float(config.error_limit),
+            _Weights(w.tilt_scale, w.action_weight, w.tracking_weight, w.tracking_scale), int(max_steps), *out)
+    if parallel:
+        with _parallel_lock:
+            _step[parallel](*args)
+    else:
+        _step[parallel](*args)
+    return out
+
+
 # ----------------------------------------------------------------------------- fused episodes
 _fused: dict[tuple[Any, str], Any] = {}
 
 
 def _build_fused(law_factory: Any, law_name: str):
     import numba
-
-    from twsbr_gym.task import outcome
 
     jit = numba.njit(cache=False, error_model="numpy")
     dyn = make_dynamics(math.sin, math.cos, jit=jit)

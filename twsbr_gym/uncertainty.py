@@ -51,6 +51,10 @@ class Distribution:
     def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
         raise NotImplementedError
 
+    def sample_one(self, rng: np.random.Generator) -> float:
+        """One draw as a float: the same number (and generator state) as ``sample(rng, 1)[0]``."""
+        return float(self.sample(rng, 1)[0])
+
     def to_dict(self) -> Any:
         raise NotImplementedError
 
@@ -70,6 +74,9 @@ class Fixed(Distribution):
     def sample(self, rng, n):
         return np.full(n, float(self.value))
 
+    def sample_one(self, rng):
+        return float(self.value)
+
     def to_dict(self):
         return float(self.value)
 
@@ -88,9 +95,12 @@ class Uniform(Distribution):
             raise ValueError(f"uniform needs finite low <= high, got [{self.low}, {self.high}]")
 
     def sample(self, rng, n):
-        if n == 1:  # numpy's uniform is low + (high - low) * next_double: the same draw, 10x faster
-            return np.array([self.low + (self.high - self.low) * rng.random()])
+        if n == 1:
+            return np.array([self.sample_one(rng)])
         return rng.uniform(self.low, self.high, size=n)
+
+    def sample_one(self, rng):  # numpy's uniform is low + (high - low) * next_double: the same draw, 10x faster
+        return self.low + (self.high - self.low) * rng.random()
 
     def to_dict(self):
         return {"uniform": [self.low, self.high]}

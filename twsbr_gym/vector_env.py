@@ -15,7 +15,7 @@ from twsbr_gym import kernels
 from twsbr_gym.env import check_options, merge_scenario, parse_state
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, outcome, reward
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
 from twsbr_gym.uncertainty import TERM_FIELDS, actuate, force_terms
 
 __all__ = ["TWSBRVectorEnv"]
@@ -119,7 +119,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self.plant = PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields))
         self._done = np.zeros(n, dtype=bool)
         self._static_ready = [False] * m
-        self._ref_table: tuple[Any, Any] = (None, None)
+        self._ref_table: tuple[Any, np.ndarray] = (None, np.zeros((3, 0)))
         self._has_reset = False
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
 
@@ -165,8 +165,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._reset_subset(mask, seeds, states)
         self._done[mask] = False
         self._has_reset = True
-        obs = self._observation(mask)
-        info = {"t": self._k * self.dt, "tracking_error": obs[:, 4] - self._x,
+        obs = self._observation_rows(np.arange(n), noise=mask)  # sub-envs not reset draw no noise
+        info = {"t": self._k * self.dt, "tracking_error": self.tracking_error(),
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
         return obs, _with_masks(info, mask)
 
@@ -174,17 +174,22 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         """Reset the sub-envs in ``mask``: each draws from its own generator in the single env's
         order (start tilt, then the episode's uncertainty values)."""
         idx = np.flatnonzero(mask)
-        tilt = np.zeros(idx.size)
+        rngs = self._rngs
+        for i in idx:
+            if seeds[i] is not None or rngs[i] is None:
+                rngs[i], _ = seeding.np_random(seeds[i])
         draws: dict[int, dict[str, np.ndarray]] = {}
-        for j, i in enumerate(idx):
-            if seeds[i] is not None or self._rngs[i] is None:
-                self._rngs[i], _ = seeding.np_random(seeds[i])
-            slot = self._slot_of[i]
-            cfg = self.configs[slot]
-            if states is None:
-                tilt[j] = cfg.initial_tilt.sample(self._rngs[i], 1)[0]
-            if cfg.uncertainties:
-                draws[i] = cfg.uncertainties.sample_episode(self._rngs[i], 1)
+        if len(self.configs) == 1 and not self.config.uncertainties:  # the common case, one draw each
+            sample_one = self.config.initial_tilt.sample_one
+            tilt = [sample_one(rngs[i]) for i in idx] if states is None else None
+        else:
+            tilt = []
+            for i in idx:
+                cfg = self.configs[self._slot_of[i]]
+                if states is None:
+                    tilt.append(cfg.initial_tilt.sample_one(rngs[i]))
+                if cfg.uncertainties:
+                    draws[i] = cfg.uncertainties.sample_episode(rngs[i], 1)
         if states is None:
             self._x[idx] = 0.0
             self._x_dot[idx] = 0.0
@@ -232,33 +237,37 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         """The true ``x_ref - x`` [m] of every sub-env now (noise-free)."""
         return self._reference(self._k)[0] - self._x
 
-    def _reference(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``x_ref, x_ref_dot, x_ref_ddot`` at steps ``k``, from a table over the episode (a
-        reference is a pure function of time; the table holds the same values)."""
+    def _reference_table(self, steps: int) -> np.ndarray:
+        """The reference ``(3, K)`` at steps ``0..K-1`` with ``K > steps`` (a reference is a pure
+        function of time; the table holds the same values as calling it)."""
         ref = self.config.reference
-        if self._ref_table[0] is not ref:
-            self._ref_table = (ref, np.stack(ref(np.arange(self.max_episode_steps + 1) * self.dt)))
         table = self._ref_table[1]
-        if k.size and k.max() >= table.shape[1]:
-            return ref(k * self.dt)
-        return table[0][k], table[1][k], table[2][k]
+        if self._ref_table[0] is not ref or table.shape[1] <= steps:
+            size = max(self.max_episode_steps + 1, 2 * steps)
+            table = np.ascontiguousarray(np.stack(ref(np.arange(size) * self.dt)))
+            self._ref_table = (ref, table)
+        return table
 
-    def _observation_rows(self, idx: np.ndarray) -> np.ndarray:
-        """Observations of the sub-envs ``idx`` only (noise drawn for them)."""
-        r, rd, rdd = self._reference(self._k[idx])
-        obs = np.stack([self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx], r, rd, rdd], axis=1)
-        for j, i in enumerate(idx):
+    def _reference(self, k: np.ndarray) -> np.ndarray:
+        """``x_ref, x_ref_dot, x_ref_ddot`` at steps ``k``, shape ``(3, len(k))``."""
+        return self._reference_table(int(k.max(initial=0)))[:, k]
+
+    def _add_noise(self, obs: np.ndarray, rows: np.ndarray, index: np.ndarray | None = None) -> None:
+        """Sensor noise on ``obs[j]`` for sub-env ``index[j]`` (``index`` defaults to ``rows``):
+        each noisy sub-env draws from its own generator."""
+        index = rows if index is None else index
+        for j, i in zip(rows, index, strict=True):
             if self._noisy[i]:
                 obs[j] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
-        return obs
 
-    def _observation(self, noise_mask: np.ndarray) -> np.ndarray:
-        """Observations of every sub-env; noise is drawn for the noisy ones in ``noise_mask``."""
-        r, rd, rdd = self._reference(self._k)
-        obs = np.stack([self._x, self._x_dot, self._theta, self._theta_dot, r, rd, rdd], axis=1)
-        noisy = np.flatnonzero(self._noisy & noise_mask)
-        for i in noisy:
-            obs[i] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
+    def _observation_rows(self, idx: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """Observations of the sub-envs ``idx`` only; noise is drawn for them (or for those with
+        ``noise[j]``)."""
+        r = self._reference(self._k[idx])
+        obs = np.stack([self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx], r[0], r[1], r[2]],
+                       axis=1)
+        rows = np.arange(idx.size) if noise is None else np.flatnonzero(noise)
+        self._add_noise(obs, rows, idx[rows])
         return obs
 
     def step(self, actions: Any):
@@ -274,6 +283,11 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         bad = ~np.isfinite(a)
         if bad.any():
             raise ValueError(f"actions must be finite; sub-env(s) {np.flatnonzero(bad).tolist()} got {a[bad].tolist()}")
+        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+        restart = self._done if next_step else np.zeros(n, dtype=bool)
+        live = ~restart
+        if next_step and restart.any():  # these sub-envs reset instead of stepping; their action is ignored
+            self._reset_subset(restart, [None] * n, None)
         saturated = np.abs(a) > 1.0
         a = np.clip(a, -1.0, 1.0)
         voltage = a * self.max_voltage
@@ -281,46 +295,29 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             saturated |= np.abs(voltage) > self._limit
             voltage = actuate(voltage, self._limit, self._dead_zone)
             if self._max_delay:
-                voltage = self._apply_delay(voltage)
-        t = self._k * self.dt
-        force, moment = force_terms(t, self._terms, self._heights)
-        cfg = self.config
-        x, x_dot, theta, theta_dot = kernels.advance(self._x, self._x_dot, self._theta, self._theta_dot,
-                                                     voltage, force, moment, self.plant, cfg.dt, cfg.substeps)
-        self._x, self._x_dot, self._theta, self._theta_dot = x, x_dot, theta, theta_dot
-        self._k = self._k + 1
-        restart = self._done if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
-        live = ~restart
-        obs = self._observation(live)
-        error = obs[:, 4] - x if not self._noisy.any() else self.tracking_error()
-        fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
-        if blown.any():
-            obs[blown] = np.clip(np.nan_to_num(obs[blown], nan=0.0), -OBS_HIGH, OBS_HIGH)
-        rew = np.where(blown, 0.0, reward(theta, a, error, cfg.weights, np.minimum))
-        terminated = fallen | lost | blown
-        truncated = self._k >= self.max_episode_steps
-        info = {"t": self._k * self.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
-                "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force,
+                voltage = self._apply_delay(voltage, live)
+        if self._terms.shape[1]:
+            force, moment = force_terms(self._k * self.dt, self._terms, self._heights)
+        else:
+            force = moment = np.zeros(n)
+        state = (self._x, self._x_dot, self._theta, self._theta_dot)
+        res = kernels.step_batch(state, a, voltage, force, moment, self.plant, self._k, restart,
+                                 self._reference_table(int(self._k.max()) + 1), self.config, self.max_episode_steps)
+        obs, rew, terminated, truncated = res.obs, res.reward, res.terminated, res.truncated
+        if self._noisy.any():
+            self._add_noise(obs, np.flatnonzero(self._noisy))
+        if res.blown.any():
+            obs[res.blown] = np.clip(np.nan_to_num(obs[res.blown], nan=0.0), -OBS_HIGH, OBS_HIGH)
+        info = {"t": self._k * self.dt, "voltage": voltage, "saturated": saturated, "tracking_error": res.error,
+                "fallen": res.fallen, "lost": res.lost, "numerical_blowup": res.blown, "force": force,
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
+        info = _with_masks(info, np.ones(n, dtype=bool))
         done = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            if restart.any():
-                self._reset_subset(restart, [None] * n, None)
-                obs[restart] = self._observation_rows(np.flatnonzero(restart))
-                rew[restart] = 0.0
-                terminated[restart] = False
-                truncated[restart] = False
-                done[restart] = False
-                info["t"][restart] = 0.0
-                info["tracking_error"][restart] = obs[restart, 4] - self._x[restart]
-                info["payload_mass"][restart] = self._payload[restart, 0]
-                info["payload_position"][restart] = self._payload[restart, 1]
-            info = _with_masks(info, np.ones(n, dtype=bool))
+        if next_step:
             for key in ("voltage", "saturated", "fallen", "lost", "numerical_blowup", "force"):
                 info[f"_{key}"] = live.copy()
             self._done = done
         elif self.autoreset_mode == AutoresetMode.SAME_STEP:
-            info = _with_masks(info, np.ones(n, dtype=bool))
             if done.any():
                 final_obs = np.zeros_like(obs)
                 final_obs[done] = obs[done]
@@ -331,20 +328,20 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 self._reset_subset(done, [None] * n, None)
                 obs[done] = self._observation_rows(np.flatnonzero(done))
                 info["t"][done] = 0.0
-                info["tracking_error"][done] = obs[done, 4] - self._x[done]
+                info["tracking_error"][done] = self.tracking_error()[done]
                 info["payload_mass"][done] = self._payload[done, 0]
                 info["payload_position"][done] = self._payload[done, 1]
             self._done = np.zeros(n, dtype=bool)
         else:
-            info = _with_masks(info, np.ones(n, dtype=bool))
             self._done = done
         return obs, rew, terminated, truncated, info
 
-    def _apply_delay(self, voltage: np.ndarray) -> np.ndarray:
-        """A per-sub-env FIFO of ``delay`` steps (sub-envs without delay pass straight through)."""
+    def _apply_delay(self, voltage: np.ndarray, live: np.ndarray) -> np.ndarray:
+        """A per-sub-env FIFO of ``delay`` steps for the ``live`` sub-envs (those without delay
+        pass straight through)."""
         d = self._delay
         out = voltage.copy()
-        rows = np.flatnonzero(d > 0)
+        rows = np.flatnonzero((d > 0) & live)
         buf = self._delay_buffer
         out[rows] = buf[rows, 0]
         buf[rows, :-1] = buf[rows, 1:]

@@ -1,0 +1,70 @@
+"""SIGKILL at several points of a CLI run, then resume: the helper the kill-and-resume tests share."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).parents[1]
+TWSBR = [sys.executable, "-m", "cli.main"]
+ENV = {**os.environ, "MPLBACKEND": "Agg"}
+
+
+def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    out = subprocess.run([*TWSBR, *args], capture_output=True, text=True, env=ENV, cwd=ROOT)
+    if check:
+        assert out.returncode == 0, out.stderr[-2000:]
+    return out
+
+
+def wait_for(proc: subprocess.Popen, progress: Callable[[Path], int], folder: Path, at: int,
+             timeout: float = 300.0) -> None:
+    """Poll ``progress(folder)`` until it reaches ``at`` (or the process ends, or the timeout);
+    unreadable progress (a file not yet written) counts as not there yet."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            if progress(folder) >= at:
+                return
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.005)
+
+
+def interrupt(args: list[str], progress: Callable[[Path], int], folder: Path, at: int) -> tuple[int, str]:
+    """Run the command, send SIGINT (Ctrl-C) once ``progress(folder) >= at``; its exit code and stderr."""
+    proc = subprocess.Popen([*TWSBR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+                            cwd=ROOT)
+    wait_for(proc, progress, folder, at)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    return proc.returncode, err
+
+
+def kill_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path], list[str]],
+                    progress: Callable[[Path], int], finished: Callable[[Path], bool], base: Path,
+                    points: tuple[int, ...] = (1, 2, 3, 4, 5), max_delay: float = 0.0, seed: int = 0,
+                    timeout: float = 300.0) -> list[tuple[Path, subprocess.CompletedProcess, bool]]:
+    """For each kill point ``k``: start the command in a new folder, SIGKILL it once
+    ``progress(folder) >= k`` (plus a random delay of up to ``max_delay`` s, so that kills land
+    inside writes and computations, not only just after a checkpoint), then run the resume
+    command to the end. Returns ``(folder, resumed run, killed before finishing)`` per point."""
+    rng = random.Random(seed)
+    outcomes = []
+    for k in points:
+        folder = base / f"kill-{k}"
+        proc = subprocess.Popen([*TWSBR, *start(folder)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                env=ENV, cwd=ROOT)
+        wait_for(proc, progress, folder, k, timeout)
+        time.sleep(rng.uniform(0.0, max_delay))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        killed = proc.returncode == -signal.SIGKILL and not finished(folder)
+        outcomes.append((folder, cli(*resume(folder)), killed))
+    return outcomes

@@ -1,0 +1,80 @@
+"""SIGKILL at five points (and SIGINT) of every command that checkpoints - `reproduce`, `sweep`,
+`train-ppo` (`tune` is in test_cli.py) - then resume: never a corrupt checkpoint, and the resumed
+run ends in the bit-identical result of a run that never stopped (slow: each runs the command ~6x)."""
+
+import json
+import zipfile
+
+import pytest
+from killing import cli, interrupt, kill_and_resume
+
+pytestmark = pytest.mark.slow
+
+
+def test_reproduce_resumes_after_sigkill_at_five_points(tmp_path):
+    args = ["reproduce", "--skip-ppo", "--seeds", "1"]
+    full = tmp_path / "full"
+    cli(*args, "--out", str(full))
+    expected = (full / "results.json").read_bytes()
+    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: ["reproduce", "--resume", str(f)],
+                               lambda f: len(list((f / "partial").glob("*.json"))), lambda f: (f / "results.json").exists(),
+                               tmp_path, max_delay=0.5, seed=1)
+    for folder, resumed, _ in outcomes:
+        assert "Traceback" not in resumed.stderr
+        assert (folder / "results.json").read_bytes() == expected
+    assert sum(killed for *_, killed in outcomes) >= 4
+
+
+def test_sweep_resumes_after_sigkill_at_five_points(tmp_path):
+    spec = tmp_path / "grid.json"
+    spec.write_text(json.dumps({"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc"],
+                                "objectives": ["robust"], "seeds": 2, "iterations": 6}))  # 8 tasks of ~1 s
+    full = tmp_path / "full"
+    cli("sweep", str(spec), "--out", str(full))
+    expected = (full / "sweep.json").read_bytes()
+    outcomes = kill_and_resume(lambda f: ["sweep", str(spec), "--out", str(f)], lambda f: ["sweep", "--resume", str(f)],
+                               lambda f: len(list((f / "tasks").glob("*.json"))), lambda f: (f / "sweep.json").exists(),
+                               tmp_path, max_delay=0.3, seed=2)
+    for folder, resumed, _ in outcomes:
+        assert "Traceback" not in resumed.stderr
+        assert (folder / "sweep.json").read_bytes() == expected
+        for task in (folder / "tasks").glob("*.json"):
+            json.loads(task.read_text())  # every kept task file is whole
+    assert sum(killed for *_, killed in outcomes) >= 4
+
+
+def _policy_weights(folder):
+    with zipfile.ZipFile(folder / "model.zip") as z:
+        return z.read("policy.pth")
+
+
+def test_train_ppo_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from tuners.ppo import load_ppo_checkpoint
+
+    args = ["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
+            "--eval-episodes", "5"]
+    full = tmp_path / "full"
+    expected = json.loads(cli(*args, "--out", str(full), "--json").stdout)
+
+    def same(result):
+        strip = [{k: v for k, v in c.items() if k != "seconds"} for c in result["curve"]]
+        assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in expected["curve"]]
+        assert result["best"]["timesteps"] == expected["best"]["timesteps"]
+
+    def rollouts(folder):
+        return load_ppo_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
+
+    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: ["train-ppo", "--resume", str(f), "--json"],
+                               rollouts, lambda f: (f / "result.json").exists(), tmp_path, max_delay=1.0, seed=3)
+    for folder, resumed, _ in outcomes:
+        same(json.loads(resumed.stdout))
+        assert _policy_weights(folder) == _policy_weights(full)
+    assert sum(killed for *_, killed in outcomes) >= 4
+
+    folder = tmp_path / "sigint"
+    rc, err = interrupt([*args, "--out", str(folder)], rollouts, folder, 2)
+    assert rc == 130, err[-2000:]
+    assert f"resume with: twsbr train-ppo --resume {folder}" in err.replace("\n", "") and "Traceback" not in err
+    assert not (folder / "result.json").exists()
+    same(json.loads(cli("train-ppo", "--resume", str(folder), "--json").stdout))
