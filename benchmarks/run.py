@@ -284,7 +284,15 @@ def main() -> None:
             target = r.get("target") or r.get("target_wall_s") or "-"
             lines.append(f"| {r['id']} | {r['what']} | {r['ours']:.4g} | {peer} | {ratio} | {target} |")
         lines += ["", "Scaling (env-steps/s of the native vector env against N, and one fitness evaluation against",
-                  "the population): `benchmarks/scaling.png`.", ""]
+                  "the population): `benchmarks/scaling.png`.", "",
+                  "How the vector env gets there: its whole step (RK4, reference, termination, reward,",
+                  "observation) is one compiled numba loop (`twsbr_gym.kernels.step_batch`), run on numba's",
+                  "threads (`prange`) from 512 sub-envs on; each sub-env is computed alone, so the numbers are",
+                  "the same on any number of threads (tested to 1e-12 against the numpy path). The row \"on one",
+                  "thread\" is the same env with the threads off. Resets draw each sub-env's start tilt from its",
+                  "own generator (sub-env i equals a single env seeded seed + i); with random actions ~17 of",
+                  "1,024 robots fall and reset every step. This machine's speed drifts by up to ~1.6x between",
+                  "runs; the ratios are same-process and interleaved.", ""]
         args.markdown.write_text("\n".join(lines))
     if args.json:
         args.json.write_text(json.dumps({"machine": machine, "rows": rows, "scaling": scale, "seconds": total,

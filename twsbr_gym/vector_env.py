@@ -114,6 +114,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._dead_zone = np.zeros(n)
         self._delay = np.zeros(n, dtype=np.int64)
         self._max_delay = 0
+        self._delay_buffer = np.zeros((n, 1))
         self._payload = np.zeros((n, 2))
         self._factors = np.ones((n, len(PlantParams.names())))
         self.plant = PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields))
@@ -209,11 +210,12 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             if sub.size:
                 stacked = {key: np.concatenate([draws[i][key] for i in sub]) for key in draws[int(sub[0])]}
                 self._apply_draw(slot, sub, stacked)
-        max_delay = int(self._delay.max(initial=0))
-        if max_delay != self._max_delay or not hasattr(self, "_delay_buffer"):
-            self._delay_buffer = np.zeros((self.num_envs, max(max_delay, 1)))
-            self._max_delay = max_delay
-        self._delay_buffer[idx] = 0.0
+        if self._actuated:  # only actuator models delay
+            max_delay = int(self._delay.max(initial=0))
+            if max_delay != self._max_delay:
+                self._delay_buffer = np.zeros((self.num_envs, max(max_delay, 1)))
+                self._max_delay = max_delay
+            self._delay_buffer[idx] = 0.0
 
     def _apply_draw(self, slot: int, sub: np.ndarray, stacked: dict[str, np.ndarray]) -> None:
         cfg = self.configs[slot]
