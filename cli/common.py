@@ -60,6 +60,18 @@ def emit(data: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
+def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
+    """A resumed run keeps the settings it was started with: an option given on the command line
+    next to ``--resume`` (other than ``--json`` and those in ``keep``) is a usage error, not
+    silently ignored."""
+    for param in ctx.command.params:
+        if param.name in ("resume", "json_out", *keep):
+            continue
+        source = ctx.get_parameter_source(param.name)
+        if source is not None and source.name == "COMMANDLINE":
+            fail(f"{param.opts[0]}: not with --resume (a resumed run keeps the settings it was started with)")
+
+
 def run_folder(command: str, out: Path | None) -> Path:
     """``out`` (must not exist yet, or be empty) or a new ``runs/<command>-<timestamp>/``."""
     if out is not None:

@@ -8,10 +8,11 @@ from pathlib import Path
 
 import typer
 
-from cli.common import check_executor, console, emit, fail, run_folder, write_json
+from cli.common import check_executor, console, emit, fail, reject_with_resume, run_folder, write_json
 
 
-def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
+def reproduce(ctx: typer.Context,
+              seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
               out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
               ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
@@ -24,6 +25,7 @@ def reproduce(seeds: int = typer.Option(10, "--seeds", help="seeds per configura
     if resume is not None:
         if out is not None:
             fail("--resume: continues in its own folder; do not pass --out with it")
+        reject_with_resume(ctx, keep=("executor", "workers", "address"))
         try:
             saved = json.loads((resume / "study.json").read_text())
             seeds, skip_ppo = int(saved["seeds"]), bool(saved["skip_ppo"])

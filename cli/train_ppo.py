@@ -7,11 +7,12 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, run_folder, write_json
+from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, write_json
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
 
 
-def train_ppo(timesteps: int = typer.Option(1_015_808, "--timesteps", help="environment steps (62 PPO rollouts of 8 x 2048)"),
+def train_ppo(ctx: typer.Context,
+              timesteps: int = typer.Option(1_015_808, "--timesteps", help="environment steps (62 PPO rollouts of 8 x 2048)"),
               n_envs: int = typer.Option(8, "--n-envs", help="sub-envs of the native vector env"),
               seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
               scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation"),
@@ -34,6 +35,7 @@ def train_ppo(timesteps: int = typer.Option(1_015_808, "--timesteps", help="envi
     if resume is not None:
         if out is not None:
             fail("--resume: continues in its own folder; do not pass --out with it")
+        reject_with_resume(ctx)
         if (resume / "result.json").exists():
             fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
         try:

@@ -9,7 +9,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, run_folder, write_json
+from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, write_json
 from controllers import CONTROLLERS
 from controllers.smc import VARIANTS
 from tuners.objective import OBJECTIVES, GameableObjectiveWarning
@@ -24,7 +24,8 @@ HELP = """Tune a controller's parameters, minimising the ISE of the objective's 
 rollout of the native vector env; a checkpoint is written after every iteration."""
 
 
-def tune(algo: str = typer.Option("mcs", "--algo", help="mcs | mpso"),
+def tune(ctx: typer.Context,
+         algo: str = typer.Option("mcs", "--algo", help="mcs | mpso"),
          controller: str = typer.Option("sfsmc", "--controller", help="sfsmc | smc | lqr (LQR tunes its Q weights)"),
          variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
          no_switching: bool = typer.Option(False, "--no-switching", help="sfsmc: pure state feedback (k_x = 0)"),
@@ -41,6 +42,7 @@ def tune(algo: str = typer.Option("mcs", "--algo", help="mcs | mpso"),
     if resume is not None:
         if out is not None:
             fail("--resume: continues in its own folder; do not pass --out with it")
+        reject_with_resume(ctx)
         try:
             run = TuningRun.resume(resume)
         except ValueError as exc:

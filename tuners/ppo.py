@@ -82,7 +82,8 @@ def _better(a: dict[str, Any], b: dict[str, Any] | None) -> bool:
 
 def load_ppo_checkpoint(folder: str | Path) -> dict[str, Any]:
     """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
-    file is missing, truncated or not a twsbr PPO checkpoint."""
+    file is missing, truncated or not a twsbr PPO checkpoint. The file is a pickle (as SB3's own
+    model files are): resume only runs you trust."""
     path = Path(folder) / CHECKPOINT
     try:
         data = path.read_bytes()
