@@ -212,20 +212,26 @@ def b6(quick: bool) -> list[dict]:
 def scaling(path: Path, quick: bool) -> dict:
     sizes = [1, 4, 16, 64, 256, 1024, 4096, 16384] + ([] if quick else [65536])
     rates = [vector_rate(lambda n=n: gym.make_vec("TWSBR-v0", num_envs=n), max(10, 200_000 // n)) for n in sizes]
-    pops = [5, 10, 25, 50, 100]
-    obj = ControllerObjective("sfsmc")
-    times = []
-    for p in pops:
-        x = np.tile(obj.space.defaults, (p, 1))
-        start = time.perf_counter()
-        obj(x)
-        times.append(time.perf_counter() - start)
+    def evaluation_seconds(obj: ControllerObjective, population: int) -> float:
+        x = np.tile(obj.space.defaults, (population, 1))
+        obj(x)  # warm (the fused kernel compiles once)
+        runs = []
+        for _ in range(3):
+            start = time.perf_counter()
+            obj(x)
+            runs.append(time.perf_counter() - start)
+        return statistics.median(runs)
+
+    pops = [5, 10, 25, 50, 100, 200]
+    times = [evaluation_seconds(ControllerObjective("sfsmc"), p) for p in pops]
+    horizons = [250, 500, 1000, 2000, 4000]  # steps of 10 ms
+    horizon_times = [evaluation_seconds(ControllerObjective("sfsmc", max_episode_steps=h), 25) for h in horizons]
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(13, 4))
     a1.loglog(sizes, rates, marker="o")
     a1.set_xlabel("num_envs N")
     a1.set_ylabel("env-steps/s (random actions, autoreset)")
@@ -234,11 +240,16 @@ def scaling(path: Path, quick: bool) -> dict:
     a2.set_xlabel("population (x 2 episodes, 10 s each)")
     a2.set_ylabel("one fitness evaluation [s]")
     a2.grid(True, alpha=0.3)
-    fig.suptitle("TWSBR native vector env scaling")
+    a3.plot([h * 0.01 for h in horizons], horizon_times, marker="o")
+    a3.set_xlabel("episode horizon [s] (population 25 x 2 episodes)")
+    a3.set_ylabel("one fitness evaluation [s]")
+    a3.grid(True, alpha=0.3)
+    fig.suptitle("TWSBR native vector env and tuning objective scaling")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {"sizes": sizes, "env_steps_per_s": rates, "populations": pops, "evaluation_seconds": times}
+    return {"sizes": sizes, "env_steps_per_s": rates, "populations": pops, "evaluation_seconds": times,
+            "horizons_steps": horizons, "horizon_evaluation_seconds": horizon_times}
 
 
 def main() -> None:
@@ -283,8 +294,8 @@ def main() -> None:
             ratio = f"{r['ratio']:.2f}" if "ratio" in r else "-"
             target = r.get("target") or r.get("target_wall_s") or "-"
             lines.append(f"| {r['id']} | {r['what']} | {r['ours']:.4g} | {peer} | {ratio} | {target} |")
-        lines += ["", "Scaling (env-steps/s of the native vector env against N, and one fitness evaluation against",
-                  "the population): `benchmarks/scaling.png`.", "",
+        lines += ["", "Scaling (env-steps/s of the native vector env against N; one fitness evaluation against",
+                  "the population and against the episode horizon): `benchmarks/scaling.png`.", "",
                   "How the vector env gets there: its whole step (RK4, reference, termination, reward,",
                   "observation) is one compiled numba loop (`twsbr_gym.kernels.step_batch`), run on numba's",
                   "threads (`prange`) from 512 sub-envs on; each sub-env is computed alone, so the numbers are",

@@ -311,6 +311,13 @@ def test_reset_mask_resets_only_the_masked():
     assert info["_t"].tolist() == mask.tolist()
     with pytest.raises(ValueError, match="reset_mask"):
         venv.reset(options={"reset_mask": np.zeros(4, bool)})
+    fresh = TWSBRVectorEnv(4)  # a first reset that leaves sub-envs out: they still autoreset later
+    fresh.reset(seed=1, options={"reset_mask": mask})
+    resets = 0
+    for _ in range(200):
+        *_, term, trunc, _ = fresh.step(np.ones((4, 1)))
+        resets += int((term | trunc)[~mask].sum())
+    assert resets >= 2
 
 
 def test_vector_state_option_and_bad_input():

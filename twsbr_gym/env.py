@@ -218,6 +218,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._noisy = cfg.uncertainties.has_noise
         self._limit = float(self.draw["voltage_limit"][0])
         self._dead_zone = float(self.draw["dead_zone"][0])
+        self._shaped = self._limit < math.inf or self._dead_zone > 0.0  # an amplifier model acts
+        self._forced = bool(self._terms.shape[1])
         delay = int(self.draw["delay"][0])
         self._delay = deque([0.0] * delay) if delay else None
         self.state = (x, x_dot, theta, theta_dot)
@@ -251,7 +253,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
         cfg = self.config
         voltage = a * cfg.max_voltage
-        if self._limit < math.inf or self._dead_zone > 0.0:
+        if self._shaped:
             saturated = saturated or abs(voltage) > self._limit
             voltage = float(actuate(voltage, self._limit, self._dead_zone))
         if self._delay is not None:
@@ -259,7 +261,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
             voltage = self._delay.popleft()
         t = self._k * cfg.dt
         force = moment = 0.0
-        if self._terms.shape[1]:
+        if self._forced:
             f, m = force_terms(np.array([t]), self._terms, self._heights)
             force, moment = float(f[0]), float(m[0])
         x, x_dot, theta, theta_dot = SCALAR.advance(*self.state, voltage, force, moment, self.plant,
@@ -267,9 +269,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._k += 1
         self.state = (x, x_dot, theta, theta_dot)
         self._last_force, self._last_voltage = force, voltage
-        error = self._ref(self._k)[0] - x
+        ref = self._ref(self._k)
+        error = ref[0] - x
         fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
-        obs = self._observation()
+        obs = self._observation(ref)
         if blown:
             obs = np.clip(np.nan_to_num(obs, nan=0.0), -OBS_HIGH, OBS_HIGH)
             r = 0.0
@@ -287,8 +290,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
             return self._ref_table[k]
         return [float(v[0]) for v in self.config.reference(np.array([k * self.config.dt]))]
 
-    def _observation(self) -> np.ndarray:
-        obs = np.array([*self.state, *self._ref(self._k)])
+    def _observation(self, ref: list[float] | None = None) -> np.ndarray:
+        obs = np.array([*self.state, *(self._ref(self._k) if ref is None else ref)])
         if self._noisy:
             obs += self.draw["noise_bias"][0] + self.draw["noise_std"][0] * self.np_random.standard_normal(7)
         return obs

@@ -164,6 +164,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         if states is not None and states.ndim == 1:
             states = np.tile(states, (n, 1))
         self._reset_subset(mask, seeds, states)
+        for i in np.flatnonzero([r is None for r in self._rngs]):  # sub-envs left out of a first, masked reset
+            self._rngs[i], _ = seeding.np_random(None)
         self._done[mask] = False
         self._has_reset = True
         obs = self._observation_rows(np.arange(n), noise=mask)  # sub-envs not reset draw no noise
@@ -171,14 +173,16 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
         return obs, _with_masks(info, mask)
 
-    def _reset_subset(self, mask: np.ndarray, seeds: list[Any], states: np.ndarray | None) -> None:
+    def _reset_subset(self, mask: np.ndarray, seeds: list[Any] | None = None, states: np.ndarray | None = None) -> None:
         """Reset the sub-envs in ``mask``: each draws from its own generator in the single env's
-        order (start tilt, then the episode's uncertainty values)."""
+        order (start tilt, then the episode's uncertainty values). ``seeds`` (one per sub-env, or
+        None for autoresets) reseeds them."""
         idx = np.flatnonzero(mask)
         rngs = self._rngs
-        for i in idx:
-            if seeds[i] is not None or rngs[i] is None:
-                rngs[i], _ = seeding.np_random(seeds[i])
+        if seeds is not None:
+            for i in idx:
+                if seeds[i] is not None or rngs[i] is None:
+                    rngs[i], _ = seeding.np_random(seeds[i])
         draws: dict[int, dict[str, np.ndarray]] = {}
         if len(self.configs) == 1 and not self.config.uncertainties:  # the common case, one draw each
             sample_one = self.config.initial_tilt.sample_one
@@ -289,7 +293,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         restart = self._done if next_step else np.zeros(n, dtype=bool)
         live = ~restart
         if next_step and restart.any():  # these sub-envs reset instead of stepping; their action is ignored
-            self._reset_subset(restart, [None] * n, None)
+            self._reset_subset(restart)
         saturated = np.abs(a) > 1.0
         a = np.clip(a, -1.0, 1.0)
         voltage = a * self.max_voltage
@@ -327,7 +331,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 info["_final_obs"] = done.copy()
                 info["final_info"] = _with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done)
                 info["_final_info"] = done.copy()
-                self._reset_subset(done, [None] * n, None)
+                self._reset_subset(done)
                 obs[done] = self._observation_rows(np.flatnonzero(done))
                 info["t"][done] = 0.0
                 info["tracking_error"][done] = self.tracking_error()[done]
