@@ -184,14 +184,26 @@ def b5(quick: bool) -> dict:
 
 
 def kernel_rate(n: int, steps: int) -> float:
+    """env-steps/s of the vector env's step kernel alone (one thread), the state restored each step."""
     from twsbr_gym.params import PlantParams, derive
+    from twsbr_gym.task import EnvConfig
 
     c = derive(PlantParams(body_mass=np.full(n, 6.0)))
-    x, th, v = np.zeros(n), np.full(n, 0.01), np.zeros(n)
-    kernels.advance(x, x, th, x, v, v, v, c, 0.01, 1)
+    cfg = EnvConfig.build(reference="zero")
+    start_state = (np.zeros(n), np.zeros(n), np.full(n, 0.01), np.zeros(n))
+    state = tuple(s.copy() for s in start_state)
+    v, k, restart, table = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.zeros((3, 2))
+
+    def once():
+        for s, s0 in zip(state, start_state, strict=True):
+            np.copyto(s, s0)
+        k[:] = 0
+        kernels.step_batch(state, v, v, v, v, c, k, restart, table, cfg, 1000, parallel=False)
+
+    once()
     start = time.perf_counter()
     for _ in range(steps):
-        kernels.advance(x, x, th, x, v, v, v, c, 0.01, 1)
+        once()
     return n * steps / (time.perf_counter() - start)
 
 
@@ -203,7 +215,7 @@ def b6(quick: bool) -> list[dict]:
         os.environ["TWSBR_NUMBA"] = "0"
         numpy_rate = statistics.median(kernel_rate(n, steps) for _ in range(3))
         os.environ.pop("TWSBR_NUMBA")
-        out.append({"id": "B6", "what": f"RK4 kernel env-steps/s, N = {n} (numba; numpy fallback as peer)",
+        out.append({"id": "B6", "what": f"step kernel (RK4 + task) env-steps/s, one thread, N = {n} (numba; numpy as peer)",
                     "ours": numba_rate, "peer": numpy_rate, "peer_name": "numpy path", "ratio": numba_rate / numpy_rate,
                     "fraction_of_bandwidth_bound": numba_rate / 2.5e8, "numba": kernels.use_numba()})
     return out

@@ -43,7 +43,6 @@ def train_ppo(ctx: typer.Context,
             settings = PPOSettings(**saved)
         except (ValueError, TypeError) as exc:
             fail(f"--resume: {exc}")
-        scenario = None
     if scenario is not None:
         try:
             resolve_scenario(scenario)

@@ -137,10 +137,10 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         model = PPO("MlpPolicy", env, seed=settings.seed, device=settings.device, verbose=0)
     start = time.perf_counter() - seconds_before
 
-    def save_model(path: Path) -> None:
+    def model_bytes() -> bytes:
         buf = io.BytesIO()
         model.save(buf)
-        atomic_write(path, buf.getvalue())
+        return buf.getvalue()
 
     class Evaluate(BaseCallback):
         def __init__(self):
@@ -152,12 +152,10 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
             if m.num_timesteps == self.saved_at:  # nothing new since the last checkpoint (or the start)
                 return
             self.saved_at = m.num_timesteps
-            buf = io.BytesIO()
-            m.save(buf)
             algorithm = {k: getattr(m, k) for k in ("num_timesteps", "_n_updates", "_episode_num", "_last_obs",
                                                      "_last_episode_starts", "_last_original_obs",
                                                      "ep_info_buffer", "ep_success_buffer")}
-            state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": buf.getvalue(),
+            state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": model_bytes(),
                      "env": pickle.dumps(m.get_env()), "algorithm": algorithm,
                      "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
                              "python": random.getstate()},
@@ -175,7 +173,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
                 curve.append(ev)
                 if _better(ev, best):
                     best = ev
-                    save_model(folder / "model.zip")
+                    atomic_write(folder / "model.zip", model_bytes())
                 log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
                     f"ISE {ev['ise_mean']:.3f}")
             return True
@@ -192,7 +190,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         curve.append(final)
     if _better(final, best):
         best = final
-        save_model(folder / "model.zip")
+        atomic_write(folder / "model.zip", model_bytes())
     _learning_figure(curve, folder / "learning.png")
     return {"command": "train-ppo", "settings": asdict(settings), "best": best, "final": final, "curve": curve,
             "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,

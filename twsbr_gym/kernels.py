@@ -1,12 +1,11 @@
-"""Optional fused kernels: the very same dynamics formulas compiled with numba.
+"""Optional fused kernels: the very same formulas compiled with numba.
 
-:func:`advance` steps a batch with the compiled closures of :func:`twsbr_gym.dynamics.make_dynamics`
-(``math.sin``/``math.cos``, one loop over sub-envs) when numba is installed, and falls back to the
-numpy path (:data:`twsbr_gym.dynamics.BATCHED`) otherwise or when ``TWSBR_NUMBA=0``.
-:func:`step_batch` is the vector env's whole step (dynamics, reference, termination, reward,
-observation) in one compiled loop, on numba's threads for large batches; :func:`fused_episodes`
-runs whole episodes of a control law. Every compiled path is tested equal to 1e-12 against the
-numpy and scalar paths.
+:func:`step_batch` is the vector env's whole step (the dynamics of
+:func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, the reference, termination,
+reward and observation) in one compiled loop over sub-envs, on numba's threads for large batches;
+without numba, or with ``TWSBR_NUMBA=0``, it takes the numpy path
+(:data:`twsbr_gym.dynamics.BATCHED`). :func:`fused_episodes` runs whole episodes of a control law.
+Every compiled path is tested equal to 1e-12 against the numpy and scalar paths.
 """
 
 from __future__ import annotations
@@ -22,9 +21,7 @@ from twsbr_gym.dynamics import BATCHED, make_dynamics
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.task import outcome, reward
 
-__all__ = ["advance", "step_batch", "numba_available", "use_numba"]
-
-_kernel = None
+__all__ = ["step_batch", "fused_episodes", "fused_supported", "numba_available", "use_numba"]
 
 
 def numba_available() -> bool:
@@ -36,40 +33,8 @@ def numba_available() -> bool:
 
 
 def use_numba() -> bool:
-    """Whether :func:`advance` takes the compiled path (numba installed and ``TWSBR_NUMBA`` != 0)."""
+    """Whether the kernels take the compiled path (numba installed and ``TWSBR_NUMBA`` != 0)."""
     return os.environ.get("TWSBR_NUMBA", "1") != "0" and numba_available()
-
-
-def _build_kernel():
-    import numba
-
-    dyn = make_dynamics(math.sin, math.cos, jit=numba.njit(cache=True, error_model="numpy"))
-
-    @numba.njit(cache=True, error_model="numpy")
-    def kernel(x, xd, th, thd, volt, force, moment, beta, ml, j, a, ke, r, g, coupling, dt, substeps,
-               ox, oxd, oth, othd):
-        for i in range(x.shape[0]):
-            c = PlantConstants(beta[i], ml[i], j[i], a[i], ke[i], r[i], g[i], coupling[i])
-            ox[i], oxd[i], oth[i], othd[i] = dyn.advance(x[i], xd[i], th[i], thd[i], volt[i], force[i],
-                                                         moment[i], c, dt, substeps)
-
-    return kernel
-
-
-def advance(x: np.ndarray, x_dot: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray, voltage: Any,
-            force: Any, moment: Any, c: PlantConstants, dt: float, substeps: int) -> tuple[np.ndarray, ...]:
-    """One control period for a batch; the compiled path if available, else numpy."""
-    global _kernel
-    if not use_numba():
-        return BATCHED.advance(x, x_dot, theta, theta_dot, voltage, force, moment, c, dt, substeps)
-    if _kernel is None:
-        _kernel = _build_kernel()
-    n = x.shape[0]
-    out = tuple(np.empty(n) for _ in range(4))
-    b = [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=float), (n,))) for v in (voltage, force, moment)]
-    _kernel(x, x_dot, theta, theta_dot, b[0], b[1], b[2], *(np.ascontiguousarray(v, dtype=float) for v in c),
-            float(dt), int(substeps), *out)
-    return out
 
 
 # ----------------------------------------------------------------------------- one vector-env step

@@ -184,17 +184,13 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 if seeds[i] is not None or rngs[i] is None:
                     rngs[i], _ = seeding.np_random(seeds[i])
         draws: dict[int, dict[str, np.ndarray]] = {}
-        if len(self.configs) == 1 and not self.config.uncertainties:  # the common case, one draw each
-            sample_one = self.config.initial_tilt.sample_one
-            tilt = [sample_one(rngs[i]) for i in idx] if states is None else None
-        else:
-            tilt = []
-            for i in idx:
-                cfg = self.configs[self._slot_of[i]]
-                if states is None:
-                    tilt.append(cfg.initial_tilt.sample_one(rngs[i]))
-                if cfg.uncertainties:
-                    draws[i] = cfg.uncertainties.sample_episode(rngs[i], 1)
+        tilt = []
+        for i, slot in zip(idx.tolist(), self._slot_of[idx].tolist(), strict=True):
+            cfg = self.configs[slot]
+            if states is None:
+                tilt.append(cfg.initial_tilt.sample_one(rngs[i]))
+            if cfg.uncertainties:
+                draws[i] = cfg.uncertainties.sample_episode(rngs[i], 1)
         if states is None:
             self._x[idx] = 0.0
             self._x_dot[idx] = 0.0
