@@ -1,4 +1,4 @@
-"""Speed benchmarks B1-B6 of shared/spec/experiments.md, each against its peer in the same process.
+"""Speed benchmarks B1-B8 (docs/benchmarks.md), each against its peer in the same process.
 
     python benchmarks/run.py [--quick] [--json FILE] [--skip-ppo] [--plot benchmarks/scaling.png]
 
@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 import twsbr_gym  # noqa: E402,F401
 from controllers import make_controller  # noqa: E402
-from tuners.mcs import MCS  # noqa: E402
-from tuners.objective import ControllerObjective  # noqa: E402
+from tuners.optimizers import MCS  # noqa: E402
+from tuners.tuning.objective import ControllerObjective  # noqa: E402
 from twsbr_gym import kernels  # noqa: E402
 
 
@@ -264,6 +264,44 @@ def scaling(path: Path, quick: bool) -> dict:
             "horizons_steps": horizons, "horizon_evaluation_seconds": horizon_times}
 
 
+def b7(quick: bool) -> dict:
+    """The Monte-Carlo objective (12 candidates x 152 episodes with sensor noise, one call) on the
+    compiled episode kernel against its own numpy path."""
+    draws = 30 if quick else 150
+    x = np.tile(ControllerObjective("sfsmc").space.defaults, (12, 1))
+    x[1] = [59.56, 78.50, 600.0, 149.38, 1.152, 0.012]
+    fused = ControllerObjective("sfsmc", "monte-carlo", draws=draws)
+    loop = ControllerObjective("sfsmc", "monte-carlo", draws=draws, fused=False)
+    fused(x)  # warm-up: compile, tabulate the episodes
+    steps = fused.env_steps
+    r = interleave({"fused": lambda: _seconds(fused, x), "numpy": lambda: _seconds(loop, x)}, 3)
+    rate = steps / r["fused"]
+    return {"id": "B7", "what": f"Monte-Carlo objective, 12 x {draws + 2} episodes, one call: s (kernel vs numpy)",
+            "ours": r["fused"], "peer": r["numpy"], "peer_name": "the objective's numpy path", "ratio": r["numpy"] / r["fused"],
+            "target": 10.0, "env_steps_per_s": rate}
+
+
+def _seconds(obj, x) -> float:
+    start = time.perf_counter()
+    obj(x)
+    return time.perf_counter() - start
+
+
+def b8(quick: bool) -> dict:
+    if quick:
+        return {"id": "B8", "what": "twsbr tune --algo cmaes --objective monte-carlo, wall s", "skipped": "run without --quick"}
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "cli.main", "tune", "--algo", "cmaes", "--controller", "sfsmc", "--objective",
+                        "monte-carlo", "--seed", "0", "--out", str(Path(tmp) / "t")], cwd=ROOT, check=True,
+                       capture_output=True)
+        wall = time.perf_counter() - start
+    return {"id": "B8", "what": "twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0, wall s",
+            "ours": wall, "target_wall_s": 60.0}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="smaller budgets (under 2 minutes)")
@@ -277,6 +315,7 @@ def main() -> None:
     if not args.skip_ppo:
         rows.append(b5(args.quick))
     rows += b6(args.quick)
+    rows += [b7(args.quick), b8(args.quick)]
     scale = scaling(args.plot, args.quick)
     machine = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
                "numpy": np.__version__, "gymnasium": gym.__version__, "numba": kernels.use_numba()}

@@ -1,22 +1,31 @@
 """What every command shares: Rich on stderr, one JSON document on stdout, run folders, and
-one-line usage errors (exit code 2)."""
+one-line usage errors (exit code 2).
+
+Libraries raise :class:`twsbr_gym.errors.InvalidArgument` naming their own argument; :func:`flag`
+is the one place that maps it to the command line's spelling (``cli.main`` prints it)."""
 
 from __future__ import annotations
 
 import datetime as _dt
 import json
 import math
-import os
 import platform
 import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
+import gymnasium
 import numpy as np
+import scipy
 import typer
 from rich.console import Console
 
+import twsbr_gym
+from tuners.runtime.files import write_json
 from twsbr_gym.serialization import jsonable
+
+__all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folder", "versions", "fmt",
+           "reject_with_resume", "UsageFailure", "SCHEMA_VERSION"]
 
 SCHEMA_VERSION = 1
 console = Console(stderr=True, soft_wrap=True)
@@ -36,22 +45,12 @@ def choice(option: str, value: str, allowed: list[str] | tuple[str, ...]) -> str
     return value
 
 
-def check_executor(executor: str, workers: int | None, address: str | None) -> None:
-    """``--executor``, ``--workers`` and ``--address`` of the commands that distribute work."""
-    from tuners.executors import EXECUTORS
-
-    if executor not in EXECUTORS:
-        fail(f"--executor: unknown value {executor!r}; allowed: {', '.join(EXECUTORS)}")
-    if workers is not None and workers < 1:
-        fail(f"--workers: must be >= 1, got {workers}")
-    if address is not None and executor not in ("dask", "ray"):
-        fail("--address: only for --executor dask or ray")
+_FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo"}
 
 
-def write_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False))
-    os.replace(tmp, path)
+def flag(argument: str) -> str:
+    """The command-line spelling of a library argument: ``max_voltage`` -> ``--max-voltage``."""
+    return _FLAGS.get(argument, "--" + argument.replace("_", "-"))
 
 
 def emit(data: dict[str, Any]) -> None:
@@ -90,11 +89,6 @@ def run_folder(command: str, out: Path | None) -> Path:
 
 
 def versions() -> dict[str, str]:
-    import gymnasium
-    import scipy
-
-    import twsbr_gym
-
     return {"twsbr_gym": twsbr_gym.__version__, "python": platform.python_version(), "numpy": np.__version__,
             "scipy": scipy.__version__, "gymnasium": gymnasium.__version__}
 

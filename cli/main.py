@@ -8,15 +8,18 @@ import sys
 
 import typer
 
-from cli.common import UsageFailure
+from cli.common import UsageFailure, flag
+from cli.evaluate import HELP as EVALUATE_HELP
+from cli.evaluate import evaluate
 from cli.info import info
 from cli.reproduce import reproduce
 from cli.scenarios import scenarios
 from cli.simulate import simulate
-from cli.sweep import evaluate, sweep
+from cli.sweep import sweep
 from cli.train_ppo import train_ppo
 from cli.tune import HELP as TUNE_HELP
 from cli.tune import tune
+from twsbr_gym.errors import InvalidArgument
 
 app = typer.Typer(name="twsbr", help="Two-wheeled self-balancing robot: simulate, tune and compare controllers.",
                   add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None, no_args_is_help=True)
@@ -29,7 +32,7 @@ app.command("tune", help=TUNE_HELP)(tune)
 app.command("train-ppo")(train_ppo)
 app.command("reproduce")(reproduce)
 app.command("sweep")(sweep)
-app.command("evaluate")(evaluate)
+app.command("evaluate", help=EVALUATE_HELP)(evaluate)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
         rc = app(args=argv, standalone_mode=False, prog_name="twsbr")
     except UsageFailure as exc:
         print(f"twsbr: error: {exc}", file=sys.stderr)
+        return 2
+    except InvalidArgument as exc:  # a library's refusal of an argument the command passed on
+        print(f"twsbr: error: {flag(exc.argument)}: {exc.detail}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("twsbr: interrupted", file=sys.stderr)

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import typer
 
-from cli.common import check_executor, console, emit, fail, reject_with_resume, run_folder, write_json
+from cli.common import console, emit, fail, reject_with_resume, run_folder, write_json
+from tuners.runtime.executors import check_executor, open_executor
 
 
 def reproduce(ctx: typer.Context,
@@ -16,6 +17,8 @@ def reproduce(ctx: typer.Context,
               out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
               ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
+              mc_seeds: int = typer.Option(2, "--mc-seeds", help="seeds of the Monte-Carlo-objective rows (0: none)"),
+              mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
               executor: str = typer.Option("serial", "--executor", help="serial | process | dask | ray"),
               workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
@@ -29,12 +32,17 @@ def reproduce(ctx: typer.Context,
         try:
             saved = json.loads((resume / "study.json").read_text())
             seeds, skip_ppo = int(saved["seeds"]), bool(saved["skip_ppo"])
+            mc_seeds, mc_draws = int(saved.get("mc_seeds", 0)), int(saved.get("mc_draws", 0))
             ppo_model = Path(saved["ppo_model"]) if saved["ppo_model"] else None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             fail(f"--resume: {resume} is not an interrupted `twsbr reproduce` folder ({type(exc).__name__})")
     check_executor(executor, workers, address)
     if seeds < 1 or seeds > 100:
         fail(f"--seeds: must be an integer in [1, 100], got {seeds}")
+    if not 0 <= mc_seeds <= seeds:
+        fail(f"--mc-seeds: must be an integer in [0, --seeds], got {mc_seeds}")
+    if not 0 <= mc_draws <= 100_000:
+        fail(f"--mc-draws: must be an integer in [0, 100000], got {mc_draws}")
     if skip_ppo and ppo_model is not None:
         fail("--ppo-model: not with --skip-ppo")
     if not skip_ppo and ppo_model is None:
@@ -48,24 +56,23 @@ def reproduce(ctx: typer.Context,
             PPOPolicy.load(ppo_model)
         except (ValueError, ImportError) as exc:
             fail(f"--ppo-model: {exc}")
-    from tuners.report import write_outputs
-    from tuners.study import run_study
+    from tuners.experiments.report import write_outputs
+    from tuners.experiments.study import run_study
 
     if resume is None:
         folder = run_folder("reproduce", out)
-        write_json(folder / "study.json", {"seeds": seeds, "skip_ppo": skip_ppo,
-                                           "ppo_model": str(ppo_model) if ppo_model else None})
+        write_json(folder / "study.json", {"seeds": seeds, "skip_ppo": skip_ppo, "mc_seeds": mc_seeds,
+                                           "mc_draws": mc_draws, "ppo_model": str(ppo_model) if ppo_model else None})
     else:
         folder = resume
     (folder / "partial").mkdir(exist_ok=True)
     start = time.perf_counter()
-    from tuners.executors import open_executor
 
     try:
         with open_executor(executor, workers, address) as pool:
             results, timings, extras = run_study(list(range(seeds)), str(ppo_model) if ppo_model else None,
                                                  log=lambda m: console.print(m), checkpoint_dir=folder / "partial",
-                                                 executor=pool)
+                                                 executor=pool, mc_seeds=mc_seeds, mc_draws=mc_draws)
     except KeyboardInterrupt:
         console.print(f"interrupted; finished configurations are saved; resume with: twsbr reproduce --resume {folder}")
         raise SystemExit(130) from None

@@ -50,17 +50,17 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
         if not scenario.endswith((".json", ".toml")):
             detail = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
         fail(f"--scenario: {detail}")
-    policy, source = build_policy(controller, variant, params, max_voltage)
+    policy, spec, source = build_policy(controller, variant, params, max_voltage)
     folder = run_folder("simulate", out)
     env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=theta0, max_voltage=max_voltage)
     tr = rollout(policy, env, seed=seed)
     m = metrics.row(metrics.summarize(tr))
-    label = controller + (f" ({getattr(policy, 'variant', '')})" if controller == "smc" else "")
+    label = spec.label if spec is not None else "PPO"
     response_figure([(label, tr, 0)], folder / "response.png",
                     title=f"{label}, scenario {sc.name}, theta0 = {theta0} rad, {max_voltage:g} V")
     write_csv(folder / "trajectory.csv", tr.to_columns(0))
-    result = {"command": "simulate", "controller": controller, "variant": getattr(policy, "variant", None),
-              "params": policy.params_dict() if hasattr(policy, "space") else None, "params_source": source,
+    result = {"command": "simulate", "controller": controller, "variant": spec.variant if spec else None,
+              "params": policy.params_dict() if spec else None, "params_source": source,
               "scenario": sc.to_dict(), "reference": env.config.reference.to_dict(), "theta0": theta0,
               "max_voltage": max_voltage, "seed": seed, "metrics": m, "versions": versions(),
               "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}

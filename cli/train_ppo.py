@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from pathlib import Path
 
 import typer
@@ -29,8 +31,8 @@ def train_ppo(ctx: typer.Context,
         import torch  # noqa: F401
     except ImportError:
         fail("train-ppo: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
-    from tuners.ppo import PPOSettings, load_ppo_checkpoint
-    from tuners.ppo import train_ppo as run
+    from tuners.ppo_training import PPOSettings, load_ppo_checkpoint
+    from tuners.ppo_training import train_ppo as run
 
     if resume is not None:
         if out is not None:
@@ -58,9 +60,6 @@ def train_ppo(ctx: typer.Context,
     else:
         folder = resume
     try:
-        import contextlib
-        import sys
-
         with contextlib.redirect_stdout(sys.stderr):  # SB3's progress bar prints to stdout; keep it for JSON
             result = run(settings, folder, log=console.print, progress_bar=True, resume=resume is not None)
     except KeyboardInterrupt:

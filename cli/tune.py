@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import sys
+import warnings
 from pathlib import Path
 
 import typer
@@ -10,29 +12,46 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, write_json
-from controllers import CONTROLLERS
-from controllers.smc import VARIANTS
-from tuners.objective import OBJECTIVES, GameableObjectiveWarning
-from tuners.session import ALGORITHMS, TuneSettings, TuningRun
-from twsbr_gym.scenarios import resolve_scenario, scenario_names
+from controllers.spec import ControllerSpec
+from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
+from tuners.tuning.session import TuneSettings, TuningRun
 
-HELP = """Tune a controller's parameters, minimising the ISE of the objective's episodes.
+HELP = """Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
 
 --algo mpso: modified particle swarm optimisation (inertia weight 0.9 -> 0.4; Shi & Eberhart).
 --algo mcs: cuckoo search with Levy flights and inertia-weighted step (Yang & Deb; w 0.9 -> 0.4).
-(NiaPy's "MPSO" is a different algorithm.) The whole population is evaluated in one batched
-rollout of the native vector env; a checkpoint is written after every iteration."""
+--algo cmaes: CMA-ES (pycma), sigma0 = 0.25 of every range. --algo random: uniform search.
+--objective monte-carlo: the benchmark episodes plus --draws training draws of the Monte-Carlo
+suite; each fall among the draws costs 10/draws. The whole population is evaluated in one batched
+rollout; a checkpoint is written after every iteration."""
+
+
+def parse_options(items: list[str]) -> dict[str, object]:
+    """``KEY=VALUE`` pairs; a VALUE that reads as JSON (a number, true, a list) is taken as such."""
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            fail(f"--option: expected KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except ValueError:
+            out[key] = value
+    return out
 
 
 def tune(ctx: typer.Context,
-         algo: str = typer.Option("mcs", "--algo", help="mcs | mpso"),
+         algo: str = typer.Option("mcs", "--algo", help="mcs | mpso | cmaes | random"),
          controller: str = typer.Option("sfsmc", "--controller", help="sfsmc | smc | lqr (LQR tunes its Q weights)"),
          variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
          no_switching: bool = typer.Option(False, "--no-switching", help="sfsmc: pure state feedback (k_x = 0)"),
-         iterations: int = typer.Option(20, "--iterations", help="update steps after the initial evaluation"),
-         population: int = typer.Option(None, "--population", help="particles / nests (30 mpso, 25 mcs)"),
+         iterations: int = typer.Option(None, "--iterations",
+                                        help="update steps after the initial evaluation (20; cmaes 30, random 40)"),
+         population: int = typer.Option(None, "--population", help="30 mpso, 25 mcs, 12 cmaes, 25 random"),
          seed: int = typer.Option(0, "--seed", help="seed of the optimiser and the episodes"),
-         objective: str = typer.Option("benchmark", "--objective", help="benchmark | robust | single"),
+         objective: str = typer.Option("benchmark", "--objective", help="benchmark | robust | single | monte-carlo"),
+         draws: int = typer.Option(DEFAULT_DRAWS, "--draws", help="monte-carlo: training draws"),
+         option: list[str] = typer.Option(None, "--option", help="optimiser option KEY=VALUE (repeatable)"),
          scenario: list[str] = typer.Option(None, "--scenario", help="custom episodes (repeatable): names or files"),
          max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
          phi: float = typer.Option(1.0, "--phi", help="boundary layer of the sliding-mode controllers"),
@@ -43,43 +62,15 @@ def tune(ctx: typer.Context,
         if out is not None:
             fail("--resume: continues in its own folder; do not pass --out with it")
         reject_with_resume(ctx)
-        try:
-            run = TuningRun.resume(resume)
-        except ValueError as exc:
-            msg = str(exc)
-            fail(msg if msg.startswith("--resume") else f"--resume: {msg}")
+        run = TuningRun.resume(resume)
         folder = resume
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")
     else:
-        if algo not in ALGORITHMS:
-            fail(f"--algo: unknown value {algo!r}; allowed: {', '.join(ALGORITHMS)}")
-        if controller not in CONTROLLERS:
-            fail(f"--controller: unknown value {controller!r}; allowed: {', '.join(CONTROLLERS)}")
-        if variant is not None and controller != "smc":
-            fail(f"--variant: only the smc controller has variants ({', '.join(VARIANTS)})")
-        if variant is not None and variant not in VARIANTS:
-            fail(f"--variant: unknown value {variant!r}; allowed: {', '.join(VARIANTS)}")
-        if no_switching and controller != "sfsmc":
-            fail("--no-switching: only for --controller sfsmc")
-        if objective not in OBJECTIVES:
-            fail(f"--objective: unknown value {objective!r}; allowed: {', '.join(OBJECTIVES)}")
-        for sc in scenario or []:
-            try:
-                resolve_scenario(sc)
-            except ValueError as exc:
-                detail = str(exc)
-                if not sc.endswith((".json", ".toml")):
-                    detail = f"unknown value {sc!r}; allowed: {', '.join(scenario_names())}"
-                fail(f"--scenario: {detail}")
-        try:
-            settings = TuneSettings(algo=algo, controller=controller, variant=variant, switching=not no_switching,
-                                    iterations=iterations, population=population, seed=seed, objective=objective,
-                                    scenarios=list(scenario or []), max_voltage=max_voltage, phi=phi)
-        except ValueError as exc:
-            fail(str(exc))
+        spec = ControllerSpec(controller, variant, not no_switching, phi)
+        settings = TuneSettings(algo=algo, spec=spec, iterations=iterations, population=population, seed=seed,
+                                objective=objective, scenarios=list(scenario or []), max_voltage=max_voltage,
+                                draws=draws, options=parse_options(option or []))
         folder = run_folder("tune", out)
-        import warnings
-
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", GameableObjectiveWarning)
             run = TuningRun(settings, folder)
@@ -90,7 +81,7 @@ def tune(ctx: typer.Context,
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} it"),
                   TextColumn("best {task.fields[best]}"), TextColumn("{task.fields[rate]} eval/s"),
                   TimeElapsedColumn(), console=console, transient=False) as bar:
-        task = bar.add_task(f"{s.algo} {s.controller}", total=s.iterations, completed=run.optimizer.t,
+        task = bar.add_task(f"{s.algo} {s.spec.name}", total=s.iterations, completed=run.optimizer.t,
                             best=fmt(run.optimizer.best_cost), rate="-")
 
         def progress(opt):
@@ -104,7 +95,7 @@ def tune(ctx: typer.Context,
             console.print(f"interrupted after iteration {run.optimizer.t}; resume with: twsbr tune --resume {folder}")
             sys.exit(130)
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
-    t = Table(title=f"{s.algo.upper()} / {s.controller}: best parameters")
+    t = Table(title=f"{s.algo.upper()} / {s.spec.label}: best parameters")
     t.add_column("parameter")
     t.add_column("value", justify="right")
     t.add_column("unit")

@@ -1,5 +1,8 @@
 """The policy contract shared by every controller: batched ``act``, SB3-style ``predict``, and a
-parameter space that builds (batched) controllers from ``(n, d)`` arrays."""
+parameter space that builds (batched) controllers from ``(n, d)`` arrays.
+
+Every policy kind (the controllers here, :class:`controllers.ppo.PPOPolicy`, the compositions of
+:mod:`controllers.compose`) declares :class:`twsbr_gym.rollout.RolloutPolicy`, what a rollout needs."""
 
 from __future__ import annotations
 
@@ -9,7 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from controllers.laws import LAWS
 from twsbr_gym.params import PlantConstants, PlantParams, derive
+from twsbr_gym.rollout import RolloutPolicy
 
 __all__ = ["ParameterSpace", "Policy", "errors", "nominal_plant"]
 
@@ -91,12 +96,14 @@ class ParameterSpace:
                 "upper": list(self.upper), "defaults": list(self.defaults)}
 
 
-class Policy:
+class Policy(RolloutPolicy):
     """A fixed policy: observations ``(n, 7)`` (or ``(7,)``) -> normalised voltages ``(n, 1)``.
 
-    Subclasses implement :meth:`voltage`; ``act`` divides by ``max_voltage`` (the env clips).
-    Parameters are stored as ``(n_rows, d)``: one row serves every observation row, ``n`` rows
-    serve one observation row each (a population in one vector env)."""
+    Subclasses implement :meth:`law_params` (the parameters of the pure law :attr:`law_name`) and
+    :meth:`options` (their constructor's keyword arguments besides the parameters); ``act``
+    divides by ``max_voltage`` (the env clips). Parameters are stored as ``(n_rows, d)``: one row
+    serves every observation row, ``n`` rows serve one observation row each (a population in one
+    vector env)."""
 
     name = "policy"
     space: ParameterSpace
@@ -106,11 +113,19 @@ class Policy:
         if not (isinstance(max_voltage, int | float) and math.isfinite(max_voltage) and max_voltage > 0):
             raise ValueError(f"max_voltage must be > 0 V, got {max_voltage!r}")
         self.max_voltage = float(max_voltage)
+        self.strict = bool(strict)
 
-    @classmethod
-    def from_vector(cls, x: Any, max_voltage: float = 24.0, strict: bool = True, **kwargs: Any) -> Policy:
-        """The (batched) controller with parameters ``x`` of shape ``(n, d)`` or ``(d,)``."""
-        return cls(x, max_voltage=max_voltage, strict=strict, **kwargs)
+    def options(self) -> dict[str, Any]:
+        """The constructor's keyword arguments other than ``params`` and ``max_voltage``."""
+        return {}
+
+    def with_params(self, params: Any) -> Policy:
+        """The same controller (kind, options, voltage) with other parameter rows."""
+        return type(self)(params, max_voltage=self.max_voltage, strict=self.strict, **self.options())
+
+    def repeat_rows(self, k: int) -> Policy:
+        """Each parameter row ``k`` times in a row (a controller for ``k`` draws per row)."""
+        return self if k == 1 or self.n_rows == 1 else self.with_params(np.repeat(self.theta, k, axis=0))
 
     @property
     def n_rows(self) -> int:
@@ -138,8 +153,6 @@ class Policy:
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
         """Motor voltage [V] per observation row, from the pure law of :mod:`controllers.laws`."""
-        from controllers.laws import LAWS
-
         law = getattr(LAWS, self.law_name)
         return np.broadcast_to(law(*obs.T, self.law_params().T), (obs.shape[0],))
 

@@ -1,11 +1,12 @@
 """The control laws as pure functions, one set of formulas for every path.
 
-:func:`make_laws` closes the laws over an ``accel`` (the plant's, for the model-based SMC) and an
-optional ``jit``: the controllers call them on numpy arrays (``p`` is then the transposed
-parameter array, so ``p[j]`` is parameter ``j`` of every row), the fused rollout kernel of
-:mod:`twsbr_gym.kernels` compiles them with numba and calls them on floats (``p`` one row).
-Arguments: the observation ``x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot`` and ``p``.
-Each law returns the motor voltage [V]. Signs and bounds: shared/spec/controllers.md.
+:func:`make_laws` closes the laws over the plant's ``affine_split`` (of
+:func:`twsbr_gym.dynamics.make_dynamics`, for the model-based SMC) and an optional ``jit``: the
+controllers call them on numpy arrays (``p`` is then the transposed parameter array, so ``p[j]``
+is parameter ``j`` of every row), the fused episode kernel of :mod:`tuners.tuning.episodes`
+compiles them with numba and calls them on floats (``p`` one row). Arguments: the observation
+``x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot`` and ``p``. Each law returns the
+motor voltage [V]. Signs and bounds: docs/controllers.md.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ class Laws(NamedTuple):
     smc_aggregated: Callable[..., Any]
 
 
-def make_laws(accel: Callable[..., Any], jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> Laws:
+def make_laws(affine_split: Callable[..., Any], jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> Laws:
     wrap = jit if jit is not None else (lambda f: f)
 
     def sat(z):
@@ -51,15 +52,14 @@ def make_laws(accel: Callable[..., Any], jit: Callable[[Callable[..., Any]], Cal
     def _smc_terms(x, x_dot, theta, theta_dot, r, r_dot, r_ddot, p):
         # p = lambda_x, lambda_th, gain_2, gain_3, phi, then the nominal PlantConstants (8 values)
         c = PlantConstants(p[5], p[6], p[7], p[8], p[9], p[10], p[11], p[12])
-        f_x, f_th = accel(x_dot, theta, theta_dot, 0.0, 0.0, 0.0, c)
-        g_x, g_th = accel(x_dot, theta, theta_dot, 1.0, 0.0, 0.0, c)
+        f_x, f_th, b_x, b_th = affine_split(x_dot, theta, theta_dot, 0.0, 0.0, c)
         e_x = r - x
         e_xd = r_dot - x_dot
         s_x = p[0] * e_x + e_xd
         s_th = -p[1] * theta - theta_dot
         eq_x = p[0] * e_xd + r_ddot - f_x
         eq_th = -p[1] * theta_dot - f_th
-        return s_x, s_th, eq_x, eq_th, g_x - f_x, g_th - f_th
+        return s_x, s_th, eq_x, eq_th, b_x, b_th
 
     _smc_terms = wrap(_smc_terms)
 
@@ -81,5 +81,5 @@ def make_laws(accel: Callable[..., Any], jit: Callable[[Callable[..., Any]], Cal
     return Laws(sat, wrap(lqr), wrap(state_feedback_smc), wrap(smc_decoupled), wrap(smc_printed), wrap(smc_aggregated))
 
 
-LAWS = make_laws(BATCHED.accel)
+LAWS = make_laws(BATCHED.affine_split)
 """The laws on numpy arrays (what the controllers' ``voltage`` calls)."""

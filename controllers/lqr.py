@@ -9,6 +9,7 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from controllers.base import ParameterSpace, Policy
+from controllers.presets import preset_params
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.params import PlantParams
 
@@ -37,15 +38,19 @@ class LQR(Policy):
         names=("q_x", "q_x_dot", "q_theta", "q_theta_dot"),
         units=("1/m^2", "s^2/m^2", "1/rad^2", "s^2/rad^2"),
         lower=(0.01, 0.0, 0.0, 0.0), upper=(1000.0, 1000.0, 1000.0, 1000.0),
-        defaults=(300.0, 0.0, 10.0, 0.0))
+        defaults=preset_params("lqr"))
 
     def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True,
                  r: float = 1.0, plant: PlantParams | None = None):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
         self.r = float(r)
+        self.plant = plant
         self.gain = np.stack([lqr_gain(row, self.r, plant) for row in self.theta])  # (rows, 4)
 
     law_name = "lqr"
+
+    def options(self):
+        return {"r": self.r, "plant": self.plant}
 
     def law_params(self):
         return self.gain

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym.rollout import RolloutPolicy
+
 __all__ = ["PPOPolicy", "load_ppo_policy", "RL_EXTRA_HINT"]
 
 RL_EXTRA_HINT = "the PPO baseline needs the rl extra: pip install -c constraints.txt -e '.[rl]'"
@@ -21,7 +23,7 @@ def _sb3():
     return stable_baselines3
 
 
-class PPOPolicy:
+class PPOPolicy(RolloutPolicy):
     """A trained PPO model; observations ``(n, 7)`` -> normalised voltages ``(n, 1)``
     (deterministic: the mean action, clipped to [-1, 1] as SB3 does)."""
 

@@ -1,10 +1,13 @@
-"""Named parameter sets, and where each came from.
+"""Named parameter sets, and where each came from: the one place their numbers are written.
+
+Each parameter space takes its defaults from here (the ``default`` preset of its family, or of
+the SMC variant), so ``SFSMC()`` and ``make_controller("sfsmc", "default")`` are the same controller.
 
 * ``default``: tuned on the ``robust`` objective by the project's feasibility study and re-checked
-  with an independent simulator (shared/spec/controllers.md, "Suggested default presets"); the
-  LQR's default is ``Q = diag(300, 0, 10, 0)``, ``R = 1``.
+  with an independent simulator (docs/controllers.md); the LQR's default is
+  ``Q = diag(300, 0, 10, 0)``, ``R = 1``.
 * ``paper-mpso`` / ``paper-mcs``: the paper's printed gains (Tables IV and V). On the correct
-  model they fall (model.md: the tilt gains are ~100x too small; the printed SMC has the
+  model they fall (docs/model.md: the tilt gains are ~100x too small; the printed SMC has the
   minimum-phase sign on its position channel). Kept to show it.
 """
 
@@ -12,18 +15,18 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["PRESETS", "preset_names", "get_preset"]
+__all__ = ["PRESETS", "preset_names", "get_preset", "preset_params"]
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
-    ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (model.md)"},
+    ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (docs/model.md)"},
     ("sfsmc", "default"): {"params": [78.24, 90.46, 441.1, 150.0, 0.1, 19.30],
-                           "source": "robust objective, feasibility study (controllers.md)"},
+                           "source": "robust objective, feasibility study (docs/controllers.md)"},
     ("sfsmc", "paper-mpso"): {"params": [44.0, 23.0, 1.45, 0.1, 2.0, 44.38], "source": "paper, Table IV (MPSO)"},
     ("sfsmc", "paper-mcs"): {"params": [44.0, 20.0, 1.7, 0.1, 1.8, 44.27], "source": "paper, Table V (MCS)"},
     ("smc", "default"): {"params": [0.764, 2.534, 12.607, 50.0], "variant": "decoupled",
-                         "source": "robust objective, feasibility study (controllers.md)"},
+                         "source": "robust objective, feasibility study (docs/controllers.md)"},
     ("smc", "aggregated"): {"params": [0.828, 2.936, 0.790, 40.12], "variant": "aggregated",
-                            "source": "robust objective, feasibility study (controllers.md)"},
+                            "source": "robust objective, feasibility study (docs/controllers.md)"},
     ("smc", "paper-mpso"): {"params": [1.3, 1.0, 44.58, 1.0], "variant": "printed", "source": "paper, Table IV (MPSO)"},
     ("smc", "paper-mcs"): {"params": [1.32, 1.0, 43.24, 1.0], "variant": "printed", "source": "paper, Table V (MCS)"},
 }
@@ -37,3 +40,8 @@ def get_preset(controller: str, name: str) -> dict[str, Any]:
     if (controller, name) not in PRESETS:
         raise ValueError(f"unknown preset {name!r} for {controller}; allowed: {preset_names(controller)}")
     return dict(PRESETS[(controller, name)])
+
+
+def preset_params(controller: str, name: str = "default") -> tuple[float, ...]:
+    """A preset's parameter vector as a tuple (what a parameter space takes as its defaults)."""
+    return tuple(float(v) for v in get_preset(controller, name)["params"])

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ParameterSpace, Policy, errors
+from controllers.presets import preset_params
+from twsbr_gym.dynamics import linearize
 
 __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]
 
@@ -19,11 +21,11 @@ SFSMC_SPACE = ParameterSpace(
     names=("K1", "K2", "K3", "K4", "lambda_x", "k_x"),
     units=("V/m", "V s/m", "V/rad", "V s/rad", "1/s", "V"),
     lower=(0.0, 0.0, 0.0, 0.0, 0.1, 0.0), upper=(100.0, 100.0, 600.0, 150.0, 10.0, 50.0),
-    defaults=(78.24, 90.46, 441.1, 150.0, 0.1, 19.30))
+    defaults=preset_params("sfsmc"))
 
 STATE_FEEDBACK_SPACE = ParameterSpace(
-    names=("K1", "K2", "K3", "K4"), units=("V/m", "V s/m", "V/rad", "V s/rad"),
-    lower=(0.0, 0.0, 0.0, 0.0), upper=(100.0, 100.0, 600.0, 150.0), defaults=(78.24, 90.46, 441.1, 150.0))
+    names=SFSMC_SPACE.names[:4], units=SFSMC_SPACE.units[:4],
+    lower=SFSMC_SPACE.lower[:4], upper=SFSMC_SPACE.upper[:4], defaults=SFSMC_SPACE.defaults[:4])
 
 
 class SFSMC(Policy):
@@ -48,9 +50,8 @@ class SFSMC(Policy):
         self.boundary_layer = self.phi
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
 
-    @classmethod
-    def from_vector(cls, x, max_voltage=24.0, strict=True, **kwargs):
-        return cls(x, max_voltage=max_voltage, strict=strict, **kwargs)
+    def options(self):
+        return {"phi": self.phi, "switching": self.switching}
 
     def _lam(self) -> Any:
         return self.column(4) if self.switching else 0.0
@@ -72,7 +73,5 @@ class SFSMC(Policy):
 
 def linear_stability_gap(k: np.ndarray) -> float:
     """Largest real part of the closed-loop poles of ``A + B K`` for state feedback ``K``."""
-    from twsbr_gym.dynamics import linearize
-
     a, b = linearize()
     return float(np.max(np.linalg.eigvals(a + np.outer(b, k)).real))

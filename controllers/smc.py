@@ -24,20 +24,21 @@ from typing import Any
 import numpy as np
 
 from controllers.base import ParameterSpace, Policy, errors, nominal_plant
-from twsbr_gym.dynamics import affine_split
+from controllers.presets import preset_params
+from twsbr_gym.dynamics import affine_split, linearize
 from twsbr_gym.params import PlantParams
 
 __all__ = ["SMC", "SMC_SPACES", "VARIANTS", "aggregated_alpha_limit", "aggregated_sliding_poles"]
 
 _DECOUPLED = ParameterSpace(
     names=("lambda_x", "lambda_th", "k_x", "k_th"), units=("1/s", "1/s", "m/s^2", "rad/s^2"),
-    lower=(0.1, 0.1, 0.0, 0.0), upper=(10.0, 10.0, 50.0, 50.0), defaults=(0.764, 2.534, 12.607, 50.0))
+    lower=(0.1, 0.1, 0.0, 0.0), upper=(10.0, 10.0, 50.0, 50.0), defaults=preset_params("smc"))
 _PRINTED = ParameterSpace(
     names=_DECOUPLED.names, units=_DECOUPLED.units, lower=_DECOUPLED.lower, upper=_DECOUPLED.upper,
-    defaults=(1.3, 1.0, 44.58, 1.0))
+    defaults=preset_params("smc", "paper-mpso"))
 _AGGREGATED = ParameterSpace(
     names=("lambda_x", "lambda_th", "alpha", "k"), units=("1/s", "1/s", "rad/m", "rad/s^2"),
-    lower=(0.1, 0.1, 0.05, 0.0), upper=(10.0, 50.0, 2.5, 50.0), defaults=(0.828, 2.936, 0.790, 40.12))
+    lower=(0.1, 0.1, 0.05, 0.0), upper=(10.0, 50.0, 2.5, 50.0), defaults=preset_params("smc", "aggregated"))
 SMC_SPACES = {"decoupled": _DECOUPLED, "printed": _PRINTED, "aggregated": _AGGREGATED}
 VARIANTS = tuple(SMC_SPACES)
 
@@ -64,11 +65,11 @@ class SMC(Policy):
         self.phi = float(phi)
         self.boundary_layer = self.phi
         self.nominal = nominal_plant(plant, payload_mass, payload_position)
+        self._model = {"plant": plant, "payload_mass": payload_mass, "payload_position": payload_position}
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
 
-    @classmethod
-    def from_vector(cls, x, max_voltage=24.0, strict=True, **kwargs):
-        return cls(x, max_voltage=max_voltage, strict=strict, **kwargs)
+    def options(self):
+        return {"variant": self.variant, "phi": self.phi, **self._model}
 
     def _surfaces(self, obs: np.ndarray) -> tuple[np.ndarray, ...]:
         e_x, e_xd, e_th, e_thd, r_dd = errors(obs)
@@ -109,8 +110,6 @@ def aggregated_sliding_poles(lambda_x: float, lambda_th: float, alpha: float,
     On the surface the equivalent control makes ``S_dot = 0``; with the state
     ``(x, x_dot, theta)`` and ``theta_dot`` eliminated by ``S = 0`` this is a linear 3rd-order
     system whose poles are returned (computed from the linearisation, x_ref = 0)."""
-    from twsbr_gym.dynamics import linearize
-
     a, b = linearize(params or PlantParams())
     # S = alpha (lambda_x e_x + e_x_dot) + lambda_th e_th + e_th_dot with e = -state (x_ref = 0)
     c = -np.array([alpha * lambda_x, alpha, lambda_th, 1.0])

@@ -96,8 +96,9 @@ def test_tune_folder_and_replay(tmp_path):
     assert replay["metrics"]["ise"] == pytest.approx(a["metrics"]["ise"], rel=1e-12)
 
 
-def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path):
-    args = ["tune", "--algo", "mcs", "--controller", "smc", "--iterations", "6", "--population", "150"]
+@pytest.mark.parametrize("algo", ["mcs", "cmaes"])
+def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path, algo):
+    args = ["tune", "--algo", algo, "--controller", "smc", "--iterations", "6", "--population", "150"]
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = json.loads((full / "result.json").read_text())

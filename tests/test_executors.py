@@ -10,8 +10,11 @@ import time
 
 import pytest
 
-from tuners.executors import open_executor
-from tuners.sweep import monte_carlo_tasks, run_mc_task, run_sweep, run_tune_task, strip_timings, sweep_tasks
+from controllers.spec import ControllerSpec
+from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, strip_timings
+from tuners.experiments.sweep import run_tune_task, sweep_tasks
+from tuners.runtime.executors import open_executor
+from tuners.runtime.tasks import run_saved_tasks
 
 SPEC = {"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc:aggregated"], "objectives": ["benchmark"],
         "seeds": [0, 1], "iterations": 2, "population": 6, "lockstep": False}
@@ -19,7 +22,7 @@ SPEC = {"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc:aggregated"
 
 def _run(kind, folder, fn=run_tune_task, tasks=None, **kw):
     with open_executor(kind, workers=2, **kw) as pool:
-        return strip_timings(run_sweep(tasks or sweep_tasks(SPEC), fn, folder, pool, log=lambda m: None))
+        return strip_timings(run_saved_tasks(tasks or sweep_tasks(SPEC), fn, folder, pool, log=lambda m: None))
 
 
 def test_task_ids_come_from_identity():
@@ -43,9 +46,10 @@ def test_ray_agrees_where_installed(tmp_path, monkeypatch):
 
 
 def test_monte_carlo_is_independent_of_chunking_and_executor(tmp_path):
-    a = _run("serial", tmp_path / "a", run_mc_task, monte_carlo_tasks("lqr", None, None, 12, 7, 5))
-    b = _run("process", tmp_path / "b", run_mc_task, monte_carlo_tasks("lqr", None, None, 12, 7, 12))
-    flat = lambda rs, k: [v for r in rs for v in r[k]]  # noqa: E731
+    lqr = [PolicyRef("lqr", ControllerSpec("lqr"))]
+    a = _run("serial", tmp_path / "a", run_mc_task, monte_carlo_tasks(lqr, 12, 7, 5))
+    b = _run("process", tmp_path / "b", run_mc_task, monte_carlo_tasks(lqr, 12, 7, 12))
+    flat = lambda rs, k: [v for r in rs for v in r["policies"]["lqr"][k]]  # noqa: E731
     assert flat(a, "ise") == flat(b, "ise") and flat(a, "fell") == flat(b, "fell")
 
 
@@ -64,7 +68,7 @@ def test_stopped_sweep_runs_only_unfinished_tasks(tmp_path):
         return run_tune_task(task)
 
     with open_executor("serial") as pool:
-        res = strip_timings(run_sweep(tasks, counting, folder, pool, log=lambda m: None))
+        res = strip_timings(run_saved_tasks(tasks, counting, folder, pool, log=lambda m: None))
     assert ran == [t["id"] for t in tasks[5:]] and res == full
 
 
@@ -78,7 +82,7 @@ def test_a_killed_dask_worker_is_replaced_and_the_sweep_completes(tmp_path):
         killer = threading.Timer(4.0, lambda: os.kill(pids[0], signal.SIGKILL))
         killer.start()
         start = time.time()
-        res = strip_timings(run_sweep(tasks, run_tune_task, tmp_path / "d", pool, log=lambda m: None))
+        res = strip_timings(run_saved_tasks(tasks, run_tune_task, tmp_path / "d", pool, log=lambda m: None))
         killer.join()
         assert time.time() - start > 4.0  # the kill happened while the sweep ran
         assert pids[0] not in pool.client.run(os.getpid, on_error="ignore").values()  # a dying comm may still be listed
@@ -98,7 +102,7 @@ def test_cli_sweep_and_evaluate(tmp_path, capsys):
     assert main(["evaluate", "--controller", "lqr", "--monte-carlo", "6", "--chunk", "3", "--out", str(tmp_path / "ev"),
                  "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)["summary"]
-    assert summary["episodes"] == 6
+    assert summary["draws"] == 6
     bad = tmp_path / "bad.toml"
     bad.write_text('algorithms = ["ga"]\n')
     assert main(["sweep", str(bad), "--out", str(tmp_path / "b")]) == 2

@@ -50,7 +50,7 @@ def _policy_weights(folder):
 
 def test_train_ppo_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from tuners.ppo import load_ppo_checkpoint
+    from tuners.ppo_training import load_ppo_checkpoint
 
     args = ["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
             "--eval-episodes", "5"]

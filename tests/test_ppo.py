@@ -20,7 +20,7 @@ from controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env  # noqa: E402
 
 
 def test_twsbr_gym_and_the_cli_import_without_torch_or_sb3():
-    code = ("import sys; import twsbr_gym, controllers, tuners.objective, tuners.session, cli.main; "
+    code = ("import sys; import twsbr_gym, controllers, tuners.tuning.objective, tuners.tuning.session, cli.main; "
             "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False False"
@@ -68,7 +68,8 @@ def test_adapter_matches_dummy_vec_env():
 
 def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     from controllers.ppo import PPOPolicy
-    from tuners.ppo import PPOSettings, evaluate_policy_batched, train_ppo
+    from tuners.evaluation import evaluate_policy_batched
+    from tuners.ppo_training import PPOSettings, train_ppo
 
     s = PPOSettings(timesteps=2048 * 2, n_envs=2, seed=1, eval_every=2048, eval_episodes=8)
     with warnings.catch_warnings():
@@ -80,7 +81,7 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
     assert (tmp_path / "model.zip").exists() and (tmp_path / "learning.png").exists()
     here = evaluate_policy_batched(PPOPolicy.load(tmp_path / "model.zip"), 8)
-    code = ("import json; from controllers.ppo import PPOPolicy; from tuners.ppo import evaluate_policy_batched; "
+    code = ("import json; from controllers.ppo import PPOPolicy; from tuners.evaluation import evaluate_policy_batched; "
             f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))")
     there = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
     assert here == there
@@ -91,7 +92,7 @@ def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path):
     exactly the run that never stopped (same evaluations, same final policy)."""
     import shutil
 
-    from tuners.ppo import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
+    from tuners.ppo_training import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
 
     s = PPOSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6)
     a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)

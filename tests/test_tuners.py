@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from tuners.base import inertia_schedule, lockstep_minimize
-from tuners.mcs import MCS, mantegna_sigma
-from tuners.mpso import MPSO
+from controllers.spec import ControllerSpec
+from tuners.optimizers.base import inertia_schedule, lockstep_minimize
+from tuners.optimizers.mcs import MCS, mantegna_sigma
+from tuners.optimizers.mpso import MPSO
 
 
 def sphere(x):
@@ -161,7 +162,7 @@ def test_quality_anchors_standard_cs_1000_iterations():
 
 # ---------------------------------------------------------------- the objective on the vector env
 def test_objective_fitness_of_known_controllers():
-    from tuners.objective import ControllerObjective
+    from tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("sfsmc")
     j, ise, fell = obj.episode_costs([[78.24, 90.46, 441.1, 150.0, 0.1, 19.30], [44, 23, 1.45, 0.1, 2, 44.38]])
@@ -173,7 +174,7 @@ def test_objective_fitness_of_known_controllers():
 
 
 def test_objective_population_is_one_batched_rollout():
-    from tuners.objective import ControllerObjective
+    from tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("lqr")
     x = np.array([[300, 0, 10, 0], [100, 1, 5, 1], [300, 0, 10, 0]], float)
@@ -187,13 +188,13 @@ def test_objective_population_is_one_batched_rollout():
                                                             ("smc", "decoupled", "robust"), ("smc", "aggregated", "benchmark"),
                                                             ("smc", "printed", "benchmark")])
 def test_fused_kernel_equals_the_step_by_step_path(controller, variant, objective):
-    from tuners.objective import ControllerObjective
+    from tuners.tuning.objective import ControllerObjective
     from twsbr_gym import kernels
 
     if not kernels.use_numba():
         pytest.skip("numba path disabled")
-    fused = ControllerObjective(controller, objective, variant=variant)
-    loop = ControllerObjective(controller, objective, variant=variant, fused=False)
+    fused = ControllerObjective(ControllerSpec(controller, variant), objective)
+    loop = ControllerObjective(ControllerSpec(controller, variant), objective, fused=False)
     lo, hi = fused.space.bounds
     x = np.random.default_rng(0).uniform(lo, hi, (10, len(lo)))
     x[0] = fused.space.defaults

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from controllers import make_controller
-from tuners.base import lockstep_minimize
-from tuners.mcs import MCS
-from tuners.mpso import MPSO
-from tuners.objective import ControllerObjective
+from controllers.spec import ControllerSpec
+from tuners.optimizers.base import lockstep_minimize
+from tuners.optimizers.mcs import MCS
+from tuners.optimizers.mpso import MPSO
+from tuners.tuning.objective import ControllerObjective
 from twsbr_gym import metrics
 from twsbr_gym.rollout import make_rollout_env, rollout
 
@@ -19,7 +20,7 @@ SEEDS = range(10)
 
 
 def tune(algo, controller, variant=None, objective="benchmark"):
-    obj = ControllerObjective(controller, objective, variant=variant)
+    obj = ControllerObjective(ControllerSpec(controller, variant), objective)
     lo, hi = obj.space.bounds
     cls = MCS if algo == "mcs" else MPSO
     results = lockstep_minimize([cls(lo, hi, seed=s) for s in SEEDS], obj)

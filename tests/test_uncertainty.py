@@ -115,10 +115,10 @@ def test_common_random_numbers_across_candidates():
     venv = TWSBRVectorEnv(6, scenario=["mismatch", "payload"], common_random_numbers=2,
                           uncertainties=[Force(profile="gusts", amplitude=5.0, start=0.0, duration=10.0)])
     obs, info = venv.reset(seed=3)
-    factors = venv._factors
+    factors = venv.mismatch_factors
     np.testing.assert_array_equal(factors[0], factors[2])
     np.testing.assert_array_equal(factors[0], factors[4])
-    np.testing.assert_array_equal(venv._terms[1], venv._terms[3])
+    np.testing.assert_array_equal(venv.force_terms[1], venv.force_terms[3])
     assert not np.array_equal(factors[0], factors[1]) and np.array_equal(obs[0], obs[2])
 
 

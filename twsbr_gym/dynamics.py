@@ -32,13 +32,14 @@ class Dynamics(NamedTuple):
     """The physics closed over one pair of trig functions."""
 
     accel: Callable[..., tuple[Any, Any]]
+    affine_split: Callable[..., tuple[Any, Any, Any, Any]]
     rk4_step: Callable[..., tuple[Any, Any, Any, Any]]
     advance: Callable[..., tuple[Any, Any, Any, Any]]
 
 
 def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
                   jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> Dynamics:
-    """Build ``accel``, ``rk4_step`` and ``advance`` on the given ``sin``/``cos``.
+    """Build ``accel``, ``affine_split``, ``rk4_step`` and ``advance`` on the given ``sin``/``cos``.
 
     ``jit`` (e.g. ``numba.njit``) compiles each function; the formulas stay the same.
     """
@@ -57,6 +58,15 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         return (c.J * f_x - m12 * f_th) / det, (c.beta * f_th - m12 * f_x) / det
 
     accel = wrap(accel)
+
+    def affine_split(x_dot, theta, theta_dot, force, force_moment, c):
+        """The plant is affine in ``Va``: ``x_ddot = f_x + b_x Va``, ``theta_ddot = f_th + b_th Va``;
+        ``(f_x, f_th, b_x, b_th)`` from ``accel(s, 0)`` and ``accel(s, 1) - accel(s, 0)``."""
+        f_x, f_th = accel(x_dot, theta, theta_dot, 0.0, force, force_moment, c)
+        g_x, g_th = accel(x_dot, theta, theta_dot, 1.0, force, force_moment, c)
+        return f_x, f_th, g_x - f_x, g_th - f_th
+
+    affine_split = wrap(affine_split)
 
     def rk4_step(x, x_dot, theta, theta_dot, voltage, force, force_moment, c, dt):
         """One classical RK4 step of length ``dt`` [s], voltage and forces held (zero-order hold)."""
@@ -88,7 +98,7 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         return x, x_dot, theta, theta_dot
 
     advance = wrap(advance)
-    return Dynamics(accel, rk4_step, advance)
+    return Dynamics(accel, affine_split, rk4_step, advance)
 
 
 SCALAR = make_dynamics(math.sin, math.cos)
@@ -100,13 +110,8 @@ BATCHED = make_dynamics(np.sin, np.cos)
 
 def affine_split(x_dot: Any, theta: Any, theta_dot: Any, c: PlantConstants,
                  force: Any = 0.0, force_moment: Any = 0.0) -> tuple[Any, Any, Any, Any]:
-    """The plant is affine in ``Va``: ``x_ddot = f_x + b_x Va``, ``theta_ddot = f_th + b_th Va``.
-
-    Returns ``(f_x, f_th, b_x, b_th)`` from ``accel(s, 0)`` and ``accel(s, 1) - accel(s, 0)``.
-    """
-    f_x, f_th = BATCHED.accel(x_dot, theta, theta_dot, 0.0, force, force_moment, c)
-    g_x, g_th = BATCHED.accel(x_dot, theta, theta_dot, 1.0, force, force_moment, c)
-    return f_x, f_th, g_x - f_x, g_th - f_th
+    """:attr:`Dynamics.affine_split` on numpy arrays: ``(f_x, f_th, b_x, b_th)``."""
+    return BATCHED.affine_split(x_dot, theta, theta_dot, force, force_moment, c)
 
 
 def linearize(params: PlantParams | None = None, payload_mass: float = 0.0,

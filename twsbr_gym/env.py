@@ -14,8 +14,8 @@ from twsbr_gym.dynamics import SCALAR
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, outcome, reward
-from twsbr_gym.uncertainty import Model, UncertaintySet, actuate, force_terms
+from twsbr_gym.task import OBS_HIGH, SCALAR_RULE, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
+from twsbr_gym.uncertainty import Model, UncertaintySet, force_terms
 
 __all__ = ["TWSBREnv", "action_to_float", "merge_scenario"]
 
@@ -90,7 +90,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     each driven by a DC motor with the same voltage. The goal is to keep the body upright and make
     the axle position ``x`` track a reference ``x_ref(t)`` (by default a 1 m step at t = 1 s). The
     model is that of Karam, Habeeb and Mjeed (Table I parameters), with the paper's sign errors
-    corrected (``shared/spec/model.md``): full DC-motor model with back-EMF, no inductance or
+    corrected (docs/model.md): full DC-motor model with back-EMF, no inductance or
     friction. Units are SI: m, s, rad, V, N, kg.
 
     Sign conventions: ``x`` is positive forward; the tilt ``theta`` is measured from upright and is
@@ -218,7 +218,6 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._noisy = cfg.uncertainties.has_noise
         self._limit = float(self.draw["voltage_limit"][0])
         self._dead_zone = float(self.draw["dead_zone"][0])
-        self._shaped = self._limit < math.inf or self._dead_zone > 0.0  # an amplifier model acts
         self._forced = bool(self._terms.shape[1])
         delay = int(self.draw["delay"][0])
         self._delay = deque([0.0] * delay) if delay else None
@@ -249,13 +248,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         if self.state is None or self.plant is None:
             raise gym.error.ResetNeeded("Call reset before step.")
         a = action_to_float(action)
-        saturated = a > 1.0 or a < -1.0
-        a = 1.0 if a > 1.0 else (-1.0 if a < -1.0 else a)
         cfg = self.config
-        voltage = a * cfg.max_voltage
-        if self._shaped:
-            saturated = saturated or abs(voltage) > self._limit
-            voltage = float(actuate(voltage, self._limit, self._dead_zone))
+        saturated = a > 1.0 or a < -1.0
+        a, voltage = SCALAR_RULE.command(a, cfg.max_voltage, self._limit, self._dead_zone)
+        saturated = saturated or abs(a * cfg.max_voltage) > self._limit
         if self._delay is not None:
             self._delay.append(voltage)
             voltage = self._delay.popleft()
@@ -271,13 +267,11 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._last_force, self._last_voltage = force, voltage
         ref = self._ref(self._k)
         error = ref[0] - x
-        fallen, lost, blown = outcome(x, x_dot, theta, theta_dot, error, cfg.tilt_limit, cfg.error_limit)
+        fallen, lost, blown, r = SCALAR_RULE.judge(x, x_dot, theta, theta_dot, error, a, cfg.tilt_limit,
+                                                   cfg.error_limit, cfg.weights)
         obs = self._observation(ref)
         if blown:
             obs = np.clip(np.nan_to_num(obs, nan=0.0), -OBS_HIGH, OBS_HIGH)
-            r = 0.0
-        else:
-            r = reward(theta, a, error, cfg.weights)
         info = {"t": self._k * cfg.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
                 "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force,
                 "payload_mass": self._payload[0], "payload_position": self._payload[1]}

@@ -1,4 +1,5 @@
-"""Control metrics of shared/spec/experiments.md, computed from a recorded :class:`Trajectory`.
+"""Control metrics (docs/metrics.md), computed from a recorded :class:`Trajectory`, and the two
+rules every evaluation shares: the fall-penalised cost of an episode and what counts as tracking.
 
 All sampled at the control period ``dt``; ``e = x_ref - x``; a step of amplitude ``A`` at ``t0``.
 Every function returns one value per sub-env (arrays of shape ``(n,)``).
@@ -14,9 +15,26 @@ from twsbr_gym.rollout import Trajectory
 
 __all__ = ["ise", "iae", "itae", "settling_time", "hitting_time", "overshoot", "max_tilt",
            "peak_voltage", "control_energy", "chattering", "fall_time", "fitness", "summarize",
-           "FALL_PENALTY", "METRIC_UNITS"]
+           "penalised_cost", "tracked", "FALL_PENALTY", "FALL_PENALTY_RATE", "TRACK_TOLERANCE", "METRIC_UNITS"]
 
 FALL_PENALTY = 1000.0
+"""What a fall costs at least: more than any upright episode's ISE."""
+FALL_PENALTY_RATE = 100.0
+"""What each second of the horizon lost to a fall adds [1/s]."""
+TRACK_TOLERANCE = 0.02
+"""An upright episode tracks if its final |error| is below this [m] (2 % of the 1 m step)."""
+
+
+def penalised_cost(ise: Any, fell: Any, fall_time: Any, horizon: float) -> Any:
+    """``J_e = ISE`` if upright for the whole episode, else
+    ``FALL_PENALTY + FALL_PENALTY_RATE (T - t_fall) + ISE(0..t_fall)``: worse than any upright
+    episode, but still graded, so a population that starts all-fallen can climb out."""
+    return np.where(fell, FALL_PENALTY + FALL_PENALTY_RATE * (horizon - fall_time) + ise, ise)
+
+
+def tracked(fell: Any, final_error: Any) -> Any:
+    """Upright for the whole episode and ``|e(T)| < TRACK_TOLERANCE``."""
+    return ~np.asarray(fell, dtype=bool) & (np.asarray(final_error) < TRACK_TOLERANCE)
 METRIC_UNITS = {"ise": "m^2 s", "iae": "m s", "itae": "m s^2", "settling_time": "s", "hitting_time": "s",
                 "overshoot": "%", "max_tilt": "rad", "peak_voltage": "V", "control_energy": "V^2 s",
                 "chattering": "V/s", "fell": "", "fall_time": "s", "final_error": "m", "fitness": ""}
@@ -110,9 +128,8 @@ def fall_time(tr: Trajectory) -> np.ndarray:
 
 
 def fitness(tr: Trajectory) -> np.ndarray:
-    """``J_e = ISE`` if upright for the whole episode, else ``1000 + 100 (T - t_fall) + ISE(0..t_fall)``."""
-    j = ise(tr)
-    return np.where(tr.fell, FALL_PENALTY + 100.0 * (tr.horizon - tr.steps * tr.dt) + j, j)
+    """:func:`penalised_cost` of each episode."""
+    return penalised_cost(ise(tr), tr.fell, tr.steps * tr.dt, tr.horizon)
 
 
 def final_error(tr: Trajectory) -> np.ndarray:

@@ -13,7 +13,7 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["response_figure", "convergence_figure"]
+__all__ = ["response_figure", "convergence_figure", "robustness_figure", "pareto_figure"]
 
 
 def _plt():
@@ -91,3 +91,61 @@ def convergence_figure(series: dict[str, Any], path: str | Path, per_iteration: 
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _finish(fig: Any, path: str | Path | None, title: str) -> Any:
+    """Title and layout; saved (and closed) if ``path`` is given. Returns the figure."""
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(Path(path), dpi=110)
+        _plt().close(fig)
+    return fig
+
+
+def _binned_rate(x: np.ndarray, hit: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
+    counts = np.bincount(idx, minlength=len(edges) - 1)
+    hits = np.bincount(idx, weights=hit.astype(float), minlength=len(edges) - 1)
+    return np.where(counts > 0, hits / np.maximum(counts, 1), np.nan)
+
+
+def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.ndarray, falls: dict[str, np.ndarray],
+                      path: str | Path | None = None, title: str = "") -> Any:
+    """Fall probability against the push amplitude |F| [N] and against the payload mass [kg], one
+    line per policy (``falls[label]``: fell per draw), with the physical floor (the share of draws
+    no controller survives) dashed. Saved to ``path`` if given; returns the figure (closed once saved)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    panels = ((axes[0], np.abs(push), np.linspace(0.0, 30.0, 13), "push amplitude |F| [N] (0.1 s at the top)"),
+              (axes[1], payload, np.linspace(0.0, 3.0, 7), "payload mass [kg]"))
+    for ax, x, edges, xlabel in panels:
+        mid = 0.5 * (edges[:-1] + edges[1:])
+        for label, fell in falls.items():
+            ax.plot(mid, _binned_rate(x, np.asarray(fell, dtype=bool), edges), marker="o", ms=4, label=label)
+        ax.plot(mid, _binned_rate(x, np.asarray(beyond_floor, dtype=bool), edges), "k--", lw=1.5,
+                label="physical floor (no controller survives)")
+        ax.set_xlabel(xlabel)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("fall probability")
+    axes[1].legend(fontsize=8, loc="upper left")
+    return _finish(fig, path, title)
+
+
+def pareto_figure(points: dict[str, tuple[float, float]], floor: float, path: str | Path | None = None,
+                  title: str = "") -> Any:
+    """Nominal ISE [m^2 s] against the Monte-Carlo fall rate, one marker per ``label -> (fall
+    rate, ISE)``, with the physical floor (no controller falls less) as a vertical line."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 5.5))
+    for label, (fall, ise) in points.items():
+        ax.plot([fall], [ise], marker="s" if label in ("LQR", "PPO") else "o", ms=7, ls="none", label=label)
+    ax.axvline(floor, color="k", ls="--", lw=1.2, label=f"physical floor ({floor:.3f})")
+    ax.set_xlabel("fall rate on the Monte-Carlo suite")
+    ax.set_ylabel("nominal ISE, 1 m step from theta0 = 0.1 [m^2 s]")
+    ax.set_xlim(0.0, max([f for f, _ in points.values()] + [floor]) * 1.1 + 0.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    return _finish(fig, path, title)

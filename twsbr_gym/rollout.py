@@ -1,16 +1,37 @@
-"""Run a (batched) policy on the vector env and record what the metrics and plots need."""
+"""Run a (batched) policy on the vector env and record what the metrics and plots need.
+
+:class:`RolloutPolicy` is what a rollout needs from a policy; every policy kind declares it."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["Trajectory", "rollout", "make_rollout_env"]
+__all__ = ["Trajectory", "RolloutPolicy", "rollout", "make_rollout_env"]
+
+
+class RolloutPolicy(Protocol):
+    """A batched policy as :func:`rollout` uses it.
+
+    ``act``: observations ``(n, 7)`` -> normalised actions ``(n, 1)``; ``sliding_variable``: the
+    sliding variable per row for sliding-mode controllers, else None; ``boundary_layer``: the
+    layer ``phi`` the hitting time is measured against (None without a sliding variable);
+    ``repeat_rows(k)``: a policy in which every parameter row serves ``k`` consecutive rows."""
+
+    boundary_layer: float | None = None
+
+    def act(self, obs: Any) -> np.ndarray: ...
+
+    def sliding_variable(self, obs: Any) -> np.ndarray | None:
+        return None
+
+    def repeat_rows(self, k: int) -> RolloutPolicy:
+        return self
 
 
 @dataclass
@@ -79,7 +100,7 @@ def make_rollout_env(num_envs: int, **kwargs: Any) -> TWSBRVectorEnv:
     return TWSBRVectorEnv(num_envs, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
 
 
-def rollout(policy: Any, env: TWSBRVectorEnv, *, seed: Any = None, options: dict | None = None,
+def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, options: dict | None = None,
             max_steps: int | None = None) -> Trajectory:
     """Run ``policy.act`` (observations ``(n, 7)`` -> actions ``(n, 1)``) for one episode per
     sub-env. Sub-envs that terminate are held at zero action and masked from then on."""
@@ -88,11 +109,12 @@ def rollout(policy: Any, env: TWSBRVectorEnv, *, seed: Any = None, options: dict
     obs, _ = env.reset(seed=seed, options=options)
     n = env.num_envs
     horizon = int(max_steps or env.max_episode_steps)
+    env.prefetch_noise(horizon)  # the same noise, drawn in one call per generator
     rec = {k: np.full((horizon + 1, n), np.nan) for k in ("x", "x_dot", "theta", "theta_dot", "x_ref", "error")}
     volt = np.zeros((horizon, n))
     act = np.zeros((horizon, n))
-    slide_fn = getattr(policy, "sliding_variable", None)
-    sliding = np.full((horizon + 1, n), np.nan) if slide_fn is not None and slide_fn(obs) is not None else None
+    slide_fn = policy.sliding_variable
+    sliding = np.full((horizon + 1, n), np.nan) if slide_fn(obs) is not None else None
     alive = np.ones(n, dtype=bool)
     steps = np.full(n, horizon)
     fell = np.zeros(n, dtype=bool)
@@ -101,7 +123,7 @@ def rollout(policy: Any, env: TWSBRVectorEnv, *, seed: Any = None, options: dict
         st = env.state
         for j, key in enumerate(("x", "x_dot", "theta", "theta_dot")):
             rec[key][k] = np.where(alive, st[:, j], rec[key][k - 1] if k else np.nan)
-        ref = env._reference(env._k)[0]
+        ref = env.reference_now()[0]
         rec["x_ref"][k] = np.where(alive, ref, rec["x_ref"][k - 1] if k else np.nan)
         rec["error"][k] = rec["x_ref"][k] - rec["x"][k]
         if sliding is not None:
@@ -129,5 +151,5 @@ def rollout(policy: Any, env: TWSBRVectorEnv, *, seed: Any = None, options: dict
         sliding[k_end + 1:] = sliding[k_end]
     ref = env.config.reference
     return Trajectory(t=np.arange(horizon + 1) * env.dt, voltage=volt, action=act, sliding=sliding,
-                      boundary_layer=getattr(policy, "boundary_layer", None), steps=steps, fell=fell, dt=env.dt,
+                      boundary_layer=policy.boundary_layer, steps=steps, fell=fell, dt=env.dt,
                       step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time, **rec)

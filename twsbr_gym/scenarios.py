@@ -7,17 +7,21 @@
 from __future__ import annotations
 
 import json
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.params import PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise, UncertaintySet, as_distribution
 
-__all__ = ["Scenario", "SCENARIOS", "get_scenario", "scenario_names", "register_scenario",
-           "monte_carlo", "load_scenario_file", "resolve_scenario"]
+__all__ = ["Scenario", "SCENARIOS", "get_scenario", "scenario_names", "register_scenario", "monte_carlo",
+           "monte_carlo_values", "monte_carlo_scenario", "PUSH_DURATION", "load_scenario_file",
+           "resolve_scenario"]
 
 
 @dataclass(frozen=True)
@@ -136,10 +140,6 @@ def load_scenario_file(path: str | Path) -> list[Scenario]:
         raise ValueError(f"{path}: cannot read scenario file ({exc.strerror})") from None
     try:
         if path.suffix.lower() == ".toml":
-            try:
-                import tomllib
-            except ImportError:  # pragma: no cover - Python 3.10
-                raise ValueError(f"{path}: TOML needs Python >= 3.11; use JSON") from None
             data = tomllib.loads(text)
         else:
             data = json.loads(text)
@@ -163,41 +163,59 @@ def resolve_scenario(spec: Any) -> Scenario:
         if spec in SCENARIOS:
             return SCENARIOS[spec]
         if spec.endswith((".json", ".toml")):
-            found = load_scenario_file(spec)
+            try:
+                found = load_scenario_file(spec)
+            except ValueError as exc:
+                raise InvalidArgument("scenario", str(exc), str(exc)) from None
             if len(found) != 1:
-                raise ValueError(f"{spec}: holds {len(found)} scenarios; name one file per scenario here")
+                msg = f"{spec}: holds {len(found)} scenarios; name one file per scenario here"
+                raise InvalidArgument("scenario", msg, msg)
             return found[0]
-    raise ValueError(f"unknown scenario {spec!r}; allowed: {scenario_names()} or a .json/.toml file")
+    names = scenario_names()
+    raise InvalidArgument("scenario", f"unknown value {spec!r}; allowed: {', '.join(names)} or a .json/.toml file",
+                          f"unknown scenario {spec!r}; allowed: {names} or a .json/.toml file")
 
 
-def monte_carlo(n: int, seed: int, *, payload_mass: tuple[float, float] = (0.0, 3.0),
-                payload_position: tuple[float, float] = (0.5, 2.0), push: tuple[float, float] = (-30.0, 30.0),
-                push_time: tuple[float, float] = (2.0, 8.0), mismatch: float = 0.1,
-                initial_tilt: tuple[float, float] = (-0.1, 0.1), noise: bool = True) -> list[Scenario]:
+PUSH_DURATION = 0.1
+
+
+def monte_carlo_values(rng: np.random.Generator, *, payload_mass: tuple[float, float] = (0.0, 3.0),
+                       payload_position: tuple[float, float] = (0.5, 2.0), push: tuple[float, float] = (-30.0, 30.0),
+                       push_time: tuple[float, float] = (2.0, 8.0), mismatch: float = 0.1,
+                       initial_tilt: tuple[float, float] = (-0.1, 0.1), noise: bool = True) -> dict[str, Any]:
+    """One draw of the Monte-Carlo suite from ``rng``: by default a payload U(0, 3) kg at
+    y ~ U(0.5, 2), one 0.1 s pulse of U(-30, 30) N at the top starting at U(2, 8) s, every
+    parameter scaled by U(0.9, 1.1), a start tilt U(-0.1, 0.1) rad and the ``noisy`` scenario's
+    sensor noise. Returns ``payload_mass`` [kg], ``payload_position``, ``push`` [N],
+    ``push_time`` [s], ``factors`` (per parameter), ``initial_tilt`` [rad], ``noise``."""
+    mass = float(rng.uniform(*payload_mass))
+    pos = float(rng.uniform(*payload_position))
+    amp = float(rng.uniform(*push))
+    start = float(rng.uniform(*push_time))
+    factors = {k: float(rng.uniform(1 - mismatch, 1 + mismatch)) for k in PlantParams.names()}
+    tilt = float(rng.uniform(*initial_tilt))
+    return {"payload_mass": mass, "payload_position": pos, "push": amp, "push_time": start, "factors": factors,
+            "initial_tilt": tilt, "noise": bool(noise)}
+
+
+def monte_carlo_scenario(values: dict[str, Any], name: str, description: str = "") -> Scenario:
+    """The scenario of one draw's values (:func:`monte_carlo_values`): every value fixed."""
+    models: list[Model] = [Payload(mass=values["payload_mass"], position=values["payload_position"]),
+                           Force(profile="pulse", amplitude=values["push"], start=values["push_time"],
+                                 duration=PUSH_DURATION),
+                           ParameterMismatch(relative=0.0, factors=values["factors"])]
+    if values["noise"]:
+        models.append(SensorNoise())
+    return Scenario(name, description, reference=None, initial_tilt=values["initial_tilt"], uncertainties=tuple(models))
+
+
+def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
     """``n`` concrete scenarios, each a random draw of every uncertainty, from one seed.
 
     Every value is drawn here and stored as a fixed number, so the set serialises and replays
-    exactly (the mismatch factors included)."""
+    exactly (the mismatch factors included). ``ranges`` override :func:`monte_carlo_values`'s."""
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"monte_carlo needs n >= 1, got {n!r}")
     rng = np.random.default_rng(seed)
-    from twsbr_gym.params import PlantParams
-
-    out = []
-    for i in range(n):
-        mass = float(rng.uniform(*payload_mass))
-        pos = float(rng.uniform(*payload_position))
-        amp = float(rng.uniform(*push))
-        start = float(rng.uniform(*push_time))
-        factors = {k: float(rng.uniform(1 - mismatch, 1 + mismatch)) for k in PlantParams.names()}
-        tilt = float(rng.uniform(*initial_tilt))
-        models: list[Model] = [Payload(mass=mass, position=pos),
-                               Force(profile="pulse", amplitude=amp, start=start, duration=0.1),
-                               ParameterMismatch(relative=0.0, factors=factors)]
-        if noise:
-            models.append(SensorNoise())
-        out.append(Scenario(f"mc-{seed}-{i}", f"Monte-Carlo draw {i} of seed {seed}", reference=None,
-                            initial_tilt=tilt, uncertainties=tuple(models)))
-    return out
-
-
+    return [monte_carlo_scenario(monte_carlo_values(rng, **ranges), f"mc-{seed}-{i}", f"Monte-Carlo draw {i} of seed {seed}")
+            for i in range(n)]

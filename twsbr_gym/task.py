@@ -8,8 +8,9 @@ reward and the termination rule, the observation bounds and the start-state dist
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -17,8 +18,8 @@ from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.references import Reference, make_reference
 from twsbr_gym.uncertainty import Distribution, Model, UncertaintySet, as_distribution
 
-__all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH",
-           "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT"]
+__all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH", "StepRule",
+           "make_step_rule", "SCALAR_RULE", "BATCHED_RULE", "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT"]
 
 DEFAULT_DT = 0.01
 TILT_LIMIT = 0.5
@@ -61,6 +62,48 @@ def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_lim
     hx, hxd, hth, hthd = _STATE_HIGH
     inside = (abs(x) <= hx) & (abs(x_dot) <= hxd) & (abs(theta) <= hth) & (abs(theta_dot) <= hthd)  # False for NaN
     return fallen, lost, inside ^ True
+
+
+class StepRule(NamedTuple):
+    """One control period's rule around the physics: ``command`` (clip the action, then the
+    amplifier) before :attr:`twsbr_gym.dynamics.Dynamics.advance`, ``judge`` (outcome, reward)
+    after it. A delay model sits between ``command`` and ``advance`` (a FIFO of voltages)."""
+
+    command: Callable[..., tuple[Any, Any]]
+    judge: Callable[..., tuple[Any, Any, Any, Any]]
+
+
+def make_step_rule(where: Callable[..., Any], minimum: Callable[..., Any], maximum: Callable[..., Any],
+                   jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> StepRule:
+    """The step rule on floats (``where`` a conditional, ``min``, ``max``), arrays (``np.where``,
+    ``np.minimum``, ``np.maximum``) or compiled (``jit``): one set of formulas for every path."""
+    wrap = jit if jit is not None else (lambda f: f)
+    judged, scored, where = wrap(outcome), wrap(reward), wrap(where) if jit is not None else where
+
+    def command(action, max_voltage, voltage_limit, dead_zone):
+        """``(a, Va)``: the action clipped to [-1, 1] and the voltage [V] the amplifier applies
+        (``a max_voltage`` clipped to ``+-voltage_limit``, then a shifted dead-zone of ``dead_zone``)."""
+        a = minimum(1.0, maximum(-1.0, action))
+        v = minimum(voltage_limit, maximum(-voltage_limit, a * max_voltage))
+        return a, maximum(v - dead_zone, 0.0) + minimum(v + dead_zone, 0.0)
+
+    def judge(x, x_dot, theta, theta_dot, error, action, tilt_limit, error_limit, weights):
+        """``(fallen, lost, blown_up, reward)`` on the state after the step (no reward if blown up)."""
+        fallen, lost, blown = judged(x, x_dot, theta, theta_dot, error, tilt_limit, error_limit)
+        return fallen, lost, blown, where(blown, 0.0, scored(theta, action, error, weights, minimum))
+
+    return StepRule(wrap(command), wrap(judge))
+
+
+def _choose(condition: Any, a: Any, b: Any) -> Any:
+    return a if condition else b
+
+
+SCALAR_RULE = make_step_rule(_choose, min, max)
+"""The step rule on Python floats (the single env)."""
+
+BATCHED_RULE = make_step_rule(np.where, np.minimum, np.maximum)
+"""The step rule on numpy arrays (the vector env's numpy path)."""
 
 
 def _positive(name: str, value: Any, allow_zero: bool = False) -> float:

@@ -17,7 +17,7 @@ Actuator           on the commanded voltage before integration (limit, dead-zone
 The single env (:class:`twsbr_gym.env.TWSBREnv`), its wrappers and the vector env
 (:class:`twsbr_gym.vector_env.TWSBRVectorEnv`) all call :meth:`UncertaintySet.sample_episode`,
 which draws the models in one canonical order, and the pure functions :func:`force_terms` and
-:func:`actuate`; that is what makes a vector env equal to N seeded single envs.
+:func:`twsbr_gym.task.make_step_rule` (the amplifier); that is what makes a vector env equal to N seeded single envs.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from twsbr_gym.params import PlantParams
 
 __all__ = ["Distribution", "Fixed", "Uniform", "Normal", "as_distribution", "Payload", "Force",
            "ParameterMismatch", "SensorNoise", "Actuator", "UncertaintySet", "force_terms",
-           "actuate", "FORCE_KINDS", "FORCE_POINTS", "model_from_dict", "MODEL_NAMES",
+           "FORCE_KINDS", "FORCE_POINTS", "model_from_dict", "MODEL_NAMES",
            "OBS_NAMES"]
 
 OBS_NAMES = ("x", "x_dot", "theta", "theta_dot", "x_ref", "x_ref_dot", "x_ref_ddot")
@@ -482,9 +482,3 @@ def force_terms(t: np.ndarray, terms: np.ndarray, heights: np.ndarray) -> tuple[
     value = np.where(active, terms[..., 1] * shape, 0.0)
     z = np.take_along_axis(heights, terms[..., 5].astype(np.int64), axis=1)
     return value.sum(axis=1), (value * z).sum(axis=1)
-
-
-def actuate(voltage: Any, voltage_limit: Any, dead_zone: Any) -> Any:
-    """The amplifier: clip to ``+-voltage_limit`` then a shifted dead-zone of ``dead_zone`` [V]."""
-    v = np.clip(voltage, -voltage_limit, voltage_limit)
-    return np.sign(v) * np.maximum(np.abs(v) - dead_zone, 0.0)

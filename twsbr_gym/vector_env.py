@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -15,13 +17,52 @@ from twsbr_gym import kernels
 from twsbr_gym.env import check_options, merge_scenario, parse_state
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
-from twsbr_gym.uncertainty import TERM_FIELDS, actuate, force_terms
+from twsbr_gym.task import BATCHED_RULE, OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
+from twsbr_gym.uncertainty import TERM_FIELDS, force_terms
 
-__all__ = ["TWSBRVectorEnv"]
+__all__ = ["TWSBRVectorEnv", "EpisodeBatch"]
 
-INFO_KEYS = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "numerical_blowup",
-             "force", "payload_mass", "payload_position")
+
+@dataclass(frozen=True)
+class EpisodeBatch:
+    """What fixes the coming episode of every sub-env, tabulated: enough for a compiled kernel to
+    run whole episodes without stepping the env (:meth:`TWSBRVectorEnv.start_episodes`).
+
+    Shapes for ``n`` sub-envs and a horizon of ``H`` steps: ``state`` ``(4, n)`` (the true start
+    state ``x, x_dot, theta, theta_dot``), ``plant`` the true :class:`PlantConstants` (arrays
+    ``(n,)``), ``first_observation`` ``(n, 7)`` (what ``reset`` returned), ``reference``
+    ``(H + 1, 3)`` (``x_ref, x_ref_dot, x_ref_ddot`` at steps ``0..H``), ``force`` and
+    ``force_moment`` ``(H, n)`` [N, N m] (held over step ``k``), ``voltage_limit``, ``dead_zone``
+    [V] and ``delay`` [steps] ``(n,)``, ``noise`` ``(H, rows, 7)`` (added to the observation after
+    step ``k + 1``; row ``noise_row[i]`` for sub-env ``i``, -1 if it has no sensor noise), and the
+    task's constants ``max_voltage`` [V], ``dt`` [s], ``substeps``, ``tilt_limit`` [rad],
+    ``error_limit`` [m] and reward ``weights``."""
+
+    state: np.ndarray
+    plant: PlantConstants
+    first_observation: np.ndarray
+    reference: np.ndarray
+    force: np.ndarray
+    force_moment: np.ndarray
+    voltage_limit: np.ndarray
+    dead_zone: np.ndarray
+    delay: np.ndarray
+    noise: np.ndarray
+    noise_row: np.ndarray
+    max_voltage: float
+    dt: float
+    substeps: int
+    tilt_limit: float
+    error_limit: float
+    weights: Any
+
+    @property
+    def horizon(self) -> int:
+        return self.force.shape[0]
+
+    @property
+    def num_envs(self) -> int:
+        return self.state.shape[1]
 
 
 class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
@@ -122,6 +163,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._static_ready = [False] * m
         self._ref_table: tuple[Any, np.ndarray] = (None, np.zeros((3, 0)))
         self._has_reset = False
+        self._streams: list[Any] = list(range(-1, -n - 1, -1))  # which sub-envs share a generator state
+        self._prefetched = None
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
 
     # -----------------------------------------------------------------------------------------
@@ -168,6 +211,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             self._rngs[i], _ = seeding.np_random(None)
         self._done[mask] = False
         self._has_reset = True
+        self._prefetched: tuple[np.ndarray, np.ndarray] | None = None
         obs = self._observation_rows(np.arange(n), noise=mask)  # sub-envs not reset draw no noise
         info = {"t": self._k * self.dt, "tracking_error": self.tracking_error(),
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
@@ -183,6 +227,10 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             for i in idx:
                 if seeds[i] is not None or rngs[i] is None:
                     rngs[i], _ = seeding.np_random(seeds[i])
+                self._streams[i] = (seeds[i], int(self._slot_of[i])) if seeds[i] is not None else -1 - int(i)
+        else:
+            for i in idx:
+                self._streams[i] = -1 - int(i)
         draws: dict[int, dict[str, np.ndarray]] = {}
         tilt = []
         for i, slot in zip(idx.tolist(), self._slot_of[idx].tolist(), strict=True):
@@ -239,6 +287,83 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         """The true ``x_ref - x`` [m] of every sub-env now (noise-free)."""
         return self._reference(self._k)[0] - self._x
 
+    def reference_now(self) -> np.ndarray:
+        """``x_ref, x_ref_dot, x_ref_ddot`` of every sub-env at its current step, shape ``(3, num_envs)``."""
+        return self._reference(self._k)
+
+    def start_episodes(self, horizon: int, *, seed: Any = None, options: dict[str, Any] | None = None) -> EpisodeBatch:
+        """Reset every sub-env (as :meth:`reset`) and tabulate its coming episode of ``horizon`` steps.
+
+        Forces and the reference are the env's own functions at the step times; the sensor noise
+        of the observations after steps ``1..horizon`` is drawn from each sub-env's own generator
+        in the order :meth:`step` draws it (sub-envs seeded alike, as with
+        ``common_random_numbers``, share one row). The generators are then spent: call
+        :meth:`reset` before stepping this env again."""
+        if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        horizon = int(horizon)
+        obs, _ = self.reset(seed=seed, options=options)
+        n = self.num_envs
+        force = np.zeros((horizon, n))
+        moment = np.zeros((horizon, n))
+        if self._terms.shape[1]:
+            t = np.arange(horizon)[:, None, None] * self.dt
+            active = ((t >= self._terms[None, :, :, 2]) & (t < self._terms[None, :, :, 3])).any(axis=(1, 2))
+            for k in np.flatnonzero(active).tolist():
+                force[k], moment[k] = force_terms(np.full(n, k * self.dt), self._terms, self._heights)
+        noise, noise_row = self._draw_noise(horizon)
+        self._has_reset = False  # the generators are spent
+        cfg = self.config
+        return EpisodeBatch(
+            state=np.stack([self._x, self._x_dot, self._theta, self._theta_dot]).copy(),
+            plant=PlantConstants(*(np.array(v, dtype=float) for v in self.plant)), first_observation=obs,
+            reference=np.ascontiguousarray(self._reference_table(horizon)[:, : horizon + 1].T),
+            force=force, force_moment=moment, voltage_limit=self._limit.copy(), dead_zone=self._dead_zone.copy(),
+            delay=self._delay.copy(), noise=noise, noise_row=noise_row, max_voltage=float(cfg.max_voltage),
+            dt=float(cfg.dt), substeps=int(cfg.substeps), tilt_limit=float(cfg.tilt_limit),
+            error_limit=float(cfg.error_limit), weights=cfg.weights)
+
+    def _draw_noise(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The sensor noise of the observations after the next ``steps`` steps, ``(steps, rows, 7)``,
+        each noisy sub-env's from its own generator in the order :meth:`step` draws it; sub-envs
+        seeded alike at the last reset share one row. Returns the table and each sub-env's row
+        (-1 without noise)."""
+        rows: dict[Any, int] = {}
+        noise_row = np.full(self.num_envs, -1, dtype=np.int64)
+        leaders: dict[int, int] = {}
+        for i in np.flatnonzero(self._noisy).tolist():
+            row = rows.setdefault(self._streams[i], len(rows))
+            noise_row[i] = row
+            leaders.setdefault(row, i)
+        noise = np.zeros((steps, len(rows), 7))
+        for row, i in leaders.items():
+            noise[:, row] = self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal((steps, 7))
+        return noise, noise_row
+
+    def prefetch_noise(self, steps: int | None = None) -> None:
+        """Draw the sensor noise of the next ``steps`` (default ``max_episode_steps``) observations
+        now, for a recorded episode: :meth:`step` then adds the same numbers it would have drawn,
+        without a generator call per sub-env and step. Only without autoreset and right after
+        :meth:`reset`; the generators are ahead afterwards, so reset (with a seed) before the next
+        episode. Sub-envs seeded alike (``common_random_numbers``) share the draws."""
+        if self.autoreset_mode != AutoresetMode.DISABLED:
+            raise ValueError("prefetch_noise is for recorded episodes: autoreset_mode must be DISABLED")
+        if not self._has_reset or self._k.any():
+            raise ValueError("prefetch_noise must follow reset() directly")
+        steps = self.max_episode_steps if steps is None else int(steps)
+        self._prefetched = self._draw_noise(steps) if self._noisy.any() else None
+
+    @property
+    def mismatch_factors(self) -> np.ndarray:
+        """This episode's parameter factors per sub-env, ``(num_envs, 10)`` in the order of
+        :meth:`twsbr_gym.params.PlantParams.names`."""
+        return self._factors.copy()
+
+    @property
+    def force_terms(self) -> np.ndarray:
+        """This episode's sampled force terms, ``(num_envs, K, 6)`` (see ``TERM_FIELDS``)."""
+        return self._terms.copy()
+
     def _reference_table(self, steps: int) -> np.ndarray:
         """The reference ``(3, K)`` at steps ``0..K-1`` with ``K > steps`` (a reference is a pure
         function of time; the table holds the same values as calling it)."""
@@ -274,8 +399,6 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
 
     def step(self, actions: Any):
         if not self._has_reset:
-            from gymnasium.error import ResetNeeded
-
             raise ResetNeeded("Call reset before step.")
         n = self.num_envs
         try:
@@ -291,11 +414,9 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         if next_step and restart.any():  # these sub-envs reset instead of stepping; their action is ignored
             self._reset_subset(restart)
         saturated = np.abs(a) > 1.0
-        a = np.clip(a, -1.0, 1.0)
-        voltage = a * self.max_voltage
+        a, voltage = BATCHED_RULE.command(a, self.max_voltage, self._limit, self._dead_zone)
         if self._actuated:
-            saturated |= np.abs(voltage) > self._limit
-            voltage = actuate(voltage, self._limit, self._dead_zone)
+            saturated |= np.abs(a * self.max_voltage) > self._limit
             if self._max_delay:
                 voltage = self._apply_delay(voltage, live)
         if self._terms.shape[1]:
@@ -307,7 +428,14 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                                  self._reference_table(int(self._k.max()) + 1), self.config, self.max_episode_steps)
         obs, rew, terminated, truncated = res.obs, res.reward, res.terminated, res.truncated
         if self._noisy.any():
-            self._add_noise(obs, np.flatnonzero(self._noisy))
+            noisy = np.flatnonzero(self._noisy)
+            if self._prefetched is not None:  # drawn ahead in the same order (prefetch_noise)
+                table, row = self._prefetched
+                if self._k[noisy].max() > table.shape[0]:
+                    raise ValueError(f"stepped past the {table.shape[0]} prefetched steps; reset first")
+                obs[noisy] += table[self._k[noisy] - 1, row[noisy]]
+            else:
+                self._add_noise(obs, noisy)
         if res.blown.any():
             obs[res.blown] = np.clip(np.nan_to_num(obs[res.blown], nan=0.0), -OBS_HIGH, OBS_HIGH)
         info = {"t": self._k * self.dt, "voltage": voltage, "saturated": saturated, "tracking_error": res.error,

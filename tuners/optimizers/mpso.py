@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from tuners.base import Optimizer
+from tuners.optimizers.base import Optimizer
 
 __all__ = ["MPSO"]
 

@@ -1,30 +1,50 @@
 """The one bridge from optimisation to simulation: a controller family and a tuning objective
 become a batched fitness ``f(X) -> costs`` evaluated in one rollout of the native vector env.
 
+Objectives: ``benchmark`` (the 1 m step from ``theta0 = 0.1`` and from rest), ``robust`` (plus a
+2 kg payload and a 20 N push), ``single`` (``theta0 = 0.1`` only; gameable) and ``monte-carlo``:
+the two benchmark episodes plus ``draws`` training draws of the Monte-Carlo suite (payload,
+push, mismatch, start tilt, sensor noise; :func:`tuners.evaluation.training_draw_seeds`, never
+one that ``twsbr evaluate`` judges), with the cost
+
+    J = sum of the benchmark episodes' penalised costs + FALL_WEIGHT * (falls among the draws) / draws
+
+so one fall among 150 draws costs ``10 / 150 = 0.067``, about 4 % of a good nominal cost (~1.8).
+
 A population ``X`` of shape ``(n, d)`` and an objective of ``m`` episodes run as one vector env of
 ``n * m`` sub-envs (candidate-major: sub-env ``i`` is candidate ``i // m``, episode ``i % m``),
 each sub-env with its own controller parameters; the episodes' random draws are common to all
-candidates (common random numbers). Fitness (shared/spec/experiments.md): the sum over episodes of
-``J_e = ISE_e`` if upright for the whole episode, else ``1000 + 100 (T - t_fall) + ISE_e(0..t_fall)``.
+candidates (common random numbers). Fitness (docs/metrics.md): the sum over episodes of
+:func:`twsbr_gym.metrics.penalised_cost`. The episodes run in one compiled call
+(:mod:`tuners.tuning.episodes`) or, without numba, step by step on the vector env.
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from controllers import make_controller, parameter_space
 from controllers.base import ParameterSpace, Policy
-from twsbr_gym import kernels
-from twsbr_gym.metrics import FALL_PENALTY
+from controllers.spec import ControllerSpec
+from tuners.evaluation import draws as make_draws
+from tuners.evaluation import training_draw_seeds
+from tuners.tuning import episodes as episode_kernel
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
-from twsbr_gym.vector_env import TWSBRVectorEnv
+from twsbr_gym.vector_env import EpisodeBatch, TWSBRVectorEnv
 
-__all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning"]
+__all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning", "FALL_WEIGHT",
+           "DEFAULT_DRAWS"]
+
+FALL_WEIGHT = 10.0
+"""What falling in every Monte-Carlo draw adds to the ``monte-carlo`` cost."""
+DEFAULT_DRAWS = 150
+"""Training draws of the ``monte-carlo`` objective (docs/robustness.md: the bias/variance trade-off)."""
 
 
 class GameableObjectiveWarning(UserWarning):
@@ -40,15 +60,19 @@ OBJECTIVES: dict[str, tuple[Scenario, ...]] = {
     "robust": (_episode("theta0=0.1", 0.1), _episode("rest", 0.0), _episode("payload", 0.0, PAYLOAD),
                _episode("push", 0.1, PUSH)),
     "single": (_episode("theta0=0.1", 0.1),),
+    "monte-carlo": (_episode("theta0=0.1", 0.1), _episode("rest", 0.0)),  # + the training draws
 }
 
 
-def objective_episodes(objective: str | None = "benchmark", scenarios: list[Any] | None = None) -> tuple[Scenario, ...]:
+def objective_episodes(objective: str | None = "benchmark", scenarios: list[Any] | None = None, *,
+                       draws: int = DEFAULT_DRAWS, seed: int = 0) -> tuple[Scenario, ...]:
     """The episodes of a named objective, or of custom scenarios (names, files or Scenarios)."""
     if scenarios:
         return tuple(resolve_scenario(s) for s in scenarios)
     if objective not in OBJECTIVES:
-        raise ValueError(f"unknown objective {objective!r}; allowed: {list(OBJECTIVES)}")
+        raise InvalidArgument.unknown("objective", objective, OBJECTIVES)
+    if objective == "monte-carlo":
+        return OBJECTIVES[objective] + tuple(make_draws(training_draw_seeds(seed, draws)))
     return OBJECTIVES[objective]
 
 
@@ -57,34 +81,34 @@ class ControllerObjective:
     """Batched fitness of a controller family over a tuning objective.
 
     Args:
-        controller: ``lqr``, ``sfsmc`` or ``smc``; ``variant`` for the SMC; ``switching=False``
-            tunes the SFSMC's pure state-feedback ablation.
+        spec: the controller family (a :class:`ControllerSpec` or its text, e.g. ``"smc:aggregated"``).
         objective: ``benchmark`` (default), ``robust`` or ``single``; or ``scenarios``.
         max_voltage: [V]; ``seed``: the episodes' common random numbers; ``max_episode_steps``.
-        controller_kwargs: passed to the controller (``phi``, ...).
+        fused: run the episodes in one compiled call where numba is on (else step by step).
     """
 
-    controller: str = "sfsmc"
+    spec: ControllerSpec | str = "sfsmc"
     objective: str = "benchmark"
     scenarios: list[Any] | None = None
-    variant: str | None = None
-    switching: bool = True
     max_voltage: float = 24.0
     seed: int = 0
     max_episode_steps: int = 1000
-    controller_kwargs: dict[str, Any] = field(default_factory=dict)
     fused: bool = True
+    draws: int = DEFAULT_DRAWS
 
     def __post_init__(self) -> None:
-        self.episodes = objective_episodes(self.objective, self.scenarios)
+        self.spec = ControllerSpec.parse(self.spec)
+        if isinstance(self.draws, bool) or not isinstance(self.draws, int) or self.draws < 1:
+            raise InvalidArgument("draws", f"must be an integer >= 1, got {self.draws!r}")
+        self.monte_carlo = self.objective == "monte-carlo" and not self.scenarios
+        self.episodes = objective_episodes(self.objective, self.scenarios, draws=self.draws, seed=self.seed)
         if self.objective == "single" and not self.scenarios:
             warnings.warn("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find controllers with "
                           "no position loop that let the initial lean carry the robot ~1 m", GameableObjectiveWarning,
                           stacklevel=2)
-        self.space: ParameterSpace = parameter_space(self.controller, self.variant, self.switching)
-        if self.controller == "sfsmc" and not self.switching:
-            self.controller_kwargs = {**self.controller_kwargs, "switching": False}
+        self.space: ParameterSpace = self.spec.space
         self._envs: dict[int, TWSBRVectorEnv] = {}
+        self._batches: dict[int, EpisodeBatch] = {}
         self.env_steps = 0
         self.episodes_run = 0
 
@@ -93,10 +117,7 @@ class ControllerObjective:
         return len(self.episodes)
 
     def make_policy(self, x: np.ndarray) -> Policy:
-        kwargs = dict(self.controller_kwargs)
-        if self.controller == "smc":
-            kwargs["variant"] = self.variant or "decoupled"
-        return make_controller(self.controller, x, max_voltage=self.max_voltage, strict=False, **kwargs)
+        return self.spec.build(x, max_voltage=self.max_voltage, strict=False)
 
     def env(self, n_candidates: int) -> TWSBRVectorEnv:
         n = n_candidates * self.n_episodes
@@ -113,14 +134,14 @@ class ControllerObjective:
         n, m = x.shape[0], self.n_episodes
         policy = self.make_policy(np.repeat(x, m, axis=0))
         env = self.env(n)
-        obs, _ = env.reset(seed=self.seed)
-        if self.fused and kernels.fused_supported(env):
-            from controllers.laws import make_laws
-
-            ise, steps = kernels.fused_episodes(make_laws, policy.law_name, policy.law_params(), env,
-                                                self.max_episode_steps)
+        if self.fused and episode_kernel.available():
+            if n not in self._batches:  # the episodes are a function of the seed: tabulate them once
+                self._batches[n] = env.start_episodes(self.max_episode_steps, seed=self.seed)
+            batch = self._batches[n]
+            ise, steps = episode_kernel.run_episodes(policy.law_name, policy.law_params(), batch)
             self.env_steps += int(steps.sum())
             return self._costs(ise, steps, n, m, env.dt)
+        obs, _ = env.reset(seed=self.seed)
         ise = np.zeros(n * m)
         alive = np.ones(n * m, dtype=bool)
         steps = np.full(n * m, self.max_episode_steps)
@@ -142,16 +163,23 @@ class ControllerObjective:
     def _costs(self, ise: np.ndarray, steps: np.ndarray, n: int, m: int, dt: float) -> tuple[np.ndarray, ...]:
         self.episodes_run += n * m
         fell = steps < self.max_episode_steps
-        horizon = self.max_episode_steps * dt
-        j = np.where(fell, FALL_PENALTY + 100.0 * (horizon - steps * dt) + ise, ise)
+        j = penalised_cost(ise, fell, steps * dt, self.max_episode_steps * dt)
         return j.reshape(n, m), ise.reshape(n, m), fell.reshape(n, m)
 
     def __call__(self, x: Any) -> np.ndarray:
-        """Fitness of each row of ``x``: the sum over the objective's episodes."""
-        return self.episode_costs(x)[0].sum(axis=1)
+        """Fitness of each row of ``x``: the sum over the objective's episodes (``monte-carlo``:
+        over its benchmark episodes, plus ``FALL_WEIGHT`` times the share of draws that fell)."""
+        j, _, fell = self.episode_costs(x)
+        if not self.monte_carlo:
+            return j.sum(axis=1)
+        nominal = len(OBJECTIVES["monte-carlo"])
+        return j[:, :nominal].sum(axis=1) + FALL_WEIGHT * fell[:, nominal:].mean(axis=1)
 
     def describe(self) -> dict[str, Any]:
-        return {"controller": self.controller, "variant": self.variant, "switching": self.switching,
+        return {"controller": self.spec.controller, "variant": self.spec.variant, "switching": self.spec.switching,
                 "objective": None if self.scenarios else self.objective,
-                "episodes": [e.to_dict() for e in self.episodes], "max_voltage": self.max_voltage,
+                **({"draws": self.draws, "fall_weight": FALL_WEIGHT,
+                    "draw_seeds": [training_draw_seeds(self.seed, self.draws)[0], "...", "+1 each"]}
+                   if self.monte_carlo else {"episodes": [e.to_dict() for e in self.episodes]}),
+                "max_voltage": self.max_voltage,
                 "seed": self.seed, "max_episode_steps": self.max_episode_steps}

@@ -1,4 +1,4 @@
-"""The ask/tell core shared by MPSO and MCS: bounds, the inertia schedule, the non-finite rule,
+"""The ask/tell core shared by every optimiser: bounds, the inertia schedule, the non-finite rule,
 results, and checkpoints that resume bit-identically.
 
 An optimiser is a small state machine. ``ask()`` returns the next population ``(n, d)`` to
@@ -10,20 +10,15 @@ result as an uninterrupted run. ``minimize(f)`` drives it with a batched objecti
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Optimizer", "Result", "inertia_schedule", "sanitize_costs", "save_checkpoint", "atomic_write",
-           "load_checkpoint", "CHECKPOINT_VERSION", "lockstep_minimize"]
+__all__ = ["Optimizer", "Result", "inertia_schedule", "sanitize_costs", "CHECKPOINT_VERSION", "lockstep_minimize"]
 
 CHECKPOINT_VERSION = 1
 
@@ -123,7 +118,7 @@ class Optimizer:
         f = sanitize_costs(costs, self._pending.shape[0])
         self.evaluations += f.size
         self._pending = None
-        self._phase_boundary = False
+        self.iteration_ended = False
         self._tell(x, f)
 
     def _ask(self) -> np.ndarray:
@@ -143,18 +138,19 @@ class Optimizer:
             x = self.ask()
             self.tell(x, objective(x))
             self.seconds += time.perf_counter() - start
-            if callback is not None and self._phase_boundary:
+            if callback is not None and self.iteration_ended:
                 callback(self)
         return self.result()
 
-    _phase_boundary = False
+    iteration_ended = False
+    """True right after the ``tell`` that completed the initial evaluation or an iteration."""
 
     def _finish_iteration(self, best_x: np.ndarray, best_cost: float) -> None:
         """Record the best-so-far after the initial evaluation or a whole iteration."""
         if best_cost < self.best_cost or not self.history:
             self.best_cost, self.best_x = float(best_cost), np.array(best_x, dtype=float)
         self.history.append(self.best_cost)
-        self._phase_boundary = True
+        self.iteration_ended = True
         if self.phase != "init":
             self.t += 1
         self.phase = "done" if self.t >= self.iterations else "iterate"
@@ -176,7 +172,14 @@ class Optimizer:
                 "lower": self.lower.tolist(), "upper": self.upper.tolist(), "t": self.t, "phase": self.phase,
                 "evaluations": self.evaluations, "history": self.history, "best_x": self.best_x.tolist(),
                 "best_cost": self.best_cost, "seconds": self.seconds, "arrays": arrays,
-                "rng": self.rng.bit_generator.state}
+                "rng": self.rng.bit_generator.state, **self._extra_state()}
+
+    def _extra_state(self) -> dict[str, Any]:
+        """State beyond the arrays and the generator (a library's own object), JSON-able."""
+        return {}
+
+    def _load_extra_state(self, state: dict[str, Any]) -> None:
+        pass
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("version") != CHECKPOINT_VERSION or state.get("algorithm") != self.algorithm:
@@ -196,49 +199,8 @@ class Optimizer:
                 raise ValueError(f"checkpoint has an unknown array {k!r}")
             setattr(self, k, np.asarray(v, dtype=float))
         self.rng.bit_generator.state = state["rng"]
+        self._load_extra_state(state)
         self._pending = None
-
-
-def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """Write JSON atomically (see :func:`atomic_write`)."""
-    atomic_write(path, json.dumps(payload).encode())
-
-
-def atomic_write(path: str | Path, data: bytes) -> None:
-    """Write bytes atomically: a temporary file in the same folder, fsync, rename, fsync the
-    folder. A reader (or a run killed at any point) sees the old file or the new one, never a part."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o644)  # like any file we write (mkstemp makes it private)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        with open(path) as fh:
-            data = json.load(fh)
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read checkpoint ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not a twsbr checkpoint (invalid JSON: {exc.msg})") from None
-    if not isinstance(data, dict) or "optimizer" not in data:
-        raise ValueError(f"{path}: not a twsbr checkpoint (no 'optimizer' state)")
-    return data
 
 
 def lockstep_minimize(optimizers: list[Optimizer], objective: Callable[[np.ndarray], Any],
@@ -256,6 +218,6 @@ def lockstep_minimize(optimizers: list[Optimizer], objective: Callable[[np.ndarr
             o.tell(x, costs[pos: pos + len(x)])
             o.seconds += share
             pos += len(x)
-        if callback is not None and any(o._phase_boundary for o in live):
+        if callback is not None and any(o.iteration_ended for o in live):
             callback(optimizers)
     return [o.result() for o in optimizers]

@@ -11,13 +11,31 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import importlib.util
 import os
 from collections.abc import Callable, Iterator
 from typing import Any
 
-__all__ = ["EXECUTORS", "open_executor", "SerialExecutor", "RayExecutor"]
+from twsbr_gym.errors import InvalidArgument
+
+__all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor", "RayExecutor"]
 
 EXECUTORS = ("serial", "process", "dask", "ray")
+_ENGINES = {"dask": ("distributed", "distributed"), "ray": ("ray", "ray")}  # module, extra
+
+
+def check_executor(kind: str, workers: int | None = None, address: str | None = None) -> None:
+    """Refuse (``InvalidArgument``) an unknown executor, an engine that is not installed, a bad
+    worker count or an address for a local executor, before anything starts."""
+    if kind not in EXECUTORS:
+        raise InvalidArgument.unknown("executor", kind, EXECUTORS)
+    if kind in _ENGINES and importlib.util.find_spec(_ENGINES[kind][0]) is None:
+        raise InvalidArgument("executor", f"{kind} needs the {_ENGINES[kind][1]} extra: "
+                                          f"pip install -c constraints.txt -e '.[{_ENGINES[kind][1]}]'")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise InvalidArgument("workers", f"must be an integer >= 1, got {workers!r}")
+    if address is not None and kind not in _ENGINES:
+        raise InvalidArgument("address", "only for the dask or ray executor")
 
 
 class SerialExecutor(cf.Executor):
@@ -67,12 +85,7 @@ class RayExecutor(cf.Executor):
 @contextlib.contextmanager
 def open_executor(kind: str = "serial", workers: int | None = None, address: str | None = None) -> Iterator[cf.Executor]:
     """The executor named ``kind``; ``address`` joins an existing dask scheduler or ray cluster."""
-    if kind not in EXECUTORS:
-        raise ValueError(f"--executor: unknown value {kind!r}; allowed: {', '.join(EXECUTORS)}")
-    if workers is not None and workers < 1:
-        raise ValueError(f"--workers: must be >= 1, got {workers}")
-    if address is not None and kind not in ("dask", "ray"):
-        raise ValueError("--address: only for --executor dask or ray")
+    check_executor(kind, workers, address)
     n = workers or os.cpu_count() or 1
     if kind == "serial":
         yield SerialExecutor()
@@ -82,10 +95,8 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
         with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
             yield pool
     elif kind == "dask":
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise ValueError("--executor dask: needs the distributed extra (pip install -e '.[distributed]')") from None
+        from distributed import Client, LocalCluster
+
         if address:
             with Client(address) as client:
                 yield DaskExecutor(client)
@@ -94,10 +105,8 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
                     Client(cluster) as client:
                 yield DaskExecutor(client)
     else:
-        try:
-            import ray
-        except ImportError:
-            raise ValueError("--executor ray: needs the ray extra (pip install -e '.[ray]')") from None
+        import ray
+
         ray.init(address=address, num_cpus=None if address else n, include_dashboard=False, ignore_reinit_error=True,
                  log_to_driver=False)
         try:

@@ -1,11 +1,11 @@
 """Training the PPO baseline (stable-baselines3, the ``rl`` extra) on the native vector env.
 
-Defaults from shared/spec/ppo.md: SB3's PPO defaults (n_steps 2048, batch 64, 10 epochs, lr 3e-4,
+Defaults (docs/ppo.md): SB3's PPO defaults (n_steps 2048, batch 64, 10 epochs, lr 3e-4,
 gamma 0.99, GAE 0.95, clip 0.2, 64-64 tanh MLP), 8 envs, no VecNormalize, CPU with one torch
-thread; 1.0 M steps here (ppo.md says 1.5 M, ~10 min on its machine; PPO runs at ~1,300 env-steps/s
-on this one, so 1.0 M keeps the default run under 15 minutes, and ppo.md's slowest seed tracked at
-0.79 M); a deterministic evaluation on a fixed seeded set every 65,536 steps keeps the
-best checkpoint (balance and track first, then the lowest ISE).
+thread; 1.0 M steps (1.5 M take ~19 minutes on a 2-core machine at ~1,300 env-steps/s; 1.0 M keep
+the default run under 15 minutes, and the slowest seed of a prototype tracked at 0.79 M); a
+deterministic evaluation on a fixed seeded set every 65,536 steps keeps the best checkpoint
+(balance and track first, then the lowest ISE).
 
 Training is resumable: at the start of every rollout (after each PPO update) the whole training
 state - the model with its optimizer, the env with its generators, the last observations, the
@@ -27,12 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym import metrics
-from twsbr_gym.rollout import make_rollout_env, rollout
+from tuners.evaluation import evaluate_policy_batched
+from tuners.runtime.files import atomic_write
+from twsbr_gym.errors import InvalidArgument
 
-__all__ = ["PPOSettings", "evaluate_policy_batched", "train_ppo", "load_ppo_checkpoint", "CHECKPOINT"]
-
-EVAL_SEED = 10_000
+__all__ = ["PPOSettings", "train_ppo", "load_ppo_checkpoint", "CHECKPOINT"]
 CHECKPOINT = "checkpoint.pkl"
 CHECKPOINT_FORMAT = ("twsbr-ppo-checkpoint", 1)
 
@@ -51,25 +50,9 @@ class PPOSettings:
         for name in ("timesteps", "n_envs", "eval_every", "eval_episodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"--{name.replace('_', '-')}: must be an integer >= 1, got {v!r}")
+                raise InvalidArgument(name, f"must be an integer >= 1, got {v!r}")
         if self.device not in ("cpu", "cuda", "auto"):
-            raise ValueError(f"--device: unknown value {self.device!r}; allowed: cpu, cuda, auto")
-
-
-def evaluate_policy_batched(policy: Any, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None,
-                            **env_kwargs: Any) -> dict[str, Any]:
-    """Deterministic evaluation of any policy on ``episodes`` seeded starts of the start
-    distribution, in one batched rollout: balance rate, track rate (|x(10 s) - 1| < 2 cm), ISE."""
-    env = make_rollout_env(episodes, scenario=scenario, **env_kwargs)
-    tr = rollout(policy, env, seed=seed)
-    m = metrics.summarize(tr)
-    upright = ~m["fell"]
-    track = upright & (m["final_error"] < 0.02)
-    finite_ts = m["settling_time"][np.isfinite(m["settling_time"])]
-    return {"balance": float(upright.mean()), "track": float(track.mean()), "ise_mean": float(m["ise"].mean()),
-            "ise_median": float(np.median(m["ise"])), "fall_rate": float(m["fell"].mean()),
-            "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
-            "episodes": episodes}
+            raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
 
 
 def _better(a: dict[str, Any], b: dict[str, Any] | None) -> bool:
@@ -109,7 +92,6 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
 
     from controllers.ppo import PPOPolicy
     from controllers.sb3_adapter import make_sb3_vec_env
-    from tuners.base import atomic_write
 
     torch.set_num_threads(1)
     folder = Path(folder)
@@ -120,7 +102,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     if resume:
         state = load_ppo_checkpoint(folder)
         if state["settings"] != asdict(settings):
-            raise ValueError(f"--resume: the checkpoint's settings {state['settings']} differ from {asdict(settings)}")
+            raise InvalidArgument("resume", f"the checkpoint's settings {state['settings']} differ from {asdict(settings)}")
         env = pickle.loads(state["env"])
         model = PPO.load(io.BytesIO(state["model"]), env=None, device=settings.device)
         model.set_env(env, force_reset=False)

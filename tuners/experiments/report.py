@@ -6,15 +6,17 @@ paper's own figures, quoted with their table's name."""
 from __future__ import annotations
 
 import csv
-import json
+import io
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tuners.study import EVAL_SCENARIOS, PAPER_TABLES
-from twsbr_gym.serialization import jsonable
+from tuners.experiments.claims import run_key
+from tuners.experiments.study import EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
+from tuners.runtime.files import atomic_write, write_json
+from twsbr_gym.plotting import convergence_figure, pareto_figure, response_figure
 
 __all__ = ["write_outputs"]
 
@@ -35,17 +37,37 @@ def _miq(q: dict[str, Any], digits: int = 3) -> str:
 
 def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any], extras: dict[str, Any]) -> list[str]:
     folder = Path(folder)
-    (folder / "results.json").write_text(json.dumps(jsonable(results), indent=1, sort_keys=True, allow_nan=False) + "\n")
-    (folder / "timings.json").write_text(json.dumps(jsonable(timings), indent=1) + "\n")
+    write_json(folder / "results.json", results, indent=1, sort_keys=True, newline=True)
+    write_json(folder / "timings.json", timings, indent=1, newline=True)
     _csv(folder / "results.csv", results)
     _figures(folder, results, extras)
-    (folder / "report.md").write_text(_report(results, timings))
-    return ["report.md", "results.json", "results.csv", "timings.json", "response_nominal.png", "response_paper.png",
-            "convergence.png"]
+    atomic_write(folder / "report.md", _report(results, timings).encode())
+    files = ["report.md", "results.json", "results.csv", "timings.json", "response_nominal.png", "response_paper.png",
+             "convergence.png"]
+    if results.get("monte_carlo"):
+        pareto_figure(_pareto_points(results), results["monte_carlo"]["floor"], folder / "pareto.png",
+                      title=f"Nominal ISE against Monte-Carlo fall rate ({results['monte_carlo']['draws']} draws)")
+        files.append("pareto.png")
+    return files
+
+
+def _pareto_points(results: dict[str, Any]) -> dict[str, tuple[float, float]]:
+    """``label -> (fall rate, nominal ISE)``: each configuration's median over seeds, the baselines."""
+    points = {}
+    for c in results["configs"]:
+        if "monte_carlo" in c and c["role"] != "ablation":
+            ise = [v for v, fell in zip(c["benchmark_ise"], c["benchmark_fell"], strict=True) if not fell]
+            if ise:
+                points[c["label"]] = (c["monte_carlo"]["fall_rate_median"], float(np.median(ise)))
+    for name, label in (("lqr", "LQR"), ("ppo", "PPO")):
+        base = (results.get("monte_carlo_baselines") or {}).get(name)
+        if base is not None and not results["robustness"][name]["step"]["fall_rate"]:
+            points[label] = (base["fall_rate"], results["robustness"][name]["step"]["ise"]["median"])
+    return points
 
 
 def _csv(path: Path, results: dict[str, Any]) -> None:
-    with open(path, "w", newline="") as fh:
+    with io.StringIO(newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["controller_key", "scenario", "episodes", "fall_rate", "ise_median", "ise_q1", "ise_q3",
                     "settling_time_median"])
@@ -53,19 +75,17 @@ def _csv(path: Path, results: dict[str, Any]) -> None:
             for name, r in rows.items():
                 w.writerow([key, name, r["episodes"], r["fall_rate"], r["ise"]["median"], r["ise"]["q1"], r["ise"]["q3"],
                             r["settling_time"]["median"]])
+        atomic_write(path, fh.getvalue().encode())
 
 
 def _figures(folder: Path, results: dict[str, Any], extras: dict[str, Any]) -> None:
-    from twsbr_gym.plotting import convergence_figure, response_figure
-
     parts, traj = extras["parts"], extras["trajectories"]
     offsets, pos = {}, 0
     for label, _, rows in parts:
         offsets[label] = (pos, rows)
         pos += rows
     best = {c["key"]: c["seeds"].index(c["best_seed"]) for c in results["configs"]}
-    show = [k for k in ("smc-decoupled-mpso-benchmark", "smc-decoupled-mcs-benchmark", "sfsmc-sw-mpso-benchmark",
-                        "sfsmc-sw-mcs-benchmark")]
+    show = [run_key(spec, algo, "benchmark") for spec in (SMC, SFSMC) for algo in ("mpso", "mcs")]
     labels = {c["key"]: c["label"] for c in results["configs"]}
     for scenario, fname, title in (("step", "response_nominal.png", "Nominal: 1 m step at t = 1 s, theta0 = 0.1 rad"),
                                    ("paper", "response_paper.png", "Payload 2 kg at y = 1.5 and a 20 N push at t = 5 s")):
@@ -96,41 +116,74 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
            "## Table 1: the paper's Tables VI/VII beside ours (benchmark objective, theta0 = 0.1)", "",
            "| controller / tuner | paper t_s | paper t_h | paper ISE | our t_s [s] | our t_h [s] | our ISE [m^2 s] | "
            "success | tuning time [s] | evaluations |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for ctrl, name in (("smc", "SMC"), ("sfsmc", "SFSMC")):
+    for spec in (SMC, SFSMC):
         for algo in ("mpso", "mcs"):
-            key = f"{'smc-decoupled' if ctrl == 'smc' else 'sfsmc-sw'}-{algo}-benchmark"
-            c = cfgs[key]
-            ts, th, ise = PAPER_TABLES[(ctrl, algo)]
+            c = cfgs[run_key(spec, algo, "benchmark")]
+            ts, th, ise = PAPER_TABLES[(spec.controller, algo)]
+            name = spec.controller.upper()
             b = c["benchmark"]
             table = "VI" if algo == "mpso" else "VII"
             out.append(f"| {name} / {algo.upper()} | {ts} (Table {table}) | {th} | {ise} | {_miq(b['settling_time'])} | "
                        f"{_miq(b['hitting_time'])} | {_miq(b['ise'])} | {sum(c['success'])}/{n} | "
-                       f"{timings['per_config'][key] / n:.2f} per seed (lockstep) | {c['evaluations']} |")
+                       f"{timings['per_config'][c['key']] / n:.2f} per seed (lockstep) | {c['evaluations']} |")
     out += ["", "Other configurations:", "", "| configuration | ISE (theta0 = 0.1) | t_s | success | best fitness |",
             "|---|---|---|---|---|"]
     for c in results["configs"]:
         out.append(f"| {c['label']} | {_miq(c['benchmark']['ise'])} | {_miq(c['benchmark']['settling_time'])} | "
                    f"{sum(c['success'])}/{n} | {_f(float(np.median(c['best_costs'])), 4)} |")
     names = [s[0] for s in EVAL_SCENARIOS]
-    out += ["", "## Table 2: robustness (median ISE over seeds and draws; fall rate in brackets)", "",
+    out += ["", "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
+            "brackets; `fell` where every episode fell)", "",
             "| controller | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for key, rows in results["robustness"].items():
         label = cfgs[key]["label"] if key in cfgs else key
-        cells = [f"{_f(rows[s]['ise']['median'])} ({rows[s]['fall_rate']:.2f})" for s in names]
+        cells = [("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]['ise']['median'])) + f" ({rows[s]['fall_rate']:.2f})"
+                 for s in names]
         out.append(f"| {label} | " + " | ".join(cells) + " |")
     out += ["", "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), sine (0.5 m, 0.1 Hz), s-curve, payload "
             "(2 kg at y = 1.5), push (20 N at the top, 0.1 s at t = 5 s), paper (payload and push), mismatch (+-10 % on "
             "every parameter, 5 draws), noisy (sensor noise, 5 draws), 12V (amplifier limit). The SMC's model-based part "
-            "uses the nominal plant throughout. ISE of a fallen episode is up to the fall.", "",
-            "## The paper's claims", ""]
+            "uses the nominal plant throughout.", ""]
+    out += _monte_carlo_table(results)
+    out += ["## The paper's claims", ""]
     for c in results["claims"]:
         out.append(f"- **{'holds' if c['holds'] else 'does not hold'}**: {c['claim']}. {c['evidence']}.")
     out += ["", "## The paper's own gains", "",
             "The printed SFSMC gains K = [44, 23, 1.45, 0.1] (Table IV) and [44, 20, 1.7, 0.1] (Table V) and the printed "
             "SMC (Tables IV/V) fall on the corrected model: their tilt gains are about 100 times too small (linear "
-            "stability needs K3 > 100.9 + 0.355 K1 V/rad; shared/spec/model.md), and the printed SMC pushes its position "
+            "stability needs K3 > 100.9 + 0.355 K1 V/rad; docs/model.md), and the printed SMC pushes its position "
             "channel towards the target, the minimum-phase sign, on a non-minimum-phase plant. See the fall rates of "
             "the `*-paper-*` rows above.", "",
             f"Tuning took {timings['tuning_seconds']:.1f} s and evaluation {timings['evaluation_seconds']:.1f} s on this machine "
             "(timings.json)."]
     return "\n".join(out) + "\n"
+
+
+def _monte_carlo_table(results: dict[str, Any]) -> list[str]:
+    mc = results.get("monte_carlo")
+    if not mc:
+        return []
+    out = [f"## Table 3: the Monte-Carlo suite ({mc['draws']} evaluation draws, never used in tuning)", "",
+           f"Payload U(0, 3) kg, a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) "
+           f"rad, sensor noise. Physical floor: {mc['floor']:.3f} of the draws carry a push no controller with "
+           f"|Va| <= 24 V can absorb. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
+           f"interval; ISE: the best seed's nominal step (theta0 = 0.1).", "",
+           "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "
+           "survivable draws | nominal ISE |", "|---|---|---|---|---|---|"]
+    for c in results["configs"]:
+        if "monte_carlo" not in c:
+            continue
+        b = c["monte_carlo"]["best_seed"]
+        i = c["seeds"].index(c["best_seed"])
+        ise = "fell" if c["benchmark_fell"][i] else f"{c['benchmark_ise'][i]:.4f}"
+        out.append(f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
+                   f"{b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, {b['fall_rate_ci95'][1]:.3f}] | "
+                   f"{b['fall_rate_survivable']:.3f} | {ise} |")
+    for name, label in (("lqr", "LQR (untuned)"), ("ppo", "PPO")):
+        b = (results.get("monte_carlo_baselines") or {}).get(name)
+        if b is not None:
+            step = results["robustness"][name]["step"]
+            ise = "fell" if step["fall_rate"] == 1 else f"{step['ise']['median']:.4f}"
+            out.append(f"| {label} | - | {b['fall_rate']:.3f} | {b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, "
+                       f"{b['fall_rate_ci95'][1]:.3f}] | {b['fall_rate_survivable']:.3f} | {ise} |")
+    return out + ["", "![nominal ISE against Monte-Carlo fall rate](pareto.png)", ""]

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tuners.base import Optimizer
+from tuners.optimizers.base import Optimizer
 
 __all__ = ["MCS", "mantegna_sigma", "INERTIA_MODES"]
 

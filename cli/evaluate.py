@@ -1,0 +1,121 @@
+"""``twsbr evaluate``: Monte-Carlo robustness of one or several policies on the same draws."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from cli.common import console, emit, fail, fmt, run_folder, versions, write_json
+from cli.loading import build_policy
+from tuners.evaluation import (
+    MAX_DRAWS,
+    PolicyRef,
+    draw_rows,
+    evaluation_draw_seeds,
+    monte_carlo_tasks,
+    run_mc_task,
+    strip_timings,
+    summarize_mc,
+)
+from tuners.runtime.executors import check_executor, open_executor
+from tuners.runtime.files import atomic_write
+from tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.plotting import robustness_figure
+
+HELP = """Monte-Carlo robustness: every policy on the same N draws of the suite (payload U(0, 3) kg,
+a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) rad, sensor
+noise). Pair each --controller with a --params (a preset, a result.json of `twsbr tune` or, for
+ppo, a model.zip of `twsbr train-ppo`); one --controller serves every --params. Reports each fall
+rate with its Wilson 95 % interval beside the physical floor (the share of pushes no controller
+with |Va| <= 24 V can absorb), and writes result.json, draws.csv and robustness.png."""
+
+
+def _policies(controllers: list[str], params: list[str], variant: str | None) -> list[tuple[PolicyRef, str]]:
+    if not controllers:
+        fail("--controller: give at least one (lqr, sfsmc, sfsmc:nosw, smc, smc:<variant>, ppo)")
+    if len(controllers) == 1 and len(params) > 1:
+        controllers = controllers * len(params)
+    if params and len(params) != len(controllers):
+        fail(f"--params: give one per --controller ({len(controllers)}), or none, or one --controller; got {len(params)}")
+    refs: list[tuple[PolicyRef, str]] = []
+    labels: set[str] = set()
+    for k, name in enumerate(controllers):
+        source = params[k] if params else None
+        policy, spec, where = build_policy(name, variant, source, 24.0)
+        short = "/".join(Path(source).parts[-2:]) if source and Path(source).exists() else (source or "default")
+        label = f"{spec.label if spec else 'PPO'} ({short})"
+        if label in labels:
+            label = f"{label} #{k + 1}"
+        labels.add(label)
+        if spec is None:
+            refs.append((PolicyRef(label, model=str(source)), where["source"]))
+        else:
+            refs.append((PolicyRef(label, spec, tuple(float(v) for v in policy.theta[0])), where["source"]))
+    return refs
+
+
+def evaluate(controller: list[str] = typer.Option(None, "--controller",
+                                                  help="lqr | sfsmc | sfsmc:nosw | smc | smc:<variant> | ppo (repeatable)"),
+             variant: str = typer.Option(None, "--variant", help="smc: decoupled | printed | aggregated"),
+             params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
+             monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
+             seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),
+             chunk: int = typer.Option(250, "--chunk", help="draws per task (one batched rollout each)"),
+             executor: str = typer.Option("serial", "--executor", help="serial | process | dask | ray"),
+             workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
+             address: str = typer.Option(None, "--address", help="join an existing dask scheduler / ray cluster"),
+             out: Path = typer.Option(None, "--out", help="run folder (default runs/evaluate-<timestamp>)"),
+             json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+    check_executor(executor, workers, address)
+    if not 1 <= monte_carlo <= MAX_DRAWS:
+        fail(f"--monte-carlo: must be an integer in [1, {MAX_DRAWS:,}], got {monte_carlo}")
+    if not 1 <= chunk <= 10_000:
+        fail(f"--chunk: must be an integer in [1, 10000], got {chunk}")
+    evaluation_draw_seeds(seed, monte_carlo)  # refuses a bad --seed before any folder exists
+    refs = _policies(list(controller or []), list(params or []), variant)
+    policies = [r for r, _ in refs]
+    tasks = monte_carlo_tasks(policies, monte_carlo, seed, chunk)
+    folder = run_folder("evaluate", out)
+    with Progress(TextColumn("[bold]Monte-Carlo draws"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=console, transient=False) as bar:
+        task = bar.add_task("draws", total=monte_carlo)
+        with open_executor(executor, workers, address) as pool:
+            results = run_saved_tasks(tasks, run_mc_task, folder, pool, log=lambda m: None,
+                                      on_done=lambda r: bar.advance(task, r["task"]["count"]))
+    summary = summarize_mc(results)
+    rows = draw_rows(results)
+    with io.StringIO(newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+        atomic_write(folder / "draws.csv", fh.getvalue().encode())
+    draws = [d for res in results for d in res["draws"]]
+    falls = {p.label: [f for res in results for f in res["policies"][p.label]["fell"]] for p in policies}
+    robustness_figure([d["push"] for d in draws], [d["payload_mass"] for d in draws],
+                      [d["beyond_floor"] for d in draws], falls, folder / "robustness.png",
+                      title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}")
+    result = {"schema_version": 1, "command": "evaluate", "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk,
+                                                                       "executor": executor},
+              "policies": [{**r.to_dict(), "source": src} for r, src in refs], "summary": summary,
+              "versions": versions(), "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/"},
+              "folder": str(folder)}
+    write_json(folder / "result.json", result)
+    t = Table(title=f"{monte_carlo} draws; floor {summary['floor']:.3f} (beyond any controller)")
+    for col, just in (("policy", "left"), ("falls", "right"), ("95 % CI", "right"), ("survivable", "right"),
+                      ("ISE upright, median [IQR]", "right")):
+        t.add_column(col, justify=just, overflow="fold")
+    for label, s in summary["policies"].items():
+        q = s["ise_upright"]
+        lo, hi = s["fall_rate_ci95"]
+        t.add_row(label, f"{s['fall_rate']:.3f}", f"{lo:.3f}-{hi:.3f}", f"{s['fall_rate_survivable']:.3f}",
+                  f"{fmt(q['median'])} [{fmt(q['q1'], 3)}, {fmt(q['q3'], 3)}]")
+    console.print(t)
+    console.print(f"wrote {folder}/result.json, draws.csv, robustness.png")
+    if json_out:
+        emit({"command": "evaluate", "folder": str(folder), "summary": summary,
+              "chunks": [r["id"] for r in strip_timings(results)]})

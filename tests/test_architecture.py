@@ -1,0 +1,60 @@
+"""The floor plan holds: imports point cli -> tuners -> controllers -> twsbr_gym, and no module
+outside ``twsbr_gym`` reaches into a private attribute of another object (docs/architecture.md)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ["twsbr_gym", "controllers", "tuners", "cli"]  # each may import only those before it
+
+
+def _modules(package: str):
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+def _imported_roots(path: Path) -> set[str]:
+    roots = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            roots |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            roots.add(node.module.split(".")[0])
+    return roots
+
+
+@pytest.mark.parametrize("package", LAYERS)
+def test_imports_point_down_the_layers(package):
+    above = set(LAYERS[LAYERS.index(package) + 1:])
+    bad = {str(p.relative_to(ROOT)): sorted(_imported_roots(p) & above) for p in _modules(package)}
+    assert not {k: v for k, v in bad.items() if v}
+
+
+def test_the_check_sees_a_backward_import(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("import numpy\nfrom tuners.optimizers import MCS\n\ndef f():\n    import cli.main\n")
+    assert _imported_roots(f) == {"numpy", "tuners", "cli"}
+
+
+def _private_reads(path: Path) -> list[str]:
+    """``obj._name`` where ``obj`` is not ``self``/``cls`` (dunders allowed)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            if not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+                out.append(f"{path.name}:{node.lineno} .{node.attr}")
+    return out
+
+
+def test_no_private_attribute_is_read_outside_its_object():
+    found = [hit for pkg in ("controllers", "tuners", "cli", "benchmarks") for p in _modules(pkg)
+             for hit in _private_reads(p)]
+    assert found == []
+
+
+def test_the_private_check_sees_one(tmp_path):
+    f = tmp_path / "m.py"
+    f.write_text("def f(env, self):\n    return env._x + self._y + env.__class__.__name__.__len__()\n")
+    assert [h.split(" ")[1] for h in _private_reads(f)] == ["._x"]
+

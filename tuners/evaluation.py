@@ -1,0 +1,228 @@
+"""Evaluating fixed policies: the one place the tuning run, the study, the sweep, PPO training and
+``twsbr evaluate`` take their episodes and their verdicts from.
+
+* :func:`benchmark_episodes`: the two benchmark episodes (1 m step at t = 1 s, from
+  ``theta0 = 0.1`` and from rest) and :func:`succeeded`, the verdict "upright and tracking in both".
+* :func:`evaluate_policy_batched`: seeded starts of the start distribution (PPO's evaluation).
+* Monte-Carlo robustness: :func:`monte_carlo_tasks` splits ``N`` draws of
+  :func:`twsbr_gym.scenarios.monte_carlo` into chunks, :func:`run_mc_task` runs one chunk as one
+  batched rollout (any executor), :func:`summarize_mc` reduces them.
+
+The rules themselves (what a fall costs, what counts as tracking) are
+:func:`twsbr_gym.metrics.penalised_cost` and :func:`twsbr_gym.metrics.tracked`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controllers.compose import Stacked
+from controllers.ppo import PPOPolicy
+from controllers.spec import ControllerSpec
+from twsbr_gym import metrics
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.floor import push_limit
+from twsbr_gym.params import PlantParams
+from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollout
+from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, monte_carlo_values
+
+__all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
+           "PolicyRef", "monte_carlo_tasks", "run_mc_task", "summarize_mc", "draw_rows", "strip_timings",
+           "evaluation_draw_seeds", "training_draw_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
+           "MAX_DRAW_SEED"]
+
+BENCHMARK_STARTS = {"theta0=0.1": [0.0, 0.0, 0.1, 0.0], "rest": [0.0, 0.0, 0.0, 0.0]}
+"""The benchmark episodes' start states ``[x, x_dot, theta, theta_dot]``."""
+EVAL_SEED = 10_000
+
+# Every Monte-Carlo draw is one scenario built from one integer (``monte_carlo(1, seed=integer)``).
+# Draw k of evaluation seed s is ``s * DRAW_STRIDE + k``, draw k of training seed s is
+# ``TRAINING_OFFSET + s * DRAW_STRIDE + k``; with s < MAX_DRAW_SEED and k < MAX_DRAWS the
+# evaluation integers lie below 2**62 and the training integers at or above it: no draw that
+# tuning sees is ever one that ``twsbr evaluate`` judges.
+DRAW_STRIDE = 1_000_003
+MAX_DRAWS = 1_000_000
+MAX_DRAW_SEED = 2**40
+TRAINING_OFFSET = 2**62
+
+
+def _check_draws(seed: int, start: int, count: int) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < MAX_DRAW_SEED:
+        raise InvalidArgument("seed", f"must be an integer in [0, 2**40), got {seed!r}")
+    if not (0 <= start and 0 <= count and start + count <= MAX_DRAWS):
+        raise InvalidArgument("draws", f"at most {MAX_DRAWS:,} draws per seed, got {start + count:,}")
+
+
+def evaluation_draw_seeds(seed: int, count: int, start: int = 0) -> list[int]:
+    """The integers of evaluation draws ``start .. start + count - 1`` of ``seed``."""
+    _check_draws(seed, start, count)
+    return [int(seed) * DRAW_STRIDE + start + k for k in range(count)]
+
+
+def training_draw_seeds(seed: int, count: int) -> list[int]:
+    """The integers of the training draws ``0 .. count - 1`` of tuning seed ``seed``."""
+    _check_draws(seed, 0, count)
+    return [TRAINING_OFFSET + int(seed) * DRAW_STRIDE + k for k in range(count)]
+
+
+def draw_values(draw_seed: int) -> dict[str, Any]:
+    """The drawn values of one Monte-Carlo draw (:func:`twsbr_gym.scenarios.monte_carlo_values`)."""
+    return monte_carlo_values(np.random.default_rng(draw_seed))
+
+
+def draws(draw_seeds: list[int]) -> list[Scenario]:
+    """The Monte-Carlo scenarios of the given draw integers (``monte_carlo(1, seed=d)[0]`` each)."""
+    return [monte_carlo_scenario(draw_values(d), f"mc-{d}-0", f"Monte-Carlo draw 0 of seed {d}") for d in draw_seeds]
+
+
+def benchmark_episodes(policy: RolloutPolicy, max_voltage: float = 24.0) -> tuple[Trajectory, dict[str, dict[str, Any]]]:
+    """Both benchmark episodes in one rollout: the trajectory and each episode's metrics row."""
+    env = make_rollout_env(len(BENCHMARK_STARTS), initial_tilt=0.0, max_voltage=max_voltage)
+    tr = rollout(policy, env, options={"state": list(BENCHMARK_STARTS.values())})
+    summary = metrics.summarize(tr)
+    return tr, {name: metrics.row(summary, i) for i, name in enumerate(BENCHMARK_STARTS)}
+
+
+def succeeded(fell: Any, final_error: Any) -> bool:
+    """The verdict of a tuned controller: every benchmark episode upright and tracking."""
+    return bool(np.all(metrics.tracked(fell, final_error)))
+
+
+def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None,
+                            **env_kwargs: Any) -> dict[str, Any]:
+    """Deterministic evaluation of any policy on ``episodes`` seeded starts of the start
+    distribution, in one batched rollout: balance rate, track rate (:func:`metrics.tracked`), ISE."""
+    env = make_rollout_env(episodes, scenario=scenario, **env_kwargs)
+    tr = rollout(policy, env, seed=seed)
+    m = metrics.summarize(tr)
+    upright = ~m["fell"]
+    track = metrics.tracked(m["fell"], m["final_error"])
+    finite_ts = m["settling_time"][np.isfinite(m["settling_time"])]
+    return {"balance": float(upright.mean()), "track": float(track.mean()), "ise_mean": float(m["ise"].mean()),
+            "ise_median": float(np.median(m["ise"])), "fall_rate": float(m["fell"].mean()),
+            "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
+            "episodes": episodes}
+
+
+# ----------------------------------------------------------------------------- Monte-Carlo robustness
+@dataclass(frozen=True)
+class PolicyRef:
+    """A policy as a task carries it to any process: a controller (spec and parameters) or a PPO
+    model file, with the label it is reported under."""
+
+    label: str
+    spec: ControllerSpec | None = None
+    params: tuple[float, ...] | None = None
+    model: str | None = None
+
+    def build(self, max_voltage: float = 24.0) -> RolloutPolicy:
+        if self.spec is None:
+            return PPOPolicy.load(self.model, max_voltage=max_voltage)
+        return self.spec.build(self.params, max_voltage=max_voltage)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"label": self.label, "spec": self.spec.to_dict() if self.spec else None,
+                "params": list(self.params) if self.params is not None else None, "model": self.model}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PolicyRef:
+        spec = ControllerSpec.from_dict(data["spec"]) if data["spec"] else None
+        params = tuple(data["params"]) if data["params"] is not None else None
+        return cls(data["label"], spec, params, data["model"])
+
+
+def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) -> list[dict[str, Any]]:
+    """``n`` evaluation draws of ``seed`` in chunks of ``chunk``, every policy on every draw; each
+    task a JSON-able dict whose id is its identity."""
+    evaluation_draw_seeds(seed, n)  # refuses a seed or a count out of range
+    return [{"id": f"mc-{seed}-{start:07d}", "policies": [p.to_dict() for p in policies], "seed": seed,
+             "start": start, "count": min(chunk, n - start)} for start in range(0, n, chunk)]
+
+
+def _floor(values: dict[str, Any], max_voltage: float) -> float:
+    """The push limit [N] of one draw's true plant (payload and mismatch applied)."""
+    p = PlantParams()
+    true = PlantParams(**{k: getattr(p, k) * values["factors"][k] for k in PlantParams.names()})
+    return push_limit(max_voltage, PUSH_DURATION, true, values["payload_mass"], values["payload_position"])
+
+
+def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
+    """A chunk of Monte-Carlo draws, every policy on the same draws (and the same sensor noise) in
+    one batched rollout; draw ``k`` of seed ``s`` is the same scenario whatever the chunking."""
+    seeds = evaluation_draw_seeds(task["seed"], task["count"], task["start"])
+    values = [draw_values(d) for d in seeds]
+    chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
+    refs = [PolicyRef.from_dict(p) for p in task["policies"]]
+    count = task["count"]
+    policy = Stacked([(ref.build(), count) for ref in refs])
+    env = make_rollout_env(count * len(refs), scenario=chunk, common_random_numbers=count)
+    tr = rollout(policy, env, seed=task["seed"] * DRAW_STRIDE + task["start"])
+    m = metrics.summarize(tr)
+    out = {}
+    for j, ref in enumerate(refs):
+        sl = slice(j * count, (j + 1) * count)
+        out[ref.label] = {"fell": m["fell"][sl].tolist(), "fall_time": m["fall_time"][sl].tolist(),
+                          "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist()}
+    rows = [{"draw": task["start"] + k, "draw_seed": d, **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
+             **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": _floor(v, 24.0)}
+            for k, (d, v) in enumerate(zip(seeds, values, strict=True))]
+    for r in rows:
+        r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
+    return {"id": task["id"], "task": task, "draws": rows, "policies": out, "seconds": 0.0}
+
+
+def strip_timings(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Task results without their wall times (what equality across executors compares)."""
+    return [{k: v for k, v in r.items() if k != "seconds"} for r in results]
+
+
+def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion ``k / n`` (scipy's ``binomtest``)."""
+    from scipy.stats import binomtest  # scipy.stats costs ~0.5 s to import: only where it is used
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _quartiles(values: np.ndarray) -> dict[str, float | None]:
+    if values.size == 0:
+        return {"median": None, "q1": None, "q3": None}
+    q1, med, q3 = np.percentile(values, [25, 50, 75])
+    return {"median": float(med), "q1": float(q1), "q3": float(q3)}
+
+
+def summarize_mc(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per policy: fall rate with its Wilson 95 % interval, fall rate on the survivable draws
+    (those within the floor), track rate, and median [IQR] ISE over upright episodes only."""
+    beyond = np.array([r["beyond_floor"] for res in results for r in res["draws"]], dtype=bool)
+    n = beyond.size
+    out: dict[str, Any] = {"draws": n, "floor": float(beyond.mean()), "floor_draws": int(beyond.sum()),
+                           "policies": {}}
+    for label in results[0]["policies"]:
+        col = {k: np.concatenate([np.asarray(res["policies"][label][k], dtype=float) for res in results])
+               for k in ("fell", "ise", "final_error", "fall_time")}
+        fell = col["fell"].astype(bool)
+        k = int(fell.sum())
+        low, high = wilson_interval(k, n)
+        survivable = ~beyond
+        out["policies"][label] = {
+            "fall_rate": k / n, "fall_rate_ci95": [low, high], "falls": k,
+            "fall_rate_survivable": float(fell[survivable].mean()) if survivable.any() else math.nan,
+            "track_rate": float(np.mean(metrics.tracked(fell, col["final_error"]))),
+            "ise_upright": _quartiles(col["ise"][~fell]), "upright": int((~fell).sum())}
+    return out
+
+
+def draw_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per draw and policy: every drawn value, the floor, and the outcome (``draws.csv``)."""
+    rows = []
+    for res in results:
+        for label, col in res["policies"].items():
+            for k, draw in enumerate(res["draws"]):
+                rows.append({**draw, "policy": label, "fell": bool(col["fell"][k]), "fall_time": col["fall_time"][k],
+                             "ise": col["ise"][k], "final_error": col["final_error"][k]})
+    return rows

@@ -1,0 +1,111 @@
+"""CMA-ES from pycma (``cma``) on the ask/tell seam of :class:`tuners.optimizers.base.Optimizer`.
+
+The library does the work; this adapter only maps the box to the unit cube, feeds it a seeded
+normal source, and keeps its state in checkpoints:
+
+* the search runs in ``[0, 1]^d`` (each parameter scaled by its range), from the centre
+  ``x0 = 0.5``, with step size ``sigma0 = 0.25`` (a quarter of every range) and pycma's own
+  bound handling (``bounds=[0, 1]``, its ``BoundTransform``);
+* ``population`` is pycma's ``popsize`` (default here 12; pycma's own default for 6 parameters
+  is 9); the initial evaluation is the first generation, so ``T`` iterations cost
+  ``population (1 + T)`` evaluations;
+* pycma draws every random number from ``options["randn"]``; here that is a
+  :class:`numpy.random.Generator` seeded with ``seed``, so a run is bit-reproducible and its
+  pickled state (strategy and generator together) resumes bit-identically;
+* non-finite costs rank last (they are passed to pycma as ``1e300``); pycma's own stopping
+  rules are ignored (the run takes exactly ``T`` iterations);
+* ``options``: any pycma option (``cma.CMAOptions()``) besides those set here; an unknown name
+  is refused.
+"""
+
+from __future__ import annotations
+
+import base64
+import pickle
+from typing import Any
+
+import numpy as np
+
+from tuners.optimizers.base import Optimizer
+
+__all__ = ["CMAES", "DEFAULT_SIGMA0"]
+
+DEFAULT_SIGMA0 = 0.25
+_FIXED = ("bounds", "popsize", "randn", "seed", "verbose", "verb_log", "verb_disp", "verb_filenameprefix")
+_UNRANKED = 1e300
+
+
+class _Normal:
+    """``randn(*shape)`` for pycma from a seeded Generator (picklable, unlike a lambda)."""
+
+    def __init__(self, seed: int | None):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, *shape: int) -> np.ndarray:
+        return self.rng.standard_normal(shape)
+
+
+def _cma() -> Any:
+    """pycma, imported when first used (it imports scipy.stats: ~0.5 s that other algorithms need not pay)."""
+    import cma
+
+    return cma
+
+
+def known_options() -> set[str]:
+    """The option names pycma knows (``cma.CMAOptions()``)."""
+    return set(_cma().CMAOptions())
+
+
+class CMAES(Optimizer):
+    """Covariance matrix adaptation evolution strategy (pycma); ask/tell."""
+
+    algorithm = "cmaes"
+
+    def __init__(self, lower: Any, upper: Any, *, iterations: int = 30, population: int = 12,
+                 seed: int | None = 0, sigma0: float = DEFAULT_SIGMA0, options: dict[str, Any] | None = None):
+        super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
+        if not (isinstance(sigma0, int | float) and 0 < sigma0 <= 1):
+            raise ValueError(f"sigma0 must be in (0, 1] (a fraction of each parameter's range), got {sigma0!r}")
+        options = dict(options or {})
+        unknown = sorted(set(options) - known_options())
+        if unknown:
+            raise ValueError(f"unknown pycma option(s) {unknown}; see cma.CMAOptions()")
+        fixed = sorted(set(options) & set(_FIXED))
+        if fixed:
+            raise ValueError(f"pycma option(s) {fixed} are set by twsbr (population, bounds, seed); drop them")
+        self.sigma0 = float(sigma0)
+        self.options = options
+        opts = {**options, "bounds": [0.0, 1.0], "popsize": self.population, "randn": _Normal(seed),
+                "verbose": -9, "verb_log": 0, "verb_disp": 0, "seed": np.nan}
+        try:
+            self.es = _cma().CMAEvolutionStrategy(np.full(self.dim, 0.5), self.sigma0, opts)
+        except Exception as exc:  # pycma raises several kinds for bad option values
+            raise ValueError(f"pycma refused the options {options}: {exc}") from None
+        self._unit: np.ndarray | None = None
+
+    def settings(self):
+        return {**super().settings(), "sigma0": self.sigma0, "options": dict(self.options)}
+
+    def _ask(self):
+        self._unit = np.array(self.es.ask(), dtype=float)
+        return self.lower + self._unit * (self.upper - self.lower)
+
+    def _tell(self, x, f):
+        self.es.tell(list(self._unit), np.where(np.isfinite(f), f, _UNRANKED).tolist())
+        i = int(np.argmin(f))
+        self._finish_iteration(x[i], f[i])
+
+    def _extra_state(self):
+        return {"library": {"cma": _cma().__version__,
+                            "state": base64.b64encode(pickle.dumps((self.es, self._unit))).decode()}}
+
+    def _load_extra_state(self, state):
+        lib = state.get("library") or {}
+        version = _cma().__version__
+        if lib.get("cma") != version:
+            raise ValueError(f"checkpoint was written with pycma {lib.get('cma')}, this is {version}")
+        try:
+            self.es, self._unit = pickle.loads(base64.b64decode(lib["state"]))
+        except Exception as exc:  # a truncated or foreign pickle raises many kinds
+            raise ValueError(f"checkpoint's CMA-ES state is unreadable ({type(exc).__name__})") from None

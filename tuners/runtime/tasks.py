@@ -1,0 +1,54 @@
+"""Driving a batch of tasks on an executor, saving each result as it lands.
+
+With the serial executor (or none) the tasks run one at a time in order, so a stopped batch has
+saved every task that finished; on a pool they run concurrently and land as they complete.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, TypeVar
+
+from tuners.runtime.executors import SerialExecutor
+from tuners.runtime.files import save_checkpoint
+
+__all__ = ["run_tasks", "run_saved_tasks"]
+
+T = TypeVar("T")
+
+
+def run_tasks(tasks: Iterable[T], fn: Callable[[T], Any], on_done: Callable[[T, Any], None],
+              executor: cf.Executor | None = None) -> None:
+    """Call ``fn(task)`` for every task on ``executor`` and ``on_done(task, result)`` as each ends."""
+    tasks = list(tasks)
+    if executor is None or isinstance(executor, SerialExecutor):  # one at a time, each saved as it ends
+        for task in tasks:
+            on_done(task, fn(task))
+        return
+    futures = {executor.submit(fn, task): task for task in tasks}
+    for fut in cf.as_completed(futures):
+        on_done(futures[fut], fut.result())
+
+
+def run_saved_tasks(tasks: list[dict[str, Any]], fn: Callable[[dict[str, Any]], dict[str, Any]], folder: Path,
+                    executor: cf.Executor | None = None, log: Callable[[str], None] = print,
+                    on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Run the tasks (dicts with an ``id``) not yet in ``folder/tasks/``; write each result to
+    ``tasks/<id>.json`` as it lands (``on_done(result)`` after); return all results in task order."""
+    done_dir = Path(folder) / "tasks"
+    done_dir.mkdir(parents=True, exist_ok=True)
+    pending = [t for t in tasks if not (done_dir / f"{t['id']}.json").exists()]
+    if len(pending) < len(tasks):
+        log(f"skipping {len(tasks) - len(pending)} finished task(s)")
+
+    def finished(task: dict[str, Any], res: dict[str, Any]) -> None:
+        save_checkpoint(done_dir / f"{res['id']}.json", res)
+        log(f"finished {res['id']}")
+        if on_done is not None:
+            on_done(res)
+
+    run_tasks(pending, fn, finished, executor)
+    return [json.loads((done_dir / f"{t['id']}.json").read_text()) for t in tasks]

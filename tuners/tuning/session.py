@@ -1,0 +1,175 @@
+"""A tuning run with its folder: settings, a checkpoint after every iteration, resume, the
+result (``result.json``) and the figures. Used by ``twsbr tune``; the CLI only parses and prints."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import twsbr_gym
+from controllers.spec import ControllerSpec
+from tuners.evaluation import benchmark_episodes, succeeded
+from tuners.optimizers import ALGORITHMS, DEFAULT_ITERATIONS, DEFAULT_POPULATION, Optimizer, make_optimizer
+from tuners.runtime.files import load_checkpoint, save_checkpoint
+from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.plotting import convergence_figure, response_figure
+from twsbr_gym.scenarios import resolve_scenario
+
+__all__ = ["TuneSettings", "TuningRun", "CHECKPOINT"]
+
+CHECKPOINT = "checkpoint.json"
+MAX_OBJECTIVE_DRAWS = 10_000
+
+
+@dataclass
+class TuneSettings:
+    """What a tuning run is: the optimiser, the controller family and the objective.
+
+    ``to_dict`` / ``from_dict`` give the flat form of ``checkpoint.json`` and ``result.json``
+    (the spec's fields ``controller, variant, switching, phi`` beside the others)."""
+
+    algo: str = "mcs"
+    spec: ControllerSpec = field(default_factory=ControllerSpec)
+    iterations: int | None = None
+    population: int | None = None
+    seed: int = 0
+    objective: str = "benchmark"
+    scenarios: list[str] = field(default_factory=list)
+    max_voltage: float = 24.0
+    draws: int = DEFAULT_DRAWS
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise InvalidArgument.unknown("algo", self.algo, ALGORITHMS)
+        if self.population is None:
+            self.population = DEFAULT_POPULATION[self.algo]
+        if self.iterations is None:
+            self.iterations = DEFAULT_ITERATIONS[self.algo]
+        for name, low in (("iterations", 1), ("population", 2)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InvalidArgument(name, f"must be an integer >= {low}, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InvalidArgument("seed", f"must be an integer >= 0, got {self.seed!r}")
+        if self.objective not in OBJECTIVES:
+            raise InvalidArgument.unknown("objective", self.objective, OBJECTIVES)
+        if not (isinstance(self.max_voltage, int | float) and math.isfinite(self.max_voltage) and self.max_voltage > 0):
+            raise InvalidArgument("max_voltage", f"must be > 0 V, got {self.max_voltage}")
+        for sc in self.scenarios:
+            resolve_scenario(sc)  # InvalidArgument("scenario", ...) for an unknown name or a bad file
+        if self.scenarios and self.objective != "benchmark":
+            raise InvalidArgument("scenario", f"custom episodes replace the objective; pass --scenario or "
+                                              f"--objective {self.objective}, not both")
+        if isinstance(self.draws, bool) or not isinstance(self.draws, int) or not 1 <= self.draws <= MAX_OBJECTIVE_DRAWS:
+            raise InvalidArgument("draws", f"must be an integer in [1, {MAX_OBJECTIVE_DRAWS}], got {self.draws!r}")
+        if self.draws != DEFAULT_DRAWS and self.objective != "monte-carlo":
+            raise InvalidArgument("draws", "only for --objective monte-carlo")
+        try:
+            self.optimizer(np.zeros(self.spec.space.dim), np.ones(self.spec.space.dim))
+        except ValueError as exc:
+            raise InvalidArgument("option", str(exc)) from None
+    def to_dict(self) -> dict[str, Any]:
+        return {"algo": self.algo, **self.spec.to_dict(), "iterations": self.iterations, "population": self.population,
+                "seed": self.seed, "objective": self.objective, "scenarios": list(self.scenarios),
+                "max_voltage": self.max_voltage, "draws": self.draws, "options": dict(self.options)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TuneSettings:
+        d = dict(data)
+        spec = ControllerSpec.from_dict({k: d.pop(k) for k in ("controller", "variant", "switching", "phi") if k in d})
+        return cls(spec=spec, **d)
+
+    def objective_fn(self) -> ControllerObjective:
+        return ControllerObjective(self.spec, self.objective, list(self.scenarios) or None, self.max_voltage,
+                                   seed=self.seed, draws=self.draws)
+
+    def optimizer(self, lower: np.ndarray, upper: np.ndarray) -> Optimizer:
+        return make_optimizer(self.algo, lower, upper, iterations=self.iterations, population=self.population,
+                              seed=self.seed, options=self.options)
+
+
+class TuningRun:
+    """One tuning run in ``folder``. ``run(progress)`` returns the result dict (``result.json``)."""
+
+    def __init__(self, settings: TuneSettings, folder: Path, resume: bool = False):
+        self.settings = settings
+        self.folder = Path(folder)
+        self.objective = settings.objective_fn()
+        lo, hi = self.objective.space.bounds
+        self.optimizer = settings.optimizer(lo, hi)
+        self.resumed_from: int | None = None
+        if resume:
+            data = load_checkpoint(self.folder / CHECKPOINT)
+            self.optimizer.load_state_dict(data["optimizer"])
+            self.objective.env_steps = int(data.get("env_steps", 0))
+            self.resumed_from = self.optimizer.t
+
+    @classmethod
+    def resume(cls, folder: Path) -> TuningRun:
+        path = Path(folder) / CHECKPOINT
+        if not Path(folder).is_dir():
+            raise InvalidArgument("resume", f"{folder} is not a folder")
+        try:
+            data = load_checkpoint(path)
+            settings = TuneSettings.from_dict(data["settings"])
+            return cls(settings, folder, resume=True)
+        except (TypeError, KeyError, AttributeError) as exc:
+            raise InvalidArgument("resume", f"{path} is not a twsbr tune checkpoint ({exc})") from None
+        except ValueError as exc:
+            raise InvalidArgument("resume", getattr(exc, "detail", str(exc))) from None
+
+    def checkpoint(self) -> None:
+        save_checkpoint(self.folder / CHECKPOINT, {"kind": "twsbr-tune", "settings": self.settings.to_dict(),
+                                                  "optimizer": self.optimizer.state_dict(),
+                                                  "env_steps": self.objective.env_steps})
+
+    def run(self, progress: Callable[[Optimizer], None] | None = None) -> dict[str, Any]:
+        opt = self.optimizer
+
+        def after_iteration(o: Optimizer) -> None:
+            self.checkpoint()
+            if progress is not None:
+                progress(o)
+
+        if not opt.done:
+            opt.minimize(self.objective, callback=after_iteration)
+        return self.finish()
+
+    def finish(self) -> dict[str, Any]:
+        """Evaluate the best controller on the benchmark episodes, write the figures, return the result."""
+        res = self.optimizer.result()
+        s = self.settings
+        spec = s.spec
+        space = self.objective.space
+        policy = spec.build(res.best_x, max_voltage=s.max_voltage)
+        tr, per_episode = benchmark_episodes(policy, s.max_voltage)
+        metric = dict(per_episode["theta0=0.1"])
+        metric["ise_rest"] = per_episode["rest"]["ise"]
+        metric["success"] = succeeded([e["fell"] for e in per_episode.values()],
+                                      [e["final_error"] for e in per_episode.values()])
+        label = f"{spec.label} tuned by {s.algo}"
+        response_figure([(f"{label}, theta0 = 0.1", tr, 0), (f"{label}, from rest", tr, 1)],
+                        self.folder / "response.png", title=f"{label} (seed {s.seed}): 1 m step at t = 1 s")
+        per_iter = (res.evaluations - s.population) // max(res.iterations, 1)  # evaluations per iteration
+        convergence_figure({s.algo: res.history}, self.folder / "convergence.png", per_iteration={s.algo: per_iter},
+                           title=f"{s.algo.upper()} on {spec.controller}, objective {s.objective}")
+        return {
+            "command": "tune", "settings": s.to_dict(), "algorithm": s.algo, "controller": spec.controller,
+            "variant": spec.variant, "switching": spec.switching,
+            "seed": s.seed, "objective": self.objective.describe(), "parameter_space": space.to_dict(),
+            "best_params": space.as_dict(res.best_x), "best_vector": res.best_x.tolist(), "best_cost": res.best_cost,
+            "history": res.history, "evaluations": res.evaluations, "iterations": res.iterations,
+            "env_steps": self.objective.env_steps, "seconds": res.seconds, "metrics": metric,
+            "episodes": per_episode, "optimizer_settings": res.settings, "resumed_from_iteration": self.resumed_from,
+            "versions": {"twsbr_gym": twsbr_gym.__version__, "numpy": np.__version__},
+            "files": {"checkpoint": CHECKPOINT, "response": "response.png", "convergence": "convergence.png"},
+            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }

@@ -1,0 +1,59 @@
+"""The physical floor of a push: the largest pulse no controller with ``|Va| <= Vmax`` survives.
+
+Linearise the true plant (payload and mismatch applied) about upright rest,
+``s_dot = A s + b Va + f F``, with ``f`` the state derivative per newton of a horizontal force at
+height ``z`` (``force = F``, ``force_moment = z F``). Let ``lambda > 0`` be the unstable eigenvalue
+of ``A`` and ``w`` its left eigenvector (``w A = lambda w``); the unstable mode ``q = w.s`` obeys
+``q_dot = lambda q + (w.b) Va + (w.f) F``. From ``q = 0``, a pulse ``F`` of duration ``tau``
+opposed by the full voltage leaves ``q(tau) = (|w.f| F - |w.b| Vmax) (e^(lambda tau) - 1) / lambda``,
+and ``q`` can still be brought back only while ``|q| < |w.b| Vmax / lambda``. So the push is
+survivable only if
+
+    |w.f| |F| < |w.b| Vmax e^(lambda tau) / (e^(lambda tau) - 1).
+
+The bound ignores the motion at the moment of the push, back-EMF at speed and sensor noise, so
+real controllers fall more often; it is the floor to report beside every fall rate. Nominal plant,
+``tau = 0.1`` s, force at the top (``z = 2 l``): 26.5 N at 24 V, 13.2 N at 12 V.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from twsbr_gym.dynamics import BATCHED, linearize
+from twsbr_gym.params import PlantParams, derive
+
+__all__ = ["unstable_mode", "push_limit"]
+
+
+def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0,
+                  force_height: float | None = None) -> tuple[float, float, float]:
+    """``(lambda [1/s], w.b [per V], w.f [per N])`` of the linearised plant at upright rest (``w``
+    the unit left eigenvector of the unstable pole; ``force_height`` [m] defaults to the top, ``2 l``)."""
+    params = params or PlantParams()
+    a, b = linearize(params, payload_mass, payload_position)
+    z = 2.0 * params.com_height if force_height is None else float(force_height)
+    c = derive(params, payload_mass, payload_position)
+    zero = np.zeros(1)
+    ax1, at1 = BATCHED.accel(zero, zero, zero, 0.0, 1.0, z, c)
+    ax0, at0 = BATCHED.accel(zero, zero, zero, 0.0, 0.0, 0.0, c)
+    f = np.array([0.0, float(ax1[0] - ax0[0]), 0.0, float(at1[0] - at0[0])])
+    values, vectors = np.linalg.eig(a.T)
+    k = int(np.argmax(values.real))
+    lam = float(values[k].real)
+    w = vectors[:, k].real
+    w = w / np.linalg.norm(w)
+    return lam, float(w @ b), float(w @ f)
+
+
+def push_limit(max_voltage: float, duration: float, params: PlantParams | None = None, payload_mass: float = 0.0,
+               payload_position: float = 1.0, force_height: float | None = None) -> float:
+    """The largest pulse amplitude [N] of ``duration`` [s] that the unstable mode can absorb at
+    ``max_voltage`` [V] (pushes at or above it make every controller fall)."""
+    lam, wb, wf = unstable_mode(params, payload_mass, payload_position, force_height)
+    if duration <= 0:
+        return math.inf
+    growth = math.exp(lam * duration)
+    return abs(wb) * max_voltage * growth / (growth - 1.0) / abs(wf)
