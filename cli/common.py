@@ -19,6 +19,7 @@ import numpy as np
 import scipy
 import typer
 from rich.console import Console
+from rich.table import Table
 
 import twsbr_gym
 from tuners.runtime.files import write_json
@@ -103,6 +104,24 @@ def fmt(v: Any, digits: int = 4) -> str:
             return "inf" if v > 0 else ("-inf" if v < 0 else "nan")
         return f"{v:.{digits}g}"
     return str(v)
+
+
+def ise_text(metrics: dict[str, Any]) -> str:
+    """An episode's ISE, or that it fell: a fallen episode's small ISE must not look like the best."""
+    if metrics.get("fell"):
+        return f"fell at {fmt(metrics.get('fall_time'), 3)} s"
+    return fmt(metrics.get("ise"))
+
+
+def vertical_table(title: str, rows: list[tuple[str, str, str]]) -> Table:
+    """A quantity / value / unit table: fits 80 columns however many quantities there are."""
+    t = Table(title=title)
+    t.add_column("quantity")
+    t.add_column("value", justify="right", overflow="fold")
+    t.add_column("unit")
+    for row in rows:
+        t.add_row(*row)
+    return t
 
 
 def exit_ok() -> None:

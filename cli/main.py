@@ -8,6 +8,7 @@ import sys
 
 import typer
 
+import twsbr_gym
 from cli.common import UsageFailure, flag
 from cli.evaluate import HELP as EVALUATE_HELP
 from cli.evaluate import evaluate
@@ -21,22 +22,46 @@ from cli.tune import HELP as TUNE_HELP
 from cli.tune import tune
 from twsbr_gym.errors import InvalidArgument
 
+SUMMARIES = {  # one line each in `twsbr --help`, never cut
+    "info": "parameters, derived constants, A, B and the open-loop poles",
+    "scenarios": "the registered scenarios",
+    "simulate": "one episode of one controller: metrics, figure, CSV, JSON",
+    "tune": "tune a controller (MPSO, MCS, CMA-ES, random) on an objective",
+    "train-ppo": "train the SB3 PPO baseline on the native vector env",
+    "reproduce": "the paper's experiment over seeds, robust tuning, judged",
+    "sweep": "a grid of tuning runs on any executor",
+    "evaluate": "several policies on the same Monte-Carlo draws",
+}
+
+
+def _version(value: bool) -> None:
+    if value:
+        print(f"twsbr-gym {twsbr_gym.__version__}")
+        raise typer.Exit(0)
+
+
 app = typer.Typer(name="twsbr", help="Two-wheeled self-balancing robot: simulate, tune and compare controllers.",
-                  add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None, no_args_is_help=True)
-app.command("info")(info)
-app.command("scenarios")(scenarios)
-app.command("simulate")(simulate)
-app.command("tune", help=TUNE_HELP)(tune)
+                  add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
+                  context_settings={"help_option_names": ["-h", "--help"]})
 
 
-app.command("train-ppo")(train_ppo)
-app.command("reproduce")(reproduce)
-app.command("sweep")(sweep)
-app.command("evaluate", help=EVALUATE_HELP)(evaluate)
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="print the version and exit")) -> None:
+    """Two-wheeled self-balancing robot: simulate, tune and compare controllers."""
+
+
+for _name, _fn, _help in (("info", info, None), ("scenarios", scenarios, None), ("simulate", simulate, None),
+                          ("tune", tune, TUNE_HELP), ("train-ppo", train_ppo, None), ("reproduce", reproduce, None),
+                          ("sweep", sweep, None), ("evaluate", evaluate, EVALUATE_HELP)):
+    app.command(_name, help=_help, short_help=SUMMARIES[_name])(_fn)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: Typer with one-line usage errors (exit 2) and no tracebacks."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv:  # no command: the normal help, as `twsbr --help` prints it
+        argv = ["--help"]
     try:
         rc = app(args=argv, standalone_mode=False, prog_name="twsbr")
     except UsageFailure as exc:

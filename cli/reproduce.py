@@ -17,7 +17,8 @@ def reproduce(ctx: typer.Context,
               out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
               ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
-              mc_seeds: int = typer.Option(2, "--mc-seeds", help="seeds of the Monte-Carlo-objective rows (0: none)"),
+              mc_seeds: int = typer.Option(None, "--mc-seeds",
+                                           help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"),
               mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
               executor: str = typer.Option("serial", "--executor", help="serial | process | dask | ray"),
@@ -39,6 +40,8 @@ def reproduce(ctx: typer.Context,
     check_executor(executor, workers, address)
     if seeds < 1 or seeds > 100:
         fail(f"--seeds: must be an integer in [1, 100], got {seeds}")
+    if mc_seeds is None:
+        mc_seeds = min(2, seeds)
     if not 0 <= mc_seeds <= seeds:
         fail(f"--mc-seeds: must be an integer in [0, --seeds], got {mc_seeds}")
     if not 0 <= mc_draws <= 100_000:

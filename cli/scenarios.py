@@ -10,7 +10,7 @@ from twsbr_gym.scenarios import SCENARIOS
 
 
 def scenarios(json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
-    """List the registered scenarios (reference, start tilt, uncertainty models)."""
+    """List the registered scenarios: name, description and uncertainty models (--json: everything)."""
     if json_out:
         emit({"command": "scenarios", "scenarios": [s.to_dict() for s in SCENARIOS.values()]})
         return

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import typer
-from rich.table import Table
 
-from cli.common import choice, console, emit, fail, fmt, run_folder, versions, write_json
+from cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, versions, vertical_table, write_json
 from cli.loading import build_policy
+from controllers.presets import preset_names
+from controllers.spec import CONTROLLERS
 from twsbr_gym import metrics
 from twsbr_gym.plotting import response_figure
 from twsbr_gym.references import REFERENCE_NAMES
@@ -26,9 +27,13 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
             w.writerow([repr(float(v)) for v in row])
 
 
+PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLERS)
+
+
 def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfsmc | smc | ppo"),
              variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
-             params: str = typer.Option(None, "--params", help="a preset name or a result.json of `twsbr tune`"),
+             params: str = typer.Option(None, "--params", help=f"a preset ({PRESET_LIST}), a result.json of `twsbr tune`, "
+                                        "or for ppo a model.zip of `twsbr train-ppo`"),
              scenario: str = typer.Option("nominal", "--scenario", help="a scenario name (twsbr scenarios) or file"),
              reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
              theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad]"),
@@ -41,6 +46,8 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
         choice("--reference", reference, REFERENCE_NAMES)
     if not np.isfinite(theta0) or abs(theta0) >= 0.5:
         fail(f"--theta0: must be a finite tilt with |theta0| < 0.5 rad, got {theta0}")
+    if not 0 <= seed < 2**63:
+        fail(f"--seed: must be an integer in [0, 2**63), got {seed}")
     if not np.isfinite(max_voltage) or max_voltage <= 0:
         fail(f"--max-voltage: must be > 0 V, got {max_voltage}")
     try:
@@ -56,8 +63,13 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
     tr = rollout(policy, env, seed=seed)
     m = metrics.row(metrics.summarize(tr))
     label = spec.label if spec is not None else "PPO"
-    response_figure([(label, tr, 0)], folder / "response.png",
-                    title=f"{label}, scenario {sc.name}, theta0 = {theta0} rad, {max_voltage:g} V")
+    limits = [m.voltage_limit for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
+    volts = min([max_voltage, *limits])
+    ref = env.config.reference
+    pushes = [float(m.start.value) for m in sc.uncertainties if m.kind == "force" and hasattr(m.start, "value")]
+    response_figure([(label, tr, 0)], folder / "response.png", marks=pushes,
+                    title=f"{label} ({source['source']}): scenario {sc.name}, {ref.name} reference,\n"
+                          f"theta0 = {theta0} rad, {volts:g} V limit")
     write_csv(folder / "trajectory.csv", tr.to_columns(0))
     result = {"command": "simulate", "controller": controller, "variant": spec.variant if spec else None,
               "params": policy.params_dict() if spec else None, "params_source": source,
@@ -65,13 +77,8 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
               "max_voltage": max_voltage, "seed": seed, "metrics": m, "versions": versions(),
               "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}
     write_json(folder / "result.json", {"schema_version": 1, **result})
-    t = Table(title=f"{label} on {sc.name}")
-    t.add_column("metric")
-    t.add_column("value", justify="right")
-    t.add_column("unit")
-    for k, v in m.items():
-        t.add_row(k, fmt(v), metrics.METRIC_UNITS.get(k, ""))
-    console.print(t)
+    rows = [(k, ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, "")) for k, v in m.items()]
+    console.print(vertical_table(f"{label} on {sc.name}", rows))
     console.print(f"wrote {folder}/result.json, response.png, trajectory.csv")
     if json_out:
         emit(result)

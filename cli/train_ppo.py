@@ -19,7 +19,8 @@ def train_ppo(ctx: typer.Context,
               seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
               scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation"),
               device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
-              eval_every: int = typer.Option(65_536, "--eval-every", help="steps between evaluations"),
+              eval_every: int = typer.Option(None, "--eval-every",
+                                             help="steps between evaluations (default: a tenth of the budget)"),
               eval_episodes: int = typer.Option(100, "--eval-episodes", help="seeded evaluation episodes"),
               out: Path = typer.Option(None, "--out", help="run folder (default runs/train-ppo-<timestamp>)"),
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted run in its folder "
@@ -51,11 +52,11 @@ def train_ppo(ctx: typer.Context,
         except ValueError:
             fail(f"--scenario: unknown value {scenario!r}; allowed: {', '.join(scenario_names())}")
     if resume is None:
-        try:
-            settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
-                                   eval_every=eval_every, eval_episodes=eval_episodes)
-        except ValueError as exc:
-            fail(str(exc))
+        settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
+                               eval_every=eval_every, eval_episodes=eval_episodes)
+        if settings.steps != settings.timesteps:
+            console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, whole rollouts of "
+                          f"{settings.n_envs} envs x 2,048 steps")
         folder = run_folder("train-ppo", out)
     else:
         folder = resume
@@ -68,11 +69,12 @@ def train_ppo(ctx: typer.Context,
         raise SystemExit(130) from None
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
     t = Table(title="PPO, deterministic evaluation")
-    for col in ("model", "steps", "balance", "track", "mean ISE", "fall rate"):
+    for col in ("model", "steps", "balance", "track", "fall rate", "ISE upright"):
         t.add_column(col, justify="right")
     for name in ("best", "final"):
         r = result[name]
-        t.add_row(name, str(r["timesteps"]), fmt(r["balance"]), fmt(r["track"]), fmt(r["ise_mean"]), fmt(r["fall_rate"]))
+        t.add_row(name, str(r["timesteps"]), fmt(r["balance"]), fmt(r["track"]), fmt(r["fall_rate"]),
+                  fmt(r.get("ise_upright_mean")))
     console.print(t)
     console.print(f"wrote {folder}/model.zip, result.json, learning.png ({result['seconds']:.0f} s)")
     if json_out:

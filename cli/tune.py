@@ -11,7 +11,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, write_json
+from cli.common import console, emit, fail, fmt, ise_text, reject_with_resume, run_folder, vertical_table, write_json
 from controllers.spec import ControllerSpec
 from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from tuners.tuning.session import TuneSettings, TuningRun
@@ -103,14 +103,14 @@ def tune(ctx: typer.Context,
         t.add_row(k, fmt(v, 6), unit)
     console.print(t)
     m = result["metrics"]
-    mt = Table(title="Tuned controller (theta0 = 0.1, step of 1 m at t = 1 s)")
-    for col in ("ISE", "ISE rest", "t_s", "t_h", "overshoot %", "peak V", "chattering V/s", "evaluations",
-                "env-steps", "seconds"):
-        mt.add_column(col, justify="right")
-    mt.add_row(fmt(m["ise"]), fmt(m["ise_rest"]), fmt(m["settling_time"]), fmt(m["hitting_time"]),
-               fmt(m["overshoot"]), fmt(m["peak_voltage"]), fmt(m["chattering"]), str(result["evaluations"]),
-               str(result["env_steps"]), f"{result['seconds']:.2f}")
-    console.print(mt)
+    rest = result["episodes"]["rest"]
+    console.print(vertical_table("Tuned controller on the benchmark episodes (1 m step at t = 1 s)", [
+        ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"), ("ISE from rest", ise_text(rest), "m^2 s"),
+        ("settling time t_s", fmt(m["settling_time"]), "s"), ("hitting time t_h", fmt(m["hitting_time"]), "s"),
+        ("overshoot", fmt(m["overshoot"]), "%"), ("peak voltage", fmt(m["peak_voltage"]), "V"),
+        ("chattering", fmt(m["chattering"]), "V/s"), ("best cost", fmt(result["best_cost"], 6), ""),
+        ("evaluations", str(result["evaluations"]), ""), ("env-steps", str(result["env_steps"]), ""),
+        ("tuning time", f"{result['seconds']:.2f}", "s")]))
     console.print(f"{'success' if m['success'] else 'NOT successful'}: wrote {folder}/result.json")
     if json_out:
         emit({**result, "folder": str(folder)})

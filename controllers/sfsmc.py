@@ -2,7 +2,7 @@
 
 ``s_x = lambda_x e_x + e_x_dot`` and
 ``Va = K1 (x - x_ref) + K2 (x_dot - x_ref_dot) + K3 theta + K4 theta_dot - k_x sat(s_x / phi)``
-(shared/spec/controllers.md: with ``K >= 0`` and the **minus** sign the switching term reinforces
+(docs/controllers.md: with ``K >= 0`` and the **minus** sign the switching term reinforces
 the non-minimum-phase position feedback). Model-free: it needs no plant."""
 
 from __future__ import annotations

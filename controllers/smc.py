@@ -1,4 +1,4 @@
-"""The paper's classic sliding-mode controller, in three variants (shared/spec/controllers.md).
+"""The paper's classic sliding-mode controller, in three variants (docs/controllers.md).
 
 Surfaces ``s_x = lambda_x e_x + e_x_dot`` and ``s_th = lambda_th e_th + e_th_dot``; the nominal
 plant is affine in ``Va``: ``x_ddot = f_x + b_x Va``, ``theta_ddot = f_th + b_th Va`` with

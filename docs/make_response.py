@@ -6,7 +6,7 @@ from controllers import make_controller
 from twsbr_gym.plotting import response_figure
 from twsbr_gym.rollout import make_rollout_env, rollout
 
-CURVES = [("LQR", "lqr", None), ("SFSMC (default preset)", "sfsmc", None), ("SMC decoupled", "smc", None),
+CURVES = [("LQR", "lqr", None), ("SFSMC (default: robust-tuned)", "sfsmc", None), ("SMC decoupled (default)", "smc", None),
           ("SFSMC, the paper's gains", "sfsmc", "paper-mpso")]
 
 if __name__ == "__main__":

@@ -58,3 +58,19 @@ def test_the_private_check_sees_one(tmp_path):
     f.write_text("def f(env, self):\n    return env._x + self._y + env.__class__.__name__.__len__()\n")
     assert [h.split(" ")[1] for h in _private_reads(f)] == ["._x"]
 
+
+
+def test_no_file_of_the_project_refers_to_material_outside_it():
+    """The project stands on its own: no tracked text file points into a folder beside it."""
+    import subprocess
+
+    needle = "shared" + "/"
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    hits = []
+    for name in files:
+        try:
+            text = (ROOT / name).read_text()
+        except (UnicodeDecodeError, FileNotFoundError):
+            continue
+        hits += [f"{name}:{i}" for i, line in enumerate(text.splitlines(), 1) if needle in line]
+    assert hits == []

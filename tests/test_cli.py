@@ -125,3 +125,56 @@ def test_foreign_resume_folder(tmp_path):
 def test_main_returns_exit_codes_in_process(capsys):
     assert main(["tune", "--algo", "nope"]) == 2
     assert "allowed: mcs, mpso" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args", [
+    ["info"], ["scenarios"], ["simulate", "--controller", "sfsmc", "--params", "paper-mpso"],
+    ["tune", "--algo", "mpso", "--controller", "smc", "--iterations", "1", "--population", "4"],
+    ["evaluate", "--controller", "lqr", "--controller", "smc:aggregated", "--params", "default", "--params",
+     "aggregated-robust", "--monte-carlo", "4"],
+])
+def test_every_table_fits_80_columns(args, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from killing import ROOT
+
+    out_args = ["--out", str(tmp_path / "o")] if args[0] in ("simulate", "tune", "evaluate") else []
+    out = subprocess.run([sys.executable, "-m", "cli.main", *args, *out_args], capture_output=True, text=True, cwd=ROOT,
+                         env={**os.environ, "COLUMNS": "80", "MPLBACKEND": "Agg"})
+    assert out.returncode == 0, out.stderr[-1500:]
+    table = [line for line in out.stderr.splitlines() if any(c in line for c in "┃│┏└┡")]
+    assert len(table) >= 4  # tables were printed (a run folder's path may be longer: it is not cut)
+    assert "…" not in out.stderr and max(len(line) for line in table) <= 80
+
+
+def test_help_version_and_no_command():
+    top = cli(check=True)
+    assert top.stdout.startswith("Usage: twsbr") and "..." not in top.stdout.split("Commands:")[1]
+    assert "evaluate   several policies on the same Monte-Carlo draws" in top.stdout
+    assert cli("--version").stdout.strip() == "twsbr-gym 0.1.0"
+    assert cli("tune", "-h").stdout.startswith("Usage: twsbr tune")
+    presets = cli("simulate", "--help").stdout
+    assert "aggregated-robust" in presets and "model.zip" in presets
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["simulate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
+    (["tune", "--seed", "-1"], "--seed: must be an integer >= 0"),
+    (["evaluate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**40)"),
+    (["train-ppo", "--seed", "-1"], "--seed: must be an integer in [0, 2**32)"),
+])
+def test_negative_seeds_are_one_line_and_leave_no_folder(args, needle, tmp_path):
+    out = cli(*args, "--out", str(tmp_path / "o"), check=False)
+    assert out.returncode == 2 and out.stderr.strip().splitlines() == [out.stderr.strip()], out.stderr
+    assert needle in out.stderr and not (tmp_path / "o").exists()
+
+
+def test_a_fallen_episode_is_shown_as_fallen(tmp_path):
+    doc = json.loads(cli("simulate", "--controller", "sfsmc", "--params", "paper-mpso", "--out", str(tmp_path / "s"),
+                         "--json").stdout)
+    out = cli("simulate", "--controller", "sfsmc", "--params", "paper-mpso", "--out", str(tmp_path / "t"))
+    assert doc["metrics"]["fell"] and "fell at 0.32 s" in out.stderr
+    row = next(line for line in out.stderr.splitlines() if line.startswith("│ ise "))
+    assert "e-" not in row and "0.0003" not in row  # the small ISE up to the fall is not shown as the ISE

@@ -1,4 +1,4 @@
-"""Controllers (shared/spec/controllers.md) and metrics (experiments.md)."""
+"""Controllers (docs/controllers.md) and metrics (docs/metrics.md)."""
 
 import numpy as np
 import pytest
@@ -91,7 +91,7 @@ def test_printed_smc_falls():
 
 
 def test_policy_contract_and_bad_input():
-    pol = SFSMC()
+    pol = SFSMC([78.24, 90.46, 441.1, 150.0, 0.1, 19.30])
     obs = np.zeros(7)
     assert pol.act(obs).shape == (1,) and pol.act(np.zeros((5, 7))).shape == (5, 1)
     a, state = pol.predict(np.zeros((3, 7)))

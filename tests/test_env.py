@@ -1,4 +1,4 @@
-"""The TWSBR-v0 contract of shared/spec/env.md."""
+"""The TWSBR-v0 contract (docs/env.md)."""
 
 import math
 import subprocess

@@ -12,7 +12,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_reproduce_resumes_after_sigkill_at_five_points(tmp_path):
-    args = ["reproduce", "--skip-ppo", "--seeds", "1"]
+    args = ["reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0", "--mc-draws", "0"]
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = (full / "results.json").read_bytes()

@@ -1,4 +1,4 @@
-"""Pins the facts of shared/spec/model.md."""
+"""Pins the facts of docs/model.md."""
 
 import itertools
 

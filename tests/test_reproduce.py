@@ -33,7 +33,7 @@ def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
     doc = json.loads(out.stdout)
     folder = Path(doc["folder"])
     for f in ("report.md", "results.json", "results.csv", "timings.json", "response_nominal.png",
-              "response_paper.png", "convergence.png"):
+              "response_paper.png", "convergence.png", "pareto.png"):
         assert (folder / f).exists(), f
     assert (folder / "results.json").read_bytes() == (DOCS / "results.json").read_bytes()
     assert (folder / "results.csv").read_bytes() == (DOCS / "results.csv").read_bytes()
@@ -53,7 +53,8 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     import time
 
     folder = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--seeds", "2", "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--seeds", "2", "--mc-seeds", "0",
+                             "--mc-draws", "0", "--out",
                              str(folder)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     while time.time() < deadline and len(list((folder / "partial").glob("*.json"))) < 3:
@@ -66,7 +67,7 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-1000:]
     assert "reused" in out.stderr
-    fresh = run(tmp_path / "fresh", "--skip-ppo", "--seeds", "2")
+    fresh = run(tmp_path / "fresh", "--skip-ppo", "--seeds", "2", "--mc-seeds", "0", "--mc-draws", "0")
     assert fresh.returncode == 0
     assert (folder / "results.json").read_bytes() == (Path(json.loads(fresh.stdout)["folder"]) / "results.json").read_bytes()
 
@@ -76,7 +77,7 @@ def test_reproduce_is_identical_on_every_executor(tmp_path):
     pytest.importorskip("distributed")
     docs = {}
     for kind in ("serial", "process", "dask"):
-        out = run(tmp_path / kind, "--skip-ppo", "--seeds", "1", "--executor", kind, "--workers", "2")
+        out = run(tmp_path / kind, "--skip-ppo", "--seeds", "1", "--mc-draws", "100", "--executor", kind, "--workers", "2")
         assert out.returncode == 0, out.stderr[-1500:]
         docs[kind] = (Path(json.loads(out.stdout)["folder"]) / "results.json").read_bytes()
     assert docs["serial"] == docs["process"] == docs["dask"]

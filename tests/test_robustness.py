@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from killing import cli
 
+from controllers.presets import get_preset
 from controllers.spec import ControllerSpec
 from tuners.evaluation import (
     MAX_DRAW_SEED,
     MAX_DRAWS,
     PolicyRef,
+    benchmark_episodes,
     draws,
     evaluation_draw_seeds,
     monte_carlo_tasks,
@@ -101,7 +103,7 @@ def test_wilson_interval_by_hand():
 def test_monte_carlo_cost_is_the_nominal_cost_plus_the_weighted_fall_share():
     obj = ControllerObjective("sfsmc", "monte-carlo", draws=12, seed=4)
     assert obj.n_episodes == 14 and [e.name for e in obj.episodes[:2]] == ["theta0=0.1", "rest"]
-    x = np.array([obj.space.defaults, [59.56, 78.50, 600.0, 149.38, 1.152, 0.012]])
+    x = np.array([[78.24, 90.46, 441.1, 150.0, 0.1, 19.30], [59.56, 78.50, 600.0, 149.38, 1.152, 0.012]])
     j, ise, fell = obj.episode_costs(x)
     expected = j[:, :2].sum(axis=1) + FALL_WEIGHT * fell[:, 2:].sum(axis=1) / 12
     np.testing.assert_allclose(obj(x), expected, rtol=1e-15)
@@ -239,3 +241,28 @@ def test_evaluate_refuses_bad_input_and_leaves_no_folder(make, needle, tmp_path)
     out = cli("evaluate", *make(tmp_path), "--out", str(tmp_path / "e"), check=False)
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1 and needle in out.stderr, out.stderr
     assert "Traceback" not in out.stderr and not (tmp_path / "e").exists()
+
+
+# ---------------------------------------------------------------- presets that are what they say
+def test_the_robust_sfsmc_preset_is_what_its_command_makes(tmp_path):
+    """`twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0`, as issued."""
+    doc = json.loads(cli("tune", "--algo", "cmaes", "--controller", "sfsmc", "--objective", "monte-carlo", "--seed", "0",
+                         "--out", str(tmp_path / "t"), "--json").stdout)
+    assert doc["best_vector"] == get_preset("sfsmc", "default")["params"]
+    assert doc["evaluations"] == 12 * 31 and doc["objective"]["draws"] == 150
+    assert doc["metrics"]["ise"] == pytest.approx(0.97389, abs=1e-5) and doc["metrics"]["success"]
+
+
+def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
+    refs = [PolicyRef("lqr", ControllerSpec("lqr")), PolicyRef("sfsmc", ControllerSpec("sfsmc")),
+            PolicyRef("smc", ControllerSpec("smc")), PolicyRef("old", ControllerSpec("sfsmc"),
+                                                           tuple(get_preset("sfsmc", "robust-4")["params"]))]
+    s = summarize_mc([run_mc_task(t) for t in monte_carlo_tasks(refs, 1000, 0, 250)])
+    fall = {k: v["fall_rate"] for k, v in s["policies"].items()}
+    assert fall == {"lqr": 0.293, "sfsmc": 0.175, "smc": 0.183, "old": 0.572}
+    assert fall["sfsmc"] <= 0.7 * fall["lqr"] and fall["smc"] <= 0.7 * fall["lqr"]
+    assert s["floor"] == pytest.approx(0.098) and s["policies"]["sfsmc"]["fall_rate_survivable"] < fall["sfsmc"]
+    nominal = {name: benchmark_episodes(ControllerSpec(name).build())[1]["theta0=0.1"]["ise"] for name in ("lqr", "sfsmc",
+                                                                                                         "smc")}
+    assert nominal["lqr"] == pytest.approx(1.0453, abs=1e-4)
+    assert nominal["sfsmc"] < nominal["lqr"] and nominal["smc"] < nominal["lqr"]

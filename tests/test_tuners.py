@@ -1,4 +1,4 @@
-"""MPSO and MCS exactly as shared/spec/tuners.md, and the objective on the vector env."""
+"""MPSO and MCS exactly as docs/tuners.md defines them, and the objective on the vector env."""
 
 import json
 

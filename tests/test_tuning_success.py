@@ -1,4 +1,4 @@
-"""The success rates of shared/spec/controllers.md ("Tests the measurements support").
+"""The success rates of docs/controllers.md ("Tests the measurements support").
 
 Seeds 0-9, 20 iterations, phi = 1, 24 V; the ten seeds of one configuration run in lockstep as one
 batched rollout per phase. Success: upright for 10 s and within 2 cm of the target at 10 s, from

@@ -103,6 +103,7 @@ def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: in
     track = metrics.tracked(m["fell"], m["final_error"])
     finite_ts = m["settling_time"][np.isfinite(m["settling_time"])]
     return {"balance": float(upright.mean()), "track": float(track.mean()), "ise_mean": float(m["ise"].mean()),
+            "ise_upright_mean": float(m["ise"][upright].mean()) if upright.any() else None,
             "ise_median": float(np.median(m["ise"])), "fall_rate": float(m["fell"].mean()),
             "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
             "episodes": episodes}

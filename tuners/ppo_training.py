@@ -43,16 +43,31 @@ class PPOSettings:
     seed: int = 0
     scenario: str | None = None
     device: str = "cpu"
-    eval_every: int = 65_536
+    eval_every: int | None = None
     eval_episodes: int = 100
 
+    @property
+    def steps(self) -> int:
+        """The env-steps actually run: ``timesteps`` rounded up to whole rollouts."""
+        rollout = ROLLOUT_STEPS * self.n_envs
+        return -(-self.timesteps // rollout) * rollout
+
     def __post_init__(self) -> None:
+        if self.eval_every is None:  # ten evaluations over the budget, whatever it is
+            self.eval_every = max(self.n_envs, self.steps // 10 // self.n_envs * self.n_envs) \
+                if isinstance(self.timesteps, int) and isinstance(self.n_envs, int) and self.n_envs > 0 else 0
         for name in ("timesteps", "n_envs", "eval_every", "eval_episodes"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise InvalidArgument(name, f"must be an integer >= 1, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+            raise InvalidArgument("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
+
+
+ROLLOUT_STEPS = 2048
+"""SB3's PPO ``n_steps``: training runs in whole rollouts of ``n_envs x ROLLOUT_STEPS`` env-steps."""
 
 
 def _better(a: dict[str, Any], b: dict[str, Any] | None) -> bool:
@@ -157,7 +172,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
                     best = ev
                     atomic_write(folder / "model.zip", model_bytes())
                 log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
-                    f"ISE {ev['ise_mean']:.3f}")
+                    f"fall rate {ev['fall_rate']:.2f}, ISE of the upright {ev['ise_upright_mean']:.3f}")
             return True
 
     remaining = settings.timesteps - model.num_timesteps
@@ -193,9 +208,9 @@ def _learning_figure(curve: list[dict[str, Any]], path: Path) -> None:
     a1.set_ylim(-0.02, 1.02)
     a1.legend()
     a1.grid(True, alpha=0.3)
-    a2.plot(steps, [c["ise_mean"] for c in curve], marker="o")
+    a2.plot(steps, [np.nan if c.get("ise_upright_mean") is None else c["ise_upright_mean"] for c in curve], marker="o")
     a2.set_yscale("log")
-    a2.set_ylabel("mean ISE [m^2 s]")
+    a2.set_ylabel("mean ISE of the upright episodes [m^2 s]")
     a2.set_xlabel("environment steps")
     a2.grid(True, which="both", alpha=0.3)
     fig.suptitle("PPO on TWSBR-v0: deterministic evaluation")

@@ -167,7 +167,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     Invalid values raise ``ValueError`` naming the argument and what is allowed.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt: "human" plays in real time
 
     def __init__(self, render_mode: str | None = None, *, scenario: Any = None, reference: Any = None,
                  initial_tilt: Any = None, uncertainties: Any = (), **kwargs: Any):
@@ -180,6 +180,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self.config = EnvConfig.build(reference=reference if reference is not None else "step",
                                       initial_tilt=initial_tilt, uncertainties=models, **kwargs)
         self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / self.config.dt))}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
         self.state: tuple[float, float, float, float] | None = None

@@ -74,7 +74,8 @@ class Weights(NamedTuple):
 
 # ----------------------------------------------------------------------------- one vector-env step
 _step: dict[bool, Any] = {}
-_parallel_lock = threading.Lock()  # numba's default (workqueue) threading layer is not thread-safe
+PARALLEL_LOCK = threading.Lock()
+"""Held around every parallel compiled call: numba's default (workqueue) threading layer is not thread-safe."""
 PARALLEL_MIN_ENVS = 512
 """Batches of at least this many sub-envs are stepped on all of numba's threads (``prange``): each
 sub-env is computed alone, so the result is the same on any number of threads."""
@@ -170,7 +171,7 @@ def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], act
             int(config.substeps), float(config.tilt_limit), float(config.error_limit),
             Weights.of(w), int(max_steps), *out)
     if parallel:
-        with _parallel_lock:
+        with PARALLEL_LOCK:
             _step[parallel](*args)
     else:
         _step[parallel](*args)

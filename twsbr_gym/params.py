@@ -1,7 +1,7 @@
 """Plant parameters of the two-wheeled self-balancing robot and the constants derived from them.
 
 Units are SI throughout: kg, m, s, V, A, N, rad. The values are Table I of Karam, Habeeb and
-Mjeed; see ``shared/spec/model.md`` for what each one means here (``wheel_mass`` and
+Mjeed; see docs/model.md for what each one means here (``wheel_mass`` and
 ``wheel_inertia`` are *per wheel*; ``body_inertia`` is about the body's own centre of mass).
 """
 

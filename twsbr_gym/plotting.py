@@ -25,41 +25,41 @@ def _plt():
     return plt
 
 
-def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | Path, title: str = "") -> Path:
-    """Position (with reference), tilt, error, voltage and sliding variable against time, one
-    line per ``(label, trajectory, sub-env index)``, all overlaid."""
+def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | Path | None, title: str = "",
+                    marks: Sequence[float] = ()) -> Any:
+    """Position (with the reference over the whole horizon), tilt, error, voltage and, where a
+    curve has one, the sliding variable against time; one line per ``(label, trajectory, sub-env
+    index)``, one colour per curve in every panel; ``marks`` [s] (pushes) drawn as dotted lines.
+    Saved to ``path`` if given; returns the figure."""
     plt = _plt()
-    fig, axes = plt.subplots(5, 1, figsize=(8, 11), sharex=True)
-    for label, tr, i in curves:
+    sliding = [tr.sliding is not None and np.isfinite(tr.sliding[: int(tr.steps[i]) + 1, i]).any() for _, tr, i in curves]
+    rows = 5 if any(sliding) else 4
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.2 * rows), sharex=True)
+    for k, ((label, tr, i), has_s) in enumerate(zip(curves, sliding, strict=True)):
         n = int(tr.steps[i]) + 1
         t = tr.t[:n]
-        axes[0].plot(t, tr.x[:n, i], label=label + (" (fell)" if tr.fell[i] else ""))
-        axes[1].plot(t, tr.theta[:n, i], label=label)
-        axes[2].plot(t, tr.error[:n, i], label=label)
-        axes[3].plot(t[:-1], tr.voltage[: n - 1, i], label=label)
-        if tr.sliding is not None:
-            axes[4].plot(t, tr.sliding[:n, i], label=label)
+        c = f"C{k % 10}"
+        axes[0].plot(t, tr.x[:n, i], color=c, label=label + (" (fell)" if tr.fell[i] else ""))
+        axes[1].plot(t, tr.theta[:n, i], color=c, label=label)
+        axes[2].plot(t, tr.error[:n, i], color=c, label=label)
+        axes[3].plot(t[:-1], tr.voltage[: n - 1, i], color=c, label=label)
+        if has_s:
+            axes[4].plot(t, tr.sliding[:n, i], color=c, label=label)
     if curves:
         _, tr0, i0 = curves[0]
-        axes[0].plot(tr0.t, tr0.x_ref[:, i0], "k--", lw=1, label="reference")
+        ref = tr0.x_ref[:, i0] if tr0.reference is None else tr0.reference
+        axes[0].plot(tr0.t, ref, "k--", lw=1, label="reference")
     labels = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]", "sliding variable s [m/s]"]
-    for ax, lab in zip(axes, labels, strict=True):
+    for ax, lab in zip(axes, labels, strict=False):
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
+        for m in marks:
+            ax.axvline(m, color="0.4", ls=":", lw=1)
     axes[0].legend(loc="lower right", fontsize=8)
-    if not any(tr.sliding is not None for _, tr, _ in curves):
-        axes[4].text(0.5, 0.5, "no sliding variable (not a sliding-mode controller)", ha="center",
-                     va="center", transform=axes[4].transAxes)
-    else:
+    if rows == 5:
         axes[4].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time t [s]")
-    if title:
-        fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(fig, path, title)
 
 
 def convergence_figure(series: dict[str, Any], path: str | Path, per_iteration: dict[str, int] | None = None,
@@ -81,8 +81,12 @@ def convergence_figure(series: dict[str, Any], path: str | Path, per_iteration: 
             ax.plot(evals, med, label=f"{label} (median of {h.shape[0]})")
             ax.fill_between(evals, q1, q3, alpha=0.25)
     ax.set_xlabel("evaluations (candidate vectors)")
-    ax.set_ylabel("best-so-far fitness (sum of episode ISE) [m^2 s]")
+    ax.set_ylabel("best-so-far fitness (fall-penalised ISE)")
     ax.set_yscale("log")
+    from matplotlib.ticker import LogFormatter
+
+    ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
+    ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(2, 0.5)))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     ax.set_title(title)
@@ -137,15 +141,20 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
 def pareto_figure(points: dict[str, tuple[float, float]], floor: float, path: str | Path | None = None,
                   title: str = "") -> Any:
     """Nominal ISE [m^2 s] against the Monte-Carlo fall rate, one marker per ``label -> (fall
-    rate, ISE)``, with the physical floor (no controller falls less) as a vertical line."""
+    rate, ISE)`` (the marker's shape from the label's last word: its objective), with the physical
+    floor (no controller falls less) as a vertical line."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    for label, (fall, ise) in points.items():
-        ax.plot([fall], [ise], marker="s" if label in ("LQR", "PPO") else "o", ms=7, ls="none", label=label)
+    fig, ax = plt.subplots(figsize=(10, 5.5))
+    shapes = {"benchmark": "o", "robust": "^", "monte-carlo": "*"}
+    colours = plt.get_cmap("tab20")
+    for k, (label, (fall, ise)) in enumerate(points.items()):
+        shape = shapes.get(label.rsplit("/", 1)[-1].strip(), "s")
+        ax.plot([fall], [ise], marker=shape, ms=11 if shape == "*" else 7, ls="none", color=colours(k % 20),
+                label=label)
     ax.axvline(floor, color="k", ls="--", lw=1.2, label=f"physical floor ({floor:.3f})")
     ax.set_xlabel("fall rate on the Monte-Carlo suite")
     ax.set_ylabel("nominal ISE, 1 m step from theta0 = 0.1 [m^2 s]")
-    ax.set_xlim(0.0, max([f for f, _ in points.values()] + [floor]) * 1.1 + 0.02)
+    ax.set_xlim(0.0, max([f for f, _ in points.values()] + [floor]) * 1.05 + 0.02)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     return _finish(fig, path, title)

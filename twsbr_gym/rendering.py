@@ -24,7 +24,8 @@ class Renderer:
         except ImportError as exc:
             from gymnasium.error import DependencyNotInstalled
 
-            raise DependencyNotInstalled('pygame is not installed; run `pip install "twsbr-gym[render]"`') from exc
+            raise DependencyNotInstalled("rendering needs the render extra: "
+                                         "pip install -c constraints.txt -e '.[render]'") from exc
         self.pygame, self.gfxdraw = pygame, gfxdraw
         self.mode, self.fps = mode, fps
         if mode == "human":

@@ -41,7 +41,8 @@ class Trajectory:
     ``x, x_dot, theta, theta_dot, x_ref, error`` [m, m/s, rad, rad/s, m, m] have shape
     ``(T + 1, n)`` (true states, noise-free); ``voltage`` [V] and ``action`` ``(T, n)``;
     ``sliding`` ``(T + 1, n)`` or None. ``steps`` is how many steps each sub-env took before it
-    terminated (``T`` if it never did), ``fell`` whether it terminated, ``dt`` [s]."""
+    terminated (``T`` if it never did), ``fell`` whether it terminated, ``dt`` [s]; ``reference``
+    ``(T + 1,)`` is ``x_ref`` over the whole horizon (every sub-env shares one reference)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -59,6 +60,7 @@ class Trajectory:
     dt: float
     step_amplitude: float
     step_time: float
+    reference: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -82,7 +84,7 @@ class Trajectory:
         return Trajectory(self.t, pick(self.x), pick(self.x_dot), pick(self.theta), pick(self.theta_dot),
                           pick(self.x_ref), pick(self.error), pick(self.voltage), pick(self.action),
                           pick(self.sliding), self.boundary_layer, self.steps[idx], self.fell[idx], self.dt,
-                          self.step_amplitude, self.step_time)
+                          self.step_amplitude, self.step_time, self.reference)
 
     def to_columns(self, i: int = 0) -> dict[str, np.ndarray]:
         """One sub-env's trajectory as CSV-ready columns (cut at its termination)."""
@@ -152,4 +154,6 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     ref = env.config.reference
     return Trajectory(t=np.arange(horizon + 1) * env.dt, voltage=volt, action=act, sliding=sliding,
                       boundary_layer=policy.boundary_layer, steps=steps, fell=fell, dt=env.dt,
-                      step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time, **rec)
+                      step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time,
+                      reference=np.broadcast_to(np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float),
+                                                (horizon + 1,)).copy(), **rec)

@@ -21,6 +21,10 @@ from twsbr_gym.uncertainty import Distribution, Model, UncertaintySet, as_distri
 __all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH", "StepRule",
            "make_step_rule", "SCALAR_RULE", "BATCHED_RULE", "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT"]
 
+ENV_ARGUMENTS = ("max_voltage", "simplified_motor", "payload_mass", "payload_position", "force_height", "substeps",
+                 "dt", "reference", "initial_tilt", "scenario", "uncertainties", "tilt_limit", "error_limit",
+                 "reward_weights", "render_mode")
+"""The env's keyword arguments besides the plant parameters (both faces; the vector env adds its own)."""
 DEFAULT_DT = 0.01
 TILT_LIMIT = 0.5
 ERROR_LIMIT = 5.0
@@ -142,6 +146,10 @@ class EnvConfig:
               uncertainties: Any = (), initial_tilt: Any = None, tilt_limit: float = TILT_LIMIT,
               error_limit: float = ERROR_LIMIT, reward_weights: RewardWeights | dict | None = None,
               **plant: Any) -> EnvConfig:
+        unknown = sorted(set(plant) - set(PlantParams.names()))
+        if unknown:
+            raise ValueError(f"unknown plant parameter or argument(s) {unknown}; allowed: the plant parameters "
+                             f"{list(PlantParams.names())} and {list(ENV_ARGUMENTS)}")
         params = PlantParams.from_kwargs(**plant)
         pm = np.asarray(payload_mass, dtype=float)
         if not np.all(np.isfinite(pm)) or np.any(pm < 0):

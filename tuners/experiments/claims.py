@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from controllers.spec import ControllerSpec
+from tuners.optimizers import ALGORITHM_LABELS
 
 __all__ = ["judge_claims", "run_key", "fmt"]
 
@@ -52,8 +53,8 @@ def judge_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
                                        f"one-sided Mann-Whitney p = {p:.3g}, {len(a)} seeds"})
     falls = [results["robustness"][k]["step"]["fall_rate"] for k in results["robustness"] if "paper-" in k]
     claims.append({"claim": "The paper's printed gains balance and track the robot", "holds": bool(max(falls) == 0),
-                   "evidence": f"fall rate of the four printed gain sets from theta0 = 0.1: {falls} (model.md: the tilt gains "
-                               "are ~100x too small, stability needs K3 > 101 V/rad)"})
+                   "evidence": f"fall rate of the four printed gain sets from theta0 = 0.1: {falls} (docs/model.md: "
+                               "the tilt gains are ~100x too small, stability needs K3 > 101 V/rad)"})
     for algo in ("mpso", "mcs"):
         rs = results["robustness"]
         ma, mb = rs[run_key(SFSMC, algo, "benchmark")]["mismatch"], rs[run_key(SMC, algo, "benchmark")]["mismatch"]
@@ -91,7 +92,8 @@ def _robust_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
 
     for algo in ("cmaes", "mpso", "mcs"):
         a, b = mc(SFSMC, algo)["monte_carlo"]["fall_rate_median"], mc(SMC, algo)["monte_carlo"]["fall_rate_median"]
-        claims.append({"claim": f"SFSMC is more robust than the model-based SMC under robust tuning ({algo.upper()})",
+        claims.append({"claim": f"SFSMC is more robust than the model-based SMC under robust tuning "
+                                f"({ALGORITHM_LABELS[algo]})",
                        "holds": bool(a < b),
                        "evidence": f"median fall rate over seeds on {draws} Monte-Carlo draws: SFSMC {a:.3f} vs SMC {b:.3f}"})
     a = mc(SFSMC, "cmaes")["monte_carlo"]["fall_rate_median"]

@@ -124,13 +124,13 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
             b = c["benchmark"]
             table = "VI" if algo == "mpso" else "VII"
             out.append(f"| {name} / {algo.upper()} | {ts} (Table {table}) | {th} | {ise} | {_miq(b['settling_time'])} | "
-                       f"{_miq(b['hitting_time'])} | {_miq(b['ise'])} | {sum(c['success'])}/{n} | "
+                       f"{_miq(b['hitting_time'])} | {_miq(b['ise'])} | {sum(c['success'])}/{len(c['seeds'])} | "
                        f"{timings['per_config'][c['key']] / n:.2f} per seed (lockstep) | {c['evaluations']} |")
     out += ["", "Other configurations:", "", "| configuration | ISE (theta0 = 0.1) | t_s | success | best fitness |",
             "|---|---|---|---|---|"]
     for c in results["configs"]:
         out.append(f"| {c['label']} | {_miq(c['benchmark']['ise'])} | {_miq(c['benchmark']['settling_time'])} | "
-                   f"{sum(c['success'])}/{n} | {_f(float(np.median(c['best_costs'])), 4)} |")
+                   f"{sum(c['success'])}/{len(c['seeds'])} | {_f(float(np.median(c['best_costs'])), 4)} |")
     names = [s[0] for s in EVAL_SCENARIOS]
     out += ["", "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
             "brackets; `fell` where every episode fell)", "",

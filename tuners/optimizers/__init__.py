@@ -24,11 +24,13 @@ from tuners.optimizers.mpso import MPSO
 from tuners.optimizers.random_search import RandomSearch
 
 __all__ = ["Optimizer", "Result", "MCS", "MPSO", "CMAES", "RandomSearch", "OPTIMIZERS", "ALGORITHMS",
-           "DEFAULT_POPULATION", "DEFAULT_ITERATIONS", "make_optimizer", "optimizer_options", "inertia_schedule",
+           "DEFAULT_POPULATION", "DEFAULT_ITERATIONS", "ALGORITHM_LABELS", "make_optimizer", "optimizer_options",
+           "inertia_schedule",
            "lockstep_minimize", "sanitize_costs", "mantegna_sigma"]
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {"mcs": MCS, "mpso": MPSO, "cmaes": CMAES, "random": RandomSearch}
 ALGORITHMS = tuple(OPTIMIZERS)
+ALGORITHM_LABELS = {"mpso": "MPSO", "mcs": "MCS", "cmaes": "CMA-ES", "random": "random search"}
 DEFAULT_POPULATION = {"mpso": 30, "mcs": 25, "cmaes": 12, "random": 25}
 DEFAULT_ITERATIONS = {"mpso": 20, "mcs": 20, "cmaes": 30, "random": 40}
 _OPTIONS = {"mpso": ("c1", "c2", "vmax_fraction"), "mcs": ("alpha0", "beta", "pa", "inertia"),

@@ -5,7 +5,8 @@ states, true plants, reference, forces, amplifier, delays and sensor noise); thi
 them with the same pieces the env steps with (the compiled dynamics and step rule of
 :mod:`twsbr_gym.kernels`) and the laws of :func:`controllers.laws.make_laws`, and returns each
 episode's ISE and the steps it took. It equals the step-by-step path of the objective to 1e-12
-(tested per uncertainty model); without numba the objective takes that path.
+(tested per uncertainty model); without numba the objective takes that path. The episodes run on
+numba's threads (each alone, so the numbers do not depend on the thread count).
 """
 
 from __future__ import annotations
@@ -37,13 +38,12 @@ def _build(law_name: str):
     rule = kernels.compiled_rule()
     command, judge = rule.command, rule.judge
     law = getattr(make_laws(dyn.affine_split, jit=jit), law_name)
+    prange = numba.prange
 
-    @jit
     def run(state, beta, ml, j, a, ke, r, g, coupling, first_obs, ref, force, moment, limit, dead_zone, delay, noise,
             noise_row, params, vmax, dt, substeps, tilt_limit, error_limit, weights, out_ise, out_steps):
         horizon = ref.shape[0] - 1
-        buffer = np.zeros(max(1, delay.max()))
-        for i in range(state.shape[1]):
+        for i in prange(state.shape[1]):  # each episode alone: the same numbers on any number of threads
             c = PlantConstants(beta[i], ml[i], j[i], a[i], ke[i], r[i], g[i], coupling[i])
             x, xd, th, thd = state[0, i], state[1, i], state[2, i], state[3, i]
             o0, o1, o2, o3, o4, o5, o6 = (first_obs[i, 0], first_obs[i, 1], first_obs[i, 2], first_obs[i, 3],
@@ -51,7 +51,7 @@ def _build(law_name: str):
             p = params[i]
             row = noise_row[i]
             d = delay[i]
-            buffer[:] = 0.0
+            buffer = np.zeros(max(1, d))
             head = 0
             ise = 0.0
             taken = horizon
@@ -84,7 +84,7 @@ def _build(law_name: str):
             out_ise[i] = ise * dt
             out_steps[i] = taken
 
-    return run
+    return numba.njit(cache=False, error_model="numpy", parallel=True)(run)
 
 
 def run_episodes(law_name: str, params: np.ndarray, batch: EpisodeBatch) -> tuple[np.ndarray, np.ndarray]:
@@ -95,10 +95,11 @@ def run_episodes(law_name: str, params: np.ndarray, batch: EpisodeBatch) -> tupl
     n = batch.num_envs
     out_ise = np.empty(n)
     out_steps = np.empty(n, dtype=np.int64)
-    _kernels[law_name](np.ascontiguousarray(batch.state), *(np.ascontiguousarray(v, dtype=float) for v in batch.plant),
-                       np.ascontiguousarray(batch.first_observation), batch.reference, batch.force,
-                       batch.force_moment, batch.voltage_limit, batch.dead_zone, batch.delay, batch.noise,
-                       batch.noise_row, np.ascontiguousarray(params, dtype=float), batch.max_voltage, batch.dt,
-                       batch.substeps, batch.tilt_limit, batch.error_limit, kernels.Weights.of(batch.weights),
-                       out_ise, out_steps)
+    with kernels.PARALLEL_LOCK:  # numba's default threading layer is not thread-safe
+        _kernels[law_name](np.ascontiguousarray(batch.state), *(np.ascontiguousarray(v, dtype=float) for v in batch.plant),
+                           np.ascontiguousarray(batch.first_observation), batch.reference, batch.force,
+                           batch.force_moment, batch.voltage_limit, batch.dead_zone, batch.delay, batch.noise,
+                           batch.noise_row, np.ascontiguousarray(params, dtype=float), batch.max_voltage, batch.dt,
+                           batch.substeps, batch.tilt_limit, batch.error_limit, kernels.Weights.of(batch.weights),
+                           out_ise, out_steps)
     return out_ise, out_steps

@@ -20,6 +20,7 @@ from tuners.runtime.files import load_checkpoint, save_checkpoint
 from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.plotting import convergence_figure, response_figure
+from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
 
 __all__ = ["TuneSettings", "TuningRun", "CHECKPOINT"]
@@ -156,8 +157,17 @@ class TuningRun:
         metric["success"] = succeeded([e["fell"] for e in per_episode.values()],
                                       [e["final_error"] for e in per_episode.values()])
         label = f"{spec.label} tuned by {s.algo}"
-        response_figure([(f"{label}, theta0 = 0.1", tr, 0), (f"{label}, from rest", tr, 1)],
-                        self.folder / "response.png", title=f"{label} (seed {s.seed}): 1 m step at t = 1 s")
+        if s.scenarios:  # the figure shows the episodes it was tuned on
+            episodes = self.objective.episodes
+            env = make_rollout_env(len(episodes), scenario=list(episodes), max_voltage=s.max_voltage,
+                                   common_random_numbers=len(episodes))
+            shown = rollout(policy.repeat_rows(1), env, seed=s.seed)
+            curves = [(f"{label}, {e.name}", shown, i) for i, e in enumerate(episodes)]
+            title = f"{label} (seed {s.seed}) on its tuning episodes"
+        else:
+            curves = [(f"{label}, theta0 = 0.1", tr, 0), (f"{label}, from rest", tr, 1)]
+            title = f"{label} (seed {s.seed}): 1 m step at t = 1 s"
+        response_figure(curves, self.folder / "response.png", title=title)
         per_iter = (res.evaluations - s.population) // max(res.iterations, 1)  # evaluations per iteration
         convergence_figure({s.algo: res.history}, self.folder / "convergence.png", per_iteration={s.algo: per_iter},
                            title=f"{s.algo.upper()} on {spec.controller}, objective {s.objective}")
