@@ -144,9 +144,11 @@ def b3(quick: bool) -> dict:
             "ratio": baseline / ours, "target": 50.0, "target_wall_s": 10.0, "best_cost": res.best_cost}
 
 
-def b4(quick: bool) -> dict:
+def b4(quick: bool) -> list[dict]:
+    """The whole ``twsbr reproduce --skip-ppo`` (10 seeds), and its parts from ``timings.json``."""
+    what = "twsbr reproduce --skip-ppo (10 seeds), wall s"
     if quick:
-        return {"id": "B4", "what": "twsbr reproduce --skip-ppo, wall s", "skipped": "run without --quick"}
+        return [{"id": "B4", "what": what, "skipped": "run without --quick"}]
     import tempfile
 
     out = Path(tempfile.mkdtemp()) / "reproduce"
@@ -155,8 +157,13 @@ def b4(quick: bool) -> dict:
                           cwd=ROOT, capture_output=True, text=True)
     seconds = time.perf_counter() - start
     if proc.returncode != 0:
-        return {"id": "B4", "what": "twsbr reproduce --skip-ppo, wall s", "skipped": proc.stderr.strip()[-300:]}
-    return {"id": "B4", "what": "twsbr reproduce --skip-ppo, wall s", "ours": seconds, "target_wall_s": 120.0}
+        return [{"id": "B4", "what": what, "skipped": proc.stderr.strip()[-300:]}]
+    t = json.loads((out / "timings.json").read_text())
+    return [{"id": "B4", "what": what, "ours": seconds, "target_wall_s": 600.0},
+            {"id": "B4", "what": "  its paper part: tuning the paper's configurations + scenario evaluation, s",
+             "ours": t["paper_tuning_seconds"] + t["evaluation_seconds"], "target_wall_s": 30.0},
+            {"id": "B4", "what": "  its robust part: Monte-Carlo tuning (2 seeds) + 1,000-draw evaluation, s",
+             "ours": t["monte_carlo_tuning_seconds"] + t["monte_carlo_evaluation_seconds"]}]
 
 
 def b5(quick: bool) -> dict:
@@ -311,7 +318,7 @@ def main() -> None:
     ap.add_argument("--markdown", type=Path, default=None, help="write the table as markdown (benchmarks/README.md)")
     args = ap.parse_args()
     start = time.perf_counter()
-    rows = [b1(args.quick), *b2(args.quick), b3(args.quick), b4(args.quick)]
+    rows = [b1(args.quick), *b2(args.quick), b3(args.quick), *b4(args.quick)]
     if not args.skip_ppo:
         rows.append(b5(args.quick))
     rows += b6(args.quick)

@@ -45,6 +45,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
         except (ValueError, ImportError) as exc:
             fail(f"--params: {exc}")
     ControllerSpec(controller, variant, switching)  # refuses a bad --variant before any file is read
+    phi: Any = 1.0
     values: Any = None
     if params is None:
         source = {"source": "default preset"}  # the parameter space's defaults (of the SMC's variant)
@@ -61,6 +62,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
         if controller == "sfsmc" and data.get("switching") is False:
             switching = False
         values = data.get("best_params", data.get("params"))
+        phi = (data.get("settings") or {}).get("phi", data.get("phi", phi))
         source = {"source": str(params)}
     else:
         names = preset_names(controller)
@@ -73,7 +75,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
             variant = preset["variant"]
         values = preset["params"]
         source = {"source": f"preset {params}"}
-    spec = ControllerSpec(controller, variant, switching)
+    spec = ControllerSpec(controller, variant, switching, phi if controller != "lqr" else 1.0)
     try:
         if isinstance(values, dict):
             values = spec.space.from_dict(values)

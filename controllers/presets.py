@@ -4,13 +4,13 @@ Each parameter space takes its defaults from here (the ``default`` preset of its
 the SMC variant), so ``SFSMC()`` and ``make_controller("sfsmc", "default")`` are the same controller.
 
 * ``default`` (SFSMC, SMC): robust tuning, CMA-ES on the Monte-Carlo objective (:data:`ROBUST`);
-  on 1,000 unseen draws of the suite they fall in 17.5 % and 18.3 % of the draws (the LQR 29.3 %)
-  at nominal ISE 0.9739 and 0.9763 (the LQR 1.0453). The LQR's default is
+  on 1,000 unseen draws of the suite they fall in 16.4 % and 17.4 % of the draws (the LQR 29.1 %)
+  at nominal ISE 0.9200 and 1.0293 (the LQR 1.0453). The LQR's default is
   ``Q = diag(300, 0, 10, 0)``, ``R = 1``.
 * ``robust-4`` and the SMC's ``aggregated``: the earlier four-episode ``robust`` objective (the
-  project's feasibility study); they fall in 56-58 % of the same draws.
-* ``aggregated-robust``: the aggregated SMC tuned as the defaults; it falls least (16.7 %) but
-  does not settle within 10 s from rest, so it is not the variant's default.
+  project's feasibility study); they fall in 58 % of the same draws.
+* ``aggregated-robust``: the aggregated SMC tuned as the defaults; it falls in 17.1 % but does
+  not settle within 10 s from rest, so it is not the variant's default.
 * ``paper-mpso`` / ``paper-mcs``: the paper's printed gains (Tables IV and V). On the correct
   model they fall (docs/model.md: the tilt gains are ~100x too small; the printed SMC has the
   minimum-phase sign on its position channel). Kept to show it.
@@ -27,24 +27,24 @@ ROBUST = "twsbr tune --algo cmaes --objective monte-carlo --seed 0"
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (docs/model.md)"},
-    ("sfsmc", "default"): {"params": [16.08640449982721, 25.69346722236799,
-                                     578.728133108222, 124.27646555663178, 1.11049752684774, 39.34748369547303],
+    ("sfsmc", "default"): {"params": [9.612910144185946, 20.121856506084658,
+                                     522.0988356716736, 144.9526881457114, 0.9620548985796483, 40.0198503176479],
                            "source": f"{ROBUST} --controller sfsmc"},
     ("sfsmc", "robust-4"): {"params": [78.24, 90.46, 441.1, 150.0, 0.1, 19.30],
                             "source": "robust objective (four episodes), feasibility study (docs/controllers.md)"},
     ("sfsmc", "paper-mpso"): {"params": [44.0, 23.0, 1.45, 0.1, 2.0, 44.38], "source": "paper, Table IV (MPSO)"},
     ("sfsmc", "paper-mcs"): {"params": [44.0, 20.0, 1.7, 0.1, 1.8, 44.27], "source": "paper, Table V (MCS)"},
-    ("smc", "default"): {"params": [1.0719578129766152, 5.386162531118749,
-                                   11.64427008381965, 49.28471415811528], "variant": "decoupled",
+    ("smc", "default"): {"params": [1.0791981624243026, 7.331811290907752,
+                                    10.709341629150032, 37.70214884079744], "variant": "decoupled",
                          "source": f"{ROBUST} --controller smc"},
     ("smc", "robust-4"): {"params": [0.764, 2.534, 12.607, 50.0], "variant": "decoupled",
                           "source": "robust objective (four episodes), feasibility study (docs/controllers.md)"},
     ("smc", "aggregated"): {"params": [0.828, 2.936, 0.790, 40.12], "variant": "aggregated",
                             "source": "robust objective (four episodes), feasibility study (docs/controllers.md)"},
-    ("smc", "aggregated-robust"): {"params": [1.3971086177035401, 23.880977276215337,
-                                            2.028927275990534, 1.068421950199473], "variant": "aggregated",
+    ("smc", "aggregated-robust"): {"params": [1.4152038316947626, 27.271997840984373,
+                                              2.140151943393553, 1.1604692402416135], "variant": "aggregated",
                                    "source": f"{ROBUST} --controller smc --variant aggregated (does not settle "
-                                             "within 10 s from rest: ISE 2.17)"},
+                                             "within 10 s from rest: ISE 2.21)"},
     ("smc", "paper-mpso"): {"params": [1.3, 1.0, 44.58, 1.0], "variant": "printed", "source": "paper, Table IV (MPSO)"},
     ("smc", "paper-mcs"): {"params": [1.32, 1.0, 43.24, 1.0], "variant": "printed", "source": "paper, Table V (MCS)"},
 }

@@ -178,3 +178,13 @@ def test_a_fallen_episode_is_shown_as_fallen(tmp_path):
     assert doc["metrics"]["fell"] and "fell at 0.32 s" in out.stderr
     row = next(line for line in out.stderr.splitlines() if line.startswith("│ ise "))
     assert "e-" not in row and "0.0003" not in row  # the small ISE up to the fall is not shown as the ISE
+
+
+def test_an_engine_that_is_not_installed_is_refused_before_any_folder(tmp_path):
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("ray is installed here")
+    out = cli("evaluate", "--controller", "lqr", "--executor", "ray", "--out", str(tmp_path / "e"), check=False)
+    assert out.returncode == 2 and out.stderr.strip().splitlines() == [out.stderr.strip()]
+    assert "--executor: ray needs the ray extra" in out.stderr and not (tmp_path / "e").exists()

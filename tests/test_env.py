@@ -236,7 +236,8 @@ def test_render_without_pygame_message(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", fake)
     env = gym.make("TWSBR-v0", render_mode="rgb_array")
     env.reset(seed=0)
-    with pytest.raises(gym.error.DependencyNotInstalled, match=r"twsbr-gym\[render\]"):
+    hint = r"the render extra: pip install -c constraints.txt -e '\.\[render\]'"
+    with pytest.raises(gym.error.DependencyNotInstalled, match=hint):
         env.render()
 
 
@@ -358,3 +359,16 @@ def test_fast_step_paths_equal_the_numpy_path(monkeypatch):
         pytest.skip("numba not installed")
     for parallel_min in (n + 1, 1):
         np.testing.assert_allclose(run("1", parallel_min), reference, rtol=1e-12, atol=1e-12)
+
+
+def test_unknown_keywords_list_every_accepted_one_and_human_rendering_is_real_time():
+    import gymnasium as gym
+
+    with pytest.raises(ValueError) as info:
+        gym.make("TWSBR-v0", theta0=0.1)
+    message = str(info.value)
+    assert "['theta0']" in message
+    for name in ("initial_tilt", "max_voltage", "scenario", "reference", "body_mass", "reward_weights"):
+        assert f"'{name}'" in message
+    assert gym.make("TWSBR-v0").metadata["render_fps"] == 100  # 1 / dt
+    assert gym.make("TWSBR-v0", dt=0.02).unwrapped.metadata["render_fps"] == 50

@@ -118,3 +118,14 @@ def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
     assert main(["simulate", "--controller", "ppo", "--params", str(tmp_path / "m.zip"), "--out", str(tmp_path / "s")]) == 0
     (tmp_path / "bad.zip").write_bytes(b"not a zip")
     assert main(["simulate", "--controller", "ppo", "--params", str(tmp_path / "bad.zip"), "--out", str(tmp_path / "t")]) == 2
+
+
+def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_ten_points(tmp_path):
+    from tuners.ppo_training import PPOSettings, train_ppo
+
+    s = PPOSettings(timesteps=20_000, n_envs=8)
+    assert s.steps == 32_768 and s.eval_every == 3_272  # 2 rollouts of 8 x 2048; a tenth of them, in whole vector steps
+    small = PPOSettings(timesteps=4_000, n_envs=2, seed=3, eval_episodes=4)
+    result = train_ppo(small, tmp_path, log=lambda m: None, progress_bar=False)
+    assert small.steps == 4_096 and len(result["curve"]) >= 10
+    assert all(c["fall_rate"] is not None for c in result["curve"])

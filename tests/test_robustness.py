@@ -250,7 +250,7 @@ def test_the_robust_sfsmc_preset_is_what_its_command_makes(tmp_path):
                          "--out", str(tmp_path / "t"), "--json").stdout)
     assert doc["best_vector"] == get_preset("sfsmc", "default")["params"]
     assert doc["evaluations"] == 12 * 31 and doc["objective"]["draws"] == 150
-    assert doc["metrics"]["ise"] == pytest.approx(0.97389, abs=1e-5) and doc["metrics"]["success"]
+    assert doc["metrics"]["ise"] == pytest.approx(0.91997, abs=1e-5) and doc["metrics"]["success"]
 
 
 def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
@@ -259,7 +259,7 @@ def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
                                                            tuple(get_preset("sfsmc", "robust-4")["params"]))]
     s = summarize_mc([run_mc_task(t) for t in monte_carlo_tasks(refs, 1000, 0, 250)])
     fall = {k: v["fall_rate"] for k, v in s["policies"].items()}
-    assert fall == {"lqr": 0.293, "sfsmc": 0.175, "smc": 0.183, "old": 0.572}
+    assert fall == {"lqr": 0.291, "sfsmc": 0.164, "smc": 0.174, "old": 0.579}
     assert fall["sfsmc"] <= 0.7 * fall["lqr"] and fall["smc"] <= 0.7 * fall["lqr"]
     assert s["floor"] == pytest.approx(0.098) and s["policies"]["sfsmc"]["fall_rate_survivable"] < fall["sfsmc"]
     nominal = {name: benchmark_episodes(ControllerSpec(name).build())[1]["theta0=0.1"]["ise"] for name in ("lqr", "sfsmc",

@@ -32,7 +32,7 @@ from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, m
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
            "PolicyRef", "monte_carlo_tasks", "run_mc_task", "summarize_mc", "draw_rows", "strip_timings",
-           "evaluation_draw_seeds", "training_draw_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
+           "evaluation_draw_seeds", "training_draw_seeds", "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
            "MAX_DRAW_SEED"]
 
 BENCHMARK_STARTS = {"theta0=0.1": [0.0, 0.0, 0.1, 0.0], "rest": [0.0, 0.0, 0.0, 0.0]}
@@ -43,11 +43,20 @@ EVAL_SEED = 10_000
 # Draw k of evaluation seed s is ``s * DRAW_STRIDE + k``, draw k of training seed s is
 # ``TRAINING_OFFSET + s * DRAW_STRIDE + k``; with s < MAX_DRAW_SEED and k < MAX_DRAWS the
 # evaluation integers lie below 2**62 and the training integers at or above it: no draw that
-# tuning sees is ever one that ``twsbr evaluate`` judges.
+# tuning sees is ever one that ``twsbr evaluate`` judges. Their sensor noise is seeded apart from
+# both (:func:`noise_seeds`).
 DRAW_STRIDE = 1_000_003
 MAX_DRAWS = 1_000_000
 MAX_DRAW_SEED = 2**40
 TRAINING_OFFSET = 2**62
+NOISE_OFFSET = 2**63
+"""The sensor noise of draw ``d`` comes from the env generator seeded ``NOISE_OFFSET + d``: at or
+above ``2**63``, apart from every integer that builds a draw's values (all below ``2**63``)."""
+
+
+def noise_seeds(draw_seeds: list[int]) -> list[int]:
+    """The env seeds of the given draws' sensor noise."""
+    return [NOISE_OFFSET + int(d) for d in draw_seeds]
 
 
 def _check_draws(seed: int, start: int, count: int) -> None:
@@ -161,7 +170,7 @@ def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
     count = task["count"]
     policy = Stacked([(ref.build(), count) for ref in refs])
     env = make_rollout_env(count * len(refs), scenario=chunk, common_random_numbers=count)
-    tr = rollout(policy, env, seed=task["seed"] * DRAW_STRIDE + task["start"])
+    tr = rollout(policy, env, seed=noise_seeds(seeds) * len(refs))
     m = metrics.summarize(tr)
     out = {}
     for j, ref in enumerate(refs):

@@ -172,7 +172,8 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
                     best = ev
                     atomic_write(folder / "model.zip", model_bytes())
                 log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
-                    f"fall rate {ev['fall_rate']:.2f}, ISE of the upright {ev['ise_upright_mean']:.3f}")
+                    f"fall rate {ev['fall_rate']:.2f}, ISE of the upright "
+                    f"{'-' if ev['ise_upright_mean'] is None else format(ev['ise_upright_mean'], '.3f')}")
             return True
 
     remaining = settings.timesteps - model.num_timesteps

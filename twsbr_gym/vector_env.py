@@ -212,6 +212,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._done[mask] = False
         self._has_reset = True
         self._prefetched: tuple[np.ndarray, np.ndarray] | None = None
+        self._whole_reset = bool(mask.all())  # what prefetching the noise needs
         obs = self._observation_rows(np.arange(n), noise=mask)  # sub-envs not reset draw no noise
         info = {"t": self._k * self.dt, "tracking_error": self.tracking_error(),
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
@@ -301,6 +302,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         :meth:`reset` before stepping this env again."""
         if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        if options and "reset_mask" in options:
+            raise ValueError("start_episodes resets every sub-env; options['reset_mask'] is not allowed")
         horizon = int(horizon)
         obs, _ = self.reset(seed=seed, options=options)
         n = self.num_envs
@@ -343,13 +346,15 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
     def prefetch_noise(self, steps: int | None = None) -> None:
         """Draw the sensor noise of the next ``steps`` (default ``max_episode_steps``) observations
         now, for a recorded episode: :meth:`step` then adds the same numbers it would have drawn,
-        without a generator call per sub-env and step. Only without autoreset and right after
-        :meth:`reset`; the generators are ahead afterwards, so reset (with a seed) before the next
-        episode. Sub-envs seeded alike (``common_random_numbers``) share the draws."""
+        without a generator call per sub-env and step. Only without autoreset and right after a
+        :meth:`reset` of every sub-env. Sub-envs seeded alike (``common_random_numbers``) share
+        the draws, drawn from the first one's generator; afterwards the generators are not where
+        per-step drawing would have left them, so reset with a seed before the next episode (the
+        results stay a function of the seeds)."""
         if self.autoreset_mode != AutoresetMode.DISABLED:
             raise ValueError("prefetch_noise is for recorded episodes: autoreset_mode must be DISABLED")
-        if not self._has_reset or self._k.any():
-            raise ValueError("prefetch_noise must follow reset() directly")
+        if not self._has_reset or self._k.any() or not self._whole_reset:
+            raise ValueError("prefetch_noise must follow a reset() of every sub-env (no reset_mask) directly")
         steps = self.max_episode_steps if steps is None else int(steps)
         self._prefetched = self._draw_noise(steps) if self._noisy.any() else None
 

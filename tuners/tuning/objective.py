@@ -31,7 +31,7 @@ from gymnasium.vector import AutoresetMode
 from controllers.base import ParameterSpace, Policy
 from controllers.spec import ControllerSpec
 from tuners.evaluation import draws as make_draws
-from tuners.evaluation import training_draw_seeds
+from tuners.evaluation import noise_seeds, training_draw_seeds
 from tuners.tuning import episodes as episode_kernel
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.metrics import penalised_cost
@@ -102,6 +102,11 @@ class ControllerObjective:
             raise InvalidArgument("draws", f"must be an integer >= 1, got {self.draws!r}")
         self.monte_carlo = self.objective == "monte-carlo" and not self.scenarios
         self.episodes = objective_episodes(self.objective, self.scenarios, draws=self.draws, seed=self.seed)
+        # the env seeds of the episodes: common to all candidates; the Monte-Carlo draws' noise apart
+        # from every draw's values (tuners.evaluation.noise_seeds)
+        nominal = len(OBJECTIVES["monte-carlo"])
+        self._episode_seeds = ([self.seed + j for j in range(nominal)]
+                               + noise_seeds(training_draw_seeds(self.seed, self.draws))) if self.monte_carlo else None
         if self.objective == "single" and not self.scenarios:
             warnings.warn("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find controllers with "
                           "no position loop that let the initial lean carry the robot ~1 m", GameableObjectiveWarning,
@@ -136,12 +141,12 @@ class ControllerObjective:
         env = self.env(n)
         if self.fused and episode_kernel.available():
             if n not in self._batches:  # the episodes are a function of the seed: tabulate them once
-                self._batches[n] = env.start_episodes(self.max_episode_steps, seed=self.seed)
+                self._batches[n] = env.start_episodes(self.max_episode_steps, seed=self._seeds(n))
             batch = self._batches[n]
             ise, steps = episode_kernel.run_episodes(policy.law_name, policy.law_params(), batch)
             self.env_steps += int(steps.sum())
             return self._costs(ise, steps, n, m, env.dt)
-        obs, _ = env.reset(seed=self.seed)
+        obs, _ = env.reset(seed=self._seeds(n))
         ise = np.zeros(n * m)
         alive = np.ones(n * m, dtype=bool)
         steps = np.full(n * m, self.max_episode_steps)
@@ -159,6 +164,10 @@ class ControllerObjective:
             if not alive.any():
                 break
         return self._costs(ise * dt, steps, n, m, dt)
+
+    def _seeds(self, n_candidates: int) -> int | list[int]:
+        """``reset``'s seed: an int (sub-env ``i`` seeded ``seed + i % m``) or one per sub-env."""
+        return self.seed if self._episode_seeds is None else self._episode_seeds * n_candidates
 
     def _costs(self, ise: np.ndarray, steps: np.ndarray, n: int, m: int, dt: float) -> tuple[np.ndarray, ...]:
         self.episodes_run += n * m

@@ -170,7 +170,8 @@ class TuningRun:
         response_figure(curves, self.folder / "response.png", title=title)
         per_iter = (res.evaluations - s.population) // max(res.iterations, 1)  # evaluations per iteration
         convergence_figure({s.algo: res.history}, self.folder / "convergence.png", per_iteration={s.algo: per_iter},
-                           title=f"{s.algo.upper()} on {spec.controller}, objective {s.objective}")
+                           title=f"{s.algo.upper()} on {spec.label}, "
+                                 + (f"objective {s.objective}" if not s.scenarios else "custom episodes"))
         return {
             "command": "tune", "settings": s.to_dict(), "algorithm": s.algo, "controller": spec.controller,
             "variant": spec.variant, "switching": spec.switching,
