@@ -76,9 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # click's usage errors (bad option, missing value) reach us here
         message = getattr(exc, "format_message", None)
         if message is not None and getattr(exc, "exit_code", None) is not None:
-            ctx = getattr(exc, "ctx", None)
-            cmd = f" {ctx.info_name}" if ctx is not None and ctx.info_name != "twsbr" else ""
-            print(f"twsbr{cmd}: error: {' '.join(message().split())}", file=sys.stderr)
+            print(f"twsbr: error: {' '.join(message().split())}", file=sys.stderr)  # one prefix for every error
             return int(exc.exit_code)
         if type(exc).__name__ == "Abort":
             print("twsbr: interrupted", file=sys.stderr)
