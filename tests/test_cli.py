@@ -157,6 +157,8 @@ def test_help_version_and_no_command():
     assert cli("tune", "-h").stdout.startswith("Usage: twsbr tune")
     presets = cli("simulate", "--help").stdout
     assert "aggregated-robust" in presets and "model.zip" in presets
+    for args in (["tune", "--bogus"], ["tune", "--algo", "ga"], ["frobnicate"]):  # one error prefix for all
+        assert cli(*args, check=False).stderr.startswith("twsbr: error: ")
 
 
 @pytest.mark.parametrize("args, needle", [
