@@ -155,8 +155,7 @@ def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) 
 
 def _floor(values: dict[str, Any], max_voltage: float) -> float:
     """The push limit [N] of one draw's true plant (payload and mismatch applied)."""
-    p = PlantParams()
-    true = PlantParams(**{k: getattr(p, k) * values["factors"][k] for k in PlantParams.names()})
+    true = PlantParams().scaled(values["factors"])
     return push_limit(max_voltage, PUSH_DURATION, true, values["payload_mass"], values["payload_position"])
 
 

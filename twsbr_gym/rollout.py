@@ -111,7 +111,8 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     obs, _ = env.reset(seed=seed, options=options)
     n = env.num_envs
     horizon = int(max_steps or env.max_episode_steps)
-    env.prefetch_noise(horizon)  # the same noise, drawn in one call per generator
+    if "reset_mask" not in (options or {}):  # the same noise, drawn in one call per generator
+        env.prefetch_noise(horizon)
     rec = {k: np.full((horizon + 1, n), np.nan) for k in ("x", "x_dot", "theta", "theta_dot", "x_ref", "error")}
     volt = np.zeros((horizon, n))
     act = np.zeros((horizon, n))

@@ -188,7 +188,7 @@ class ControllerObjective:
         return {"controller": self.spec.controller, "variant": self.spec.variant, "switching": self.spec.switching,
                 "objective": None if self.scenarios else self.objective,
                 **({"draws": self.draws, "fall_weight": FALL_WEIGHT,
-                    "draw_seeds": [training_draw_seeds(self.seed, self.draws)[0], "...", "+1 each"]}
+                    "first_draw_seed": training_draw_seeds(self.seed, 1)[0]}
                    if self.monte_carlo else {"episodes": [e.to_dict() for e in self.episodes]}),
                 "max_voltage": self.max_voltage,
                 "seed": self.seed, "max_episode_steps": self.max_episode_steps}
