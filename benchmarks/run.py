@@ -199,13 +199,14 @@ def kernel_rate(n: int, steps: int) -> float:
     cfg = EnvConfig.build(reference="zero")
     start_state = (np.zeros(n), np.zeros(n), np.full(n, 0.01), np.zeros(n))
     state = tuple(s.copy() for s in start_state)
-    v, k, restart, table = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.zeros((3, 2))
+    v, k, restart, table = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.zeros((1, 3, 2))
 
     def once():
         for s, s0 in zip(state, start_state, strict=True):
             np.copyto(s, s0)
         k[:] = 0
-        kernels.step_batch(state, v, v, v, v, c, k, restart, table, cfg, 1000, parallel=False)
+        kernels.step_batch(state, v, v, v, v, c, k, restart, table, np.zeros(n, dtype=np.int64), cfg, 1000,
+                           parallel=False)
 
     once()
     start = time.perf_counter()

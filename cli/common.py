@@ -9,6 +9,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import os
 import platform
 import sys
 from pathlib import Path
@@ -26,7 +27,7 @@ from tuners.runtime.files import write_json
 from twsbr_gym.serialization import jsonable
 
 __all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folder", "versions", "fmt",
-           "reject_with_resume", "UsageFailure", "SCHEMA_VERSION"]
+           "reject_with_resume", "UsageFailure", "SCHEMA_VERSION", "CLAIM", "release_unused_folders"]
 
 SCHEMA_VERSION = 1
 console = Console(stderr=True, soft_wrap=True)
@@ -72,21 +73,65 @@ def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
             fail(f"{param.opts[0]}: not with --resume (a resumed run keeps the settings it was started with)")
 
 
+CLAIM = ".twsbr-run"
+"""The file a run creates exclusively (``O_EXCL``) in its folder before any other: the claim that
+makes two runs on one folder impossible, whatever their timing."""
+_claimed: list[tuple[Path, bool]] = []
+
+
+def _claim(folder: Path, created: bool) -> None:
+    try:
+        fd = os.open(folder / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        fail(f"--out: {folder} is in use by another run; choose a new folder (runs are never shared)")
+    except OSError as exc:
+        fail(f"--out: cannot write in {folder} ({exc.strerror})")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"{os.getpid()}\n")
+    _claimed.append((folder, created))
+
+
 def run_folder(command: str, out: Path | None) -> Path:
-    """``out`` (must not exist yet, or be empty) or a new ``runs/<command>-<timestamp>/``."""
+    """``out`` (must not exist yet, or be empty) or a new ``runs/<command>-<timestamp>/``, claimed
+    for this process by an exclusively created :data:`CLAIM` file before anything is written."""
     if out is not None:
-        if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        created = not out.exists()
+        if not created and (not out.is_dir() or any(out.iterdir())):
             fail(f"--out: {out} already exists and is not empty; choose a new folder (runs are never overwritten)")
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            fail(f"--out: cannot create {out} ({exc.strerror or exc})")
+        _claim(out, created)
         return out
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     base = Path("runs") / f"{command}-{stamp}"
     path, k = base, 1
-    while path.exists():
-        path = Path(f"{base}-{k}")
-        k += 1
-    path.mkdir(parents=True)
+    while True:
+        try:
+            path.mkdir(parents=True)  # exclusive: a folder another process made is skipped
+            break
+        except FileExistsError:
+            path = Path(f"{base}-{k}")
+            k += 1
+        except OSError as exc:
+            fail(f"--out: cannot create {path} ({exc.strerror or exc})")
+    _claim(path, True)
     return path
+
+
+def release_unused_folders() -> None:
+    """After a failure: a claimed folder that holds nothing but its claim is removed again (a
+    refused run leaves nothing behind); one with any file of the run is kept."""
+    while _claimed:
+        folder, created = _claimed.pop()
+        try:
+            if [p.name for p in folder.iterdir()] == [CLAIM]:
+                (folder / CLAIM).unlink()
+                if created:
+                    folder.rmdir()
+        except OSError:
+            pass
 
 
 def versions() -> dict[str, str]:

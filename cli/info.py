@@ -21,9 +21,16 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
     if not np.isfinite(payload_position):
         fail(f"--payload-position: must be finite, got {payload_position}")
     p = PlantParams()
-    c = derive(p, payload_mass, payload_position, simplified_motor)
-    g = payload_geometry(p, payload_mass, payload_position)
-    a, b = linearize(p, payload_mass, payload_position, simplified_motor)
+    try:
+        with np.errstate(over="raise", invalid="raise"):
+            c = derive(p, payload_mass, payload_position, simplified_motor)
+            g = payload_geometry(p, payload_mass, payload_position)
+            a, b = linearize(p, payload_mass, payload_position, simplified_motor)
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and all(np.isfinite(list(c)))):
+            raise OverflowError
+    except (OverflowError, FloatingPointError, ZeroDivisionError):
+        fail(f"--payload-mass: {payload_mass:g} kg at y = {payload_position:g} overflows the derived constants "
+             "(a payload within a few orders of magnitude of the robot's 6 kg is allowed)")
     poles = np.linalg.eigvals(a)
     poles = poles[np.argsort(poles.real)]
     derived = {"beta": c.beta, "mL": c.mL, "J": c.J, "a": c.a, "Lg": g.Lg, "Ig": g.Ig, "Q": g.Q,

@@ -9,7 +9,7 @@ import sys
 import typer
 
 import twsbr_gym
-from cli.common import UsageFailure, flag
+from cli.common import UsageFailure, flag, release_unused_folders
 from cli.evaluate import HELP as EVALUATE_HELP
 from cli.evaluate import evaluate
 from cli.info import info
@@ -65,24 +65,37 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rc = app(args=argv, standalone_mode=False, prog_name="twsbr")
     except UsageFailure as exc:
-        print(f"twsbr: error: {exc}", file=sys.stderr)
-        return 2
+        return _error(str(exc))
     except InvalidArgument as exc:  # a library's refusal of an argument the command passed on
-        print(f"twsbr: error: {flag(exc.argument)}: {exc.detail}", file=sys.stderr)
-        return 2
+        return _error(f"{flag(exc.argument)}: {exc.detail}")
     except KeyboardInterrupt:
-        print("twsbr: interrupted", file=sys.stderr)
-        return 130
+        return _error("interrupted", 130, prefix="twsbr: ")
+    except OSError as exc:  # the file system refused (permissions, a full disk, a vanished folder)
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _error(f"{where}{exc.strerror or exc}")
+    except MemoryError:
+        return _error("out of memory: ask for fewer episodes, draws, sub-envs or a smaller population")
+    except RecursionError:
+        return _error("input nests too deep")
     except Exception as exc:  # click's usage errors (bad option, missing value) reach us here
         message = getattr(exc, "format_message", None)
         if message is not None and getattr(exc, "exit_code", None) is not None:
-            print(f"twsbr: error: {' '.join(message().split())}", file=sys.stderr)  # one prefix for every error
-            return int(exc.exit_code)
+            return _error(' '.join(message().split()), int(exc.exit_code))  # one prefix for every error
         if type(exc).__name__ == "Abort":
-            print("twsbr: interrupted", file=sys.stderr)
-            return 130
+            return _error("interrupted", 130, prefix="twsbr: ")
+        release_unused_folders()
         raise
     return int(rc or 0)
+
+
+def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:
+    """Print one line on stderr, release a run folder nothing was written to, return the code."""
+    release_unused_folders()
+    try:
+        print(f"{prefix}{message}", file=sys.stderr)
+    except (OSError, ValueError):  # stderr closed
+        pass
+    return code
 
 
 def run() -> None:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -10,13 +9,15 @@ import typer
 
 from cli.common import console, emit, fail, reject_with_resume, run_folder, write_json
 from tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.inputs import read_json
 
 
 def reproduce(ctx: typer.Context,
               seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
               out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
-              ppo_model: Path = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo`"),
+              ppo_model: list[Path] = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo` "
+                                                   "(repeatable: each is a row)"),
               mc_seeds: int = typer.Option(None, "--mc-seeds",
                                            help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"),
               mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
@@ -31,10 +32,11 @@ def reproduce(ctx: typer.Context,
             fail("--resume: continues in its own folder; do not pass --out with it")
         reject_with_resume(ctx, keep=("executor", "workers", "address"))
         try:
-            saved = json.loads((resume / "study.json").read_text())
+            saved = read_json(resume / "study.json", "study settings")
             seeds, skip_ppo = int(saved["seeds"]), bool(saved["skip_ppo"])
             mc_seeds, mc_draws = int(saved.get("mc_seeds", 0)), int(saved.get("mc_draws", 0))
-            ppo_model = Path(saved["ppo_model"]) if saved["ppo_model"] else None
+            models = saved.get("ppo_models", [saved["ppo_model"]] if saved.get("ppo_model") else [])
+            ppo_model = [Path(m) for m in models]
         except (OSError, ValueError, KeyError, TypeError) as exc:
             fail(f"--resume: {resume} is not an interrupted `twsbr reproduce` folder ({type(exc).__name__})")
     check_executor(executor, workers, address)
@@ -46,17 +48,18 @@ def reproduce(ctx: typer.Context,
         fail(f"--mc-seeds: must be an integer in [0, --seeds], got {mc_seeds}")
     if not 0 <= mc_draws <= 100_000:
         fail(f"--mc-draws: must be an integer in [0, 100000], got {mc_draws}")
-    if skip_ppo and ppo_model is not None:
+    ppo_model = list(ppo_model or [])
+    if skip_ppo and ppo_model:
         fail("--ppo-model: not with --skip-ppo")
-    if not skip_ppo and ppo_model is None:
+    if not skip_ppo and not ppo_model:
         fail("--ppo-model: give a model.zip from `twsbr train-ppo`, or pass --skip-ppo")
-    if ppo_model is not None:
-        if not ppo_model.is_file():
-            fail(f"--ppo-model: no file {ppo_model}")
+    for model in ppo_model:
+        if not model.is_file():
+            fail(f"--ppo-model: no file {model}")
         try:
             from controllers.ppo import PPOPolicy
 
-            PPOPolicy.load(ppo_model)
+            PPOPolicy.load(model)
         except (ValueError, ImportError) as exc:
             fail(f"--ppo-model: {exc}")
     from tuners.experiments.report import write_outputs
@@ -65,7 +68,7 @@ def reproduce(ctx: typer.Context,
     if resume is None:
         folder = run_folder("reproduce", out)
         write_json(folder / "study.json", {"seeds": seeds, "skip_ppo": skip_ppo, "mc_seeds": mc_seeds,
-                                           "mc_draws": mc_draws, "ppo_model": str(ppo_model) if ppo_model else None})
+                                           "mc_draws": mc_draws, "ppo_models": [str(m) for m in ppo_model]})
     else:
         folder = resume
     (folder / "partial").mkdir(exist_ok=True)
@@ -73,7 +76,7 @@ def reproduce(ctx: typer.Context,
 
     try:
         with open_executor(executor, workers, address) as pool:
-            results, timings, extras = run_study(list(range(seeds)), str(ppo_model) if ppo_model else None,
+            results, timings, extras = run_study(list(range(seeds)), [str(m) for m in ppo_model],
                                                  log=lambda m: console.print(m), checkpoint_dir=folder / "partial",
                                                  executor=pool, mc_seeds=mc_seeds, mc_draws=mc_draws)
     except KeyboardInterrupt:

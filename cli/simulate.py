@@ -30,13 +30,14 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
 PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLERS)
 
 
-def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfsmc | smc | ppo"),
+def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controller", help="lqr | sfsmc | smc | ppo"),
              variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
              params: str = typer.Option(None, "--params", help=f"a preset ({PRESET_LIST}), a result.json of `twsbr tune`, "
                                         "or for ppo a model.zip of `twsbr train-ppo`"),
              scenario: str = typer.Option("nominal", "--scenario", help="a scenario name (twsbr scenarios) or file"),
              reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
-             theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad]"),
+             theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad] (default: the scenario file's "
+                                          "initial_tilt, else 0.1)"),
              max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
              seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
              out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
@@ -54,16 +55,21 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
         sc = resolve_scenario(scenario)
     except ValueError as exc:
         detail = str(exc)
-        if not scenario.endswith((".json", ".toml")):
+        if not scenario.endswith((".json", ".toml")) and not Path(scenario).exists():
             detail = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
         fail(f"--scenario: {detail}")
     policy, spec, source = build_policy(controller, variant, params, max_voltage)
+    # one rule for a value both an option and the file can set: the option given > the file > the default
+    explicit = ctx.get_parameter_source("theta0").name == "COMMANDLINE"
+    tilt_source = "option" if explicit else ("scenario" if sc.initial_tilt is not None else "default")
+    tilt = sc.initial_tilt if tilt_source == "scenario" else theta0
     folder = run_folder("simulate", out)
-    env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=theta0, max_voltage=max_voltage)
+    env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=tilt, max_voltage=max_voltage)
     tr = rollout(policy, env, seed=seed)
+    theta0 = float(tr.theta[0, 0])
     m = metrics.row(metrics.summarize(tr))
     label = spec.label if spec is not None else "PPO"
-    limits = [m.voltage_limit for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
+    limits = [m.voltage_limit.bounds[0] for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
     volts = min([max_voltage, *limits])
     ref = env.config.reference
     pushes = [float(m.start.value) for m in sc.uncertainties if m.kind == "force" and hasattr(m.start, "value")]
@@ -74,7 +80,7 @@ def simulate(controller: str = typer.Option(..., "--controller", help="lqr | sfs
     result = {"command": "simulate", "controller": controller, "variant": spec.variant if spec else None,
               "params": policy.params_dict() if spec else None, "params_source": source,
               "scenario": sc.to_dict(), "reference": env.config.reference.to_dict(), "theta0": theta0,
-              "max_voltage": max_voltage, "seed": seed, "metrics": m, "versions": versions(),
+              "theta0_source": tilt_source, "max_voltage": max_voltage, "seed": seed, "metrics": m, "versions": versions(),
               "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}
     write_json(folder / "result.json", {"schema_version": 1, **result})
     rows = [(k, ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, "")) for k, v in m.items()]

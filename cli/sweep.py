@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
@@ -13,6 +12,7 @@ from tuners.evaluation import strip_timings
 from tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
 from tuners.runtime.executors import check_executor, open_executor
 from tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.inputs import read_json
 
 
 def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),
@@ -29,7 +29,7 @@ def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, 
         if out is not None or spec is not None:
             fail("--resume: continues its own folder with its own spec; pass neither SPEC nor --out")
         try:
-            data = json.loads((resume / "spec.json").read_text())
+            data = read_json(resume / "spec.json", "sweep settings")
         except (OSError, ValueError):
             fail(f"--resume: {resume} is not a `twsbr sweep` folder (no readable spec.json)")
         folder = resume

@@ -10,14 +10,20 @@ import typer
 from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, write_json
-from twsbr_gym.scenarios import resolve_scenario, scenario_names
 
 
 def train_ppo(ctx: typer.Context,
               timesteps: int = typer.Option(1_015_808, "--timesteps", help="environment steps (62 PPO rollouts of 8 x 2048)"),
               n_envs: int = typer.Option(8, "--n-envs", help="sub-envs of the native vector env"),
               seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
-              scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation"),
+              scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation "
+                                           "(monte-carlo: a fresh draw of the evaluate suite per episode)"),
+              reference: str = typer.Option("step", "--reference", help="step | sine | s-curve | zero | random "
+                                            "(a new step, s-curve, sine or hold every episode)"),
+              init_model: Path = typer.Option(None, "--init-model", help="start from this model.zip's weights "
+                                              "(fine-tuning; its sha256 is recorded)"),
+              voltage_limit: str = typer.Option(None, "--voltage-limit", help="LOW,HIGH: draw the amplifier "
+                                                "limit U(LOW, HIGH) V per episode (unobserved)"),
               device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
               eval_every: int = typer.Option(None, "--eval-every",
                                              help="steps between evaluations (default: a tenth of the budget)"),
@@ -46,14 +52,16 @@ def train_ppo(ctx: typer.Context,
             settings = PPOSettings(**saved)
         except (ValueError, TypeError) as exc:
             fail(f"--resume: {exc}")
-    if scenario is not None:
+    limits = None
+    if voltage_limit is not None:
         try:
-            resolve_scenario(scenario)
+            limits = [float(v) for v in voltage_limit.split(",")]
         except ValueError:
-            fail(f"--scenario: unknown value {scenario!r}; allowed: {', '.join(scenario_names())}")
+            fail(f"--voltage-limit: must be LOW,HIGH in V (e.g. 12,24), got {voltage_limit!r}")
     if resume is None:
         settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
-                               eval_every=eval_every, eval_episodes=eval_episodes)
+                               eval_every=eval_every, eval_episodes=eval_episodes, reference=reference,
+                               voltage_limit=limits, init_model=str(init_model) if init_model else None)
         if settings.steps != settings.timesteps:
             console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, whole rollouts of "
                           f"{settings.n_envs} envs x 2,048 steps")

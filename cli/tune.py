@@ -13,6 +13,7 @@ from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, ise_text, reject_with_resume, run_folder, vertical_table, write_json
 from controllers.spec import ControllerSpec
+from tuners.runtime.files import read_json
 from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from tuners.tuning.session import TuneSettings, TuningRun
 
@@ -64,6 +65,14 @@ def tune(ctx: typer.Context,
         reject_with_resume(ctx)
         run = TuningRun.resume(resume)
         folder = resume
+        if (folder / "result.json").is_file():  # a finished run: show it, change nothing
+            try:
+                done = read_json(folder / "result.json", "result")
+                show_result(done, folder, json_out)
+            except (ValueError, KeyError, TypeError) as exc:
+                fail(f"--resume: {folder} is finished but its result.json is unreadable ({exc})")
+            console.print(f"{folder} is a finished run; nothing to resume (its result.json is unchanged)")
+            return
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")
     else:
         spec = ControllerSpec(controller, variant, not no_switching, phi)
@@ -95,6 +104,12 @@ def tune(ctx: typer.Context,
             console.print(f"interrupted after iteration {run.optimizer.t}; resume with: twsbr tune --resume {folder}")
             sys.exit(130)
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
+    show_result(result, folder, json_out)
+
+
+def show_result(result: dict, folder: Path, json_out: bool) -> None:
+    """The result's tables on stderr (and its JSON document on stdout with ``--json``)."""
+    s = TuneSettings.from_dict(result["settings"])
     t = Table(title=f"{s.algo.upper()} / {s.spec.label}: best parameters")
     t.add_column("parameter")
     t.add_column("value", justify="right")
@@ -113,4 +128,4 @@ def tune(ctx: typer.Context,
         ("tuning time", f"{result['seconds']:.2f}", "s")]))
     console.print(f"{'success' if m['success'] else 'NOT successful'}: wrote {folder}/result.json")
     if json_out:
-        emit({**result, "folder": str(folder)})
+        emit({**{k: v for k, v in result.items() if k != "schema_version"}, "folder": str(folder)})

@@ -165,7 +165,7 @@ def test_out_of_range_action_is_clipped_and_flagged():
     ({"wheel_mass": -0.1}, "wheel_mass must be >= 0"),
     ({"wheel_radius": 0.0}, "wheel_radius must be > 0"),
     ({"payload_mass": -2.0}, "payload_mass must be >= 0"),
-    ({"reference": "zigzag"}, r"unknown reference 'zigzag'; allowed: \['step', 'sine', 's-curve', 'zero'\]"),
+    ({"reference": "zigzag"}, r"unknown reference 'zigzag'; allowed: \['step', 'sine', 's-curve', 'zero', 'random'\]"),
     ({"bogus": 1.0}, "unknown plant parameter"),
     ({"max_voltage": 0.0}, "max_voltage must be > 0"),
     ({"substeps": 0}, "substeps must be an integer"),

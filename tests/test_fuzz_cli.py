@@ -17,13 +17,16 @@ OPTIONS = {
     "tune": ["--algo", "--controller", "--variant", "--iterations", "--population", "--objective", "--scenario",
              "--max-voltage", "--phi", "--resume", "--bogus"],
     "reproduce": ["--seeds", "--ppo-model", "--bogus"],
-    "train-ppo": ["--timesteps", "--n-envs", "--device", "--scenario", "--resume", "--bogus"],
+    "train-ppo": ["--timesteps", "--n-envs", "--device", "--scenario", "--resume", "--reference", "--voltage-limit",
+                  "--init-model", "--bogus"],
     "sweep": ["--executor", "--workers", "--address", "--resume", "--json", "--bogus"],
     "evaluate": ["--controller", "--variant", "--params", "--monte-carlo", "--seed", "--chunk", "--executor",
                  "--workers", "--bogus"],
 }
 VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e309", "", "lqr", "ppo", "mcs", "x" * 50, "-5",
-                                    "decoupled", "paper-xyz", "/nonexistent", "3.5", "--json"]),
+                                    "decoupled", "paper-xyz", "/nonexistent", "3.5", "--json", "-1e300", "1e18",
+                                    "1000000000", "10000000", "true", "[1, 2]", "ÿ", "日本語", "12,24", "24,12", "random",
+                                    "monte-carlo", "/dev/zero"]),
                    st.text(max_size=12))
 
 
@@ -112,3 +115,63 @@ def test_sigint_stops_tune_cleanly_and_resumes(tmp_path):
     full = cli(*args, "--out", str(tmp_path / "full"), "--json")
     a, b = json.loads(resumed.stdout), json.loads(full.stdout)
     assert a["best_params"] == b["best_params"] and a["history"] == b["history"]
+
+
+FILE_KINDS = ("missing", "directory", "fifo", "dev-zero", "huge", "non-utf8", "deep", "wrong-types", "empty")
+FILE_ARGUMENTS = {
+    "simulate --params": ["simulate", "--controller", "sfsmc", "--params"],
+    "simulate --scenario": ["simulate", "--controller", "lqr", "--scenario"],
+    "tune --scenario": ["tune", "--iterations", "1", "--population", "2", "--scenario"],
+    "evaluate --params": ["evaluate", "--controller", "sfsmc", "--monte-carlo", "2", "--params"],
+    "sweep SPEC": ["sweep"],
+    "tune --resume": ["tune", "--resume"],
+    "reproduce --ppo-model": ["reproduce", "--seeds", "1", "--ppo-model"],
+}
+
+
+def _make_file(tmp_path, kind: str, argument: str):
+    import os
+
+    if kind == "dev-zero":
+        return "/dev/zero"
+    folder = tmp_path / f"f-{kind}"
+    folder.mkdir(exist_ok=True)
+    path = folder / ("checkpoint.json" if argument == "tune --resume" else "input.json")
+    if kind == "directory":
+        path.mkdir(exist_ok=True)
+    elif kind == "fifo" and not path.exists():
+        os.mkfifo(path)
+    elif kind == "huge":
+        with open(path, "wb") as fh:
+            fh.truncate(17 * 2**20)
+    elif kind == "non-utf8":
+        path.write_bytes(b"\xff\xfe{}")
+    elif kind == "deep":
+        path.write_text("[" * 50_000 + "]" * 50_000)
+    elif kind == "wrong-types":
+        path.write_text('{"name": 5, "seeds": "many", "uncertainties": {"type": 3}, "optimizer": 1, "settings": [],'
+                        ' "controller": 7, "best_params": "x", "digest": 1}')
+    elif kind == "empty":
+        path.write_text("")
+    return str(folder if argument == "tune --resume" else path)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(sorted(FILE_ARGUMENTS)), st.sampled_from(FILE_KINDS))
+def test_file_arguments_of_every_kind_give_one_line(capsys, tmp_path, argument, kind):
+    """Missing, a folder, a FIFO, /dev/zero, 17 MiB, non-UTF-8, 50,000 deep, wrong JSON types, empty:
+    exit 2 with one line, never a block, never a traceback, never a run folder left."""
+    import signal
+
+    out = tmp_path / f"o-{abs(hash((argument, kind)))}"
+    argv = [*FILE_ARGUMENTS[argument], _make_file(tmp_path, kind, argument)]
+    if argument != "tune --resume":
+        argv += ["--out", str(out)]
+    signal.alarm(60)
+    try:
+        rc = main(argv)
+    finally:
+        signal.alarm(0)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("twsbr: error:"), (argv, rc, err)
+    assert not out.exists()

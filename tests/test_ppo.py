@@ -87,14 +87,16 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     assert here == there
 
 
-def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path):
+@pytest.mark.parametrize("task", [{}, {"scenario": "monte-carlo", "reference": "random", "voltage_limit": [12, 24]}])
+def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path, task):
     """The checkpoint taken at the start of the last rollout, resumed in another folder, ends in
-    exactly the run that never stopped (same evaluations, same final policy)."""
+    exactly the run that never stopped (same evaluations, same final policy), on the nominal task
+    and on the training distribution."""
     import shutil
 
     from tuners.ppo_training import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
 
-    s = PPOSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6)
+    s = PPOSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
     a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
     assert load_ppo_checkpoint(tmp_path)["algorithm"]["num_timesteps"] == 2048 * 2
     (tmp_path / "b").mkdir()
@@ -103,7 +105,7 @@ def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path):
     strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
     assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
     assert {k: v for k, v in a["final"].items() if k != "seconds"} == {k: v for k, v in b["final"].items() if k != "seconds"}
-    other = PPOSettings(timesteps=2048 * 4, n_envs=1, seed=2, eval_every=2048, eval_episodes=6)
+    other = PPOSettings(timesteps=2048 * 4, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
     with pytest.raises(ValueError, match="settings"):
         train_ppo(other, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
 
@@ -129,3 +131,34 @@ def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_ten_points(tmp_
     result = train_ppo(small, tmp_path, log=lambda m: None, progress_bar=False)
     assert small.steps == 4_096 and len(result["curve"]) >= 10
     assert all(c["fall_rate"] is not None for c in result["curve"])
+
+
+def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_path, monkeypatch):
+    """The sub-envs of a randomised run are seeded from PPO_ENV_SEED (apart from the judged draws),
+    and the evaluation that picks the model is the held-out set of the same distribution, scored
+    ISE of the upright + 10 x fall rate."""
+    from stable_baselines3 import PPO
+
+    from controllers.ppo import PPOPolicy
+    from tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
+    from tuners.ppo_training import PPOSettings, robust_score, train_ppo
+    from twsbr_gym.uncertainty import Actuator
+
+    s = PPOSettings(timesteps=2048, n_envs=2, seed=5, eval_episodes=12, scenario="monte-carlo", reference="random",
+                    voltage_limit=[12, 24])
+    assert s.randomised and not PPOSettings().randomised
+    from controllers.sb3_adapter import SB3VecEnv
+
+    seen = []
+    original = SB3VecEnv.seed
+    monkeypatch.setattr(SB3VecEnv, "seed", lambda self, seed=None: (seen.append(seed), original(self, seed))[1])
+    assert PPO_ENV_SEED > 1_000_003 * (2**40) and HELD_OUT_SEED - PPO_ENV_SEED > 2**32 * 2**20
+    result = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
+    model = PPO.load(tmp_path / "model.zip")
+    held_out = evaluate_policy_batched(PPOPolicy(model), 12, seed=HELD_OUT_SEED, scenario="monte-carlo",
+                                       reference="random", uncertainties=[Actuator(voltage_limit={"uniform": [12, 24]})])
+    assert {k: v for k, v in result["best"].items() if k in held_out} == held_out
+    assert result["best"]["score"] == pytest.approx((held_out["ise_upright_mean"] or 0) + 10 * held_out["fall_rate"])
+    assert robust_score({"ise_upright_mean": None, "fall_rate": 1.0}) == 10.0
+    assert robust_score({"ise_upright_mean": 0.5, "fall_rate": 0.25}) == 3.0
+    assert seen == [5, PPO_ENV_SEED + 5 * 2**20]  # SB3 seeds it with the PPO seed; the run moves it

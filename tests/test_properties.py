@@ -3,6 +3,7 @@ never give a non-finite observation without terminating, never leave the observa
 keep single == vector."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -46,7 +47,9 @@ def test_env_never_leaves_its_space_and_equals_the_vector_env(p, ms, s, acts, se
         assert single.observation_space.contains(o1), o1
         assert np.all(np.isfinite(o1)) and np.isfinite(r1)
         np.testing.assert_allclose(o1, o2[0], rtol=1e-9, atol=1e-9)
+        assert r1 == pytest.approx(float(r2[0]), rel=1e-9, abs=1e-12)  # the same reward, blown-up steps too
         assert term == term2[0]
         if term:
             assert info["fallen"] or info["lost"] or info["numerical_blowup"]
+            assert r1 == 0.0 or not info["fallen"]
             break

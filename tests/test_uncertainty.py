@@ -157,7 +157,7 @@ def test_scenario_files_round_trip_and_errors(tmp_path):
     with pytest.raises(ValueError, match=r"bad.json: scenarios\[0\]: unknown key\(s\) \['colour'\]"):
         load_scenario_file(bad)
     bad.write_text("{not json")
-    with pytest.raises(ValueError, match="bad.json: not valid JSON"):
+    with pytest.raises(ValueError, match="bad.json: scenario file is not valid JSON"):
         load_scenario_file(bad)
 
 

@@ -32,7 +32,8 @@ from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, m
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
            "PolicyRef", "monte_carlo_tasks", "run_mc_task", "summarize_mc", "draw_rows", "strip_timings",
-           "evaluation_draw_seeds", "training_draw_seeds", "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
+           "evaluation_draw_seeds", "training_draw_seeds", "PPO_ENV_SEED", "HELD_OUT_SEED",
+           "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
            "MAX_DRAW_SEED"]
 
 BENCHMARK_STARTS = {"theta0=0.1": [0.0, 0.0, 0.1, 0.0], "rest": [0.0, 0.0, 0.0, 0.0]}
@@ -52,6 +53,15 @@ TRAINING_OFFSET = 2**62
 NOISE_OFFSET = 2**63
 """The sensor noise of draw ``d`` comes from the env generator seeded ``NOISE_OFFSET + d``: at or
 above ``2**63``, apart from every integer that builds a draw's values (all below ``2**63``)."""
+
+
+PPO_ENV_SEED = 2**61
+"""Sub-env ``i`` of a PPO run with seed ``s`` on a task distribution is seeded
+``PPO_ENV_SEED + s * 2**20 + i``: above every evaluation draw's integer (< 2**61), below
+:data:`HELD_OUT_SEED`, and away from the training draws (>= 2**62)."""
+HELD_OUT_SEED = 2**61 + 2**59
+"""Sub-env ``i`` of PPO's held-out evaluation set is seeded ``HELD_OUT_SEED + i`` (every run the
+same set)."""
 
 
 def noise_seeds(draw_seeds: list[int]) -> list[int]:

@@ -7,6 +7,13 @@ the default run under 15 minutes, and the slowest seed of a prototype tracked at
 deterministic evaluation on a fixed seeded set every 65,536 steps keeps the best checkpoint
 (balance and track first, then the lowest ISE).
 
+Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn
+amplifier limit ``voltage_limit=[low, high]``): the sub-envs are seeded from
+:data:`tuners.evaluation.PPO_ENV_SEED` on (apart from every Monte-Carlo draw that ``twsbr
+evaluate`` judges), and the evaluation during training runs on a fixed held-out set of the same
+distribution (:data:`tuners.evaluation.HELD_OUT_SEED`); the best model is the one with the lowest
+``ISE of the upright episodes + FALL_WEIGHT x fall rate`` there (the robust tuning's weight).
+
 Training is resumable: at the start of every rollout (after each PPO update) the whole training
 state - the model with its optimizer, the env with its generators, the last observations, the
 torch/numpy/python random states and the evaluation history - is written atomically to
@@ -16,6 +23,7 @@ result of an uninterrupted run (on the same machine and library versions; tested
 
 from __future__ import annotations
 
+import hashlib
 import io
 import pickle
 import random
@@ -27,13 +35,20 @@ from typing import Any
 
 import numpy as np
 
-from tuners.evaluation import evaluate_policy_batched
+from tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
 from tuners.runtime.files import atomic_write
+from tuners.tuning.objective import FALL_WEIGHT
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.references import make_reference
+from twsbr_gym.scenarios import resolve_scenario
+from twsbr_gym.uncertainty import Actuator
 
 __all__ = ["PPOSettings", "train_ppo", "load_ppo_checkpoint", "CHECKPOINT"]
 CHECKPOINT = "checkpoint.pkl"
-CHECKPOINT_FORMAT = ("twsbr-ppo-checkpoint", 1)
+CHECKPOINT_FORMAT = ("twsbr-ppo-checkpoint", 2)
+CHECKPOINT_MAGIC = b"twsbr-ppo-checkpoint sha256:"
+"""A PPO checkpoint is this magic, the SHA-256 of the pickle (64 hex digits), a newline, the pickle:
+the digest is checked before anything is unpickled."""
 
 
 @dataclass
@@ -45,6 +60,20 @@ class PPOSettings:
     device: str = "cpu"
     eval_every: int | None = None
     eval_episodes: int = 100
+    reference: str = "step"
+    voltage_limit: list[float] | None = None
+    init_model: str | None = None
+    init_model_sha256: str | None = None
+
+    @property
+    def randomised(self) -> bool:
+        """Whether training runs on a task distribution (held-out evaluation, moved env seeds)."""
+        return self.scenario is not None or self.reference != "step" or self.voltage_limit is not None
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """The training task as env keyword arguments (also the held-out set's)."""
+        models = [] if self.voltage_limit is None else [Actuator(voltage_limit={"uniform": list(self.voltage_limit)})]
+        return {"scenario": self.scenario, "reference": self.reference, "uncertainties": models}
 
     @property
     def steps(self) -> int:
@@ -64,29 +93,89 @@ class PPOSettings:
             raise InvalidArgument("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
+        if self.init_model is not None:
+            digest = _file_digest(self.init_model)
+            if self.init_model_sha256 not in (None, digest):
+                raise InvalidArgument("init_model", f"{self.init_model} is not the file this run started from "
+                                                    f"(sha256 {digest[:12]}..., expected {self.init_model_sha256[:12]}...)")
+            self.init_model_sha256 = digest
+        if self.timesteps > MAX_TIMESTEPS:
+            raise InvalidArgument("timesteps", f"at most {MAX_TIMESTEPS:,} (about a week at 1,300 env-steps/s), "
+                                               f"got {self.timesteps:,}")
+        if self.n_envs > MAX_ENVS:
+            raise InvalidArgument("n_envs", f"at most {MAX_ENVS} sub-envs, got {self.n_envs}")
+        if self.scenario is not None:
+            resolve_scenario(self.scenario)
+        try:
+            make_reference(self.reference)
+        except ValueError as exc:
+            raise InvalidArgument("reference", str(exc)) from None
+        if self.voltage_limit is not None:
+            limits = list(self.voltage_limit)
+            if len(limits) != 2 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in limits) \
+                    or not 0 < limits[0] <= limits[1] < float("inf"):
+                raise InvalidArgument("voltage_limit", f"must be LOW,HIGH with 0 < LOW <= HIGH [V], got {self.voltage_limit!r}")
+            self.voltage_limit = [float(v) for v in limits]
 
 
+MAX_TIMESTEPS = 10**9
+MAX_ENVS = 4096
+"""Upper bound of ``n_envs``: PPO's rollout buffer holds ``n_envs x 2048`` observations (4096 envs:
+0.5 GB of float32 buffers), and the sub-env seeds of one run stay within a stride of 2**20."""
 ROLLOUT_STEPS = 2048
 """SB3's PPO ``n_steps``: training runs in whole rollouts of ``n_envs x ROLLOUT_STEPS`` env-steps."""
 
 
-def _better(a: dict[str, Any], b: dict[str, Any] | None) -> bool:
+def _file_digest(path: str) -> str:
+    from twsbr_gym.inputs import read_input
+
+    try:
+        data = read_input(path, "model file", max_bytes=256 * 2**20)
+    except ValueError as exc:
+        raise InvalidArgument("init_model", str(exc)) from None
+    return hashlib.sha256(data).hexdigest()
+
+
+def robust_score(ev: dict[str, Any]) -> float:
+    """``ISE of the upright episodes + FALL_WEIGHT x fall rate`` of one held-out evaluation (lower is
+    better; every episode fallen scores ``FALL_WEIGHT`` plus nothing)."""
+    return (ev["ise_upright_mean"] or 0.0) + FALL_WEIGHT * ev["fall_rate"]
+
+
+def _better(a: dict[str, Any], b: dict[str, Any] | None, randomised: bool = False) -> bool:
     if b is None:
         return True
+    if randomised:
+        return robust_score(a) < robust_score(b)
     ka = (a["balance"] >= 0.95 and a["track"] >= 0.95, a["balance"], a["track"], -a["ise_mean"])
     kb = (b["balance"] >= 0.95 and b["track"] >= 0.95, b["balance"], b["track"], -b["ise_mean"])
     return ka > kb
+
+
+def evaluate_during_training(policy: Any, settings: PPOSettings) -> dict[str, Any]:
+    """The evaluation that picks the best model: nominal seeded starts, or for a task
+    distribution the held-out set of ``eval_episodes`` draws of it (seeded from HELD_OUT_SEED)."""
+    if not settings.randomised:
+        return evaluate_policy_batched(policy, settings.eval_episodes)
+    ev = evaluate_policy_batched(policy, settings.eval_episodes, seed=HELD_OUT_SEED, **settings.env_kwargs())
+    ev["score"] = robust_score(ev)
+    return ev
 
 
 def load_ppo_checkpoint(folder: str | Path) -> dict[str, Any]:
     """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
     file is missing, truncated or not a twsbr PPO checkpoint. The file is a pickle (as SB3's own
     model files are): resume only runs you trust."""
+    from twsbr_gym.inputs import read_input
+
     path = Path(folder) / CHECKPOINT
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read the PPO checkpoint ({exc.strerror})") from None
+    raw = read_input(path, "PPO checkpoint", max_bytes=2**30)
+    head, _, data = raw.partition(b"\n")
+    if not head.startswith(CHECKPOINT_MAGIC):
+        raise ValueError(f"{path}: not a twsbr PPO checkpoint (no digest header)")
+    if head[len(CHECKPOINT_MAGIC):].decode("ascii", "replace") != hashlib.sha256(data).hexdigest():
+        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); "
+                         "it cannot be resumed")
     try:
         state = pickle.loads(data)
     except Exception as exc:  # truncated or foreign bytes raise many kinds
@@ -130,8 +219,17 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         seconds_before = state["seconds"]
         log(f"resuming at {model.num_timesteps} steps from {folder / CHECKPOINT}")
     else:
-        env = make_sb3_vec_env(settings.n_envs, scenario=settings.scenario)
+        env = make_sb3_vec_env(settings.n_envs, **settings.env_kwargs())
         model = PPO("MlpPolicy", env, seed=settings.seed, device=settings.device, verbose=0)
+        if settings.init_model is not None:  # fine-tune: start from a trained agent's weights
+            try:
+                start_from = PPO.load(settings.init_model, device=settings.device)
+            except Exception as exc:  # SB3 raises many kinds for a file that is not its model
+                raise InvalidArgument("init_model", f"{settings.init_model} is not an SB3 PPO model.zip "
+                                                    f"({type(exc).__name__})") from None
+            model.policy.load_state_dict(start_from.policy.state_dict())
+        if settings.randomised:  # sub-env seeds apart from every judged Monte-Carlo draw
+            env.seed(PPO_ENV_SEED + settings.seed * 2**20)
     start = time.perf_counter() - seconds_before
 
     def model_bytes() -> bytes:
@@ -158,22 +256,24 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
                              "python": random.getstate()},
                      "curve": curve, "best": best, "next_eval": next_eval,
                      "seconds": time.perf_counter() - start}
-            atomic_write(folder / CHECKPOINT, pickle.dumps(state))
+            body = pickle.dumps(state)
+            atomic_write(folder / CHECKPOINT, CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
 
         def _on_step(self) -> bool:
             nonlocal best, next_eval
             if self.num_timesteps >= next_eval:
                 next_eval += settings.eval_every
-                ev = evaluate_policy_batched(PPOPolicy(self.model), settings.eval_episodes)
+                ev = evaluate_during_training(PPOPolicy(self.model), settings)
                 ev["timesteps"] = int(self.num_timesteps)
                 ev["seconds"] = time.perf_counter() - start
                 curve.append(ev)
-                if _better(ev, best):
+                if _better(ev, best, settings.randomised):
                     best = ev
                     atomic_write(folder / "model.zip", model_bytes())
                 log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
-                    f"fall rate {ev['fall_rate']:.2f}, ISE of the upright "
-                    f"{'-' if ev['ise_upright_mean'] is None else format(ev['ise_upright_mean'], '.3f')}")
+                    f"fall rate {ev['fall_rate']:.3f}, ISE of the upright "
+                    f"{'-' if ev['ise_upright_mean'] is None else format(ev['ise_upright_mean'], '.3f')}"
+                    + (f", score {ev['score']:.3f}" if "score" in ev else ""))
             return True
 
     remaining = settings.timesteps - model.num_timesteps
@@ -181,12 +281,12 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar,
                     reset_num_timesteps=not resume)
     seconds = time.perf_counter() - start
-    final = evaluate_policy_batched(PPOPolicy(model), settings.eval_episodes)
+    final = evaluate_during_training(PPOPolicy(model), settings)
     final["timesteps"] = int(model.num_timesteps)
     final["seconds"] = seconds
     if not curve or curve[-1]["timesteps"] != final["timesteps"]:
         curve.append(final)
-    if _better(final, best):
+    if _better(final, best, settings.randomised):
         best = final
         atomic_write(folder / "model.zip", model_bytes())
     _learning_figure(curve, folder / "learning.png")

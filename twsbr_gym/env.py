@@ -17,21 +17,26 @@ from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.task import OBS_HIGH, SCALAR_RULE, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
 from twsbr_gym.uncertainty import Model, UncertaintySet, force_terms
 
-__all__ = ["TWSBREnv", "action_to_float", "merge_scenario"]
+__all__ = ["TWSBREnv", "action_to_float", "merge_scenario", "NUMERIC_KINDS"]
 
 RESET_OPTIONS = ("state", "reference")
+NUMERIC_KINDS = "iuf"
+"""numpy dtype kinds accepted as actions: signed and unsigned integers, floats."""
 
 
 def action_to_float(action: Any) -> float:
     """The single action as a float; NaN/inf or a wrong shape raise ``ValueError`` naming it."""
-    if type(action) is np.ndarray and action.shape == (1,):  # the common case, fast
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":  # the common case, fast
         value = float(action[0])
         if value - value == 0.0:  # finite
             return value
     try:
-        arr = np.asarray(action, dtype=float)
+        arr = np.asarray(action)
     except (TypeError, ValueError):
         raise ValueError(f"action must be a number or an array of shape (1,), got {action!r}") from None
+    if arr.dtype.kind not in NUMERIC_KINDS:  # bool, str, complex, datetime, object
+        raise ValueError(f"action must be a real number (normalised voltage in [-1, 1]), got {action!r}")
+    arr = arr.astype(float)
     if arr.size != 1:
         raise ValueError(f"action must have shape (1,), got shape {arr.shape}: {action!r}")
     value = float(arr.reshape(()))
@@ -131,6 +136,9 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     ``x = x_dot = theta_dot = 0`` and ``theta ~ U(-0.05, 0.05)`` rad (``initial_tilt`` argument,
     a number or a distribution). ``reset(options={"state": [x, x_dot, theta, theta_dot]})`` sets an
     exact start; ``reset(options={"reference": ...})`` changes the reference (it persists).
+    A reset draws from ``np_random`` in this order: the start tilt (unless ``state`` is given),
+    the uncertainty models' episode values, then (for ``reference="random"``) the episode's
+    reference, which ``episode_reference`` holds.
 
     ## Episode End
 
@@ -157,8 +165,9 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
       True, the paper's printed model), ``payload_mass`` [kg] and ``payload_position`` (a factor of
       ``com_height``), ``force_height`` [m] (where a "top" force acts, default ``2 com_height``),
       ``substeps`` (1), ``dt`` (0.01 s);
-    * ``reference``: ``"step"``, ``"sine"``, ``"s-curve"``, ``"zero"``, a dict with parameters,
-      or a callable ``t_array -> (x_ref, x_ref_dot, x_ref_ddot)``;
+    * ``reference``: ``"step"``, ``"sine"``, ``"s-curve"``, ``"zero"``, ``"random"`` (a fresh
+      step, s-curve, sine or hold per episode, :class:`twsbr_gym.references.RandomReference`),
+      a dict with parameters, or a callable ``t_array -> (x_ref, x_ref_dot, x_ref_ddot)``;
     * ``scenario``: a registered name (``twsbr scenarios``), a ``.json``/``.toml`` file or a
       :class:`twsbr_gym.scenarios.Scenario`; ``uncertainties``: extra models;
     * ``tilt_limit`` (0.5 rad), ``error_limit`` (5 m), ``reward_weights``, ``render_mode``
@@ -191,6 +200,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._last_force = 0.0
         self._plant_cache: tuple[Any, Any, Any] = (None, None, None)
         self._ref_cache: tuple[Any, Any] = (None, None)
+        self.episode_reference = self.config.reference
 
     # -- configuration seams used by the wrappers (one implementation of each model) --------
     def add_uncertainty(self, model: Model) -> None:
@@ -199,17 +209,20 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
 
     # -- gymnasium API ------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        options = check_options(options, RESET_OPTIONS)  # every option is checked before anything changes
+        reference = make_reference(options["reference"]) if "reference" in options else None
+        state = parse_state(options["state"]) if "state" in options else None
         super().reset(seed=seed)
-        options = check_options(options, RESET_OPTIONS)
         cfg = self.config
-        if "reference" in options:
-            cfg.reference = make_reference(options["reference"])
-        if "state" in options:
-            x, x_dot, theta, theta_dot = (float(v) for v in parse_state(options["state"]))
+        if reference is not None:
+            cfg.reference = reference
+        if state is not None:
+            x, x_dot, theta, theta_dot = (float(v) for v in state)
         else:
             x = x_dot = theta_dot = 0.0
             theta = cfg.initial_tilt.sample_one(self.np_random)
         self.draw = cfg.uncertainties.sample_episode(self.np_random, 1)
+        self.episode_reference = cfg.reference.sample(self.np_random) if cfg.reference.random else cfg.reference
         key = (id(cfg.uncertainties), cfg.params, cfg.simplified_motor)
         if cfg.uncertainties or self._plant_cache[0] != key:  # random plants are derived every episode
             consts, heights = episode_plant(cfg, self.draw)
@@ -226,9 +239,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._last_force = 0.0
         self._last_voltage = 0.0
-        if self._ref_cache[0] is not cfg.reference:  # references are pure functions of time
+        ref = self.episode_reference
+        if self._ref_cache[0] is not ref:  # references are pure functions of time
             times = np.arange(1001) * cfg.dt
-            self._ref_cache = (cfg.reference, np.stack(cfg.reference(times), axis=1).tolist())
+            self._ref_cache = (ref, np.stack(ref(times), axis=1).tolist())
         self._ref_table = self._ref_cache[1]
         episode = self.episode_info()
         self._payload = (episode["payload_mass"], episode["payload_position"])
@@ -283,7 +297,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     def _ref(self, k: int) -> list[float]:
         if k < len(self._ref_table):
             return self._ref_table[k]
-        return [float(v[0]) for v in self.config.reference(np.array([k * self.config.dt]))]
+        return [float(v[0]) for v in self.episode_reference(np.array([k * self.config.dt]))]
 
     def _observation(self, ref: list[float] | None = None) -> np.ndarray:
         obs = np.array([*self.state, *(self._ref(self._k) if ref is None else ref)])

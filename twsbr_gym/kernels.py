@@ -89,28 +89,29 @@ def _build_step(parallel: bool):
     judge = compiled_rule().judge
 
     def step(x, xd, th, thd, act, volt, force, moment, beta, ml, j, a, ke, r, g, coupling, k, restart, table,
-             dt, substeps, tilt_limit, error_limit, w, max_steps, obs, rew, term, trunc, fallen, lost, blown, error):
+             rows, dt, substeps, tilt_limit, error_limit, w, max_steps, obs, rew, term, trunc, fallen, lost, blown, error):
         for i in prange(x.shape[0]):
             f = lo = b = False
             rw = 0.0
+            ri = rows[i]
             if restart[i]:
                 ki = k[i]
-                e = table[0, ki] - x[i]
+                e = table[ri, 0, ki] - x[i]
             else:
                 c = PlantConstants(beta[i], ml[i], j[i], a[i], ke[i], r[i], g[i], coupling[i])
                 x[i], xd[i], th[i], thd[i] = dyn.advance(x[i], xd[i], th[i], thd[i], volt[i], force[i], moment[i],
                                                          c, dt, substeps)
                 ki = k[i] + 1
                 k[i] = ki
-                e = table[0, ki] - x[i]
+                e = table[ri, 0, ki] - x[i]
                 f, lo, b, rw = judge(x[i], xd[i], th[i], thd[i], e, act[i], tilt_limit, error_limit, w)
             obs[i, 0] = x[i]
             obs[i, 1] = xd[i]
             obs[i, 2] = th[i]
             obs[i, 3] = thd[i]
-            obs[i, 4] = table[0, ki]
-            obs[i, 5] = table[1, ki]
-            obs[i, 6] = table[2, ki]
+            obs[i, 4] = table[ri, 0, ki]
+            obs[i, 5] = table[ri, 1, ki]
+            obs[i, 6] = table[ri, 2, ki]
             rew[i] = rw
             fallen[i] = f
             lost[i] = lo
@@ -135,14 +136,15 @@ class StepResult(NamedTuple):
 
 def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], action: np.ndarray,
                voltage: np.ndarray, force: np.ndarray, moment: np.ndarray, c: PlantConstants, k: np.ndarray,
-               restart: np.ndarray, table: np.ndarray, config: Any, max_steps: int,
+               restart: np.ndarray, table: np.ndarray, rows: np.ndarray, config: Any, max_steps: int,
                parallel: bool | None = None) -> StepResult:
     """One control period of the vector env's task for every sub-env not in ``restart``.
 
     ``state`` (four float arrays) and the step counters ``k`` are updated in place; the sub-envs in
     ``restart`` (already reset) keep their state and report their first observation, reward 0
-    and no termination. ``table`` holds the reference ``(3, K)`` at steps ``0..K-1`` and must
-    cover ``k + 1``. Returns the noise-free observation, reward, ``terminated``, ``truncated``,
+    and no termination. ``table`` holds references ``(R, 3, K)`` at steps ``0..K-1`` (covering
+    ``k + 1``); sub-env ``i`` follows row ``rows[i]`` (one row for a fixed reference, one per
+    sub-env for a random one). Returns the noise-free observation, reward, ``terminated``, ``truncated``,
     the three outcome flags and the true tracking error [m]. The compiled loop and the numpy path
     compute the same formulas (tested equal to 1e-12); ``parallel`` (default: at least
     :data:`PARALLEL_MIN_ENVS` sub-envs) runs the compiled loop on numba's threads."""
@@ -155,7 +157,7 @@ def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], act
         for old, value in zip(state, new, strict=True):
             np.copyto(old, value, where=live)
         k += live
-        ref = table[:, k]
+        ref = table[0][:, k] if table.shape[0] == 1 else table[rows, :, k].T
         error = ref[0] - x
         *flags, rew = BATCHED_RULE.judge(x, x_dot, theta, theta_dot, error, action, config.tilt_limit,
                                          config.error_limit, w)
@@ -167,7 +169,7 @@ def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], act
     if parallel not in _step:
         _step[parallel] = _build_step(parallel)
     out = StepResult(np.empty((n, 7)), np.empty(n), *(np.empty(n, dtype=bool) for _ in range(5)), np.empty(n))
-    args = (x, x_dot, theta, theta_dot, action, voltage, force, moment, *c, k, restart, table, float(config.dt),
+    args = (x, x_dot, theta, theta_dot, action, voltage, force, moment, *c, k, restart, table, rows, float(config.dt),
             int(config.substeps), float(config.tilt_limit), float(config.error_limit),
             Weights.of(w), int(max_steps), *out)
     if parallel:

@@ -3,6 +3,10 @@
 Every reference is evaluated on numpy arrays of times (one per sub-env) and returns arrays of the
 same shape; the derivatives are analytic. ``step`` reports zero derivatives (its jump at ``t0`` is
 not represented). A user may pass any callable of the same form.
+
+``"random"`` (:class:`RandomReference`) is a distribution of references, not a reference: the env
+draws a concrete one at every reset from the sub-env's own generator (the training task of an
+agent that must track whatever it is asked to).
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["Reference", "StepReference", "SineReference", "SCurveReference", "ZeroReference",
-           "CallableReference", "make_reference", "REFERENCE_NAMES"]
+           "CallableReference", "RandomReference", "make_reference", "REFERENCE_NAMES"]
 
 
 def _finite(name: str, value: float) -> float:
@@ -29,6 +33,8 @@ class Reference:
     """Base class: ``ref(t)`` returns ``(x_ref [m], x_ref_dot [m/s], x_ref_ddot [m/s^2])``."""
 
     name = "reference"
+    random = False
+    """True for a distribution of references (:class:`RandomReference`), drawn per episode."""
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError
@@ -149,17 +155,104 @@ class CallableReference(Reference):
         return {"name": self.name, "fn": getattr(self.fn, "__name__", repr(self.fn))}
 
 
+def _range(name: str, value: Any, positive: bool = False) -> tuple[float, float]:
+    try:
+        low, high = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"random reference {name} must be a pair [low, high], got {value!r}") from None
+    if not (math.isfinite(low) and math.isfinite(high)) or low > high or (positive and low <= 0):
+        bound = "0 < low <= high" if positive else "finite low <= high"
+        raise ValueError(f"random reference {name} must be a pair with {bound}, got [{low}, {high}]")
+    return low, high
+
+
+@dataclass(frozen=True)
+class RandomReference(Reference):
+    """A reference drawn afresh for every episode, from four uniforms ``u0..u3`` of the sub-env's
+    generator (always four, so the generator advances alike whatever is drawn):
+
+    ==================  ========================  ===============================================
+    ``u0`` in           reference                 parameters from ``u1, u2, u3``
+    ==================  ========================  ===============================================
+    ``[0, 0.4)``        step                      amplitude U(``amplitude``), t0 U(``start``)
+    ``[0.4, 0.6)``      s-curve                   amplitude U(``amplitude``), t0 U(``start``),
+                                                  duration U(``duration``)
+    ``[0.6, 0.8)``      sine                      amplitude U(+-``sine_amplitude``), frequency
+                                                  1 / U(``period``)
+    ``[0.8, 1)``        zero (hold still)         -
+    ==================  ========================  ===============================================
+
+    Defaults: ``amplitude`` (-1.5, 1.5) m, ``start`` (0.5, 4) s, ``duration`` (1, 4) s,
+    ``sine_amplitude`` 0.75 m, ``period`` (5, 20) s; ``weights`` the four probabilities."""
+
+    amplitude: tuple[float, float] = (-1.5, 1.5)
+    start: tuple[float, float] = (0.5, 4.0)
+    duration: tuple[float, float] = (1.0, 4.0)
+    sine_amplitude: float = 0.75
+    period: tuple[float, float] = (5.0, 20.0)
+    weights: tuple[float, float, float, float] = (0.4, 0.2, 0.2, 0.2)
+    name = "random"
+    random = True
+
+    def __post_init__(self) -> None:
+        for key in ("amplitude", "start"):
+            object.__setattr__(self, key, _range(key, getattr(self, key)))
+        for key in ("duration", "period"):
+            object.__setattr__(self, key, _range(key, getattr(self, key), positive=True))
+        object.__setattr__(self, "sine_amplitude", abs(_finite("sine_amplitude", self.sine_amplitude)))
+        try:
+            w = tuple(float(v) for v in self.weights)
+        except (TypeError, ValueError):
+            w = ()
+        if len(w) != 4 or not all(math.isfinite(v) and v >= 0 for v in w) or not sum(w) > 0:
+            raise ValueError("random reference weights must be four numbers >= 0 (step, s-curve, sine, zero) "
+                             f"with a positive sum, got {self.weights!r}")
+        object.__setattr__(self, "weights", w)
+
+    def __call__(self, t):
+        raise ValueError("a random reference is drawn per episode: call sample(rng) for a concrete one")
+
+    def sample(self, rng: np.random.Generator) -> Reference:
+        """One concrete reference from four uniforms of ``rng``."""
+        u0, u1, u2, u3 = rng.random(4).tolist()
+        edges = np.round(np.cumsum(self.weights) / sum(self.weights), 12)  # 0.4 + 0.2 is 0.6, not 0.6000000000000001
+        kind = int(np.searchsorted(edges, u0, side="right"))
+
+        def lerp(bounds: tuple[float, float], u: float) -> float:
+            return bounds[0] + (bounds[1] - bounds[0]) * u
+
+        if kind == 0:
+            return StepReference(lerp(self.amplitude, u1), lerp(self.start, u2))
+        if kind == 1:
+            return SCurveReference(lerp(self.amplitude, u1), lerp(self.start, u2), lerp(self.duration, u3))
+        if kind == 2:
+            return SineReference(self.sine_amplitude * (2.0 * u1 - 1.0), 1.0 / lerp(self.period, u2))
+        return ZeroReference()
+
+    @property
+    def amplitude_for_metrics(self) -> float:
+        return 0.0
+
+    @property
+    def start_time(self) -> float:
+        return 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, **{k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}}
+
+
 _REFERENCES: dict[str, type[Reference]] = {
     "step": StepReference,
     "sine": SineReference,
     "s-curve": SCurveReference,
     "zero": ZeroReference,
+    "random": RandomReference,
 }
 REFERENCE_NAMES = tuple(_REFERENCES)
 
 
 def make_reference(spec: str | dict[str, Any] | Reference | Callable[..., Any] | None) -> Reference:
-    """A reference from a name (``step``, ``sine``, ``s-curve``, ``zero``), a dict
+    """A reference from a name (``step``, ``sine``, ``s-curve``, ``zero``, ``random``), a dict
     ``{"name": ..., **parameters}``, a :class:`Reference`, or a callable."""
     if spec is None:
         return StepReference()

@@ -153,8 +153,8 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     if sliding is not None:
         sliding[k_end + 1:] = sliding[k_end]
     ref = env.config.reference
+    shared = None if ref.random else np.broadcast_to(  # a random reference differs per sub-env: see x_ref
+        np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float), (horizon + 1,)).copy()
     return Trajectory(t=np.arange(horizon + 1) * env.dt, voltage=volt, action=act, sliding=sliding,
                       boundary_layer=policy.boundary_layer, steps=steps, fell=fell, dt=env.dt,
-                      step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time,
-                      reference=np.broadcast_to(np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float),
-                                                (horizon + 1,)).copy(), **rec)
+                      step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time, reference=shared, **rec)

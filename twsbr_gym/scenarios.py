@@ -6,8 +6,7 @@
 
 from __future__ import annotations
 
-import json
-import tomllib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.inputs import read_document
 from twsbr_gym.params import PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise, UncertaintySet, as_distribution
@@ -134,19 +134,7 @@ def get_scenario(name: str) -> Scenario:
 def load_scenario_file(path: str | Path) -> list[Scenario]:
     """Scenarios from a JSON or TOML file: one scenario table, or ``{"scenarios": [...]}``."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read scenario file ({exc.strerror})") from None
-    try:
-        if path.suffix.lower() == ".toml":
-            data = tomllib.loads(text)
-        else:
-            data = json.loads(text)
-    except (ValueError, TypeError) as exc:
-        if isinstance(exc, ValueError) and str(exc).startswith(str(path)):
-            raise
-        raise ValueError(f"{path}: not valid {'TOML' if path.suffix.lower() == '.toml' else 'JSON'}: {exc}") from None
+    data = read_document(path, "scenario file")
     items = data.get("scenarios", [data]) if isinstance(data, dict) else data
     if not isinstance(items, list) or not items:
         raise ValueError(f"{path}: key 'scenarios' must be a non-empty list of scenario tables")
@@ -162,7 +150,7 @@ def resolve_scenario(spec: Any) -> Scenario:
     if isinstance(spec, str):
         if spec in SCENARIOS:
             return SCENARIOS[spec]
-        if spec.endswith((".json", ".toml")):
+        if spec.endswith((".json", ".toml")) or os.path.exists(spec):
             try:
                 found = load_scenario_file(spec)
             except ValueError as exc:
@@ -177,12 +165,21 @@ def resolve_scenario(spec: Any) -> Scenario:
 
 
 PUSH_DURATION = 0.1
+MC_PAYLOAD_MASS = (0.0, 3.0)
+MC_PAYLOAD_POSITION = (0.5, 2.0)
+MC_PUSH = (-30.0, 30.0)
+MC_PUSH_TIME = (2.0, 8.0)
+MC_MISMATCH = 0.1
+MC_INITIAL_TILT = (-0.1, 0.1)
+"""The ranges of the Monte-Carlo suite (``twsbr evaluate``), the ``monte-carlo`` scenario and the
+robust tuning objective: one set of numbers."""
 
 
-def monte_carlo_values(rng: np.random.Generator, *, payload_mass: tuple[float, float] = (0.0, 3.0),
-                       payload_position: tuple[float, float] = (0.5, 2.0), push: tuple[float, float] = (-30.0, 30.0),
-                       push_time: tuple[float, float] = (2.0, 8.0), mismatch: float = 0.1,
-                       initial_tilt: tuple[float, float] = (-0.1, 0.1), noise: bool = True) -> dict[str, Any]:
+def monte_carlo_values(rng: np.random.Generator, *, payload_mass: tuple[float, float] = MC_PAYLOAD_MASS,
+                       payload_position: tuple[float, float] = MC_PAYLOAD_POSITION,
+                       push: tuple[float, float] = MC_PUSH, push_time: tuple[float, float] = MC_PUSH_TIME,
+                       mismatch: float = MC_MISMATCH, initial_tilt: tuple[float, float] = MC_INITIAL_TILT,
+                       noise: bool = True) -> dict[str, Any]:
     """One draw of the Monte-Carlo suite from ``rng``: by default a payload U(0, 3) kg at
     y ~ U(0.5, 2), one 0.1 s pulse of U(-30, 30) N at the top starting at U(2, 8) s, every
     parameter scaled by U(0.9, 1.1), a start tilt U(-0.1, 0.1) rad and the ``noisy`` scenario's
@@ -219,3 +216,17 @@ def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
     rng = np.random.default_rng(seed)
     return [monte_carlo_scenario(monte_carlo_values(rng, **ranges), f"mc-{seed}-{i}", f"Monte-Carlo draw {i} of seed {seed}")
             for i in range(n)]
+
+
+def _uniform(bounds: tuple[float, float]) -> dict[str, list[float]]:
+    return {"uniform": list(bounds)}
+
+
+register_scenario(Scenario(
+    "monte-carlo", "each episode a fresh draw of the Monte-Carlo suite: payload U(0, 3) kg at y ~ U(0.5, 2), "
+    "a U(-30, 30) N pulse at U(2, 8) s, +-10 % mismatch, tilt U(-0.1, 0.1) rad, sensor noise",
+    initial_tilt=_uniform(MC_INITIAL_TILT),
+    uncertainties=(Payload(mass=_uniform(MC_PAYLOAD_MASS), position=_uniform(MC_PAYLOAD_POSITION)),
+                   Force(profile="pulse", amplitude=_uniform(MC_PUSH), start=_uniform(MC_PUSH_TIME),
+                         duration=PUSH_DURATION),
+                   ParameterMismatch(relative=MC_MISMATCH), SensorNoise())))

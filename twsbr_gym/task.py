@@ -16,7 +16,7 @@ import numpy as np
 
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.references import Reference, make_reference
-from twsbr_gym.uncertainty import Distribution, Model, UncertaintySet, as_distribution
+from twsbr_gym.uncertainty import Distribution, Model, Normal, UncertaintySet, as_distribution
 
 __all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH", "StepRule",
            "make_step_rule", "SCALAR_RULE", "BATCHED_RULE", "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT"]
@@ -169,8 +169,16 @@ class EnvConfig:
             uncertainties = UncertaintySet(list(uncertainties))
         if isinstance(reward_weights, dict):
             reward_weights = RewardWeights(**reward_weights)
+        if not isinstance(simplified_motor, bool | np.bool_):
+            raise ValueError(f"simplified_motor must be True or False, got {simplified_motor!r}")
         tilt = (as_distribution({"uniform": [-START_TILT, START_TILT]}) if initial_tilt is None
                 else as_distribution(initial_tilt, "initial_tilt"))
+        low, high = tilt.bounds
+        if isinstance(tilt, Normal):  # unbounded: 8 standard deviations stand for its support
+            low, high = tilt.mean - 8 * tilt.std, tilt.mean + 8 * tilt.std
+        if not (-math.pi <= low and high <= math.pi):
+            raise ValueError(f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean "
+                             f"+- 8 std too), got {tilt.to_dict()!r}")
         return cls(params=params, max_voltage=_positive("max_voltage", max_voltage),
                    simplified_motor=bool(simplified_motor), payload_mass=payload_mass,
                    payload_position=payload_position, force_height=force_height,

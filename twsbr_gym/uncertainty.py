@@ -230,6 +230,9 @@ class Force(Model):
             object.__setattr__(self, name, value)
         if self.profile == "gusts" and not math.isfinite(self.duration):
             raise ValueError("gusts need a finite duration (the window in which they arrive)")
+        if self.profile == "gusts" and self.rate * self.duration > MAX_GUSTS / 2:
+            raise ValueError(f"gusts: rate x duration (the expected number of gusts, {self.rate * self.duration:.3g}) "
+                             f"must be at most {MAX_GUSTS // 2}: an episode holds at most {MAX_GUSTS} gusts")
 
     @property
     def n_terms(self) -> int:
@@ -282,6 +285,11 @@ class ParameterMismatch(Model):
         if not (0 <= rel < 1):
             raise ValueError(f"mismatch relative must be in [0, 1) so that factors stay > 0, got {self.relative!r}")
         names = PlantParams.names()
+        if self.parameters is not None and (not isinstance(self.parameters, list | tuple)
+                                            or not all(isinstance(p, str) for p in self.parameters)):
+            raise ValueError(f"mismatch parameters must be a list of parameter names, got {self.parameters!r}")
+        if not isinstance(self.factors, dict):
+            raise ValueError(f"mismatch factors must be a table of parameter: factor, got {self.factors!r}")
         params = tuple(self.parameters) if self.parameters is not None else names
         unknown = sorted(set(params) - set(names)) + sorted(set(self.factors) - set(names))
         if unknown:
@@ -355,18 +363,23 @@ class SensorNoise(Model):
 
 @dataclass(frozen=True)
 class Actuator(Model):
-    """Amplifier limit ``voltage_limit`` [V] (below the env's ``max_voltage``), a dead-zone
-    ``dead_zone`` [V] (output 0 inside, shifted linear outside) and a delay of ``delay`` control
-    steps (the first ``delay`` steps apply 0 V)."""
+    """Amplifier limit ``voltage_limit`` [V] (below the env's ``max_voltage``; a number or a
+    distribution drawn per episode, e.g. ``{"uniform": [12, 24]}``, which the observation does not
+    reveal), a dead-zone ``dead_zone`` [V] (output 0 inside, shifted linear outside) and a delay of
+    ``delay`` control steps (the first ``delay`` steps apply 0 V)."""
 
-    voltage_limit: float | None = None
+    voltage_limit: Any = None
     dead_zone: float = 0.0
     delay: int = 0
     kind = "actuator"
 
     def __post_init__(self) -> None:
-        if self.voltage_limit is not None and not (float(self.voltage_limit) > 0 and math.isfinite(float(self.voltage_limit))):
-            raise ValueError(f"actuator voltage_limit must be > 0 V, got {self.voltage_limit!r}")
+        if self.voltage_limit is not None:
+            limit = as_distribution(self.voltage_limit, "actuator voltage_limit")
+            if not limit.bounds[0] > 0 or not math.isfinite(limit.bounds[1]):
+                raise ValueError("actuator voltage_limit must be > 0 V (a uniform's low too; no normal), "
+                                 f"got {limit.to_dict()!r}")
+            object.__setattr__(self, "voltage_limit", limit)
         if not (float(self.dead_zone) >= 0 and math.isfinite(float(self.dead_zone))):
             raise ValueError(f"actuator dead_zone must be >= 0 V, got {self.dead_zone!r}")
         if int(self.delay) != self.delay or self.delay < 0 or self.delay > 100:
@@ -374,12 +387,13 @@ class Actuator(Model):
         object.__setattr__(self, "delay", int(self.delay))
 
     def sample(self, rng, n):
-        limit = math.inf if self.voltage_limit is None else float(self.voltage_limit)
-        return {"voltage_limit": np.full(n, limit), "dead_zone": np.full(n, float(self.dead_zone)),
+        limit = np.full(n, math.inf) if self.voltage_limit is None else self.voltage_limit.sample(rng, n)
+        return {"voltage_limit": limit, "dead_zone": np.full(n, float(self.dead_zone)),
                 "delay": np.full(n, self.delay, dtype=np.int64)}
 
     def to_dict(self):
-        return {"type": self.kind, "voltage_limit": self.voltage_limit, "dead_zone": self.dead_zone, "delay": self.delay}
+        limit = None if self.voltage_limit is None else self.voltage_limit.to_dict()
+        return {"type": self.kind, "voltage_limit": limit, "dead_zone": self.dead_zone, "delay": self.delay}
 
 
 _MODELS: dict[str, type[Model]] = {"payload": Payload, "force": Force, "mismatch": ParameterMismatch,
@@ -396,12 +410,10 @@ def model_from_dict(data: dict[str, Any]) -> Model:
     kind = args.pop("type")
     if kind not in _MODELS:
         raise ValueError(f"unknown uncertainty model {kind!r}; allowed: {list(MODEL_NAMES)}")
-    if kind == "mismatch" and args.get("parameters") is not None:
-        args["parameters"] = tuple(args["parameters"])
     try:
         return _MODELS[kind](**args)
-    except TypeError as exc:
-        raise ValueError(f"bad arguments for uncertainty model {kind!r}: {exc}") from exc
+    except (TypeError, AttributeError) as exc:  # an unknown key, or a value of the wrong type
+        raise ValueError(f"bad arguments for uncertainty model {kind!r}: {exc}") from None
 
 
 # ---------------------------------------------------------------- the set, and where values act

@@ -14,7 +14,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from twsbr_gym import kernels
-from twsbr_gym.env import check_options, merge_scenario, parse_state
+from twsbr_gym.env import NUMERIC_KINDS, check_options, merge_scenario, parse_state
+from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.task import BATCHED_RULE, OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
@@ -117,11 +118,15 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         slots = scenario if isinstance(scenario, list | tuple) else [scenario]
         if not slots:
             raise ValueError("scenario list must not be empty")
+        require_memory(vector_env_bytes(n, max_episode_steps), "num_envs", f"{n:,} sub-envs")
         self.configs: list[EnvConfig] = []
         for sc in slots:
             ref, tilt, models = merge_scenario(sc, reference, initial_tilt, uncertainties)
             self.configs.append(EnvConfig.build(reference=ref if ref is not None else "step",
                                                 initial_tilt=tilt, uncertainties=models, **kwargs))
+        n_terms = max(c.uncertainties.n_force_terms for c in self.configs)
+        require_memory(vector_env_bytes(n, max_episode_steps, self.configs[0].reference.random, n_terms), "num_envs",
+                       f"{n:,} sub-envs")
         refs = {repr(c.reference) for c in self.configs}
         if len(refs) > 1:
             raise ValueError(f"all scenarios of one vector env must share a reference, got {sorted(refs)}")
@@ -139,7 +144,6 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         m = len(self.configs)
         self._slot_index = [np.arange(k, n, m) for k in range(m)]
         self._slot_of = np.arange(n) % m
-        n_terms = max(c.uncertainties.n_force_terms for c in self.configs)
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._x = np.zeros(n)
         self._x_dot = np.zeros(n)
@@ -161,7 +165,9 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self.plant = PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields))
         self._done = np.zeros(n, dtype=bool)
         self._static_ready = [False] * m
-        self._ref_table: tuple[Any, np.ndarray] = (None, np.zeros((3, 0)))
+        self._ref_table: tuple[Any, np.ndarray] = (None, np.zeros((1, 3, 0)))
+        self._ref_rows = np.zeros(n, dtype=np.int64)  # row of the reference table each sub-env follows
+        self._episode_refs: list[Any] = [self.config.reference] * n
         self._has_reset = False
         self._streams: list[Any] = list(range(-1, -n - 1, -1))  # which sub-envs share a generator state
         self._prefetched = None
@@ -180,9 +186,15 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
             group = self.common_random_numbers
             return [int(seed) + (i % group if group else i) for i in range(n)]
-        seeds = list(seed)
+        try:
+            seeds = list(seed)
+        except TypeError:
+            raise ValueError(f"seed must be None, an int or a list of {n} seeds, got {seed!r}") from None
         if len(seeds) != n:
             raise ValueError(f"seed must be None, an int or a list of {n} seeds, got a list of {len(seeds)}")
+        bad = [s for s in seeds if s is not None and (isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0)]
+        if bad:
+            raise ValueError(f"seeds must be None or integers >= 0, got {bad[:3]!r}")
         return seeds
 
     def reset(self, *, seed: Any = None, options: dict[str, Any] | None = None):
@@ -196,16 +208,17 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) "
                                  f"with at least one True, got {mask!r}")
-        if isinstance(seed, int | np.integer) and not isinstance(seed, bool) and mask.all():
-            super().reset(seed=int(seed))
-        seeds = self._seeds(seed, mask)
-        if "reference" in options:
-            ref = make_reference(options["reference"])
-            for c in self.configs:
-                c.reference = ref
+        seeds = self._seeds(seed, mask)  # every argument is checked before anything changes
+        ref = make_reference(options["reference"]) if "reference" in options else None
         states = parse_state(options["state"], n) if "state" in options else None
         if states is not None and states.ndim == 1:
             states = np.tile(states, (n, 1))
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool) and mask.all():
+            super().reset(seed=int(seed))
+        if ref is not None:
+            for c in self.configs:
+                c.reference = ref
+            self._ref_table = (None, self._ref_table[1][:0])
         self._reset_subset(mask, seeds, states)
         for i in np.flatnonzero([r is None for r in self._rngs]):  # sub-envs left out of a first, masked reset
             self._rngs[i], _ = seeding.np_random(None)
@@ -240,6 +253,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 tilt.append(cfg.initial_tilt.sample_one(rngs[i]))
             if cfg.uncertainties:
                 draws[i] = cfg.uncertainties.sample_episode(rngs[i], 1)
+            if cfg.reference.random:  # after the uncertainties, as the single env draws
+                self._episode_refs[i] = cfg.reference.sample(rngs[i])
         if states is None:
             self._x[idx] = 0.0
             self._x_dot[idx] = 0.0
@@ -248,6 +263,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         else:
             self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx] = states[idx].T
         self._k[idx] = 0
+        if self.config.reference.random:
+            self._write_reference_rows(idx)
         for slot, cfg in enumerate(self.configs):
             if not cfg.uncertainties:
                 if not self._static_ready[slot]:  # a plant without randomness is derived once
@@ -288,6 +305,14 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         """The true ``x_ref - x`` [m] of every sub-env now (noise-free)."""
         return self._reference(self._k)[0] - self._x
 
+    @property
+    def episode_references(self) -> list[Any]:
+        """The reference each sub-env follows in its current episode (drawn at reset for
+        ``reference="random"``, else the env's one reference)."""
+        if self.config.reference.random:
+            return list(self._episode_refs)
+        return [self.config.reference] * self.num_envs
+
     def reference_now(self) -> np.ndarray:
         """``x_ref, x_ref_dot, x_ref_ddot`` of every sub-env at its current step, shape ``(3, num_envs)``."""
         return self._reference(self._k)
@@ -305,6 +330,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         if options and "reset_mask" in options:
             raise ValueError("start_episodes resets every sub-env; options['reset_mask'] is not allowed")
         horizon = int(horizon)
+        if self.config.reference.random or (options and make_reference(options.get("reference")).random):
+            raise ValueError("start_episodes tabulates one reference for every sub-env; reference='random' is not allowed")
         obs, _ = self.reset(seed=seed, options=options)
         n = self.num_envs
         force = np.zeros((horizon, n))
@@ -320,7 +347,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         return EpisodeBatch(
             state=np.stack([self._x, self._x_dot, self._theta, self._theta_dot]).copy(),
             plant=PlantConstants(*(np.array(v, dtype=float) for v in self.plant)), first_observation=obs,
-            reference=np.ascontiguousarray(self._reference_table(horizon)[:, : horizon + 1].T),
+            reference=np.ascontiguousarray(self._reference_table(horizon)[0, :, : horizon + 1].T),
             force=force, force_moment=moment, voltage_limit=self._limit.copy(), dead_zone=self._dead_zone.copy(),
             delay=self._delay.copy(), noise=noise, noise_row=noise_row, max_voltage=float(cfg.max_voltage),
             dt=float(cfg.dt), substeps=int(cfg.substeps), tilt_limit=float(cfg.tilt_limit),
@@ -370,19 +397,44 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         return self._terms.copy()
 
     def _reference_table(self, steps: int) -> np.ndarray:
-        """The reference ``(3, K)`` at steps ``0..K-1`` with ``K > steps`` (a reference is a pure
+        """The references ``(R, 3, K)`` at steps ``0..K-1`` with ``K > steps``: one row for a fixed
+        reference, row ``i`` for sub-env ``i`` under ``reference="random"`` (a reference is a pure
         function of time; the table holds the same values as calling it)."""
         ref = self.config.reference
         table = self._ref_table[1]
-        if self._ref_table[0] is not ref or table.shape[1] <= steps:
+        if self._ref_table[0] is not ref or table.shape[2] <= steps:
             size = max(self.max_episode_steps + 1, 2 * steps)
-            table = np.ascontiguousarray(np.stack(ref(np.arange(size) * self.dt)))
-            self._ref_table = (ref, table)
+            times = np.arange(size) * self.dt
+            if ref.random:
+                self._ref_rows = np.arange(self.num_envs, dtype=np.int64)
+                table = np.zeros((self.num_envs, 3, size))
+                self._ref_table = (ref, table)
+                self._write_reference_rows(np.arange(self.num_envs))
+            else:
+                self._ref_rows = np.zeros(self.num_envs, dtype=np.int64)
+                table = np.ascontiguousarray(np.stack(ref(times))[None])
+                self._ref_table = (ref, table)
         return table
 
-    def _reference(self, k: np.ndarray) -> np.ndarray:
-        """``x_ref, x_ref_dot, x_ref_ddot`` at steps ``k``, shape ``(3, len(k))``."""
-        return self._reference_table(int(k.max(initial=0)))[:, k]
+    def _write_reference_rows(self, idx: np.ndarray) -> None:
+        """Tabulate the episode references of the sub-envs ``idx`` (``reference="random"``)."""
+        table = self._ref_table[1]
+        if self._ref_table[0] is not self.config.reference:
+            self._reference_table(0)  # builds every row
+            return
+        times = np.arange(table.shape[2]) * self.dt
+        for i in idx.tolist():
+            ref = self._episode_refs[i]
+            table[i] = 0.0 if ref.random else np.stack(ref(times))  # not drawn yet: no episode so far
+
+    def _reference(self, k: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """``x_ref, x_ref_dot, x_ref_ddot`` at steps ``k`` of the sub-envs ``idx`` (default all),
+        shape ``(3, len(k))``."""
+        table = self._reference_table(int(k.max(initial=0)))
+        if table.shape[0] == 1:
+            return table[0][:, k]
+        rows = np.arange(self.num_envs) if idx is None else idx
+        return table[rows, :, k].T
 
     def _add_noise(self, obs: np.ndarray, rows: np.ndarray, index: np.ndarray | None = None) -> None:
         """Sensor noise on ``obs[j]`` for sub-env ``index[j]`` (``index`` defaults to ``rows``):
@@ -395,7 +447,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
     def _observation_rows(self, idx: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """Observations of the sub-envs ``idx`` only; noise is drawn for them (or for those with
         ``noise[j]``)."""
-        r = self._reference(self._k[idx])
+        r = self._reference(self._k[idx], idx)
         obs = np.stack([self._x[idx], self._x_dot[idx], self._theta[idx], self._theta_dot[idx], r[0], r[1], r[2]],
                        axis=1)
         rows = np.arange(idx.size) if noise is None else np.flatnonzero(noise)
@@ -406,10 +458,11 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         if not self._has_reset:
             raise ResetNeeded("Call reset before step.")
         n = self.num_envs
-        try:
-            a = np.asarray(actions, dtype=float).reshape(n)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must have shape ({n}, 1), got {np.shape(actions)}") from None
+        a = np.asarray(actions)
+        if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in NUMERIC_KINDS:
+            raise ValueError(f"actions must be real numbers of shape ({n}, 1) or ({n},), got "
+                             f"{'shape ' + str(a.shape) if a.dtype.kind in NUMERIC_KINDS else 'dtype ' + str(a.dtype)}")
+        a = np.asarray(a, dtype=float).reshape(n)
         bad = ~np.isfinite(a)
         if bad.any():
             raise ValueError(f"actions must be finite; sub-env(s) {np.flatnonzero(bad).tolist()} got {a[bad].tolist()}")
@@ -430,7 +483,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             force = moment = np.zeros(n)
         state = (self._x, self._x_dot, self._theta, self._theta_dot)
         res = kernels.step_batch(state, a, voltage, force, moment, self.plant, self._k, restart,
-                                 self._reference_table(int(self._k.max()) + 1), self.config, self.max_episode_steps)
+                                 self._reference_table(int(self._k.max()) + 1), self._ref_rows, self.config,
+                                 self.max_episode_steps)
         obs, rew, terminated, truncated = res.obs, res.reward, res.terminated, res.truncated
         if self._noisy.any():
             noisy = np.flatnonzero(self._noisy)

@@ -51,6 +51,12 @@ def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any]
     return files
 
 
+def _ppo_rows(results: dict[str, Any]) -> list[tuple[str, str]]:
+    """``(key, label)`` of every PPO model of the study: ``ppo`` -> PPO, ``ppo-robust`` -> PPO (robust)."""
+    names = results.get("ppo_models") or ({"ppo": "model.zip"} if results.get("ppo_model") else {})
+    return [(k, "PPO" if k == "ppo" else f"PPO ({k.removeprefix('ppo-')})") for k in names]
+
+
 def _pareto_points(results: dict[str, Any]) -> dict[str, tuple[float, float]]:
     """``label -> (fall rate, nominal ISE)``: each configuration's median over seeds, the baselines."""
     points = {}
@@ -59,7 +65,7 @@ def _pareto_points(results: dict[str, Any]) -> dict[str, tuple[float, float]]:
             ise = [v for v, fell in zip(c["benchmark_ise"], c["benchmark_fell"], strict=True) if not fell]
             if ise:
                 points[c["label"]] = (c["monte_carlo"]["fall_rate_median"], float(np.median(ise)))
-    for name, label in (("lqr", "LQR"), ("ppo", "PPO")):
+    for name, label in (("lqr", "LQR"), *_ppo_rows(results)):
         base = (results.get("monte_carlo_baselines") or {}).get(name)
         if base is not None and not results["robustness"][name]["step"]["fall_rate"]:
             points[label] = (base["fall_rate"], results["robustness"][name]["step"]["ise"]["median"])
@@ -93,8 +99,8 @@ def _figures(folder: Path, results: dict[str, Any], extras: dict[str, Any]) -> N
         curves = [(f"{labels[k]} (best seed)", tr, offsets[k][0] + best[k]) for k in show]
         curves.append(("LQR", tr, offsets["lqr"][0]))
         curves.append(("SFSMC, paper's gains", tr, offsets["sfsmc-paper-mpso"][0]))
-        if "ppo" in offsets:
-            curves.append(("PPO", tr, offsets["ppo"][0]))
+        for name, label in _ppo_rows(results):
+            curves.append((label, tr, offsets[name][0]))
         response_figure(curves, folder / fname, title=title)
     series, per_iter = {}, {}
     for c in results["configs"]:
@@ -135,14 +141,16 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
     out += ["", "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
             "brackets; `fell` where every episode fell)", "",
             "| controller | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    ppo_names = dict(_ppo_rows(results))
     for key, rows in results["robustness"].items():
-        label = cfgs[key]["label"] if key in cfgs else key
+        label = cfgs[key]["label"] if key in cfgs else ppo_names.get(key, key)
         cells = [("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]['ise']['median'])) + f" ({rows[s]['fall_rate']:.2f})"
                  for s in names]
         out.append(f"| {label} | " + " | ".join(cells) + " |")
     out += ["", "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), sine (0.5 m, 0.1 Hz), s-curve, payload "
             "(2 kg at y = 1.5), push (20 N at the top, 0.1 s at t = 5 s), paper (payload and push), mismatch (+-10 % on "
-            "every parameter, 5 draws), noisy (sensor noise, 5 draws), 12V (amplifier limit). The SMC's model-based part "
+            "every parameter, 5 draws), noisy (sensor noise, 5 draws), 12V (amplifier limit), gusts (random 10 N rms gusts "
+            "at the top, 5 draws). The SMC's model-based part "
             "uses the nominal plant throughout.", ""]
     out += _monte_carlo_table(results)
     out += ["## The paper's claims", ""]
@@ -179,7 +187,7 @@ def _monte_carlo_table(results: dict[str, Any]) -> list[str]:
         out.append(f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
                    f"{b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, {b['fall_rate_ci95'][1]:.3f}] | "
                    f"{b['fall_rate_survivable']:.3f} | {ise} |")
-    for name, label in (("lqr", "LQR (untuned)"), ("ppo", "PPO")):
+    for name, label in (("lqr", "LQR (untuned)"), *_ppo_rows(results)):
         b = (results.get("monte_carlo_baselines") or {}).get(name)
         if b is not None:
             step = results["robustness"][name]["step"]

@@ -35,7 +35,7 @@ from twsbr_gym import metrics
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import get_scenario
 
-__all__ = ["Config", "CONFIGS", "EVAL_SCENARIOS", "PAPER_TABLES", "run_study"]
+__all__ = ["Config", "CONFIGS", "EVAL_SCENARIOS", "PAPER_TABLES", "run_study", "ppo_labels"]
 
 SMC = ControllerSpec("smc")
 SFSMC = ControllerSpec("sfsmc")
@@ -93,6 +93,7 @@ EVAL_SCENARIOS: tuple[tuple[str, str, float, Any, int, float], ...] = (
     ("mismatch", "mismatch", 0.1, "step", 5, 24.0),
     ("noisy", "noisy", 0.1, "step", 5, 24.0),
     ("12V", "hard-12v", 0.1, "step", 1, 24.0),
+    ("gusts", "gusts", 0.1, "step", 5, 24.0),
 )
 
 PAPER_TABLES = {  # Tables VI (MPSO) and VII (MCS) of the paper: t_s [s], t_h [s], ISE
@@ -164,7 +165,21 @@ def _from_payload(data: dict[str, Any], cfg: Config, seeds: list[int]) -> dict[s
             "env_steps": data["env_steps"]}
 
 
-def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str], None] = print,
+def ppo_labels(models: list[str]) -> list[str]:
+    """The study's label of each PPO model: ``ppo`` for ``model.zip``/``ppo-model.zip``, else the
+    file's stem without ``-model`` (``ppo-robust-model.zip`` -> ``ppo-robust``), made unique."""
+    labels: list[str] = []
+    for path in models:
+        stem = Path(path).stem
+        stem = stem[: -len("-model")] if stem.endswith("-model") else stem
+        label = "ppo" if stem in ("model", "ppo") else stem if stem.startswith("ppo") else f"ppo-{stem}"
+        while label in labels:
+            label += "'"
+        labels.append(label)
+    return labels
+
+
+def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callable[[str], None] = print,
               checkpoint_dir: Path | None = None, executor: Any = None, mc_seeds: int = 2, mc_draws: int = 1000
               ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Returns ``(results, timings, trajectories)``; ``results`` depends on the seeds only.
@@ -173,7 +188,8 @@ def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str
     each configuration's tuning results are saved there as it finishes (atomically) and reused when
     present, so an interrupted study resumes where it stopped. ``mc_seeds`` seeds (0 for none) of
     the Monte-Carlo configurations, and ``mc_draws`` evaluation draws of the Monte-Carlo suite for
-    every tuned controller, the LQR and PPO (0 to skip)."""
+    every tuned controller, the LQR and each PPO model (0 to skip)."""
+    ppo = dict(zip(ppo_labels(list(ppo_models or [])), [str(m) for m in ppo_models or []], strict=True))
     t0 = time.perf_counter()
     configs = CONFIGS + (MC_CONFIGS if mc_seeds else ())
     seeds_of = {cfg.key: list(seeds) if cfg.objective != "monte-carlo" else list(range(mc_seeds)) for cfg in configs}
@@ -203,14 +219,14 @@ def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str
         for spec in (SFSMC, ControllerSpec("smc", "printed")):
             parts.append((f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]),
                           1))
-    if ppo_model:
-        parts.append(("ppo", PPOPolicy.load(ppo_model), 1))
+    for label, path in ppo.items():
+        parts.append((label, PPOPolicy.load(path), 1))
     t_tune = time.perf_counter() - t0
     evaluation, trajectories = _evaluate(parts, log)
     t_eval = time.perf_counter() - t0 - t_tune
-    monte_carlo = _monte_carlo(tuned, ppo_model, mc_draws, executor, log) if mc_draws else None
+    monte_carlo = _monte_carlo(tuned, ppo, mc_draws, executor, log) if mc_draws else None
     t_mc = time.perf_counter() - t0 - t_tune - t_eval
-    results = _assemble(tuned, parts, evaluation, seeds, ppo_model, monte_carlo, mc_seeds)
+    results = _assemble(tuned, parts, evaluation, seeds, ppo, monte_carlo, mc_seeds)
     per_config = {t["config"].key: t["seconds"] for t in tuned}
     timings = {"tuning_seconds": t_tune, "evaluation_seconds": t_eval, "monte_carlo_evaluation_seconds": t_mc,
                "paper_tuning_seconds": sum(v for k, v in per_config.items() if not k.endswith("monte-carlo")),
@@ -219,14 +235,13 @@ def run_study(seeds: list[int], ppo_model: str | None = None, log: Callable[[str
     return results, timings, {"trajectories": trajectories, "parts": parts, "tuned": tuned}
 
 
-def _monte_carlo(tuned: list[dict[str, Any]], ppo_model: str | None, draws: int, executor: Any,
+def _monte_carlo(tuned: list[dict[str, Any]], ppo: dict[str, str], draws: int, executor: Any,
                  log: Callable[[str], None]) -> dict[str, Any]:
     """Every tuned controller (each seed), the LQR and PPO on the same ``draws`` evaluation draws."""
     refs = [PolicyRef(f"{t['config'].key}#{r.settings['seed']}", t["config"].spec, tuple(float(v) for v in r.best_x))
             for t in tuned for r in t["results"]]
     refs.append(PolicyRef("lqr", ControllerSpec("lqr")))
-    if ppo_model:
-        refs.append(PolicyRef("ppo", model=str(ppo_model)))
+    refs += [PolicyRef(label, model=path) for label, path in ppo.items()]
     chunks: list[dict[str, Any]] = []
     run_tasks(monte_carlo_tasks(refs, draws, MC_EVAL_SEED, 250), run_mc_task,
               lambda task, res: chunks.append(res), executor)
@@ -235,7 +250,7 @@ def _monte_carlo(tuned: list[dict[str, Any]], ppo_model: str | None, draws: int,
     return summarize_mc(chunks)
 
 
-def _assemble(tuned, parts, evaluation, seeds, ppo_model, monte_carlo, mc_seeds) -> dict[str, Any]:
+def _assemble(tuned, parts, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str, Any]:
     configs = []
     for t in tuned:
         cfg: Config = t["config"]
@@ -272,7 +287,8 @@ def _assemble(tuned, parts, evaluation, seeds, ppo_model, monte_carlo, mc_seeds)
             matrix[label][name] = {"ise": _quartiles(m["ise"].ravel()[up]),
                                    "settling_time": _quartiles(m["settling_time"].ravel()),
                                    "fall_rate": float(np.mean(m["fell"])), "episodes": int(m["fell"].size)}
-    results = {"schema_version": 2, "seeds": list(seeds), "ppo_model": bool(ppo_model),
+    results = {"schema_version": 2, "seeds": list(seeds), "ppo_model": bool(ppo),
+               "ppo_models": {label: Path(path).name for label, path in ppo.items()},
                "settings": {"mpso": {"population": 30, "iterations": 20}, "mcs": {"population": 25, "iterations": 20},
                             "max_voltage": 24.0, "phi": 1.0, "reference": "1 m step at t = 1 s",
                             "eval_scenarios": [s[0] for s in EVAL_SCENARIOS],

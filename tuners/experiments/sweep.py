@@ -7,15 +7,16 @@ collects them in task order.
 
 from __future__ import annotations
 
-import json
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from controllers.spec import ControllerSpec
 from tuners.optimizers import ALGORITHMS, lockstep_minimize, make_optimizer
-from tuners.tuning.objective import OBJECTIVES, ControllerObjective
+from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
+from tuners.tuning.session import MAX_ITERATIONS, TUNING_BYTES_PER_EPISODE
+from twsbr_gym.inputs import read_document
+from twsbr_gym.limits import require_memory
 
 __all__ = ["load_sweep_spec", "sweep_tasks", "run_tune_task"]
 
@@ -26,16 +27,7 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     """``{"algorithms": [...], "controllers": ["sfsmc", "smc:aggregated", ...], "objectives": [...],
     "seeds": 10 or [0, 1, ...], "iterations": 20, "population": null, "lockstep": false}``."""
     path = Path(path)
-    try:
-        text = path.read_text()
-        if path.suffix.lower() == ".toml":
-            data = tomllib.loads(text)
-        else:
-            data = json.loads(text)
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read sweep spec ({exc.strerror})") from None
-    except ValueError as exc:
-        raise ValueError(f"{path}: not valid {path.suffix.lstrip('.').upper() or 'JSON'} ({exc})") from None
+    data = read_document(path, "sweep spec")
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a sweep spec is a table with keys {sorted(SPEC_KEYS)}")
     unknown = sorted(set(data) - SPEC_KEYS)
@@ -44,7 +36,13 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     spec = {"algorithms": data.get("algorithms", ["mpso", "mcs"]), "controllers": data.get("controllers", ["sfsmc"]),
             "objectives": data.get("objectives", ["benchmark"]), "seeds": data.get("seeds", 10),
             "iterations": data.get("iterations", 20), "population": data.get("population"),
-            "lockstep": bool(data.get("lockstep", False))}
+            "lockstep": data.get("lockstep", False)}
+    for key in ("algorithms", "controllers", "objectives"):
+        values = spec[key]
+        if not isinstance(values, list) or not values or not all(isinstance(v, str) for v in values):
+            raise ValueError(f"{path}: key {key!r}: a non-empty list of names, got {values!r}")
+        if len(set(values)) != len(values):
+            raise ValueError(f"{path}: key {key!r}: names repeat ({values!r}); each task id must be unique")
     for a in spec["algorithms"]:
         if a not in ALGORITHMS:
             raise ValueError(f"{path}: key 'algorithms': unknown {a!r}; allowed: {list(ALGORITHMS)}")
@@ -56,15 +54,41 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     for o in spec["objectives"]:
         if o not in OBJECTIVES:
             raise ValueError(f"{path}: key 'objectives': unknown {o!r}; allowed: {list(OBJECTIVES)}")
+    if not isinstance(spec["lockstep"], bool):
+        raise ValueError(f"{path}: key 'lockstep': true or false, got {spec['lockstep']!r}")
     seeds = spec["seeds"]
-    if isinstance(seeds, int) and not isinstance(seeds, bool):
+    if _is_int(seeds):
+        if not 1 <= seeds <= MAX_SWEEP_SEEDS:
+            raise ValueError(f"{path}: key 'seeds': a count in [1, {MAX_SWEEP_SEEDS:,}], got {seeds!r}")
         seeds = list(range(seeds))
-    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
-        raise ValueError(f"{path}: key 'seeds': a count or a list of integers >= 0, got {spec['seeds']!r}")
+    if not isinstance(seeds, list) or not seeds or not all(_is_int(v) and 0 <= v < 2**63 for v in seeds):
+        raise ValueError(f"{path}: key 'seeds': a count or a list of integers in [0, 2**63), got {spec['seeds']!r}")
+    if len(seeds) > MAX_SWEEP_SEEDS or len(set(seeds)) != len(seeds):
+        raise ValueError(f"{path}: key 'seeds': at most {MAX_SWEEP_SEEDS:,} distinct seeds (each a task id), "
+                         f"got {len(seeds):,} with {len(seeds) - len(set(seeds))} repeated")
     spec["seeds"] = seeds
-    if not isinstance(spec["iterations"], int) or spec["iterations"] < 1:
-        raise ValueError(f"{path}: key 'iterations': an integer >= 1, got {spec['iterations']!r}")
+    if not _is_int(spec["iterations"]) or not 1 <= spec["iterations"] <= MAX_ITERATIONS:
+        raise ValueError(f"{path}: key 'iterations': an integer in [1, {MAX_ITERATIONS:,}], got {spec['iterations']!r}")
+    population = spec["population"]
+    if population is not None and (not _is_int(population) or population < 2):
+        raise ValueError(f"{path}: key 'population': null (each algorithm's default) or an integer >= 2, "
+                         f"got {population!r}")
+    largest = population or 30
+    episodes = max(len(OBJECTIVES[o]) + (DEFAULT_DRAWS if o == "monte-carlo" else 0) for o in spec["objectives"])
+    batch = largest * (len(seeds) if spec["lockstep"] else 1) * episodes
+    try:
+        require_memory(batch * TUNING_BYTES_PER_EPISODE, "population", f"a population of {largest:,}")
+    except ValueError as exc:
+        raise ValueError(f"{path}: key 'population': {getattr(exc, 'detail', exc)}") from None
     return spec
+
+
+MAX_SWEEP_SEEDS = 10_000
+"""Seeds of one sweep (each seed is a task per algorithm, controller and objective)."""
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def sweep_tasks(spec: dict[str, Any]) -> list[dict[str, Any]]:

@@ -181,6 +181,27 @@ class Optimizer:
     def _load_extra_state(self, state: dict[str, Any]) -> None:
         pass
 
+    evaluations_per_iteration = 1
+    """Populations evaluated per iteration (after the initial one)."""
+    phases: tuple[str, ...] = ("init", "iterate", "done")
+
+    def check_progress(self) -> None:
+        """``ValueError`` naming what disagrees if the iteration, the phase, the history and the
+        evaluation count do not describe one point of this optimiser's run."""
+        t, phase, n = self.t, self.phase, len(self.history)
+        if phase not in self.phases:
+            raise ValueError(f"checkpoint phase {phase!r} is not one of {', '.join(self.phases)}")
+        if phase == "init":
+            expected = (0, 0, 0)
+            got = (t, n, self.evaluations)
+        else:
+            extra = self.population if phase not in ("iterate", "done") else 0  # inside an iteration
+            expected = (n - 1, self.population * (1 + self.evaluations_per_iteration * t) + extra)
+            got = (t, self.evaluations)
+        if got != expected or not 0 <= t <= self.iterations or (phase == "done") != (t >= self.iterations):
+            raise ValueError(f"checkpoint progress is inconsistent: iteration {t} of {self.iterations}, phase {phase}, "
+                             f"{n} history entries, {self.evaluations} evaluations (a population of {self.population})")
+
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("version") != CHECKPOINT_VERSION or state.get("algorithm") != self.algorithm:
             raise ValueError(f"checkpoint is for {state.get('algorithm')!r} v{state.get('version')}, "
@@ -198,9 +219,14 @@ class Optimizer:
             if k not in self._arrays:
                 raise ValueError(f"checkpoint has an unknown array {k!r}")
             setattr(self, k, np.asarray(v, dtype=float))
-        self.rng.bit_generator.state = state["rng"]
+        try:
+            self.rng.bit_generator.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as exc:
+            kind = type(self.rng.bit_generator).__name__
+            raise ValueError(f"checkpoint generator state is not a {kind} state ({exc})") from None
         self._load_extra_state(state)
         self._pending = None
+        self.check_progress()
 
 
 def lockstep_minimize(optimizers: list[Optimizer], objective: Callable[[np.ndarray], Any],

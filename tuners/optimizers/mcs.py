@@ -38,6 +38,8 @@ class MCS(Optimizer):
 
     algorithm = "mcs"
     _arrays = ("x", "f")
+    evaluations_per_iteration = 2  # the Levy flights, then the abandoned nests
+    phases = ("init", "iterate", "discover", "done")
 
     def __init__(self, lower: Any, upper: Any, *, iterations: int = 20, population: int = 25,
                  seed: int | None = 0, alpha0: float = 0.01, beta: float = 1.5, pa: float = 0.25,

@@ -3,6 +3,7 @@ result (``result.json``) and the figures. Used by ``twsbr tune``; the CLI only p
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from tuners.optimizers import ALGORITHMS, DEFAULT_ITERATIONS, DEFAULT_POPULATION
 from tuners.runtime.files import load_checkpoint, save_checkpoint
 from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.limits import require_memory
 from twsbr_gym.plotting import convergence_figure, response_figure
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
@@ -27,6 +29,10 @@ __all__ = ["TuneSettings", "TuningRun", "CHECKPOINT"]
 
 CHECKPOINT = "checkpoint.json"
 MAX_OBJECTIVE_DRAWS = 10_000
+MAX_ITERATIONS = 100_000
+TUNING_BYTES_PER_EPISODE = 24_000
+"""Memory of one candidate's episode in the fused rollout: the sub-env (3 kB) and its force table
+over 1000 steps (16 kB), with room for the shared noise rows."""
 
 
 @dataclass
@@ -73,6 +79,13 @@ class TuneSettings:
             raise InvalidArgument("draws", f"must be an integer in [1, {MAX_OBJECTIVE_DRAWS}], got {self.draws!r}")
         if self.draws != DEFAULT_DRAWS and self.objective != "monte-carlo":
             raise InvalidArgument("draws", "only for --objective monte-carlo")
+        if self.iterations > MAX_ITERATIONS:
+            raise InvalidArgument("iterations", f"at most {MAX_ITERATIONS:,} (one history entry and one checkpoint "
+                                                f"per iteration), got {self.iterations:,}")
+        episodes = len(self.scenarios) or len(OBJECTIVES[self.objective]) + (
+            self.draws if self.objective == "monte-carlo" else 0)
+        require_memory(self.population * episodes * TUNING_BYTES_PER_EPISODE, "population",
+                       f"a population of {self.population:,} x {episodes} episodes")
         try:
             self.optimizer(np.zeros(self.spec.space.dim), np.ones(self.spec.space.dim))
         except ValueError as exc:
@@ -109,9 +122,22 @@ class TuningRun:
         self.resumed_from: int | None = None
         if resume:
             data = load_checkpoint(self.folder / CHECKPOINT)
+            identity = self.identity()
+            for key, value in identity.items():
+                if data.get("identity", {}).get(key) != value:
+                    raise ValueError(f"{self.folder / CHECKPOINT}: its {key.replace('_', ' ')} "
+                                     f"{data.get('identity', {}).get(key)!r} is not this run's {value!r}")
             self.optimizer.load_state_dict(data["optimizer"])
-            self.objective.env_steps = int(data.get("env_steps", 0))
+            steps = data.get("env_steps")
+            if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+                raise ValueError(f"{self.folder / CHECKPOINT}: env_steps must be an integer >= 0, got {steps!r}")
+            self.objective.env_steps = steps
             self.resumed_from = self.optimizer.t
+
+    def identity(self) -> dict[str, Any]:
+        """What a checkpoint must match to be resumed as this run: the code's version and the
+        objective as described (settings, seed and episodes or draws)."""
+        return {"code_version": twsbr_gym.__version__, "objective": json.loads(json.dumps(self.objective.describe()))}
 
     @classmethod
     def resume(cls, folder: Path) -> TuningRun:
@@ -121,6 +147,8 @@ class TuningRun:
         try:
             data = load_checkpoint(path)
             settings = TuneSettings.from_dict(data["settings"])
+            if data.get("kind") != "twsbr-tune":
+                raise ValueError(f"{path}: is not a twsbr tune checkpoint (kind {data.get('kind')!r})")
             return cls(settings, folder, resume=True)
         except (TypeError, KeyError, AttributeError) as exc:
             raise InvalidArgument("resume", f"{path} is not a twsbr tune checkpoint ({exc})") from None
@@ -129,6 +157,7 @@ class TuningRun:
 
     def checkpoint(self) -> None:
         save_checkpoint(self.folder / CHECKPOINT, {"kind": "twsbr-tune", "settings": self.settings.to_dict(),
+                                                  "identity": self.identity(),
                                                   "optimizer": self.optimizer.state_dict(),
                                                   "env_steps": self.objective.env_steps})
 

@@ -1,0 +1,5 @@
+"""``python -m cli``: the ``twsbr`` command."""
+
+from cli.entry import run
+
+run()

@@ -1,0 +1,153 @@
+"""Checks written against planted bugs: each pins a behaviour to an independent expectation (a hand
+calculation from the model's equations, a documented constant), on both sides of every threshold."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import twsbr_gym
+from twsbr_gym.params import PlantParams, derive
+from twsbr_gym.uncertainty import Force, ParameterMismatch
+
+
+@pytest.mark.parametrize("name", PlantParams.names())
+def test_mismatch_factors_scale_exactly_their_own_parameter(name):
+    """The true plant of a fixed factor 1.1 on one parameter is the plant with that parameter, and
+    only it, 10 % larger."""
+    env = twsbr_gym.TWSBREnv(uncertainties=[ParameterMismatch(relative=0.0, factors={name: 1.1})])
+    env.reset(seed=0)
+    expected = derive(PlantParams().replace(**{name: getattr(PlantParams(), name) * 1.1}))
+    for field, got, want in zip(expected._fields, env.plant, expected, strict=True):
+        assert float(got) == pytest.approx(float(want), rel=1e-12), field
+    factors = env.episode_info()["mismatch_factors"]
+    assert factors[name] == 1.1 and all(v == 1.0 for k, v in factors.items() if k != name)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_termination_thresholds_on_both_sides(sign):
+    env = twsbr_gym.TWSBREnv(reference="zero")
+    env.reset(options={"state": [sign * 4.999, sign * 1.0, 0.0, 0.0]})  # |e| crosses 5 m after the step
+    *_, term, _, info = env.step(np.zeros(1))
+    assert term and info["lost"] and not info["fallen"]
+    env.reset(options={"state": [sign * 4.9, 0.0, 0.0, 0.0]})  # |e| stays below 5 m
+    *_, term, _, info = env.step(np.zeros(1))
+    assert not term and not info["lost"]
+    env.reset(options={"state": [0.0, 0.0, sign * 0.49, sign * 2.0]})
+    *_, term, _, info = env.step(np.zeros(1))
+    assert term and info["fallen"]
+    env.reset(options={"state": [0.0, 0.0, sign * 0.45, 0.0]})
+    *_, term, _, info = env.step(np.zeros(1))
+    assert not term and not info["fallen"]
+
+
+def _velocity_jump(profile: str, amplitude: float, **kw) -> tuple[float, list[float]]:
+    """x_dot after the force window, starting at rest upright with 0 V; the forces the env reports."""
+    env = twsbr_gym.TWSBREnv(reference="zero", uncertainties=[Force(profile=profile, amplitude=amplitude, start=0.0,
+                                                                    point="axle", **kw)])
+    env.reset(options={"state": [0.0, 0.0, 0.0, 0.0]})
+    forces, speed = [], []
+    for _ in range(10):
+        *_, info = env.step(np.zeros(1))
+        forces.append(info["force"])
+        speed.append(env.state[1])
+    window = max(k for k, f in enumerate(forces) if f != 0.0)
+    return speed[window], forces
+
+
+def test_the_size_of_every_force_profile_against_the_mass_matrix():
+    """A force F at the axle for time T from rest: x_dot(T) ~ F T J / (beta J - mL^2) (the first row
+    of the inverse mass matrix at theta = 0); back-EMF braking at 0 V is a small correction."""
+    c = derive(PlantParams())
+    gain = c.J / (c.beta * c.J - c.mL**2)
+    v, forces = _velocity_jump("impulse", 2.0)  # 2 N s delivered over one control step
+    assert forces[0] == pytest.approx(200.0) and forces[1:] == [0.0] * 9
+    assert v == pytest.approx(2.0 * gain, rel=0.05)
+    v, forces = _velocity_jump("pulse", 20.0, duration=0.05)  # 20 N for 5 steps: 1 N s
+    assert forces == [20.0] * 5 + [0.0] * 5
+    assert v == pytest.approx(1.0 * gain, rel=0.05)
+    v, forces = _velocity_jump("step", 10.0)  # 10 N for the 10 steps: 1 N s
+    assert forces == [10.0] * 10
+    assert v == pytest.approx(1.0 * gain, rel=0.05)
+    _, forces = _velocity_jump("sine", 10.0, frequency=5.0, duration=1.0)
+    assert forces == pytest.approx([10.0 * np.sin(2 * np.pi * 5.0 * 0.01 * k) for k in range(10)], abs=1e-9)
+    env = twsbr_gym.TWSBREnv(uncertainties=[Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0, rate=0.5,
+                                                  gust_duration=0.2)])
+    sizes, lengths = [], []
+    for seed in range(40):
+        env.reset(seed=seed)
+        terms = env._terms[0]
+        live = terms[terms[:, 1] != 0]
+        sizes += live[:, 1].tolist()
+        lengths += (live[:, 3] - live[:, 2]).tolist()
+    assert np.std(sizes) == pytest.approx(10.0, rel=0.25)  # N(0, amplitude^2)
+    assert len(sizes) / 40 == pytest.approx(5.0, rel=0.3)  # Poisson(rate x duration)
+    assert lengths == pytest.approx([0.2] * len(lengths))
+
+
+@pytest.mark.parametrize(("theta", "action", "error", "expected"), [
+    (0.0, 0.0, 0.0, 1.0),
+    (0.25, 0.0, 0.0, 0.75),  # 1 - (0.25 / 0.5)^2
+    (0.0, 1.0, 0.0, 0.99),  # 1 - 0.01
+    (0.0, 0.0, 0.5, 0.6),  # 1 - 0.8 * 0.5 / 1.0
+    (0.0, 0.0, -0.5, 0.6),
+    (0.25, 1.0, 1.5, 0.74 * (1 - 0.8 * 1.5 / 2.0)),
+    (0.6, 0.0, 0.0, 0.0),  # beyond the tilt scale: min(1, .) caps the penalty
+])
+def test_reward_formula_at_several_points(theta, action, error, expected):
+    from twsbr_gym.task import RewardWeights, reward
+
+    assert reward(theta, action, error, RewardWeights()) == pytest.approx(expected, abs=1e-12)
+    got = reward(np.array([theta]), np.array([action]), np.array([error]), RewardWeights(), np.minimum)
+    assert got[0] == pytest.approx(expected, abs=1e-12)
+
+
+def test_the_fall_penalty_is_one_formula_for_metrics_and_the_objective():
+    from controllers.spec import ControllerSpec
+    from tuners.tuning.objective import ControllerObjective
+    from twsbr_gym.metrics import penalised_cost
+
+    assert penalised_cost(0.5, True, 4.0, 10.0) == pytest.approx(1000 + 100 * 6 + 0.5)
+    assert penalised_cost(0.5, False, 10.0, 10.0) == pytest.approx(0.5)
+    from twsbr_gym.rollout import make_rollout_env, rollout
+
+    falling = ControllerObjective(ControllerSpec("sfsmc"), "single")
+    zeros = np.array([falling.space.bounds[0]])  # the weakest gains of the box: it falls from theta0 = 0.1
+    jf, ise_f, fell_f = falling.episode_costs(zeros)
+    tr = rollout(ControllerSpec("sfsmc").build(zeros[0]), make_rollout_env(1, initial_tilt=0.1), seed=0)
+    t_fall = tr.steps[0] * tr.dt
+    assert fell_f[0, 0] and tr.fell[0] and 0 < t_fall < 10
+    assert jf[0, 0] == pytest.approx(1000 + 100 * (10 - t_fall) + ise_f[0, 0], rel=1e-9)
+
+
+def test_default_optimiser_constants_are_the_documented_ones():
+    from tuners.optimizers.mcs import MCS, mantegna_sigma
+    from tuners.optimizers.mpso import MPSO
+
+    mcs = MCS(np.zeros(2), np.ones(2))
+    assert (mcs.beta, mcs.pa, mcs.alpha0, mcs.inertia) == (1.5, 0.25, 0.01, "step")
+    assert mcs.sigma_u == pytest.approx(0.6965745, abs=1e-7) == mantegna_sigma(1.5)
+    assert (mcs.population, mcs.iterations) == (25, 20)
+    pso = MPSO(np.zeros(2), np.ones(2))
+    settings = pso.settings()
+    assert (settings["c1"], settings["c2"], settings["population"], settings["iterations"]) == (2.0, 2.0, 30, 20)
+
+
+@pytest.mark.parametrize("argv", [
+    ["info", "--json"], ["scenarios", "--json"],
+    ["simulate", "--controller", "lqr", "--json"],
+    ["tune", "--iterations", "1", "--population", "2", "--json"],
+    ["evaluate", "--controller", "lqr", "--monte-carlo", "4", "--json"],
+])
+def test_every_json_command_prints_exactly_one_document(tmp_path, capsys, argv):
+    from cli.main import main
+
+    if argv[0] in ("simulate", "tune", "evaluate"):
+        argv = [*argv, "--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.endswith("}\n") and out.count("\n") == 1, out[-200:]
+    doc = json.loads(out)
+    assert doc["schema_version"] >= 1

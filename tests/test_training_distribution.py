@@ -1,0 +1,174 @@
+"""The training distribution: ``reference="random"``, ``scenario="monte-carlo"`` and a drawn
+amplifier limit, in the single env, the vector env, ``gym.make_vec`` and SyncVectorEnv."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+import twsbr_gym
+from twsbr_gym.references import RandomReference, SCurveReference, SineReference, StepReference, ZeroReference, make_reference
+from twsbr_gym.uncertainty import Actuator
+from twsbr_gym.vector_env import TWSBRVectorEnv
+
+RANGE_12_24 = Actuator(voltage_limit={"uniform": [12.0, 24.0]})
+KWARGS = {"scenario": "monte-carlo", "reference": "random", "uncertainties": [RANGE_12_24]}
+
+
+class _Doubles:
+    """A stand-in generator that hands out given uniforms."""
+
+    def __init__(self, values):
+        self.values = list(values)
+
+    def random(self, n):
+        out, self.values = self.values[:n], self.values[n:]
+        return np.array(out)
+
+
+@pytest.mark.parametrize(("u", "expected"), [
+    ([0.1, 0.0, 1.0, 0.5], StepReference(-1.5, 4.0)),
+    ([0.39, 0.75, 0.0, 0.9], StepReference(0.75, 0.5)),
+    ([0.4, 1.0, 0.5, 0.0], SCurveReference(1.5, 2.25, 1.0)),
+    ([0.59, 0.5, 0.2, 1.0], SCurveReference(0.0, 1.2, 4.0)),
+    ([0.6, 0.0, 0.0, 0.3], SineReference(-0.75, 1 / 5.0)),
+    ([0.79, 0.75, 1.0, 0.3], SineReference(0.375, 1 / 20.0)),
+    ([0.8, 0.3, 0.3, 0.3], ZeroReference()),
+    ([0.999, 0.3, 0.3, 0.3], ZeroReference()),
+])
+def test_random_reference_maps_four_uniforms_as_documented(u, expected):
+    got = RandomReference().sample(_Doubles(u))
+    assert type(got) is type(expected)
+    for key, value in vars(expected).items():
+        assert getattr(got, key) == pytest.approx(value, abs=1e-12)
+
+
+def test_random_reference_frequencies_and_bad_input():
+    rng = np.random.default_rng(0)
+    kinds = [type(RandomReference().sample(rng)).__name__ for _ in range(4000)]
+    share = {k: kinds.count(k) / 4000 for k in set(kinds)}
+    assert share["StepReference"] == pytest.approx(0.4, abs=0.03)
+    for name in ("SCurveReference", "SineReference", "ZeroReference"):
+        assert share[name] == pytest.approx(0.2, abs=0.03)
+    with pytest.raises(ValueError, match="unknown reference 'nope'"):
+        gym.make("TWSBR-v0", reference="nope")
+    with pytest.raises(ValueError, match="amplitude must be a pair with finite low <= high"):
+        make_reference({"name": "random", "amplitude": [2, 1]})
+    with pytest.raises(ValueError, match="voltage_limit must be > 0 V"):
+        Actuator(voltage_limit={"uniform": [-1.0, 12.0]})
+    with pytest.raises(ValueError, match="low <= high"):
+        Actuator(voltage_limit={"uniform": [24.0, 12.0]})
+    with pytest.raises(ValueError, match="drawn per episode"):
+        RandomReference()(np.zeros(3))
+
+
+def test_single_env_draws_reference_after_the_uncertainties_and_observes_it():
+    env = twsbr_gym.TWSBREnv(**KWARGS)
+    obs, _ = env.reset(seed=4)
+    # the order of draws: tilt, the models (payload 2, force 2, mismatch 10, the noise's bias,
+    # actuator 1), then the reference's four uniforms
+    rng = np.random.default_rng(4)
+    tilt = -0.1 + 0.2 * rng.random()
+    mass, position, push, start = 3 * rng.random(), 0.5 + 1.5 * rng.random(), -30 + 60 * rng.random(), 2 + 6 * rng.random()
+    factors = 0.9 + 0.2 * rng.random(10)
+    env.unwrapped.config.uncertainties.models[3].sample(rng, 1)  # the sensor noise's bias
+    limit = 12 + 12 * rng.random()
+    expected = RandomReference().sample(rng)
+    assert env.episode_reference == expected
+    assert env.state[2] == pytest.approx(tilt, abs=1e-15)
+    assert env.episode_info()["payload_mass"] == pytest.approx(mass)
+    assert env.episode_info()["payload_position"] == pytest.approx(position)
+    assert env._limit == pytest.approx(limit)
+    assert list(env.episode_info()["mismatch_factors"].values()) == pytest.approx(factors.tolist())
+    assert env._terms[0, 0, 1] == pytest.approx(push) and env._terms[0, 0, 2] == pytest.approx(start)
+    for k in range(1, 400):
+        obs, *_ = env.step(np.zeros(1))
+        truth = [float(v[0]) for v in expected(np.array([k * 0.01]))]
+        # the reference in the observation carries the sensor noise's bias and noise (5 mm level)
+        assert obs[4] == pytest.approx(truth[0], abs=0.05)
+    env.reset()
+    assert env.episode_reference != expected  # a new draw every episode
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_vector_env_equals_seeded_single_envs_under_the_training_distribution(mode):
+    from tests.test_env import _compare
+
+    n = 5
+    native = TWSBRVectorEnv(n, autoreset_mode=mode, max_episode_steps=120, **KWARGS)
+    sync = SyncVectorEnv([lambda: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(**KWARGS), 120) for _ in range(n)],
+                         autoreset_mode=mode)
+    g = np.array([17.3205, 29.5269, 263.1277, 48.3097])
+
+    def policy(obs, k):  # LQR on the noisy observation; a kick now and then so that some fall
+        va = (obs[:, :4] - np.c_[obs[:, 4], obs[:, 5], 0 * obs[:, :2]]) @ g / 24
+        va[:2] += 3.0 * (k % 83 > 70)
+        return va[:, None]
+
+    resets = _compare(native, sync, policy, 400, mode == AutoresetMode.SAME_STEP)
+    assert resets >= n * 3
+    refs = native.episode_references
+    assert all(not r.random for r in refs) and len({repr(r) for r in refs}) == n
+
+
+def test_make_vec_and_checkers_accept_the_training_distribution():
+    venv = gym.make_vec("TWSBR-v0", num_envs=3, **KWARGS)
+    assert isinstance(venv, TWSBRVectorEnv)
+    obs, _ = venv.reset(seed=0)
+    assert venv.observation_space.contains(obs)
+    sync = gym.make_vec("TWSBR-v0", num_envs=2, vectorization_mode="sync", **KWARGS)
+    assert isinstance(sync, SyncVectorEnv)
+    assert sync.reset(seed=0)[0].shape == (2, 7)
+    env = gym.make("TWSBR-v0", **KWARGS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env.unwrapped)
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(gym.make("TWSBR-v0", **KWARGS), warn=True)
+
+
+def test_monte_carlo_scenario_draws_the_suite_ranges():
+    venv = TWSBRVectorEnv(2000, **KWARGS)
+    venv.reset(seed=1)
+    mass, position = venv._payload[:, 0], venv._payload[:, 1]
+    assert 0 <= mass.min() and mass.max() <= 3 and mass.mean() == pytest.approx(1.5, abs=0.06)
+    assert 0.5 <= position.min() and position.max() <= 2
+    push = venv.force_terms[:, 0]
+    assert np.all(np.abs(push[:, 1]) <= 30) and np.abs(push[:, 1]).mean() == pytest.approx(15, abs=0.8)
+    assert np.all((push[:, 2] >= 2) & (push[:, 2] <= 8)) and np.allclose(push[:, 3] - push[:, 2], 0.1)
+    assert np.all(np.abs(venv.mismatch_factors - 1) <= 0.1) and venv.mismatch_factors.std() > 0.05
+    assert np.all(np.abs(venv.state[:, 2]) <= 0.1) and np.abs(venv.state[:, 2]).mean() == pytest.approx(0.05, abs=0.004)
+    assert np.all((venv._limit >= 12) & (venv._limit <= 24)) and venv._limit.mean() == pytest.approx(18, abs=0.3)
+    assert venv._noisy.all()
+
+
+def test_compiled_step_equals_numpy_path_with_random_references(monkeypatch):
+    from twsbr_gym import kernels
+
+    if not kernels.numba_available():
+        pytest.skip("numba not installed")
+
+    def run(flag):
+        monkeypatch.setenv("TWSBR_NUMBA", flag)
+        env = TWSBRVectorEnv(7, reference="random", max_episode_steps=90)
+        obs, _ = env.reset(seed=2)
+        rng = np.random.default_rng(3)
+        out = [obs]
+        for _ in range(200):
+            obs, rew, term, trunc, _ = env.step(rng.uniform(-1, 1, (7, 1)))
+            out += [obs, rew[:, None], term[:, None], trunc[:, None]]
+        return np.concatenate(out, axis=1)
+
+    np.testing.assert_allclose(run("1"), run("0"), rtol=1e-12, atol=1e-12)
+
+
+def test_start_episodes_refuses_a_random_reference():
+    with pytest.raises(ValueError, match="reference='random' is not allowed"):
+        TWSBRVectorEnv(2, reference="random").start_episodes(10, seed=0)

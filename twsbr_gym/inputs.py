@@ -1,0 +1,77 @@
+"""Reading a user's files with limits: only regular files (a FIFO or a device is refused without
+being opened, so nothing blocks), at most :data:`MAX_INPUT_BYTES`, UTF-8, JSON or TOML of bounded
+nesting. Every failure is a ``ValueError`` naming the file and the problem."""
+
+from __future__ import annotations
+
+import json
+import stat
+import tomllib
+from pathlib import Path
+from typing import Any
+
+__all__ = ["MAX_INPUT_BYTES", "read_input", "read_text", "read_json", "read_document"]
+
+MAX_INPUT_BYTES = 16 * 1024 * 1024
+"""The largest file read as parameters, a scenario, a spec or a checkpoint (16 MiB)."""
+
+
+def read_input(path: str | Path, what: str, max_bytes: int = MAX_INPUT_BYTES) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``; ``ValueError`` naming the problem for
+    a missing file, a folder, a FIFO or device (refused without opening it, so nothing blocks) or
+    an oversized file."""
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise ValueError(f"cannot read {what} {path} ({exc.strerror})") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise ValueError(f"cannot read {what} {path} ({kind})")
+    if st.st_size > max_bytes:
+        raise ValueError(f"{path}: {what} of {st.st_size:,} bytes is larger than the {max_bytes:,} allowed")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(max_bytes + 1)
+    except OSError as exc:
+        raise ValueError(f"cannot read {what} {path} ({exc.strerror})") from None
+    if len(data) > max_bytes:
+        raise ValueError(f"{path}: {what} is larger than the {max_bytes:,} bytes allowed")
+    return data
+
+
+def read_text(path: str | Path, what: str) -> str:
+    """The UTF-8 text of a regular file (:func:`read_input`)."""
+    try:
+        return read_input(path, what).decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: {what} is not UTF-8 text") from None
+
+
+def read_document(path: str | Path, what: str) -> Any:
+    """A ``.toml`` file as TOML, anything else as JSON (:func:`read_json`)."""
+    if Path(path).suffix.lower() != ".toml":
+        return read_json(path, what)
+    text = read_text(path, what)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: {what} is not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: {what} nests too deep") from None
+
+
+def read_json(path: str | Path, what: str) -> Any:
+    """A JSON document from a regular UTF-8 file (:func:`read_input`); ``ValueError`` for bytes
+    that are not UTF-8 JSON or nest too deep."""
+    data = read_input(path, what)
+    if data[:4] == b"PK\x03\x04":
+        raise ValueError(f"{path}: is a zip archive, not a JSON {what} (a PPO model.zip goes with --controller ppo)")
+    try:
+        return json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: {what} is not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: {what} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: {what} nests too deep") from None
