@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, write_json
+from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, versions, write_json
 
 
 def train_ppo(ctx: typer.Context,
@@ -75,6 +75,10 @@ def train_ppo(ctx: typer.Context,
         console.print(f"interrupted; the training state of the last rollout is in {folder}/checkpoint.pkl; "
                       f"resume with: twsbr train-ppo --resume {folder}")
         raise SystemExit(130) from None
+    import stable_baselines3
+    import torch
+
+    result["versions"] = {**versions(), "torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__}
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
     t = Table(title="PPO, deterministic evaluation")
     for col in ("model", "steps", "balance", "track", "fall rate", "ISE upright"):

@@ -172,3 +172,31 @@ def test_compiled_step_equals_numpy_path_with_random_references(monkeypatch):
 def test_start_episodes_refuses_a_random_reference():
     with pytest.raises(ValueError, match="reference='random' is not allowed"):
         TWSBRVectorEnv(2, reference="random").start_episodes(10, seed=0)
+
+
+def test_the_study_labels_each_ppo_model_by_its_file():
+    from tuners.experiments.study import ppo_labels
+
+    assert ppo_labels(["docs/results/ppo-model.zip", "docs/results/ppo-robust-model.zip", "runs/x/model.zip",
+                       "a/agent.zip", "b/model.zip"]) == ["ppo", "ppo-robust", "ppo-2", "ppo-agent", "ppo-3"]
+
+
+@pytest.mark.parametrize(("argv", "match"), [
+    (["--reference", "nope"], "--reference: unknown reference 'nope'"),
+    (["--voltage-limit", "24,12"], "--voltage-limit: must be LOW,HIGH with 0 < LOW <= HIGH"),
+    (["--voltage-limit", "12"], "--voltage-limit: must be LOW,HIGH"),
+    (["--voltage-limit", "a,b"], "--voltage-limit: must be LOW,HIGH in V"),
+    (["--scenario", "SCENARIO_FILE"], "unknown uncertainty model 'laser'"),
+    (["--init-model", "MISSING"], "--init-model: cannot read model file"),
+])
+def test_train_ppo_refuses_bad_task_options_in_one_line(tmp_path, capsys, argv, match):
+    pytest.importorskip("stable_baselines3")
+    from cli.main import main
+
+    bad = tmp_path / "s.json"
+    bad.write_text('{"name": "x", "uncertainties": [{"type": "laser"}]}')
+    argv = [str(bad) if a == "SCENARIO_FILE" else str(tmp_path / "none.zip") if a == "MISSING" else a for a in argv]
+    assert main(["train-ppo", *argv, "--timesteps", "2048", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0], err
+    assert not (tmp_path / "o").exists()

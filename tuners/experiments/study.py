@@ -172,9 +172,10 @@ def ppo_labels(models: list[str]) -> list[str]:
     for path in models:
         stem = Path(path).stem
         stem = stem[: -len("-model")] if stem.endswith("-model") else stem
-        label = "ppo" if stem in ("model", "ppo") else stem if stem.startswith("ppo") else f"ppo-{stem}"
+        base = "ppo" if stem in ("model", "ppo") else stem if stem.startswith("ppo") else f"ppo-{stem}"
+        label, k = base, 2
         while label in labels:
-            label += "'"
+            label, k = f"{base}-{k}", k + 1
         labels.append(label)
     return labels
 
