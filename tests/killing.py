@@ -37,10 +37,16 @@ def wait_for(proc: subprocess.Popen, progress: Callable[[Path], int], folder: Pa
         time.sleep(0.005)
 
 
+def default_sigint() -> None:
+    """In the child before exec: SIGINT back to its default, so Python turns it into
+    KeyboardInterrupt even when the tests run in the background (where a shell ignores SIGINT)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def interrupt(args: list[str], progress: Callable[[Path], int], folder: Path, at: int) -> tuple[int, str]:
     """Run the command, send SIGINT (Ctrl-C) once ``progress(folder) >= at``; its exit code and stderr."""
     proc = subprocess.Popen([*TWSBR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            cwd=ROOT)
+                            cwd=ROOT, preexec_fn=default_sigint)
     wait_for(proc, progress, folder, at)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)

@@ -53,6 +53,7 @@ def test_monte_carlo_is_independent_of_chunking_and_executor(tmp_path):
     assert flat(a, "ise") == flat(b, "ise") and flat(a, "fell") == flat(b, "fell")
 
 
+@pytest.mark.slow
 def test_stopped_sweep_runs_only_unfinished_tasks(tmp_path):
     tasks = sweep_tasks(SPEC)
     full = _run("serial", tmp_path / "full")
@@ -72,6 +73,7 @@ def test_stopped_sweep_runs_only_unfinished_tasks(tmp_path):
     assert ran == [t["id"] for t in tasks[5:]] and res == full
 
 
+@pytest.mark.slow
 def test_a_killed_dask_worker_is_replaced_and_the_sweep_completes(tmp_path):
     pytest.importorskip("distributed")
     spec = {**SPEC, "iterations": 6, "population": 40, "seeds": [0, 1, 2]}

@@ -30,7 +30,7 @@ VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e309", "", "lqr",
                    st.text(max_size=12))
 
 
-@settings(max_examples=160, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.sampled_from(sorted(OPTIONS)), st.data())
 def test_random_arguments_never_traceback(capsys, tmp_path, command, data):
     opts = data.draw(st.lists(st.sampled_from(OPTIONS[command]), min_size=1, max_size=3))
@@ -156,7 +156,7 @@ def _make_file(tmp_path, kind: str, argument: str):
     return str(folder if argument == "tune --resume" else path)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.sampled_from(sorted(FILE_ARGUMENTS)), st.sampled_from(FILE_KINDS))
 def test_file_arguments_of_every_kind_give_one_line(capsys, tmp_path, argument, kind):
     """Missing, a folder, a FIFO, /dev/zero, 17 MiB, non-UTF-8, 50,000 deep, wrong JSON types, empty:

@@ -87,7 +87,8 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     assert here == there
 
 
-@pytest.mark.parametrize("task", [{}, {"scenario": "monte-carlo", "reference": "random", "voltage_limit": [12, 24]}])
+@pytest.mark.parametrize("task", [{}, pytest.param({"scenario": "monte-carlo", "reference": "random",
+                                                    "voltage_limit": [12, 24]}, marks=pytest.mark.slow)])
 def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path, task):
     """The checkpoint taken at the start of the last rollout, resumed in another folder, ends in
     exactly the run that never stopped (same evaluations, same final policy), on the nominal task

@@ -14,7 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from killing import ENV, ROOT, TWSBR
+from killing import ENV, ROOT, TWSBR, default_sigint
 
 import twsbr_gym
 from cli.main import main
@@ -337,7 +337,7 @@ def test_ctrl_c_during_start_up_exits_130_with_one_line():
     import time
 
     proc = subprocess.Popen([sys.executable, "-m", "cli", "info"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=ENV, cwd=ROOT)
+                            text=True, env=ENV, cwd=ROOT, preexec_fn=default_sigint)
 
     time.sleep(0.3)  # inside the imports of the commands
     proc.send_signal(signal.SIGINT)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from killing import default_sigint
 
 ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs" / "results"
@@ -55,7 +56,8 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     folder = tmp_path / "r"
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--seeds", "2", "--mc-seeds", "0",
                              "--mc-draws", "0", "--out",
-                             str(folder)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             str(folder)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
     deadline = time.time() + 300
     while time.time() < deadline and len(list((folder / "partial").glob("*.json"))) < 3:
         time.sleep(0.05)

@@ -12,7 +12,6 @@ function of the seeds (wall times go to ``timings.json``), so the same seeds giv
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from controllers.spec import ControllerSpec
 from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, succeeded, summarize_mc
 from tuners.experiments.claims import judge_claims, run_key
 from tuners.optimizers import ALGORITHM_LABELS, Result, lockstep_minimize, make_optimizer
-from tuners.runtime.files import save_checkpoint
+from tuners.runtime.files import load_checkpoint, save_checkpoint
 from tuners.runtime.tasks import run_tasks
 from tuners.tuning.objective import ControllerObjective
 from twsbr_gym import metrics
@@ -198,8 +197,11 @@ def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callab
     for cfg in configs:
         partial = Path(checkpoint_dir) / f"{cfg.key}.json" if checkpoint_dir is not None else None
         if partial is not None and partial.exists():
-            payloads[cfg.key] = json.loads(partial.read_text())
-            log(f"reused {cfg.label} from {partial}")
+            try:
+                payloads[cfg.key] = load_checkpoint(partial)  # digest-checked
+                log(f"reused {cfg.label} from {partial}")
+            except ValueError as exc:
+                log(f"tuning {cfg.label} again: {exc}")
 
     def finished(task: tuple[dict[str, Any], list[int]], payload: dict[str, Any]) -> None:
         cfg = Config.from_dict(task[0])

@@ -7,13 +7,12 @@ saved every task that finished; on a pool they run concurrently and land as they
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
 from tuners.runtime.executors import SerialExecutor
-from tuners.runtime.files import save_checkpoint
+from tuners.runtime.files import load_checkpoint, save_checkpoint
 
 __all__ = ["run_tasks", "run_saved_tasks"]
 
@@ -51,4 +50,4 @@ def run_saved_tasks(tasks: list[dict[str, Any]], fn: Callable[[dict[str, Any]], 
             on_done(res)
 
     run_tasks(pending, fn, finished, executor)
-    return [json.loads((done_dir / f"{t['id']}.json").read_text()) for t in tasks]
+    return [load_checkpoint(done_dir / f"{t['id']}.json") for t in tasks]  # digest-checked, without it
