@@ -41,13 +41,17 @@ def test_scenarios_lists_the_registry():
     (["info", "--payload-mass", "-1"], "--payload-mass: must be >= 0 kg"),
     (["frobnicate"], "No such command"),
 ])
-def test_usage_errors_are_one_line_exit_2(args, needle, tmp_path):
-    out = cli(*args, "--out", str(tmp_path / "o"), check=False) if args[0] in ("tune", "simulate") and \
-        "--resume" not in args else cli(*args, check=False)
-    assert out.returncode == 2, out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0], out.stderr
-    assert "Traceback" not in out.stderr and out.stdout == ""
+def test_usage_errors_are_one_line_exit_2(args, needle, tmp_path, capsys):
+    from cli.main import main  # in-process: the same entry point as the console script, without its start-up
+
+    argv = [*args, "--out", str(tmp_path / "o")] if args[0] in ("tune", "simulate") and "--resume" not in args else args
+    rc = main(argv)
+    out = capsys.readouterr()
+    assert rc == 2, out.err
+    lines = out.err.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], out.err
+    assert "Traceback" not in out.err and out.out == ""
+    assert not (tmp_path / "o").exists()
 
 
 def test_params_file_with_the_wrong_length(tmp_path):
@@ -96,6 +100,7 @@ def test_tune_folder_and_replay(tmp_path):
     assert replay["metrics"]["ise"] == pytest.approx(a["metrics"]["ise"], rel=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["mcs", "cmaes"])
 def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path, algo):
     args = ["tune", "--algo", algo, "--controller", "smc", "--iterations", "6", "--population", "150"]
