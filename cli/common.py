@@ -7,6 +7,7 @@ is the one place that maps it to the command line's spelling (``cli.main`` print
 from __future__ import annotations
 
 import datetime as _dt
+import importlib.metadata
 import json
 import math
 import os
@@ -17,7 +18,6 @@ from typing import Any, NoReturn
 
 import gymnasium
 import numpy as np
-import scipy
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -136,7 +136,7 @@ def release_unused_folders() -> None:
 
 def versions() -> dict[str, str]:
     return {"twsbr_gym": twsbr_gym.__version__, "python": platform.python_version(), "numpy": np.__version__,
-            "scipy": scipy.__version__, "gymnasium": gymnasium.__version__}
+            "scipy": importlib.metadata.version("scipy"), "gymnasium": gymnasium.__version__}
 
 
 def fmt(v: Any, digits: int = 4) -> str:

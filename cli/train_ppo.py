@@ -24,6 +24,8 @@ def train_ppo(ctx: typer.Context,
                                               "(fine-tuning; its sha256 is recorded)"),
               voltage_limit: str = typer.Option(None, "--voltage-limit", help="LOW,HIGH: draw the amplifier "
                                                 "limit U(LOW, HIGH) V per episode (unobserved)"),
+              mirror: bool = typer.Option(False, "--mirror", help="a mirror-symmetric policy: odd action mean, "
+                                          "even value (docs/ppo.md)"),
               device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
               eval_every: int = typer.Option(None, "--eval-every",
                                              help="steps between evaluations (default: a tenth of the budget)"),
@@ -61,7 +63,8 @@ def train_ppo(ctx: typer.Context,
     if resume is None:
         settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
                                eval_every=eval_every, eval_episodes=eval_episodes, reference=reference,
-                               voltage_limit=limits, init_model=str(init_model) if init_model else None)
+                               voltage_limit=limits, init_model=str(init_model) if init_model else None,
+                               mirror=mirror)
         if settings.steps != settings.timesteps:
             console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, whole rollouts of "
                           f"{settings.n_envs} envs x 2,048 steps")

@@ -16,6 +16,7 @@ from controllers.spec import ControllerSpec
 from tuners.runtime.files import read_json
 from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from tuners.tuning.session import TuneSettings, TuningRun
+from twsbr_gym.plotting import preload
 
 HELP = """Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
 
@@ -87,6 +88,7 @@ def tune(ctx: typer.Context,
             console.print(f"[yellow]warning:[/yellow] {w.message}")
         run.checkpoint()
     s = run.settings
+    preload()  # matplotlib for the figures, imported while the tuner runs
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} it"),
                   TextColumn("best {task.fields[best]}"), TextColumn("{task.fields[rate]} eval/s"),
                   TimeElapsedColumn(), console=console, transient=False) as bar:

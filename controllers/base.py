@@ -96,6 +96,13 @@ class ParameterSpace:
                 "upper": list(self.upper), "defaults": list(self.defaults)}
 
 
+def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """Motor voltage [V] per row of ``obs`` ``(n, 7)`` from the pure law ``law_name`` with its
+    parameters as columns (``columns[j]`` is parameter ``j``: one value or one per row)."""
+    v = getattr(LAWS, law_name)(*obs.T, columns)
+    return v if np.shape(v) == (obs.shape[0],) else np.broadcast_to(v, (obs.shape[0],))  # broadcast_to costs 7 us
+
+
 class Policy(RolloutPolicy):
     """A fixed policy: observations ``(n, 7)`` (or ``(7,)``) -> normalised voltages ``(n, 1)``.
 
@@ -110,6 +117,7 @@ class Policy(RolloutPolicy):
 
     def __init__(self, params: Any, max_voltage: float = 24.0, strict: bool = True):
         self.theta = self.space.validate(params, strict=strict)
+        self._columns: np.ndarray | None = None
         if not (isinstance(max_voltage, int | float) and math.isfinite(max_voltage) and max_voltage > 0):
             raise ValueError(f"max_voltage must be > 0 V, got {max_voltage!r}")
         self.max_voltage = float(max_voltage)
@@ -153,8 +161,9 @@ class Policy(RolloutPolicy):
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
         """Motor voltage [V] per observation row, from the pure law of :mod:`controllers.laws`."""
-        law = getattr(LAWS, self.law_name)
-        return np.broadcast_to(law(*obs.T, self.law_params().T), (obs.shape[0],))
+        if self._columns is None:  # the law's parameters are fixed with the policy: computed once
+            self._columns = self.law_params().T.copy()
+        return law_voltage(self.law_name, obs, self._columns)
 
     def act(self, obs: Any) -> np.ndarray:
         """Normalised actions ``Va / max_voltage``: ``(n, 1)`` float64 (``(1,)`` for one observation)."""

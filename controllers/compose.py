@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.base import Policy, law_voltage
 from twsbr_gym.rollout import RolloutPolicy
 
 __all__ = ["Stacked"]
@@ -22,19 +23,60 @@ class Stacked(RolloutPolicy):
         self.bounds = np.cumsum([0] + [n for _, n in self.parts])
         layers = [p.boundary_layer for p, _ in self.parts]
         self.boundary_layer = 1.0 if any(layer is not None for layer in layers) else None
+        self._acting = _merge_laws(self.parts)
 
     def _slices(self):
         return zip((p for p, _ in self.parts), self.bounds[:-1], self.bounds[1:], strict=True)
 
     def act(self, obs: Any) -> np.ndarray:
-        return np.concatenate([p.act(obs[a:b]) for p, a, b in self._slices()])
+        bounds = np.cumsum([0] + [n for _, n in self._acting])
+        return np.concatenate([p.act(obs[a:b]) for (p, _), a, b in zip(self._acting, bounds[:-1], bounds[1:],
+                                                                          strict=True)])
 
     def sliding_variable(self, obs: Any) -> np.ndarray | None:
         out = []
         for p, a, b in self._slices():
             s = p.sliding_variable(obs[a:b])
-            out.append(np.full(b - a, np.nan) if s is None else np.broadcast_to(s, (b - a,)))
+            out.append(np.full(b - a, np.nan) if s is None else s if np.shape(s) == (b - a,) else np.broadcast_to(s, (b - a,)))
         return np.concatenate(out)
 
     def repeat_rows(self, k: int) -> Stacked:
         return Stacked([(p.repeat_rows(k), n * k) for p, n in self.parts])
+
+
+def _merge_laws(parts: list[tuple[RolloutPolicy, int]]) -> list[tuple[RolloutPolicy, int]]:
+    """Neighbouring controllers of one pure law (and one ``max_voltage``) as one batched call of
+    that law over all their rows (:class:`LawRows`); the law acts row by row, so the actions are
+    those of the parts one by one, in fewer numpy calls per step."""
+    merged: list[tuple[RolloutPolicy, int]] = []
+    for policy, rows in parts:
+        if isinstance(policy, Policy | LawRows):
+            group = LawRows.of(policy, rows)
+            last = merged[-1][0] if merged else None
+            if isinstance(last, LawRows) and (last.law_name, last.max_voltage) == (group.law_name, group.max_voltage):
+                merged[-1] = (LawRows(group.law_name, np.concatenate([last.params, group.params]), group.max_voltage),
+                              merged[-1][1] + rows)
+                continue
+            merged.append((group, rows))
+        else:
+            merged.append((policy, rows))
+    return merged
+
+
+class LawRows:
+    """One pure law of :mod:`controllers.laws` with one parameter row per observation row."""
+
+    def __init__(self, law_name: str, params: np.ndarray, max_voltage: float):
+        self.law_name, self.params, self.max_voltage = law_name, params, max_voltage
+        self._columns = params.T.copy()
+
+    @classmethod
+    def of(cls, policy: Policy | LawRows, rows: int) -> LawRows:
+        if isinstance(policy, LawRows):
+            return policy
+        p = policy.law_params()
+        return cls(policy.law_name, np.repeat(p, rows, axis=0) if p.shape[0] == 1 else p, policy.max_voltage)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        arr = np.asarray(obs, dtype=float)
+        return (law_voltage(self.law_name, arr, self._columns) / self.max_voltage)[:, None]

@@ -6,7 +6,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_continuous_are
 
 from controllers.base import ParameterSpace, Policy
 from controllers.presets import preset_params
@@ -19,6 +18,8 @@ __all__ = ["LQR", "lqr_gain"]
 def lqr_gain(q: Any = (300.0, 0.0, 10.0, 0.0), r: float = 1.0, params: PlantParams | None = None,
              payload_mass: float = 0.0, payload_position: float = 1.0) -> np.ndarray:
     """``G`` [V/m, V s/m, V/rad, V s/rad] with ``Va = G (s - s_ref)``."""
+    from scipy.linalg import solve_continuous_are  # imported here: 0.2 s that most commands never need
+
     a, b = linearize(params or PlantParams(), payload_mass, payload_position)
     qm = np.diag(np.asarray(q, dtype=float))
     if r <= 0:

@@ -301,6 +301,34 @@ def test_vector_equals_single_envs(mode):
     assert resets >= n * 2  # truncations and falls crossed several resets
 
 
+def test_start_tilts_of_many_autoresets_are_the_single_envs_own():
+    """Plain sub-envs draw their start tilts in blocks of 64 ahead: over 150 autoresets, an
+    unseeded reset and a reseed, sub-env i's tilts are those of a single env seeded 7 + i."""
+    from twsbr_gym.vector_env import TILT_BLOCK
+
+    n, episodes = 3, 150
+    assert episodes > 2 * TILT_BLOCK
+    venv = TWSBRVectorEnv(n, max_episode_steps=2)
+    obs, _ = venv.reset(seed=7)
+    got = [[float(t)] for t in obs[:, 2]]
+    done = np.zeros(n, dtype=bool)
+    while len(got[0]) < episodes:
+        obs, _, term, trunc, _ = venv.step(np.zeros((n, 1)))
+        for i in np.flatnonzero(done):
+            got[i].append(float(obs[i, 2]))
+        done = term | trunc
+    obs, _ = venv.reset()  # no seed: each generator goes on
+    tail = obs[:, 2].tolist()
+    obs, _ = venv.reset(seed=3)  # a reseed starts a new block
+    reseeded = obs[:, 2].tolist()
+    for i in range(n):
+        single = twsbr_gym.TWSBREnv()
+        expected = [float(single.reset(seed=7 + i)[0][2])] + [float(single.reset()[0][2]) for _ in range(episodes)]
+        assert got[i][:episodes] == expected[:episodes]
+        assert tail[i] == expected[len(got[i])]
+        assert reseeded[i] == float(single.reset(seed=3 + i)[0][2])
+
+
 def test_reset_mask_resets_only_the_masked():
     venv = TWSBRVectorEnv(4)
     obs, _ = venv.reset(seed=0)

@@ -163,3 +163,70 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     assert robust_score({"ise_upright_mean": None, "fall_rate": 1.0}) == 10.0
     assert robust_score({"ise_upright_mean": 0.5, "fall_rate": 0.25}) == 3.0
     assert seen == [5, PPO_ENV_SEED + 5 * 2**20]  # SB3 seeds it with the PPO seed; the run moves it
+
+
+def test_the_mirror_policy_acts_on_the_mirror_image_when_the_reference_is_behind():
+    """Observations with x_ref >= 0 get the plain MLP policy; with x_ref < 0 the mirror image
+    of it: action -mu(-o), value v(-o), and the log-probability of the mirrored action."""
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from controllers.mirror_policy import REFERENCE_INDEX, MirrorPolicy
+
+    env = make_sb3_vec_env(2)
+    plain = PPO("MlpPolicy", env, seed=0, device="cpu")
+    mirror = PPO(MirrorPolicy, env, seed=1, device="cpu")
+    mirror.policy.load_state_dict(plain.policy.state_dict())
+    o = np.random.default_rng(0).normal(size=(64, 7)).astype(np.float32)
+    o[:, REFERENCE_INDEX] = np.abs(o[:, REFERENCE_INDEX]) + 0.1
+    o[0, REFERENCE_INDEX] = 0.0  # zero counts as ahead
+    ahead = plain.predict(o, deterministic=True)[0]
+    assert np.array_equal(mirror.predict(o, deterministic=True)[0], ahead)
+    behind = -o[1:]
+    assert np.array_equal(mirror.predict(behind, deterministic=True)[0], -plain.predict(o[1:], deterministic=True)[0])
+    with th.no_grad():
+        obs, act = th.as_tensor(o[1:]), th.as_tensor(ahead[1:])
+        v_plain, lp_plain, _ = plain.policy.evaluate_actions(obs, act)
+        v_mirror, lp_mirror, _ = mirror.policy.evaluate_actions(-obs, -act)
+    assert th.allclose(v_plain, v_mirror) and th.allclose(lp_plain, lp_mirror)
+
+
+def test_timesteps_zero_converts_a_trained_agent_to_the_mirror_policy(tmp_path):
+    from stable_baselines3 import PPO
+
+    from cli.main import main
+    from controllers.mirror_policy import MirrorPolicy
+
+    assert main(["train-ppo", "--timesteps", "0", "--out", str(tmp_path / "no")]) == 2  # 0 only with --init-model
+    assert not (tmp_path / "no").exists()
+    source = "docs/results/ppo-model.zip"
+    assert main(["train-ppo", "--init-model", source, "--mirror", "--timesteps", "0", "--eval-episodes", "2",
+                 "--out", str(tmp_path / "m")]) == 0
+    converted, original = PPO.load(tmp_path / "m" / "model.zip"), PPO.load(source)
+    assert isinstance(converted.policy, MirrorPolicy)
+    o = np.random.default_rng(1).normal(size=(32, 7)).astype(np.float32)
+    o[:, 4] = np.abs(o[:, 4]) + 0.1
+    assert np.array_equal(converted.predict(o, deterministic=True)[0], original.predict(o, deterministic=True)[0])
+    assert np.array_equal(converted.predict(-o, deterministic=True)[0], -original.predict(o, deterministic=True)[0])
+    result = json.loads((tmp_path / "m" / "result.json").read_text())
+    assert result["settings"]["mirror"] is True and result["best"]["timesteps"] == 0
+
+
+def test_the_committed_robust_agent_tracks_both_steps_within_the_lqr_bounds():
+    """Issue acceptance: from rest, +1 m at most the LQR's ISE 1.3427 and -1 m within 1.25x of it
+    (pinned figures of docs/results/ppo-robust-model.zip)."""
+    from controllers.ppo import PPOPolicy
+    from controllers.spec import ControllerSpec
+    from twsbr_gym import metrics
+    from twsbr_gym.rollout import make_rollout_env, rollout
+
+    def ise(policy, amplitude):
+        env = make_rollout_env(1, initial_tilt=0.0, reference={"name": "step", "amplitude": amplitude, "t0": 1.0})
+        return float(metrics.summarize(rollout(policy, env, seed=2024))["ise"][0])
+
+    agent = PPOPolicy.load("docs/results/ppo-robust-model.zip")
+    lqr = ControllerSpec("lqr").build()
+    assert ise(lqr, 1.0) == pytest.approx(1.3427, abs=1e-4) == ise(lqr, -1.0)
+    plus, minus = ise(agent, 1.0), ise(agent, -1.0)
+    assert plus == pytest.approx(1.1731, abs=1e-3) and plus <= 1.3427
+    assert minus == pytest.approx(1.5460, abs=1e-3) and minus <= 1.25 * 1.3427

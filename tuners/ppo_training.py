@@ -64,6 +64,7 @@ class PPOSettings:
     voltage_limit: list[float] | None = None
     init_model: str | None = None
     init_model_sha256: str | None = None
+    mirror: bool = False
 
     @property
     def randomised(self) -> bool:
@@ -87,10 +88,14 @@ class PPOSettings:
                 if isinstance(self.timesteps, int) and isinstance(self.n_envs, int) and self.n_envs > 0 else 0
         for name in ("timesteps", "n_envs", "eval_every", "eval_episodes"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InvalidArgument(name, f"must be an integer >= 1, got {v!r}")
+            least = 0 if name == "timesteps" and self.init_model is not None else 1  # 0: evaluate (or convert) only
+            if isinstance(v, bool) or not isinstance(v, int) or v < least:
+                raise InvalidArgument(name, f"must be an integer >= {least}, got {v!r}"
+                                      + (" (0 is allowed with init_model)" if name == "timesteps" else ""))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
             raise InvalidArgument("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
+        if not isinstance(self.mirror, bool):
+            raise InvalidArgument("mirror", f"must be true or false, got {self.mirror!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
         if self.init_model is not None:
@@ -220,7 +225,10 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         log(f"resuming at {model.num_timesteps} steps from {folder / CHECKPOINT}")
     else:
         env = make_sb3_vec_env(settings.n_envs, **settings.env_kwargs())
-        model = PPO("MlpPolicy", env, seed=settings.seed, device=settings.device, verbose=0)
+        if settings.mirror:
+            from controllers.mirror_policy import MirrorPolicy
+        model = PPO(MirrorPolicy if settings.mirror else "MlpPolicy", env, seed=settings.seed,
+                    device=settings.device, verbose=0)
         if settings.init_model is not None:  # fine-tune: start from a trained agent's weights
             try:
                 start_from = PPO.load(settings.init_model, device=settings.device)

@@ -12,6 +12,7 @@ tuners' episode kernel).
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import threading
@@ -19,13 +20,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from twsbr_gym import jit
 from twsbr_gym.dynamics import BATCHED, Dynamics, make_dynamics
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.task import BATCHED_RULE, StepRule, make_step_rule
 
-__all__ = ["step_batch", "compiled_dynamics", "compiled_rule", "numba_available", "use_numba", "Weights"]
+__all__ = ["step_batch", "compiled_step", "compiled_dynamics", "compiled_rule", "numba_available", "use_numba", "Weights"]
 
 
+@functools.cache
 def numba_available() -> bool:
     try:
         import numba  # noqa: F401
@@ -44,19 +47,15 @@ def _choose(condition, a, b):
     return a if condition else b
 
 
-def compiled_dynamics(cache: bool = True) -> Dynamics:
-    """:func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, compiled by numba."""
-    import numba
-
-    return make_dynamics(math.sin, math.cos, jit=numba.njit(cache=cache, error_model="numpy"))
+def compiled_dynamics() -> Dynamics:
+    """:func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, compiled by numba
+    (cached on disk, :mod:`twsbr_gym.jit`)."""
+    return make_dynamics(math.sin, math.cos, jit=jit.njit(error_model="numpy"))
 
 
 def compiled_rule() -> StepRule:
-    """:func:`twsbr_gym.task.make_step_rule` on floats, compiled by numba (the reward takes the
-    builtin ``min``, which numba cannot cache)."""
-    import numba
-
-    return make_step_rule(_choose, min, max, jit=numba.njit(cache=False, error_model="numpy"))
+    """:func:`twsbr_gym.task.make_step_rule` on floats, compiled by numba (cached on disk)."""
+    return make_step_rule(_choose, min, max, jit=jit.njit(error_model="numpy"))
 
 
 class Weights(NamedTuple):
@@ -79,6 +78,14 @@ PARALLEL_LOCK = threading.Lock()
 PARALLEL_MIN_ENVS = 512
 """Batches of at least this many sub-envs are stepped on all of numba's threads (``prange``): each
 sub-env is computed alone, so the result is the same on any number of threads."""
+
+
+def compiled_step(parallel: bool) -> Any:
+    """The compiled step loop (the numba dispatcher; on numba's threads if ``parallel``), built
+    once per process and loaded from the disk cache where it is (:mod:`twsbr_gym.jit`)."""
+    if parallel not in _step:
+        _step[parallel] = _build_step(parallel)
+    return _step[parallel]
 
 
 def _build_step(parallel: bool):
@@ -120,7 +127,7 @@ def _build_step(parallel: bool):
             trunc[i] = ki >= max_steps and not restart[i]
             error[i] = e
 
-    return numba.njit(cache=True, error_model="numpy", parallel=parallel)(step)
+    return jit.njit(error_model="numpy", parallel=parallel)(step)
 
 
 class StepResult(NamedTuple):
@@ -166,15 +173,14 @@ def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], act
         obs = np.stack([x, x_dot, theta, theta_dot, ref[0], ref[1], ref[2]], axis=1)
         return StepResult(obs, rew, fallen | lost | blown, live & (k >= max_steps), fallen, lost, blown, error)
     parallel = n >= PARALLEL_MIN_ENVS if parallel is None else parallel
-    if parallel not in _step:
-        _step[parallel] = _build_step(parallel)
+    kernel = compiled_step(parallel)
     out = StepResult(np.empty((n, 7)), np.empty(n), *(np.empty(n, dtype=bool) for _ in range(5)), np.empty(n))
     args = (x, x_dot, theta, theta_dot, action, voltage, force, moment, *c, k, restart, table, rows, float(config.dt),
             int(config.substeps), float(config.tilt_limit), float(config.error_limit),
             Weights.of(w), int(max_steps), *out)
     if parallel:
         with PARALLEL_LOCK:
-            _step[parallel](*args)
+            jit.call(kernel, "vector-env step", *args)
     else:
-        _step[parallel](*args)
+        jit.call(kernel, "vector-env step", *args)
     return out

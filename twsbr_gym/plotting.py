@@ -5,6 +5,7 @@ costs nothing."""
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,7 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["response_figure", "convergence_figure", "robustness_figure", "pareto_figure"]
+__all__ = ["preload", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure"]
 
 
 def _plt():
@@ -23,6 +24,12 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def preload() -> None:
+    """Import matplotlib on a background thread (half a second), while the caller computes what
+    it will plot; the figure functions then find it imported (imports are thread-safe)."""
+    threading.Thread(target=_plt, name="twsbr-import-matplotlib", daemon=True).start()
 
 
 def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | Path | None, title: str = "",
@@ -62,8 +69,8 @@ def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | P
     return _finish(fig, path, title)
 
 
-def convergence_figure(series: dict[str, Any], path: str | Path, per_iteration: dict[str, int] | None = None,
-                       title: str = "Convergence") -> Path:
+def convergence_figure(series: dict[str, Any], path: str | Path | None, per_iteration: dict[str, int] | None = None,
+                       title: str = "Convergence") -> Any:
     """Best-so-far cost against evaluations. ``series[label]`` is one history ``(T+1,)`` or
     several ``(seeds, T+1)`` (drawn as median and interquartile band); ``per_iteration[label]``
     the evaluations per iteration (initial population = one iteration's worth)."""
@@ -90,11 +97,7 @@ def convergence_figure(series: dict[str, Any], path: str | Path, per_iteration: 
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _finish(fig, path, "")
 
 
 def _finish(fig: Any, path: str | Path | None, title: str) -> Any:

@@ -50,11 +50,22 @@ class RewardWeights:
                              f"0 <= tracking_weight < 1 are allowed, got {self}")
 
 
+def make_reward(minimum: Callable[[Any, Any], Any]) -> Callable[..., Any]:
+    """The per-step reward ``(theta, action, error, w)`` closed over ``minimum`` (``min`` on floats,
+    ``np.minimum`` on arrays; a closure, so that a compiled copy has no function-typed argument
+    and numba can cache it): upright steps earn in (0, 1]."""
+
+    def reward(theta, action, error, w):
+        upright = 1.0 - minimum(1.0, (theta / w.tilt_scale) ** 2 + w.action_weight * action * action)
+        e = abs(error)
+        return upright * (1.0 - w.tracking_weight * e / (e + w.tracking_scale))
+
+    return reward
+
+
 def reward(theta: Any, action: Any, error: Any, w: RewardWeights, minimum: Any = min) -> Any:
     """Per-step reward (pass ``np.minimum`` for arrays): upright steps earn in (0, 1]."""
-    upright = 1.0 - minimum(1.0, (theta / w.tilt_scale) ** 2 + w.action_weight * action * action)
-    e = abs(error)
-    return upright * (1.0 - w.tracking_weight * e / (e + w.tracking_scale))
+    return make_reward(minimum)(theta, action, error, w)
 
 
 def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_limit: float,
@@ -82,7 +93,7 @@ def make_step_rule(where: Callable[..., Any], minimum: Callable[..., Any], maxim
     """The step rule on floats (``where`` a conditional, ``min``, ``max``), arrays (``np.where``,
     ``np.minimum``, ``np.maximum``) or compiled (``jit``): one set of formulas for every path."""
     wrap = jit if jit is not None else (lambda f: f)
-    judged, scored, where = wrap(outcome), wrap(reward), wrap(where) if jit is not None else where
+    judged, scored, where = wrap(outcome), wrap(make_reward(minimum)), wrap(where) if jit is not None else where
 
     def command(action, max_voltage, voltage_limit, dead_zone):
         """``(a, Va)``: the action clipped to [-1, 1] and the voltage [V] the amplifier applies
@@ -94,7 +105,7 @@ def make_step_rule(where: Callable[..., Any], minimum: Callable[..., Any], maxim
     def judge(x, x_dot, theta, theta_dot, error, action, tilt_limit, error_limit, weights):
         """``(fallen, lost, blown_up, reward)`` on the state after the step (no reward if blown up)."""
         fallen, lost, blown = judged(x, x_dot, theta, theta_dot, error, tilt_limit, error_limit)
-        return fallen, lost, blown, where(blown, 0.0, scored(theta, action, error, weights, minimum))
+        return fallen, lost, blown, where(blown, 0.0, scored(theta, action, error, weights))
 
     return StepRule(wrap(command), wrap(judge))
 

@@ -21,6 +21,9 @@ from twsbr_gym.references import make_reference
 from twsbr_gym.task import BATCHED_RULE, OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
 from twsbr_gym.uncertainty import TERM_FIELDS, force_terms
 
+TILT_BLOCK = 64
+"""Start tilts drawn ahead per sub-env of a plain config (one generator call per 64 episodes)."""
+
 __all__ = ["TWSBRVectorEnv", "EpisodeBatch"]
 
 
@@ -172,6 +175,11 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._streams: list[Any] = list(range(-1, -n - 1, -1))  # which sub-envs share a generator state
         self._prefetched = None
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
+        self._plain = not any(c.uncertainties or c.reference.random for c in self.configs)
+        """No uncertainty model and no random reference: an episode draws its start tilt only."""
+        self._tilt_block = np.zeros((n, TILT_BLOCK) if self._plain else (n, 0))
+        self._tilt_next = np.full(n, TILT_BLOCK)
+        self._everyone = _read_only(np.ones(n, dtype=bool))
 
     # -----------------------------------------------------------------------------------------
     @property
@@ -229,7 +237,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         obs = self._observation_rows(np.arange(n), noise=mask)  # sub-envs not reset draw no noise
         info = {"t": self._k * self.dt, "tracking_error": self.tracking_error(),
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
-        return obs, _with_masks(info, mask)
+        return obs, _with_masks(info, mask.copy())
 
     def _reset_subset(self, mask: np.ndarray, seeds: list[Any] | None = None, states: np.ndarray | None = None) -> None:
         """Reset the sub-envs in ``mask``: each draws from its own generator in the single env's
@@ -237,19 +245,31 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         None for autoresets) reseeds them."""
         idx = np.flatnonzero(mask)
         rngs = self._rngs
+        if seeds is None and states is None and self._plain:  # autoresets of plain configs: a start tilt each
+            for i in idx.tolist():
+                self._streams[i] = -1 - i
+            self._x[idx] = 0.0
+            self._x_dot[idx] = 0.0
+            self._theta[idx] = self._next_tilts(idx)
+            self._theta_dot[idx] = 0.0
+            self._k[idx] = 0
+            return
         if seeds is not None:
             for i in idx:
                 if seeds[i] is not None or rngs[i] is None:
                     rngs[i], _ = seeding.np_random(seeds[i])
+                    self._tilt_next[i] = TILT_BLOCK  # a new generator: its block is drawn anew
                 self._streams[i] = (seeds[i], int(self._slot_of[i])) if seeds[i] is not None else -1 - int(i)
         else:
             for i in idx:
                 self._streams[i] = -1 - int(i)
         draws: dict[int, dict[str, np.ndarray]] = {}
         tilt = []
+        if self._plain and states is None:
+            tilt = self._next_tilts(idx)
         for i, slot in zip(idx.tolist(), self._slot_of[idx].tolist(), strict=True):
             cfg = self.configs[slot]
-            if states is None:
+            if states is None and not self._plain:
                 tilt.append(cfg.initial_tilt.sample_one(rngs[i]))
             if cfg.uncertainties:
                 draws[i] = cfg.uncertainties.sample_episode(rngs[i], 1)
@@ -282,6 +302,19 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 self._delay_buffer = np.zeros((self.num_envs, max(max_delay, 1)))
                 self._max_delay = max_delay
             self._delay_buffer[idx] = 0.0
+
+    def _next_tilts(self, idx: np.ndarray) -> np.ndarray:
+        """The next start tilt of each sub-env in ``idx`` (plain configs, whose generators draw
+        nothing else): from a block of :data:`TILT_BLOCK` draws per sub-env, drawn in one call
+        (``Distribution.sample`` gives the same numbers as as many ``sample_one``), so that an
+        autoreset costs no Python call per sub-env and the tilts are a single env's."""
+        nxt = self._tilt_next
+        for i in idx[nxt[idx] >= TILT_BLOCK].tolist():
+            self._tilt_block[i] = self.configs[self._slot_of[i]].initial_tilt.sample(self._rngs[i], TILT_BLOCK)
+            nxt[i] = 0
+        tilts = self._tilt_block[idx, nxt[idx]]
+        nxt[idx] += 1
+        return tilts
 
     def _apply_draw(self, slot: int, sub: np.ndarray, stacked: dict[str, np.ndarray]) -> None:
         cfg = self.configs[slot]
@@ -500,11 +533,10 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         info = {"t": self._k * self.dt, "voltage": voltage, "saturated": saturated, "tracking_error": res.error,
                 "fallen": res.fallen, "lost": res.lost, "numerical_blowup": res.blown, "force": force,
                 "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
-        info = _with_masks(info, np.ones(n, dtype=bool))
+        stepped = _read_only(live) if next_step else self._everyone  # the sub-envs that stepped
+        info = _with_masks(info, self._everyone, {key: stepped for key in STEPPED_KEYS})
         done = terminated | truncated
         if next_step:
-            for key in ("voltage", "saturated", "fallen", "lost", "numerical_blowup", "force"):
-                info[f"_{key}"] = live.copy()
             self._done = done
         elif self.autoreset_mode == AutoresetMode.SAME_STEP:
             if done.any():
@@ -512,7 +544,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 final_obs[done] = obs[done]
                 info["final_obs"] = final_obs
                 info["_final_obs"] = done.copy()
-                info["final_info"] = _with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done)
+                info["final_info"] = _with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done.copy())
                 info["_final_info"] = done.copy()
                 self._reset_subset(done)
                 obs[done] = self._observation_rows(np.flatnonzero(done))
@@ -541,9 +573,21 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         pass
 
 
-def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+STEPPED_KEYS = ("voltage", "saturated", "fallen", "lost", "numerical_blowup", "force")
+"""Info keys that only the sub-envs that stepped have (not those that reset, under NEXT_STEP)."""
+
+
+def _read_only(mask: np.ndarray) -> np.ndarray:
+    mask.flags.writeable = False
+    return mask
+
+
+def _with_masks(info: dict[str, Any], mask: np.ndarray, masks: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """``info`` with Gymnasium's ``_key`` mask beside every key: ``masks[key]`` where given, else
+    ``mask``. The masks are read-only (shared between keys and steps, never copied)."""
+    mask = _read_only(mask)
     out: dict[str, Any] = {}
     for key, value in info.items():
         out[key] = value
-        out[f"_{key}"] = mask.copy()
+        out[f"_{key}"] = (masks or {}).get(key, mask)
     return out

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from controllers.laws import make_laws
-from twsbr_gym import kernels
+from twsbr_gym import jit, kernels
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.vector_env import EpisodeBatch
 
@@ -33,11 +33,10 @@ def available() -> bool:
 def _build(law_name: str):
     import numba
 
-    jit = numba.njit(cache=False, error_model="numpy")
-    dyn = kernels.compiled_dynamics(cache=False)
+    dyn = kernels.compiled_dynamics()
     rule = kernels.compiled_rule()
     command, judge = rule.command, rule.judge
-    law = getattr(make_laws(dyn.affine_split, jit=jit), law_name)
+    law = getattr(make_laws(dyn.affine_split, jit=jit.njit(error_model="numpy")), law_name)
     prange = numba.prange
 
     def run(state, beta, ml, j, a, ke, r, g, coupling, first_obs, ref, force, moment, limit, dead_zone, delay, noise,
@@ -84,7 +83,7 @@ def _build(law_name: str):
             out_ise[i] = ise * dt
             out_steps[i] = taken
 
-    return numba.njit(cache=False, error_model="numpy", parallel=True)(run)
+    return jit.njit(error_model="numpy", parallel=True, nogil=True)(run)
 
 
 def run_episodes(law_name: str, params: np.ndarray, batch: EpisodeBatch) -> tuple[np.ndarray, np.ndarray]:
@@ -96,10 +95,11 @@ def run_episodes(law_name: str, params: np.ndarray, batch: EpisodeBatch) -> tupl
     out_ise = np.empty(n)
     out_steps = np.empty(n, dtype=np.int64)
     with kernels.PARALLEL_LOCK:  # numba's default threading layer is not thread-safe
-        _kernels[law_name](np.ascontiguousarray(batch.state), *(np.ascontiguousarray(v, dtype=float) for v in batch.plant),
-                           np.ascontiguousarray(batch.first_observation), batch.reference, batch.force,
-                           batch.force_moment, batch.voltage_limit, batch.dead_zone, batch.delay, batch.noise,
-                           batch.noise_row, np.ascontiguousarray(params, dtype=float), batch.max_voltage, batch.dt,
-                           batch.substeps, batch.tilt_limit, batch.error_limit, kernels.Weights.of(batch.weights),
-                           out_ise, out_steps)
+        jit.call(_kernels[law_name], f"{law_name} episode", np.ascontiguousarray(batch.state),
+                 *(np.ascontiguousarray(v, dtype=float) for v in batch.plant),
+                 np.ascontiguousarray(batch.first_observation), batch.reference, batch.force,
+                 batch.force_moment, batch.voltage_limit, batch.dead_zone, batch.delay, batch.noise,
+                 batch.noise_row, np.ascontiguousarray(params, dtype=float), batch.max_voltage, batch.dt,
+                 batch.substeps, batch.tilt_limit, batch.error_limit, kernels.Weights.of(batch.weights),
+                 out_ise, out_steps)
     return out_ise, out_steps

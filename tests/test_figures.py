@@ -1,0 +1,93 @@
+"""The figures checked for what they show (axes, labels, lines and their data), from the figure
+object, against the data they were drawn from."""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from controllers.spec import ControllerSpec  # noqa: E402
+from tuners.evaluation import benchmark_episodes  # noqa: E402
+from twsbr_gym.plotting import convergence_figure, pareto_figure, response_figure, robustness_figure  # noqa: E402
+
+RESPONSE_LABELS = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]"]
+
+
+def _lines(ax):
+    return [line for line in ax.get_lines() if line.get_linestyle() != ":"]
+
+
+def test_the_response_figure_draws_each_episode_and_the_reference():
+    tr, rows = benchmark_episodes(ControllerSpec("lqr").build())
+    fig = response_figure([("LQR, theta0 = 0.1", tr, 0), ("LQR, from rest", tr, 1)], None, title="LQR", marks=[2.0])
+    assert [ax.get_ylabel() for ax in fig.axes] == RESPONSE_LABELS  # no sliding variable for the LQR
+    assert fig.axes[-1].get_xlabel() == "time t [s]" and fig._suptitle.get_text() == "LQR"
+    position = _lines(fig.axes[0])
+    assert len(position) == 3  # two episodes and the dashed reference
+    n = int(tr.steps[0]) + 1
+    np.testing.assert_array_equal(position[0].get_xdata(), tr.t[:n])
+    np.testing.assert_array_equal(position[0].get_ydata(), tr.x[:n, 0])
+    np.testing.assert_array_equal(position[1].get_ydata(), tr.x[: int(tr.steps[1]) + 1, 1])
+    reference = position[2]
+    assert reference.get_linestyle() == "--" and reference.get_label() == "reference"
+    assert reference.get_ydata()[0] == 0.0 and reference.get_ydata()[-1] == 1.0  # the 1 m step at t = 1 s
+    np.testing.assert_array_equal(_lines(fig.axes[1])[0].get_ydata(), tr.theta[:n, 0])
+    assert _lines(fig.axes[1])[0].get_ydata()[0] == pytest.approx(0.1)
+    np.testing.assert_array_equal(_lines(fig.axes[2])[1].get_ydata(), tr.error[: int(tr.steps[1]) + 1, 1])
+    volts = _lines(fig.axes[3])[0]
+    assert len(volts.get_ydata()) == n - 1  # one voltage per step
+    np.testing.assert_array_equal(volts.get_ydata(), tr.voltage[: n - 1, 0])
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["LQR, theta0 = 0.1", "LQR, from rest",
+                                                                            "reference"]
+    marks = [line for line in fig.axes[2].get_lines() if line.get_linestyle() == ":"]
+    assert len(marks) == 1 and list(marks[0].get_xdata()) == [2.0, 2.0]  # the push mark, on every panel
+    assert rows["theta0=0.1"]["ise"] == pytest.approx(1.0453, abs=1e-4)  # the figure's episode is the pinned one
+
+
+def test_a_sliding_mode_controller_gets_a_fifth_panel_with_its_sliding_variable():
+    tr, _ = benchmark_episodes(ControllerSpec("sfsmc").build())
+    fig = response_figure([("SFSMC", tr, 0)], None)
+    assert [ax.get_ylabel() for ax in fig.axes] == RESPONSE_LABELS + ["sliding variable s [m/s]"]
+    n = int(tr.steps[0]) + 1
+    np.testing.assert_array_equal(_lines(fig.axes[4])[0].get_ydata(), tr.sliding[:n, 0])
+
+
+def test_the_convergence_figure_draws_the_history_against_evaluations():
+    history = [5.0, 3.0, 3.0, 1.5]
+    fig = convergence_figure({"mcs": history}, None, per_iteration={"mcs": 50}, title="MCS on SFSMC")
+    ax = fig.axes[0]
+    (line,) = ax.get_lines()
+    assert list(line.get_xdata()) == [50, 100, 150, 200]  # the first population counts as one iteration
+    assert list(line.get_ydata()) == history
+    assert ax.get_yscale() == "log" and ax.get_title() == "MCS on SFSMC"
+    assert ax.get_xlabel() == "evaluations (candidate vectors)"
+    seeds = np.array([[4.0, 2.0, 1.0], [6.0, 4.0, 3.0], [5.0, 3.0, 2.0]])
+    fig = convergence_figure({"mpso": seeds}, None)
+    (median,) = fig.axes[0].get_lines()
+    assert list(median.get_ydata()) == [5.0, 3.0, 2.0] and median.get_label() == "mpso (median of 3)"
+    assert len(fig.axes[0].collections) == 1  # the interquartile band
+
+
+def test_the_robustness_and_pareto_figures_plot_their_points():
+    rng = np.random.default_rng(0)
+    push, payload = rng.uniform(-30, 30, 400), rng.uniform(0, 3, 400)
+    fig = robustness_figure(push, payload, np.abs(push) > 25, {"LQR": np.abs(push) > 20}, None)
+    assert len(fig.axes) == 2 and fig.axes[0].get_ylabel() == "fall probability"
+    assert fig.axes[0].get_xlabel().startswith("push amplitude") and fig.axes[1].get_xlabel() == "payload mass [kg]"
+    lqr, floor = fig.axes[0].get_lines()
+    np.testing.assert_array_equal(lqr.get_xdata(), np.arange(1.25, 30, 2.5))  # 12 bins of 2.5 N
+    assert list(lqr.get_ydata()) == [0.0] * 8 + [1.0] * 4  # falls above 20 N: the bins from 20 N on
+    assert list(floor.get_ydata()) == [0.0] * 10 + [1.0] * 2 and floor.get_linestyle() == "--"
+    assert lqr.get_label() == "LQR"
+    payload_rate = fig.axes[1].get_lines()[0].get_ydata()
+    edges = np.linspace(0, 3, 7)
+    expected = [np.mean((np.abs(push) > 20)[(payload >= a) & (payload < b)]) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    np.testing.assert_allclose(payload_rate, expected)
+    points = {"sfsmc / cmaes / monte-carlo": (0.164, 0.92), "lqr": (0.291, 1.0453)}
+    fig = pareto_figure(points, 0.098, None)
+    *markers, floor = fig.axes[0].get_lines()
+    assert [(m.get_xdata()[0], m.get_ydata()[0]) for m in markers] == list(points.values())
+    assert [m.get_marker() for m in markers] == ["*", "s"]  # the objective's shape; no objective: a square
+    assert list(floor.get_xdata()) == [0.098, 0.098] and floor.get_label() == "physical floor (0.098)"
