@@ -3,6 +3,7 @@ resume after SIGKILL."""
 
 import json
 
+import numpy as np
 import pytest
 from killing import cli, kill_and_resume
 
@@ -69,7 +70,7 @@ def test_simulate_writes_figure_csv_and_json(tmp_path):
     doc = json.loads(out.stdout)
     assert doc["metrics"]["ise"] == pytest.approx(1.0453, rel=2e-3) and not doc["metrics"]["fell"]
     folder = tmp_path / "s"
-    assert (folder / "response.png").stat().st_size > 20000
+    _assert_response_png(folder / "response.png", panels=4, curves=1)
     lines = (folder / "trajectory.csv").read_text().splitlines()
     assert lines[0].startswith("t,x,x_dot,theta") and len(lines) == 1002
     assert json.loads((folder / "result.json").read_text())["metrics"] == doc["metrics"]
@@ -77,15 +78,32 @@ def test_simulate_writes_figure_csv_and_json(tmp_path):
     assert again.returncode == 2 and "already exists" in again.stderr
 
 
-@pytest.mark.parametrize("algo, evaluations", [("mcs", 1025), ("mpso", 630)])
-def test_tune_at_the_papers_settings_tracks_and_is_reproducible(tmp_path, algo, evaluations):
-    """`twsbr tune --algo mcs|mpso --controller sfsmc --seed 0`, as issued, twice."""
+def _assert_response_png(path, panels: int, curves: int) -> None:
+    """The saved response figure read back: 8 in wide, 2.2 in per panel at 110 dpi, and the
+    colours of ``curves`` lines (matplotlib's C0, C1, ...) drawn on it."""
+    import matplotlib.image
+
+    img = matplotlib.image.imread(path)[..., :3]
+    assert img.shape[:2] == (round(2.2 * panels * 110), 880)
+    for k, colour in enumerate([(31, 119, 180), (255, 127, 14), (44, 160, 44)][:curves]):
+        hits = np.all(np.abs(img * 255 - colour) < 8, axis=-1).sum()
+        assert hits > 500, f"curve {k} not drawn"
+
+
+@pytest.mark.parametrize("algo, evaluations, best_cost, env_steps", [("mcs", 1025, 1.80599086551064, 1_258_703),
+                                                                     ("mpso", 630, 1.7790328432030837, 860_746)])
+def test_tune_at_the_papers_settings_tracks_and_is_reproducible(tmp_path, algo, evaluations, best_cost, env_steps):
+    """`twsbr tune --algo mcs|mpso --controller sfsmc --seed 0`, as issued, twice: the pinned
+    result (best fitness and env-steps of seed 0) both times."""
     args = ["tune", "--algo", algo, "--controller", "sfsmc", "--seed", "0", "--json"]
     a = json.loads(cli(*args, "--out", str(tmp_path / "a")).stdout)
     b = json.loads(cli(*args, "--out", str(tmp_path / "b")).stdout)
     for key in ("best_params", "best_cost", "history", "evaluations", "env_steps", "metrics"):
         assert a[key] == b[key], key
+    assert a["best_cost"] == pytest.approx(best_cost, rel=1e-12) and a["env_steps"] == env_steps
+    assert a["history"][-1] == a["best_cost"] and a["history"] == sorted(a["history"], reverse=True)
     assert a["evaluations"] == evaluations and len(a["history"]) == 21
+    _assert_response_png(tmp_path / "a" / "response.png", panels=5, curves=2)
     assert a["metrics"]["success"] and not a["metrics"]["fell"] and a["metrics"]["final_error"] < 0.02
 
 
@@ -93,8 +111,13 @@ def test_tune_folder_and_replay(tmp_path):
     args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "3", "--population", "8", "--json"]
     a = json.loads(cli(*args, "--out", str(tmp_path / "a")).stdout)
     assert a["evaluations"] == 8 * 4 and len(a["history"]) == 4
-    for f in ("result.json", "checkpoint.json", "convergence.png", "response.png"):
-        assert (tmp_path / "a" / f).exists()
+    saved = json.loads((tmp_path / "a" / "result.json").read_text())
+    assert saved["best_cost"] == a["best_cost"] and saved["files"]["convergence"] == "convergence.png"
+    assert json.loads((tmp_path / "a" / "checkpoint.json").read_text())["optimizer"]["t"] == 3
+    import matplotlib.image
+
+    assert matplotlib.image.imread(tmp_path / "a" / "convergence.png").shape[:2] == (495, 770)  # 7 x 4.5 in at 110 dpi
+    _assert_response_png(tmp_path / "a" / "response.png", panels=5, curves=2)
     replay = json.loads(cli("simulate", "--controller", "sfsmc", "--params", str(tmp_path / "a" / "result.json"),
                             "--out", str(tmp_path / "r"), "--json").stdout)
     assert replay["metrics"]["ise"] == pytest.approx(a["metrics"]["ise"], rel=1e-12)

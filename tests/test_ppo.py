@@ -79,8 +79,12 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     b = train_ppo(s, tmp_path / "b", log=lambda m: None, progress_bar=False)
     strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
     assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
-    assert (tmp_path / "model.zip").exists() and (tmp_path / "learning.png").exists()
+    import matplotlib.image
+
+    assert matplotlib.image.imread(tmp_path / "learning.png").shape[:2] == (660, 770)  # 7 x 6 in at 110 dpi
     here = evaluate_policy_batched(PPOPolicy.load(tmp_path / "model.zip"), 8)
+    assert {k: a["best"][k] for k in here} == here  # the saved model is the best evaluated one
+    assert a["best"] in a["curve"] and a["final"] == a["curve"][-1]  # the saved and the last model are on the curve
     code = ("import json; from controllers.ppo import PPOPolicy; from tuners.evaluation import evaluate_policy_batched; "
             f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))")
     there = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)

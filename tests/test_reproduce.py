@@ -83,3 +83,47 @@ def test_reproduce_is_identical_on_every_executor(tmp_path):
         assert out.returncode == 0, out.stderr[-1500:]
         docs[kind] = (Path(json.loads(out.stdout)["folder"]) / "results.json").read_bytes()
     assert docs["serial"] == docs["process"] == docs["dask"]
+
+
+def _checked_in_parts(results: dict) -> list:
+    """Every tuned controller of the checked-in study, from its checked-in parameters (all seeds)."""
+    import numpy as np
+
+    from controllers.spec import ControllerSpec
+
+    parts = []
+    for c in results["configs"]:
+        spec = ControllerSpec(c["controller"], c["variant"], switching=c["switching"])
+        x = np.array([[p[name] for name in spec.space.names] for p in c["params"]])
+        parts.append((c["key"], spec.build(x), len(c["params"])))
+    return parts
+
+
+def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
+    """A fast part of the study in the default run: the tuned controllers (their checked-in
+    parameters), the LQR and the paper's presets on all twelve scenarios give the checked-in
+    matrix number for number; the LQR's nominal ISE is the pinned 1.0453."""
+    from tuners.experiments.study import baseline_parts, evaluate_parts, robustness_matrix
+
+    results = json.loads((DOCS / "results.json").read_text())
+    evaluation, _ = evaluate_parts(_checked_in_parts(results) + baseline_parts())
+    matrix = json.loads(json.dumps(robustness_matrix(evaluation)))  # as results.json holds it
+    checked = {label: row for label, row in results["robustness"].items() if not label.startswith("ppo")}
+    assert sorted(matrix) == sorted(checked) and len(matrix) == 24
+    assert matrix == checked
+    assert matrix["lqr"]["step"]["ise"]["median"] == pytest.approx(1.0453386751, abs=1e-10)
+    assert matrix["lqr"]["step-rest"]["ise"]["median"] == pytest.approx(1.3427, abs=1e-4)
+    assert matrix["sfsmc-paper-mcs"]["paper"]["fall_rate"] == 1.0  # the paper's own SFSMC falls in its scenario
+
+
+def test_one_configuration_tunes_to_the_checked_in_parameters():
+    """The tuning half, for one configuration (MPSO on the SFSMC, 10 seeds in lockstep, 0.8 s)."""
+    from tuners.experiments.study import CONFIGS, tune_config
+
+    results = json.loads((DOCS / "results.json").read_text())
+    cfg = next(c for c in CONFIGS if c.key == "sfsmc-sw-mpso-benchmark")
+    checked = next(c for c in results["configs"] if c["key"] == cfg.key)
+    tuned = tune_config(cfg, checked["seeds"])
+    assert [r.best_cost for r in tuned["results"]] == checked["best_costs"]
+    assert [cfg.spec.space.as_dict(r.best_x) for r in tuned["results"]] == checked["params"]
+    assert tuned["env_steps"] == checked["env_steps"]

@@ -292,8 +292,8 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     final = evaluate_during_training(PPOPolicy(model), settings)
     final["timesteps"] = int(model.num_timesteps)
     final["seconds"] = seconds
-    if not curve or curve[-1]["timesteps"] != final["timesteps"]:
-        curve.append(final)
+    if not curve or _without_seconds(curve[-1]) != _without_seconds(final):
+        curve.append(final)  # also at the same step count: the last in-training evaluation precedes the last update
     if _better(final, best, settings.randomised):
         best = final
         atomic_write(folder / "model.zip", model_bytes())
@@ -301,6 +301,10 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     return {"command": "train-ppo", "settings": asdict(settings), "best": best, "final": final, "curve": curve,
             "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,
             "resumed": resume, "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT}}
+
+
+def _without_seconds(ev: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in ev.items() if k != "seconds"}
 
 
 def _learning_figure(curve: list[dict[str, Any]], path: Path) -> None:

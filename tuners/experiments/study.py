@@ -127,7 +127,8 @@ def tune_config(cfg: Config, seeds: list[int]) -> dict[str, Any]:
             "env_steps": sum(o.env_steps for o in objectives)}
 
 
-def _evaluate(parts: list[tuple[str, Any, int]], log: Callable[[str], None]) -> tuple[dict, dict]:
+def evaluate_parts(parts: list[tuple[str, Any, int]], log: Callable[[str], None] = lambda m: None
+                   ) -> tuple[dict, dict]:
     """Every (label, policy, rows) on every evaluation scenario; returns metrics and trajectories."""
     out: dict[str, dict[str, Any]] = {}
     keep: dict[str, Trajectory] = {}
@@ -179,6 +180,31 @@ def ppo_labels(models: list[str]) -> list[str]:
     return labels
 
 
+def baseline_parts() -> list[tuple[str, Any, int]]:
+    """The study's untuned rows: the LQR and the paper's printed SFSMC and SMC presets."""
+    parts: list[tuple[str, Any, int]] = [("lqr", ControllerSpec("lqr").build(), 1)]
+    for preset in ("paper-mpso", "paper-mcs"):
+        for spec in (SFSMC, ControllerSpec("smc", "printed")):
+            parts.append((f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]),
+                          1))
+    return parts
+
+
+def robustness_matrix(evaluation: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The study's matrix: per label and scenario the ISE of the upright episodes and the settling
+    time (quartiles), the fall rate and the episode count."""
+    matrix: dict[str, dict[str, Any]] = {}
+    for label, per_scenario in evaluation.items():
+        matrix[label] = {}
+        for name, *_ in EVAL_SCENARIOS:
+            m = per_scenario[name]
+            up = ~m["fell"].ravel()
+            matrix[label][name] = {"ise": _quartiles(m["ise"].ravel()[up]),
+                                   "settling_time": _quartiles(m["settling_time"].ravel()),
+                                   "fall_rate": float(np.mean(m["fell"])), "episodes": int(m["fell"].size)}
+    return matrix
+
+
 def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callable[[str], None] = print,
               checkpoint_dir: Path | None = None, executor: Any = None, mc_seeds: int = 2, mc_draws: int = 1000
               ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
@@ -217,15 +243,11 @@ def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callab
     for t in tuned:
         x = np.array([r.best_x for r in t["results"]])
         parts.append((t["config"].key, t["config"].spec.build(x), len(t["results"])))
-    parts.append(("lqr", ControllerSpec("lqr").build(), 1))
-    for preset in ("paper-mpso", "paper-mcs"):
-        for spec in (SFSMC, ControllerSpec("smc", "printed")):
-            parts.append((f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]),
-                          1))
+    parts += baseline_parts()
     for label, path in ppo.items():
         parts.append((label, PPOPolicy.load(path), 1))
     t_tune = time.perf_counter() - t0
-    evaluation, trajectories = _evaluate(parts, log)
+    evaluation, trajectories = evaluate_parts(parts, log)
     t_eval = time.perf_counter() - t0 - t_tune
     monte_carlo = _monte_carlo(tuned, ppo, mc_draws, executor, log) if mc_draws else None
     t_mc = time.perf_counter() - t0 - t_tune - t_eval
@@ -281,15 +303,7 @@ def _assemble(tuned, parts, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> di
             configs[-1]["monte_carlo"] = {"fall_rate": [m["fall_rate"] for m in mc],
                                           "fall_rate_median": float(np.median([m["fall_rate"] for m in mc])),
                                           "best_seed": mc[best]}
-    matrix = {}
-    for label, _, _ in parts:
-        matrix[label] = {}
-        for name, *_ in EVAL_SCENARIOS:
-            m = evaluation[label][name]
-            up = ~m["fell"].ravel()
-            matrix[label][name] = {"ise": _quartiles(m["ise"].ravel()[up]),
-                                   "settling_time": _quartiles(m["settling_time"].ravel()),
-                                   "fall_rate": float(np.mean(m["fell"])), "episodes": int(m["fell"].size)}
+    matrix = robustness_matrix(evaluation)
     results = {"schema_version": 2, "seeds": list(seeds), "ppo_model": bool(ppo),
                "ppo_models": {label: Path(path).name for label, path in ppo.items()},
                "settings": {"mpso": {"population": 30, "iterations": 20}, "mcs": {"population": 25, "iterations": 20},
