@@ -1,0 +1,124 @@
+"""Mutation testing of the modules that define what the project computes, with mutmut.
+
+    python benchmarks/mutation.py [--module twsbr_gym/dynamics.py ...] [--max-children 2]
+                                  [--json benchmarks/mutation.json]
+
+mutmut 3 (the ``mutation`` extra: ``pip install -c constraints.txt -e ".[mutation]"``) plants one
+small bug at a time (an operator, a constant, an argument) and runs the tests that reach the
+mutated function; a mutant the tests do not fail on survives.
+The run happens in a scratch copy of the checkout (mutmut writes a ``mutants/`` tree), each mutant
+in a fresh process (``process_isolation = "spawn"``: the module-level dynamics, step rule and
+laws are built at import, with the mutant) and on the numpy path (``TWSBR_NUMBA=0``: a mutant
+changes the source, and with it every compiled kernel's cache key). Prints the score (detected over
+all mutants, those listed in :data:`EQUIVALENT` left out) and the survivors with
+their diffs; ``--json`` writes them. Long (about 4 s per mutant and child): not in CI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+MODULES = {  # module -> the tests that guard it
+    "twsbr_gym/dynamics.py": ["tests/test_physics.py", "tests/test_kills.py"],
+    "twsbr_gym/task.py": ["tests/test_env.py", "tests/test_kills.py"],
+    "twsbr_gym/references.py": ["tests/test_env.py", "tests/test_training_distribution.py"],
+    "twsbr_gym/uncertainty.py": ["tests/test_uncertainty.py", "tests/test_kills.py"],
+    "twsbr_gym/metrics.py": ["tests/test_controllers.py", "tests/test_kills.py"],
+    "controllers/laws.py": ["tests/test_controllers.py", "tests/test_kills.py"],
+    "tuners/optimizers/mpso.py": ["tests/test_tuners.py", "tests/test_kills.py"],
+    "tuners/optimizers/mcs.py": ["tests/test_tuners.py", "tests/test_kills.py"],
+    "tuners/tuning/objective.py": ["tests/test_tuners.py", "tests/test_kills.py"],
+    "tuners/runtime/files.py": ["tests/test_reliability.py"],
+}
+
+DETECTED = ("killed", "timeout", "segfault", "caught by type check")
+"""mutmut's outcomes that a test run notices (a hang is a failed CI run). Every other outcome of a
+mutant that is not :data:`EQUIVALENT` counts against the score: ``survived``, ``suspicious`` and
+``no tests`` (no test reaches the mutated function)."""
+
+EQUIVALENT: dict[str, str] = {}
+"""Mutants a reviewer judged equivalent (no behaviour can tell them apart), with the reason."""
+
+
+def _config(modules: list[str]) -> str:
+    tests = sorted({t for m in modules for t in MODULES[m]})
+    packages = sorted({m.split("/")[0] + "/" for m in modules})
+    copy = [p for p in ("twsbr_gym/", "controllers/", "tuners/", "cli/", "tests/", "docs/", "constraints.txt")
+            if p not in packages]
+    return "\n".join(["", "[tool.mutmut]", f"source_paths = {json.dumps(packages)}",
+                      f"only_mutate = {json.dumps(modules)}", f"also_copy = {json.dumps(copy)}",
+                      f"pytest_add_cli_args_test_selection = {json.dumps(tests)}",
+                      'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q"]',
+                      'process_isolation = "spawn"', ""])
+
+
+def run(modules: list[str], max_children: int, keep: bool = False) -> dict:
+    scratch = Path(tempfile.mkdtemp(prefix="twsbr-mutation-"))
+    try:
+        files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+        for name in files:
+            (scratch / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, scratch / name)
+        with open(scratch / "pyproject.toml", "a", encoding="utf-8") as f:
+            f.write(_config(modules))
+        env = {**os.environ, "TWSBR_NUMBA": "0"}
+        mutmut = [sys.executable, "-m", "mutmut"]
+        subprocess.run([*mutmut, "run", "--max-children", str(max_children)], cwd=scratch, env=env,
+                       stdout=subprocess.DEVNULL, check=False)
+        listing = subprocess.run([*mutmut, "results", "--all", "true"], cwd=scratch, env=env, capture_output=True,
+                                 text=True).stdout
+        status = {}
+        for line in listing.splitlines():
+            if ":" in line:
+                name, state = (part.strip() for part in line.rsplit(":", 1))
+                status[name] = state
+        survivors = {}
+        for name, state in status.items():
+            if state not in DETECTED and state != "not checked" and name not in EQUIVALENT:
+                diff = subprocess.run([*mutmut, "show", name], cwd=scratch, env=env, capture_output=True, text=True).stdout
+                survivors[name] = [line for line in diff.splitlines() if line[:1] in "+-" and line[:3] not in ("---", "+++")]
+    finally:
+        if keep:
+            print(f"the scratch copy (mutmut browse there): {scratch}")
+        else:
+            shutil.rmtree(scratch, ignore_errors=True)
+    counts: dict[str, int] = {}
+    for state in status.values():
+        counts[state] = counts.get(state, 0) + 1
+    detected = sum(counts.get(state, 0) for state in DETECTED)
+    judged = detected + len(survivors)
+    return {"modules": modules, "mutants": len(status), "counts": counts, "equivalent": EQUIVALENT,
+            "score": detected / judged if judged else None,
+            "survivors": {name: {"status": status[name], "diff": diff} for name, diff in survivors.items()}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--module", action="append", choices=sorted(MODULES), help="a module to mutate (repeatable; "
+                    "default: all of them)")
+    ap.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--keep", action="store_true", help="keep the scratch copy (for mutmut browse / show)")
+    args = ap.parse_args()
+    out = run(args.module or sorted(MODULES), args.max_children, args.keep)
+    score = "-" if out["score"] is None else f"{out['score']:.1%}"
+    print(f"{out['mutants']} mutants over {', '.join(out['modules'])}: {out['counts']}; score {score}")
+    for name, info in out["survivors"].items():
+        print(f"{info['status']}: {name}")
+        for line in info["diff"]:
+            print(f"    {line}")
+    if args.json:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
