@@ -24,8 +24,8 @@ def train_ppo(ctx: typer.Context,
                                               "(fine-tuning; its sha256 is recorded)"),
               voltage_limit: str = typer.Option(None, "--voltage-limit", help="LOW,HIGH: draw the amplifier "
                                                 "limit U(LOW, HIGH) V per episode (unobserved)"),
-              mirror: bool = typer.Option(False, "--mirror", help="a mirror-symmetric policy: odd action mean, "
-                                          "even value (docs/ppo.md)"),
+              mirror: bool = typer.Option(False, "--mirror", help="the mirror policy: where the reference lies "
+                                          "behind, act on the mirror image of the observation (docs/ppo.md)"),
               device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
               eval_every: int = typer.Option(None, "--eval-every",
                                              help="steps between evaluations (default: a tenth of the budget)"),

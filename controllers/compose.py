@@ -24,12 +24,13 @@ class Stacked(RolloutPolicy):
         layers = [p.boundary_layer for p, _ in self.parts]
         self.boundary_layer = 1.0 if any(layer is not None for layer in layers) else None
         self._acting = _merge_laws(self.parts)
+        self._acting_bounds = np.cumsum([0] + [n for _, n in self._acting])
 
     def _slices(self):
         return zip((p for p, _ in self.parts), self.bounds[:-1], self.bounds[1:], strict=True)
 
     def act(self, obs: Any) -> np.ndarray:
-        bounds = np.cumsum([0] + [n for _, n in self._acting])
+        bounds = self._acting_bounds
         return np.concatenate([p.act(obs[a:b]) for (p, _), a, b in zip(self._acting, bounds[:-1], bounds[1:],
                                                                           strict=True)])
 

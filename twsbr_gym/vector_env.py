@@ -245,15 +245,6 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         None for autoresets) reseeds them."""
         idx = np.flatnonzero(mask)
         rngs = self._rngs
-        if seeds is None and states is None and self._plain:  # autoresets of plain configs: a start tilt each
-            for i in idx.tolist():
-                self._streams[i] = -1 - i
-            self._x[idx] = 0.0
-            self._x_dot[idx] = 0.0
-            self._theta[idx] = self._next_tilts(idx)
-            self._theta_dot[idx] = 0.0
-            self._k[idx] = 0
-            return
         if seeds is not None:
             for i in idx:
                 if seeds[i] is not None or rngs[i] is None:
@@ -261,15 +252,16 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                     self._tilt_next[i] = TILT_BLOCK  # a new generator: its block is drawn anew
                 self._streams[i] = (seeds[i], int(self._slot_of[i])) if seeds[i] is not None else -1 - int(i)
         else:
-            for i in idx:
-                self._streams[i] = -1 - int(i)
+            for i in idx.tolist():
+                self._streams[i] = -1 - i
         draws: dict[int, dict[str, np.ndarray]] = {}
-        tilt = []
-        if self._plain and states is None:
+        tilt: Any = []
+        if self._plain and states is None:  # plain configs draw nothing else: no Python loop per sub-env
             tilt = self._next_tilts(idx)
-        for i, slot in zip(idx.tolist(), self._slot_of[idx].tolist(), strict=True):
+        per_sub_env = [] if self._plain else zip(idx.tolist(), self._slot_of[idx].tolist(), strict=True)
+        for i, slot in per_sub_env:
             cfg = self.configs[slot]
-            if states is None and not self._plain:
+            if states is None:
                 tilt.append(cfg.initial_tilt.sample_one(rngs[i]))
             if cfg.uncertainties:
                 draws[i] = cfg.uncertainties.sample_episode(rngs[i], 1)

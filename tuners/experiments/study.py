@@ -251,7 +251,7 @@ def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callab
     t_eval = time.perf_counter() - t0 - t_tune
     monte_carlo = _monte_carlo(tuned, ppo, mc_draws, executor, log) if mc_draws else None
     t_mc = time.perf_counter() - t0 - t_tune - t_eval
-    results = _assemble(tuned, parts, evaluation, seeds, ppo, monte_carlo, mc_seeds)
+    results = _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds)
     per_config = {t["config"].key: t["seconds"] for t in tuned}
     timings = {"tuning_seconds": t_tune, "evaluation_seconds": t_eval, "monte_carlo_evaluation_seconds": t_mc,
                "paper_tuning_seconds": sum(v for k, v in per_config.items() if not k.endswith("monte-carlo")),
@@ -275,7 +275,7 @@ def _monte_carlo(tuned: list[dict[str, Any]], ppo: dict[str, str], draws: int, e
     return summarize_mc(chunks)
 
 
-def _assemble(tuned, parts, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str, Any]:
+def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str, Any]:
     configs = []
     for t in tuned:
         cfg: Config = t["config"]
