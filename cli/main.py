@@ -10,6 +10,7 @@ import typer
 
 import twsbr_gym
 from cli.common import UsageFailure, flag, release_unused_folders
+from cli.entry import INTERRUPTED, run
 from cli.evaluate import HELP as EVALUATE_HELP
 from cli.evaluate import evaluate
 from cli.info import info
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     except InvalidArgument as exc:  # a library's refusal of an argument the command passed on
         return _error(f"{flag(exc.argument)}: {exc.detail}")
     except KeyboardInterrupt:
-        return _error("interrupted", 130, prefix="twsbr: ")
+        return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
     except OSError as exc:  # the file system refused (permissions, a full disk, a vanished folder)
         where = f"{exc.filename}: " if exc.filename else ""
         return _error(f"{where}{exc.strerror or exc}")
@@ -82,9 +83,11 @@ def main(argv: list[str] | None = None) -> int:
         if message is not None and getattr(exc, "exit_code", None) is not None:
             return _error(' '.join(message().split()), int(exc.exit_code))  # one prefix for every error
         if type(exc).__name__ == "Abort":
-            return _error("interrupted", 130, prefix="twsbr: ")
+            return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
         release_unused_folders()
         raise
+    if rc == INTERRUPTED:  # Typer turns Ctrl-C inside a command into a silent exit 130; no command returns it
+        return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
     return int(rc or 0)
 
 
@@ -98,9 +101,5 @@ def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:
     return code
 
 
-def run() -> None:
-    sys.exit(main())
-
-
 if __name__ == "__main__":
-    run()
+    run(main)

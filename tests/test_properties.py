@@ -4,7 +4,7 @@ keep single == vector."""
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import twsbr_gym
@@ -34,6 +34,10 @@ actions = st.lists(st.floats(-1e6, 1e6, **finite), min_size=1, max_size=60)
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(plant, models, state, actions, st.integers(0, 2**31 - 1))
+@example(p={"body_mass": 1.0, "wheel_mass": 0.0, "com_height": 1.0, "wheel_radius": 0.5, "body_inertia": 1.0,
+            "max_voltage": 1.0, "payload_mass": 0.0, "payload_position": 0.0},
+         ms=[Force(profile="step", amplitude=0.0, start=0.0, duration=0.0, point="top"), ParameterMismatch(relative=0.0),
+             SensorNoise(std=1.0)], s=[0.0, 0.0, 0.0, 0.0], acts=[0.0], seed=44938612)  # noise read theta < -pi
 def test_env_never_leaves_its_space_and_equals_the_vector_env(p, ms, s, acts, seed):
     single = twsbr_gym.TWSBREnv(uncertainties=ms, **p)
     vec = TWSBRVectorEnv(1, uncertainties=ms, **p)

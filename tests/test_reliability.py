@@ -8,6 +8,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -332,19 +333,48 @@ def test_overflow_in_derived_constants_gives_one_line(capsys):
     assert "--payload-mass" in line and "overflows" in line
 
 
-def test_ctrl_c_during_start_up_exits_130_with_one_line():
-    import sys
+# Ctrl-C at a known moment of the start-up: a sitecustomize on PYTHONPATH holds the import of the
+# commands (in plain code, or inside a string ``exec`` as dataclasses and namedtuples run) until
+# the test has sent SIGINT. The exec case is where `python -m` used to end by the signal (-2).
+HOLD_AN_IMPORT = """
+import importlib.abc, sys, time
+class Hold(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "cli.evaluate":
+            sys.meta_path.remove(self)
+            open({marker!r}, "w").close()
+            {wait}
+        return None
+sys.meta_path.insert(0, Hold())
+"""
+WAITS = {"plain code": "time.sleep(60)", "a string exec": 'exec("import time; time.sleep(60)")'}
+
+
+@pytest.mark.parametrize("where", sorted(WAITS))
+def test_ctrl_c_during_start_up_exits_130_with_one_line(tmp_path, where):
     import time
 
+    marker = tmp_path / "importing"
+    (tmp_path / "sitecustomize.py").write_text(HOLD_AN_IMPORT.format(marker=str(marker), wait=WAITS[where]))
+    env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV.get("PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, "-m", "cli", "info"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=ENV, cwd=ROOT, preexec_fn=default_sigint)
-
-    time.sleep(0.3)  # inside the imports of the commands
+                            text=True, env=env, cwd=ROOT, preexec_fn=default_sigint)
+    deadline = time.time() + 60
+    while not marker.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.01)
+    assert marker.exists(), proc.communicate()
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
-    if proc.returncode == 0:
-        pytest.skip("the command finished before the signal")
-    assert proc.returncode == 130 and err.strip().splitlines() == ["twsbr: interrupted"], err
+    assert (proc.returncode, err.splitlines(), out) == (130, ["twsbr: interrupted"], "")
+
+
+def test_ctrl_c_inside_a_command_exits_130_with_one_line(monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("cli.info.linearize", interrupted)
+    rc = main(["info"])
+    assert (rc, capsys.readouterr().err.splitlines()) == (130, ["twsbr: interrupted"])
 
 
 # ----------------------------------------------------------------------------- values read as given

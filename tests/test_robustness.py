@@ -113,7 +113,8 @@ def test_monte_carlo_cost_is_the_nominal_cost_plus_the_weighted_fall_share():
 
 @pytest.mark.parametrize("models", [(SensorNoise(),), (Actuator(dead_zone=1.5),), (Actuator(delay=2),),
                                     (Actuator(voltage_limit=18.0, dead_zone=0.3, delay=1),),
-                                    (Actuator(dead_zone=0.3), SensorNoise(bias_std=0.002))])
+                                    (Actuator(dead_zone=0.3), SensorNoise(bias_std=0.002)),
+                                    (SensorNoise(std=0.0, bias={"x": 2000.0, "x_ref": 2000.0}),)])  # readings clipped
 def test_episode_kernel_equals_the_step_by_step_path_under_each_model(models):
     if not episodes.available():
         pytest.skip("numba path disabled")

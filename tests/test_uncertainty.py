@@ -1,6 +1,7 @@
 """Uncertainty models, scenarios and wrappers (issue: uncertainty)."""
 
 import json
+import math
 import warnings
 
 import gymnasium as gym
@@ -93,6 +94,26 @@ def test_sensor_noise_changes_observations_not_the_state():
     assert clean.state == noisy.state
     assert not np.allclose(o1[:4], o2[:4]) and np.array_equal(o1[4:], o2[4:])
     assert np.max(np.abs(o1[:4] - o2[:4])) < 0.1
+
+
+def test_a_noisy_reading_is_clipped_to_the_sensors_range_in_both_env_faces():
+    # a bias of 2,000 m on x and x_ref reads the 1,000 m bound of both; theta + 4 rad reads pi
+    model = SensorNoise(std=0.0, bias={"x": 2000.0, "x_ref": 2000.0, "theta": 4.0})
+    single = twsbr_gym.TWSBREnv(uncertainties=[model])
+    batch = TWSBRVectorEnv(2, uncertainties=[model])
+    recorded = TWSBRVectorEnv(2, uncertainties=[model], autoreset_mode=AutoresetMode.DISABLED)
+    obs, _ = single.reset(seed=0, options={"state": [0.2, 0.1, 0.05, 0.0]})
+    batch_obs, _ = batch.reset(seed=0, options={"state": [0.2, 0.1, 0.05, 0.0]})
+    recorded_obs, _ = recorded.reset(seed=0, options={"state": [0.2, 0.1, 0.05, 0.0]})
+    recorded.prefetch_noise(5)  # the recorded episodes' path: the noise drawn ahead
+    for _ in range(3):
+        assert obs[[0, 2, 4]].tolist() == [1000.0, math.pi, 1000.0] and single.observation_space.contains(obs)
+        np.testing.assert_array_equal(batch_obs, [obs, obs])
+        np.testing.assert_array_equal(recorded_obs, [obs, obs])
+        obs, *_ = single.step(np.array([0.1]))
+        batch_obs, *_ = batch.step(np.array([[0.1], [0.1]]))
+        recorded_obs, *_ = recorded.step(np.array([[0.1], [0.1]]))
+    assert single.state[0] != 1000.0 and abs(single.state[2]) < 0.5  # the true state is not clipped
 
 
 def test_actuator_delay_dead_zone_and_limit():

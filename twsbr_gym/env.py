@@ -122,7 +122,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     | 5   | x_ref_dot     | m/s    | +-1e3  |
     | 6   | x_ref_ddot    | m/s^2  | +-1e4  |
 
-    With a sensor-noise model the returned observation is noisy; the true state is not.
+    With a sensor-noise model the returned observation is noisy, clipped into the bounds (a sensor
+    reads within its range); the true state is not noisy.
 
     ## Rewards
 
@@ -301,8 +302,9 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
 
     def _observation(self, ref: list[float] | None = None) -> np.ndarray:
         obs = np.array([*self.state, *(self._ref(self._k) if ref is None else ref)])
-        if self._noisy:
-            obs += self.draw["noise_bias"][0] + self.draw["noise_std"][0] * self.np_random.standard_normal(7)
+        if self._noisy:  # a sensor reads within its range: the noisy reading stays in the space
+            obs = np.clip(obs + self.draw["noise_bias"][0] + self.draw["noise_std"][0] * self.np_random.standard_normal(7),
+                          -OBS_HIGH, OBS_HIGH)
         return obs
 
     def render(self):

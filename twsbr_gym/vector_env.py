@@ -466,8 +466,9 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         each noisy sub-env draws from its own generator."""
         index = rows if index is None else index
         for j, i in zip(rows, index, strict=True):
-            if self._noisy[i]:
-                obs[j] += self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7)
+            if self._noisy[i]:  # clipped into the bounds, as the single env's noisy reading
+                obs[j] = np.clip(obs[j] + self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7),
+                                 -OBS_HIGH, OBS_HIGH)
 
     def _observation_rows(self, idx: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """Observations of the sub-envs ``idx`` only; noise is drawn for them (or for those with
@@ -517,7 +518,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 table, row = self._prefetched
                 if self._k[noisy].max() > table.shape[0]:
                     raise ValueError(f"stepped past the {table.shape[0]} prefetched steps; reset first")
-                obs[noisy] += table[self._k[noisy] - 1, row[noisy]]
+                obs[noisy] = np.clip(obs[noisy] + table[self._k[noisy] - 1, row[noisy]], -OBS_HIGH, OBS_HIGH)
             else:
                 self._add_noise(obs, noisy)
         if res.blown.any():

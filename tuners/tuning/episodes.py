@@ -18,6 +18,7 @@ import numpy as np
 from controllers.laws import make_laws
 from twsbr_gym import jit, kernels
 from twsbr_gym.params import PlantConstants
+from twsbr_gym.task import OBS_HIGH
 from twsbr_gym.vector_env import EpisodeBatch
 
 __all__ = ["run_episodes", "available"]
@@ -38,6 +39,7 @@ def _build(law_name: str):
     command, judge = rule.command, rule.judge
     law = getattr(make_laws(dyn.affine_split, jit=jit.njit(error_model="numpy")), law_name)
     prange = numba.prange
+    h0, h1, h2, h3, h4, h5, h6 = (float(v) for v in OBS_HIGH)
 
     def run(state, beta, ml, j, a, ke, r, g, coupling, first_obs, ref, force, moment, limit, dead_zone, delay, noise,
             noise_row, params, vmax, dt, substeps, tilt_limit, error_limit, weights, out_ise, out_steps):
@@ -72,14 +74,14 @@ def _build(law_name: str):
                     break
                 o0, o1, o2, o3 = x, xd, th, thd
                 o4, o5, o6 = ref[k + 1, 0], ref[k + 1, 1], ref[k + 1, 2]
-                if row >= 0:
-                    o0 += noise[k, row, 0]
-                    o1 += noise[k, row, 1]
-                    o2 += noise[k, row, 2]
-                    o3 += noise[k, row, 3]
-                    o4 += noise[k, row, 4]
-                    o5 += noise[k, row, 5]
-                    o6 += noise[k, row, 6]
+                if row >= 0:  # the noisy reading, clipped into the observation space as the env clips it
+                    o0 = min(max(o0 + noise[k, row, 0], -h0), h0)
+                    o1 = min(max(o1 + noise[k, row, 1], -h1), h1)
+                    o2 = min(max(o2 + noise[k, row, 2], -h2), h2)
+                    o3 = min(max(o3 + noise[k, row, 3], -h3), h3)
+                    o4 = min(max(o4 + noise[k, row, 4], -h4), h4)
+                    o5 = min(max(o5 + noise[k, row, 5], -h5), h5)
+                    o6 = min(max(o6 + noise[k, row, 6], -h6), h6)
             out_ise[i] = ise * dt
             out_steps[i] = taken
 
