@@ -92,13 +92,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:
-    """Print one line on stderr, release a run folder nothing was written to, return the code."""
+    """Print one line on stderr, release a run folder nothing was written to, return the code.
+    Control characters of the message (a file name given as ``$'\\r'``) are printed escaped."""
     release_unused_folders()
     try:
-        print(f"{prefix}{message}", file=sys.stderr)
+        print(f"{prefix}{_one_line(message)}", file=sys.stderr)
     except (OSError, ValueError):  # stderr closed
         pass
     return code
+
+
+def _one_line(text: str) -> str:
+    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
 
 
 if __name__ == "__main__":

@@ -240,3 +240,110 @@ def test_every_dynamics_function_goes_through_the_given_jit():
     wrapped = []
     make_dynamics(math.sin, math.cos, jit=lambda f: wrapped.append(f.__name__) or f)
     assert wrapped == ["accel", "affine_split", "rk4_step", "advance"]
+
+
+OBSERVATION = (0.3, -0.2, 0.05, -0.4, 1.0, 0.1, 0.02)  # x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot
+
+
+@pytest.mark.parametrize("phi", [0.05, 5.0])  # the boundary layer saturated and not
+def test_the_laws_built_now_are_the_documented_formulas(phi):
+    """``make_laws`` called at run time, each law against its formula of docs/controllers.md on
+    floats; the SMCs through their sliding surfaces with the plant solved by hand."""
+    import math
+
+    from controllers.laws import make_laws
+    from twsbr_gym.dynamics import make_dynamics
+
+    laws = make_laws(make_dynamics(math.sin, math.cos).affine_split)
+    x, xd, th, thd, r, rd, rdd = OBSERVATION
+    e, ed = r - x, rd - xd
+    for z in (-3.0, -0.4, 0.0, 0.7, 2.0):
+        assert laws.sat(z) == pytest.approx(min(1.0, max(-1.0, z)), abs=1e-15)
+    gains = (3.0, 4.0, 60.0, 9.0)
+    assert laws.lqr(*OBSERVATION, gains) == pytest.approx(3.0 * (x - r) + 4.0 * (xd - rd) + 60.0 * th + 9.0 * thd)
+    k = (78.0, 90.0, 441.0, 150.0, 0.6, 19.0, phi)
+    s = (0.6 * e + ed) / phi
+    assert laws.state_feedback_smc(*OBSERVATION, k) == pytest.approx(
+        -78.0 * e - 90.0 * ed + 441.0 * th + 150.0 * thd - 19.0 * max(-1.0, min(1.0, s)), rel=1e-12)
+
+    c = derive(PlantParams(), 0.5, 1.0)
+    f_x, f_th = _hand_accel(c, xd, th, thd, 0.0, 0.0, 0.0)
+    b_x, b_th = _hand_accel(c, xd, th, thd, 1.0, 0.0, 0.0) - (f_x, f_th)
+    lam_x, lam_th = 0.8, 6.0
+    s_x, s_th = lam_x * e + ed, -lam_th * th - thd
+    sat = lambda z: max(-1.0, min(1.0, z))  # noqa: E731
+
+    def surface_rates(volts):  # d/dt of s_x and s_th under the voltage ``volts``, the plant by hand
+        xdd, thdd = _hand_accel(c, xd, th, thd, volts, 0.0, 0.0)
+        return lam_x * ed + rdd - xdd, -lam_th * thd - thdd
+
+    alpha, gain = 0.3, 25.0
+    v = laws.smc_aggregated(*OBSERVATION, (lam_x, lam_th, alpha, gain, phi, *c))
+    rx, rth = surface_rates(v)  # the aggregated surface reaches: dS/dt = -k sat(S / phi)
+    assert alpha * rx + rth == pytest.approx(-gain * sat((alpha * s_x + s_th) / phi), rel=1e-9)
+    u_x = (lam_x * ed + rdd - f_x + 2.0 * sat(s_x / phi)) / b_x
+    u_th = (-lam_th * thd - f_th + 30.0 * sat(s_th / phi)) / b_th
+    params = (lam_x, lam_th, 2.0, 30.0, phi, *c)
+    assert laws.smc_decoupled(*OBSERVATION, params) == pytest.approx(-u_x + u_th, rel=1e-12)
+    assert laws.smc_printed(*OBSERVATION, params) == pytest.approx(u_x + u_th, rel=1e-12)
+
+
+def test_every_law_goes_through_the_given_jit():
+    import math
+
+    from controllers.laws import make_laws
+    from twsbr_gym.dynamics import make_dynamics
+
+    wrapped = []
+    make_laws(make_dynamics(math.sin, math.cos).affine_split, jit=lambda f: wrapped.append(f.__name__) or f)
+    assert sorted(wrapped) == sorted(["sat", "_smc_terms", "lqr", "state_feedback_smc", "smc_decoupled",
+                                      "smc_printed", "smc_aggregated"])
+
+
+@pytest.mark.parametrize(("action", "voltage"), [
+    (-2.0, -16.5),  # clipped to -1: -24 V, the amplifier's 18 V limit, then 1.5 V of dead-zone
+    (-0.5, -10.5),  # -12 V, less the dead-zone
+    (0.05, 0.0),  # 1.2 V is inside the 1.5 V dead-zone
+    (0.3, 5.7),  # 7.2 V - 1.5 V
+    (1.5, 16.5),
+])
+def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage):
+    from twsbr_gym.task import make_step_rule
+
+    for rule, wrap in ((make_step_rule(lambda c, a, b: a if c else b, min, max), float),
+                       (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
+        a, v = rule.command(wrap(action), 24.0, 18.0, 1.5)
+        assert float(a) == max(-1.0, min(1.0, action)) and float(v) == pytest.approx(voltage, abs=1e-12)
+
+
+@pytest.mark.parametrize(("state", "error", "expected"), [
+    ((0.0, 0.0, 0.49, 0.0), 0.0, (False, False, False)),
+    ((0.0, 0.0, 0.51, 0.0), 0.0, (True, False, False)),
+    ((0.0, 0.0, -0.51, 0.0), 0.0, (True, False, False)),
+    ((0.0, 0.0, 0.0, 0.0), 5.01, (False, True, False)),
+    ((0.0, 0.0, 0.0, 0.0), -5.01, (False, True, False)),
+    ((0.0, 0.0, 0.0, 0.0), -4.99, (False, False, False)),
+    ((1001.0, 0.0, 0.0, 0.0), 0.0, (False, False, True)),
+    ((0.0, -1001.0, 0.0, 0.0), 0.0, (False, False, True)),
+    ((0.0, 0.0, 0.0, 1001.0), 0.0, (False, False, True)),
+    ((0.0, 0.0, float("nan"), 0.0), 0.0, (False, False, True)),
+])
+def test_the_step_rule_built_now_judges_both_sides_of_every_limit(state, error, expected):
+    from twsbr_gym.task import RewardWeights, make_step_rule
+
+    w = RewardWeights()
+    for rule, wrap in ((make_step_rule(lambda c, a, b: a if c else b, min, max), float),
+                       (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
+        fallen, lost, blown, r = rule.judge(*(wrap(v) for v in state), wrap(error), wrap(0.5), 0.5, 5.0, w)
+        assert (bool(fallen), bool(lost), bool(blown)) == expected
+        theta, e = state[2], abs(error)
+        upright = 1.0 - min(1.0, (theta / 0.5) ** 2 + 0.01 * 0.25)
+        assert float(r) == (0.0 if expected[2] else pytest.approx(upright * (1 - 0.8 * e / (e + 0.5)), abs=1e-12))
+
+
+def test_every_step_rule_function_goes_through_the_given_jit():
+    from twsbr_gym.task import make_step_rule
+
+    wrapped = []
+    make_step_rule(np.where, np.minimum, np.maximum, jit=lambda f: wrapped.append(f.__name__) or f)
+    assert sorted(wrapped) == sorted(["outcome", "reward", "where", "command", "judge"])

@@ -328,6 +328,13 @@ def test_os_errors_on_the_run_folder_give_one_line(tmp_path, capsys):
         assert "--out: cannot create" in line and "Not a directory" in line
 
 
+def test_control_characters_in_a_named_file_are_printed_escaped_on_the_one_line(tmp_path, capsys):
+    line = _one_error(capsys, main(["train-ppo", "--init-model", "bad\r\nname", "--timesteps", "0",
+                                    "--out", str(tmp_path / "run")]))
+    assert "--init-model" in line and "bad\\r\\nname" in line
+    assert not (tmp_path / "run").exists()
+
+
 def test_overflow_in_derived_constants_gives_one_line(capsys):
     line = _one_error(capsys, main(["info", "--payload-mass", "1e308"]))
     assert "--payload-mass" in line and "overflows" in line
