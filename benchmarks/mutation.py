@@ -1,17 +1,21 @@
 """Mutation testing of the modules that define what the project computes, with mutmut.
 
     python benchmarks/mutation.py [--module twsbr_gym/dynamics.py ...] [--max-children 2]
-                                  [--json benchmarks/mutation.json]
+                                  [--isolation fork|spawn] [--json benchmarks/mutation.json]
 
 mutmut 3 (the ``mutation`` extra: ``pip install -c constraints.txt -e ".[mutation]"``) plants one
 small bug at a time (an operator, a constant, an argument) and runs the tests that reach the
 mutated function; a mutant the tests do not fail on survives.
-The run happens in a scratch copy of the checkout (mutmut writes a ``mutants/`` tree), each mutant
-in a fresh process (``process_isolation = "spawn"``: the module-level dynamics, step rule and
-laws are built at import, with the mutant) and on the numpy path (``TWSBR_NUMBA=0``: a mutant
-changes the source, and with it every compiled kernel's cache key). Prints the score (detected over
-all mutants, those listed in :data:`EQUIVALENT` left out) and the survivors with
-their diffs; ``--json`` writes them. Long (about 4 s per mutant and child): not in CI.
+The run happens in a scratch copy of the checkout (mutmut writes a ``mutants/`` tree) and on the
+numpy path (``TWSBR_NUMBA=0``: a mutant changes the source, and with it every compiled kernel's
+cache key). ``--isolation fork`` (the default) forks each mutant's test run from the process that
+imported the project once: the module-level dynamics, step rule and laws keep their unmutated
+import-time copies there, so a mutant inside a factory (``make_dynamics``, ``make_step_rule``,
+``make_laws``, ``make_reward``) is caught only by the tests that build it at run time, and each of
+them has such tests (tests/test_kills.py). ``--isolation spawn`` starts a fresh process per mutant,
+so that the import-time copies carry the mutant too: slower (about 4 s per mutant and child).
+Prints the score (detected over all mutants, those listed in :data:`EQUIVALENT` left out) and the
+survivors with their diffs; ``--json`` writes them. Long: not in CI.
 """
 
 from __future__ import annotations
@@ -27,18 +31,21 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-MODULES = {  # module -> the tests that guard it
-    "twsbr_gym/dynamics.py": ["tests/test_physics.py", "tests/test_kills.py"],
-    "twsbr_gym/task.py": ["tests/test_env.py", "tests/test_kills.py"],
-    "twsbr_gym/references.py": ["tests/test_env.py", "tests/test_training_distribution.py"],
-    "twsbr_gym/uncertainty.py": ["tests/test_uncertainty.py", "tests/test_kills.py"],
-    "twsbr_gym/metrics.py": ["tests/test_controllers.py", "tests/test_kills.py"],
-    "controllers/laws.py": ["tests/test_controllers.py", "tests/test_kills.py"],
-    "tuners/optimizers/mpso.py": ["tests/test_tuners.py", "tests/test_kills.py"],
-    "tuners/optimizers/mcs.py": ["tests/test_tuners.py", "tests/test_kills.py"],
-    "tuners/tuning/objective.py": ["tests/test_tuners.py", "tests/test_kills.py"],
-    "tuners/runtime/files.py": ["tests/test_reliability.py"],
-}
+MODULES = ["twsbr_gym/dynamics.py", "twsbr_gym/task.py", "twsbr_gym/references.py", "twsbr_gym/uncertainty.py",
+           "twsbr_gym/metrics.py", "controllers/laws.py", "tuners/optimizers/mpso.py", "tuners/optimizers/mcs.py",
+           "tuners/tuning/objective.py", "tuners/runtime/files.py"]
+"""What the project computes: the dynamics, the task's rules (reward, termination, the episode's
+plant), references, uncertainty models, metrics and fitness, the control laws, MPSO, MCS, the
+objective, checkpoint files."""
+
+TESTS = ["tests/test_physics.py", "tests/test_env.py", "tests/test_uncertainty.py", "tests/test_properties.py",
+         "tests/test_kills.py", "tests/test_controllers.py", "tests/test_robustness.py", "tests/test_tuners.py",
+         "tests/test_training_distribution.py", "tests/test_reliability.py", "tests/test_cli.py",
+         "tests/test_figures.py"]
+"""The default run's test files that call the project in process (mutmut runs, for each mutant,
+the tests among them that reached the mutated function). Left out: the slow tests, the ones that
+only start subprocesses (kill-and-resume, the study, executors), PPO (torch), the numba cache, the
+import-graph checks and the random CLI fuzzing."""
 
 DETECTED = ("killed", "timeout", "segfault", "caught by type check")
 """mutmut's outcomes that a test run notices (a hang is a failed CI run). Every other outcome of a
@@ -49,19 +56,18 @@ EQUIVALENT: dict[str, str] = {}
 """Mutants a reviewer judged equivalent (no behaviour can tell them apart), with the reason."""
 
 
-def _config(modules: list[str]) -> str:
-    tests = sorted({t for m in modules for t in MODULES[m]})
+def _config(modules: list[str], isolation: str) -> str:
     packages = sorted({m.split("/")[0] + "/" for m in modules})
     copy = [p for p in ("twsbr_gym/", "controllers/", "tuners/", "cli/", "tests/", "docs/", "constraints.txt")
             if p not in packages]
     return "\n".join(["", "[tool.mutmut]", f"source_paths = {json.dumps(packages)}",
                       f"only_mutate = {json.dumps(modules)}", f"also_copy = {json.dumps(copy)}",
-                      f"pytest_add_cli_args_test_selection = {json.dumps(tests)}",
-                      'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q"]',
-                      'process_isolation = "spawn"', ""])
+                      f"pytest_add_cli_args_test_selection = {json.dumps(TESTS)}",
+                      'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q", "-m", "not slow"]',
+                      f'process_isolation = "{isolation}"', ""])
 
 
-def run(modules: list[str], max_children: int, keep: bool = False) -> dict:
+def run(modules: list[str], max_children: int, keep: bool = False, isolation: str = "fork") -> dict:
     scratch = Path(tempfile.mkdtemp(prefix="twsbr-mutation-"))
     try:
         files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
@@ -69,8 +75,8 @@ def run(modules: list[str], max_children: int, keep: bool = False) -> dict:
             (scratch / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, scratch / name)
         with open(scratch / "pyproject.toml", "a", encoding="utf-8") as f:
-            f.write(_config(modules))
-        env = {**os.environ, "TWSBR_NUMBA": "0"}
+            f.write(_config(modules, isolation))
+        env = {**os.environ, "TWSBR_NUMBA": "0", "TWSBR_MUTATION": "1"}  # tests/conftest.py: numba off
         mutmut = [sys.executable, "-m", "mutmut"]
         subprocess.run([*mutmut, "run", "--max-children", str(max_children)], cwd=scratch, env=env,
                        stdout=subprocess.DEVNULL, check=False)
@@ -96,20 +102,22 @@ def run(modules: list[str], max_children: int, keep: bool = False) -> dict:
         counts[state] = counts.get(state, 0) + 1
     detected = sum(counts.get(state, 0) for state in DETECTED)
     judged = detected + len(survivors)
-    return {"modules": modules, "mutants": len(status), "counts": counts, "equivalent": EQUIVALENT,
+    return {"modules": modules, "isolation": isolation, "mutants": len(status), "counts": counts, "equivalent": EQUIVALENT,
             "score": detected / judged if judged else None,
             "survivors": {name: {"status": status[name], "diff": diff} for name, diff in survivors.items()}}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--module", action="append", choices=sorted(MODULES), help="a module to mutate (repeatable; "
+    ap.add_argument("--module", action="append", choices=MODULES, help="a module to mutate (repeatable; "
                     "default: all of them)")
     ap.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--isolation", choices=("fork", "spawn"), default="fork",
+                    help="fork each mutant's tests from one imported process, or spawn a fresh one")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--keep", action="store_true", help="keep the scratch copy (for mutmut browse / show)")
     args = ap.parse_args()
-    out = run(args.module or sorted(MODULES), args.max_children, args.keep)
+    out = run(args.module or MODULES, args.max_children, args.keep, args.isolation)
     score = "-" if out["score"] is None else f"{out['score']:.1%}"
     print(f"{out['mutants']} mutants over {', '.join(out['modules'])}: {out['counts']}; score {score}")
     for name, info in out["survivors"].items():

@@ -10,3 +10,8 @@ from hypothesis import settings  # noqa: E402
 # can be replayed; a local run keeps exploring new ones.
 settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+
+if os.environ.get("TWSBR_MUTATION"):  # benchmarks/mutation.py: mutmut's trampolines cannot be compiled,
+    from twsbr_gym import kernels  # so the compiled paths are off and the tests that compare them skip
+
+    kernels.numba_available = lambda: False

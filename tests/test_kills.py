@@ -308,9 +308,9 @@ def test_every_law_goes_through_the_given_jit():
     (1.5, 16.5),
 ])
 def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage):
-    from twsbr_gym.task import make_step_rule
+    from twsbr_gym.task import float_step_rule, make_step_rule
 
-    for rule, wrap in ((make_step_rule(lambda c, a, b: a if c else b, min, max), float),
+    for rule, wrap in ((float_step_rule(), float),
                        (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
         a, v = rule.command(wrap(action), 24.0, 18.0, 1.5)
         assert float(a) == max(-1.0, min(1.0, action)) and float(v) == pytest.approx(voltage, abs=1e-12)
@@ -323,16 +323,20 @@ def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage
     ((0.0, 0.0, 0.0, 0.0), 5.01, (False, True, False)),
     ((0.0, 0.0, 0.0, 0.0), -5.01, (False, True, False)),
     ((0.0, 0.0, 0.0, 0.0), -4.99, (False, False, False)),
+    ((0.0, 0.0, 0.5, 0.0), 5.0, (False, False, False)),  # on the limits: only beyond them ends the episode
+    ((0.0, 0.0, -0.5, 0.0), -5.0, (False, False, False)),
+    ((1000.0, -1000.0, 0.0, 1000.0), 0.0, (False, False, False)),  # on the observation bounds: inside
+    ((-1000.0, 1000.0, 0.0, -1000.0), 0.0, (False, False, False)),
     ((1001.0, 0.0, 0.0, 0.0), 0.0, (False, False, True)),
     ((0.0, -1001.0, 0.0, 0.0), 0.0, (False, False, True)),
     ((0.0, 0.0, 0.0, 1001.0), 0.0, (False, False, True)),
     ((0.0, 0.0, float("nan"), 0.0), 0.0, (False, False, True)),
 ])
 def test_the_step_rule_built_now_judges_both_sides_of_every_limit(state, error, expected):
-    from twsbr_gym.task import RewardWeights, make_step_rule
+    from twsbr_gym.task import RewardWeights, float_step_rule, make_step_rule
 
     w = RewardWeights()
-    for rule, wrap in ((make_step_rule(lambda c, a, b: a if c else b, min, max), float),
+    for rule, wrap in ((float_step_rule(), float),
                        (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
         fallen, lost, blown, r = rule.judge(*(wrap(v) for v in state), wrap(error), wrap(0.5), 0.5, 5.0, w)
         assert (bool(fallen), bool(lost), bool(blown)) == expected
@@ -347,3 +351,90 @@ def test_every_step_rule_function_goes_through_the_given_jit():
     wrapped = []
     make_step_rule(np.where, np.minimum, np.maximum, jit=lambda f: wrapped.append(f.__name__) or f)
     assert sorted(wrapped) == sorted(["outcome", "reward", "where", "command", "judge"])
+
+
+def test_the_episode_plant_of_chosen_sub_envs_is_their_own_scaled_plant():
+    """``episode_plant`` for sub-envs 2 and 0 of per-sub-env parameters, payloads and force
+    heights, the simplified motor, and mismatch factors: each row is ``derive`` of its own plant."""
+    from twsbr_gym.task import EnvConfig, episode_plant
+    from twsbr_gym.uncertainty import Payload
+
+    names = PlantParams.names()
+    cfg = EnvConfig.build(body_mass=np.array([5.0, 6.0, 7.0]), payload_mass=np.array([0.0, 1.0, 2.0]),
+                          payload_position=np.array([1.0, 1.5, 2.0]), force_height=np.array([0.3, 0.4, 0.5]),
+                          simplified_motor=True)
+    factors = np.ones((2, len(names)))
+    factors[0, names.index("body_mass")] = 1.1
+    factors[1, names.index("com_height")] = 0.9
+    c, heights = episode_plant(cfg, {"factors": factors}, np.array([2, 0]))
+    expected = [derive(PlantParams(body_mass=7.7), 2.0, 2.0, True),
+                derive(PlantParams(body_mass=5.0, com_height=0.18), 0.0, 1.0, True)]
+    for row, want in enumerate(expected):
+        np.testing.assert_allclose([v[row] for v in c], list(want), rtol=1e-12)
+    np.testing.assert_allclose(heights, [[0.5, 0.2, 0.0], [0.3, 0.18, 0.0]], rtol=1e-12)
+
+    nominal = EnvConfig.build()  # force height: the top, twice the CoM height; payload 0 kg at y = 1
+    c, heights = episode_plant(nominal, {"factors": factors}, slice(None))
+    np.testing.assert_allclose(heights, [[0.4, 0.2, 0.0], [0.36, 0.18, 0.0]], rtol=1e-12)
+    np.testing.assert_allclose(c.mL, [1.32, 1.08], rtol=1e-12)  # m l with the body 10 % heavier, l 10 % shorter
+    np.testing.assert_array_equal(c.coupling, [1.0, 1.0])
+    drawn = {"factors": np.ones((2, len(names))), "payload_mass": np.array([3.0, 0.5]),
+             "payload_position": np.array([0.5, 2.0])}
+    c, _ = episode_plant(EnvConfig.build(uncertainties=[Payload(mass=1.0)]), drawn, slice(None))
+    for row, (m, y) in enumerate(((3.0, 0.5), (0.5, 2.0))):  # a payload model's draw, not the constructor's
+        np.testing.assert_allclose([v[row] for v in c], list(derive(PlantParams(), m, y)), rtol=1e-12)
+
+
+def test_the_env_configuration_defaults_and_refusals_are_the_documented_ones():
+    from twsbr_gym.task import EnvConfig
+
+    cfg = EnvConfig.build()
+    assert (cfg.payload_mass, cfg.payload_position, cfg.force_height, cfg.dt, cfg.substeps) == (0.0, 1.0, None, 0.01, 1)
+    assert cfg.reference.to_dict() == {"name": "step", "amplitude": 1.0, "t0": 1.0}  # docs/env.md
+    assert (cfg.max_voltage, cfg.tilt_limit, cfg.error_limit, cfg.simplified_motor) == (24.0, 0.5, 5.0, False)
+    for argument, value, message in (("dt", -0.01, "dt must be > 0, got -0.01"), ("dt", 0.0, "dt must be > 0, got 0.0"),
+                                     ("max_voltage", float("inf"), "max_voltage must be > 0, got inf"),
+                                     ("tilt_limit", float("nan"), "tilt_limit must be > 0, got nan"),
+                                     ("error_limit", "five", "error_limit must be a number, got 'five'")):
+        with pytest.raises(ValueError) as info:
+            EnvConfig.build(**{argument: value})
+        assert str(info.value) == message
+    assert EnvConfig.build(dt=0.02, error_limit=1e-3).dt == 0.02
+
+
+@pytest.mark.parametrize(("argument", "value", "message"), [
+    ("payload_mass", -1.0, "payload_mass must be >= 0 kg, got -1.0"),
+    ("payload_mass", "heavy", "payload_mass must be >= 0 kg, got 'heavy'"),
+    ("payload_mass", [1.0, float("nan")], "payload_mass must be >= 0 kg, got [1.0, nan]"),
+    ("payload_position", float("inf"), "payload_position must be finite (a multiple of com_height), got inf"),
+    ("payload_position", "top", "payload_position must be finite (a multiple of com_height), got 'top'"),
+    ("force_height", -0.1, "force_height must be >= 0 m, got -0.1"),
+    ("force_height", [0.2, float("nan")], "force_height must be >= 0 m, got [0.2, nan]"),
+    ("substeps", 0, "substeps must be an integer in [1, 1000], got 0"),
+    ("substeps", 1001, "substeps must be an integer in [1, 1000], got 1001"),
+    ("substeps", True, "substeps must be an integer in [1, 1000], got True"),
+    ("substeps", 2.0, "substeps must be an integer in [1, 1000], got 2.0"),
+    ("simplified_motor", "yes", "simplified_motor must be True or False, got 'yes'"),
+    ("initial_tilt", {"uniform": [1]}, "initial_tilt: expected a number or {'uniform': [lo, hi]} / "
+                                       "{'normal': [mean, std]}, got {'uniform': [1]}"),
+    ("initial_tilt", {"uniform": [-4, 4]}, "initial_tilt must lie within the observation bounds +-pi rad (a normal's "
+                                           "mean +- 8 std too), got {'uniform': [-4.0, 4.0]}"),
+])
+def test_every_env_argument_is_refused_with_its_own_message(argument, value, message):
+    from twsbr_gym.task import EnvConfig
+
+    with pytest.raises(ValueError) as info:
+        EnvConfig.build(**{argument: value})
+    assert str(info.value) == message
+
+
+def test_the_env_configuration_takes_the_values_on_its_limits_and_every_documented_form():
+    from twsbr_gym.task import EnvConfig, RewardWeights
+    from twsbr_gym.uncertainty import Payload
+
+    cfg = EnvConfig.build(force_height=0.0, substeps=1000, uncertainties=Payload(mass=1.0),
+                          reward_weights={"tilt_scale": 0.4}, initial_tilt=0.02, simplified_motor=np.True_)
+    assert cfg.force_height == 0.0 and cfg.substeps == 1000 and cfg.simplified_motor is True
+    assert [m.kind for m in cfg.uncertainties] == ["payload"] and cfg.weights == RewardWeights(tilt_scale=0.4)
+    assert cfg.initial_tilt.bounds == (0.02, 0.02)
+    assert EnvConfig.build(substeps=np.int64(1)).substeps == 1

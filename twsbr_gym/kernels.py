@@ -23,7 +23,7 @@ import numpy as np
 from twsbr_gym import jit
 from twsbr_gym.dynamics import BATCHED, Dynamics, make_dynamics
 from twsbr_gym.params import PlantConstants
-from twsbr_gym.task import BATCHED_RULE, StepRule, make_step_rule
+from twsbr_gym.task import BATCHED_RULE, StepRule, float_step_rule
 
 __all__ = ["step_batch", "compiled_step", "compiled_dynamics", "compiled_rule", "numba_available", "use_numba", "Weights"]
 
@@ -43,10 +43,6 @@ def use_numba() -> bool:
 
 
 # ----------------------------------------------------------------------------- compiled pieces
-def _choose(condition, a, b):
-    return a if condition else b
-
-
 def compiled_dynamics() -> Dynamics:
     """:func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, compiled by numba
     (cached on disk, :mod:`twsbr_gym.jit`)."""
@@ -54,8 +50,8 @@ def compiled_dynamics() -> Dynamics:
 
 
 def compiled_rule() -> StepRule:
-    """:func:`twsbr_gym.task.make_step_rule` on floats, compiled by numba (cached on disk)."""
-    return make_step_rule(_choose, min, max, jit=jit.njit(error_model="numpy"))
+    """:func:`twsbr_gym.task.float_step_rule`, compiled by numba (cached on disk)."""
+    return float_step_rule(jit=jit.njit(error_model="numpy"))
 
 
 class Weights(NamedTuple):

@@ -93,7 +93,7 @@ def make_step_rule(where: Callable[..., Any], minimum: Callable[..., Any], maxim
     """The step rule on floats (``where`` a conditional, ``min``, ``max``), arrays (``np.where``,
     ``np.minimum``, ``np.maximum``) or compiled (``jit``): one set of formulas for every path."""
     wrap = jit if jit is not None else (lambda f: f)
-    judged, scored, where = wrap(outcome), wrap(make_reward(minimum)), wrap(where) if jit is not None else where
+    judged, scored, where = wrap(outcome), wrap(make_reward(minimum)), wrap(where)
 
     def command(action, max_voltage, voltage_limit, dead_zone):
         """``(a, Va)``: the action clipped to [-1, 1] and the voltage [V] the amplifier applies
@@ -114,7 +114,12 @@ def _choose(condition: Any, a: Any, b: Any) -> Any:
     return a if condition else b
 
 
-SCALAR_RULE = make_step_rule(_choose, min, max)
+def float_step_rule(jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> StepRule:
+    """The step rule on floats: as it is (the single env) or compiled by ``jit`` (the kernels)."""
+    return make_step_rule(_choose, min, max, jit)
+
+
+SCALAR_RULE = float_step_rule()
 """The step rule on Python floats (the single env)."""
 
 BATCHED_RULE = make_step_rule(np.where, np.minimum, np.maximum)
@@ -129,6 +134,16 @@ def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
     if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
     return v
+
+
+def _check_numbers(name: str, value: Any, allowed: str, nonnegative: bool = False) -> None:
+    """Refuse ``value`` (a number or an array) unless it is finite numbers (``>= 0`` if ``nonnegative``)."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.array(np.nan)
+    if not np.all(np.isfinite(arr)) or (nonnegative and np.any(arr < 0)):
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
 
 
 @dataclass
@@ -162,16 +177,10 @@ class EnvConfig:
             raise ValueError(f"unknown plant parameter or argument(s) {unknown}; allowed: the plant parameters "
                              f"{list(PlantParams.names())} and {list(ENV_ARGUMENTS)}")
         params = PlantParams.from_kwargs(**plant)
-        pm = np.asarray(payload_mass, dtype=float)
-        if not np.all(np.isfinite(pm)) or np.any(pm < 0):
-            raise ValueError(f"payload_mass must be >= 0 kg, got {payload_mass!r}")
-        py = np.asarray(payload_position, dtype=float)
-        if not np.all(np.isfinite(py)):
-            raise ValueError(f"payload_position must be finite (a multiple of com_height), got {payload_position!r}")
+        _check_numbers("payload_mass", payload_mass, ">= 0 kg", nonnegative=True)
+        _check_numbers("payload_position", payload_position, "finite (a multiple of com_height)")
         if force_height is not None:
-            fh = np.asarray(force_height, dtype=float)
-            if not np.all(np.isfinite(fh)) or np.any(fh < 0):
-                raise ValueError(f"force_height must be >= 0 m, got {force_height!r}")
+            _check_numbers("force_height", force_height, ">= 0 m", nonnegative=True)
         if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or not 1 <= substeps <= 1000:
             raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
         if isinstance(uncertainties, Model):
