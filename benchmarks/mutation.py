@@ -38,14 +38,15 @@ MODULES = ["twsbr_gym/dynamics.py", "twsbr_gym/task.py", "twsbr_gym/references.p
 plant), references, uncertainty models, metrics and fitness, the control laws, MPSO, MCS, the
 objective, checkpoint files."""
 
-TESTS = ["tests/test_physics.py", "tests/test_env.py", "tests/test_uncertainty.py", "tests/test_properties.py",
-         "tests/test_kills.py", "tests/test_controllers.py", "tests/test_robustness.py", "tests/test_tuners.py",
-         "tests/test_training_distribution.py", "tests/test_reliability.py", "tests/test_cli.py",
+TESTS = ["tests/test_physics.py", "tests/test_arguments.py", "tests/test_env.py", "tests/test_uncertainty.py",
+         "tests/test_properties.py", "tests/test_kills.py", "tests/test_controllers.py", "tests/test_robustness.py",
+         "tests/test_tuners.py", "tests/test_training_distribution.py", "tests/test_reliability.py",
          "tests/test_figures.py"]
 """The default run's test files that call the project in process (mutmut runs, for each mutant,
-the tests among them that reached the mutated function). Left out: the slow tests, the ones that
-only start subprocesses (kill-and-resume, the study, executors), PPO (torch), the numba cache, the
-import-graph checks and the random CLI fuzzing."""
+the tests among them that reached the mutated function). Left out: the slow tests, the files whose
+tests mostly start the command line in subprocesses (which mutmut cannot see into, and which run
+the numpy path at full size: the CLI, kill-and-resume, the study, executors), PPO (torch), the
+numba cache, the import-graph checks and the random CLI fuzzing."""
 
 DETECTED = ("killed", "timeout", "segfault", "caught by type check")
 """mutmut's outcomes that a test run notices (a hang is a failed CI run). Every other outcome of a

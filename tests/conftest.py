@@ -15,3 +15,18 @@ if os.environ.get("TWSBR_MUTATION"):  # benchmarks/mutation.py: mutmut's trampol
     from twsbr_gym import kernels  # so the compiled paths are off and the tests that compare them skip
 
     kernels.numba_available = lambda: False
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under benchmarks/mutation.py, skip the tests that start the command line in a subprocess:
+    mutmut cannot see into them, and on the numpy path they run at full size for minutes."""
+    if not os.environ.get("TWSBR_MUTATION"):
+        return
+    import inspect
+
+    import pytest
+
+    for item in items:
+        source = inspect.getsource(getattr(item, "function", lambda: None))
+        if "subprocess" in source or "cli(" in source or "interrupt(" in source:
+            item.add_marker(pytest.mark.skip(reason="starts the command line in a subprocess"))

@@ -438,3 +438,203 @@ def test_the_env_configuration_takes_the_values_on_its_limits_and_every_document
     assert [m.kind for m in cfg.uncertainties] == ["payload"] and cfg.weights == RewardWeights(tilt_scale=0.4)
     assert cfg.initial_tilt.bounds == (0.02, 0.02)
     assert EnvConfig.build(substeps=np.int64(1)).substeps == 1
+
+
+def test_the_sine_and_the_s_curve_against_their_formulas_and_their_own_derivatives():
+    from twsbr_gym.references import SCurveReference, SineReference
+
+    sine = SineReference(amplitude=0.5, frequency=0.1)  # a period of 10 s
+    x, xd, xdd = sine(np.array([0.0, 2.5, 5.0, 7.5, 12.5]))
+    np.testing.assert_allclose(x, [0.0, 0.5, 0.0, -0.5, 0.5], atol=1e-12)
+    np.testing.assert_allclose(xd[0], 0.5 * 2 * np.pi * 0.1, rtol=1e-12)
+    curve = SCurveReference(amplitude=2.0, t0=1.0, duration=4.0)
+    x, xd, xdd = curve(np.array([0.0, 1.0, 3.0, 5.0, 9.0]))
+    np.testing.assert_allclose(x, [0.0, 0.0, 1.0, 2.0, 2.0], atol=1e-12)  # half way at the middle
+    np.testing.assert_allclose(xd, [0.0, 0.0, 2.0 / 4.0 * 30 / 16, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(xdd, 0.0, atol=1e-12)
+    h = 1e-5
+    for ref in (sine, curve):
+        t = np.linspace(0.3, 9.7, 40)
+        (xp, vp, _), (xm, vm, _), (_, v, a) = ref(t + h), ref(t - h), ref(t)
+        np.testing.assert_allclose((xp - xm) / (2 * h), v, atol=1e-6)
+        np.testing.assert_allclose((vp - vm) / (2 * h), a, atol=1e-5)
+
+
+def test_references_answer_in_floats_and_a_callable_is_called_with_float_times():
+    from twsbr_gym.references import CallableReference, SCurveReference, SineReference, StepReference, ZeroReference
+
+    t = np.array([0, 1, 2, 3])  # integer times
+    seen = []
+
+    def ramp(times):
+        seen.append(times.dtype)
+        return times // 2, 1, 0  # integers and scalars, broadcast to the times
+
+    for ref in (StepReference(), SineReference(), SCurveReference(), ZeroReference(), CallableReference(ramp)):
+        out = ref(t)
+        assert [v.dtype for v in out] == [np.float64] * 3 and [v.shape for v in out] == [(4,)] * 3, ref
+    assert seen == [np.float64]
+    np.testing.assert_array_equal(CallableReference(ramp)(t)[0], [0.0, 0.0, 1.0, 1.0])
+    assert CallableReference(ramp).to_dict() == {"name": "callable", "fn": "ramp"}
+
+    class Hold:
+        def __call__(self, times):
+            return 0.0, 0.0, 0.0
+
+        def __repr__(self):
+            return "Hold()"
+
+    assert CallableReference(Hold()).to_dict() == {"name": "callable", "fn": "Hold()"}
+
+
+def test_distributions_draw_what_numpy_draws_from_the_same_generator():
+    from twsbr_gym.uncertainty import Normal, Uniform
+
+    rng = lambda: np.random.default_rng(3)  # noqa: E731
+    np.testing.assert_array_equal(Normal(2.0, 0.5).sample(rng(), 4), 2.0 + 0.5 * rng().standard_normal(4))
+    np.testing.assert_array_equal(Uniform(1.0, 3.0).sample(rng(), 2), rng().uniform(1.0, 3.0, 2))
+    assert Uniform(1.0, 3.0).sample(rng(), 1).tolist() == [rng().uniform(1.0, 3.0)]
+    assert Uniform(1.0, 3.0).sample_one(rng()) == rng().uniform(1.0, 3.0)
+    assert Normal(2.0, 0.5).sample_one(rng()) == 2.0 + 0.5 * rng().standard_normal()
+    assert Normal(2.0, 0.5).to_dict() == {"normal": [2.0, 0.5]} and Uniform(1.0, 3.0).to_dict() == {"uniform": [1.0, 3.0]}
+
+
+def test_the_actuator_draws_and_describes_its_limit_dead_zone_and_delay():
+    from twsbr_gym.uncertainty import Actuator, Uniform
+
+    act = Actuator(voltage_limit={"uniform": [12, 24]}, dead_zone=0.5, delay=3)
+    draw = act.sample(np.random.default_rng(1), 3)
+    np.testing.assert_array_equal(draw["voltage_limit"], np.random.default_rng(1).uniform(12, 24, 3))
+    assert draw["delay"].dtype == np.int64 and draw["delay"].tolist() == [3, 3, 3]
+    assert draw["dead_zone"].tolist() == [0.5] * 3
+    assert act.to_dict() == {"type": "actuator", "voltage_limit": {"uniform": [12.0, 24.0]}, "dead_zone": 0.5, "delay": 3}
+    assert act.voltage_limit == Uniform(12.0, 24.0) and Actuator().to_dict()["voltage_limit"] is None
+
+
+def test_adding_a_model_replaces_its_kind_but_forces_add_up():
+    from twsbr_gym.uncertainty import Force, Payload, SensorNoise, UncertaintySet
+
+    push, gust = Force(profile="pulse", amplitude=5.0), Force(profile="step", amplitude=-2.0)
+    models = UncertaintySet([Payload(mass=1.0), push, SensorNoise()])
+    models = models.add(Payload(mass=2.0)).add(gust)
+    assert [m.kind for m in models] == ["payload", "force", "force", "noise"]
+    assert next(iter(models)).mass.to_dict() == 2.0 and [m for m in models if m.kind == "force"] == [push, gust]
+
+
+def test_mpso_defaults_bounds_and_personal_bests():
+    from tuners.optimizers.mpso import MPSO
+
+    lower, upper = np.array([-1.0, 0.0]), np.array([1.0, 10.0])
+    default = MPSO(lower, upper)
+    assert (default.iterations, default.population, default.c1, default.c2) == (20, 30, 2.0, 2.0)
+    assert default.settings()["vmax_fraction"] == 0.2 and "x" not in default.state_dict().get("arrays", {})
+    first = default.ask()
+    np.testing.assert_array_equal(first, MPSO(lower, upper, seed=0).ask())  # the default seed is 0
+    np.testing.assert_allclose(default.vmax, [0.4, 2.0])
+    assert np.all(np.abs(default.v) <= default.vmax) and (default.v < 0).any() and (default.v > 0).any()
+    assert MPSO(lower, upper, iterations=5).iterations == 5
+
+    flat = MPSO(lower, upper, iterations=6, population=8, seed=2, vmax_fraction=3.0)  # big steps hit the walls
+    start = None
+    while not flat.done:
+        x = flat.ask()
+        start = x.copy() if start is None else start
+        assert np.all(x >= lower) and np.all(x <= upper) and np.all(np.abs(flat.v) <= flat.vmax)
+        flat.tell(x, np.ones(len(x)))  # no point is better: the personal bests stay the first positions
+    np.testing.assert_array_equal(flat.p, start)
+    assert (flat.x == lower).any() and (flat.x == upper).any()
+
+
+def test_mpso_on_the_sphere_follows_its_pinned_path():
+    """Five iterations of the seeded swarm on a shifted sphere: pinned, so that a changed random
+    draw (r1, r2 one per particle and dimension) or update shows."""
+    from tuners.optimizers.mpso import MPSO
+
+    opt = MPSO([-5.0] * 3, [5.0] * 3, iterations=5, population=10, seed=1)
+    result = opt.minimize(lambda x: np.sum((x - 0.3) ** 2, axis=1))
+    assert result.best_cost == pytest.approx(PINNED_MPSO_SPHERE, rel=1e-12)
+
+
+PINNED_MPSO_SPHERE = 0.0781087932992394  # this code, seed 1 (numpy 2 PCG64)
+
+
+def test_the_module_level_helpers_take_their_documented_defaults(tmp_path):
+    from tuners.runtime.files import load_checkpoint
+    from tuners.tuning.objective import _episode
+    from twsbr_gym.dynamics import affine_split
+    from twsbr_gym.task import float_step_rule
+    from twsbr_gym.uncertainty import Payload
+
+    c = derive(PlantParams(), 0.0, 1.0)
+    assert affine_split(0.2, 0.1, -0.3, c) == affine_split(0.2, 0.1, -0.3, c, 0.0, 0.0)
+    assert affine_split(0.2, 0.1, -0.3, c) != affine_split(0.2, 0.1, -0.3, c, 1.0, 1.0)
+    wrapped = []
+    float_step_rule(jit=lambda f: wrapped.append(f.__name__) or f)
+    assert sorted(wrapped) == ["_choose", "command", "judge", "outcome", "reward"]
+    bad = tmp_path / "checkpoint.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match=r"not a twsbr checkpoint \(checkpoint is not valid JSON"):
+        load_checkpoint(bad)
+    scenario = _episode("payload", 0.05, Payload(mass=1.0))
+    assert (scenario.name, scenario.initial_tilt, scenario.uncertainties) == ("payload", 0.05, (Payload(mass=1.0),))
+    assert scenario.reference == "step"
+
+
+def test_a_checkpoint_loads_back_and_every_damage_is_refused_with_its_message(tmp_path):
+    import json as _json
+
+    from tuners.runtime.files import content_digest, load_checkpoint, save_checkpoint
+
+    good = tmp_path / "good.json"
+    save_checkpoint(good, {"iteration": 2, "best": [0.5, 1.5]})
+    stored = _json.loads(good.read_text())
+    assert stored["digest"] == content_digest({"iteration": 2, "best": [0.5, 1.5]})
+    assert load_checkpoint(good) == {"iteration": 2, "best": [0.5, 1.5]}
+
+    def refused(name: str, text: str | None) -> str:
+        path = tmp_path / name
+        if text is not None:
+            path.write_text(text)
+        with pytest.raises(ValueError) as info:
+            load_checkpoint(path)
+        return str(info.value)
+
+    missing = tmp_path / "missing.json"
+    assert refused("missing.json", None) == f"cannot read checkpoint {missing} (No such file or directory)"
+    assert refused("bad.json", "{oops") == (f"{tmp_path / 'bad.json'}: not a twsbr checkpoint (checkpoint is not "
+                                           "valid JSON (Expecting property name enclosed in double quotes at line 1))")
+    assert refused("list.json", "[1, 2]") == f"{tmp_path / 'list.json'}: not a twsbr checkpoint (no digest)"
+    assert refused("nodigest.json", '{"iteration": 2}') == f"{tmp_path / 'nodigest.json'}: not a twsbr checkpoint (no digest)"
+    edited = dict(stored, iteration=3)
+    assert refused("edited.json", _json.dumps(edited)) == (
+        f"{tmp_path / 'edited.json'}: the checkpoint's digest does not match its content (edited or damaged); "
+        "it cannot be resumed")
+
+
+@pytest.mark.parametrize(("inertia", "pinned"), [("step", 7.836379189581398), ("none", 7.476602938337722),
+                                                 ("position", 0.0698477437430922)])
+def test_mcs_on_the_sphere_follows_its_pinned_path(inertia, pinned):
+    """Five iterations of the seeded nests on a shifted sphere, in each inertia mode (this code,
+    seed 1): a changed draw, step or discovery shows."""
+    from tuners.optimizers.mcs import MCS
+
+    opt = MCS([-5.0] * 3, [5.0] * 3, iterations=5, population=10, seed=1, inertia=inertia)
+    assert opt.minimize(lambda x: np.sum((x - 0.3) ** 2, axis=1)).best_cost == pytest.approx(pinned, rel=1e-12)
+    assert opt.evaluations == 10 * (1 + 2 * 5)
+
+
+def test_mcs_defaults_and_mantegnas_levy_step():
+    from tuners.optimizers.mcs import MCS
+
+    opt = MCS([0.0, -1.0], [1.0, 1.0])
+    assert (opt.iterations, opt.population, opt.alpha0, opt.beta, opt.pa, opt.inertia) == (20, 25, 0.01, 1.5, 0.25,
+                                                                                           "step")
+    assert {k: opt.settings()[k] for k in ("alpha0", "beta", "pa", "inertia")} == {
+        "alpha0": 0.01, "beta": 1.5, "pa": 0.25, "inertia": "step"}
+    np.testing.assert_array_equal(opt.ask(), MCS([0.0, -1.0], [1.0, 1.0], seed=0).ask())  # the default seed is 0
+    for beta in (1.5, 1.2):
+        opt = MCS([0.0], [1.0], beta=beta, seed=4)
+        rng = np.random.default_rng(4)
+        u = rng.normal(0.0, opt.sigma_u, size=(3, 2))  # Mantegna: u ~ N(0, sigma_u^2), v ~ N(0, 1)
+        v = rng.normal(0.0, 1.0, size=(3, 2))
+        np.testing.assert_array_equal(opt.levy(3, 2), u / np.abs(v) ** (1.0 / beta))

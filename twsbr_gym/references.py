@@ -111,12 +111,11 @@ class SCurveReference(Reference):
 
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
-        u = np.clip((t - self.t0) / self.duration, 0.0, 1.0)
-        inside = (t > self.t0) & (t < self.t0 + self.duration)
+        u = np.clip((t - self.t0) / self.duration, 0.0, 1.0)  # the derivatives vanish at u = 0 and 1
         a, d = self.amplitude, self.duration
         pos = a * u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-        vel = np.where(inside, a / d * 30.0 * u**2 * (1.0 - u) ** 2, 0.0)
-        acc = np.where(inside, a / d**2 * 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u), 0.0)
+        vel = a / d * 30.0 * u**2 * (1.0 - u) ** 2
+        acc = a / d**2 * 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u)
         return pos, vel, acc
 
 
