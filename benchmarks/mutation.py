@@ -31,44 +31,68 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-MODULES = ["twsbr_gym/dynamics.py", "twsbr_gym/task.py", "twsbr_gym/references.py", "twsbr_gym/uncertainty.py",
-           "twsbr_gym/metrics.py", "controllers/laws.py", "tuners/optimizers/mpso.py", "tuners/optimizers/mcs.py",
-           "tuners/tuning/objective.py", "tuners/runtime/files.py"]
-"""What the project computes: the dynamics, the task's rules (reward, termination, the episode's
-plant), references, uncertainty models, metrics and fitness, the control laws, MPSO, MCS, the
-objective, checkpoint files."""
-
-TESTS = ["tests/test_physics.py", "tests/test_arguments.py", "tests/test_env.py", "tests/test_uncertainty.py",
-         "tests/test_properties.py", "tests/test_kills.py", "tests/test_controllers.py", "tests/test_robustness.py",
-         "tests/test_tuners.py", "tests/test_training_distribution.py", "tests/test_reliability.py",
-         "tests/test_figures.py"]
-"""The default run's test files that call the project in process (mutmut runs, for each mutant,
-the tests among them that reached the mutated function). Left out: the slow tests, the files whose
-tests mostly start the command line in subprocesses (which mutmut cannot see into, and which run
-the numpy path at full size: the CLI, kill-and-resume, the study, executors), PPO (torch), the
-numba cache, the import-graph checks and the random CLI fuzzing."""
+MODULES = {  # what the project computes -> the tests that guard it (mutmut runs, for each mutant,
+    # those among them that reached the mutated function)
+    "twsbr_gym/dynamics.py": ["tests/test_physics.py", "tests/test_kills.py"],
+    "twsbr_gym/task.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_env.py"],
+    "twsbr_gym/references.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_env.py",
+                                "tests/test_training_distribution.py"],
+    "twsbr_gym/uncertainty.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_uncertainty.py"],
+    "twsbr_gym/metrics.py": ["tests/test_kills.py", "tests/test_controllers.py"],
+    "controllers/laws.py": ["tests/test_kills.py", "tests/test_controllers.py"],
+    "tuners/optimizers/mpso.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_tuners.py"],
+    "tuners/optimizers/mcs.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_tuners.py"],
+    "tuners/tuning/objective.py": ["tests/test_kills.py", "tests/test_tuners.py", "tests/test_robustness.py"],
+    "tuners/runtime/files.py": ["tests/test_kills.py", "tests/test_reliability.py"],
+}
+"""The dynamics, the task's rules (reward, termination, the episode's plant), references,
+uncertainty models, metrics and fitness, the control laws, MPSO, MCS, the objective, checkpoint
+files. The tests are the default run's in-process ones; under this script the tests that start
+the command line in a subprocess skip (tests/conftest.py: mutmut cannot see into them, and on the
+numpy path they run for minutes)."""
 
 DETECTED = ("killed", "timeout", "segfault", "caught by type check")
 """mutmut's outcomes that a test run notices (a hang is a failed CI run). Every other outcome of a
 mutant that is not :data:`EQUIVALENT` counts against the score: ``survived``, ``suspicious`` and
 ``no tests`` (no test reaches the mutated function)."""
 
-EQUIVALENT: dict[str, str] = {}
+_PROMOTES = "integers (the only other numbers the value can be) become floats in the products that follow"
+_TIMES = "the times are only multiplied by floats: integer times give the same floats"
+EQUIVALENT: dict[str, str] = {
+    "twsbr_gym.references.xǁSineReferenceǁ__call____mutmut_3": _TIMES,
+    "twsbr_gym.references.xǁSineReferenceǁ__call____mutmut_5": _TIMES,
+    "twsbr_gym.references.xǁSCurveReferenceǁ__call____mutmut_3": _TIMES,
+    "twsbr_gym.references.xǁSCurveReferenceǁ__call____mutmut_5": _TIMES,
+    "twsbr_gym.references.xǁRandomReferenceǁsample__mutmut_12": "rounding the cumulative weights to 13 digits "
+    "instead of 12 removes the same 1e-16 sum error; a uniform draw lands within 1e-12 of an edge with "
+    "probability 1e-12",
+    "twsbr_gym.task.x_episode_plant__mutmut_9": _PROMOTES,
+    "twsbr_gym.task.x_episode_plant__mutmut_11": _PROMOTES,
+    "twsbr_gym.task.x__take__mutmut_3": _PROMOTES,
+    "twsbr_gym.task.x__take__mutmut_5": _PROMOTES,
+    "twsbr_gym.task.x_episode_plant__mutmut_54": "a scalar force height taken with n = None is a 0-d array, which "
+    "the next line broadcasts to the n sub-envs anyway; an array of heights ignores n",
+    "twsbr_gym.metrics.x_overshoot__mutmut_18": "dividing by sign(A) is multiplying by it: sign(A) is +1 or -1 on "
+    "this path (A != 0)",
+    "twsbr_gym.metrics.x_chattering__mutmut_13": "taken[k] = k < steps is monotone and steps >= 1, so "
+    "taken[1:] & taken[:1] equals taken[1:] & taken[:-1]",
+}
 """Mutants a reviewer judged equivalent (no behaviour can tell them apart), with the reason."""
 
 
-def _config(modules: list[str], isolation: str) -> str:
+def _config(modules: list[str], isolation: str, tests: list[str]) -> str:
     packages = sorted({m.split("/")[0] + "/" for m in modules})
     copy = [p for p in ("twsbr_gym/", "controllers/", "tuners/", "cli/", "tests/", "docs/", "constraints.txt")
             if p not in packages]
     return "\n".join(["", "[tool.mutmut]", f"source_paths = {json.dumps(packages)}",
                       f"only_mutate = {json.dumps(modules)}", f"also_copy = {json.dumps(copy)}",
-                      f"pytest_add_cli_args_test_selection = {json.dumps(TESTS)}",
+                      f"pytest_add_cli_args_test_selection = {json.dumps(tests)}",
                       'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q", "-m", "not slow"]',
                       f'process_isolation = "{isolation}"', ""])
 
 
-def run(modules: list[str], max_children: int, keep: bool = False, isolation: str = "fork") -> dict:
+def run(modules: list[str], max_children: int, keep: bool = False, isolation: str = "fork",
+        tests: list[str] | None = None) -> dict:
     scratch = Path(tempfile.mkdtemp(prefix="twsbr-mutation-"))
     try:
         files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
@@ -76,7 +100,7 @@ def run(modules: list[str], max_children: int, keep: bool = False, isolation: st
             (scratch / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, scratch / name)
         with open(scratch / "pyproject.toml", "a", encoding="utf-8") as f:
-            f.write(_config(modules, isolation))
+            f.write(_config(modules, isolation, tests or sorted({t for m in modules for t in MODULES[m]})))
         env = {**os.environ, "TWSBR_NUMBA": "0", "TWSBR_MUTATION": "1"}  # tests/conftest.py: numba off
         mutmut = [sys.executable, "-m", "mutmut"]
         subprocess.run([*mutmut, "run", "--max-children", str(max_children)], cwd=scratch, env=env,
@@ -98,35 +122,56 @@ def run(modules: list[str], max_children: int, keep: bool = False, isolation: st
             print(f"the scratch copy (mutmut browse there): {scratch}")
         else:
             shutil.rmtree(scratch, ignore_errors=True)
+    by_module = {m: _score({k: v for k, v in status.items() if k.startswith(_dotted(m))}, survivors)
+                 for m in modules}
+    return {"modules": modules, "isolation": isolation, "mutants": len(status), **_score(status, survivors),
+            "by_module": by_module, "equivalent": EQUIVALENT,
+            "survivors": {name: {"status": status[name], "diff": diff} for name, diff in survivors.items()}}
+
+
+def _dotted(module: str) -> str:
+    """``twsbr_gym/task.py`` -> ``twsbr_gym.task.``, the prefix of its mutants' names."""
+    return module.removesuffix(".py").replace("/", ".") + "."
+
+
+def _score(status: dict[str, str], survivors: dict[str, list[str]]) -> dict:
     counts: dict[str, int] = {}
     for state in status.values():
         counts[state] = counts.get(state, 0) + 1
     detected = sum(counts.get(state, 0) for state in DETECTED)
-    judged = detected + len(survivors)
-    return {"modules": modules, "isolation": isolation, "mutants": len(status), "counts": counts, "equivalent": EQUIVALENT,
-            "score": detected / judged if judged else None,
-            "survivors": {name: {"status": status[name], "diff": diff} for name, diff in survivors.items()}}
+    judged = detected + sum(name in survivors for name in status)
+    return {"counts": counts, "score": detected / judged if judged else None}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--module", action="append", choices=MODULES, help="a module to mutate (repeatable; "
+    ap.add_argument("--module", action="append", choices=list(MODULES), help="a module to mutate (repeatable; "
                     "default: all of them)")
     ap.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--isolation", choices=("fork", "spawn"), default="fork",
                     help="fork each mutant's tests from one imported process, or spawn a fresh one")
+    ap.add_argument("--tests", nargs="+", default=None, help="the test files to run (default: those of MODULES)")
+    ap.add_argument("--min-score", type=float, default=None, help="exit 1 if the score is below this (0 to 1)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--keep", action="store_true", help="keep the scratch copy (for mutmut browse / show)")
     args = ap.parse_args()
-    out = run(args.module or MODULES, args.max_children, args.keep, args.isolation)
-    score = "-" if out["score"] is None else f"{out['score']:.1%}"
-    print(f"{out['mutants']} mutants over {', '.join(out['modules'])}: {out['counts']}; score {score}")
+    out = run(args.module or list(MODULES), args.max_children, args.keep, args.isolation, args.tests)
+    for module, part in out["by_module"].items():
+        print(f"{module}: {part['counts']}; score {_percent(part['score'])}")
+    print(f"{out['mutants']} mutants: {out['counts']}; score {_percent(out['score'])}")
     for name, info in out["survivors"].items():
         print(f"{info['status']}: {name}")
         for line in info["diff"]:
             print(f"    {line}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
+    if args.min_score is not None and (out["score"] is None or out["score"] < args.min_score):
+        print(f"mutation score {_percent(out['score'])} is below the required {args.min_score:.0%}")
+        sys.exit(1)
+
+
+def _percent(score: float | None) -> str:
+    return "-" if score is None else f"{score:.1%}"
 
 
 if __name__ == "__main__":

@@ -10,8 +10,19 @@ import pytest
 
 from tuners.optimizers.mcs import MCS
 from tuners.optimizers.mpso import MPSO
-from twsbr_gym.references import CallableReference, RandomReference, SCurveReference, SineReference, StepReference
-from twsbr_gym.uncertainty import Actuator, Normal, Payload, UncertaintySet, model_from_dict
+from twsbr_gym.references import CallableReference, RandomReference, SCurveReference, SineReference, StepReference, make_reference
+from twsbr_gym.task import RewardWeights
+from twsbr_gym.uncertainty import (
+    Actuator,
+    Force,
+    Normal,
+    ParameterMismatch,
+    Payload,
+    SensorNoise,
+    UncertaintySet,
+    as_distribution,
+    model_from_dict,
+)
 
 INF, NAN = float("inf"), float("nan")
 WEIGHTS = "random reference weights must be four numbers >= 0 (step, s-curve, sine, zero) with a positive sum, got "
@@ -28,6 +39,15 @@ REFUSALS = [
     (lambda: SCurveReference(duration=0.0), "s-curve duration must be > 0 s, got 0.0"),
     (lambda: SCurveReference(duration=INF), "reference parameter duration must be finite, got inf"),
     (lambda: StepReference(t0=NAN), "reference parameter t0 must be finite, got nan"),
+    (lambda: StepReference(amplitude=NAN), "reference parameter amplitude must be finite, got nan"),
+    (lambda: make_reference({"amplitude": 1.0}), "unknown reference None; allowed: ['step', 'sine', 's-curve', 'zero', "
+                                                 "'random']"),
+    (lambda: make_reference({"name": "step", "height": 1}),
+     "bad parameters for reference 'step': StepReference.__init__() got an unexpected keyword argument 'height'"),
+    (lambda: make_reference(3), "unknown reference 3; allowed: ['step', 'sine', 's-curve', 'zero', 'random'] or a "
+                                "callable"),
+    (lambda: make_reference("ramp"), "unknown reference 'ramp'; allowed: ['step', 'sine', 's-curve', 'zero', 'random'] "
+                                     "or a callable"),
     (lambda: CallableReference(3), "reference must be a name or a callable, got 3"),
     (lambda: CallableReference(lambda t: (t,))(np.zeros(2)),
      "a callable reference must return (x_ref, x_ref_dot, x_ref_ddot) broadcastable to the shape of t; "
@@ -71,6 +91,52 @@ REFUSALS = [
     (lambda: MPSO([0], [1], c2=NAN), "c2 must be >= 0, got nan"),
     (lambda: MPSO([0], [1], vmax_fraction=0.0), "vmax_fraction must be > 0, got 0.0"),
     (lambda: MPSO([0], [1], vmax_fraction=INF), "vmax_fraction must be > 0, got inf"),
+    (lambda: Payload(mass=-1.0), "payload mass must be >= 0 kg (a distribution's support too), got -1.0"),
+    (lambda: Payload(mass={"uniform": [-1, 2]}),
+     "payload mass must be >= 0 kg (a distribution's support too), got {'uniform': [-1.0, 2.0]}"),
+    (lambda: Payload(position=INF), "payload position: value must be finite, got inf"),
+    (lambda: Payload(mass="x"), "payload mass: expected a number or {'uniform': [lo, hi]} / {'normal': [mean, std]}, "
+                                "got 'x'"),
+    (lambda: Force(profile="kick"), "unknown force profile 'kick'; allowed: ['step', 'pulse', 'impulse', 'sine', 'gusts']"),
+    (lambda: Force(point="knee"), "unknown force point 'knee'; allowed: ['top', 'com', 'axle']"),
+    (lambda: Force(amplitude=NAN), "force amplitude: value must be finite, got nan"),
+    (lambda: Force(duration=-0.1), "force duration must be >= 0 (dt > 0), got -0.1"),
+    (lambda: Force(profile="gusts", rate=-1.0), "force rate must be >= 0 (dt > 0), got -1.0"),
+    (lambda: Force(profile="gusts", rate=1e300), "gusts: rate x duration (the expected number of gusts, 1e+299) must "
+                                                 "be at most 8: an episode holds at most 16 gusts"),
+    (lambda: ParameterMismatch(relative=-0.1), "mismatch relative must be in [0, 1) so that factors stay > 0, got -0.1"),
+    (lambda: ParameterMismatch(relative=1.0), "mismatch relative must be in [0, 1) so that factors stay > 0, got 1.0"),
+    (lambda: ParameterMismatch(relative=NAN), "mismatch relative must be in [0, 1) so that factors stay > 0, got nan"),
+    (lambda: ParameterMismatch(factors={"colour": 1.1}),
+     "unknown plant parameter(s) ['colour']; allowed: ['body_mass', 'wheel_mass', 'wheel_inertia', 'body_inertia', "
+     "'com_height', 'wheel_radius', 'torque_constant', 'back_emf_constant', 'resistance', 'gravity']"),
+    (lambda: ParameterMismatch(factors={"body_mass": -1.0}), "mismatch factor for body_mass must be > 0, got -1.0"),
+    (lambda: ParameterMismatch(parameters=5), "mismatch parameters must be a list of parameter names, got 5"),
+    (lambda: SensorNoise(std=-0.1), "sensor noise std must be >= 0, got [-0.1, -0.1, -0.1, -0.1, 0.0, 0.0, 0.0]"),
+    (lambda: SensorNoise(std={"speed": 0.1}),
+     "sensor noise std: unknown observation component(s) ['speed']; allowed: ['x', 'x_dot', 'theta', 'theta_dot', "
+     "'x_ref', 'x_ref_dot', 'x_ref_ddot']"),
+    (lambda: SensorNoise(std=[0.1, 0.2]),
+     "sensor noise std: expected a scalar, 4 or 7 values, or a dict by component, got shape (2,)"),
+    (lambda: SensorNoise(bias_std=-1.0), "sensor noise bias_std must be >= 0, got [-1.0, -1.0, -1.0, -1.0, 0.0, 0.0, 0.0]"),
+    (lambda: SensorNoise(bias=INF), "sensor noise bias must be finite, got [inf, inf, inf, inf, 0.0, 0.0, 0.0]"),
+    (lambda: UncertaintySet([Payload(), Payload()]), "at most one payload model per env, got several"),
+    (lambda: UncertaintySet([3]), "expected uncertainty models (['payload', 'force', 'mismatch', 'noise', 'actuator']), "
+                                  "got 3"),
+    (lambda: model_from_dict({"type": "wind"}),
+     "unknown uncertainty model 'wind'; allowed: ['payload', 'force', 'mismatch', 'noise', 'actuator']"),
+    (lambda: as_distribution(True, "x"), "x: expected a number or {'uniform': [lo, hi]} / {'normal': [mean, std]}, "
+                                         "got True"),
+    (lambda: as_distribution({"uniform": [2, 1]}, "x"), "x: uniform needs finite low <= high, got [2.0, 1.0]"),
+    (lambda: as_distribution({"beta": [1, 2]}, "x"), "x: expected a number or {'uniform': [lo, hi]} / "
+                                                     "{'normal': [mean, std]}, got {'beta': [1, 2]}"),
+    *[(lambda w=w: RewardWeights(**w), "reward weights: tilt_scale > 0, tracking_scale > 0, action_weight >= 0 and "
+       f"0 <= tracking_weight < 1 are allowed, got {RewardWeights.__name__}({text})")
+      for w, text in (({"tilt_scale": 0.0}, "tilt_scale=0.0, action_weight=0.01, tracking_weight=0.8, tracking_scale=0.5"),
+                      ({"tracking_scale": 0.0}, "tilt_scale=0.5, action_weight=0.01, tracking_weight=0.8, tracking_scale=0.0"),
+                      ({"action_weight": -0.1}, "tilt_scale=0.5, action_weight=-0.1, tracking_weight=0.8, tracking_scale=0.5"),
+                      ({"tracking_weight": -0.1}, "tilt_scale=0.5, action_weight=0.01, tracking_weight=-0.1, tracking_scale=0.5"),
+                      ({"tracking_weight": 1.0}, "tilt_scale=0.5, action_weight=0.01, tracking_weight=1.0, tracking_scale=0.5"))],
     (lambda: MCS([0], [1], inertia="up"), "unknown inertia 'up'; allowed: ['step', 'none', 'position']"),
     (lambda: MCS([0], [1], beta=0.0), "beta must be in (0, 2], got 0.0"),
     (lambda: MCS([0], [1], beta=2.5), "beta must be in (0, 2], got 2.5"),
@@ -92,6 +158,7 @@ def test_the_values_on_the_limits_are_allowed():
     assert Actuator(delay=100).delay == 100 and isinstance(Actuator(delay=2.0).delay, int)
     assert Actuator(dead_zone=0.0, voltage_limit=1e-3).dead_zone == 0.0
     assert Normal(0.0, 0.0).std == 0.0
+    assert RewardWeights(action_weight=0.0, tracking_weight=0.0).tracking_weight == 0.0
     assert MPSO([0], [1], c1=0.0, c2=0.0).settings()["c1"] == 0.0
     assert (MCS([0], [1], beta=2.0, pa=0.0).beta, MCS([0], [1], pa=1.0).pa) == (2.0, 1.0)
     r = RandomReference(duration=(2.0, 2.0), start=(1.0, 1.0), weights=(1, 0, 0, 0), sine_amplitude=-0.5)

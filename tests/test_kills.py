@@ -4,6 +4,7 @@ calculation from the model's equations, a documented constant), on both sides of
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -327,6 +328,7 @@ def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage
     ((0.0, 0.0, -0.5, 0.0), -5.0, (False, False, False)),
     ((1000.0, -1000.0, 0.0, 1000.0), 0.0, (False, False, False)),  # on the observation bounds: inside
     ((-1000.0, 1000.0, 0.0, -1000.0), 0.0, (False, False, False)),
+    ((0.0, 0.0, math.pi, 0.0), 0.0, (True, False, False)),  # fallen, but on the bounds: not blown up
     ((1001.0, 0.0, 0.0, 0.0), 0.0, (False, False, True)),
     ((0.0, -1001.0, 0.0, 0.0), 0.0, (False, False, True)),
     ((0.0, 0.0, 0.0, 1001.0), 0.0, (False, False, True)),
@@ -638,3 +640,297 @@ def test_mcs_defaults_and_mantegnas_levy_step():
         u = rng.normal(0.0, opt.sigma_u, size=(3, 2))  # Mantegna: u ~ N(0, sigma_u^2), v ~ N(0, 1)
         v = rng.normal(0.0, 1.0, size=(3, 2))
         np.testing.assert_array_equal(opt.levy(3, 2), u / np.abs(v) ** (1.0 / beta))
+
+
+def test_the_random_reference_draws_by_its_normalised_weights_and_describes_itself():
+    from twsbr_gym.references import RandomReference, SCurveReference, StepReference, make_reference
+
+    rng = np.random.default_rng(0)
+    kinds = {type(RandomReference(weights=(1, 1, 0, 0)).sample(rng)) for _ in range(100)}
+    assert kinds == {StepReference, SCurveReference}  # weights 1:1 of the four: half steps, half s-curves
+    default = RandomReference()
+    doc = default.to_dict()
+    assert doc == {"name": "random", "amplitude": [-1.5, 1.5], "start": [0.5, 4.0], "duration": [1.0, 4.0],
+                   "sine_amplitude": 0.75, "period": [5.0, 20.0], "weights": [0.4, 0.2, 0.2, 0.2]}
+    assert make_reference(doc) == default
+    with pytest.raises(ValueError) as info:
+        default(np.zeros(2))
+    assert str(info.value) == "a random reference is drawn per episode: call sample(rng) for a concrete one"
+
+
+def _two_episodes(dt=0.1):
+    """Two hand-made episodes of 10 steps: sub-env 0 upright, sub-env 1 fell after step 4; a
+    -2 m step at t0 = 0.2 s."""
+    from twsbr_gym.rollout import Trajectory
+
+    t = np.arange(11) * dt
+    ref = np.where(t >= 0.2, -2.0, 0.0)[:, None] * np.ones((1, 2))
+    x = np.stack([np.r_[0, 0, -0.5, -1.5, -2.3, -2.1, -2.02, -2.01, -2.0, -2.0, -2.0],
+                  np.r_[0, 0, -0.2, -0.4, -0.6, 9, 9, 9, 9, 9, 9]], axis=1)
+    theta = np.stack([np.r_[0, .1, -.2, .1, 0, 0, 0, 0, 0, 0, 0], np.r_[0, .1, .2, .4, .6, 9, 9, 9, 9, 9, 9]], axis=1)
+    volt = np.stack([np.r_[1, -2, 3, 0, 0, 0, 0, 0, 0, 0], np.r_[4, 4, -4, 4, 50, 50, 50, 50, 50, 50]], axis=1)
+    sliding = np.stack([np.r_[5, 5, 5, 2, 0.5, 0, 0, 0, 0, 0, 0], np.full(11, 5.0)], axis=1).astype(float)
+    return Trajectory(t=t, x=x, x_dot=0 * x, theta=theta, theta_dot=0 * x, x_ref=ref, error=ref - x, voltage=volt,
+                      action=volt / 24, sliding=sliding, boundary_layer=1.0, steps=np.array([10, 4]),
+                      fell=np.array([False, True]), dt=dt, step_amplitude=-2.0, step_time=0.2)
+
+
+def test_every_metric_of_two_hand_made_episodes():
+    from twsbr_gym import metrics
+
+    tr = _two_episodes()
+    e0 = np.abs(tr.error[:10, 0])  # the samples before the 10 actions of sub-env 0
+    e1 = np.abs(tr.error[:4, 1])  # sub-env 1 took 4 steps
+    np.testing.assert_allclose(metrics.ise(tr), [np.sum(e0**2) * 0.1, np.sum(e1**2) * 0.1], rtol=1e-12)
+    np.testing.assert_allclose(metrics.iae(tr), [np.sum(e0) * 0.1, np.sum(e1) * 0.1], rtol=1e-12)
+    np.testing.assert_allclose(metrics.itae(tr), [np.sum(tr.t[:10] * e0) * 0.1, np.sum(tr.t[:4] * e1) * 0.1],
+                               rtol=1e-12)
+    # |e| <= 2 % of 2 m = 0.04 m from sample 6 on (e = 0.02 there): settled 0.6 - 0.2 = 0.4 s after the step
+    np.testing.assert_allclose(metrics.settling_time(tr), [0.4, np.inf], rtol=1e-12)
+    np.testing.assert_allclose(metrics.overshoot(tr), [15.0, 0.0], rtol=1e-12)  # -2.3 m: 0.3 / 2 beyond a -2 m step
+    np.testing.assert_allclose(metrics.max_tilt(tr), [0.2, 0.6], rtol=1e-12)  # up to the last sample observed
+    np.testing.assert_allclose(metrics.peak_voltage(tr), [3.0, 4.0])  # the 50 V after the fall are not counted
+    np.testing.assert_allclose(metrics.control_energy(tr), [14 * 0.1, 64 * 0.1], rtol=1e-12)
+    np.testing.assert_allclose(metrics.chattering(tr), [(3 + 5 + 3) / 1.0, (0 + 8 + 8) / 0.4], rtol=1e-12)
+    np.testing.assert_allclose(metrics.hitting_time(tr), [0.2, np.inf], rtol=1e-12)  # |s| <= 1 at sample 4
+    np.testing.assert_allclose(metrics.fall_time(tr), [np.nan, 0.4], rtol=1e-12)
+    np.testing.assert_allclose(metrics.final_error(tr), [0.0, 1.4], atol=1e-12)
+    np.testing.assert_allclose(metrics.fitness(tr), [metrics.ise(tr)[0], 1000 + 100 * (1.0 - 0.4) + metrics.ise(tr)[1]],
+                               rtol=1e-12)
+    summary = metrics.summarize(tr)
+    assert set(summary) == set(metrics.METRIC_UNITS) and summary["fell"].tolist() == [False, True]
+    assert metrics.row(summary, 1)["settling_time"] is None and metrics.row(summary, 0)["settling_time"] == 0.4
+    assert metrics.tracked(summary["fell"], np.array([0.0199, 0.0])).tolist() == [True, False]
+    assert metrics.tracked(np.array([False]), np.array([0.02])).tolist() == [False]  # strictly inside 2 cm
+    no_layer = _two_episodes()
+    no_layer.sliding = None
+    assert np.isnan(metrics.hitting_time(no_layer)).all()
+
+
+def test_the_step_by_step_objective_gives_the_lqr_its_documented_costs():
+    """The objective's numpy path (the one without numba) on the LQR preset: ISE 1.0453 from
+    theta0 = 0.1 and 1.3427 from rest (docs/results), 1,000 upright steps each."""
+    from tuners.tuning.objective import ControllerObjective
+
+    obj = ControllerObjective("lqr", fused=False)
+    j, ise, fell = obj.episode_costs(obj.space.defaults)
+    np.testing.assert_allclose(ise, [[1.0453, 1.3427]], atol=1e-4)
+    assert np.array_equal(j, ise) and not fell.any() and (obj.env_steps, obj.episodes_run) == (2000, 2)
+    assert obj(obj.space.defaults) == pytest.approx(ise.sum(), rel=1e-12)
+    doc = obj.describe()
+    assert {k: doc[k] for k in ("controller", "objective", "max_voltage", "seed", "max_episode_steps")} == {
+        "controller": "lqr", "objective": "benchmark", "max_voltage": 24.0, "seed": 0, "max_episode_steps": 1000}
+    assert [(e["name"], e["initial_tilt"], e["reference"]) for e in doc["episodes"]] == [
+        ("theta0=0.1", 0.1, "step"), ("rest", 0.0, "step")]
+
+
+def test_the_monte_carlo_objective_describes_its_draws_and_seeds_each_episode():
+    from tuners.evaluation import noise_seeds, training_draw_seeds
+    from tuners.tuning.objective import ControllerObjective
+    from twsbr_gym.errors import InvalidArgument
+
+    obj = ControllerObjective("sfsmc", "monte-carlo", draws=3, seed=2)
+    doc = obj.describe()
+    assert (doc["draws"], doc["fall_weight"], doc["first_draw_seed"]) == (3, 10.0, training_draw_seeds(2, 1)[0])
+    assert "episodes" not in doc and obj.n_episodes == 5
+    one = [2, 3, *noise_seeds(training_draw_seeds(2, 3))]  # the nominal episodes at seed + j, then each draw's
+    assert obj._seeds(2) == one * 2 and ControllerObjective("lqr", seed=7)._seeds(3) == 7
+    for draws in (0, True, 2.0):
+        with pytest.raises(InvalidArgument) as info:
+            ControllerObjective("lqr", draws=draws)
+        assert str(info.value) == f"draws: must be an integer >= 1, got {draws!r}"
+    with pytest.raises(InvalidArgument) as info:
+        ControllerObjective("lqr", objective="hard")
+    assert str(info.value) == "unknown objective 'hard'; allowed: benchmark, robust, single, monte-carlo"
+
+
+def test_settling_and_hitting_times_on_the_edges():
+    """Four hand-made episodes of a 1 m step at t0 = 0 (dt = 0.1 s, 10 steps): 0 fell at step 3;
+    1 sits exactly on the 2 % band from 0.5 s; 2 leaves the band at its last sample; 3 is on
+    the reference from the start."""
+    from twsbr_gym import metrics
+    from twsbr_gym.rollout import Trajectory
+
+    e = np.full((11, 4), 0.01)
+    e[:, 0] = 0.5
+    e[:5, 1], e[5:, 1] = 0.5, 0.02  # exactly on the band is inside it
+    e[[0, 1, 10], 2] = 0.3
+    e[:, 3] = 0.0
+    s = np.full((11, 4), 3.0)
+    s[4:, 0] = 0.0  # inside only after the fall: never observed
+    s[3:, 1] = 1.0  # exactly on the boundary layer
+    s[10, 2] = 0.0  # enters at the last sample
+    volt = np.full((10, 4), 0.5)
+    tr = Trajectory(t=np.arange(11) * 0.1, x=1 - e, x_dot=0 * e, theta=0 * e, theta_dot=0 * e, x_ref=np.ones((11, 4)),
+                    error=e, voltage=volt, action=volt / 24, sliding=s, boundary_layer=1.0,
+                    steps=np.array([3, 10, 10, 10]), fell=np.array([True, False, False, False]), dt=0.1,
+                    step_amplitude=1.0, step_time=0.0)
+    np.testing.assert_allclose(metrics.settling_time(tr), [np.inf, 0.5, np.inf, 0.0])
+    np.testing.assert_allclose(metrics.hitting_time(tr), [np.inf, 0.3, 1.0, np.inf])
+    np.testing.assert_allclose(metrics.peak_voltage(tr), [0.5] * 4)  # samples after the fall count as 0 V
+    flat = Trajectory(**{**tr.__dict__, "step_amplitude": 0.0})  # no step: the band is 0.02 m, overshoot 0
+    np.testing.assert_allclose(metrics.settling_time(flat), [np.inf, 0.5, np.inf, 0.0])
+    np.testing.assert_array_equal(metrics.overshoot(flat), np.zeros(4))
+    got = metrics.tracked(np.array([0, 1]), np.array([0.0, 0.0]))
+    assert got.dtype == bool and got.tolist() == [True, False]
+
+
+def test_the_start_tilt_must_lie_within_the_bounds_normals_by_eight_standard_deviations():
+    from twsbr_gym.task import EnvConfig
+
+    for tilt in ({"normal": [0.0, 0.36]}, {"uniform": [-math.pi, math.pi]}, {"normal": [-2.8, 0.04]}):
+        EnvConfig.build(initial_tilt=tilt)  # 8 x 0.36 = 2.88 rad; the bounds themselves; -2.8 - 0.32 > -pi
+    for tilt in ({"normal": [-3.0, 0.02]}, {"normal": [3.0, 0.02]}, {"normal": [0.0, 0.4]}, {"uniform": [-4.0, 0.0]},
+                 {"uniform": [0.0, 3.2]}):
+        with pytest.raises(ValueError, match="initial_tilt must lie within the observation bounds"):
+            EnvConfig.build(initial_tilt=tilt)
+    assert EnvConfig.build(payload_position=-0.5).payload_position == -0.5  # below the axle is a position too
+
+
+def test_force_terms_of_a_sine_and_of_no_force_against_the_formula():
+    from twsbr_gym.uncertainty import Force, force_terms
+
+    heights = np.array([[0.4, 0.2, 0.0], [0.6, 0.3, 0.0]])
+    sine = Force(profile="sine", amplitude=3.0, start=1.0, duration=2.0, frequency=0.25, point="com")
+    terms = sine.sample(np.random.default_rng(0), 2)["force_terms"]
+    f, m = force_terms(np.array([2.0, 2.5]), terms, heights)  # 3 sin(2 pi 0.25 (t - 1))
+    np.testing.assert_allclose(f, [3.0, 3.0 * math.sin(0.75 * math.pi)], rtol=1e-12)
+    np.testing.assert_allclose(m, f * [0.2, 0.3], rtol=1e-12)  # each sub-env's own CoM height
+    np.testing.assert_array_equal(force_terms(np.array([3.0, 0.5]), terms, heights)[0], [0.0, 0.0])  # outside
+    f, m = force_terms(np.array([1.0, 2.0]), np.zeros((2, 0, 6)), heights)
+    assert f.tolist() == [0.0, 0.0] and m.tolist() == [0.0, 0.0]
+
+
+def test_force_profiles_draw_their_documented_terms():
+    from twsbr_gym.uncertainty import MAX_GUSTS, Force, Normal
+
+    step = Force(profile="step", amplitude=2.0, start=1.5, duration=0.5).sample(np.random.default_rng(0), 1)
+    assert step["force_terms"][0, 0, 2:4].tolist() == [1.5, math.inf]  # a step lasts for ever
+    impulse = Force(profile="impulse", amplitude=0.3, start=1.0, dt=0.02).sample(np.random.default_rng(0), 1)
+    assert impulse["force_terms"][0, 0, 1:4].tolist() == pytest.approx([15.0, 1.0, 1.02])  # 0.3 N s over 0.02 s
+    gusts = Force(profile="gusts", amplitude=Normal(4.0, 0.0), start=1.0, duration=2.0, rate=1.5, gust_duration=0.2)
+    terms = gusts.sample(np.random.default_rng(7), 3)["force_terms"]
+    rng = np.random.default_rng(7)  # the documented draw order: counts, arrival times, amplitudes
+    count = rng.poisson(3.0, size=3)
+    starts = 1.0 + rng.uniform(0.0, 2.0, size=(3, MAX_GUSTS))
+    scale = 4.0 + 0.0 * rng.standard_normal(3)  # the amplitude's own draw (a normal of zero width)
+    amps = scale[:, None] * rng.standard_normal((3, MAX_GUSTS))
+    amps[np.arange(MAX_GUSTS)[None, :] >= count[:, None]] = 0.0
+    np.testing.assert_allclose(terms[..., 2], starts, rtol=1e-12)
+    np.testing.assert_allclose(terms[..., 3], starts + 0.2, rtol=1e-12)
+    np.testing.assert_allclose(terms[..., 1], amps, rtol=1e-12)
+    assert [int(np.count_nonzero(row)) for row in terms[..., 1]] == count.tolist()
+
+
+def test_the_limits_of_a_force_are_on_the_documented_side():
+    from twsbr_gym.uncertainty import Force
+
+    Force(duration=0.0, frequency=0.0, rate=0.0, gust_duration=0.0, dt=1.0)  # zero is allowed but for dt
+    Force(profile="gusts", rate=2.0, duration=4.0)  # 8 expected gusts: the most allowed
+    for make, message in ((lambda: Force(dt=0.0), "force dt must be >= 0 (dt > 0), got 0.0"),
+                          (lambda: Force(profile="gusts", rate=2.01, duration=4.0), "rate x duration"),
+                          (lambda: Force(profile="gusts", duration=math.inf),
+                           "gusts need a finite duration (the window in which they arrive)"),
+                          (lambda: Force(start="soon"), "force start: expected a number")):
+        with pytest.raises(ValueError) as info:
+            make()
+        assert message in str(info.value)
+
+
+def test_the_mismatch_noise_and_empty_draws_are_the_documented_ones():
+    from twsbr_gym.uncertainty import Actuator, Force, ParameterMismatch, SensorNoise, UncertaintySet, Uniform
+
+    names = PlantParams.names()
+    mismatch = ParameterMismatch(relative=0, factors={"body_mass": 2})
+    assert type(mismatch.relative) is float and type(mismatch.factors["body_mass"]) is float
+    drawn = ParameterMismatch(relative=0.1, factors={"gravity": 1.0}).sample(np.random.default_rng(5), 3)["factors"]
+    rng = np.random.default_rng(5)
+    for j, name in enumerate(names):  # one uniform draw per parameter, in the parameters' order
+        want = np.ones(3) if name == "gravity" else rng.uniform(0.9, 1.1, size=3)
+        np.testing.assert_array_equal(drawn[:, j], want)
+    noise = SensorNoise(std={"theta": 0.1}, bias=-0.2, bias_std=0.05)  # a negative bias is a bias
+    assert noise.std == (0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0)
+    got = noise.sample(np.random.default_rng(2), 2)["noise_bias"]
+    np.testing.assert_allclose(got, np.array([-0.2] * 4 + [0.0] * 3) + np.array([0.05] * 4 + [0.0] * 3)
+                               * np.random.default_rng(2).standard_normal((2, 7)), rtol=1e-12)
+    empty = UncertaintySet().sample_episode(np.random.default_rng(0), 2)
+    assert empty["payload_mass"].tolist() == [0.0, 0.0] and empty["payload_position"].tolist() == [1.0, 1.0]
+    assert empty["force_terms"].shape == (2, 0, 6) and empty["delay"].dtype == np.int64
+    assert empty["voltage_limit"].tolist() == [math.inf] * 2 and empty["factors"].shape == (2, len(names))
+    two = UncertaintySet([Force(), Force(profile="step")]).sample_episode(np.random.default_rng(0), 2)
+    assert two["force_terms"].shape == (2, 2, 6) and two["force_terms"][0, 1, 3] == math.inf
+    for kind in (ParameterMismatch(), SensorNoise(), Actuator()):
+        with pytest.raises(ValueError, match=f"at most one {kind.kind} model per env"):
+            UncertaintySet([kind, kind])
+    with pytest.raises(ValueError, match="actuator voltage_limit must be > 0 V"):
+        Actuator(voltage_limit={"uniform": [-1.0, 24.0]})
+    for bad in ((0.0, math.inf), (math.nan, 1.0)):
+        with pytest.raises(ValueError, match="uniform needs finite low <= high"):
+            Uniform(*bad)
+    assert Uniform(1.0, 1.0).bounds == (1.0, 1.0)
+    rng_a, rng_b = np.random.default_rng(9), np.random.default_rng(9)
+    Uniform(0.0, 1.0).sample_one(rng_a)
+    rng_b.random()  # one draw, not two: the generator moves on by exactly one number
+    assert rng_a.random() == rng_b.random()
+
+
+def test_mcs_phases_ties_and_infinite_steps():
+    import copy
+
+    from tuners.optimizers.mcs import MCS
+
+    opt = MCS([-1.0, -1.0], [1.0, 1.0], iterations=3, population=6, seed=3, beta=0.5)  # beta in (0, 2]
+    x0 = opt.ask()
+    f0 = np.arange(6, 0, -1.0)
+    opt.tell(x0, f0)
+    assert opt.best_cost == 1.0 and np.array_equal(opt.best_x, x0[5]) and opt.phase == "iterate"
+    x1 = opt.ask()
+    opt.tell(x1, f0)  # every new nest is as good as its old one: not worse, so it is kept
+    np.testing.assert_array_equal(opt.x, x1)
+    assert opt.phase == "discover"
+    opt.check_progress()  # a checkpoint taken here describes one point of the run
+    resumed = MCS([-1.0, -1.0], [1.0, 1.0], iterations=3, population=6, seed=3, beta=0.5)
+    resumed.load_state_dict(copy.deepcopy(opt.state_dict()))
+    np.testing.assert_array_equal(resumed.ask(), opt.ask())
+    opt.tell(opt.ask(), f0)
+    assert opt.phase == "iterate" and opt.t == 1
+
+    inf = MCS([-1.0, -1.0], [1.0, 1.0], iterations=2, population=6, seed=4)
+    start = inf.ask()
+    inf.tell(start, np.arange(6.0))  # the best nest is nest 0
+    inf.levy = lambda n, d: np.full((n, d), np.inf)  # an infinite Levy step
+    e = copy.deepcopy(inf.rng).standard_normal((6, 2))
+    step = (inf.x - inf.x[0]) * e  # the sign of each infinite move; 0 x inf for the best nest itself
+    expected = np.where(step > 0, 1.0, np.where(step < 0, -1.0, 0.0))  # to the walls; the best nest's NaN -> 0
+    np.testing.assert_array_equal(inf.ask(), expected)
+
+
+def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_episodes():
+    from gymnasium.vector import AutoresetMode
+
+    from controllers.spec import ControllerSpec
+    from tuners.tuning.objective import ControllerObjective, objective_episodes
+    from twsbr_gym import metrics
+    from twsbr_gym.rollout import make_rollout_env, rollout
+    from twsbr_gym.scenarios import resolve_scenario
+
+    obj = ControllerObjective("sfsmc", "single", fused=False, max_voltage=12.0, max_episode_steps=300)
+    weak = np.array(obj.space.bounds[0])  # the weakest gains: falls from theta0 = 0.1
+    j, ise, fell = obj.episode_costs(weak)
+    tr = rollout(ControllerSpec("sfsmc").build(weak, max_voltage=12.0), make_rollout_env(
+        1, initial_tilt=0.1, max_voltage=12.0, max_episode_steps=300), seed=0)
+    assert fell[0, 0] and tr.fell[0]
+    assert ise[0, 0] == pytest.approx(metrics.ise(tr)[0], rel=1e-12)  # nothing added after the fall
+    assert obj.env_steps == tr.steps[0]
+    obj.episode_costs(weak)
+    assert obj.episodes_run == 2 and obj.env_steps == 2 * tr.steps[0]
+    env = obj.env(3)
+    assert (env.num_envs, env.max_voltage, env.max_episode_steps, env.common_random_numbers,
+            env.autoreset_mode) == (3, 12.0, 300, 1, AutoresetMode.DISABLED)
+    outside = np.array(obj.space.bounds[1]) * 2  # beyond the box: built anyway (the tuners clip, not the policy)
+    assert obj.make_policy(outside[None, :]).max_voltage == 12.0
+
+    assert objective_episodes(scenarios=["nominal"]) == (resolve_scenario("nominal"),)
+    mc = objective_episodes("monte-carlo", draws=2)
+    assert mc == objective_episodes("monte-carlo", draws=2, seed=0) != objective_episodes("monte-carlo", draws=2, seed=1)
+    assert ControllerObjective("lqr", "monte-carlo", draws=1).n_episodes == 3

@@ -126,13 +126,13 @@ BATCHED_RULE = make_step_rule(np.where, np.minimum, np.maximum)
 """The step rule on numpy arrays (the vector env's numpy path)."""
 
 
-def _positive(name: str, value: Any, allow_zero: bool = False) -> float:
+def _positive(name: str, value: Any) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"{name} must be > 0, got {value!r}")
     return v
 
 

@@ -136,18 +136,21 @@ def as_distribution(value: Any, name: str = "value") -> Distribution:
         return value
     if isinstance(value, bool):
         raise ValueError(f"{name}: expected a number or {{'uniform': [lo, hi]}} / {{'normal': [mean, std]}}, got {value!r}")
-    if isinstance(value, int | float | np.floating | np.integer):
-        return Fixed(float(value))
-    if isinstance(value, dict) and len(value) == 1:
-        (kind, args), = value.items()
-        try:
-            lo, hi = (float(v) for v in args)
-        except (TypeError, ValueError):
-            lo = hi = None
-        if lo is not None and kind == "uniform":
-            return Uniform(lo, hi)
-        if lo is not None and kind == "normal":
-            return Normal(lo, hi)
+    try:
+        if isinstance(value, int | float | np.floating | np.integer):
+            return Fixed(float(value))
+        if isinstance(value, dict) and len(value) == 1:
+            (kind, args), = value.items()
+            try:
+                lo, hi = (float(v) for v in args)
+            except (TypeError, ValueError):
+                lo = hi = None
+            if lo is not None and kind == "uniform":
+                return Uniform(lo, hi)
+            if lo is not None and kind == "normal":
+                return Normal(lo, hi)
+    except ValueError as exc:  # a number or bounds the distribution refuses: say whose
+        raise ValueError(f"{name}: {exc}") from None
     raise ValueError(f"{name}: expected a number or {{'uniform': [lo, hi]}} / {{'normal': [mean, std]}}, got {value!r}")
 
 

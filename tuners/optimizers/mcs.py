@@ -81,13 +81,13 @@ class MCS(Optimizer):
                 xn = self.x + self.alpha0 * s * (self.x - g) * e
             else:
                 xn = w * self.x + self.alpha0 * s * (self.x - g) * e
-            return np.clip(np.nan_to_num(xn, nan=0.0, posinf=np.inf, neginf=-np.inf), self.lower, self.upper)
+            return np.where(np.isnan(xn), 0.0, xn)  # a 0 x inf step; ask() clips to the box
         # discovery
         k = self.rng.uniform(size=(n, d)) > self.pa
         r = self.rng.uniform()
         p1 = self.rng.permutation(n)
         p2 = self.rng.permutation(n)
-        return np.clip(self.x + r * (self.x[p1] - self.x[p2]) * k, self.lower, self.upper)
+        return self.x + r * (self.x[p1] - self.x[p2]) * k  # ask() clips to the box
 
     def _tell(self, x, f):
         if self.phase == "init":
@@ -102,5 +102,4 @@ class MCS(Optimizer):
             self.phase = "discover"
             return
         i = int(np.argmin(self.f))
-        self.phase = "iterate"
-        self._finish_iteration(self.x[i], self.f[i])
+        self._finish_iteration(self.x[i], self.f[i])  # back to "iterate", or "done"

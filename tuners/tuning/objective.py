@@ -139,7 +139,9 @@ class ControllerObjective:
         n, m = x.shape[0], self.n_episodes
         policy = self.make_policy(np.repeat(x, m, axis=0))
         env = self.env(n)
-        if self.fused and episode_kernel.available():
+        # The compiled branch is out of mutation testing's reach (numba cannot compile mutmut's
+        # trampolines); tests/test_robustness.py holds it equal to the step-by-step path below.
+        if self.fused and episode_kernel.available():  # pragma: no mutate block
             if n not in self._batches:  # the episodes are a function of the seed: tabulate them once
                 self._batches[n] = env.start_episodes(self.max_episode_steps, seed=self._seeds(n))
             batch = self._batches[n]
