@@ -74,6 +74,26 @@ EQUIVALENT: dict[str, str] = {
     "the next line broadcasts to the n sub-envs anyway; an array of heights ignores n",
     "twsbr_gym.metrics.x_overshoot__mutmut_18": "dividing by sign(A) is multiplying by it: sign(A) is +1 or -1 on "
     "this path (A != 0)",
+    "twsbr_gym.metrics.x_settling_time__mutmut_26": "the slice ends past the last sample either way: an upright "
+    "episode's last sample is the final one (steps = T), and fallen episodes are skipped before it",
+    "twsbr_gym.uncertainty.x__per_component__mutmut_18": "the values become floats one by one when they are stored",
+    "twsbr_gym.uncertainty.x__per_component__mutmut_20": "the values become floats one by one when they are stored",
+    "twsbr_gym.uncertainty.xǁActuatorǁsample__mutmut_26": "numpy's default integer is int64 on the 64-bit Linux "
+    "this runs on (the dtype pins it elsewhere)",
+    "twsbr_gym.uncertainty.xǁActuatorǁsample__mutmut_29": "numpy's default integer is int64 on the 64-bit Linux "
+    "this runs on (the dtype pins it elsewhere)",
+    "twsbr_gym.uncertainty.x_force_terms__mutmut_1": "with no force terms the general path sums zero terms to the "
+    "same zero force and moment",
+    "twsbr_gym.uncertainty.x_force_terms__mutmut_48": "take_along_axis's default axis is -1, which is axis 1 of "
+    "the (n, 3) heights",
+    "tuners.tuning.objective.xǁControllerObjectiveǁmake_policy__mutmut_3": "strict=None is as false as strict=False",
+    "tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_4": _PROMOTES,
+    "tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_6": _PROMOTES,
+    "tuners.tuning.objective.xǁControllerObjectiveǁdescribe__mutmut_23": "the first of two training draw seeds is "
+    "the first of one",
+    "tuners.optimizers.mcs.xǁMCSǁlevy__mutmut_14": "numpy's normal(0.0) has the scale 1.0 by default",
+    "tuners.optimizers.mcs.xǁMCSǁ_ask__mutmut_61": "a uniform draw equals pa with probability 0: > and >= discover "
+    "the same components",
     "twsbr_gym.metrics.x_chattering__mutmut_13": "taken[k] = k < steps is monotone and steps >= 1, so "
     "taken[1:] & taken[:1] equals taken[1:] & taken[:-1]",
 }

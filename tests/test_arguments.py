@@ -112,6 +112,10 @@ REFUSALS = [
      "'com_height', 'wheel_radius', 'torque_constant', 'back_emf_constant', 'resistance', 'gravity']"),
     (lambda: ParameterMismatch(factors={"body_mass": -1.0}), "mismatch factor for body_mass must be > 0, got -1.0"),
     (lambda: ParameterMismatch(parameters=5), "mismatch parameters must be a list of parameter names, got 5"),
+    (lambda: ParameterMismatch(factors=[1.1]), "mismatch factors must be a table of parameter: factor, got [1.1]"),
+    (lambda: as_distribution("x"), "value: expected a number or {'uniform': [lo, hi]} / {'normal': [mean, std]}, "
+                                   "got 'x'"),
+    (lambda: Force(profile="gusts", duration=INF), "gusts need a finite duration (the window in which they arrive)"),
     (lambda: SensorNoise(std=-0.1), "sensor noise std must be >= 0, got [-0.1, -0.1, -0.1, -0.1, 0.0, 0.0, 0.0]"),
     (lambda: SensorNoise(std={"speed": 0.1}),
      "sensor noise std: unknown observation component(s) ['speed']; allowed: ['x', 'x_dot', 'theta', 'theta_dot', "

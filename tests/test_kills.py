@@ -831,6 +831,7 @@ def test_the_limits_of_a_force_are_on_the_documented_side():
                           (lambda: Force(profile="gusts", rate=2.01, duration=4.0), "rate x duration"),
                           (lambda: Force(profile="gusts", duration=math.inf),
                            "gusts need a finite duration (the window in which they arrive)"),
+                          (lambda: Force(point="knee"), "unknown force point 'knee'"),
                           (lambda: Force(start="soon"), "force start: expected a number")):
         with pytest.raises(ValueError) as info:
             make()
@@ -914,19 +915,20 @@ def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_e
     from twsbr_gym.rollout import make_rollout_env, rollout
     from twsbr_gym.scenarios import resolve_scenario
 
-    obj = ControllerObjective("sfsmc", "single", fused=False, max_voltage=12.0, max_episode_steps=300)
-    weak = np.array(obj.space.bounds[0])  # the weakest gains: falls from theta0 = 0.1
+    obj = ControllerObjective("sfsmc", fused=False, max_voltage=12.0, max_episode_steps=300)
+    weak = np.array(obj.space.bounds[0])  # the weakest gains: 0 V; falls from theta0 = 0.1, stays at rest from 0
     j, ise, fell = obj.episode_costs(weak)
     tr = rollout(ControllerSpec("sfsmc").build(weak, max_voltage=12.0), make_rollout_env(
         1, initial_tilt=0.1, max_voltage=12.0, max_episode_steps=300), seed=0)
-    assert fell[0, 0] and tr.fell[0]
+    assert fell.tolist() == [[True, False]] and tr.fell[0]
     assert ise[0, 0] == pytest.approx(metrics.ise(tr)[0], rel=1e-12)  # nothing added after the fall
-    assert obj.env_steps == tr.steps[0]
+    assert ise[0, 1] == pytest.approx(2.0, rel=1e-12)  # at rest at 0 m: a 1 m error from 1 s to 3 s
+    assert obj.env_steps == tr.steps[0] + 300
     obj.episode_costs(weak)
-    assert obj.episodes_run == 2 and obj.env_steps == 2 * tr.steps[0]
+    assert obj.episodes_run == 4 and obj.env_steps == 2 * (tr.steps[0] + 300)
     env = obj.env(3)
     assert (env.num_envs, env.max_voltage, env.max_episode_steps, env.common_random_numbers,
-            env.autoreset_mode) == (3, 12.0, 300, 1, AutoresetMode.DISABLED)
+            env.autoreset_mode) == (6, 12.0, 300, 2, AutoresetMode.DISABLED)  # 3 candidates x 2 episodes
     outside = np.array(obj.space.bounds[1]) * 2  # beyond the box: built anyway (the tuners clip, not the policy)
     assert obj.make_policy(outside[None, :]).max_voltage == 12.0
 
@@ -934,3 +936,62 @@ def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_e
     mc = objective_episodes("monte-carlo", draws=2)
     assert mc == objective_episodes("monte-carlo", draws=2, seed=0) != objective_episodes("monte-carlo", draws=2, seed=1)
     assert ControllerObjective("lqr", "monte-carlo", draws=1).n_episodes == 3
+
+
+def test_uncertainty_draws_consume_the_generator_as_documented():
+    from twsbr_gym.uncertainty import Force, Normal, UncertaintySet, Uniform
+
+    rng_a, rng_b = np.random.default_rng(11), np.random.default_rng(11)
+    assert Normal(1.0, 2.0).sample_one(rng_a) == 1.0 + 2.0 * rng_b.standard_normal()
+    assert rng_a.random() == rng_b.random()  # one normal drawn, not two
+    assert UncertaintySet().sample_episode(np.random.default_rng(0))["payload_mass"].shape == (1,)  # one sub-env
+    gusts = Force(profile="gusts", start=Uniform(1.0, 2.0), duration=1.0, rate=2.0, amplitude=5.0)
+    terms = gusts.sample(np.random.default_rng(3), 4)["force_terms"]
+    rng = np.random.default_rng(3)
+    rng.poisson(2.0, size=4)
+    first = rng.uniform(1.0, 2.0, size=4)  # each sub-env's window starts at its own draw
+    np.testing.assert_allclose(terms[..., 2], first[:, None] + rng.uniform(0.0, 1.0, size=(4, 16)), rtol=1e-12)
+
+
+def test_the_objective_warns_only_for_the_single_episode_and_takes_custom_scenarios():
+    import warnings
+
+    from tuners.tuning.objective import ControllerObjective, GameableObjectiveWarning, objective_episodes
+    from twsbr_gym.scenarios import resolve_scenario
+
+    with pytest.warns(GameableObjectiveWarning) as caught:
+        ControllerObjective("lqr", "single")
+    assert str(caught[0].message) == ("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find "
+                                      "controllers with no position loop that let the initial lean carry the robot ~1 m")
+    assert caught[0].filename == __file__  # reported where the objective was made
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ControllerObjective("lqr")
+        custom = ControllerObjective("smc:aggregated", "single", scenarios=["nominal"])
+    assert custom.episodes == (resolve_scenario("nominal"),) and custom.describe()["objective"] is None
+    assert {k: custom.describe()[k] for k in ("variant", "switching")} == {"variant": "aggregated", "switching": True}
+    assert objective_episodes() == objective_episodes("benchmark") != objective_episodes("robust")
+    mc = ControllerObjective("lqr", "monte-carlo", draws=2, seed=5)
+    assert mc.episodes == objective_episodes("monte-carlo", draws=2, seed=5)
+
+
+def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path):
+    import hashlib
+    import json as _json
+    import os
+    import stat
+
+    from tuners.runtime.files import atomic_write, content_digest, write_json
+
+    path = tmp_path / "doc.json"
+    write_json(path, {"b": 1, "a": float("nan"), "c": np.float64(0.5)})
+    assert path.read_text() == '{\n  "b": 1,\n  "a": null,\n  "c": 0.5\n}'  # indent 2, NaN as null, no newline
+    write_json(path, {"b": 1, "a": 2}, indent=None, sort_keys=True, newline=True)
+    assert path.read_text() == '{"a": 2, "b": 1}\n'
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o644
+    with pytest.raises(TypeError):
+        atomic_write(tmp_path / "bad.bin", "not bytes")  # a failed write leaves nothing behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["doc.json"]
+    payload = {"z": [1, 2], "a": {"y": 0.5}}
+    assert content_digest(payload) == hashlib.sha256(b'{"a":{"y":0.5},"z":[1,2]}').hexdigest()
+    assert _json.loads(path.read_text()) == {"a": 2, "b": 1}

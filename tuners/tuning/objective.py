@@ -110,10 +110,10 @@ class ControllerObjective:
         if self.objective == "single" and not self.scenarios:
             warnings.warn("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find controllers with "
                           "no position loop that let the initial lean carry the robot ~1 m", GameableObjectiveWarning,
-                          stacklevel=2)
+                          stacklevel=3)  # past the dataclass __init__, to the caller
         self.space: ParameterSpace = self.spec.space
         self._envs: dict[int, TWSBRVectorEnv] = {}
-        self._batches: dict[int, EpisodeBatch] = {}
+        self._batches: dict[int, EpisodeBatch] = {}  # pragma: no mutate (the compiled branch's)
         self.env_steps = 0
         self.episodes_run = 0
 
