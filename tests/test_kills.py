@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -963,7 +964,8 @@ def test_the_objective_warns_only_for_the_single_episode_and_takes_custom_scenar
         ControllerObjective("lqr", "single")
     assert str(caught[0].message) == ("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find "
                                       "controllers with no position loop that let the initial lean carry the robot ~1 m")
-    assert caught[0].filename == __file__  # reported where the objective was made
+    if not os.environ.get("TWSBR_MUTATION"):  # mutmut's trampolines add frames between the caller and the warning
+        assert caught[0].filename == __file__  # reported where the objective was made
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         ControllerObjective("lqr")
