@@ -91,6 +91,9 @@ EQUIVALENT: dict[str, str] = {
     "tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_6": _PROMOTES,
     "tuners.tuning.objective.xǁControllerObjectiveǁdescribe__mutmut_23": "the first of two training draw seeds is "
     "the first of one",
+    "tuners.runtime.files.x_write_json__mutmut_8": "jsonable has already made NaN and inf null, so json.dumps never meets one",
+    "tuners.runtime.files.x_write_json__mutmut_12": "jsonable has already made NaN and inf null, so json.dumps never meets one",
+    "tuners.runtime.files.x_write_json__mutmut_14": "jsonable has already made NaN and inf null, so json.dumps never meets one",
     "tuners.optimizers.mcs.xǁMCSǁlevy__mutmut_14": "numpy's normal(0.0) has the scale 1.0 by default",
     "tuners.optimizers.mcs.xǁMCSǁ_ask__mutmut_61": "a uniform draw equals pa with probability 0: > and >= discover "
     "the same components",

@@ -997,3 +997,19 @@ def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path):
     payload = {"z": [1, 2], "a": {"y": 0.5}}
     assert content_digest(payload) == hashlib.sha256(b'{"a":{"y":0.5},"z":[1,2]}').hexdigest()
     assert _json.loads(path.read_text()) == {"a": 2, "b": 1}
+
+
+def test_an_atomic_write_goes_through_a_hidden_temporary_file_beside_its_target(tmp_path, monkeypatch):
+    import os
+
+    from tuners.runtime.files import atomic_write
+
+    moves = []
+    real = os.replace
+    monkeypatch.setattr(os, "replace", lambda src, dst: moves.append((src, dst)) or real(src, dst))
+    target = tmp_path / "result.json"
+    atomic_write(target, b"{}")
+    (src, dst), = moves
+    src = type(target)(src)
+    assert dst == target and src.parent == target.parent  # a rename within one folder (one file system)
+    assert src.name.startswith(".result.json.") and src.name.endswith(".tmp") and target.read_bytes() == b"{}"
