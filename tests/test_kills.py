@@ -904,7 +904,8 @@ def test_mcs_phases_ties_and_infinite_steps():
     e = copy.deepcopy(inf.rng).standard_normal((6, 2))
     step = (inf.x - inf.x[0]) * e  # the sign of each infinite move; 0 x inf for the best nest itself
     expected = np.where(step > 0, 1.0, np.where(step < 0, -1.0, 0.0))  # to the walls; the best nest's NaN -> 0
-    np.testing.assert_array_equal(inf.ask(), expected)
+    with np.errstate(invalid="ignore"):  # the best nest's 0 x inf
+        np.testing.assert_array_equal(inf.ask(), expected)
 
 
 def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_episodes():
