@@ -14,7 +14,7 @@ from twsbr_gym.dynamics import SCALAR
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.task import OBS_HIGH, SCALAR_RULE, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
+from twsbr_gym.task import OBS_HIGH, SCALAR_RULE, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, sensor_reading
 from twsbr_gym.uncertainty import Model, UncertaintySet, force_terms
 
 __all__ = ["TWSBREnv", "action_to_float", "merge_scenario", "NUMERIC_KINDS"]
@@ -302,9 +302,9 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
 
     def _observation(self, ref: list[float] | None = None) -> np.ndarray:
         obs = np.array([*self.state, *(self._ref(self._k) if ref is None else ref)])
-        if self._noisy:  # a sensor reads within its range: the noisy reading stays in the space
-            obs = np.clip(obs + self.draw["noise_bias"][0] + self.draw["noise_std"][0] * self.np_random.standard_normal(7),
-                          -OBS_HIGH, OBS_HIGH)
+        if self._noisy:
+            obs = sensor_reading(obs, self.draw["noise_bias"][0] + self.draw["noise_std"][0]
+                                 * self.np_random.standard_normal(7))
         return obs
 
     def render(self):

@@ -79,6 +79,12 @@ def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_lim
     return fallen, lost, inside ^ True
 
 
+def sensor_reading(obs: np.ndarray, noise: Any) -> np.ndarray:
+    """A noisy reading of ``obs`` (rows of 7), clipped into the observation space: a sensor reads
+    within its range (the single env and both noise paths of the vector env)."""
+    return np.clip(obs + noise, -OBS_HIGH, OBS_HIGH)
+
+
 class StepRule(NamedTuple):
     """One control period's rule around the physics: ``command`` (clip the action, then the
     amplifier) before :attr:`twsbr_gym.dynamics.Dynamics.advance`, ``judge`` (outcome, reward)

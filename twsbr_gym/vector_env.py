@@ -18,7 +18,7 @@ from twsbr_gym.env import NUMERIC_KINDS, check_options, merge_scenario, parse_st
 from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.task import BATCHED_RULE, OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant
+from twsbr_gym.task import BATCHED_RULE, OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, sensor_reading
 from twsbr_gym.uncertainty import TERM_FIELDS, force_terms
 
 TILT_BLOCK = 64
@@ -466,9 +466,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         each noisy sub-env draws from its own generator."""
         index = rows if index is None else index
         for j, i in zip(rows, index, strict=True):
-            if self._noisy[i]:  # clipped into the bounds, as the single env's noisy reading
-                obs[j] = np.clip(obs[j] + self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7),
-                                 -OBS_HIGH, OBS_HIGH)
+            if self._noisy[i]:
+                obs[j] = sensor_reading(obs[j], self._noise_bias[i] + self._noise_std[i] * self._rngs[i].standard_normal(7))
 
     def _observation_rows(self, idx: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """Observations of the sub-envs ``idx`` only; noise is drawn for them (or for those with
@@ -518,7 +517,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 table, row = self._prefetched
                 if self._k[noisy].max() > table.shape[0]:
                     raise ValueError(f"stepped past the {table.shape[0]} prefetched steps; reset first")
-                obs[noisy] = np.clip(obs[noisy] + table[self._k[noisy] - 1, row[noisy]], -OBS_HIGH, OBS_HIGH)
+                obs[noisy] = sensor_reading(obs[noisy], table[self._k[noisy] - 1, row[noisy]])
             else:
                 self._add_noise(obs, noisy)
         if res.blown.any():
