@@ -207,12 +207,13 @@ def kernel_rate(n: int, steps: int) -> float:
     start_state = (np.zeros(n), np.zeros(n), np.full(n, 0.01), np.zeros(n))
     state = tuple(s.copy() for s in start_state)
     v, k, restart, table = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.zeros((1, 3, 2))
+    amplifier = kernels.Amplifier(24.0, np.full(n, np.inf), np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros((n, 1)))
 
     def once():
         for s, s0 in zip(state, start_state, strict=True):
             np.copyto(s, s0)
         k[:] = 0
-        kernels.step_batch(state, v, v, v, v, c, k, restart, table, np.zeros(n, dtype=np.int64), cfg, 1000,
+        kernels.step_batch(state, v, amplifier, v, v, c, k, restart, table, np.zeros(n, dtype=np.int64), cfg, 1000,
                            parallel=False)
 
     once()
@@ -230,7 +231,8 @@ def b6(quick: bool) -> list[dict]:
         os.environ["TWSBR_NUMBA"] = "0"
         numpy_rate = statistics.median(kernel_rate(n, steps) for _ in range(3))
         os.environ.pop("TWSBR_NUMBA")
-        out.append({"id": "B6", "what": f"step kernel (RK4 + task) env-steps/s, one thread, N = {n} (numba; numpy as peer)",
+        out.append({"id": "B6",
+                    "what": f"step kernel (amplifier, RK4, task) env-steps/s, one thread, N = {n} (numba; numpy as peer)",
                     "ours": numba_rate, "peer": numpy_rate, "peer_name": "numpy path", "ratio": numba_rate / numpy_rate,
                     "fraction_of_bandwidth_bound": numba_rate / 2.5e8, "numba": kernels.use_numba()})
     return out
@@ -354,8 +356,9 @@ seeds = 10
 
 
 def b10(quick: bool) -> list[dict]:
-    """40 tune runs at the paper's settings (``twsbr sweep``): serial against 2 worker processes,
-    the kernel cache warm (each worker loads it instead of compiling)."""
+    """40 tune runs at the paper's settings (``twsbr sweep``): 2 worker processes against serial
+    (whose episode kernel already runs on numba's threads, one per core) and against serial on one
+    numba thread, the kernel cache warm (each worker loads it instead of compiling)."""
     if quick:
         return [{"id": "B10", "what": "twsbr sweep of 40 tune runs", "skipped": "run without --quick"}]
     import tempfile
@@ -363,17 +366,22 @@ def b10(quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "grid.toml"
         spec.write_text(SWEEP_SPEC)
-        runs = {"serial": [], "process": []}
+        runs = {"serial": [], "process": [], "serial-1-thread": []}
         for i in range(3):
             for ex in runs:
                 extra = ["--workers", "2"] if ex == "process" else []
-                runs[ex].append(_wall(["sweep", str(spec), "--executor", ex, *extra, "--out", str(Path(tmp) / f"{ex}-{i}")],
-                                      {}))
-        same = json.loads((Path(tmp) / "serial-0" / "sweep.json").read_text())["results"] == \
-            json.loads((Path(tmp) / "process-0" / "sweep.json").read_text())["results"]
-    serial, process = statistics.median(runs["serial"]), statistics.median(runs["process"])
-    return [{"id": "B10", "what": "twsbr sweep, 40 paper-setting tune runs, 2 worker processes, wall s (serial: peer)",
-             "ours": process, "peer": serial, "peer_name": "--executor serial", "ratio": serial / process, "target": 1.6,
+                env = {"NUMBA_NUM_THREADS": "1"} if ex == "serial-1-thread" else {}
+                runs[ex].append(_wall(["sweep", str(spec), "--executor", ex.split("-")[0], *extra,
+                                       "--out", str(Path(tmp) / f"{ex}-{i}")], env))
+        results = [json.loads((Path(tmp) / f"{ex}-0" / "sweep.json").read_text())["results"] for ex in runs]
+        same = all(r == results[0] for r in results)
+    serial, process, one = (statistics.median(runs[k]) for k in ("serial", "process", "serial-1-thread"))
+    what = "twsbr sweep, 40 paper-setting tune runs, 2 worker processes, wall s"
+    return [{"id": "B10", "what": f"{what} (serial: peer)", "ours": process, "peer": serial,
+             "peer_name": "--executor serial", "ratio": serial / process, "target": 1.6, "identical_results": same,
+             "runs": runs},
+            {"id": "B10", "what": "  the same against serial with numba on one thread", "ours": process, "peer": one,
+             "peer_name": "serial, NUMBA_NUM_THREADS=1", "ratio": one / process, "target": None,
              "identical_results": same}]
 
 
@@ -424,8 +432,9 @@ def main() -> None:
             lines.append(f"| {r['id']} | {r['what']} | {r['ours']:.4g} | {peer} | {ratio} | {target} |")
         lines += ["", "Scaling (env-steps/s of the native vector env against N; one fitness evaluation against",
                   "the population and against the episode horizon): `benchmarks/scaling.png`.", "",
-                  "How the vector env gets there: its whole step (RK4, reference, termination, reward,",
-                  "observation) is one compiled numba loop (`twsbr_gym.kernels.step_batch`), run on numba's",
+                  "How the vector env gets there: its whole step (amplifier and delay, RK4, reference,",
+                  "termination, reward, observation, info arrays and a plain sub-env's autoreset) is one",
+                  "compiled numba loop (`twsbr_gym.kernels.step_batch`), run on numba's",
                   "threads (`prange`) from 512 sub-envs on; each sub-env is computed alone, so the numbers are",
                   "the same on any number of threads (tested to 1e-12 against the numpy path). The row \"on one",
                   "thread\" is the same env with the threads off. Resets draw each sub-env's start tilt from its",

@@ -16,7 +16,7 @@ from controllers.spec import ControllerSpec
 from tuners.runtime.files import read_json
 from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from tuners.tuning.session import TuneSettings, TuningRun
-from twsbr_gym.plotting import preload
+from twsbr_gym.figure_worker import FigureWorker
 
 HELP = """Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
 
@@ -88,10 +88,11 @@ def tune(ctx: typer.Context,
             console.print(f"[yellow]warning:[/yellow] {w.message}")
         run.checkpoint()
     s = run.settings
-    preload()  # matplotlib for the figures, imported while the tuner runs
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} it"),
-                  TextColumn("best {task.fields[best]}"), TextColumn("{task.fields[rate]} eval/s"),
-                  TimeElapsedColumn(), console=console, transient=False) as bar:
+    # the figures are drawn on the other core, matplotlib imported there while the tuner runs
+    with FigureWorker() as figures, Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} it"),
+            TextColumn("best {task.fields[best]}"), TextColumn("{task.fields[rate]} eval/s"),
+            TimeElapsedColumn(), console=console, transient=False) as bar:
         task = bar.add_task(f"{s.algo} {s.spec.name}", total=s.iterations, completed=run.optimizer.t,
                             best=fmt(run.optimizer.best_cost), rate="-")
 
@@ -100,7 +101,7 @@ def tune(ctx: typer.Context,
             bar.update(task, completed=opt.t, best=fmt(opt.best_cost, 5), rate=f"{rate:.0f}")
 
         try:
-            result = run.run(progress)
+            result = run.run(progress, figures)
         except KeyboardInterrupt:
             bar.stop()
             console.print(f"interrupted after iteration {run.optimizer.t}; resume with: twsbr tune --resume {folder}")

@@ -361,14 +361,15 @@ def test_vector_state_option_and_bad_input():
         TWSBRVectorEnv(3, payload_mass=np.ones(2))
 
 
-def test_fast_step_paths_equal_the_numpy_path(monkeypatch):
+@pytest.mark.parametrize("scenarios", [["nominal", "push", "noisy", "hard-12v", "delay", "mismatch"], ["nominal"]],
+                         ids=["uncertain", "plain"])
+def test_fast_step_paths_equal_the_numpy_path(monkeypatch, scenarios):
     """The compiled step on numba's threads, the compiled serial loop and the numpy path give the
     same numbers (1e-12) on a batch large enough for the parallel kernel, with forces, noise,
-    actuator limits, delays and autoresets in play."""
+    actuator limits, delays and autoresets in play; plain sub-envs autoreset inside the step."""
     from twsbr_gym import kernels
 
     n = kernels.PARALLEL_MIN_ENVS + 40
-    scenarios = ["nominal", "push", "noisy", "hard-12v", "delay", "mismatch"]
 
     def run(numba_on: str, parallel_min: int):
         monkeypatch.setenv("TWSBR_NUMBA", numba_on)
@@ -379,7 +380,8 @@ def test_fast_step_paths_equal_the_numpy_path(monkeypatch):
         out = [obs]
         for _ in range(300):
             obs, rew, term, trunc, info = env.step(rng.uniform(-1.2, 1.2, (n, 1)))
-            out += [obs, rew[:, None], term[:, None], trunc[:, None], info["tracking_error"][:, None]]
+            out += [obs, rew[:, None], term[:, None], trunc[:, None]]
+            out += [info[key][:, None] for key in ("tracking_error", "t", "voltage", "saturated", "force")]
         return np.concatenate(out, axis=1)
 
     reference = run("0", n + 1)
@@ -400,3 +402,21 @@ def test_unknown_keywords_list_every_accepted_one_and_human_rendering_is_real_ti
         assert f"'{name}'" in message
     assert gym.make("TWSBR-v0").metadata["render_fps"] == 100  # 1 / dt
     assert gym.make("TWSBR-v0", dt=0.02).unwrapped.metadata["render_fps"] == 50
+
+
+def test_a_reset_that_makes_the_reference_random_draws_random_references():
+    """A vector env built plain and reset with ``reference="random"`` draws each sub-env's
+    reference, as one built with it does (it used to keep the fixed step: the plain fast path
+    drew start tilts only); back on a fixed reference, the start tilts are again a single env's."""
+    built = TWSBRVectorEnv(3, reference="random")
+    obs_built, _ = built.reset(seed=4)
+    switched = TWSBRVectorEnv(3)
+    obs_switched, _ = switched.reset(seed=4, options={"reference": "random"})
+    assert switched.episode_references == built.episode_references
+    assert len({repr(r) for r in switched.episode_references}) == 3
+    np.testing.assert_array_equal(obs_switched, obs_built)
+    step = np.zeros((3, 1))
+    for _ in range(80):
+        np.testing.assert_array_equal(switched.step(step)[0], built.step(step)[0])
+    obs, _ = switched.reset(seed=9, options={"reference": "step"})
+    assert obs[:, 2].tolist() == [float(twsbr_gym.TWSBREnv().reset(seed=9 + i)[0][2]) for i in range(3)]

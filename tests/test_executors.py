@@ -110,3 +110,15 @@ def test_cli_sweep_and_evaluate(tmp_path, capsys):
     assert main(["sweep", str(bad), "--out", str(tmp_path / "b")]) == 2
     assert "unknown 'ga'" in capsys.readouterr().err
     assert main(["sweep", str(spec), "--executor", "spark", "--out", str(tmp_path / "c")]) == 2
+
+
+def test_process_workers_share_the_cores_between_their_numba_pools(monkeypatch):
+    """Each of 2 workers gets cores // 2 numba threads (at least 1); a NUMBA_NUM_THREADS the user
+    set is kept. The serial-process-dask agreement above shows the numbers do not change."""
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    with open_executor("process", workers=2) as pool:
+        got = pool.submit(os.getenv, "NUMBA_NUM_THREADS").result()
+    assert got == str(max(1, (os.cpu_count() or 1) // 2))
+    monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
+    with open_executor("process", workers=1) as pool:
+        assert pool.submit(os.getenv, "NUMBA_NUM_THREADS").result() == "1"

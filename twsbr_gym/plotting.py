@@ -1,11 +1,10 @@
 """Figures: the paper's Fig. 4-style response panels and convergence curves (matplotlib, PNG).
 
 matplotlib is imported inside the functions (with the Agg backend), so importing the package
-costs nothing."""
+costs nothing; :class:`twsbr_gym.figure_worker.FigureWorker` draws them in a helper process."""
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -14,10 +13,11 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["preload", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure"]
+__all__ = ["pyplot", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure"]
 
 
-def _plt():
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend (imported on first use: half a second)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,19 +26,13 @@ def _plt():
     return plt
 
 
-def preload() -> None:
-    """Import matplotlib on a background thread (half a second), while the caller computes what
-    it will plot; the figure functions then find it imported (imports are thread-safe)."""
-    threading.Thread(target=_plt, name="twsbr-import-matplotlib", daemon=True).start()
-
-
 def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | Path | None, title: str = "",
                     marks: Sequence[float] = ()) -> Any:
     """Position (with the reference over the whole horizon), tilt, error, voltage and, where a
     curve has one, the sliding variable against time; one line per ``(label, trajectory, sub-env
     index)``, one colour per curve in every panel; ``marks`` [s] (pushes) drawn as dotted lines.
     Saved to ``path`` if given; returns the figure."""
-    plt = _plt()
+    plt = pyplot()
     sliding = [tr.sliding is not None and np.isfinite(tr.sliding[: int(tr.steps[i]) + 1, i]).any() for _, tr, i in curves]
     rows = 5 if any(sliding) else 4
     fig, axes = plt.subplots(rows, 1, figsize=(8, 2.2 * rows), sharex=True)
@@ -74,7 +68,7 @@ def convergence_figure(series: dict[str, Any], path: str | Path | None, per_iter
     """Best-so-far cost against evaluations. ``series[label]`` is one history ``(T+1,)`` or
     several ``(seeds, T+1)`` (drawn as median and interquartile band); ``per_iteration[label]``
     the evaluations per iteration (initial population = one iteration's worth)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for label, hist in series.items():
         h = np.atleast_2d(np.asarray(hist, dtype=float))
@@ -107,7 +101,7 @@ def _finish(fig: Any, path: str | Path | None, title: str) -> Any:
     fig.tight_layout()
     if path is not None:
         fig.savefig(Path(path), dpi=110)
-        _plt().close(fig)
+        pyplot().close(fig)
     return fig
 
 
@@ -123,7 +117,7 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
     """Fall probability against the push amplitude |F| [N] and against the payload mass [kg], one
     line per policy (``falls[label]``: fell per draw), with the physical floor (the share of draws
     no controller survives) dashed. Saved to ``path`` if given; returns the figure (closed once saved)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
     panels = ((axes[0], np.abs(push), np.linspace(0.0, 30.0, 13), "push amplitude |F| [N] (0.1 s at the top)"),
               (axes[1], payload, np.linspace(0.0, 3.0, 7), "payload mass [kg]"))
@@ -146,7 +140,7 @@ def pareto_figure(points: dict[str, tuple[float, float]], floor: float, path: st
     """Nominal ISE [m^2 s] against the Monte-Carlo fall rate, one marker per ``label -> (fall
     rate, ISE)`` (the marker's shape from the label's last word: its objective), with the physical
     floor (no controller falls less) as a vertical line."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(10, 5.5))
     shapes = {"benchmark": "o", "robust": "^", "monte-carlo": "*"}
     colours = plt.get_cmap("tab20")

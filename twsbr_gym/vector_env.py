@@ -18,7 +18,7 @@ from twsbr_gym.env import NUMERIC_KINDS, check_options, merge_scenario, parse_st
 from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.task import BATCHED_RULE, OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, sensor_reading
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, sensor_reading
 from twsbr_gym.uncertainty import TERM_FIELDS, force_terms
 
 TILT_BLOCK = 64
@@ -158,6 +158,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._noise_std = np.zeros((n, 7))
         self._noise_bias = np.zeros((n, 7))
         self._noisy = np.zeros(n, dtype=bool)
+        self._any_noise = False
         self._limit = np.full(n, math.inf)
         self._dead_zone = np.zeros(n)
         self._delay = np.zeros(n, dtype=np.int64)
@@ -175,11 +176,13 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._streams: list[Any] = list(range(-1, -n - 1, -1))  # which sub-envs share a generator state
         self._prefetched = None
         self._actuated = any(c.uncertainties and any(mm.kind == "actuator" for mm in c.uncertainties) for c in self.configs)
-        self._plain = not any(c.uncertainties or c.reference.random for c in self.configs)
-        """No uncertainty model and no random reference: an episode draws its start tilt only."""
-        self._tilt_block = np.zeros((n, TILT_BLOCK) if self._plain else (n, 0))
+        self._tilt_block = np.zeros((n, 0))
         self._tilt_next = np.full(n, TILT_BLOCK)
+        self._set_plain()
         self._everyone = _read_only(np.ones(n, dtype=bool))
+        self._nobody = np.zeros(n, dtype=bool)  # never written: the restart mask without autoreset
+        self._no_force = np.zeros(n)  # never written: force and moment [N, N m] without force terms
+        self._compiled = kernels.use_numba()
 
     # -----------------------------------------------------------------------------------------
     @property
@@ -227,6 +230,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             for c in self.configs:
                 c.reference = ref
             self._ref_table = (None, self._ref_table[1][:0])
+            self._set_plain()
         self._reset_subset(mask, seeds, states)
         for i in np.flatnonzero([r is None for r in self._rngs]):  # sub-envs left out of a first, masked reset
             self._rngs[i], _ = seeding.np_random(None)
@@ -295,15 +299,28 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 self._max_delay = max_delay
             self._delay_buffer[idx] = 0.0
 
-    def _next_tilts(self, idx: np.ndarray) -> np.ndarray:
-        """The next start tilt of each sub-env in ``idx`` (plain configs, whose generators draw
-        nothing else): from a block of :data:`TILT_BLOCK` draws per sub-env, drawn in one call
-        (``Distribution.sample`` gives the same numbers as as many ``sample_one``), so that an
-        autoreset costs no Python call per sub-env and the tilts are a single env's."""
+    def _set_plain(self) -> None:
+        """Whether every config is plain (no uncertainty model, no random reference: an episode
+        draws its start tilt only, from a block drawn ahead); set again when the reference changes."""
+        self._plain = not any(c.uncertainties or c.reference.random for c in self.configs)
+        if self._plain and self._tilt_block.shape[1] == 0:
+            self._tilt_block = np.zeros((self.num_envs, TILT_BLOCK))
+        self._tilt_next[:] = TILT_BLOCK  # blocks drawn under another reference are not reused
+
+    def _fill_tilt_blocks(self, idx: np.ndarray) -> None:
+        """Draw a new block of :data:`TILT_BLOCK` start tilts for each sub-env in ``idx`` whose
+        block is used up (plain configs, whose generators draw nothing else), in one call per
+        sub-env (``Distribution.sample`` gives the same numbers as as many ``sample_one``): an
+        autoreset costs no Python call per sub-env, and the tilts are a single env's."""
         nxt = self._tilt_next
         for i in idx[nxt[idx] >= TILT_BLOCK].tolist():
             self._tilt_block[i] = self.configs[self._slot_of[i]].initial_tilt.sample(self._rngs[i], TILT_BLOCK)
             nxt[i] = 0
+
+    def _next_tilts(self, idx: np.ndarray) -> np.ndarray:
+        """The next start tilt of each sub-env in ``idx`` (plain configs), from its block."""
+        self._fill_tilt_blocks(idx)
+        nxt = self._tilt_next
         tilts = self._tilt_block[idx, nxt[idx]]
         nxt[idx] += 1
         return tilts
@@ -320,6 +337,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._noise_std[sub] = stacked["noise_std"]
         self._noise_bias[sub] = stacked["noise_bias"]
         self._noisy[sub] = cfg.uncertainties.has_noise
+        self._any_noise = bool(self._noisy.any())
         self._limit[sub] = stacked["voltage_limit"]
         self._dead_zone[sub] = stacked["dead_zone"]
         self._delay[sub] = stacked["delay"]
@@ -488,30 +506,30 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             raise ValueError(f"actions must be real numbers of shape ({n}, 1) or ({n},), got "
                              f"{'shape ' + str(a.shape) if a.dtype.kind in NUMERIC_KINDS else 'dtype ' + str(a.dtype)}")
         a = np.asarray(a, dtype=float).reshape(n)
-        bad = ~np.isfinite(a)
-        if bad.any():
+        if not np.isfinite(a).all():
+            bad = ~np.isfinite(a)
             raise ValueError(f"actions must be finite; sub-env(s) {np.flatnonzero(bad).tolist()} got {a[bad].tolist()}")
         next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
-        restart = self._done if next_step else np.zeros(n, dtype=bool)
+        restart = self._done if next_step else self._nobody
         live = ~restart
+        starts = None
         if next_step and restart.any():  # these sub-envs reset instead of stepping; their action is ignored
-            self._reset_subset(restart)
-        saturated = np.abs(a) > 1.0
-        a, voltage = BATCHED_RULE.command(a, self.max_voltage, self._limit, self._dead_zone)
-        if self._actuated:
-            saturated |= np.abs(a * self.max_voltage) > self._limit
-            if self._max_delay:
-                voltage = self._apply_delay(voltage, live)
+            if self._plain:  # a plain autoreset draws its start tilt only: the kernel takes it from the block
+                self._fill_tilt_blocks(np.flatnonzero(restart))
+                starts = kernels.StartTilts(self._tilt_block, self._tilt_next)
+            else:
+                self._reset_subset(restart)
         if self._terms.shape[1]:
             force, moment = force_terms(self._k * self.dt, self._terms, self._heights)
         else:
-            force = moment = np.zeros(n)
+            force = moment = self._no_force
         state = (self._x, self._x_dot, self._theta, self._theta_dot)
-        res = kernels.step_batch(state, a, voltage, force, moment, self.plant, self._k, restart,
-                                 self._reference_table(int(self._k.max()) + 1), self._ref_rows, self.config,
-                                 self.max_episode_steps)
+        amplifier = kernels.Amplifier(self.max_voltage, self._limit, self._dead_zone, self._delay, self._delay_buffer)
+        res = kernels.step_batch(state, a, amplifier, force, moment, self.plant, self._k, restart,
+                                 self._reference_table(self._furthest_step()), self._ref_rows, self.config,
+                                 self.max_episode_steps, starts=starts, compiled=self._compiled)
         obs, rew, terminated, truncated = res.obs, res.reward, res.terminated, res.truncated
-        if self._noisy.any():
+        if self._any_noise:
             noisy = np.flatnonzero(self._noisy)
             if self._prefetched is not None:  # drawn ahead in the same order (prefetch_noise)
                 table, row = self._prefetched
@@ -522,11 +540,15 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
                 self._add_noise(obs, noisy)
         if res.blown.any():
             obs[res.blown] = np.clip(np.nan_to_num(obs[res.blown], nan=0.0), -OBS_HIGH, OBS_HIGH)
-        info = {"t": self._k * self.dt, "voltage": voltage, "saturated": saturated, "tracking_error": res.error,
-                "fallen": res.fallen, "lost": res.lost, "numerical_blowup": res.blown, "force": force,
-                "payload_mass": self._payload[:, 0].copy(), "payload_position": self._payload[:, 1].copy()}
         stepped = _read_only(live) if next_step else self._everyone  # the sub-envs that stepped
-        info = _with_masks(info, self._everyone, {key: stepped for key in STEPPED_KEYS})
+        everyone = self._everyone
+        info = {"t": res.t, "_t": everyone, "voltage": res.voltage, "_voltage": stepped,
+                "saturated": res.saturated, "_saturated": stepped, "tracking_error": res.error,
+                "_tracking_error": everyone, "fallen": res.fallen, "_fallen": stepped, "lost": res.lost,
+                "_lost": stepped, "numerical_blowup": res.blown, "_numerical_blowup": stepped,
+                "force": force if force is not self._no_force else _read_only(force.view()), "_force": stepped,
+                "payload_mass": self._payload[:, 0].copy(), "_payload_mass": everyone,
+                "payload_position": self._payload[:, 1].copy(), "_payload_position": everyone}
         done = terminated | truncated
         if next_step:
             self._done = done
@@ -549,24 +571,15 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             self._done = done
         return obs, rew, terminated, truncated, info
 
-    def _apply_delay(self, voltage: np.ndarray, live: np.ndarray) -> np.ndarray:
-        """A per-sub-env FIFO of ``delay`` steps for the ``live`` sub-envs (those without delay
-        pass straight through)."""
-        d = self._delay
-        out = voltage.copy()
-        rows = np.flatnonzero((d > 0) & live)
-        buf = self._delay_buffer
-        out[rows] = buf[rows, 0]
-        buf[rows, :-1] = buf[rows, 1:]
-        buf[rows, d[rows] - 1] = voltage[rows]
-        return out
+    def _furthest_step(self) -> int:
+        """A step count no sub-env's next step passes: ``max_episode_steps`` with autoreset (an
+        episode ends there), the largest step counter plus one without."""
+        if self.autoreset_mode != AutoresetMode.DISABLED:
+            return self.max_episode_steps
+        return int(self._k.max()) + 1
 
     def close_extras(self, **kwargs: Any) -> None:
         pass
-
-
-STEPPED_KEYS = ("voltage", "saturated", "fallen", "lost", "numerical_blowup", "force")
-"""Info keys that only the sub-envs that stepped have (not those that reset, under NEXT_STEP)."""
 
 
 def _read_only(mask: np.ndarray) -> np.ndarray:

@@ -82,6 +82,13 @@ class RayExecutor(cf.Executor):
         return self._remote[fn].remote(*args, **kwargs).future()
 
 
+def share_the_cores(threads: int) -> None:
+    """A worker process's initializer: numba's thread pool gets this worker's share of the cores
+    (``threads``), unless ``NUMBA_NUM_THREADS`` is set already. Workers that each start a thread
+    per core only contend; the numbers do not change (each episode is computed alone)."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", str(threads))
+
+
 @contextlib.contextmanager
 def open_executor(kind: str = "serial", workers: int | None = None, address: str | None = None) -> Iterator[cf.Executor]:
     """The executor named ``kind``; ``address`` joins an existing dask scheduler or ray cluster."""
@@ -92,7 +99,9 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
     elif kind == "process":
         import multiprocessing as mp
 
-        with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+        threads = max(1, (os.cpu_count() or 1) // n)
+        with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
+                                    initializer=share_the_cores, initargs=(threads,)) as pool:
             yield pool
     elif kind == "dask":
         from distributed import Client, LocalCluster

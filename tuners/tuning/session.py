@@ -20,8 +20,8 @@ from tuners.optimizers import ALGORITHMS, DEFAULT_ITERATIONS, DEFAULT_POPULATION
 from tuners.runtime.files import load_checkpoint, save_checkpoint
 from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.figure_worker import FigureWorker
 from twsbr_gym.limits import require_memory
-from twsbr_gym.plotting import convergence_figure, response_figure
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
 
@@ -161,7 +161,10 @@ class TuningRun:
                                                   "optimizer": self.optimizer.state_dict(),
                                                   "env_steps": self.objective.env_steps})
 
-    def run(self, progress: Callable[[Optimizer], None] | None = None) -> dict[str, Any]:
+    def run(self, progress: Callable[[Optimizer], None] | None = None,
+            figures: FigureWorker | None = None) -> dict[str, Any]:
+        """Tune (from the checkpoint if resumed), then :meth:`finish`; ``figures`` draws the figures
+        (default: in this process, as they are made)."""
         opt = self.optimizer
 
         def after_iteration(o: Optimizer) -> None:
@@ -171,15 +174,41 @@ class TuningRun:
 
         if not opt.done:
             opt.minimize(self.objective, callback=after_iteration)
-        return self.finish()
+        return self.finish(figures)
 
-    def finish(self) -> dict[str, Any]:
-        """Evaluate the best controller on the benchmark episodes, write the figures, return the result."""
+    def finish(self, figures: FigureWorker | None = None) -> dict[str, Any]:
+        """Evaluate the best controller on the benchmark episodes, write the figures (with
+        ``figures``, which may draw them in another process: closed here), return the result."""
         res = self.optimizer.result()
         s = self.settings
         spec = s.spec
         space = self.objective.space
-        policy = spec.build(res.best_x, max_voltage=s.max_voltage)
+        with figures or FigureWorker(background=False) as drawer:
+            per_iter = (res.evaluations - s.population) // max(res.iterations, 1)  # evaluations per iteration
+            drawer.draw("convergence_figure", {s.algo: res.history}, self.folder / "convergence.png",
+                        per_iteration={s.algo: per_iter},
+                        title=f"{s.algo.upper()} on {spec.label}, "
+                              + (f"objective {s.objective}" if not s.scenarios else "custom episodes"))
+            metric, per_episode = self._benchmark(res.best_x, drawer)
+        return {
+            "command": "tune", "settings": s.to_dict(), "algorithm": s.algo, "controller": spec.controller,
+            "variant": spec.variant, "switching": spec.switching,
+            "seed": s.seed, "objective": self.objective.describe(), "parameter_space": space.to_dict(),
+            "best_params": space.as_dict(res.best_x), "best_vector": res.best_x.tolist(), "best_cost": res.best_cost,
+            "history": res.history, "evaluations": res.evaluations, "iterations": res.iterations,
+            "env_steps": self.objective.env_steps, "seconds": res.seconds, "metrics": metric,
+            "episodes": per_episode, "optimizer_settings": res.settings, "resumed_from_iteration": self.resumed_from,
+            "versions": {"twsbr_gym": twsbr_gym.__version__, "numpy": np.__version__},
+            "files": {"checkpoint": CHECKPOINT, "response": "response.png", "convergence": "convergence.png"},
+            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }
+
+    def _benchmark(self, best_x: np.ndarray, figures: FigureWorker) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The best controller's metrics on the benchmark episodes (and per episode); its response
+        figure handed to ``figures``."""
+        s = self.settings
+        spec = s.spec
+        policy = spec.build(best_x, max_voltage=s.max_voltage)
         tr, per_episode = benchmark_episodes(policy, s.max_voltage)
         metric = dict(per_episode["theta0=0.1"])
         metric["ise_rest"] = per_episode["rest"]["ise"]
@@ -196,20 +225,5 @@ class TuningRun:
         else:
             curves = [(f"{label}, theta0 = 0.1", tr, 0), (f"{label}, from rest", tr, 1)]
             title = f"{label} (seed {s.seed}): 1 m step at t = 1 s"
-        response_figure(curves, self.folder / "response.png", title=title)
-        per_iter = (res.evaluations - s.population) // max(res.iterations, 1)  # evaluations per iteration
-        convergence_figure({s.algo: res.history}, self.folder / "convergence.png", per_iteration={s.algo: per_iter},
-                           title=f"{s.algo.upper()} on {spec.label}, "
-                                 + (f"objective {s.objective}" if not s.scenarios else "custom episodes"))
-        return {
-            "command": "tune", "settings": s.to_dict(), "algorithm": s.algo, "controller": spec.controller,
-            "variant": spec.variant, "switching": spec.switching,
-            "seed": s.seed, "objective": self.objective.describe(), "parameter_space": space.to_dict(),
-            "best_params": space.as_dict(res.best_x), "best_vector": res.best_x.tolist(), "best_cost": res.best_cost,
-            "history": res.history, "evaluations": res.evaluations, "iterations": res.iterations,
-            "env_steps": self.objective.env_steps, "seconds": res.seconds, "metrics": metric,
-            "episodes": per_episode, "optimizer_settings": res.settings, "resumed_from_iteration": self.resumed_from,
-            "versions": {"twsbr_gym": twsbr_gym.__version__, "numpy": np.__version__},
-            "files": {"checkpoint": CHECKPOINT, "response": "response.png", "convergence": "convergence.png"},
-            "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        }
+        figures.draw("response_figure", curves, self.folder / "response.png", title=title)
+        return metric, per_episode

@@ -1,0 +1,116 @@
+"""The figure worker: figures drawn in a forked child, errors raised in the parent, a dead child's
+figures drawn by the parent, and the rule for when forking is allowed."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+from twsbr_gym import figure_worker
+from twsbr_gym.figure_worker import FigureWorker
+
+HISTORY = {"mcs": [3.0, 2.0, 1.5, 1.2]}
+CONVERGENCE_PIXELS = (round(4.5 * 110), round(7 * 110))  # figsize (7, 4.5) in at dpi 110: rows, columns
+
+
+def _pixels(path):
+    from matplotlib.image import imread
+
+    return imread(path).shape[:2]
+
+
+needs_fork = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the worker forks on Linux only")
+
+
+@needs_fork
+def test_a_background_worker_draws_in_another_process(tmp_path):
+    with FigureWorker(background=True) as worker:
+        assert worker.pid != os.getpid()
+        worker.draw("convergence_figure", HISTORY, tmp_path / "a.png", per_iteration={"mcs": 25})
+        worker.draw("convergence_figure", HISTORY, tmp_path / "b.png", title="second")
+    assert _pixels(tmp_path / "a.png") == CONVERGENCE_PIXELS
+    assert _pixels(tmp_path / "b.png") == CONVERGENCE_PIXELS
+    assert worker.pid == os.getpid()  # closed: nothing runs in the background any more
+
+
+@needs_fork
+def test_an_error_in_the_child_is_raised_by_close(tmp_path):
+    worker = FigureWorker(background=True)
+    worker.draw("convergence_figure", HISTORY, tmp_path / "missing" / "a.png")
+    worker.draw("convergence_figure", HISTORY, tmp_path / "b.png")
+    with pytest.raises(FileNotFoundError):
+        worker.close()
+    assert _pixels(tmp_path / "b.png") == CONVERGENCE_PIXELS  # the figures after the failed one are drawn
+
+
+def test_in_process_the_error_comes_at_draw(tmp_path):
+    worker = FigureWorker(background=False)
+    assert worker.pid == os.getpid()
+    with pytest.raises(FileNotFoundError):
+        worker.draw("convergence_figure", HISTORY, tmp_path / "missing" / "a.png")
+    worker.draw("convergence_figure", HISTORY, tmp_path / "b.png")
+    worker.close()
+    assert _pixels(tmp_path / "b.png") == CONVERGENCE_PIXELS
+
+
+@needs_fork
+def test_when_the_child_dies_the_parent_draws_what_it_had_not_confirmed(tmp_path):
+    worker = FigureWorker(background=True)
+    os.kill(worker.pid, signal.SIGKILL)
+    worker._process.join()
+    worker.draw("convergence_figure", HISTORY, tmp_path / "a.png")
+    worker.close()
+    assert _pixels(tmp_path / "a.png") == CONVERGENCE_PIXELS
+
+
+@needs_fork
+def test_a_failed_caller_ends_the_child_and_draws_nothing(tmp_path):
+    with pytest.raises(RuntimeError, match="caller"), FigureWorker(background=True) as worker:
+        child = worker._process
+        raise RuntimeError("the caller failed")
+    child.join(timeout=10)
+    assert not child.is_alive()
+
+
+def test_only_figure_functions_can_be_asked_for():
+    with pytest.raises(ValueError, match="no figure function 'savefig' in twsbr_gym.plotting"):
+        FigureWorker(background=False).draw("savefig")
+
+
+def test_the_worker_forks_only_on_linux_with_one_thread_and_no_numba(monkeypatch):
+    monkeypatch.setattr(threading, "active_count", lambda: 1)
+    monkeypatch.setitem(sys.modules, "numba", None)
+    assert not figure_worker.can_fork()  # numba's thread pool must not be forked
+    monkeypatch.delitem(sys.modules, "numba")
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert figure_worker.can_fork()
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert not figure_worker.can_fork()
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.setattr(threading, "active_count", lambda: 2)
+    assert not figure_worker.can_fork()
+
+
+def test_a_tuning_run_hands_both_figures_to_its_worker(tmp_path):
+    from tuners.tuning.session import TuneSettings, TuningRun
+
+    class Recorder(FigureWorker):
+        def __init__(self):
+            super().__init__(background=False)
+            self.names = []
+
+        def draw(self, name, *args, **kwargs):
+            self.names.append((name, str(args[1])))
+            super().draw(name, *args, **kwargs)
+
+    recorder = Recorder()
+    result = TuningRun(TuneSettings(algo="random", iterations=1, population=4, seed=0), tmp_path).run(figures=recorder)
+    assert recorder.names == [("convergence_figure", str(tmp_path / "convergence.png")),
+                              ("response_figure", str(tmp_path / "response.png"))]
+    assert _pixels(tmp_path / "convergence.png") == CONVERGENCE_PIXELS
+    assert np.isfinite(result["best_cost"])
