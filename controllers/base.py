@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.laws import LAWS
+from controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
+from twsbr_gym.kernels import use_numba
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.rollout import RolloutPolicy
 
@@ -98,7 +99,10 @@ class ParameterSpace:
 
 def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
     """Motor voltage [V] per row of ``obs`` ``(n, 7)`` from the pure law ``law_name`` with its
-    parameters as columns (``columns[j]`` is parameter ``j``: one value or one per row)."""
+    parameters as columns (``columns[j]`` is parameter ``j``: one value or one per row); in one
+    compiled loop from :data:`controllers.laws.COMPILED_MIN_ROWS` rows on (numba on)."""
+    if obs.shape[0] >= COMPILED_MIN_ROWS and use_numba():
+        return compiled_voltage(law_name, obs, columns)
     v = getattr(LAWS, law_name)(*obs.T, columns)
     return v if np.shape(v) == (obs.shape[0],) else np.broadcast_to(v, (obs.shape[0],))  # broadcast_to costs 7 us
 

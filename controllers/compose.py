@@ -25,9 +25,8 @@ class Stacked(RolloutPolicy):
         self.boundary_layer = 1.0 if any(layer is not None for layer in layers) else None
         self._acting = _merge_laws(self.parts)
         self._acting_bounds = np.cumsum([0] + [n for _, n in self._acting])
-
-    def _slices(self):
-        return zip((p for p, _ in self.parts), self.bounds[:-1], self.bounds[1:], strict=True)
+        self._sliding = _merge_kinds(self.parts)
+        self._sliding_bounds = np.cumsum([0] + [n for _, n in self._sliding])
 
     def act(self, obs: Any) -> np.ndarray:
         bounds = self._acting_bounds
@@ -36,7 +35,8 @@ class Stacked(RolloutPolicy):
 
     def sliding_variable(self, obs: Any) -> np.ndarray | None:
         out = []
-        for p, a, b in self._slices():
+        bounds = self._sliding_bounds
+        for (p, _), a, b in zip(self._sliding, bounds[:-1], bounds[1:], strict=True):
             s = p.sliding_variable(obs[a:b])
             out.append(np.full(b - a, np.nan) if s is None else s if np.shape(s) == (b - a,) else np.broadcast_to(s, (b - a,)))
         return np.concatenate(out)
@@ -62,6 +62,30 @@ def _merge_laws(parts: list[tuple[RolloutPolicy, int]]) -> list[tuple[RolloutPol
         else:
             merged.append((policy, rows))
     return merged
+
+
+def _merge_kinds(parts: list[tuple[RolloutPolicy, int]]) -> list[tuple[RolloutPolicy, int]]:
+    """Neighbouring controllers of one kind (class, options, ``max_voltage``) as one controller
+    with all their parameter rows (a one-row controller repeated over its rows): what is computed
+    row by row (the sliding variable) is then one call instead of one per part."""
+    merged: list[tuple[RolloutPolicy, int]] = []
+    for policy, rows in parts:
+        if isinstance(policy, Policy) and merged:
+            last, last_rows = merged[-1]
+            if isinstance(last, Policy) and _kind(last) == _kind(policy):
+                theta = np.concatenate([_rows(last, last_rows), _rows(policy, rows)])
+                merged[-1] = (last.with_params(theta), last_rows + rows)
+                continue
+        merged.append((policy, rows))
+    return merged
+
+
+def _kind(policy: Policy) -> tuple[Any, ...]:
+    return type(policy), repr(sorted(policy.options().items())), policy.max_voltage, policy.strict
+
+
+def _rows(policy: Policy, rows: int) -> np.ndarray:
+    return np.repeat(policy.theta, rows, axis=0) if policy.n_rows == 1 else policy.theta
 
 
 class LawRows:

@@ -4,20 +4,24 @@
 :func:`twsbr_gym.dynamics.make_dynamics`, for the model-based SMC) and an optional ``jit``: the
 controllers call them on numpy arrays (``p`` is then the transposed parameter array, so ``p[j]``
 is parameter ``j`` of every row), the fused episode kernel of :mod:`tuners.tuning.episodes`
-compiles them with numba and calls them on floats (``p`` one row). Arguments: the observation
+compiles them with numba and calls them on floats (``p`` one row), and so does
+:func:`compiled_voltage`, the controllers' path for large batches. Arguments: the observation
 ``x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot`` and ``p``. Each law returns the
 motor voltage [V]. Signs and bounds: docs/controllers.md.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
+
+import numpy as np
 
 from twsbr_gym.dynamics import BATCHED
 from twsbr_gym.params import PlantConstants
 
-__all__ = ["Laws", "make_laws", "LAWS"]
+__all__ = ["Laws", "make_laws", "LAWS", "compiled_laws", "compiled_voltage", "COMPILED_MIN_ROWS"]
 
 
 class Laws(NamedTuple):
@@ -83,3 +87,50 @@ def make_laws(affine_split: Callable[..., Any], jit: Callable[[Callable[..., Any
 
 LAWS = make_laws(BATCHED.affine_split)
 """The laws on numpy arrays (what the controllers' ``voltage`` calls)."""
+
+
+# The compiled path below (to the end of the module) is tested against the numpy laws with numba
+# on; mutation runs turn numba off, so it is left out of them.
+COMPILED_MIN_ROWS = 8  # pragma: no mutate block
+"""From this many observation rows on, the controllers evaluate their law in one compiled loop
+(:func:`compiled_voltage`); below it the numpy call is cheaper than loading the compiled one."""
+
+
+@functools.cache
+def compiled_laws() -> Laws:
+    """The laws on the compiled plant (:func:`twsbr_gym.kernels.compiled_dynamics`), compiled by
+    numba (cached on disk), for calls on floats from compiled loops."""
+    from twsbr_gym import jit, kernels
+
+    return make_laws(kernels.compiled_dynamics().affine_split, jit=jit.njit(error_model="numpy"))
+
+
+_batched: dict[str, Any] = {}
+
+
+def _build_batched(law_name: str) -> Any:
+    from twsbr_gym import jit
+
+    law = getattr(compiled_laws(), law_name)
+
+    def voltage(obs, columns, out):
+        shared = columns.shape[1] == 1
+        for i in range(obs.shape[0]):
+            p = columns[:, 0] if shared else columns[:, i]
+            out[i] = law(obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3], obs[i, 4], obs[i, 5], obs[i, 6], p)
+
+    return jit.njit(error_model="numpy")(voltage)
+
+
+def compiled_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """The law ``law_name`` [V] per row of ``obs`` ``(n, 7)`` in one compiled loop; ``columns``
+    ``(d', 1)`` (one parameter row for all) or ``(d', n)``, as the numpy call takes them. The
+    same formulas as :data:`LAWS` (tested equal to 1e-12)."""
+    from twsbr_gym import jit
+
+    if law_name not in _batched:
+        _batched[law_name] = _build_batched(law_name)
+    out = np.empty(obs.shape[0])
+    jit.call(_batched[law_name], f"{law_name} law", np.ascontiguousarray(obs, dtype=float),
+             np.ascontiguousarray(columns, dtype=float), out)
+    return out

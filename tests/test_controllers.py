@@ -161,3 +161,56 @@ def test_metrics_on_known_signals():
     assert metrics.fitness(fell)[0] == pytest.approx(1000 + 100 * (1.0 - 0.4) + 0.4)
     assert metrics.settling_time(fell)[0] == np.inf
     assert metrics.max_tilt(fell)[0] == pytest.approx(0.6 * 40 / 100)
+
+
+SPECS = [("lqr", None, True), ("sfsmc", None, True), ("sfsmc", None, False), ("smc", "decoupled", True),
+         ("smc", "printed", True), ("smc", "aggregated", True)]
+
+
+@pytest.mark.parametrize("controller, variant, switching", SPECS)
+def test_the_compiled_law_equals_the_numpy_law_for_every_controller(controller, variant, switching):
+    """From COMPILED_MIN_ROWS rows on, a law is evaluated in one compiled loop; it gives the numpy
+    law's voltages (1e-12) with one parameter row per observation and with one row for all."""
+    from controllers.base import law_voltage
+    from controllers.laws import COMPILED_MIN_ROWS, LAWS
+    from controllers.spec import ControllerSpec
+    from twsbr_gym import kernels
+
+    if not kernels.use_numba():
+        pytest.skip("numba off: the numpy law is the only path")
+    spec = ControllerSpec(controller, variant, switching)
+    rng = np.random.default_rng(3)
+    n = COMPILED_MIN_ROWS + 5
+    lo, hi = spec.space.bounds
+    policy = spec.build(lo + (hi - lo) * rng.uniform(0.2, 0.8, (n, len(lo))))
+    obs = np.column_stack([rng.normal(0, 0.5, n), rng.normal(0, 0.5, n), rng.normal(0, 0.1, n),
+                           rng.normal(0, 0.5, n), rng.choice([0.0, 1.0], n), np.zeros(n), np.zeros(n)])
+    for pol in (policy, spec.build(policy.theta[0])):
+        columns = pol.law_params().T.copy()
+        expected = np.broadcast_to(getattr(LAWS, pol.law_name)(*obs.T, columns), (n,))
+        got = law_voltage(pol.law_name, obs, columns)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+        assert np.ptp(got) > 1.0  # the rows differ: a law that ignored its row would fail
+        small = law_voltage(pol.law_name, obs[: COMPILED_MIN_ROWS - 1], columns[:, : COMPILED_MIN_ROWS - 1]
+                            if columns.shape[1] > 1 else columns)
+        np.testing.assert_allclose(small, expected[: COMPILED_MIN_ROWS - 1], rtol=1e-12, atol=1e-12)
+
+
+def test_stacked_parts_of_one_kind_give_each_parts_own_sliding_variable():
+    """Neighbouring controllers of one kind are merged into one (all their rows) for the sliding
+    variable; each row still gets its own part's value, and a part without one gets NaN."""
+    from controllers.compose import Stacked
+
+    rng = np.random.default_rng(0)
+    a = SFSMC(np.array([78.24, 90.46, 441.1, 150.0, 0.5, 19.30]))
+    b = SFSMC(np.array([[78.24, 90.46, 441.1, 150.0, 2.0, 19.30], [70.0, 80.0, 400.0, 140.0, 1.0, 10.0]]))
+    c = SMC(np.array([0.764, 2.534, 12.607, 50.0]))
+    lqr = LQR()
+    stacked = Stacked([(a, 3), (b, 2), (lqr, 1), (c, 2)])
+    obs = rng.normal(0, 0.3, (8, 7))
+    expected = np.concatenate([a.sliding_variable(obs[:3]), b.sliding_variable(obs[3:5]), [np.nan],
+                               c.sliding_variable(obs[6:8])])
+    np.testing.assert_array_equal(stacked.sliding_variable(obs), expected)
+    # lambda_x * e_x + e_x_dot by hand for row 0 (lambda_x = 0.5) and row 4 (lambda_x = 1.0)
+    for row, lam in ((0, 0.5), (4, 1.0)):
+        assert stacked.sliding_variable(obs)[row] == pytest.approx(lam * (obs[row, 4] - obs[row, 0]) + obs[row, 5] - obs[row, 1])

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.laws import make_laws
+from controllers.laws import compiled_laws
 from twsbr_gym import jit, kernels
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.task import OBS_HIGH
@@ -37,7 +37,7 @@ def _build(law_name: str):
     dyn = kernels.compiled_dynamics()
     rule = kernels.compiled_rule()
     command, judge = rule.command, rule.judge
-    law = getattr(make_laws(dyn.affine_split, jit=jit.njit(error_model="numpy")), law_name)
+    law = getattr(compiled_laws(), law_name)
     prange = numba.prange
     h0, h1, h2, h3, h4, h5, h6 = (float(v) for v in OBS_HIGH)
 
