@@ -91,13 +91,13 @@ LAWS = make_laws(BATCHED.affine_split)
 
 # The compiled path below (to the end of the module) is tested against the numpy laws with numba
 # on; mutation runs turn numba off, so it is left out of them.
-COMPILED_MIN_ROWS = 8  # pragma: no mutate block
+COMPILED_MIN_ROWS = 8  # pragma: no mutate
 """From this many observation rows on, the controllers evaluate their law in one compiled loop
 (:func:`compiled_voltage`); below it the numpy call is cheaper than loading the compiled one."""
 
 
 @functools.cache
-def compiled_laws() -> Laws:
+def compiled_laws() -> Laws:  # pragma: no mutate block
     """The laws on the compiled plant (:func:`twsbr_gym.kernels.compiled_dynamics`), compiled by
     numba (cached on disk), for calls on floats from compiled loops."""
     from twsbr_gym import jit, kernels
@@ -108,7 +108,7 @@ def compiled_laws() -> Laws:
 _batched: dict[str, Any] = {}
 
 
-def _build_batched(law_name: str) -> Any:
+def _build_batched(law_name: str) -> Any:  # pragma: no mutate block
     from twsbr_gym import jit
 
     law = getattr(compiled_laws(), law_name)
@@ -122,7 +122,7 @@ def _build_batched(law_name: str) -> Any:
     return jit.njit(error_model="numpy")(voltage)
 
 
-def compiled_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
+def compiled_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:  # pragma: no mutate block
     """The law ``law_name`` [V] per row of ``obs`` ``(n, 7)`` in one compiled loop; ``columns``
     ``(d', 1)`` (one parameter row for all) or ``(d', n)``, as the numpy call takes them. The
     same formulas as :data:`LAWS` (tested equal to 1e-12)."""
