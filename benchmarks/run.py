@@ -155,9 +155,9 @@ def b4(quick: bool) -> list[dict]:
     import tempfile
 
     out = Path(tempfile.mkdtemp()) / "reproduce"
-    # warm-up: one seed, no Monte-Carlo rows, so that the kernels are compiled and cached (as after
-    # any first run); the timed run then loads them
-    subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0",
+    # warm-up: the paper's part alone (no Monte-Carlo rows), so that its kernels are compiled and
+    # cached (as after any first run); the timed run then loads them
+    subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--mc-seeds", "0",
                     "--mc-draws", "0", "--out", str(out.with_name("warm-up"))], cwd=ROOT, capture_output=True)
     start = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--out", str(out)],

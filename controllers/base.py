@@ -7,6 +7,7 @@ Every policy kind (the controllers here, :class:`controllers.ppo.PPOPolicy`, the
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
@@ -100,8 +101,10 @@ class ParameterSpace:
 def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
     """Motor voltage [V] per row of ``obs`` ``(n, 7)`` from the pure law ``law_name`` with its
     parameters as columns (``columns[j]`` is parameter ``j``: one value or one per row); in one
-    compiled loop from :data:`controllers.laws.COMPILED_MIN_ROWS` rows on (numba on)."""
-    if obs.shape[0] >= COMPILED_MIN_ROWS and use_numba():
+    compiled loop (numba on) from :data:`controllers.laws.COMPILED_MIN_ROWS` rows on, or for any
+    batch once numba is loaded anyway (a rollout's vector env loads it): a law alone never pays
+    numba's import."""
+    if use_numba() and (obs.shape[0] >= COMPILED_MIN_ROWS or "numba" in sys.modules):
         return compiled_voltage(law_name, obs, columns)
     v = getattr(LAWS, law_name)(*obs.T, columns)
     return v if np.shape(v) == (obs.shape[0],) else np.broadcast_to(v, (obs.shape[0],))  # broadcast_to costs 7 us

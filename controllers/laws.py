@@ -93,7 +93,8 @@ LAWS = make_laws(BATCHED.affine_split)
 # on; mutation runs turn numba off, so it is left out of them.
 COMPILED_MIN_ROWS = 8  # pragma: no mutate
 """From this many observation rows on, the controllers evaluate their law in one compiled loop
-(:func:`compiled_voltage`); below it the numpy call is cheaper than loading the compiled one."""
+(:func:`compiled_voltage`) even where numba is not loaded yet; below it, only once it is (a law
+on a handful of rows does not pay numba's import)."""
 
 
 @functools.cache

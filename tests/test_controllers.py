@@ -214,3 +214,23 @@ def test_stacked_parts_of_one_kind_give_each_parts_own_sliding_variable():
     # lambda_x * e_x + e_x_dot by hand for row 0 (lambda_x = 0.5) and row 4 (lambda_x = 1.0)
     for row, lam in ((0, 0.5), (4, 1.0)):
         assert stacked.sliding_variable(obs)[row] == pytest.approx(lam * (obs[row, 4] - obs[row, 0]) + obs[row, 5] - obs[row, 1])
+
+
+def test_a_fallen_sub_env_is_held_where_it_fell_in_the_recording():
+    """In one rollout, the paper's SFSMC preset falls and the default one balances: the fallen
+    robot's recording stops at its fall (tilt past the 0.5 rad limit there, the same values to
+    the end, zero voltage after), the error is x_ref - x throughout, and the other is unaffected."""
+    from controllers.compose import Stacked
+    from controllers.presets import get_preset
+
+    fallen, upright = make_controller("sfsmc", "paper-mpso"), make_controller("sfsmc")
+    tr = run(Stacked([(upright, 1), (fallen, 1)]), options={"state": [[0, 0, 0.1, 0], [0, 0, 0.1, 0]]})
+    alone = run(SFSMC(get_preset("sfsmc", "default")["params"]), n=1, options={"state": [0, 0, 0.1, 0]})
+    s = int(tr.steps[1])
+    assert tr.fell.tolist() == [False, True] and int(tr.steps[0]) == 1000 and s < 150
+    assert abs(tr.theta[s, 1]) > 0.5 >= abs(tr.theta[s - 1, 1])
+    for series in (tr.x, tr.x_dot, tr.theta, tr.theta_dot, tr.x_ref, tr.error, tr.sliding):
+        assert np.all(series[s:, 1] == series[s, 1])
+    assert np.all(tr.voltage[s:, 1] == 0.0) and tr.voltage[s - 1, 1] != 0.0
+    np.testing.assert_array_equal(tr.error, tr.x_ref - tr.x)
+    np.testing.assert_allclose(tr.x[:, 0], alone.x[:, 0], rtol=1e-12, atol=1e-12)

@@ -122,21 +122,20 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     steps = np.full(n, horizon)
     fell = np.zeros(n, dtype=bool)
 
-    def record(k, o):
+    def record(k, o):  # every sub-env; those already down are overwritten with their last values below
         st = env.state
         for j, key in enumerate(("x", "x_dot", "theta", "theta_dot")):
-            rec[key][k] = np.where(alive, st[:, j], rec[key][k - 1] if k else np.nan)
-        ref = env.reference_now()[0]
-        rec["x_ref"][k] = np.where(alive, ref, rec["x_ref"][k - 1] if k else np.nan)
-        rec["error"][k] = rec["x_ref"][k] - rec["x"][k]
+            rec[key][k] = st[:, j]
+        rec["x_ref"][k] = env.reference_now()[0]
         if sliding is not None:
-            sliding[k] = np.where(alive, slide_fn(o), sliding[k - 1] if k else np.nan)
+            sliding[k] = slide_fn(o)
 
     record(0, obs)
-    k_end = horizon
     for k in range(horizon):
         a = np.asarray(policy.act(obs), dtype=float).reshape(n, 1)
-        a = np.where(alive[:, None], np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0), 0.0)
+        if not np.isfinite(a).all():
+            a = np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0)
+        a = np.where(alive[:, None], a, 0.0)
         obs, _, term, _, info = env.step(a)
         volt[k] = np.where(alive, info["voltage"], 0.0)
         act[k] = a[:, 0]
@@ -146,12 +145,13 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
         record(k + 1, obs)
         alive &= ~term
         if not alive.any():
-            k_end = k + 1
             break
-    for key in rec:
-        rec[key][k_end + 1:] = rec[key][k_end]
+    last = np.minimum(np.arange(horizon + 1)[:, None], steps[None, :])  # a sub-env is held where it ended
+    for key in ("x", "x_dot", "theta", "theta_dot", "x_ref"):
+        rec[key] = np.take_along_axis(rec[key], last, axis=0)
+    rec["error"] = rec["x_ref"] - rec["x"]
     if sliding is not None:
-        sliding[k_end + 1:] = sliding[k_end]
+        sliding = np.take_along_axis(sliding, last, axis=0)
     ref = env.config.reference
     shared = None if ref.random else np.broadcast_to(  # a random reference differs per sub-env: see x_ref
         np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float), (horizon + 1,)).copy()
