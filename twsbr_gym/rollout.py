@@ -113,7 +113,8 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     horizon = int(max_steps or env.max_episode_steps)
     if "reset_mask" not in (options or {}):  # the same noise, drawn in one call per generator
         env.prefetch_noise(horizon)
-    rec = {k: np.full((horizon + 1, n), np.nan) for k in ("x", "x_dot", "theta", "theta_dot", "x_ref", "error")}
+    recorded = ("x", "x_dot", "theta", "theta_dot", "x_ref")
+    rec = {k: np.full((horizon + 1, n), np.nan) for k in recorded}
     volt = np.zeros((horizon, n))
     act = np.zeros((horizon, n))
     slide_fn = policy.sliding_variable
@@ -124,7 +125,7 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
 
     def record(k, o):  # every sub-env; those already down are overwritten with their last values below
         st = env.state
-        for j, key in enumerate(("x", "x_dot", "theta", "theta_dot")):
+        for j, key in enumerate(recorded[:4]):
             rec[key][k] = st[:, j]
         rec["x_ref"][k] = env.reference_now()[0]
         if sliding is not None:
@@ -147,7 +148,7 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
         if not alive.any():
             break
     last = np.minimum(np.arange(horizon + 1)[:, None], steps[None, :])  # a sub-env is held where it ended
-    for key in ("x", "x_dot", "theta", "theta_dot", "x_ref"):
+    for key in recorded:
         rec[key] = np.take_along_axis(rec[key], last, axis=0)
     rec["error"] = rec["x_ref"] - rec["x"]
     if sliding is not None:

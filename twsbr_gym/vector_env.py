@@ -587,12 +587,12 @@ def _read_only(mask: np.ndarray) -> np.ndarray:
     return mask
 
 
-def _with_masks(info: dict[str, Any], mask: np.ndarray, masks: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
-    """``info`` with Gymnasium's ``_key`` mask beside every key: ``masks[key]`` where given, else
-    ``mask``. The masks are read-only (shared between keys and steps, never copied)."""
+def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """``info`` with Gymnasium's ``_key`` mask beside every key, ``mask`` for all (read-only:
+    shared between keys, never copied). :meth:`TWSBRVectorEnv.step` writes its masks out."""
     mask = _read_only(mask)
     out: dict[str, Any] = {}
     for key, value in info.items():
         out[key] = value
-        out[f"_{key}"] = (masks or {}).get(key, mask)
+        out[f"_{key}"] = mask
     return out
