@@ -200,21 +200,22 @@ def b5(quick: bool) -> dict:
 def kernel_rate(n: int, steps: int) -> float:
     """env-steps/s of the vector env's step kernel alone (one thread), the state restored each step."""
     from twsbr_gym.params import PlantParams, derive
+    from twsbr_gym.step import Amplifier, task_of
     from twsbr_gym.task import EnvConfig
 
     c = derive(PlantParams(body_mass=np.full(n, 6.0)))
-    cfg = EnvConfig.build(reference="zero")
-    start_state = (np.zeros(n), np.zeros(n), np.full(n, 0.01), np.zeros(n))
-    state = tuple(s.copy() for s in start_state)
-    v, k, restart, table = np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool), np.zeros((1, 3, 2))
-    amplifier = kernels.Amplifier(24.0, np.full(n, np.inf), np.zeros(n), np.zeros(n, dtype=np.int64), np.zeros((n, 1)))
+    task = task_of(EnvConfig.build(reference="zero"), 1000)
+    state = kernels.StepState.zeros(n)
+    v, restart = np.zeros(n), np.zeros(n, dtype=bool)
+    amplifier = Amplifier(np.full(n, np.inf), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64))
+    disturbance = kernels.Disturbance(v, v, np.zeros((0, 7)), restart)
+    reference = kernels.Reference(np.zeros((1, 3, 2)), np.zeros(n, dtype=np.int64))
 
     def once():
-        for s, s0 in zip(state, start_state, strict=True):
-            np.copyto(s, s0)
-        k[:] = 0
-        kernels.step_batch(state, v, amplifier, v, v, c, k, restart, table, np.zeros(n, dtype=np.int64), cfg, 1000,
-                           parallel=False)
+        state.values[:] = 0.0
+        state.values[2] = 0.01
+        state.counters[:] = 0
+        kernels.step_batch(state, c, amplifier, v, disturbance, restart, reference, task, parallel=False)
 
     once()
     start = time.perf_counter()
@@ -434,7 +435,7 @@ def main() -> None:
                   "the population and against the episode horizon): `benchmarks/scaling.png`.", "",
                   "How the vector env gets there: its whole step (amplifier and delay, RK4, reference,",
                   "termination, reward, observation, info arrays and a plain sub-env's autoreset) is one",
-                  "compiled numba loop (`twsbr_gym.kernels.step_batch`), run on numba's",
+                  "compiled numba loop (`twsbr_gym.kernels.step_batch`, made of `twsbr_gym.step`), run on numba's",
                   "threads (`prange`) from 512 sub-envs on; each sub-env is computed alone, so the numbers are",
                   "the same on any number of threads (tested to 1e-12 against the numpy path). The row \"on one",
                   "thread\" is the same env with the threads off. Resets draw each sub-env's start tilt from its",

@@ -22,10 +22,10 @@ from tuners.evaluation import (
     strip_timings,
     summarize_mc,
 )
+from tuners.figures.plots import robustness_figure
 from tuners.runtime.executors import check_executor, open_executor
 from tuners.runtime.files import atomic_write
 from tuners.runtime.tasks import run_saved_tasks
-from twsbr_gym.plotting import robustness_figure
 
 HELP = """Monte-Carlo robustness: every policy on the same N draws of the suite (payload U(0, 3) kg,
 a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) rad, sensor

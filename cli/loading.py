@@ -7,11 +7,10 @@ from typing import Any
 
 from cli.common import fail
 from controllers.base import Policy
-from controllers.presets import get_preset, preset_names
-from controllers.spec import CONTROLLERS, ControllerSpec
+from controllers.registry import FAMILIES, controller_kinds, members
+from controllers.spec import ControllerSpec
 from tuners.runtime.files import read_json
-
-ALL_CONTROLLERS = (*CONTROLLERS, "ppo")
+from twsbr_gym.errors import InvalidArgument
 
 
 def load_params_file(path: Path) -> dict[str, Any]:
@@ -24,17 +23,29 @@ def load_params_file(path: Path) -> dict[str, Any]:
     return data
 
 
+def _saved_spec(data: dict[str, Any], path: str, asked: ControllerSpec, variant: str | None) -> ControllerSpec:
+    """The member a parameter file holds (its controller, variant, switching and phi), checked
+    against what was asked for."""
+    saved = data.get("controller")
+    if saved is not None and saved != asked.controller:
+        fail(f"--params: {path} holds a {saved} controller, not {asked.controller}")
+    saved_variant = data.get("variant")
+    if variant is not None and saved_variant is not None and saved_variant != variant:
+        fail(f"--variant: {path} holds the {saved_variant} variant, not {variant}")
+    phi = (data.get("settings") or {}).get("phi", data.get("phi", 1.0))
+    switching = asked.switching and data.get("switching") is not False
+    try:
+        return ControllerSpec(asked.controller, variant or saved_variant or asked.variant, switching,
+                              phi if asked.family.takes_phi else 1.0)
+    except InvalidArgument as exc:
+        fail(f"--params: {path}: {exc.detail}")
+
+
 def build_policy(controller: str, variant: str | None, params: str | None, max_voltage: float,
                  switching: bool = True) -> tuple[Any, ControllerSpec | None, dict[str, Any]]:
     """The policy, its spec (None for PPO) and a description of where its parameters came from.
-    ``controller`` may carry its option (``smc:aggregated``, ``sfsmc:nosw``)."""
-    if ":" in controller:
-        parsed = ControllerSpec.parse(controller)
-        if variant is not None and parsed.variant != variant:
-            fail(f"--variant: {controller} already names its variant")
-        controller, variant, switching = parsed.controller, parsed.variant, parsed.switching
-    if controller not in ALL_CONTROLLERS:
-        fail(f"--controller: unknown value {controller!r}; allowed: {', '.join(ALL_CONTROLLERS)}")
+    ``controller`` is a registered family's name (``smc:aggregated``, ``sfsmc:nosw``) or ``ppo``;
+    ``params`` None (the member's defaults), a parameter file or a preset."""
     if controller == "ppo":
         from controllers.ppo import load_ppo_policy
 
@@ -44,38 +55,30 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
             return load_ppo_policy(params, max_voltage=max_voltage), None, {"source": str(params)}
         except (ValueError, ImportError) as exc:
             fail(f"--params: {exc}")
-    ControllerSpec(controller, variant, switching)  # refuses a bad --variant before any file is read
-    phi: Any = 1.0
+    kind = controller.partition(":")[0]
+    if kind not in controller_kinds():
+        fail(f"--controller: unknown value {controller!r}; allowed: {', '.join([*FAMILIES, 'ppo'])}")
+    parsed = ControllerSpec.parse(controller)
+    if ":" in controller and variant is not None and parsed.variant != variant:
+        fail(f"--variant: {controller} already names its variant")
+    named = variant if variant is not None else (parsed.variant if ":" in controller else None)  # asked for by name
+    asked = ControllerSpec(parsed.controller, named, parsed.switching and switching)  # a bad --variant: before any file
     values: Any = None
     if params is None:
-        source = {"source": "default preset"}  # the parameter space's defaults (of the SMC's variant)
+        spec, source = asked, {"source": "default preset"}  # the parameter space's defaults (of the member)
     elif Path(params).suffix == ".json" or Path(params).exists():
         data = load_params_file(Path(params))
-        saved = data.get("controller")
-        if saved is not None and saved != controller:
-            fail(f"--params: {params} holds a {saved} controller, not {controller}")
-        if controller == "smc":
-            saved_variant = data.get("variant")
-            if variant is not None and saved_variant is not None and saved_variant != variant:
-                fail(f"--variant: {params} holds the {saved_variant} variant, not {variant}")
-            variant = variant or saved_variant
-        if controller == "sfsmc" and data.get("switching") is False:
-            switching = False
-        values = data.get("best_params", data.get("params"))
-        phi = (data.get("settings") or {}).get("phi", data.get("phi", phi))
-        source = {"source": str(params)}
+        spec = _saved_spec(data, params, asked, named)
+        values, source = data.get("best_params", data.get("params")), {"source": str(params)}
     else:
-        names = preset_names(controller)
-        if params not in names:
-            fail(f"--params: {params!r} is neither a file nor a preset of {controller}; presets: {', '.join(names)}")
-        preset = get_preset(controller, params)
-        if controller == "smc":
-            if variant is not None and variant != preset["variant"]:
-                fail(f"--params: preset {params} is for the {preset['variant']} variant, not {variant}")
-            variant = preset["variant"]
-        values = preset["params"]
+        try:
+            spec, values = ControllerSpec.with_preset(asked.controller, params, named, asked.switching)
+        except ValueError as exc:
+            if "variant" in str(exc):
+                fail(f"--params: {exc}")
+            fail(f"--params: {params!r} is neither a file nor a preset of {asked.controller}; presets: "
+                 f"{', '.join(p for f in members(asked.controller) for p in f.presets)}")
         source = {"source": f"preset {params}"}
-    spec = ControllerSpec(controller, variant, switching, phi if controller != "lqr" else 1.0)
     try:
         if isinstance(values, dict):
             values = spec.space.from_dict(values)

@@ -10,9 +10,9 @@ import typer
 
 import twsbr_gym
 from cli.common import UsageFailure, flag, release_unused_folders
-from cli.entry import INTERRUPTED, run
 from cli.evaluate import HELP as EVALUATE_HELP
 from cli.evaluate import evaluate
+from cli.exiting import INTERRUPTED, finish
 from cli.info import info
 from cli.reproduce import reproduce
 from cli.scenarios import scenarios
@@ -107,4 +107,4 @@ def _one_line(text: str) -> str:
 
 
 if __name__ == "__main__":
-    run(main)
+    finish(main)

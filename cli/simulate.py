@@ -12,8 +12,8 @@ from cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, v
 from cli.loading import build_policy
 from controllers.presets import preset_names
 from controllers.spec import CONTROLLERS
+from tuners.figures.plots import response_figure
 from twsbr_gym import metrics
-from twsbr_gym.plotting import response_figure
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names

@@ -13,19 +13,22 @@ from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, ise_text, reject_with_resume, run_folder, vertical_table, write_json
 from controllers.spec import ControllerSpec
+from tuners.figures.worker import FigureWorker
+from tuners.optimizers import OPTIMIZERS
 from tuners.runtime.files import read_json
 from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from tuners.tuning.session import TuneSettings, TuningRun
-from twsbr_gym.figure_worker import FigureWorker
 
-HELP = """Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
+_ALGOS = "\n".join(f"--algo {name}: {cls.__doc__.strip().splitlines()[0].removesuffix('; ask/tell.')}."
+                   for name, cls in OPTIMIZERS.items())
+HELP = f"""Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
 
---algo mpso: modified particle swarm optimisation (inertia weight 0.9 -> 0.4; Shi & Eberhart).
---algo mcs: cuckoo search with Levy flights and inertia-weighted step (Yang & Deb; w 0.9 -> 0.4).
---algo cmaes: CMA-ES (pycma), sigma0 = 0.25 of every range. --algo random: uniform search.
+{_ALGOS}
 --objective monte-carlo: the benchmark episodes plus --draws training draws of the Monte-Carlo
 suite; each fall among the draws costs 10/draws. The whole population is evaluated in one batched
 rollout; a checkpoint is written after every iteration."""
+_DEFAULTS = {key: ", ".join(f"{getattr(cls, 'default_' + key)} {name}" for name, cls in OPTIMIZERS.items())
+             for key in ("population", "iterations")}
 
 
 def parse_options(items: list[str]) -> dict[str, object]:
@@ -43,13 +46,13 @@ def parse_options(items: list[str]) -> dict[str, object]:
 
 
 def tune(ctx: typer.Context,
-         algo: str = typer.Option("mcs", "--algo", help="mcs | mpso | cmaes | random"),
+         algo: str = typer.Option("mcs", "--algo", help=" | ".join(OPTIMIZERS)),
          controller: str = typer.Option("sfsmc", "--controller", help="sfsmc | smc | lqr (LQR tunes its Q weights)"),
          variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
          no_switching: bool = typer.Option(False, "--no-switching", help="sfsmc: pure state feedback (k_x = 0)"),
          iterations: int = typer.Option(None, "--iterations",
-                                        help="update steps after the initial evaluation (20; cmaes 30, random 40)"),
-         population: int = typer.Option(None, "--population", help="30 mpso, 25 mcs, 12 cmaes, 25 random"),
+                                        help=f"update steps after the initial evaluation ({_DEFAULTS['iterations']})"),
+         population: int = typer.Option(None, "--population", help=_DEFAULTS["population"]),
          seed: int = typer.Option(0, "--seed", help="seed of the optimiser and the episodes"),
          objective: str = typer.Option("benchmark", "--objective", help="benchmark | robust | single | monte-carlo"),
          draws: int = typer.Option(DEFAULT_DRAWS, "--draws", help="monte-carlo: training draws"),

@@ -12,23 +12,22 @@ from controllers.base import ParameterSpace, Policy
 from controllers.compose import Stacked
 from controllers.lqr import LQR, lqr_gain
 from controllers.presets import PRESETS, get_preset, preset_names
+from controllers.registry import FAMILIES, Family, register_family
 from controllers.sfsmc import SFSMC
 from controllers.smc import SMC, VARIANTS
 from controllers.spec import CONTROLLERS, ControllerSpec
 
 __all__ = ["Policy", "ParameterSpace", "LQR", "SFSMC", "SMC", "VARIANTS", "lqr_gain", "PRESETS", "Stacked",
-           "get_preset", "preset_names", "make_controller", "CONTROLLERS", "ControllerSpec"]
+           "get_preset", "preset_names", "make_controller", "CONTROLLERS", "ControllerSpec", "FAMILIES", "Family",
+           "register_family"]
 
 
 def make_controller(controller: str, params: Any = None, *, variant: str | None = None, switching: bool = True,
                     phi: float = 1.0, max_voltage: float = 24.0, strict: bool = True) -> Policy:
     """``make_controller("smc", X, variant="aggregated")``: params ``(d,)`` or ``(n, d)``, a
-    preset name, or None for the default preset (of the SMC's variant)."""
+    preset name (an SMC preset brings its variant), or None for the member's defaults."""
     if isinstance(params, str):
-        preset = get_preset(ControllerSpec(controller, variant, switching, phi).controller, params)
-        if controller == "smc":
-            if variant is not None and variant != preset["variant"]:
-                raise ValueError(f"preset is for the {preset['variant']} variant, not {variant!r}")
-            variant = preset["variant"]
-        params = preset["params"]
-    return ControllerSpec(controller, variant, switching, phi).build(params, max_voltage=max_voltage, strict=strict)
+        spec, params = ControllerSpec.with_preset(controller, params, variant, switching, phi)
+    else:
+        spec = ControllerSpec(controller, variant, switching, phi)
+    return spec.build(params, max_voltage=max_voltage, strict=strict)

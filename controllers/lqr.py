@@ -9,6 +9,7 @@ import numpy as np
 
 from controllers.base import ParameterSpace, Policy
 from controllers.presets import preset_params
+from controllers.registry import Family, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.params import PlantParams
 
@@ -56,5 +57,17 @@ class LQR(Policy):
     def law_params(self):
         return self.gain
 
+
     def describe(self):
         return {**super().describe(), "gain": self.gain[0].tolist(), "r": self.r}
+
+
+def lqr_law_params(theta: np.ndarray, phi: float | None = None, r: float = 1.0) -> np.ndarray:
+    """The law's rows: the gain ``G`` of each row of Q weights (``phi`` unused)."""
+    return np.stack([lqr_gain(row, r) for row in theta])
+
+
+register_family(Family("lqr", "lqr", "lqr", "LQR", LQR.space,
+                       lambda params=None, max_voltage=24.0, strict=True, phi=1.0: LQR(params, max_voltage=max_voltage,
+                                                                                       strict=strict),
+                       law_name="lqr", law_params=lqr_law_params, takes_phi=False))

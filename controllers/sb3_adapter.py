@@ -19,7 +19,33 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "ALGORITHM_STATE", "algorithm_state", "restore_algorithm_state"]
+
+ALGORITHM_STATE = ("num_timesteps", "_n_updates", "_episode_num", "_last_obs", "_last_episode_starts",
+                   "_last_original_obs", "ep_info_buffer", "ep_success_buffer")
+"""What of an SB3 algorithm a bit-identical resume needs beyond its saved ``model.zip``: SB3 keeps
+these on the algorithm object, some of them private. The one place the project touches SB3's
+internals; ``tests/test_ppo.py`` fails if SB3 stops having any of them."""
+
+
+def algorithm_state(model: Any) -> dict[str, Any]:
+    """The attributes of :data:`ALGORITHM_STATE` of an SB3 algorithm (a ``RuntimeError`` naming
+    those it lacks: a resume would not be bit-identical with this version of SB3)."""
+    missing = [k for k in ALGORITHM_STATE if not hasattr(model, k)]
+    if missing:
+        import stable_baselines3
+
+        raise RuntimeError(f"stable-baselines3 {stable_baselines3.__version__} has no {missing} on {type(model).__name__}: "
+                           "its training state cannot be checkpointed")
+    return {k: getattr(model, k) for k in ALGORITHM_STATE}
+
+
+def restore_algorithm_state(model: Any, state: dict[str, Any]) -> None:
+    """Put back what :func:`algorithm_state` took (the same keys, or a ``ValueError``)."""
+    if sorted(state) != sorted(ALGORITHM_STATE):
+        raise ValueError(f"an algorithm state holds {sorted(ALGORITHM_STATE)}, got {sorted(state)}")
+    for key in ALGORITHM_STATE:
+        setattr(model, key, state[key])
 
 _SCALAR_INFO = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "numerical_blowup", "force",
                 "payload_mass", "payload_position")

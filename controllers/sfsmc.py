@@ -13,6 +13,7 @@ import numpy as np
 
 from controllers.base import ParameterSpace, Policy, errors
 from controllers.presets import preset_params
+from controllers.registry import Family, register_family
 from twsbr_gym.dynamics import linearize
 
 __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]
@@ -65,10 +66,28 @@ class SFSMC(Policy):
     law_name = "state_feedback_smc"
 
     def law_params(self):
-        rows = self.theta.shape[0]
-        if self.switching:
-            return np.column_stack([self.theta, np.full(rows, self.phi)])
-        return np.column_stack([self.theta, np.zeros(rows), np.zeros(rows), np.full(rows, self.phi)])
+        return (sfsmc_law_params if self.switching else state_feedback_law_params)(self.theta, self.phi)
+
+
+def sfsmc_law_params(theta: np.ndarray, phi: float) -> np.ndarray:
+    """The law's rows ``K1..K4, lambda_x, k_x, phi``."""
+    return np.column_stack([theta, np.full(theta.shape[0], phi)])
+
+
+def state_feedback_law_params(theta: np.ndarray, phi: float) -> np.ndarray:
+    """The ablation's rows: ``K1..K4`` with ``lambda_x = k_x = 0``."""
+    rows = theta.shape[0]
+    return np.column_stack([theta, np.zeros(rows), np.zeros(rows), np.full(rows, phi)])
+
+
+for _name, _switching, _space, _rows, _label in (
+        ("sfsmc", True, SFSMC_SPACE, sfsmc_law_params, "SFSMC"),
+        ("sfsmc:nosw", False, STATE_FEEDBACK_SPACE, state_feedback_law_params, "SFSMC k_x=0")):
+    register_family(Family(
+        _name, "sfsmc", "sfsmc-sw" if _switching else "sfsmc-nosw", _label, _space,
+        lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_switching: SFSMC(
+            params, max_voltage=max_voltage, strict=strict, phi=phi, switching=_s),
+        law_name="state_feedback_smc", law_params=_rows, switching=_switching, default=_switching))
 
 
 def linear_stability_gap(k: np.ndarray) -> float:

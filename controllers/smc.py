@@ -25,6 +25,7 @@ import numpy as np
 
 from controllers.base import ParameterSpace, Policy, errors, nominal_plant
 from controllers.presets import preset_params
+from controllers.registry import Family, register_family
 from twsbr_gym.dynamics import affine_split, linearize
 from twsbr_gym.params import PlantParams
 
@@ -88,12 +89,26 @@ class SMC(Policy):
         return f"smc_{self.variant}"
 
     def law_params(self):
-        rows = self.theta.shape[0]
-        nominal = np.tile(np.array([float(v) for v in self.nominal]), (rows, 1))
-        return np.column_stack([self.theta, np.full(rows, self.phi), nominal])
+        return smc_law_params(self.theta, self.phi, self.nominal)
 
     def describe(self):
         return {**super().describe(), "variant": self.variant, "phi": self.phi}
+
+
+def smc_law_params(theta: np.ndarray, phi: float, nominal: Any = None) -> np.ndarray:
+    """The law's rows: the four parameters, ``phi``, then the nominal plant's constants (Table I's
+    unless given)."""
+    rows = theta.shape[0]
+    c = nominal_plant() if nominal is None else nominal
+    return np.column_stack([theta, np.full(rows, phi), np.tile(np.array([float(v) for v in c]), (rows, 1))])
+
+
+for _variant in VARIANTS:
+    register_family(Family(
+        "smc" if _variant == "decoupled" else f"smc:{_variant}", "smc", f"smc-{_variant}", f"SMC {_variant}",
+        SMC_SPACES[_variant], lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _v=_variant: SMC(
+            params, max_voltage=max_voltage, strict=strict, variant=_v, phi=phi),
+        law_name=f"smc_{_variant}", law_params=smc_law_params, variant=_variant, default=_variant == "decoupled"))
 
 
 def aggregated_alpha_limit(params: PlantParams | None = None) -> float:

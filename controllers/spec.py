@@ -23,27 +23,27 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from controllers import lqr, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
 from controllers.base import ParameterSpace, Policy
-from controllers.lqr import LQR
-from controllers.presets import get_preset, preset_names
-from controllers.sfsmc import SFSMC, SFSMC_SPACE, STATE_FEEDBACK_SPACE
-from controllers.smc import SMC, SMC_SPACES, VARIANTS
+from controllers.registry import FAMILIES, Family, controller_kinds, members
 from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 
 CONTROLLERS = ("lqr", "sfsmc", "smc")
+"""The built-in kinds (:func:`controllers.registry.controller_kinds` lists every registered one)."""
 DEFAULT_VARIANT = "decoupled"
-_LABELS = {"lqr": "LQR", "sfsmc": "SFSMC", "smc": "SMC"}
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """A controller family and its structural options (not its tuned parameters).
+    """A controller family and its structural options (not its tuned parameters): the identity of
+    one member of :data:`controllers.registry.FAMILIES`.
 
     Args:
-        controller: ``lqr``, ``sfsmc`` or ``smc``.
-        variant: the SMC's ``decoupled`` (default), ``printed`` or ``aggregated``; None otherwise.
+        controller: the kind (``lqr``, ``sfsmc``, ``smc`` or a registered one).
+        variant: the member of a kind with variants (the SMC's ``decoupled`` (default),
+            ``printed`` or ``aggregated``); None otherwise.
         switching: False gives the SFSMC's pure state-feedback ablation (``k_x = 0``).
         phi: boundary layer of the sliding-mode controllers (1 m/s and rad/s).
     """
@@ -54,72 +54,77 @@ class ControllerSpec:
     phi: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise InvalidArgument.unknown("controller", self.controller, CONTROLLERS)
-        if self.controller == "smc":
-            variant = DEFAULT_VARIANT if self.variant is None else self.variant
-            if variant not in VARIANTS:
-                raise InvalidArgument.unknown("variant", variant, VARIANTS)
+        found = members(self.controller)
+        if not found:
+            raise InvalidArgument.unknown("controller", self.controller, controller_kinds())
+        variants = [f.variant for f in found if f.variant is not None]
+        if variants:
+            variant = next(f.variant for f in found if f.default) if self.variant is None else self.variant
+            if variant not in variants:
+                raise InvalidArgument.unknown("variant", variant, tuple(variants))
             object.__setattr__(self, "variant", variant)
         elif self.variant is not None:
-            raise InvalidArgument("variant", f"only the smc controller has variants ({', '.join(VARIANTS)})")
+            having = [k for k in controller_kinds() if any(f.variant for f in members(k))]
+            raise InvalidArgument("variant", f"only the {', '.join(having)} controller has variants "
+                                             f"({', '.join(f.variant for k in having for f in members(k))})")
         if not isinstance(self.switching, bool):
             raise InvalidArgument("switching", f"must be true or false, got {self.switching!r}")
-        if not self.switching and self.controller != "sfsmc":
-            raise InvalidArgument("switching", "only the sfsmc controller can drop its switching term")
+        if not any(f.switching == self.switching and f.variant == self.variant for f in found):
+            dropping = [k for k in controller_kinds() if any(not f.switching for f in members(k))]
+            raise InvalidArgument("switching", f"only the {', '.join(dropping)} controller can drop its switching term")
         if isinstance(self.phi, bool) or not isinstance(self.phi, int | float) or not (math.isfinite(self.phi) and self.phi > 0):
             raise InvalidArgument("phi", f"must be > 0, got {self.phi!r}")
         object.__setattr__(self, "phi", float(self.phi))
 
+    @classmethod
+    def with_preset(cls, controller: str, name: str, variant: str | None = None, switching: bool = True,
+                    phi: float = 1.0) -> tuple[ControllerSpec, tuple[float, ...]]:
+        """The member of ``controller`` that holds the preset ``name`` (a preset of the SMC names
+        its variant) and the preset's parameters; ``ValueError`` naming the presets there are."""
+        cls(controller, variant, switching, phi)  # the kind and its options, checked first
+        kind = members(controller)
+        holder = next((f for f in kind if name in f.presets and f.switching == switching), None)
+        if holder is None:
+            allowed = list(dict.fromkeys(p for f in kind for p in f.presets))
+            raise ValueError(f"unknown preset {name!r} for {controller}; allowed: {allowed}")
+        if variant is not None and holder.variant != variant:
+            raise ValueError(f"preset {name} is for the {holder.variant} variant, not {variant}")
+        return cls(controller, holder.variant, switching, phi), holder.preset(name)
+
+    @property
+    def family(self) -> Family:
+        """This member's registry entry."""
+        return next(f for f in members(self.controller) if f.variant == self.variant and f.switching == self.switching)
+
     # -- text forms ---------------------------------------------------------------------------
     @classmethod
     def parse(cls, text: str, phi: float = 1.0) -> ControllerSpec:
-        """``"sfsmc"``, ``"sfsmc:nosw"``, ``"smc"``, ``"smc:aggregated"``, ``"lqr"``."""
+        """A registered family's name (``"sfsmc"``, ``"sfsmc:nosw"``, ``"smc:aggregated"``,
+        ``"lqr"``), or ``kind:variant``."""
         if isinstance(text, ControllerSpec):
             return text
         if not isinstance(text, str):
             raise InvalidArgument("controller", f"expected a name such as 'smc:aggregated', got {text!r}")
-        name, sep, option = text.partition(":")
-        unknown = InvalidArgument.unknown("controller", text, ("lqr", "sfsmc", "sfsmc:nosw", "smc",
-                                                               f"smc:<{'|'.join(VARIANTS)}>"))
-        if name not in CONTROLLERS or (sep and not option):
-            raise unknown
-        if name == "sfsmc" and sep:
-            if option != "nosw":
-                raise unknown
-            return cls("sfsmc", switching=False, phi=phi)
-        if name == "smc":
-            if sep and option not in VARIANTS:
-                raise unknown
-            return cls("smc", option or None, phi=phi)
-        if sep:
-            raise unknown
-        return cls(name, phi=phi)
+        kind, _, option = text.partition(":")
+        family = FAMILIES.get(text) or next((f for f in members(kind) if option and f.variant == option), None)
+        if family is None:
+            raise InvalidArgument.unknown("controller", text, tuple(FAMILIES))
+        return cls(family.controller, family.variant, family.switching, phi=phi)
 
     @property
     def name(self) -> str:
         """The short text :meth:`parse` reads (defaults left out)."""
-        if self.controller == "smc":
-            return "smc" if self.variant == DEFAULT_VARIANT else f"smc:{self.variant}"
-        if self.controller == "sfsmc" and not self.switching:
-            return "sfsmc:nosw"
-        return self.controller
+        return self.family.name
 
     @property
     def key(self) -> str:
         """The key of files and tables: ``smc-decoupled``, ``sfsmc-sw``, ``sfsmc-nosw``, ``lqr``."""
-        if self.controller == "lqr":
-            return "lqr"
-        return f"{self.controller}-{self.variant or ('sw' if self.switching else 'nosw')}"
+        return self.family.key
 
     @property
     def label(self) -> str:
         """A human-readable name: ``SMC decoupled``, ``SFSMC``, ``SFSMC k_x=0``."""
-        if self.controller == "smc":
-            return f"SMC {self.variant}"
-        if self.controller == "sfsmc" and not self.switching:
-            return "SFSMC k_x=0"
-        return _LABELS[self.controller]
+        return self.family.label
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -137,21 +142,18 @@ class ControllerSpec:
     @property
     def space(self) -> ParameterSpace:
         """Names, units, bounds and defaults of the tunable parameters."""
-        if self.controller == "lqr":
-            return LQR.space
-        if self.controller == "sfsmc":
-            return SFSMC_SPACE if self.switching else STATE_FEEDBACK_SPACE
-        return SMC_SPACES[self.variant]
+        return self.family.space
 
     def preset_names(self) -> list[str]:
         """Presets that fit this spec (an SMC preset belongs to one variant)."""
-        return [n for n in preset_names(self.controller)
-                if self.controller != "smc" or get_preset("smc", n).get("variant") == self.variant]
+        return self.family.presets
 
     def build(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True) -> Policy:
         """The (batched) controller with parameters ``(d,)`` or ``(n, d)`` (None: the defaults)."""
-        if self.controller == "lqr":
-            return LQR(params, max_voltage=max_voltage, strict=strict)
-        if self.controller == "sfsmc":
-            return SFSMC(params, max_voltage=max_voltage, strict=strict, phi=self.phi, switching=self.switching)
-        return SMC(params, max_voltage=max_voltage, strict=strict, variant=self.variant, phi=self.phi)
+        return self.family.build(params, max_voltage=max_voltage, strict=strict, phi=self.phi)
+
+    def law_params(self, x: Any) -> Any:
+        """The pure law's parameter rows for candidates ``x`` ``(n, d)`` (not bounds-checked), as
+        the built policy's ``law_params()``, without building it; None without a compiled law."""
+        f = self.family
+        return None if f.law_params is None else f.law_params(self.space.validate(x, strict=False), self.phi)

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from controllers import make_controller
-from twsbr_gym.plotting import response_figure
+from tuners.figures.plots import response_figure
 from twsbr_gym.rollout import make_rollout_env, rollout
 
 CURVES = [("LQR", "lqr", None), ("SFSMC (default: robust-tuned)", "sfsmc", None), ("SMC decoupled (default)", "smc", None),

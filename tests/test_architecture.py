@@ -74,3 +74,15 @@ def test_no_file_of_the_project_refers_to_material_outside_it():
             continue
         hits += [f"{name}:{i}" for i, line in enumerate(text.splitlines(), 1) if needle in line]
     assert hits == []
+
+
+def test_no_package_names_a_package_above_it_even_as_a_string():
+    """An upward reference the import check cannot see: a package's name as a string constant."""
+    found = []
+    for package in LAYERS:
+        above = set(LAYERS[LAYERS.index(package) + 1:])
+        for path in _modules(package):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in above:
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}")
+    assert found == []

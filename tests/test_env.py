@@ -304,7 +304,7 @@ def test_vector_equals_single_envs(mode):
 def test_start_tilts_of_many_autoresets_are_the_single_envs_own():
     """Plain sub-envs draw their start tilts in blocks of 64 ahead: over 150 autoresets, an
     unseeded reset and a reseed, sub-env i's tilts are those of a single env seeded 7 + i."""
-    from twsbr_gym.vector_env import TILT_BLOCK
+    from twsbr_gym.episodes import TILT_BLOCK
 
     n, episodes = 3, 150
     assert episodes > 2 * TILT_BLOCK

@@ -11,8 +11,8 @@ import threading
 import numpy as np
 import pytest
 
-from twsbr_gym import figure_worker
-from twsbr_gym.figure_worker import FigureWorker
+from tuners.figures import worker as figure_worker
+from tuners.figures.worker import FigureWorker
 
 HISTORY = {"mcs": [3.0, 2.0, 1.5, 1.2]}
 CONVERGENCE_PIXELS = (round(4.5 * 110), round(7 * 110))  # figsize (7, 4.5) in at dpi 110: rows, columns
@@ -78,7 +78,7 @@ def test_a_failed_caller_ends_the_child_and_draws_nothing(tmp_path):
 
 
 def test_only_figure_functions_can_be_asked_for():
-    with pytest.raises(ValueError, match="no figure function 'savefig' in twsbr_gym.plotting"):
+    with pytest.raises(ValueError, match="no figure function 'savefig' in tuners.figures.plots"):
         FigureWorker(background=False).draw("savefig")
 
 

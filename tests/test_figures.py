@@ -10,7 +10,7 @@ import pytest  # noqa: E402
 
 from controllers.spec import ControllerSpec  # noqa: E402
 from tuners.evaluation import benchmark_episodes  # noqa: E402
-from twsbr_gym.plotting import convergence_figure, pareto_figure, response_figure, robustness_figure  # noqa: E402
+from tuners.figures.plots import convergence_figure, pareto_figure, response_figure, robustness_figure  # noqa: E402
 
 RESPONSE_LABELS = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]"]
 

@@ -24,7 +24,7 @@ STEP = textwrap.dedent("""
     env.reset(seed=1)
     for _ in range(5):
         obs, *_ = env.step(np.full(4, 0.5))
-    stats = kernels.compiled_step(False).stats if kernels.use_numba() else None
+    stats = kernels.compiled_vector_step(False).stats if kernels.use_numba() else None
     print(json.dumps({"hits": stats and sum(stats.cache_hits.values()),
                       "misses": stats and sum(stats.cache_misses.values()), "obs": obs[0].tolist()}))
 """)
@@ -76,6 +76,9 @@ def test_a_damaged_cache_is_compiled_again(tmp_path):
     out = _run(STEP, NUMBA_CACHE_DIR=str(tmp_path))
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["misses"] == 1 and "Traceback" not in out.stderr
+    assert "cached in" in out.stderr  # the damaged index was started anew, not given up on
+    again = _run(STEP, NUMBA_CACHE_DIR=str(tmp_path))
+    assert json.loads(again.stdout)["hits"] == 1  # and the next process loads what it saved
 
 
 KEY = textwrap.dedent("""
@@ -95,8 +98,8 @@ def test_the_parallel_and_the_serial_kernel_are_two_cache_entries(tmp_path):
     """The same closure compiled with ``parallel=True`` and without are different kernels: one
     must not load the other (the parallel loop would run on one thread)."""
     code = STEP.replace("env = TWSBRVectorEnv(", "kernels.PARALLEL_MIN_ENVS = 1\nenv = TWSBRVectorEnv(").replace(
-        "compiled_step(False)", "compiled_step(True)")
-    assert "PARALLEL_MIN_ENVS = 1" in code and "compiled_step(True)" in code
+        "compiled_vector_step(False)", "compiled_vector_step(True)")
+    assert "PARALLEL_MIN_ENVS = 1" in code and "compiled_vector_step(True)" in code
     assert _run(STEP, NUMBA_CACHE_DIR=str(tmp_path)).returncode == 0  # the serial kernel, cached
     out = _run(code, NUMBA_CACHE_DIR=str(tmp_path))
     assert out.returncode == 0, out.stderr

@@ -314,8 +314,13 @@ def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage
 
     for rule, wrap in ((float_step_rule(), float),
                        (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
-        a, v = rule.command(wrap(action), 24.0, 18.0, 1.5)
+        a, v = rule.command(wrap(action), 24.0, 18.0, 1.5, 0.0)
         assert float(a) == max(-1.0, min(1.0, action)) and float(v) == pytest.approx(voltage, abs=1e-12)
+        # an offset of -3 V before the limit: -2 -> -27 V -> -18 V -> -16.5 V; 0.3 -> 4.2 V -> 2.7 V
+        _, shifted = rule.command(wrap(action), 24.0, 18.0, 1.5, -3.0)
+        expected = min(18.0, max(-18.0, max(-1.0, min(1.0, action)) * 24.0 - 3.0))
+        expected = max(expected - 1.5, 0.0) + min(expected + 1.5, 0.0)
+        assert float(shifted) == pytest.approx(expected, abs=1e-12)
 
 
 @pytest.mark.parametrize(("state", "error", "expected"), [

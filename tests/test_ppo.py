@@ -234,3 +234,26 @@ def test_the_committed_robust_agent_tracks_both_steps_within_the_lqr_bounds():
     plus, minus = ise(agent, 1.0), ise(agent, -1.0)
     assert plus == pytest.approx(1.1731, abs=1e-3) and plus <= 1.3427
     assert minus == pytest.approx(1.5460, abs=1e-3) and minus <= 1.25 * 1.3427
+
+
+def test_the_sb3_internals_a_resume_relies_on_are_there():
+    """SB3's algorithm keeps what a bit-identical resume needs on the object (some private); the
+    adapter reads them by name. This fails first if an SB3 release renames or drops one."""
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from controllers.sb3_adapter import ALGORITHM_STATE, algorithm_state, make_sb3_vec_env, restore_algorithm_state
+
+    model = PPO("MlpPolicy", make_sb3_vec_env(1), n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
+    model.learn(64)
+    state = algorithm_state(model)
+    assert list(state) == list(ALGORITHM_STATE) and state["num_timesteps"] == 64 and state["_n_updates"] == 1
+    assert state["_last_obs"].shape == (1, 7)
+    fresh = PPO("MlpPolicy", make_sb3_vec_env(1), n_steps=64, seed=1, device="cpu")
+    restore_algorithm_state(fresh, state)
+    assert fresh.num_timesteps == 64 and np.array_equal(fresh._last_obs, state["_last_obs"])
+    del model._last_obs
+    with pytest.raises(RuntimeError, match=r"has no \['_last_obs'\] on PPO"):
+        algorithm_state(model)
+    with pytest.raises(ValueError, match="an algorithm state holds"):
+        restore_algorithm_state(fresh, {"num_timesteps": 1})

@@ -99,10 +99,19 @@ def _checked_in_parts(results: dict) -> list:
     return parts
 
 
+def _floats(row: dict) -> list:
+    """Every number of a matrix row, in a fixed order (None as NaN)."""
+    out = []
+    for key in sorted(row):
+        value = row[key]
+        out += _floats(value) if isinstance(value, dict) else [float("nan") if value is None else float(value)]
+    return out
+
+
 def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
     """A fast part of the study in the default run: the tuned controllers (their checked-in
     parameters), the LQR and the paper's presets on all twelve scenarios give the checked-in
-    matrix number for number; the LQR's nominal ISE is the pinned 1.0453."""
+    matrix number for number (to 1e-12 across CPUs); the LQR's nominal ISE is the pinned 1.0453."""
     from tuners.experiments.study import baseline_parts, evaluate_parts, robustness_matrix
 
     results = json.loads((DOCS / "results.json").read_text())
@@ -110,7 +119,12 @@ def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
     matrix = json.loads(json.dumps(robustness_matrix(evaluation)))  # as results.json holds it
     checked = {label: row for label, row in results["robustness"].items() if not label.startswith("ppo")}
     assert sorted(matrix) == sorted(checked) and len(matrix) == 24
-    assert matrix == checked
+    # Bit for bit on the machine that made it; across CPUs two pieces differ in their last bits,
+    # so the matrix agrees to about 1e-14 there: the LQR's gain (a Riccati solution from LAPACK,
+    # whose kernels OpenBLAS picks per CPU) and the s-curve reference (numpy's SIMD power).
+    assert [sorted(row) for row in matrix.values()] == [sorted(checked[k]) for k in matrix]
+    for label, row in matrix.items():
+        assert _floats(row) == pytest.approx(_floats(checked[label]), rel=1e-12, abs=0, nan_ok=True), label
     assert matrix["lqr"]["step"]["ise"]["median"] == pytest.approx(1.0453386751, abs=1e-10)
     assert matrix["lqr"]["step-rest"]["ise"]["median"] == pytest.approx(1.3427, abs=1e-4)
     assert matrix["sfsmc-paper-mcs"]["paper"]["fall_rate"] == 1.0  # the paper's own SFSMC falls in its scenario

@@ -249,7 +249,9 @@ def test_the_robust_sfsmc_preset_is_what_its_command_makes(tmp_path):
     """`twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0`, as issued."""
     doc = json.loads(cli("tune", "--algo", "cmaes", "--controller", "sfsmc", "--objective", "monte-carlo", "--seed", "0",
                          "--out", str(tmp_path / "t"), "--json").stdout)
-    assert doc["best_vector"] == get_preset("sfsmc", "default")["params"]
+    # bit for bit on one machine; across CPUs pycma's eigendecompositions (LAPACK, whose kernels
+    # OpenBLAS picks per CPU) differ in their last bits: the preset, made elsewhere, agrees to 1e-13
+    assert doc["best_vector"] == pytest.approx(get_preset("sfsmc", "default")["params"], rel=1e-11, abs=0)
     assert doc["evaluations"] == 12 * 31 and doc["objective"]["draws"] == 150
     assert doc["metrics"]["ise"] == pytest.approx(0.91997, abs=1e-5) and doc["metrics"]["success"]
 

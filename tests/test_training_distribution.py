@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import twsbr_gym
 from twsbr_gym.references import RandomReference, SCurveReference, SineReference, StepReference, ZeroReference, make_reference
-from twsbr_gym.uncertainty import Actuator
+from twsbr_gym.uncertainty import Actuator, SensorNoise
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
 RANGE_12_24 = Actuator(voltage_limit={"uniform": [12.0, 24.0]})
@@ -70,22 +70,24 @@ def test_random_reference_frequencies_and_bad_input():
 def test_single_env_draws_reference_after_the_uncertainties_and_observes_it():
     env = twsbr_gym.TWSBREnv(**KWARGS)
     obs, _ = env.reset(seed=4)
-    # the order of draws: tilt, the models (payload 2, force 2, mismatch 10, the noise's bias,
-    # actuator 1), then the reference's four uniforms
+    # the order of draws: the models in the registry's order (the actuator's limit, then the suite's
+    # one sampler: payload 2, push 2, mismatch 10, the start tilt, then its sensor noise's bias),
+    # then the reference's four uniforms
     rng = np.random.default_rng(4)
-    tilt = -0.1 + 0.2 * rng.random()
+    limit = 12 + 12 * rng.random()
     mass, position, push, start = 3 * rng.random(), 0.5 + 1.5 * rng.random(), -30 + 60 * rng.random(), 2 + 6 * rng.random()
     factors = 0.9 + 0.2 * rng.random(10)
-    env.unwrapped.config.uncertainties.models[3].sample(rng, 1)  # the sensor noise's bias
-    limit = 12 + 12 * rng.random()
+    tilt = -0.1 + 0.2 * rng.random()
+    SensorNoise().sample(rng, 1)  # the sensor noise's bias
     expected = RandomReference().sample(rng)
     assert env.episode_reference == expected
     assert env.state[2] == pytest.approx(tilt, abs=1e-15)
     assert env.episode_info()["payload_mass"] == pytest.approx(mass)
     assert env.episode_info()["payload_position"] == pytest.approx(position)
-    assert env._limit == pytest.approx(limit)
+    assert env.episode.amplifier.voltage_limit[0] == pytest.approx(limit)
     assert list(env.episode_info()["mismatch_factors"].values()) == pytest.approx(factors.tolist())
-    assert env._terms[0, 0, 1] == pytest.approx(push) and env._terms[0, 0, 2] == pytest.approx(start)
+    terms = env.episode.force_terms
+    assert terms[0, 0, 1] == pytest.approx(push) and terms[0, 0, 2] == pytest.approx(start)
     for k in range(1, 400):
         obs, *_ = env.step(np.zeros(1))
         truth = [float(v[0]) for v in expected(np.array([k * 0.01]))]
@@ -137,7 +139,7 @@ def test_make_vec_and_checkers_accept_the_training_distribution():
 def test_monte_carlo_scenario_draws_the_suite_ranges():
     venv = TWSBRVectorEnv(2000, **KWARGS)
     venv.reset(seed=1)
-    mass, position = venv._payload[:, 0], venv._payload[:, 1]
+    mass, position = venv.episodes.payload[:, 0], venv.episodes.payload[:, 1]
     assert 0 <= mass.min() and mass.max() <= 3 and mass.mean() == pytest.approx(1.5, abs=0.06)
     assert 0.5 <= position.min() and position.max() <= 2
     push = venv.force_terms[:, 0]
@@ -145,8 +147,9 @@ def test_monte_carlo_scenario_draws_the_suite_ranges():
     assert np.all((push[:, 2] >= 2) & (push[:, 2] <= 8)) and np.allclose(push[:, 3] - push[:, 2], 0.1)
     assert np.all(np.abs(venv.mismatch_factors - 1) <= 0.1) and venv.mismatch_factors.std() > 0.05
     assert np.all(np.abs(venv.state[:, 2]) <= 0.1) and np.abs(venv.state[:, 2]).mean() == pytest.approx(0.05, abs=0.004)
-    assert np.all((venv._limit >= 12) & (venv._limit <= 24)) and venv._limit.mean() == pytest.approx(18, abs=0.3)
-    assert venv._noisy.all()
+    limit = venv.episodes.amplifier.voltage_limit
+    assert np.all((limit >= 12) & (limit <= 24)) and limit.mean() == pytest.approx(18, abs=0.3)
+    assert venv.episodes.noisy.all()
 
 
 def test_compiled_step_equals_numpy_path_with_random_references(monkeypatch):
@@ -200,3 +203,21 @@ def test_train_ppo_refuses_bad_task_options_in_one_line(tmp_path, capsys, argv, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and match in err[0], err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_monte_carlo_scenario_draws_by_the_suites_one_sampler():
+    """The registered scenario's episode is the draw that ``monte_carlo_values`` makes from the same
+    generator state, turned into the judged draw's models: one sampler for training and judging."""
+    from twsbr_gym.scenarios import monte_carlo_values
+
+    venv = TWSBRVectorEnv(3, scenario="monte-carlo")
+    venv.reset(seed=[11, 12, 13])
+    for i, seed in enumerate((11, 12, 13)):
+        v = monte_carlo_values(np.random.default_rng(seed))
+        assert venv.state[i, 2] == v["initial_tilt"]
+        assert venv.episodes.payload[i].tolist() == [v["payload_mass"], v["payload_position"]]
+        assert venv.force_terms[i, 0, 1:4].tolist() == [v["push"], v["push_time"], v["push_time"] + 0.1]
+        assert venv.mismatch_factors[i].tolist() == list(v["factors"].values())
+    single = gym.make("TWSBR-v0", scenario="monte-carlo")
+    single.reset(seed=12)
+    assert single.unwrapped.state == tuple(venv.state[1])

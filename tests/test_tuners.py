@@ -175,13 +175,20 @@ def test_objective_fitness_of_known_controllers():
 
 def test_objective_population_is_one_batched_rollout():
     from tuners.tuning.objective import ControllerObjective
+    from twsbr_gym import kernels
 
-    obj = ControllerObjective("lqr")
+    obj = ControllerObjective("lqr", fused=False)
     x = np.array([[300, 0, 10, 0], [100, 1, 5, 1], [300, 0, 10, 0]], float)
     costs = obj(x)
     assert costs[0] == costs[2]
-    assert len(obj._envs) == 1 and next(iter(obj._envs.values())).num_envs == 6
+    assert len(obj._envs) == 1 and next(iter(obj._envs.values())).num_envs == 6  # 3 candidates x 2 episodes
     assert costs[0] == pytest.approx(1.0453 + 1.3427, abs=2e-3)
+    if not kernels.use_numba():
+        return
+    fused = ControllerObjective("lqr")  # the fused path tabulates the two episodes once, for any population
+    np.testing.assert_allclose(fused(x), costs, rtol=0, atol=1e-12)
+    fused(x[:1])
+    assert list(fused._envs) == [2]  # one env of the two episodes, whatever the population
 
 
 @pytest.mark.parametrize("controller, variant, objective", [("sfsmc", None, "robust"), ("lqr", None, "benchmark"),

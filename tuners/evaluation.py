@@ -24,11 +24,13 @@ from controllers.compose import Stacked
 from controllers.ppo import PPOPolicy
 from controllers.spec import ControllerSpec
 from twsbr_gym import metrics
+from twsbr_gym.episodes import tabulate
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.floor import push_limit
-from twsbr_gym.params import PlantParams
+from twsbr_gym.floor import mode_of, mode_push_limit
+from twsbr_gym.params import PlantConstants
 from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, monte_carlo_values
+from twsbr_gym.task import EnvConfig
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
            "PolicyRef", "monte_carlo_tasks", "run_mc_task", "summarize_mc", "draw_rows", "strip_timings",
@@ -163,10 +165,13 @@ def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) 
              "start": start, "count": min(chunk, n - start)} for start in range(0, n, chunk)]
 
 
-def _floor(values: dict[str, Any], max_voltage: float) -> float:
-    """The push limit [N] of one draw's true plant (payload and mismatch applied)."""
-    true = PlantParams().scaled(values["factors"])
-    return push_limit(max_voltage, PUSH_DURATION, true, values["payload_mass"], values["payload_position"])
+def _floor(scenario: Scenario, max_voltage: float) -> float:
+    """The push limit [N] of one draw's scenario on the true plant its episode runs on (payload and
+    mismatch applied, derived as the env derives it: :func:`twsbr_gym.episodes.tabulate`)."""
+    config = EnvConfig.build(uncertainties=scenario.uncertainties)
+    episode = tabulate(config, config.uncertainties.sample_episode(np.random.default_rng(0), 1))
+    plant = PlantConstants(*(float(v[0]) for v in episode.plant))
+    return mode_push_limit(max_voltage, PUSH_DURATION, mode_of(plant, float(episode.heights[0, 0])))
 
 
 def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
@@ -187,8 +192,8 @@ def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
         out[ref.label] = {"fell": m["fell"][sl].tolist(), "fall_time": m["fall_time"][sl].tolist(),
                           "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist()}
     rows = [{"draw": task["start"] + k, "draw_seed": d, **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
-             **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": _floor(v, 24.0)}
-            for k, (d, v) in enumerate(zip(seeds, values, strict=True))]
+             **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": _floor(sc, 24.0)}
+            for k, (d, v, sc) in enumerate(zip(seeds, values, chunk, strict=True))]
     for r in rows:
         r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
     return {"id": task["id"], "task": task, "draws": rows, "policies": out, "seconds": 0.0}

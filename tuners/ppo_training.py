@@ -200,7 +200,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     from stable_baselines3.common.callbacks import BaseCallback
 
     from controllers.ppo import PPOPolicy
-    from controllers.sb3_adapter import make_sb3_vec_env
+    from controllers.sb3_adapter import algorithm_state, make_sb3_vec_env, restore_algorithm_state
 
     torch.set_num_threads(1)
     folder = Path(folder)
@@ -215,8 +215,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         env = pickle.loads(state["env"])
         model = PPO.load(io.BytesIO(state["model"]), env=None, device=settings.device)
         model.set_env(env, force_reset=False)
-        for key, value in state["algorithm"].items():
-            setattr(model, key, value)
+        restore_algorithm_state(model, state["algorithm"])
         torch.set_rng_state(state["rng"]["torch"])
         np.random.set_state(state["rng"]["numpy"])
         random.setstate(state["rng"]["python"])
@@ -255,9 +254,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
             if m.num_timesteps == self.saved_at:  # nothing new since the last checkpoint (or the start)
                 return
             self.saved_at = m.num_timesteps
-            algorithm = {k: getattr(m, k) for k in ("num_timesteps", "_n_updates", "_episode_num", "_last_obs",
-                                                     "_last_episode_starts", "_last_original_obs",
-                                                     "ep_info_buffer", "ep_success_buffer")}
+            algorithm = algorithm_state(m)
             state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": model_bytes(),
                      "env": pickle.dumps(m.get_env()), "algorithm": algorithm,
                      "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),

@@ -24,7 +24,7 @@ import numpy as np
 
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["Dynamics", "make_dynamics", "SCALAR", "BATCHED", "linearize", "affine_split",
+__all__ = ["Dynamics", "make_dynamics", "SCALAR", "BATCHED", "linearize", "linearization", "affine_split",
            "mechanical_energy", "motor_power", "static_tilt_limit"]
 
 
@@ -39,12 +39,10 @@ class Dynamics(NamedTuple):
 
 def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
                   jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> Dynamics:
-    """Build ``accel``, ``affine_split``, ``rk4_step`` and ``advance`` on the given ``sin``/``cos``.
-
-    ``jit`` (e.g. ``numba.njit``) compiles each function; the formulas stay the same.
-    """
+    """``accel``, ``affine_split``, ``rk4_step`` and ``advance`` on ``sin``/``cos`` (compiled by ``jit`` if given)."""
     wrap = jit if jit is not None else (lambda f: f)
 
+    @wrap
     def accel(x_dot, theta, theta_dot, voltage, force, force_moment, c):
         """``(x_ddot, theta_ddot)`` [m/s^2, rad/s^2] of the full (or simplified) motor model."""
         s = sin(theta)
@@ -57,8 +55,8 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         det = c.beta * c.J - m12 * m12  # >= beta J - mL^2 > 0
         return (c.J * f_x - m12 * f_th) / det, (c.beta * f_th - m12 * f_x) / det
 
-    accel = wrap(accel)
 
+    @wrap
     def affine_split(x_dot, theta, theta_dot, force, force_moment, c):
         """The plant is affine in ``Va``: ``x_ddot = f_x + b_x Va``, ``theta_ddot = f_th + b_th Va``;
         ``(f_x, f_th, b_x, b_th)`` from ``accel(s, 0)`` and ``accel(s, 1) - accel(s, 0)``."""
@@ -66,8 +64,8 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         g_x, g_th = accel(x_dot, theta, theta_dot, 1.0, force, force_moment, c)
         return f_x, f_th, g_x - f_x, g_th - f_th
 
-    affine_split = wrap(affine_split)
 
+    @wrap
     def rk4_step(x, x_dot, theta, theta_dot, voltage, force, force_moment, c, dt):
         """One classical RK4 step of length ``dt`` [s], voltage and forces held (zero-order hold)."""
         h = 0.5 * dt
@@ -87,8 +85,8 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
                 theta + w * (theta_dot + 2.0 * td2 + 2.0 * td3 + td4),
                 theta_dot + w * (a1t + 2.0 * a2t + 2.0 * a3t + a4t))
 
-    rk4_step = wrap(rk4_step)
 
+    @wrap
     def advance(x, x_dot, theta, theta_dot, voltage, force, force_moment, c, dt, substeps):
         """``substeps`` RK4 steps covering one control period ``dt`` [s]."""
         h = dt / substeps
@@ -97,7 +95,6 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
                                                   force_moment, c, h)
         return x, x_dot, theta, theta_dot
 
-    advance = wrap(advance)
     return Dynamics(accel, affine_split, rk4_step, advance)
 
 
@@ -118,7 +115,12 @@ def linearize(params: PlantParams | None = None, payload_mass: float = 0.0,
               payload_position: float = 1.0, simplified_motor: bool = False
               ) -> tuple[np.ndarray, np.ndarray]:
     """Analytic linearisation ``s_dot = A s + B Va`` at upright rest, state ``(x, x_dot, theta, theta_dot)``."""
-    c = derive(params or PlantParams(), payload_mass, payload_position, simplified_motor)
+    return linearization(derive(params or PlantParams(), payload_mass, payload_position, simplified_motor))
+
+
+def linearization(c: PlantConstants) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` at upright rest of the plant of derived constants ``c`` (floats): the one
+    linearisation, of the nominal plant (:func:`linearize`) or of an episode's true plant."""
     d0 = c.beta * c.J - c.mL**2
     b2 = c.a * (c.J + c.mL * c.r) / (c.r * d0)
     b4 = -c.a * (c.beta * c.r + c.mL) / (c.r * d0)

@@ -2,89 +2,23 @@
 
 from __future__ import annotations
 
-import math
-from collections import deque
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from twsbr_gym.dynamics import SCALAR
+from twsbr_gym.episodes import start_tilt, tabulate
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.task import OBS_HIGH, SCALAR_RULE, ConfiguredEnv, EnvConfig, episode_payload, episode_plant, sensor_reading
-from twsbr_gym.uncertainty import Model, UncertaintySet, force_terms
+from twsbr_gym.scenarios import merge_scenario
+from twsbr_gym.step import BATCHED_STEP, HIGH, SCALAR_STEP, task_of
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, action_to_float, check_options, parse_state
+from twsbr_gym.uncertainty import Model, force_terms
 
-__all__ = ["TWSBREnv", "action_to_float", "merge_scenario", "NUMERIC_KINDS"]
+__all__ = ["TWSBREnv"]
 
 RESET_OPTIONS = ("state", "reference")
-NUMERIC_KINDS = "iuf"
-"""numpy dtype kinds accepted as actions: signed and unsigned integers, floats."""
-
-
-def action_to_float(action: Any) -> float:
-    """The single action as a float; NaN/inf or a wrong shape raise ``ValueError`` naming it."""
-    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":  # the common case, fast
-        value = float(action[0])
-        if value - value == 0.0:  # finite
-            return value
-    try:
-        arr = np.asarray(action)
-    except (TypeError, ValueError):
-        raise ValueError(f"action must be a number or an array of shape (1,), got {action!r}") from None
-    if arr.dtype.kind not in NUMERIC_KINDS:  # bool, str, complex, datetime, object
-        raise ValueError(f"action must be a real number (normalised voltage in [-1, 1]), got {action!r}")
-    arr = arr.astype(float)
-    if arr.size != 1:
-        raise ValueError(f"action must have shape (1,), got shape {arr.shape}: {action!r}")
-    value = float(arr.reshape(()))
-    if not math.isfinite(value):
-        raise ValueError(f"action must be finite, got {value!r} (normalised voltage in [-1, 1])")
-    return value
-
-
-def parse_state(state: Any, n: int | None = None) -> np.ndarray:
-    """Validate a start state ``[x, x_dot, theta, theta_dot]`` (or ``(n, 4)`` for a batch)."""
-    try:
-        arr = np.asarray(state, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"options['state'] must be 4 numbers [x, x_dot, theta, theta_dot], got {state!r}") from None
-    shapes = [(4,)] if n is None else [(4,), (n, 4)]
-    if arr.shape not in shapes:
-        raise ValueError(f"options['state'] must have shape {' or '.join(map(str, shapes))} "
-                         f"([x, x_dot, theta, theta_dot]), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"options['state'] must be finite, got {arr.tolist()}")
-    if np.any(np.abs(arr) > OBS_HIGH[:4]):
-        raise ValueError(f"options['state'] must lie within the observation bounds +-{OBS_HIGH[:4].tolist()}, got {arr.tolist()}")
-    return arr
-
-
-def merge_scenario(scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any
-                   ) -> tuple[Any, Any, list[Model]]:
-    """Combine a scenario with explicit arguments (explicit ones win; models add up)."""
-    if isinstance(uncertainties, Model):
-        uncertainties = [uncertainties]
-    models = list(uncertainties.models if isinstance(uncertainties, UncertaintySet) else uncertainties)
-    if scenario is None:
-        return reference, initial_tilt, models
-    sc = resolve_scenario(scenario)
-    return (reference if reference is not None else sc.reference,
-            initial_tilt if initial_tilt is not None else sc.initial_tilt,
-            [*sc.uncertainties, *models])
-
-
-def check_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ValueError(f"options must be a dict with keys {list(allowed)}, got {options!r}")
-    unknown = sorted(set(options) - set(allowed))
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed)}")
-    return dict(options)
 
 
 class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
@@ -199,7 +133,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._ref_table: list[list[float]] = []
         self._last_force = 0.0
-        self._plant_cache: tuple[Any, Any, Any] = (None, None, None)
+        self._plant_cache: tuple[Any, Any] = (None, None)
         self._ref_cache: tuple[Any, Any] = (None, None)
         self.episode_reference = self.config.reference
 
@@ -223,19 +157,21 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
             x = x_dot = theta_dot = 0.0
             theta = cfg.initial_tilt.sample_one(self.np_random)
         self.draw = cfg.uncertainties.sample_episode(self.np_random, 1)
+        if state is None:
+            theta = start_tilt(theta, self.draw)
         self.episode_reference = cfg.reference.sample(self.np_random) if cfg.reference.random else cfg.reference
         key = (id(cfg.uncertainties), cfg.params, cfg.simplified_motor)
         if cfg.uncertainties or self._plant_cache[0] != key:  # random plants are derived every episode
-            consts, heights = episode_plant(cfg, self.draw)
-            self._plant_cache = (key, PlantConstants(*(float(v[0]) for v in consts)), heights)
-        _, self.plant, self._heights = self._plant_cache
-        self._terms = self.draw["force_terms"]
-        self._noisy = cfg.uncertainties.has_noise
-        self._limit = float(self.draw["voltage_limit"][0])
-        self._dead_zone = float(self.draw["dead_zone"][0])
+            self._plant_cache = (key, tabulate(cfg, self.draw))
+        e = self.episode = self._plant_cache[1]
+        self.plant = PlantConstants(*(float(v[0]) for v in e.plant))
+        self._heights, self._terms, self._noisy = e.heights, e.force_terms, bool(e.noisy[0])
+        self._amplifier = tuple(float(v[0]) for v in e.amplifier[:3])
+        self._delay = int(e.amplifier.delay[0])
+        self._ring = np.zeros((1, max(1, self._delay)))  # the actuator's last commands (zeros at first)
+        self._head = 0
         self._forced = bool(self._terms.shape[1])
-        delay = int(self.draw["delay"][0])
-        self._delay = deque([0.0] * delay) if delay else None
+        self._task = task_of(cfg, 0)
         self.state = (x, x_dot, theta, theta_dot)
         self._k = 0
         self._last_force = 0.0
@@ -255,39 +191,31 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
 
     def episode_info(self) -> dict[str, Any]:
         """The sampled uncertainty values of this episode."""
-        d = self.draw
-        mass, position = episode_payload(self.config, d)
-        return {"payload_mass": float(mass[0]), "payload_position": float(position[0]),
-                "mismatch_factors": dict(zip(PlantParams.names(), d["factors"][0].tolist(), strict=True))}
+        mass, position = self.episode.payload[0].tolist()
+        return {"payload_mass": mass, "payload_position": position,
+                "mismatch_factors": dict(zip(PlantParams.names(), self.episode.factors[0].tolist(), strict=True))}
 
     def step(self, action: Any):
         if self.state is None or self.plant is None:
             raise gym.error.ResetNeeded("Call reset before step.")
         a = action_to_float(action)
         cfg = self.config
-        saturated = a > 1.0 or a < -1.0
-        a, voltage = SCALAR_RULE.command(a, cfg.max_voltage, self._limit, self._dead_zone)
-        saturated = saturated or abs(a * cfg.max_voltage) > self._limit
-        if self._delay is not None:
-            self._delay.append(voltage)
-            voltage = self._delay.popleft()
-        t = self._k * cfg.dt
+        a, voltage, saturated = SCALAR_STEP.actuate(a, self._amplifier, cfg.max_voltage)
         force = moment = 0.0
         if self._forced:
-            f, m = force_terms(np.array([t]), self._terms, self._heights)
+            f, m = force_terms(np.array([self._k * cfg.dt]), self._terms, self._heights)
             force, moment = float(f[0]), float(m[0])
-        x, x_dot, theta, theta_dot = SCALAR.advance(*self.state, voltage, force, moment, self.plant,
-                                                    cfg.dt, cfg.substeps)
+        ref = self._ref(self._k + 1)
+        x, x_dot, theta, theta_dot, self._head, voltage, error, fallen, lost, blown, r = SCALAR_STEP.control(
+            self.state, a, voltage, (self._ring, 0, self._head), self._delay, self.plant, (force, moment), ref[0],
+            self._task)
+        voltage = float(voltage)
         self._k += 1
         self.state = (x, x_dot, theta, theta_dot)
         self._last_force, self._last_voltage = force, voltage
-        ref = self._ref(self._k)
-        error = ref[0] - x
-        fallen, lost, blown, r = SCALAR_RULE.judge(x, x_dot, theta, theta_dot, error, a, cfg.tilt_limit,
-                                                   cfg.error_limit, cfg.weights)
         obs = self._observation(ref)
         if blown:
-            obs = np.clip(np.nan_to_num(obs, nan=0.0), -OBS_HIGH, OBS_HIGH)
+            obs = BATCHED_STEP.settle(obs, HIGH)
         info = {"t": self._k * cfg.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
                 "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force,
                 "payload_mass": self._payload[0], "payload_position": self._payload[1]}
@@ -303,8 +231,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     def _observation(self, ref: list[float] | None = None) -> np.ndarray:
         obs = np.array([*self.state, *(self._ref(self._k) if ref is None else ref)])
         if self._noisy:
-            obs = sensor_reading(obs, self.draw["noise_bias"][0] + self.draw["noise_std"][0]
-                                 * self.np_random.standard_normal(7))
+            e = self.episode
+            obs = BATCHED_STEP.read(obs, e.noise_bias[0] + e.noise_std[0] * self.np_random.standard_normal(7), HIGH)
         return obs
 
     def render(self):

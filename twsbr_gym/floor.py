@@ -22,10 +22,10 @@ import math
 
 import numpy as np
 
-from twsbr_gym.dynamics import BATCHED, linearize
-from twsbr_gym.params import PlantParams, derive
+from twsbr_gym.dynamics import BATCHED, linearization
+from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["unstable_mode", "push_limit"]
+__all__ = ["unstable_mode", "mode_of", "push_limit", "mode_push_limit"]
 
 
 def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0,
@@ -33,11 +33,16 @@ def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, 
     """``(lambda [1/s], w.b [per V], w.f [per N])`` of the linearised plant at upright rest (``w``
     the unit left eigenvector of the unstable pole; ``force_height`` [m] defaults to the top, ``2 l``)."""
     params = params or PlantParams()
-    a, b = linearize(params, payload_mass, payload_position)
     z = 2.0 * params.com_height if force_height is None else float(force_height)
-    c = derive(params, payload_mass, payload_position)
+    return mode_of(derive(params, payload_mass, payload_position), z)
+
+
+def mode_of(c: PlantConstants, force_height: float) -> tuple[float, float, float]:
+    """:func:`unstable_mode` of the plant of derived constants ``c`` (floats), a force at
+    ``force_height`` [m]: an episode's true plant as the env derives it."""
+    a, b = linearization(c)
     zero = np.zeros(1)
-    ax1, at1 = BATCHED.accel(zero, zero, zero, 0.0, 1.0, z, c)
+    ax1, at1 = BATCHED.accel(zero, zero, zero, 0.0, 1.0, force_height, c)
     ax0, at0 = BATCHED.accel(zero, zero, zero, 0.0, 0.0, 0.0, c)
     f = np.array([0.0, float(ax1[0] - ax0[0]), 0.0, float(at1[0] - at0[0])])
     values, vectors = np.linalg.eig(a.T)
@@ -52,7 +57,12 @@ def push_limit(max_voltage: float, duration: float, params: PlantParams | None =
                payload_position: float = 1.0, force_height: float | None = None) -> float:
     """The largest pulse amplitude [N] of ``duration`` [s] that the unstable mode can absorb at
     ``max_voltage`` [V] (pushes at or above it make every controller fall)."""
-    lam, wb, wf = unstable_mode(params, payload_mass, payload_position, force_height)
+    return mode_push_limit(max_voltage, duration, unstable_mode(params, payload_mass, payload_position, force_height))
+
+
+def mode_push_limit(max_voltage: float, duration: float, mode: tuple[float, float, float]) -> float:
+    """:func:`push_limit` of an unstable mode ``(lambda, w.b, w.f)`` (:func:`mode_of`)."""
+    lam, wb, wf = mode
     if duration <= 0:
         return math.inf
     growth = math.exp(lam * duration)

@@ -10,8 +10,8 @@ that is the same in every process:
 - the compile options (``parallel``, ``nogil``, ...);
 - the function's bytecode, constants and names, and those of every function in its closure,
   recursively (inner dispatchers by their Python function; builtins and ufuncs by name);
-- a digest of the project's source (the ``twsbr_gym``, ``controllers`` and ``tuners`` packages):
-  any change to the code compiles anew.
+- a digest of the source of every package whose functions the kernel closes over (``twsbr_gym``
+  always; ``controllers`` for a kernel made of its laws): any change to that code compiles anew.
 
 Where the cache lives is numba's choice: ``NUMBA_CACHE_DIR`` if set and writable, else the
 ``__pycache__`` beside the source, else the user's cache directory. With none writable, a cache
@@ -23,6 +23,7 @@ miss) and how long it took.
 from __future__ import annotations
 
 import hashlib
+import os
 import sys
 import time
 import types
@@ -33,18 +34,32 @@ from typing import Any
 
 __all__ = ["njit", "call", "source_digest", "kernel_cache"]
 
-_PACKAGES = ("twsbr_gym", "controllers", "tuners")
-
-
 @cache
-def source_digest() -> str:
-    """SHA-256 over the ``.py`` files of the project's packages (names and bytes)."""
-    root = Path(__file__).resolve().parent.parent
+def source_digest(package: str = "twsbr_gym") -> str:
+    """SHA-256 over the ``.py`` files of an imported package (names and bytes), or over the one
+    file of a plain module."""
+    module = sys.modules[package]
+    path = Path(module.__file__).resolve()
+    files = sorted(path.parent.rglob("*.py")) if hasattr(module, "__path__") else [path]
     h = hashlib.sha256()
-    for package in _PACKAGES:
-        for path in sorted((root / package).rglob("*.py")):
-            h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    for f in files:
+        h.update(str(f.relative_to(path.parent)).encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+def _packages(value: Any, seen: set[int]) -> set[str]:
+    """The top-level packages of the functions in a closure, recursively."""
+    py_func = getattr(value, "py_func", None)
+    value = py_func if isinstance(py_func, types.FunctionType) else value
+    if isinstance(value, tuple):
+        return {p for v in value for p in _packages(v, seen)}
+    if not isinstance(value, types.FunctionType) or id(value) in seen:
+        return set()
+    seen.add(id(value))
+    found = {value.__module__.split(".")[0]} if value.__module__ else set()
+    for cell in value.__closure__ or ():
+        found |= _packages(cell.cell_contents, seen)
+    return {p for p in found if p in sys.modules and getattr(sys.modules[p], "__file__", None)}
 
 
 def _code_parts(code: types.CodeType) -> list[bytes]:
@@ -83,7 +98,9 @@ def function_key(py_func: types.FunctionType, options: dict[str, Any] | None = N
     """The part of the cache key that stands for the function: its compile options (``parallel``
     and the rest: the same closure built twice with other options is another kernel), code,
     closure and the project's source."""
-    h = hashlib.sha256(source_digest().encode())
+    h = hashlib.sha256()
+    for package in sorted(_packages(py_func, set()) | {__name__.split(".")[0]}):
+        h.update(package.encode() + b"\0" + source_digest(package).encode() + b"\0")
     h.update(repr(sorted((options or {}).items())).encode() + b"\0")
     for part in _describe(py_func, set()):
         h.update(part + b"\0")
@@ -113,8 +130,12 @@ def _cache_class() -> type:
         def save_overload(self, sig, data):
             try:
                 super().save_overload(sig, data)
-            except Exception:  # a cache that cannot be written (read-only, full disk): keep it in memory
-                self.disable()
+            except Exception:
+                try:  # an index that other code wrote (a type it names is gone): start the index anew
+                    os.unlink(self._cache_file._index_path)
+                    super().save_overload(sig, data)
+                except Exception:  # a cache that cannot be written (read-only, full disk): keep it in memory
+                    self.disable()
 
     return StableFunctionCache
 

@@ -1,14 +1,16 @@
-"""The vector env's step as one compiled loop: the very same formulas compiled with numba.
+"""The compiled loops: the vector env's step and the fused episode loop, both made of :mod:`twsbr_gym.step`.
 
-:func:`step_batch` is the vector env's whole step (the amplifier's command and the actuator's
-delay, the dynamics of :func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, the
-reference, the outcome and reward of :func:`twsbr_gym.task.make_step_rule`, the observation and
-the info arrays, and the autoreset of a plain sub-env) in one compiled loop over sub-envs, on
-numba's threads for large batches; without numba, or with
-``TWSBR_NUMBA=0``, it takes the numpy path (:data:`twsbr_gym.dynamics.BATCHED`,
-:data:`twsbr_gym.task.BATCHED_RULE`). The compiled path is tested equal to 1e-12 against the numpy
-and scalar paths. :func:`compiled_rule` hands the same pieces to compiled loops elsewhere (the
-tuners' episode kernel).
+:func:`step_batch` is the vector env's whole step for every sub-env: the control period of
+:mod:`twsbr_gym.step` (amplifier, delay, dynamics, outcome and reward), the reference, the
+observation with its sensor noise, the info arrays and a plain sub-env's autoreset. It runs in
+one compiled loop over sub-envs (numba's threads from :data:`PARALLEL_MIN_ENVS` on) or, without
+numba or with ``TWSBR_NUMBA=0``, on numpy (:data:`twsbr_gym.step.BATCHED_STEP`); the two are
+tested equal to 1e-12.
+
+:func:`run_episodes` runs whole tabulated episodes (:class:`twsbr_gym.episodes.EpisodeBatch`)
+under a control law handed in by the caller (a compiled function of the seven observation values
+and a parameter row, returning the voltage [V]) and returns each episode's ISE and the steps it
+took: the tuners' fast path, equal to stepping the env with that law.
 """
 
 from __future__ import annotations
@@ -22,12 +24,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from twsbr_gym import jit
-from twsbr_gym.dynamics import BATCHED, Dynamics, make_dynamics
+from twsbr_gym.dynamics import Dynamics, make_dynamics
 from twsbr_gym.params import PlantConstants
-from twsbr_gym.task import BATCHED_RULE, StepRule, float_step_rule
+from twsbr_gym.step import BATCHED_STEP, HIGH, Amplifier, Step, Task, choose, make_step
 
-__all__ = ["step_batch", "Amplifier", "StartTilts", "delay_line", "compiled_step", "compiled_dynamics", "compiled_rule",
-           "numba_available", "use_numba", "Weights"]
+__all__ = ["step_batch", "StepState", "StepResult", "Disturbance", "Reference", "run_episodes",
+           "compiled_step", "compiled_vector_step", "compiled_dynamics", "numba_available", "use_numba",
+           "PARALLEL_MIN_ENVS"]
 
 
 @functools.cache
@@ -44,33 +47,82 @@ def use_numba() -> bool:
     return os.environ.get("TWSBR_NUMBA", "1") != "0" and numba_available()
 
 
-# ----------------------------------------------------------------------------- compiled pieces
 def compiled_dynamics() -> Dynamics:
     """:func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, compiled by numba
     (cached on disk, :mod:`twsbr_gym.jit`)."""
     return make_dynamics(math.sin, math.cos, jit=jit.njit(error_model="numpy"))
 
 
-def compiled_rule() -> StepRule:
-    """:func:`twsbr_gym.task.float_step_rule`, compiled by numba (cached on disk)."""
-    return float_step_rule(jit=jit.njit(error_model="numpy"))
+@functools.cache
+def compiled_step() -> Step:
+    """:func:`twsbr_gym.step.make_step` on floats, compiled by numba (cached on disk)."""
+    return make_step(math.sin, math.cos, choose, min, max, jit=jit.njit(error_model="numpy"))
 
 
-class Weights(NamedTuple):
-    """:class:`twsbr_gym.task.RewardWeights` as numba sees it (same field names)."""
+class StepState(NamedTuple):
+    """The dynamic state of ``n`` sub-envs, updated in place: ``values`` ``(4, n)`` (rows ``x,
+    x_dot, theta, theta_dot``), ``counters`` ``(2, n)`` (the step ``k`` and the next slot ``head``
+    of each row of the actuator's ring ``fifo`` ``(n, D)``). Blocks, not one array per quantity:
+    inside a parallel compiled loop, writes into a record's 1-D arrays are lost."""
 
-    tilt_scale: float
-    action_weight: float
-    tracking_weight: float
-    tracking_scale: float
+    values: np.ndarray
+    counters: np.ndarray
+    fifo: np.ndarray
 
     @classmethod
-    def of(cls, w: Any) -> Weights:
-        return cls(w.tilt_scale, w.action_weight, w.tracking_weight, w.tracking_scale)
+    def zeros(cls, n: int, ring: int = 1) -> StepState:
+        return cls(np.zeros((4, n)), np.zeros((2, n), dtype=np.int64), np.zeros((n, ring)))
+
+    x = property(lambda self: self.values[0])
+    x_dot = property(lambda self: self.values[1])
+    theta = property(lambda self: self.values[2])
+    theta_dot = property(lambda self: self.values[3])
+    k = property(lambda self: self.counters[0])
+    head = property(lambda self: self.counters[1])
 
 
-# ----------------------------------------------------------------------------- one vector-env step
-_step: dict[bool, Any] = {}
+class Disturbance(NamedTuple):
+    """This step's generalised forces ``force`` [N] and ``moment`` [N m] ``(n,)``, and the sensor
+    ``noise`` ``(n, 7)`` of the sub-envs with ``noisy``."""
+
+    force: np.ndarray
+    moment: np.ndarray
+    noise: np.ndarray
+    noisy: np.ndarray
+
+
+class Reference(NamedTuple):
+    """References ``table`` ``(R, 3, K)`` at steps ``0..K-1``; sub-env ``i`` follows ``rows[i]``."""
+
+    table: np.ndarray
+    rows: np.ndarray
+
+
+class StepResult(NamedTuple):
+    """What a step returns, in blocks (see :class:`StepState`): ``obs`` ``(n, 7)``, ``values``
+    ``(4, n)`` (reward, error [m], voltage [V], t [s]) and ``flags`` ``(6, n)`` (terminated,
+    truncated, fallen, lost, blown up, saturated)."""
+
+    obs: np.ndarray
+    values: np.ndarray
+    flags: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> StepResult:
+        return cls(np.empty((n, 7)), np.empty((4, n)), np.empty((6, n), dtype=bool))
+
+    reward = property(lambda self: self.values[0])
+    error = property(lambda self: self.values[1])
+    voltage = property(lambda self: self.values[2])
+    t = property(lambda self: self.values[3])
+    terminated = property(lambda self: self.flags[0])
+    truncated = property(lambda self: self.flags[1])
+    fallen = property(lambda self: self.flags[2])
+    lost = property(lambda self: self.flags[3])
+    blown = property(lambda self: self.flags[4])
+    saturated = property(lambda self: self.flags[5])
+
+
 PARALLEL_LOCK = threading.Lock()
 """Held around every parallel compiled call: numba's default (workqueue) threading layer is not thread-safe."""
 PARALLEL_MIN_ENVS = 512
@@ -78,7 +130,59 @@ PARALLEL_MIN_ENVS = 512
 sub-env is computed alone, so the result is the same on any number of threads."""
 
 
-def compiled_step(parallel: bool) -> Any:
+def _plant_row(p: PlantConstants, i: Any) -> PlantConstants:
+    return PlantConstants(p.beta[i], p.mL[i], p.J[i], p.a[i], p.Ke[i], p.r[i], p.g[i], p.coupling[i])
+
+
+def _build_step(parallel: bool) -> Any:
+    """The compiled vector-env step: one loop over sub-envs of :func:`compiled_step`'s pieces."""
+    import numba
+
+    prange = numba.prange
+    s = compiled_step()
+    actuate, control, read, settle = s.actuate, s.control, s.read, s.settle
+    plant_row = jit.njit(error_model="numpy")(_plant_row)
+
+    def step(st, plant, amp, action, dist, restart, ref, task, out):
+        # records' fields as locals first (a parallel loop takes no nested record)
+        state, counters, fifo = st
+        limit, dead_zone, offset, delay = amp
+        force, moment, noise, noisy = dist
+        table, rows = ref
+        obs, values, flags = out
+        for i in prange(action.shape[0]):
+            a, v, flags[5, i] = actuate(action[i], (limit[i], dead_zone[i], offset[i]), task.max_voltage)
+            f = lo = b = False
+            rw = 0.0
+            ri = rows[i]
+            k = counters[0, i]
+            if not restart[i]:  # a restarting sub-env has been reset: it reports its first observation
+                k += 1
+                state[0, i], state[1, i], state[2, i], state[3, i], counters[1, i], v, _, f, lo, b, rw = control(
+                    (state[0, i], state[1, i], state[2, i], state[3, i]), a, v, (fifo, i, counters[1, i]), delay[i],
+                    plant_row(plant, i), (force[i], moment[i]), table[ri, 0, k], task)
+                counters[0, i] = k
+            for j in range(4):
+                obs[i, j] = state[j, i]
+            for j in range(3):
+                obs[i, 4 + j] = table[ri, j, k]
+            if noisy[i]:
+                for j in range(7):
+                    obs[i, j] = read(obs[i, j], noise[i, j], HIGH[j])
+            if b:
+                for j in range(7):
+                    obs[i, j] = settle(obs[i, j], HIGH[j])
+            values[0, i], values[1, i], values[2, i], values[3, i] = rw, table[ri, 0, k] - state[0, i], v, k * task.dt
+            flags[0, i], flags[1, i] = f or lo or b, k >= task.max_steps and not restart[i]
+            flags[2, i], flags[3, i], flags[4, i] = f, lo, b
+
+    return jit.njit(error_model="numpy", parallel=parallel)(step)
+
+
+_step: dict[bool, Any] = {}
+
+
+def compiled_vector_step(parallel: bool) -> Any:
     """The compiled step loop (the numba dispatcher; on numba's threads if ``parallel``), built
     once per process and loaded from the disk cache where it is (:mod:`twsbr_gym.jit`)."""
     if parallel not in _step:
@@ -86,178 +190,130 @@ def compiled_step(parallel: bool) -> Any:
     return _step[parallel]
 
 
-def _build_step(parallel: bool):
-    import numba
-
-    prange = numba.prange
-    dyn = compiled_dynamics()
-    rule = compiled_rule()
-    command, judge = rule.command, rule.judge
-
-    def step(x, xd, th, thd, action, max_voltage, voltage_limit, dead_zone, delay, fifo, force, moment,
-             beta, ml, j, a, ke, r, g, coupling, k, restart, draw_starts, start_tilts, next_start, table, rows, dt,
-             substeps, tilt_limit, error_limit, w, max_steps,
-             obs, rew, term, trunc, fallen, lost, blown, error, volt, saturated, t):
-        for i in prange(x.shape[0]):
-            f = lo = b = False
-            rw = 0.0
-            ri = rows[i]
-            act, v = command(action[i], max_voltage, voltage_limit[i], dead_zone[i])
-            saturated[i] = abs(action[i]) > 1.0 or abs(act * max_voltage) > voltage_limit[i]
-            if restart[i]:
-                if draw_starts:  # the autoreset of a plain sub-env: the next of its start tilts
-                    x[i] = xd[i] = thd[i] = 0.0
-                    th[i] = start_tilts[i, next_start[i]]
-                    next_start[i] += 1
-                    k[i] = 0
-                ki = k[i]
-                e = table[ri, 0, ki] - x[i]
-            else:
-                d = delay[i]
-                if d > 0:  # the actuator's FIFO: the voltage commanded d steps ago
-                    held = fifo[i, 0]
-                    for m in range(fifo.shape[1] - 1):
-                        fifo[i, m] = fifo[i, m + 1]
-                    fifo[i, d - 1] = v
-                    v = held
-                c = PlantConstants(beta[i], ml[i], j[i], a[i], ke[i], r[i], g[i], coupling[i])
-                x[i], xd[i], th[i], thd[i] = dyn.advance(x[i], xd[i], th[i], thd[i], v, force[i], moment[i],
-                                                         c, dt, substeps)
-                ki = k[i] + 1
-                k[i] = ki
-                e = table[ri, 0, ki] - x[i]
-                f, lo, b, rw = judge(x[i], xd[i], th[i], thd[i], e, act, tilt_limit, error_limit, w)
-            volt[i] = v
-            obs[i, 0] = x[i]
-            obs[i, 1] = xd[i]
-            obs[i, 2] = th[i]
-            obs[i, 3] = thd[i]
-            obs[i, 4] = table[ri, 0, ki]
-            obs[i, 5] = table[ri, 1, ki]
-            obs[i, 6] = table[ri, 2, ki]
-            rew[i] = rw
-            fallen[i] = f
-            lost[i] = lo
-            blown[i] = b
-            term[i] = f or lo or b
-            trunc[i] = ki >= max_steps and not restart[i]
-            error[i] = e
-            t[i] = ki * dt
-
-    return jit.njit(error_model="numpy", parallel=parallel)(step)
+def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
+                restart: np.ndarray, ref: Reference, task: Task, out: StepResult) -> None:
+    """The same step on numpy: the pieces of :data:`BATCHED_STEP` on the rows that step."""
+    s = BATCHED_STEP
+    a, v, out.saturated[:] = s.actuate(action, amp[:3], task.max_voltage)
+    live = np.flatnonzero(~restart)
+    k = st.k + ~restart
+    x_ref = ref.table[ref.rows, 0, k]
+    out.flags[2:5] = False
+    out.reward[:] = 0.0
+    if live.size:
+        *new, st.head[live], v[live], _, f, lo, b, rw = s.control(
+            tuple(st.values[:, live]), a[live], v[live], (st.fifo, live, st.head[live]), amp.delay[live],
+            _plant_row(plant, live), (dist.force[live], dist.moment[live]), x_ref[live], task)
+        st.values[:, live] = new
+        out.fallen[live], out.lost[live], out.blown[live], out.reward[live] = f, lo, b, rw
+    st.k[:] = k
+    out.obs[:] = np.concatenate([st.values, ref.table[ref.rows, :, k].T]).T
+    noisy = np.flatnonzero(dist.noisy)
+    out.obs[noisy] = s.read(out.obs[noisy], dist.noise[noisy], HIGH)
+    out.obs[out.blown] = s.settle(out.obs[out.blown], HIGH)
+    out.voltage[:], out.error[:], out.t[:] = v, x_ref - st.x, k * task.dt
+    out.terminated[:] = out.fallen | out.lost | out.blown
+    out.truncated[:] = (k >= task.max_steps) & ~restart
 
 
-class Amplifier(NamedTuple):
-    """What stands between an action and the motor terminals, per sub-env: ``max_voltage`` [V]
-    (action 1), the actuator's ``voltage_limit`` [V] and ``dead_zone`` [V] (``(n,)``), its
-    ``delay`` in steps (``(n,)`` int) and the FIFO of commanded voltages ``fifo`` (``(n, D)``,
-    ``D`` at least the largest delay; updated in place)."""
-
-    max_voltage: float
-    voltage_limit: np.ndarray
-    dead_zone: np.ndarray
-    delay: np.ndarray
-    fifo: np.ndarray
-
-
-class StartTilts(NamedTuple):
-    """Start tilts drawn ahead for autoresets: sub-env ``i`` restarts at rest at tilt
-    ``tilts[i, next[i]]`` (``next`` advanced in place; the caller keeps ``next[i] < tilts.shape[1]``
-    for every sub-env that restarts)."""
-
-    tilts: np.ndarray
-    next: np.ndarray
-
-
-class StepResult(NamedTuple):
-    obs: np.ndarray
-    reward: np.ndarray
-    terminated: np.ndarray
-    truncated: np.ndarray
-    fallen: np.ndarray
-    lost: np.ndarray
-    blown: np.ndarray
-    error: np.ndarray
-    voltage: np.ndarray
-    saturated: np.ndarray
-    t: np.ndarray
-
-
-def delay_line(voltage: np.ndarray, live: np.ndarray, delay: np.ndarray, fifo: np.ndarray) -> np.ndarray:
-    """The voltages the actuator applies: for each ``live`` sub-env with ``delay > 0`` the one
-    commanded ``delay`` steps ago, from its FIFO (``fifo`` updated in place); the others pass straight through."""
-    out = voltage.copy()
-    rows = np.flatnonzero((delay > 0) & live)
-    out[rows] = fifo[rows, 0]
-    fifo[rows, :-1] = fifo[rows, 1:]
-    fifo[rows, delay[rows] - 1] = voltage[rows]
-    return out
-
-
-def step_batch(state: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray], action: np.ndarray,
-               amplifier: Amplifier, force: np.ndarray, moment: np.ndarray, c: PlantConstants, k: np.ndarray,
-               restart: np.ndarray, table: np.ndarray, rows: np.ndarray, config: Any, max_steps: int,
-               starts: StartTilts | None = None, parallel: bool | None = None,
+def step_batch(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
+               restart: np.ndarray, ref: Reference, task: Task, parallel: bool | None = None,
                compiled: bool | None = None) -> StepResult:
     """One control period of the vector env's task for every sub-env not in ``restart``.
 
-    ``action`` (``(n,)``, unclipped) goes through the ``amplifier`` (clip to [-1, 1], then
-    :attr:`twsbr_gym.task.StepRule.command` and the delay); ``state`` (four float arrays) and the
-    step counters ``k`` are updated in place. The sub-envs in ``restart`` do not step: with
-    ``starts`` they restart at rest at their next start tilt (``k = 0``; a plain autoreset),
-    without it they have been reset already; either way they report their first observation,
-    reward 0 and no termination. ``table`` holds references ``(R, 3, K)`` at steps ``0..K-1``
-    (covering ``k + 1``); sub-env ``i`` follows row ``rows[i]`` (one row for a fixed reference,
-    one per sub-env for a random one). Returns the noise-free observation, reward,
+    ``action`` (``(n,)``, unclipped) goes through the amplifier ``amp`` and the actuator's ring;
+    ``st`` is updated in place. The sub-envs in ``restart`` do not step (they have been reset);
+    they report their first observation, reward 0 and no termination.
+    Returns the observation (with the sensor noise of ``dist`` on the noisy sub-envs), reward,
     ``terminated``, ``truncated``, the three outcome flags, the true tracking error [m], the
-    voltage applied [V], whether the action saturated (beyond [-1, 1] or the actuator's limit)
-    and the time [s]. The compiled loop and the numpy path compute the same formulas (tested
-    equal to 1e-12); ``parallel`` (default: at least :data:`PARALLEL_MIN_ENVS` sub-envs) runs the
-    compiled loop on numba's threads; ``compiled`` (default :func:`use_numba`) chooses the path."""
-    x, x_dot, theta, theta_dot = state
-    n = x.shape[0]
-    w = config.weights
-    amp = amplifier
+    voltage applied [V], whether the action saturated and the time [s]. ``parallel`` (default: at
+    least :data:`PARALLEL_MIN_ENVS` sub-envs) runs the compiled loop on numba's threads;
+    ``compiled`` (default :func:`use_numba`) chooses the path."""
+    n = action.shape[0]
+    out = StepResult.empty(n)
     if not (use_numba() if compiled is None else compiled):
-        if starts is not None and restart.any():
-            idx = np.flatnonzero(restart)
-            x[idx] = x_dot[idx] = theta_dot[idx] = 0.0
-            theta[idx] = starts.tilts[idx, starts.next[idx]]
-            starts.next[idx] += 1
-            k[idx] = 0
-        live = ~restart
-        a, voltage = BATCHED_RULE.command(action, amp.max_voltage, amp.voltage_limit, amp.dead_zone)
-        saturated = (np.abs(action) > 1.0) | (np.abs(a * amp.max_voltage) > amp.voltage_limit)
-        voltage = delay_line(voltage, live, amp.delay, amp.fifo)
-        new = BATCHED.advance(x, x_dot, theta, theta_dot, voltage, force, moment, c, config.dt, config.substeps)
-        for old, value in zip(state, new, strict=True):
-            np.copyto(old, value, where=live)
-        k += live
-        ref = table[0][:, k] if table.shape[0] == 1 else table[rows, :, k].T
-        error = ref[0] - x
-        *flags, rew = BATCHED_RULE.judge(x, x_dot, theta, theta_dot, error, a, config.tilt_limit,
-                                         config.error_limit, w)
-        fallen, lost, blown = (flag & live for flag in flags)
-        rew = np.where(restart, 0.0, rew)
-        obs = np.stack([x, x_dot, theta, theta_dot, ref[0], ref[1], ref[2]], axis=1)
-        return StepResult(obs, rew, fallen | lost | blown, live & (k >= max_steps), fallen, lost, blown, error,
-                          voltage, saturated, k * config.dt)
+        _numpy_step(st, plant, amp, action, dist, restart, ref, task, out)
+        return out
     parallel = n >= PARALLEL_MIN_ENVS if parallel is None else parallel
-    kernel = compiled_step(parallel)
-    reward, error, voltage, t = np.empty((4, n))  # rows of one block each: views, one allocation
-    terminated, truncated, fallen, lost, blown, saturated = np.empty((6, n), dtype=bool)
-    out = StepResult(np.empty((n, 7)), reward, terminated, truncated, fallen, lost, blown, error, voltage, saturated, t)
-    tilts, nxt = starts if starts is not None else _NO_STARTS
-    args = (x, x_dot, theta, theta_dot, action, float(amp.max_voltage), amp.voltage_limit, amp.dead_zone, amp.delay,
-            amp.fifo, force, moment, *c, k, restart, starts is not None, tilts, nxt, table, rows, float(config.dt),
-            int(config.substeps), float(config.tilt_limit), float(config.error_limit),
-            Weights.of(w), int(max_steps), *out)
+    kernel = compiled_vector_step(parallel)
     if parallel:
         with PARALLEL_LOCK:
-            jit.call(kernel, "vector-env step", *args)
+            jit.call(kernel, "vector-env step", st, plant, amp, action, dist, restart, ref, task, out)
     else:
-        jit.call(kernel, "vector-env step", *args)
+        jit.call(kernel, "vector-env step", st, plant, amp, action, dist, restart, ref, task, out)
     return out
 
 
-_NO_STARTS = StartTilts(np.zeros((1, 1)), np.zeros(1, dtype=np.int64))
+# ----------------------------------------------------------------------------- the fused episode loop
+_fused: dict[Any, Any] = {}
+
+
+def _build_fused(law: Any) -> Any:
+    """Whole episodes under ``law`` in one compiled loop over episodes (numba's threads; each
+    episode alone, so the numbers do not depend on the thread count)."""
+    import numba
+
+    prange = numba.prange
+    s = compiled_step()
+    actuate, control, read = s.actuate, s.control, s.read
+    plant_row = jit.njit(error_model="numpy")(_plant_row)
+
+    def run(tables, task, plant, amp, params, out_ise, out_steps):
+        state, first_obs, ref, force, moment, noise, noise_row = tables
+        limit, dead_zone, offset, delay = amp
+        horizon = ref.shape[0] - 1
+        m = state.shape[1]
+        for i in prange(params.shape[0]):
+            ep = i % m  # row i of the parameters runs episode i % m (candidate-major)
+            c = plant_row(plant, ep)
+            x, xd, th, thd = state[0, ep], state[1, ep], state[2, ep], state[3, ep]
+            o = first_obs[ep].copy()
+            p = params[i]
+            row = noise_row[ep]
+            fifo = np.zeros((1, max(1, delay[ep])))
+            head = 0
+            ise = 0.0
+            taken = horizon
+            for k in range(horizon):
+                e = ref[k, 0] - x
+                ise += e * e
+                act = law(o[0], o[1], o[2], o[3], o[4], o[5], o[6], p) / task.max_voltage
+                if not (act - act == 0.0):  # NaN or inf: the objective applies 0
+                    act = 0.0
+                a, v, _ = actuate(act, (limit[ep], dead_zone[ep], offset[ep]), task.max_voltage)
+                x, xd, th, thd, head, v, _, fallen, lost, blown, _ = control(
+                    (x, xd, th, thd), a, v, (fifo, 0, head), delay[ep], c, (force[k, ep], moment[k, ep]), ref[k + 1, 0],
+                    task)
+                if fallen or lost or blown:
+                    taken = k + 1
+                    break
+                o[0], o[1], o[2], o[3], o[4], o[5], o[6] = x, xd, th, thd, ref[k + 1, 0], ref[k + 1, 1], ref[k + 1, 2]
+                if row >= 0:  # the noisy reading, clipped into the observation space as the env clips it
+                    for j in range(7):
+                        o[j] = read(o[j], noise[k, row, j], HIGH[j])
+            out_ise[i] = ise * task.dt
+            out_steps[i] = taken
+
+    return jit.njit(error_model="numpy", parallel=True, nogil=True)(run)
+
+
+def run_episodes(law: Any, params: np.ndarray, batch: Any, label: str = "episode") -> tuple[np.ndarray, np.ndarray]:
+    """``(ISE [m^2 s], steps taken)`` per row of ``params`` on the episodes of ``batch`` (an
+    :class:`twsbr_gym.episodes.EpisodeBatch`) under ``law``: a numba-compiled function
+    ``law(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p) -> voltage [V]`` with one
+    parameter row ``params[i]`` per run: row ``i`` runs episode ``i % m`` of the ``m`` in the batch
+    (a population of candidates on common episodes, candidate-major). A non-finite voltage
+    applies 0 V."""
+    if law not in _fused:
+        _fused[law] = _build_fused(law)
+    n = params.shape[0]
+    if n % batch.num_envs:
+        raise ValueError(f"{n} parameter rows do not tile the batch's {batch.num_envs} episodes")
+    out_ise = np.empty(n)
+    out_steps = np.empty(n, dtype=np.int64)
+    with PARALLEL_LOCK:  # numba's default threading layer is not thread-safe
+        tables = (batch.state, batch.first_observation, batch.reference, batch.force, batch.force_moment, batch.noise,
+                  batch.noise_row)  # a parallel loop takes flat records only
+        jit.call(_fused[law], f"{label} episode", tables, batch.task, batch.episodes.plant, batch.episodes.amplifier,
+                 np.ascontiguousarray(params, dtype=float), out_ise, out_steps)
+    return out_ise, out_steps

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["Reference", "StepReference", "SineReference", "SCurveReference", "ZeroReference",
-           "CallableReference", "RandomReference", "make_reference", "REFERENCE_NAMES"]
+           "CallableReference", "RandomReference", "make_reference", "REFERENCE_NAMES", "ReferenceTable"]
 
 
 def _finite(name: str, value: float) -> float:
@@ -273,3 +273,54 @@ def make_reference(spec: str | dict[str, Any] | Reference | Callable[..., Any] |
     if callable(spec):
         return CallableReference(spec)
     raise ValueError(f"unknown reference {spec!r}; allowed: {list(REFERENCE_NAMES)} or a callable")
+
+
+class ReferenceTable:
+    """The references of ``n`` sub-envs tabulated at steps ``0..K-1`` (a reference is a pure
+    function of time: the table holds the same values as calling it). One row serves every sub-env
+    of a fixed reference; under ``reference="random"`` row ``i`` holds sub-env ``i``'s episode
+    reference (all zeros before its first draw)."""
+
+    def __init__(self, n: int, dt: float, horizon: int, reference: Reference):
+        self.n, self.dt, self.horizon = n, dt, horizon
+        self.episode: list[Reference] = [reference] * n
+        self.use(reference)
+
+    def use(self, reference: Reference) -> None:
+        """Follow ``reference`` from now on (the table is built anew when next asked for)."""
+        self.reference = reference
+        self.table = np.zeros((1, 3, 0))
+        self.rows = np.zeros(self.n, dtype=np.int64)
+
+    def covering(self, steps: int) -> np.ndarray:
+        """The table ``(R, 3, K)`` with ``K > steps``."""
+        if self.table.shape[2] <= steps:
+            size = max(self.horizon + 1, 2 * steps)
+            times = np.arange(size) * self.dt
+            if self.reference.random:
+                self.rows = np.arange(self.n, dtype=np.int64)
+                self.table = np.zeros((self.n, 3, size))
+                self._write(np.arange(self.n), times)
+            else:
+                self.table = np.ascontiguousarray(np.stack(self.reference(times))[None])
+        return self.table
+
+    def draw(self, refs: dict[int, Reference]) -> None:
+        """The episode references drawn for some sub-envs (``reference="random"``)."""
+        for i, ref in refs.items():
+            self.episode[i] = ref
+        if self.table.shape[2]:
+            self._write(np.fromiter(refs, dtype=np.int64, count=len(refs)), np.arange(self.table.shape[2]) * self.dt)
+
+    def _write(self, idx: np.ndarray, times: np.ndarray) -> None:
+        for i in idx.tolist():
+            ref = self.episode[i]
+            self.table[i] = 0.0 if ref.random else np.stack(ref(times))  # not drawn yet: no episode so far
+
+    def at(self, k: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """``x_ref, x_ref_dot, x_ref_ddot`` at steps ``k`` of the sub-envs ``idx`` (default all), ``(3, len(k))``."""
+        table = self.covering(int(k.max(initial=0)))
+        if table.shape[0] == 1:
+            return table[0][:, k]
+        rows = np.arange(self.n) if idx is None else idx
+        return table[rows, :, k].T

@@ -17,11 +17,21 @@ from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.inputs import read_document
 from twsbr_gym.params import PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise, UncertaintySet, as_distribution
+from twsbr_gym.uncertainty import (
+    Actuator,
+    Force,
+    Model,
+    ParameterMismatch,
+    Payload,
+    SensorNoise,
+    UncertaintySet,
+    as_distribution,
+    register_model,
+)
 
 __all__ = ["Scenario", "SCENARIOS", "get_scenario", "scenario_names", "register_scenario", "monte_carlo",
            "monte_carlo_values", "monte_carlo_scenario", "PUSH_DURATION", "load_scenario_file",
-           "resolve_scenario"]
+           "resolve_scenario", "merge_scenario"]
 
 
 @dataclass(frozen=True)
@@ -218,15 +228,53 @@ def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
             for i in range(n)]
 
 
-def _uniform(bounds: tuple[float, float]) -> dict[str, list[float]]:
-    return {"uniform": list(bounds)}
+@dataclass(frozen=True)
+class MonteCarloSuite(Model):
+    """Each episode a fresh draw of the Monte-Carlo suite, drawn by the suite's one sampler
+    (:func:`monte_carlo_values`, in its order, from the env's generator) and turned into models by
+    :func:`monte_carlo_scenario`, as ``twsbr evaluate`` builds each judged draw (with the sensor
+    noise: its episode bias follows from the same generator). ``ranges`` override :func:`monte_carlo_values`'s; the start
+    tilt is drawn here too (the scenario's own start tilt is fixed at 0 so the env draws none)."""
+
+    ranges: dict = field(default_factory=dict)
+    kind = "monte-carlo"
+    channels = ("initial_tilt", "payload_mass", "payload_position", "factors", "force_terms", "noise_std", "noise_bias")
+    n_terms = 1
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.ranges, dict):
+            raise ValueError(f"monte-carlo ranges must be a table of range: [low, high], got {self.ranges!r}")
+        monte_carlo_values(np.random.default_rng(0), noise=False, **self.ranges)  # refuses an unknown range
+
+    def sample(self, rng, n):
+        draws = []
+        for _ in range(n):  # the values, then the sensor noise's own draw (its episode bias), as evaluate's draws
+            values = monte_carlo_values(rng, **self.ranges)
+            draw = UncertaintySet(monte_carlo_scenario(values, "draw").uncertainties).sample_episode(rng, 1)
+            draw["initial_tilt"] = np.array([values["initial_tilt"]])
+            draws.append(draw)
+        return {key: np.concatenate([d[key] for d in draws]) for key in self.channels}
+
+    def to_dict(self):
+        return {"type": self.kind, "ranges": {k: list(v) if isinstance(v, tuple) else v for k, v in self.ranges.items()}}
 
 
+register_model(MonteCarloSuite)
 register_scenario(Scenario(
     "monte-carlo", "each episode a fresh draw of the Monte-Carlo suite: payload U(0, 3) kg at y ~ U(0.5, 2), "
     "a U(-30, 30) N pulse at U(2, 8) s, +-10 % mismatch, tilt U(-0.1, 0.1) rad, sensor noise",
-    initial_tilt=_uniform(MC_INITIAL_TILT),
-    uncertainties=(Payload(mass=_uniform(MC_PAYLOAD_MASS), position=_uniform(MC_PAYLOAD_POSITION)),
-                   Force(profile="pulse", amplitude=_uniform(MC_PUSH), start=_uniform(MC_PUSH_TIME),
-                         duration=PUSH_DURATION),
-                   ParameterMismatch(relative=MC_MISMATCH), SensorNoise())))
+    initial_tilt=0.0, uncertainties=(MonteCarloSuite(),)))
+
+
+def merge_scenario(scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any
+                   ) -> tuple[Any, Any, list[Model]]:
+    """Combine a scenario with explicit arguments (explicit ones win; models add up)."""
+    if isinstance(uncertainties, Model):
+        uncertainties = [uncertainties]
+    models = list(uncertainties.models if isinstance(uncertainties, UncertaintySet) else uncertainties)
+    if scenario is None:
+        return reference, initial_tilt, models
+    sc = resolve_scenario(scenario)
+    return (reference if reference is not None else sc.reference,
+            initial_tilt if initial_tilt is not None else sc.initial_tilt,
+            [*sc.uncertainties, *models])

@@ -19,7 +19,9 @@ from twsbr_gym.references import Reference, make_reference
 from twsbr_gym.uncertainty import Distribution, Model, Normal, UncertaintySet, as_distribution
 
 __all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH", "StepRule",
-           "make_step_rule", "SCALAR_RULE", "BATCHED_RULE", "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT"]
+           "make_step_rule", "SCALAR_RULE", "BATCHED_RULE", "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT",
+           "action_to_float", "parse_state", "check_options", "NUMERIC_KINDS", "positive_int", "vector_arguments",
+           "batched_actions"]
 
 ENV_ARGUMENTS = ("max_voltage", "simplified_motor", "payload_mass", "payload_position", "force_height", "substeps",
                  "dt", "reference", "initial_tilt", "scenario", "uncertainties", "tilt_limit", "error_limit",
@@ -79,12 +81,6 @@ def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_lim
     return fallen, lost, inside ^ True
 
 
-def sensor_reading(obs: np.ndarray, noise: Any) -> np.ndarray:
-    """A noisy reading of ``obs`` (rows of 7), clipped into the observation space: a sensor reads
-    within its range (the single env and both noise paths of the vector env)."""
-    return np.clip(obs + noise, -OBS_HIGH, OBS_HIGH)
-
-
 class StepRule(NamedTuple):
     """One control period's rule around the physics: ``command`` (clip the action, then the
     amplifier) before :attr:`twsbr_gym.dynamics.Dynamics.advance`, ``judge`` (outcome, reward)
@@ -101,11 +97,12 @@ def make_step_rule(where: Callable[..., Any], minimum: Callable[..., Any], maxim
     wrap = jit if jit is not None else (lambda f: f)
     judged, scored, where = wrap(outcome), wrap(make_reward(minimum)), wrap(where)
 
-    def command(action, max_voltage, voltage_limit, dead_zone):
+    def command(action, max_voltage, voltage_limit, dead_zone, voltage_offset):
         """``(a, Va)``: the action clipped to [-1, 1] and the voltage [V] the amplifier applies
-        (``a max_voltage`` clipped to ``+-voltage_limit``, then a shifted dead-zone of ``dead_zone``)."""
+        (``a max_voltage + voltage_offset`` clipped to ``+-voltage_limit``, then a shifted
+        dead-zone of ``dead_zone``)."""
         a = minimum(1.0, maximum(-1.0, action))
-        v = minimum(voltage_limit, maximum(-voltage_limit, a * max_voltage))
+        v = minimum(voltage_limit, maximum(-voltage_limit, a * max_voltage + voltage_offset))
         return a, maximum(v - dead_zone, 0.0) + minimum(v + dead_zone, 0.0)
 
     def judge(x, x_dot, theta, theta_dot, error, action, tilt_limit, error_limit, weights):
@@ -261,7 +258,7 @@ def episode_payload(config: EnvConfig, draw: dict[str, np.ndarray], index: Any =
                     ) -> tuple[np.ndarray, np.ndarray]:
     """``(payload_mass [kg], payload_position)`` of the sub-envs ``index``: a payload model's draw,
     else the constructor's payload."""
-    if any(m.kind == "payload" for m in config.uncertainties):
+    if config.uncertainties.has_payload:
         return draw["payload_mass"], draw["payload_position"]
     n = draw["factors"].shape[0]
     return _take(config.payload_mass, index, n), _take(config.payload_position, index, n)
@@ -270,3 +267,101 @@ def episode_payload(config: EnvConfig, draw: dict[str, np.ndarray], index: Any =
 def _take(value: Any, index: Any, n: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     return np.full(n, float(arr)) if arr.ndim == 0 else arr[index]
+
+
+# ----------------------------------------------------------------------------- inputs of both faces
+NUMERIC_KINDS = "iuf"
+"""numpy dtype kinds accepted as actions: signed and unsigned integers, floats."""
+
+
+def action_to_float(action: Any) -> float:
+    """The single action as a float; NaN/inf or a wrong shape raise ``ValueError`` naming it."""
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":  # the common case, fast
+        value = float(action[0])
+        if value - value == 0.0:  # finite
+            return value
+    try:
+        arr = np.asarray(action)
+    except (TypeError, ValueError):
+        raise ValueError(f"action must be a number or an array of shape (1,), got {action!r}") from None
+    if arr.dtype.kind not in NUMERIC_KINDS:  # bool, str, complex, datetime, object
+        raise ValueError(f"action must be a real number (normalised voltage in [-1, 1]), got {action!r}")
+    arr = arr.astype(float)
+    if arr.size != 1:
+        raise ValueError(f"action must have shape (1,), got shape {arr.shape}: {action!r}")
+    value = float(arr.reshape(()))
+    if not math.isfinite(value):
+        raise ValueError(f"action must be finite, got {value!r} (normalised voltage in [-1, 1])")
+    return value
+
+
+def parse_state(state: Any, n: int | None = None) -> np.ndarray:
+    """Validate a start state ``[x, x_dot, theta, theta_dot]`` (or ``(n, 4)`` for a batch)."""
+    try:
+        arr = np.asarray(state, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"options['state'] must be 4 numbers [x, x_dot, theta, theta_dot], got {state!r}") from None
+    shapes = [(4,)] if n is None else [(4,), (n, 4)]
+    if arr.shape not in shapes:
+        raise ValueError(f"options['state'] must have shape {' or '.join(map(str, shapes))} "
+                         f"([x, x_dot, theta, theta_dot]), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"options['state'] must be finite, got {arr.tolist()}")
+    if np.any(np.abs(arr) > OBS_HIGH[:4]):
+        raise ValueError(f"options['state'] must lie within the observation bounds +-{OBS_HIGH[:4].tolist()}, got {arr.tolist()}")
+    return arr
+
+
+def check_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict with keys {list(allowed)}, got {options!r}")
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed)}")
+    return dict(options)
+
+
+def positive_int(name: str, value: Any) -> int:
+    """``value`` as an int >= 1 (a bool is not a number), else ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def vector_arguments(num_envs: Any, max_episode_steps: Any, autoreset_mode: Any, render_mode: Any,
+                     common_random_numbers: Any, kwargs: dict[str, Any]) -> tuple[int, int, Any, int | None]:
+    """The vector env's own arguments checked: ``(num_envs, max_episode_steps, autoreset_mode,
+    common_random_numbers)``; every plant or task argument a number or one value per sub-env."""
+    from gymnasium.vector import AutoresetMode
+
+    n, steps = positive_int("num_envs", num_envs), positive_int("max_episode_steps", max_episode_steps)
+    if render_mode is not None:
+        raise ValueError(f"the vector env does not render; render_mode must be None, got {render_mode!r}")
+    try:
+        mode = AutoresetMode(autoreset_mode)
+    except ValueError:
+        allowed = [m.value for m in AutoresetMode]
+        raise ValueError(f"autoreset_mode must be one of {allowed}, got {autoreset_mode!r}") from None
+    for name, value in kwargs.items():
+        if np.ndim(value) not in (0,) and np.shape(value) != (n,):
+            raise ValueError(f"{name} must be a number or an array of shape ({n},), got shape {np.shape(value)}")
+    crn = common_random_numbers
+    if crn is not None and (isinstance(crn, bool) or int(crn) < 1):
+        raise ValueError(f"common_random_numbers must be None or an integer >= 1, got {common_random_numbers!r}")
+    return n, steps, mode, None if crn is None else int(crn)
+
+
+def batched_actions(actions: Any, n: int) -> np.ndarray:
+    """``n`` actions ``(n,)`` or ``(n, 1)`` as floats ``(n,)``; ``ValueError`` for another shape,
+    a non-numeric dtype or a non-finite value (naming the sub-envs)."""
+    a = np.asarray(actions)
+    if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in NUMERIC_KINDS:
+        raise ValueError(f"actions must be real numbers of shape ({n}, 1) or ({n},), got "
+                         f"{'shape ' + str(a.shape) if a.dtype.kind in NUMERIC_KINDS else 'dtype ' + str(a.dtype)}")
+    a = np.asarray(a, dtype=float).reshape(n)
+    if not np.isfinite(a).all():
+        bad = ~np.isfinite(a)
+        raise ValueError(f"actions must be finite; sub-env(s) {np.flatnonzero(bad).tolist()} got {a[bad].tolist()}")
+    return a

@@ -32,8 +32,8 @@ from twsbr_gym.params import PlantParams
 
 __all__ = ["Distribution", "Fixed", "Uniform", "Normal", "as_distribution", "Payload", "Force",
            "ParameterMismatch", "SensorNoise", "Actuator", "UncertaintySet", "force_terms",
-           "FORCE_KINDS", "FORCE_POINTS", "model_from_dict", "MODEL_NAMES",
-           "OBS_NAMES"]
+           "FORCE_KINDS", "FORCE_POINTS", "model_from_dict", "MODEL_NAMES", "MODELS", "register_model",
+           "neutral_draw", "CHANNELS", "OBS_NAMES"]
 
 OBS_NAMES = ("x", "x_dot", "theta", "theta_dot", "x_ref", "x_ref_dot", "x_ref_ddot")
 FORCE_KINDS = ("step", "pulse", "impulse", "sine", "gusts")
@@ -156,9 +156,13 @@ def as_distribution(value: Any, name: str = "value") -> Distribution:
 
 # ---------------------------------------------------------------- models
 class Model:
-    """Base of the uncertainty models."""
+    """Base of the uncertainty models: ``kind`` (its registry name), ``channels`` (the keys of
+    :func:`neutral_draw` its draws write), ``n_terms`` (the force terms they hold), ``sample(rng,
+    n)`` and ``to_dict()``."""
 
     kind = "model"
+    channels: tuple[str, ...] = ()
+    n_terms = 0
 
     def sample(self, rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
         raise NotImplementedError
@@ -176,6 +180,7 @@ class Payload(Model):
     mass: Any = 0.0
     position: Any = 1.0
     kind = "payload"
+    channels = ("payload_mass", "payload_position")
 
     def __post_init__(self) -> None:
         m = as_distribution(self.mass, "payload mass")
@@ -218,6 +223,7 @@ class Force(Model):
     gust_duration: float = 0.2
     dt: float = 0.01
     kind = "force"
+    channels = ("force_terms",)
 
     def __post_init__(self) -> None:
         if self.profile not in FORCE_KINDS:
@@ -282,6 +288,7 @@ class ParameterMismatch(Model):
     parameters: tuple[str, ...] | None = None
     factors: dict[str, float] = field(default_factory=dict)
     kind = "mismatch"
+    channels = ("factors",)
 
     def __post_init__(self) -> None:
         rel = float(self.relative)
@@ -348,6 +355,7 @@ class SensorNoise(Model):
     bias: Any = 0.0
     bias_std: Any = 0.0
     kind = "noise"
+    channels = ("noise_std", "noise_bias")
 
     def __post_init__(self) -> None:
         for name in ("std", "bias", "bias_std"):
@@ -375,6 +383,7 @@ class Actuator(Model):
     dead_zone: float = 0.0
     delay: int = 0
     kind = "actuator"
+    channels = ("voltage_limit", "dead_zone", "delay")
 
     def __post_init__(self) -> None:
         if self.voltage_limit is not None:
@@ -399,41 +408,97 @@ class Actuator(Model):
         return {"type": self.kind, "voltage_limit": limit, "dead_zone": self.dead_zone, "delay": self.delay}
 
 
-_MODELS: dict[str, type[Model]] = {"payload": Payload, "force": Force, "mismatch": ParameterMismatch,
-                                   "noise": SensorNoise, "actuator": Actuator}
-MODEL_NAMES = tuple(_MODELS)
-_ORDER = {name: i for i, name in enumerate(MODEL_NAMES)}
+# ---------------------------------------------------------------- the registry, the channels
+def neutral_draw(n: int) -> dict[str, np.ndarray]:
+    """An episode draw of ``n`` sub-envs with no model: every channel's neutral value. These keys
+    are the channels a model may write (the step reads each in one place, :mod:`twsbr_gym.step`):
+
+    - plant, at reset: ``payload_mass`` [kg], ``payload_position``, ``factors`` ``(n, 10)``;
+    - forces, inside the integration: ``force_terms`` ``(n, K, 6)`` (models' terms concatenate);
+    - the sensor, on every observation: ``noise_std``, ``noise_bias`` ``(n, 7)``;
+    - the amplifier, on every command: ``voltage_limit``, ``dead_zone``, ``voltage_offset`` [V] and
+      ``delay`` [periods];
+    - the start, at reset: ``initial_tilt`` [rad] (NaN: the env's start-tilt distribution decides)."""
+    return {"initial_tilt": np.full(n, np.nan), "payload_mass": np.zeros(n), "payload_position": np.ones(n),
+            "factors": np.ones((n, len(PlantParams.names()))), "force_terms": np.zeros((n, 0, TERM_FIELDS)),
+            "noise_std": np.zeros((n, 7)), "noise_bias": np.zeros((n, 7)),
+            "voltage_limit": np.full(n, math.inf), "dead_zone": np.zeros(n), "voltage_offset": np.zeros(n),
+            "delay": np.zeros(n, dtype=np.int64)}
+
+
+CHANNELS = tuple(neutral_draw(0))
+"""The keys of an episode draw (:func:`neutral_draw`)."""
+
+
+@dataclass(frozen=True)
+class ModelEntry:
+    """A registered uncertainty model: its class, whether an env holds at most one of it, and its
+    place in the draw order (registration order)."""
+
+    cls: type[Model]
+    unique: bool
+    order: int
+
+
+MODELS: dict[str, ModelEntry] = {}
+"""The uncertainty models by ``kind`` (what a scenario file's ``type`` names)."""
+
+
+def register_model(cls: type[Model], *, unique: bool = True) -> type[Model]:
+    """Register an uncertainty model class under its ``kind`` (usable as a decorator). Its
+    ``sample(rng, n)`` returns arrays for some of :data:`CHANNELS`; it is drawn after the models
+    registered before it; ``unique``: at most one per env (else any number, as forces)."""
+    kind = getattr(cls, "kind", None)
+    if not (isinstance(cls, type) and issubclass(cls, Model)) or not isinstance(kind, str) or kind == "model":
+        raise ValueError(f"an uncertainty model is a subclass of Model with its own kind, got {cls!r}")
+    unknown = sorted(set(cls.channels) - set(CHANNELS))
+    if not cls.channels or unknown:
+        raise ValueError(f"uncertainty model {kind!r} must name the channels it writes, of {list(CHANNELS)}; got "
+                         f"{list(cls.channels)}")
+    if kind in MODELS and MODELS[kind].cls is not cls:
+        raise ValueError(f"uncertainty model {kind!r} is already registered ({MODELS[kind].cls.__name__})")
+    order = MODELS[kind].order if kind in MODELS else len(MODELS)
+    MODELS[kind] = ModelEntry(cls, bool(unique), order)
+    return cls
+
+
+for _cls, _unique in ((Payload, True), (Force, False), (ParameterMismatch, True), (SensorNoise, True),
+                      (Actuator, True)):
+    register_model(_cls, unique=_unique)
+MODEL_NAMES = tuple(MODELS)
+"""The built-in models' kinds (:data:`MODELS` holds every registered one)."""
 
 
 def model_from_dict(data: dict[str, Any]) -> Model:
     """Inverse of ``model.to_dict()``."""
     if not isinstance(data, dict) or "type" not in data:
-        raise ValueError(f"an uncertainty model needs a 'type' key, one of {list(MODEL_NAMES)}; got {data!r}")
+        raise ValueError(f"an uncertainty model needs a 'type' key, one of {list(MODELS)}; got {data!r}")
     args = dict(data)
     kind = args.pop("type")
-    if kind not in _MODELS:
-        raise ValueError(f"unknown uncertainty model {kind!r}; allowed: {list(MODEL_NAMES)}")
+    if kind not in MODELS:
+        raise ValueError(f"unknown uncertainty model {kind!r}; allowed: {list(MODELS)}")
     try:
-        return _MODELS[kind](**args)
+        return MODELS[kind].cls(**args)
     except (TypeError, AttributeError) as exc:  # an unknown key, or a value of the wrong type
         raise ValueError(f"bad arguments for uncertainty model {kind!r}: {exc}") from None
 
 
 # ---------------------------------------------------------------- the set, and where values act
 class UncertaintySet:
-    """An ordered collection of models. At most one payload, mismatch, noise and actuator model;
-    any number of forces. ``sample_episode`` draws them in canonical order
-    (payload, forces, mismatch, noise, actuator), whatever order they were given in."""
+    """An ordered collection of registered models: at most one of each unique kind (payload,
+    mismatch, noise, actuator), any number of forces. ``sample_episode`` draws them in the
+    registry's order (payload, forces, mismatch, noise, actuator, then later registrations),
+    whatever order they were given in."""
 
     def __init__(self, models: list[Model] | tuple[Model, ...] = ()):
         models = list(models)
         for m in models:
-            if not isinstance(m, Model):
-                raise ValueError(f"expected uncertainty models ({list(MODEL_NAMES)}), got {m!r}")
-        for kind in ("payload", "mismatch", "noise", "actuator"):
-            if sum(m.kind == kind for m in models) > 1:
+            if not isinstance(m, Model) or MODELS.get(m.kind, None) is None or not isinstance(m, MODELS[m.kind].cls):
+                raise ValueError(f"expected uncertainty models ({list(MODELS)}), got {m!r}")
+        for kind, entry in MODELS.items():
+            if entry.unique and sum(m.kind == kind for m in models) > 1:
                 raise ValueError(f"at most one {kind} model per env, got several")
-        self.models = sorted(models, key=lambda m: _ORDER[m.kind])
+        self.models = sorted(models, key=lambda m: MODELS[m.kind].order)
 
     def __bool__(self) -> bool:
         return bool(self.models)
@@ -442,29 +507,33 @@ class UncertaintySet:
         return iter(self.models)
 
     def add(self, model: Model) -> UncertaintySet:
-        return UncertaintySet([*(m for m in self.models if m.kind == "force" or m.kind != model.kind), model])
+        unique = MODELS[model.kind].unique if model.kind in MODELS else True
+        return UncertaintySet([*(m for m in self.models if not unique or m.kind != model.kind), model])
 
     @property
     def n_force_terms(self) -> int:
-        return sum(m.n_terms for m in self.models if isinstance(m, Force))
+        return sum(m.n_terms for m in self.models)
 
     @property
     def has_noise(self) -> bool:
-        return any(m.kind == "noise" for m in self.models)
+        """Whether a model writes the sensor's channel (the observations are then noisy)."""
+        return any("noise_std" in m.channels for m in self.models)
+
+    @property
+    def has_payload(self) -> bool:
+        """Whether a model writes the payload's channel (it then replaces the constructor's payload)."""
+        return any("payload_mass" in m.channels for m in self.models)
 
     def sample_episode(self, rng: np.random.Generator, n: int = 1) -> dict[str, np.ndarray]:
-        """All per-episode values for ``n`` sub-envs, with neutral defaults for absent models."""
-        draw: dict[str, np.ndarray] = {
-            "payload_mass": np.zeros(n), "payload_position": np.ones(n),
-            "factors": np.ones((n, len(PlantParams.names()))),
-            "force_terms": np.zeros((n, 0, TERM_FIELDS)),
-            "noise_std": np.zeros((n, 7)), "noise_bias": np.zeros((n, 7)),
-            "voltage_limit": np.full(n, math.inf), "dead_zone": np.zeros(n),
-            "delay": np.zeros(n, dtype=np.int64),
-        }
+        """All per-episode values for ``n`` sub-envs, with neutral values for absent models."""
+        draw = neutral_draw(n)
         terms = []
         for m in self.models:
             values = m.sample(rng, n)
+            unknown = sorted(set(values) - set(m.channels) & set(CHANNELS)) + sorted(set(values) - set(CHANNELS))
+            if unknown:
+                raise ValueError(f"uncertainty model {m.kind!r} drew {unknown}: beyond its channels {list(m.channels)} "
+                                 f"(the channels are {list(CHANNELS)})")
             if "force_terms" in values:
                 terms.append(values.pop("force_terms"))
             draw.update(values)

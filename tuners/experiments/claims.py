@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from controllers.spec import ControllerSpec
-from tuners.optimizers import ALGORITHM_LABELS
+from tuners.optimizers import algorithm_label
 
 __all__ = ["judge_claims", "run_key", "fmt"]
 
@@ -93,7 +93,7 @@ def _robust_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
     for algo in ("cmaes", "mpso", "mcs"):
         a, b = mc(SFSMC, algo)["monte_carlo"]["fall_rate_median"], mc(SMC, algo)["monte_carlo"]["fall_rate_median"]
         claims.append({"claim": f"SFSMC is more robust than the model-based SMC under robust tuning "
-                                f"({ALGORITHM_LABELS[algo]})",
+                                f"({algorithm_label(algo)})",
                        "holds": bool(a < b),
                        "evidence": f"median fall rate over seeds on {draws} Monte-Carlo draws: SFSMC {a:.3f} vs SMC {b:.3f}"})
     a = mc(SFSMC, "cmaes")["monte_carlo"]["fall_rate_median"]

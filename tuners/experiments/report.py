@@ -15,8 +15,8 @@ import numpy as np
 
 from tuners.experiments.claims import run_key
 from tuners.experiments.study import EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
+from tuners.figures.plots import convergence_figure, pareto_figure, response_figure
 from tuners.runtime.files import atomic_write, write_json
-from twsbr_gym.plotting import convergence_figure, pareto_figure, response_figure
 
 __all__ = ["write_outputs"]
 

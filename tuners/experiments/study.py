@@ -26,7 +26,7 @@ from controllers.presets import get_preset
 from controllers.spec import ControllerSpec
 from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, succeeded, summarize_mc
 from tuners.experiments.claims import judge_claims, run_key
-from tuners.optimizers import ALGORITHM_LABELS, Result, lockstep_minimize, make_optimizer
+from tuners.optimizers import Result, algorithm_label, lockstep_minimize, make_optimizer
 from tuners.runtime.files import load_checkpoint, save_checkpoint
 from tuners.runtime.tasks import run_tasks
 from tuners.tuning.objective import ControllerObjective
@@ -51,7 +51,7 @@ class Config:
 
     @property
     def label(self) -> str:
-        return f"{self.spec.label} / {ALGORITHM_LABELS[self.algo]} / {self.objective}"
+        return f"{self.spec.label} / {algorithm_label(self.algo)} / {self.objective}"
 
     @property
     def key(self) -> str:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.spec import ControllerSpec
-from tuners.optimizers import ALGORITHMS, lockstep_minimize, make_optimizer
+from tuners.optimizers import OPTIMIZERS, lockstep_minimize, make_optimizer
 from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 from tuners.tuning.session import MAX_ITERATIONS, TUNING_BYTES_PER_EPISODE
 from twsbr_gym.inputs import read_document
@@ -44,8 +44,8 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
         if len(set(values)) != len(values):
             raise ValueError(f"{path}: key {key!r}: names repeat ({values!r}); each task id must be unique")
     for a in spec["algorithms"]:
-        if a not in ALGORITHMS:
-            raise ValueError(f"{path}: key 'algorithms': unknown {a!r}; allowed: {list(ALGORITHMS)}")
+        if a not in OPTIMIZERS:
+            raise ValueError(f"{path}: key 'algorithms': unknown {a!r}; allowed: {list(OPTIMIZERS)}")
     for c in spec["controllers"]:
         try:
             ControllerSpec.parse(str(c))

@@ -1,7 +1,7 @@
 """Optimisers on one ask/tell seam (numpy, and pycma for CMA-ES; they know nothing of robots).
 
 ``make_optimizer("mcs", lower, upper, iterations=None, population=None, seed=0)`` builds one by
-name; ``None`` takes the algorithm's default:
+name from :data:`OPTIMIZERS` (``register_optimizer`` adds one); ``None`` takes the class's default:
 
 =========  ==========  ==========  ===================  ==========================================
 algo       population  iterations  evaluations          what
@@ -23,39 +23,63 @@ from tuners.optimizers.mcs import MCS, mantegna_sigma
 from tuners.optimizers.mpso import MPSO
 from tuners.optimizers.random_search import RandomSearch
 
-__all__ = ["Optimizer", "Result", "MCS", "MPSO", "CMAES", "RandomSearch", "OPTIMIZERS", "ALGORITHMS",
-           "DEFAULT_POPULATION", "DEFAULT_ITERATIONS", "ALGORITHM_LABELS", "make_optimizer", "optimizer_options",
-           "inertia_schedule",
+__all__ = ["Optimizer", "Result", "MCS", "MPSO", "CMAES", "RandomSearch", "OPTIMIZERS", "register_optimizer",
+           "algorithms", "algorithm_label", "make_optimizer", "optimizer_options", "inertia_schedule",
            "lockstep_minimize", "sanitize_costs", "mantegna_sigma"]
 
-OPTIMIZERS: dict[str, type[Optimizer]] = {"mcs": MCS, "mpso": MPSO, "cmaes": CMAES, "random": RandomSearch}
-ALGORITHMS = tuple(OPTIMIZERS)
-ALGORITHM_LABELS = {"mpso": "MPSO", "mcs": "MCS", "cmaes": "CMA-ES", "random": "random search"}
-DEFAULT_POPULATION = {"mpso": 30, "mcs": 25, "cmaes": 12, "random": 25}
-DEFAULT_ITERATIONS = {"mpso": 20, "mcs": 20, "cmaes": 30, "random": 40}
-_OPTIONS = {"mpso": ("c1", "c2", "vmax_fraction"), "mcs": ("alpha0", "beta", "pa", "inertia"),
-            "cmaes": ("sigma0",), "random": ()}
+OPTIMIZERS: dict[str, type[Optimizer]] = {}
+"""The optimisers by name: one entry per class; each class holds its own defaults and options."""
+
+
+def register_optimizer(cls: type[Optimizer]) -> type[Optimizer]:
+    """Register an :class:`Optimizer` subclass under its ``algorithm`` (usable as a decorator):
+    ``make_optimizer``, ``twsbr tune --algo``, sweeps and studies then take it by name."""
+    name = getattr(cls, "algorithm", None)
+    if not (isinstance(cls, type) and issubclass(cls, Optimizer)) or not isinstance(name, str) or name == "base":
+        raise ValueError(f"an optimiser is a subclass of Optimizer with its own algorithm name, got {cls!r}")
+    if name in OPTIMIZERS and OPTIMIZERS[name] is not cls:
+        raise ValueError(f"optimiser {name!r} is already registered ({OPTIMIZERS[name].__name__})")
+    OPTIMIZERS[name] = cls
+    return cls
+
+
+for _cls in (MCS, MPSO, CMAES, RandomSearch):
+    register_optimizer(_cls)
+
+
+def algorithms() -> tuple[str, ...]:
+    """The registered optimisers' names."""
+    return tuple(OPTIMIZERS)
+
+
+def _entry(algo: str) -> type[Optimizer]:
+    if algo not in OPTIMIZERS:
+        raise ValueError(f"unknown algorithm {algo!r}; allowed: {list(OPTIMIZERS)}")
+    return OPTIMIZERS[algo]
+
+
+def algorithm_label(algo: str) -> str:
+    """The name an optimiser is reported under (``CMA-ES``, ``random search``)."""
+    return _entry(algo).label
 
 
 def optimizer_options(algo: str) -> tuple[str, ...]:
     """The keyword options of an algorithm (CMA-ES also takes any pycma option by name)."""
-    return _OPTIONS[algo]
+    return _entry(algo).options
 
 
 def make_optimizer(algo: str, lower: Any, upper: Any, *, iterations: int | None = None,
                    population: int | None = None, seed: int | None = 0, options: dict[str, Any] | None = None
                    ) -> Optimizer:
-    """The optimiser named ``algo`` over the box ``[lower, upper]``; ``options`` are its keyword
-    options (for CMA-ES, unknown names go to pycma, which must know them)."""
-    if algo not in OPTIMIZERS:
-        raise ValueError(f"unknown algorithm {algo!r}; allowed: {list(ALGORITHMS)}")
+    """The optimiser named ``algo`` over the box ``[lower, upper]`` (``None``: the class's
+    default); ``options`` are its keyword options (for CMA-ES, unknown names go to pycma, which
+    must know them)."""
+    cls = _entry(algo)
     kw = dict(options or {})
-    if algo == "cmaes":
-        library = {k: kw.pop(k) for k in list(kw) if k not in _OPTIONS["cmaes"]}
-        kw["options"] = library
+    if cls.library_options:
+        kw = {**{k: kw.pop(k) for k in list(kw) if k in cls.options}, "options": kw}
     else:
-        unknown = sorted(set(kw) - set(_OPTIONS[algo]))
+        unknown = sorted(set(kw) - set(cls.options))
         if unknown:
-            raise ValueError(f"unknown option(s) {unknown} for {algo}; allowed: {list(_OPTIONS[algo])}")
-    return OPTIMIZERS[algo](lower, upper, iterations=DEFAULT_ITERATIONS[algo] if iterations is None else iterations,
-                            population=DEFAULT_POPULATION[algo] if population is None else population, seed=seed, **kw)
+            raise ValueError(f"unknown option(s) {unknown} for {algo}; allowed: {list(cls.options)}")
+    return cls(lower, upper, iterations=iterations, population=population, seed=seed, **kw)

@@ -66,13 +66,24 @@ def _check_int(name: str, value: Any, low: int) -> int:
 
 
 class Optimizer:
-    """Base class. Subclasses define ``_ask`` / ``_tell`` per phase and the state arrays."""
+    """Base class. Subclasses define ``_ask`` / ``_tell`` per phase and the state arrays, and
+    declare their registry entry as class attributes: ``algorithm`` (the name ``--algo`` takes),
+    ``label``, ``default_population``, ``default_iterations`` and ``options`` (their keyword
+    options); ``iterations`` or ``population`` None takes the class's default."""
 
     algorithm = "base"
+    label = "base"
+    default_population = 30
+    default_iterations = 20
+    options: tuple[str, ...] = ()
+    library_options = False
+    """Whether unknown option names go to a library (CMA-ES: pycma) instead of being refused."""
     _arrays: tuple[str, ...] = ()
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int = 20, population: int = 30,
+    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
                  seed: int | None = 0):
+        iterations = self.default_iterations if iterations is None else iterations
+        population = self.default_population if population is None else population
         lo, hi = np.asarray(lower, dtype=float).ravel(), np.asarray(upper, dtype=float).ravel()
         if lo.shape != hi.shape or lo.size == 0:
             raise ValueError(f"bounds: lower and upper must be non-empty and of equal length, got {lo.size} and {hi.size}")

@@ -58,11 +58,16 @@ def known_options() -> set[str]:
 
 
 class CMAES(Optimizer):
-    """Covariance matrix adaptation evolution strategy (pycma); ask/tell."""
+    """CMA-ES, covariance matrix adaptation (pycma), sigma0 = 0.25 of every range; ask/tell."""
 
     algorithm = "cmaes"
+    label = "CMA-ES"
+    default_population = 12
+    default_iterations = 30
+    options = ("sigma0",)
+    library_options = True
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int = 30, population: int = 12,
+    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
                  seed: int | None = 0, sigma0: float = DEFAULT_SIGMA0, options: dict[str, Any] | None = None):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
         if not (isinstance(sigma0, int | float) and 0 < sigma0 <= 1):

@@ -34,14 +34,18 @@ def mantegna_sigma(beta: float) -> float:
 
 
 class MCS(Optimizer):
-    """Cuckoo search with Levy flights and inertia-weighted step; ask/tell."""
+    """Cuckoo search with Levy flights and inertia-weighted step (Yang & Deb; w 0.9 -> 0.4); ask/tell."""
 
     algorithm = "mcs"
+    label = "MCS"
+    default_population = 25
+    default_iterations = 20
+    options = ("alpha0", "beta", "pa", "inertia")
     _arrays = ("x", "f")
     evaluations_per_iteration = 2  # the Levy flights, then the abandoned nests
     phases = ("init", "iterate", "discover", "done")
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int = 20, population: int = 25,
+    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
                  seed: int | None = 0, alpha0: float = 0.01, beta: float = 1.5, pa: float = 0.25,
                  inertia: str = "step"):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)

@@ -17,12 +17,16 @@ __all__ = ["MPSO"]
 
 
 class MPSO(Optimizer):
-    """Modified particle swarm optimisation (inertia weight 0.9 -> 0.4); ask/tell."""
+    """Modified particle swarm optimisation (inertia weight 0.9 -> 0.4; Shi & Eberhart); ask/tell."""
 
     algorithm = "mpso"
+    label = "MPSO"
+    default_population = 30
+    default_iterations = 20
+    options = ("c1", "c2", "vmax_fraction")
     _arrays = ("x", "v", "p", "fp")
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int = 20, population: int = 30,
+    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
                  seed: int | None = 0, c1: float = 2.0, c2: float = 2.0, vmax_fraction: float = 0.2):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
         for name, v in (("c1", c1), ("c2", c2)):

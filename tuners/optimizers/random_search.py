@@ -16,6 +16,10 @@ class RandomSearch(Optimizer):
     """Uniform random search; ask/tell."""
 
     algorithm = "random"
+    label = "random search"
+    default_population = 25
+    default_iterations = 40
+    options = ()
 
     def _ask(self):
         return self.rng.uniform(self.lower, self.upper, size=(self.population, self.dim))

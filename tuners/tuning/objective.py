@@ -33,10 +33,11 @@ from controllers.spec import ControllerSpec
 from tuners.evaluation import draws as make_draws
 from tuners.evaluation import noise_seeds, training_draw_seeds
 from tuners.tuning import episodes as episode_kernel
+from twsbr_gym.episodes import EpisodeBatch
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
-from twsbr_gym.vector_env import EpisodeBatch, TWSBRVectorEnv
+from twsbr_gym.vector_env import TWSBRVectorEnv
 
 __all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning", "FALL_WEIGHT",
            "DEFAULT_DRAWS"]
@@ -113,7 +114,7 @@ class ControllerObjective:
                           stacklevel=3)  # past the dataclass __init__, to the caller
         self.space: ParameterSpace = self.spec.space
         self._envs: dict[int, TWSBRVectorEnv] = {}
-        self._batches: dict[int, EpisodeBatch] = {}  # pragma: no mutate (the compiled branch's)
+        self._batch: EpisodeBatch | None = None  # pragma: no mutate (the compiled branch's)
         self.env_steps = 0
         self.episodes_run = 0
 
@@ -137,17 +138,17 @@ class ControllerObjective:
         """Per-episode ``(J_e, ISE_e, fell_e)``, each of shape ``(n, m)``."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         n, m = x.shape[0], self.n_episodes
-        policy = self.make_policy(np.repeat(x, m, axis=0))
-        env = self.env(n)
         # The compiled branch is out of mutation testing's reach (numba cannot compile mutmut's
         # trampolines); tests/test_robustness.py holds it equal to the step-by-step path below.
-        if self.fused and episode_kernel.available():  # pragma: no mutate block
-            if n not in self._batches:  # the episodes are a function of the seed: tabulate them once
-                self._batches[n] = env.start_episodes(self.max_episode_steps, seed=self._seeds(n))
-            batch = self._batches[n]
-            ise, steps = episode_kernel.run_episodes(policy.law_name, policy.law_params(), batch)
+        rows = self.spec.law_params(np.repeat(x, m, axis=0)) if self.fused and episode_kernel.available() else None
+        if rows is not None:  # pragma: no mutate block
+            if self._batch is None:  # the m episodes are a function of the seed: tabulated once, shared by all
+                self._batch = self.env(1).start_episodes(self.max_episode_steps, seed=self._seeds(1))
+            ise, steps = episode_kernel.run_episodes(self.spec.family.law_name, rows, self._batch)
             self.env_steps += int(steps.sum())
-            return self._costs(ise, steps, n, m, env.dt)
+            return self._costs(ise, steps, n, m, self._batch.task.dt)
+        policy = self.make_policy(np.repeat(x, m, axis=0))
+        env = self.env(n)
         obs, _ = env.reset(seed=self._seeds(n))
         ise = np.zeros(n * m)
         alive = np.ones(n * m, dtype=bool)

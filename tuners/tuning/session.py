@@ -16,11 +16,11 @@ import numpy as np
 import twsbr_gym
 from controllers.spec import ControllerSpec
 from tuners.evaluation import benchmark_episodes, succeeded
-from tuners.optimizers import ALGORITHMS, DEFAULT_ITERATIONS, DEFAULT_POPULATION, Optimizer, make_optimizer
+from tuners.figures.worker import FigureWorker
+from tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
 from tuners.runtime.files import load_checkpoint, save_checkpoint
 from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.figure_worker import FigureWorker
 from twsbr_gym.limits import require_memory
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
@@ -54,12 +54,12 @@ class TuneSettings:
     options: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.algo not in ALGORITHMS:
-            raise InvalidArgument.unknown("algo", self.algo, ALGORITHMS)
+        if self.algo not in OPTIMIZERS:
+            raise InvalidArgument.unknown("algo", self.algo, tuple(OPTIMIZERS))
         if self.population is None:
-            self.population = DEFAULT_POPULATION[self.algo]
+            self.population = OPTIMIZERS[self.algo].default_population
         if self.iterations is None:
-            self.iterations = DEFAULT_ITERATIONS[self.algo]
+            self.iterations = OPTIMIZERS[self.algo].default_iterations
         for name, low in (("iterations", 1), ("population", 2)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:

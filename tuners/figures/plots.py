@@ -1,7 +1,7 @@
 """Figures: the paper's Fig. 4-style response panels and convergence curves (matplotlib, PNG).
 
 matplotlib is imported inside the functions (with the Agg backend), so importing the package
-costs nothing; :class:`twsbr_gym.figure_worker.FigureWorker` draws them in a helper process."""
+costs nothing; :class:`tuners.figures.worker.FigureWorker` draws them in a helper process."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Importing matplotlib and drawing a figure cost about a second, longer than a whole tuning run at
 the paper's settings. :class:`FigureWorker` forks a child process at once; the child imports
 matplotlib while the parent computes, then draws each figure the parent hands it
-(:meth:`FigureWorker.draw`: a function of :mod:`twsbr_gym.plotting` and its arguments), in order,
+(:meth:`FigureWorker.draw`: a function of :mod:`tuners.figures.plots` and its arguments), in order,
 on the other core. :meth:`FigureWorker.close` waits until every figure is on disk and raises the
 first error a figure met, as drawing it in the parent would have.
 
@@ -34,7 +34,7 @@ def _serve(conn: Any) -> None:
     ``None``; answer every figure with ``None`` or the exception it raised."""
     import signal
 
-    from twsbr_gym import plotting
+    from tuners.figures import plots as plotting
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     plotting.pyplot()
@@ -54,7 +54,7 @@ def _serve(conn: Any) -> None:
 
 
 class FigureWorker:
-    """Draw the figures of :mod:`twsbr_gym.plotting` in a forked child (see the module).
+    """Draw the figures of :mod:`tuners.figures.plots` in a forked child (see the module).
 
     Args:
         background: ``None`` (default) forks where :func:`can_fork`; ``False`` draws in the
@@ -82,11 +82,11 @@ class FigureWorker:
         return self._process.pid if self._process is not None else os.getpid()
 
     def draw(self, name: str, *args: Any, **kwargs: Any) -> None:
-        """Draw ``twsbr_gym.plotting.<name>(*args, **kwargs)`` (it saves the figure itself)."""
-        from twsbr_gym import plotting
+        """Draw ``tuners.figures.plots.<name>(*args, **kwargs)`` (it saves the figure itself)."""
+        from tuners.figures import plots as plotting
 
         if not callable(getattr(plotting, name, None)):
-            raise ValueError(f"no figure function {name!r} in twsbr_gym.plotting")
+            raise ValueError(f"no figure function {name!r} in tuners.figures.plots")
         if self._process is None:
             getattr(plotting, name)(*args, **kwargs)
             return

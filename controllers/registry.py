@@ -1,0 +1,92 @@
+"""The controller families: one registry, one entry per member, everything about a member with it.
+
+A :class:`Family` is what ``--controller`` names (``lqr``, ``sfsmc``, ``sfsmc:nosw``, ``smc``,
+``smc:printed``, ``smc:aggregated``): its parameter space, how it builds a batched policy from a
+``(candidates, d)`` array, the pure law the fused episode loop runs and that law's parameters
+computed straight from the array, its presets, its label and file key. The built-in families
+register themselves in their own modules (``lqr.py``, ``sfsmc.py``, ``smc.py``);
+:class:`controllers.spec.ControllerSpec`, ``twsbr tune/simulate/evaluate`` and the docs read
+this registry and nothing else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.base import ParameterSpace, Policy
+from controllers.presets import PRESETS
+
+__all__ = ["Family", "FAMILIES", "register_family", "controller_kinds", "members", "family_named"]
+
+
+@dataclass(frozen=True)
+class Family:
+    """One registered controller family.
+
+    Args:
+        name: what ``--controller`` takes (``smc:aggregated``); ``controller`` the kind a result
+            file records (``smc``), with ``variant`` and ``switching`` naming the member.
+        key, label: the member in file names and tables (``smc-aggregated``, ``SMC aggregated``).
+        space: names, units, bounds and defaults of the tunable parameters.
+        build: ``build(params, max_voltage=..., strict=..., phi=...) -> Policy`` (params ``(d,)``,
+            ``(n, d)`` or None for the defaults).
+        law_name, law_params: the pure law of :mod:`controllers.laws` and its parameter rows
+            ``law_params(theta (n, d), phi) -> (n, d')``, for the fused episode loop (None: the
+            family runs on the step-by-step path only).
+        takes_phi: whether the boundary layer ``phi`` is a structural option of the family.
+        default: the member a bare ``controller`` name means (``smc`` is ``smc:decoupled``).
+    """
+
+    name: str
+    controller: str
+    key: str
+    label: str
+    space: ParameterSpace
+    build: Callable[..., Policy]
+    law_name: str | None = None
+    law_params: Callable[[np.ndarray, float], np.ndarray] | None = None
+    variant: str | None = None
+    switching: bool = True
+    takes_phi: bool = True
+    default: bool = True
+
+    @property
+    def presets(self) -> list[str]:
+        """The presets of :data:`controllers.presets.PRESETS` that belong to this member."""
+        return [n for (c, n), p in PRESETS.items() if c == self.controller and p.get("variant") == self.variant]
+
+    def preset(self, name: str) -> tuple[float, ...]:
+        if name not in self.presets:
+            raise ValueError(f"unknown preset {name!r} for {self.name}; allowed: {self.presets}")
+        return tuple(float(v) for v in PRESETS[(self.controller, name)]["params"])
+
+
+FAMILIES: dict[str, Family] = {}
+"""The registered families by ``name``."""
+
+
+def register_family(family: Family) -> Family:
+    """Register a family under its ``name`` (a second one of that name is refused)."""
+    if not isinstance(family, Family):
+        raise ValueError(f"register_family takes a Family, got {family!r}")
+    if family.name in FAMILIES and FAMILIES[family.name] != family:
+        raise ValueError(f"controller family {family.name!r} is already registered")
+    FAMILIES[family.name] = family
+    return family
+
+
+def controller_kinds() -> tuple[str, ...]:
+    """The registered kinds (``lqr``, ``sfsmc``, ``smc``, ...), in registration order."""
+    return tuple(dict.fromkeys(f.controller for f in FAMILIES.values()))
+
+
+def members(controller: str) -> list[Family]:
+    """The registered members of one kind."""
+    return [f for f in FAMILIES.values() if f.controller == controller]
+
+
+def family_named(name: str) -> Family | None:
+    return FAMILIES.get(name)
