@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, run_folder, versions, write_json
-from cli.loading import build_policy
+from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy
 from tuners.evaluation import (
     MAX_DRAWS,
     PolicyRef,
@@ -60,8 +60,8 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
 
 
 def evaluate(controller: list[str] = typer.Option(None, "--controller",
-                                                  help="lqr | sfsmc | sfsmc:nosw | smc | smc:<variant> | ppo (repeatable)"),
-             variant: str = typer.Option(None, "--variant", help="smc: decoupled | printed | aggregated"),
+                                                  help=CONTROLLER_HELP + " | ppo (repeatable)"),
+             variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
              params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
              monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
              seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),

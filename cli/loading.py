@@ -12,6 +12,12 @@ from controllers.spec import ControllerSpec
 from tuners.runtime.files import read_json
 from twsbr_gym.errors import InvalidArgument
 
+CONTROLLER_HELP = " | ".join(FAMILIES)
+"""``--controller``'s help: the registered families."""
+VARIANT_HELP = "; ".join(f"{k} only: " + " | ".join(f.variant for f in members(k))
+                         for k in controller_kinds() if any(f.variant for f in members(k)))
+"""``--variant``'s help: the kinds with variants and theirs, from the registry."""
+
 
 def load_params_file(path: Path) -> dict[str, Any]:
     try:
@@ -41,6 +47,21 @@ def _saved_spec(data: dict[str, Any], path: str, asked: ControllerSpec, variant:
         fail(f"--params: {path}: {exc.detail}")
 
 
+def spec_from_flags(controller: str, variant: str | None, switching: bool = True, phi: float = 1.0,
+                    also: tuple[str, ...] = ("ppo",)) -> tuple[ControllerSpec, str | None]:
+    """The member ``--controller`` (a registered family's name), ``--variant`` and
+    ``--no-switching`` name, and the variant asked for by name (None: the kind's default);
+    ``also``: the other values the command takes, for the refusal's list."""
+    if controller.partition(":")[0] not in controller_kinds():
+        fail(f"--controller: unknown value {controller!r}; allowed: {', '.join([*FAMILIES, *also])}")
+    parsed = ControllerSpec.parse(controller)
+    if ":" in controller and variant is not None and parsed.variant != variant:
+        fail(f"--variant: {controller} already names its variant")
+    named = variant if variant is not None else (parsed.variant if ":" in controller else None)
+    spec = ControllerSpec(parsed.controller, named, parsed.switching and switching, phi)  # a bad --variant: here
+    return spec, named
+
+
 def build_policy(controller: str, variant: str | None, params: str | None, max_voltage: float,
                  switching: bool = True) -> tuple[Any, ControllerSpec | None, dict[str, Any]]:
     """The policy, its spec (None for PPO) and a description of where its parameters came from.
@@ -55,14 +76,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
             return load_ppo_policy(params, max_voltage=max_voltage), None, {"source": str(params)}
         except (ValueError, ImportError) as exc:
             fail(f"--params: {exc}")
-    kind = controller.partition(":")[0]
-    if kind not in controller_kinds():
-        fail(f"--controller: unknown value {controller!r}; allowed: {', '.join([*FAMILIES, 'ppo'])}")
-    parsed = ControllerSpec.parse(controller)
-    if ":" in controller and variant is not None and parsed.variant != variant:
-        fail(f"--variant: {controller} already names its variant")
-    named = variant if variant is not None else (parsed.variant if ":" in controller else None)  # asked for by name
-    asked = ControllerSpec(parsed.controller, named, parsed.switching and switching)  # a bad --variant: before any file
+    asked, named = spec_from_flags(controller, variant, switching)
     values: Any = None
     if params is None:
         spec, source = asked, {"source": "default preset"}  # the parameter space's defaults (of the member)

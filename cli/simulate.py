@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, versions, vertical_table, write_json
-from cli.loading import build_policy
+from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy
 from controllers.presets import preset_names
 from controllers.spec import CONTROLLERS
 from tuners.figures.plots import response_figure
@@ -30,8 +30,8 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
 PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLERS)
 
 
-def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controller", help="lqr | sfsmc | smc | ppo"),
-             variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
+def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + " | ppo"),
+             variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
              params: str = typer.Option(None, "--params", help=f"a preset ({PRESET_LIST}), a result.json of `twsbr tune`, "
                                         "or for ppo a model.zip of `twsbr train-ppo`"),
              scenario: str = typer.Option("nominal", "--scenario", help="a scenario name (twsbr scenarios) or file"),

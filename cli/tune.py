@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, ise_text, reject_with_resume, run_folder, vertical_table, write_json
-from controllers.spec import ControllerSpec
+from cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
 from tuners.figures.worker import FigureWorker
 from tuners.optimizers import OPTIMIZERS
 from tuners.runtime.files import read_json
@@ -47,8 +47,8 @@ def parse_options(items: list[str]) -> dict[str, object]:
 
 def tune(ctx: typer.Context,
          algo: str = typer.Option("mcs", "--algo", help=" | ".join(OPTIMIZERS)),
-         controller: str = typer.Option("sfsmc", "--controller", help="sfsmc | smc | lqr (LQR tunes its Q weights)"),
-         variant: str = typer.Option(None, "--variant", help="smc only: decoupled | printed | aggregated"),
+         controller: str = typer.Option("sfsmc", "--controller", help=CONTROLLER_HELP + " (LQR tunes its Q weights)"),
+         variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
          no_switching: bool = typer.Option(False, "--no-switching", help="sfsmc: pure state feedback (k_x = 0)"),
          iterations: int = typer.Option(None, "--iterations",
                                         help=f"update steps after the initial evaluation ({_DEFAULTS['iterations']})"),
@@ -79,7 +79,7 @@ def tune(ctx: typer.Context,
             return
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")
     else:
-        spec = ControllerSpec(controller, variant, not no_switching, phi)
+        spec, _ = spec_from_flags(controller, variant, not no_switching, phi, also=())
         settings = TuneSettings(algo=algo, spec=spec, iterations=iterations, population=population, seed=seed,
                                 objective=objective, scenarios=list(scenario or []), max_voltage=max_voltage,
                                 draws=draws, options=parse_options(option or []))

@@ -26,7 +26,8 @@ from twsbr_gym.uncertainty import (
 
 INF, NAN = float("inf"), float("nan")
 WEIGHTS = "random reference weights must be four numbers >= 0 (step, s-curve, sine, zero) with a positive sum, got "
-TYPE_KEY = "an uncertainty model needs a 'type' key, one of ['payload', 'force', 'mismatch', 'noise', 'actuator']; got "
+KINDS = "['payload', 'force', 'mismatch', 'noise', 'actuator', 'monte-carlo']"
+TYPE_KEY = f"an uncertainty model needs a 'type' key, one of {KINDS}; got "
 DELAY = "actuator delay must be an integer number of steps in [0, 100], got "
 LIMIT = "actuator voltage_limit must be > 0 V (a uniform's low too; no normal), got "
 
@@ -125,10 +126,9 @@ REFUSALS = [
     (lambda: SensorNoise(bias_std=-1.0), "sensor noise bias_std must be >= 0, got [-1.0, -1.0, -1.0, -1.0, 0.0, 0.0, 0.0]"),
     (lambda: SensorNoise(bias=INF), "sensor noise bias must be finite, got [inf, inf, inf, inf, 0.0, 0.0, 0.0]"),
     (lambda: UncertaintySet([Payload(), Payload()]), "at most one payload model per env, got several"),
-    (lambda: UncertaintySet([3]), "expected uncertainty models (['payload', 'force', 'mismatch', 'noise', 'actuator']), "
-                                  "got 3"),
+    (lambda: UncertaintySet([3]), f"expected uncertainty models ({KINDS}), got 3"),
     (lambda: model_from_dict({"type": "wind"}),
-     "unknown uncertainty model 'wind'; allowed: ['payload', 'force', 'mismatch', 'noise', 'actuator']"),
+     f"unknown uncertainty model 'wind'; allowed: {KINDS}"),
     (lambda: as_distribution(True, "x"), "x: expected a number or {'uniform': [lo, hi]} / {'normal': [mean, std]}, "
                                          "got True"),
     (lambda: as_distribution({"uniform": [2, 1]}, "x"), "x: uniform needs finite low <= high, got [2.0, 1.0]"),

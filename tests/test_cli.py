@@ -25,7 +25,8 @@ def test_scenarios_lists_the_registry():
 
 @pytest.mark.parametrize("args, needle", [
     (["tune", "--algo", "ga"], "--algo: unknown value 'ga'; allowed: mcs, mpso"),
-    (["tune", "--controller", "pid"], "--controller: unknown value 'pid'; allowed: lqr, sfsmc, smc"),
+    (["tune", "--controller", "pid"],
+     "--controller: unknown value 'pid'; allowed: lqr, sfsmc, sfsmc:nosw, smc, smc:printed, smc:aggregated"),
     (["tune", "--scenario", "windy"], "--scenario: unknown value 'windy'; allowed: nominal"),
     (["tune", "--iterations", "0"], "--iterations: must be an integer >= 1"),
     (["tune", "--population", "-5"], "--population: must be an integer >= 2"),
