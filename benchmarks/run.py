@@ -206,9 +206,10 @@ def kernel_rate(n: int, steps: int) -> float:
     c = derive(PlantParams(body_mass=np.full(n, 6.0)))
     task = task_of(EnvConfig.build(reference="zero"), 1000)
     state = kernels.StepState.zeros(n)
-    v, restart = np.zeros(n), np.zeros(n, dtype=bool)
+    v, mask = np.zeros(n), np.zeros(n, dtype=bool)
+    restart = kernels.Restart(mask, False, *kernels.NO_RESTART_TILTS)
     amplifier = Amplifier(np.full(n, np.inf), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64))
-    disturbance = kernels.Disturbance(v, v, np.zeros((0, 7)), restart)
+    disturbance = kernels.Disturbance(v, v, np.zeros((0, 7)), mask)
     reference = kernels.Reference(np.zeros((1, 3, 2)), np.zeros(n, dtype=np.int64))
 
     def once():

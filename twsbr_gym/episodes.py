@@ -158,7 +158,7 @@ class EpisodeSource:
         self.rngs: list[np.random.Generator | None] = [None] * n
         self.streams: list[Any] = list(range(-1, -n - 1, -1))  # which sub-envs share a generator state
         self.tilt_block = np.zeros((n, TILT_BLOCK))
-        self.tilt_next = np.full(n, TILT_BLOCK)
+        self.tilt_next = np.full((1, n), TILT_BLOCK)  # a block of one row: a compiled loop advances it in place
         self.prefetched: tuple[np.ndarray, np.ndarray] | None = None
         """A noise table drawn ahead (:meth:`noise_table`) that :meth:`step_noise` reads instead."""
 
@@ -168,7 +168,7 @@ class EpisodeSource:
             s = None if seeds is None else seeds[i]
             if seeds is not None and (s is not None or self.rngs[i] is None):
                 self.rngs[i], _ = seeding.np_random(s)
-                self.tilt_next[i] = TILT_BLOCK  # a new generator: its block is drawn anew
+                self.tilt_next[0, i] = TILT_BLOCK  # a new generator: its block is drawn anew
             self.streams[i] = (s, int(self.slot_of[i])) if s is not None else -1 - i
 
     def fill(self) -> None:
@@ -182,19 +182,19 @@ class EpisodeSource:
         self.tilt_next[:] = TILT_BLOCK
 
     def start_tilts(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(tilts, next)`` with every sub-env of ``idx`` holding at least one unused start tilt
+        """``(tilts (n, B), next (1, n))`` with every sub-env of ``idx`` holding at least one unused start tilt
         (plain configs, whose generators draw nothing else): one generator call per 64 episodes,
         the same numbers as as many single-env resets."""
         nxt = self.tilt_next
-        for i in idx[nxt[idx] >= TILT_BLOCK].tolist():
+        for i in idx[nxt[0, idx] >= TILT_BLOCK].tolist():
             self.tilt_block[i] = self.configs[self.slot_of[i]].initial_tilt.sample(self.rngs[i], TILT_BLOCK)
-            nxt[i] = 0
+            nxt[0, i] = 0
         return self.tilt_block, nxt
 
     def next_tilts(self, idx: np.ndarray) -> np.ndarray:
         tilts, nxt = self.start_tilts(idx)
-        out = tilts[idx, nxt[idx]]
-        nxt[idx] += 1
+        out = tilts[idx, nxt[0, idx]]
+        nxt[0, idx] += 1
         return out
 
     def draw(self, idx: np.ndarray, tilts: bool) -> tuple[list[float], dict[int, dict[str, np.ndarray]], dict[int, Any]]:
@@ -226,9 +226,9 @@ class EpisodeSource:
     def step_noise(self, k: np.ndarray, episodes: Episodes) -> np.ndarray:
         """The noise ``(n, 7)`` of the observations after this step of sub-envs at steps ``k`` (rows
         of the noisy ones; ``(0, 7)`` with none), drawn now or read from the prefetched table."""
-        noisy = np.flatnonzero(episodes.noisy)
-        if not noisy.size:
+        if not episodes.noisy.any():
             return _NO_NOISE
+        noisy = np.flatnonzero(episodes.noisy)
         noise = np.zeros((k.size, 7))
         if self.prefetched is not None:
             table, row = self.prefetched

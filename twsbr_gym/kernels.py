@@ -28,7 +28,7 @@ from twsbr_gym.dynamics import Dynamics, make_dynamics
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.step import BATCHED_STEP, HIGH, Amplifier, Step, Task, choose, make_step
 
-__all__ = ["step_batch", "StepState", "StepResult", "Disturbance", "Reference", "run_episodes",
+__all__ = ["step_batch", "StepState", "StepResult", "Disturbance", "Restart", "Reference", "run_episodes",
            "compiled_step", "compiled_vector_step", "compiled_dynamics", "numba_available", "use_numba",
            "PARALLEL_MIN_ENVS"]
 
@@ -91,6 +91,20 @@ class Disturbance(NamedTuple):
     noisy: np.ndarray
 
 
+class Restart(NamedTuple):
+    """The sub-envs in ``mask`` do not step: with ``draw`` they restart first at rest at their next
+    start tilt (``tilts`` ``(n, B)``, ``next`` ``(1, n)``, advanced in place: a plain autoreset),
+    else they have been reset already."""
+
+    mask: np.ndarray
+    draw: bool
+    tilts: np.ndarray
+    next: np.ndarray
+
+
+NO_RESTART_TILTS = (np.zeros((1, 1)), np.zeros((1, 1), dtype=np.int64))
+
+
 class Reference(NamedTuple):
     """References ``table`` ``(R, 3, K)`` at steps ``0..K-1``; sub-env ``i`` follows ``rows[i]``."""
 
@@ -140,7 +154,7 @@ def _build_step(parallel: bool) -> Any:
 
     prange = numba.prange
     s = compiled_step()
-    actuate, control, read, settle = s.actuate, s.control, s.read, s.settle
+    actuate, control, read, settle, restart_row = s.actuate, s.control, s.read, s.settle, s.restart
     plant_row = jit.njit(error_model="numpy")(_plant_row)
 
     def step(st, plant, amp, action, dist, restart, ref, task, out):
@@ -150,13 +164,16 @@ def _build_step(parallel: bool) -> Any:
         force, moment, noise, noisy = dist
         table, rows = ref
         obs, values, flags = out
+        mask, draw, tilts, nxt = restart
         for i in prange(action.shape[0]):
             a, v, flags[5, i] = actuate(action[i], (limit[i], dead_zone[i], offset[i]), task.max_voltage)
             f = lo = b = False
             rw = 0.0
             ri = rows[i]
+            if mask[i] and draw:  # the autoreset of a plain sub-env: the next of its start tilts
+                restart_row(i, state, counters, (tilts, nxt))
             k = counters[0, i]
-            if not restart[i]:  # a restarting sub-env has been reset: it reports its first observation
+            if not mask[i]:  # a restarting sub-env reports its first observation
                 k += 1
                 state[0, i], state[1, i], state[2, i], state[3, i], counters[1, i], v, _, f, lo, b, rw = control(
                     (state[0, i], state[1, i], state[2, i], state[3, i]), a, v, (fifo, i, counters[1, i]), delay[i],
@@ -173,7 +190,7 @@ def _build_step(parallel: bool) -> Any:
                 for j in range(7):
                     obs[i, j] = settle(obs[i, j], HIGH[j])
             values[0, i], values[1, i], values[2, i], values[3, i] = rw, table[ri, 0, k] - state[0, i], v, k * task.dt
-            flags[0, i], flags[1, i] = f or lo or b, k >= task.max_steps and not restart[i]
+            flags[0, i], flags[1, i] = f or lo or b, k >= task.max_steps and not mask[i]
             flags[2, i], flags[3, i], flags[4, i] = f, lo, b
 
     return jit.njit(error_model="numpy", parallel=parallel)(step)
@@ -191,13 +208,17 @@ def compiled_vector_step(parallel: bool) -> Any:
 
 
 def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
-                restart: np.ndarray, ref: Reference, task: Task, out: StepResult) -> None:
+                restarting: Restart, ref: Reference, task: Task, out: StepResult) -> None:
     """The same step on numpy: the pieces of :data:`BATCHED_STEP` on the rows that step."""
     s = BATCHED_STEP
+    table, rows = ref
+    restart = restarting.mask
+    if restarting.draw and restart.any():
+        s.restart(np.flatnonzero(restart), st.values, st.counters, restarting[2:])
     a, v, out.saturated[:] = s.actuate(action, amp[:3], task.max_voltage)
     live = np.flatnonzero(~restart)
     k = st.k + ~restart
-    x_ref = ref.table[ref.rows, 0, k]
+    x_ref = table[rows, 0, k]
     out.flags[2:5] = False
     out.reward[:] = 0.0
     if live.size:
@@ -207,7 +228,7 @@ def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np
         st.values[:, live] = new
         out.fallen[live], out.lost[live], out.blown[live], out.reward[live] = f, lo, b, rw
     st.k[:] = k
-    out.obs[:] = np.concatenate([st.values, ref.table[ref.rows, :, k].T]).T
+    out.obs[:] = np.concatenate([st.values, table[rows, :, k].T]).T
     noisy = np.flatnonzero(dist.noisy)
     out.obs[noisy] = s.read(out.obs[noisy], dist.noise[noisy], HIGH)
     out.obs[out.blown] = s.settle(out.obs[out.blown], HIGH)
@@ -217,13 +238,13 @@ def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np
 
 
 def step_batch(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
-               restart: np.ndarray, ref: Reference, task: Task, parallel: bool | None = None,
+               restart: Restart, ref: Reference, task: Task, parallel: bool | None = None,
                compiled: bool | None = None) -> StepResult:
-    """One control period of the vector env's task for every sub-env not in ``restart``.
+    """One control period of the vector env's task for every sub-env not in ``restart.mask``.
 
     ``action`` (``(n,)``, unclipped) goes through the amplifier ``amp`` and the actuator's ring;
-    ``st`` is updated in place. The sub-envs in ``restart`` do not step (they have been reset);
-    they report their first observation, reward 0 and no termination.
+    ``st`` is updated in place. The sub-envs in ``restart.mask`` do not step (a plain autoreset
+    restarts them first); they report their first observation, reward 0 and no termination.
     Returns the observation (with the sensor noise of ``dist`` on the noisy sub-envs), reward,
     ``terminated``, ``truncated``, the three outcome flags, the true tracking error [m], the
     voltage applied [V], whether the action saturated and the time [s]. ``parallel`` (default: at

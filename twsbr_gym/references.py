@@ -291,9 +291,21 @@ class ReferenceTable:
         self.reference = reference
         self.table = np.zeros((1, 3, 0))
         self.rows = np.zeros(self.n, dtype=np.int64)
+        self._record: tuple[np.ndarray, np.ndarray] = (self.table[:0], self.rows)
 
     def covering(self, steps: int) -> np.ndarray:
         """The table ``(R, 3, K)`` with ``K > steps``."""
+        return self.record(steps)[0]
+
+    def record(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(table, rows)`` with ``K > steps``: what a compiled step reads (the same tuple while
+        the table stands)."""
+        if self.table.shape[2] <= steps or self._record[0] is not self.table:
+            self._build(steps)
+            self._record = (self.table, self.rows)
+        return self._record
+
+    def _build(self, steps: int) -> None:
         if self.table.shape[2] <= steps:
             size = max(self.horizon + 1, 2 * steps)
             times = np.arange(size) * self.dt
@@ -303,7 +315,6 @@ class ReferenceTable:
                 self._write(np.arange(self.n), times)
             else:
                 self.table = np.ascontiguousarray(np.stack(self.reference(times))[None])
-        return self.table
 
     def draw(self, refs: dict[int, Reference]) -> None:
         """The episode references drawn for some sub-envs (``reference="random"``)."""

@@ -113,7 +113,8 @@ def make_step(sin: Callable[[Any], Any], cos: Callable[[Any], Any], where: Calla
         fifo, i, head = ring
         held = fifo[i, head]
         fifo[i, head] = v
-        return where(d > 0, held, v), where(d > 1, (head + 1) % maximum(d, 1), 0)
+        after = head + 1
+        return where(d > 0, held, v), where(after >= d, 0, after)
 
     delay = wrap(delay)
 
@@ -137,16 +138,17 @@ def make_step(sin: Callable[[Any], Any], cos: Callable[[Any], Any], where: Calla
         """The observation of a blown-up state: NaN read as 0, everything clipped into ``+-high``."""
         return where(value != value, 0.0, where(value > high, high, where(value < -high, -high, value)))
 
-    def restart(i, values, k, starts):
-        """Rows ``i`` restart at rest at their next start tilt (``starts = (tilts, next)``), step 0
-        (``values`` the rows ``x, x_dot, theta, theta_dot``; a plain sub-env's autoreset)."""
+    def restart(i, values, counters, starts):
+        """Rows ``i`` restart at rest at their next start tilt, step 0 (a plain sub-env's autoreset):
+        ``values`` the rows ``x, x_dot, theta, theta_dot``, ``counters`` the rows ``k, head``,
+        ``starts = (tilts (n, B), next (1, n))`` (``next`` advanced in place)."""
         tilts, nxt = starts
         values[0, i] = 0.0
         values[1, i] = 0.0
         values[3, i] = 0.0
-        values[2, i] = tilts[i, nxt[i]]
-        nxt[i] += 1
-        k[i] = 0
+        values[2, i] = tilts[i, nxt[0, i]]
+        nxt[0, i] += 1
+        counters[0, i] = 0
 
     return Step(actuate, delay, wrap(control), wrap(read), wrap(settle), wrap(restart))
 

@@ -15,7 +15,7 @@ from twsbr_gym.episodes import EpisodeBatch, Episodes, EpisodeSource, parse_seed
 from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.references import ReferenceTable, make_reference
 from twsbr_gym.scenarios import merge_scenario
-from twsbr_gym.step import BATCHED_STEP, task_of
+from twsbr_gym.step import task_of
 from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, check_options, parse_state
 from twsbr_gym.uncertainty import force_terms
 
@@ -234,25 +234,26 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         a = task.batched_actions(actions, n)
         next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
         restart = self._done if next_step else np.zeros(n, dtype=bool)
+        tilts = None
         if next_step and restart.any():  # these sub-envs reset instead of stepping; their action is ignored
-            if self._plain:  # a plain autoreset draws its start tilt only, from the block drawn ahead
-                BATCHED_STEP.restart(idx := np.flatnonzero(restart), self._state.values, self._state.k,
-                                     self._source.start_tilts(idx))
+            if self._plain:  # a plain autoreset draws its start tilt only: the step takes it from the block
+                tilts = self._source.start_tilts(np.flatnonzero(restart))
             else:
                 self._reset_rows(restart)
         dist = self._disturbance()
         furthest = self.max_episode_steps if self.autoreset_mode != AutoresetMode.DISABLED else int(self._state.k.max()) + 1
-        ref = kernels.Reference(self._references.covering(furthest), self._references.rows)
+        ref = self._references.record(furthest)  # (table, rows), as kernels.Reference
         res = kernels.step_batch(self._state, self.episodes.plant, self.episodes.amplifier, a, dist,
-                                 restart, ref,
+                                 kernels.Restart(restart, tilts is not None, *(tilts or kernels.NO_RESTART_TILTS)), ref,
                                  self._task, compiled=self._compiled)
         stepped = _read_only(~restart) if next_step else self._everyone  # the sub-envs that stepped
-        info = {"t": res.t, "voltage": res.voltage, "saturated": res.saturated, "tracking_error": res.error,
-                "fallen": res.fallen, "lost": res.lost, "numerical_blowup": res.blown,
-                "force": dist.force if dist.force is not self._no_force else _read_only(dist.force.view()),
-                "payload_mass": self.episodes.payload[:, 0].copy(), "payload_position": self.episodes.payload[:, 1].copy()}
-        info = {key: value for name, value in info.items()
-                for key, value in ((name, value), (f"_{name}", stepped if name in _STEPPED else self._everyone))}
+        force = dist.force if dist.force is not self._no_force else _read_only(dist.force.view())
+        everyone, pay = self._everyone, self.episodes.payload
+        info = {"t": res.t, "_t": everyone, "voltage": res.voltage, "_voltage": stepped, "saturated": res.saturated,
+                "_saturated": stepped, "tracking_error": res.error, "_tracking_error": everyone, "fallen": res.fallen,
+                "_fallen": stepped, "lost": res.lost, "_lost": stepped, "numerical_blowup": res.blown,
+                "_numerical_blowup": stepped, "force": force, "_force": stepped, "payload_mass": pay[:, 0].copy(),
+                "_payload_mass": everyone, "payload_position": pay[:, 1].copy(), "_payload_position": everyone}
         done = res.terminated | res.truncated
         self._done = done if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(n, dtype=bool)
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
@@ -277,8 +278,6 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         pass
 
 
-_STEPPED = ("voltage", "saturated", "fallen", "lost", "numerical_blowup", "force")
-"""Info keys that only the sub-envs that stepped report (the others' masks are False)."""
 
 
 def _read_only(mask: np.ndarray) -> np.ndarray:
