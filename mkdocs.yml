@@ -33,6 +33,7 @@ nav:
   - Tuners: tuners.md
   - Metrics and fitness: metrics.md
   - Robustness: robustness.md
+  - Evaluate your own controller: evaluate.md
   - The study: study.md
   - Results: results/report.md
   - PPO baseline: ppo.md

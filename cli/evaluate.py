@@ -11,7 +11,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from cli.common import console, emit, fail, fmt, run_folder, versions, write_json
-from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy
+from cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy
+from controllers.registry import FAMILIES
 from tuners.evaluation import (
     MAX_DRAWS,
     PolicyRef,
@@ -30,14 +31,15 @@ from tuners.runtime.tasks import run_saved_tasks
 HELP = """Monte-Carlo robustness: every policy on the same N draws of the suite (payload U(0, 3) kg,
 a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) rad, sensor
 noise). Pair each --controller with a --params (a preset, a result.json of `twsbr tune` or, for
-ppo, a model.zip of `twsbr train-ppo`); one --controller serves every --params. Reports each fall
+ppo, a model.zip of `twsbr train-ppo`; for sb3, any SB3 agent's model.zip: PPO, SAC, TD3, A2C,
+DDPG); one --controller serves every --params. Reports each fall
 rate with its Wilson 95 % interval beside the physical floor (the share of pushes no controller
 with |Va| <= 24 V can absorb), and writes result.json, draws.csv and robustness.png."""
 
 
 def _policies(controllers: list[str], params: list[str], variant: str | None) -> list[tuple[PolicyRef, str]]:
     if not controllers:
-        fail("--controller: give at least one (lqr, sfsmc, sfsmc:nosw, smc, smc:<variant>, ppo)")
+        fail(f"--controller: give at least one ({', '.join([*FAMILIES, *AGENTS])})")
     if len(controllers) == 1 and len(params) > 1:
         controllers = controllers * len(params)
     if params and len(params) != len(controllers):
@@ -48,7 +50,7 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
         source = params[k] if params else None
         policy, spec, where = build_policy(name, variant, source, 24.0)
         short = "/".join(Path(source).parts[-2:]) if source and Path(source).exists() else (source or "default")
-        label = f"{spec.label if spec else 'PPO'} ({short})"
+        label = f"{spec.label if spec else where['algorithm']} ({short})"
         if label in labels:
             label = f"{label} #{k + 1}"
         labels.add(label)
@@ -60,7 +62,7 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
 
 
 def evaluate(controller: list[str] = typer.Option(None, "--controller",
-                                                  help=CONTROLLER_HELP + " | ppo (repeatable)"),
+                                                  help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
              variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
              params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
              monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),

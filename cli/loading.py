@@ -12,6 +12,9 @@ from controllers.spec import ControllerSpec
 from tuners.runtime.files import read_json
 from twsbr_gym.errors import InvalidArgument
 
+AGENTS = ("ppo", "sb3")
+"""``--controller`` values for saved SB3 agents: ``ppo`` (a PPO model.zip), ``sb3`` (PPO, SAC, TD3,
+A2C or DDPG, read from the file)."""
 CONTROLLER_HELP = " | ".join(FAMILIES)
 """``--controller``'s help: the registered families."""
 VARIANT_HELP = "; ".join(f"{k} only: " + " | ".join(f.variant for f in members(k))
@@ -48,7 +51,7 @@ def _saved_spec(data: dict[str, Any], path: str, asked: ControllerSpec, variant:
 
 
 def spec_from_flags(controller: str, variant: str | None, switching: bool = True, phi: float = 1.0,
-                    also: tuple[str, ...] = ("ppo",)) -> tuple[ControllerSpec, str | None]:
+                    also: tuple[str, ...] = AGENTS) -> tuple[ControllerSpec, str | None]:
     """The member ``--controller`` (a registered family's name), ``--variant`` and
     ``--no-switching`` name, and the variant asked for by name (None: the kind's default);
     ``also``: the other values the command takes, for the refusal's list."""
@@ -64,18 +67,20 @@ def spec_from_flags(controller: str, variant: str | None, switching: bool = True
 
 def build_policy(controller: str, variant: str | None, params: str | None, max_voltage: float,
                  switching: bool = True) -> tuple[Any, ControllerSpec | None, dict[str, Any]]:
-    """The policy, its spec (None for PPO) and a description of where its parameters came from.
-    ``controller`` is a registered family's name (``smc:aggregated``, ``sfsmc:nosw``) or ``ppo``;
+    """The policy, its spec (None for an SB3 agent) and a description of where its parameters came
+    from. ``controller`` is a registered family's name (``smc:aggregated``, ``sfsmc:nosw``),
+    ``ppo`` or ``sb3`` (any SB3 algorithm's ``model.zip``, the algorithm read from the file);
     ``params`` None (the member's defaults), a parameter file or a preset."""
-    if controller == "ppo":
-        from controllers.ppo import load_ppo_policy
+    if controller in AGENTS:
+        from controllers.ppo import PPOPolicy, SB3Policy
 
         if params is None:
-            fail("--params: --controller ppo needs a model.zip from `twsbr train-ppo`")
+            fail(f"--params: --controller {controller} needs a model.zip (`twsbr train-ppo`, or any SB3 agent's)")
         try:
-            return load_ppo_policy(params, max_voltage=max_voltage), None, {"source": str(params)}
+            policy = (PPOPolicy if controller == "ppo" else SB3Policy).load(params, max_voltage=max_voltage)
         except (ValueError, ImportError) as exc:
             fail(f"--params: {exc}")
+        return policy, None, {"source": str(params), "algorithm": type(policy.model).__name__}
     asked, named = spec_from_flags(controller, variant, switching)
     values: Any = None
     if params is None:

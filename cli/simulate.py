@@ -30,7 +30,7 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
 PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLERS)
 
 
-def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + " | ppo"),
+def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + " | ppo | sb3"),
              variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
              params: str = typer.Option(None, "--params", help=f"a preset ({PRESET_LIST}), a result.json of `twsbr tune`, "
                                         "or for ppo a model.zip of `twsbr train-ppo`"),
@@ -68,7 +68,7 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
     tr = rollout(policy, env, seed=seed)
     theta0 = float(tr.theta[0, 0])
     m = metrics.row(metrics.summarize(tr))
-    label = spec.label if spec is not None else "PPO"
+    label = spec.label if spec is not None else source["algorithm"]
     limits = [m.voltage_limit.bounds[0] for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
     volts = min([max_voltage, *limits])
     ref = env.config.reference

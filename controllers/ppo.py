@@ -1,8 +1,10 @@
-"""The PPO baseline as a fixed policy: a saved stable-baselines3 model that acts like any other
-controller (batched ``act``, SB3-style ``predict``). Imports SB3 lazily (the ``rl`` extra)."""
+"""A saved stable-baselines3 agent (PPO, SAC, TD3, A2C, DDPG) as a fixed policy that acts like any
+other controller (batched ``act``, SB3-style ``predict``). Imports SB3 lazily (the ``rl`` extra)."""
 
 from __future__ import annotations
 
+import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +12,11 @@ import numpy as np
 
 from twsbr_gym.rollout import RolloutPolicy
 
-__all__ = ["PPOPolicy", "load_ppo_policy", "RL_EXTRA_HINT"]
+__all__ = ["PPOPolicy", "SB3Policy", "load_ppo_policy", "load_sb3_policy", "sb3_algorithm", "SB3_ALGORITHMS",
+           "RL_EXTRA_HINT"]
+
+SB3_ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
+"""The SB3 algorithms whose saved agents the suite judges."""
 
 RL_EXTRA_HINT = "the PPO baseline needs the rl extra: pip install -c constraints.txt -e '.[rl]'"
 
@@ -23,11 +29,27 @@ def _sb3():
     return stable_baselines3
 
 
-class PPOPolicy(RolloutPolicy):
-    """A trained PPO model; observations ``(n, 7)`` -> normalised voltages ``(n, 1)``
+def sb3_algorithm(path: str | Path) -> str:
+    """The algorithm that saved ``model.zip``, read from the file: the policy's module (SAC, TD3)
+    and, for actor-critic policies, the hyper-parameters only PPO has (else A2C). DDPG saves a
+    TD3 policy: it loads and acts as one."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            data = json.loads(z.read("data"))
+        module = data["policy_class"]["__module__"]
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path} is not a stable-baselines3 model.zip ({type(exc).__name__}: {exc})") from None
+    for name in ("sac", "td3"):
+        if module.startswith(f"stable_baselines3.{name}."):
+            return name.upper()
+    return "PPO" if "clip_range" in data else "A2C"
+
+
+class SB3Policy(RolloutPolicy):
+    """A trained SB3 agent; observations ``(n, 7)`` -> normalised voltages ``(n, 1)``
     (deterministic: the mean action, clipped to [-1, 1] as SB3 does)."""
 
-    name = "ppo"
+    name = "sb3"
     boundary_layer = None
 
     def __init__(self, model: Any, max_voltage: float = 24.0):
@@ -35,15 +57,22 @@ class PPOPolicy(RolloutPolicy):
         self.max_voltage = float(max_voltage)
 
     @classmethod
-    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu") -> PPOPolicy:
+    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = None
+             ) -> SB3Policy:
+        """Load ``model.zip`` with ``algorithm`` (one of :data:`SB3_ALGORITHMS`; default: read
+        from the file, :func:`sb3_algorithm`)."""
         sb3 = _sb3()
         path = Path(path)
         if not path.is_file():
-            raise ValueError(f"no PPO model at {path} (expected a model.zip from `twsbr train-ppo`)")
+            raise ValueError(f"no SB3 model at {path} (expected a model.zip, e.g. from `twsbr train-ppo`)")
+        algorithm = sb3_algorithm(path) if algorithm is None else str(algorithm).upper()
+        if algorithm not in SB3_ALGORITHMS:
+            raise ValueError(f"unknown SB3 algorithm {algorithm!r}; allowed: {', '.join(SB3_ALGORITHMS)}")
         try:
-            model = sb3.PPO.load(str(path), device=device)
+            model = getattr(sb3, algorithm).load(str(path), device=device)
         except Exception as exc:  # SB3 raises many kinds for a foreign or truncated zip
-            raise ValueError(f"{path} is not a loadable stable-baselines3 PPO model ({type(exc).__name__}: {exc})") from None
+            raise ValueError(f"{path} is not a loadable stable-baselines3 {algorithm} model "
+                             f"({type(exc).__name__}: {exc})") from None
         if model.observation_space.shape != (7,) or model.action_space.shape != (1,):
             raise ValueError(f"{path}: the model's spaces {model.observation_space} / {model.action_space} "
                              "are not those of TWSBR-v0")
@@ -69,8 +98,23 @@ class PPOPolicy(RolloutPolicy):
         return {}
 
     def describe(self) -> dict[str, Any]:
-        return {"controller": "ppo", "max_voltage": self.max_voltage}
+        return {"controller": self.name, "algorithm": type(self.model).__name__, "max_voltage": self.max_voltage}
 
 
-def load_ppo_policy(path: str | Path, max_voltage: float = 24.0) -> PPOPolicy:
+class PPOPolicy(SB3Policy):
+    """A trained PPO agent (:class:`SB3Policy` with the algorithm fixed)."""
+
+    name = "ppo"
+
+    @classmethod
+    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = "PPO"
+             ) -> SB3Policy:
+        return super().load(path, max_voltage, device, algorithm)
+
+
+def load_sb3_policy(path: str | Path, max_voltage: float = 24.0, algorithm: str | None = None) -> SB3Policy:
+    return SB3Policy.load(path, max_voltage, algorithm=algorithm)
+
+
+def load_ppo_policy(path: str | Path, max_voltage: float = 24.0) -> SB3Policy:
     return PPOPolicy.load(path, max_voltage)

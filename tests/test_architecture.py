@@ -86,3 +86,24 @@ def test_no_package_names_a_package_above_it_even_as_a_string():
                 if isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in above:
                     found.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value!r}")
     assert found == []
+
+
+def test_the_ground_floor_stays_small():
+    """The vector env in at most 300 lines, no function of ``twsbr_gym`` over 60 lines, no compiled
+    kernel over 12 arguments (grouped in records): where the ground floor grew hard to change."""
+    import inspect
+
+    from twsbr_gym import kernels
+
+    assert len((ROOT / "twsbr_gym" / "vector_env.py").read_text().splitlines()) <= 300
+    long = [f"{p.name}:{n.name} {n.end_lineno - n.lineno + 1}" for p in _modules("twsbr_gym")
+            for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)
+            and n.end_lineno - n.lineno + 1 > 60]
+    assert long == []
+    pytest.importorskip("numba")
+    from controllers.laws import compiled_laws
+
+    dispatchers = [kernels.compiled_vector_step(False), kernels._build_fused(compiled_laws().lqr),
+                   *kernels.compiled_step(), *compiled_laws()]
+    widest = max(len(inspect.signature(d.py_func).parameters) for d in dispatchers)
+    assert widest <= 12

@@ -164,7 +164,7 @@ def test_the_new_optimiser_tunes_and_resumes_after_sigkill_bit_identically(tmp_p
     assert expected["algorithm"] == "one-plus-lambda" and len(expected["history"]) == 9
     folder = tmp_path / "killed"
     proc = subprocess.Popen([*PLUGIN_CLI, *args, "--out", str(folder)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, cwd=ROOT)
+                            stderr=subprocess.DEVNULL, cwd=ROOT, start_new_session=True)
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
         try:
@@ -172,7 +172,7 @@ def test_the_new_optimiser_tunes_and_resumes_after_sigkill_bit_identically(tmp_p
                 break
         except (OSError, ValueError, KeyError):
             time.sleep(0.01)
-    proc.send_signal(signal.SIGKILL)
+    os.killpg(proc.pid, signal.SIGKILL)  # the run and its figure worker (a forked child) with it
     proc.wait()
     assert proc.returncode == -signal.SIGKILL and not (folder / "result.json").exists()
     resumed = json.loads(_plugin_cli("tune", "--resume", str(folder), "--json").stdout)
@@ -211,4 +211,4 @@ def test_the_cli_takes_and_lists_the_registered_family(tmp_path, capsys):
     assert main(["simulate", "--controller", "nope"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("twsbr: error: --controller: unknown value 'nope'; allowed: lqr, sfsmc, sfsmc:nosw, smc")
-    assert err.endswith("tilt-pd, ppo")
+    assert err.endswith("tilt-pd, ppo, sb3")

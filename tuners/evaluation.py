@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from controllers.compose import Stacked
-from controllers.ppo import PPOPolicy
+from controllers.ppo import SB3Policy
 from controllers.spec import ControllerSpec
 from twsbr_gym import metrics
 from twsbr_gym.episodes import tabulate
@@ -33,7 +33,7 @@ from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, m
 from twsbr_gym.task import EnvConfig
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
-           "PolicyRef", "monte_carlo_tasks", "run_mc_task", "summarize_mc", "draw_rows", "strip_timings",
+           "PolicyRef", "monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "summarize_mc", "draw_rows", "strip_timings",
            "evaluation_draw_seeds", "training_draw_seeds", "PPO_ENV_SEED", "HELD_OUT_SEED",
            "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
            "MAX_DRAW_SEED"]
@@ -133,8 +133,8 @@ def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: in
 # ----------------------------------------------------------------------------- Monte-Carlo robustness
 @dataclass(frozen=True)
 class PolicyRef:
-    """A policy as a task carries it to any process: a controller (spec and parameters) or a PPO
-    model file, with the label it is reported under."""
+    """A policy as a task carries it to any process: a controller (spec and parameters) or an SB3
+    agent's model file, with the label it is reported under."""
 
     label: str
     spec: ControllerSpec | None = None
@@ -142,8 +142,8 @@ class PolicyRef:
     model: str | None = None
 
     def build(self, max_voltage: float = 24.0) -> RolloutPolicy:
-        if self.spec is None:
-            return PPOPolicy.load(self.model, max_voltage=max_voltage)
+        if self.spec is None:  # an SB3 agent, its algorithm read from the file
+            return SB3Policy.load(self.model, max_voltage=max_voltage)
         return self.spec.build(self.params, max_voltage=max_voltage)
 
     def to_dict(self) -> dict[str, Any]:
@@ -175,28 +175,36 @@ def _floor(scenario: Scenario, max_voltage: float) -> float:
 
 
 def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
-    """A chunk of Monte-Carlo draws, every policy on the same draws (and the same sensor noise) in
-    one batched rollout; draw ``k`` of seed ``s`` is the same scenario whatever the chunking."""
-    seeds = evaluation_draw_seeds(task["seed"], task["count"], task["start"])
+    """A chunk of Monte-Carlo draws (a task of :func:`monte_carlo_tasks`), every policy on the same
+    draws (and the same sensor noise) in one batched rollout."""
+    refs = [PolicyRef.from_dict(p) for p in task["policies"]]
+    out = run_mc_chunk([(ref.label, ref.build()) for ref in refs], task["seed"], task["start"], task["count"])
+    return {"id": task["id"], "task": task, **out, "seconds": 0.0}
+
+
+def run_mc_chunk(policies: list[tuple[str, RolloutPolicy]], seed: int, start: int, count: int) -> dict[str, Any]:
+    """Draws ``start .. start + count - 1`` of evaluation seed ``seed``, every ``(label, policy)`` on
+    the same draws and sensor noise in one batched rollout; draw ``k`` of seed ``s`` is the same
+    scenario whatever the chunking. Returns the draws' rows (values, floor) and per policy the
+    episodes' ``fell``, ``fall_time``, ``ise`` and ``final_error``."""
+    seeds = evaluation_draw_seeds(seed, count, start)
     values = [draw_values(d) for d in seeds]
     chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
-    refs = [PolicyRef.from_dict(p) for p in task["policies"]]
-    count = task["count"]
-    policy = Stacked([(ref.build(), count) for ref in refs])
-    env = make_rollout_env(count * len(refs), scenario=chunk, common_random_numbers=count)
-    tr = rollout(policy, env, seed=noise_seeds(seeds) * len(refs))
+    policy = Stacked([(p, count) for _, p in policies])
+    env = make_rollout_env(count * len(policies), scenario=chunk, common_random_numbers=count)
+    tr = rollout(policy, env, seed=noise_seeds(seeds) * len(policies))
     m = metrics.summarize(tr)
     out = {}
-    for j, ref in enumerate(refs):
+    for j, (label, _) in enumerate(policies):
         sl = slice(j * count, (j + 1) * count)
-        out[ref.label] = {"fell": m["fell"][sl].tolist(), "fall_time": m["fall_time"][sl].tolist(),
-                          "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist()}
-    rows = [{"draw": task["start"] + k, "draw_seed": d, **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
+        out[label] = {"fell": m["fell"][sl].tolist(), "fall_time": m["fall_time"][sl].tolist(),
+                      "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist()}
+    rows = [{"draw": start + k, "draw_seed": d, **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
              **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": _floor(sc, 24.0)}
             for k, (d, v, sc) in enumerate(zip(seeds, values, chunk, strict=True))]
     for r in rows:
         r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
-    return {"id": task["id"], "task": task, "draws": rows, "policies": out, "seconds": 0.0}
+    return {"draws": rows, "policies": out}
 
 
 def strip_timings(results: list[dict[str, Any]]) -> list[dict[str, Any]]:

@@ -18,8 +18,9 @@ __all__ = ["Trajectory", "RolloutPolicy", "rollout", "make_rollout_env"]
 class RolloutPolicy(Protocol):
     """A batched policy as :func:`rollout` uses it.
 
-    ``act``: observations ``(n, 7)`` -> normalised actions ``(n, 1)``; ``sliding_variable``: the
-    sliding variable per row for sliding-mode controllers, else None; ``boundary_layer``: the
+    ``act``: observations ``(n, 7)`` -> normalised actions ``(n, 1)``; ``sliding_variable``: a
+    method giving the sliding variable per row for sliding-mode controllers (returning None, or
+    itself None or absent, for the others); ``boundary_layer``: the
     layer ``phi`` the hitting time is measured against (None without a sliding variable);
     ``repeat_rows(k)``: a policy in which every parameter row serves ``k`` consecutive rows."""
 
@@ -117,8 +118,8 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     rec = {k: np.full((horizon + 1, n), np.nan) for k in recorded}
     volt = np.zeros((horizon, n))
     act = np.zeros((horizon, n))
-    slide_fn = policy.sliding_variable
-    sliding = np.full((horizon + 1, n), np.nan) if slide_fn(obs) is not None else None
+    slide_fn = getattr(policy, "sliding_variable", None)  # a method, None, or absent
+    sliding = np.full((horizon + 1, n), np.nan) if slide_fn is not None and slide_fn(obs) is not None else None
     alive = np.ones(n, dtype=bool)
     steps = np.full(n, horizon)
     fell = np.zeros(n, dtype=bool)
@@ -157,5 +158,5 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     shared = None if ref.random else np.broadcast_to(  # a random reference differs per sub-env: see x_ref
         np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float), (horizon + 1,)).copy()
     return Trajectory(t=np.arange(horizon + 1) * env.dt, voltage=volt, action=act, sliding=sliding,
-                      boundary_layer=policy.boundary_layer, steps=steps, fell=fell, dt=env.dt,
+                      boundary_layer=getattr(policy, "boundary_layer", None), steps=steps, fell=fell, dt=env.dt,
                       step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time, reference=shared, **rec)

@@ -100,13 +100,13 @@ def make_step(sin: Callable[[Any], Any], cos: Callable[[Any], Any], where: Calla
     command, judge, advance = rule.command, rule.judge, dyn.advance
     where = wrap(where)
 
+    @wrap
     def actuate(action, amp, max_voltage):
         """``(a, voltage [V], saturated)`` of the amplifier ``amp`` (limit, dead-zone, offset)."""
         a, v = command(action, max_voltage, amp[0], amp[1], amp[2])
         return a, v, (abs(action) > 1.0) | (abs(a * max_voltage) > amp[0])
 
-    actuate = wrap(actuate)
-
+    @wrap
     def delay(v, ring, d):
         """``(applied voltage, next head)``; ``ring = (fifo, i, head)``: row ``i`` of ``fifo`` holds
         the last ``d`` commands from slot ``head`` on (written in place)."""
@@ -115,8 +115,6 @@ def make_step(sin: Callable[[Any], Any], cos: Callable[[Any], Any], where: Calla
         fifo[i, head] = v
         after = head + 1
         return where(d > 0, held, v), where(after >= d, 0, after)
-
-    delay = wrap(delay)
 
     def control(state, a, v, ring, d, c, push, x_ref_next, task):
         """The rest of the period after ``actuate``: ``(x, x_dot, theta, theta_dot, head, voltage

@@ -1,0 +1,118 @@
+"""The public suite: a user's policy on the draws ``twsbr evaluate`` judges, by the same path."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc
+from tuners.suite import NOMINAL, evaluate
+from twsbr_gym.errors import InvalidArgument
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _doc_example(draws: int) -> str:
+    """The Python example of docs/evaluate.md, with ``draws`` draws."""
+    text = (ROOT / "docs" / "evaluate.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    assert len(code.strip().splitlines()) <= 12 + 1  # twelve lines and the blank one after the imports
+    return code.replace("draws=1000", f"draws={draws}").replace("print(", "result = (")
+
+
+def _run_doc_example(draws: int, monkeypatch) -> dict:
+    monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")  # `twsbr` as installed
+    scope: dict = {}
+    exec(compile(_doc_example(draws), "docs/evaluate.md", "exec"), scope)  # noqa: S102 - the docs' own example
+    return scope
+
+
+@pytest.mark.parametrize("draws", [200])
+def test_the_docs_lqr_falls_exactly_where_the_preset_falls(draws, monkeypatch):
+    scope = _run_doc_example(draws, monkeypatch)
+    mine = evaluate({"my LQR": scope["my_lqr"]}, draws=draws, seed=0)
+    preset = [run_mc_task(t) for t in monte_carlo_tasks([PolicyRef("lqr", __import__("controllers").ControllerSpec("lqr"))],
+                                                          draws, 0, 250)]
+    expected = [f for res in preset for f in res["policies"]["lqr"]["fell"]]
+    assert [r["fell"] for r in mine.policies["my LQR"].rows] == expected
+    summary = summarize_mc(preset)
+    got = mine.policies["my LQR"]
+    assert got.falls == summary["policies"]["lqr"]["falls"] and mine.floor == summary["floor"]
+    assert got.fall_rate_ci95 == summary["policies"]["lqr"]["fall_rate_ci95"]
+    assert got.nominal_ise[NOMINAL[0]] == pytest.approx(1.0453, abs=1e-4)  # the LQR's pinned nominal ISE
+    assert got.nominal_ise[NOMINAL[1]] == pytest.approx(1.3427, abs=1e-4)
+    assert got.seconds_per_step > 0
+
+
+def test_every_kind_of_policy_is_taken_and_the_result_is_json():
+    from controllers import make_controller
+
+    lqr = make_controller("lqr")
+    sb3_like = type("Model", (), {"predict": lambda self, obs, deterministic=True: (lqr.act(obs), None)})()
+    result = evaluate({"name": "lqr", "act": lqr, "predict": sb3_like, "callable": lambda obs: lqr.act(obs)[:, 0]},
+                      draws=20, seed=3)
+    falls = {label: [r["fell"] for r in p.rows] for label, p in result.policies.items()}
+    assert falls["name"] == falls["act"] == falls["predict"] == falls["callable"]
+    doc = json.loads(result.to_json())
+    assert doc["schema_version"] == 1 and doc["draws"] == 20 and set(doc["policies"]) == set(falls)
+    assert "falls" in result.table() or "floor" in result.table()
+
+
+@pytest.mark.parametrize(("policy", "message"), [
+    (lambda obs: 0.0, "returned one action for 20 observations: a policy takes a batch"),
+    (lambda obs: np.zeros((len(obs), 2)), "returned float64 of shape (20, 2)"),
+    (lambda obs: np.where(obs[:, 4] > 0.5, np.nan, 0.0), "returned nan (draw 0, step 100)"),
+    (lambda obs: 1 / 0, "raised ZeroDivisionError: division by zero (draw 0, step 0)"),
+    (42, "is a int, not a policy"),
+    ("pid", "unknown controller 'pid'; allowed: lqr"),
+])
+def test_a_bad_policy_gets_one_line_naming_it(policy, message):
+    with pytest.raises(InvalidArgument) as info:
+        evaluate({"bad": policy}, draws=20, seed=0)
+    text = str(info.value)
+    assert text.startswith("policy: ") and message in text and "\n" not in text
+
+
+def test_a_policy_without_a_sliding_variable_runs_a_rollout():
+    from twsbr_gym.rollout import make_rollout_env, rollout
+
+    class Plain:
+        sliding_variable = None  # what the protocol's docs allow
+        boundary_layer = None
+
+        def act(self, obs):
+            return np.zeros((len(obs), 1))
+
+    tr = rollout(Plain(), make_rollout_env(2), seed=0)
+    assert tr.sliding is None and tr.x.shape[1] == 2
+
+
+@pytest.mark.slow
+def test_an_sb3_sac_agent_is_judged_by_twsbr_evaluate(tmp_path):
+    """A SAC agent trained by plain SB3 code, saved, and judged by ``twsbr evaluate --controller sb3``
+    (the algorithm read from the file); the same draws judged through the suite agree."""
+    pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+
+    from controllers.ppo import SB3Policy, sb3_algorithm
+    from killing import cli
+
+    model = SAC("MlpPolicy", gym.make("TWSBR-v0"), learning_starts=100, seed=0, device="cpu")
+    model.learn(1000)
+    model.save(tmp_path / "sac.zip")
+    assert sb3_algorithm(tmp_path / "sac.zip") == "SAC"
+    doc = json.loads(cli("evaluate", "--controller", "sb3", "--params", str(tmp_path / "sac.zip"), "--monte-carlo", "40",
+                         "--out", str(tmp_path / "run"), "--json").stdout)
+    (label, judged), = doc["summary"]["policies"].items()
+    assert label.startswith("SAC (") and doc["summary"]["draws"] == 40
+    suite = evaluate({"sac": SB3Policy.load(tmp_path / "sac.zip")}, draws=40, seed=0)
+    assert suite.policies["sac"].falls == judged["falls"]
+    bad = cli("evaluate", "--controller", "sb3", "--params", str(tmp_path / "run" / "result.json"), check=False)
+    assert bad.returncode == 2 and "is not a stable-baselines3 model.zip" in bad.stderr
