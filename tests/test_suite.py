@@ -99,10 +99,10 @@ def test_an_sb3_sac_agent_is_judged_by_twsbr_evaluate(tmp_path):
     (the algorithm read from the file); the same draws judged through the suite agree."""
     pytest.importorskip("stable_baselines3")
     import gymnasium as gym
+    from killing import cli
     from stable_baselines3 import SAC
 
     from controllers.ppo import SB3Policy, sb3_algorithm
-    from killing import cli
 
     model = SAC("MlpPolicy", gym.make("TWSBR-v0"), learning_starts=100, seed=0, device="cpu")
     model.learn(1000)
