@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controllers.spec import ControllerSpec
 from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc
 from tuners.suite import NOMINAL, evaluate
 from twsbr_gym.errors import InvalidArgument
@@ -23,7 +24,7 @@ def _doc_example(draws: int) -> str:
     text = (ROOT / "docs" / "evaluate.md").read_text()
     code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
     assert len(code.strip().splitlines()) <= 12 + 1  # twelve lines and the blank one after the imports
-    return code.replace("draws=1000", f"draws={draws}").replace("print(", "result = (")
+    return code.replace("draws=1000", f"draws={draws}").replace("print(", "result = (").replace(".table())", ")")
 
 
 def _run_doc_example(draws: int, monkeypatch) -> dict:
@@ -35,10 +36,8 @@ def _run_doc_example(draws: int, monkeypatch) -> dict:
 
 @pytest.mark.parametrize("draws", [200])
 def test_the_docs_lqr_falls_exactly_where_the_preset_falls(draws, monkeypatch):
-    scope = _run_doc_example(draws, monkeypatch)
-    mine = evaluate({"my LQR": scope["my_lqr"]}, draws=draws, seed=0)
-    preset = [run_mc_task(t) for t in monte_carlo_tasks([PolicyRef("lqr", __import__("controllers").ControllerSpec("lqr"))],
-                                                          draws, 0, 250)]
+    mine = _run_doc_example(draws, monkeypatch)["result"]  # the example's own evaluation
+    preset = [run_mc_task(t) for t in monte_carlo_tasks([PolicyRef("lqr", ControllerSpec("lqr"))], draws, 0, 250)]
     expected = [f for res in preset for f in res["policies"]["lqr"]["fell"]]
     assert [r["fell"] for r in mine.policies["my LQR"].rows] == expected
     summary = summarize_mc(preset)
