@@ -36,8 +36,17 @@ def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
     for f in ("report.md", "results.json", "results.csv", "timings.json", "response_nominal.png",
               "response_paper.png", "convergence.png", "pareto.png"):
         assert (folder / f).exists(), f
-    assert (folder / "results.json").read_bytes() == (DOCS / "results.json").read_bytes()
-    assert (folder / "results.csv").read_bytes() == (DOCS / "results.csv").read_bytes()
+    # Bit for bit on the machine that made them. Across CPUs the last bits of three pieces differ
+    # (the LQR's LAPACK gain, pycma's eigendecompositions, numpy's SIMD power: to about 1e-13) and
+    # the PPO agents' float32 torch kernels (to about 1e-8): every number agrees to 1e-9, the PPO
+    # rows' to 1e-6, and every count, verdict and key exactly.
+    got, want = json.loads((folder / "results.json").read_text()), json.loads((DOCS / "results.json").read_text())
+    assert [d for d in _disagreements(got, want, 1e-9) if "ppo" not in d] == []
+    assert _disagreements(got, want, 1e-6) == []
+    got_rows, want_rows = _csv(folder / "results.csv"), _csv(DOCS / "results.csv")
+    assert [r[0] for r in got_rows] == [r[0] for r in want_rows]
+    for g, w in zip(got_rows, want_rows, strict=True):
+        assert _disagreements(g, w, 1e-6 if str(w[0]).startswith("ppo") else 1e-9) == [], w[:2]
     report = (folder / "report.md").read_text().splitlines()
     checked = (DOCS / "report.md").read_text().splitlines()
     assert [line for line in report if "took" not in line and "per seed" not in line] == \
@@ -97,6 +106,35 @@ def _checked_in_parts(results: dict) -> list:
         x = np.array([[p[name] for name in spec.space.names] for p in c["params"]])
         parts.append((c["key"], spec.build(x), len(c["params"])))
     return parts
+
+
+def _csv(path: Path) -> list:
+    import csv
+
+    with open(path, newline="") as fh:
+        return [[_number(v) for v in row] for row in csv.reader(fh)]
+
+
+def _number(text: str):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _disagreements(got, want, rel: float = 1e-9, path: str = "") -> list[str]:
+    """Where two documents differ: exactly, but floats to ``rel`` (relative)."""
+    if isinstance(want, dict) and isinstance(got, dict):
+        if list(got) != list(want):
+            return [f"{path}: keys {list(got)} != {list(want)}"]
+        return [d for k in want for d in _disagreements(got[k], want[k], rel, f"{path}/{k}")]
+    if isinstance(want, list) and isinstance(got, list):
+        if len(got) != len(want):
+            return [f"{path}: {len(got)} items != {len(want)}"]
+        return [d for i, (g, w) in enumerate(zip(got, want, strict=True)) for d in _disagreements(g, w, rel, f"{path}[{i}]")]
+    if isinstance(want, float) and isinstance(got, float | int) and not isinstance(got, bool):
+        return [] if got == pytest.approx(want, rel=rel, abs=0, nan_ok=True) else [f"{path}: {got!r} != {want!r}"]
+    return [] if got == want else [f"{path}: {got!r} != {want!r}"]
 
 
 def _floats(row: dict) -> list:
