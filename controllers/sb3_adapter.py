@@ -52,12 +52,21 @@ _SCALAR_INFO = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost",
 
 
 class SB3VecEnv(VecEnv):
-    """SB3 view of a native TWSBR vector env (which must use ``SAME_STEP`` autoreset)."""
+    """SB3 view of a native TWSBR vector env: ``SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=n))``.
+
+    SB3 expects ``SAME_STEP`` autoreset; a vector env in another mode is switched to it (the env is
+    SB3's from then on; SB3 resets it before its first step). ``make_sb3_vec_env(n, **kwargs)``
+    builds both in one call; SB3's own ``make_vec_env("TWSBR-v0", n_envs=n)`` (a ``DummyVecEnv``
+    of single envs) gives the same episodes, slower."""
 
     def __init__(self, venv: TWSBRVectorEnv):
-        if venv.autoreset_mode != AutoresetMode.SAME_STEP:
-            raise ValueError("SB3VecEnv needs the vector env in SAME_STEP autoreset mode "
-                             "(TWSBRVectorEnv(..., autoreset_mode=AutoresetMode.SAME_STEP))")
+        venv = getattr(venv, "unwrapped", venv)
+        if not isinstance(venv, TWSBRVectorEnv):
+            raise ValueError(f"SB3VecEnv takes a TWSBR vector env (gym.make_vec('TWSBR-v0', num_envs=n)), "
+                             f"got {type(venv).__name__}")
+        if venv.autoreset_mode != AutoresetMode.SAME_STEP:  # SB3 resets before its first step
+            venv.autoreset_mode = AutoresetMode.SAME_STEP
+            venv.metadata = {**venv.metadata, "autoreset_mode": AutoresetMode.SAME_STEP}
         self.venv = venv
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None

@@ -257,3 +257,30 @@ def test_the_sb3_internals_a_resume_relies_on_are_there():
         algorithm_state(model)
     with pytest.raises(ValueError, match="an algorithm state holds"):
         restore_algorithm_state(fresh, {"num_timesteps": 1})
+
+
+def test_one_line_turns_gym_make_vec_into_an_sb3_vec_env_whatever_its_autoreset_mode():
+    """``SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=n))``: the default next-step env becomes SB3's
+    same-step one, and runs the episodes of ``make_sb3_vec_env``; anything else is refused."""
+    from stable_baselines3 import PPO
+
+    from controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env
+
+    adapted = SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=3))
+    assert adapted.venv.autoreset_mode.name == "SAME_STEP"
+    built = make_sb3_vec_env(3)
+    for env in (adapted, built):
+        env.seed(7)
+    first = [adapted.reset(), built.reset()]
+    assert np.array_equal(*first)
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        a = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
+        adapted.step_async(a)
+        built.step_async(a)
+        (o1, r1, d1, _), (o2, r2, d2, _) = adapted.step_wait(), built.step_wait()
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+    PPO("MlpPolicy", SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=2)), n_steps=32, batch_size=32, n_epochs=1,
+        device="cpu", seed=0).learn(64)
+    with pytest.raises(ValueError, match="SB3VecEnv takes a TWSBR vector env"):
+        SB3VecEnv(gym.make_vec("CartPole-v1", num_envs=2))
