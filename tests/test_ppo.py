@@ -62,8 +62,7 @@ def test_adapter_matches_dummy_vec_env():
     assert ours.get_attr("max_voltage") == [24.0] * n
     ours.set_options({"state": [0, 0, 0.1, 0]})
     assert np.allclose(ours.reset()[:, 2], 0.1)
-    with pytest.raises(ValueError, match="SAME_STEP"):
-        SB3VecEnv(twsbr_gym.TWSBRVectorEnv(2))
+    assert SB3VecEnv(twsbr_gym.TWSBRVectorEnv(2)).venv.autoreset_mode.name == "SAME_STEP"  # switched, as SB3 needs
 
 
 def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
