@@ -115,3 +115,20 @@ def test_an_sb3_sac_agent_is_judged_by_twsbr_evaluate(tmp_path):
     assert suite.policies["sac"].falls == judged["falls"]
     bad = cli("evaluate", "--controller", "sb3", "--params", str(tmp_path / "run" / "result.json"), check=False)
     assert bad.returncode == 2 and "is not a stable-baselines3 model.zip" in bad.stderr
+
+
+@pytest.mark.slow
+def test_the_docs_lqr_falls_where_twsbr_evaluate_says_the_preset_falls_on_1000_draws(tmp_path, monkeypatch):
+    """The page's example as written (1,000 draws of seed 0) against `twsbr evaluate --controller
+    lqr --params default --monte-carlo 1000 --seed 0`, draw for draw."""
+    import csv
+
+    from killing import cli
+
+    mine = _run_doc_example(1000, monkeypatch)["result"]
+    cli("evaluate", "--controller", "lqr", "--params", "default", "--monte-carlo", "1000", "--seed", "0",
+        "--out", str(tmp_path / "run"))
+    with open(tmp_path / "run" / "draws.csv", newline="") as fh:
+        judged = [row["fell"] == "True" for row in csv.DictReader(fh)]
+    assert [r["fell"] for r in mine.policies["my LQR"].rows] == judged
+    assert [r["fell"] for r in mine.policies["lqr"].rows] == judged and sum(judged) == 291
