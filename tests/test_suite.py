@@ -60,7 +60,11 @@ def test_every_kind_of_policy_is_taken_and_the_result_is_json():
     assert falls["name"] == falls["act"] == falls["predict"] == falls["callable"]
     doc = json.loads(result.to_json())
     assert doc["schema_version"] == 1 and doc["draws"] == 20 and set(doc["policies"]) == set(falls)
-    assert "falls" in result.table() or "floor" in result.table()
+    lines = result.table().splitlines()
+    assert lines[0] == f"20 draws of seed 3; floor {result.floor:.3f} (beyond any controller)"
+    assert [line.split()[0] for line in lines[2:]] == list(falls)  # one row per policy, in order
+    name = result.policies["name"]
+    assert lines[2].split()[1:3] == [f"{name.fall_rate:.3f}", f"{name.fall_rate_ci95[0]:.3f}-{name.fall_rate_ci95[1]:.3f}"]
 
 
 @pytest.mark.parametrize(("policy", "message"), [

@@ -146,7 +146,8 @@ class SuiteResult:
         for label, p in self.policies.items():
             lo, hi = p.fall_rate_ci95
             ise = p.ise_upright["median"]
-            lines.append(f"{label[:16]:16s} {p.fall_rate:6.3f} {lo:6.3f}-{hi:6.3f} {p.fall_rate_survivable:10.3f} "
+            ci = f"{lo:.3f}-{hi:.3f}"
+            lines.append(f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} "
                          f"{ise if ise is not None else float('nan'):11.4f} {p.nominal_ise[NOMINAL[0]]:7.4f} "
                          f"{p.nominal_ise[NOMINAL[2]]:7.4f}")
         return "\n".join(lines)
