@@ -34,6 +34,7 @@ nav:
   - Metrics and fitness: metrics.md
   - Robustness: robustness.md
   - Evaluate your own controller: evaluate.md
+  - Leaderboard: leaderboard.md
   - The study: study.md
   - Results: results/report.md
   - PPO baseline: ppo.md
@@ -45,3 +46,4 @@ nav:
       - tuners: api/tuners.md
 exclude_docs: |
   make_response.py
+  examples/

@@ -6,13 +6,17 @@ is the one place that maps it to the command line's spelling (``cli.main`` print
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import importlib.metadata
 import json
 import math
 import os
 import platform
+import shlex
+import shutil
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -24,6 +28,7 @@ from rich.table import Table
 
 import twsbr_gym
 from tuners.runtime.files import write_json
+from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
 
 __all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folder", "versions", "fmt",
@@ -47,7 +52,16 @@ def choice(option: str, value: str, allowed: list[str] | tuple[str, ...]) -> str
     return value
 
 
-_FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo"}
+_FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo", "policy": "--controller", "results": "RESULTS"}
+
+invocation: list[str] = []
+"""The arguments of the running command line (set by :func:`cli.main.main`): what a result
+records as the command that made it."""
+
+
+def command_line() -> str:
+    """``twsbr ...`` as this run was started (shell-quoted)."""
+    return shlex.join(["twsbr", *invocation])
 
 
 def flag(argument: str) -> str:
@@ -132,6 +146,35 @@ def release_unused_folders() -> None:
                     folder.rmdir()
         except OSError:
             pass
+
+
+def discard_claimed_folders() -> None:
+    """After a refusal found mid-run (a user's policy that raised or returned a bad action): the
+    folders this process claimed for the run are removed with what the run wrote in them (a
+    folder given by ``--out`` that existed is emptied), so nothing half-made remains."""
+    while _claimed:
+        folder, created = _claimed.pop()
+        try:
+            if created:
+                shutil.rmtree(folder)
+            else:
+                for child in folder.iterdir():
+                    shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+        except OSError:
+            pass
+
+
+@contextlib.contextmanager
+def erased_on_refusal(progress: Any) -> Iterator[None]:
+    """Inside a rich progress bar: a refusal found mid-run (:class:`InvalidArgument`) erases the
+    bar, so the refusal is the one line left on stderr."""
+    try:
+        yield
+    except InvalidArgument:
+        progress.live.transient = True
+        progress.live.stop()
+        progress.stop = lambda: None  # rich's stop would print a blank line where stderr is no terminal
+        raise
 
 
 def versions() -> dict[str, str]:

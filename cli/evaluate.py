@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, run_folder, versions, write_json
+from cli.common import command_line, console, emit, erased_on_refusal, fail, fmt, run_folder, versions, write_json
 from cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy
 from controllers.registry import FAMILIES
 from tuners.evaluation import (
@@ -19,6 +19,7 @@ from tuners.evaluation import (
     draw_rows,
     evaluation_draw_seeds,
     monte_carlo_tasks,
+    nominal_ise,
     run_mc_task,
     strip_timings,
     summarize_mc,
@@ -32,7 +33,9 @@ HELP = """Monte-Carlo robustness: every policy on the same N draws of the suite 
 a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) rad, sensor
 noise). Pair each --controller with a --params (a preset, a result.json of `twsbr tune` or, for
 ppo, a model.zip of `twsbr train-ppo`; for sb3, any SB3 agent's model.zip: PPO, SAC, TD3, A2C,
-DDPG); one --controller serves every --params. Reports each fall
+DDPG; for your own law, PATH.py:NAME or package.module:NAME: a policy, a zero-argument factory or
+a tunable law with a result.json of its `twsbr tune` run); one --controller serves every
+--params. Reports each fall
 rate with its Wilson 95 % interval beside the physical floor (the share of pushes no controller
 with |Va| <= 24 V can absorb), and writes result.json, draws.csv and robustness.png."""
 
@@ -50,11 +53,14 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
         source = params[k] if params else None
         policy, spec, where = build_policy(name, variant, source, 24.0)
         short = "/".join(Path(source).parts[-2:]) if source and Path(source).exists() else (source or "default")
-        label = f"{spec.label if spec else where['algorithm']} ({short})"
+        fixed = "law" in where and spec is None  # a user's policy without parameters: its name alone
+        label = where["label"] if fixed else f"{spec.label if spec else where['label']} ({short})"
         if label in labels:
             label = f"{label} #{k + 1}"
         labels.add(label)
-        if spec is None:
+        if fixed:  # rebuilt from its file (as hashed now) in any process
+            refs.append((PolicyRef(label, law=where["law"]["ref"], sha256=where["law"]["sha256"]), where["source"]))
+        elif spec is None:
             refs.append((PolicyRef(label, model=str(source)), where["source"]))
         else:
             refs.append((PolicyRef(label, spec, tuple(float(v) for v in policy.theta[0])), where["source"]))
@@ -82,14 +88,18 @@ def evaluate(controller: list[str] = typer.Option(None, "--controller",
     refs = _policies(list(controller or []), list(params or []), variant)
     policies = [r for r, _ in refs]
     tasks = monte_carlo_tasks(policies, monte_carlo, seed, chunk)
+    # the nominal episodes first: a policy that cannot act is refused before any folder exists
+    nominal = {ref.label: nominal_ise(ref.build(), ref.label) for ref in policies}
     folder = run_folder("evaluate", out)
     with Progress(TextColumn("[bold]Monte-Carlo draws"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console, transient=False) as bar:
         task = bar.add_task("draws", total=monte_carlo)
-        with open_executor(executor, workers, address) as pool:
+        with open_executor(executor, workers, address) as pool, erased_on_refusal(bar):
             results = run_saved_tasks(tasks, run_mc_task, folder, pool, log=lambda m: None,
                                       on_done=lambda r: bar.advance(task, r["task"]["count"]))
-    summary = summarize_mc(results)
+    summary = summarize_mc(results, timing=True)
+    for label, ise in nominal.items():
+        summary["policies"][label]["nominal_ise"] = ise
     rows = draw_rows(results)
     with io.StringIO(newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -101,8 +111,8 @@ def evaluate(controller: list[str] = typer.Option(None, "--controller",
     robustness_figure([d["push"] for d in draws], [d["payload_mass"] for d in draws],
                       [d["beyond_floor"] for d in draws], falls, folder / "robustness.png",
                       title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}")
-    result = {"schema_version": 1, "command": "evaluate", "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk,
-                                                                       "executor": executor},
+    settings = {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor}
+    result = {"schema_version": 1, "command": "evaluate", "command_line": command_line(), "settings": settings,
               "policies": [{**r.to_dict(), "source": src} for r, src in refs], "summary": summary,
               "versions": versions(), "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/"},
               "folder": str(folder)}

@@ -9,14 +9,15 @@ from cli.common import fail
 from controllers.base import Policy
 from controllers.registry import FAMILIES, controller_kinds, members
 from controllers.spec import ControllerSpec
+from controllers.user import is_reference, load_policy
 from tuners.runtime.files import read_json
 from twsbr_gym.errors import InvalidArgument
 
 AGENTS = ("ppo", "sb3")
 """``--controller`` values for saved SB3 agents: ``ppo`` (a PPO model.zip), ``sb3`` (PPO, SAC, TD3,
 A2C or DDPG, read from the file)."""
-CONTROLLER_HELP = " | ".join(FAMILIES)
-"""``--controller``'s help: the registered families."""
+CONTROLLER_HELP = " | ".join(f for f in FAMILIES if not is_reference(f)) + " | PATH.py:NAME | package.module:NAME"
+"""``--controller``'s help: the registered families and a user's own law."""
 VARIANT_HELP = "; ".join(f"{k} only: " + " | ".join(f.variant for f in members(k))
                          for k in controller_kinds() if any(f.variant for f in members(k)))
 """``--variant``'s help: the kinds with variants and theirs, from the registry."""
@@ -38,6 +39,11 @@ def _saved_spec(data: dict[str, Any], path: str, asked: ControllerSpec, variant:
     saved = data.get("controller")
     if saved is not None and saved != asked.controller:
         fail(f"--params: {path} holds a {saved} controller, not {asked.controller}")
+    if asked.sha256 is not None:  # a user's law: the file must be as the run recorded it
+        try:
+            return ControllerSpec(asked.controller, sha256=(data.get("settings") or {}).get("sha256", data.get("sha256")))
+        except InvalidArgument as exc:
+            fail(f"--params: {path}: {exc.detail}")
     saved_variant = data.get("variant")
     if variant is not None and saved_variant is not None and saved_variant != variant:
         fail(f"--variant: {path} holds the {saved_variant} variant, not {variant}")
@@ -54,7 +60,12 @@ def spec_from_flags(controller: str, variant: str | None, switching: bool = True
                     also: tuple[str, ...] = AGENTS) -> tuple[ControllerSpec, str | None]:
     """The member ``--controller`` (a registered family's name), ``--variant`` and
     ``--no-switching`` name, and the variant asked for by name (None: the kind's default);
-    ``also``: the other values the command takes, for the refusal's list."""
+    ``also``: the other values the command takes, for the refusal's list. A user's law
+    (``PATH.py:NAME``, ``package.module:NAME``) is loaded and registered as a family."""
+    if is_reference(controller):
+        if variant is not None:
+            fail(f"--variant: not for a user's law ({controller})")
+        return ControllerSpec(controller, switching=switching, phi=phi), None
     if controller.partition(":")[0] not in controller_kinds():
         fail(f"--controller: unknown value {controller!r}; allowed: {', '.join([*FAMILIES, *also])}")
     parsed = ControllerSpec.parse(controller)
@@ -80,12 +91,20 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
             policy = (PPOPolicy if controller == "ppo" else SB3Policy).load(params, max_voltage=max_voltage)
         except (ValueError, ImportError) as exc:
             fail(f"--params: {exc}")
-        return policy, None, {"source": str(params), "algorithm": type(policy.model).__name__}
+        name = type(policy.model).__name__
+        return policy, None, {"source": str(params), "algorithm": name, "label": name}
+    if is_reference(controller):
+        policy, source, tunable = load_policy(controller)
+        if not tunable:  # a fixed policy or a factory of one
+            if params is not None or variant is not None:
+                fail(f"{'--params' if params is not None else '--variant'}: {controller} is a fixed policy "
+                     "(no parameter space); give none")
+            return policy, None, {"source": controller, "law": source.to_dict(), "label": source.ref.rpartition(":")[2]}
     asked, named = spec_from_flags(controller, variant, switching)
     values: Any = None
     if params is None:
         spec, source = asked, {"source": "default preset"}  # the parameter space's defaults (of the member)
-    elif Path(params).suffix == ".json" or Path(params).exists():
+    elif Path(params).suffix == ".json" or Path(params).exists() or asked.sha256 is not None:
         data = load_params_file(Path(params))
         spec = _saved_spec(data, params, asked, named)
         values, source = data.get("best_params", data.get("params")), {"source": str(params)}
@@ -102,6 +121,10 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
         if isinstance(values, dict):
             values = spec.space.from_dict(values)
         policy: Policy = spec.build(values, max_voltage=max_voltage)
+    except InvalidArgument as exc:
+        fail(f"--params: {exc.detail}")
     except ValueError as exc:
         fail(f"--params: {exc}")
+    if spec.family.source is not None:
+        source["law"] = spec.family.source.to_dict()
     return policy, spec, source

@@ -9,11 +9,13 @@ import sys
 import typer
 
 import twsbr_gym
-from cli.common import UsageFailure, flag, release_unused_folders
+from cli import common
+from cli.common import UsageFailure, discard_claimed_folders, flag, release_unused_folders
 from cli.evaluate import HELP as EVALUATE_HELP
 from cli.evaluate import evaluate
 from cli.exiting import INTERRUPTED, finish
 from cli.info import info
+from cli.leaderboard import leaderboard
 from cli.reproduce import reproduce
 from cli.scenarios import scenarios
 from cli.simulate import simulate
@@ -32,6 +34,7 @@ SUMMARIES = {  # one line each in `twsbr --help`, never cut
     "reproduce": "the paper's experiment over seeds, robust tuning, judged",
     "sweep": "a grid of tuning runs on any executor",
     "evaluate": "several policies on the same Monte-Carlo draws",
+    "leaderboard": "one ranked table of evaluate results (docs/leaderboard.md)",
 }
 
 
@@ -54,7 +57,8 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
 
 for _name, _fn, _help in (("info", info, None), ("scenarios", scenarios, None), ("simulate", simulate, None),
                           ("tune", tune, TUNE_HELP), ("train-ppo", train_ppo, None), ("reproduce", reproduce, None),
-                          ("sweep", sweep, None), ("evaluate", evaluate, EVALUATE_HELP)):
+                          ("sweep", sweep, None), ("evaluate", evaluate, EVALUATE_HELP),
+                          ("leaderboard", leaderboard, None)):
     app.command(_name, help=_help, short_help=SUMMARIES[_name])(_fn)
 
 
@@ -63,11 +67,14 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv:  # no command: the normal help, as `twsbr --help` prints it
         argv = ["--help"]
+    common.invocation[:] = argv
     try:
         rc = app(args=argv, standalone_mode=False, prog_name="twsbr")
     except UsageFailure as exc:
         return _error(str(exc))
     except InvalidArgument as exc:  # a library's refusal of an argument the command passed on
+        if exc.argument == "policy":  # found while running a user's policy: the run cannot be finished
+            discard_claimed_folders()
         return _error(f"{flag(exc.argument)}: {exc.detail}")
     except KeyboardInterrupt:
         return _error("interrupted", INTERRUPTED, prefix="twsbr: ")

@@ -12,11 +12,16 @@ from cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, v
 from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy
 from controllers.presets import preset_names
 from controllers.spec import CONTROLLERS
+from controllers.user import CheckedPolicy, action_function
 from tuners.figures.plots import response_figure
 from twsbr_gym import metrics
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
+
+
+def label_of(spec, source) -> str:
+    return spec.label if spec is not None else source["label"]
 
 
 def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
@@ -63,12 +68,13 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
     explicit = ctx.get_parameter_source("theta0").name == "COMMANDLINE"
     tilt_source = "option" if explicit else ("scenario" if sc.initial_tilt is not None else "default")
     tilt = sc.initial_tilt if tilt_source == "scenario" else theta0
-    folder = run_folder("simulate", out)
     env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=tilt, max_voltage=max_voltage)
-    tr = rollout(policy, env, seed=seed)
+    tr = rollout(CheckedPolicy(label_of(spec, source), action_function(policy)) if spec is None else policy, env,
+                 seed=seed)
+    folder = run_folder("simulate", out)  # after the episode: a policy refused while it runs leaves no folder
     theta0 = float(tr.theta[0, 0])
     m = metrics.row(metrics.summarize(tr))
-    label = spec.label if spec is not None else source["algorithm"]
+    label = label_of(spec, source)
     limits = [m.voltage_limit.bounds[0] for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
     volts = min([max_voltage, *limits])
     ref = env.config.reference

@@ -11,7 +11,18 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, ise_text, reject_with_resume, run_folder, vertical_table, write_json
+from cli.common import (
+    console,
+    emit,
+    erased_on_refusal,
+    fail,
+    fmt,
+    ise_text,
+    reject_with_resume,
+    run_folder,
+    vertical_table,
+    write_json,
+)
 from cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
 from tuners.figures.worker import FigureWorker
 from tuners.optimizers import OPTIMIZERS
@@ -104,7 +115,8 @@ def tune(ctx: typer.Context,
             bar.update(task, completed=opt.t, best=fmt(opt.best_cost, 5), rate=f"{rate:.0f}")
 
         try:
-            result = run.run(progress, figures)
+            with erased_on_refusal(bar):
+                result = run.run(progress, figures)
         except KeyboardInterrupt:
             bar.stop()
             console.print(f"interrupted after iteration {run.optimizer.t}; resume with: twsbr tune --resume {folder}")

@@ -3,6 +3,7 @@ other controller (batched ``act``, SB3-style ``predict``). Imports SB3 lazily (t
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import zipfile
 from pathlib import Path
@@ -39,6 +40,10 @@ def sb3_algorithm(path: str | Path) -> str:
         module = data["policy_class"]["__module__"]
     except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{path} is not a stable-baselines3 model.zip ({type(exc).__name__}: {exc})") from None
+    top = module.partition(".")[0] if isinstance(module, str) else ""
+    if not top.isidentifier() or importlib.util.find_spec(top) is None:  # sb3-contrib's algorithms, say
+        raise ValueError(f"{path} holds a policy of {module!r}, which cannot be imported here; loadable: "
+                         f"{', '.join(SB3_ALGORITHMS)} of stable-baselines3")
     for name in ("sac", "td3"):
         if module.startswith(f"stable_baselines3.{name}."):
             return name.upper()

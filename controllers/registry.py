@@ -11,8 +11,10 @@ this registry and nothing else.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -38,6 +40,9 @@ class Family:
             family runs on the step-by-step path only).
         takes_phi: whether the boundary layer ``phi`` is a structural option of the family.
         default: the member a bare ``controller`` name means (``smc`` is ``smc:decoupled``).
+        law: instead of ``law_name``, a user's own pure law (the same signature, numba-compilable):
+            compiled here for the fused loop (:mod:`controllers.user`).
+        source: where a user's law came from (its file and sha256); None for the built-ins.
     """
 
     name: str
@@ -52,6 +57,21 @@ class Family:
     switching: bool = True
     takes_phi: bool = True
     default: bool = True
+    law: Callable[..., float] | None = None
+    source: Any = None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the fused episode loop can run this member."""
+        return self.law_params is not None and (self.law_name is not None or self.law is not None)
+
+    def compiled_law(self) -> Any:
+        """The member's law compiled by numba, as the fused episode loop calls it."""
+        if self.law_name is not None:
+            from controllers.laws import compiled_laws
+
+            return getattr(compiled_laws(), self.law_name)
+        return _compiled_user_law(self.law)
 
     @property
     def presets(self) -> list[str]:
@@ -90,3 +110,10 @@ def members(controller: str) -> list[Family]:
 
 def family_named(name: str) -> Family | None:
     return FAMILIES.get(name)
+
+
+@functools.cache
+def _compiled_user_law(law: Callable[..., float]) -> Any:  # pragma: no mutate block
+    from twsbr_gym import jit
+
+    return jit.njit(error_model="numpy")(law)

@@ -26,6 +26,7 @@ from typing import Any
 from controllers import lqr, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
 from controllers.base import ParameterSpace, Policy
 from controllers.registry import FAMILIES, Family, controller_kinds, members
+from controllers.user import is_reference, register_law
 from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
@@ -46,14 +47,24 @@ class ControllerSpec:
             ``printed`` or ``aggregated``); None otherwise.
         switching: False gives the SFSMC's pure state-feedback ablation (``k_x = 0``).
         phi: boundary layer of the sliding-mode controllers (1 m/s and rad/s).
+        sha256: a user's law (``controller`` is ``PATH.py:NAME`` or ``package.module:NAME``,
+            :mod:`controllers.user`): the hash its file must still have (None: as it is now; the
+            spec then holds that hash).
     """
 
     controller: str = "sfsmc"
     variant: str | None = None
     switching: bool = True
     phi: float = 1.0
+    sha256: str | None = None
 
     def __post_init__(self) -> None:
+        if is_reference(self.controller):  # a user's law: loaded, hashed and registered here
+            family = register_law(self.controller, self.sha256)
+            object.__setattr__(self, "controller", family.controller)
+            object.__setattr__(self, "sha256", family.source.sha256)
+        elif self.sha256 is not None:
+            raise InvalidArgument("controller", f"sha256 is for a user's law file, not {self.controller}")
         found = members(self.controller)
         if not found:
             raise InvalidArgument.unknown("controller", self.controller, controller_kinds())
@@ -105,6 +116,8 @@ class ControllerSpec:
             return text
         if not isinstance(text, str):
             raise InvalidArgument("controller", f"expected a name such as 'smc:aggregated', got {text!r}")
+        if is_reference(text):
+            return cls(text, phi=phi)
         kind, _, option = text.partition(":")
         family = FAMILIES.get(text) or next((f for f in members(kind) if option and f.variant == option), None)
         if family is None:
@@ -127,15 +140,20 @@ class ControllerSpec:
         return self.family.label
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """``controller, variant, switching, phi`` (and ``sha256`` for a user's law)."""
+        data = asdict(self)
+        if data["sha256"] is None:
+            del data["sha256"]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ControllerSpec:
         if not isinstance(data, dict):
             raise InvalidArgument("controller", f"expected a table with keys controller, variant, switching, phi; got {data!r}")
-        unknown = sorted(set(data) - {"controller", "variant", "switching", "phi"})
+        unknown = sorted(set(data) - {"controller", "variant", "switching", "phi", "sha256"})
         if unknown:
-            raise InvalidArgument("controller", f"unknown key(s) {unknown}; allowed: controller, variant, switching, phi")
+            raise InvalidArgument("controller", f"unknown key(s) {unknown}; allowed: controller, variant, switching, "
+                                                "phi, sha256")
         return cls(**data)
 
     # -- what a spec does ---------------------------------------------------------------------------
@@ -156,4 +174,4 @@ class ControllerSpec:
         """The pure law's parameter rows for candidates ``x`` ``(n, d)`` (not bounds-checked), as
         the built policy's ``law_params()``, without building it; None without a compiled law."""
         f = self.family
-        return None if f.law_params is None else f.law_params(self.space.validate(x, strict=False), self.phi)
+        return None if not f.compiled else f.law_params(self.space.validate(x, strict=False), self.phi)

@@ -74,3 +74,21 @@ def kill_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path],
         killed = proc.returncode == -signal.SIGKILL and not finished(folder)
         outcomes.append((folder, cli(*resume(folder)), killed))
     return outcomes
+
+
+def kill_group_at_iteration(command: list[str], folder: Path, iteration: int, timeout: float = 300.0) -> int:
+    """Start ``command`` (a ``twsbr tune ... --out folder``) in its own process group, SIGKILL the
+    group (the run and its figure worker) once its checkpoint is past ``iteration``; the exit code."""
+    import json
+
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=ROOT,
+                            start_new_session=True)
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            if json.loads((folder / "checkpoint.json").read_text())["optimizer"]["t"] >= iteration:
+                break
+        except (OSError, ValueError, KeyError):
+            time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)
+    return proc.wait()

@@ -181,7 +181,7 @@ def test_every_table_fits_80_columns(args, tmp_path):
 def test_help_version_and_no_command():
     top = cli(check=True)
     assert top.stdout.startswith("Usage: twsbr") and "..." not in top.stdout.split("Commands:")[1]
-    assert "evaluate   several policies on the same Monte-Carlo draws" in top.stdout
+    assert "evaluate     several policies on the same Monte-Carlo draws" in top.stdout
     assert cli("--version").stdout.strip() == "twsbr-gym 0.1.0"
     assert cli("tune", "-h").stdout.startswith("Usage: twsbr tune")
     presets = cli("simulate", "--help").stdout

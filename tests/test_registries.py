@@ -10,13 +10,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import registry_plugins
+from killing import kill_group_at_iteration
 from registry_plugins import ActuatorBias
 
 import twsbr_gym  # noqa: F401  (registers TWSBR-v0)
@@ -163,18 +163,8 @@ def test_the_new_optimiser_tunes_and_resumes_after_sigkill_bit_identically(tmp_p
     expected = json.loads(_plugin_cli(*args, "--out", str(tmp_path / "full"), "--json").stdout)
     assert expected["algorithm"] == "one-plus-lambda" and len(expected["history"]) == 9
     folder = tmp_path / "killed"
-    proc = subprocess.Popen([*PLUGIN_CLI, *args, "--out", str(folder)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, cwd=ROOT, start_new_session=True)
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        try:
-            if json.loads((folder / "checkpoint.json").read_text())["optimizer"]["t"] >= 3:
-                break
-        except (OSError, ValueError, KeyError):
-            time.sleep(0.01)
-    os.killpg(proc.pid, signal.SIGKILL)  # the run and its figure worker (a forked child) with it
-    proc.wait()
-    assert proc.returncode == -signal.SIGKILL and not (folder / "result.json").exists()
+    returncode = kill_group_at_iteration([*PLUGIN_CLI, *args, "--out", str(folder)], folder, 3)
+    assert returncode == -signal.SIGKILL and not (folder / "result.json").exists()
     resumed = json.loads(_plugin_cli("tune", "--resume", str(folder), "--json").stdout)
     assert resumed["best_params"] == expected["best_params"] and resumed["history"] == expected["history"]
     assert resumed["evaluations"] == expected["evaluations"] == 60 * 9

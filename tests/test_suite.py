@@ -68,11 +68,13 @@ def test_every_kind_of_policy_is_taken_and_the_result_is_json():
 
 
 @pytest.mark.parametrize(("policy", "message"), [
-    (lambda obs: 0.0, "returned one action for 20 observations: a policy takes a batch"),
-    (lambda obs: np.zeros((len(obs), 2)), "returned float64 of shape (20, 2)"),
-    (lambda obs: np.where(obs[:, 4] > 0.5, np.nan, 0.0), "returned nan (draw 0, step 100)"),
-    (lambda obs: 1 / 0, "raised ZeroDivisionError: division by zero (draw 0, step 0)"),
-    (42, "is a int, not a policy"),
+    (lambda obs: 0.0, "returned one action for 2 observations: a policy takes a batch"),  # the nominal first
+    (lambda obs: np.zeros((len(obs), 2)), "returned float64 of shape (2, 2)"),
+    (lambda obs: np.where(obs[:, 4] > 0.5, np.nan, 0.0), "returned nan (step 100)"),  # the nominal step at 1 s
+    (lambda obs: np.where(np.arange(len(obs)) == 7, np.nan, 0.0) if len(obs) == 20 else np.zeros(len(obs)),
+     "returned nan (draw 7, step 0)"),  # on the Monte-Carlo draws
+    (lambda obs: 1 / 0, "raised ZeroDivisionError: division by zero (step 0)"),
+    (42, "is of type int, not a policy"),
     ("pid", "unknown controller 'pid'; allowed: lqr"),
 ])
 def test_a_bad_policy_gets_one_line_naming_it(policy, message):

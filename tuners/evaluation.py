@@ -23,6 +23,7 @@ import numpy as np
 from controllers.compose import Stacked
 from controllers.ppo import SB3Policy
 from controllers.spec import ControllerSpec
+from controllers.user import CheckedPolicy, action_function, load_policy
 from twsbr_gym import metrics
 from twsbr_gym.episodes import tabulate
 from twsbr_gym.errors import InvalidArgument
@@ -33,7 +34,8 @@ from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, m
 from twsbr_gym.task import EnvConfig
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
-           "PolicyRef", "monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "summarize_mc", "draw_rows", "strip_timings",
+           "PolicyRef", "NOMINAL", "nominal_ise", "monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "summarize_mc",
+           "draw_rows", "strip_timings",
            "evaluation_draw_seeds", "training_draw_seeds", "PPO_ENV_SEED", "HELD_OUT_SEED",
            "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
            "MAX_DRAW_SEED"]
@@ -108,6 +110,21 @@ def benchmark_episodes(policy: RolloutPolicy, max_voltage: float = 24.0) -> tupl
     return tr, {name: metrics.row(summary, i) for i, name in enumerate(BENCHMARK_STARTS)}
 
 
+NOMINAL = ("+1 m from theta0 = 0.1", "+1 m from rest", "-1 m from rest")
+"""The nominal episodes: the 1 m step at t = 1 s from a 0.1 rad lean and from rest, and the -1 m step from rest."""
+
+
+def nominal_ise(policy: RolloutPolicy, label: str = "policy") -> dict[str, float]:
+    """The ISEs [m^2 s] of the three :data:`NOMINAL` episodes (the benchmark episodes and the
+    -1 m step from rest), the policy's actions checked as on the suite."""
+    checked = CheckedPolicy(label, action_function(policy, label))
+    _, rows = benchmark_episodes(checked)
+    env = make_rollout_env(1, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0})
+    back = metrics.summarize(rollout(checked, env, options={"state": [0.0, 0.0, 0.0, 0.0]}))
+    return {NOMINAL[0]: float(rows["theta0=0.1"]["ise"]), NOMINAL[1]: float(rows["rest"]["ise"]),
+            NOMINAL[2]: float(back["ise"][0])}
+
+
 def succeeded(fell: Any, final_error: Any) -> bool:
     """The verdict of a tuned controller: every benchmark episode upright and tracking."""
     return bool(np.all(metrics.tracked(fell, final_error)))
@@ -133,28 +150,34 @@ def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: in
 # ----------------------------------------------------------------------------- Monte-Carlo robustness
 @dataclass(frozen=True)
 class PolicyRef:
-    """A policy as a task carries it to any process: a controller (spec and parameters) or an SB3
-    agent's model file, with the label it is reported under."""
+    """A policy as a task carries it to any process: a controller (spec and parameters, a
+    user's tunable law among them), an SB3 agent's model file, or a user's policy (``law``,
+    ``PATH.py:NAME``, with the ``sha256`` its file must have), with the label it is reported under."""
 
     label: str
     spec: ControllerSpec | None = None
     params: tuple[float, ...] | None = None
     model: str | None = None
+    law: str | None = None
+    sha256: str | None = None
 
-    def build(self, max_voltage: float = 24.0) -> RolloutPolicy:
+    def build(self, max_voltage: float = 24.0) -> Any:
+        if self.law is not None:
+            return load_policy(self.law, self.sha256, max_voltage)[0]
         if self.spec is None:  # an SB3 agent, its algorithm read from the file
             return SB3Policy.load(self.model, max_voltage=max_voltage)
         return self.spec.build(self.params, max_voltage=max_voltage)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"label": self.label, "spec": self.spec.to_dict() if self.spec else None,
+        data = {"label": self.label, "spec": self.spec.to_dict() if self.spec else None,
                 "params": list(self.params) if self.params is not None else None, "model": self.model}
+        return {**data, "law": self.law, "sha256": self.sha256} if self.law is not None else data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PolicyRef:
         spec = ControllerSpec.from_dict(data["spec"]) if data["spec"] else None
         params = tuple(data["params"]) if data["params"] is not None else None
-        return cls(data["label"], spec, params, data["model"])
+        return cls(data["label"], spec, params, data["model"], data.get("law"), data.get("sha256"))
 
 
 def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) -> list[dict[str, Any]]:
@@ -182,15 +205,19 @@ def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
     return {"id": task["id"], "task": task, **out, "seconds": 0.0}
 
 
-def run_mc_chunk(policies: list[tuple[str, RolloutPolicy]], seed: int, start: int, count: int) -> dict[str, Any]:
+def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: int) -> dict[str, Any]:
     """Draws ``start .. start + count - 1`` of evaluation seed ``seed``, every ``(label, policy)`` on
     the same draws and sensor noise in one batched rollout; draw ``k`` of seed ``s`` is the same
-    scenario whatever the chunking. Returns the draws' rows (values, floor) and per policy the
-    episodes' ``fell``, ``fall_time``, ``ise`` and ``final_error``."""
+    scenario whatever the chunking. Every policy (built-in or not) is taken as a user's is: its
+    actions checked and timed (:class:`controllers.user.CheckedPolicy`). Returns the draws' rows
+    (values, floor), per policy the episodes' ``fell``, ``fall_time``, ``ise`` and
+    ``final_error``, and ``timing``: per policy its own seconds and env-steps."""
     seeds = evaluation_draw_seeds(seed, count, start)
     values = [draw_values(d) for d in seeds]
     chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
-    policy = Stacked([(p, count) for _, p in policies])
+    checked = [CheckedPolicy(label, action_function(p, label), list(range(start, start + count)))
+               for label, p in policies]
+    policy = Stacked([(p, count) for p in checked])
     env = make_rollout_env(count * len(policies), scenario=chunk, common_random_numbers=count)
     tr = rollout(policy, env, seed=noise_seeds(seeds) * len(policies))
     m = metrics.summarize(tr)
@@ -204,12 +231,14 @@ def run_mc_chunk(policies: list[tuple[str, RolloutPolicy]], seed: int, start: in
             for k, (d, v, sc) in enumerate(zip(seeds, values, chunk, strict=True))]
     for r in rows:
         r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
-    return {"draws": rows, "policies": out}
+    timing = {label: {"seconds": c.seconds, "env_steps": c.env_steps} for (label, _), c in zip(policies, checked,
+                                                                                                strict=True)}
+    return {"draws": rows, "policies": out, "timing": timing}
 
 
 def strip_timings(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """Task results without their wall times (what equality across executors compares)."""
-    return [{k: v for k, v in r.items() if k != "seconds"} for r in results]
+    return [{k: v for k, v in r.items() if k not in ("seconds", "timing")} for r in results]
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -227,9 +256,11 @@ def _quartiles(values: np.ndarray) -> dict[str, float | None]:
     return {"median": float(med), "q1": float(q1), "q3": float(q3)}
 
 
-def summarize_mc(results: list[dict[str, Any]]) -> dict[str, Any]:
+def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[str, Any]:
     """Per policy: fall rate with its Wilson 95 % interval, fall rate on the survivable draws
-    (those within the floor), track rate, and median [IQR] ISE over upright episodes only."""
+    (those within the floor), track rate, and median [IQR] ISE over upright episodes only; with
+    ``timing``, the policy's own wall time per env-step [s] (a measurement: left out of results
+    that must be the same bits every run)."""
     beyond = np.array([r["beyond_floor"] for res in results for r in res["draws"]], dtype=bool)
     n = beyond.size
     out: dict[str, Any] = {"draws": n, "floor": float(beyond.mean()), "floor_draws": int(beyond.sum()),
@@ -246,7 +277,17 @@ def summarize_mc(results: list[dict[str, Any]]) -> dict[str, Any]:
             "fall_rate_survivable": float(fell[survivable].mean()) if survivable.any() else math.nan,
             "track_rate": float(np.mean(metrics.tracked(fell, col["final_error"]))),
             "ise_upright": _quartiles(col["ise"][~fell]), "upright": int((~fell).sum())}
+        if timing:
+            out["policies"][label]["seconds_per_step"] = _seconds_per_step([res.get("timing", {}).get(label)
+                                                                            for res in results])
     return out
+
+
+def _seconds_per_step(timings: list[dict[str, float] | None]) -> float | None:
+    """The policy's own wall time per env-step [s] over the chunks that timed it."""
+    known = [t for t in timings if t]
+    steps = sum(t["env_steps"] for t in known)
+    return sum(t["seconds"] for t in known) / steps if steps else None
 
 
 def draw_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:

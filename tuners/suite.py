@@ -19,89 +19,29 @@ from __future__ import annotations
 
 import json
 import math
-import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import numpy as np
-
 from controllers.spec import ControllerSpec
-from tuners.evaluation import benchmark_episodes, run_mc_chunk, summarize_mc
-from twsbr_gym import metrics
+from controllers.user import action_function
+from tuners.evaluation import NOMINAL, nominal_ise, run_mc_chunk, summarize_mc
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.rollout import make_rollout_env, rollout
 
-__all__ = ["evaluate", "SuiteResult", "PolicyResult", "as_policy", "NOMINAL"]
-
-NOMINAL = ("+1 m from theta0 = 0.1", "+1 m from rest", "-1 m from rest")
-"""The nominal episodes: the 1 m step at t = 1 s from a 0.1 rad lean and from rest, and the -1 m step from rest."""
+__all__ = ["evaluate", "SuiteResult", "PolicyResult", "as_policy", "policy_result", "NOMINAL"]
 
 
-class _Adapted:
-    """A user's policy as a rollout takes it: batched actions checked (shape, dtype, finite) and
-    timed; a failure names the policy, the draw and the step."""
-
-    boundary_layer = None
-
-    def __init__(self, label: str, act: Callable[[np.ndarray], Any], rows: list[Any] | None = None):
-        self.label, self._act, self.rows = label, act, rows
-        self.seconds, self.env_steps, self.step = 0.0, 0, 0
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        n = obs.shape[0]
-        start = time.perf_counter()
-        try:
-            out = self._act(obs.copy())
-        except Exception as exc:  # the user's code: its type and message, where it happened
-            raise InvalidArgument("policy", f"{self.label} raised {type(exc).__name__}: {exc} "
-                                            f"({self._where(0)})") from None
-        self.seconds += time.perf_counter() - start
-        a = np.asarray(out)
-        if a.shape in ((), (1,)) and n > 1:
-            raise InvalidArgument("policy", f"{self.label} returned one action for {n} observations: a policy takes "
-                                            "a batch obs (n, 7) -> action (n,) or (n, 1) (docs/evaluate.md)")
-        if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in "iuf":
-            raise InvalidArgument("policy", f"{self.label} returned {a.dtype} of shape {a.shape} for observations "
-                                            f"({n}, 7); expected real numbers of shape ({n},) or ({n}, 1)")
-        a = a.astype(float).reshape(n, 1)
-        bad = np.flatnonzero(~np.isfinite(a[:, 0]))
-        if bad.size:
-            raise InvalidArgument("policy", f"{self.label} returned {a[bad[0], 0]} ({self._where(int(bad[0]))})")
-        self.env_steps += n
-        self.step += 1
-        return a
-
-    def _where(self, row: int) -> str:
-        draw = f"draw {self.rows[row]}, " if self.rows is not None and row < len(self.rows) else ""
-        return f"{draw}step {self.step}"
-
-    def repeat_rows(self, k: int) -> _Adapted:
-        return self
-
-    def sliding_variable(self, obs: Any) -> None:
-        return None
-
-
-def as_policy(obj: Any, label: str = "policy") -> Callable[[np.ndarray], Any]:
-    """The batched action function of ``obj``: a registered family's name, an SB3-style model
-    (``predict``), an object with ``act``, or a batched callable; else one line saying what is."""
+def as_policy(obj: Any, label: str = "policy") -> Any:
+    """``obj`` as the suite runs it: a registered family's name built at its defaults; an
+    SB3-style model (``predict``), an object with ``act`` or a batched callable as it is (checked
+    to be one); else one line saying what a policy is."""
     if isinstance(obj, str):
         try:
-            return ControllerSpec.parse(obj).build().act
+            return ControllerSpec.parse(obj).build()
         except ValueError as exc:
             raise InvalidArgument("policy", f"{label}: {exc}") from None
-    predict = getattr(obj, "predict", None)
-    if callable(predict) and not hasattr(obj, "act"):
-        return lambda obs: predict(obs, deterministic=True)[0]
-    act = getattr(obj, "act", None)
-    if callable(act):
-        return act
-    if callable(obj):
-        return obj
-    raise InvalidArgument("policy", f"{label} is a {type(obj).__name__}, not a policy: give a batched callable "
-                                    "obs (n, 7) -> action (n,), an object with act(obs) or predict(obs), or a "
-                                    "registered controller's name")
+    action_function(obj, label)
+    return obj
 
 
 @dataclass
@@ -165,35 +105,27 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
     for name, value in (("draws", draws), ("chunk", chunk)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise InvalidArgument(name, f"must be an integer >= 1, got {value!r}")
-    acts = {label: as_policy(p, label) for label, p in named.items()}
-    adapted = {label: _Adapted(label, act) for label, act in acts.items()}
-    results = []
-    for start in range(0, draws, chunk):
-        count = min(chunk, draws - start)
-        for a in adapted.values():
-            a.rows, a.step = list(range(start, start + count)), 0
-        results.append(run_mc_chunk(list(adapted.items()), seed, start, count))
-    summary = summarize_mc(results)
-    out = {}
-    for label, a in adapted.items():
-        s = summary["policies"][label]
-        seconds, steps = a.seconds, a.env_steps
-        rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k]}
-                for res in results for k, d in enumerate(res["draws"])]
-        out[label] = PolicyResult(label, s["falls"], s["fall_rate"], s["fall_rate_ci95"], s["fall_rate_survivable"],
-                                  s["ise_upright"], _nominal(_Adapted(label, acts[label])),
-                                  seconds / steps if steps else math.nan, rows)
+    built = {label: as_policy(p, label) for label, p in named.items()}
+    nominal = {label: nominal_ise(p, label) for label, p in built.items()}  # first: a policy that cannot act
+    results = [run_mc_chunk(list(built.items()), seed, start, min(chunk, draws - start))
+               for start in range(0, draws, chunk)]
+    summary = summarize_mc(results, timing=True)
+    out = {label: policy_result(label, summary["policies"][label], nominal[label], results) for label in built}
     return SuiteResult(draws, seed, summary["floor"], out)
+
+
+def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float],
+                  results: list[dict[str, Any]]) -> PolicyResult:
+    """One policy's :class:`PolicyResult` from its entry of
+    :func:`tuners.evaluation.summarize_mc` (with timing), its nominal ISEs and the chunks' results
+    (``twsbr evaluate`` builds its own the same way)."""
+    rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k]}
+            for res in results for k, d in enumerate(res["draws"])]
+    per_step = summary.get("seconds_per_step")
+    return PolicyResult(label, summary["falls"], summary["fall_rate"], summary["fall_rate_ci95"],
+                        summary["fall_rate_survivable"], summary["ise_upright"], nominal,
+                        math.nan if per_step is None else per_step, rows)
 
 
 def _label(policy: Any, i: int) -> str:
     return policy if isinstance(policy, str) else f"policy-{i}"
-
-
-def _nominal(policy: _Adapted) -> dict[str, float]:
-    """The ISEs of the three nominal episodes."""
-    _, rows = benchmark_episodes(policy)
-    env = make_rollout_env(1, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0})
-    back = metrics.summarize(rollout(policy, env, options={"state": [0.0, 0.0, 0.0, 0.0]}))
-    return {NOMINAL[0]: float(rows["theta0=0.1"]["ise"]), NOMINAL[1]: float(rows["rest"]["ise"]),
-            NOMINAL[2]: float(back["ise"][0])}

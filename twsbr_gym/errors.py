@@ -22,6 +22,9 @@ class InvalidArgument(ValueError):
         self.argument = argument
         self.detail = detail
 
+    def __reduce__(self) -> tuple[Any, ...]:  # the same refusal out of a worker process
+        return type(self), (self.argument, self.detail, str(self))
+
     @classmethod
     def unknown(cls, argument: str, value: Any, allowed: Iterable[Any]) -> InvalidArgument:
         """An unknown choice: ``unknown controller 'pid'; allowed: lqr, sfsmc, smc``."""

@@ -144,7 +144,7 @@ class ControllerObjective:
         if rows is not None:  # pragma: no mutate block
             if self._batch is None:  # the m episodes are a function of the seed: tabulated once, shared by all
                 self._batch = self.env(1).start_episodes(self.max_episode_steps, seed=self._seeds(1))
-            ise, steps = episode_kernel.run_episodes(self.spec.family.law_name, rows, self._batch)
+            ise, steps = episode_kernel.run_episodes(self.spec.family, rows, self._batch)
             self.env_steps += int(steps.sum())
             return self._costs(ise, steps, n, m, self._batch.task.dt)
         policy = self.make_policy(np.repeat(x, m, axis=0))
@@ -189,6 +189,7 @@ class ControllerObjective:
 
     def describe(self) -> dict[str, Any]:
         return {"controller": self.spec.controller, "variant": self.spec.variant, "switching": self.spec.switching,
+                **({"sha256": self.spec.sha256} if self.spec.sha256 else {}),
                 "objective": None if self.scenarios else self.objective,
                 **({"draws": self.draws, "fall_weight": FALL_WEIGHT,
                     "first_draw_seed": training_draw_seeds(self.seed, 1)[0]}

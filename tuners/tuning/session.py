@@ -98,7 +98,8 @@ class TuneSettings:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TuneSettings:
         d = dict(data)
-        spec = ControllerSpec.from_dict({k: d.pop(k) for k in ("controller", "variant", "switching", "phi") if k in d})
+        spec = ControllerSpec.from_dict({k: d.pop(k) for k in ("controller", "variant", "switching", "phi", "sha256")
+                                     if k in d})
         return cls(spec=spec, **d)
 
     def objective_fn(self) -> ControllerObjective:
@@ -193,6 +194,7 @@ class TuningRun:
         return {
             "command": "tune", "settings": s.to_dict(), "algorithm": s.algo, "controller": spec.controller,
             "variant": spec.variant, "switching": spec.switching,
+            **({"law_source": spec.family.source.to_dict()} if spec.family.source is not None else {}),
             "seed": s.seed, "objective": self.objective.describe(), "parameter_space": space.to_dict(),
             "best_params": space.as_dict(res.best_x), "best_vector": res.best_x.tolist(), "best_cost": res.best_cost,
             "history": res.history, "evaluations": res.evaluations, "iterations": res.iterations,
