@@ -14,6 +14,8 @@ from twsbr_gym.params import PARAMETER_UNITS, PlantParams, derive, payload_geome
 def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload mass M [kg]"),
          payload_position: float = typer.Option(1.0, "--payload-position", help="payload position factor y (Q = y l)"),
          simplified_motor: bool = typer.Option(False, "--simplified-motor", help="back-EMF on the wheel speed only"),
+         symbolic: bool = typer.Option(False, "--symbolic", help="also A and B as CasADi's Jacobians of the symbolic "
+                                                                 "model (the symbolic extra)"),
          json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Print the plant parameters, derived constants, the linearisation (A, B) and its poles."""
     if not np.isfinite(payload_mass) or payload_mass < 0:
@@ -31,6 +33,14 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
     except (OverflowError, FloatingPointError, ZeroDivisionError):
         fail(f"--payload-mass: {payload_mass:g} kg at y = {payload_position:g} overflows the derived constants "
              "(a payload within a few orders of magnitude of the robot's 6 kg is allowed)")
+    checked = None
+    if symbolic:
+        from twsbr_gym.symbolic import parameter_vector, symbolic_linearization
+
+        a_sym, b_sym = symbolic_linearization(simplified_motor)(np.zeros(4), 0.0,
+                                                                  parameter_vector(p, payload_mass, payload_position))
+        checked = {"A": np.array(a_sym), "B": np.array(b_sym).ravel(),
+                   "max_difference": float(max(np.abs(np.array(a_sym) - a).max(), np.abs(np.array(b_sym).ravel() - b).max()))}
     poles = np.linalg.eigvals(a)
     poles = poles[np.argsort(poles.real)]
     derived = {"beta": c.beta, "mL": c.mL, "J": c.J, "a": c.a, "Lg": g.Lg, "Ig": g.Ig, "Q": g.Q,
@@ -41,7 +51,7 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
         emit({"command": "info", "params": p.to_dict(), "units": PARAMETER_UNITS,
               "payload": {"mass": payload_mass, "position": payload_position}, "simplified_motor": simplified_motor,
               "derived": derived, "A": a, "B": b, "poles_real": poles.real, "poles_imag": poles.imag,
-              "static_tilt_limit": limits})
+              "static_tilt_limit": limits, **({"symbolic": checked} if checked else {})})
         return
     t = Table(title="Plant parameters (Table I)")
     t.add_column("parameter")
@@ -61,3 +71,5 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
     console.print("open-loop poles [1/s]:", ", ".join(f"{z.real:+.5f}" + (f"{z.imag:+.5f}j" if abs(z.imag) > 1e-12 else "")
                                                       for z in poles))
     console.print(f"static tilt limit: {limits['12']:.4f} rad at 12 V, {limits['24']:.4f} rad at 24 V")
+    if checked:
+        console.print(f"CasADi's Jacobians of the symbolic model differ from A, B by {checked['max_difference']:.1e}")

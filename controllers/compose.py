@@ -51,7 +51,7 @@ def _merge_laws(parts: list[tuple[RolloutPolicy, int]]) -> list[tuple[RolloutPol
     those of the parts one by one, in fewer numpy calls per step."""
     merged: list[tuple[RolloutPolicy, int]] = []
     for policy, rows in parts:
-        if isinstance(policy, Policy | LawRows):
+        if isinstance(policy, LawRows) or (isinstance(policy, Policy) and policy.law_name):
             group = LawRows.of(policy, rows)
             last = merged[-1][0] if merged else None
             if isinstance(last, LawRows) and (last.law_name, last.max_voltage) == (group.law_name, group.max_voltage):

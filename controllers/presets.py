@@ -47,6 +47,11 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
                                              "within 10 s from rest: ISE 2.21)"},
     ("smc", "paper-mpso"): {"params": [1.3, 1.0, 44.58, 1.0], "variant": "printed", "source": "paper, Table IV (MPSO)"},
     ("smc", "paper-mcs"): {"params": [1.32, 1.0, 43.24, 1.0], "variant": "printed", "source": "paper, Table V (MCS)"},
+    ("mpc", "default"): {"params": [4000.0, 10000.0, 10000.0, 1.0 / 576.0, 0.3, 0.5],
+                         "source": "hand-tuned on 100 training draws: Q = diag(4000, 0, 1e4, 1e4), r = 1 on Va/24 V, "
+                                   "the unstable mode bound at half its capacity (docs/controllers.md)"},
+    ("mpc", "lqr-weights"): {"params": [300.0, 10.0, 0.0, 1.0, 0.3, 0.0],
+                             "source": "the LQR's weights, the voltage limit only (no mode bound)"},
 }
 
 

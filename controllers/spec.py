@@ -23,7 +23,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from controllers import lqr, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
+from controllers import lqr, mpc, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
 from controllers.base import ParameterSpace, Policy
 from controllers.registry import FAMILIES, Family, controller_kinds, members
 from controllers.user import is_reference, register_law
@@ -31,7 +31,7 @@ from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 
-CONTROLLERS = ("lqr", "sfsmc", "smc")
+CONTROLLERS = ("lqr", "sfsmc", "smc", "mpc")
 """The built-in kinds (:func:`controllers.registry.controller_kinds` lists every registered one)."""
 DEFAULT_VARIANT = "decoupled"
 

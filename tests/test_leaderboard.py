@@ -12,7 +12,8 @@ from cli.main import main
 from tuners.leaderboard import MARKER, read_rows, table_lines
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ["docs/results/leaderboard/built-ins/result.json", "docs/results/leaderboard/full-state/result.json"]
+RESULTS = ["docs/results/leaderboard/built-ins/result.json", "docs/results/leaderboard/mpc/result.json",
+           "docs/results/leaderboard/full-state/result.json"]
 PAGE = ROOT / "docs" / "leaderboard.md"
 
 
@@ -36,10 +37,12 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     assert (shared["draws"], shared["seed"], shared["floor"]) == (1000, 0, 0.098)
     by = {r["policy"]: r for r in rows}
     assert set(by) == {"LQR (default)", "SFSMC (default)", "SMC decoupled (default)", "PPO (results/ppo-model.zip)",
-                       "PPO (results/ppo-robust-model.zip)", "full-state feedback (full-state-tune/result.json)"}
+                       "PPO (results/ppo-robust-model.zip)", "full-state feedback (full-state-tune/result.json)",
+                       "MPC (default)"}
     # the presets' falls on these draws, pinned since they were tuned (docs/robustness.md)
     assert [round(by[k]["fall_rate"] * 1000) for k in ("LQR (default)", "SFSMC (default)",
                                                         "SMC decoupled (default)")] == [291, 164, 174]
+    assert abs(by["MPC (default)"]["fall_rate"] - 0.179) <= 0.01  # the independent prototype's MPC: 0.179
     assert by["LQR (default)"]["ise_step"] == pytest.approx(1.0453, abs=5e-5)
     assert by["full-state feedback (full-state-tune/result.json)"]["command"] == (
         "twsbr evaluate --controller docs/examples/full_state.py:FullState --params "

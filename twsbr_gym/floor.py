@@ -25,7 +25,7 @@ import numpy as np
 from twsbr_gym.dynamics import BATCHED, linearization
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["unstable_mode", "mode_of", "push_limit", "mode_push_limit"]
+__all__ = ["unstable_mode", "mode_of", "mode_vector", "push_limit", "mode_push_limit"]
 
 
 def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0,
@@ -45,12 +45,17 @@ def mode_of(c: PlantConstants, force_height: float) -> tuple[float, float, float
     ax1, at1 = BATCHED.accel(zero, zero, zero, 0.0, 1.0, force_height, c)
     ax0, at0 = BATCHED.accel(zero, zero, zero, 0.0, 0.0, 0.0, c)
     f = np.array([0.0, float(ax1[0] - ax0[0]), 0.0, float(at1[0] - at0[0])])
+    lam, w = mode_vector(a)
+    return lam, float(w @ b), float(w @ f)
+
+
+def mode_vector(a: np.ndarray) -> tuple[float, np.ndarray]:
+    """The unstable pole ``lambda`` [1/s] of ``A`` and its unit left eigenvector ``w``: the mode
+    ``q = w.s`` grows as ``e^(lambda t)`` and ``Va`` moves it at ``w.b`` per volt."""
     values, vectors = np.linalg.eig(a.T)
     k = int(np.argmax(values.real))
-    lam = float(values[k].real)
     w = vectors[:, k].real
-    w = w / np.linalg.norm(w)
-    return lam, float(w @ b), float(w @ f)
+    return float(values[k].real), w / np.linalg.norm(w)
 
 
 def push_limit(max_voltage: float, duration: float, params: PlantParams | None = None, payload_mass: float = 0.0,

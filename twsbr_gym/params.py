@@ -148,6 +148,17 @@ def payload_geometry(params: PlantParams, payload_mass: Any = 0.0, payload_posit
     return PayloadGeometry(q, lg, ig)
 
 
+def mass_terms(p: Any, m: Any, payload_position: Any) -> tuple[Any, Any, Any, Any]:
+    """``(beta, mL, J, a)`` of parameters ``p`` (anything with :class:`PlantParams`'s fields:
+    floats, arrays or symbols) and a payload ``m`` [kg] at ``payload_position * com_height``; the
+    formulas :func:`derive` and the symbolic model (:mod:`twsbr_gym.symbolic`) share."""
+    q = payload_position * p.com_height
+    beta = 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / p.wheel_radius**2 + p.body_mass + m
+    ml = p.body_mass * p.com_height + m * q
+    j = p.body_inertia + p.body_mass * p.com_height**2 + m * q**2
+    return beta, ml, j, 2.0 * p.torque_constant / p.resistance
+
+
 def derive(params: PlantParams, payload_mass: Any = 0.0, payload_position: Any = 1.0,
            simplified_motor: bool = False) -> PlantConstants:
     """Derive the constants of the equations of motion (the one place that does it).
@@ -156,14 +167,9 @@ def derive(params: PlantParams, payload_mass: Any = 0.0, payload_position: Any =
     Works on floats and, element-wise, on arrays of per-sub-env parameters.
     """
     _check_payload(payload_mass, payload_position)
-    p, m = params, payload_mass
-    q = payload_position * p.com_height
-    r = p.wheel_radius
-    beta = 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / r**2 + p.body_mass + m
-    ml = p.body_mass * p.com_height + m * q
-    j = p.body_inertia + p.body_mass * p.com_height**2 + m * q**2
-    a = 2.0 * p.torque_constant / p.resistance
     coupling = 0.0 if simplified_motor else 1.0
+    beta, ml, j, a = mass_terms(params, payload_mass, payload_position)
+    p, r = params, params.wheel_radius
     if isinstance(beta, float):
         return PlantConstants(beta, ml, j, a, float(p.back_emf_constant), float(r), float(p.gravity), coupling)
     shape = np.broadcast(beta, ml, j, a, r).shape

@@ -1,0 +1,231 @@
+"""Linear MPC on the nominal linearisation, every sub-env's QP solved in one batched loop.
+
+The model is the nominal plant's linearisation at upright rest (:func:`twsbr_gym.dynamics.linearize`),
+held over each control period ``dt = 0.01 s`` (zero-order hold): ``e_{k+1} = Ad e_k + Bd u_k`` with
+the error ``e = s - s_ref``, ``s_ref = (x_ref, x_ref_dot, 0, 0)`` held over the horizon (as the
+LQR holds it) and ``u = Va / Vmax`` in ``[-1, 1]``. Over a horizon of ``N = horizon / dt`` steps
+it minimises
+
+    sum_k dt (e_k' Q e_k + r Vmax^2 u_k^2) + e_N' P e_N + rho sum_k max(0, |q_k| / q_max - mode_bound)^2
+
+with ``Q = diag(q_x, 0, q_theta, q_theta_dot)``, ``P`` the discrete Riccati solution of the same
+weights (the LQR's cost beyond the horizon), and the optional soft bound on the unstable mode
+``q = w.s`` (:func:`twsbr_gym.floor.mode_vector`) at ``mode_bound`` times its capacity ``q_max =
+|w.b| Vmax / lambda`` (``mode_bound = 0``: no bound). With the bound off and no input saturated
+it is the discrete LQR of those weights.
+
+The problem is condensed to the ``N`` inputs: a box-constrained convex problem whose Hessian is
+the same for every sub-env of one parameter row. The whole batch is solved at once: the
+unconstrained optimum (one product with the inverse computed once) for every row where it is
+feasible, and Bertsekas' projected Newton method, batched over the rows where it is not, solved
+to a projected gradient of 1e-10. It equals OSQP on the slack form of the same QP to 1e-6
+(``tests/test_mpc.py``). Each action is a function of its observation alone: no solution is
+carried from step to step (a warm start would make a draw's outcome depend on the draws solved
+before it), which the exact solve makes unnecessary.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import numpy as np
+
+from controllers.base import ParameterSpace, Policy
+from controllers.presets import preset_params
+from controllers.registry import Family, register_family
+from twsbr_gym.dynamics import linearize
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.floor import mode_vector
+
+__all__ = ["MPC", "MPCProblem", "osqp_solution", "DT", "MODE_PENALTY", "MPC_EXTRA_HINT"]
+
+DT = 0.01
+"""The control period [s] the model is discretised at (the env's)."""
+MODE_PENALTY = 1e3
+"""``rho``: the weight of the squared excess of the mode over its bound."""
+
+
+def _discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    from scipy.linalg import expm
+
+    m = np.zeros((5, 5))
+    m[:4, :4], m[:4, 4] = a, b
+    e = expm(m * dt)
+    return e[:4, :4], e[:4, 4]
+
+
+class MPCProblem:
+    """The condensed QP of one parameter row: ``J(u) = u' H u + 2 u' F e0 + const + penalty``.
+
+    Args:
+        q_x, q_theta, q_theta_dot [1/m^2, 1/rad^2, s^2/rad^2], r [1/V^2]: the weights.
+        horizon [s]; mode_bound: the soft bound's fraction of the mode's capacity (0: none).
+    """
+
+    def __init__(self, q_x: float, q_theta: float, q_theta_dot: float, r: float, horizon: float, mode_bound: float,
+                 max_voltage: float = 24.0):
+        from scipy.linalg import solve_discrete_are
+
+        n = int(round(horizon / DT))
+        if not 1 <= n <= 200:
+            raise InvalidArgument("params", f"MPC horizon must be 1 to 200 steps of {DT} s, got {horizon!r} s")
+        a, b = linearize()
+        ad, bd = _discretize(a, b * max_voltage, DT)
+        q = np.diag([q_x, 0.0, q_theta, q_theta_dot]) * DT
+        rv = r * max_voltage**2 * DT
+        try:
+            p = solve_discrete_are(ad, bd[:, None], q, np.array([[rv]]))
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise InvalidArgument("params", f"MPC weights {[q_x, q_theta, q_theta_dot, r]} have no stabilising "
+                                            f"terminal cost ({exc})") from None
+        phi = np.stack([np.linalg.matrix_power(ad, k + 1) for k in range(n)])  # (N, 4, 4): e_{k+1} from e0
+        gamma = np.zeros((n, 4, n))  # e_{k+1} from u_j, j <= k
+        for k in range(n):
+            for j in range(k + 1):
+                gamma[k, :, j] = np.linalg.matrix_power(ad, k - j) @ bd
+        weights = np.stack([q] * (n - 1) + [p])  # stage k+1 for k < N-1, the terminal cost at N
+        qg = np.einsum("kab,kbj->kaj", weights, gamma)
+        self.h = np.einsum("kai,kaj->ij", gamma, qg) + rv * np.eye(n)
+        self.f = np.einsum("kai,kab->ib", qg, phi)  # (N, 4): the linear term per unit e0
+        lam, w = mode_vector(a)
+        capacity = abs(w @ b) * max_voltage / lam
+        self.mode_m = np.einsum("a,kaj->kj", w, gamma) / capacity  # (N, N): q_{k+1} / q_max from u
+        self.mode_e = np.einsum("a,kab->kb", w, phi) / capacity  # (N, 4): from e0
+        self.mode_w = w / capacity  # s_ref's part (w.s = w.e + w.s_ref)
+        self.mode_bound = float(mode_bound)
+        self.horizon = n
+        self.rho = MODE_PENALTY if mode_bound > 0 else 0.0
+        self.h_inv = np.linalg.inv(self.h)
+        self.h_diag = np.diag(self.h).copy()
+
+    def solve(self, e0: np.ndarray, s_ref: np.ndarray, tol: float = 1e-10, max_steps: int = 100) -> np.ndarray:
+        """The minimiser ``(n, N)`` for errors ``e0`` ``(n, 4)`` and references ``s_ref``: the
+        unconstrained optimum where it is feasible, else Bertsekas' projected Newton method
+        (Newton steps on the free inputs, an Armijo search along the projection arc) on the
+        rows not yet converged, until no input of a row moves by more than ``tol`` under a projected
+        gradient step scaled by the Hessian's diagonal. Each row's iterates depend on that row only."""
+        lin = e0 @ self.f.T  # J/2 = u'Hu/2 + lin'u + rho/2 sum h(q): the same minimiser
+        q0 = e0 @ self.mode_e.T + (s_ref @ self.mode_w)[:, None]
+        u = -lin @ self.h_inv
+        open_ = np.any(np.abs(u) > 1.0, axis=1)
+        if self.rho:
+            open_ |= np.any(np.abs(u @ self.mode_m.T + q0) > self.mode_bound, axis=1)
+        rows = np.flatnonzero(open_)
+        if rows.size:
+            u[rows] = self._projected_newton(np.clip(u[rows], -1.0, 1.0), lin[rows], q0[rows], tol, max_steps)
+        return u
+
+    def _cost(self, u: np.ndarray, lin: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        excess = np.maximum(np.abs(u @ self.mode_m.T + q0) - self.mode_bound, 0.0) if self.rho else 0.0
+        return 0.5 * np.einsum("rn,rn->r", u @ self.h, u) + np.einsum("rn,rn->r", lin, u) + \
+            0.5 * self.rho * np.sum(excess * excess, axis=-1)
+
+    def _projected_newton(self, u: np.ndarray, lin: np.ndarray, q0: np.ndarray, tol: float,
+                          max_steps: int) -> np.ndarray:
+        mode, m = self.mode_m, u.shape[1]
+        eye = np.eye(m, dtype=bool)
+        todo = np.arange(u.shape[0])
+        for _ in range(max_steps):
+            uu, ll, qq = u[todo], lin[todo], q0[todo]
+            q = uu @ mode.T + qq
+            bounded = (np.abs(q) > self.mode_bound).astype(float) if self.rho else np.zeros_like(q)
+            excess = np.sign(q) * np.maximum(np.abs(q) - self.mode_bound, 0.0)
+            g = uu @ self.h + ll + self.rho * excess @ mode
+            step = np.clip(uu - g / self.h_diag, -1.0, 1.0) - uu  # the projected (diagonally scaled) gradient
+            done = np.max(np.abs(step), axis=1) <= tol
+            todo, uu, ll, qq, g, bounded, step = (a[~done] for a in (todo, uu, ll, qq, g, bounded, step))
+            if todo.size == 0:
+                break
+            k = self.h[None] + self.rho * (mode.T[None] * bounded[:, None, :]) @ mode if self.rho else \
+                np.broadcast_to(self.h, (len(todo), m, m))
+            width = np.minimum(1e-3, np.max(np.abs(step), axis=1, keepdims=True))  # each row its own
+            held = ((uu <= -1.0 + width) & (g > 0)) | ((uu >= 1.0 - width) & (g < 0))
+            system = np.where(held[:, :, None] | held[:, None, :], eye[None] * 1.0, k)
+            diag = np.einsum("rnn->rn", k)
+            rhs = np.where(held, g / diag, g)
+            d = -np.linalg.solve(system, rhs[..., None])[..., 0]
+            base = self._cost(uu, ll, qq)
+            alpha = np.ones(len(todo))
+            new = np.clip(uu + d, -1.0, 1.0)
+            for _ in range(30):  # Armijo along the arc, per row
+                cost = self._cost(new, ll, qq)
+                decrease = np.einsum("rn,rn->r", g, np.where(held, uu - new, 0.0)) + \
+                    np.einsum("rn,rn->r", g, np.where(held, 0.0, -alpha[:, None] * d))
+                ok = cost <= base - 1e-4 * decrease + 1e-13 * np.abs(base)
+                if ok.all():
+                    break
+                alpha = np.where(ok, alpha, 0.5 * alpha)
+                new = np.where(ok[:, None], new, np.clip(uu + alpha[:, None] * d, -1.0, 1.0))
+            u[todo] = new
+        return u
+
+
+MPC_EXTRA_HINT = "the OSQP reference solver needs osqp: pip install -c constraints.txt -e '.[mpc]'"
+
+
+def osqp_solution(problem: MPCProblem, e0: np.ndarray, s_ref: np.ndarray, eps: float = 1e-10) -> np.ndarray:
+    """The same minimiser ``(n, N)`` from OSQP, one row at a time, on the QP's slack form
+    (``min u'Hu/2 + lin'u + rho/2 |s|^2`` with ``|q_k| / q_max - s_k <= mode_bound``, ``s >= 0``,
+    ``-1 <= u <= 1``): the reference :meth:`MPCProblem.solve` is tested against."""
+    try:
+        import osqp
+        import scipy.sparse as sp
+    except ImportError:
+        raise InvalidArgument("solver", MPC_EXTRA_HINT) from None
+    n = problem.horizon
+    eye, zero = np.eye(n), np.zeros((n, n))
+    rho = problem.rho if problem.rho else 1.0
+    big = np.block([[eye, zero], [problem.mode_m, -eye], [-problem.mode_m, -eye], [zero, eye]])
+    hessian = sp.csc_matrix(np.block([[problem.h, zero], [zero, rho * eye]]))
+    lin = e0 @ problem.f.T
+    q0 = e0 @ problem.mode_e.T + (s_ref @ problem.mode_w)[:, None]
+    bound = problem.mode_bound if problem.rho else np.inf
+    out = np.empty((len(e0), n))
+    for i in range(len(e0)):
+        lower = np.concatenate([-np.ones(n), np.full(2 * n, -np.inf), np.zeros(n)])
+        upper = np.concatenate([np.ones(n), bound - q0[i], bound + q0[i], np.full(n, np.inf)])
+        solver = osqp.OSQP()
+        solver.setup(hessian, np.concatenate([lin[i], np.zeros(n)]), sp.csc_matrix(big), lower, upper,
+                     eps_abs=eps, eps_rel=eps, max_iter=400_000, polishing=True, verbose=False)
+        out[i] = solver.solve(raise_error=True).x[:n]
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _problem(row: tuple[float, ...], max_voltage: float) -> MPCProblem:
+    return MPCProblem(*row, max_voltage=max_voltage)
+
+
+class MPC(Policy):
+    """Linear MPC with the voltage limit and an optional soft bound on the unstable mode; the
+    tunable parameters are its weights, horizon and bound (module docstring)."""
+
+    name = "mpc"
+    space = ParameterSpace(
+        names=("q_x", "q_theta", "q_theta_dot", "r", "horizon", "mode_bound"),
+        units=("1/m^2", "1/rad^2", "s^2/rad^2", "1/V^2", "s", "1"),
+        lower=(0.01, 0.0, 0.0, 1e-3, 0.01, 0.0), upper=(1e5, 1e5, 1e5, 100.0, 1.0, 1.0),
+        defaults=preset_params("mpc"))
+
+    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True):
+        super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
+        self.problems = [_problem(tuple(float(v) for v in row), self.max_voltage) for row in self.theta]
+
+    def voltage(self, obs: np.ndarray) -> np.ndarray:
+        s_ref = np.column_stack([obs[:, 4], obs[:, 5], np.zeros(len(obs)), np.zeros(len(obs))])
+        e0 = obs[:, :4] - s_ref
+        if len(self.problems) == 1:
+            return self.problems[0].solve(e0, s_ref)[:, 0] * self.max_voltage
+        out = np.empty(len(obs))
+        rows = np.unique(self.theta, axis=0, return_inverse=True)[1].ravel()
+        for g in np.unique(rows):  # the rows of one parameter row share one Hessian
+            at = np.flatnonzero(rows == g)
+            out[at] = self.problems[at[0]].solve(e0[at], s_ref[at])[:, 0]
+        return out * self.max_voltage
+
+
+register_family(Family("mpc", "mpc", "mpc", "MPC", MPC.space,
+                       lambda params=None, max_voltage=24.0, strict=True, phi=1.0: MPC(params, max_voltage=max_voltage,
+                                                                                       strict=strict),
+                       takes_phi=False))

@@ -1,0 +1,101 @@
+"""The symbolic model and the batched linear MPC: against the numeric dynamics, against OSQP."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from cli.main import main
+from controllers.mpc import MPC, MPCProblem, osqp_solution
+from controllers.spec import ControllerSpec
+from twsbr_gym.dynamics import BATCHED, linearize
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.params import PlantParams, derive
+
+pytest.importorskip("casadi")
+pytest.importorskip("osqp")
+
+
+def test_the_symbolic_model_is_the_numeric_dynamics_and_its_jacobians_are_the_linearisation():
+    from twsbr_gym.symbolic import parameter_vector, symbolic_linearization, symbolic_model
+
+    f = symbolic_model()
+    rng = np.random.default_rng(0)
+    worst = 0.0
+    for _ in range(1000):
+        s = rng.uniform([-5, -3, -0.6, -5], [5, 3, 0.6, 5])
+        va, force = rng.uniform(-24, 24), rng.uniform(-30, 30)
+        moment, mass, where = force * rng.uniform(0, 0.5), rng.uniform(0, 3), rng.uniform(0.5, 1.5)
+        x_ddot, theta_ddot = BATCHED.accel(s[1], s[2], s[3], va, force, moment, derive(PlantParams(), mass, where))
+        got = np.array(f(s, va, force, moment, parameter_vector(None, mass, where))).ravel()
+        worst = max(worst, *np.abs(got - [s[1], x_ddot, s[3], theta_ddot]) / np.maximum(1.0, np.abs(got)))
+    assert worst <= 1e-12
+    for mass in (0.0, 2.5):
+        a_sym, b_sym = symbolic_linearization()(np.zeros(4), 0.0, parameter_vector(None, mass, 1.0))
+        a, b = linearize(payload_mass=mass)
+        np.testing.assert_allclose(np.array(a_sym), a, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(np.array(b_sym).ravel(), b, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("bound", [0.5, 0.0])  # with the unstable mode's soft bound and without
+def test_the_batched_mpc_equals_osqp_on_1000_random_states(bound):
+    problem = MPCProblem(4000.0, 1e4, 1e4, 1 / 576, 0.3, bound)
+    rng = np.random.default_rng(1)
+    e0 = rng.uniform([-1, -1, -0.2, -1], [1, 1, 0.2, 1], size=(1000, 4))
+    s_ref = np.column_stack([np.zeros(1000), rng.uniform(-0.5, 0.5, 1000), np.zeros((1000, 2))])
+    mine = problem.solve(e0, s_ref)
+    assert np.mean(np.any(np.abs(mine) >= 1 - 1e-9, axis=1)) > 0.5  # the states drive most inputs to the limit
+    np.testing.assert_allclose(mine, osqp_solution(problem, e0, s_ref), rtol=0, atol=1e-6)
+
+
+def test_without_saturation_or_bound_the_mpc_is_the_discrete_lqr_of_its_weights():
+    from scipy.linalg import solve_discrete_are
+
+    problem = MPCProblem(300.0, 10.0, 0.0, 1.0, 0.3, 0.0)
+    e0 = np.array([[0.01, 0.0, 0.002, -0.01]])
+    a, b = linearize()
+    from controllers.mpc import DT, _discretize
+
+    ad, bd = _discretize(a, b * 24.0, DT)
+    q, r = np.diag([300.0, 0.0, 10.0, 0.0]) * DT, np.array([[576.0 * DT]])
+    p = solve_discrete_are(ad, bd[:, None], q, r)
+    k = np.linalg.solve(r + bd[None] @ p @ bd[:, None], bd[None] @ p @ ad)
+    assert problem.solve(e0, np.zeros((1, 4)))[0, 0] == pytest.approx(float(-(k @ e0[0])[0]), abs=1e-10)
+
+
+def test_the_mpc_family_builds_by_name_and_groups_rows_by_their_parameters():
+    policy = ControllerSpec("mpc").build([list(MPC.space.defaults), [300.0, 10.0, 0.0, 1.0, 0.3, 0.0]])
+    obs = np.tile([[0.0, 0.0, 0.01, 0.0, 1.0, 0.0, 0.0]], (2, 1))
+    a = policy.act(obs)[:, 0]
+    solo = [MPC(row).act(obs[:1])[0, 0] for row in policy.theta]
+    np.testing.assert_allclose(a, solo, rtol=0, atol=1e-12)
+    assert a[0] != a[1]
+
+
+@pytest.mark.parametrize(("values", "message"), [
+    ({"horizon": 0.0}, "parameter horizon must lie in [0.01, 1] s"),
+    ({"horizon": 1.5}, "parameter horizon must lie in [0.01, 1] s"),
+    ({"q_theta": -1.0}, "parameter q_theta must lie in [0, 100000] 1/rad^2"),
+    ({"r": 0.0}, "parameter r must lie in [0.001, 100] 1/V^2"),
+])
+def test_a_bad_mpc_parameter_is_one_line_exit_2(values, message, tmp_path, capsys):
+    params = dict(zip(MPC.space.names, MPC.space.defaults, strict=True)) | values
+    (tmp_path / "p.json").write_text(json.dumps({"params": params}))
+    rc = main(["simulate", "--controller", "mpc", "--params", str(tmp_path / "p.json"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith(f"twsbr: error: --params: {message}") and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_missing_extra_is_one_line(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    assert main(["info", "--symbolic"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == ("twsbr: error: --symbolic: the symbolic model needs CasADi: pip install -c constraints.txt "
+                           "-e '.[symbolic]'")
+    monkeypatch.setitem(sys.modules, "osqp", None)
+    with pytest.raises(InvalidArgument, match=r"^solver: the OSQP reference solver needs osqp"):
+        osqp_solution(MPCProblem(1.0, 1.0, 1.0, 1.0, 0.1, 0.0), np.zeros((1, 4)), np.zeros((1, 4)))
