@@ -67,6 +67,19 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
     return refs
 
 
+def band_table(summary: dict) -> Table:
+    """Falls per band of push size (a fraction of each draw's push limit), with the draws in each."""
+    t = Table(title="falls by push / the draw's push limit")
+    t.add_column("policy", overflow="fold")
+    for name in summary["bands"]:
+        t.add_column(name, justify="right")
+    t.add_column("recoverable when pushed", justify="right")
+    t.add_row("(draws)", *(str(n) for n in summary["band_draws"]), "")
+    for label, s in summary["policies"].items():
+        t.add_row(label, *(str(k) for k in s["band_falls"]), str(s["falls_recoverable_at_onset"]))
+    return t
+
+
 def evaluate(controller: list[str] = typer.Option(None, "--controller",
                                                   help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
              variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
@@ -110,14 +123,16 @@ def evaluate(controller: list[str] = typer.Option(None, "--controller",
     falls = {p.label: [f for res in results for f in res["policies"][p.label]["fell"]] for p in policies}
     robustness_figure([d["push"] for d in draws], [d["payload_mass"] for d in draws],
                       [d["beyond_floor"] for d in draws], falls, folder / "robustness.png",
-                      title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}")
+                      title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}",
+                      push_fraction=[d["push_fraction"] for d in draws])
     settings = {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor}
     result = {"schema_version": 1, "command": "evaluate", "command_line": command_line(), "settings": settings,
               "policies": [{**r.to_dict(), "source": src} for r, src in refs], "summary": summary,
               "versions": versions(), "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/"},
               "folder": str(folder)}
     write_json(folder / "result.json", result)
-    t = Table(title=f"{monte_carlo} draws; floor {summary['floor']:.3f} (beyond any controller)")
+    t = Table(title=f"{monte_carlo} draws; floor {summary['floor']:.3f}, causal floor {summary['floor_causal']:.3f} "
+                    "(beyond any controller)")
     for col, just in (("policy", "left"), ("falls", "right"), ("95 % CI", "right"), ("survivable", "right"),
                       ("ISE upright, median [IQR]", "right")):
         t.add_column(col, justify=just, overflow="fold")
@@ -127,6 +142,7 @@ def evaluate(controller: list[str] = typer.Option(None, "--controller",
         t.add_row(label, f"{s['fall_rate']:.3f}", f"{lo:.3f}-{hi:.3f}", f"{s['fall_rate_survivable']:.3f}",
                   f"{fmt(q['median'])} [{fmt(q['q1'], 3)}, {fmt(q['q3'], 3)}]")
     console.print(t)
+    console.print(band_table(summary))
     console.print(f"wrote {folder}/result.json, draws.csv, robustness.png")
     if json_out:
         emit({"command": "evaluate", "folder": str(folder), "summary": summary,

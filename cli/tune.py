@@ -138,7 +138,8 @@ def show_result(result: dict, folder: Path, json_out: bool) -> None:
     m = result["metrics"]
     rest = result["episodes"]["rest"]
     console.print(vertical_table("Tuned controller on the benchmark episodes (1 m step at t = 1 s)", [
-        ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"), ("ISE from rest", ise_text(rest), "m^2 s"),
+        ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"), ("ISE -1 m from theta0 = 0.1", fmt(m.get("ise_back")), "m^2 s"),
+        ("ISE from rest", ise_text(rest), "m^2 s"),
         ("settling time t_s", fmt(m["settling_time"]), "s"), ("hitting time t_h", fmt(m["hitting_time"]), "s"),
         ("overshoot", fmt(m["overshoot"]), "%"), ("peak voltage", fmt(m["peak_voltage"]), "V"),
         ("chattering", fmt(m["chattering"]), "V/s"), ("best cost", fmt(result["best_cost"], 6), ""),

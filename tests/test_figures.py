@@ -70,6 +70,16 @@ def test_the_convergence_figure_draws_the_history_against_evaluations():
     assert len(fig.axes[0].collections) == 1  # the interquartile band
 
 
+def test_the_band_panel_shows_each_bands_fall_rate_with_its_interval():
+    fraction = np.array([0.1, 0.2, 0.6, 0.6, 0.8, 0.95, 1.1, 1.2])
+    fell = np.array([False, False, True, False, True, True, True, True])
+    fig = robustness_figure(fraction * 26.0, np.zeros(8), fraction >= 1, {"mine": fell}, None, push_fraction=fraction)
+    ax = fig.axes[2]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["<0.5", "0.5-0.75", "0.75-0.9", "0.9-1", ">=1"]
+    points = ax.get_lines()[0]
+    assert list(points.get_ydata()) == [0.0, 0.5, 1.0, 1.0, 1.0]  # 0/2, 1/2, 1/1, 1/1, 2/2
+
+
 def test_the_robustness_and_pareto_figures_plot_their_points():
     rng = np.random.default_rng(0)
     push, payload = rng.uniform(-30, 30, 400), rng.uniform(0, 3, 400)

@@ -34,7 +34,7 @@ def test_the_documented_command_regenerates_the_page_unchanged(tmp_path, monkeyp
 
 def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned_falls():
     rows, shared = read_rows([ROOT / r for r in RESULTS])
-    assert (shared["draws"], shared["seed"], shared["floor"]) == (1000, 0, 0.098)
+    assert (shared["draws"], shared["seed"], shared["floor"], shared["floor_causal"]) == (1000, 0, 0.098, 0.138)
     by = {r["policy"]: r for r in rows}
     assert set(by) == {"LQR (default)", "SFSMC (default)", "SMC decoupled (default)", "PPO (results/ppo-model.zip)",
                        "PPO (results/ppo-robust-model.zip)", "full-state feedback (full-state-tune/result.json)",
@@ -44,6 +44,9 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
                                                         "SMC decoupled (default)")] == [291, 164, 174]
     assert abs(by["MPC (default)"]["fall_rate"] - 0.179) <= 0.01  # the independent prototype's MPC: 0.179
     assert by["LQR (default)"]["ise_step"] == pytest.approx(1.0453, abs=5e-5)
+    # the -1 m step from the same lean, the independent prototype's figures: 1.6959 and 1.9703
+    assert by["LQR (default)"]["ise_back"] == pytest.approx(1.6959, abs=5e-5)
+    assert by["SFSMC (default)"]["ise_back"] == pytest.approx(1.9703, abs=5e-5)
     assert by["full-state feedback (full-state-tune/result.json)"]["command"] == (
         "twsbr evaluate --controller docs/examples/full_state.py:FullState --params "
         "docs/results/leaderboard/full-state-tune/result.json --monte-carlo 1000 --seed 0 --out "
@@ -55,16 +58,18 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
 
 def _result(draws: int = 4, seed: int = 0, fall: float = 0.25, per_step: float | None = 1.5e-6) -> dict:
     return {"command": "evaluate", "command_line": "twsbr evaluate --controller a|b", "settings": {"draws": draws,
-            "seed": seed}, "policies": [{"label": "mine"}], "summary": {"floor": 0.25, "policies": {"mine": {
-                "fall_rate": fall, "fall_rate_ci95": [0.1, 0.4], "fall_rate_survivable": 1 / 3,
-                "seconds_per_step": per_step, "nominal_ise": {"+1 m from theta0 = 0.1": 1.23456,
-                                                              "+1 m from rest": 2.0, "-1 m from rest": 3.0}}}}}
+            "seed": seed}, "policies": [{"label": "mine"}], "summary": {"floor": 0.25, "floor_causal": 0.5, "policies": {
+                "mine": {"fall_rate": fall, "fall_rate_ci95": [0.1, 0.4], "fall_rate_survivable": 1 / 3,
+                         "fall_rate_causal_survivable": 0.0, "seconds_per_step": per_step,
+                         "nominal_ise": {"+1 m from theta0 = 0.1": 1.23456, "+1 m from rest": 2.0,
+                                         "-1 m from rest": 3.0, "-1 m from theta0 = 0.1": 4.0}}}}}
 
 
 def test_a_row_shows_each_figure_in_its_column(tmp_path):
     (tmp_path / "r.json").write_text(json.dumps(_result()))
     rows, _ = read_rows([tmp_path / "r.json"])
-    assert table_lines(rows)[2:] == ["| mine | 0.250 [0.100, 0.400] | 0.333 | 0.250 | 1.2346 | 3.0000 | 1.50 | 1 |",
+    assert table_lines(rows)[2:] == ["| mine | 0.250 [0.100, 0.400] | 0.333 | 0.000 | 0.250 | 0.500 | 1.2346 | 4.0000 | "
+                                     "3.0000 | 1.50 | 1 |",
                                      "", "1. `twsbr evaluate --controller a|b`"]
 
 

@@ -99,3 +99,22 @@ def test_a_missing_extra_is_one_line(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "osqp", None)
     with pytest.raises(InvalidArgument, match=r"^solver: the OSQP reference solver needs osqp"):
         osqp_solution(MPCProblem(1.0, 1.0, 1.0, 1.0, 0.1, 0.0), np.zeros((1, 4)), np.zeros((1, 4)))
+
+
+def test_recoverability_at_the_push_is_the_causal_floor_from_rest_and_the_mode_from_elsewhere():
+    from twsbr_gym.floor import causal_push_limit, mode_push_limit, recoverable, unstable_mode
+
+    mode = unstable_mode()
+    lam, wb, wf = mode
+    causal = causal_push_limit(mode_push_limit(24.0, 0.1, mode), lam, 0.01)
+    assert causal == pytest.approx(26.466307 * np.exp(-lam * 0.01), rel=1e-6)  # 24.94 N
+    assert recoverable(0.0, 0.0, 0.999 * causal, mode, 24.0, 0.1, 0.01)
+    assert not recoverable(0.0, 0.0, -1.001 * causal, mode, 24.0, 0.1, 0.01)
+    # a mode already leaning against the push buys room: by hand, the push that just fits
+    q0 = -0.05 * np.sign(wf)
+    capacity = abs(wb) * 24.0 / lam
+    grow, late = np.exp(lam * 0.1), np.exp(lam * 0.09)
+    fits = (capacity + abs(wb) * 24.0 * (late - 1) / lam - grow * q0 * np.sign(wf)) * lam / (abs(wf) * (grow - 1))
+    assert fits > causal
+    assert recoverable(q0, 0.0, 0.999 * fits, mode, 24.0, 0.1, 0.01)
+    assert not recoverable(q0, 0.0, 1.001 * fits, mode, 24.0, 0.1, 0.01)

@@ -265,6 +265,15 @@ def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
     assert fall == {"lqr": 0.291, "sfsmc": 0.164, "smc": 0.174, "old": 0.579}
     assert fall["sfsmc"] <= 0.7 * fall["lqr"] and fall["smc"] <= 0.7 * fall["lqr"]
     assert s["floor"] == pytest.approx(0.098) and s["policies"]["sfsmc"]["fall_rate_survivable"] < fall["sfsmc"]
+    # the causal floor (one period late): 13.8 % of these draws, the independent prototype's figure
+    assert (s["floor_causal"], s["floor_causal_draws"]) == (0.138, 138)
+    assert s["band_draws"] == [451, 251, 129, 71, 98] and s["bands"] == ["<0.5", "0.5-0.75", "0.75-0.9", "0.9-1", ">=1"]
+    for k, v in s["policies"].items():  # every fall in one band; a survivable draw is not beyond either floor
+        assert sum(v["band_falls"]) == v["falls"] and v["band_falls"][-1] <= 98
+        assert v["fall_rate_causal_survivable"] <= v["fall_rate_survivable"] <= fall[k]
+    # of the LQR's falls most were still recoverable when the push began, of the SFSMC's almost none
+    assert s["policies"]["lqr"]["falls_recoverable_at_onset"] == 120
+    assert s["policies"]["sfsmc"]["falls_recoverable_at_onset"] == 3
     nominal = {name: benchmark_episodes(ControllerSpec(name).build())[1]["theta0=0.1"]["ise"] for name in ("lqr", "sfsmc",
                                                                                                          "smc")}
     assert nominal["lqr"] == pytest.approx(1.0453, abs=1e-4)

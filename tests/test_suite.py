@@ -46,6 +46,8 @@ def test_the_docs_lqr_falls_exactly_where_the_preset_falls(draws, monkeypatch):
     assert got.fall_rate_ci95 == summary["policies"]["lqr"]["fall_rate_ci95"]
     assert got.nominal_ise[NOMINAL[0]] == pytest.approx(1.0453, abs=1e-4)  # the LQR's pinned nominal ISE
     assert got.nominal_ise[NOMINAL[1]] == pytest.approx(1.3427, abs=1e-4)
+    assert got.nominal_ise[NOMINAL[3]] == pytest.approx(1.6959, abs=1e-4)  # -1 m from the lean: the prototype's
+    assert mine.floor_causal == summary["floor_causal"] and sum(got.band_falls) == got.falls
     assert got.seconds_per_step > 0
 
 
@@ -61,7 +63,8 @@ def test_every_kind_of_policy_is_taken_and_the_result_is_json():
     doc = json.loads(result.to_json())
     assert doc["schema_version"] == 1 and doc["draws"] == 20 and set(doc["policies"]) == set(falls)
     lines = result.table().splitlines()
-    assert lines[0] == f"20 draws of seed 3; floor {result.floor:.3f} (beyond any controller)"
+    assert lines[0] == (f"20 draws of seed 3; floor {result.floor:.3f}, causal {result.floor_causal:.3f} (beyond any "
+                        "controller); ISE of the 1 m steps from theta0 = 0.1")
     assert [line.split()[0] for line in lines[2:]] == list(falls)  # one row per policy, in order
     name = result.policies["name"]
     assert lines[2].split()[1:3] == [f"{name.fall_rate:.3f}", f"{name.fall_rate_ci95[0]:.3f}-{name.fall_rate_ci95[1]:.3f}"]

@@ -25,9 +25,10 @@ from controllers.ppo import SB3Policy
 from controllers.spec import ControllerSpec
 from controllers.user import CheckedPolicy, action_function, load_policy
 from twsbr_gym import metrics
+from twsbr_gym.dynamics import linearization
 from twsbr_gym.episodes import tabulate
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.floor import mode_of, mode_push_limit
+from twsbr_gym.floor import causal_push_limit, mode_of, mode_push_limit, mode_vector, recoverable
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, monte_carlo_values
@@ -110,19 +111,23 @@ def benchmark_episodes(policy: RolloutPolicy, max_voltage: float = 24.0) -> tupl
     return tr, {name: metrics.row(summary, i) for i, name in enumerate(BENCHMARK_STARTS)}
 
 
-NOMINAL = ("+1 m from theta0 = 0.1", "+1 m from rest", "-1 m from rest")
-"""The nominal episodes: the 1 m step at t = 1 s from a 0.1 rad lean and from rest, and the -1 m step from rest."""
+NOMINAL = ("+1 m from theta0 = 0.1", "+1 m from rest", "-1 m from rest", "-1 m from theta0 = 0.1")
+"""The nominal episodes: the 1 m step at t = 1 s from a 0.1 rad lean and from rest, and the -1 m
+step from rest and from the same lean (a tuning that uses the lean shows as the gap between the
+first and the last)."""
 
 
-def nominal_ise(policy: RolloutPolicy, label: str = "policy") -> dict[str, float]:
-    """The ISEs [m^2 s] of the three :data:`NOMINAL` episodes (the benchmark episodes and the
-    -1 m step from rest), the policy's actions checked as on the suite."""
-    checked = CheckedPolicy(label, action_function(policy, label))
-    _, rows = benchmark_episodes(checked)
-    env = make_rollout_env(1, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0})
-    back = metrics.summarize(rollout(checked, env, options={"state": [0.0, 0.0, 0.0, 0.0]}))
+def nominal_ise(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
+                max_voltage: float = 24.0) -> dict[str, float]:
+    """The ISEs [m^2 s] of the four :data:`NOMINAL` episodes, the policy's actions checked as on
+    the suite (``checked`` False: taken as the env takes them, for the tuners' own laws)."""
+    acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
+    _, rows = benchmark_episodes(acting, max_voltage)
+    env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0},
+                           max_voltage=max_voltage)
+    back = metrics.summarize(rollout(acting, env, options={"state": [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0]]}))
     return {NOMINAL[0]: float(rows["theta0=0.1"]["ise"]), NOMINAL[1]: float(rows["rest"]["ise"]),
-            NOMINAL[2]: float(back["ise"][0])}
+            NOMINAL[2]: float(back["ise"][0]), NOMINAL[3]: float(back["ise"][1])}
 
 
 def succeeded(fell: Any, final_error: Any) -> bool:
@@ -188,13 +193,35 @@ def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) 
              "start": start, "count": min(chunk, n - start)} for start in range(0, n, chunk)]
 
 
-def _floor(scenario: Scenario, max_voltage: float) -> float:
-    """The push limit [N] of one draw's scenario on the true plant its episode runs on (payload and
-    mismatch applied, derived as the env derives it: :func:`twsbr_gym.episodes.tabulate`)."""
+def _floor(scenario: Scenario, max_voltage: float) -> dict[str, Any]:
+    """One draw's floor on the true plant its episode runs on (payload and mismatch applied, derived
+    as the env derives it: :func:`twsbr_gym.episodes.tabulate`): the push limit [N], the causal
+    limit (one control period late, :func:`twsbr_gym.floor.causal_push_limit`), the unstable mode
+    ``(lambda, w.b, w.f)`` and its left eigenvector ``w``."""
     config = EnvConfig.build(uncertainties=scenario.uncertainties)
     episode = tabulate(config, config.uncertainties.sample_episode(np.random.default_rng(0), 1))
     plant = PlantConstants(*(float(v[0]) for v in episode.plant))
-    return mode_push_limit(max_voltage, PUSH_DURATION, mode_of(plant, float(episode.heights[0, 0])))
+    mode = mode_of(plant, float(episode.heights[0, 0]))
+    limit = mode_push_limit(max_voltage, PUSH_DURATION, mode)
+    return {"limit": limit, "causal": causal_push_limit(limit, mode[0], config.dt), "mode": mode,
+            "w": mode_vector(linearization(plant)[0])[1], "dt": config.dt}
+
+
+FLOOR_BANDS = (0.0, 0.5, 0.75, 0.9, 1.0, math.inf)
+"""Push size as a fraction of each draw's limit: the bands falls are counted in."""
+
+
+def _onset(tr: Trajectory, j: int, push_time: float, push: float, floor: dict[str, Any]) -> bool | None:
+    """Whether sub-env ``j`` could still hold its mode when its push began (None: it fell before)."""
+    dt = floor["dt"]
+    steps = np.arange(tr.voltage.shape[0]) * dt
+    active = np.flatnonzero((steps >= push_time) & (steps < push_time + PUSH_DURATION))
+    k0 = int(active[0])
+    if tr.steps[j] <= k0:
+        return None
+    s = np.array([tr.x[k0, j], tr.x_dot[k0, j], tr.theta[k0, j], tr.theta_dot[k0, j]])
+    return recoverable(float(floor["w"] @ s), float(tr.voltage[k0, j]), push, floor["mode"], 24.0,
+                       active.size * dt, dt)
 
 
 def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
@@ -221,16 +248,22 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     env = make_rollout_env(count * len(policies), scenario=chunk, common_random_numbers=count)
     tr = rollout(policy, env, seed=noise_seeds(seeds) * len(policies))
     m = metrics.summarize(tr)
+    floors = [_floor(sc, 24.0) for sc in chunk]
     out = {}
     for j, (label, _) in enumerate(policies):
         sl = slice(j * count, (j + 1) * count)
         out[label] = {"fell": m["fell"][sl].tolist(), "fall_time": m["fall_time"][sl].tolist(),
-                      "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist()}
+                      "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist(),
+                      "recoverable_at_onset": [_onset(tr, j * count + k, v["push_time"], v["push"], f)
+                                               for k, (v, f) in enumerate(zip(values, floors, strict=True))]}
     rows = [{"draw": start + k, "draw_seed": d, **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
-             **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": _floor(sc, 24.0)}
-            for k, (d, v, sc) in enumerate(zip(seeds, values, chunk, strict=True))]
+             **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": fl["limit"],
+             "push_limit_causal": fl["causal"]}
+            for k, (d, v, fl) in enumerate(zip(seeds, values, floors, strict=True))]
     for r in rows:
         r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
+        r["beyond_causal_floor"] = abs(r["push"]) >= r["push_limit_causal"]
+        r["push_fraction"] = abs(r["push"]) / r["push_limit"]
     timing = {label: {"seconds": c.seconds, "env_steps": c.env_steps} for (label, _), c in zip(policies, checked,
                                                                                                 strict=True)}
     return {"draws": rows, "policies": out, "timing": timing}
@@ -261,10 +294,16 @@ def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[st
     (those within the floor), track rate, and median [IQR] ISE over upright episodes only; with
     ``timing``, the policy's own wall time per env-step [s] (a measurement: left out of results
     that must be the same bits every run)."""
-    beyond = np.array([r["beyond_floor"] for res in results for r in res["draws"]], dtype=bool)
+    rows = [r for res in results for r in res["draws"]]
+    beyond = np.array([r["beyond_floor"] for r in rows], dtype=bool)
+    causal = np.array([r["beyond_causal_floor"] for r in rows], dtype=bool)
+    fraction = np.array([r["push_fraction"] for r in rows])
+    band = np.searchsorted(FLOOR_BANDS, fraction, side="right") - 1
     n = beyond.size
     out: dict[str, Any] = {"draws": n, "floor": float(beyond.mean()), "floor_draws": int(beyond.sum()),
-                           "policies": {}}
+                           "floor_causal": float(causal.mean()), "floor_causal_draws": int(causal.sum()),
+                           "bands": [_band_name(b) for b in range(len(FLOOR_BANDS) - 1)],
+                           "band_draws": np.bincount(band, minlength=len(FLOOR_BANDS) - 1).tolist(), "policies": {}}
     for label in results[0]["policies"]:
         col = {k: np.concatenate([np.asarray(res["policies"][label][k], dtype=float) for res in results])
                for k in ("fell", "ise", "final_error", "fall_time")}
@@ -272,15 +311,25 @@ def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[st
         k = int(fell.sum())
         low, high = wilson_interval(k, n)
         survivable = ~beyond
+        onset = [v for res in results for v in res["policies"][label].get("recoverable_at_onset", [])]
         out["policies"][label] = {
             "fall_rate": k / n, "fall_rate_ci95": [low, high], "falls": k,
             "fall_rate_survivable": float(fell[survivable].mean()) if survivable.any() else math.nan,
+            "fall_rate_causal_survivable": float(fell[~causal].mean()) if (~causal).any() else math.nan,
+            "band_falls": np.bincount(band[fell], minlength=len(FLOOR_BANDS) - 1).tolist(),
+            "falls_recoverable_at_onset": sum(1 for f, r in zip(fell, onset, strict=False) if f and r),
             "track_rate": float(np.mean(metrics.tracked(fell, col["final_error"]))),
             "ise_upright": _quartiles(col["ise"][~fell]), "upright": int((~fell).sum())}
         if timing:
             out["policies"][label]["seconds_per_step"] = _seconds_per_step([res.get("timing", {}).get(label)
                                                                             for res in results])
     return out
+
+
+def _band_name(b: int) -> str:
+    """``<0.5``, ``0.5-0.75``, ..., ``>=1``: push size as a fraction of the draw's limit."""
+    low, high = FLOOR_BANDS[b], FLOOR_BANDS[b + 1]
+    return f">={low:g}" if math.isinf(high) else (f"<{high:g}" if low == 0 else f"{low:g}-{high:g}")
 
 
 def _seconds_per_step(timings: list[dict[str, float] | None]) -> float | None:
@@ -297,5 +346,6 @@ def draw_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for label, col in res["policies"].items():
             for k, draw in enumerate(res["draws"]):
                 rows.append({**draw, "policy": label, "fell": bool(col["fell"][k]), "fall_time": col["fall_time"][k],
-                             "ise": col["ise"][k], "final_error": col["final_error"][k]})
+                             "ise": col["ise"][k], "final_error": col["final_error"][k],
+                             "recoverable_at_onset": col["recoverable_at_onset"][k]})
     return rows

@@ -1,9 +1,10 @@
 """The leaderboard: every policy of ``twsbr evaluate`` result files, judged on the same draws, in one table.
 
 Each row is one policy of one ``result.json``: its fall rate with the Wilson 95 % interval, the
-fall rate on the survivable draws, the floor (the share of draws no controller with the voltage
-limit survives), the ISE [m^2 s] of the +1 m step from theta0 = 0.1 and of the -1 m step from
-rest, the policy's own wall time per env-step, and the command that made the file (numbered
+fall rate on the survivable and on the causally survivable draws, both floors (the share of draws
+no controller with the voltage limit survives, and no controller that answers one period late),
+the ISE [m^2 s] of the +1 m and -1 m steps from theta0 = 0.1 and of the -1 m step from rest,
+the policy's own wall time per env-step, and the command that made the file (numbered
 below the table). Rows are
 ordered by fall rate, then by the +1 m ISE. Files judged on other draws (another count or seed)
 are refused: a leaderboard compares policies on the same draws or not at all.
@@ -36,7 +37,7 @@ def _policies(data: dict[str, Any], path: Path) -> list[tuple[dict[str, Any], di
     pairs = []
     for ref in data.get("policies", []):
         s = summary.get(ref.get("label")) if isinstance(ref, dict) else None
-        if s is None or "nominal_ise" not in s or "seconds_per_step" not in s:
+        if s is None or "nominal_ise" not in s or "seconds_per_step" not in s or NOMINAL[3] not in s["nominal_ise"]:
             raise InvalidArgument("results", f"{path}: policy {ref!r} has no nominal ISEs or timing (made by an "
                                              "older twsbr evaluate: run it again)")
         pairs.append((ref, s))
@@ -57,7 +58,7 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
             raise InvalidArgument("results", str(exc)) from None
         pairs = _policies(data, Path(path))
         draws = {"draws": data["settings"]["draws"], "seed": data["settings"]["seed"],
-                 "floor": data["summary"]["floor"]}
+                 "floor": data["summary"]["floor"], "floor_causal": data["summary"].get("floor_causal")}
         if shared is None:
             shared = draws
         elif (draws["draws"], draws["seed"]) != (shared["draws"], shared["seed"]):
@@ -67,7 +68,10 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
         for ref, s in pairs:
             rows.append({"policy": ref["label"], "fall_rate": s["fall_rate"], "fall_rate_ci95": s["fall_rate_ci95"],
                          "fall_rate_survivable": s["fall_rate_survivable"], "floor": data["summary"]["floor"],
-                         "ise_step": s["nominal_ise"][NOMINAL[0]], "ise_back": s["nominal_ise"][NOMINAL[2]],
+                         "fall_rate_causal_survivable": s["fall_rate_causal_survivable"],
+                         "floor_causal": data["summary"]["floor_causal"],
+                         "ise_step": s["nominal_ise"][NOMINAL[0]], "ise_back": s["nominal_ise"][NOMINAL[3]],
+                         "ise_back_rest": s["nominal_ise"][NOMINAL[2]],
                          "seconds_per_step": s["seconds_per_step"], "command": data.get("command_line", "")})
     rows.sort(key=lambda r: (r["fall_rate"], r["ise_step"], r["policy"]))
     return rows, shared or {}
@@ -86,14 +90,15 @@ def table_lines(rows: list[Row]) -> list[str]:
     """The Markdown table of the rows, then the numbered commands that made them (the table's
     ``run`` column)."""
     runs = commands(rows)
-    lines = ["| policy | falls [95 % CI] | on survivable draws | floor | ISE +1 m (theta0 = 0.1) | ISE -1 m "
-             "(rest) | us per env-step | run |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| policy | falls [95 % CI] | on survivable draws | on causally survivable | floor | causal floor "
+             "| ISE +1 m | ISE -1 m | ISE -1 m from rest | us per env-step | run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lo, hi = r["fall_rate_ci95"]
         lines.append(f"| {r['policy']} | {r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_survivable']:.3f} "
-                     f"| {r['floor']:.3f} | {r['ise_step']:.4f} | {r['ise_back']:.4f} | {_us(r['seconds_per_step'])} "
-                     f"| {runs.index(r['command']) + 1} |")
+                     f"| {r['fall_rate_causal_survivable']:.3f} | {r['floor']:.3f} | {r['floor_causal']:.3f} "
+                     f"| {r['ise_step']:.4f} | {r['ise_back']:.4f} | {r['ise_back_rest']:.4f} "
+                     f"| {_us(r['seconds_per_step'])} | {runs.index(r['command']) + 1} |")
     return [*lines, "", *(f"{k}. `{c}`" for k, c in enumerate(runs, 1))]
 
 
@@ -104,9 +109,12 @@ def render(rows: list[Row], shared: dict[str, Any], command: str) -> str:
         MARKER, "", "# Leaderboard", "",
         f"Every policy on the same {shared['draws']:,} Monte-Carlo draws of evaluation seed {shared['seed']} "
         f"([the suite](robustness.md)), beside the floor: {shared['floor']:.1%} of these draws push harder than any "
-        "controller limited to 24 V can absorb. A fall rate is shown with its Wilson 95 % interval; \"on "
-        "survivable draws\" leaves the floor's draws out. The ISEs [m^2 s] are the nominal episodes' "
-        "(a 1 m step at t = 1 s); time per env-step is the policy's own, on the machine that made the row; "
+        f"controller limited to 24 V can absorb, and {shared['floor_causal']:.1%} push harder than one that "
+        "answers a control period late, as every sampled controller does (the causal floor). A fall rate is "
+        "shown with its Wilson 95 % interval; \"on survivable draws\" leaves the floor's draws out, \"on "
+        "causally survivable\" the causal floor's. The ISEs [m^2 s] are the nominal episodes' (a 1 m step "
+        "at t = 1 s, from a 0.1 rad lean unless said; a tuning that leans on the lean shows as a gap "
+        "between +1 m and -1 m); time per env-step is the policy's own, on the machine that made the row; "
         "\"run\" is the command that made it, listed below the table.", "",
         *table_lines(rows), "",
         "Add your own row: judge your policy with `twsbr evaluate --controller PATH.py:NAME --monte-carlo "

@@ -47,14 +47,20 @@ def as_policy(obj: Any, label: str = "policy") -> Any:
 @dataclass
 class PolicyResult:
     """One policy on the suite: the fall rate with its Wilson 95 % interval, the fall rate on the
-    survivable draws (within the floor), the median [IQR] ISE [m^2 s] of the upright episodes, the
-    nominal episodes' ISEs, the policy's own wall time per env-step [s] and one row per draw."""
+    survivable draws (within the floor) and on the causally survivable ones (within the causal
+    floor), the falls per band of push size (a fraction of each draw's limit), how many falls
+    were still recoverable when the push began, the median [IQR] ISE [m^2 s] of the upright
+    episodes, the nominal episodes' ISEs, the policy's own wall time per env-step [s] and one row
+    per draw."""
 
     label: str
     falls: int
     fall_rate: float
     fall_rate_ci95: list[float]
     fall_rate_survivable: float
+    fall_rate_causal_survivable: float
+    band_falls: list[int]
+    falls_recoverable_at_onset: int
     ise_upright: dict[str, float | None]
     nominal_ise: dict[str, float]
     seconds_per_step: float
@@ -64,23 +70,30 @@ class PolicyResult:
 @dataclass
 class SuiteResult:
     """The suite's verdict on every policy, beside its ``floor`` (the share of draws no controller
-    with the voltage limit survives); ``to_dict``/``to_json`` give the ``result.json`` form."""
+    with the voltage limit survives), ``floor_causal`` (the same for a controller that answers one
+    period late, as every sampled one does) and the ``bands`` of push size with their draws;
+    ``to_dict``/``to_json`` give the ``result.json`` form."""
 
     draws: int
     seed: int
     floor: float
+    floor_causal: float
+    bands: list[str]
+    band_draws: list[int]
     policies: dict[str, PolicyResult]
 
     def to_dict(self) -> dict[str, Any]:
         return {"schema_version": 1, "kind": "twsbr-suite", "draws": self.draws, "seed": self.seed,
-                "floor": self.floor, "policies": {k: asdict(v) for k, v in self.policies.items()}}
+                "floor": self.floor, "floor_causal": self.floor_causal, "bands": self.bands,
+                "band_draws": self.band_draws, "policies": {k: asdict(v) for k, v in self.policies.items()}}
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=1, allow_nan=False, default=_none_for_nan) + "\n"
 
     def table(self) -> str:
         """A plain table: how often each falls beside how well it tracks."""
-        lines = [f"{self.draws} draws of seed {self.seed}; floor {self.floor:.3f} (beyond any controller)",
+        lines = [f"{self.draws} draws of seed {self.seed}; floor {self.floor:.3f}, causal {self.floor_causal:.3f} "
+                 "(beyond any controller); ISE of the 1 m steps from theta0 = 0.1",
                  f"{'policy':16s} {'falls':>6s} {'95 % CI':>13s} {'survivable':>10s} {'ISE upright':>11s} {'+1 m':>7s}"
                  f" {'-1 m':>7s}"]
         for label, p in self.policies.items():
@@ -89,7 +102,7 @@ class SuiteResult:
             ci = f"{lo:.3f}-{hi:.3f}"
             lines.append(f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} "
                          f"{ise if ise is not None else float('nan'):11.4f} {p.nominal_ise[NOMINAL[0]]:7.4f} "
-                         f"{p.nominal_ise[NOMINAL[2]]:7.4f}")
+                         f"{p.nominal_ise[NOMINAL[3]]:7.4f}")
         return "\n".join(lines)
 
 
@@ -111,7 +124,8 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
                for start in range(0, draws, chunk)]
     summary = summarize_mc(results, timing=True)
     out = {label: policy_result(label, summary["policies"][label], nominal[label], results) for label in built}
-    return SuiteResult(draws, seed, summary["floor"], out)
+    return SuiteResult(draws, seed, summary["floor"], summary["floor_causal"], summary["bands"], summary["band_draws"],
+                       out)
 
 
 def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float],
@@ -119,11 +133,13 @@ def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float]
     """One policy's :class:`PolicyResult` from its entry of
     :func:`tuners.evaluation.summarize_mc` (with timing), its nominal ISEs and the chunks' results
     (``twsbr evaluate`` builds its own the same way)."""
-    rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k]}
+    rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k],
+             "recoverable_at_onset": res["policies"][label]["recoverable_at_onset"][k]}
             for res in results for k, d in enumerate(res["draws"])]
     per_step = summary.get("seconds_per_step")
     return PolicyResult(label, summary["falls"], summary["fall_rate"], summary["fall_rate_ci95"],
-                        summary["fall_rate_survivable"], summary["ise_upright"], nominal,
+                        summary["fall_rate_survivable"], summary["fall_rate_causal_survivable"], summary["band_falls"],
+                        summary["falls_recoverable_at_onset"], summary["ise_upright"], nominal,
                         math.nan if per_step is None else per_step, rows)
 
 

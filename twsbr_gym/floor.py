@@ -14,6 +14,13 @@ survivable only if
 The bound ignores the motion at the moment of the push, back-EMF at speed and sensor noise, so
 real controllers fall more often; it is the floor to report beside every fall rate. Nominal plant,
 ``tau = 0.1`` s, force at the top (``z = 2 l``): 26.5 N at 24 V, 13.2 N at 12 V.
+
+**The causal floor.** A sampled controller sees the push only at the next sample: the first
+control period ``dt`` of the push goes unanswered (its voltage was chosen before). Opposing it
+from ``dt`` on leaves ``q(tau) = |w.f| F (e^(lambda tau) - 1) / lambda - |w.b| Vmax (e^(lambda (tau -
+dt)) - 1) / lambda``, so the limit shrinks by ``e^(-lambda dt)`` (:func:`causal_push_limit`).
+:func:`recoverable` asks the same of the state a controller had put the robot in when the push
+began: its mode ``q0`` and the voltage it had committed for the first period.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ import numpy as np
 from twsbr_gym.dynamics import BATCHED, linearization
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["unstable_mode", "mode_of", "mode_vector", "push_limit", "mode_push_limit"]
+__all__ = ["unstable_mode", "mode_of", "mode_vector", "push_limit", "mode_push_limit", "causal_push_limit",
+           "recoverable"]
 
 
 def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0,
@@ -72,3 +80,23 @@ def mode_push_limit(max_voltage: float, duration: float, mode: tuple[float, floa
         return math.inf
     growth = math.exp(lam * duration)
     return abs(wb) * max_voltage * growth / (growth - 1.0) / abs(wf)
+
+
+def causal_push_limit(limit: float, lam: float, dt: float) -> float:
+    """The push limit [N] of a controller that answers one control period ``dt`` [s] late: the
+    linear ``limit`` times ``e^(-lambda dt)``."""
+    return limit * math.exp(-lam * dt)
+
+
+def recoverable(q0: float, v0: float, push: float, mode: tuple[float, float, float], max_voltage: float,
+                duration: float, dt: float) -> bool:
+    """Whether the mode can still be held after a pulse ``push`` [N] of ``duration`` [s] that
+    begins with the mode at ``q0`` and ``v0`` [V] committed for its first period ``dt``: some
+    voltage within ``max_voltage`` from ``dt`` on ends the pulse with ``|q| < |w.b| Vmax / lambda``
+    (the reachable end modes are an interval: full voltage against the push and full voltage with it)."""
+    lam, wb, wf = mode
+    grow, late = math.exp(lam * duration), math.exp(lam * (duration - dt))
+    drift = grow * q0 + wf * push * (grow - 1.0) / lam + wb * v0 * late * (math.exp(lam * dt) - 1.0) / lam
+    reach = abs(wb) * max_voltage * (late - 1.0) / lam
+    capacity = abs(wb) * max_voltage / lam
+    return drift - reach < capacity and drift + reach > -capacity

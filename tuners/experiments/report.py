@@ -174,7 +174,8 @@ def _monte_carlo_table(results: dict[str, Any]) -> list[str]:
     out = [f"## Table 3: the Monte-Carlo suite ({mc['draws']} evaluation draws, never used in tuning)", "",
            f"Payload U(0, 3) kg, a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) "
            f"rad, sensor noise. Physical floor: {mc['floor']:.3f} of the draws carry a push no controller with "
-           f"|Va| <= 24 V can absorb. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
+           f"|Va| <= 24 V can absorb, {mc['floor_causal']:.3f} one that no controller answering a control period "
+           f"late (as every sampled one does) can. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
            f"interval; ISE: the best seed's nominal step (theta0 = 0.1).", "",
            "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "
            "survivable draws | nominal ISE |", "|---|---|---|---|---|---|"]

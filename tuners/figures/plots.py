@@ -113,12 +113,16 @@ def _binned_rate(x: np.ndarray, hit: np.ndarray, edges: np.ndarray) -> np.ndarra
 
 
 def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.ndarray, falls: dict[str, np.ndarray],
-                      path: str | Path | None = None, title: str = "") -> Any:
+                      path: str | Path | None = None, title: str = "", push_fraction: np.ndarray | None = None,
+                      bands: tuple[float, ...] = (0.0, 0.5, 0.75, 0.9, 1.0)) -> Any:
     """Fall probability against the push amplitude |F| [N] and against the payload mass [kg], one
     line per policy (``falls[label]``: fell per draw), with the physical floor (the share of draws
-    no controller survives) dashed. Saved to ``path`` if given; returns the figure (closed once saved)."""
+    no controller survives) dashed; with ``push_fraction`` (|F| over each draw's own limit), a
+    third panel of the fall rate per band of it, each with its Wilson 95 % interval. Saved to
+    ``path`` if given; returns the figure (closed once saved)."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    n = 2 if push_fraction is None else 3
+    fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.5), sharey=True)
     panels = ((axes[0], np.abs(push), np.linspace(0.0, 30.0, 13), "push amplitude |F| [N] (0.1 s at the top)"),
               (axes[1], payload, np.linspace(0.0, 3.0, 7), "payload mass [kg]"))
     for ax, x, edges, xlabel in panels:
@@ -129,6 +133,30 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
                 label="physical floor (no controller survives)")
         ax.set_xlabel(xlabel)
         ax.set_ylim(-0.02, 1.02)
+        ax.grid(True, alpha=0.3)
+    if push_fraction is not None:
+        from scipy.stats import binomtest
+
+        ax = axes[2]
+        frac = np.asarray(push_fraction, dtype=float)
+        edges = np.array([*bands, max(float(frac.max()), bands[-1]) + 1e-9])
+        which = np.clip(np.searchsorted(edges, frac, side="right") - 1, 0, len(edges) - 2)
+        names = [f"<{edges[1]:g}", *(f"{a:g}-{b:g}" for a, b in zip(edges[1:-2], edges[2:-1], strict=True)),
+                 f">={edges[-2]:g}"]
+        width = 0.8 / max(len(falls), 1)
+        for j, (label, fell) in enumerate(falls.items()):
+            fell = np.asarray(fell, dtype=bool)
+            rate, low, high = [], [], []
+            for b in range(len(names)):
+                k, m = int(fell[which == b].sum()), int((which == b).sum())
+                ci = binomtest(k, max(m, 1)).proportion_ci(method="wilson") if m else None
+                rate.append(k / m if m else np.nan)
+                low.append(rate[-1] - ci.low if ci else 0.0)
+                high.append(ci.high - rate[-1] if ci else 0.0)
+            ax.errorbar(np.arange(len(names)) + (j - (len(falls) - 1) / 2) * width, rate, yerr=[low, high],
+                        fmt="o", ms=4, capsize=2, label=label)
+        ax.set_xticks(np.arange(len(names)), names)
+        ax.set_xlabel("push / the draw's push limit (>= 1: beyond the floor)")
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("fall probability")
     axes[1].legend(fontsize=8, loc="upper left")

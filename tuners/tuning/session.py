@@ -15,7 +15,7 @@ import numpy as np
 
 import twsbr_gym
 from controllers.spec import ControllerSpec
-from tuners.evaluation import benchmark_episodes, succeeded
+from tuners.evaluation import NOMINAL, benchmark_episodes, nominal_ise, succeeded
 from tuners.figures.worker import FigureWorker
 from tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
 from tuners.runtime.files import load_checkpoint, save_checkpoint
@@ -214,6 +214,7 @@ class TuningRun:
         tr, per_episode = benchmark_episodes(policy, s.max_voltage)
         metric = dict(per_episode["theta0=0.1"])
         metric["ise_rest"] = per_episode["rest"]["ise"]
+        metric["ise_back"] = nominal_ise(policy, checked=False, max_voltage=s.max_voltage)[NOMINAL[3]]  # -1 m, same lean
         metric["success"] = succeeded([e["fell"] for e in per_episode.values()],
                                       [e["final_error"] for e in per_episode.values()])
         label = f"{spec.label} tuned by {s.algo}"
