@@ -219,3 +219,18 @@ def test_an_engine_that_is_not_installed_is_refused_before_any_folder(tmp_path):
     out = cli("evaluate", "--controller", "lqr", "--executor", "ray", "--out", str(tmp_path / "e"), check=False)
     assert out.returncode == 2 and out.stderr.strip().splitlines() == [out.stderr.strip()]
     assert "--executor: ray needs the ray extra" in out.stderr and not (tmp_path / "e").exists()
+
+
+@pytest.mark.parametrize(("algo", "option", "message"), [
+    ("mpso", "c1=nan", "option c1 of mpso must be a finite number, got 'nan'"),
+    ("mpso", "c1=abc", "option c1 of mpso must be a finite number, got 'abc'"),
+    ("mpso", "c1=[1]", "option c1 of mpso must be a finite number, got [1]"),
+    ("mpso", "c1=true", "option c1 of mpso must be a finite number, got True"),
+    ("mcs", "pa=abc", "option pa of mcs must be a finite number, got 'abc'"),
+    ("mcs", "inertia=3", "option inertia of mcs must be a string, got 3"),
+])
+def test_an_optimiser_option_is_taken_as_given_or_refused_in_one_line(algo, option, message, tmp_path, capsys):
+    rc = main(["tune", "--algo", algo, "--option", option, "--iterations", "1", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.strip() == f"twsbr: error: --option: {message}"
+    assert not (tmp_path / "run").exists()

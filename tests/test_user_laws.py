@@ -253,3 +253,4 @@ def test_a_user_law_tunes_resumes_after_sigkill_and_is_judged_and_an_edit_is_ref
         assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
         assert f"{law_file} has changed since this run recorded it" in out.stderr
     assert not (tmp_path / "after").exists()
+

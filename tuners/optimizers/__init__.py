@@ -15,6 +15,8 @@ random     25          40          n (1 + T) = 1,025    uniform random search (t
 
 from __future__ import annotations
 
+import inspect
+import math
 from typing import Any
 
 from tuners.optimizers.base import Optimizer, Result, inertia_schedule, lockstep_minimize, sanitize_costs
@@ -68,6 +70,24 @@ def optimizer_options(algo: str) -> tuple[str, ...]:
     return _entry(algo).options
 
 
+def _check_option(cls: type, algo: str, name: str, value: Any) -> None:
+    """A value taken as given: of the type of the option's default (a number is a finite int or
+    float, never a bool; a string a string), else one line naming the option."""
+    param = inspect.signature(cls.__init__).parameters.get(name)
+    if param is None or param.default is inspect.Parameter.empty or param.default is None:
+        return  # a library's own option (pycma checks it) or one without a typed default
+    default = param.default
+    if isinstance(default, bool):
+        ok, kind = isinstance(value, bool), "true or false"
+    elif isinstance(default, int | float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        kind = "a finite number"
+    else:
+        ok, kind = isinstance(value, type(default)), "a string" if isinstance(default, str) else type(default).__name__
+    if not ok:
+        raise ValueError(f"option {name} of {algo} must be {kind}, got {value!r}")
+
+
 def make_optimizer(algo: str, lower: Any, upper: Any, *, iterations: int | None = None,
                    population: int | None = None, seed: int | None = 0, options: dict[str, Any] | None = None
                    ) -> Optimizer:
@@ -76,6 +96,8 @@ def make_optimizer(algo: str, lower: Any, upper: Any, *, iterations: int | None 
     must know them)."""
     cls = _entry(algo)
     kw = dict(options or {})
+    for name, value in kw.items():
+        _check_option(cls, algo, name, value)
     if cls.library_options:
         kw = {**{k: kw.pop(k) for k in list(kw) if k in cls.options}, "options": kw}
     else:
