@@ -30,6 +30,11 @@ def load_params_file(path: Path) -> dict[str, Any]:
         fail(f"--params: {exc}")
     if not isinstance(data, dict) or not ("best_params" in data or "params" in data):
         fail(f"--params: {path} has no 'best_params' (a twsbr tune result.json) or 'params' key")
+    values = data.get("best_params", data.get("params"))
+    if not isinstance(values, dict | list):
+        fail(f"--params: {path}: its parameters must be a table of name: value (or a list), got {values!r}")
+    if "switching" in data and not isinstance(data["switching"], bool):
+        fail(f"--params: {path}: switching must be true or false, got {data['switching']!r}")
     return data
 
 

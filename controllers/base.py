@@ -91,6 +91,9 @@ class ParameterSpace:
         missing = [n for n in self.names if n not in values]
         if missing:
             raise ValueError(f"missing parameter(s) {missing}; expected {list(self.names)}")
+        for n in self.names:  # taken as given: true is not 1.0, "9.6" is not 9.6
+            if isinstance(values[n], bool) or not isinstance(values[n], int | float):
+                raise ValueError(f"parameter {n} must be a number, got {values[n]!r}")
         return np.array([float(values[n]) for n in self.names])
 
     def to_dict(self) -> dict[str, Any]:

@@ -192,7 +192,7 @@ def test_help_version_and_no_command():
 
 @pytest.mark.parametrize("args, needle", [
     (["simulate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
-    (["tune", "--seed", "-1"], "--seed: must be an integer >= 0"),
+    (["tune", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
     (["evaluate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**40)"),
     (["train-ppo", "--seed", "-1"], "--seed: must be an integer in [0, 2**32)"),
 ])
@@ -234,3 +234,27 @@ def test_an_optimiser_option_is_taken_as_given_or_refused_in_one_line(algo, opti
     err = capsys.readouterr().err
     assert rc == 2 and err.strip() == f"twsbr: error: --option: {message}"
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(("data", "message"), [
+    ({"controller": "sfsmc", "switching": "no", "params": {"K1": 9.6, "K2": 20.1, "K3": 522.1, "K4": 145.0,
+                                                            "lambda_x": 0.96, "k_x": 40.0}},
+     "switching must be true or false, got 'no'"),
+    ({"params": {"K1": True, "K2": 20.1, "K3": 522.1, "K4": 145.0, "lambda_x": 0.96, "k_x": 40.0}},
+     "parameter K1 must be a number, got True"),
+    ({"params": None}, "its parameters must be a table of name: value (or a list), got None"),
+])
+def test_a_params_file_is_taken_as_given(data, message, tmp_path, capsys):
+    (tmp_path / "p.json").write_text(json.dumps(data))
+    rc = main(["simulate", "--controller", "sfsmc", "--params", str(tmp_path / "p.json"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+def test_a_seed_beyond_2_63_and_a_bool_voltage_are_refused(tmp_path, capsys):
+    import gymnasium as gym
+
+    assert main(["tune", "--seed", str(2**64), "--iterations", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "--seed: must be an integer in [0, 2**63), got 18446744073709551616" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"max_voltage must be a number, got True"):
+        gym.make("TWSBR-v0", max_voltage=True)

@@ -130,6 +130,8 @@ BATCHED_RULE = make_step_rule(np.where, np.minimum, np.maximum)
 
 
 def _positive(name: str, value: Any) -> float:
+    if isinstance(value, bool | np.bool_) or isinstance(value, str):  # taken as given: True is not 1 V
+        raise ValueError(f"{name} must be a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -64,8 +64,8 @@ class TuneSettings:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise InvalidArgument(name, f"must be an integer >= {low}, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise InvalidArgument("seed", f"must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**63:
+            raise InvalidArgument("seed", f"must be an integer in [0, 2**63), got {self.seed!r}")
         if self.objective not in OBJECTIVES:
             raise InvalidArgument.unknown("objective", self.objective, OBJECTIVES)
         if not (isinstance(self.max_voltage, int | float) and math.isfinite(self.max_voltage) and self.max_voltage > 0):
