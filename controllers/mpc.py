@@ -211,6 +211,8 @@ class MPC(Policy):
     def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
         self.problems = [_problem(tuple(float(v) for v in row), self.max_voltage) for row in self.theta]
+        groups = np.unique(self.theta, axis=0, return_inverse=True)[1].ravel()  # found once, not every step
+        self._groups = [(self.problems[int(at[0])], at) for at in (np.flatnonzero(groups == g) for g in np.unique(groups))]
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
         s_ref = np.column_stack([obs[:, 4], obs[:, 5], np.zeros(len(obs)), np.zeros(len(obs))])
@@ -218,10 +220,8 @@ class MPC(Policy):
         if len(self.problems) == 1:
             return self.problems[0].solve(e0, s_ref)[:, 0] * self.max_voltage
         out = np.empty(len(obs))
-        rows = np.unique(self.theta, axis=0, return_inverse=True)[1].ravel()
-        for g in np.unique(rows):  # the rows of one parameter row share one Hessian
-            at = np.flatnonzero(rows == g)
-            out[at] = self.problems[at[0]].solve(e0[at], s_ref[at])[:, 0]
+        for problem, at in self._groups:  # the rows of one parameter row share one Hessian
+            out[at] = problem.solve(e0[at], s_ref[at])[:, 0]
         return out * self.max_voltage
 
 

@@ -4,9 +4,8 @@ Each row is one policy of one ``result.json``: its fall rate with the Wilson 95 
 fall rate on the survivable and on the causally survivable draws, both floors (the share of draws
 no controller with the voltage limit survives, and no controller that answers one period late),
 the ISE [m^2 s] of the +1 m and -1 m steps from theta0 = 0.1 and of the -1 m step from rest,
-the policy's own wall time per env-step, and the command that made the file (numbered
-below the table). Rows are
-ordered by fall rate, then by the +1 m ISE. Files judged on other draws (another count or seed)
+the policy's own wall time per env-step, and the command that made the file (numbered below the
+table). Rows are ordered by fall rate, then by the +1 m ISE. Files judged on other draws (another count or seed)
 are refused: a leaderboard compares policies on the same draws or not at all.
 
 :func:`render` is a pure function of the files' contents: the same files give the same bytes.
