@@ -35,7 +35,59 @@ __all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folde
            "reject_with_resume", "UsageFailure", "SCHEMA_VERSION", "CLAIM", "release_unused_folders"]
 
 SCHEMA_VERSION = 1
-console = Console(stderr=True, soft_wrap=True)
+
+
+def _silence(fd: int) -> None:
+    """Point ``fd`` at ``/dev/null``: writes to a stream whose reader has gone vanish quietly."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    except OSError:
+        pass
+
+
+class _Stderr:
+    """The console's stream: ``sys.stderr`` as it is at each write (a test's capture, a stream
+    reopened at start-up). A reader that goes away (``2>&1 | head``, a closed terminal) silences
+    it: the run goes on and writes its files, where rich would end the process with exit 1."""
+
+    lost = False
+
+    def write(self, text: str) -> int:
+        if not self.lost:
+            try:
+                return sys.stderr.write(text)
+            except (OSError, ValueError, AttributeError):  # EPIPE, EIO, a closed file, no stderr at all
+                self._lose()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.lost:
+            try:
+                sys.stderr.flush()
+            except (OSError, ValueError, AttributeError):
+                self._lose()
+
+    def _lose(self) -> None:
+        self.lost = True
+        _silence(2)
+
+    def isatty(self) -> bool:
+        try:
+            return not self.lost and sys.stderr.isatty()
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    def fileno(self) -> int:
+        return sys.stderr.fileno()
+
+    @property
+    def encoding(self) -> str:
+        return getattr(sys.stderr, "encoding", None) or "utf-8"
+
+
+console = Console(file=_Stderr(), soft_wrap=True)
 
 
 class UsageFailure(Exception):
@@ -52,7 +104,8 @@ def choice(option: str, value: str, allowed: list[str] | tuple[str, ...]) -> str
     return value
 
 
-_FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo", "policy": "--controller", "results": "RESULTS"}
+_FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo", "policy": "--controller", "results": "RESULTS",
+          "solver": "--controller"}
 
 invocation: list[str] = []
 """The arguments of the running command line (set by :func:`cli.main.main`): what a result
@@ -69,10 +122,26 @@ def flag(argument: str) -> str:
     return _FLAGS.get(argument, "--" + argument.replace("_", "-"))
 
 
+emitted: list[bool] = []
+"""Whether this command has printed its JSON document (a failure then prints none)."""
+last_error: list[str] = []
+"""The one line of the command's failure, for its ``--json`` error document."""
+
+
 def emit(data: dict[str, Any]) -> None:
-    """The one JSON document on stdout."""
-    sys.stdout.write(json.dumps(jsonable({"schema_version": SCHEMA_VERSION, **data}), allow_nan=False) + "\n")
-    sys.stdout.flush()
+    """The one JSON document on stdout. If stdout's reader has gone, the document is dropped (the
+    run's files are already written) and the command still ends with its own code."""
+    emitted.append(True)
+    text = json.dumps(jsonable({"schema_version": SCHEMA_VERSION, **data}), allow_nan=False) + "\n"
+    try:
+        sys.stdout.write(text)
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        try:
+            _silence(sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        console.print("stdout is closed: the JSON document was not delivered (the run's files are complete)")
 
 
 def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
@@ -93,16 +162,57 @@ makes two runs on one folder impossible, whatever their timing."""
 _claimed: list[tuple[Path, bool]] = []
 
 
+_locks: list[int] = []
+"""The claim files this process holds locked (``flock``), open until :func:`release_locks`; the
+kernel drops a lock when its process dies however it dies, so no lock outlives its run."""
+
+
+def _lock(fd: int) -> bool:
+    """Lock the open claim file for this process (exclusive, not waiting); False if another
+    process holds it. Where ``fcntl`` is missing (Windows) the exclusive claim is the only guard."""
+    try:
+        import fcntl
+    except ImportError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    _locks.append(fd)
+    return True
+
+
+def release_locks() -> None:
+    """End of a command: let go of every folder this process locked."""
+    while _locks:
+        try:
+            os.close(_locks.pop())
+        except OSError:
+            pass
+
+
 def _claim(folder: Path, created: bool) -> None:
     try:
-        fd = os.open(folder / CLAIM, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        fd = os.open(folder / CLAIM, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o644)
     except FileExistsError:
         fail(f"--out: {folder} is in use by another run; choose a new folder (runs are never shared)")
     except OSError as exc:
         fail(f"--out: cannot write in {folder} ({exc.strerror})")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(f"{os.getpid()}\n")
+    _lock(fd)  # new and ours: free
+    os.write(fd, f"{os.getpid()}\n".encode())
     _claimed.append((folder, created))
+
+
+def lock_for_resume(folder: Path) -> None:
+    """``--resume DIR``: take the folder's lock, the one its first run held while it ran, so that
+    a second resume, or a resume while the first run still runs, is refused with one line."""
+    try:
+        fd = os.open(folder / CLAIM, os.O_CREAT | os.O_RDWR, 0o644)
+    except OSError as exc:
+        fail(f"--resume: cannot open {folder / CLAIM} ({exc.strerror or exc})")
+    if not _lock(fd):
+        os.close(fd)
+        fail(f"--resume: {folder} is in use by another twsbr process (a run or a resume); wait for it to end")
 
 
 def run_folder(command: str, out: Path | None) -> Path:

@@ -10,8 +10,20 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import command_line, console, emit, erased_on_refusal, fail, fmt, run_folder, versions, write_json
-from cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy
+from cli.common import (
+    command_line,
+    console,
+    emit,
+    erased_on_refusal,
+    fail,
+    fmt,
+    lock_for_resume,
+    reject_with_resume,
+    run_folder,
+    versions,
+    write_json,
+)
+from cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from controllers.registry import FAMILIES
 from tuners.evaluation import (
     MAX_DRAWS,
@@ -26,7 +38,7 @@ from tuners.evaluation import (
 )
 from tuners.figures.plots import robustness_figure
 from tuners.runtime.executors import check_executor, open_executor
-from tuners.runtime.files import atomic_write
+from tuners.runtime.files import atomic_write, read_json
 from tuners.runtime.tasks import run_saved_tasks
 
 HELP = """Monte-Carlo robustness: every policy on the same N draws of the suite (payload U(0, 3) kg,
@@ -51,6 +63,10 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
     labels: set[str] = set()
     for k, name in enumerate(controllers):
         source = params[k] if params else None
+        volts = recorded_voltage(source)
+        if volts is not None and volts != 24.0:
+            fail(f"--params: {source} was tuned at {volts:g} V; the Monte-Carlo suite judges every policy at 24 V "
+                 f"(simulate it at its own limit: twsbr simulate --params {source})")
         policy, spec, where = build_policy(name, variant, source, 24.0)
         short = "/".join(Path(source).parts[-2:]) if source and Path(source).exists() else (source or "default")
         fixed = "law" in where and spec is None  # a user's policy without parameters: its name alone
@@ -67,6 +83,29 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
     return refs
 
 
+PLAN = "evaluate.json"
+"""What an evaluation will compute, written before its first chunk: ``--resume`` reads it back."""
+
+
+def _resumed(folder: Path) -> tuple[dict | None, Path]:
+    """The plan of an interrupted evaluation in ``folder``, its lock taken; ``(None, folder)`` if
+    it is finished (its result.json is left as it is)."""
+    try:
+        plan = read_json(folder / PLAN, "evaluation plan")
+        if plan.get("command") != "evaluate" or not isinstance(plan.get("policies"), list):
+            raise ValueError("not an evaluation plan")
+        for p in plan["policies"]:
+            PolicyRef.from_dict({k: v for k, v in p.items() if k != "source"})
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        fail(f"--resume: {folder} is not an interrupted `twsbr evaluate` folder ({exc})")
+    lock_for_resume(folder)
+    if (folder / "result.json").is_file():
+        console.print(f"{folder} is a finished evaluation; nothing to resume (its result.json is unchanged)")
+        return None, folder
+    console.print(f"resuming {folder}: {len(list((folder / 'tasks').glob('*.json')))} chunk(s) done")
+    return plan, folder
+
+
 def band_table(summary: dict) -> Table:
     """Falls per band of push size (a fraction of each draw's push limit), with the draws in each."""
     t = Table(title="falls by push / the draw's push limit")
@@ -80,7 +119,8 @@ def band_table(summary: dict) -> Table:
     return t
 
 
-def evaluate(controller: list[str] = typer.Option(None, "--controller",
+def evaluate(ctx: typer.Context,
+             controller: list[str] = typer.Option(None, "--controller",
                                                   help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
              variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
              params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
@@ -91,25 +131,49 @@ def evaluate(controller: list[str] = typer.Option(None, "--controller",
              workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
              address: str = typer.Option(None, "--address", help="join an existing dask scheduler / ray cluster"),
              out: Path = typer.Option(None, "--out", help="run folder (default runs/evaluate-<timestamp>)"),
+             resume: Path = typer.Option(None, "--resume", help="continue an interrupted evaluation in its folder "
+                                                                "(its finished chunks are kept)"),
              json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     check_executor(executor, workers, address)
-    if not 1 <= monte_carlo <= MAX_DRAWS:
-        fail(f"--monte-carlo: must be an integer in [1, {MAX_DRAWS:,}], got {monte_carlo}")
-    if not 1 <= chunk <= 10_000:
-        fail(f"--chunk: must be an integer in [1, 10000], got {chunk}")
-    evaluation_draw_seeds(seed, monte_carlo)  # refuses a bad --seed before any folder exists
-    refs = _policies(list(controller or []), list(params or []), variant)
-    policies = [r for r, _ in refs]
-    tasks = monte_carlo_tasks(policies, monte_carlo, seed, chunk)
-    # the nominal episodes first: a policy that cannot act is refused before any folder exists
-    nominal = {ref.label: nominal_ise(ref.build(), ref.label) for ref in policies}
-    folder = run_folder("evaluate", out)
+    if resume is not None:
+        if out is not None:
+            fail("--resume: continues in its own folder; do not pass --out with it")
+        reject_with_resume(ctx, keep=("executor", "workers", "address"))
+        plan, folder = _resumed(resume)
+        if plan is None:
+            return
+    else:
+        if not 1 <= monte_carlo <= MAX_DRAWS:
+            fail(f"--monte-carlo: must be an integer in [1, {MAX_DRAWS:,}], got {monte_carlo}")
+        if not 1 <= chunk <= 10_000:
+            fail(f"--chunk: must be an integer in [1, 10000], got {chunk}")
+        evaluation_draw_seeds(seed, monte_carlo)  # refuses a bad --seed before any folder exists
+        refs = _policies(list(controller or []), list(params or []), variant)
+        # the nominal episodes first: a policy that cannot act is refused before any folder exists
+        nominal = {ref.label: nominal_ise(ref.build(), ref.label) for ref, _ in refs}
+        plan = {"schema_version": 1, "command": "evaluate", "command_line": command_line(),
+                "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor},
+                "policies": [{**r.to_dict(), "source": src} for r, src in refs], "nominal_ise": nominal}
+        folder = run_folder("evaluate", out)
+        write_json(folder / PLAN, plan)
+    settings = plan["settings"]
+    monte_carlo, seed = settings["draws"], settings["seed"]
+    policies = [PolicyRef.from_dict({k: v for k, v in p.items() if k != "source"}) for p in plan["policies"]]
+    tasks = monte_carlo_tasks(policies, monte_carlo, seed, settings["chunk"])
     with Progress(TextColumn("[bold]Monte-Carlo draws"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console, transient=False) as bar:
         task = bar.add_task("draws", total=monte_carlo)
-        with open_executor(executor, workers, address) as pool, erased_on_refusal(bar):
-            results = run_saved_tasks(tasks, run_mc_task, folder, pool, log=lambda m: None,
-                                      on_done=lambda r: bar.advance(task, r["task"]["count"]))
+        try:
+            with open_executor(executor, workers, address) as pool, erased_on_refusal(bar):
+                results = run_saved_tasks(tasks, run_mc_task, folder, pool, log=lambda m: None,
+                                          on_done=lambda r: bar.advance(task, r["task"]["count"]))
+        except KeyboardInterrupt:
+            bar.stop()
+            done = len(list((folder / "tasks").glob("*.json")))
+            console.print(f"interrupted after {done} of {len(tasks)} chunks; resume with: twsbr evaluate --resume "
+                          f"{folder}")
+            raise SystemExit(130) from None
+    nominal = plan["nominal_ise"]
     summary = summarize_mc(results, timing=True)
     for label, ise in nominal.items():
         summary["policies"][label]["nominal_ise"] = ise
@@ -125,10 +189,9 @@ def evaluate(controller: list[str] = typer.Option(None, "--controller",
                       [d["beyond_floor"] for d in draws], falls, folder / "robustness.png",
                       title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}",
                       push_fraction=[d["push_fraction"] for d in draws])
-    settings = {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor}
-    result = {"schema_version": 1, "command": "evaluate", "command_line": command_line(), "settings": settings,
-              "policies": [{**r.to_dict(), "source": src} for r, src in refs], "summary": summary,
-              "versions": versions(), "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/"},
+    result = {"schema_version": 1, "command": "evaluate", "command_line": plan["command_line"], "settings": settings,
+              "policies": plan["policies"], "summary": summary, "versions": versions(),
+              "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/", "plan": PLAN},
               "folder": str(folder)}
     write_json(folder / "result.json", result)
     t = Table(title=f"{monte_carlo} draws; floor {summary['floor']:.3f}, causal floor {summary['floor_causal']:.3f} "

@@ -1,26 +1,83 @@
-"""How the ``twsbr`` process ends: its exit code, one line and 130 for Ctrl-C however it lands."""
+"""How the ``twsbr`` process ends: its exit code, one line and 130 for Ctrl-C however it lands.
+
+SIGTERM (what schedulers, ``docker stop``, ``timeout`` and systemd send) and SIGHUP (a closed
+terminal or session) act as Ctrl-C does: they raise ``KeyboardInterrupt`` where the program is,
+so every command stops at its safe point, leaves its checkpoint and prints its resume line; the
+process then ends with 128 + the signal's number (143 for SIGTERM, 129 for SIGHUP), as a shell
+reports a process that signal ended. A second such signal during that shutdown is ignored (the
+scheduler's SIGKILL, if it comes, is the hard stop).
+"""
 
 from __future__ import annotations
 
+import signal
 import sys
 from collections.abc import Callable
+from typing import Any
 
 INTERRUPTED = 130  # 128 + SIGINT, as shells report a run stopped by Ctrl-C
+STOPPING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+"""The signals that stop a run as Ctrl-C does."""
+
+received: list[int] = []
+"""The stopping signals this process has received (the first decides the exit code)."""
+
+
+def _stop(signum: int, frame: Any) -> None:
+    received.append(signum)
+    if len(received) == 1:
+        raise KeyboardInterrupt
+
+
+def install_signal_handlers() -> None:
+    """SIGTERM and SIGHUP raise ``KeyboardInterrupt`` (once), as Ctrl-C does."""
+    for sig in STOPPING_SIGNALS:
+        signal.signal(sig, _stop)
+
+
+def exit_code(code: Any) -> Any:
+    """The process's exit code: a run stopped by SIGTERM or SIGHUP ends with 128 + its number."""
+    if code == INTERRUPTED and received:
+        return 128 + received[0]
+    return code
+
+
+def guard_streams() -> None:
+    """Standard streams the process was started without (``2>&-``) are opened on ``/dev/null``:
+    otherwise the first file the run opens would take descriptor 2 and receive every message
+    meant for stderr."""
+    import os
+
+    for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+            setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))  # noqa: SIM115
 
 
 def finish(main: Callable[[], int | None]) -> None:
     """Run ``main`` and end the process with its code: Ctrl-C outside it ends with one line and
-    130, a command's own ``SystemExit`` (e.g. 130 once it has saved its state) with its code."""
+    130, a command's own ``SystemExit`` (e.g. 130 once it has saved its state) with its code; a
+    run stopped by SIGTERM or SIGHUP with 143 or 129."""
+    guard_streams()
+    install_signal_handlers()
     try:
         code = main()
     except KeyboardInterrupt:
-        print("twsbr: interrupted", file=sys.stderr)
+        try:
+            print("twsbr: interrupted", file=sys.stderr)
+        except (OSError, ValueError):  # stderr closed
+            pass
         code = INTERRUPTED
     except SystemExit as exc:
         code = exc.code
     if code == INTERRUPTED:
         _forget_the_interrupt()
-    sys.exit(code)
+    sys.exit(exit_code(code))
 
 
 def _forget_the_interrupt() -> None:

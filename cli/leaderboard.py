@@ -2,29 +2,44 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import typer
 from rich.table import Table
 
 from cli.common import command_line, console, emit, fail
-from tuners.leaderboard import MARKER, read_rows, render
+from tuners.leaderboard import MARKER, figure_png, made_here, read_rows, render
 from tuners.runtime.files import atomic_write
 
 
 def leaderboard(results: list[Path] = typer.Argument(None, help="result.json files of twsbr evaluate"),
                 out: Path = typer.Option(None, "--out", help="write the Markdown page here (a page this command "
                                                              "made before is replaced; any other file is refused)"),
+                figure: Path = typer.Option(None, "--figure", help="write the Pareto plot (ISE against falls, "
+                                                                   "Wilson intervals, both floors) to this .png"),
                 json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Rank the policies of evaluate results (same draws): fall rate [95 % CI] beside the floor, ISEs,
-    time per step and the command that made each row; --out writes the Markdown page."""
+    time per step and the command that made each row; --out writes the Markdown page, --figure
+    the Pareto plot."""
     rows, shared = read_rows(list(results or []))
     if out is not None:
         if out.is_dir() or (out.exists() and not out.read_text(errors="replace").startswith(MARKER)):
             fail(f"--out: {out} exists and is not a page twsbr leaderboard made; choose another file")
         if not out.parent.is_dir():
             fail(f"--out: no folder {out.parent}")
-        atomic_write(out, render(rows, shared, command_line()).encode())
+    if figure is not None:
+        if figure.suffix.lower() != ".png":
+            fail(f"--figure: a .png file, got {figure}")
+        if figure.is_dir() or (figure.exists() and not made_here(figure)):
+            fail(f"--figure: {figure} exists and is not a figure twsbr leaderboard made; choose another file")
+        if not figure.parent.is_dir():
+            fail(f"--figure: no folder {figure.parent}")
+    if out is not None:
+        link = None if figure is None else Path(os.path.relpath(figure.resolve(), out.resolve().parent)).as_posix()
+        atomic_write(out, render(rows, shared, command_line(), link).encode())
+    if figure is not None:
+        atomic_write(figure, figure_png(rows, shared))
     t = Table(title=f"{shared['draws']} draws of seed {shared['seed']}; floor {shared['floor']:.3f}")
     for col, just in (("policy", "left"), ("falls", "right"), ("95 % CI", "right"), ("survivable", "right"),
                       ("ISE +1 m", "right"), ("ISE -1 m", "right")):
@@ -34,7 +49,9 @@ def leaderboard(results: list[Path] = typer.Argument(None, help="result.json fil
         t.add_row(r["policy"], f"{r['fall_rate']:.3f}", f"{lo:.3f}-{hi:.3f}", f"{r['fall_rate_survivable']:.3f}",
                   f"{r['ise_step']:.4f}", f"{r['ise_back']:.4f}")
     console.print(t)
-    if out is not None:
-        console.print(f"wrote {out}")
+    for written in (out, figure):
+        if written is not None:
+            console.print(f"wrote {written}")
     if json_out:
-        emit({"command": "leaderboard", **shared, "rows": rows, "out": str(out) if out else None})
+        emit({"command": "leaderboard", **shared, "rows": rows, "out": str(out) if out else None,
+              "figure": str(figure) if figure else None})

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
-from cli.common import fail
+from cli.common import fail, flag
 from controllers.base import Policy
 from controllers.registry import FAMILIES, controller_kinds, members
 from controllers.spec import ControllerSpec
@@ -36,6 +37,19 @@ def load_params_file(path: Path) -> dict[str, Any]:
     if "switching" in data and not isinstance(data["switching"], bool):
         fail(f"--params: {path}: switching must be true or false, got {data['switching']!r}")
     return data
+
+
+def recorded_voltage(params: str | None) -> float | None:
+    """The amplifier limit [V] a tune result.json was tuned at (its ``settings.max_voltage``), or
+    None for a preset, a model file or a file that records none."""
+    if params is None or Path(params).suffix != ".json" or not Path(params).is_file():
+        return None
+    volts = (load_params_file(Path(params)).get("settings") or {}).get("max_voltage")
+    if volts is None:
+        return None
+    if isinstance(volts, bool) or not isinstance(volts, int | float) or not math.isfinite(volts) or volts <= 0:
+        fail(f"--params: {params}: settings.max_voltage must be a number > 0 V, got {volts!r}")
+    return float(volts)
 
 
 def _saved_spec(data: dict[str, Any], path: str, asked: ControllerSpec, variant: str | None) -> ControllerSpec:
@@ -127,7 +141,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
             values = spec.space.from_dict(values)
         policy: Policy = spec.build(values, max_voltage=max_voltage)
     except InvalidArgument as exc:
-        fail(f"--params: {exc.detail}")
+        fail(f"{flag(exc.argument) if exc.argument == 'solver' else '--params'}: {exc.detail}")
     except ValueError as exc:
         fail(f"--params: {exc}")
     if spec.family.source is not None:

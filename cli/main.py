@@ -10,10 +10,10 @@ import typer
 
 import twsbr_gym
 from cli import common
-from cli.common import UsageFailure, discard_claimed_folders, flag, release_unused_folders
+from cli.common import UsageFailure, discard_claimed_folders, flag, release_locks, release_unused_folders
 from cli.evaluate import HELP as EVALUATE_HELP
 from cli.evaluate import evaluate
-from cli.exiting import INTERRUPTED, finish
+from cli.exiting import INTERRUPTED, exit_code, finish
 from cli.info import info
 from cli.leaderboard import leaderboard
 from cli.reproduce import reproduce
@@ -68,6 +68,29 @@ def main(argv: list[str] | None = None) -> int:
     if not argv:  # no command: the normal help, as `twsbr --help` prints it
         argv = ["--help"]
     common.invocation[:] = argv
+    common.emitted.clear()
+    common.last_error.clear()
+    try:
+        try:
+            code = _run(argv)
+        except SystemExit as exc:  # a command that saved its state and chose its code (130 after Ctrl-C)
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        if code and "--json" in argv and not common.emitted:  # a failure is a document too
+            _error_document(argv, code)
+        return code
+    finally:
+        release_locks()
+
+
+def _error_document(argv: list[str], code: int) -> None:
+    """Under ``--json``, the one document of a failed or interrupted run: its code and the line
+    stderr got (a pipeline reading stdout learns why there is no result)."""
+    command = next((a for a in argv if not a.startswith("-")), None)
+    message = common.last_error[-1] if common.last_error else "interrupted" if code == INTERRUPTED else "failed"
+    common.emit({"command": command, "error": {"code": exit_code(code), "message": message}})
+
+
+def _run(argv: list[str]) -> int:
     try:
         rc = app(args=argv, standalone_mode=False, prog_name="twsbr")
     except UsageFailure as exc:
@@ -102,6 +125,7 @@ def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:
     """Print one line on stderr, release a run folder nothing was written to, return the code.
     Control characters of the message (a file name given as ``$'\\r'``) are printed escaped."""
     release_unused_folders()
+    common.last_error.append(_one_line(message))
     try:
         print(f"{prefix}{_one_line(message)}", file=sys.stderr)
     except (OSError, ValueError):  # stderr closed

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from cli.common import console, emit, fail, reject_with_resume, run_folder, write_json
+from cli.common import console, emit, fail, lock_for_resume, reject_with_resume, run_folder, write_json
 from tuners.runtime.executors import check_executor, open_executor
 from twsbr_gym.inputs import read_json
 
@@ -39,6 +39,7 @@ def reproduce(ctx: typer.Context,
             ppo_model = [Path(m) for m in models]
         except (OSError, ValueError, KeyError, TypeError) as exc:
             fail(f"--resume: {resume} is not an interrupted `twsbr reproduce` folder ({type(exc).__name__})")
+        lock_for_resume(resume)
     check_executor(executor, workers, address)
     if seeds < 1 or seeds > 100:
         fail(f"--seeds: must be an integer in [1, 100], got {seeds}")

@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import csv
+import io
+import os
 from pathlib import Path
 
 import numpy as np
 import typer
 
 from cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, versions, vertical_table, write_json
-from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy
+from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from controllers.presets import preset_names
 from controllers.spec import CONTROLLERS
 from controllers.user import CheckedPolicy, action_function
 from tuners.figures.plots import response_figure
+from tuners.runtime.files import atomic_write
 from twsbr_gym import metrics
+from twsbr_gym.errors import shown
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
@@ -25,11 +29,13 @@ def label_of(spec, source) -> str:
 
 
 def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
-    with open(path, "w", newline="") as fh:
+    """The columns as CSV, written atomically: a full disk leaves no truncated file."""
+    with io.StringIO(newline="") as fh:
         w = csv.writer(fh)
         w.writerow(list(columns))
         for row in zip(*columns.values(), strict=True):
             w.writerow([repr(float(v)) for v in row])
+        atomic_write(path, fh.getvalue().encode())
 
 
 PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLERS)
@@ -43,7 +49,8 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
              reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
              theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad] (default: the scenario file's "
                                           "initial_tilt, else 0.1)"),
-             max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
+             max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V] (default: the "
+                                               "limit a --params result.json was tuned at, else 24)"),
              seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
              out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
              json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
@@ -60,9 +67,15 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
         sc = resolve_scenario(scenario)
     except ValueError as exc:
         detail = str(exc)
-        if not scenario.endswith((".json", ".toml")) and not Path(scenario).exists():
-            detail = f"unknown value {scenario!r}; allowed: {', '.join(scenario_names())}"
+        if not scenario.endswith((".json", ".toml")) and not os.path.exists(scenario):
+            detail = f"unknown value {shown(scenario)}; allowed: {', '.join(scenario_names())}"
         fail(f"--scenario: {detail}")
+    # the amplifier limit: the option given > the limit the parameters were tuned at > 24 V
+    recorded = recorded_voltage(params)
+    voltage_source = "option" if ctx.get_parameter_source("max_voltage").name == "COMMANDLINE" else \
+        ("params" if recorded is not None else "default")
+    if voltage_source == "params":
+        max_voltage = recorded
     policy, spec, source = build_policy(controller, variant, params, max_voltage)
     # one rule for a value both an option and the file can set: the option given > the file > the default
     explicit = ctx.get_parameter_source("theta0").name == "COMMANDLINE"
@@ -86,7 +99,8 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
     result = {"command": "simulate", "controller": controller, "variant": spec.variant if spec else None,
               "params": policy.params_dict() if spec else None, "params_source": source,
               "scenario": sc.to_dict(), "reference": env.config.reference.to_dict(), "theta0": theta0,
-              "theta0_source": tilt_source, "max_voltage": max_voltage, "seed": seed, "metrics": m, "versions": versions(),
+              "theta0_source": tilt_source, "max_voltage": max_voltage,
+              "max_voltage_source": voltage_source, "seed": seed, "metrics": m, "versions": versions(),
               "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}
     write_json(folder / "result.json", {"schema_version": 1, **result})
     rows = [(k, ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, "")) for k, v in m.items()]

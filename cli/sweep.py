@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, run_folder, write_json
+from cli.common import console, emit, fail, fmt, lock_for_resume, run_folder, write_json
 from tuners.evaluation import strip_timings
 from tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
 from tuners.runtime.executors import check_executor, open_executor
@@ -32,6 +32,7 @@ def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, 
             data = read_json(resume / "spec.json", "sweep settings")
         except (OSError, ValueError):
             fail(f"--resume: {resume} is not a `twsbr sweep` folder (no readable spec.json)")
+        lock_for_resume(resume)
         folder = resume
     else:
         if spec is None:

@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, reject_with_resume, run_folder, versions, write_json
+from cli.common import console, emit, fail, fmt, lock_for_resume, reject_with_resume, run_folder, versions, write_json
 
 
 def train_ppo(ctx: typer.Context,
@@ -54,6 +54,9 @@ def train_ppo(ctx: typer.Context,
             settings = PPOSettings(**saved)
         except (ValueError, TypeError) as exc:
             fail(f"--resume: {exc}")
+        lock_for_resume(resume)
+        if (resume / "result.json").exists():  # finished while we waited for the lock
+            fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
     limits = None
     if voltage_limit is not None:
         try:

@@ -18,6 +18,7 @@ from cli.common import (
     fail,
     fmt,
     ise_text,
+    lock_for_resume,
     reject_with_resume,
     run_folder,
     vertical_table,
@@ -79,11 +80,12 @@ def tune(ctx: typer.Context,
             fail("--resume: continues in its own folder; do not pass --out with it")
         reject_with_resume(ctx)
         run = TuningRun.resume(resume)
+        lock_for_resume(resume)
         folder = resume
         if (folder / "result.json").is_file():  # a finished run: show it, change nothing
             try:
                 done = read_json(folder / "result.json", "result")
-                show_result(done, folder, json_out)
+                show_result(done, folder, json_out, wrote=False)
             except (ValueError, KeyError, TypeError) as exc:
                 fail(f"--resume: {folder} is finished but its result.json is unreadable ({exc})")
             console.print(f"{folder} is a finished run; nothing to resume (its result.json is unchanged)")
@@ -125,7 +127,7 @@ def tune(ctx: typer.Context,
     show_result(result, folder, json_out)
 
 
-def show_result(result: dict, folder: Path, json_out: bool) -> None:
+def show_result(result: dict, folder: Path, json_out: bool, wrote: bool = True) -> None:
     """The result's tables on stderr (and its JSON document on stdout with ``--json``)."""
     s = TuneSettings.from_dict(result["settings"])
     t = Table(title=f"{s.algo.upper()} / {s.spec.label}: best parameters")
@@ -145,6 +147,10 @@ def show_result(result: dict, folder: Path, json_out: bool) -> None:
         ("chattering", fmt(m["chattering"]), "V/s"), ("best cost", fmt(result["best_cost"], 6), ""),
         ("evaluations", str(result["evaluations"]), ""), ("env-steps", str(result["env_steps"]), ""),
         ("tuning time", f"{result['seconds']:.2f}", "s")]))
-    console.print(f"{'success' if m['success'] else 'NOT successful'}: wrote {folder}/result.json")
+    files = ", ".join(f for f in ("result.json", "checkpoint.json", "convergence.png", "response.png")
+                      if (folder / f).exists())
+    verdict = "success" if m["success"] else "NOT successful"
+    console.print(f"{verdict}: wrote {files} to {folder}" if wrote else
+                  f"{verdict} (a finished run: nothing written; its files are in {folder})")
     if json_out:
         emit({**{k: v for k, v in result.items() if k != "schema_version"}, "folder": str(folder)})

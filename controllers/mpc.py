@@ -26,7 +26,11 @@ before it), which the exact solve makes unnecessary.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import sys
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -38,12 +42,17 @@ from twsbr_gym.dynamics import linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.floor import mode_vector
 
-__all__ = ["MPC", "MPCProblem", "osqp_solution", "DT", "MODE_PENALTY", "MPC_EXTRA_HINT"]
+__all__ = ["MPC", "MPCProblem", "OSQPSolver", "osqp_solution", "SOLVERS", "OSQP_EPS", "DT", "MODE_PENALTY", "MPC_EXTRA_HINT"]
 
 DT = 0.01
 """The control period [s] the model is discretised at (the env's)."""
 MODE_PENALTY = 1e3
 """``rho``: the weight of the squared excess of the mode over its bound."""
+SOLVERS = ("batched", "osqp")
+"""How the QP is solved: the batched exact solve (``mpc``), or OSQP per sub-env, warm-started
+(``mpc:osqp``: the prototype's solver, about 10 times slower here)."""
+OSQP_EPS = 1e-8
+"""OSQP's absolute and relative tolerance in ``mpc:osqp`` (then polished)."""
 
 
 def _discretize(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -164,32 +173,78 @@ class MPCProblem:
 MPC_EXTRA_HINT = "the OSQP reference solver needs osqp: pip install -c constraints.txt -e '.[mpc]'"
 
 
-def osqp_solution(problem: MPCProblem, e0: np.ndarray, s_ref: np.ndarray, eps: float = 1e-10) -> np.ndarray:
-    """The same minimiser ``(n, N)`` from OSQP, one row at a time, on the QP's slack form
-    (``min u'Hu/2 + lin'u + rho/2 |s|^2`` with ``|q_k| / q_max - s_k <= mode_bound``, ``s >= 0``,
-    ``-1 <= u <= 1``): the reference :meth:`MPCProblem.solve` is tested against."""
+@contextlib.contextmanager
+def _c_stdout_silenced() -> Iterator[None]:
+    """File descriptor 1 on ``/dev/null`` for the block: what a C library prints there would
+    otherwise land in a ``--json`` document."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
     try:
-        import osqp
-        import scipy.sparse as sp
-    except ImportError:
-        raise InvalidArgument("solver", MPC_EXTRA_HINT) from None
-    n = problem.horizon
-    eye, zero = np.eye(n), np.zeros((n, n))
-    rho = problem.rho if problem.rho else 1.0
-    big = np.block([[eye, zero], [problem.mode_m, -eye], [-problem.mode_m, -eye], [zero, eye]])
-    hessian = sp.csc_matrix(np.block([[problem.h, zero], [zero, rho * eye]]))
-    lin = e0 @ problem.f.T
-    q0 = e0 @ problem.mode_e.T + (s_ref @ problem.mode_w)[:, None]
-    bound = problem.mode_bound if problem.rho else np.inf
-    out = np.empty((len(e0), n))
-    for i in range(len(e0)):
-        lower = np.concatenate([-np.ones(n), np.full(2 * n, -np.inf), np.zeros(n)])
-        upper = np.concatenate([np.ones(n), bound - q0[i], bound + q0[i], np.full(n, np.inf)])
-        solver = osqp.OSQP()
-        solver.setup(hessian, np.concatenate([lin[i], np.zeros(n)]), sp.csc_matrix(big), lower, upper,
-                     eps_abs=eps, eps_rel=eps, max_iter=400_000, polishing=True, verbose=False)
-        out[i] = solver.solve(raise_error=True).x[:n]
-    return out
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+class OSQPSolver:
+    """OSQP on the slack form of one :class:`MPCProblem` (``min u'Hu/2 + lin'u + rho/2 |s|^2`` with
+    ``|q_k| / q_max - s_k <= mode_bound``, ``s >= 0``, ``-1 <= u <= 1``), one solver per row kept
+    from call to call so that each row warm-starts from its previous solution (the prototype's
+    solver; ``warm=False``: a fresh solver every call).
+
+    Raises :class:`~twsbr_gym.errors.InvalidArgument` (``solver``) if the ``mpc`` extra is missing."""
+
+    def __init__(self, problem: MPCProblem, eps: float = 1e-10, warm: bool = True):
+        try:
+            import osqp
+            import scipy.sparse as sp
+        except ImportError:
+            raise InvalidArgument("solver", MPC_EXTRA_HINT) from None
+        self.osqp, self.problem, self.eps, self.warm = osqp, problem, eps, warm
+        n = problem.horizon
+        eye, zero = np.eye(n), np.zeros((n, n))
+        rho = problem.rho if problem.rho else 1.0
+        self.constraints = sp.csc_matrix(np.block([[eye, zero], [problem.mode_m, -eye], [-problem.mode_m, -eye],
+                                                   [zero, eye]]))
+        self.hessian = sp.csc_matrix(np.block([[problem.h, zero], [zero, rho * eye]]))
+        self.solvers: dict[int, Any] = {}
+
+    def _solver(self, row: int, lin: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Any:
+        solver = self.solvers.get(row) if self.warm else None
+        if solver is None:
+            solver = self.osqp.OSQP()
+            solver.setup(self.hessian, lin, self.constraints, lower, upper, eps_abs=self.eps, eps_rel=self.eps,
+                         max_iter=400_000, polishing=True, verbose=False, warm_starting=True)
+            if self.warm:
+                self.solvers[row] = solver
+        else:
+            solver.update(q=lin, l=lower, u=upper)
+        return solver
+
+    def solve(self, e0: np.ndarray, s_ref: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """The minimiser ``(n, N)``, row ``i`` solved by the solver of ``rows[i]`` (default ``i``)."""
+        problem, n = self.problem, self.problem.horizon
+        lin = e0 @ problem.f.T
+        q0 = e0 @ problem.mode_e.T + (s_ref @ problem.mode_w)[:, None]
+        bound = problem.mode_bound if problem.rho else np.inf
+        out = np.empty((len(e0), n))
+        with _c_stdout_silenced():  # OSQP's polish prints a line on stdout even when not verbose
+            for i in range(len(e0)):
+                lower = np.concatenate([-np.ones(n), np.full(2 * n, -np.inf), np.zeros(n)])
+                upper = np.concatenate([np.ones(n), bound - q0[i], bound + q0[i], np.full(n, np.inf)])
+                solver = self._solver(i if rows is None else int(rows[i]), np.concatenate([lin[i], np.zeros(n)]),
+                                      lower, upper)
+                out[i] = solver.solve(raise_error=True).x[:n]
+        return out
+
+
+def osqp_solution(problem: MPCProblem, e0: np.ndarray, s_ref: np.ndarray, eps: float = 1e-10) -> np.ndarray:
+    """The same minimiser ``(n, N)`` from OSQP, a fresh solver per row: the reference
+    :meth:`MPCProblem.solve` is tested against."""
+    return OSQPSolver(problem, eps, warm=False).solve(e0, s_ref)
 
 
 @functools.lru_cache(maxsize=64)
@@ -208,24 +263,36 @@ class MPC(Policy):
         lower=(0.01, 0.0, 0.0, 1e-3, 0.01, 0.0), upper=(1e5, 1e5, 1e5, 100.0, 1.0, 1.0),
         defaults=preset_params("mpc"))
 
-    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True):
+    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, solver: str = "batched"):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
         self.problems = [_problem(tuple(float(v) for v in row), self.max_voltage) for row in self.theta]
         groups = np.unique(self.theta, axis=0, return_inverse=True)[1].ravel()  # found once, not every step
         self._groups = [(self.problems[int(at[0])], at) for at in (np.flatnonzero(groups == g) for g in np.unique(groups))]
+        if solver not in SOLVERS:
+            raise InvalidArgument("solver", f"one of {list(SOLVERS)}, got {solver!r}")
+        self.solver = solver
+        self._osqp = {id(problem): OSQPSolver(problem, OSQP_EPS) for problem, _ in self._groups} \
+            if solver == "osqp" else {}
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
         s_ref = np.column_stack([obs[:, 4], obs[:, 5], np.zeros(len(obs)), np.zeros(len(obs))])
         e0 = obs[:, :4] - s_ref
-        if len(self.problems) == 1:
+        if len(self.problems) == 1 and not self._osqp:
             return self.problems[0].solve(e0, s_ref)[:, 0] * self.max_voltage
         out = np.empty(len(obs))
-        for problem, at in self._groups:  # the rows of one parameter row share one Hessian
-            out[at] = problem.solve(e0[at], s_ref[at])[:, 0]
+        groups = self._groups if len(self.problems) > 1 else [(self.problems[0], np.arange(len(obs)))]
+        for problem, at in groups:  # the rows of one parameter row share one Hessian
+            if self._osqp:  # one warm-started solver per sub-env
+                out[at] = self._osqp[id(problem)].solve(e0[at], s_ref[at], rows=at)[:, 0]
+            else:
+                out[at] = problem.solve(e0[at], s_ref[at])[:, 0]
         return out * self.max_voltage
 
 
-register_family(Family("mpc", "mpc", "mpc", "MPC", MPC.space,
-                       lambda params=None, max_voltage=24.0, strict=True, phi=1.0: MPC(params, max_voltage=max_voltage,
-                                                                                       strict=strict),
-                       takes_phi=False))
+for _solver in SOLVERS:
+    register_family(Family(
+        "mpc" if _solver == "batched" else f"mpc:{_solver}", "mpc", "mpc" if _solver == "batched" else f"mpc-{_solver}",
+        "MPC" if _solver == "batched" else "MPC (OSQP)", MPC.space,
+        lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_solver: MPC(
+            params, max_voltage=max_voltage, strict=strict, solver=_s),
+        variant=_solver, takes_phi=False, default=_solver == "batched"))

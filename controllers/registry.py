@@ -75,8 +75,10 @@ class Family:
 
     @property
     def presets(self) -> list[str]:
-        """The presets of :data:`controllers.presets.PRESETS` that belong to this member."""
-        return [n for (c, n), p in PRESETS.items() if c == self.controller and p.get("variant") == self.variant]
+        """The presets of :data:`controllers.presets.PRESETS` that belong to this member (a preset
+        that names no variant belongs to every variant of its kind)."""
+        return [n for (c, n), p in PRESETS.items()
+                if c == self.controller and p.get("variant", self.variant) == self.variant]
 
     def preset(self, name: str) -> tuple[float, ...]:
         if name not in self.presets:

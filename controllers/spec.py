@@ -94,10 +94,11 @@ class ControllerSpec:
         its variant) and the preset's parameters; ``ValueError`` naming the presets there are."""
         cls(controller, variant, switching, phi)  # the kind and its options, checked first
         kind = members(controller)
-        holder = next((f for f in kind if name in f.presets and f.switching == switching), None)
-        if holder is None:
+        fits = [f for f in kind if name in f.presets and f.switching == switching]
+        if not fits:
             allowed = list(dict.fromkeys(p for f in kind for p in f.presets))
             raise ValueError(f"unknown preset {name!r} for {controller}; allowed: {allowed}")
+        holder = next((f for f in fits if f.variant == variant), fits[0])
         if variant is not None and holder.variant != variant:
             raise ValueError(f"preset {name} is for the {holder.variant} variant, not {variant}")
         return cls(controller, holder.variant, switching, phi), holder.preset(name)

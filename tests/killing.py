@@ -43,12 +43,14 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def interrupt(args: list[str], progress: Callable[[Path], int], folder: Path, at: int) -> tuple[int, str]:
-    """Run the command, send SIGINT (Ctrl-C) once ``progress(folder) >= at``; its exit code and stderr."""
+def interrupt(args: list[str], progress: Callable[[Path], int], folder: Path, at: int,
+              sig: int = signal.SIGINT) -> tuple[int, str]:
+    """Run the command, send ``sig`` (SIGINT: Ctrl-C) once ``progress(folder) >= at``; its exit
+    code and stderr."""
     proc = subprocess.Popen([*TWSBR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
                             cwd=ROOT, preexec_fn=default_sigint)
     wait_for(proc, progress, folder, at)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err
 
@@ -92,3 +94,54 @@ def kill_group_at_iteration(command: list[str], folder: Path, iteration: int, ti
             time.sleep(0.01)
     os.killpg(proc.pid, signal.SIGKILL)
     return proc.wait()
+
+
+def group_members(pgid: int) -> list[int]:
+    """The live (not zombie) processes of process group ``pgid``."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as fh:
+                fields = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[2]) == pgid:
+            found.append(int(entry))
+    return found
+
+
+def signal_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path], list[str]],
+                      progress: Callable[[Path], int], base: Path, sig: int, points: tuple[int, ...],
+                      max_delay: float, seed: int) -> list[dict]:
+    """For each point ``k``: start the command in a new folder and process group with its stdout
+    piped to a reader, send ``sig`` to the main process alone once ``progress(folder) >= k`` (plus
+    a random delay of up to ``max_delay`` s), then note whether the reader saw EOF within 10 s,
+    which processes of the group outlived the main one by 5 s, and resume it to the end."""
+    import threading
+
+    rng = random.Random(seed)
+    outcomes = []
+    for n, k in enumerate(points):
+        folder = base / f"{signal.Signals(sig).name}-{n}"
+        proc = subprocess.Popen([*TWSBR, *start(folder)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                env=ENV, cwd=ROOT, start_new_session=True)
+        reader = threading.Thread(target=proc.stdout.read, daemon=True)
+        reader.start()
+        wait_for(proc, progress, folder, k)
+        time.sleep(rng.uniform(0.0, max_delay))
+        signalled = proc.poll() is None
+        if signalled:
+            proc.send_signal(sig)
+        proc.wait(timeout=120)
+        reader.join(timeout=10)
+        deadline = time.time() + 5
+        while group_members(proc.pid) and time.time() < deadline:
+            time.sleep(0.05)
+        left = group_members(proc.pid)
+        for pid in left:  # do not let a failure leak into the next run
+            os.kill(pid, signal.SIGKILL)
+        outcomes.append({"folder": folder, "signalled": signalled, "code": proc.returncode,
+                         "eof": not reader.is_alive(), "left": left, "resumed": cli(*resume(folder), check=False)})
+    return outcomes

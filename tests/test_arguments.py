@@ -171,3 +171,35 @@ def test_the_values_on_the_limits_are_allowed():
     assert RandomReference(period=(1e-3, 1e-3)).period == (1e-3, 1e-3)
     assert math.isinf(Actuator().sample(np.random.default_rng(0), 2)["voltage_limit"][0])
     assert Payload(mass=1.0).kind == "payload"
+
+
+def test_a_result_tuned_at_12_v_is_simulated_at_12_v_and_refused_by_the_24_v_suite(tmp_path, capsys):
+    import json as _json
+
+    from cli.main import main as _main
+
+    assert _main(["tune", "--algo", "random", "--controller", "lqr", "--iterations", "1", "--population", "4",
+                  "--max-voltage", "12", "--out", str(tmp_path / "t"), "--json"]) == 0
+    capsys.readouterr()
+    result = str(tmp_path / "t" / "result.json")
+    assert _main(["simulate", "--controller", "lqr", "--params", result, "--out", str(tmp_path / "s"), "--json"]) == 0
+    run = _json.loads(capsys.readouterr().out)
+    assert (run["max_voltage"], run["max_voltage_source"]) == (12.0, "params")
+    assert max(abs(v) for v in _voltages(tmp_path / "s")) <= 12.0 + 1e-9  # the limit acted, not 24 V
+    assert _main(["simulate", "--controller", "lqr", "--params", result, "--max-voltage", "24",
+                  "--out", str(tmp_path / "s24"), "--json"]) == 0
+    run = _json.loads(capsys.readouterr().out)
+    assert (run["max_voltage"], run["max_voltage_source"]) == (24.0, "option")  # asked for: taken as given
+    assert max(abs(v) for v in _voltages(tmp_path / "s24")) > 12.0  # where 12 V is a real limit
+    assert _main(["evaluate", "--controller", "lqr", "--params", result, "--monte-carlo", "4",
+                  "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert f"--params: {result} was tuned at 12 V; the Monte-Carlo suite judges every policy at 24 V" in err
+    assert not (tmp_path / "e").exists()
+
+
+def _voltages(folder):
+    import csv
+
+    with open(folder / "trajectory.csv") as fh:
+        return [float(row["voltage"]) for row in csv.DictReader(fh)]

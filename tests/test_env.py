@@ -420,3 +420,45 @@ def test_a_reset_that_makes_the_reference_random_draws_random_references():
         np.testing.assert_array_equal(switched.step(step)[0], built.step(step)[0])
     obs, _ = switched.reset(seed=9, options={"reference": "step"})
     assert obs[:, 2].tolist() == [float(twsbr_gym.TWSBREnv().reset(seed=9 + i)[0][2]) for i in range(3)]
+
+
+def test_without_pygame_the_env_advertises_no_render_mode_and_check_env_passes():
+    """A core install (no ``render`` extra): ``check_env`` makes the env in every advertised mode,
+    so only what pygame can serve is advertised; asking for a mode names the extra."""
+    import subprocess
+    import sys
+
+    script = ("import sys; sys.modules['pygame'] = None\n"
+              "import gymnasium as gym, twsbr_gym\n"
+              "from gymnasium.utils.env_checker import check_env\n"
+              "env = gym.make('TWSBR-v0')\n"
+              "assert env.metadata['render_modes'] == [], env.metadata\n"
+              "check_env(env.unwrapped)\n"
+              "check_env(env)\n"
+              "try:\n"
+              "    gym.make('TWSBR-v0', render_mode='rgb_array')\n"
+              "except ValueError as exc:\n"
+              "    print(exc)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == ("render_mode 'rgb_array' needs pygame, the render extra: pip install -c "
+                                  "constraints.txt -e '.[render]'")
+
+
+def test_a_step_after_the_end_warns_once_and_earns_nothing():
+    import warnings
+
+    env = gym.make("TWSBR-v0", initial_tilt=0.45).unwrapped
+    env.reset(seed=0)
+    terminated, steps = False, 0
+    while not terminated:
+        _, _, terminated, _, _ = env.step(np.array([1.0], dtype=np.float32))  # full voltage the wrong way: it falls
+        steps += 1
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        after = [env.step(np.array([0.0], dtype=np.float32)) for _ in range(3)]
+    assert [w for w in caught if "already returned terminated = True" in str(w.message)].__len__() == 1
+    assert all(r == 0.0 and term for _, r, term, _, _ in after)
+    env.reset(seed=0)
+    _, r, term, _, _ = env.step(np.array([0.0], dtype=np.float32))
+    assert not term and r != 0.0  # a reset starts a new episode

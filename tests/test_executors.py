@@ -5,8 +5,11 @@ resumes by skipping finished tasks."""
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import pytest
 
@@ -122,3 +125,36 @@ def test_process_workers_share_the_cores_between_their_numba_pools(monkeypatch):
     monkeypatch.setenv("NUMBA_NUM_THREADS", "1")
     with open_executor("process", workers=1) as pool:
         assert pool.submit(os.getenv, "NUMBA_NUM_THREADS").result() == "1"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_a_killed_parent_takes_its_process_pool_with_it_and_its_stdout_reaches_eof():
+    """SIGKILL of the process that holds a pool: no worker holds its stdout (the reader sees EOF)
+    and none is alive 5 s later."""
+    script = ("import os, signal, time\n"
+              "from tuners.runtime.executors import open_executor\n"
+              "with open_executor('process', workers=2) as pool:\n"
+              "    pids = {pool.submit(time.sleep, 0.2) and pool.submit(os.getpid).result() for _ in range(8)}\n"
+              "    print(*pids, flush=True)\n"
+              "    os.kill(os.getpid(), signal.SIGKILL)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).parents[1])
+    workers = [int(p) for p in proc.stdout.readline().split()]
+    assert workers and proc.pid not in workers
+    reader = threading.Thread(target=proc.stdout.read, daemon=True)
+    reader.start()
+    reader.join(timeout=10)
+    assert not reader.is_alive(), "something still holds the killed parent's stdout"
+    proc.wait(timeout=10)
+    deadline = time.time() + 5
+    while any(_alive(p) for p in workers) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in workers), "a pool worker outlived its parent"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:  # a zombie is dead, only not yet reaped
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

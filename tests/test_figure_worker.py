@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,3 +117,39 @@ def test_a_tuning_run_hands_both_figures_to_its_worker(tmp_path):
                               ("response_figure", str(tmp_path / "response.png"))]
     assert _pixels(tmp_path / "convergence.png") == CONVERGENCE_PIXELS
     assert np.isfinite(result["best_cost"])
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as fh:  # a zombie is dead, only not yet reaped
+        return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM"])
+def test_the_child_ends_with_its_parent_and_does_not_hold_its_stdout(how):
+    """A parent killed while its child draws: the reader of the parent's stdout sees EOF at once
+    (the child holds no copy of it), and the child is gone within 5 s."""
+    script = ("import os, signal, sys, time\n"
+              "from tuners.figures.worker import FigureWorker\n"
+              "w = FigureWorker(background=True)\n"
+              "print(w.pid, flush=True)\n"
+              "time.sleep(1.0)\n"
+              f"os.kill(os.getpid(), signal.{how})\n")
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                            cwd=Path(__file__).parents[1])
+    child = int(proc.stdout.readline())
+    assert child != proc.pid and _alive(child)
+    result: list[str] = []
+    reader = threading.Thread(target=lambda: result.append(proc.stdout.read()), daemon=True)
+    reader.start()
+    reader.join(timeout=10)
+    assert not reader.is_alive(), "the reader never saw EOF: something still holds the parent's stdout"
+    proc.wait(timeout=10)
+    deadline = time.time() + 5
+    while _alive(child) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not _alive(child), "the figure worker outlived its parent"

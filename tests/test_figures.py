@@ -10,7 +10,13 @@ import pytest  # noqa: E402
 
 from controllers.spec import ControllerSpec  # noqa: E402
 from tuners.evaluation import benchmark_episodes  # noqa: E402
-from tuners.figures.plots import convergence_figure, pareto_figure, response_figure, robustness_figure  # noqa: E402
+from tuners.figures.plots import (  # noqa: E402
+    ParetoPoint,
+    convergence_figure,
+    pareto_figure,
+    response_figure,
+    robustness_figure,
+)
 
 RESPONSE_LABELS = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]"]
 
@@ -95,9 +101,21 @@ def test_the_robustness_and_pareto_figures_plot_their_points():
     edges = np.linspace(0, 3, 7)
     expected = [np.mean((np.abs(push) > 20)[(payload >= a) & (payload < b)]) for a, b in zip(edges[:-1], edges[1:], strict=True)]
     np.testing.assert_allclose(payload_rate, expected)
-    points = {"sfsmc / cmaes / monte-carlo": (0.164, 0.92), "lqr": (0.291, 1.0453)}
-    fig = pareto_figure(points, 0.098, None)
-    *markers, floor = fig.axes[0].get_lines()
-    assert [(m.get_xdata()[0], m.get_ydata()[0]) for m in markers] == list(points.values())
-    assert [m.get_marker() for m in markers] == ["*", "s"]  # the objective's shape; no objective: a square
-    assert list(floor.get_xdata()) == [0.098, 0.098] and floor.get_label() == "physical floor (0.098)"
+    points = [ParetoPoint("SFSMC / CMA-ES / monte-carlo", 0.164, (0.142, 0.188), 0.92, 1.97, "SFSMC", "monte-carlo"),
+              ParetoPoint("LQR", 0.291, (0.264, 0.320), 1.0453, None, "LQR")]
+    fig = pareto_figure(points, {"physical floor": 0.098, "causal floor": 0.138}, None)
+    ax = fig.axes[0]
+    bars = [c for c in ax.collections if c.get_segments()]  # the Wilson intervals, one per point
+    assert [tuple(np.round(b.get_segments()[0][:, 0], 6)) for b in bars] == [(0.142, 0.188), (0.264, 0.32)]
+    filled = [m for m in ax.get_lines() if m.get_marker() in ("*", "s") and m.get_markerfacecolor() != "none"]
+    assert [(m.get_xdata()[0], m.get_ydata()[0], m.get_marker()) for m in filled][:2] == [
+        (0.164, 0.92, "*"), (0.291, 1.0453, "s")]  # the objective's shape; an untuned policy: a square
+    hollow = [m for m in ax.get_lines() if m.get_markerfacecolor() == "none" and len(m.get_xdata())]
+    assert [(m.get_xdata()[0], m.get_ydata()[0]) for m in hollow] == [(0.164, 1.97)]  # only the known -1 m step
+    floors = [line for line in ax.get_lines() if line.get_linestyle() in ("--", ":")]
+    assert [(list(f.get_xdata()), f.get_label()) for f in floors] == [
+        ([0.098, 0.098], "physical floor (0.098)"), ([0.138, 0.138], "causal floor (0.138)")]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["SFSMC", "LQR", "monte-carlo", "untuned", "hollow: -1 m step (filled: +1 m)",
+                      "physical floor (0.098)", "causal floor (0.138)"]  # one entry per group, not per point
+    assert ax.get_yscale() == "log"

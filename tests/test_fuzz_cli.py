@@ -2,6 +2,7 @@
 a traceback, and never a partial output left looking complete."""
 
 import json
+import signal
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -103,12 +104,15 @@ def test_malformed_scenario_files(tmp_path, capsys, content, suffix):
     assert len(err.strip().splitlines()) == 1 and str(f) in err
 
 
-def test_sigint_stops_tune_cleanly_and_resumes(tmp_path):
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_sigint_sigterm_and_sighup_stop_tune_cleanly_and_resume(tmp_path, sig, code):
+    """SIGTERM (schedulers, docker stop) and SIGHUP act as Ctrl-C: the safe point, the checkpoint,
+    the resume line; the exit code is 128 + the signal's number, as a shell reports it."""
     folder = tmp_path / "run"
     args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "40", "--population", "300"]
     rc, err = interrupt([*args, "--out", str(folder)],
-                        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], folder, 2)
-    assert rc == 130, err
+                        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], folder, 2, sig)
+    assert rc == code, err
     assert "resume with: twsbr tune --resume" in err and "Traceback" not in err
     assert not (folder / "result.json").exists()
     resumed = cli("tune", "--resume", str(folder), "--json")

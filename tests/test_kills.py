@@ -519,14 +519,16 @@ def test_the_actuator_draws_and_describes_its_limit_dead_zone_and_delay():
     assert act.voltage_limit == Uniform(12.0, 24.0) and Actuator().to_dict()["voltage_limit"] is None
 
 
-def test_adding_a_model_replaces_its_kind_but_forces_add_up():
+def test_adding_a_model_of_a_kind_present_is_refused_but_forces_add_up():
     from twsbr_gym.uncertainty import Force, Payload, SensorNoise, UncertaintySet
 
     push, gust = Force(profile="pulse", amplitude=5.0), Force(profile="step", amplitude=-2.0)
     models = UncertaintySet([Payload(mass=1.0), push, SensorNoise()])
-    models = models.add(Payload(mass=2.0)).add(gust)
+    with pytest.raises(ValueError, match="already has a payload model"):
+        models.add(Payload(mass=2.0))
+    models = models.add(gust)
     assert [m.kind for m in models] == ["payload", "force", "force", "noise"]
-    assert next(iter(models)).mass.to_dict() == 2.0 and [m for m in models if m.kind == "force"] == [push, gust]
+    assert next(iter(models)).mass.to_dict() == 1.0 and [m for m in models if m.kind == "force"] == [push, gust]
 
 
 def test_mpso_defaults_bounds_and_personal_bests():

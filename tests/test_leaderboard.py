@@ -6,15 +6,17 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cli.main import main
-from tuners.leaderboard import MARKER, read_rows, table_lines
+from tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, table_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ["docs/results/leaderboard/built-ins/result.json", "docs/results/leaderboard/mpc/result.json",
            "docs/results/leaderboard/full-state/result.json"]
 PAGE = ROOT / "docs" / "leaderboard.md"
+FIGURE = "docs/results/leaderboard.png"
 
 
 def _copy(tmp_path: Path) -> None:
@@ -27,9 +29,11 @@ def _copy(tmp_path: Path) -> None:
 def test_the_documented_command_regenerates_the_page_unchanged(tmp_path, monkeypatch, capsys):
     _copy(tmp_path)
     monkeypatch.chdir(tmp_path)
-    assert main(["leaderboard", *RESULTS, "--out", "docs/leaderboard.md"]) == 0
+    (tmp_path / "docs" / "results" / "leaderboard.png").write_bytes((ROOT / FIGURE).read_bytes())
+    assert main(["leaderboard", *RESULTS, "--out", "docs/leaderboard.md", "--figure", FIGURE]) == 0
     assert (tmp_path / "docs" / "leaderboard.md").read_bytes() == PAGE.read_bytes()
-    assert f"    twsbr leaderboard {' '.join(RESULTS)} --out docs/leaderboard.md" in PAGE.read_text()
+    assert f"    twsbr leaderboard {' '.join(RESULTS)} --out docs/leaderboard.md --figure {FIGURE}" in PAGE.read_text()
+    assert made_here(tmp_path / FIGURE) and f"]({FIGURE.removeprefix('docs/')})" in PAGE.read_text()
 
 
 def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned_falls():
@@ -52,8 +56,15 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
         "docs/results/leaderboard/full-state-tune/result.json --monte-carlo 1000 --seed 0 --out "
         "docs/results/leaderboard/full-state")
     assert [r["fall_rate"] for r in rows] == sorted(r["fall_rate"] for r in rows)
+    # falls by push size: the SFSMC's, the MPC's and the LQR's band counts as the evaluate runs printed them
+    bands = {line.split(" | ")[0][2:]: line for line in band_lines(rows, shared)[2:]}
+    assert band_lines(rows, shared)[0].startswith("| policy | <0.5 (451) | 0.5-0.75 (251) | 0.75-0.9 (129) | 0.9-1 (71) "
+                                                  "| >=1 (98) |")
+    assert bands["SFSMC (default)"] == "| SFSMC (default) | 0 | 7 | 27 | 39 | 91 | 164 | 3 |"
+    assert bands["MPC (default)"] == "| MPC (default) | 3 | 15 | 26 | 41 | 89 | 174 | 5 |"
+    assert bands["LQR (default)"] == "| LQR (default) | 10 | 23 | 90 | 70 | 98 | 291 | 120 |"
     readme = (ROOT / "README.md").read_text()
-    assert all(line in readme for line in table_lines(rows))  # the README shows the same table
+    assert all(line in readme for line in table_lines(rows) + band_lines(rows, shared))  # the README shows both
 
 
 def _result(draws: int = 4, seed: int = 0, fall: float = 0.25, per_step: float | None = 1.5e-6) -> dict:
@@ -69,7 +80,7 @@ def test_a_row_shows_each_figure_in_its_column(tmp_path):
     (tmp_path / "r.json").write_text(json.dumps(_result()))
     rows, _ = read_rows([tmp_path / "r.json"])
     assert table_lines(rows)[2:] == ["| mine | 0.250 [0.100, 0.400] | 0.333 | 0.000 | 0.250 | 0.500 | 1.2346 | 4.0000 | "
-                                     "3.0000 | 1.50 | 1 |",
+                                     "2.0000 | 3.0000 | 1.50 | 1 |",
                                      "", "1. `twsbr evaluate --controller a|b`"]
 
 
@@ -99,3 +110,48 @@ def test_a_file_the_command_did_not_make_is_never_replaced(tmp_path, capsys):
     assert main(["leaderboard", str(tmp_path / "r.json"), "--out", str(page)]) == 0
     assert page.read_text().startswith(MARKER)
     assert main(["leaderboard", str(tmp_path / "r.json"), "--out", str(page)]) == 0  # its own page: replaced
+
+
+def test_the_figure_draws_each_row_with_its_interval_and_is_never_written_over_a_foreign_png(tmp_path, capsys):
+    rows, shared = read_rows([ROOT / r for r in RESULTS])
+    ax = figure(rows, shared).axes[0]
+    by = {r["policy"]: r for r in rows}
+    bars = [c.get_segments()[0][:, 0] for c in ax.collections if c.get_segments()]
+    np.testing.assert_allclose(bars, [by[r["policy"]]["fall_rate_ci95"] for r in rows])  # Wilson, row by row
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[:len(rows)] == [r["policy"] for r in rows] and len(labels) == len(rows) + 3  # + -1 m, 2 floors
+    (tmp_path / "r.json").write_text(json.dumps(_result()))
+    foreign = tmp_path / "plot.png"
+    foreign.write_bytes(b"\x89PNG not mine")
+    assert main(["leaderboard", str(tmp_path / "r.json"), "--figure", str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"twsbr: error: --figure: {foreign} exists and is not a figure twsbr leaderboard made; " \
+                          "choose another file" and foreign.read_bytes() == b"\x89PNG not mine"
+    assert main(["leaderboard", str(tmp_path / "r.json"), "--figure", str(tmp_path / "p.svg")]) == 2
+    assert "--figure: a .png file" in capsys.readouterr().err
+    assert main(["leaderboard", str(tmp_path / "r.json"), "--figure", str(tmp_path / "p.png")]) == 0
+    assert made_here(tmp_path / "p.png")
+    assert main(["leaderboard", str(tmp_path / "r.json"), "--figure", str(tmp_path / "p.png")]) == 0  # its own
+
+
+def test_the_near_floor_table_is_what_its_run_found_at_the_documented_parameters():
+    """docs/robustness.md's near-floor table, row by row, from the result files; each attempt ran
+    at the parameters of its file in docs/examples/near-floor/."""
+    paths = [ROOT / "docs/results/leaderboard/mpc/result.json", ROOT / "docs/results/near-floor/result.json"]
+    by = {r["policy"]: r for r in read_rows(paths)[0]}
+    page = (ROOT / "docs" / "robustness.md").read_text()
+    names = {"SFSMC `default` (for reference)": "SFSMC (default)", "MPC, mode bound 0.5 (`default`)": "MPC (default)",
+             "MPC, mode bound 0.3": "MPC (near-floor/bound-0.3.json)",
+             "MPC, mode bound 0.3, `q_x = 1500` (a gentler step)": "MPC (near-floor/bound-0.3-qx-1500.json)",
+             "MPC, mode bound 0.2, `q_x = 1500`": "MPC (near-floor/bound-0.2-qx-1500.json)"}
+    for text, label in names.items():
+        r = by[label]
+        lo, hi = r["fall_rate_ci95"]
+        assert (f"| {text} | {r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_causal_survivable']:.3f} | "
+                f"{r['ise_step']:.3f} / {r['ise_back']:.3f} |") in page, text
+    assert round(by["MPC (near-floor/bound-0.3-qx-1500.json)"]["fall_rate"] * 1000) == 157  # the best attempt
+    recorded = json.loads(paths[1].read_text())["policies"]
+    for ref in recorded[1:]:
+        name = ref["source"].rsplit("/", 1)[-1]
+        params = json.loads((ROOT / "docs/examples/near-floor" / name).read_text())["params"]
+        assert ref["params"] == list(params.values()), name

@@ -118,3 +118,43 @@ def test_recoverability_at_the_push_is_the_causal_floor_from_rest_and_the_mode_f
     assert fits > causal
     assert recoverable(q0, 0.0, 0.999 * fits, mode, 24.0, 0.1, 0.01)
     assert not recoverable(q0, 0.0, 1.001 * fits, mode, 24.0, 0.1, 0.01)
+
+
+def test_mpc_osqp_is_the_same_controller_solved_by_osqp_warm_started(tmp_path, capsys):
+    """``mpc:osqp`` (the prototype's solver, one warm-started OSQP per sub-env) tracks the nominal
+    step as the batched solve does (ISE 0.9031, docs/leaderboard.md), on the same preset."""
+    from twsbr_gym import metrics
+    from twsbr_gym.rollout import make_rollout_env, rollout
+
+    spec, params = ControllerSpec.with_preset("mpc", "default", variant="osqp")
+    assert spec.name == "mpc:osqp" and params == MPC.space.defaults
+    ises, policies = [], (ControllerSpec("mpc").build(), spec.build(params))
+    for policy in policies:
+        tr = rollout(policy, make_rollout_env(2, initial_tilt=0.1, reference="step"), seed=0)
+        ises.append(metrics.summarize(tr)["ise"])
+    np.testing.assert_allclose(ises[1], ises[0], rtol=0, atol=1e-6)
+    assert ises[0][0] == pytest.approx(0.9031, abs=5e-5)
+    assert len(next(iter(policies[1]._osqp.values())).solvers) == 2  # one solver per sub-env, kept for its warm start
+
+
+def test_without_osqp_mpc_osqp_is_one_line_exit_2_and_no_folder(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "osqp", None)
+    for command in (["simulate"], ["evaluate", "--monte-carlo", "4"]):
+        rc = main([*command, "--controller", "mpc:osqp", "--params", "default", "--out", str(tmp_path / "o")])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.strip() == ("twsbr: error: --controller: the OSQP reference solver needs osqp: pip "
+                                           "install -c constraints.txt -e '.[mpc]'")
+        assert not (tmp_path / "o").exists()
+    assert main(["simulate", "--controller", "mpc", "--params", "default", "--out", str(tmp_path / "b")]) == 0
+
+
+def test_mpc_osqp_under_json_prints_exactly_one_document(tmp_path):
+    """OSQP's C code prints on stdout even when not verbose; the policy keeps it out of --json."""
+    import subprocess
+
+    from killing import ENV, ROOT, TWSBR
+
+    out = subprocess.run([*TWSBR, "simulate", "--controller", "mpc:osqp", "--params", "default", "--out",
+                          str(tmp_path / "s"), "--json"], capture_output=True, text=True, env=ENV, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout)["metrics"]["ise"] == pytest.approx(0.9031, abs=5e-5)

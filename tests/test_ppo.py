@@ -283,3 +283,17 @@ def test_one_line_turns_gym_make_vec_into_an_sb3_vec_env_whatever_its_autoreset_
         device="cpu", seed=0).learn(64)
     with pytest.raises(ValueError, match="SB3VecEnv takes a TWSBR vector env"):
         SB3VecEnv(gym.make_vec("CartPole-v1", num_envs=2))
+
+
+def test_cuda_on_a_machine_without_it_is_refused_not_recorded(tmp_path, capsys):
+    """torch without a CUDA device would train on the CPU while the run records "cuda"."""
+    torch = pytest.importorskip("torch")
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    from cli.main import main
+
+    rc = main(["train-ppo", "--timesteps", "64", "--device", "cuda", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("twsbr: error: --device: cuda is not available here") and \
+        len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()

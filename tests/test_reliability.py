@@ -460,3 +460,53 @@ def test_a_reset_that_raises_leaves_the_env_as_it_was():
     for _ in range(10):
         a, b = (v.step(np.full(3, 0.1)) for v in venvs)
         np.testing.assert_array_equal(a[0], b[0])
+
+
+def test_a_full_disk_during_simulate_names_the_file_and_leaves_no_truncated_one(tmp_path, monkeypatch, capsys):
+    import errno
+
+    import tuners.runtime.files as files
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(files.os, "fsync", full)
+    folder = tmp_path / "run"
+    assert main(["simulate", "--controller", "lqr", "--out", str(folder)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"twsbr: error: {folder}/") and err.endswith(": No space left on device"), err
+    assert len(err.splitlines()) == 1
+    left = [p.name for p in folder.iterdir()] if folder.exists() else []
+    assert "trajectory.csv" not in left and not [n for n in left if n.endswith(".tmp")]
+
+
+@pytest.mark.parametrize("command", [["simulate", "--controller", "lqr"], ["tune", "--iterations", "1"]])
+def test_a_300_character_scenario_name_is_one_short_line_naming_the_option(tmp_path, capsys, command):
+    name = "x" * 300
+    assert main([*command, "--scenario", name, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("twsbr: error: --scenario: unknown value 'xxx") and "(300 characters)" in err
+    assert name not in err and len(err.splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+def test_under_json_an_error_is_one_document_too(tmp_path, capsys):
+    assert main(["simulate", "--controller", "pid", "--out", str(tmp_path / "o"), "--json"]) == 2
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    line = captured.err.strip()
+    assert doc == {"schema_version": 1, "command": "simulate", "error": {"code": 2, "message": line.removeprefix(
+        "twsbr: error: ")}} and line.startswith("twsbr: error: --controller: unknown value 'pid'")
+    assert main(["simulate", "--controller", "pid"]) == 2 and capsys.readouterr().out == ""  # without --json: none
+
+
+def test_a_finished_tune_resumed_says_it_wrote_nothing_and_a_run_names_every_file(tmp_path, capsys):
+    folder = tmp_path / "t"
+    assert main(["tune", "--algo", "random", "--controller", "lqr", "--iterations", "1", "--population", "4",
+                 "--out", str(folder)]) == 0
+    err = capsys.readouterr().err
+    assert f"wrote result.json, checkpoint.json, convergence.png, response.png to {folder}" in err.replace("\n", "")
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert main(["tune", "--resume", str(folder)]) == 0
+    err = capsys.readouterr().err
+    assert "nothing written" in err and "wrote" not in err
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before

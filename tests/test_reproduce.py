@@ -148,7 +148,7 @@ def _floats(row: dict) -> list:
 
 def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
     """A fast part of the study in the default run: the tuned controllers (their checked-in
-    parameters), the LQR and the paper's presets on all twelve scenarios give the checked-in
+    parameters), the LQR, the MPC and the paper's presets on all thirteen scenarios give the checked-in
     matrix number for number (to 1e-12 across CPUs); the LQR's nominal ISE is the pinned 1.0453."""
     from tuners.experiments.study import baseline_parts, evaluate_parts, robustness_matrix
 
@@ -156,7 +156,7 @@ def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
     evaluation, _ = evaluate_parts(_checked_in_parts(results) + baseline_parts())
     matrix = json.loads(json.dumps(robustness_matrix(evaluation)))  # as results.json holds it
     checked = {label: row for label, row in results["robustness"].items() if not label.startswith("ppo")}
-    assert sorted(matrix) == sorted(checked) and len(matrix) == 24
+    assert sorted(matrix) == sorted(checked) and len(matrix) == 25
     # Bit for bit on the machine that made it; across CPUs two pieces differ in their last bits,
     # so the matrix agrees to about 1e-14 there: the LQR's gain (a Riccati solution from LAPACK,
     # whose kernels OpenBLAS picks per CPU) and the s-curve reference (numpy's SIMD power).

@@ -208,3 +208,50 @@ def test_fused_kernel_equals_the_step_by_step_path(controller, variant, objectiv
     a, b = fused.episode_costs(x), loop.episode_costs(x)
     np.testing.assert_allclose(a[0], b[0], rtol=1e-12, atol=1e-12)
     assert np.array_equal(a[2], b[2]) and fused.env_steps == loop.env_steps
+
+
+class _RunsCode:
+    """A pickle payload that would create a file when unpickled."""
+
+    def __init__(self, marker: str):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_a_resealed_cmaes_checkpoint_carrying_a_pickle_is_refused_and_runs_nothing(tmp_path, capsys):
+    """The CMA-ES checkpoint holds asks and tells only; a forger who reseals the digest around a
+    pickle that would run code gets a refusal (the honest checkpoint resumes bit-identically: the
+    SIGKILL-and-resume of a CMA-ES tune in test_user_laws.py)."""
+    import base64
+    import pickle
+
+    from cli.main import main
+    from tuners.runtime.files import load_checkpoint, save_checkpoint
+
+    args = ["tune", "--algo", "cmaes", "--controller", "lqr", "--iterations", "6", "--population", "6", "--seed", "2"]
+    assert main([*args, "--out", str(tmp_path / "full")]) == 0
+    capsys.readouterr()
+    state = load_checkpoint(tmp_path / "full" / "checkpoint.json")
+    generations = state["optimizer"]["library"]["generations"]
+    assert len(generations) == 7 and all(isinstance(v, float) for g in generations for v in g["f"])  # data only
+    # the forgery: the strategy replaced by a pickle that would run code, the digest resealed
+    marker = tmp_path / "pwned"
+    forged = load_checkpoint(tmp_path / "full" / "checkpoint.json")
+    forged["optimizer"]["library"] = {"cma": forged["optimizer"]["library"]["cma"],
+                                      "state": base64.b64encode(pickle.dumps(_RunsCode(str(marker)))).decode()}
+    forged["optimizer"]["phase"] = "iterate"
+    save_checkpoint(tmp_path / "full" / "checkpoint.json", forged)
+    (tmp_path / "full" / "result.json").unlink()
+    assert main(["tune", "--resume", str(tmp_path / "full")]) == 2
+    err = capsys.readouterr().err
+    assert "CMA-ES state has no generations" in err and len(err.strip().splitlines()) == 1
+    assert not marker.exists()
+    # a forged history (one asked point moved by 1e-12) does not replay: refused too
+    forged = dict(state)
+    forged["optimizer"]["library"]["generations"][1]["x"][0][0] += 1e-12
+    forged["optimizer"]["phase"] = "iterate"
+    save_checkpoint(tmp_path / "full" / "checkpoint.json", forged)
+    assert main(["tune", "--resume", str(tmp_path / "full")]) == 2
+    assert "generation 1 does not replay from seed 2" in capsys.readouterr().err

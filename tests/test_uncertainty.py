@@ -238,3 +238,22 @@ def test_single_draw_fast_path_equals_numpy_uniform():
         u = Uniform(lo, hi)
         a, b = np.random.default_rng(11), np.random.default_rng(11)
         assert all(u.sample(a, 1)[0] == b.uniform(lo, hi, size=1)[0] for _ in range(2000))
+
+
+@pytest.mark.parametrize("wrapper, first, second", [
+    ("SensorNoiseWrapper", {"std": [0.01] * 7}, {"std": [0.02] * 7}),
+    ("PayloadWrapper", {"mass": 1.0}, {"mass": 2.0}),
+])
+def test_a_second_wrapper_of_a_kind_is_refused_and_the_first_keeps_acting(wrapper, first, second):
+    import gymnasium as gym
+
+    import twsbr_gym.wrappers as w
+
+    env = getattr(w, wrapper)(gym.make("TWSBR-v0"), **first)
+    with pytest.raises(ValueError, match="at most one .* model per env"):
+        getattr(w, wrapper)(env, **second)
+    (model,) = [m for m in env.unwrapped.config.uncertainties if m.kind == env.model.kind]
+    assert model is env.model  # the model the wrapper shows is the one that acts
+    both = w.DisturbanceWrapper(w.DisturbanceWrapper(gym.make("TWSBR-v0"), profile="pulse", amplitude=5.0),
+                                profile="step", amplitude=-2.0)
+    assert [m.kind for m in both.unwrapped.config.uncertainties] == ["force", "force"]  # forces add up

@@ -98,6 +98,12 @@ class PPOSettings:
             raise InvalidArgument("mirror", f"must be true or false, got {self.mirror!r}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
+        if self.device == "cuda":
+            import torch
+
+            if not torch.cuda.is_available():  # torch would train on the CPU and the run would record cuda
+                raise InvalidArgument("device", f"cuda is not available here (torch {torch.__version__} sees no CUDA "
+                                                "device); use cpu, or auto to take a GPU where there is one")
         if self.init_model is not None:
             digest = _file_digest(self.init_model)
             if self.init_model_sha256 not in (None, digest):
@@ -297,7 +303,8 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     _learning_figure(curve, folder / "learning.png")
     return {"command": "train-ppo", "settings": asdict(settings), "best": best, "final": final, "curve": curve,
             "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,
-            "resumed": resume, "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT}}
+            "device_used": str(model.device), "resumed": resume,
+            "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT}}
 
 
 def _without_seconds(ev: dict[str, Any]) -> dict[str, Any]:

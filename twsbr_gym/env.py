@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from typing import Any
 
 import gymnasium as gym
@@ -15,6 +16,10 @@ from twsbr_gym.scenarios import merge_scenario
 from twsbr_gym.step import BATCHED_STEP, HIGH, SCALAR_STEP, task_of
 from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, action_to_float, check_options, parse_state
 from twsbr_gym.uncertainty import Model, force_terms
+
+RENDER_MODES = ("human", "rgb_array")
+"""The render modes the env can serve with pygame (the ``render`` extra); without pygame it
+advertises none, so Gymnasium's ``check_env`` passes on a core install."""
 
 __all__ = ["TWSBREnv"]
 
@@ -111,12 +116,16 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     Invalid values raise ``ValueError`` naming the argument and what is allowed.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}  # 1 / dt: "human" plays in real time
+    metadata = {"render_modes": list(RENDER_MODES) if importlib.util.find_spec("pygame") else [],
+                "render_fps": 100}  # 1 / dt: "human" plays in real time; the modes only where pygame can serve them
 
     def __init__(self, render_mode: str | None = None, *, scenario: Any = None, reference: Any = None,
                  initial_tilt: Any = None, uncertainties: Any = (), **kwargs: Any):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if render_mode in RENDER_MODES and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} needs pygame, the render extra: "
+                             "pip install -c constraints.txt -e '.[render]'")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {list(RENDER_MODES)} or None, got {render_mode!r}")
         reference, initial_tilt, models = merge_scenario(scenario, reference, initial_tilt, uncertainties)
         for name in ("payload_mass", "payload_position", "force_height"):
             if name in kwargs and kwargs[name] is not None and np.ndim(kwargs[name]) != 0:
@@ -133,6 +142,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._k = 0
         self._ref_table: list[list[float]] = []
         self._last_force = 0.0
+        self._ended = False
+        self._warned_after_end = False
         self._plant_cache: tuple[Any, Any] = (None, None)
         self._ref_cache: tuple[Any, Any] = (None, None)
         self.episode_reference = self.config.reference
@@ -148,6 +159,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         reference = make_reference(options["reference"]) if "reference" in options else None
         state = parse_state(options["state"]) if "state" in options else None
         super().reset(seed=seed)
+        self._ended = self._warned_after_end = False
         cfg = self.config
         if reference is not None:
             cfg.reference = reference
@@ -198,6 +210,12 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: Any):
         if self.state is None or self.plant is None:
             raise gym.error.ResetNeeded("Call reset before step.")
+        if self._ended:
+            if not self._warned_after_end:
+                gym.logger.warn("You are calling 'step()' even though this environment has already returned "
+                                "terminated = True. You should always call 'reset()' once you receive "
+                                "'terminated = True' -- any further steps are undefined behavior.")
+                self._warned_after_end = True
         a = action_to_float(action)
         cfg = self.config
         a, voltage, saturated = SCALAR_STEP.actuate(a, self._amplifier, cfg.max_voltage)
@@ -221,7 +239,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
                 "payload_mass": self._payload[0], "payload_position": self._payload[1]}
         if self.render_mode == "human":
             self.render()
-        return obs, r, bool(fallen or lost or blown), False, info
+        if self._ended:  # as Gymnasium's classic-control envs do: no reward after the end
+            r = 0.0
+        self._ended = bool(fallen or lost or blown) or self._ended
+        return obs, r, self._ended, False, info
 
     def _ref(self, k: int) -> list[float]:
         if k < len(self._ref_table):

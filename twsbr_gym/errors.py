@@ -10,7 +10,19 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["InvalidArgument"]
+__all__ = ["InvalidArgument", "shown"]
+
+SHOWN_CHARACTERS = 60
+"""How much of a value a message repeats (a 300-character name is cut, with its length)."""
+
+
+def shown(value: Any) -> str:
+    """``repr(value)``, cut to :data:`SHOWN_CHARACTERS` with its full length said: a message
+    stays one readable line whatever was typed."""
+    text = repr(value)
+    if len(text) <= SHOWN_CHARACTERS:
+        return text
+    return f"{text[:SHOWN_CHARACTERS - 3]}... ({len(str(value))} characters)"
 
 
 class InvalidArgument(ValueError):
@@ -29,5 +41,5 @@ class InvalidArgument(ValueError):
     def unknown(cls, argument: str, value: Any, allowed: Iterable[Any]) -> InvalidArgument:
         """An unknown choice: ``unknown controller 'pid'; allowed: lqr, sfsmc, smc``."""
         names = ", ".join(str(a) for a in allowed)
-        return cls(argument, f"unknown value {value!r}; allowed: {names}",
-                   f"unknown {argument} {value!r}; allowed: {names}")
+        return cls(argument, f"unknown value {shown(value)}; allowed: {names}",
+                   f"unknown {argument} {shown(value)}; allowed: {names}")

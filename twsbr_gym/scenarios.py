@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, shown
 from twsbr_gym.inputs import read_document
 from twsbr_gym.params import PlantParams
 from twsbr_gym.references import make_reference
@@ -170,8 +170,8 @@ def resolve_scenario(spec: Any) -> Scenario:
                 raise InvalidArgument("scenario", msg, msg)
             return found[0]
     names = scenario_names()
-    raise InvalidArgument("scenario", f"unknown value {spec!r}; allowed: {', '.join(names)} or a .json/.toml file",
-                          f"unknown scenario {spec!r}; allowed: {names} or a .json/.toml file")
+    raise InvalidArgument("scenario", f"unknown value {shown(spec)}; allowed: {', '.join(names)} or a .json/.toml file",
+                          f"unknown scenario {shown(spec)}; allowed: {names} or a .json/.toml file")
 
 
 PUSH_DURATION = 0.1

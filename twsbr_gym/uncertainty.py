@@ -507,8 +507,15 @@ class UncertaintySet:
         return iter(self.models)
 
     def add(self, model: Model) -> UncertaintySet:
+        """The set with ``model`` added. A second model of a unique kind (a second payload or
+        noise model) is refused: replacing the first silently would leave a wrapper showing a
+        model that no longer acts, and there is no one right way to merge two (forces add up)."""
         unique = MODELS[model.kind].unique if model.kind in MODELS else True
-        return UncertaintySet([*(m for m in self.models if not unique or m.kind != model.kind), model])
+        present = [m for m in self.models if m.kind == model.kind]
+        if unique and present:
+            raise ValueError(f"the env already has a {model.kind} model ({present[0].to_dict()}); at most one "
+                             f"{model.kind} model per env: build it with the one you want")
+        return UncertaintySet([*self.models, model])
 
     @property
     def n_force_terms(self) -> int:

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from tuners.experiments.claims import run_key
-from tuners.experiments.study import EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
-from tuners.figures.plots import convergence_figure, pareto_figure, response_figure
+from tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
+from tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
 from tuners.runtime.files import atomic_write, write_json
 
 __all__ = ["write_outputs"]
@@ -45,7 +45,9 @@ def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any]
     files = ["report.md", "results.json", "results.csv", "timings.json", "response_nominal.png", "response_paper.png",
              "convergence.png"]
     if results.get("monte_carlo"):
-        pareto_figure(_pareto_points(results), results["monte_carlo"]["floor"], folder / "pareto.png",
+        mc = results["monte_carlo"]
+        pareto_figure(_pareto_points(results), {"physical floor": mc["floor"], "causal floor": mc["floor_causal"]},
+                      folder / "pareto.png",
                       title=f"Nominal ISE against Monte-Carlo fall rate ({results['monte_carlo']['draws']} draws)")
         files.append("pareto.png")
     return files
@@ -57,18 +59,35 @@ def _ppo_rows(results: dict[str, Any]) -> list[tuple[str, str]]:
     return [(k, "PPO" if k == "ppo" else f"PPO ({k.removeprefix('ppo-')})") for k in names]
 
 
-def _pareto_points(results: dict[str, Any]) -> dict[str, tuple[float, float]]:
-    """``label -> (fall rate, nominal ISE)``: each configuration's median over seeds, the baselines."""
-    points = {}
+def _baselines(results: dict[str, Any]) -> list[tuple[str, str]]:
+    """``(key, label)`` of the study's untuned rows and its PPO models."""
+    return [*BASELINES, *_ppo_rows(results)]
+
+
+def _group(key: str) -> str:
+    """The family a study row belongs to, the Pareto plot's colour."""
+    return {"lqr": "LQR", "mpc": "MPC"}.get(key, "PPO" if key.startswith("ppo") else key.split("-")[0].upper())
+
+
+def _pareto_points(results: dict[str, Any]) -> list[ParetoPoint]:
+    """Each configuration's best-tuned seed (the seed of least tuning cost: chosen before any
+    evaluation) with its Wilson interval and +1 m / -1 m ISEs, and the baselines."""
+    points = []
     for c in results["configs"]:
         if "monte_carlo" in c and c["role"] != "ablation":
-            ise = [v for v, fell in zip(c["benchmark_ise"], c["benchmark_fell"], strict=True) if not fell]
-            if ise:
-                points[c["label"]] = (c["monte_carlo"]["fall_rate_median"], float(np.median(ise)))
-    for name, label in (("lqr", "LQR"), *_ppo_rows(results)):
+            i = c["seeds"].index(c["best_seed"])
+            if not c["benchmark_fell"][i]:
+                b = c["monte_carlo"]["best_seed"]
+                back = None if c["benchmark_fell_back"][i] else c["benchmark_ise_back"][i]
+                points.append(ParetoPoint(c["label"], b["fall_rate"], tuple(b["fall_rate_ci95"]), c["benchmark_ise"][i],
+                                          back, _group(c["key"]), c["objective"]))
+    for name, label in _baselines(results):
         base = (results.get("monte_carlo_baselines") or {}).get(name)
-        if base is not None and not results["robustness"][name]["step"]["fall_rate"]:
-            points[label] = (base["fall_rate"], results["robustness"][name]["step"]["ise"]["median"])
+        rows = results["robustness"][name]
+        if base is not None and not rows["step"]["fall_rate"]:
+            back = None if rows["step-back-lean"]["fall_rate"] else rows["step-back-lean"]["ise"]["median"]
+            points.append(ParetoPoint(label, base["fall_rate"], tuple(base["fall_rate_ci95"]),
+                                      rows["step"]["ise"]["median"], back, _group(name)))
     return points
 
 
@@ -141,18 +160,19 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
     out += ["", "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
             "brackets; `fell` where every episode fell)", "",
             "| controller | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    ppo_names = dict(_ppo_rows(results))
+    baseline_names = dict(_baselines(results))
     for key, rows in results["robustness"].items():
-        label = cfgs[key]["label"] if key in cfgs else ppo_names.get(key, key)
+        label = cfgs[key]["label"] if key in cfgs else baseline_names.get(key, key)
         cells = [("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]['ise']['median'])) + f" ({rows[s]['fall_rate']:.2f})"
                  for s in names]
         out.append(f"| {label} | " + " | ".join(cells) + " |")
-    out += ["", "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), sine (0.5 m, 0.1 Hz), s-curve, payload "
+    out += ["", "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), step-back-lean (-1 m, theta0 = 0.1), "
+            "sine (0.5 m, 0.1 Hz), s-curve, payload "
             "(2 kg at y = 1.5), push (20 N at the top, 0.1 s at t = 5 s), paper (payload and push), mismatch (+-10 % on "
             "every parameter, 5 draws), noisy (sensor noise, 5 draws), 12V (amplifier limit), gusts (random 10 N rms gusts "
             "at the top, 5 draws). The SMC's model-based part "
             "uses the nominal plant throughout.", ""]
-    out += _monte_carlo_table(results)
+    out += _monte_carlo_table(results, timings)
     out += ["## The paper's claims", ""]
     for c in results["claims"]:
         out.append(f"- **{'holds' if c['holds'] else 'does not hold'}**: {c['claim']}. {c['evidence']}.")
@@ -167,7 +187,7 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _monte_carlo_table(results: dict[str, Any]) -> list[str]:
+def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list[str]:
     mc = results.get("monte_carlo")
     if not mc:
         return []
@@ -176,23 +196,34 @@ def _monte_carlo_table(results: dict[str, Any]) -> list[str]:
            f"rad, sensor noise. Physical floor: {mc['floor']:.3f} of the draws carry a push no controller with "
            f"|Va| <= 24 V can absorb, {mc['floor_causal']:.3f} one that no controller answering a control period "
            f"late (as every sampled one does) can. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
-           f"interval; ISE: the best seed's nominal step (theta0 = 0.1).", "",
+           f"interval; ISE [m^2 s]: the best seed's nominal +1 m and -1 m steps (theta0 = 0.1).", "",
            "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "
-           "survivable draws | nominal ISE |", "|---|---|---|---|---|---|"]
+           "survivable draws | causally survivable | ISE +1 m / -1 m |", "|---|---|---|---|---|---|---|"]
+
+    def ise(fell: bool, value: float) -> str:
+        return "fell" if fell else f"{value:.4f}"
+
+    def rates(b: dict[str, Any]) -> str:
+        return (f"{b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, {b['fall_rate_ci95'][1]:.3f}] | "
+                f"{b['fall_rate_survivable']:.3f} | {b['fall_rate_causal_survivable']:.3f}")
+
     for c in results["configs"]:
         if "monte_carlo" not in c:
             continue
-        b = c["monte_carlo"]["best_seed"]
         i = c["seeds"].index(c["best_seed"])
-        ise = "fell" if c["benchmark_fell"][i] else f"{c['benchmark_ise'][i]:.4f}"
         out.append(f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
-                   f"{b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, {b['fall_rate_ci95'][1]:.3f}] | "
-                   f"{b['fall_rate_survivable']:.3f} | {ise} |")
-    for name, label in (("lqr", "LQR (untuned)"), *_ppo_rows(results)):
+                   f"{rates(c['monte_carlo']['best_seed'])} | {ise(c['benchmark_fell'][i], c['benchmark_ise'][i])} / "
+                   f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} |")
+    for name, label in _baselines(results):
         b = (results.get("monte_carlo_baselines") or {}).get(name)
         if b is not None:
-            step = results["robustness"][name]["step"]
-            ise = "fell" if step["fall_rate"] == 1 else f"{step['ise']['median']:.4f}"
-            out.append(f"| {label} | - | {b['fall_rate']:.3f} | {b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, "
-                       f"{b['fall_rate_ci95'][1]:.3f}] | {b['fall_rate_survivable']:.3f} | {ise} |")
+            step, back = results["robustness"][name]["step"], results["robustness"][name]["step-back-lean"]
+            out.append(f"| {label} | - | {b['fall_rate']:.3f} | {rates(b)} | "
+                       f"{ise(step['fall_rate'] == 1, step['ise']['median'])} / "
+                       f"{ise(back['fall_rate'] == 1, back['ise']['median'])} |")
+    per_step = timings.get("seconds_per_step") or {}
+    took = [f"{label} took {per_step[name] * 1e6:.2f} us" for name, label in _baselines(results) if per_step.get(name)]
+    if took:
+        out += ["", f"Time per env-step of each policy's own computation on this machine (timings.json): "
+                    f"{', '.join(took)}."]
     return out + ["", "![nominal ISE against Monte-Carlo fall rate](pareto.png)", ""]

@@ -34,10 +34,12 @@ from twsbr_gym import metrics
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import get_scenario
 
-__all__ = ["Config", "CONFIGS", "EVAL_SCENARIOS", "PAPER_TABLES", "run_study", "ppo_labels"]
+__all__ = ["BASELINES", "Config", "CONFIGS", "EVAL_SCENARIOS", "PAPER_TABLES", "run_study", "ppo_labels"]
 
 SMC = ControllerSpec("smc")
 SFSMC = ControllerSpec("sfsmc")
+BASELINES = (("lqr", "LQR (untuned)"), ("mpc", "MPC (default preset)"))
+"""The untuned rows beside every tuned controller: ``(name, label)`` (each its ``default`` preset)."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,7 @@ EVAL_SCENARIOS: tuple[tuple[str, str, float, Any, int, float], ...] = (
     ("step", "nominal", 0.1, "step", 1, 24.0),
     ("step-rest", "nominal", 0.0, "step", 1, 24.0),
     ("step-back", "nominal", 0.0, {"name": "step", "amplitude": -1.0, "t0": 1.0}, 1, 24.0),
+    ("step-back-lean", "nominal", 0.1, {"name": "step", "amplitude": -1.0, "t0": 1.0}, 1, 24.0),
     ("sine", "nominal", 0.0, "sine", 1, 24.0),
     ("s-curve", "nominal", 0.0, "s-curve", 1, 24.0),
     ("payload", "payload", 0.0, "step", 1, 24.0),
@@ -181,8 +184,9 @@ def ppo_labels(models: list[str]) -> list[str]:
 
 
 def baseline_parts() -> list[tuple[str, Any, int]]:
-    """The study's untuned rows: the LQR and the paper's printed SFSMC and SMC presets."""
-    parts: list[tuple[str, Any, int]] = [("lqr", ControllerSpec("lqr").build(), 1)]
+    """The study's untuned rows: the baselines (the LQR, the MPC preset) and the paper's printed SFSMC
+    and SMC presets."""
+    parts: list[tuple[str, Any, int]] = [(name, ControllerSpec(name).build(), 1) for name, _ in BASELINES]
     for preset in ("paper-mpso", "paper-mcs"):
         for spec in (SFSMC, ControllerSpec("smc", "printed")):
             parts.append((f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]),
@@ -251,12 +255,14 @@ def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callab
     t_eval = time.perf_counter() - t0 - t_tune
     monte_carlo = _monte_carlo(tuned, ppo, mc_draws, executor, log) if mc_draws else None
     t_mc = time.perf_counter() - t0 - t_tune - t_eval
+    per_step = {k: v.pop("seconds_per_step", None) for k, v in monte_carlo["policies"].items()} if monte_carlo else {}
     results = _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds)
     per_config = {t["config"].key: t["seconds"] for t in tuned}
     timings = {"tuning_seconds": t_tune, "evaluation_seconds": t_eval, "monte_carlo_evaluation_seconds": t_mc,
                "paper_tuning_seconds": sum(v for k, v in per_config.items() if not k.endswith("monte-carlo")),
                "monte_carlo_tuning_seconds": sum(v for k, v in per_config.items() if k.endswith("monte-carlo")),
-               "per_config": per_config}
+               "per_config": per_config,
+               "seconds_per_step": {k: v for k, v in per_step.items() if "#" not in k}}
     return results, timings, {"trajectories": trajectories, "parts": parts, "tuned": tuned}
 
 
@@ -265,14 +271,14 @@ def _monte_carlo(tuned: list[dict[str, Any]], ppo: dict[str, str], draws: int, e
     """Every tuned controller (each seed), the LQR and PPO on the same ``draws`` evaluation draws."""
     refs = [PolicyRef(f"{t['config'].key}#{r.settings['seed']}", t["config"].spec, tuple(float(v) for v in r.best_x))
             for t in tuned for r in t["results"]]
-    refs.append(PolicyRef("lqr", ControllerSpec("lqr")))
+    refs += [PolicyRef(name, ControllerSpec(name)) for name, _ in BASELINES]
     refs += [PolicyRef(label, model=path) for label, path in ppo.items()]
     chunks: list[dict[str, Any]] = []
     run_tasks(monte_carlo_tasks(refs, draws, MC_EVAL_SEED, 250), run_mc_task,
               lambda task, res: chunks.append(res), executor)
     chunks.sort(key=lambda r: r["task"]["start"])
     log(f"evaluated {len(refs)} policies on {draws} Monte-Carlo draws")
-    return summarize_mc(chunks)
+    return summarize_mc(chunks, timing=True)
 
 
 def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str, Any]:
@@ -297,6 +303,8 @@ def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str,
             "benchmark": {k: _quartiles(step[k][:, 0]) for k in ("ise", "settling_time", "hitting_time", "overshoot",
                                                                  "max_tilt", "peak_voltage", "chattering")},
             "benchmark_ise": [float(v) for v in step["ise"][:, 0]], "benchmark_fell": [bool(v) for v in step["fell"][:, 0]],
+            "benchmark_ise_back": [float(v) for v in ev["step-back-lean"]["ise"][:, 0]],
+            "benchmark_fell_back": [bool(v) for v in ev["step-back-lean"]["fell"][:, 0]],
         })
         if monte_carlo is not None:
             mc = [monte_carlo["policies"][f"{cfg.key}#{s}"] for s in cfg_seeds]

@@ -6,6 +6,7 @@ costs nothing; :class:`tuners.figures.worker.FigureWorker` draws them in a helpe
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,8 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["pyplot", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure"]
+__all__ = ["pyplot", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure", "ParetoPoint",
+           "PARETO_SHAPES"]
 
 
 def pyplot():
@@ -100,8 +102,14 @@ def _finish(fig: Any, path: str | Path | None, title: str) -> Any:
         fig.suptitle(title)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(Path(path), dpi=110)
+        import io
+
+        from tuners.runtime.files import atomic_write
+
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=110)
         pyplot().close(fig)
+        atomic_write(Path(path), buffer.getvalue())  # a full disk leaves no truncated figure
     return fig
 
 
@@ -163,23 +171,66 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
     return _finish(fig, path, title)
 
 
-def pareto_figure(points: dict[str, tuple[float, float]], floor: float, path: str | Path | None = None,
+@dataclass(frozen=True)
+class ParetoPoint:
+    """One policy on the Pareto plot: its fall rate with the Wilson 95 % interval ``ci`` (None:
+    a median over seeds, no interval), the nominal ISE [m^2 s] of the +1 m step from theta0 = 0.1
+    and, if known, of the -1 m step from the same lean; ``group`` picks the colour, ``kind`` the
+    marker's shape."""
+
+    label: str
+    fall_rate: float
+    ci: tuple[float, float] | None
+    ise: float
+    ise_back: float | None = None
+    group: str = ""
+    kind: str = ""
+
+
+PARETO_SHAPES = {"benchmark": "o", "robust": "^", "monte-carlo": "*", "": "s"}
+"""Marker per point kind (a study configuration's objective; ``""``: an untuned or other policy)."""
+
+
+def pareto_figure(points: Sequence[ParetoPoint], floors: dict[str, float], path: str | Path | None = None,
                   title: str = "") -> Any:
-    """Nominal ISE [m^2 s] against the Monte-Carlo fall rate, one marker per ``label -> (fall
-    rate, ISE)`` (the marker's shape from the label's last word: its objective), with the physical
-    floor (no controller falls less) as a vertical line."""
+    """Nominal ISE [m^2 s] against the Monte-Carlo fall rate: one filled marker per point at its
+    +1 m ISE with the Wilson 95 % interval as a horizontal error bar, a hollow one at its -1 m ISE
+    joined to it (an asymmetric tuning shows as a long joint), colour per ``group`` and shape per
+    ``kind`` (one legend entry each, not one per point), each floor (``label -> share of the
+    draws``) as a vertical line; the ISE axis is logarithmic (a fragile or one-sided tuning lies a
+    decade above the rest)."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(10, 5.5))
-    shapes = {"benchmark": "o", "robust": "^", "monte-carlo": "*"}
-    colours = plt.get_cmap("tab20")
-    for k, (label, (fall, ise)) in enumerate(points.items()):
-        shape = shapes.get(label.rsplit("/", 1)[-1].strip(), "s")
-        ax.plot([fall], [ise], marker=shape, ms=11 if shape == "*" else 7, ls="none", color=colours(k % 20),
-                label=label)
-    ax.axvline(floor, color="k", ls="--", lw=1.2, label=f"physical floor ({floor:.3f})")
-    ax.set_xlabel("fall rate on the Monte-Carlo suite")
-    ax.set_ylabel("nominal ISE, 1 m step from theta0 = 0.1 [m^2 s]")
-    ax.set_xlim(0.0, max([f for f, _ in points.values()] + [floor]) * 1.05 + 0.02)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig, ax = plt.subplots(figsize=(9, 5.5))
+    groups = list(dict.fromkeys(p.group for p in points))
+    colours = dict(zip(groups, plt.get_cmap("tab10").colors, strict=False))
+    for p in points:
+        colour, shape = colours[p.group], PARETO_SHAPES.get(p.kind, "s")
+        size = 12 if shape == "*" else 7
+        xerr = None if p.ci is None else [[p.fall_rate - p.ci[0]], [p.ci[1] - p.fall_rate]]
+        ax.errorbar([p.fall_rate], [p.ise], xerr=xerr, fmt=shape, ms=size, color=colour, capsize=3, lw=1)
+        if p.ise_back is not None:
+            ax.plot([p.fall_rate] * 2, [p.ise, p.ise_back], color=colour, lw=0.8, alpha=0.6)
+            ax.plot([p.fall_rate], [p.ise_back], marker=shape, ms=size, mfc="none", mec=colour, ls="none")
+    handles = [plt.Line2D([], [], color=colours[g], marker="o", ls="none", label=g) for g in groups if g]
+    kinds = list(dict.fromkeys(p.kind for p in points))
+    if len(kinds) > 1:
+        handles += [plt.Line2D([], [], color="0.3", marker=PARETO_SHAPES.get(k, "s"), ls="none",
+                               label=k or "untuned") for k in kinds]
+    if any(p.ise_back is not None for p in points):
+        handles.append(plt.Line2D([], [], color="0.3", marker="o", mfc="none", ls="none",
+                                  label="hollow: -1 m step (filled: +1 m)"))
+    for (name, share), style in zip(floors.items(), ("--", ":", "-."), strict=False):
+        handles.append(ax.axvline(share, color="k", ls=style, lw=1.2, label=f"{name} ({share:.3f})"))
+    ax.set_xlabel("fall rate on the Monte-Carlo suite (bars: Wilson 95 % interval)")
+    both = any(p.ise_back is not None for p in points)
+    ax.set_ylabel(f"nominal ISE, {'+-' if both else ''}1 m step from theta0 = 0.1 rad [m^2 s]")
+    ax.set_xlim(0.0, max([p.fall_rate if p.ci is None else p.ci[1] for p in points] + list(floors.values())) * 1.05
+                + 0.02)
+    from matplotlib.ticker import FormatStrFormatter
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(handles=handles, fontsize=8, loc="best")
     return _finish(fig, path, title)

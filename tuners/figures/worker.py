@@ -11,7 +11,9 @@ The child is forked only where that is safe and cheap: on Linux, with no other t
 and numba not yet imported (numba's thread pool must not be forked). Elsewhere, or with
 ``background=False``, each figure is drawn in the calling process as it is handed over, with
 the same functions. If the child dies, the figures it had not confirmed are drawn in the caller.
-The child ignores Ctrl-C (the parent decides) and ends with the parent.
+The child ignores Ctrl-C and SIGHUP (the parent decides) and ends with the parent however the
+parent ends (a kill -9 too: the parent-death signal, and EOF on a pipe whose parent end only the
+parent holds); it holds none of the parent's output streams.
 """
 
 from __future__ import annotations
@@ -29,14 +31,24 @@ def can_fork() -> bool:
     return sys.platform.startswith("linux") and threading.active_count() == 1 and "numba" not in sys.modules
 
 
-def _serve(conn: Any) -> None:
+def _serve(conn: Any, parent_end: Any = None, parent: int | None = None) -> None:
     """The child: import matplotlib, then draw each ``(name, args, kwargs)`` received until
-    ``None``; answer every figure with ``None`` or the exception it raised."""
+    ``None`` or the parent's end closes; answer every figure with ``None`` or the exception it
+    raised."""
     import signal
 
+    if parent_end is not None:
+        parent_end.close()  # the forked copy of the parent's end: held here, EOF would never come
+    if parent is not None:
+        from tuners.runtime.children import end_with_parent, release_streams
+
+        end_with_parent(parent)
+        release_streams()
     from tuners.figures import plots as plotting
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)  # the parent decides; it ends the child
     plotting.pyplot()
     while True:
         try:
@@ -72,7 +84,8 @@ class FigureWorker:
 
             ctx = mp.get_context("fork")
             self._conn, child = ctx.Pipe()
-            self._process = ctx.Process(target=_serve, args=(child,), name="twsbr-figures", daemon=True)
+            self._process = ctx.Process(target=_serve, args=(child, self._conn, os.getpid()), name="twsbr-figures",
+                                        daemon=True)
             self._process.start()
             child.close()
 

@@ -10,8 +10,11 @@ normal source, and keeps its state in checkpoints:
   is 9); the initial evaluation is the first generation, so ``T`` iterations cost
   ``population (1 + T)`` evaluations;
 * pycma draws every random number from ``options["randn"]``; here that is a
-  :class:`numpy.random.Generator` seeded with ``seed``, so a run is bit-reproducible and its
-  pickled state (strategy and generator together) resumes bit-identically;
+  :class:`numpy.random.Generator` seeded with ``seed``, so a run is bit-reproducible;
+* a checkpoint holds data only: every generation's asked points and told costs (JSON numbers,
+  exact). Resuming rebuilds the strategy from its seed and replays them, each replayed ask
+  checked to equal the recorded one bit for bit, so it resumes bit-identically and a forged
+  checkpoint can at most steer the search (it cannot express code, as a pickle could);
 * non-finite costs rank last (they are passed to pycma as ``1e300``); pycma's own stopping
   rules are ignored (the run takes exactly ``T`` iterations);
 * ``options``: any pycma option (``cma.CMAOptions()``) besides those set here; an unknown name
@@ -20,8 +23,6 @@ normal source, and keeps its state in checkpoints:
 
 from __future__ import annotations
 
-import base64
-import pickle
 from typing import Any
 
 import numpy as np
@@ -81,13 +82,19 @@ class CMAES(Optimizer):
             raise ValueError(f"pycma option(s) {fixed} are set by twsbr (population, bounds, seed); drop them")
         self.sigma0 = float(sigma0)
         self.options = options
-        opts = {**options, "bounds": [0.0, 1.0], "popsize": self.population, "randn": _Normal(seed),
+        self._seed = seed
+        self.es = self._new_strategy()
+        self._unit: np.ndarray | None = None
+        self._generations: list[dict[str, list]] = []  # every ask and tell, for the checkpoint
+
+    def _new_strategy(self) -> Any:
+        """pycma's strategy at the start of the run (its normal source seeded afresh)."""
+        opts = {**self.options, "bounds": [0.0, 1.0], "popsize": self.population, "randn": _Normal(self._seed),
                 "verbose": -9, "verb_log": 0, "verb_disp": 0, "seed": np.nan}
         try:
-            self.es = _cma().CMAEvolutionStrategy(np.full(self.dim, 0.5), self.sigma0, opts)
+            return _cma().CMAEvolutionStrategy(np.full(self.dim, 0.5), self.sigma0, opts)
         except Exception as exc:  # pycma raises several kinds for bad option values
-            raise ValueError(f"pycma refused the options {options}: {exc}") from None
-        self._unit: np.ndarray | None = None
+            raise ValueError(f"pycma refused the options {self.options}: {exc}") from None
 
     def settings(self):
         return {**super().settings(), "sigma0": self.sigma0, "options": dict(self.options)}
@@ -97,20 +104,34 @@ class CMAES(Optimizer):
         return self.lower + self._unit * (self.upper - self.lower)
 
     def _tell(self, x, f):
-        self.es.tell(list(self._unit), np.where(np.isfinite(f), f, _UNRANKED).tolist())
+        told = np.where(np.isfinite(f), f, _UNRANKED).tolist()
+        self.es.tell(list(self._unit), told)
+        self._generations.append({"x": self._unit.tolist(), "f": told})
         i = int(np.argmin(f))
         self._finish_iteration(x[i], f[i])
 
     def _extra_state(self):
-        return {"library": {"cma": _cma().__version__,
-                            "state": base64.b64encode(pickle.dumps((self.es, self._unit))).decode()}}
+        return {"library": {"cma": _cma().__version__, "generations": self._generations}}
 
     def _load_extra_state(self, state):
         lib = state.get("library") or {}
         version = _cma().__version__
         if lib.get("cma") != version:
             raise ValueError(f"checkpoint was written with pycma {lib.get('cma')}, this is {version}")
-        try:
-            self.es, self._unit = pickle.loads(base64.b64decode(lib["state"]))
-        except Exception as exc:  # a truncated or foreign pickle raises many kinds
-            raise ValueError(f"checkpoint's CMA-ES state is unreadable ({type(exc).__name__})") from None
+        generations = lib.get("generations")
+        if not isinstance(generations, list):
+            raise ValueError("checkpoint's CMA-ES state has no generations (written by an older twsbr, or not data)")
+        es = self._new_strategy()
+        for k, gen in enumerate(generations):
+            try:
+                x = np.array(gen["x"], dtype=float)
+                told = [float(v) for v in gen["f"]]
+            except (TypeError, KeyError, ValueError):
+                raise ValueError(f"checkpoint's CMA-ES generation {k} is not two lists of numbers") from None
+            asked = np.array(es.ask(), dtype=float)
+            if asked.shape != x.shape or not np.array_equal(asked, x) or len(told) != len(x) or \
+                    not all(np.isfinite(told)):
+                raise ValueError(f"checkpoint's CMA-ES generation {k} does not replay from seed {self._seed}: "
+                                 "the file was changed or made by another run")
+            es.tell(list(asked), told)
+        self.es, self._generations = es, [{"x": g["x"], "f": g["f"]} for g in generations]

@@ -16,6 +16,7 @@ import os
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from tuners.runtime.children import pool_worker
 from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor", "RayExecutor"]
@@ -82,11 +83,16 @@ class RayExecutor(cf.Executor):
         return self._remote[fn].remote(*args, **kwargs).future()
 
 
-def share_the_cores(threads: int) -> None:
-    """A worker process's initializer: numba's thread pool gets this worker's share of the cores
-    (``threads``), unless ``NUMBA_NUM_THREADS`` is set already. Workers that each start a thread
-    per core only contend; the numbers do not change (each episode is computed alone)."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", str(threads))
+def _end_workers(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop a process pool at once: its queued tasks cancelled, its workers terminated (a resumed
+    run computes their tasks again, with the same numbers). The figure worker, the only other
+    child a run has, ends on its own terms."""
+    import multiprocessing as mp
+
+    for process in mp.active_children():
+        if process.name != "twsbr-figures":
+            process.terminate()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 @contextlib.contextmanager
@@ -100,9 +106,14 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
         import multiprocessing as mp
 
         threads = max(1, (os.cpu_count() or 1) // n)
-        with cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"),
-                                    initializer=share_the_cores, initargs=(threads,)) as pool:
+        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=pool_worker,
+                                      initargs=(os.getpid(), threads))
+        try:
             yield pool
+        except BaseException:  # an error, Ctrl-C, SIGTERM: queued tasks dropped, running ones stopped now
+            _end_workers(pool)
+            raise
+        pool.shutdown(wait=True)
     elif kind == "dask":
         from distributed import Client, LocalCluster
 

@@ -24,6 +24,13 @@ __all__ = ["atomic_write", "write_json", "save_checkpoint", "load_checkpoint", "
 def atomic_write(path: str | Path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (mode 0644)."""
     path = Path(path)
+    try:
+        _write_replacing(path, data)
+    except OSError as exc:  # a full disk, a quota: the error names the file it was writing, not a temporary
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+
+
+def _write_replacing(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         os.chmod(tmp, 0o644)  # like any file we write (mkstemp makes it private)
