@@ -22,9 +22,9 @@ def reproduce(ctx: typer.Context,
                                            help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"),
               mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
-              executor: str = typer.Option("serial", "--executor", help="serial | process | dask | ray"),
+              executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
               workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
-              address: str = typer.Option(None, "--address", help="join an existing dask scheduler / ray cluster"),
+              address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
               json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Tune SMC and SFSMC with MPSO and MCS over the seeds, evaluate everything, write report.md."""
     if resume is not None:

@@ -22,6 +22,7 @@ from twsbr_gym.errors import shown
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
+from twsbr_gym.uncertainty import force_terms
 
 
 def label_of(spec, source) -> str:
@@ -91,8 +92,12 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
     limits = [m.voltage_limit.bounds[0] for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
     volts = min([max_voltage, *limits])
     ref = env.config.reference
-    pushes = [float(m.start.value) for m in sc.uncertainties if m.kind == "force" and hasattr(m.start, "value")]
-    response_figure([(label, tr, 0)], folder / "response.png", marks=pushes,
+    force = None
+    if env.force_terms.shape[1]:  # the disturbance this episode drew, at every sample
+        n = len(tr.t)
+        f, _ = force_terms(tr.t, np.repeat(env.force_terms[:1], n, axis=0), np.repeat(env.episodes.heights[:1], n, axis=0))
+        force = (tr.t, f)
+    response_figure([(label, tr, 0)], folder / "response.png", force=force, max_voltage=volts,
                     title=f"{label} ({source['source']}): scenario {sc.name}, {ref.name} reference,\n"
                           f"theta0 = {theta0} rad, {volts:g} V limit")
     write_csv(folder / "trajectory.csv", tr.to_columns(0))
@@ -103,7 +108,8 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
               "max_voltage_source": voltage_source, "seed": seed, "metrics": m, "versions": versions(),
               "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}
     write_json(folder / "result.json", {"schema_version": 1, **result})
-    rows = [(k, ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, "")) for k, v in m.items()]
+    rows = [(metrics.METRIC_NAMES.get(k, k), ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, ""))
+            for k, v in m.items()]
     console.print(vertical_table(f"{label} on {sc.name}", rows))
     console.print(f"wrote {folder}/result.json, response.png, trajectory.csv")
     if json_out:

@@ -16,9 +16,9 @@ from twsbr_gym.inputs import read_json
 
 
 def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),
-          executor: str = typer.Option("serial", "--executor", help="serial | process | dask | ray"),
+          executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
           workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
-          address: str = typer.Option(None, "--address", help="join an existing dask scheduler / ray cluster"),
+          address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
           out: Path = typer.Option(None, "--out", help="run folder (default runs/sweep-<timestamp>)"),
           resume: Path = typer.Option(None, "--resume", help="continue a stopped sweep: skip its finished tasks"),
           json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:

@@ -80,12 +80,12 @@ def test_simulate_writes_figure_csv_and_json(tmp_path):
 
 
 def _assert_response_png(path, panels: int, curves: int) -> None:
-    """The saved response figure read back: 8 in wide, 2.2 in per panel at 110 dpi, and the
+    """The saved response figure read back: 10 in wide, 2.1 in per panel at 110 dpi, and the
     colours of ``curves`` lines (matplotlib's C0, C1, ...) drawn on it."""
     import matplotlib.image
 
     img = matplotlib.image.imread(path)[..., :3]
-    assert img.shape[:2] == (round(2.2 * panels * 110), 880)
+    assert img.shape[:2] == (round(2.1 * panels * 110), 1100)
     for k, colour in enumerate([(31, 119, 180), (255, 127, 14), (44, 160, 44)][:curves]):
         hits = np.all(np.abs(img * 255 - colour) < 8, axis=-1).sum()
         assert hits > 500, f"curve {k} not drawn"
@@ -93,6 +93,7 @@ def _assert_response_png(path, panels: int, curves: int) -> None:
 
 @pytest.mark.parametrize("algo, evaluations, best_cost, env_steps", [("mcs", 1025, 1.80599086551064, 1_258_703),
                                                                      ("mpso", 630, 1.7790328432030837, 860_746)])
+@pytest.mark.portable
 def test_tune_at_the_papers_settings_tracks_and_is_reproducible(tmp_path, algo, evaluations, best_cost, env_steps):
     """`twsbr tune --algo mcs|mpso --controller sfsmc --seed 0`, as issued, twice: the pinned
     result (best fitness and env-steps of seed 0) both times."""
@@ -207,18 +208,23 @@ def test_a_fallen_episode_is_shown_as_fallen(tmp_path):
                          "--json").stdout)
     out = cli("simulate", "--controller", "sfsmc", "--params", "paper-mpso", "--out", str(tmp_path / "t"))
     assert doc["metrics"]["fell"] and "fell at 0.32 s" in out.stderr
-    row = next(line for line in out.stderr.splitlines() if line.startswith("│ ise "))
+    row = next(line for line in out.stderr.splitlines() if line.startswith("│ ISE "))
     assert "e-" not in row and "0.0003" not in row  # the small ISE up to the fall is not shown as the ISE
 
 
-def test_an_engine_that_is_not_installed_is_refused_before_any_folder(tmp_path):
-    import importlib.util
+def test_an_engine_that_is_not_installed_is_refused_before_any_folder(tmp_path, monkeypatch, capsys):
+    from cli.main import main
+    from tuners.runtime import executors
 
-    if importlib.util.find_spec("ray") is not None:
-        pytest.skip("ray is installed here")
-    out = cli("evaluate", "--controller", "lqr", "--executor", "ray", "--out", str(tmp_path / "e"), check=False)
-    assert out.returncode == 2 and out.stderr.strip().splitlines() == [out.stderr.strip()]
-    assert "--executor: ray needs the ray extra" in out.stderr and not (tmp_path / "e").exists()
+    monkeypatch.setitem(executors._ENGINES, "dask", ("no_such_engine_module", "distributed"))  # as if not installed
+    assert main(["evaluate", "--controller", "lqr", "--executor", "dask", "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "twsbr: error: --executor: dask needs the distributed extra: pip install -c constraints.txt -e " \
+                  "'.[distributed]'" and not (tmp_path / "e").exists()
+    out = cli("evaluate", "--controller", "lqr", "--executor", "ray", "--out", str(tmp_path / "r"), check=False)
+    assert out.returncode == 2 and out.stderr.strip() == ("twsbr: error: --executor: unknown value 'ray'; allowed: "
+                                                          "serial, process, dask")
+    assert not (tmp_path / "r").exists()
 
 
 @pytest.mark.parametrize(("algo", "option", "message"), [

@@ -154,7 +154,9 @@ def test_metrics_on_known_signals():
     saw = _synthetic(np.ones(11), volt=[0, 1, 0, 1, 0, 1, 0, 1, 0, 1])
     assert metrics.chattering(saw)[0] == pytest.approx(9 / 0.1)
     hit = _synthetic(np.ones(11), sliding=[3, 3, 2, 0.5, 2, 0.1, 0, 0, 0, 0, 0])
-    assert metrics.hitting_time(hit)[0] == pytest.approx(0.03)
+    assert metrics.hitting_time(hit)[0] == pytest.approx(0.05)  # |s| <= 5 % of 3 first at sample 5 (0.1)
+    still = _synthetic(np.ones(11), sliding=[0.0] * 11)
+    assert metrics.hitting_time(still)[0] == 0.0  # nothing to reach
     fell = _synthetic(np.zeros(101), steps=40, fell=True, theta=np.linspace(0, 0.6, 101))
     assert metrics.fall_time(fell)[0] == pytest.approx(0.4)
     assert metrics.ise(fell)[0] == pytest.approx(40 * dt)

@@ -15,6 +15,8 @@ import twsbr_gym
 from twsbr_gym.params import PlantParams, derive
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
+pytestmark = pytest.mark.portable  # also run on every other supported Python
+
 
 def test_make_without_prior_import():
     code = "import gymnasium as gym; e = gym.make('twsbr_gym:TWSBR-v0'); print(e.spec.max_episode_steps)"

@@ -1,5 +1,5 @@
 """The executor seam: sweeps and Monte-Carlo evaluations give identical results on serial,
-process and dask (ray where installed); a killed dask worker's task is re-run; a stopped sweep
+process and dask; a killed dask worker's task is re-run; a stopped sweep
 resumes by skipping finished tasks."""
 
 import json
@@ -39,13 +39,6 @@ def test_serial_process_and_dask_agree(tmp_path):
     serial = _run("serial", tmp_path / "s")
     assert _run("process", tmp_path / "p") == serial
     assert _run("dask", tmp_path / "d") == serial
-
-
-def test_ray_agrees_where_installed(tmp_path, monkeypatch):
-    pytest.importorskip("ray")
-    monkeypatch.setenv("RAY_TMPDIR", str(tmp_path / "ray"))
-    monkeypatch.setenv("HOME", str(tmp_path))
-    assert _run("ray", tmp_path / "r") == _run("serial", tmp_path / "s")
 
 
 def test_monte_carlo_is_independent_of_chunking_and_executor(tmp_path):

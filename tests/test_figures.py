@@ -37,7 +37,7 @@ def test_the_response_figure_draws_each_episode_and_the_reference():
     np.testing.assert_array_equal(position[0].get_ydata(), tr.x[:n, 0])
     np.testing.assert_array_equal(position[1].get_ydata(), tr.x[: int(tr.steps[1]) + 1, 1])
     reference = position[2]
-    assert reference.get_linestyle() == "--" and reference.get_label() == "reference"
+    assert reference.get_label() == "reference x_ref"
     assert reference.get_ydata()[0] == 0.0 and reference.get_ydata()[-1] == 1.0  # the 1 m step at t = 1 s
     np.testing.assert_array_equal(_lines(fig.axes[1])[0].get_ydata(), tr.theta[:n, 0])
     assert _lines(fig.axes[1])[0].get_ydata()[0] == pytest.approx(0.1)
@@ -46,7 +46,11 @@ def test_the_response_figure_draws_each_episode_and_the_reference():
     assert len(volts.get_ydata()) == n - 1  # one voltage per step
     np.testing.assert_array_equal(volts.get_ydata(), tr.voltage[: n - 1, 0])
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["LQR, theta0 = 0.1", "LQR, from rest",
-                                                                            "reference"]
+                                                                            "reference x_ref", "push starts",
+                                                                            "+-24 V limit"]
+    assert position[0].get_linestyle() != position[1].get_linestyle()  # episodes apart by dash, not colour only
+    limits = [line for line in fig.axes[3].get_lines() if len(set(line.get_ydata())) == 1]
+    assert sorted(line.get_ydata()[0] for line in limits) == [-24.0, 24.0]  # the amplifier's limit on the panel
     marks = [line for line in fig.axes[2].get_lines() if line.get_linestyle() == ":"]
     assert len(marks) == 1 and list(marks[0].get_xdata()) == [2.0, 2.0]  # the push mark, on every panel
     assert rows["theta0=0.1"]["ise"] == pytest.approx(1.0453, abs=1e-4)  # the figure's episode is the pinned one
@@ -119,3 +123,51 @@ def test_the_robustness_and_pareto_figures_plot_their_points():
     assert labels == ["SFSMC", "LQR", "monte-carlo", "untuned", "hollow: -1 m step (filled: +1 m)",
                       "physical floor (0.098)", "causal floor (0.138)"]  # one entry per group, not per point
     assert ax.get_yscale() == "log"
+
+
+def test_simulate_draws_the_push_as_a_force_trace_and_its_own_voltage_limit(tmp_path):
+    """The push scenario: a force panel with the drawn pulse (20 N for 0.1 s at 5 s), the 24 V
+    limit lines, and a legend of at most a handful of entries."""
+    from tuners.figures.plots import response_figure
+    from twsbr_gym.rollout import make_rollout_env, rollout
+    from twsbr_gym.scenarios import get_scenario
+    from twsbr_gym.uncertainty import force_terms
+
+    env = make_rollout_env(1, scenario=get_scenario("push"), max_voltage=12.0)
+    tr = rollout(ControllerSpec("sfsmc").build(max_voltage=12.0), env, seed=0)
+    f, _ = force_terms(tr.t, np.repeat(env.force_terms, len(tr.t), axis=0), np.repeat(env.episodes.heights,
+                                                                                     len(tr.t), axis=0))
+    fig = response_figure([("SFSMC", tr, 0)], None, force=(tr.t, f), max_voltage=12.0)
+    assert fig.axes[-1].get_ylabel() == "disturbance force F [N]"
+    (trace,) = fig.axes[-1].get_lines()
+    pushed = tr.t[np.asarray(trace.get_ydata()) != 0]
+    assert pushed[0] == pytest.approx(5.0) and pushed[-1] == pytest.approx(5.09) and max(trace.get_ydata()) == 20.0
+    limits = [line for line in fig.axes[3].get_lines() if len(set(line.get_ydata())) == 1]
+    assert sorted(line.get_ydata()[0] for line in limits) == [-12.0, 12.0]
+    assert len(fig.axes[0].get_legend().get_texts()) <= 8
+
+
+def test_the_robustness_figure_draws_each_fall_rate_with_its_wilson_band():
+    from tuners.evaluation import wilson_interval
+
+    rng = np.random.default_rng(1)
+    push, payload = rng.uniform(-30, 30, 400), rng.uniform(0, 3, 400)
+    fell = np.abs(push) > 20
+    fig = robustness_figure(push, payload, np.abs(push) > 25, {"LQR": fell}, None)
+    (band,) = fig.axes[0].collections  # one band per policy
+    top = band.get_paths()[0].vertices[:, 1]
+    edges = np.linspace(0.0, 30.0, 13)
+    which = np.clip(np.digitize(np.abs(push), edges) - 1, 0, 11)
+    expected = [wilson_interval(int(fell[which == b].sum()), int((which == b).sum())) for b in range(12)]
+    assert max(top) == pytest.approx(max(hi for _, hi in expected))
+    assert min(top) == pytest.approx(min(lo for lo, _ in expected))
+
+
+def test_every_metric_has_a_name_for_readers_and_a_unit(tmp_path, capsys):
+    from cli.main import main
+    from twsbr_gym import metrics
+
+    assert set(metrics.METRIC_NAMES) == set(metrics.METRIC_UNITS)
+    assert main(["simulate", "--controller", "lqr", "--out", str(tmp_path / "s")]) == 0
+    table = capsys.readouterr().err
+    assert "│ settling time t_s " in table and "settling_time" not in table  # names, not keys

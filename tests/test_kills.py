@@ -700,7 +700,8 @@ def test_every_metric_of_two_hand_made_episodes():
     np.testing.assert_allclose(metrics.peak_voltage(tr), [3.0, 4.0])  # the 50 V after the fall are not counted
     np.testing.assert_allclose(metrics.control_energy(tr), [14 * 0.1, 64 * 0.1], rtol=1e-12)
     np.testing.assert_allclose(metrics.chattering(tr), [(3 + 5 + 3) / 1.0, (0 + 8 + 8) / 0.4], rtol=1e-12)
-    np.testing.assert_allclose(metrics.hitting_time(tr), [0.2, np.inf], rtol=1e-12)  # |s| <= 1 at sample 4
+    # |s| = 5 at the step (sample 2): 5 % of it, 0.25, first at sample 5; the other never gets there
+    np.testing.assert_allclose(metrics.hitting_time(tr), [0.3, np.inf], rtol=1e-12)
     np.testing.assert_allclose(metrics.fall_time(tr), [np.nan, 0.4], rtol=1e-12)
     np.testing.assert_allclose(metrics.final_error(tr), [0.0, 1.4], atol=1e-12)
     np.testing.assert_allclose(metrics.fitness(tr), [metrics.ise(tr)[0], 1000 + 100 * (1.0 - 0.4) + metrics.ise(tr)[1]],
@@ -764,9 +765,9 @@ def test_settling_and_hitting_times_on_the_edges():
     e[:5, 1], e[5:, 1] = 0.5, 0.02  # exactly on the band is inside it
     e[[0, 1, 10], 2] = 0.3
     e[:, 3] = 0.0
-    s = np.full((11, 4), 3.0)
+    s = np.full((11, 4), 20.0)
     s[4:, 0] = 0.0  # inside only after the fall: never observed
-    s[3:, 1] = 1.0  # exactly on the boundary layer
+    s[3:, 1] = 1.0  # exactly 5 % of its value at the step (0.05 x 20 is 1.0 in floating point too)
     s[10, 2] = 0.0  # enters at the last sample
     volt = np.full((10, 4), 0.5)
     tr = Trajectory(t=np.arange(11) * 0.1, x=1 - e, x_dot=0 * e, theta=0 * e, theta_dot=0 * e, x_ref=np.ones((11, 4)),

@@ -16,6 +16,8 @@ A_SPEC = np.array([[0, 1, 0, 0],
                    [0, 0.2108306, 35.75292, -0.0162340]])
 B_SPEC = np.array([0, 0.1258900, 0, -0.3544462])
 
+pytestmark = pytest.mark.portable  # also run on every other supported Python
+
 
 def test_derived_constants():
     c = derive(PlantParams())

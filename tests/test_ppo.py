@@ -126,15 +126,20 @@ def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
     assert main(["simulate", "--controller", "ppo", "--params", str(tmp_path / "bad.zip"), "--out", str(tmp_path / "t")]) == 2
 
 
-def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_ten_points(tmp_path):
+def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_a_point_per_update(tmp_path):
     from tuners.ppo_training import PPOSettings, train_ppo
 
     s = PPOSettings(timesteps=20_000, n_envs=8)
     assert s.steps == 32_768 and s.eval_every == 3_272  # 2 rollouts of 8 x 2048; a tenth of them, in whole vector steps
     small = PPOSettings(timesteps=4_000, n_envs=2, seed=3, eval_episodes=4)
     result = train_ppo(small, tmp_path, log=lambda m: None, progress_bar=False)
-    assert small.steps == 4_096 and len(result["curve"]) >= 10
+    # one evaluation per update: the policy only changes between rollouts (2 here)
+    assert small.steps == 4_096 and [c["timesteps"] for c in result["curve"]] == [4_096]
     assert all(c["fall_rate"] is not None for c in result["curve"])
+    (tmp_path / "ten").mkdir()
+    three = train_ppo(PPOSettings(timesteps=3 * 2048, n_envs=1, seed=3, eval_episodes=2, eval_every=1000),
+                      tmp_path / "ten", log=lambda m: None, progress_bar=False)
+    assert [c["timesteps"] for c in three["curve"]] == [2048, 4096, 6144]  # one after each update
 
 
 def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_path, monkeypatch):
@@ -297,3 +302,20 @@ def test_cuda_on_a_machine_without_it_is_refused_not_recorded(tmp_path, capsys):
     assert rc == 2 and err.startswith("twsbr: error: --device: cuda is not available here") and \
         len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path, capsys):
+    """3,000 steps on one env are two rollouts of 2,048: the run says so and runs 4,096 (the
+    progress bar's total); with an evaluation asked every 1,000 steps, the policy is judged once
+    per update (2,048 and 4,096), never the untrained one a rollout has not changed."""
+    from cli.main import main
+    from tuners.ppo_training import PPOSettings
+
+    assert PPOSettings(timesteps=4096, n_envs=2).steps == 4096 and PPOSettings(timesteps=4097, n_envs=2).steps == 8192
+    assert main(["train-ppo", "--timesteps", "3000", "--n-envs", "1", "--eval-every", "1000", "--eval-episodes", "2",
+                 "--out", str(tmp_path / "p"), "--json"]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert "--timesteps 3,000: runs 4,096 env-steps" in captured.err.replace("\n", " ")
+    assert [c["timesteps"] for c in result["curve"]] == [2048, 4096]
+    assert result["final"]["timesteps"] == 4096

@@ -222,7 +222,8 @@ def test_twenty_concurrent_tune_pairs_on_one_folder(tmp_path):
         assert codes == [0, 2], (codes, [d[1][-500:] for d in done])
         winner = next(d for p, d in zip(procs, done, strict=True) if p.returncode == 0)
         loser = next(d for p, d in zip(procs, done, strict=True) if p.returncode == 2)
-        assert loser[0] == "" and len(loser[1].strip().splitlines()) == 1 and "--out:" in loser[1]
+        assert len(loser[1].strip().splitlines()) == 1 and "--out:" in loser[1]
+        assert json.loads(loser[0])["error"] == {"code": 2, "message": loser[1].strip().removeprefix("twsbr: error: ")}
         assert json.loads((out / "result.json").read_text())["best_cost"] == json.loads(winner[0])["best_cost"]
 
 

@@ -201,6 +201,7 @@ def test_tune_refuses_bad_optimiser_input_in_one_line(args, needle, tmp_path):
 
 
 # ---------------------------------------------------------------- twsbr evaluate
+@pytest.mark.portable
 def test_monte_carlo_chunks_judge_every_policy_on_the_same_draws():
     refs = [PolicyRef("lqr", ControllerSpec("lqr")), PolicyRef("sfsmc", ControllerSpec("sfsmc"))]
     whole = summarize_mc([run_mc_task(t) for t in monte_carlo_tasks(refs, 40, 0, 40)])
@@ -256,6 +257,7 @@ def test_the_robust_sfsmc_preset_is_what_its_command_makes(tmp_path):
     assert doc["metrics"]["ise"] == pytest.approx(0.91997, abs=1e-5) and doc["metrics"]["success"]
 
 
+@pytest.mark.portable
 def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
     refs = [PolicyRef("lqr", ControllerSpec("lqr")), PolicyRef("sfsmc", ControllerSpec("sfsmc")),
             PolicyRef("smc", ControllerSpec("smc")), PolicyRef("old", ControllerSpec("sfsmc"),

@@ -32,7 +32,8 @@ def _without_timing(result: dict) -> dict:
     return result
 
 
-@pytest.mark.parametrize(("sig", "code"), [(signal.SIGTERM, 143), pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(("sig", "code"), [pytest.param(signal.SIGTERM, 143, marks=pytest.mark.portable),
+                                           pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)])
 def test_an_interrupted_evaluate_resumes_to_the_uninterrupted_result(tmp_path, sig, code):
     folder = tmp_path / "run"
     rc, err = interrupt([*EVALUATE, "--out", str(folder)], _chunks, folder, 2, sig)

@@ -83,7 +83,7 @@ class PPOSettings:
         return -(-self.timesteps // rollout) * rollout
 
     def __post_init__(self) -> None:
-        if self.eval_every is None:  # ten evaluations over the budget, whatever it is
+        if self.eval_every is None:  # ten evaluations over the budget (at most one per rollout: after its update)
             self.eval_every = max(self.n_envs, self.steps // 10 // self.n_envs * self.n_envs) \
                 if isinstance(self.timesteps, int) and isinstance(self.n_envs, int) and self.n_envs > 0 else 0
         for name in ("timesteps", "n_envs", "eval_every", "eval_episodes"):
@@ -259,6 +259,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
             m = self.model
             if m.num_timesteps == self.saved_at:  # nothing new since the last checkpoint (or the start)
                 return
+            self._evaluate()  # after an update: the first rollout's evaluation would judge the untrained policy
             self.saved_at = m.num_timesteps
             algorithm = algorithm_state(m)
             state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": model_bytes(),
@@ -270,24 +271,30 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
             body = pickle.dumps(state)
             atomic_write(folder / CHECKPOINT, CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
 
-        def _on_step(self) -> bool:
+        def _evaluate(self) -> None:
+            """At a rollout's start, once ``eval_every`` more steps have run (one evaluation per
+            rollout at most: the policy changes only between rollouts)."""
             nonlocal best, next_eval
-            if self.num_timesteps >= next_eval:
+            if self.model.num_timesteps < next_eval:
+                return
+            while next_eval <= self.model.num_timesteps:
                 next_eval += settings.eval_every
-                ev = evaluate_during_training(PPOPolicy(self.model), settings)
-                ev["timesteps"] = int(self.num_timesteps)
-                ev["seconds"] = time.perf_counter() - start
-                curve.append(ev)
-                if _better(ev, best, settings.randomised):
-                    best = ev
-                    atomic_write(folder / "model.zip", model_bytes())
-                log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
-                    f"fall rate {ev['fall_rate']:.3f}, ISE of the upright "
-                    f"{'-' if ev['ise_upright_mean'] is None else format(ev['ise_upright_mean'], '.3f')}"
-                    + (f", score {ev['score']:.3f}" if "score" in ev else ""))
+            ev = evaluate_during_training(PPOPolicy(self.model), settings)
+            ev["timesteps"] = int(self.model.num_timesteps)
+            ev["seconds"] = time.perf_counter() - start
+            curve.append(ev)
+            if _better(ev, best, settings.randomised):
+                best = ev
+                atomic_write(folder / "model.zip", model_bytes())
+            log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
+                f"fall rate {ev['fall_rate']:.3f}, ISE of the upright "
+                f"{'-' if ev['ise_upright_mean'] is None else format(ev['ise_upright_mean'], '.3f')}"
+                + (f", score {ev['score']:.3f}" if "score" in ev else ""))
+
+        def _on_step(self) -> bool:
             return True
 
-    remaining = settings.timesteps - model.num_timesteps
+    remaining = settings.steps - model.num_timesteps  # whole rollouts: the progress bar's total is what runs
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar,
                     reset_num_timesteps=not resume)

@@ -15,7 +15,8 @@ from twsbr_gym.rollout import Trajectory
 
 __all__ = ["ise", "iae", "itae", "settling_time", "hitting_time", "overshoot", "max_tilt",
            "peak_voltage", "control_energy", "chattering", "fall_time", "fitness", "summarize",
-           "penalised_cost", "tracked", "FALL_PENALTY", "FALL_PENALTY_RATE", "TRACK_TOLERANCE", "METRIC_UNITS"]
+           "penalised_cost", "tracked", "FALL_PENALTY", "FALL_PENALTY_RATE", "TRACK_TOLERANCE", "METRIC_UNITS",
+           "METRIC_NAMES", "HIT_FRACTION"]
 
 FALL_PENALTY = 1000.0
 """What a fall costs at least: more than any upright episode's ISE."""
@@ -38,6 +39,12 @@ def tracked(fell: Any, final_error: Any) -> Any:
 METRIC_UNITS = {"ise": "m^2 s", "iae": "m s", "itae": "m s^2", "settling_time": "s", "hitting_time": "s",
                 "overshoot": "%", "max_tilt": "rad", "peak_voltage": "V", "control_energy": "V^2 s",
                 "chattering": "V/s", "fell": "", "fall_time": "s", "final_error": "m", "fitness": ""}
+METRIC_NAMES = {"ise": "ISE", "iae": "IAE", "itae": "ITAE", "settling_time": "settling time t_s",
+                "hitting_time": "hitting time t_h", "overshoot": "overshoot", "max_tilt": "max tilt |theta|",
+                "peak_voltage": "peak voltage |Va|", "control_energy": "control energy", "chattering": "chattering",
+                "fell": "fell", "fall_time": "fall time", "final_error": "final error |x_ref - x|",
+                "fitness": "fitness (fall-penalised ISE)"}
+"""How tables and figures name each metric (result files keep the keys)."""
 
 
 def _taken(tr: Trajectory) -> np.ndarray:
@@ -78,18 +85,26 @@ def settling_time(tr: Trajectory, band: float = 0.02) -> np.ndarray:
     return out
 
 
+HIT_FRACTION = 0.05
+"""The hitting time ends when ``|s|`` has fallen to this fraction of its value at the step."""
+
+
 def hitting_time(tr: Trajectory) -> np.ndarray:
-    """First ``t - t0`` (``t >= t0``) at which ``|s| <= phi``; NaN for controllers without a
-    sliding variable, ``inf`` if it never enters."""
-    if tr.sliding is None or tr.boundary_layer is None:
+    """The reaching phase's length: the first ``t - t0`` (``t >= t0``) at which the sliding
+    variable has fallen to :data:`HIT_FRACTION` of its magnitude at the step, ``|s| <= 0.05
+    |s(t0)|`` (0 if ``s(t0) = 0``); NaN for controllers without a sliding variable, ``inf`` if it
+    never gets there. (The textbook ``|s| <= phi`` is 0 s in every run here: the boundary layer
+    ``phi = 1`` holds the sliding variable from the step on, so it says nothing.)"""
+    if tr.sliding is None:
         return np.full(tr.n, np.nan)
     k0 = int(round(tr.step_time / tr.dt))
     out = np.full(tr.n, np.inf)
-    inside = np.abs(tr.sliding) <= tr.boundary_layer
     for i in range(tr.n):
-        hits = np.flatnonzero(inside[k0: int(tr.steps[i]) + 1, i])
-        if hits.size:
-            out[i] = hits[0] * tr.dt
+        s = np.abs(tr.sliding[k0: int(tr.steps[i]) + 1, i])
+        if s.size:
+            hits = np.flatnonzero(s <= HIT_FRACTION * s[0])
+            if hits.size:
+                out[i] = hits[0] * tr.dt
     return out
 
 

@@ -14,7 +14,7 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["pyplot", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure", "ParetoPoint",
+__all__ = ["LINE_STYLES", "pyplot", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure", "ParetoPoint",
            "PARETO_SHAPES"]
 
 
@@ -28,39 +28,55 @@ def pyplot():
     return plt
 
 
+LINE_STYLES = ("-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)))
+"""One dash pattern per curve (besides its colour): episodes stay apart in grey print too."""
+
+
 def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | Path | None, title: str = "",
-                    marks: Sequence[float] = ()) -> Any:
-    """Position (with the reference over the whole horizon), tilt, error, voltage and, where a
-    curve has one, the sliding variable against time; one line per ``(label, trajectory, sub-env
-    index)``, one colour per curve in every panel; ``marks`` [s] (pushes) drawn as dotted lines.
-    Saved to ``path`` if given; returns the figure."""
+                    marks: Sequence[float] = (), force: tuple[np.ndarray, np.ndarray] | None = None,
+                    max_voltage: float | None = 24.0) -> Any:
+    """Position (with the reference over the whole horizon), tilt, error, voltage (with the
+    +-``max_voltage`` limit) and, where a curve has one, the sliding variable against time; one
+    colour and dash pattern per ``(label, trajectory, sub-env index)`` in every panel, one legend
+    beside the panels. ``force = (t, F)`` [s, N] adds a panel of the disturbance force; ``marks``
+    [s] (pushes) are dotted lines with their label. Saved to ``path`` if given; returns the figure."""
     plt = pyplot()
     sliding = [tr.sliding is not None and np.isfinite(tr.sliding[: int(tr.steps[i]) + 1, i]).any() for _, tr, i in curves]
-    rows = 5 if any(sliding) else 4
-    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.2 * rows), sharex=True)
+    labels = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]"]
+    labels += ["sliding variable s [m/s]"] if any(sliding) else []
+    labels += ["disturbance force F [N]"] if force is not None else []
+    fig, axes = plt.subplots(len(labels), 1, figsize=(10, 2.1 * len(labels)), sharex=True)
     for k, ((label, tr, i), has_s) in enumerate(zip(curves, sliding, strict=True)):
         n = int(tr.steps[i]) + 1
         t = tr.t[:n]
-        c = f"C{k % 10}"
-        axes[0].plot(t, tr.x[:n, i], color=c, label=label + (" (fell)" if tr.fell[i] else ""))
-        axes[1].plot(t, tr.theta[:n, i], color=c, label=label)
-        axes[2].plot(t, tr.error[:n, i], color=c, label=label)
-        axes[3].plot(t[:-1], tr.voltage[: n - 1, i], color=c, label=label)
+        style = {"color": f"C{k % 10}", "ls": LINE_STYLES[k % len(LINE_STYLES)], "lw": 1.4}
+        axes[0].plot(t, tr.x[:n, i], label=label + (" (fell)" if tr.fell[i] else ""), **style)
+        axes[1].plot(t, tr.theta[:n, i], **style)
+        axes[2].plot(t, tr.error[:n, i], **style)
+        axes[3].plot(t[:-1], tr.voltage[: n - 1, i], **style)
         if has_s:
-            axes[4].plot(t, tr.sliding[:n, i], color=c, label=label)
+            axes[4].plot(t, tr.sliding[:n, i], **style)
     if curves:
         _, tr0, i0 = curves[0]
         ref = tr0.x_ref[:, i0] if tr0.reference is None else tr0.reference
-        axes[0].plot(tr0.t, ref, "k--", lw=1, label="reference")
-    labels = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]", "sliding variable s [m/s]"]
-    for ax, lab in zip(axes, labels, strict=False):
+        axes[0].plot(tr0.t, ref, color="k", lw=0.9, alpha=0.7, label="reference x_ref")
+    for ax in axes[1:3]:
+        ax.axhline(0.0, color="k", lw=0.6, alpha=0.5)
+    if max_voltage is not None:
+        for sign in (1, -1):
+            axes[3].axhline(sign * max_voltage, color="0.35", ls=(0, (2, 2)), lw=0.9,
+                            label=f"+-{max_voltage:g} V limit" if sign > 0 else None)
+    if force is not None:
+        axes[-1].plot(force[0], force[1], color="C3", lw=1.4, label="disturbance force F")
+        axes[-1].legend(loc="upper right", fontsize=8)
+    for ax, lab in zip(axes, labels, strict=True):
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
-        for m in marks:
-            ax.axvline(m, color="0.4", ls=":", lw=1)
-    axes[0].legend(loc="lower right", fontsize=8)
-    if rows == 5:
-        axes[4].legend(loc="upper right", fontsize=8)
+        for j, m in enumerate(marks):
+            ax.axvline(m, color="0.4", ls=":", lw=1, label="push starts" if j == 0 and ax is axes[0] else None)
+    handles, names = axes[0].get_legend_handles_labels()
+    extra = axes[3].get_legend_handles_labels()
+    axes[0].legend(handles + extra[0], names + extra[1], loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     axes[-1].set_xlabel("time t [s]")
     return _finish(fig, path, title)
 
@@ -114,18 +130,33 @@ def _finish(fig: Any, path: str | Path | None, title: str) -> Any:
 
 
 def _binned_rate(x: np.ndarray, hit: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    return _binned(x, hit, edges)[0]
+
+
+def _binned(x: np.ndarray, hit: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per bin of ``x``: the rate of ``hit`` and its Wilson 95 % interval (NaN in an empty bin)."""
     idx = np.clip(np.digitize(x, edges) - 1, 0, len(edges) - 2)
     counts = np.bincount(idx, minlength=len(edges) - 1)
     hits = np.bincount(idx, weights=hit.astype(float), minlength=len(edges) - 1)
-    return np.where(counts > 0, hits / np.maximum(counts, 1), np.nan)
+    low, high = np.array([wilson(int(k), int(m)) for k, m in zip(hits, counts, strict=True)]).T
+    return np.where(counts > 0, hits / np.maximum(counts, 1), np.nan), low, high
+
+
+def wilson(k: int, m: int) -> tuple[float, float]:
+    """The Wilson 95 % interval of ``k`` hits in ``m`` trials (the suite's own); NaN for ``m = 0``."""
+    if m == 0:
+        return float("nan"), float("nan")
+    from tuners.evaluation import wilson_interval
+
+    return wilson_interval(k, m)
 
 
 def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.ndarray, falls: dict[str, np.ndarray],
                       path: str | Path | None = None, title: str = "", push_fraction: np.ndarray | None = None,
                       bands: tuple[float, ...] = (0.0, 0.5, 0.75, 0.9, 1.0)) -> Any:
     """Fall probability against the push amplitude |F| [N] and against the payload mass [kg], one
-    line per policy (``falls[label]``: fell per draw), with the physical floor (the share of draws
-    no controller survives) dashed; with ``push_fraction`` (|F| over each draw's own limit), a
+    line per policy (``falls[label]``: fell per draw) with its Wilson 95 % band, the physical floor
+    (the share of draws no controller survives) dashed; with ``push_fraction`` (|F| over each draw's own limit), a
     third panel of the fall rate per band of it, each with its Wilson 95 % interval. Saved to
     ``path`` if given; returns the figure (closed once saved)."""
     plt = pyplot()
@@ -135,16 +166,16 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
               (axes[1], payload, np.linspace(0.0, 3.0, 7), "payload mass [kg]"))
     for ax, x, edges, xlabel in panels:
         mid = 0.5 * (edges[:-1] + edges[1:])
-        for label, fell in falls.items():
-            ax.plot(mid, _binned_rate(x, np.asarray(fell, dtype=bool), edges), marker="o", ms=4, label=label)
+        for k, (label, fell) in enumerate(falls.items()):
+            rate, low, high = _binned(x, np.asarray(fell, dtype=bool), edges)
+            ax.plot(mid, rate, marker="o", ms=4, color=f"C{k % 10}", label=label)
+            ax.fill_between(mid, low, high, color=f"C{k % 10}", alpha=0.15, lw=0)  # the Wilson 95 % band
         ax.plot(mid, _binned_rate(x, np.asarray(beyond_floor, dtype=bool), edges), "k--", lw=1.5,
                 label="physical floor (no controller survives)")
         ax.set_xlabel(xlabel)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(True, alpha=0.3)
     if push_fraction is not None:
-        from scipy.stats import binomtest
-
         ax = axes[2]
         frac = np.asarray(push_fraction, dtype=float)
         edges = np.array([*bands, max(float(frac.max()), bands[-1]) + 1e-9])
@@ -157,10 +188,10 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
             rate, low, high = [], [], []
             for b in range(len(names)):
                 k, m = int(fell[which == b].sum()), int((which == b).sum())
-                ci = binomtest(k, max(m, 1)).proportion_ci(method="wilson") if m else None
+                lo, hi = wilson(k, m)
                 rate.append(k / m if m else np.nan)
-                low.append(rate[-1] - ci.low if ci else 0.0)
-                high.append(ci.high - rate[-1] if ci else 0.0)
+                low.append(rate[-1] - lo if m else 0.0)
+                high.append(hi - rate[-1] if m else 0.0)
             ax.errorbar(np.arange(len(names)) + (j - (len(falls) - 1) / 2) * width, rate, yerr=[low, high],
                         fmt="o", ms=4, capsize=2, label=label)
         ax.set_xticks(np.arange(len(names)), names)

@@ -1,5 +1,7 @@
 """One seam for running whole tasks elsewhere: a ``concurrent.futures.Executor``-shaped interface
-over ``serial``, ``process`` (the standard library's pool), ``dask`` (distributed) and ``ray``.
+over ``serial``, ``process`` (the standard library's pool) and ``dask`` (distributed, local or a
+real cluster). (A Ray executor was offered once and removed: CI could not check it, and dask covers
+the same ground.)
 
 A task is a plain function of a JSON-able dict that is big enough to pay for shipping it (a
 lockstep group of tuning runs, a chunk of Monte-Carlo episodes). Its seeds come from its own
@@ -19,10 +21,10 @@ from typing import Any
 from tuners.runtime.children import pool_worker
 from twsbr_gym.errors import InvalidArgument
 
-__all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor", "RayExecutor"]
+__all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor"]
 
-EXECUTORS = ("serial", "process", "dask", "ray")
-_ENGINES = {"dask": ("distributed", "distributed"), "ray": ("ray", "ray")}  # module, extra
+EXECUTORS = ("serial", "process", "dask")
+_ENGINES = {"dask": ("distributed", "distributed")}  # module, extra
 
 
 def check_executor(kind: str, workers: int | None = None, address: str | None = None) -> None:
@@ -36,7 +38,7 @@ def check_executor(kind: str, workers: int | None = None, address: str | None = 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InvalidArgument("workers", f"must be an integer >= 1, got {workers!r}")
     if address is not None and kind not in _ENGINES:
-        raise InvalidArgument("address", "only for the dask or ray executor")
+        raise InvalidArgument("address", "only for the dask executor")
 
 
 class SerialExecutor(cf.Executor):
@@ -71,18 +73,6 @@ class DaskExecutor(cf.Executor):
         return fut
 
 
-class RayExecutor(cf.Executor):
-    """``ray.remote`` tasks (``max_retries`` re-runs a task whose worker died)."""
-
-    def __init__(self, ray: Any, retries: int = 3):
-        self.ray, self.retries, self._remote = ray, retries, {}
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> cf.Future:
-        if fn not in self._remote:
-            self._remote[fn] = self.ray.remote(max_retries=self.retries)(fn)
-        return self._remote[fn].remote(*args, **kwargs).future()
-
-
 def _end_workers(pool: cf.ProcessPoolExecutor) -> None:
     """Stop a process pool at once: its queued tasks cancelled, its workers terminated (a resumed
     run computes their tasks again, with the same numbers). The figure worker, the only other
@@ -97,7 +87,7 @@ def _end_workers(pool: cf.ProcessPoolExecutor) -> None:
 
 @contextlib.contextmanager
 def open_executor(kind: str = "serial", workers: int | None = None, address: str | None = None) -> Iterator[cf.Executor]:
-    """The executor named ``kind``; ``address`` joins an existing dask scheduler or ray cluster."""
+    """The executor named ``kind``; ``address`` joins an existing dask scheduler."""
     check_executor(kind, workers, address)
     n = workers or os.cpu_count() or 1
     if kind == "serial":
@@ -124,12 +114,3 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
             with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
                     Client(cluster) as client:
                 yield DaskExecutor(client)
-    else:
-        import ray
-
-        ray.init(address=address, num_cpus=None if address else n, include_dashboard=False, ignore_reinit_error=True,
-                 log_to_driver=False)
-        try:
-            yield RayExecutor(ray)
-        finally:
-            ray.shutdown()

@@ -223,10 +223,10 @@ class TuningRun:
             env = make_rollout_env(len(episodes), scenario=list(episodes), max_voltage=s.max_voltage,
                                    common_random_numbers=len(episodes))
             shown = rollout(policy.repeat_rows(1), env, seed=s.seed)
-            curves = [(f"{label}, {e.name}", shown, i) for i, e in enumerate(episodes)]
+            curves = [(e.name, shown, i) for i, e in enumerate(episodes)]  # the controller is in the title
             title = f"{label} (seed {s.seed}) on its tuning episodes"
         else:
-            curves = [(f"{label}, theta0 = 0.1", tr, 0), (f"{label}, from rest", tr, 1)]
+            curves = [("from theta0 = 0.1 rad", tr, 0), ("from rest", tr, 1)]
             title = f"{label} (seed {s.seed}): 1 m step at t = 1 s"
-        figures.draw("response_figure", curves, self.folder / "response.png", title=title)
+        figures.draw("response_figure", curves, self.folder / "response.png", title=title, max_voltage=s.max_voltage)
         return metric, per_episode
