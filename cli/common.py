@@ -47,47 +47,8 @@ def _silence(fd: int) -> None:
         pass
 
 
-class _Stderr:
-    """The console's stream: ``sys.stderr`` as it is at each write (a test's capture, a stream
-    reopened at start-up). A reader that goes away (``2>&1 | head``, a closed terminal) silences
-    it: the run goes on and writes its files, where rich would end the process with exit 1."""
-
-    lost = False
-
-    def write(self, text: str) -> int:
-        if not self.lost:
-            try:
-                return sys.stderr.write(text)
-            except (OSError, ValueError, AttributeError):  # EPIPE, EIO, a closed file, no stderr at all
-                self._lose()
-        return len(text)
-
-    def flush(self) -> None:
-        if not self.lost:
-            try:
-                sys.stderr.flush()
-            except (OSError, ValueError, AttributeError):
-                self._lose()
-
-    def _lose(self) -> None:
-        self.lost = True
-        _silence(2)
-
-    def isatty(self) -> bool:
-        try:
-            return not self.lost and sys.stderr.isatty()
-        except (OSError, ValueError, AttributeError):
-            return False
-
-    def fileno(self) -> int:
-        return sys.stderr.fileno()
-
-    @property
-    def encoding(self) -> str:
-        return getattr(sys.stderr, "encoding", None) or "utf-8"
-
-
-console = Console(file=_Stderr(), soft_wrap=True)
+console = Console(stderr=True, soft_wrap=True)
+"""Progress and tables (stderr; a reader that goes away silences it: :mod:`cli.exiting`)."""
 
 
 class UsageFailure(Exception):
@@ -136,11 +97,14 @@ def emit(data: dict[str, Any]) -> None:
     try:
         sys.stdout.write(text)
         sys.stdout.flush()
+        lost = getattr(sys.stdout, "lost", False)  # the process's forgiving stdout (cli.exiting)
     except (OSError, ValueError):
+        lost = True
         try:
             _silence(sys.stdout.fileno())
         except (OSError, ValueError):
             pass
+    if lost:
         console.print("stdout is closed: the JSON document was not delivered (the run's files are complete)")
 
 

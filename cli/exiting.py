@@ -42,10 +42,50 @@ def exit_code(code: Any) -> Any:
     return code
 
 
+class ForgivingStream:
+    """A standard stream whose reader may go away (``twsbr ... 2>&1 | head``, a closed terminal):
+    the first failed write points the descriptor at ``/dev/null`` and every later one vanishes, so
+    nothing that prints (the console, a library's progress bar) can end the run. ``lost`` tells
+    whether that happened; every other attribute is the stream's own."""
+
+    def __init__(self, stream: Any):
+        self.stream = stream
+        self.lost = False
+
+    def write(self, text: str) -> int:
+        if not self.lost:
+            try:
+                return self.stream.write(text)
+            except (OSError, ValueError):  # EPIPE, EIO, a closed file
+                self._lose()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.lost:
+            try:
+                self.stream.flush()
+            except (OSError, ValueError):
+                self._lose()
+
+    def _lose(self) -> None:
+        import os
+
+        self.lost = True
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, self.stream.fileno())
+            os.close(null)
+        except (OSError, ValueError):
+            pass
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.stream, name)
+
+
 def guard_streams() -> None:
-    """Standard streams the process was started without (``2>&-``) are opened on ``/dev/null``:
-    otherwise the first file the run opens would take descriptor 2 and receive every message
-    meant for stderr."""
+    """Standard streams the process was started without (``2>&-``) are opened on ``/dev/null``
+    (otherwise the first file the run opens would take descriptor 2 and receive every message
+    meant for stderr), and stdout and stderr become :class:`ForgivingStream` s."""
     import os
 
     for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
@@ -57,6 +97,7 @@ def guard_streams() -> None:
                 os.dup2(null, fd)
                 os.close(null)
             setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))  # noqa: SIM115
+    sys.stdout, sys.stderr = ForgivingStream(sys.stdout), ForgivingStream(sys.stderr)
 
 
 def finish(main: Callable[[], int | None]) -> None:
