@@ -44,7 +44,12 @@ def recorded_voltage(params: str | None) -> float | None:
     None for a preset, a model file or a file that records none."""
     if params is None or Path(params).suffix != ".json" or not Path(params).is_file():
         return None
-    volts = (load_params_file(Path(params)).get("settings") or {}).get("max_voltage")
+    try:
+        data = read_json(Path(params), "parameter file")
+    except ValueError:  # whatever is wrong with the file, loading it says so
+        return None
+    settings = data.get("settings") if isinstance(data, dict) else None
+    volts = settings.get("max_voltage") if isinstance(settings, dict) else None
     if volts is None:
         return None
     if isinstance(volts, bool) or not isinstance(volts, int | float) or not math.isfinite(volts) or volts <= 0:
