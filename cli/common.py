@@ -27,6 +27,7 @@ from rich.console import Console
 from rich.table import Table
 
 import twsbr_gym
+from tuners.runtime.children import silence
 from tuners.runtime.files import write_json
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
@@ -35,16 +36,6 @@ __all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folde
            "reject_with_resume", "UsageFailure", "SCHEMA_VERSION", "CLAIM", "release_unused_folders"]
 
 SCHEMA_VERSION = 1
-
-
-def _silence(fd: int) -> None:
-    """Point ``fd`` at ``/dev/null``: writes to a stream whose reader has gone vanish quietly."""
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, fd)
-        os.close(devnull)
-    except OSError:
-        pass
 
 
 console = Console(stderr=True, soft_wrap=True)
@@ -101,7 +92,7 @@ def emit(data: dict[str, Any]) -> None:
     except (OSError, ValueError):
         lost = True
         try:
-            _silence(sys.stdout.fileno())
+            silence(sys.stdout.fileno())
         except (OSError, ValueError):
             pass
     if lost:

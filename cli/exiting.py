@@ -68,14 +68,12 @@ class ForgivingStream:
                 self._lose()
 
     def _lose(self) -> None:
-        import os
+        from tuners.runtime.children import silence
 
         self.lost = True
         try:
-            null = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(null, self.stream.fileno())
-            os.close(null)
-        except (OSError, ValueError):
+            silence(self.stream.fileno())
+        except (OSError, ValueError):  # a stream without a descriptor
             pass
 
     def __getattr__(self, name: str) -> Any:

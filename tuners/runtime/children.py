@@ -14,7 +14,7 @@ import os
 import signal
 import sys
 
-__all__ = ["end_with_parent", "release_streams"]
+__all__ = ["end_with_parent", "release_streams", "silence", "pool_worker"]
 
 _PR_SET_PDEATHSIG = 1
 
@@ -33,15 +33,21 @@ def end_with_parent(parent: int) -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
 
+def silence(fd: int) -> None:
+    """Point descriptor ``fd`` at ``/dev/null`` (nothing written there reaches anyone, nothing fails)."""
+    try:
+        devnull = os.open(os.devnull, os.O_RDWR)
+        os.dup2(devnull, fd)
+        os.close(devnull)
+    except OSError:
+        pass
+
+
 def release_streams() -> None:
     """Point this process's stdin, stdout and stderr at ``/dev/null``: nothing it prints was
     asked for (results travel back by pipe), and no reader waits on it."""
-    devnull = os.open(os.devnull, os.O_RDWR)
-    try:
-        for fd in (0, 1, 2):
-            os.dup2(devnull, fd)
-    finally:
-        os.close(devnull)
+    for fd in (0, 1, 2):
+        silence(fd)
 
 
 def pool_worker(parent: int, threads: int) -> None:
