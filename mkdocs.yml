@@ -1,6 +1,5 @@
 site_name: twsbr-gym
 site_description: A two-wheeled self-balancing robot for control research and RL
-repo_url: https://github.com/twsbr-gym/twsbr-gym
 docs_dir: docs
 site_dir: build/site
 strict: true
@@ -23,12 +22,17 @@ plugins:
 markdown_extensions:
   - tables
   - admonition
+  - attr_list
+  - md_in_html
+  - pymdownx.arithmatex:
+      generic: true
   - toc:
       permalink: true
 nav:
   - Home: index.md
   - The model: model.md
   - The environment: env.md
+  - The command line: cli.md
   - Controllers: controllers.md
   - Tuners: tuners.md
   - Metrics and fitness: metrics.md
@@ -44,6 +48,13 @@ nav:
       - twsbr_gym: api/twsbr_gym.md
       - controllers: api/controllers.md
       - tuners: api/tuners.md
+extra_javascript:  # KaTeX (MIT, docs/assets/katex/LICENSE) is served from the site itself: it renders offline
+  - assets/katex/katex.min.js
+  - assets/katex/contrib/auto-render.min.js
+  - assets/katex-init.js
+extra_css:
+  - assets/katex/katex.min.css
 exclude_docs: |
   make_response.py
+  make_animation.py
   examples/

@@ -39,8 +39,8 @@ print({n} * {steps} / (time.perf_counter() - start))
 
 MCS_RUN = """
 import time, numpy as np
-from tuners.optimizers import MCS
-from tuners.tuning.objective import ControllerObjective
+from twsbr_gym.tuners.optimizers import MCS
+from twsbr_gym.tuners.tuning.objective import ControllerObjective
 obj = ControllerObjective("sfsmc")
 lo, hi = obj.space.bounds
 obj(np.tile(obj.space.defaults, (2, 1)))
@@ -51,7 +51,7 @@ print(time.perf_counter() - start)
 
 MONTE_CARLO = """
 import time, numpy as np
-from tuners.tuning.objective import ControllerObjective
+from twsbr_gym.tuners.tuning.objective import ControllerObjective
 x = np.tile(ControllerObjective("sfsmc").space.defaults, (12, 1))
 x[1] = [59.56, 78.50, 600.0, 149.38, 1.152, 0.012]
 fused = ControllerObjective("sfsmc", "monte-carlo", draws=150)
@@ -79,7 +79,7 @@ def measure(root: Path, snippet: str | None, cache: Path) -> float:
         return float(out.stdout.split()[-1])
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "cli", "tune", "--algo", "mcs", "--controller", "sfsmc", "--seed", "0",
+        subprocess.run([sys.executable, "-m", "twsbr_gym.cli", "tune", "--algo", "mcs", "--controller", "sfsmc", "--seed", "0",
                         "--out", str(Path(tmp) / "run")], cwd=root, env=env, check=True, capture_output=True)
         return time.perf_counter() - start
 

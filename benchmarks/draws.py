@@ -20,10 +20,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from controllers.spec import ControllerSpec  # noqa: E402
-from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc  # noqa: E402
-from tuners.optimizers import make_optimizer  # noqa: E402
-from tuners.tuning.objective import ControllerObjective  # noqa: E402
+from twsbr_gym.controllers.spec import ControllerSpec  # noqa: E402
+from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc  # noqa: E402
+from twsbr_gym.tuners.optimizers import make_optimizer  # noqa: E402
+from twsbr_gym.tuners.tuning.objective import ControllerObjective  # noqa: E402
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ import-time copies there, so a mutant inside a factory (``make_dynamics``, ``mak
 ``make_laws``, ``make_reward``) is caught only by the tests that build it at run time, and each of
 them has such tests (tests/test_kills.py). ``--isolation spawn`` starts a fresh process per mutant,
 so that the import-time copies carry the mutant too: slower (about 4 s per mutant and child).
-Prints the score (detected over all mutants, those listed in :data:`EQUIVALENT` left out) and the
+Prints the score (detected over all mutants, those listed in `EQUIVALENT` left out) and the
 survivors with their diffs; ``--json`` writes them. Long: not in CI.
 """
 
@@ -53,10 +53,11 @@ numpy path they run for minutes)."""
 
 DETECTED = ("killed", "timeout", "segfault", "caught by type check")
 """mutmut's outcomes that a test run notices (a hang is a failed CI run). Every other outcome of a
-mutant that is not :data:`EQUIVALENT` counts against the score: ``survived``, ``suspicious`` and
+mutant that is not `EQUIVALENT` counts against the score: ``survived``, ``suspicious`` and
 ``no tests`` (no test reaches the mutated function)."""
 
 _PROMOTES = "integers (the only other numbers the value can be) become floats in the products that follow"
+_NULLED = "jsonable has already made NaN and inf null, so json.dumps never meets one"
 _TIMES = "the times are only multiplied by floats: integer times give the same floats"
 EQUIVALENT: dict[str, str] = {
     "twsbr_gym.references.xǁSineReferenceǁ__call____mutmut_3": _TIMES,
@@ -86,16 +87,16 @@ EQUIVALENT: dict[str, str] = {
     "same zero force and moment",
     "twsbr_gym.uncertainty.x_force_terms__mutmut_48": "take_along_axis's default axis is -1, which is axis 1 of "
     "the (n, 3) heights",
-    "tuners.tuning.objective.xǁControllerObjectiveǁmake_policy__mutmut_3": "strict=None is as false as strict=False",
-    "tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_4": _PROMOTES,
-    "tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_6": _PROMOTES,
-    "tuners.tuning.objective.xǁControllerObjectiveǁdescribe__mutmut_23": "the first of two training draw seeds is "
+    "twsbr_gym.tuners.tuning.objective.xǁControllerObjectiveǁmake_policy__mutmut_3": "strict=None is as false as strict=False",
+    "twsbr_gym.tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_4": _PROMOTES,
+    "twsbr_gym.tuners.tuning.objective.xǁControllerObjectiveǁepisode_costs__mutmut_6": _PROMOTES,
+    "twsbr_gym.tuners.tuning.objective.xǁControllerObjectiveǁdescribe__mutmut_23": "the first of two training draw seeds is "
     "the first of one",
-    "tuners.runtime.files.x_write_json__mutmut_8": "jsonable has already made NaN and inf null, so json.dumps never meets one",
-    "tuners.runtime.files.x_write_json__mutmut_12": "jsonable has already made NaN and inf null, so json.dumps never meets one",
-    "tuners.runtime.files.x_write_json__mutmut_14": "jsonable has already made NaN and inf null, so json.dumps never meets one",
-    "tuners.optimizers.mcs.xǁMCSǁlevy__mutmut_14": "numpy's normal(0.0) has the scale 1.0 by default",
-    "tuners.optimizers.mcs.xǁMCSǁ_ask__mutmut_61": "a uniform draw equals pa with probability 0: > and >= discover "
+    "twsbr_gym.tuners.runtime.files.x_write_json__mutmut_8": _NULLED,
+    "twsbr_gym.tuners.runtime.files.x_write_json__mutmut_12": _NULLED,
+    "twsbr_gym.tuners.runtime.files.x_write_json__mutmut_14": _NULLED,
+    "twsbr_gym.tuners.optimizers.mcs.xǁMCSǁlevy__mutmut_14": "numpy's normal(0.0) has the scale 1.0 by default",
+    "twsbr_gym.tuners.optimizers.mcs.xǁMCSǁ_ask__mutmut_61": "a uniform draw equals pa with probability 0: > and >= discover "
     "the same components",
     "twsbr_gym.metrics.x_chattering__mutmut_13": "taken[k] = k < steps is monotone and steps >= 1, so "
     "taken[1:] & taken[:1] equals taken[1:] & taken[:-1]",
@@ -103,12 +104,21 @@ EQUIVALENT: dict[str, str] = {
 """Mutants a reviewer judged equivalent (no behaviour can tell them apart), with the reason."""
 
 
+FOLDERS = ("controllers/", "tuners/", "cli/")
+"""The folders installed under ``twsbr_gym`` (their links there are not copied: the scratch copy
+holds them inside ``twsbr_gym/``, as a wheel does, so that a mutant's name is the module's name)."""
+
+
+def _scratch_path(name: str) -> str:
+    """A checkout path in the scratch copy: ``controllers/laws.py`` -> ``twsbr_gym/controllers/laws.py``."""
+    return f"twsbr_gym/{name}" if name.startswith(FOLDERS) else name
+
+
 def _config(modules: list[str], isolation: str, tests: list[str]) -> str:
-    packages = sorted({m.split("/")[0] + "/" for m in modules})
-    copy = [p for p in ("twsbr_gym/", "controllers/", "tuners/", "cli/", "tests/", "docs/", "constraints.txt")
-            if p not in packages]
-    return "\n".join(["", "[tool.mutmut]", f"source_paths = {json.dumps(packages)}",
-                      f"only_mutate = {json.dumps(modules)}", f"also_copy = {json.dumps(copy)}",
+    mutated = [_scratch_path(m) for m in modules]
+    copy = ["tests/", "docs/", "constraints.txt"]
+    return "\n".join(["", "[tool.mutmut]", 'source_paths = ["twsbr_gym/"]',
+                      f"only_mutate = {json.dumps(mutated)}", f"also_copy = {json.dumps(copy)}",
                       f"pytest_add_cli_args_test_selection = {json.dumps(tests)}",
                       'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q", "-m", "not slow"]',
                       f'process_isolation = "{isolation}"', ""])
@@ -120,8 +130,11 @@ def run(modules: list[str], max_children: int, keep: bool = False, isolation: st
     try:
         files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
         for name in files:
-            (scratch / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, scratch / name)
+            if (ROOT / name).is_symlink():
+                continue
+            target = scratch / _scratch_path(name)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, target)
         with open(scratch / "pyproject.toml", "a", encoding="utf-8") as f:
             f.write(_config(modules, isolation, tests or sorted({t for m in modules for t in MODULES[m]})))
         env = {**os.environ, "TWSBR_NUMBA": "0", "TWSBR_MUTATION": "1"}  # tests/conftest.py: numba off
@@ -153,8 +166,9 @@ def run(modules: list[str], max_children: int, keep: bool = False, isolation: st
 
 
 def _dotted(module: str) -> str:
-    """``twsbr_gym/task.py`` -> ``twsbr_gym.task.``, the prefix of its mutants' names."""
-    return module.removesuffix(".py").replace("/", ".") + "."
+    """``twsbr_gym/task.py`` -> ``twsbr_gym.task.``, ``controllers/laws.py`` ->
+    ``twsbr_gym.controllers.laws.``: the prefix of its mutants' names."""
+    return _scratch_path(module).removesuffix(".py").replace("/", ".") + "."
 
 
 def _score(status: dict[str, str], survivors: dict[str, list[str]]) -> dict:

@@ -25,10 +25,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import twsbr_gym  # noqa: E402,F401
-from controllers import make_controller  # noqa: E402
-from tuners.optimizers import MCS  # noqa: E402
-from tuners.tuning.objective import ControllerObjective  # noqa: E402
 from twsbr_gym import kernels  # noqa: E402
+from twsbr_gym.controllers import make_controller  # noqa: E402
+from twsbr_gym.tuners.optimizers import MCS  # noqa: E402
+from twsbr_gym.tuners.tuning.objective import ControllerObjective  # noqa: E402
 
 
 def interleave(fns: dict[str, callable], repeats: int) -> dict[str, float]:
@@ -157,10 +157,10 @@ def b4(quick: bool) -> list[dict]:
     out = Path(tempfile.mkdtemp()) / "reproduce"
     # warm-up: the paper's part alone (no Monte-Carlo rows), so that its kernels are compiled and
     # cached (as after any first run); the timed run then loads them
-    subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--mc-seeds", "0",
+    subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--mc-seeds", "0",
                     "--mc-draws", "0", "--out", str(out.with_name("warm-up"))], cwd=ROOT, capture_output=True)
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--out", str(out)],
                           cwd=ROOT, capture_output=True, text=True)
     seconds = time.perf_counter() - start
     if proc.returncode != 0:
@@ -180,7 +180,7 @@ def b5(quick: bool) -> dict:
         from stable_baselines3.common.env_util import make_vec_env
     except ImportError:
         return {"id": "B5", "what": "PPO env-steps/s", "skipped": "the rl extra is not installed"}
-    from controllers.sb3_adapter import make_sb3_vec_env
+    from twsbr_gym.controllers.sb3_adapter import make_sb3_vec_env
 
     torch.set_num_threads(1)
     steps = 16_384 if quick else 49_152
@@ -313,8 +313,8 @@ def b8(quick: bool) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "cli.main", "tune", "--algo", "cmaes", "--controller", "sfsmc", "--objective",
-                        "monte-carlo", "--seed", "0", "--out", str(Path(tmp) / "t")], cwd=ROOT, check=True,
+        subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "tune", "--algo", "cmaes", "--controller", "sfsmc",
+                        "--objective", "monte-carlo", "--seed", "0", "--out", str(Path(tmp) / "t")], cwd=ROOT, check=True,
                        capture_output=True)
         wall = time.perf_counter() - start
     return {"id": "B8", "what": "twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0, wall s",
@@ -326,7 +326,7 @@ TUNE = ["tune", "--algo", "mcs", "--controller", "sfsmc", "--seed", "0"]
 
 def _wall(args: list[str], env: dict[str, str]) -> float:
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "cli", *args], cwd=ROOT, check=True, capture_output=True,
+    subprocess.run([sys.executable, "-m", "twsbr_gym.cli", *args], cwd=ROOT, check=True, capture_output=True,
                    env={**os.environ, **env})
     return time.perf_counter() - start
 

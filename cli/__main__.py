@@ -1,5 +1,5 @@
 """``python -m cli``: the ``twsbr`` command."""
 
-from cli.entry import run
+from twsbr_gym.cli.entry import run
 
 run()

@@ -1,8 +1,8 @@
 """What every command shares: Rich on stderr, one JSON document on stdout, run folders, and
 one-line usage errors (exit code 2).
 
-Libraries raise :class:`twsbr_gym.errors.InvalidArgument` naming their own argument; :func:`flag`
-is the one place that maps it to the command line's spelling (``cli.main`` prints it)."""
+Libraries raise [`twsbr_gym.errors.InvalidArgument`][twsbr_gym.errors.InvalidArgument] naming their own argument; `flag`
+is the one place that maps it to the command line's spelling (``twsbr_gym.cli.main`` prints it)."""
 
 from __future__ import annotations
 
@@ -27,10 +27,10 @@ from rich.console import Console
 from rich.table import Table
 
 import twsbr_gym
-from tuners.runtime.children import silence
-from tuners.runtime.files import write_json
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
+from twsbr_gym.tuners.runtime.children import silence
+from twsbr_gym.tuners.runtime.files import write_json
 
 __all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folder", "versions", "fmt",
            "reject_with_resume", "UsageFailure", "SCHEMA_VERSION", "CLAIM", "release_unused_folders"]
@@ -39,7 +39,7 @@ SCHEMA_VERSION = 1
 
 
 console = Console(stderr=True, soft_wrap=True)
-"""Progress and tables (stderr; a reader that goes away silences it: :mod:`cli.exiting`)."""
+"""Progress and tables (stderr; a reader that goes away silences it: [`twsbr_gym.cli.exiting`][twsbr_gym.cli.exiting])."""
 
 
 class UsageFailure(Exception):
@@ -60,7 +60,7 @@ _FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo
           "solver": "--controller"}
 
 invocation: list[str] = []
-"""The arguments of the running command line (set by :func:`cli.main.main`): what a result
+"""The arguments of the running command line (set by [`twsbr_gym.cli.main.main`][twsbr_gym.cli.main.main]): what a result
 records as the command that made it."""
 
 
@@ -88,7 +88,7 @@ def emit(data: dict[str, Any]) -> None:
     try:
         sys.stdout.write(text)
         sys.stdout.flush()
-        lost = getattr(sys.stdout, "lost", False)  # the process's forgiving stdout (cli.exiting)
+        lost = getattr(sys.stdout, "lost", False)  # the process's forgiving stdout (twsbr_gym.cli.exiting)
     except (OSError, ValueError):
         lost = True
         try:
@@ -118,7 +118,7 @@ _claimed: list[tuple[Path, bool]] = []
 
 
 _locks: list[int] = []
-"""The claim files this process holds locked (``flock``), open until :func:`release_locks`; the
+"""The claim files this process holds locked (``flock``), open until `release_locks`; the
 kernel drops a lock when its process dies however it dies, so no lock outlives its run."""
 
 
@@ -172,7 +172,7 @@ def lock_for_resume(folder: Path) -> None:
 
 def run_folder(command: str, out: Path | None) -> Path:
     """``out`` (must not exist yet, or be empty) or a new ``runs/<command>-<timestamp>/``, claimed
-    for this process by an exclusively created :data:`CLAIM` file before anything is written."""
+    for this process by an exclusively created `CLAIM` file before anything is written."""
     if out is not None:
         created = not out.exists()
         if not created and (not out.is_dir() or any(out.iterdir())):
@@ -231,7 +231,7 @@ def discard_claimed_folders() -> None:
 
 @contextlib.contextmanager
 def erased_on_refusal(progress: Any) -> Iterator[None]:
-    """Inside a rich progress bar: a refusal found mid-run (:class:`InvalidArgument`) erases the
+    """Inside a rich progress bar: a refusal found mid-run (`InvalidArgument`) erases the
     bar, so the refusal is the one line left on stderr."""
     try:
         yield

@@ -5,17 +5,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from cli.exiting import INTERRUPTED, finish
+from twsbr_gym.cli.exiting import INTERRUPTED, finish
 
 __all__ = ["run", "INTERRUPTED"]
 
 
 def _main() -> int:
-    from cli.main import main  # imported inside the guard: Ctrl-C during the imports is caught too
+    from twsbr_gym.cli.main import main  # imported inside the guard: Ctrl-C during the imports is caught too
 
     return main()
 
 
 def run(main: Callable[[], int] | None = None) -> None:
-    """Run the command line (``cli.main.main`` unless given) and end the process with its code."""
+    """Run the command line (``twsbr_gym.cli.main.main`` unless given) and end the process with its code."""
     finish(main or _main)

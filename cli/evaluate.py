@@ -10,7 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import (
+from twsbr_gym.cli.common import (
     command_line,
     console,
     emit,
@@ -23,9 +23,9 @@ from cli.common import (
     versions,
     write_json,
 )
-from cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
-from controllers.registry import FAMILIES
-from tuners.evaluation import (
+from twsbr_gym.cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
+from twsbr_gym.controllers.registry import FAMILIES
+from twsbr_gym.tuners.evaluation import (
     MAX_DRAWS,
     PolicyRef,
     draw_rows,
@@ -36,10 +36,10 @@ from tuners.evaluation import (
     strip_timings,
     summarize_mc,
 )
-from tuners.figures.plots import robustness_figure
-from tuners.runtime.executors import check_executor, open_executor
-from tuners.runtime.files import atomic_write, read_json
-from tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.tuners.figures.plots import robustness_figure
+from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.tuners.runtime.files import atomic_write, read_json
+from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 
 HELP = """Monte-Carlo robustness: every policy on the same N draws of the suite (payload U(0, 3) kg,
 a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) rad, sensor

@@ -68,7 +68,7 @@ class ForgivingStream:
                 self._lose()
 
     def _lose(self) -> None:
-        from tuners.runtime.children import silence
+        from twsbr_gym.tuners.runtime.children import silence
 
         self.lost = True
         try:
@@ -83,7 +83,7 @@ class ForgivingStream:
 def guard_streams() -> None:
     """Standard streams the process was started without (``2>&-``) are opened on ``/dev/null``
     (otherwise the first file the run opens would take descriptor 2 and receive every message
-    meant for stderr), and stdout and stderr become :class:`ForgivingStream` s."""
+    meant for stderr), and stdout and stderr become `ForgivingStream` s."""
     import os
 
     for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):

@@ -6,7 +6,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt
+from twsbr_gym.cli.common import console, emit, fail, fmt
 from twsbr_gym.dynamics import linearize, static_tilt_limit
 from twsbr_gym.params import PARAMETER_UNITS, PlantParams, derive, payload_geometry
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import command_line, console, emit, fail
-from tuners.leaderboard import MARKER, figure_png, made_here, read_rows, render
-from tuners.runtime.files import atomic_write
+from twsbr_gym.cli.common import command_line, console, emit, fail
+from twsbr_gym.tuners.leaderboard import MARKER, figure_png, made_here, read_rows, render
+from twsbr_gym.tuners.runtime.files import atomic_write
 
 
 def leaderboard(results: list[Path] = typer.Argument(None, help="result.json files of twsbr evaluate"),

@@ -6,13 +6,13 @@ import math
 from pathlib import Path
 from typing import Any
 
-from cli.common import fail, flag
-from controllers.base import Policy
-from controllers.registry import FAMILIES, controller_kinds, members
-from controllers.spec import ControllerSpec
-from controllers.user import is_reference, load_policy
-from tuners.runtime.files import read_json
+from twsbr_gym.cli.common import fail, flag
+from twsbr_gym.controllers.base import Policy
+from twsbr_gym.controllers.registry import FAMILIES, controller_kinds, members
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.controllers.user import is_reference, load_policy
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.runtime.files import read_json
 
 AGENTS = ("ppo", "sb3")
 """``--controller`` values for saved SB3 agents: ``ppo`` (a PPO model.zip), ``sb3`` (PPO, SAC, TD3,
@@ -107,7 +107,7 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
     ``ppo`` or ``sb3`` (any SB3 algorithm's ``model.zip``, the algorithm read from the file);
     ``params`` None (the member's defaults), a parameter file or a preset."""
     if controller in AGENTS:
-        from controllers.ppo import PPOPolicy, SB3Policy
+        from twsbr_gym.controllers.ppo import PPOPolicy, SB3Policy
 
         if params is None:
             fail(f"--params: --controller {controller} needs a model.zip (`twsbr train-ppo`, or any SB3 agent's)")

@@ -9,20 +9,20 @@ import sys
 import typer
 
 import twsbr_gym
-from cli import common
-from cli.common import UsageFailure, discard_claimed_folders, flag, release_locks, release_unused_folders
-from cli.evaluate import HELP as EVALUATE_HELP
-from cli.evaluate import evaluate
-from cli.exiting import INTERRUPTED, exit_code, finish
-from cli.info import info
-from cli.leaderboard import leaderboard
-from cli.reproduce import reproduce
-from cli.scenarios import scenarios
-from cli.simulate import simulate
-from cli.sweep import sweep
-from cli.train_ppo import train_ppo
-from cli.tune import HELP as TUNE_HELP
-from cli.tune import tune
+from twsbr_gym.cli import common
+from twsbr_gym.cli.common import UsageFailure, discard_claimed_folders, flag, release_locks, release_unused_folders
+from twsbr_gym.cli.evaluate import HELP as EVALUATE_HELP
+from twsbr_gym.cli.evaluate import evaluate
+from twsbr_gym.cli.exiting import INTERRUPTED, exit_code, finish
+from twsbr_gym.cli.info import info
+from twsbr_gym.cli.leaderboard import leaderboard
+from twsbr_gym.cli.reproduce import reproduce
+from twsbr_gym.cli.scenarios import scenarios
+from twsbr_gym.cli.simulate import simulate
+from twsbr_gym.cli.sweep import sweep
+from twsbr_gym.cli.train_ppo import train_ppo
+from twsbr_gym.cli.tune import HELP as TUNE_HELP
+from twsbr_gym.cli.tune import tune
 from twsbr_gym.errors import InvalidArgument
 
 SUMMARIES = {  # one line each in `twsbr --help`, never cut

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import typer
 
-from cli.common import console, emit, fail, lock_for_resume, reject_with_resume, run_folder, write_json
-from tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.cli.common import console, emit, fail, lock_for_resume, reject_with_resume, run_folder, write_json
 from twsbr_gym.inputs import read_json
+from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 
 
 def reproduce(ctx: typer.Context,
@@ -58,13 +58,13 @@ def reproduce(ctx: typer.Context,
         if not model.is_file():
             fail(f"--ppo-model: no file {model}")
         try:
-            from controllers.ppo import PPOPolicy
+            from twsbr_gym.controllers.ppo import PPOPolicy
 
             PPOPolicy.load(model)
         except (ValueError, ImportError) as exc:
             fail(f"--ppo-model: {exc}")
-    from tuners.experiments.report import write_outputs
-    from tuners.experiments.study import run_study
+    from twsbr_gym.tuners.experiments.report import write_outputs
+    from twsbr_gym.tuners.experiments.study import run_study
 
     if resume is None:
         folder = run_folder("reproduce", out)

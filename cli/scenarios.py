@@ -5,7 +5,7 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from cli.common import console, emit
+from twsbr_gym.cli.common import console, emit
 from twsbr_gym.scenarios import SCENARIOS
 
 

@@ -10,18 +10,18 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, versions, vertical_table, write_json
-from cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
-from controllers.presets import preset_names
-from controllers.spec import CONTROLLERS
-from controllers.user import CheckedPolicy, action_function
-from tuners.figures.plots import response_figure
-from tuners.runtime.files import atomic_write
 from twsbr_gym import metrics
+from twsbr_gym.cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, versions, vertical_table, write_json
+from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
+from twsbr_gym.controllers.presets import preset_names
+from twsbr_gym.controllers.spec import CONTROLLERS
+from twsbr_gym.controllers.user import CheckedPolicy, action_function
 from twsbr_gym.errors import shown
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
+from twsbr_gym.tuners.figures.plots import response_figure
+from twsbr_gym.tuners.runtime.files import atomic_write
 from twsbr_gym.uncertainty import force_terms
 
 

@@ -7,12 +7,12 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, lock_for_resume, run_folder, write_json
-from tuners.evaluation import strip_timings
-from tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
-from tuners.runtime.executors import check_executor, open_executor
-from tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.cli.common import console, emit, fail, fmt, lock_for_resume, run_folder, write_json
 from twsbr_gym.inputs import read_json
+from twsbr_gym.tuners.evaluation import strip_timings
+from twsbr_gym.tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
+from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 
 
 def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),

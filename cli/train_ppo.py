@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli.common import console, emit, fail, fmt, lock_for_resume, reject_with_resume, run_folder, versions, write_json
+from twsbr_gym.cli.common import console, emit, fail, fmt, lock_for_resume, reject_with_resume, run_folder, versions, write_json
 
 
 def train_ppo(ctx: typer.Context,
@@ -40,8 +40,8 @@ def train_ppo(ctx: typer.Context,
         import torch  # noqa: F401
     except ImportError:
         fail("train-ppo: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
-    from tuners.ppo_training import PPOSettings, load_ppo_checkpoint
-    from tuners.ppo_training import train_ppo as run
+    from twsbr_gym.tuners.ppo_training import PPOSettings, load_ppo_checkpoint
+    from twsbr_gym.tuners.ppo_training import train_ppo as run
 
     if resume is not None:
         if out is not None:

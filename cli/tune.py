@@ -11,7 +11,7 @@ import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from cli.common import (
+from twsbr_gym.cli.common import (
     console,
     emit,
     erased_on_refusal,
@@ -24,12 +24,12 @@ from cli.common import (
     vertical_table,
     write_json,
 )
-from cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
-from tuners.figures.worker import FigureWorker
-from tuners.optimizers import OPTIMIZERS
-from tuners.runtime.files import read_json
-from tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
-from tuners.tuning.session import TuneSettings, TuningRun
+from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
+from twsbr_gym.tuners.figures.worker import FigureWorker
+from twsbr_gym.tuners.optimizers import OPTIMIZERS
+from twsbr_gym.tuners.runtime.files import read_json
+from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
+from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
 _ALGOS = "\n".join(f"--algo {name}: {cls.__doc__.strip().splitlines()[0].removesuffix('; ask/tell.')}."
                    for name, cls in OPTIMIZERS.items())

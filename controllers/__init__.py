@@ -1,21 +1,21 @@
-"""Fixed policies for the TWSBR: LQR, SFSMC and SMC (and a PPO adapter in ``controllers.ppo``).
+"""Fixed policies for the TWSBR: LQR, SFSMC and SMC (and a PPO adapter in ``twsbr_gym.controllers.ppo``).
 
 Observations ``(n, 7)`` in, normalised voltages ``(n, 1)`` out; no env inside. A
-:class:`ControllerSpec` names a family and builds its (batched) controllers; depends on
+`ControllerSpec` names a family and builds its (batched) controllers; depends on
 ``twsbr_gym`` only for the nominal plant's formulas and the rollout protocol."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from controllers.base import ParameterSpace, Policy
-from controllers.compose import Stacked
-from controllers.lqr import LQR, lqr_gain
-from controllers.presets import PRESETS, get_preset, preset_names
-from controllers.registry import FAMILIES, Family, register_family
-from controllers.sfsmc import SFSMC
-from controllers.smc import SMC, VARIANTS
-from controllers.spec import CONTROLLERS, ControllerSpec
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.compose import Stacked
+from twsbr_gym.controllers.lqr import LQR, lqr_gain
+from twsbr_gym.controllers.presets import PRESETS, get_preset, preset_names
+from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
+from twsbr_gym.controllers.sfsmc import SFSMC
+from twsbr_gym.controllers.smc import SMC, VARIANTS
+from twsbr_gym.controllers.spec import CONTROLLERS, ControllerSpec
 
 __all__ = ["Policy", "ParameterSpace", "LQR", "SFSMC", "SMC", "VARIANTS", "lqr_gain", "PRESETS", "Stacked",
            "get_preset", "preset_names", "make_controller", "CONTROLLERS", "ControllerSpec", "FAMILIES", "Family",

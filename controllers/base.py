@@ -1,8 +1,10 @@
 """The policy contract shared by every controller: batched ``act``, SB3-style ``predict``, and a
 parameter space that builds (batched) controllers from ``(n, d)`` arrays.
 
-Every policy kind (the controllers here, :class:`controllers.ppo.PPOPolicy`, the compositions of
-:mod:`controllers.compose`) declares :class:`twsbr_gym.rollout.RolloutPolicy`, what a rollout needs."""
+Every policy kind (the controllers here,
+[`twsbr_gym.controllers.ppo.PPOPolicy`][twsbr_gym.controllers.ppo.PPOPolicy], the compositions of
+[`twsbr_gym.controllers.compose`][twsbr_gym.controllers.compose]) declares
+[`twsbr_gym.rollout.RolloutPolicy`][twsbr_gym.rollout.RolloutPolicy], what a rollout needs."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
+from twsbr_gym.controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
 from twsbr_gym.kernels import use_numba
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.rollout import RolloutPolicy
@@ -104,7 +106,8 @@ class ParameterSpace:
 def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
     """Motor voltage [V] per row of ``obs`` ``(n, 7)`` from the pure law ``law_name`` with its
     parameters as columns (``columns[j]`` is parameter ``j``: one value or one per row); in one
-    compiled loop (numba on) from :data:`controllers.laws.COMPILED_MIN_ROWS` rows on, or for any
+    compiled loop (numba on) from
+    [`twsbr_gym.controllers.laws.COMPILED_MIN_ROWS`][twsbr_gym.controllers.laws.COMPILED_MIN_ROWS] rows on, or for any
     batch once numba is loaded anyway (a rollout's vector env loads it): a law alone never pays
     numba's import."""
     if use_numba() and (obs.shape[0] >= COMPILED_MIN_ROWS or "numba" in sys.modules):
@@ -116,8 +119,8 @@ def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarr
 class Policy(RolloutPolicy):
     """A fixed policy: observations ``(n, 7)`` (or ``(7,)``) -> normalised voltages ``(n, 1)``.
 
-    Subclasses implement :meth:`law_params` (the parameters of the pure law :attr:`law_name`) and
-    :meth:`options` (their constructor's keyword arguments besides the parameters); ``act``
+    Subclasses implement `law_params` (the parameters of the pure law `law_name`) and
+    `options` (their constructor's keyword arguments besides the parameters); ``act``
     divides by ``max_voltage`` (the env clips). Parameters are stored as ``(n_rows, d)``: one row
     serves every observation row, ``n`` rows serve one observation row each (a population in one
     vector env)."""
@@ -166,11 +169,12 @@ class Policy(RolloutPolicy):
     law_name: str = ""
 
     def law_params(self) -> np.ndarray:
-        """The parameters of :attr:`law_name` per row, ``(rows, d')``."""
+        """The parameters of `law_name` per row, ``(rows, d')``."""
         raise NotImplementedError
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
-        """Motor voltage [V] per observation row, from the pure law of :mod:`controllers.laws`."""
+        """Motor voltage [V] per observation row, from the pure law of
+        [`twsbr_gym.controllers.laws`][twsbr_gym.controllers.laws]."""
         if self._columns is None:  # the law's parameters are fixed with the policy: computed once
             self._columns = self.law_params().T.copy()
         return law_voltage(self.law_name, obs, self._columns)

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import Policy, law_voltage
+from twsbr_gym.controllers.base import Policy, law_voltage
 from twsbr_gym.rollout import RolloutPolicy
 
 __all__ = ["Stacked"]
@@ -16,7 +16,7 @@ __all__ = ["Stacked"]
 class Stacked(RolloutPolicy):
     """Policies side by side: ``parts = [(policy, rows), ...]``; observation rows ``[start, stop)``
     go to each policy in turn (a one-row policy serves all of its rows). Sub-envs of policies
-    without a sliding variable get NaN in :meth:`sliding_variable`."""
+    without a sliding variable get NaN in `sliding_variable`."""
 
     def __init__(self, parts: Sequence[tuple[RolloutPolicy, int]]):
         self.parts = list(parts)
@@ -47,7 +47,7 @@ class Stacked(RolloutPolicy):
 
 def _merge_laws(parts: list[tuple[RolloutPolicy, int]]) -> list[tuple[RolloutPolicy, int]]:
     """Neighbouring controllers of one pure law (and one ``max_voltage``) as one batched call of
-    that law over all their rows (:class:`LawRows`); the law acts row by row, so the actions are
+    that law over all their rows (`LawRows`); the law acts row by row, so the actions are
     those of the parts one by one, in fewer numpy calls per step."""
     merged: list[tuple[RolloutPolicy, int]] = []
     for policy, rows in parts:
@@ -89,7 +89,7 @@ def _rows(policy: Policy, rows: int) -> np.ndarray:
 
 
 class LawRows:
-    """One pure law of :mod:`controllers.laws` with one parameter row per observation row."""
+    """One pure law of [`twsbr_gym.controllers.laws`][twsbr_gym.controllers.laws] with one parameter row per observation row."""
 
     def __init__(self, law_name: str, params: np.ndarray, max_voltage: float):
         self.law_name, self.params, self.max_voltage = law_name, params, max_voltage

@@ -1,11 +1,12 @@
 """The control laws as pure functions, one set of formulas for every path.
 
-:func:`make_laws` closes the laws over the plant's ``affine_split`` (of
-:func:`twsbr_gym.dynamics.make_dynamics`, for the model-based SMC) and an optional ``jit``: the
+`make_laws` closes the laws over the plant's ``affine_split`` (of
+[`twsbr_gym.dynamics.make_dynamics`][twsbr_gym.dynamics.make_dynamics], for the model-based SMC) and an optional ``jit``: the
 controllers call them on numpy arrays (``p`` is then the transposed parameter array, so ``p[j]``
-is parameter ``j`` of every row), the fused episode kernel of :mod:`tuners.tuning.episodes`
+is parameter ``j`` of every row), the fused episode kernel of
+[`twsbr_gym.tuners.tuning.episodes`][twsbr_gym.tuners.tuning.episodes]
 compiles them with numba and calls them on floats (``p`` one row), and so does
-:func:`compiled_voltage`, the controllers' path for large batches. Arguments: the observation
+`compiled_voltage`, the controllers' path for large batches. Arguments: the observation
 ``x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot`` and ``p``. Each law returns the
 motor voltage [V]. Signs and bounds: docs/controllers.md.
 """
@@ -93,13 +94,13 @@ LAWS = make_laws(BATCHED.affine_split)
 # on; mutation runs turn numba off, so it is left out of them.
 COMPILED_MIN_ROWS = 8  # pragma: no mutate
 """From this many observation rows on, the controllers evaluate their law in one compiled loop
-(:func:`compiled_voltage`) even where numba is not loaded yet; below it, only once it is (a law
+(`compiled_voltage`) even where numba is not loaded yet; below it, only once it is (a law
 on a handful of rows does not pay numba's import)."""
 
 
 @functools.cache
 def compiled_laws() -> Laws:  # pragma: no mutate block
-    """The laws on the compiled plant (:func:`twsbr_gym.kernels.compiled_dynamics`), compiled by
+    """The laws on the compiled plant ([`twsbr_gym.kernels.compiled_dynamics`][twsbr_gym.kernels.compiled_dynamics]), compiled by
     numba (cached on disk), for calls on floats from compiled loops."""
     from twsbr_gym import jit, kernels
 
@@ -126,7 +127,7 @@ def _build_batched(law_name: str) -> Any:  # pragma: no mutate block
 def compiled_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:  # pragma: no mutate block
     """The law ``law_name`` [V] per row of ``obs`` ``(n, 7)`` in one compiled loop; ``columns``
     ``(d', 1)`` (one parameter row for all) or ``(d', n)``, as the numpy call takes them. The
-    same formulas as :data:`LAWS` (tested equal to 1e-12)."""
+    same formulas as `LAWS` (tested equal to 1e-12)."""
     from twsbr_gym import jit
 
     if law_name not in _batched:

@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy
-from controllers.presets import preset_params
-from controllers.registry import Family, register_family
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.presets import preset_params
+from twsbr_gym.controllers.registry import Family, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.params import PlantParams
 

@@ -6,7 +6,7 @@ x_ref_ddot, Va, F) -> -(...)``: the equations of motion are (``sin`` odd, ``cos`
 termination and reward are even, and every training distribution of the env (step amplitudes,
 sine amplitudes, pushes, noise) is symmetric about zero. A -1 m step is the mirror image of a
 +1 m step, so a policy that has learned one has learned both, if it looks at the other in the
-mirror. :class:`MirrorPolicy` is SB3's ``ActorCriticPolicy`` with
+mirror. `MirrorPolicy` is SB3's ``ActorCriticPolicy`` with
 
     sigma = +1 if x_ref >= 0 else -1,    mean(o) = sigma mu(sigma o),    V(o) = v(sigma o)
 

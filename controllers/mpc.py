@@ -1,6 +1,6 @@
 """Linear MPC on the nominal linearisation, every sub-env's QP solved in one batched loop.
 
-The model is the nominal plant's linearisation at upright rest (:func:`twsbr_gym.dynamics.linearize`),
+The model is the nominal plant's linearisation at upright rest ([`twsbr_gym.dynamics.linearize`][twsbr_gym.dynamics.linearize]),
 held over each control period ``dt = 0.01 s`` (zero-order hold): ``e_{k+1} = Ad e_k + Bd u_k`` with
 the error ``e = s - s_ref``, ``s_ref = (x_ref, x_ref_dot, 0, 0)`` held over the horizon (as the
 LQR holds it) and ``u = Va / Vmax`` in ``[-1, 1]``. Over a horizon of ``N = horizon / dt`` steps
@@ -10,7 +10,7 @@ it minimises
 
 with ``Q = diag(q_x, 0, q_theta, q_theta_dot)``, ``P`` the discrete Riccati solution of the same
 weights (the LQR's cost beyond the horizon), and the optional soft bound on the unstable mode
-``q = w.s`` (:func:`twsbr_gym.floor.mode_vector`) at ``mode_bound`` times its capacity ``q_max =
+``q = w.s`` ([`twsbr_gym.floor.mode_vector`][twsbr_gym.floor.mode_vector]) at ``mode_bound`` times its capacity ``q_max =
 |w.b| Vmax / lambda`` (``mode_bound = 0``: no bound). With the bound off and no input saturated
 it is the discrete LQR of those weights.
 
@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy
-from controllers.presets import preset_params
-from controllers.registry import Family, register_family
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.presets import preset_params
+from twsbr_gym.controllers.registry import Family, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.floor import mode_vector
@@ -190,12 +190,12 @@ def _c_stdout_silenced() -> Iterator[None]:
 
 
 class OSQPSolver:
-    """OSQP on the slack form of one :class:`MPCProblem` (``min u'Hu/2 + lin'u + rho/2 |s|^2`` with
+    """OSQP on the slack form of one `MPCProblem` (``min u'Hu/2 + lin'u + rho/2 |s|^2`` with
     ``|q_k| / q_max - s_k <= mode_bound``, ``s >= 0``, ``-1 <= u <= 1``), one solver per row kept
     from call to call so that each row warm-starts from its previous solution (the prototype's
     solver; ``warm=False``: a fresh solver every call).
 
-    Raises :class:`~twsbr_gym.errors.InvalidArgument` (``solver``) if the ``mpc`` extra is missing."""
+    Raises [`InvalidArgument`][twsbr_gym.errors.InvalidArgument] (``solver``) if the ``mpc`` extra is missing."""
 
     def __init__(self, problem: MPCProblem, eps: float = 1e-10, warm: bool = True):
         try:
@@ -243,7 +243,7 @@ class OSQPSolver:
 
 def osqp_solution(problem: MPCProblem, e0: np.ndarray, s_ref: np.ndarray, eps: float = 1e-10) -> np.ndarray:
     """The same minimiser ``(n, N)`` from OSQP, a fresh solver per row: the reference
-    :meth:`MPCProblem.solve` is tested against."""
+    `MPCProblem.solve` is tested against."""
     return OSQPSolver(problem, eps, warm=False).solve(e0, s_ref)
 
 

@@ -64,8 +64,8 @@ class SB3Policy(RolloutPolicy):
     @classmethod
     def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = None
              ) -> SB3Policy:
-        """Load ``model.zip`` with ``algorithm`` (one of :data:`SB3_ALGORITHMS`; default: read
-        from the file, :func:`sb3_algorithm`)."""
+        """Load ``model.zip`` with ``algorithm`` (one of `SB3_ALGORITHMS`; default: read
+        from the file, `sb3_algorithm`)."""
         sb3 = _sb3()
         path = Path(path)
         if not path.is_file():
@@ -107,7 +107,7 @@ class SB3Policy(RolloutPolicy):
 
 
 class PPOPolicy(SB3Policy):
-    """A trained PPO agent (:class:`SB3Policy` with the algorithm fixed)."""
+    """A trained PPO agent (`SB3Policy` with the algorithm fixed)."""
 
     name = "ppo"
 

@@ -3,7 +3,7 @@
 Each parameter space takes its defaults from here (the ``default`` preset of its family, or of
 the SMC variant), so ``SFSMC()`` and ``make_controller("sfsmc", "default")`` are the same controller.
 
-* ``default`` (SFSMC, SMC): robust tuning, CMA-ES on the Monte-Carlo objective (:data:`ROBUST`);
+* ``default`` (SFSMC, SMC): robust tuning, CMA-ES on the Monte-Carlo objective (`ROBUST`);
   on 1,000 unseen draws of the suite they fall in 16.4 % and 17.4 % of the draws (the LQR 29.1 %)
   at nominal ISE 0.9200 and 1.0293 (the LQR 1.0453). The LQR's default is
   ``Q = diag(300, 0, 10, 0)``, ``R = 1``.
@@ -53,6 +53,8 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("mpc", "lqr-weights"): {"params": [300.0, 10.0, 0.0, 1.0, 0.3, 0.0],
                              "source": "the LQR's weights, the voltage limit only (no mode bound)"},
 }
+"""The presets: ``(controller, name) -> {"params": [...], "source": how they were made}``; a
+preset without a variant belongs to every variant of its controller."""
 
 
 def preset_names(controller: str) -> list[str]:

@@ -1,11 +1,12 @@
 """The controller families: one registry, one entry per member, everything about a member with it.
 
-A :class:`Family` is what ``--controller`` names (``lqr``, ``sfsmc``, ``sfsmc:nosw``, ``smc``,
+A `Family` is what ``--controller`` names (``lqr``, ``sfsmc``, ``sfsmc:nosw``, ``smc``,
 ``smc:printed``, ``smc:aggregated``): its parameter space, how it builds a batched policy from a
 ``(candidates, d)`` array, the pure law the fused episode loop runs and that law's parameters
 computed straight from the array, its presets, its label and file key. The built-in families
 register themselves in their own modules (``lqr.py``, ``sfsmc.py``, ``smc.py``);
-:class:`controllers.spec.ControllerSpec`, ``twsbr tune/simulate/evaluate`` and the docs read
+[`twsbr_gym.controllers.spec.ControllerSpec`][twsbr_gym.controllers.spec.ControllerSpec], ``twsbr
+tune/simulate/evaluate`` and the docs read
 this registry and nothing else.
 """
 
@@ -18,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy
-from controllers.presets import PRESETS
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.presets import PRESETS
 
 __all__ = ["Family", "FAMILIES", "register_family", "controller_kinds", "members", "family_named"]
 
@@ -35,13 +36,13 @@ class Family:
         space: names, units, bounds and defaults of the tunable parameters.
         build: ``build(params, max_voltage=..., strict=..., phi=...) -> Policy`` (params ``(d,)``,
             ``(n, d)`` or None for the defaults).
-        law_name, law_params: the pure law of :mod:`controllers.laws` and its parameter rows
+        law_name, law_params: the pure law of [`twsbr_gym.controllers.laws`][twsbr_gym.controllers.laws] and its parameter rows
             ``law_params(theta (n, d), phi) -> (n, d')``, for the fused episode loop (None: the
             family runs on the step-by-step path only).
         takes_phi: whether the boundary layer ``phi`` is a structural option of the family.
         default: the member a bare ``controller`` name means (``smc`` is ``smc:decoupled``).
         law: instead of ``law_name``, a user's own pure law (the same signature, numba-compilable):
-            compiled here for the fused loop (:mod:`controllers.user`).
+            compiled here for the fused loop ([`twsbr_gym.controllers.user`][twsbr_gym.controllers.user]).
         source: where a user's law came from (its file and sha256); None for the built-ins.
     """
 
@@ -68,14 +69,15 @@ class Family:
     def compiled_law(self) -> Any:
         """The member's law compiled by numba, as the fused episode loop calls it."""
         if self.law_name is not None:
-            from controllers.laws import compiled_laws
+            from twsbr_gym.controllers.laws import compiled_laws
 
             return getattr(compiled_laws(), self.law_name)
         return _compiled_user_law(self.law)
 
     @property
     def presets(self) -> list[str]:
-        """The presets of :data:`controllers.presets.PRESETS` that belong to this member (a preset
+        """The presets of [`twsbr_gym.controllers.presets.PRESETS`][twsbr_gym.controllers.presets.PRESETS]
+        that belong to this member (a preset
         that names no variant belongs to every variant of its kind)."""
         return [n for (c, n), p in PRESETS.items()
                 if c == self.controller and p.get("variant", self.variant) == self.variant]

@@ -1,4 +1,5 @@
-"""An SB3 ``VecEnv`` over the native :class:`twsbr_gym.vector_env.TWSBRVectorEnv` (the ``rl`` extra).
+"""An SB3 ``VecEnv`` over the native
+[`twsbr_gym.vector_env.TWSBRVectorEnv`][twsbr_gym.vector_env.TWSBRVectorEnv] (the ``rl`` extra).
 
 Stable-baselines3 does not accept a Gymnasium ``VectorEnv``; this adapter gives it the semantics
 of SB3's own ``DummyVecEnv`` over the same env (tested against it): the vector env runs with
@@ -29,7 +30,7 @@ internals; ``tests/test_ppo.py`` fails if SB3 stops having any of them."""
 
 
 def algorithm_state(model: Any) -> dict[str, Any]:
-    """The attributes of :data:`ALGORITHM_STATE` of an SB3 algorithm (a ``RuntimeError`` naming
+    """The attributes of `ALGORITHM_STATE` of an SB3 algorithm (a ``RuntimeError`` naming
     those it lacks: a resume would not be bit-identical with this version of SB3)."""
     missing = [k for k in ALGORITHM_STATE if not hasattr(model, k)]
     if missing:
@@ -41,7 +42,7 @@ def algorithm_state(model: Any) -> dict[str, Any]:
 
 
 def restore_algorithm_state(model: Any, state: dict[str, Any]) -> None:
-    """Put back what :func:`algorithm_state` took (the same keys, or a ``ValueError``)."""
+    """Put back what `algorithm_state` took (the same keys, or a ``ValueError``)."""
     if sorted(state) != sorted(ALGORITHM_STATE):
         raise ValueError(f"an algorithm state holds {sorted(ALGORITHM_STATE)}, got {sorted(state)}")
     for key in ALGORITHM_STATE:

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy, errors
-from controllers.presets import preset_params
-from controllers.registry import Family, register_family
+from twsbr_gym.controllers.base import ParameterSpace, Policy, errors
+from twsbr_gym.controllers.presets import preset_params
+from twsbr_gym.controllers.registry import Family, register_family
 from twsbr_gym.dynamics import linearize
 
 __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]

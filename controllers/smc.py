@@ -2,7 +2,7 @@
 
 Surfaces ``s_x = lambda_x e_x + e_x_dot`` and ``s_th = lambda_th e_th + e_th_dot``; the nominal
 plant is affine in ``Va``: ``x_ddot = f_x + b_x Va``, ``theta_ddot = f_th + b_th Va`` with
-``f, b`` from :func:`twsbr_gym.dynamics.affine_split` on the **nominal** plant given here.
+``f, b`` from [`twsbr_gym.dynamics.affine_split`][twsbr_gym.dynamics.affine_split] on the **nominal** plant given here.
 
 * ``decoupled`` (default): ``Va = -u_x + u_th`` with
   ``u_x = (lambda_x e_x_dot + x_ref_ddot - f_x + k_x sat(s_x/phi)) / b_x`` and
@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy, errors, nominal_plant
-from controllers.presets import preset_params
-from controllers.registry import Family, register_family
+from twsbr_gym.controllers.base import ParameterSpace, Policy, errors, nominal_plant
+from twsbr_gym.controllers.presets import preset_params
+from twsbr_gym.controllers.registry import Family, register_family
 from twsbr_gym.dynamics import affine_split, linearize
 from twsbr_gym.params import PlantParams
 

@@ -23,23 +23,24 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from controllers import lqr, mpc, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
-from controllers.base import ParameterSpace, Policy
-from controllers.registry import FAMILIES, Family, controller_kinds, members
-from controllers.user import is_reference, register_law
+from twsbr_gym.controllers import lqr, mpc, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.registry import FAMILIES, Family, controller_kinds, members
+from twsbr_gym.controllers.user import is_reference, register_law
 from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 
 CONTROLLERS = ("lqr", "sfsmc", "smc", "mpc")
-"""The built-in kinds (:func:`controllers.registry.controller_kinds` lists every registered one)."""
+"""The built-in kinds
+([`controller_kinds`][twsbr_gym.controllers.registry.controller_kinds] lists every registered one)."""
 DEFAULT_VARIANT = "decoupled"
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
     """A controller family and its structural options (not its tuned parameters): the identity of
-    one member of :data:`controllers.registry.FAMILIES`.
+    one member of [`twsbr_gym.controllers.registry.FAMILIES`][twsbr_gym.controllers.registry.FAMILIES].
 
     Args:
         controller: the kind (``lqr``, ``sfsmc``, ``smc`` or a registered one).
@@ -48,7 +49,8 @@ class ControllerSpec:
         switching: False gives the SFSMC's pure state-feedback ablation (``k_x = 0``).
         phi: boundary layer of the sliding-mode controllers (1 m/s and rad/s).
         sha256: a user's law (``controller`` is ``PATH.py:NAME`` or ``package.module:NAME``,
-            :mod:`controllers.user`): the hash its file must still have (None: as it is now; the
+            [`twsbr_gym.controllers.user`][twsbr_gym.controllers.user]): the hash its file must still have
+            (None: as it is now; the
             spec then holds that hash).
     """
 
@@ -127,7 +129,7 @@ class ControllerSpec:
 
     @property
     def name(self) -> str:
-        """The short text :meth:`parse` reads (defaults left out)."""
+        """The short text `parse` reads (defaults left out)."""
         return self.family.name
 
     @property

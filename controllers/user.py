@@ -5,11 +5,12 @@
 * a **policy**: a batched callable ``obs (n, 7) -> action (n,) or (n, 1)`` (normalised voltages
   ``Va / max_voltage``), an object with ``act(obs)``, or anything with SB3's ``predict``;
 * a **zero-argument factory** (a function or class) that returns such a policy;
-* a **tunable law** (:class:`TunableLaw`, an instance or a class taking no arguments): a
+* a **tunable law** (`TunableLaw`, an instance or a class taking no arguments): a
   parameter ``space`` and ``build(theta, max_voltage)`` that makes a batched policy from a
-  ``(candidates, d)`` array. The built-in families (:class:`controllers.registry.Family`)
+  ``(candidates, d)`` array. The built-in families
+  ([`twsbr_gym.controllers.registry.Family`][twsbr_gym.controllers.registry.Family])
   implement the same protocol; a tunable law becomes a family of its own
-  (:func:`register_law`), so ``twsbr tune``, ``simulate`` and ``evaluate`` run it on the path the
+  (`register_law`), so ``twsbr tune``, ``simulate`` and ``evaluate`` run it on the path the
   built-ins take.
 
 A law may also give the compiled episode loop a function (the tuners' fast path)::
@@ -21,9 +22,9 @@ A law may also give the compiled episode loop a function (the tuners' fast path)
     def law_params(self, theta):           # optional: (n, d) -> (n, d') rows of p; default theta
         ...
 
-Every load hashes the file (:class:`Source`): a run records the hash, and a resumed run or
+Every load hashes the file (`Source`): a run records the hash, and a resumed run or
 ``--params result.json`` refuses a file edited since. Refusals are one line
-(:class:`twsbr_gym.errors.InvalidArgument` naming ``controller`` or ``policy``): a missing file,
+([`twsbr_gym.errors.InvalidArgument`][twsbr_gym.errors.InvalidArgument] naming ``controller`` or ``policy``): a missing file,
 module or attribute, something that is not a policy, a space with a lower bound not below the
 upper, an action of the wrong shape or dtype, a non-finite action or an exception inside the
 policy (with the draw and the step).
@@ -45,8 +46,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from controllers.base import ParameterSpace
-from controllers.registry import FAMILIES, Family, register_family
+from twsbr_gym.controllers.base import ParameterSpace
+from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.task import NUMERIC_KINDS
 
@@ -60,7 +61,8 @@ _MODULE_REF = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
 class TunableLaw(Protocol):
     """A law ``twsbr tune`` can tune: what the built-in families implement.
 
-    ``space``: a :class:`controllers.base.ParameterSpace`, or a mapping (or object) with
+    ``space``: a [`twsbr_gym.controllers.base.ParameterSpace`][twsbr_gym.controllers.base.ParameterSpace], or
+    a mapping (or object) with
     ``names``, ``units``, ``lower``, ``upper``, ``defaults`` (one entry per parameter, SI units).
     ``build(theta, max_voltage)``: ``theta`` ``(n, d)`` -> a batched policy for ``n`` observation
     rows, row ``i`` under parameters ``theta[i]``, returning normalised actions."""
@@ -139,7 +141,7 @@ def _import_module(where: str) -> tuple[Any, Path | None, str | None]:
 
 
 def load(ref: str) -> tuple[Any, Source]:
-    """The object ``ref`` names and its :class:`Source` (the file hashed as it is now)."""
+    """The object ``ref`` names and its `Source` (the file hashed as it is now)."""
     if not is_reference(ref):
         raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
     where, name = _split(ref)
@@ -179,7 +181,7 @@ def _is_law(obj: Any) -> bool:
 
 
 def as_space(space: Any, where: str) -> ParameterSpace:
-    """A law's ``space`` as a :class:`ParameterSpace`; one line naming what is wrong."""
+    """A law's ``space`` as a `ParameterSpace`; one line naming what is wrong."""
     if isinstance(space, ParameterSpace):
         return space
     fields = ("names", "units", "lower", "upper", "defaults")

@@ -2,9 +2,9 @@
 
 from pathlib import Path
 
-from controllers import make_controller
-from tuners.figures.plots import response_figure
+from twsbr_gym.controllers import make_controller
 from twsbr_gym.rollout import make_rollout_env, rollout
+from twsbr_gym.tuners.figures.plots import response_figure
 
 CURVES = [("LQR", "lqr", None), ("SFSMC (default: robust-tuned)", "sfsmc", None), ("SMC decoupled (default)", "smc", None),
           ("SFSMC, the paper's gains", "sfsmc", "paper-mpso")]

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).parents[1]
-TWSBR = [sys.executable, "-m", "cli.main"]
+TWSBR = [sys.executable, "-m", "twsbr_gym.cli.main"]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 
 
@@ -21,6 +21,17 @@ def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     if check:
         assert out.returncode == 0, out.stderr[-2000:]
     return out
+
+
+def sweep_spec(folder: Path) -> Path:
+    """A sweep grid of 12 tasks of about 0.35 s each (on a 2-core machine): long enough that a
+    signal sent a few tasks in, plus a random delay, lands before the sweep ends."""
+    import json
+
+    spec = folder / "grid.json"
+    spec.write_text(json.dumps({"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc"],
+                                "objectives": ["robust"], "seeds": 3, "iterations": 40}))
+    return spec
 
 
 def wait_for(proc: subprocess.Popen, progress: Callable[[Path], int], folder: Path, at: int,

@@ -1,6 +1,6 @@
 """What a newcomer writes outside the package: an uncertainty model and an optimiser, each joined
 through its registry (docs/architecture.md). The registry tests import this module; a CLI run in a
-subprocess registers them through :func:`register` before the command line starts."""
+subprocess registers them through `register` before the command line starts."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from controllers.base import ParameterSpace, Policy
-from controllers.registry import FAMILIES, Family, register_family
-from tuners.optimizers import OPTIMIZERS, Optimizer, register_optimizer
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
+from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, register_optimizer
 from twsbr_gym.uncertainty import MODELS, Model, as_distribution, register_model
 
 

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from tuners.optimizers.mcs import MCS
-from tuners.optimizers.mpso import MPSO
 from twsbr_gym.references import CallableReference, RandomReference, SCurveReference, SineReference, StepReference, make_reference
 from twsbr_gym.task import RewardWeights
+from twsbr_gym.tuners.optimizers.mcs import MCS
+from twsbr_gym.tuners.optimizers.mpso import MPSO
 from twsbr_gym.uncertainty import (
     Actuator,
     Force,
@@ -176,7 +176,7 @@ def test_the_values_on_the_limits_are_allowed():
 def test_a_result_tuned_at_12_v_is_simulated_at_12_v_and_refused_by_the_24_v_suite(tmp_path, capsys):
     import json as _json
 
-    from cli.main import main as _main
+    from twsbr_gym.cli.main import main as _main
 
     assert _main(["tune", "--algo", "random", "--controller", "lqr", "--iterations", "1", "--population", "4",
                   "--max-voltage", "12", "--out", str(tmp_path / "t"), "--json"]) == 0

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from killing import cli, kill_and_resume
 
-from cli.main import main
+from twsbr_gym.cli.main import main
 
 
 def test_info_json_is_one_document():
@@ -44,7 +44,7 @@ def test_scenarios_lists_the_registry():
     (["frobnicate"], "No such command"),
 ])
 def test_usage_errors_are_one_line_exit_2(args, needle, tmp_path, capsys):
-    from cli.main import main  # in-process: the same entry point as the console script, without its start-up
+    from twsbr_gym.cli.main import main  # in-process: the same entry point as the console script, without its start-up
 
     argv = [*args, "--out", str(tmp_path / "o")] if args[0] in ("tune", "simulate") and "--resume" not in args else args
     rc = main(argv)
@@ -171,7 +171,7 @@ def test_every_table_fits_80_columns(args, tmp_path):
     from killing import ROOT
 
     out_args = ["--out", str(tmp_path / "o")] if args[0] in ("simulate", "tune", "evaluate") else []
-    out = subprocess.run([sys.executable, "-m", "cli.main", *args, *out_args], capture_output=True, text=True, cwd=ROOT,
+    out = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", *args, *out_args], capture_output=True, text=True, cwd=ROOT,
                          env={**os.environ, "COLUMNS": "80", "MPLBACKEND": "Agg"})
     assert out.returncode == 0, out.stderr[-1500:]
     table = [line for line in out.stderr.splitlines() if any(c in line for c in "┃│┏└┡")]
@@ -213,8 +213,8 @@ def test_a_fallen_episode_is_shown_as_fallen(tmp_path):
 
 
 def test_an_engine_that_is_not_installed_is_refused_before_any_folder(tmp_path, monkeypatch, capsys):
-    from cli.main import main
-    from tuners.runtime import executors
+    from twsbr_gym.cli.main import main
+    from twsbr_gym.tuners.runtime import executors
 
     monkeypatch.setitem(executors._ENGINES, "dask", ("no_such_engine_module", "distributed"))  # as if not installed
     assert main(["evaluate", "--controller", "lqr", "--executor", "dask", "--out", str(tmp_path / "e")]) == 2

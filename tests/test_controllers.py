@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from controllers import LQR, SFSMC, SMC, make_controller
-from controllers.smc import aggregated_alpha_limit, aggregated_sliding_poles
 from twsbr_gym import metrics
+from twsbr_gym.controllers import LQR, SFSMC, SMC, make_controller
+from twsbr_gym.controllers.smc import aggregated_alpha_limit, aggregated_sliding_poles
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 
 STARTS = {"state": [[0, 0, 0.1, 0], [0, 0, 0.0, 0]]}
@@ -173,10 +173,10 @@ SPECS = [("lqr", None, True), ("sfsmc", None, True), ("sfsmc", None, False), ("s
 def test_the_compiled_law_equals_the_numpy_law_for_every_controller(controller, variant, switching):
     """From COMPILED_MIN_ROWS rows on, a law is evaluated in one compiled loop; it gives the numpy
     law's voltages (1e-12) with one parameter row per observation and with one row for all."""
-    from controllers.base import law_voltage
-    from controllers.laws import COMPILED_MIN_ROWS, LAWS
-    from controllers.spec import ControllerSpec
     from twsbr_gym import kernels
+    from twsbr_gym.controllers.base import law_voltage
+    from twsbr_gym.controllers.laws import COMPILED_MIN_ROWS, LAWS
+    from twsbr_gym.controllers.spec import ControllerSpec
 
     if not kernels.use_numba():
         pytest.skip("numba off: the numpy law is the only path")
@@ -201,7 +201,7 @@ def test_the_compiled_law_equals_the_numpy_law_for_every_controller(controller, 
 def test_stacked_parts_of_one_kind_give_each_parts_own_sliding_variable():
     """Neighbouring controllers of one kind are merged into one (all their rows) for the sliding
     variable; each row still gets its own part's value, and a part without one gets NaN."""
-    from controllers.compose import Stacked
+    from twsbr_gym.controllers.compose import Stacked
 
     rng = np.random.default_rng(0)
     a = SFSMC(np.array([78.24, 90.46, 441.1, 150.0, 0.5, 19.30]))
@@ -222,8 +222,8 @@ def test_a_fallen_sub_env_is_held_where_it_fell_in_the_recording():
     """In one rollout, the paper's SFSMC preset falls and the default one balances: the fallen
     robot's recording stops at its fall (tilt past the 0.5 rad limit there, the same values to
     the end, zero voltage after), the error is x_ref - x throughout, and the other is unaffected."""
-    from controllers.compose import Stacked
-    from controllers.presets import get_preset
+    from twsbr_gym.controllers.compose import Stacked
+    from twsbr_gym.controllers.presets import get_preset
 
     fallen, upright = make_controller("sfsmc", "paper-mpso"), make_controller("sfsmc")
     tr = run(Stacked([(upright, 1), (fallen, 1)]), options={"state": [[0, 0, 0.1, 0], [0, 0, 0.1, 0]]})

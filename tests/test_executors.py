@@ -13,11 +13,11 @@ from pathlib import Path
 
 import pytest
 
-from controllers.spec import ControllerSpec
-from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, strip_timings
-from tuners.experiments.sweep import run_tune_task, sweep_tasks
-from tuners.runtime.executors import open_executor
-from tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, strip_timings
+from twsbr_gym.tuners.experiments.sweep import run_tune_task, sweep_tasks
+from twsbr_gym.tuners.runtime.executors import open_executor
+from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 
 SPEC = {"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc:aggregated"], "objectives": ["benchmark"],
         "seeds": [0, 1], "iterations": 2, "population": 6, "lockstep": False}
@@ -88,7 +88,7 @@ def test_a_killed_dask_worker_is_replaced_and_the_sweep_completes(tmp_path):
 
 
 def test_cli_sweep_and_evaluate(tmp_path, capsys):
-    from cli.main import main
+    from twsbr_gym.cli.main import main
 
     spec = tmp_path / "grid.json"
     spec.write_text(json.dumps({**SPEC, "seeds": 1}))
@@ -125,7 +125,7 @@ def test_a_killed_parent_takes_its_process_pool_with_it_and_its_stdout_reaches_e
     """SIGKILL of the process that holds a pool: no worker holds its stdout (the reader sees EOF)
     and none is alive 5 s later."""
     script = ("import os, signal, time\n"
-              "from tuners.runtime.executors import open_executor\n"
+              "from twsbr_gym.tuners.runtime.executors import open_executor\n"
               "with open_executor('process', workers=2) as pool:\n"
               "    pids = {pool.submit(time.sleep, 0.2) and pool.submit(os.getpid).result() for _ in range(8)}\n"
               "    print(*pids, flush=True)\n"

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tuners.figures import worker as figure_worker
-from tuners.figures.worker import FigureWorker
+from twsbr_gym.tuners.figures import worker as figure_worker
+from twsbr_gym.tuners.figures.worker import FigureWorker
 
 HISTORY = {"mcs": [3.0, 2.0, 1.5, 1.2]}
 CONVERGENCE_PIXELS = (round(4.5 * 110), round(7 * 110))  # figsize (7, 4.5) in at dpi 110: rows, columns
@@ -81,7 +81,7 @@ def test_a_failed_caller_ends_the_child_and_draws_nothing(tmp_path):
 
 
 def test_only_figure_functions_can_be_asked_for():
-    with pytest.raises(ValueError, match="no figure function 'savefig' in tuners.figures.plots"):
+    with pytest.raises(ValueError, match="no figure function 'savefig' in twsbr_gym.tuners.figures.plots"):
         FigureWorker(background=False).draw("savefig")
 
 
@@ -100,7 +100,7 @@ def test_the_worker_forks_only_on_linux_with_one_thread_and_no_numba(monkeypatch
 
 
 def test_a_tuning_run_hands_both_figures_to_its_worker(tmp_path):
-    from tuners.tuning.session import TuneSettings, TuningRun
+    from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
     class Recorder(FigureWorker):
         def __init__(self):
@@ -134,7 +134,7 @@ def test_the_child_ends_with_its_parent_and_does_not_hold_its_stdout(how):
     """A parent killed while its child draws: the reader of the parent's stdout sees EOF at once
     (the child holds no copy of it), and the child is gone within 5 s."""
     script = ("import os, signal, sys, time\n"
-              "from tuners.figures.worker import FigureWorker\n"
+              "from twsbr_gym.tuners.figures.worker import FigureWorker\n"
               "w = FigureWorker(background=True)\n"
               "print(w.pid, flush=True)\n"
               "time.sleep(1.0)\n"

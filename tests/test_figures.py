@@ -8,9 +8,9 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from controllers.spec import ControllerSpec  # noqa: E402
-from tuners.evaluation import benchmark_episodes  # noqa: E402
-from tuners.figures.plots import (  # noqa: E402
+from twsbr_gym.controllers.spec import ControllerSpec  # noqa: E402
+from twsbr_gym.tuners.evaluation import benchmark_episodes  # noqa: E402
+from twsbr_gym.tuners.figures.plots import (  # noqa: E402
     ParetoPoint,
     convergence_figure,
     pareto_figure,
@@ -128,9 +128,9 @@ def test_the_robustness_and_pareto_figures_plot_their_points():
 def test_simulate_draws_the_push_as_a_force_trace_and_its_own_voltage_limit(tmp_path):
     """The push scenario: a force panel with the drawn pulse (20 N for 0.1 s at 5 s), the 24 V
     limit lines, and a legend of at most a handful of entries."""
-    from tuners.figures.plots import response_figure
     from twsbr_gym.rollout import make_rollout_env, rollout
     from twsbr_gym.scenarios import get_scenario
+    from twsbr_gym.tuners.figures.plots import response_figure
     from twsbr_gym.uncertainty import force_terms
 
     env = make_rollout_env(1, scenario=get_scenario("push"), max_voltage=12.0)
@@ -148,7 +148,7 @@ def test_simulate_draws_the_push_as_a_force_trace_and_its_own_voltage_limit(tmp_
 
 
 def test_the_robustness_figure_draws_each_fall_rate_with_its_wilson_band():
-    from tuners.evaluation import wilson_interval
+    from twsbr_gym.tuners.evaluation import wilson_interval
 
     rng = np.random.default_rng(1)
     push, payload = rng.uniform(-30, 30, 400), rng.uniform(0, 3, 400)
@@ -164,8 +164,8 @@ def test_the_robustness_figure_draws_each_fall_rate_with_its_wilson_band():
 
 
 def test_every_metric_has_a_name_for_readers_and_a_unit(tmp_path, capsys):
-    from cli.main import main
     from twsbr_gym import metrics
+    from twsbr_gym.cli.main import main
 
     assert set(metrics.METRIC_NAMES) == set(metrics.METRIC_UNITS)
     assert main(["simulate", "--controller", "lqr", "--out", str(tmp_path / "s")]) == 0

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from killing import cli, interrupt
 
-from cli.main import main
+from twsbr_gym.cli.main import main
 
 OPTIONS = {
     "info": ["--payload-mass", "--payload-position", "--json", "--simplified-motor", "--bogus"],

@@ -6,7 +6,7 @@ import json
 import zipfile
 
 import pytest
-from killing import cli, interrupt, kill_and_resume
+from killing import cli, interrupt, kill_and_resume, sweep_spec
 
 pytestmark = pytest.mark.slow
 
@@ -26,9 +26,7 @@ def test_reproduce_resumes_after_sigkill_at_five_points(tmp_path):
 
 
 def test_sweep_resumes_after_sigkill_at_five_points(tmp_path):
-    spec = tmp_path / "grid.json"
-    spec.write_text(json.dumps({"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc"],
-                                "objectives": ["robust"], "seeds": 2, "iterations": 6}))  # 8 tasks of ~1 s
+    spec = sweep_spec(tmp_path)
     full = tmp_path / "full"
     cli("sweep", str(spec), "--out", str(full))
     expected = (full / "sweep.json").read_bytes()
@@ -50,7 +48,7 @@ def _policy_weights(folder):
 
 def test_train_ppo_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from tuners.ppo_training import load_ppo_checkpoint
+    from twsbr_gym.tuners.ppo_training import load_ppo_checkpoint
 
     args = ["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
             "--eval-episodes", "5"]

@@ -107,9 +107,9 @@ def test_reward_formula_at_several_points(theta, action, error, expected):
 
 
 def test_the_fall_penalty_is_one_formula_for_metrics_and_the_objective():
-    from controllers.spec import ControllerSpec
-    from tuners.tuning.objective import ControllerObjective
+    from twsbr_gym.controllers.spec import ControllerSpec
     from twsbr_gym.metrics import penalised_cost
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     assert penalised_cost(0.5, True, 4.0, 10.0) == pytest.approx(1000 + 100 * 6 + 0.5)
     assert penalised_cost(0.5, False, 10.0, 10.0) == pytest.approx(0.5)
@@ -125,8 +125,8 @@ def test_the_fall_penalty_is_one_formula_for_metrics_and_the_objective():
 
 
 def test_default_optimiser_constants_are_the_documented_ones():
-    from tuners.optimizers.mcs import MCS, mantegna_sigma
-    from tuners.optimizers.mpso import MPSO
+    from twsbr_gym.tuners.optimizers.mcs import MCS, mantegna_sigma
+    from twsbr_gym.tuners.optimizers.mpso import MPSO
 
     mcs = MCS(np.zeros(2), np.ones(2))
     assert (mcs.beta, mcs.pa, mcs.alpha0, mcs.inertia) == (1.5, 0.25, 0.01, "step")
@@ -144,7 +144,7 @@ def test_default_optimiser_constants_are_the_documented_ones():
     ["evaluate", "--controller", "lqr", "--monte-carlo", "4", "--json"],
 ])
 def test_every_json_command_prints_exactly_one_document(tmp_path, capsys, argv):
-    from cli.main import main
+    from twsbr_gym.cli.main import main
 
     if argv[0] in ("simulate", "tune", "evaluate"):
         argv = [*argv, "--out", str(tmp_path / "o")]
@@ -253,7 +253,7 @@ def test_the_laws_built_now_are_the_documented_formulas(phi):
     floats; the SMCs through their sliding surfaces with the plant solved by hand."""
     import math
 
-    from controllers.laws import make_laws
+    from twsbr_gym.controllers.laws import make_laws
     from twsbr_gym.dynamics import make_dynamics
 
     laws = make_laws(make_dynamics(math.sin, math.cos).affine_split)
@@ -293,7 +293,7 @@ def test_the_laws_built_now_are_the_documented_formulas(phi):
 def test_every_law_goes_through_the_given_jit():
     import math
 
-    from controllers.laws import make_laws
+    from twsbr_gym.controllers.laws import make_laws
     from twsbr_gym.dynamics import make_dynamics
 
     wrapped = []
@@ -532,7 +532,7 @@ def test_adding_a_model_of_a_kind_present_is_refused_but_forces_add_up():
 
 
 def test_mpso_defaults_bounds_and_personal_bests():
-    from tuners.optimizers.mpso import MPSO
+    from twsbr_gym.tuners.optimizers.mpso import MPSO
 
     lower, upper = np.array([-1.0, 0.0]), np.array([1.0, 10.0])
     default = MPSO(lower, upper)
@@ -558,7 +558,7 @@ def test_mpso_defaults_bounds_and_personal_bests():
 def test_mpso_on_the_sphere_follows_its_pinned_path():
     """Five iterations of the seeded swarm on a shifted sphere: pinned, so that a changed random
     draw (r1, r2 one per particle and dimension) or update shows."""
-    from tuners.optimizers.mpso import MPSO
+    from twsbr_gym.tuners.optimizers.mpso import MPSO
 
     opt = MPSO([-5.0] * 3, [5.0] * 3, iterations=5, population=10, seed=1)
     result = opt.minimize(lambda x: np.sum((x - 0.3) ** 2, axis=1))
@@ -569,10 +569,10 @@ PINNED_MPSO_SPHERE = 0.0781087932992394  # this code, seed 1 (numpy 2 PCG64)
 
 
 def test_the_module_level_helpers_take_their_documented_defaults(tmp_path):
-    from tuners.runtime.files import load_checkpoint
-    from tuners.tuning.objective import _episode
     from twsbr_gym.dynamics import affine_split
     from twsbr_gym.task import float_step_rule
+    from twsbr_gym.tuners.runtime.files import load_checkpoint
+    from twsbr_gym.tuners.tuning.objective import _episode
     from twsbr_gym.uncertainty import Payload
 
     c = derive(PlantParams(), 0.0, 1.0)
@@ -593,7 +593,7 @@ def test_the_module_level_helpers_take_their_documented_defaults(tmp_path):
 def test_a_checkpoint_loads_back_and_every_damage_is_refused_with_its_message(tmp_path):
     import json as _json
 
-    from tuners.runtime.files import content_digest, load_checkpoint, save_checkpoint
+    from twsbr_gym.tuners.runtime.files import content_digest, load_checkpoint, save_checkpoint
 
     good = tmp_path / "good.json"
     save_checkpoint(good, {"iteration": 2, "best": [0.5, 1.5]})
@@ -626,7 +626,7 @@ def test_a_checkpoint_loads_back_and_every_damage_is_refused_with_its_message(tm
 def test_mcs_on_the_sphere_follows_its_pinned_path(inertia, pinned):
     """Five iterations of the seeded nests on a shifted sphere, in each inertia mode (this code,
     seed 1): a changed draw, step or discovery shows."""
-    from tuners.optimizers.mcs import MCS
+    from twsbr_gym.tuners.optimizers.mcs import MCS
 
     opt = MCS([-5.0] * 3, [5.0] * 3, iterations=5, population=10, seed=1, inertia=inertia)
     assert opt.minimize(lambda x: np.sum((x - 0.3) ** 2, axis=1)).best_cost == pytest.approx(pinned, rel=1e-12)
@@ -634,7 +634,7 @@ def test_mcs_on_the_sphere_follows_its_pinned_path(inertia, pinned):
 
 
 def test_mcs_defaults_and_mantegnas_levy_step():
-    from tuners.optimizers.mcs import MCS
+    from twsbr_gym.tuners.optimizers.mcs import MCS
 
     opt = MCS([0.0, -1.0], [1.0, 1.0])
     assert (opt.iterations, opt.population, opt.alpha0, opt.beta, opt.pa, opt.inertia) == (20, 25, 0.01, 1.5, 0.25,
@@ -719,7 +719,7 @@ def test_every_metric_of_two_hand_made_episodes():
 def test_the_step_by_step_objective_gives_the_lqr_its_documented_costs():
     """The objective's numpy path (the one without numba) on the LQR preset: ISE 1.0453 from
     theta0 = 0.1 and 1.3427 from rest (docs/results), 1,000 upright steps each."""
-    from tuners.tuning.objective import ControllerObjective
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("lqr", fused=False)
     j, ise, fell = obj.episode_costs(obj.space.defaults)
@@ -734,9 +734,9 @@ def test_the_step_by_step_objective_gives_the_lqr_its_documented_costs():
 
 
 def test_the_monte_carlo_objective_describes_its_draws_and_seeds_each_episode():
-    from tuners.evaluation import noise_seeds, training_draw_seeds
-    from tuners.tuning.objective import ControllerObjective
     from twsbr_gym.errors import InvalidArgument
+    from twsbr_gym.tuners.evaluation import noise_seeds, training_draw_seeds
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("sfsmc", "monte-carlo", draws=3, seed=2)
     doc = obj.describe()
@@ -887,7 +887,7 @@ def test_the_mismatch_noise_and_empty_draws_are_the_documented_ones():
 def test_mcs_phases_ties_and_infinite_steps():
     import copy
 
-    from tuners.optimizers.mcs import MCS
+    from twsbr_gym.tuners.optimizers.mcs import MCS
 
     opt = MCS([-1.0, -1.0], [1.0, 1.0], iterations=3, population=6, seed=3, beta=0.5)  # beta in (0, 2]
     x0 = opt.ask()
@@ -919,11 +919,11 @@ def test_mcs_phases_ties_and_infinite_steps():
 def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_episodes():
     from gymnasium.vector import AutoresetMode
 
-    from controllers.spec import ControllerSpec
-    from tuners.tuning.objective import ControllerObjective, objective_episodes
     from twsbr_gym import metrics
+    from twsbr_gym.controllers.spec import ControllerSpec
     from twsbr_gym.rollout import make_rollout_env, rollout
     from twsbr_gym.scenarios import resolve_scenario
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective, objective_episodes
 
     obj = ControllerObjective("sfsmc", fused=False, max_voltage=12.0, max_episode_steps=300)
     weak = np.array(obj.space.bounds[0])  # the weakest gains: 0 V; falls from theta0 = 0.1, stays at rest from 0
@@ -966,8 +966,8 @@ def test_uncertainty_draws_consume_the_generator_as_documented():
 def test_the_objective_warns_only_for_the_single_episode_and_takes_custom_scenarios():
     import warnings
 
-    from tuners.tuning.objective import ControllerObjective, GameableObjectiveWarning, objective_episodes
     from twsbr_gym.scenarios import resolve_scenario
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective, GameableObjectiveWarning, objective_episodes
 
     with pytest.warns(GameableObjectiveWarning) as caught:
         ControllerObjective("lqr", "single")
@@ -992,7 +992,7 @@ def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path):
     import os
     import stat
 
-    from tuners.runtime.files import atomic_write, content_digest, write_json
+    from twsbr_gym.tuners.runtime.files import atomic_write, content_digest, write_json
 
     path = tmp_path / "doc.json"
     write_json(path, {"b": 1, "a": float("nan"), "c": np.float64(0.5)})
@@ -1011,7 +1011,7 @@ def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path):
 def test_an_atomic_write_goes_through_a_hidden_temporary_file_beside_its_target(tmp_path, monkeypatch):
     import os
 
-    from tuners.runtime.files import atomic_write
+    from twsbr_gym.tuners.runtime.files import atomic_write
 
     moves = []
     real = os.replace

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cli.main import main
-from tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, table_lines
+from twsbr_gym.cli.main import main
+from twsbr_gym.tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, table_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ["docs/results/leaderboard/built-ins/result.json", "docs/results/leaderboard/mpc/result.json",
@@ -63,8 +63,9 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     assert bands["SFSMC (default)"] == "| SFSMC (default) | 0 | 7 | 27 | 39 | 91 | 164 | 3 |"
     assert bands["MPC (default)"] == "| MPC (default) | 3 | 15 | 26 | 41 | 89 | 174 | 5 |"
     assert bands["LQR (default)"] == "| LQR (default) | 10 | 23 | 90 | 70 | 98 | 291 | 120 |"
-    readme = (ROOT / "README.md").read_text()
-    assert all(line in readme for line in table_lines(rows) + band_lines(rows, shared))  # the README shows both
+    readme, page = (ROOT / "README.md").read_text(), PAGE.read_text()
+    assert all(line in readme for line in table_lines(rows))  # the README shows the table, the page both
+    assert all(line in page for line in table_lines(rows) + band_lines(rows, shared))
 
 
 def _result(draws: int = 4, seed: int = 0, fall: float = 0.25, per_step: float | None = 1.5e-6) -> dict:

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from cli.main import main
-from controllers.mpc import MPC, MPCProblem, osqp_solution
-from controllers.spec import ControllerSpec
+from twsbr_gym.cli.main import main
+from twsbr_gym.controllers.mpc import MPC, MPCProblem, osqp_solution
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.dynamics import BATCHED, linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.params import PlantParams, derive
@@ -57,7 +57,7 @@ def test_without_saturation_or_bound_the_mpc_is_the_discrete_lqr_of_its_weights(
     problem = MPCProblem(300.0, 10.0, 0.0, 1.0, 0.3, 0.0)
     e0 = np.array([[0.01, 0.0, 0.002, -0.01]])
     a, b = linearize()
-    from controllers.mpc import DT, _discretize
+    from twsbr_gym.controllers.mpc import DT, _discretize
 
     ad, bd = _discretize(a, b * 24.0, DT)
     q, r = np.diag([300.0, 0.0, 10.0, 0.0]) * DT, np.array([[576.0 * DT]])

@@ -16,11 +16,12 @@ sb3 = pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.env_util import make_vec_env  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
-from controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env  # noqa: E402
+from twsbr_gym.controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env  # noqa: E402
 
 
 def test_twsbr_gym_and_the_cli_import_without_torch_or_sb3():
-    code = ("import sys; import twsbr_gym, controllers, tuners.tuning.objective, tuners.tuning.session, cli.main; "
+    code = ("import sys; import twsbr_gym, twsbr_gym.controllers, twsbr_gym.tuners.tuning.objective, "
+            "twsbr_gym.tuners.tuning.session, twsbr_gym.cli.main; "
             "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False False"
@@ -28,7 +29,7 @@ def test_twsbr_gym_and_the_cli_import_without_torch_or_sb3():
 
 def test_train_ppo_without_the_rl_extra_says_which_extra():
     code = ("import sys; sys.modules['stable_baselines3'] = None; sys.modules['torch'] = None; "
-            "from cli.main import main; sys.exit(main(['train-ppo', '--timesteps', '10']))")
+            "from twsbr_gym.cli.main import main; sys.exit(main(['train-ppo', '--timesteps', '10']))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 2 and "rl extra" in out.stderr and "Traceback" not in out.stderr
 
@@ -66,9 +67,9 @@ def test_adapter_matches_dummy_vec_env():
 
 
 def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
-    from controllers.ppo import PPOPolicy
-    from tuners.evaluation import evaluate_policy_batched
-    from tuners.ppo_training import PPOSettings, train_ppo
+    from twsbr_gym.controllers.ppo import PPOPolicy
+    from twsbr_gym.tuners.evaluation import evaluate_policy_batched
+    from twsbr_gym.tuners.ppo_training import PPOSettings, train_ppo
 
     s = PPOSettings(timesteps=2048 * 2, n_envs=2, seed=1, eval_every=2048, eval_episodes=8)
     with warnings.catch_warnings():
@@ -84,7 +85,8 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     here = evaluate_policy_batched(PPOPolicy.load(tmp_path / "model.zip"), 8)
     assert {k: a["best"][k] for k in here} == here  # the saved model is the best evaluated one
     assert a["best"] in a["curve"] and a["final"] == a["curve"][-1]  # the saved and the last model are on the curve
-    code = ("import json; from controllers.ppo import PPOPolicy; from tuners.evaluation import evaluate_policy_batched; "
+    code = ("import json; from twsbr_gym.controllers.ppo import PPOPolicy; "
+            "from twsbr_gym.tuners.evaluation import evaluate_policy_batched; "
             f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))")
     there = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
     assert here == there
@@ -98,7 +100,7 @@ def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path, task):
     and on the training distribution."""
     import shutil
 
-    from tuners.ppo_training import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
+    from twsbr_gym.tuners.ppo_training import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
 
     s = PPOSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
     a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
@@ -119,7 +121,7 @@ def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
 
     env = make_vec_env(lambda: twsbr_gym.TWSBREnv(), n_envs=1)
     PPO("MlpPolicy", env, seed=0, n_steps=64, batch_size=32).save(tmp_path / "m.zip")
-    from cli.main import main
+    from twsbr_gym.cli.main import main
 
     assert main(["simulate", "--controller", "ppo", "--params", str(tmp_path / "m.zip"), "--out", str(tmp_path / "s")]) == 0
     (tmp_path / "bad.zip").write_bytes(b"not a zip")
@@ -127,7 +129,7 @@ def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
 
 
 def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_a_point_per_update(tmp_path):
-    from tuners.ppo_training import PPOSettings, train_ppo
+    from twsbr_gym.tuners.ppo_training import PPOSettings, train_ppo
 
     s = PPOSettings(timesteps=20_000, n_envs=8)
     assert s.steps == 32_768 and s.eval_every == 3_272  # 2 rollouts of 8 x 2048; a tenth of them, in whole vector steps
@@ -148,15 +150,15 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     ISE of the upright + 10 x fall rate."""
     from stable_baselines3 import PPO
 
-    from controllers.ppo import PPOPolicy
-    from tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
-    from tuners.ppo_training import PPOSettings, robust_score, train_ppo
+    from twsbr_gym.controllers.ppo import PPOPolicy
+    from twsbr_gym.tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
+    from twsbr_gym.tuners.ppo_training import PPOSettings, robust_score, train_ppo
     from twsbr_gym.uncertainty import Actuator
 
     s = PPOSettings(timesteps=2048, n_envs=2, seed=5, eval_episodes=12, scenario="monte-carlo", reference="random",
                     voltage_limit=[12, 24])
     assert s.randomised and not PPOSettings().randomised
-    from controllers.sb3_adapter import SB3VecEnv
+    from twsbr_gym.controllers.sb3_adapter import SB3VecEnv
 
     seen = []
     original = SB3VecEnv.seed
@@ -179,7 +181,7 @@ def test_the_mirror_policy_acts_on_the_mirror_image_when_the_reference_is_behind
     import torch as th
     from stable_baselines3 import PPO
 
-    from controllers.mirror_policy import REFERENCE_INDEX, MirrorPolicy
+    from twsbr_gym.controllers.mirror_policy import REFERENCE_INDEX, MirrorPolicy
 
     env = make_sb3_vec_env(2)
     plain = PPO("MlpPolicy", env, seed=0, device="cpu")
@@ -202,8 +204,8 @@ def test_the_mirror_policy_acts_on_the_mirror_image_when_the_reference_is_behind
 def test_timesteps_zero_converts_a_trained_agent_to_the_mirror_policy(tmp_path):
     from stable_baselines3 import PPO
 
-    from cli.main import main
-    from controllers.mirror_policy import MirrorPolicy
+    from twsbr_gym.cli.main import main
+    from twsbr_gym.controllers.mirror_policy import MirrorPolicy
 
     assert main(["train-ppo", "--timesteps", "0", "--out", str(tmp_path / "no")]) == 2  # 0 only with --init-model
     assert not (tmp_path / "no").exists()
@@ -223,9 +225,9 @@ def test_timesteps_zero_converts_a_trained_agent_to_the_mirror_policy(tmp_path):
 def test_the_committed_robust_agent_tracks_both_steps_within_the_lqr_bounds():
     """Issue acceptance: from rest, +1 m at most the LQR's ISE 1.3427 and -1 m within 1.25x of it
     (pinned figures of docs/results/ppo-robust-model.zip)."""
-    from controllers.ppo import PPOPolicy
-    from controllers.spec import ControllerSpec
     from twsbr_gym import metrics
+    from twsbr_gym.controllers.ppo import PPOPolicy
+    from twsbr_gym.controllers.spec import ControllerSpec
     from twsbr_gym.rollout import make_rollout_env, rollout
 
     def ise(policy, amplitude):
@@ -246,7 +248,7 @@ def test_the_sb3_internals_a_resume_relies_on_are_there():
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from controllers.sb3_adapter import ALGORITHM_STATE, algorithm_state, make_sb3_vec_env, restore_algorithm_state
+    from twsbr_gym.controllers.sb3_adapter import ALGORITHM_STATE, algorithm_state, make_sb3_vec_env, restore_algorithm_state
 
     model = PPO("MlpPolicy", make_sb3_vec_env(1), n_steps=64, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(64)
@@ -268,7 +270,7 @@ def test_one_line_turns_gym_make_vec_into_an_sb3_vec_env_whatever_its_autoreset_
     same-step one, and runs the episodes of ``make_sb3_vec_env``; anything else is refused."""
     from stable_baselines3 import PPO
 
-    from controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env
+    from twsbr_gym.controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env
 
     adapted = SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=3))
     assert adapted.venv.autoreset_mode.name == "SAME_STEP"
@@ -295,7 +297,7 @@ def test_cuda_on_a_machine_without_it_is_refused_not_recorded(tmp_path, capsys):
     torch = pytest.importorskip("torch")
     if torch.cuda.is_available():
         pytest.skip("this machine has CUDA")
-    from cli.main import main
+    from twsbr_gym.cli.main import main
 
     rc = main(["train-ppo", "--timesteps", "64", "--device", "cuda", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
@@ -308,8 +310,8 @@ def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path
     """3,000 steps on one env are two rollouts of 2,048: the run says so and runs 4,096 (the
     progress bar's total); with an evaluation asked every 1,000 steps, the policy is judged once
     per update (2,048 and 4,096), never the untrained one a rollout has not changed."""
-    from cli.main import main
-    from tuners.ppo_training import PPOSettings
+    from twsbr_gym.cli.main import main
+    from twsbr_gym.tuners.ppo_training import PPOSettings
 
     assert PPOSettings(timesteps=4096, n_envs=2).steps == 4096 and PPOSettings(timesteps=4097, n_envs=2).steps == 8192
     assert main(["train-ppo", "--timesteps", "3000", "--n-envs", "1", "--eval-every", "1000", "--eval-episodes", "2",

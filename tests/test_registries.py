@@ -20,15 +20,15 @@ from killing import kill_group_at_iteration
 from registry_plugins import ActuatorBias
 
 import twsbr_gym  # noqa: F401  (registers TWSBR-v0)
-from tuners.optimizers import OPTIMIZERS, algorithm_label, make_optimizer, optimizer_options
-from tuners.tuning.objective import ControllerObjective, objective_episodes
 from twsbr_gym.scenarios import Scenario
+from twsbr_gym.tuners.optimizers import OPTIMIZERS, algorithm_label, make_optimizer, optimizer_options
+from twsbr_gym.tuners.tuning.objective import ControllerObjective, objective_episodes
 from twsbr_gym.uncertainty import MODELS, Actuator, UncertaintySet, model_from_dict
 
 TESTS = Path(__file__).parent
 ROOT = TESTS.parent
 PLUGIN_CLI = [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(TESTS)!r}); import registry_plugins; "
-              "registry_plugins.register(); from cli.entry import run; from cli.main import main; run(main)"]
+              "registry_plugins.register(); from twsbr_gym.cli.entry import run; from twsbr_gym.cli.main import main; run(main)"]
 
 
 @pytest.fixture(autouse=True)
@@ -103,7 +103,7 @@ def _biased(episodes):
 
 
 def test_the_fused_monte_carlo_objective_takes_the_new_model():
-    from tuners.tuning import episodes as episode_kernel
+    from twsbr_gym.tuners.tuning import episodes as episode_kernel
 
     if not episode_kernel.available():
         pytest.skip("numba is off: the objective has only its step-by-step path")
@@ -138,7 +138,7 @@ def test_every_registered_optimiser_built_by_name_equals_its_class():
 
 
 def test_the_random_search_defaults_are_the_documented_ones():
-    from tuners.optimizers import RandomSearch
+    from twsbr_gym.tuners.optimizers import RandomSearch
 
     opt = RandomSearch([0.0], [1.0])
     assert (opt.population, opt.iterations) == (25, 40)  # 1,025 evaluations, MCS's budget at the paper's settings
@@ -174,8 +174,8 @@ def test_the_new_optimiser_tunes_and_resumes_after_sigkill_bit_identically(tmp_p
 def test_a_registered_family_builds_tunes_and_is_listed():
     """The docs' tilt PD joins through ``register_family``: the spec builds it, the objective tunes
     it (step by step: it has no compiled law), and its voltage is the hand formula."""
-    from controllers.registry import FAMILIES
-    from controllers.spec import ControllerSpec
+    from twsbr_gym.controllers.registry import FAMILIES
+    from twsbr_gym.controllers.spec import ControllerSpec
 
     assert "tilt-pd" in FAMILIES and ControllerSpec.parse("tilt-pd").label == "tilt PD"
     policy = ControllerSpec("tilt-pd").build([[200.0, 40.0]])
@@ -190,7 +190,7 @@ def test_a_registered_family_builds_tunes_and_is_listed():
 def test_the_cli_takes_and_lists_the_registered_family(tmp_path, capsys):
     """``--controller`` names what the registry holds: the family simulates from the command line,
     and an unknown name lists every family, the new one included."""
-    from cli.main import main
+    from twsbr_gym.cli.main import main
 
     params = tmp_path / "pd.json"
     params.write_text(json.dumps({"params": {"k_theta": 300.0, "k_omega": 60.0}}))

@@ -18,9 +18,9 @@ import pytest
 from killing import ENV, ROOT, TWSBR, default_sigint
 
 import twsbr_gym
-from cli.main import main
-from tuners.runtime.files import content_digest
-from tuners.tuning.session import TuneSettings, TuningRun
+from twsbr_gym.cli.main import main
+from twsbr_gym.tuners.runtime.files import content_digest
+from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
 SMALL = {"algo": "mcs", "population": 6, "iterations": 4}
@@ -179,7 +179,7 @@ def test_resuming_a_finished_run_prints_it_and_changes_nothing(runs, tmp_path, c
 
 # ----------------------------------------------------------------------------- run folders
 def test_two_claims_of_one_folder_race_to_exactly_one(tmp_path):
-    from cli.common import CLAIM, UsageFailure, run_folder
+    from twsbr_gym.cli.common import CLAIM, UsageFailure, run_folder
 
     for k in range(20):
         out = tmp_path / f"race{k}"
@@ -203,7 +203,7 @@ def test_two_claims_of_one_folder_race_to_exactly_one(tmp_path):
 
 
 def test_default_folders_never_collide(tmp_path, monkeypatch):
-    from cli.common import run_folder
+    from twsbr_gym.cli.common import run_folder
 
     monkeypatch.chdir(tmp_path)
     folders = [run_folder("tune", None) for _ in range(5)]  # within one second: one stamp
@@ -348,7 +348,7 @@ HOLD_AN_IMPORT = """
 import importlib.abc, sys, time
 class Hold(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name == "cli.evaluate":
+        if name == "twsbr_gym.cli.evaluate":
             sys.meta_path.remove(self)
             open({marker!r}, "w").close()
             {wait}
@@ -365,7 +365,7 @@ def test_ctrl_c_during_start_up_exits_130_with_one_line(tmp_path, where):
     marker = tmp_path / "importing"
     (tmp_path / "sitecustomize.py").write_text(HOLD_AN_IMPORT.format(marker=str(marker), wait=WAITS[where]))
     env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "cli", "info"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "twsbr_gym.cli", "info"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, cwd=ROOT, preexec_fn=default_sigint)
     deadline = time.time() + 60
     while not marker.exists() and proc.poll() is None and time.time() < deadline:
@@ -380,7 +380,7 @@ def test_ctrl_c_inside_a_command_exits_130_with_one_line(monkeypatch, capsys):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("cli.info.linearize", interrupted)
+    monkeypatch.setattr("twsbr_gym.cli.info.linearize", interrupted)
     rc = main(["info"])
     assert (rc, capsys.readouterr().err.splitlines()) == (130, ["twsbr: interrupted"])
 
@@ -466,7 +466,7 @@ def test_a_reset_that_raises_leaves_the_env_as_it_was():
 def test_a_full_disk_during_simulate_names_the_file_and_leaves_no_truncated_one(tmp_path, monkeypatch, capsys):
     import errno
 
-    import tuners.runtime.files as files
+    import twsbr_gym.tuners.runtime.files as files
 
     def full(fd):
         raise OSError(errno.ENOSPC, "No space left on device")

@@ -14,7 +14,7 @@ DOCS = ROOT / "docs" / "results"
 
 
 def run(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--out", str(out), "--json", *extra],
+    return subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--out", str(out), "--json", *extra],
                           capture_output=True, text=True, cwd=ROOT)
 
 
@@ -63,8 +63,8 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     import time
 
     folder = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "reproduce", "--skip-ppo", "--seeds", "2", "--mc-seeds", "0",
-                             "--mc-draws", "0", "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--seeds", "2",
+                             "--mc-seeds", "0", "--mc-draws", "0", "--out",
                              str(folder)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=default_sigint)
     deadline = time.time() + 300
@@ -74,7 +74,7 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "resume with: twsbr reproduce --resume" in err, err[-1000:]
     assert not (folder / "results.json").exists()
-    out = subprocess.run([sys.executable, "-m", "cli.main", "reproduce", "--resume", str(folder)], cwd=ROOT,
+    out = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--resume", str(folder)], cwd=ROOT,
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-1000:]
     assert "reused" in out.stderr
@@ -98,7 +98,7 @@ def _checked_in_parts(results: dict) -> list:
     """Every tuned controller of the checked-in study, from its checked-in parameters (all seeds)."""
     import numpy as np
 
-    from controllers.spec import ControllerSpec
+    from twsbr_gym.controllers.spec import ControllerSpec
 
     parts = []
     for c in results["configs"]:
@@ -150,7 +150,7 @@ def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
     """A fast part of the study in the default run: the tuned controllers (their checked-in
     parameters), the LQR, the MPC and the paper's presets on all thirteen scenarios give the checked-in
     matrix number for number (to 1e-12 across CPUs); the LQR's nominal ISE is the pinned 1.0453."""
-    from tuners.experiments.study import baseline_parts, evaluate_parts, robustness_matrix
+    from twsbr_gym.tuners.experiments.study import baseline_parts, evaluate_parts, robustness_matrix
 
     results = json.loads((DOCS / "results.json").read_text())
     evaluation, _ = evaluate_parts(_checked_in_parts(results) + baseline_parts())
@@ -170,7 +170,7 @@ def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
 
 def test_one_configuration_tunes_to_the_checked_in_parameters():
     """The tuning half, for one configuration (MPSO on the SFSMC, 10 seeds in lockstep, 0.8 s)."""
-    from tuners.experiments.study import CONFIGS, tune_config
+    from twsbr_gym.tuners.experiments.study import CONFIGS, tune_config
 
     results = json.loads((DOCS / "results.json").read_text())
     cfg = next(c for c in CONFIGS if c.key == "sfsmc-sw-mpso-benchmark")

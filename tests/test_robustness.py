@@ -9,9 +9,13 @@ import numpy as np
 import pytest
 from killing import cli
 
-from controllers.presets import get_preset
-from controllers.spec import ControllerSpec
-from tuners.evaluation import (
+from twsbr_gym.controllers.presets import get_preset
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.dynamics import linearize
+from twsbr_gym.floor import push_limit, unstable_mode
+from twsbr_gym.params import PlantParams
+from twsbr_gym.scenarios import Scenario, monte_carlo
+from twsbr_gym.tuners.evaluation import (
     MAX_DRAW_SEED,
     MAX_DRAWS,
     PolicyRef,
@@ -24,14 +28,10 @@ from tuners.evaluation import (
     training_draw_seeds,
     wilson_interval,
 )
-from tuners.optimizers import make_optimizer
-from tuners.optimizers.cmaes import CMAES
-from tuners.tuning import episodes
-from tuners.tuning.objective import FALL_WEIGHT, ControllerObjective
-from twsbr_gym.dynamics import linearize
-from twsbr_gym.floor import push_limit, unstable_mode
-from twsbr_gym.params import PlantParams
-from twsbr_gym.scenarios import Scenario, monte_carlo
+from twsbr_gym.tuners.optimizers import make_optimizer
+from twsbr_gym.tuners.optimizers.cmaes import CMAES
+from twsbr_gym.tuners.tuning import episodes
+from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT, ControllerObjective
 from twsbr_gym.uncertainty import Actuator, SensorNoise
 
 

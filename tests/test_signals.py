@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
-from killing import ENV, ROOT, TWSBR, cli, default_sigint, interrupt
+from killing import ENV, ROOT, TWSBR, cli, default_sigint, interrupt, sweep_spec
 
-from cli.main import main
+from twsbr_gym.cli.main import main
 
 EVALUATE = ["evaluate", "--controller", "lqr", "--controller", "sfsmc", "--params", "default", "--params", "default",
             "--monte-carlo", "48", "--chunk", "8", "--seed", "3"]
@@ -76,15 +76,8 @@ def _race(args: list[str], at: Path) -> tuple[list[int], list[str]]:
     return [p.returncode for p in procs], errs
 
 
-def _sweep_spec(tmp_path: Path) -> Path:
-    spec = tmp_path / "grid.json"
-    spec.write_text(json.dumps({"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc"],
-                                "objectives": ["robust"], "seeds": 2, "iterations": 6}))  # 8 tasks of ~1 s
-    return spec
-
-
 def _ppo_rollouts(folder: Path) -> int:
-    from tuners.ppo_training import load_ppo_checkpoint
+    from twsbr_gym.tuners.ppo_training import load_ppo_checkpoint
 
     return load_ppo_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
 
@@ -94,7 +87,7 @@ STARTS = {  # command -> (its arguments for a run folder, its progress, the prog
                              "300", "--out", str(f)],
              lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], 1),
     "evaluate": (lambda tmp, f: [*EVALUATE, "--out", str(f)], _chunks, 1),
-    "sweep": (lambda tmp, f: ["sweep", str(_sweep_spec(tmp)), "--out", str(f)], _chunks, 1),
+    "sweep": (lambda tmp, f: ["sweep", str(sweep_spec(tmp)), "--out", str(f)], _chunks, 1),
     "train-ppo": (lambda tmp, f: ["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3",
                                   "--eval-every", "4096", "--eval-episodes", "5", "--out", str(f)], _ppo_rollouts, 1),
     "reproduce": (lambda tmp, f: ["reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0", "--mc-draws", "0",
@@ -226,7 +219,7 @@ SIGNALLED = {  # command -> (start arguments, resume command, progress, the chec
              lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], _same_tune, 0.3),
     "evaluate": (lambda tmp, f: [*EVALUATE, "--json", "--out", str(f)], lambda f: ["evaluate", "--resume", str(f)],
                  _chunks, _same_evaluate, 0.5),
-    "sweep": (lambda tmp, f: ["sweep", str(_sweep_spec(tmp)), "--executor", "process", "--workers", "2", "--json",
+    "sweep": (lambda tmp, f: ["sweep", str(sweep_spec(tmp)), "--executor", "process", "--workers", "2", "--json",
                               "--out", str(f)],
               lambda f: ["sweep", "--resume", str(f), "--executor", "process", "--workers", "2"], _chunks,
               _same_sweep, 0.5),

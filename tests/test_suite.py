@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers.spec import ControllerSpec
-from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc
-from tuners.suite import NOMINAL, evaluate
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc
+from twsbr_gym.tuners.suite import NOMINAL, evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,7 +52,7 @@ def test_the_docs_lqr_falls_exactly_where_the_preset_falls(draws, monkeypatch):
 
 
 def test_every_kind_of_policy_is_taken_and_the_result_is_json():
-    from controllers import make_controller
+    from twsbr_gym.controllers import make_controller
 
     lqr = make_controller("lqr")
     sb3_like = type("Model", (), {"predict": lambda self, obs, deterministic=True: (lqr.act(obs), None)})()
@@ -110,7 +110,7 @@ def test_an_sb3_sac_agent_is_judged_by_twsbr_evaluate(tmp_path):
     from killing import cli
     from stable_baselines3 import SAC
 
-    from controllers.ppo import SB3Policy, sb3_algorithm
+    from twsbr_gym.controllers.ppo import SB3Policy, sb3_algorithm
 
     model = SAC("MlpPolicy", gym.make("TWSBR-v0"), learning_starts=100, seed=0, device="cpu")
     model.learn(1000)

@@ -178,7 +178,7 @@ def test_start_episodes_refuses_a_random_reference():
 
 
 def test_the_study_labels_each_ppo_model_by_its_file():
-    from tuners.experiments.study import ppo_labels
+    from twsbr_gym.tuners.experiments.study import ppo_labels
 
     assert ppo_labels(["docs/results/ppo-model.zip", "docs/results/ppo-robust-model.zip", "runs/x/model.zip",
                        "a/agent.zip", "b/model.zip"]) == ["ppo", "ppo-robust", "ppo-2", "ppo-agent", "ppo-3"]
@@ -194,7 +194,7 @@ def test_the_study_labels_each_ppo_model_by_its_file():
 ])
 def test_train_ppo_refuses_bad_task_options_in_one_line(tmp_path, capsys, argv, match):
     pytest.importorskip("stable_baselines3")
-    from cli.main import main
+    from twsbr_gym.cli.main import main
 
     bad = tmp_path / "s.json"
     bad.write_text('{"name": "x", "uncertainties": [{"type": "laser"}]}')

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from controllers.spec import ControllerSpec
-from tuners.optimizers.base import inertia_schedule, lockstep_minimize
-from tuners.optimizers.mcs import MCS, mantegna_sigma
-from tuners.optimizers.mpso import MPSO
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.tuners.optimizers.base import inertia_schedule, lockstep_minimize
+from twsbr_gym.tuners.optimizers.mcs import MCS, mantegna_sigma
+from twsbr_gym.tuners.optimizers.mpso import MPSO
 
 
 def sphere(x):
@@ -162,7 +162,7 @@ def test_quality_anchors_standard_cs_1000_iterations():
 
 # ---------------------------------------------------------------- the objective on the vector env
 def test_objective_fitness_of_known_controllers():
-    from tuners.tuning.objective import ControllerObjective
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("sfsmc")
     j, ise, fell = obj.episode_costs([[78.24, 90.46, 441.1, 150.0, 0.1, 19.30], [44, 23, 1.45, 0.1, 2, 44.38]])
@@ -174,8 +174,8 @@ def test_objective_fitness_of_known_controllers():
 
 
 def test_objective_population_is_one_batched_rollout():
-    from tuners.tuning.objective import ControllerObjective
     from twsbr_gym import kernels
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("lqr", fused=False)
     x = np.array([[300, 0, 10, 0], [100, 1, 5, 1], [300, 0, 10, 0]], float)
@@ -195,8 +195,8 @@ def test_objective_population_is_one_batched_rollout():
                                                             ("smc", "decoupled", "robust"), ("smc", "aggregated", "benchmark"),
                                                             ("smc", "printed", "benchmark")])
 def test_fused_kernel_equals_the_step_by_step_path(controller, variant, objective):
-    from tuners.tuning.objective import ControllerObjective
     from twsbr_gym import kernels
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     if not kernels.use_numba():
         pytest.skip("numba path disabled")
@@ -227,8 +227,8 @@ def test_a_resealed_cmaes_checkpoint_carrying_a_pickle_is_refused_and_runs_nothi
     import base64
     import pickle
 
-    from cli.main import main
-    from tuners.runtime.files import load_checkpoint, save_checkpoint
+    from twsbr_gym.cli.main import main
+    from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
 
     args = ["tune", "--algo", "cmaes", "--controller", "lqr", "--iterations", "6", "--population", "6", "--seed", "2"]
     assert main([*args, "--out", str(tmp_path / "full")]) == 0

@@ -7,14 +7,14 @@ theta0 = 0.1 and from rest."""
 import numpy as np
 import pytest
 
-from controllers import make_controller
-from controllers.spec import ControllerSpec
-from tuners.optimizers.base import lockstep_minimize
-from tuners.optimizers.mcs import MCS
-from tuners.optimizers.mpso import MPSO
-from tuners.tuning.objective import ControllerObjective
 from twsbr_gym import metrics
+from twsbr_gym.controllers import make_controller
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.rollout import make_rollout_env, rollout
+from twsbr_gym.tuners.optimizers.base import lockstep_minimize
+from twsbr_gym.tuners.optimizers.mcs import MCS
+from twsbr_gym.tuners.optimizers.mpso import MPSO
+from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
 SEEDS = range(10)
 

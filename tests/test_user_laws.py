@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from killing import kill_group_at_iteration
 
-from cli.main import main
-from controllers.registry import FAMILIES
-from controllers.spec import ControllerSpec
-from controllers.user import TunableLaw, is_reference, load_policy
-from tuners.tuning.objective import ControllerObjective
+from twsbr_gym.cli.main import main
+from twsbr_gym.controllers.registry import FAMILIES
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.controllers.user import TunableLaw, is_reference, load_policy
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
 ROOT = Path(__file__).resolve().parents[1]
-TWSBR = [sys.executable, "-m", "cli.main"]
+TWSBR = [sys.executable, "-m", "twsbr_gym.cli.main"]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 
 LAW = '''

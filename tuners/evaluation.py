@@ -1,15 +1,16 @@
 """Evaluating fixed policies: the one place the tuning run, the study, the sweep, PPO training and
 ``twsbr evaluate`` take their episodes and their verdicts from.
 
-* :func:`benchmark_episodes`: the two benchmark episodes (1 m step at t = 1 s, from
-  ``theta0 = 0.1`` and from rest) and :func:`succeeded`, the verdict "upright and tracking in both".
-* :func:`evaluate_policy_batched`: seeded starts of the start distribution (PPO's evaluation).
-* Monte-Carlo robustness: :func:`monte_carlo_tasks` splits ``N`` draws of
-  :func:`twsbr_gym.scenarios.monte_carlo` into chunks, :func:`run_mc_task` runs one chunk as one
-  batched rollout (any executor), :func:`summarize_mc` reduces them.
+* `benchmark_episodes`: the two benchmark episodes (1 m step at t = 1 s, from
+  ``theta0 = 0.1`` and from rest) and `succeeded`, the verdict "upright and tracking in both".
+* `evaluate_policy_batched`: seeded starts of the start distribution (PPO's evaluation).
+* Monte-Carlo robustness: `monte_carlo_tasks` splits ``N`` draws of
+  [`twsbr_gym.scenarios.monte_carlo`][twsbr_gym.scenarios.monte_carlo] into chunks, `run_mc_task` runs one chunk as one
+  batched rollout (any executor), `summarize_mc` reduces them.
 
 The rules themselves (what a fall costs, what counts as tracking) are
-:func:`twsbr_gym.metrics.penalised_cost` and :func:`twsbr_gym.metrics.tracked`.
+[`twsbr_gym.metrics.penalised_cost`][twsbr_gym.metrics.penalised_cost] and
+[`twsbr_gym.metrics.tracked`][twsbr_gym.metrics.tracked].
 """
 
 from __future__ import annotations
@@ -20,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from controllers.compose import Stacked
-from controllers.ppo import SB3Policy
-from controllers.spec import ControllerSpec
-from controllers.user import CheckedPolicy, action_function, load_policy
 from twsbr_gym import metrics
+from twsbr_gym.controllers.compose import Stacked
+from twsbr_gym.controllers.ppo import SB3Policy
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.controllers.user import CheckedPolicy, action_function, load_policy
 from twsbr_gym.dynamics import linearization
 from twsbr_gym.episodes import tabulate
 from twsbr_gym.errors import InvalidArgument
@@ -50,7 +51,7 @@ EVAL_SEED = 10_000
 # ``TRAINING_OFFSET + s * DRAW_STRIDE + k``; with s < MAX_DRAW_SEED and k < MAX_DRAWS the
 # evaluation integers lie below 2**62 and the training integers at or above it: no draw that
 # tuning sees is ever one that ``twsbr evaluate`` judges. Their sensor noise is seeded apart from
-# both (:func:`noise_seeds`).
+# both (`noise_seeds`).
 DRAW_STRIDE = 1_000_003
 MAX_DRAWS = 1_000_000
 MAX_DRAW_SEED = 2**40
@@ -62,8 +63,8 @@ above ``2**63``, apart from every integer that builds a draw's values (all below
 
 PPO_ENV_SEED = 2**61
 """Sub-env ``i`` of a PPO run with seed ``s`` on a task distribution is seeded
-``PPO_ENV_SEED + s * 2**20 + i``: above every evaluation draw's integer (< 2**61), below
-:data:`HELD_OUT_SEED`, and away from the training draws (>= 2**62)."""
+``PPO_ENV_SEED + s * 2**20 + i``: above every evaluation draw's integer (``< 2**61``), below
+`HELD_OUT_SEED`, and away from the training draws (``>= 2**62``)."""
 HELD_OUT_SEED = 2**61 + 2**59
 """Sub-env ``i`` of PPO's held-out evaluation set is seeded ``HELD_OUT_SEED + i`` (every run the
 same set)."""
@@ -94,7 +95,8 @@ def training_draw_seeds(seed: int, count: int) -> list[int]:
 
 
 def draw_values(draw_seed: int) -> dict[str, Any]:
-    """The drawn values of one Monte-Carlo draw (:func:`twsbr_gym.scenarios.monte_carlo_values`)."""
+    """The drawn values of one Monte-Carlo draw
+    ([`twsbr_gym.scenarios.monte_carlo_values`][twsbr_gym.scenarios.monte_carlo_values])."""
     return monte_carlo_values(np.random.default_rng(draw_seed))
 
 
@@ -119,7 +121,7 @@ first and the last)."""
 
 def nominal_ise(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
                 max_voltage: float = 24.0) -> dict[str, float]:
-    """The ISEs [m^2 s] of the four :data:`NOMINAL` episodes, the policy's actions checked as on
+    """The ISEs [m^2 s] of the four `NOMINAL` episodes, the policy's actions checked as on
     the suite (``checked`` False: taken as the env takes them, for the tuners' own laws)."""
     acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
     _, rows = benchmark_episodes(acting, max_voltage)
@@ -138,7 +140,7 @@ def succeeded(fell: Any, final_error: Any) -> bool:
 def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None,
                             **env_kwargs: Any) -> dict[str, Any]:
     """Deterministic evaluation of any policy on ``episodes`` seeded starts of the start
-    distribution, in one batched rollout: balance rate, track rate (:func:`metrics.tracked`), ISE."""
+    distribution, in one batched rollout: balance rate, track rate (`metrics.tracked`), ISE."""
     env = make_rollout_env(episodes, scenario=scenario, **env_kwargs)
     tr = rollout(policy, env, seed=seed)
     m = metrics.summarize(tr)
@@ -195,8 +197,8 @@ def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) 
 
 def _floor(scenario: Scenario, max_voltage: float) -> dict[str, Any]:
     """One draw's floor on the true plant its episode runs on (payload and mismatch applied, derived
-    as the env derives it: :func:`twsbr_gym.episodes.tabulate`): the push limit [N], the causal
-    limit (one control period late, :func:`twsbr_gym.floor.causal_push_limit`), the unstable mode
+    as the env derives it: [`twsbr_gym.episodes.tabulate`][twsbr_gym.episodes.tabulate]): the push limit [N], the causal
+    limit (one control period late, [`twsbr_gym.floor.causal_push_limit`][twsbr_gym.floor.causal_push_limit]), the unstable mode
     ``(lambda, w.b, w.f)`` and its left eigenvector ``w``."""
     config = EnvConfig.build(uncertainties=scenario.uncertainties)
     episode = tabulate(config, config.uncertainties.sample_episode(np.random.default_rng(0), 1))
@@ -225,7 +227,7 @@ def _onset(tr: Trajectory, j: int, push_time: float, push: float, floor: dict[st
 
 
 def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
-    """A chunk of Monte-Carlo draws (a task of :func:`monte_carlo_tasks`), every policy on the same
+    """A chunk of Monte-Carlo draws (a task of `monte_carlo_tasks`), every policy on the same
     draws (and the same sensor noise) in one batched rollout."""
     refs = [PolicyRef.from_dict(p) for p in task["policies"]]
     out = run_mc_chunk([(ref.label, ref.build()) for ref in refs], task["seed"], task["start"], task["count"])
@@ -236,7 +238,8 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     """Draws ``start .. start + count - 1`` of evaluation seed ``seed``, every ``(label, policy)`` on
     the same draws and sensor noise in one batched rollout; draw ``k`` of seed ``s`` is the same
     scenario whatever the chunking. Every policy (built-in or not) is taken as a user's is: its
-    actions checked and timed (:class:`controllers.user.CheckedPolicy`). Returns the draws' rows
+    actions checked and timed
+    ([`twsbr_gym.controllers.user.CheckedPolicy`][twsbr_gym.controllers.user.CheckedPolicy]). Returns the draws' rows
     (values, floor), per policy the episodes' ``fell``, ``fall_time``, ``ise`` and
     ``final_error``, and ``timing``: per policy its own seconds and env-steps."""
     seeds = evaluation_draw_seeds(seed, count, start)

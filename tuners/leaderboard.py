@@ -8,7 +8,7 @@ the policy's own wall time per env-step, and the command that made the file (num
 table). Rows are ordered by fall rate, then by the +1 m ISE. Files judged on other draws (another count or seed)
 are refused: a leaderboard compares policies on the same draws or not at all.
 
-:func:`render` is a pure function of the files' contents: the same files give the same bytes.
+`render` is a pure function of the files' contents: the same files give the same bytes.
 """
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ import math
 from pathlib import Path
 from typing import Any
 
-from tuners.evaluation import NOMINAL
-from tuners.runtime.files import read_json
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.evaluation import NOMINAL
+from twsbr_gym.tuners.runtime.files import read_json
 
 __all__ = ["MARKER", "Row", "read_rows", "render", "table_lines", "band_lines", "commands", "figure",
            "figure_png", "made_here", "pareto_points", "FIGURE_SOFTWARE"]
@@ -120,8 +120,9 @@ def band_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
 
 
 def pareto_points(rows: list[Row]) -> list[Any]:
-    """The rows as points of :func:`tuners.figures.plots.pareto_figure`, each its own colour."""
-    from tuners.figures.plots import ParetoPoint
+    """The rows as points of
+    [`twsbr_gym.tuners.figures.plots.pareto_figure`][twsbr_gym.tuners.figures.plots.pareto_figure], each its own colour."""
+    from twsbr_gym.tuners.figures.plots import ParetoPoint
 
     return [ParetoPoint(r["policy"], r["fall_rate"], tuple(r["fall_rate_ci95"]), r["ise_step"], r["ise_back"],
                         r["policy"]) for r in rows]
@@ -133,7 +134,7 @@ FIGURE_SOFTWARE = "twsbr leaderboard"
 
 def figure(rows: list[Row], shared: dict[str, Any]) -> Any:
     """The Pareto plot of the rows (ISE of both steps against falls, with the floors)."""
-    from tuners.figures.plots import pareto_figure
+    from twsbr_gym.tuners.figures.plots import pareto_figure
 
     floors = {"physical floor": shared["floor"]} | ({"causal floor": shared["floor_causal"]}
                                                      if shared.get("floor_causal") is not None else {})
@@ -142,10 +143,10 @@ def figure(rows: list[Row], shared: dict[str, Any]) -> Any:
 
 
 def figure_png(rows: list[Row], shared: dict[str, Any]) -> bytes:
-    """:func:`figure` as PNG bytes, marked as this command's (:data:`FIGURE_SOFTWARE`)."""
+    """`figure` as PNG bytes, marked as this command's (`FIGURE_SOFTWARE`)."""
     import io
 
-    from tuners.figures.plots import pyplot
+    from twsbr_gym.tuners.figures.plots import pyplot
 
     fig = figure(rows, shared)
     buffer = io.BytesIO()

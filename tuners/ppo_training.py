@@ -9,15 +9,17 @@ deterministic evaluation on a fixed seeded set every 65,536 steps keeps the best
 
 Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn
 amplifier limit ``voltage_limit=[low, high]``): the sub-envs are seeded from
-:data:`tuners.evaluation.PPO_ENV_SEED` on (apart from every Monte-Carlo draw that ``twsbr
+[`twsbr_gym.tuners.evaluation.PPO_ENV_SEED`][twsbr_gym.tuners.evaluation.PPO_ENV_SEED] on (apart from every
+Monte-Carlo draw that ``twsbr
 evaluate`` judges), and the evaluation during training runs on a fixed held-out set of the same
-distribution (:data:`tuners.evaluation.HELD_OUT_SEED`); the best model is the one with the lowest
+distribution ([`twsbr_gym.tuners.evaluation.HELD_OUT_SEED`][twsbr_gym.tuners.evaluation.HELD_OUT_SEED]); the
+best model is the one with the lowest
 ``ISE of the upright episodes + FALL_WEIGHT x fall rate`` there (the robust tuning's weight).
 
 Training is resumable: at the start of every rollout (after each PPO update) the whole training
 state - the model with its optimizer, the env with its generators, the last observations, the
 torch/numpy/python random states and the evaluation history - is written atomically to
-``checkpoint.pkl``; :func:`train_ppo` with ``resume=True`` continues from it to the bit-identical
+``checkpoint.pkl``; `train_ppo` with ``resume=True`` continues from it to the bit-identical
 result of an uninterrupted run (on the same machine and library versions; tested).
 """
 
@@ -35,12 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
-from tuners.runtime.files import atomic_write
-from tuners.tuning.objective import FALL_WEIGHT
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
+from twsbr_gym.tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
+from twsbr_gym.tuners.runtime.files import atomic_write
+from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT
 from twsbr_gym.uncertainty import Actuator
 
 __all__ = ["PPOSettings", "train_ppo", "load_ppo_checkpoint", "CHECKPOINT"]
@@ -205,8 +207,8 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from controllers.ppo import PPOPolicy
-    from controllers.sb3_adapter import algorithm_state, make_sb3_vec_env, restore_algorithm_state
+    from twsbr_gym.controllers.ppo import PPOPolicy
+    from twsbr_gym.controllers.sb3_adapter import algorithm_state, make_sb3_vec_env, restore_algorithm_state
 
     torch.set_num_threads(1)
     folder = Path(folder)
@@ -231,7 +233,7 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     else:
         env = make_sb3_vec_env(settings.n_envs, **settings.env_kwargs())
         if settings.mirror:
-            from controllers.mirror_policy import MirrorPolicy
+            from twsbr_gym.controllers.mirror_policy import MirrorPolicy
         model = PPO(MirrorPolicy if settings.mirror else "MlpPolicy", env, seed=settings.seed,
                     device=settings.device, verbose=0)
         if settings.init_model is not None:  # fine-tune: start from a trained agent's weights

@@ -1,10 +1,10 @@
 """Your controller on the suite: the draws ``twsbr evaluate`` judges, the nominal episodes, the floor.
 
-:func:`evaluate` runs one or several policies on the Monte-Carlo suite (the same draws, sensor
+`evaluate` runs one or several policies on the Monte-Carlo suite (the same draws, sensor
 noise, floor and statistics as ``twsbr evaluate --monte-carlo N --seed S``) and on the nominal
-episodes, and returns a :class:`SuiteResult`::
+episodes, and returns a `SuiteResult`::
 
-    from tuners.suite import evaluate
+    from twsbr_gym.tuners.suite import evaluate
     result = evaluate({"mine": my_policy, "lqr": "lqr"}, draws=200, seed=0)
     print(result.table())
 
@@ -23,10 +23,10 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from controllers.spec import ControllerSpec
-from controllers.user import action_function
-from tuners.evaluation import NOMINAL, nominal_ise, run_mc_chunk, summarize_mc
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.controllers.user import action_function
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.evaluation import NOMINAL, nominal_ise, run_mc_chunk, summarize_mc
 
 __all__ = ["evaluate", "SuiteResult", "PolicyResult", "as_policy", "policy_result", "NOMINAL"]
 
@@ -113,7 +113,7 @@ def _none_for_nan(value: Any) -> Any:
 def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed: int = 0,
              chunk: int = 250) -> SuiteResult:
     """Every policy on draws ``0 .. draws - 1`` of evaluation seed ``seed`` (in chunks of
-    ``chunk`` draws, one batched rollout each) and on the :data:`NOMINAL` episodes."""
+    ``chunk`` draws, one batched rollout each) and on the `NOMINAL` episodes."""
     named = dict(policies) if isinstance(policies, Mapping) else {_label(p, i): p for i, p in enumerate(policies)}
     for name, value in (("draws", draws), ("chunk", chunk)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -130,8 +130,9 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
 
 def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float],
                   results: list[dict[str, Any]]) -> PolicyResult:
-    """One policy's :class:`PolicyResult` from its entry of
-    :func:`tuners.evaluation.summarize_mc` (with timing), its nominal ISEs and the chunks' results
+    """One policy's `PolicyResult` from its entry of
+    [`twsbr_gym.tuners.evaluation.summarize_mc`][twsbr_gym.tuners.evaluation.summarize_mc] (with timing), its
+    nominal ISEs and the chunks' results
     (``twsbr evaluate`` builds its own the same way)."""
     rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k],
              "recoverable_at_onset": res["policies"][label]["recoverable_at_onset"][k]}

@@ -8,9 +8,9 @@ both motors. ``force`` [N] is the total horizontal external force (positive towa
 body, so that a force ``F`` at the top contributes ``force = F`` and ``force_moment = 2 l F`` and a
 force at the axle ``force = Fa``, ``force_moment = 0``. Both are held over one integration step.
 
-One set of formulas serves every path: :func:`make_dynamics` closes them over ``sin`` and ``cos``,
-so :data:`SCALAR` (``math``, for one env on Python floats), :data:`BATCHED` (``numpy``, one array of
-length ``n_envs`` per state component) and the numba kernel in :mod:`twsbr_gym.kernels` all step
+One set of formulas serves every path: `make_dynamics` closes them over ``sin`` and ``cos``,
+so `SCALAR` (``math``, for one env on Python floats), `BATCHED` (``numpy``, one array of
+length ``n_envs`` per state component) and the numba kernel in [`twsbr_gym.kernels`][twsbr_gym.kernels] all step
 the very same code.
 """
 
@@ -107,7 +107,7 @@ BATCHED = make_dynamics(np.sin, np.cos)
 
 def affine_split(x_dot: Any, theta: Any, theta_dot: Any, c: PlantConstants,
                  force: Any = 0.0, force_moment: Any = 0.0) -> tuple[Any, Any, Any, Any]:
-    """:attr:`Dynamics.affine_split` on numpy arrays: ``(f_x, f_th, b_x, b_th)``."""
+    """`Dynamics.affine_split` on numpy arrays: ``(f_x, f_th, b_x, b_th)``."""
     return BATCHED.affine_split(x_dot, theta, theta_dot, force, force_moment, c)
 
 
@@ -120,7 +120,7 @@ def linearize(params: PlantParams | None = None, payload_mass: float = 0.0,
 
 def linearization(c: PlantConstants) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` at upright rest of the plant of derived constants ``c`` (floats): the one
-    linearisation, of the nominal plant (:func:`linearize`) or of an episode's true plant."""
+    linearisation, of the nominal plant (`linearize`) or of an episode's true plant."""
     d0 = c.beta * c.J - c.mL**2
     b2 = c.a * (c.J + c.mL * c.r) / (c.r * d0)
     b4 = -c.a * (c.beta * c.r + c.mL) / (c.r * d0)

@@ -69,7 +69,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     ``r = (1 - min(1, (theta / 0.5)^2 + 0.01 a^2)) * (1 - 0.8 |e| / (|e| + 0.5))`` with
     ``e = x_ref - x`` and ``a`` the clipped action, on the state after the step. Every upright step
     earns in (0, 1], so falling never beats staying up. The weights are the ``reward_weights``
-    argument (:class:`twsbr_gym.task.RewardWeights`).
+    argument ([`twsbr_gym.task.RewardWeights`][twsbr_gym.task.RewardWeights]).
 
     ## Starting State
 
@@ -100,16 +100,16 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
 
     * every Table I parameter by its readable name (``body_mass``, ``wheel_mass``,
       ``wheel_inertia``, ``body_inertia``, ``com_height``, ``wheel_radius``, ``torque_constant``,
-      ``back_emf_constant``, ``resistance``, ``gravity``), see :class:`twsbr_gym.params.PlantParams`;
+      ``back_emf_constant``, ``resistance``, ``gravity``), see [`twsbr_gym.params.PlantParams`][twsbr_gym.params.PlantParams];
     * ``max_voltage`` (24 V), ``simplified_motor`` (False: back-EMF on the wheel speed only if
       True, the paper's printed model), ``payload_mass`` [kg] and ``payload_position`` (a factor of
       ``com_height``), ``force_height`` [m] (where a "top" force acts, default ``2 com_height``),
       ``substeps`` (1), ``dt`` (0.01 s);
     * ``reference``: ``"step"``, ``"sine"``, ``"s-curve"``, ``"zero"``, ``"random"`` (a fresh
-      step, s-curve, sine or hold per episode, :class:`twsbr_gym.references.RandomReference`),
+      step, s-curve, sine or hold per episode, [`twsbr_gym.references.RandomReference`][twsbr_gym.references.RandomReference]),
       a dict with parameters, or a callable ``t_array -> (x_ref, x_ref_dot, x_ref_ddot)``;
     * ``scenario``: a registered name (``twsbr scenarios``), a ``.json``/``.toml`` file or a
-      :class:`twsbr_gym.scenarios.Scenario`; ``uncertainties``: extra models;
+      [`twsbr_gym.scenarios.Scenario`][twsbr_gym.scenarios.Scenario]; ``uncertainties``: extra models;
     * ``tilt_limit`` (0.5 rad), ``error_limit`` (5 m), ``reward_weights``, ``render_mode``
       (``"rgb_array"`` or ``"human"``; needs pygame, the ``render`` extra).
 

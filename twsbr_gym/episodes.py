@@ -1,14 +1,15 @@
 """Episodes as data: what fixes an episode of each sub-env, tabulated, and where its randomness comes from.
 
-An episode draw (:meth:`twsbr_gym.uncertainty.UncertaintySet.sample_episode`) becomes an
-:class:`Episodes` table, one row per sub-env: the true plant, the force terms and the heights they
+An episode draw
+([`twsbr_gym.uncertainty.UncertaintySet.sample_episode`][twsbr_gym.uncertainty.UncertaintySet.sample_episode]) becomes an
+`Episodes` table, one row per sub-env: the true plant, the force terms and the heights they
 act at, the sensor's noise and the amplifier. The single env holds a table of one row, the vector
-env one of ``num_envs`` rows, and :class:`EpisodeBatch` adds what a whole episode needs ahead (the
+env one of ``num_envs`` rows, and `EpisodeBatch` adds what a whole episode needs ahead (the
 reference, the forces and the sensor noise at every step) for the fused loop of
-:mod:`twsbr_gym.kernels`. A plain configuration (no model, no random reference) holds the neutral
+[`twsbr_gym.kernels`][twsbr_gym.kernels]. A plain configuration (no model, no random reference) holds the neutral
 row; only what the table holds differs.
 
-:class:`EpisodeSource` owns the randomness: one generator per sub-env, drawn in the single env's
+`EpisodeSource` owns the randomness: one generator per sub-env, drawn in the single env's
 order (start tilt, the models' episode values, a random reference, then each observation's noise),
 so that sub-env ``i`` of a vector env reset with seed ``s`` is a single env reset with ``s + i``.
 """
@@ -85,7 +86,7 @@ def _leaves(e: Episodes) -> list[np.ndarray]:
 
 
 def tabulate(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)) -> Episodes:
-    """The :class:`Episodes` of the sub-envs ``index`` of ``config`` for one episode draw."""
+    """The `Episodes` of the sub-envs ``index`` of ``config`` for one episode draw."""
     plant, heights = episode_plant(config, draw, index)
     mass, position = episode_payload(config, draw, index)
     n = draw["factors"].shape[0]
@@ -97,7 +98,8 @@ def tabulate(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(
 
 class EpisodeBatch(NamedTuple):
     """Whole episodes of ``n`` sub-envs tabulated ahead, for a compiled loop that runs them
-    without stepping the env (:meth:`twsbr_gym.vector_env.TWSBRVectorEnv.start_episodes`):
+    without stepping the env
+    ([`twsbr_gym.vector_env.TWSBRVectorEnv.start_episodes`][twsbr_gym.vector_env.TWSBRVectorEnv.start_episodes]):
     the true start ``state`` ``(4, n)``, the ``episodes``, the ``first_observation`` ``(n, 7)``,
     the ``reference`` ``(H + 1, 3)`` at steps ``0..H``, ``force`` and ``force_moment`` ``(H, n)``
     [N, N m] held over step ``k``, the sensor ``noise`` ``(H, rows, 7)`` added after step ``k + 1``
@@ -160,7 +162,7 @@ class EpisodeSource:
         self.tilt_block = np.zeros((n, TILT_BLOCK))
         self.tilt_next = np.full((1, n), TILT_BLOCK)  # a block of one row: a compiled loop advances it in place
         self.prefetched: tuple[np.ndarray, np.ndarray] | None = None
-        """A noise table drawn ahead (:meth:`noise_table`) that :meth:`step_noise` reads instead."""
+        """A noise table drawn ahead (`noise_table`) that `step_noise` reads instead."""
 
     def reseed(self, idx: np.ndarray, seeds: list[Any] | None) -> None:
         """New generators for the sub-envs ``idx`` that are given a seed (or have none yet)."""

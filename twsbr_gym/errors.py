@@ -17,7 +17,7 @@ SHOWN_CHARACTERS = 60
 
 
 def shown(value: Any) -> str:
-    """``repr(value)``, cut to :data:`SHOWN_CHARACTERS` with its full length said: a message
+    """``repr(value)``, cut to `SHOWN_CHARACTERS` with its full length said: a message
     stays one readable line whatever was typed."""
     text = repr(value)
     if len(text) <= SHOWN_CHARACTERS:

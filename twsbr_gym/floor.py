@@ -18,8 +18,8 @@ real controllers fall more often; it is the floor to report beside every fall ra
 **The causal floor.** A sampled controller sees the push only at the next sample: the first
 control period ``dt`` of the push goes unanswered (its voltage was chosen before). Opposing it
 from ``dt`` on leaves ``q(tau) = |w.f| F (e^(lambda tau) - 1) / lambda - |w.b| Vmax (e^(lambda (tau -
-dt)) - 1) / lambda``, so the limit shrinks by ``e^(-lambda dt)`` (:func:`causal_push_limit`).
-:func:`recoverable` asks the same of the state a controller had put the robot in when the push
+dt)) - 1) / lambda``, so the limit shrinks by ``e^(-lambda dt)`` (`causal_push_limit`).
+`recoverable` asks the same of the state a controller had put the robot in when the push
 began: its mode ``q0`` and the voltage it had committed for the first period.
 """
 
@@ -46,7 +46,7 @@ def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, 
 
 
 def mode_of(c: PlantConstants, force_height: float) -> tuple[float, float, float]:
-    """:func:`unstable_mode` of the plant of derived constants ``c`` (floats), a force at
+    """`unstable_mode` of the plant of derived constants ``c`` (floats), a force at
     ``force_height`` [m]: an episode's true plant as the env derives it."""
     a, b = linearization(c)
     zero = np.zeros(1)
@@ -74,7 +74,7 @@ def push_limit(max_voltage: float, duration: float, params: PlantParams | None =
 
 
 def mode_push_limit(max_voltage: float, duration: float, mode: tuple[float, float, float]) -> float:
-    """:func:`push_limit` of an unstable mode ``(lambda, w.b, w.f)`` (:func:`mode_of`)."""
+    """`push_limit` of an unstable mode ``(lambda, w.b, w.f)`` (`mode_of`)."""
     lam, wb, wf = mode
     if duration <= 0:
         return math.inf

@@ -1,5 +1,5 @@
 """Reading a user's files with limits: only regular files (a FIFO or a device is refused without
-being opened, so nothing blocks), at most :data:`MAX_INPUT_BYTES`, UTF-8, JSON or TOML of bounded
+being opened, so nothing blocks), at most `MAX_INPUT_BYTES`, UTF-8, JSON or TOML of bounded
 nesting. Every failure is a ``ValueError`` naming the file and the problem."""
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def read_input(path: str | Path, what: str, max_bytes: int = MAX_INPUT_BYTES) ->
 
 
 def read_text(path: str | Path, what: str) -> str:
-    """The UTF-8 text of a regular file (:func:`read_input`)."""
+    """The UTF-8 text of a regular file (`read_input`)."""
     try:
         return read_input(path, what).decode("utf-8")
     except UnicodeDecodeError:
@@ -49,7 +49,7 @@ def read_text(path: str | Path, what: str) -> str:
 
 
 def read_document(path: str | Path, what: str) -> Any:
-    """A ``.toml`` file as TOML, anything else as JSON (:func:`read_json`)."""
+    """A ``.toml`` file as TOML, anything else as JSON (`read_json`)."""
     if Path(path).suffix.lower() != ".toml":
         return read_json(path, what)
     text = read_text(path, what)
@@ -62,7 +62,7 @@ def read_document(path: str | Path, what: str) -> Any:
 
 
 def read_json(path: str | Path, what: str) -> Any:
-    """A JSON document from a regular UTF-8 file (:func:`read_input`); ``ValueError`` for bytes
+    """A JSON document from a regular UTF-8 file (`read_input`); ``ValueError`` for bytes
     that are not UTF-8 JSON or nest too deep."""
     data = read_input(path, what)
     if data[:4] == b"PK\x03\x04":

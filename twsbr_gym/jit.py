@@ -1,9 +1,10 @@
 """numba compilation with an on-disk cache that later processes reuse.
 
-The kernels are built from closures (one set of formulas for every path: :mod:`twsbr_gym.dynamics`,
-:mod:`twsbr_gym.task`, :mod:`controllers.laws`), and numba keys a cached closure by a pickle of
+The kernels are built from closures (one set of formulas for every path: [`twsbr_gym.dynamics`][twsbr_gym.dynamics],
+[`twsbr_gym.task`][twsbr_gym.task], [`twsbr_gym.controllers.laws`][twsbr_gym.controllers.laws]), and numba
+keys a cached closure by a pickle of
 its closure cells, which holds each inner dispatcher's random UUID: every process would miss the
-cache and compile again (2-3 s per kernel). :func:`njit` is ``numba.njit(cache=True)`` with a key
+cache and compile again (2-3 s per kernel). `njit` is ``numba.njit(cache=True)`` with a key
 that is the same in every process:
 
 - the signature and the CPU (numba's own ``magic_tuple``; numba also keys on its version);
@@ -11,12 +12,13 @@ that is the same in every process:
 - the function's bytecode, constants and names, and those of every function in its closure,
   recursively (inner dispatchers by their Python function; builtins and ufuncs by name);
 - a digest of the source of every package whose functions the kernel closes over (``twsbr_gym``
-  always; ``controllers`` for a kernel made of its laws): any change to that code compiles anew.
+  always; ``twsbr_gym.controllers`` too for a kernel made of its laws, a folder of its own in a
+  checkout): any change to that code compiles anew.
 
 Where the cache lives is numba's choice: ``NUMBA_CACHE_DIR`` if set and writable, else the
 ``__pycache__`` beside the source, else the user's cache directory. With none writable, a cache
 file that cannot be read or written, or a damaged one, the kernel compiles in memory as if
-uncached, without an error. :func:`call` says once on stderr when a kernel compiled (a cache
+uncached, without an error. `call` says once on stderr when a kernel compiled (a cache
 miss) and how long it took.
 """
 
@@ -48,7 +50,7 @@ def source_digest(package: str = "twsbr_gym") -> str:
 
 
 def _packages(value: Any, seen: set[int]) -> set[str]:
-    """The top-level packages of the functions in a closure, recursively."""
+    """The packages (top-level and second-level) of the functions in a closure, recursively."""
     py_func = getattr(value, "py_func", None)
     value = py_func if isinstance(py_func, types.FunctionType) else value
     if isinstance(value, tuple):
@@ -56,7 +58,10 @@ def _packages(value: Any, seen: set[int]) -> set[str]:
     if not isinstance(value, types.FunctionType) or id(value) in seen:
         return set()
     seen.add(id(value))
-    found = {value.__module__.split(".")[0]} if value.__module__ else set()
+    parts = value.__module__.split(".") if value.__module__ else []
+    found = {parts[0]} if parts else set()
+    if len(parts) > 2:  # a module of a subpackage: twsbr_gym.controllers.laws -> twsbr_gym.controllers too
+        found.add(".".join(parts[:2]))
     for cell in value.__closure__ or ():
         found |= _packages(cell.cell_contents, seen)
     return {p for p in found if p in sys.modules and getattr(sys.modules[p], "__file__", None)}
@@ -156,13 +161,13 @@ def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
 
 
 def kernel_cache(dispatcher: Any) -> str | None:
-    """The directory a dispatcher of :func:`njit` caches in (``None``: compiled in memory only)."""
+    """The directory a dispatcher of `njit` caches in (``None``: compiled in memory only)."""
     path = getattr(dispatcher._cache, "cache_path", None)
     return None if path is None or not getattr(dispatcher._cache, "_enabled", False) else str(path)
 
 
 _called: set[Any] = set()
-"""Dispatchers :func:`call` has called in this process (numba's own ``signatures`` costs 60 us)."""
+"""Dispatchers `call` has called in this process (numba's own ``signatures`` costs 60 us)."""
 
 
 def call(dispatcher: Any, label: str, *args: Any) -> Any:

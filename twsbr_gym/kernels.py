@@ -1,13 +1,13 @@
-"""The compiled loops: the vector env's step and the fused episode loop, both made of :mod:`twsbr_gym.step`.
+"""The compiled loops: the vector env's step and the fused episode loop, both made of [`twsbr_gym.step`][twsbr_gym.step].
 
-:func:`step_batch` is the vector env's whole step for every sub-env: the control period of
-:mod:`twsbr_gym.step` (amplifier, delay, dynamics, outcome and reward), the reference, the
+`step_batch` is the vector env's whole step for every sub-env: the control period of
+[`twsbr_gym.step`][twsbr_gym.step] (amplifier, delay, dynamics, outcome and reward), the reference, the
 observation with its sensor noise, the info arrays and a plain sub-env's autoreset. It runs in
-one compiled loop over sub-envs (numba's threads from :data:`PARALLEL_MIN_ENVS` on) or, without
-numba or with ``TWSBR_NUMBA=0``, on numpy (:data:`twsbr_gym.step.BATCHED_STEP`); the two are
+one compiled loop over sub-envs (numba's threads from `PARALLEL_MIN_ENVS` on) or, without
+numba or with ``TWSBR_NUMBA=0``, on numpy ([`twsbr_gym.step.BATCHED_STEP`][twsbr_gym.step.BATCHED_STEP]); the two are
 tested equal to 1e-12.
 
-:func:`run_episodes` runs whole tabulated episodes (:class:`twsbr_gym.episodes.EpisodeBatch`)
+`run_episodes` runs whole tabulated episodes ([`twsbr_gym.episodes.EpisodeBatch`][twsbr_gym.episodes.EpisodeBatch])
 under a control law handed in by the caller (a compiled function of the seven observation values
 and a parameter row, returning the voltage [V]) and returns each episode's ISE and the steps it
 took: the tuners' fast path, equal to stepping the env with that law.
@@ -48,14 +48,14 @@ def use_numba() -> bool:
 
 
 def compiled_dynamics() -> Dynamics:
-    """:func:`twsbr_gym.dynamics.make_dynamics` on ``math.sin``/``math.cos``, compiled by numba
-    (cached on disk, :mod:`twsbr_gym.jit`)."""
+    """[`twsbr_gym.dynamics.make_dynamics`][twsbr_gym.dynamics.make_dynamics] on ``math.sin``/``math.cos``, compiled by numba
+    (cached on disk, [`twsbr_gym.jit`][twsbr_gym.jit])."""
     return make_dynamics(math.sin, math.cos, jit=jit.njit(error_model="numpy"))
 
 
 @functools.cache
 def compiled_step() -> Step:
-    """:func:`twsbr_gym.step.make_step` on floats, compiled by numba (cached on disk)."""
+    """[`twsbr_gym.step.make_step`][twsbr_gym.step.make_step] on floats, compiled by numba (cached on disk)."""
     return make_step(math.sin, math.cos, choose, min, max, jit=jit.njit(error_model="numpy"))
 
 
@@ -113,7 +113,7 @@ class Reference(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """What a step returns, in blocks (see :class:`StepState`): ``obs`` ``(n, 7)``, ``values``
+    """What a step returns, in blocks (see `StepState`): ``obs`` ``(n, 7)``, ``values``
     ``(4, n)`` (reward, error [m], voltage [V], t [s]) and ``flags`` ``(6, n)`` (terminated,
     truncated, fallen, lost, blown up, saturated)."""
 
@@ -149,7 +149,7 @@ def _plant_row(p: PlantConstants, i: Any) -> PlantConstants:
 
 
 def _build_step(parallel: bool) -> Any:
-    """The compiled vector-env step: one loop over sub-envs of :func:`compiled_step`'s pieces."""
+    """The compiled vector-env step: one loop over sub-envs of `compiled_step`'s pieces."""
     import numba
 
     prange = numba.prange
@@ -201,7 +201,7 @@ _step: dict[bool, Any] = {}
 
 def compiled_vector_step(parallel: bool) -> Any:
     """The compiled step loop (the numba dispatcher; on numba's threads if ``parallel``), built
-    once per process and loaded from the disk cache where it is (:mod:`twsbr_gym.jit`)."""
+    once per process and loaded from the disk cache where it is ([`twsbr_gym.jit`][twsbr_gym.jit])."""
     if parallel not in _step:
         _step[parallel] = _build_step(parallel)
     return _step[parallel]
@@ -209,7 +209,7 @@ def compiled_vector_step(parallel: bool) -> Any:
 
 def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
                 restarting: Restart, ref: Reference, task: Task, out: StepResult) -> None:
-    """The same step on numpy: the pieces of :data:`BATCHED_STEP` on the rows that step."""
+    """The same step on numpy: the pieces of `BATCHED_STEP` on the rows that step."""
     s = BATCHED_STEP
     table, rows = ref
     restart = restarting.mask
@@ -248,8 +248,8 @@ def step_batch(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.
     Returns the observation (with the sensor noise of ``dist`` on the noisy sub-envs), reward,
     ``terminated``, ``truncated``, the three outcome flags, the true tracking error [m], the
     voltage applied [V], whether the action saturated and the time [s]. ``parallel`` (default: at
-    least :data:`PARALLEL_MIN_ENVS` sub-envs) runs the compiled loop on numba's threads;
-    ``compiled`` (default :func:`use_numba`) chooses the path."""
+    least `PARALLEL_MIN_ENVS` sub-envs) runs the compiled loop on numba's threads;
+    ``compiled`` (default `use_numba`) chooses the path."""
     n = action.shape[0]
     out = StepResult.empty(n)
     if not (use_numba() if compiled is None else compiled):
@@ -320,7 +320,7 @@ def _build_fused(law: Any) -> Any:
 
 def run_episodes(law: Any, params: np.ndarray, batch: Any, label: str = "episode") -> tuple[np.ndarray, np.ndarray]:
     """``(ISE [m^2 s], steps taken)`` per row of ``params`` on the episodes of ``batch`` (an
-    :class:`twsbr_gym.episodes.EpisodeBatch`) under ``law``: a numba-compiled function
+    [`twsbr_gym.episodes.EpisodeBatch`][twsbr_gym.episodes.EpisodeBatch]) under ``law``: a numba-compiled function
     ``law(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p) -> voltage [V]`` with one
     parameter row ``params[i]`` per run: row ``i`` runs episode ``i % m`` of the ``m`` in the batch
     (a population of candidates on common episodes, candidate-major). A non-finite voltage

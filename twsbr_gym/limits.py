@@ -1,10 +1,10 @@
 """How much a run may ask for: counts are refused before anything large is allocated.
 
-A vector env holds about :data:`BYTES_PER_SUB_ENV` per sub-env (measured: 2.5 kB of state, plant,
+A vector env holds about `BYTES_PER_SUB_ENV` per sub-env (measured: 2.5 kB of state, plant,
 uncertainty and generator per sub-env), plus ``24 (H + 1)`` bytes of reference table per sub-env
 under ``reference="random"`` and 48 bytes per force term. A count whose arrays would take more than
-:data:`MEMORY_SHARE` of the memory this machine has available (``MemAvailable``) is refused with
-:class:`twsbr_gym.errors.InvalidArgument` naming the argument, the need and the room.
+`MEMORY_SHARE` of the memory this machine has available (``MemAvailable``) is refused with
+[`twsbr_gym.errors.InvalidArgument`][twsbr_gym.errors.InvalidArgument] naming the argument, the need and the room.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Control metrics (docs/metrics.md), computed from a recorded :class:`Trajectory`, and the two
+"""Control metrics (docs/metrics.md), computed from a recorded `Trajectory`, and the two
 rules every evaluation shares: the fall-penalised cost of an episode and what counts as tracking.
 
 All sampled at the control period ``dt``; ``e = x_ref - x``; a step of amplitude ``A`` at ``t0``.
@@ -91,7 +91,7 @@ HIT_FRACTION = 0.05
 
 def hitting_time(tr: Trajectory) -> np.ndarray:
     """The reaching phase's length: the first ``t - t0`` (``t >= t0``) at which the sliding
-    variable has fallen to :data:`HIT_FRACTION` of its magnitude at the step, ``|s| <= 0.05
+    variable has fallen to `HIT_FRACTION` of its magnitude at the step, ``|s| <= 0.05
     |s(t0)|`` (0 if ``s(t0) = 0``); NaN for controllers without a sliding variable, ``inf`` if it
     never gets there. (The textbook ``|s| <= phi`` is 0 s in every run here: the boundary layer
     ``phi = 1`` holds the sliding variable from the step on, so it says nothing.)"""
@@ -143,7 +143,7 @@ def fall_time(tr: Trajectory) -> np.ndarray:
 
 
 def fitness(tr: Trajectory) -> np.ndarray:
-    """:func:`penalised_cost` of each episode."""
+    """`penalised_cost` of each episode."""
     return penalised_cost(ise(tr), tr.fell, tr.steps * tr.dt, tr.horizon)
 
 

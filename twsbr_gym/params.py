@@ -102,7 +102,7 @@ class PlantParams:
 
 
 class PlantConstants(NamedTuple):
-    """What the equations of motion need, derived by :func:`derive` (floats, or arrays for a batch).
+    """What the equations of motion need, derived by `derive` (floats, or arrays for a batch).
 
     beta [kg] translating mass; mL [kg m] first moment of the body about the axle; J [kg m^2] body
     inertia about the axle; a [N m/V] stall torque per volt of both motors; Ke [V s/rad];
@@ -149,9 +149,9 @@ def payload_geometry(params: PlantParams, payload_mass: Any = 0.0, payload_posit
 
 
 def mass_terms(p: Any, m: Any, payload_position: Any) -> tuple[Any, Any, Any, Any]:
-    """``(beta, mL, J, a)`` of parameters ``p`` (anything with :class:`PlantParams`'s fields:
+    """``(beta, mL, J, a)`` of parameters ``p`` (anything with `PlantParams`'s fields:
     floats, arrays or symbols) and a payload ``m`` [kg] at ``payload_position * com_height``; the
-    formulas :func:`derive` and the symbolic model (:mod:`twsbr_gym.symbolic`) share."""
+    formulas `derive` and the symbolic model ([`twsbr_gym.symbolic`][twsbr_gym.symbolic]) share."""
     q = payload_position * p.com_height
     beta = 2.0 * p.wheel_mass + 2.0 * p.wheel_inertia / p.wheel_radius**2 + p.body_mass + m
     ml = p.body_mass * p.com_height + m * q

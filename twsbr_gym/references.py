@@ -4,7 +4,7 @@ Every reference is evaluated on numpy arrays of times (one per sub-env) and retu
 same shape; the derivatives are analytic. ``step`` reports zero derivatives (its jump at ``t0`` is
 not represented). A user may pass any callable of the same form.
 
-``"random"`` (:class:`RandomReference`) is a distribution of references, not a reference: the env
+``"random"`` (`RandomReference`) is a distribution of references, not a reference: the env
 draws a concrete one at every reset from the sub-env's own generator (the training task of an
 agent that must track whatever it is asked to).
 """
@@ -34,7 +34,7 @@ class Reference:
 
     name = "reference"
     random = False
-    """True for a distribution of references (:class:`RandomReference`), drawn per episode."""
+    """True for a distribution of references (`RandomReference`), drawn per episode."""
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise NotImplementedError
@@ -252,7 +252,7 @@ REFERENCE_NAMES = tuple(_REFERENCES)
 
 def make_reference(spec: str | dict[str, Any] | Reference | Callable[..., Any] | None) -> Reference:
     """A reference from a name (``step``, ``sine``, ``s-curve``, ``zero``, ``random``), a dict
-    ``{"name": ..., **parameters}``, a :class:`Reference`, or a callable."""
+    ``{"name": ..., **parameters}``, a `Reference`, or a callable."""
     if spec is None:
         return StepReference()
     if isinstance(spec, Reference):

@@ -1,6 +1,6 @@
 """Run a (batched) policy on the vector env and record what the metrics and plots need.
 
-:class:`RolloutPolicy` is what a rollout needs from a policy; every policy kind declares it."""
+`RolloutPolicy` is what a rollout needs from a policy; every policy kind declares it."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ __all__ = ["Trajectory", "RolloutPolicy", "rollout", "make_rollout_env"]
 
 
 class RolloutPolicy(Protocol):
-    """A batched policy as :func:`rollout` uses it.
+    """A batched policy as `rollout` uses it.
 
     ``act``: observations ``(n, 7)`` -> normalised actions ``(n, 1)``; ``sliding_variable``: a
     method giving the sliding variable per row for sliding-mode controllers (returning None, or

@@ -1,7 +1,7 @@
 """Named scenarios: a reference, a start tilt and a set of uncertainties, serialisable to JSON/TOML.
 
 ``gym.make("TWSBR-v0", scenario="payload")`` and ``gym.make_vec(..., scenario=...)`` apply one;
-``twsbr scenarios`` lists the registry. :func:`monte_carlo` draws a reproducible set.
+``twsbr scenarios`` lists the registry. `monte_carlo` draws a reproducible set.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ class Scenario:
         reference: a reference spec (name or ``{"name": ..., **parameters}``); None keeps the env's.
         initial_tilt: start tilt [rad], a number or a distribution spec; None keeps the env's
             default ``U(-0.05, 0.05)``.
-        uncertainties: uncertainty models (see :mod:`twsbr_gym.uncertainty`).
+        uncertainties: uncertainty models (see [`twsbr_gym.uncertainty`][twsbr_gym.uncertainty]).
     """
 
     name: str
@@ -206,7 +206,7 @@ def monte_carlo_values(rng: np.random.Generator, *, payload_mass: tuple[float, f
 
 
 def monte_carlo_scenario(values: dict[str, Any], name: str, description: str = "") -> Scenario:
-    """The scenario of one draw's values (:func:`monte_carlo_values`): every value fixed."""
+    """The scenario of one draw's values (`monte_carlo_values`): every value fixed."""
     models: list[Model] = [Payload(mass=values["payload_mass"], position=values["payload_position"]),
                            Force(profile="pulse", amplitude=values["push"], start=values["push_time"],
                                  duration=PUSH_DURATION),
@@ -220,7 +220,7 @@ def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
     """``n`` concrete scenarios, each a random draw of every uncertainty, from one seed.
 
     Every value is drawn here and stored as a fixed number, so the set serialises and replays
-    exactly (the mismatch factors included). ``ranges`` override :func:`monte_carlo_values`'s."""
+    exactly (the mismatch factors included). ``ranges`` override `monte_carlo_values`'s."""
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"monte_carlo needs n >= 1, got {n!r}")
     rng = np.random.default_rng(seed)
@@ -231,9 +231,9 @@ def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
 @dataclass(frozen=True)
 class MonteCarloSuite(Model):
     """Each episode a fresh draw of the Monte-Carlo suite, drawn by the suite's one sampler
-    (:func:`monte_carlo_values`, in its order, from the env's generator) and turned into models by
-    :func:`monte_carlo_scenario`, as ``twsbr evaluate`` builds each judged draw (with the sensor
-    noise: its episode bias follows from the same generator). ``ranges`` override :func:`monte_carlo_values`'s; the start
+    (`monte_carlo_values`, in its order, from the env's generator) and turned into models by
+    `monte_carlo_scenario`, as ``twsbr evaluate`` builds each judged draw (with the sensor
+    noise: its episode bias follows from the same generator). ``ranges`` override `monte_carlo_values`'s; the start
     tilt is drawn here too (the scenario's own start tilt is fixed at 0 so the env draws none)."""
 
     ranges: dict = field(default_factory=dict)

@@ -1,10 +1,10 @@
 """One control period of the task, defined once for every path that steps the robot.
 
-:func:`make_step` closes the period's pieces over one set of array operations (``where``,
+`make_step` closes the period's pieces over one set of array operations (``where``,
 ``minimum``, ``maximum``, ``sin``, ``cos``) and an optional compiler, as
-:func:`twsbr_gym.dynamics.make_dynamics` does for the physics. The single env calls
-:data:`SCALAR_STEP` on Python floats, the vector env's numpy path :data:`BATCHED_STEP` on arrays of
-sub-envs, and the compiled loops of :mod:`twsbr_gym.kernels` (the vector env's step and the fused
+[`twsbr_gym.dynamics.make_dynamics`][twsbr_gym.dynamics.make_dynamics] does for the physics. The single env calls
+`SCALAR_STEP` on Python floats, the vector env's numpy path `BATCHED_STEP` on arrays of
+sub-envs, and the compiled loops of [`twsbr_gym.kernels`][twsbr_gym.kernels] (the vector env's step and the fused
 episode loop) the numba copy; the formulas are the same text.
 
 The period, in order:
@@ -52,7 +52,7 @@ class Amplifier(NamedTuple):
 class Task(NamedTuple):
     """The task's constants, flat (a compiled parallel loop takes no nested records): ``max_voltage``
     [V] (action 1), ``dt`` [s], ``substeps``, ``tilt_limit`` [rad], ``error_limit`` [m], the reward
-    weights of :class:`twsbr_gym.task.RewardWeights` by their names, and ``max_steps`` (truncation)."""
+    weights of [`twsbr_gym.task.RewardWeights`][twsbr_gym.task.RewardWeights] by their names, and ``max_steps`` (truncation)."""
 
     max_voltage: float
     dt: float
@@ -67,7 +67,7 @@ class Task(NamedTuple):
 
 
 def task_of(config: Any, max_steps: int) -> Task:
-    """The :class:`Task` of an :class:`twsbr_gym.task.EnvConfig`."""
+    """The `Task` of an [`twsbr_gym.task.EnvConfig`][twsbr_gym.task.EnvConfig]."""
     w = config.weights
     return Task(float(config.max_voltage), float(config.dt), int(config.substeps), float(config.tilt_limit),
                 float(config.error_limit), float(w.tilt_scale), float(w.action_weight), float(w.tracking_weight),

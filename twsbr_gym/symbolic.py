@@ -1,15 +1,15 @@
-"""The model as CasADi expressions: the one text of :func:`twsbr_gym.dynamics.make_dynamics`.
+"""The model as CasADi expressions: the one text of [`twsbr_gym.dynamics.make_dynamics`][twsbr_gym.dynamics.make_dynamics].
 
-:func:`symbolic_model` closes :func:`~twsbr_gym.dynamics.make_dynamics` over CasADi's ``sin`` and
-``cos`` and derives the plant's constants with :func:`twsbr_gym.params.mass_terms` (the formulas
-:func:`~twsbr_gym.params.derive` uses), so the symbolic model is the simulated one, not a copy:
+`symbolic_model` closes [`make_dynamics`][twsbr_gym.dynamics.make_dynamics] over CasADi's ``sin`` and
+``cos`` and derives the plant's constants with [`twsbr_gym.params.mass_terms`][twsbr_gym.params.mass_terms] (the formulas
+[`derive`][twsbr_gym.params.derive] uses), so the symbolic model is the simulated one, not a copy:
 
 ``f(s, va, force, force_moment, p) -> s_dot``, with ``s = (x, x_dot, theta, theta_dot)`` [m, m/s,
 rad, rad/s], ``va`` [V], the external ``force`` [N] and its moment ``force_moment`` [N m] about the
-axle (as the env applies them), and ``p`` the ten :class:`~twsbr_gym.params.PlantParams` in
-:meth:`~twsbr_gym.params.PlantParams.names` order followed by the payload mass [kg] and position
-(fraction of ``com_height``). Its Jacobians at upright rest are :func:`~twsbr_gym.dynamics.linearize`'s
-``A`` and ``B`` (tested to 1e-9); :func:`symbolic_linearization` gives them as a CasADi function.
+axle (as the env applies them), and ``p`` the ten [`PlantParams`][twsbr_gym.params.PlantParams] in
+[`names`][twsbr_gym.params.PlantParams.names] order followed by the payload mass [kg] and position
+(fraction of ``com_height``). Its Jacobians at upright rest are [`linearize`][twsbr_gym.dynamics.linearize]'s
+``A`` and ``B`` (tested to 1e-9); `symbolic_linearization` gives them as a CasADi function.
 
 CasADi is an optional extra (``pip install -e '.[symbolic]'``); without it, one line says so.
 """
@@ -40,7 +40,7 @@ def _casadi() -> Any:
 
 def parameter_vector(params: PlantParams | None = None, payload_mass: float = 0.0,
                      payload_position: float = 1.0) -> np.ndarray:
-    """``p`` of :func:`symbolic_model` for these parameters and payload."""
+    """``p`` of `symbolic_model` for these parameters and payload."""
     params = params or PlantParams()
     return np.array([float(getattr(params, n)) for n in PlantParams.names()] + [payload_mass, payload_position])
 
@@ -63,7 +63,7 @@ def symbolic_model(simplified_motor: bool = False) -> Any:
 
 
 def symbolic_linearization(simplified_motor: bool = False) -> Any:
-    """``casadi.Function('twsbr_ab', [s, va, p], [A, B])``: the Jacobians of :func:`symbolic_model`
+    """``casadi.Function('twsbr_ab', [s, va, p], [A, B])``: the Jacobians of `symbolic_model`
     (no external force) at any state and voltage."""
     ca = _casadi()
     f = symbolic_model(simplified_motor)

@@ -1,7 +1,7 @@
 """The task shared by the single env and the vector env: configuration, reward, termination.
 
 Everything both faces of the env need beyond the dynamics lives here once: the validated
-configuration (:class:`EnvConfig`), the per-episode true plant (:func:`episode_plant`), the
+configuration (`EnvConfig`), the per-episode true plant (`episode_plant`), the
 reward and the termination rule, the observation bounds and the start-state distribution.
 """
 
@@ -83,7 +83,7 @@ def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_lim
 
 class StepRule(NamedTuple):
     """One control period's rule around the physics: ``command`` (clip the action, then the
-    amplifier) before :attr:`twsbr_gym.dynamics.Dynamics.advance`, ``judge`` (outcome, reward)
+    amplifier) before `twsbr_gym.dynamics.Dynamics.advance`, ``judge`` (outcome, reward)
     after it. A delay model sits between ``command`` and ``advance`` (a FIFO of voltages)."""
 
     command: Callable[..., tuple[Any, Any]]
@@ -153,7 +153,7 @@ def _check_numbers(name: str, value: Any, allowed: str, nonnegative: bool = Fals
 
 @dataclass
 class EnvConfig:
-    """Validated constructor arguments common to :class:`TWSBREnv` and :class:`TWSBRVectorEnv`."""
+    """Validated constructor arguments common to `TWSBREnv` and `TWSBRVectorEnv`."""
 
     params: PlantParams = field(default_factory=PlantParams)
     max_voltage: float = 24.0
@@ -215,7 +215,7 @@ class EnvConfig:
 
 
 class ConfiguredEnv:
-    """What both faces of the env read from their :class:`EnvConfig` (``self.config``)."""
+    """What both faces of the env read from their `EnvConfig` (``self.config``)."""
 
     config: EnvConfig
 

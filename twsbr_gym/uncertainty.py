@@ -1,7 +1,7 @@
 """Uncertainty models: payload, disturbance forces, parameter mismatch, sensor noise, actuator.
 
 Each model is a small, serialisable object with ``sample(rng, n)``: it draws its per-episode values
-for ``n`` sub-envs from the caller's :class:`numpy.random.Generator` and returns arrays with a
+for ``n`` sub-envs from the caller's `numpy.random.Generator` and returns arrays with a
 leading axis of length ``n``. Where the values act is fixed and the same for both faces of the env:
 
 =================  ==========================================================================
@@ -14,10 +14,11 @@ SensorNoise        on the returned observation after each step (the true state i
 Actuator           on the commanded voltage before integration (limit, dead-zone, delay)
 =================  ==========================================================================
 
-The single env (:class:`twsbr_gym.env.TWSBREnv`), its wrappers and the vector env
-(:class:`twsbr_gym.vector_env.TWSBRVectorEnv`) all call :meth:`UncertaintySet.sample_episode`,
-which draws the models in one canonical order, and the pure functions :func:`force_terms` and
-:func:`twsbr_gym.task.make_step_rule` (the amplifier); that is what makes a vector env equal to N seeded single envs.
+The single env ([`twsbr_gym.env.TWSBREnv`][twsbr_gym.env.TWSBREnv]), its wrappers and the vector env
+([`twsbr_gym.vector_env.TWSBRVectorEnv`][twsbr_gym.vector_env.TWSBRVectorEnv]) all call `UncertaintySet.sample_episode`,
+which draws the models in one canonical order, and the pure functions `force_terms` and
+[`twsbr_gym.task.make_step_rule`][twsbr_gym.task.make_step_rule] (the amplifier); that is what makes a vector
+env equal to N seeded single envs.
 """
 
 from __future__ import annotations
@@ -157,7 +158,7 @@ def as_distribution(value: Any, name: str = "value") -> Distribution:
 # ---------------------------------------------------------------- models
 class Model:
     """Base of the uncertainty models: ``kind`` (its registry name), ``channels`` (the keys of
-    :func:`neutral_draw` its draws write), ``n_terms`` (the force terms they hold), ``sample(rng,
+    `neutral_draw` its draws write), ``n_terms`` (the force terms they hold), ``sample(rng,
     n)`` and ``to_dict()``."""
 
     kind = "model"
@@ -411,7 +412,7 @@ class Actuator(Model):
 # ---------------------------------------------------------------- the registry, the channels
 def neutral_draw(n: int) -> dict[str, np.ndarray]:
     """An episode draw of ``n`` sub-envs with no model: every channel's neutral value. These keys
-    are the channels a model may write (the step reads each in one place, :mod:`twsbr_gym.step`):
+    are the channels a model may write (the step reads each in one place, [`twsbr_gym.step`][twsbr_gym.step]):
 
     - plant, at reset: ``payload_mass`` [kg], ``payload_position``, ``factors`` ``(n, 10)``;
     - forces, inside the integration: ``force_terms`` ``(n, K, 6)`` (models' terms concatenate);
@@ -427,7 +428,7 @@ def neutral_draw(n: int) -> dict[str, np.ndarray]:
 
 
 CHANNELS = tuple(neutral_draw(0))
-"""The keys of an episode draw (:func:`neutral_draw`)."""
+"""The keys of an episode draw (`neutral_draw`)."""
 
 
 @dataclass(frozen=True)
@@ -446,7 +447,7 @@ MODELS: dict[str, ModelEntry] = {}
 
 def register_model(cls: type[Model], *, unique: bool = True) -> type[Model]:
     """Register an uncertainty model class under its ``kind`` (usable as a decorator). Its
-    ``sample(rng, n)`` returns arrays for some of :data:`CHANNELS`; it is drawn after the models
+    ``sample(rng, n)`` returns arrays for some of `CHANNELS`; it is drawn after the models
     registered before it; ``unique``: at most one per env (else any number, as forces)."""
     kind = getattr(cls, "kind", None)
     if not (isinstance(cls, type) and issubclass(cls, Model)) or not isinstance(kind, str) or kind == "model":
@@ -466,7 +467,7 @@ for _cls, _unique in ((Payload, True), (Force, False), (ParameterMismatch, True)
                       (Actuator, True)):
     register_model(_cls, unique=_unique)
 MODEL_NAMES = tuple(MODELS)
-"""The built-in models' kinds (:data:`MODELS` holds every registered one)."""
+"""The built-in models' kinds (`MODELS` holds every registered one)."""
 
 
 def model_from_dict(data: dict[str, Any]) -> Model:

@@ -23,13 +23,13 @@ __all__ = ["TWSBRVectorEnv", "EpisodeBatch"]
 
 
 class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
-    """The :class:`twsbr_gym.env.TWSBREnv` task for ``num_envs`` robots at once, natively batched.
+    """The [`twsbr_gym.env.TWSBREnv`][twsbr_gym.env.TWSBREnv] task for ``num_envs`` robots at once, natively batched.
 
     Spaces, reward, termination and info are those of the single env (batched: actions
     ``(num_envs, 1)``, observations ``(num_envs, 7)``, info a dict of arrays with ``_key``
     masks). Sub-env ``i`` behaves exactly like a single env reset with seed ``seed + i``: each
-    sub-env owns a generator, and the same step (:mod:`twsbr_gym.step`) moves both (tested to 1e-12).
-    The per-episode state is the tabulated episode (:class:`twsbr_gym.episodes.Episodes`).
+    sub-env owns a generator, and the same step ([`twsbr_gym.step`][twsbr_gym.step]) moves both (tested to 1e-12).
+    The per-episode state is the tabulated episode ([`twsbr_gym.episodes.Episodes`][twsbr_gym.episodes.Episodes]).
 
     Args:
         num_envs: number of sub-envs.
@@ -171,10 +171,10 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         return self._references.at(self._state.k)
 
     def start_episodes(self, horizon: int, *, seed: Any = None, options: dict[str, Any] | None = None) -> EpisodeBatch:
-        """Reset every sub-env (as :meth:`reset`) and tabulate its coming episode of ``horizon``
-        steps (an :class:`twsbr_gym.episodes.EpisodeBatch`): forces and the reference at the step
-        times, the sensor noise drawn as :meth:`step` draws it. The generators are then spent:
-        call :meth:`reset` before stepping this env again."""
+        """Reset every sub-env (as `reset`) and tabulate its coming episode of ``horizon``
+        steps (an [`twsbr_gym.episodes.EpisodeBatch`][twsbr_gym.episodes.EpisodeBatch]): forces and the reference at the step
+        times, the sensor noise drawn as `step` draws it. The generators are then spent:
+        call `reset` before stepping this env again."""
         horizon = task.positive_int("horizon", horizon)
         if options and "reset_mask" in options:
             raise ValueError("start_episodes resets every sub-env; options['reset_mask'] is not allowed")
@@ -190,8 +190,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
 
     def prefetch_noise(self, steps: int | None = None) -> None:
         """Draw the sensor noise of the next ``steps`` (default ``max_episode_steps``) observations
-        now (a recorded episode, right after a :meth:`reset` of every sub-env without autoreset):
-        :meth:`step` adds the same numbers, without a generator call per sub-env and step."""
+        now (a recorded episode, right after a `reset` of every sub-env without autoreset):
+        `step` adds the same numbers, without a generator call per sub-env and step."""
         if self.autoreset_mode != AutoresetMode.DISABLED:
             raise ValueError("prefetch_noise is for recorded episodes: autoreset_mode must be DISABLED")
         if not self._has_reset or self._state.k.any() or not self._whole_reset:

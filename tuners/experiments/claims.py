@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.spec import ControllerSpec
-from tuners.optimizers import algorithm_label
+from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.tuners.optimizers import algorithm_label
 
 __all__ = ["judge_claims", "run_key", "fmt"]
 

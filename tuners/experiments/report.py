@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from tuners.experiments.claims import run_key
-from tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
-from tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
-from tuners.runtime.files import atomic_write, write_json
+from twsbr_gym.tuners.experiments.claims import run_key
+from twsbr_gym.tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
+from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
+from twsbr_gym.tuners.runtime.files import atomic_write, write_json
 
 __all__ = ["write_outputs"]
 
@@ -183,7 +183,16 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
             "channel towards the target, the minimum-phase sign, on a non-minimum-phase plant. See the fall rates of "
             "the `*-paper-*` rows above.", "",
             f"Tuning took {timings['tuning_seconds']:.1f} s and evaluation {timings['evaluation_seconds']:.1f} s on this machine "
-            "(timings.json)."]
+            "(timings.json).", "", "## Figures", "",
+            "![the nominal step](response_nominal.png)", "",
+            "*The best-tuned seed of each benchmark configuration on the nominal 1 m step at t = 1 s from "
+            "theta0 = 0.1 rad: position, tilt, voltage (with the +-24 V limit) and the sliding variable.*", "",
+            "![the paper's scenario](response_paper.png)", "",
+            "*The paper's scenario, a 2 kg payload at y = 1.5 and a 20 N push at the top at t = 5 s: the "
+            "benchmark-tuned sliding-mode controllers fall when the payload shifts the balance point.*", "",
+            "![convergence](convergence.png)", "",
+            "*Best-so-far fitness against evaluations, median and IQR over the seeds, per tuner and controller "
+            "(benchmark objective).*"]
     return "\n".join(out) + "\n"
 
 
@@ -226,4 +235,7 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
     if took:
         out += ["", f"Time per env-step of each policy's own computation on this machine (timings.json): "
                     f"{', '.join(took)}."]
-    return out + ["", "![nominal ISE against Monte-Carlo fall rate](pareto.png)", ""]
+    return out + ["", "![Monte-Carlo fall rate against the ISE of both steps](pareto.png)", "",
+                  "*Every configuration's best-tuned seed and the baselines: the fall rate on the Monte-Carlo draws "
+                  "with its Wilson 95 % interval against the ISE [m^2 s] of the +1 m step (filled) and of the -1 m "
+                  "step (hollow) from theta0 = 0.1; dashed: the physical floor, dotted: the causal floor.*", ""]

@@ -20,19 +20,19 @@ from typing import Any
 
 import numpy as np
 
-from controllers.compose import Stacked
-from controllers.ppo import PPOPolicy
-from controllers.presets import get_preset
-from controllers.spec import ControllerSpec
-from tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, succeeded, summarize_mc
-from tuners.experiments.claims import judge_claims, run_key
-from tuners.optimizers import Result, algorithm_label, lockstep_minimize, make_optimizer
-from tuners.runtime.files import load_checkpoint, save_checkpoint
-from tuners.runtime.tasks import run_tasks
-from tuners.tuning.objective import ControllerObjective
 from twsbr_gym import metrics
+from twsbr_gym.controllers.compose import Stacked
+from twsbr_gym.controllers.ppo import PPOPolicy
+from twsbr_gym.controllers.presets import get_preset
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import get_scenario
+from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, succeeded, summarize_mc
+from twsbr_gym.tuners.experiments.claims import judge_claims, run_key
+from twsbr_gym.tuners.optimizers import Result, algorithm_label, lockstep_minimize, make_optimizer
+from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
+from twsbr_gym.tuners.runtime.tasks import run_tasks
+from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
 __all__ = ["BASELINES", "Config", "CONFIGS", "EVAL_SCENARIOS", "PAPER_TABLES", "run_study", "ppo_labels"]
 

@@ -1,6 +1,7 @@
 """Sweeps: a grid of tuning runs (algorithms x controllers x objectives x seeds) from a small
-TOML/JSON spec, run through any executor by :func:`tuners.runtime.tasks.run_saved_tasks` (as
-the Monte-Carlo chunks of :mod:`tuners.evaluation` are): each finished task is written to
+TOML/JSON spec, run through any executor by
+[`twsbr_gym.tuners.runtime.tasks.run_saved_tasks`][twsbr_gym.tuners.runtime.tasks.run_saved_tasks] (as
+the Monte-Carlo chunks of [`twsbr_gym.tuners.evaluation`][twsbr_gym.tuners.evaluation] are): each finished task is written to
 ``tasks/<id>.json`` at once, so a stopped sweep resumes by skipping finished tasks; ``sweep.json``
 collects them in task order.
 """
@@ -11,12 +12,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from controllers.spec import ControllerSpec
-from tuners.optimizers import OPTIMIZERS, lockstep_minimize, make_optimizer
-from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
-from tuners.tuning.session import MAX_ITERATIONS, TUNING_BYTES_PER_EPISODE
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.inputs import read_document
 from twsbr_gym.limits import require_memory
+from twsbr_gym.tuners.optimizers import OPTIMIZERS, lockstep_minimize, make_optimizer
+from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
+from twsbr_gym.tuners.tuning.session import MAX_ITERATIONS, TUNING_BYTES_PER_EPISODE
 
 __all__ = ["load_sweep_spec", "sweep_tasks", "run_tune_task"]
 

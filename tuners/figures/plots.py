@@ -1,7 +1,8 @@
 """Figures: the paper's Fig. 4-style response panels and convergence curves (matplotlib, PNG).
 
 matplotlib is imported inside the functions (with the Agg backend), so importing the package
-costs nothing; :class:`tuners.figures.worker.FigureWorker` draws them in a helper process."""
+costs nothing; [`twsbr_gym.tuners.figures.worker.FigureWorker`][twsbr_gym.tuners.figures.worker.FigureWorker]
+draws them in a helper process."""
 
 from __future__ import annotations
 
@@ -120,7 +121,7 @@ def _finish(fig: Any, path: str | Path | None, title: str) -> Any:
     if path is not None:
         import io
 
-        from tuners.runtime.files import atomic_write
+        from twsbr_gym.tuners.runtime.files import atomic_write
 
         buffer = io.BytesIO()
         fig.savefig(buffer, format="png", dpi=110)
@@ -146,7 +147,7 @@ def wilson(k: int, m: int) -> tuple[float, float]:
     """The Wilson 95 % interval of ``k`` hits in ``m`` trials (the suite's own); NaN for ``m = 0``."""
     if m == 0:
         return float("nan"), float("nan")
-    from tuners.evaluation import wilson_interval
+    from twsbr_gym.tuners.evaluation import wilson_interval
 
     return wilson_interval(k, m)
 

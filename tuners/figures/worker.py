@@ -1,10 +1,11 @@
 """Figures drawn in a helper process while the caller computes what they show.
 
 Importing matplotlib and drawing a figure cost about a second, longer than a whole tuning run at
-the paper's settings. :class:`FigureWorker` forks a child process at once; the child imports
+the paper's settings. `FigureWorker` forks a child process at once; the child imports
 matplotlib while the parent computes, then draws each figure the parent hands it
-(:meth:`FigureWorker.draw`: a function of :mod:`tuners.figures.plots` and its arguments), in order,
-on the other core. :meth:`FigureWorker.close` waits until every figure is on disk and raises the
+(`FigureWorker.draw`: a function of [`twsbr_gym.tuners.figures.plots`][twsbr_gym.tuners.figures.plots] and its
+arguments), in order,
+on the other core. `FigureWorker.close` waits until every figure is on disk and raises the
 first error a figure met, as drawing it in the parent would have.
 
 The child is forked only where that is safe and cheap: on Linux, with no other thread running
@@ -40,11 +41,11 @@ def _serve(conn: Any, parent_end: Any = None, parent: int | None = None) -> None
     if parent_end is not None:
         parent_end.close()  # the forked copy of the parent's end: held here, EOF would never come
     if parent is not None:
-        from tuners.runtime.children import end_with_parent, release_streams
+        from twsbr_gym.tuners.runtime.children import end_with_parent, release_streams
 
         end_with_parent(parent)
         release_streams()
-    from tuners.figures import plots as plotting
+    from twsbr_gym.tuners.figures import plots as plotting
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -66,10 +67,10 @@ def _serve(conn: Any, parent_end: Any = None, parent: int | None = None) -> None
 
 
 class FigureWorker:
-    """Draw the figures of :mod:`tuners.figures.plots` in a forked child (see the module).
+    """Draw the figures of [`twsbr_gym.tuners.figures.plots`][twsbr_gym.tuners.figures.plots] in a forked child (see the module).
 
     Args:
-        background: ``None`` (default) forks where :func:`can_fork`; ``False`` draws in the
+        background: ``None`` (default) forks where `can_fork`; ``False`` draws in the
             calling process.
     """
 
@@ -95,11 +96,11 @@ class FigureWorker:
         return self._process.pid if self._process is not None else os.getpid()
 
     def draw(self, name: str, *args: Any, **kwargs: Any) -> None:
-        """Draw ``tuners.figures.plots.<name>(*args, **kwargs)`` (it saves the figure itself)."""
-        from tuners.figures import plots as plotting
+        """Draw ``twsbr_gym.tuners.figures.plots.<name>(*args, **kwargs)`` (it saves the figure itself)."""
+        from twsbr_gym.tuners.figures import plots as plotting
 
         if not callable(getattr(plotting, name, None)):
-            raise ValueError(f"no figure function {name!r} in tuners.figures.plots")
+            raise ValueError(f"no figure function {name!r} in twsbr_gym.tuners.figures.plots")
         if self._process is None:
             getattr(plotting, name)(*args, **kwargs)
             return

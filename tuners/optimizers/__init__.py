@@ -1,7 +1,7 @@
 """Optimisers on one ask/tell seam (numpy, and pycma for CMA-ES; they know nothing of robots).
 
 ``make_optimizer("mcs", lower, upper, iterations=None, population=None, seed=0)`` builds one by
-name from :data:`OPTIMIZERS` (``register_optimizer`` adds one); ``None`` takes the class's default:
+name from `OPTIMIZERS` (``register_optimizer`` adds one); ``None`` takes the class's default:
 
 =========  ==========  ==========  ===================  ==========================================
 algo       population  iterations  evaluations          what
@@ -19,11 +19,11 @@ import inspect
 import math
 from typing import Any
 
-from tuners.optimizers.base import Optimizer, Result, inertia_schedule, lockstep_minimize, sanitize_costs
-from tuners.optimizers.cmaes import CMAES
-from tuners.optimizers.mcs import MCS, mantegna_sigma
-from tuners.optimizers.mpso import MPSO
-from tuners.optimizers.random_search import RandomSearch
+from twsbr_gym.tuners.optimizers.base import Optimizer, Result, inertia_schedule, lockstep_minimize, sanitize_costs
+from twsbr_gym.tuners.optimizers.cmaes import CMAES
+from twsbr_gym.tuners.optimizers.mcs import MCS, mantegna_sigma
+from twsbr_gym.tuners.optimizers.mpso import MPSO
+from twsbr_gym.tuners.optimizers.random_search import RandomSearch
 
 __all__ = ["Optimizer", "Result", "MCS", "MPSO", "CMAES", "RandomSearch", "OPTIMIZERS", "register_optimizer",
            "algorithms", "algorithm_label", "make_optimizer", "optimizer_options", "inertia_schedule",
@@ -34,7 +34,7 @@ OPTIMIZERS: dict[str, type[Optimizer]] = {}
 
 
 def register_optimizer(cls: type[Optimizer]) -> type[Optimizer]:
-    """Register an :class:`Optimizer` subclass under its ``algorithm`` (usable as a decorator):
+    """Register an `Optimizer` subclass under its ``algorithm`` (usable as a decorator):
     ``make_optimizer``, ``twsbr tune --algo``, sweeps and studies then take it by name."""
     name = getattr(cls, "algorithm", None)
     if not (isinstance(cls, type) and issubclass(cls, Optimizer)) or not isinstance(name, str) or name == "base":

@@ -4,7 +4,7 @@ results, and checkpoints that resume bit-identically.
 An optimiser is a small state machine. ``ask()`` returns the next population ``(n, d)`` to
 evaluate (drawing any random numbers it needs), ``tell(X, costs)`` takes their costs. After each
 ``tell`` its whole state (arrays, the generator's ``bit_generator.state``, the phase, the history)
-serialises with :meth:`Optimizer.state_dict`, so a run resumes from any checkpoint to the same
+serialises with `Optimizer.state_dict`, so a run resumes from any checkpoint to the same
 result as an uninterrupted run. ``minimize(f)`` drives it with a batched objective.
 """
 

@@ -1,4 +1,5 @@
-"""CMA-ES from pycma (``cma``) on the ask/tell seam of :class:`tuners.optimizers.base.Optimizer`.
+"""CMA-ES from pycma (``cma``) on the ask/tell seam of
+[`twsbr_gym.tuners.optimizers.base.Optimizer`][twsbr_gym.tuners.optimizers.base.Optimizer].
 
 The library does the work; this adapter only maps the box to the unit cube, feeds it a seeded
 normal source, and keeps its state in checkpoints:
@@ -10,7 +11,7 @@ normal source, and keeps its state in checkpoints:
   is 9); the initial evaluation is the first generation, so ``T`` iterations cost
   ``population (1 + T)`` evaluations;
 * pycma draws every random number from ``options["randn"]``; here that is a
-  :class:`numpy.random.Generator` seeded with ``seed``, so a run is bit-reproducible;
+  `numpy.random.Generator` seeded with ``seed``, so a run is bit-reproducible;
 * a checkpoint holds data only: every generation's asked points and told costs (JSON numbers,
   exact). Resuming rebuilds the strategy from its seed and replays them, each replayed ask
   checked to equal the recorded one bit for bit, so it resumes bit-identically and a forged
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from tuners.optimizers.base import Optimizer
+from twsbr_gym.tuners.optimizers.base import Optimizer
 
 __all__ = ["CMAES", "DEFAULT_SIGMA0"]
 

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from tuners.optimizers.base import Optimizer
+from twsbr_gym.tuners.optimizers.base import Optimizer
 
 __all__ = ["MCS", "mantegna_sigma", "INERTIA_MODES"]
 

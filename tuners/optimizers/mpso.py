@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from tuners.optimizers.base import Optimizer
+from twsbr_gym.tuners.optimizers.base import Optimizer
 
 __all__ = ["MPSO"]
 

@@ -7,7 +7,7 @@ paper's settings).
 
 from __future__ import annotations
 
-from tuners.optimizers.base import Optimizer
+from twsbr_gym.tuners.optimizers.base import Optimizer
 
 __all__ = ["RandomSearch"]
 

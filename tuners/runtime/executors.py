@@ -18,8 +18,8 @@ import os
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from tuners.runtime.children import pool_worker
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.runtime.children import pool_worker
 
 __all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor"]
 

@@ -1,6 +1,6 @@
 """Files that are never half-written: atomic writes, JSON documents and JSON checkpoints.
 
-Every file a run writes goes through :func:`atomic_write`: a temporary file in the same folder,
+Every file a run writes goes through `atomic_write`: a temporary file in the same folder,
 fsync, rename, fsync of the folder. A reader, or a run killed at any point, sees the old file or
 the new one, never a part of one.
 """

@@ -11,8 +11,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from tuners.runtime.executors import SerialExecutor
-from tuners.runtime.files import load_checkpoint, save_checkpoint
+from twsbr_gym.tuners.runtime.executors import SerialExecutor
+from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
 
 __all__ = ["run_tasks", "run_saved_tasks"]
 

@@ -4,7 +4,8 @@ become a batched fitness ``f(X) -> costs`` evaluated in one rollout of the nativ
 Objectives: ``benchmark`` (the 1 m step from ``theta0 = 0.1`` and from rest), ``robust`` (plus a
 2 kg payload and a 20 N push), ``single`` (``theta0 = 0.1`` only; gameable) and ``monte-carlo``:
 the two benchmark episodes plus ``draws`` training draws of the Monte-Carlo suite (payload,
-push, mismatch, start tilt, sensor noise; :func:`tuners.evaluation.training_draw_seeds`, never
+push, mismatch, start tilt, sensor noise;
+[`twsbr_gym.tuners.evaluation.training_draw_seeds`][twsbr_gym.tuners.evaluation.training_draw_seeds], never
 one that ``twsbr evaluate`` judges), with the cost
 
     J = sum of the benchmark episodes' penalised costs + FALL_WEIGHT * (falls among the draws) / draws
@@ -15,8 +16,8 @@ A population ``X`` of shape ``(n, d)`` and an objective of ``m`` episodes run as
 ``n * m`` sub-envs (candidate-major: sub-env ``i`` is candidate ``i // m``, episode ``i % m``),
 each sub-env with its own controller parameters; the episodes' random draws are common to all
 candidates (common random numbers). Fitness (docs/metrics.md): the sum over episodes of
-:func:`twsbr_gym.metrics.penalised_cost`. The episodes run in one compiled call
-(:mod:`tuners.tuning.episodes`) or, without numba, step by step on the vector env.
+[`twsbr_gym.metrics.penalised_cost`][twsbr_gym.metrics.penalised_cost]. The episodes run in one compiled call
+([`twsbr_gym.tuners.tuning.episodes`][twsbr_gym.tuners.tuning.episodes]) or, without numba, step by step on the vector env.
 """
 
 from __future__ import annotations
@@ -28,15 +29,15 @@ from typing import Any
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
-from controllers.base import ParameterSpace, Policy
-from controllers.spec import ControllerSpec
-from tuners.evaluation import draws as make_draws
-from tuners.evaluation import noise_seeds, training_draw_seeds
-from tuners.tuning import episodes as episode_kernel
+from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.episodes import EpisodeBatch
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
+from twsbr_gym.tuners.evaluation import draws as make_draws
+from twsbr_gym.tuners.evaluation import noise_seeds, training_draw_seeds
+from twsbr_gym.tuners.tuning import episodes as episode_kernel
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
 __all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning", "FALL_WEIGHT",
@@ -82,7 +83,7 @@ class ControllerObjective:
     """Batched fitness of a controller family over a tuning objective.
 
     Args:
-        spec: the controller family (a :class:`ControllerSpec` or its text, e.g. ``"smc:aggregated"``).
+        spec: the controller family (a `ControllerSpec` or its text, e.g. ``"smc:aggregated"``).
         objective: ``benchmark`` (default), ``robust`` or ``single``; or ``scenarios``.
         max_voltage: [V]; ``seed``: the episodes' common random numbers; ``max_episode_steps``.
         fused: run the episodes in one compiled call where numba is on (else step by step).
@@ -104,7 +105,7 @@ class ControllerObjective:
         self.monte_carlo = self.objective == "monte-carlo" and not self.scenarios
         self.episodes = objective_episodes(self.objective, self.scenarios, draws=self.draws, seed=self.seed)
         # the env seeds of the episodes: common to all candidates; the Monte-Carlo draws' noise apart
-        # from every draw's values (tuners.evaluation.noise_seeds)
+        # from every draw's values (twsbr_gym.tuners.evaluation.noise_seeds)
         nominal = len(OBJECTIVES["monte-carlo"])
         self._episode_seeds = ([self.seed + j for j in range(nominal)]
                                + noise_seeds(training_draw_seeds(self.seed, self.draws))) if self.monte_carlo else None

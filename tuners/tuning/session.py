@@ -14,16 +14,16 @@ from typing import Any
 import numpy as np
 
 import twsbr_gym
-from controllers.spec import ControllerSpec
-from tuners.evaluation import NOMINAL, benchmark_episodes, nominal_ise, succeeded
-from tuners.figures.worker import FigureWorker
-from tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
-from tuners.runtime.files import load_checkpoint, save_checkpoint
-from tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
+from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.limits import require_memory
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
+from twsbr_gym.tuners.evaluation import NOMINAL, benchmark_episodes, nominal_ise, succeeded
+from twsbr_gym.tuners.figures.worker import FigureWorker
+from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
+from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
+from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 
 __all__ = ["TuneSettings", "TuningRun", "CHECKPOINT"]
 
@@ -164,7 +164,7 @@ class TuningRun:
 
     def run(self, progress: Callable[[Optimizer], None] | None = None,
             figures: FigureWorker | None = None) -> dict[str, Any]:
-        """Tune (from the checkpoint if resumed), then :meth:`finish`; ``figures`` draws the figures
+        """Tune (from the checkpoint if resumed), then `finish`; ``figures`` draws the figures
         (default: in this process, as they are made)."""
         opt = self.optimizer
 

@@ -1,0 +1,33 @@
+"""The README's first screen and its test command, which CI runs as written."""
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def test_the_first_screen_says_what_it_is_the_pythons_the_two_commands_gym_make_and_a_picture():
+    screen = "\n".join(README.splitlines()[:40])
+    assert "Python 3.11, 3.12 and 3.13" in screen
+    commands = re.findall(r"```bash\n(.+?)\n```", screen)
+    assert len(commands) == 2 and all("\n" not in c for c in commands)  # one line each
+    assert commands[0].endswith("twsbr tune --algo mcs --controller sfsmc --seed 0")
+    assert commands[1].endswith("python -m pytest -q")
+    assert 'gym.make("TWSBR-v0"' in screen and "import twsbr_gym" in screen
+    picture = re.search(r"!\[[^\]]+\]\(([^)]+)\)", screen)
+    assert picture and (ROOT / picture[1]).is_file()
+    before = screen[:screen.index("```")]
+    assert len(re.findall(r"[.!?](?:\s|$)", before.split("Python 3.11")[0])) <= 2  # what it is, in two sentences
+
+
+def test_ci_installs_and_checks_with_the_readmes_own_test_command():
+    command = re.findall(r"```bash\n(.+?)\n```", README)[1]
+    steps = [s.strip() for s in command.split("&&")]
+    ci = (ROOT / ".ci" / "run").read_text()
+    install = next(s for s in steps if "pip install" in s)
+    assert install.replace(".venv/bin/pip install", ".venv/bin/pip install -q") in ci
+    for step in steps:
+        if step.startswith(".venv/bin/") and "pip install" not in step:
+            tool = step.split()[0]
+            assert tool in ci, step
