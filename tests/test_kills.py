@@ -1022,3 +1022,32 @@ def test_an_atomic_write_goes_through_a_hidden_temporary_file_beside_its_target(
     src = type(target)(src)
     assert dst == target and src.parent == target.parent  # a rename within one folder (one file system)
     assert src.name.startswith(".result.json.") and src.name.endswith(".tmp") and target.read_bytes() == b"{}"
+
+
+def test_a_failed_atomic_write_raises_an_os_error_that_names_the_target_and_keeps_its_cause(tmp_path, monkeypatch):
+    """A full disk keeps its errno and message and names the file being written (not the hidden
+    temporary); an OSError without a message gives its text; nothing is left behind."""
+    import errno
+    import os
+
+    from twsbr_gym.tuners.runtime.files import atomic_write
+
+    target = tmp_path / "result.json"
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError) as info:
+        atomic_write(target, b"{}")
+    assert (info.value.errno, info.value.strerror, info.value.filename) == (errno.ENOSPC, "No space left on device",
+                                                                              str(target))
+
+    def bare(fd):
+        raise OSError("the device went away")
+
+    monkeypatch.setattr(os, "fsync", bare)
+    with pytest.raises(OSError) as info:
+        atomic_write(target, b"{}")
+    assert (info.value.errno, info.value.strerror, info.value.filename) == (None, "the device went away", str(target))
+    assert list(tmp_path.iterdir()) == []
