@@ -104,11 +104,10 @@ class ParameterSpace:
 
 
 def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
-    """Motor voltage [V] per row of ``obs`` ``(n, 7)`` from the pure law ``law_name`` with its
-    parameters as columns (``columns[j]`` is parameter ``j``: one value or one per row); in one
-    compiled loop (numba on) from
-    [`twsbr_gym.controllers.laws.COMPILED_MIN_ROWS`][twsbr_gym.controllers.laws.COMPILED_MIN_ROWS] rows on, or for any
-    batch once numba is loaded anyway (a rollout's vector env loads it): a law alone never pays
+    """Motor voltage [V] per row of ``obs`` ``(n, 7)`` from the pure law ``law_name`` with its parameters as
+    columns (``columns[j]`` is parameter ``j``: one value or one per row); in one compiled loop (numba on)
+    from [`twsbr_gym.controllers.laws.COMPILED_MIN_ROWS`][twsbr_gym.controllers.laws.COMPILED_MIN_ROWS] rows
+    on, or for any batch once numba is loaded anyway (a rollout's vector env loads it): a law alone never pays
     numba's import."""
     if use_numba() and (obs.shape[0] >= COMPILED_MIN_ROWS or "numba" in sys.modules):
         return compiled_voltage(law_name, obs, columns)

@@ -1,13 +1,12 @@
 """The controller families: one registry, one entry per member, everything about a member with it.
 
-A `Family` is what ``--controller`` names (``lqr``, ``sfsmc``, ``sfsmc:nosw``, ``smc``,
-``smc:printed``, ``smc:aggregated``): its parameter space, how it builds a batched policy from a
-``(candidates, d)`` array, the pure law the fused episode loop runs and that law's parameters
-computed straight from the array, its presets, its label and file key. The built-in families
-register themselves in their own modules (``lqr.py``, ``sfsmc.py``, ``smc.py``);
+A `Family` is what ``--controller`` names (``lqr``, ``sfsmc``, ``sfsmc:nosw``, ``smc``, ``smc:printed``,
+``smc:aggregated``): its parameter space, how it builds a batched policy from a ``(candidates, d)`` array, the
+pure law the fused episode loop runs and that law's parameters computed straight from the array, its presets,
+its label and file key. The built-in families register themselves in their own modules (``lqr.py``,
+``sfsmc.py``, ``smc.py``);
 [`twsbr_gym.controllers.spec.ControllerSpec`][twsbr_gym.controllers.spec.ControllerSpec], ``twsbr
-tune/simulate/evaluate`` and the docs read
-this registry and nothing else.
+tune/simulate/evaluate`` and the docs read this registry and nothing else.
 """
 
 from __future__ import annotations

@@ -32,8 +32,8 @@ from twsbr_gym.errors import InvalidArgument
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 
 CONTROLLERS = ("lqr", "sfsmc", "smc", "mpc")
-"""The built-in kinds
-([`controller_kinds`][twsbr_gym.controllers.registry.controller_kinds] lists every registered one)."""
+"""The built-in kinds ([`controller_kinds`][twsbr_gym.controllers.registry.controller_kinds] lists every
+registered one)."""
 DEFAULT_VARIANT = "decoupled"
 
 
@@ -50,8 +50,7 @@ class ControllerSpec:
         phi: boundary layer of the sliding-mode controllers (1 m/s and rad/s).
         sha256: a user's law (``controller`` is ``PATH.py:NAME`` or ``package.module:NAME``,
             [`twsbr_gym.controllers.user`][twsbr_gym.controllers.user]): the hash its file must still have
-            (None: as it is now; the
-            spec then holds that hash).
+            (None: as it is now; the spec then holds that hash).
     """
 
     controller: str = "sfsmc"

@@ -62,10 +62,9 @@ class TunableLaw(Protocol):
     """A law ``twsbr tune`` can tune: what the built-in families implement.
 
     ``space``: a [`twsbr_gym.controllers.base.ParameterSpace`][twsbr_gym.controllers.base.ParameterSpace], or
-    a mapping (or object) with
-    ``names``, ``units``, ``lower``, ``upper``, ``defaults`` (one entry per parameter, SI units).
-    ``build(theta, max_voltage)``: ``theta`` ``(n, d)`` -> a batched policy for ``n`` observation
-    rows, row ``i`` under parameters ``theta[i]``, returning normalised actions."""
+    a mapping (or object) with ``names``, ``units``, ``lower``, ``upper``, ``defaults`` (one entry per
+    parameter, SI units). ``build(theta, max_voltage)``: ``theta`` ``(n, d)`` -> a batched policy for ``n``
+    observation rows, row ``i`` under parameters ``theta[i]``, returning normalised actions."""
 
     space: Any
 

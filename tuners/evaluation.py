@@ -235,12 +235,11 @@ def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: int) -> dict[str, Any]:
-    """Draws ``start .. start + count - 1`` of evaluation seed ``seed``, every ``(label, policy)`` on
-    the same draws and sensor noise in one batched rollout; draw ``k`` of seed ``s`` is the same
-    scenario whatever the chunking. Every policy (built-in or not) is taken as a user's is: its
-    actions checked and timed
-    ([`twsbr_gym.controllers.user.CheckedPolicy`][twsbr_gym.controllers.user.CheckedPolicy]). Returns the draws' rows
-    (values, floor), per policy the episodes' ``fell``, ``fall_time``, ``ise`` and
+    """Draws ``start .. start + count - 1`` of evaluation seed ``seed``, every ``(label, policy)`` on the same
+    draws and sensor noise in one batched rollout; draw ``k`` of seed ``s`` is the same scenario whatever the
+    chunking. Every policy (built-in or not) is taken as a user's is: its actions checked and timed
+    ([`twsbr_gym.controllers.user.CheckedPolicy`][twsbr_gym.controllers.user.CheckedPolicy]). Returns the
+    draws' rows (values, floor), per policy the episodes' ``fell``, ``fall_time``, ``ise`` and
     ``final_error``, and ``timing``: per policy its own seconds and env-steps."""
     seeds = evaluation_draw_seeds(seed, count, start)
     values = [draw_values(d) for d in seeds]

@@ -121,7 +121,8 @@ def band_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
 
 def pareto_points(rows: list[Row]) -> list[Any]:
     """The rows as points of
-    [`twsbr_gym.tuners.figures.plots.pareto_figure`][twsbr_gym.tuners.figures.plots.pareto_figure], each its own colour."""
+    [`twsbr_gym.tuners.figures.plots.pareto_figure`][twsbr_gym.tuners.figures.plots.pareto_figure], each its
+    own colour."""
     from twsbr_gym.tuners.figures.plots import ParetoPoint
 
     return [ParetoPoint(r["policy"], r["fall_rate"], tuple(r["fall_rate_ci95"]), r["ise_step"], r["ise_back"],

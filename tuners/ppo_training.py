@@ -7,14 +7,14 @@ the default run under 15 minutes, and the slowest seed of a prototype tracked at
 deterministic evaluation on a fixed seeded set every 65,536 steps keeps the best checkpoint
 (balance and track first, then the lowest ISE).
 
-Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn
-amplifier limit ``voltage_limit=[low, high]``): the sub-envs are seeded from
+Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn amplifier limit
+``voltage_limit=[low, high]``): the sub-envs are seeded from
 [`twsbr_gym.tuners.evaluation.PPO_ENV_SEED`][twsbr_gym.tuners.evaluation.PPO_ENV_SEED] on (apart from every
-Monte-Carlo draw that ``twsbr
-evaluate`` judges), and the evaluation during training runs on a fixed held-out set of the same
-distribution ([`twsbr_gym.tuners.evaluation.HELD_OUT_SEED`][twsbr_gym.tuners.evaluation.HELD_OUT_SEED]); the
-best model is the one with the lowest
-``ISE of the upright episodes + FALL_WEIGHT x fall rate`` there (the robust tuning's weight).
+Monte-Carlo draw that ``twsbr evaluate`` judges), and the evaluation during training runs on a fixed held-out
+set of the same distribution
+([`twsbr_gym.tuners.evaluation.HELD_OUT_SEED`][twsbr_gym.tuners.evaluation.HELD_OUT_SEED]); the best model is
+the one with the lowest ``ISE of the upright episodes + FALL_WEIGHT x fall rate`` there (the robust tuning's
+weight).
 
 Training is resumable: at the start of every rollout (after each PPO update) the whole training
 state - the model with its optimizer, the env with its generators, the last observations, the

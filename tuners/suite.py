@@ -132,8 +132,7 @@ def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float]
                   results: list[dict[str, Any]]) -> PolicyResult:
     """One policy's `PolicyResult` from its entry of
     [`twsbr_gym.tuners.evaluation.summarize_mc`][twsbr_gym.tuners.evaluation.summarize_mc] (with timing), its
-    nominal ISEs and the chunks' results
-    (``twsbr evaluate`` builds its own the same way)."""
+    nominal ISEs and the chunks' results (``twsbr evaluate`` builds its own the same way)."""
     rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k],
              "recoverable_at_onset": res["policies"][label]["recoverable_at_onset"][k]}
             for res in results for k, d in enumerate(res["draws"])]

@@ -1,13 +1,12 @@
 """Episodes as data: what fixes an episode of each sub-env, tabulated, and where its randomness comes from.
 
 An episode draw
-([`twsbr_gym.uncertainty.UncertaintySet.sample_episode`][twsbr_gym.uncertainty.UncertaintySet.sample_episode]) becomes an
-`Episodes` table, one row per sub-env: the true plant, the force terms and the heights they
-act at, the sensor's noise and the amplifier. The single env holds a table of one row, the vector
-env one of ``num_envs`` rows, and `EpisodeBatch` adds what a whole episode needs ahead (the
-reference, the forces and the sensor noise at every step) for the fused loop of
-[`twsbr_gym.kernels`][twsbr_gym.kernels]. A plain configuration (no model, no random reference) holds the neutral
-row; only what the table holds differs.
+([`twsbr_gym.uncertainty.UncertaintySet.sample_episode`][twsbr_gym.uncertainty.UncertaintySet.sample_episode])
+becomes an `Episodes` table, one row per sub-env: the true plant, the force terms and the heights they act at,
+the sensor's noise and the amplifier. The single env holds a table of one row, the vector env one of
+``num_envs`` rows, and `EpisodeBatch` adds what a whole episode needs ahead (the reference, the forces and the
+sensor noise at every step) for the fused loop of [`twsbr_gym.kernels`][twsbr_gym.kernels]. A plain
+configuration (no model, no random reference) holds the neutral row; only what the table holds differs.
 
 `EpisodeSource` owns the randomness: one generator per sub-env, drawn in the single env's
 order (start tilt, the models' episode values, a random reference, then each observation's noise),
@@ -97,13 +96,13 @@ def tabulate(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(
 
 
 class EpisodeBatch(NamedTuple):
-    """Whole episodes of ``n`` sub-envs tabulated ahead, for a compiled loop that runs them
-    without stepping the env
+    """Whole episodes of ``n`` sub-envs tabulated ahead, for a compiled loop that runs them without stepping
+    the env
     ([`twsbr_gym.vector_env.TWSBRVectorEnv.start_episodes`][twsbr_gym.vector_env.TWSBRVectorEnv.start_episodes]):
-    the true start ``state`` ``(4, n)``, the ``episodes``, the ``first_observation`` ``(n, 7)``,
-    the ``reference`` ``(H + 1, 3)`` at steps ``0..H``, ``force`` and ``force_moment`` ``(H, n)``
-    [N, N m] held over step ``k``, the sensor ``noise`` ``(H, rows, 7)`` added after step ``k + 1``
-    (row ``noise_row[i]`` for sub-env ``i``, -1 without noise) and the ``task``."""
+    the true start ``state`` ``(4, n)``, the ``episodes``, the ``first_observation`` ``(n, 7)``, the
+    ``reference`` ``(H + 1, 3)`` at steps ``0..H``, ``force`` and ``force_moment`` ``(H, n)`` [N, N m] held
+    over step ``k``, the sensor ``noise`` ``(H, rows, 7)`` added after step ``k + 1`` (row ``noise_row[i]``
+    for sub-env ``i``, -1 without noise) and the ``task``."""
 
     state: np.ndarray
     episodes: Episodes

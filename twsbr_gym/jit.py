@@ -1,11 +1,11 @@
 """numba compilation with an on-disk cache that later processes reuse.
 
-The kernels are built from closures (one set of formulas for every path: [`twsbr_gym.dynamics`][twsbr_gym.dynamics],
-[`twsbr_gym.task`][twsbr_gym.task], [`twsbr_gym.controllers.laws`][twsbr_gym.controllers.laws]), and numba
-keys a cached closure by a pickle of
-its closure cells, which holds each inner dispatcher's random UUID: every process would miss the
-cache and compile again (2-3 s per kernel). `njit` is ``numba.njit(cache=True)`` with a key
-that is the same in every process:
+The kernels are built from closures (one set of formulas for every path:
+[`twsbr_gym.dynamics`][twsbr_gym.dynamics], [`twsbr_gym.task`][twsbr_gym.task],
+[`twsbr_gym.controllers.laws`][twsbr_gym.controllers.laws]), and numba keys a cached closure by a pickle of
+its closure cells, which holds each inner dispatcher's random UUID: every process would miss the cache and
+compile again (2-3 s per kernel). `njit` is ``numba.njit(cache=True)`` with a key that is the same in every
+process:
 
 - the signature and the CPU (numba's own ``magic_tuple``; numba also keys on its version);
 - the compile options (``parallel``, ``nogil``, ...);

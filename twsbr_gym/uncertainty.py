@@ -15,10 +15,10 @@ Actuator           on the commanded voltage before integration (limit, dead-zone
 =================  ==========================================================================
 
 The single env ([`twsbr_gym.env.TWSBREnv`][twsbr_gym.env.TWSBREnv]), its wrappers and the vector env
-([`twsbr_gym.vector_env.TWSBRVectorEnv`][twsbr_gym.vector_env.TWSBRVectorEnv]) all call `UncertaintySet.sample_episode`,
-which draws the models in one canonical order, and the pure functions `force_terms` and
-[`twsbr_gym.task.make_step_rule`][twsbr_gym.task.make_step_rule] (the amplifier); that is what makes a vector
-env equal to N seeded single envs.
+([`twsbr_gym.vector_env.TWSBRVectorEnv`][twsbr_gym.vector_env.TWSBRVectorEnv]) all call
+`UncertaintySet.sample_episode`, which draws the models in one canonical order, and the pure functions
+`force_terms` and [`twsbr_gym.task.make_step_rule`][twsbr_gym.task.make_step_rule] (the amplifier); that is
+what makes a vector env equal to N seeded single envs.
 """
 
 from __future__ import annotations

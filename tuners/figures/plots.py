@@ -1,8 +1,8 @@
 """Figures: the paper's Fig. 4-style response panels and convergence curves (matplotlib, PNG).
 
-matplotlib is imported inside the functions (with the Agg backend), so importing the package
-costs nothing; [`twsbr_gym.tuners.figures.worker.FigureWorker`][twsbr_gym.tuners.figures.worker.FigureWorker]
-draws them in a helper process."""
+matplotlib is imported inside the functions (with the Agg backend), so importing the package costs nothing;
+[`twsbr_gym.tuners.figures.worker.FigureWorker`][twsbr_gym.tuners.figures.worker.FigureWorker] draws them in a
+helper process."""
 
 from __future__ import annotations
 

@@ -1,12 +1,11 @@
 """Figures drawn in a helper process while the caller computes what they show.
 
-Importing matplotlib and drawing a figure cost about a second, longer than a whole tuning run at
-the paper's settings. `FigureWorker` forks a child process at once; the child imports
-matplotlib while the parent computes, then draws each figure the parent hands it
-(`FigureWorker.draw`: a function of [`twsbr_gym.tuners.figures.plots`][twsbr_gym.tuners.figures.plots] and its
-arguments), in order,
-on the other core. `FigureWorker.close` waits until every figure is on disk and raises the
-first error a figure met, as drawing it in the parent would have.
+Importing matplotlib and drawing a figure cost about a second, longer than a whole tuning run at the paper's
+settings. `FigureWorker` forks a child process at once; the child imports matplotlib while the parent
+computes, then draws each figure the parent hands it (`FigureWorker.draw`: a function of
+[`twsbr_gym.tuners.figures.plots`][twsbr_gym.tuners.figures.plots] and its arguments), in order, on the other
+core. `FigureWorker.close` waits until every figure is on disk and raises the first error a figure met, as
+drawing it in the parent would have.
 
 The child is forked only where that is safe and cheap: on Linux, with no other thread running
 and numba not yet imported (numba's thread pool must not be forked). Elsewhere, or with

@@ -1,12 +1,10 @@
 """The objective's fast path: whole episodes of a batched control law in one compiled call.
 
-The vector env tabulates the coming episodes (`TWSBRVectorEnv.start_episodes`) and the
-fused loop of [`twsbr_gym.kernels.run_episodes`][twsbr_gym.kernels.run_episodes] runs them under the compiled law of the
-controller family
-([`Family.compiled_law`][twsbr_gym.controllers.registry.Family.compiled_law]) handed in here: the objective
-holds no env layout. It equals
-the step-by-step path of the objective to 1e-12 (tested per uncertainty model); without numba the
-objective takes that path.
+The vector env tabulates the coming episodes (`TWSBRVectorEnv.start_episodes`) and the fused loop of
+[`twsbr_gym.kernels.run_episodes`][twsbr_gym.kernels.run_episodes] runs them under the compiled law of the
+controller family ([`Family.compiled_law`][twsbr_gym.controllers.registry.Family.compiled_law]) handed in
+here: the objective holds no env layout. It equals the step-by-step path of the objective to 1e-12 (tested per
+uncertainty model); without numba the objective takes that path.
 """
 
 from __future__ import annotations

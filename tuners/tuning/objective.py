@@ -1,10 +1,9 @@
 """The one bridge from optimisation to simulation: a controller family and a tuning objective
 become a batched fitness ``f(X) -> costs`` evaluated in one rollout of the native vector env.
 
-Objectives: ``benchmark`` (the 1 m step from ``theta0 = 0.1`` and from rest), ``robust`` (plus a
-2 kg payload and a 20 N push), ``single`` (``theta0 = 0.1`` only; gameable) and ``monte-carlo``:
-the two benchmark episodes plus ``draws`` training draws of the Monte-Carlo suite (payload,
-push, mismatch, start tilt, sensor noise;
+Objectives: ``benchmark`` (the 1 m step from ``theta0 = 0.1`` and from rest), ``robust`` (plus a 2 kg payload
+and a 20 N push), ``single`` (``theta0 = 0.1`` only; gameable) and ``monte-carlo``: the two benchmark episodes
+plus ``draws`` training draws of the Monte-Carlo suite (payload, push, mismatch, start tilt, sensor noise;
 [`twsbr_gym.tuners.evaluation.training_draw_seeds`][twsbr_gym.tuners.evaluation.training_draw_seeds], never
 one that ``twsbr evaluate`` judges), with the cost
 
