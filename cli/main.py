@@ -20,7 +20,7 @@ from twsbr_gym.cli.reproduce import reproduce
 from twsbr_gym.cli.scenarios import scenarios
 from twsbr_gym.cli.simulate import simulate
 from twsbr_gym.cli.sweep import sweep
-from twsbr_gym.cli.train_ppo import train_ppo
+from twsbr_gym.cli.train_rl import train_rl
 from twsbr_gym.cli.tune import HELP as TUNE_HELP
 from twsbr_gym.cli.tune import tune
 from twsbr_gym.errors import InvalidArgument
@@ -30,7 +30,8 @@ SUMMARIES = {  # one line each in `twsbr --help`, never cut
     "scenarios": "the registered scenarios",
     "simulate": "one episode of one controller: metrics, figure, CSV, JSON",
     "tune": "tune a controller (MPSO, MCS, CMA-ES, random) on an objective",
-    "train-ppo": "train the SB3 PPO baseline on the native vector env",
+    "train-rl": "train an SB3 agent (PPO, SAC, TD3) on the native vector env",
+    "train-ppo": "train the SB3 PPO baseline (train-rl --algo ppo)",
     "reproduce": "the paper's experiment over seeds, robust tuning, judged",
     "sweep": "a grid of tuning runs on any executor",
     "evaluate": "several policies on the same Monte-Carlo draws",
@@ -55,8 +56,11 @@ def _root(version: bool = typer.Option(False, "--version", callback=_version, is
     """Two-wheeled self-balancing robot: simulate, tune and compare controllers."""
 
 
+TRAIN_PPO_HELP = "Train SB3's PPO on the native vector env: train-rl --algo ppo (the options are train-rl's)."
+
 for _name, _fn, _help in (("info", info, None), ("scenarios", scenarios, None), ("simulate", simulate, None),
-                          ("tune", tune, TUNE_HELP), ("train-ppo", train_ppo, None), ("reproduce", reproduce, None),
+                          ("tune", tune, TUNE_HELP), ("train-rl", train_rl, None), ("train-ppo", train_rl, TRAIN_PPO_HELP),
+                          ("reproduce", reproduce, None),
                           ("sweep", sweep, None), ("evaluate", evaluate, EVALUATE_HELP),
                           ("leaderboard", leaderboard, None)):
     app.command(_name, help=_help, short_help=SUMMARIES[_name])(_fn)

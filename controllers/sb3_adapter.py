@@ -20,7 +20,8 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env", "ALGORITHM_STATE", "algorithm_state", "restore_algorithm_state"]
+__all__ = ["SB3VecEnv", "make_sb3_vec_env", "ALGORITHM_STATE", "algorithm_state", "restore_algorithm_state",
+           "REPLAY_STATE", "replay_state", "restore_replay_state"]
 
 ALGORITHM_STATE = ("num_timesteps", "_n_updates", "_episode_num", "_last_obs", "_last_episode_starts",
                    "_last_original_obs", "ep_info_buffer", "ep_success_buffer")
@@ -47,6 +48,33 @@ def restore_algorithm_state(model: Any, state: dict[str, Any]) -> None:
         raise ValueError(f"an algorithm state holds {sorted(ALGORITHM_STATE)}, got {sorted(state)}")
     for key in ALGORITHM_STATE:
         setattr(model, key, state[key])
+
+
+REPLAY_STATE = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+"""The arrays of SB3's ``ReplayBuffer`` (with its ``pos`` and ``full``) that a bit-identical
+resume of SAC or TD3 needs: SB3 saves the buffer apart from ``model.zip``."""
+
+
+def replay_state(buffer: Any) -> dict[str, Any]:
+    """The filled part of a replay buffer (a ``RuntimeError`` naming what this SB3 lacks)."""
+    missing = [k for k in (*REPLAY_STATE, "pos", "full", "buffer_size") if getattr(buffer, k, None) is None]
+    if missing:
+        import stable_baselines3
+
+        raise RuntimeError(f"stable-baselines3 {stable_baselines3.__version__}'s {type(buffer).__name__} has no "
+                           f"{missing}: its training state cannot be checkpointed")
+    filled = buffer.buffer_size if buffer.full else buffer.pos
+    return {"pos": int(buffer.pos), "full": bool(buffer.full),
+            "arrays": {k: np.array(getattr(buffer, k)[:filled]) for k in REPLAY_STATE}}
+
+
+def restore_replay_state(buffer: Any, state: dict[str, Any]) -> None:
+    """Put back what `replay_state` took into a fresh buffer of the same size."""
+    for key in REPLAY_STATE:
+        rows = state["arrays"][key]
+        getattr(buffer, key)[:len(rows)] = rows
+    buffer.pos, buffer.full = state["pos"], state["full"]
+
 
 _SCALAR_INFO = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "numerical_blowup", "force",
                 "payload_mass", "payload_position")

@@ -46,12 +46,24 @@ def _policy_weights(folder):
         return z.read("policy.pth")
 
 
-def test_train_ppo_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path):
-    pytest.importorskip("stable_baselines3")
-    from twsbr_gym.tuners.ppo_training import load_ppo_checkpoint
+TRAININGS = {  # algorithm -> (its command line, env-steps per checkpoint); six checkpoints each
+    "ppo": (["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
+             "--eval-episodes", "5"], 2048),
+    "sac": (["train-rl", "--algo", "sac", "--timesteps", str(256 * 6), "--checkpoint-every", "256", "--seed", "3",
+             "--eval-every", "256", "--eval-episodes", "3"], 256),
+}
 
-    args = ["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
-            "--eval-episodes", "5"]
+
+@pytest.mark.parametrize("algo", list(TRAININGS))
+def test_training_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path, algo):
+    """SIGKILL after 1..5 of six checkpoints (plus up to 1 s), then resume; and Ctrl-C after two:
+    the same evaluations, the same best and final weights as the run that never stopped (SAC's
+    replay buffer included)."""
+    pytest.importorskip("stable_baselines3")
+    from twsbr_gym.tuners.rl_training import load_checkpoint
+
+    args, unit = TRAININGS[algo]
+    command = args[0]
     full = tmp_path / "full"
     expected = json.loads(cli(*args, "--out", str(full), "--json").stdout)
 
@@ -60,19 +72,19 @@ def test_train_ppo_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_pat
         assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in expected["curve"]]
         assert result["best"]["timesteps"] == expected["best"]["timesteps"]
 
-    def rollouts(folder):
-        return load_ppo_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
+    def checkpoints(folder):
+        return load_checkpoint(folder)["algorithm"]["num_timesteps"] // unit
 
-    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: ["train-ppo", "--resume", str(f), "--json"],
-                               rollouts, lambda f: (f / "result.json").exists(), tmp_path, max_delay=1.0, seed=3)
+    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: [command, "--resume", str(f), "--json"],
+                               checkpoints, lambda f: (f / "result.json").exists(), tmp_path, max_delay=1.0, seed=3)
     for folder, resumed, _ in outcomes:
         same(json.loads(resumed.stdout))
         assert _policy_weights(folder) == _policy_weights(full)
     assert sum(killed for *_, killed in outcomes) >= 4
 
     folder = tmp_path / "sigint"
-    rc, err = interrupt([*args, "--out", str(folder)], rollouts, folder, 2)
+    rc, err = interrupt([*args, "--out", str(folder)], checkpoints, folder, 2)
     assert rc == 130, err[-2000:]
-    assert f"resume with: twsbr train-ppo --resume {folder}" in err.replace("\n", "") and "Traceback" not in err
+    assert f"resume with: twsbr {command} --resume {folder}" in err.replace("\n", "") and "Traceback" not in err
     assert not (folder / "result.json").exists()
-    same(json.loads(cli("train-ppo", "--resume", str(folder), "--json").stdout))
+    same(json.loads(cli(command, "--resume", str(folder), "--json").stdout))

@@ -69,14 +69,14 @@ def test_adapter_matches_dummy_vec_env():
 def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     from twsbr_gym.controllers.ppo import PPOPolicy
     from twsbr_gym.tuners.evaluation import evaluate_policy_batched
-    from twsbr_gym.tuners.ppo_training import PPOSettings, train_ppo
+    from twsbr_gym.tuners.rl_training import TrainingSettings, train_agent
 
-    s = PPOSettings(timesteps=2048 * 2, n_envs=2, seed=1, eval_every=2048, eval_episodes=8)
+    s = TrainingSettings(timesteps=2048 * 2, n_envs=2, seed=1, eval_every=2048, eval_episodes=8)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
+        a = train_agent(s, tmp_path, log=lambda m: None, progress_bar=False)
     (tmp_path / "b").mkdir()
-    b = train_ppo(s, tmp_path / "b", log=lambda m: None, progress_bar=False)
+    b = train_agent(s, tmp_path / "b", log=lambda m: None, progress_bar=False)
     strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
     assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
     import matplotlib.image
@@ -100,20 +100,20 @@ def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path, task):
     and on the training distribution."""
     import shutil
 
-    from twsbr_gym.tuners.ppo_training import CHECKPOINT, PPOSettings, load_ppo_checkpoint, train_ppo
+    from twsbr_gym.tuners.rl_training import CHECKPOINT, TrainingSettings, load_checkpoint, train_agent
 
-    s = PPOSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
-    a = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
-    assert load_ppo_checkpoint(tmp_path)["algorithm"]["num_timesteps"] == 2048 * 2
+    s = TrainingSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
+    a = train_agent(s, tmp_path, log=lambda m: None, progress_bar=False)
+    assert load_checkpoint(tmp_path)["algorithm"]["num_timesteps"] == 2048 * 2
     (tmp_path / "b").mkdir()
     shutil.copy(tmp_path / CHECKPOINT, tmp_path / "b" / CHECKPOINT)
-    b = train_ppo(s, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
+    b = train_agent(s, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
     strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
     assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
     assert {k: v for k, v in a["final"].items() if k != "seconds"} == {k: v for k, v in b["final"].items() if k != "seconds"}
-    other = PPOSettings(timesteps=2048 * 4, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
+    other = TrainingSettings(timesteps=2048 * 4, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
     with pytest.raises(ValueError, match="settings"):
-        train_ppo(other, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
+        train_agent(other, tmp_path / "b", log=lambda m: None, progress_bar=False, resume=True)
 
 
 def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
@@ -129,17 +129,17 @@ def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
 
 
 def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_a_point_per_update(tmp_path):
-    from twsbr_gym.tuners.ppo_training import PPOSettings, train_ppo
+    from twsbr_gym.tuners.rl_training import TrainingSettings, train_agent
 
-    s = PPOSettings(timesteps=20_000, n_envs=8)
+    s = TrainingSettings(timesteps=20_000, n_envs=8)
     assert s.steps == 32_768 and s.eval_every == 3_272  # 2 rollouts of 8 x 2048; a tenth of them, in whole vector steps
-    small = PPOSettings(timesteps=4_000, n_envs=2, seed=3, eval_episodes=4)
-    result = train_ppo(small, tmp_path, log=lambda m: None, progress_bar=False)
+    small = TrainingSettings(timesteps=4_000, n_envs=2, seed=3, eval_episodes=4)
+    result = train_agent(small, tmp_path, log=lambda m: None, progress_bar=False)
     # one evaluation per update: the policy only changes between rollouts (2 here)
     assert small.steps == 4_096 and [c["timesteps"] for c in result["curve"]] == [4_096]
     assert all(c["fall_rate"] is not None for c in result["curve"])
     (tmp_path / "ten").mkdir()
-    three = train_ppo(PPOSettings(timesteps=3 * 2048, n_envs=1, seed=3, eval_episodes=2, eval_every=1000),
+    three = train_agent(TrainingSettings(timesteps=3 * 2048, n_envs=1, seed=3, eval_episodes=2, eval_every=1000),
                       tmp_path / "ten", log=lambda m: None, progress_bar=False)
     assert [c["timesteps"] for c in three["curve"]] == [2048, 4096, 6144]  # one after each update
 
@@ -152,19 +152,19 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
 
     from twsbr_gym.controllers.ppo import PPOPolicy
     from twsbr_gym.tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
-    from twsbr_gym.tuners.ppo_training import PPOSettings, robust_score, train_ppo
+    from twsbr_gym.tuners.rl_training import TrainingSettings, robust_score, train_agent
     from twsbr_gym.uncertainty import Actuator
 
-    s = PPOSettings(timesteps=2048, n_envs=2, seed=5, eval_episodes=12, scenario="monte-carlo", reference="random",
+    s = TrainingSettings(timesteps=2048, n_envs=2, seed=5, eval_episodes=12, scenario="monte-carlo", reference="random",
                     voltage_limit=[12, 24])
-    assert s.randomised and not PPOSettings().randomised
+    assert s.randomised and not TrainingSettings().randomised
     from twsbr_gym.controllers.sb3_adapter import SB3VecEnv
 
     seen = []
     original = SB3VecEnv.seed
     monkeypatch.setattr(SB3VecEnv, "seed", lambda self, seed=None: (seen.append(seed), original(self, seed))[1])
     assert PPO_ENV_SEED > 1_000_003 * (2**40) and HELD_OUT_SEED - PPO_ENV_SEED > 2**32 * 2**20
-    result = train_ppo(s, tmp_path, log=lambda m: None, progress_bar=False)
+    result = train_agent(s, tmp_path, log=lambda m: None, progress_bar=False)
     model = PPO.load(tmp_path / "model.zip")
     held_out = evaluate_policy_batched(PPOPolicy(model), 12, seed=HELD_OUT_SEED, scenario="monte-carlo",
                                        reference="random", uncertainties=[Actuator(voltage_limit={"uniform": [12, 24]})])
@@ -311,9 +311,9 @@ def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path
     progress bar's total); with an evaluation asked every 1,000 steps, the policy is judged once
     per update (2,048 and 4,096), never the untrained one a rollout has not changed."""
     from twsbr_gym.cli.main import main
-    from twsbr_gym.tuners.ppo_training import PPOSettings
+    from twsbr_gym.tuners.rl_training import TrainingSettings
 
-    assert PPOSettings(timesteps=4096, n_envs=2).steps == 4096 and PPOSettings(timesteps=4097, n_envs=2).steps == 8192
+    assert TrainingSettings(timesteps=4096, n_envs=2).steps == 4096 and TrainingSettings(timesteps=4097, n_envs=2).steps == 8192
     assert main(["train-ppo", "--timesteps", "3000", "--n-envs", "1", "--eval-every", "1000", "--eval-episodes", "2",
                  "--out", str(tmp_path / "p"), "--json"]) == 0
     captured = capsys.readouterr()
@@ -321,3 +321,63 @@ def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path
     assert "--timesteps 3,000: runs 4,096 env-steps" in captured.err.replace("\n", " ")
     assert [c["timesteps"] for c in result["curve"]] == [2048, 4096]
     assert result["final"]["timesteps"] == 4096
+
+
+SHIFTED = np.array([[5.0, 0.2, 0.1, 0.3, 6.0, 0.4, 0.5], [0.0, 0.2, 0.1, 0.3, 1.0, 0.4, 0.5],
+                    [-3.0, 0.2, 0.1, 0.3, -2.0, 0.4, 0.5]])
+"""One state 1 m behind its reference, at three places along the track."""
+
+
+def test_the_relative_observation_is_the_error_and_the_reference_s_motion():
+    from twsbr_gym.observations import relative_observation
+
+    by_hand = [-1.0, 0.2 - 0.4, 0.1, 0.3, 0.4, 0.5]  # x - x_ref, x_dot - x_ref_dot, theta, theta_dot, x_ref_dot, x_ref_ddot
+    np.testing.assert_allclose(relative_observation(SHIFTED), [by_hand] * 3, atol=1e-15)
+    with pytest.raises(ValueError, match="7 components"):
+        relative_observation(np.zeros(6))
+
+
+def test_the_relative_wrapper_passes_the_env_checker_and_sees_a_far_step_as_a_near_one():
+    from gymnasium.utils.env_checker import check_env
+
+    from twsbr_gym.wrappers import RelativeObservation
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # check_env's note that a wrapped env is not the raw one
+        check_env(RelativeObservation(gym.make("TWSBR-v0")), skip_render_check=True)
+    far = RelativeObservation(gym.make("TWSBR-v0"))
+    obs, _ = far.reset(seed=0, options={"state": [5.0, 0.0, 0.1, 0.0]})  # 5 m along, the reference still at 0
+    assert obs.shape == (6,) and obs.tolist() == [5.0, 0.0, 0.1, 0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="7 observations"):
+        RelativeObservation(gym.make("CartPole-v1"))
+
+
+def test_an_agent_on_the_relative_observation_acts_alike_wherever_the_step_is_and_stays_so_saved(tmp_path):
+    from stable_baselines3 import PPO
+
+    from twsbr_gym.controllers.ppo import PPOPolicy
+    from twsbr_gym.controllers.relative import RelativeFeatures, is_relative
+
+    env = make_sb3_vec_env(1)
+    relative = PPO("MlpPolicy", env, seed=0, policy_kwargs={"features_extractor_class": RelativeFeatures})
+    absolute = PPO("MlpPolicy", env, seed=0)
+    def spread(model):  # the largest difference between the three places' actions (float32 products: ~1e-9)
+        acts = model.predict(SHIFTED, deterministic=True)[0][:, 0]
+        return float(acts.max() - acts.min())
+
+    assert spread(relative) < 1e-6 and spread(absolute) > 1e-4  # the plain network is not invariant
+    relative.save(tmp_path / "model.zip")
+    loaded = PPOPolicy.load(tmp_path / "model.zip")
+    assert is_relative(loaded.model) and not is_relative(absolute)
+    np.testing.assert_allclose(loaded.act(SHIFTED), np.repeat(loaded.act(SHIFTED[:1]), 3, axis=0), atol=1e-6)
+
+
+def test_fine_tuning_across_observations_is_refused_naming_the_model(tmp_path, capsys):
+    from twsbr_gym.cli.main import main
+
+    assert main(["train-ppo", "--init-model", "docs/results/ppo-model.zip", "--observation", "relative",
+                 "--timesteps", "2048", "--n-envs", "1", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("twsbr: error: --init-model: docs/results/ppo-model.zip reads the absolute observation; this run "
+                   "trains on the relative one")
+    assert not (tmp_path / "r").exists()

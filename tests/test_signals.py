@@ -77,9 +77,9 @@ def _race(args: list[str], at: Path) -> tuple[list[int], list[str]]:
 
 
 def _ppo_rollouts(folder: Path) -> int:
-    from twsbr_gym.tuners.ppo_training import load_ppo_checkpoint
+    from twsbr_gym.tuners.rl_training import load_checkpoint
 
-    return load_ppo_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
+    return load_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
 
 
 STARTS = {  # command -> (its arguments for a run folder, its progress, the progress to stop at)

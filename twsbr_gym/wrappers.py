@@ -11,11 +11,13 @@ from __future__ import annotations
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
+from twsbr_gym.observations import RELATIVE_BOUND, relative_observation
 from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise
 
 __all__ = ["UncertaintyWrapper", "PayloadWrapper", "DisturbanceWrapper", "ParameterMismatchWrapper",
-           "SensorNoiseWrapper", "ActuatorWrapper"]
+           "SensorNoiseWrapper", "ActuatorWrapper", "RelativeObservation"]
 
 
 class UncertaintyWrapper(gym.Wrapper):
@@ -64,3 +66,20 @@ class ActuatorWrapper(UncertaintyWrapper):
     """Voltage limit, dead-zone and delay of the amplifier."""
 
     model_type = Actuator
+
+
+class RelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArgs):
+    """The observation in relative form, ``(x - x_ref, x_dot - x_ref_dot, theta, theta_dot,
+    x_ref_dot, x_ref_ddot)`` (`twsbr_gym.observations`): a step from 5 m to 6 m looks like a step
+    from 0 to 1 m. The reward, termination and ``info`` are the env's own."""
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ObservationWrapper.__init__(self, env)
+        if env.observation_space.shape != (7,):
+            raise ValueError(f"RelativeObservation wraps a TWSBR env (7 observations), got {env.observation_space}")
+        self.observation_space = gym.spaces.Box(-RELATIVE_BOUND, RELATIVE_BOUND, (6,), dtype=np.float64)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return relative_observation(observation)
+

@@ -1,4 +1,5 @@
-"""``twsbr train-ppo``: the stable-baselines3 PPO baseline on the native vector env."""
+"""``twsbr train-rl --algo ppo|sac|td3`` (and ``twsbr train-ppo``, its PPO): stable-baselines3's
+agents on the native vector env."""
 
 from __future__ import annotations
 
@@ -12,9 +13,15 @@ from rich.table import Table
 from twsbr_gym.cli.common import console, emit, fail, fmt, lock_for_resume, reject_with_resume, run_folder, versions, write_json
 
 
-def train_ppo(ctx: typer.Context,
-              timesteps: int = typer.Option(1_015_808, "--timesteps", help="environment steps (62 PPO rollouts of 8 x 2048)"),
-              n_envs: int = typer.Option(8, "--n-envs", help="sub-envs of the native vector env"),
+def train_rl(ctx: typer.Context,
+              algo: str = typer.Option("ppo", "--algo", help="ppo | sac | td3 (train-ppo: ppo)"),
+              timesteps: int = typer.Option(1_015_808, "--timesteps", help="environment steps (PPO: 62 rollouts of 8 x 2048)"),
+              n_envs: int = typer.Option(None, "--n-envs", help="sub-envs of the native vector env (default: 8 for "
+                                         "PPO, 1 for SAC and TD3)"),
+              buffer_size: int = typer.Option(None, "--buffer-size", help="SAC/TD3 replay buffer in transitions "
+                                              "(default: the run's steps, at most 1,000,000)"),
+              checkpoint_every: int = typer.Option(None, "--checkpoint-every", help="SAC/TD3: env-steps between "
+                                                   "checkpoints and possible evaluations (default 2048 x n-envs)"),
               seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
               scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation "
                                            "(monte-carlo: a fresh draw of the evaluate suite per episode)"),
@@ -26,6 +33,9 @@ def train_ppo(ctx: typer.Context,
                                                 "limit U(LOW, HIGH) V per episode (unobserved)"),
               mirror: bool = typer.Option(False, "--mirror", help="the mirror policy: where the reference lies "
                                           "behind, act on the mirror image of the observation (docs/ppo.md)"),
+              observation: str = typer.Option("absolute", "--observation", help="absolute | relative: what the "
+                                              "network reads (relative: x - x_ref, x_dot - x_ref_dot, theta, "
+                                              "theta_dot, x_ref_dot, x_ref_ddot; docs/ppo.md)"),
               device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
               eval_every: int = typer.Option(None, "--eval-every",
                                              help="steps between evaluations (default: a tenth of the budget)"),
@@ -34,14 +44,19 @@ def train_ppo(ctx: typer.Context,
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted run in its folder "
                                           "from its checkpoint (its own settings)"),
               json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
-    """Train PPO (SB3 defaults, 8 envs, no VecNormalize); keep the best evaluated model."""
+    """Train an SB3 agent (SB3's defaults, no VecNormalize) on the native vector env; keep the best
+    evaluated model."""
+    command = ctx.info_name or "train-rl"
     try:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError:
-        fail("train-ppo: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
-    from twsbr_gym.tuners.ppo_training import PPOSettings, load_ppo_checkpoint
-    from twsbr_gym.tuners.ppo_training import train_ppo as run
+        fail(f"{command}: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
+    from twsbr_gym.tuners.rl_training import TrainingSettings, load_checkpoint
+    from twsbr_gym.tuners.rl_training import train_agent as run
+
+    if command == "train-ppo" and algo != "ppo":
+        fail(f"--algo: train-ppo trains PPO; for {algo!r} use twsbr train-rl --algo {algo}")
 
     if resume is not None:
         if out is not None:
@@ -50,8 +65,8 @@ def train_ppo(ctx: typer.Context,
         if (resume / "result.json").exists():
             fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
         try:
-            saved = load_ppo_checkpoint(resume)["settings"]
-            settings = PPOSettings(**saved)
+            saved = load_checkpoint(resume)["settings"]
+            settings = TrainingSettings(**saved)
         except (ValueError, TypeError) as exc:
             fail(f"--resume: {exc}")
         lock_for_resume(resume)
@@ -64,14 +79,16 @@ def train_ppo(ctx: typer.Context,
         except ValueError:
             fail(f"--voltage-limit: must be LOW,HIGH in V (e.g. 12,24), got {voltage_limit!r}")
     if resume is None:
-        settings = PPOSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
-                               eval_every=eval_every, eval_episodes=eval_episodes, reference=reference,
-                               voltage_limit=limits, init_model=str(init_model) if init_model else None,
-                               mirror=mirror)
+        settings = TrainingSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
+                                    eval_every=eval_every, eval_episodes=eval_episodes, reference=reference,
+                                    voltage_limit=limits, init_model=str(init_model) if init_model else None,
+                                    mirror=mirror, observation=observation, algo=algo, buffer_size=buffer_size,
+                                    checkpoint_every=checkpoint_every)
         if settings.steps != settings.timesteps:
-            console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, whole rollouts of "
-                          f"{settings.n_envs} envs x 2,048 steps")
-        folder = run_folder("train-ppo", out)
+            console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, "
+                          + (f"a multiple of {settings.n_envs} envs" if settings.off_policy else
+                             f"whole rollouts of {settings.n_envs} envs x 2,048 steps"))
+        folder = run_folder(command, out)
     else:
         folder = resume
     try:
@@ -79,14 +96,15 @@ def train_ppo(ctx: typer.Context,
             result = run(settings, folder, log=console.print, progress_bar=True, resume=resume is not None)
     except KeyboardInterrupt:
         console.print(f"interrupted; the training state of the last rollout is in {folder}/checkpoint.pkl; "
-                      f"resume with: twsbr train-ppo --resume {folder}")
+                      f"resume with: twsbr {command} --resume {folder}")
         raise SystemExit(130) from None
     import stable_baselines3
     import torch
 
+    result["command"] = command
     result["versions"] = {**versions(), "torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__}
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
-    t = Table(title="PPO, deterministic evaluation")
+    t = Table(title=f"{settings.algo.upper()}, deterministic evaluation")
     for col in ("model", "steps", "balance", "track", "fall rate", "ISE upright"):
         t.add_column(col, justify="right")
     for name in ("best", "final"):

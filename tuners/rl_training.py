@@ -1,11 +1,16 @@
-"""Training the PPO baseline (stable-baselines3, the ``rl`` extra) on the native vector env.
+"""Training an RL baseline (stable-baselines3's PPO, SAC or TD3; the ``rl`` extra) on the native
+vector env.
 
-Defaults (docs/ppo.md): SB3's PPO defaults (n_steps 2048, batch 64, 10 epochs, lr 3e-4,
+PPO's defaults (docs/ppo.md): SB3's PPO defaults (n_steps 2048, batch 64, 10 epochs, lr 3e-4,
 gamma 0.99, GAE 0.95, clip 0.2, 64-64 tanh MLP), 8 envs, no VecNormalize, CPU with one torch
 thread; 1.0 M steps (1.5 M take ~19 minutes on a 2-core machine at ~1,300 env-steps/s; 1.0 M keep
 the default run under 15 minutes, and the slowest seed of a prototype tracked at 0.79 M); a
 deterministic evaluation on a fixed seeded set every 65,536 steps keeps the best checkpoint
-(balance and track first, then the lowest ISE).
+(balance and track first, then the lowest ISE). SAC and TD3 take SB3's defaults (lr 3e-4,
+batch 256, tau 0.005, gamma 0.99, one gradient step per env-step after 100 random ones, 256-256
+ReLU MLPs; TD3 with Gaussian exploration noise of 0.1) on one env, with a replay buffer as large
+as the run (at most SB3's 1 M transitions, refused if it would not fit in memory); they are
+evaluated and checkpointed every ``SEGMENT_STEPS x n_envs`` env-steps, PPO after each rollout.
 
 Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn amplifier limit
 ``voltage_limit=[low, high]``): the sub-envs are seeded from
@@ -16,10 +21,11 @@ set of the same distribution
 the one with the lowest ``ISE of the upright episodes + FALL_WEIGHT x fall rate`` there (the robust tuning's
 weight).
 
-Training is resumable: at the start of every rollout (after each PPO update) the whole training
-state - the model with its optimizer, the env with its generators, the last observations, the
+Training is resumable: at the start of every rollout (after each PPO update; for SAC and TD3 every
+segment, between a gradient step and the next env-step) the whole training state - the model with
+its optimizers, the replay buffer, the env with its generators, the last observations, the
 torch/numpy/python random states and the evaluation history - is written atomically to
-``checkpoint.pkl``; `train_ppo` with ``resume=True`` continues from it to the bit-identical
+``checkpoint.pkl``; `train_agent` with ``resume=True`` continues from it to the bit-identical
 result of an uninterrupted run (on the same machine and library versions; tested).
 """
 
@@ -45,18 +51,26 @@ from twsbr_gym.tuners.runtime.files import atomic_write
 from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT
 from twsbr_gym.uncertainty import Actuator
 
-__all__ = ["PPOSettings", "train_ppo", "load_ppo_checkpoint", "CHECKPOINT"]
+__all__ = ["TrainingSettings", "train_agent", "load_checkpoint", "CHECKPOINT", "ALGORITHMS"]
 CHECKPOINT = "checkpoint.pkl"
-CHECKPOINT_FORMAT = ("twsbr-ppo-checkpoint", 2)
-CHECKPOINT_MAGIC = b"twsbr-ppo-checkpoint sha256:"
-"""A PPO checkpoint is this magic, the SHA-256 of the pickle (64 hex digits), a newline, the pickle:
+CHECKPOINT_FORMAT = ("twsbr-rl-checkpoint", 3)
+CHECKPOINT_MAGIC = b"twsbr-rl-checkpoint sha256:"
+"""A training checkpoint is this magic, the SHA-256 of the pickle (64 hex digits), a newline, the pickle:
 the digest is checked before anything is unpickled."""
 
 
+ALGORITHMS = ("ppo", "sac", "td3")
+"""The algorithms ``twsbr train-rl --algo`` trains (SB3's)."""
+OFF_POLICY = ("sac", "td3")
+DEFAULT_ENVS = {"ppo": 8, "sac": 1, "td3": 1}
+"""Sub-envs by default: PPO's 8 x 2048-step rollouts; one for SAC and TD3 (one gradient step per
+env-step, as their papers and SB3 run them)."""
+
+
 @dataclass
-class PPOSettings:
+class TrainingSettings:
     timesteps: int = 1_015_808
-    n_envs: int = 8
+    n_envs: int | None = None
     seed: int = 0
     scenario: str | None = None
     device: str = "cpu"
@@ -67,6 +81,10 @@ class PPOSettings:
     init_model: str | None = None
     init_model_sha256: str | None = None
     mirror: bool = False
+    observation: str = "absolute"
+    algo: str = "ppo"
+    buffer_size: int | None = None
+    checkpoint_every: int | None = None
 
     @property
     def randomised(self) -> bool:
@@ -79,12 +97,31 @@ class PPOSettings:
         return {"scenario": self.scenario, "reference": self.reference, "uncertainties": models}
 
     @property
+    def off_policy(self) -> bool:
+        return self.algo in OFF_POLICY
+
+    @property
+    def segment(self) -> int:
+        """Env-steps between checkpoints (and the finest evaluation interval): a PPO rollout of
+        ``n_envs x ROLLOUT_STEPS``, or ``n_envs x SEGMENT_STEPS`` for SAC and TD3."""
+        return self.checkpoint_every if self.off_policy else ROLLOUT_STEPS * self.n_envs
+
+    @property
     def steps(self) -> int:
-        """The env-steps actually run: ``timesteps`` rounded up to whole rollouts."""
-        rollout = ROLLOUT_STEPS * self.n_envs
-        return -(-self.timesteps // rollout) * rollout
+        """The env-steps actually run: ``timesteps`` rounded up to whole PPO rollouts (SAC and TD3:
+        to a multiple of ``n_envs``)."""
+        unit = self.n_envs if self.off_policy else self.segment
+        return -(-self.timesteps // unit) * unit
 
     def __post_init__(self) -> None:
+        if self.algo not in ALGORITHMS:
+            raise InvalidArgument("algo", f"unknown algorithm {self.algo!r}; allowed: {', '.join(ALGORITHMS)}")
+        if self.n_envs is None:
+            self.n_envs = DEFAULT_ENVS[self.algo]
+        if self.checkpoint_every is None and self.off_policy and isinstance(self.n_envs, int):
+            self.checkpoint_every = SEGMENT_STEPS * self.n_envs
+        if self.mirror is True and self.algo != "ppo":
+            raise InvalidArgument("mirror", f"the mirror policy is an actor-critic of PPO's; not for {self.algo}")
         if self.eval_every is None:  # ten evaluations over the budget (at most one per rollout: after its update)
             self.eval_every = max(self.n_envs, self.steps // 10 // self.n_envs * self.n_envs) \
                 if isinstance(self.timesteps, int) and isinstance(self.n_envs, int) and self.n_envs > 0 else 0
@@ -98,6 +135,8 @@ class PPOSettings:
             raise InvalidArgument("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
         if not isinstance(self.mirror, bool):
             raise InvalidArgument("mirror", f"must be true or false, got {self.mirror!r}")
+        if self.observation not in OBSERVATIONS:
+            raise InvalidArgument("observation", f"unknown value {self.observation!r}; allowed: {', '.join(OBSERVATIONS)}")
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
         if self.device == "cuda":
@@ -123,6 +162,13 @@ class PPOSettings:
             make_reference(self.reference)
         except ValueError as exc:
             raise InvalidArgument("reference", str(exc)) from None
+        self._check_buffer()
+        if not self.off_policy and self.checkpoint_every is not None:
+            raise InvalidArgument("checkpoint_every", f"PPO checkpoints after every rollout; the option is SAC's and "
+                                                      f"TD3's (got {self.checkpoint_every!r})")
+        c = self.checkpoint_every
+        if self.off_policy and (isinstance(c, bool) or not isinstance(c, int) or c < 1 or c % self.n_envs):
+            raise InvalidArgument("checkpoint_every", f"must be a positive multiple of n_envs ({self.n_envs}), got {c!r}")
         if self.voltage_limit is not None:
             limits = list(self.voltage_limit)
             if len(limits) != 2 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in limits) \
@@ -130,7 +176,34 @@ class PPOSettings:
                 raise InvalidArgument("voltage_limit", f"must be LOW,HIGH with 0 < LOW <= HIGH [V], got {self.voltage_limit!r}")
             self.voltage_limit = [float(v) for v in limits]
 
+    def _check_buffer(self) -> None:
+        """SAC's and TD3's replay buffer: by default as large as the run (at most SB3's 1 M), and
+        refused if it would not fit in memory (`twsbr_gym.limits.require_memory`)."""
+        if not self.off_policy:
+            if self.buffer_size is not None:
+                raise InvalidArgument("buffer_size", f"is SAC's and TD3's replay buffer; PPO has none (got {self.buffer_size!r})")
+            return
+        if self.buffer_size is None:
+            self.buffer_size = min(DEFAULT_BUFFER, max(self.steps, 1))
+        v = self.buffer_size
+        if isinstance(v, bool) or not isinstance(v, int) or v < self.n_envs:
+            raise InvalidArgument("buffer_size", f"must be an integer >= n_envs ({self.n_envs}), got {v!r}")
+        from twsbr_gym.limits import require_memory
 
+        require_memory(v * TRANSITION_BYTES, "buffer_size", f"a replay buffer of {v:,} transitions")
+
+
+
+OBSERVATIONS = ("absolute", "relative")
+"""What the agent's network reads: the env's observation, or its relative form
+(`twsbr_gym.observations`, through `twsbr_gym.controllers.relative.RelativeFeatures`)."""
+SEGMENT_STEPS = 2048
+"""SAC's and TD3's checkpoint and evaluation grain, per sub-env (PPO's is its rollout)."""
+DEFAULT_BUFFER = 1_000_000
+"""SB3's replay buffer size; a run shorter than that gets a buffer of its own length."""
+TRANSITION_BYTES = 2 * 7 * 8 + 4 + 4 + 4 + 4
+"""One stored transition: observation and next observation (7 float64 each), the action, reward,
+done and time-out flags (float32)."""
 MAX_TIMESTEPS = 10**9
 MAX_ENVS = 4096
 """Upper bound of ``n_envs``: PPO's rollout buffer holds ``n_envs x 2048`` observations (4096 envs:
@@ -165,7 +238,7 @@ def _better(a: dict[str, Any], b: dict[str, Any] | None, randomised: bool = Fals
     return ka > kb
 
 
-def evaluate_during_training(policy: Any, settings: PPOSettings) -> dict[str, Any]:
+def evaluate_during_training(policy: Any, settings: TrainingSettings) -> dict[str, Any]:
     """The evaluation that picks the best model: nominal seeded starts, or for a task
     distribution the held-out set of ``eval_episodes`` draws of it (seeded from HELD_OUT_SEED)."""
     if not settings.randomised:
@@ -175,40 +248,93 @@ def evaluate_during_training(policy: Any, settings: PPOSettings) -> dict[str, An
     return ev
 
 
-def load_ppo_checkpoint(folder: str | Path) -> dict[str, Any]:
+def load_checkpoint(folder: str | Path) -> dict[str, Any]:
     """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
-    file is missing, truncated or not a twsbr PPO checkpoint. The file is a pickle (as SB3's own
+    file is missing, truncated or not a twsbr training checkpoint. The file is a pickle (as SB3's own
     model files are): resume only runs you trust."""
     from twsbr_gym.inputs import read_input
 
     path = Path(folder) / CHECKPOINT
-    raw = read_input(path, "PPO checkpoint", max_bytes=2**30)
+    raw = read_input(path, "training checkpoint", max_bytes=2**31)
     head, _, data = raw.partition(b"\n")
     if not head.startswith(CHECKPOINT_MAGIC):
-        raise ValueError(f"{path}: not a twsbr PPO checkpoint (no digest header)")
+        raise ValueError(f"{path}: not a twsbr training checkpoint (no digest header)")
     if head[len(CHECKPOINT_MAGIC):].decode("ascii", "replace") != hashlib.sha256(data).hexdigest():
         raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); "
                          "it cannot be resumed")
     try:
         state = pickle.loads(data)
     except Exception as exc:  # truncated or foreign bytes raise many kinds
-        raise ValueError(f"{path}: not a twsbr PPO checkpoint ({type(exc).__name__})") from None
+        raise ValueError(f"{path}: not a twsbr training checkpoint ({type(exc).__name__})") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a twsbr PPO checkpoint (format {CHECKPOINT_FORMAT})")
+        raise ValueError(f"{path}: not a twsbr training checkpoint (format {CHECKPOINT_FORMAT})")
     return state
 
 
-def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = print,
-              progress_bar: bool = True, resume: bool = False) -> dict[str, Any]:
+def _algorithm_class(algo: str) -> Any:
+    import stable_baselines3
+
+    return getattr(stable_baselines3, algo.upper())
+
+
+def _new_model(settings: TrainingSettings, env: Any) -> Any:
+    """A fresh SB3 model of ``settings.algo`` on ``env`` (SB3's defaults, see the module)."""
+    from twsbr_gym.controllers.relative import RelativeFeatures
+
+    kwargs: dict[str, Any] = {"seed": settings.seed, "device": settings.device, "verbose": 0,
+                              "policy_kwargs": {"features_extractor_class": RelativeFeatures}
+                              if settings.observation == "relative" else None}
+    policy = "MlpPolicy"
+    if settings.mirror:
+        from twsbr_gym.controllers.mirror_policy import MirrorPolicy
+
+        policy = MirrorPolicy
+    if settings.off_policy:
+        kwargs["buffer_size"] = settings.buffer_size
+    if settings.algo == "td3":
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, TD3_NOISE))
+    return _algorithm_class(settings.algo)(policy, env, **kwargs)
+
+
+TD3_NOISE = 0.1
+"""TD3's Gaussian exploration noise on the normalised action (rl-zoo's setting for continuous control)."""
+
+
+def _start_weights(model: Any, settings: TrainingSettings) -> None:
+    """Fine-tuning: ``settings.init_model``'s weights into ``model`` (same algorithm and observation)."""
+    from twsbr_gym.controllers.relative import is_relative
+
+    name = settings.algo.upper()
+    try:
+        start_from = _algorithm_class(settings.algo).load(settings.init_model, device=settings.device)
+    except Exception as exc:  # SB3 raises many kinds for a file that is not its model
+        raise InvalidArgument("init_model", f"{settings.init_model} is not an SB3 {name} model.zip "
+                                            f"({type(exc).__name__})") from None
+    if is_relative(start_from) != (settings.observation == "relative"):
+        raise InvalidArgument("init_model", f"{settings.init_model} reads the "
+                                            f"{'relative' if is_relative(start_from) else 'absolute'} "
+                                            f"observation; this run trains on the {settings.observation} one")
+    model.policy.load_state_dict(start_from.policy.state_dict())
+
+
+def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], None] = print,
+                progress_bar: bool = True, resume: bool = False) -> dict[str, Any]:
     """Train, evaluate periodically, keep the best model; write ``model.zip``, ``result.json``
-    data (returned) and ``learning.png``; checkpoint every rollout (``resume=True`` continues from
+    data (returned) and ``learning.png``; checkpoint every segment (``resume=True`` continues from
     ``folder/checkpoint.pkl``, whose settings must equal ``settings``)."""
     import torch
-    from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from twsbr_gym.controllers.ppo import PPOPolicy
-    from twsbr_gym.controllers.sb3_adapter import algorithm_state, make_sb3_vec_env, restore_algorithm_state
+    from twsbr_gym.controllers.ppo import SB3Policy
+    from twsbr_gym.controllers.sb3_adapter import (
+        algorithm_state,
+        make_sb3_vec_env,
+        replay_state,
+        restore_algorithm_state,
+        restore_replay_state,
+    )
 
     torch.set_num_threads(1)
     folder = Path(folder)
@@ -217,13 +343,15 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     next_eval = settings.eval_every
     seconds_before = 0.0
     if resume:
-        state = load_ppo_checkpoint(folder)
+        state = load_checkpoint(folder)
         if state["settings"] != asdict(settings):
             raise InvalidArgument("resume", f"the checkpoint's settings {state['settings']} differ from {asdict(settings)}")
         env = pickle.loads(state["env"])
-        model = PPO.load(io.BytesIO(state["model"]), env=None, device=settings.device)
+        model = _algorithm_class(settings.algo).load(io.BytesIO(state["model"]), env=None, device=settings.device)
         model.set_env(env, force_reset=False)
         restore_algorithm_state(model, state["algorithm"])
+        if settings.off_policy:
+            restore_replay_state(model.replay_buffer, state["replay_buffer"])
         torch.set_rng_state(state["rng"]["torch"])
         np.random.set_state(state["rng"]["numpy"])
         random.setstate(state["rng"]["python"])
@@ -232,17 +360,9 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         log(f"resuming at {model.num_timesteps} steps from {folder / CHECKPOINT}")
     else:
         env = make_sb3_vec_env(settings.n_envs, **settings.env_kwargs())
-        if settings.mirror:
-            from twsbr_gym.controllers.mirror_policy import MirrorPolicy
-        model = PPO(MirrorPolicy if settings.mirror else "MlpPolicy", env, seed=settings.seed,
-                    device=settings.device, verbose=0)
-        if settings.init_model is not None:  # fine-tune: start from a trained agent's weights
-            try:
-                start_from = PPO.load(settings.init_model, device=settings.device)
-            except Exception as exc:  # SB3 raises many kinds for a file that is not its model
-                raise InvalidArgument("init_model", f"{settings.init_model} is not an SB3 PPO model.zip "
-                                                    f"({type(exc).__name__})") from None
-            model.policy.load_state_dict(start_from.policy.state_dict())
+        model = _new_model(settings, env)
+        if settings.init_model is not None:
+            _start_weights(model, settings)
         if settings.randomised:  # sub-env seeds apart from every judged Monte-Carlo draw
             env.seed(PPO_ENV_SEED + settings.seed * 2**20)
     start = time.perf_counter() - seconds_before
@@ -258,14 +378,14 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
             self.saved_at = model.num_timesteps
 
         def _on_rollout_start(self) -> None:
-            m = self.model
-            if m.num_timesteps == self.saved_at:  # nothing new since the last checkpoint (or the start)
-                return
+            m = self.model  # after an update (PPO: every rollout; SAC/TD3: every env-step), before the next step
+            if m.num_timesteps == self.saved_at or m.num_timesteps % settings.segment:
+                return  # nothing new since the last checkpoint (or the start), or inside a segment
             self._evaluate()  # after an update: the first rollout's evaluation would judge the untrained policy
             self.saved_at = m.num_timesteps
-            algorithm = algorithm_state(m)
             state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": model_bytes(),
-                     "env": pickle.dumps(m.get_env()), "algorithm": algorithm,
+                     "env": pickle.dumps(m.get_env()), "algorithm": algorithm_state(m),
+                     "replay_buffer": replay_state(m.replay_buffer) if settings.off_policy else None,
                      "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
                              "python": random.getstate()},
                      "curve": curve, "best": best, "next_eval": next_eval,
@@ -274,14 +394,14 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
             atomic_write(folder / CHECKPOINT, CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
 
         def _evaluate(self) -> None:
-            """At a rollout's start, once ``eval_every`` more steps have run (one evaluation per
-            rollout at most: the policy changes only between rollouts)."""
+            """At a segment's start, once ``eval_every`` more steps have run (one evaluation per
+            segment at most)."""
             nonlocal best, next_eval
             if self.model.num_timesteps < next_eval:
                 return
             while next_eval <= self.model.num_timesteps:
                 next_eval += settings.eval_every
-            ev = evaluate_during_training(PPOPolicy(self.model), settings)
+            ev = evaluate_during_training(SB3Policy(self.model), settings)
             ev["timesteps"] = int(self.model.num_timesteps)
             ev["seconds"] = time.perf_counter() - start
             curve.append(ev)
@@ -296,12 +416,12 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
         def _on_step(self) -> bool:
             return True
 
-    remaining = settings.steps - model.num_timesteps  # whole rollouts: the progress bar's total is what runs
+    remaining = settings.steps - model.num_timesteps  # the progress bar's total is what runs
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar,
                     reset_num_timesteps=not resume)
     seconds = time.perf_counter() - start
-    final = evaluate_during_training(PPOPolicy(model), settings)
+    final = evaluate_during_training(SB3Policy(model), settings)
     final["timesteps"] = int(model.num_timesteps)
     final["seconds"] = seconds
     if not curve or _without_seconds(curve[-1]) != _without_seconds(final):
@@ -309,9 +429,10 @@ def train_ppo(settings: PPOSettings, folder: Path, log: Callable[[str], None] = 
     if _better(final, best, settings.randomised):
         best = final
         atomic_write(folder / "model.zip", model_bytes())
-    _learning_figure(curve, folder / "learning.png")
-    return {"command": "train-ppo", "settings": asdict(settings), "best": best, "final": final, "curve": curve,
-            "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,
+    _learning_figure(curve, folder / "learning.png", settings.algo.upper())
+    command = "train-ppo" if settings.algo == "ppo" else "train-rl"
+    return {"command": command, "algo": settings.algo, "settings": asdict(settings), "best": best, "final": final,
+            "curve": curve, "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,
             "device_used": str(model.device), "resumed": resume,
             "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT}}
 
@@ -320,7 +441,7 @@ def _without_seconds(ev: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in ev.items() if k != "seconds"}
 
 
-def _learning_figure(curve: list[dict[str, Any]], path: Path) -> None:
+def _learning_figure(curve: list[dict[str, Any]], path: Path, algorithm: str = "PPO") -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -339,7 +460,7 @@ def _learning_figure(curve: list[dict[str, Any]], path: Path) -> None:
     a2.set_ylabel("mean ISE of the upright episodes [m^2 s]")
     a2.set_xlabel("environment steps")
     a2.grid(True, which="both", alpha=0.3)
-    fig.suptitle("PPO on TWSBR-v0: deterministic evaluation")
+    fig.suptitle(f"{algorithm} on TWSBR-v0: deterministic evaluation")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

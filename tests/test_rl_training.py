@@ -1,0 +1,102 @@
+"""``twsbr train-rl``: SAC and TD3 beside PPO, with the same task, evaluation, best model and
+bit-identical resume (their replay buffer included)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from twsbr_gym.cli.main import main  # noqa: E402
+from twsbr_gym.tuners.rl_training import CHECKPOINT, TRANSITION_BYTES, TrainingSettings, load_checkpoint, train_agent  # noqa: E402
+
+QUIET = {"log": lambda m: None, "progress_bar": False}
+
+
+def _without_seconds(curve):
+    return [{k: v for k, v in c.items() if k != "seconds"} for c in curve]
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_replay_buffer_and_all(tmp_path, algo):
+    """Three segments of 256 steps (gradient steps from step 100 on); the checkpoint at 512, resumed
+    in another folder, ends in the same evaluations and the same weights. Without its replay
+    buffer the resumed run would learn from other transitions and end elsewhere."""
+    s = TrainingSettings(algo=algo, timesteps=768, checkpoint_every=256, eval_every=256, eval_episodes=4, seed=4)
+    assert (s.n_envs, s.buffer_size, s.steps) == (1, 768, 768)  # one env, a buffer as long as the run
+    a = train_agent(s, tmp_path, **QUIET)
+    state = load_checkpoint(tmp_path)
+    assert state["algorithm"]["num_timesteps"] == 512 and state["replay_buffer"]["pos"] == 512
+    assert [c["timesteps"] for c in a["curve"]] == [256, 512, 768]
+    (tmp_path / "b").mkdir()
+    shutil.copy(tmp_path / CHECKPOINT, tmp_path / "b" / CHECKPOINT)
+    b = train_agent(s, tmp_path / "b", resume=True, **QUIET)
+    assert _without_seconds(a["curve"]) == _without_seconds(b["curve"])  # the last point: the final weights' evaluation
+    assert _without_seconds([a["final"]]) == _without_seconds([b["final"]])
+
+    emptied = load_checkpoint(tmp_path)  # the same checkpoint with its buffer forgotten: another run
+    emptied["replay_buffer"] = {**emptied["replay_buffer"], "pos": 0,
+                                "arrays": {k: v[:0] for k, v in emptied["replay_buffer"]["arrays"].items()}}
+    import hashlib
+    import pickle
+
+    from twsbr_gym.tuners.rl_training import CHECKPOINT_MAGIC
+
+    body = pickle.dumps(emptied)
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / CHECKPOINT).write_bytes(CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+    c = train_agent(s, tmp_path / "c", resume=True, **QUIET)
+    assert _without_seconds([c["final"]]) != _without_seconds([a["final"]])
+
+
+def test_sac_from_the_command_line_is_judged_by_evaluate_like_any_sb3_agent(tmp_path, capsys):
+    folder = tmp_path / "sac"
+    assert main(["train-rl", "--algo", "sac", "--timesteps", "300", "--checkpoint-every", "150", "--eval-episodes",
+                 "4", "--out", str(folder), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["command"] == "train-rl" and doc["algo"] == "sac" and doc["final"]["timesteps"] == 300
+    assert json.loads((folder / "result.json").read_text())["settings"]["buffer_size"] == 300
+    assert main(["evaluate", "--controller", "sb3", "--params", str(folder / "model.zip"), "--monte-carlo", "8",
+                 "--chunk", "8", "--out", str(tmp_path / "ev"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    (label,) = result["summary"]["policies"]
+    assert label.startswith("SAC") and 0.0 <= result["summary"]["policies"][label]["fall_rate"] <= 1.0
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["train-rl", "--algo", "dqn"], "--algo: unknown algorithm 'dqn'; allowed: ppo, sac, td3"),
+    (["train-ppo", "--algo", "sac"], "--algo: train-ppo trains PPO; for 'sac' use twsbr train-rl --algo sac"),
+    (["train-rl", "--algo", "sac", "--mirror"], "--mirror: the mirror policy is an actor-critic of PPO's; not for sac"),
+    (["train-rl", "--algo", "ppo", "--buffer-size", "1000"],
+     "--buffer-size: is SAC's and TD3's replay buffer; PPO has none (got 1000)"),
+    (["train-rl", "--algo", "ppo", "--checkpoint-every", "100"],
+     "--checkpoint-every: PPO checkpoints after every rollout; the option is SAC's and TD3's (got 100)"),
+    (["train-rl", "--algo", "td3", "--n-envs", "2", "--checkpoint-every", "3"],
+     "--checkpoint-every: must be a positive multiple of n_envs (2), got 3"),
+    (["train-rl", "--algo", "sac", "--buffer-size", "0"], "--buffer-size: must be an integer >= n_envs (1), got 0"),
+])
+def test_bad_training_options_are_one_line_and_leave_no_folder(tmp_path, capsys, argv, message):
+    assert main([*argv, "--out", str(tmp_path / "r")]) == 2
+    assert capsys.readouterr().err.strip() == f"twsbr: error: {message}"
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_replay_buffer_that_would_not_fit_in_memory_is_refused_before_anything_is_allocated(tmp_path, capsys,
+                                                                                             monkeypatch):
+    import twsbr_gym.limits as limits
+
+    monkeypatch.setattr(limits, "available_memory", lambda: 10**9)  # 1 GB: 800 MB to spare
+    fits = int(0.8e9 // TRANSITION_BYTES)
+    assert TrainingSettings(algo="sac", timesteps=fits, buffer_size=fits).buffer_size == fits
+    assert TRANSITION_BYTES == 2 * 7 * 8 + 16  # two float64 observations, four float32 fields
+    big = int(np.ceil(0.8e9 / TRANSITION_BYTES)) + 10
+    assert main(["train-rl", "--algo", "sac", "--timesteps", str(big), "--buffer-size", str(big), "--out",
+                 str(tmp_path / "r")]) == 2
+    assert capsys.readouterr().err.strip() == (f"twsbr: error: --buffer-size: a replay buffer of {big:,} transitions "
+                                               f"would need about {big * TRANSITION_BYTES / 1e9:.1f} GB of memory; "
+                                               "this machine has 0.8 GB to spare")
+    assert not (tmp_path / "r").exists()
