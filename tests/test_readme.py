@@ -31,3 +31,13 @@ def test_ci_installs_and_checks_with_the_readmes_own_test_command():
         if step.startswith(".venv/bin/") and "pip install" not in step:
             tool = step.split()[0]
             assert tool in ci, step
+
+
+def test_every_pin_is_for_the_supported_pythons_so_an_older_one_meets_pips_own_message():
+    """A pin without the marker makes pip on Python 3.10 report a conflict with that pin (numpy's,
+    say) instead of "requires a different Python"."""
+    pins = [line for line in (ROOT / "constraints.txt").read_text().splitlines() if line and not line.startswith("#")]
+    assert len(pins) > 50 and all("==" in p for p in pins)
+    assert [p for p in pins if not p.endswith('; python_version >= "3.11"')] == []
+    requires = re.search(r'^requires-python = "(.+)"$', (ROOT / "pyproject.toml").read_text(), flags=re.M)[1]
+    assert requires == ">=3.11"

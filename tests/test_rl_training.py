@@ -21,7 +21,7 @@ def _without_seconds(curve):
     return [{k: v for k, v in c.items() if k != "seconds"} for c in curve]
 
 
-@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("algo", ["sac", pytest.param("td3", marks=pytest.mark.slow)])
 def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_replay_buffer_and_all(tmp_path, algo):
     """Three segments of 256 steps (gradient steps from step 100 on); the checkpoint at 512, resumed
     in another folder, ends in the same evaluations and the same weights. Without its replay
