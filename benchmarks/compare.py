@@ -71,15 +71,25 @@ FIGURES = {  # id: (what, snippet or None for the whole-process tune, higher is 
 }
 
 
+def for_layout(text: str, root: Path) -> str:
+    """``text``'s module names as ``root`` spells them: a checkout from before ``tuners/`` and
+    ``cli/`` were installed under ``twsbr_gym`` imports them by their bare names."""
+    if (root / "twsbr_gym" / "tuners").exists():
+        return text
+    return text.replace("twsbr_gym.tuners", "tuners").replace("twsbr_gym.cli", "cli")
+
+
 def measure(root: Path, snippet: str | None, cache: Path) -> float:
     env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(cache),
            "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator"}
     if snippet is not None:
-        out = subprocess.run([sys.executable, "-c", snippet], cwd=root, env=env, check=True, capture_output=True, text=True)
+        out = subprocess.run([sys.executable, "-c", for_layout(snippet, root)], cwd=root, env=env, check=True,
+                             capture_output=True, text=True)
         return float(out.stdout.split()[-1])
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "twsbr_gym.cli", "tune", "--algo", "mcs", "--controller", "sfsmc", "--seed", "0",
+        subprocess.run([sys.executable, "-m", for_layout("twsbr_gym.cli", root), "tune", "--algo", "mcs", "--controller",
+                        "sfsmc", "--seed", "0",
                         "--out", str(Path(tmp) / "run")], cwd=root, env=env, check=True, capture_output=True)
         return time.perf_counter() - start
 

@@ -1,4 +1,4 @@
-"""``python -m cli``: the ``twsbr`` command."""
+"""``python -m twsbr_gym.cli``: the ``twsbr`` command."""
 
 from twsbr_gym.cli.entry import run
 

@@ -22,7 +22,7 @@ def train_rl(ctx: typer.Context,
                                               "(default: the run's steps, at most 1,000,000)"),
               checkpoint_every: int = typer.Option(None, "--checkpoint-every", help="SAC/TD3: env-steps between "
                                                    "checkpoints and possible evaluations (default 2048 x n-envs)"),
-              seed: int = typer.Option(0, "--seed", help="seed of PPO and the envs"),
+              seed: int = typer.Option(0, "--seed", help="seed of the agent and the envs"),
               scenario: str = typer.Option(None, "--scenario", help="train under a scenario's randomisation "
                                            "(monte-carlo: a fresh draw of the evaluate suite per episode)"),
               reference: str = typer.Option("step", "--reference", help="step | sine | s-curve | zero | random "
@@ -40,7 +40,7 @@ def train_rl(ctx: typer.Context,
               eval_every: int = typer.Option(None, "--eval-every",
                                              help="steps between evaluations (default: a tenth of the budget)"),
               eval_episodes: int = typer.Option(100, "--eval-episodes", help="seeded evaluation episodes"),
-              out: Path = typer.Option(None, "--out", help="run folder (default runs/train-ppo-<timestamp>)"),
+              out: Path = typer.Option(None, "--out", help="run folder (default runs/<command>-<timestamp>)"),
               resume: Path = typer.Option(None, "--resume", help="continue an interrupted run in its folder "
                                           "from its checkpoint (its own settings)"),
               json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
@@ -69,6 +69,8 @@ def train_rl(ctx: typer.Context,
             settings = TrainingSettings(**saved)
         except (ValueError, TypeError) as exc:
             fail(f"--resume: {exc}")
+        if command == "train-ppo" and settings.algo != "ppo":
+            fail(f"--resume: {resume} is a {settings.algo} run; resume it with twsbr train-rl --resume {resume}")
         lock_for_resume(resume)
         if (resume / "result.json").exists():  # finished while we waited for the lock
             fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
@@ -95,7 +97,7 @@ def train_rl(ctx: typer.Context,
         with contextlib.redirect_stdout(sys.stderr):  # SB3's progress bar prints to stdout; keep it for JSON
             result = run(settings, folder, log=console.print, progress_bar=True, resume=resume is not None)
     except KeyboardInterrupt:
-        console.print(f"interrupted; the training state of the last rollout is in {folder}/checkpoint.pkl; "
+        console.print(f"interrupted; the training state of the last checkpoint is in {folder}/checkpoint.pkl; "
                       f"resume with: twsbr {command} --resume {folder}")
         raise SystemExit(130) from None
     import stable_baselines3

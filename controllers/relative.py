@@ -5,8 +5,8 @@ same for SAC or TD3) trains on ``(x - x_ref, x_dot - x_ref_dot, theta, theta_dot
 x_ref_ddot)`` (`twsbr_gym.observations`) while the env, the vector env and every evaluation keep
 the env's own seven observations: the map lives inside the policy, so a saved ``model.zip`` acts
 on plain observations (``twsbr evaluate --controller sb3 --params model.zip`` judges it like any
-agent) and is translation invariant by construction. ``twsbr train-ppo --observation relative``
-uses it; with ``--mirror`` the mirror image is taken first (the two maps commute).
+agent) and is translation invariant by construction. ``twsbr train-rl --observation relative``
+uses it (not with ``--mirror``, whose sign reads the absolute ``x_ref``).
 """
 
 from __future__ import annotations
@@ -34,5 +34,8 @@ class RelativeFeatures(BaseFeaturesExtractor):
 
 
 def is_relative(model) -> bool:
-    """Whether an SB3 model's policy reads the relative observation."""
-    return isinstance(getattr(model.policy, "features_extractor", None), RelativeFeatures)
+    """Whether an SB3 model's policy reads the relative observation (PPO's policy holds its
+    extractor; SAC's and TD3's hold one in the actor and in the critic)."""
+    policy = model.policy
+    holders = [policy, getattr(policy, "actor", None), getattr(policy, "critic", None)]
+    return any(isinstance(getattr(h, "features_extractor", None), RelativeFeatures) for h in holders)

@@ -126,14 +126,14 @@ def _inventory(site: Path) -> set[str]:
 def test_every_dotted_name_the_readme_and_the_docs_mention_is_on_the_api_pages(site):
     names = _inventory(site)
     assert "twsbr_gym.controllers.make_controller" in names and "twsbr_gym.controllers.sb3_adapter.SB3VecEnv" in names
-    texts = [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+    texts = [ROOT / "README.md", *(ROOT / "docs").rglob("*.md")]
     mentioned = {m for f in texts for m in re.findall(r"`(twsbr_gym(?:\.\w+)+)", f.read_text())}
     assert len(mentioned) >= 20
     assert sorted(m for m in mentioned if m not in names and not m.startswith("twsbr_gym.__")) == []
 
 
 def test_no_page_links_an_invented_repository():
-    import yaml
+    yaml = pytest.importorskip("yaml")
 
     config = yaml.safe_load((ROOT / "mkdocs.yml").read_text().split("\nplugins:")[0])
     assert "repo_url" not in config  # the project has no public repository yet: nothing may point at one

@@ -61,8 +61,8 @@ def test_a_users_controllers_tuners_and_cli_modules_break_nothing(tmp_path):
     ``twsbr`` command, ``python -m twsbr_gym.cli`` and the Python API work, and ``import
     controllers`` is the user's own module."""
     for name in ("controllers", "tuners", "cli"):
-        (tmp_path / f"{name}.py").write_text(f"MINE = {name!r}\nraise_if_the_project_imports_me = 1\n")
-    twsbr = Path(sys.executable).with_name("twsbr")
+        (tmp_path / f"{name}.py").write_text(f"MINE = {name!r}\n")
+    twsbr = Path(sys.executable).with_name("twsbr")  # a console script: the working folder is not on its path
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = subprocess.run([str(twsbr), "info", "--json"], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
@@ -81,3 +81,27 @@ def test_a_users_controllers_tuners_and_cli_modules_break_nothing(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["['lqr']", "4"]
+
+
+def test_the_wheel_installed_alone_serves_the_api_beside_a_users_modules(wheel, tmp_path):
+    """The wheel's files (not the checkout's), unpacked into a folder of their own: the folders
+    arrived as ``twsbr_gym.controllers`` etc., and a user's ``controllers.py`` beside them is
+    still the user's."""
+    target = tmp_path / "site"
+    proc = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert not (target / "twsbr_gym" / "controllers").is_symlink() and (target / "twsbr_gym" / "controllers").is_dir()
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "controllers.py").write_text("MINE = 'controllers'\n")
+    code = ("import controllers, twsbr_gym, twsbr_gym.controllers as c, twsbr_gym.cli.main\n"
+            "from twsbr_gym.controllers import make_controller\n"
+            "print(controllers.MINE, c.__file__, twsbr_gym.__file__)\n"
+            "assert make_controller('lqr').act([[0, 0, 0.1, 0, 0, 0, 0]]).shape == (1, 1)\n")
+    env = {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, "PYTHONPATH": str(target)}
+    out = subprocess.run([sys.executable, "-c", code], cwd=work, capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr[-2000:]
+    mine, package, core = out.stdout.split()
+    assert mine == "controllers" and Path(package).is_relative_to(target) and Path(core).is_relative_to(target)
+

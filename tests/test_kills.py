@@ -1024,7 +1024,8 @@ def test_an_atomic_write_goes_through_a_hidden_temporary_file_beside_its_target(
     assert src.name.startswith(".result.json.") and src.name.endswith(".tmp") and target.read_bytes() == b"{}"
 
 
-def test_a_failed_atomic_write_raises_an_os_error_that_names_the_target_and_keeps_its_cause(tmp_path, monkeypatch):
+def test_a_failed_atomic_write_raises_an_os_error_that_names_the_target_with_its_errno_and_message(tmp_path,
+                                                                                                 monkeypatch):
     """A full disk keeps its errno and message and names the file being written (not the hidden
     temporary); an OSError without a message gives its text; nothing is left behind."""
     import errno

@@ -27,10 +27,10 @@ def test_ci_installs_and_checks_with_the_readmes_own_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     install = next(s for s in steps if "pip install" in s)
     assert install.replace(".venv/bin/pip install", ".venv/bin/pip install -q") in ci
+    lines = [line.replace(" -q", "") for line in ci.splitlines()]
     for step in steps:
         if step.startswith(".venv/bin/") and "pip install" not in step:
-            tool = step.split()[0]
-            assert tool in ci, step
+            assert any(step.replace(" -q", "") in line for line in lines), step  # the step itself, options and all
 
 
 def test_every_pin_is_for_the_supported_pythons_so_an_older_one_meets_pips_own_message():
@@ -41,3 +41,19 @@ def test_every_pin_is_for_the_supported_pythons_so_an_older_one_meets_pips_own_m
     assert [p for p in pins if not p.endswith('; python_version >= "3.11"')] == []
     requires = re.search(r'^requires-python = "(.+)"$', (ROOT / "pyproject.toml").read_text(), flags=re.M)[1]
     assert requires == ">=3.11"
+
+
+def test_the_readmes_evaluate_command_runs(tmp_path, capsys, monkeypatch):
+    """The section "Your controller on the suite" as written, on 8 draws instead of 1,000."""
+    import json
+
+    from twsbr_gym.cli.main import main
+
+    (line,) = [x for x in README.splitlines() if x.startswith("twsbr evaluate ")]
+    argv = line.split()[1:]
+    assert "1000" in argv
+    argv[argv.index("1000")] = "8"
+    monkeypatch.chdir(ROOT)
+    assert main([*argv, "--chunk", "8", "--out", str(tmp_path / "ev"), "--json"]) == 0
+    policies = json.loads(capsys.readouterr().out)["summary"]["policies"]
+    assert len(policies) == 2 and all(0.0 <= p["fall_rate"] <= 1.0 for p in policies.values())

@@ -6,11 +6,12 @@ gamma 0.99, GAE 0.95, clip 0.2, 64-64 tanh MLP), 8 envs, no VecNormalize, CPU wi
 thread; 1.0 M steps (1.5 M take ~19 minutes on a 2-core machine at ~1,300 env-steps/s; 1.0 M keep
 the default run under 15 minutes, and the slowest seed of a prototype tracked at 0.79 M); a
 deterministic evaluation on a fixed seeded set every 65,536 steps keeps the best checkpoint
-(balance and track first, then the lowest ISE). SAC and TD3 take SB3's defaults (lr 3e-4,
-batch 256, tau 0.005, gamma 0.99, one gradient step per env-step after 100 random ones, 256-256
-ReLU MLPs; TD3 with Gaussian exploration noise of 0.1) on one env, with a replay buffer as large
-as the run (at most SB3's 1 M transitions, refused if it would not fit in memory); they are
-evaluated and checkpointed every ``SEGMENT_STEPS x n_envs`` env-steps, PPO after each rollout.
+(balance and track first, then the lowest ISE). SAC and TD3 take SB3's defaults (batch 256,
+tau 0.005, gamma 0.99, one gradient step per env-step after 100 random ones; SAC: lr 3e-4,
+256-256 ReLU MLPs, automatic entropy; TD3: lr 1e-3, 400-300 ReLU MLPs, and Gaussian exploration
+noise of 0.1) on one env, with a replay buffer as large as the run (at most SB3's 1 M
+transitions, refused if it would not fit in memory); they checkpoint every ``checkpoint_every``
+env-steps (PPO after each rollout), and evaluate every ``eval_every`` at those points.
 
 Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn amplifier limit
 ``voltage_limit=[low, high]``): the sub-envs are seeded from
@@ -137,6 +138,9 @@ class TrainingSettings:
             raise InvalidArgument("mirror", f"must be true or false, got {self.mirror!r}")
         if self.observation not in OBSERVATIONS:
             raise InvalidArgument("observation", f"unknown value {self.observation!r}; allowed: {', '.join(OBSERVATIONS)}")
+        if self.mirror and self.observation == "relative":
+            raise InvalidArgument("mirror", "the mirror policy's sign reads the absolute x_ref: it is not translation "
+                                            "invariant, so it does not go with the relative observation")
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
         if self.device == "cuda":
@@ -184,13 +188,14 @@ class TrainingSettings:
                 raise InvalidArgument("buffer_size", f"is SAC's and TD3's replay buffer; PPO has none (got {self.buffer_size!r})")
             return
         if self.buffer_size is None:
-            self.buffer_size = min(DEFAULT_BUFFER, max(self.steps, 1))
+            self.buffer_size = min(DEFAULT_BUFFER, max(self.steps, self.n_envs))
         v = self.buffer_size
-        if isinstance(v, bool) or not isinstance(v, int) or v < self.n_envs:
-            raise InvalidArgument("buffer_size", f"must be an integer >= n_envs ({self.n_envs}), got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, int) or not self.n_envs <= v <= MAX_BUFFER:
+            raise InvalidArgument("buffer_size", f"must be an integer in [n_envs ({self.n_envs}), {MAX_BUFFER:,}], got {v!r}")
         from twsbr_gym.limits import require_memory
 
-        require_memory(v * TRANSITION_BYTES, "buffer_size", f"a replay buffer of {v:,} transitions")
+        require_memory(CHECKPOINT_COPIES * v * TRANSITION_BYTES, "buffer_size",
+                       f"a replay buffer of {v:,} transitions (with the copies a checkpoint makes)")
 
 
 
@@ -199,6 +204,13 @@ OBSERVATIONS = ("absolute", "relative")
 (`twsbr_gym.observations`, through `twsbr_gym.controllers.relative.RelativeFeatures`)."""
 SEGMENT_STEPS = 2048
 """SAC's and TD3's checkpoint and evaluation grain, per sub-env (PPO's is its rollout)."""
+MAX_BUFFER = 10**8
+"""Upper bound of ``buffer_size`` (12.8 GB of transitions): every checkpoint must stay readable
+(`load_checkpoint` reads at most ``MAX_CHECKPOINT_BYTES``)."""
+CHECKPOINT_COPIES = 4
+"""Memory a replay buffer of ``n`` transitions takes at a checkpoint, in buffers: the buffer, the
+copy of its filled part, the pickle and the file's bytes."""
+MAX_CHECKPOINT_BYTES = 2**34
 DEFAULT_BUFFER = 1_000_000
 """SB3's replay buffer size; a run shorter than that gets a buffer of its own length."""
 TRANSITION_BYTES = 2 * 7 * 8 + 4 + 4 + 4 + 4
@@ -255,8 +267,11 @@ def load_checkpoint(folder: str | Path) -> dict[str, Any]:
     from twsbr_gym.inputs import read_input
 
     path = Path(folder) / CHECKPOINT
-    raw = read_input(path, "training checkpoint", max_bytes=2**31)
+    raw = read_input(path, "training checkpoint", max_bytes=MAX_CHECKPOINT_BYTES)
     head, _, data = raw.partition(b"\n")
+    if head.startswith(b"twsbr-ppo-checkpoint sha256:"):
+        raise ValueError(f"{path}: a PPO checkpoint of an earlier twsbr-gym (before train-rl); resume it with "
+                         "that version")
     if not head.startswith(CHECKPOINT_MAGIC):
         raise ValueError(f"{path}: not a twsbr training checkpoint (no digest header)")
     if head[len(CHECKPOINT_MAGIC):].decode("ascii", "replace") != hashlib.sha256(data).hexdigest():
@@ -352,6 +367,7 @@ def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], N
         restore_algorithm_state(model, state["algorithm"])
         if settings.off_policy:
             restore_replay_state(model.replay_buffer, state["replay_buffer"])
+        model.action_space.np_random.bit_generator.state = state["action_space_rng"]  # load reseeds it
         torch.set_rng_state(state["rng"]["torch"])
         np.random.set_state(state["rng"]["numpy"])
         random.setstate(state["rng"]["python"])
@@ -386,6 +402,7 @@ def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], N
             state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": model_bytes(),
                      "env": pickle.dumps(m.get_env()), "algorithm": algorithm_state(m),
                      "replay_buffer": replay_state(m.replay_buffer) if settings.off_policy else None,
+                     "action_space_rng": m.action_space.np_random.bit_generator.state,  # SAC/TD3's warm-up actions
                      "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
                              "python": random.getstate()},
                      "curve": curve, "best": best, "next_eval": next_eval,
