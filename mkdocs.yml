@@ -41,7 +41,7 @@ nav:
   - Leaderboard: leaderboard.md
   - The study: study.md
   - Results: results/report.md
-  - PPO baseline: ppo.md
+  - RL baselines: ppo.md
   - Benchmarks: benchmarks.md
   - Architecture: architecture.md
   - API:

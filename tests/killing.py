@@ -24,13 +24,14 @@ def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 
 
 def sweep_spec(folder: Path) -> Path:
-    """A sweep grid of 12 tasks of about 0.35 s each (on a 2-core machine): long enough that a
-    signal sent a few tasks in, plus a random delay, lands before the sweep ends."""
+    """A sweep grid of 12 tasks of about 0.25 s each (on a 2-core machine): long enough that a
+    signal sent a few tasks in, plus a random delay of up to 0.5 s, lands before the sweep ends
+    (at 45 ms a task, signals came after the end)."""
     import json
 
     spec = folder / "grid.json"
     spec.write_text(json.dumps({"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc"],
-                                "objectives": ["robust"], "seeds": 3, "iterations": 40}))
+                                "objectives": ["robust"], "seeds": 3, "iterations": 25}))
     return spec
 
 

@@ -49,8 +49,8 @@ def _policy_weights(folder):
 TRAININGS = {  # algorithm -> (its command line, env-steps per checkpoint); six checkpoints each
     "ppo": (["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
              "--eval-episodes", "5"], 2048),
-    "sac": (["train-rl", "--algo", "sac", "--timesteps", str(256 * 6), "--checkpoint-every", "256", "--seed", "3",
-             "--eval-every", "256", "--eval-episodes", "3"], 256),
+    "sac": (["train-rl", "--algo", "sac", "--timesteps", str(128 * 6), "--checkpoint-every", "128", "--seed", "3",
+             "--eval-every", "128", "--eval-episodes", "3"], 128),
 }
 
 
