@@ -33,13 +33,17 @@ internals; ``tests/test_ppo.py`` fails if SB3 stops having any of them."""
 def algorithm_state(model: Any) -> dict[str, Any]:
     """The attributes of `ALGORITHM_STATE` of an SB3 algorithm (a ``RuntimeError`` naming
     those it lacks: a resume would not be bit-identical with this version of SB3)."""
-    missing = [k for k in ALGORITHM_STATE if not hasattr(model, k)]
+    _require(model, [k for k in ALGORITHM_STATE if not hasattr(model, k)])
+    return {k: getattr(model, k) for k in ALGORITHM_STATE}
+
+
+def _require(obj: Any, missing: list[str]) -> None:
+    """Refuse to checkpoint ``obj`` when SB3 no longer has the internals named in ``missing``."""
     if missing:
         import stable_baselines3
 
-        raise RuntimeError(f"stable-baselines3 {stable_baselines3.__version__} has no {missing} on {type(model).__name__}: "
+        raise RuntimeError(f"stable-baselines3 {stable_baselines3.__version__} has no {missing} on {type(obj).__name__}: "
                            "its training state cannot be checkpointed")
-    return {k: getattr(model, k) for k in ALGORITHM_STATE}
 
 
 def restore_algorithm_state(model: Any, state: dict[str, Any]) -> None:
@@ -57,12 +61,7 @@ resume of SAC or TD3 needs: SB3 saves the buffer apart from ``model.zip``."""
 
 def replay_state(buffer: Any) -> dict[str, Any]:
     """The filled part of a replay buffer (a ``RuntimeError`` naming what this SB3 lacks)."""
-    missing = [k for k in (*REPLAY_STATE, "pos", "full", "buffer_size") if getattr(buffer, k, None) is None]
-    if missing:
-        import stable_baselines3
-
-        raise RuntimeError(f"stable-baselines3 {stable_baselines3.__version__}'s {type(buffer).__name__} has no "
-                           f"{missing}: its training state cannot be checkpointed")
+    _require(buffer, [k for k in (*REPLAY_STATE, "pos", "full", "buffer_size") if getattr(buffer, k, None) is None])
     filled = buffer.buffer_size if buffer.full else buffer.pos
     return {"pos": int(buffer.pos), "full": bool(buffer.full),
             "arrays": {k: np.array(getattr(buffer, k)[:filled]) for k in REPLAY_STATE}}
