@@ -36,6 +36,7 @@ from twsbr_gym.tuners.evaluation import (
     strip_timings,
     summarize_mc,
 )
+from twsbr_gym.tuners.experiments.rl_seeds import training_record
 from twsbr_gym.tuners.figures.plots import robustness_figure
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 from twsbr_gym.tuners.runtime.files import atomic_write, read_json
@@ -84,6 +85,9 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
 
 
 PLAN = "evaluate.json"
+PLAN_ONLY = ("source", "training")
+"""What a plan's policy entry holds beside its `PolicyRef`: where it came from and, for an agent
+of twsbr train-rl, its training record (`twsbr_gym.tuners.experiments.rl_seeds.training_record`)."""
 """What an evaluation will compute, written before its first chunk: ``--resume`` reads it back."""
 
 
@@ -95,7 +99,7 @@ def _resumed(folder: Path) -> tuple[dict | None, Path]:
         if plan.get("command") != "evaluate" or not isinstance(plan.get("policies"), list):
             raise ValueError("not an evaluation plan")
         for p in plan["policies"]:
-            PolicyRef.from_dict({k: v for k, v in p.items() if k != "source"})
+            PolicyRef.from_dict({k: v for k, v in p.items() if k not in PLAN_ONLY})
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         fail(f"--resume: {folder} is not an interrupted `twsbr evaluate` folder ({exc})")
     lock_for_resume(folder)
@@ -153,12 +157,13 @@ def evaluate(ctx: typer.Context,
         nominal = {ref.label: nominal_ise(ref.build(), ref.label) for ref, _ in refs}
         plan = {"schema_version": 1, "command": "evaluate", "command_line": command_line(),
                 "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor},
-                "policies": [{**r.to_dict(), "source": src} for r, src in refs], "nominal_ise": nominal}
+                "policies": [{**r.to_dict(), "source": src, "training": training_record(r.model) if r.model else None}
+                             for r, src in refs], "nominal_ise": nominal}
         folder = run_folder("evaluate", out)
         write_json(folder / PLAN, plan)
     settings = plan["settings"]
     monte_carlo, seed = settings["draws"], settings["seed"]
-    policies = [PolicyRef.from_dict({k: v for k, v in p.items() if k != "source"}) for p in plan["policies"]]
+    policies = [PolicyRef.from_dict({k: v for k, v in p.items() if k not in PLAN_ONLY}) for p in plan["policies"]]
     tasks = monte_carlo_tasks(policies, monte_carlo, seed, settings["chunk"])
     with Progress(TextColumn("[bold]Monte-Carlo draws"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   console=console, transient=False) as bar:

@@ -16,8 +16,18 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
          simplified_motor: bool = typer.Option(False, "--simplified-motor", help="back-EMF on the wheel speed only"),
          symbolic: bool = typer.Option(False, "--symbolic", help="also A and B as CasADi's Jacobians of the symbolic "
                                                                  "model (the symbolic extra)"),
+         zoo: str = typer.Option(None, "--zoo", help="ppo | sac | td3: print only the path of the shipped rl-zoo3 "
+                                                     "hyperparameter file (for --conf-file)"),
          json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
     """Print the plant parameters, derived constants, the linearisation (A, B) and its poles."""
+    if zoo is not None:
+        from twsbr_gym.tuners.zoo import ALGORITHMS, hyperparams_file
+
+        if zoo not in ALGORITHMS:
+            fail(f"--zoo: unknown algorithm {zoo!r}; allowed: {', '.join(ALGORITHMS)}")
+        path = str(hyperparams_file(zoo).resolve())
+        emit({"command": "info", "zoo": {"algo": zoo, "file": path}}) if json_out else print(path)
+        return
     if not np.isfinite(payload_mass) or payload_mass < 0:
         fail(f"--payload-mass: must be >= 0 kg, got {payload_mass}")
     if not np.isfinite(payload_position):

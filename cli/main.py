@@ -100,7 +100,8 @@ def _run(argv: list[str]) -> int:
     except UsageFailure as exc:
         return _error(str(exc))
     except InvalidArgument as exc:  # a library's refusal of an argument the command passed on
-        if exc.argument == "policy":  # found while running a user's policy: the run cannot be finished
+        if exc.argument in ("policy", "hyperparams"):  # found while running a user's policy (or building an
+            # agent from a file's values): the run cannot be finished
             discard_claimed_folders()
         return _error(f"{flag(exc.argument)}: {exc.detail}")
     except KeyboardInterrupt:

@@ -16,8 +16,11 @@ def reproduce(ctx: typer.Context,
               seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
               out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
               skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
-              ppo_model: list[Path] = typer.Option(None, "--ppo-model", help="a model.zip from `twsbr train-ppo` "
-                                                   "(repeatable: each is a row)"),
+              rl_model: list[Path] = typer.Option(None, "--rl-model", help="an SB3 agent's model.zip (PPO, SAC, "
+                                                  "TD3, ...; repeatable: each is a row; the model.zip of a twsbr "
+                                                  "train-rl folder brings its seed and learning curve)"),
+              ppo_model: list[Path] = typer.Option(None, "--ppo-model", help="the same as --rl-model (its older "
+                                                   "name)"),
               mc_seeds: int = typer.Option(None, "--mc-seeds",
                                            help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"),
               mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
@@ -49,20 +52,20 @@ def reproduce(ctx: typer.Context,
         fail(f"--mc-seeds: must be an integer in [0, --seeds], got {mc_seeds}")
     if not 0 <= mc_draws <= 100_000:
         fail(f"--mc-draws: must be an integer in [0, 100000], got {mc_draws}")
-    ppo_model = list(ppo_model or [])
+    ppo_model = [*(ppo_model or []), *(rl_model or [])] if resume is None else ppo_model
     if skip_ppo and ppo_model:
-        fail("--ppo-model: not with --skip-ppo")
+        fail("--rl-model: not with --skip-ppo")
     if not skip_ppo and not ppo_model:
-        fail("--ppo-model: give a model.zip from `twsbr train-ppo`, or pass --skip-ppo")
+        fail("--rl-model: give an agent's model.zip (from `twsbr train-rl`, or any SB3 agent), or pass --skip-ppo")
     for model in ppo_model:
         if not model.is_file():
-            fail(f"--ppo-model: no file {model}")
+            fail(f"--rl-model: no file {model}")
         try:
-            from twsbr_gym.controllers.ppo import PPOPolicy
+            from twsbr_gym.controllers.ppo import SB3Policy
 
-            PPOPolicy.load(model)
+            SB3Policy.load(model)
         except (ValueError, ImportError) as exc:
-            fail(f"--ppo-model: {exc}")
+            fail(f"--rl-model: {exc}")
     from twsbr_gym.tuners.experiments.report import write_outputs
     from twsbr_gym.tuners.experiments.study import run_study
 

@@ -20,6 +20,9 @@ def train_rl(ctx: typer.Context,
                                          "PPO, 1 for SAC and TD3)"),
               buffer_size: int = typer.Option(None, "--buffer-size", help="SAC/TD3 replay buffer in transitions "
                                               "(default: the run's steps, at most 1,000,000)"),
+              hyperparams: Path = typer.Option(None, "--hyperparams", help="an rl-zoo3 hyperparameter file "
+                                               "(its TWSBR-v0 entry; the shipped ones: twsbr info --zoo ALGO); "
+                                               "an option given wins over the file's n_timesteps, n_envs, env_kwargs"),
               checkpoint_every: int = typer.Option(None, "--checkpoint-every", help="SAC/TD3: env-steps between "
                                                    "checkpoints and possible evaluations (default 2048 x n-envs)"),
               seed: int = typer.Option(0, "--seed", help="seed of the agent and the envs"),
@@ -81,15 +84,30 @@ def train_rl(ctx: typer.Context,
         except ValueError:
             fail(f"--voltage-limit: must be LOW,HIGH in V (e.g. 12,24), got {voltage_limit!r}")
     if resume is None:
+        entry = None
+        if hyperparams is not None:  # the file's run settings where no option says otherwise
+            from twsbr_gym.tuners.zoo import read_hyperparams
+
+            entry = read_hyperparams(hyperparams, algo)
+            given = {name for name in ("timesteps", "scenario", "reference")
+                     if ctx.get_parameter_source(name).name == "COMMANDLINE"}
+            env_kwargs = entry.get("env_kwargs", {})
+            if "timesteps" not in given and "n_timesteps" in entry:
+                timesteps = int(entry["n_timesteps"])
+            if "scenario" not in given and "scenario" in env_kwargs:
+                scenario = env_kwargs["scenario"]
+            if "reference" not in given and "reference" in env_kwargs:
+                reference = env_kwargs["reference"]
         settings = TrainingSettings(timesteps=timesteps, n_envs=n_envs, seed=seed, scenario=scenario, device=device,
                                     eval_every=eval_every, eval_episodes=eval_episodes, reference=reference,
                                     voltage_limit=limits, init_model=str(init_model) if init_model else None,
                                     mirror=mirror, observation=observation, algo=algo, buffer_size=buffer_size,
-                                    checkpoint_every=checkpoint_every)
+                                    checkpoint_every=checkpoint_every, hyperparams=entry,
+                                    hyperparams_file=str(hyperparams) if hyperparams is not None else None)
         if settings.steps != settings.timesteps:
             console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, "
                           + (f"a multiple of {settings.n_envs} envs" if settings.off_policy else
-                             f"whole rollouts of {settings.n_envs} envs x 2,048 steps"))
+                             f"whole rollouts of {settings.n_envs} envs x {settings.rollout_steps:,} steps"))
         folder = run_folder(command, out)
     else:
         folder = resume

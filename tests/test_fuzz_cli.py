@@ -129,7 +129,8 @@ FILE_ARGUMENTS = {
     "evaluate --params": ["evaluate", "--controller", "sfsmc", "--monte-carlo", "2", "--params"],
     "sweep SPEC": ["sweep"],
     "tune --resume": ["tune", "--resume"],
-    "reproduce --ppo-model": ["reproduce", "--seeds", "1", "--ppo-model"],
+    "reproduce --rl-model": ["reproduce", "--seeds", "1", "--rl-model"],
+    "train-rl --hyperparams": ["train-rl", "--timesteps", "64", "--hyperparams"],
 }
 
 

@@ -51,8 +51,9 @@ def test_the_wheel_claims_one_top_level_import_name_and_holds_every_folder_under
     roots = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert roots == {"twsbr_gym"} and top_level == ["twsbr_gym"]
     for module in ("twsbr_gym/controllers/laws.py", "twsbr_gym/tuners/suite.py", "twsbr_gym/cli/main.py",
-                   "twsbr_gym/tuners/optimizers/mcs.py", "twsbr_gym/env.py"):
-        assert module in names, module  # the links became the folders' files
+                   "twsbr_gym/tuners/optimizers/mcs.py", "twsbr_gym/env.py", "twsbr_gym/tuners/zoo.py",
+                   *(f"twsbr_gym/tuners/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3"))):
+        assert module in names, module  # the links became the folders' files; rl-zoo3's files as package data
     assert "twsbr = twsbr_gym.cli.entry:run" in entry_points
 
 

@@ -20,7 +20,7 @@ def run(out: Path, *extra: str) -> subprocess.CompletedProcess:
 
 def test_reproduce_needs_a_ppo_choice_and_valid_seeds(tmp_path):
     out = run(tmp_path / "a")
-    assert out.returncode == 2 and "--ppo-model" in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    assert out.returncode == 2 and "--rl-model" in out.stderr and len(out.stderr.strip().splitlines()) == 1
     out = run(tmp_path / "b", "--skip-ppo", "--seeds", "0")
     assert out.returncode == 2 and "--seeds" in out.stderr
 

@@ -3,6 +3,7 @@ amplifier limit, in the single env, the vector env, ``gym.make_vec`` and SyncVec
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import gymnasium as gym
@@ -181,7 +182,28 @@ def test_the_study_labels_each_ppo_model_by_its_file():
     from twsbr_gym.tuners.experiments.study import ppo_labels
 
     assert ppo_labels(["docs/results/ppo-model.zip", "docs/results/ppo-robust-model.zip", "runs/x/model.zip",
-                       "a/agent.zip", "b/model.zip"]) == ["ppo", "ppo-robust", "ppo-2", "ppo-agent", "ppo-3"]
+                       "a/agent.zip", "b/model.zip", "c/sac-agent.zip"]) == ["ppo", "ppo-robust", "ppo-2", "ppo-agent",
+                                                                         "ppo-3", "sac-agent"]
+
+
+def test_a_train_rl_folder_s_model_is_labelled_by_its_algorithm_seed_and_observation(tmp_path):
+    """The folder's result.json (as twsbr train-rl writes it) names the row: algorithm, seed and
+    the observation; a file beside another command's result.json is labelled by its name."""
+    from twsbr_gym.tuners.experiments.study import ppo_labels
+
+    def run(name, command="train-rl", **settings):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "model.zip").write_bytes(b"")
+        s = {"seed": 0, "observation": "absolute", "mirror": False, **settings}
+        ev = {"timesteps": 10, "score": 1.0, "fall_rate": 0.5}
+        (folder / "result.json").write_text(json.dumps({"command": command, "algo": s.pop("algo", "ppo"), "settings": s,
+                                                        "final": ev, "best": ev, "curve": [ev], "seconds": 1.0}))
+        return str(folder / "model.zip")
+
+    models = [run("a", algo="sac", seed=2), run("b", seed=1, observation="relative"), run("c", seed=0, mirror=True),
+              run("d", command="train-ppo", seed=0), run("e", algo="sac", seed=2), run("f", command="tune")]
+    assert ppo_labels(models) == ["sac-seed2", "ppo-relative-seed1", "ppo-mirror-seed0", "ppo-seed0", "sac-seed2-2", "ppo"]
 
 
 @pytest.mark.parametrize(("argv", "match"), [

@@ -19,6 +19,7 @@ from typing import Any
 
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.tuners.evaluation import NOMINAL
+from twsbr_gym.tuners.experiments import rl_seeds
 from twsbr_gym.tuners.runtime.files import read_json
 
 __all__ = ["MARKER", "Row", "read_rows", "render", "table_lines", "band_lines", "commands", "figure",
@@ -75,7 +76,8 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
                          "ise_step_rest": s["nominal_ise"][NOMINAL[1]], "ise_back_rest": s["nominal_ise"][NOMINAL[2]],
                          "band_falls": s.get("band_falls"), "falls": s.get("falls"),
                          "falls_recoverable_at_onset": s.get("falls_recoverable_at_onset"),
-                         "seconds_per_step": s["seconds_per_step"], "command": data.get("command_line", "")})
+                         "seconds_per_step": s["seconds_per_step"], "command": data.get("command_line", ""),
+                         "training": ref.get("training")})
     rows.sort(key=lambda r: (r["fall_rate"], r["ise_step"], r["policy"]))
     return rows, shared or {}
 
@@ -167,6 +169,20 @@ def made_here(path: Path) -> bool:
         return False
 
 
+SEED_REFERENCES = ("LQR (default)", "SFSMC (default)")
+"""The rows the RL agents over seeds are shown beside."""
+
+
+def seed_section(rows: list[Row]) -> list[str]:
+    """The RL agents of two seeds or more per algorithm: each seed, the median, the references."""
+    if not rl_seeds.groups(rows):
+        return []
+    references = [r for name in SEED_REFERENCES for r in rows if r["policy"] == name]
+    return ["RL agents over seeds (every seed of twsbr train-rl on the same draws; the median row is each column's "
+            "median, with the median seed's interval; env-steps are the run's, the kept model's in brackets; "
+            "[how they were trained](ppo.md)):", "", *rl_seeds.table_lines(rows, references), ""]
+
+
 def render(rows: list[Row], shared: dict[str, Any], command: str, figure_link: str | None = None) -> str:
     """The leaderboard page: the marker, what the columns are, the table with its runs, the falls
     by push size, the Pareto plot (at ``figure_link``, relative to the page) and how to add a row."""
@@ -186,7 +202,7 @@ def render(rows: list[Row], shared: dict[str, Any], command: str, figure_link: s
            "band's draws in brackets), and how many falls were still recoverable with full voltage from the "
            "state the policy had put the robot in when its push began:", "", *bands, ""]
           if (bands := band_lines(rows, shared)) else []),
-        *([f"![nominal ISE against falls]({figure_link})", "",
+        *seed_section(rows), *([f"![nominal ISE against falls]({figure_link})", "",
            "*Each row's falls with the Wilson 95 % interval against the ISE of the +1 m step (filled) and "
            "the -1 m step (hollow) from theta0 = 0.1; dashed: the physical floor, dotted: the causal floor.*",
            ""] if figure_link else []),

@@ -86,6 +86,8 @@ class TrainingSettings:
     algo: str = "ppo"
     buffer_size: int | None = None
     checkpoint_every: int | None = None
+    hyperparams: dict[str, Any] | None = None
+    hyperparams_file: str | None = None
 
     @property
     def randomised(self) -> bool:
@@ -105,7 +107,12 @@ class TrainingSettings:
     def segment(self) -> int:
         """Env-steps between checkpoints (and the finest evaluation interval): a PPO rollout of
         ``n_envs x ROLLOUT_STEPS``, or ``n_envs x SEGMENT_STEPS`` for SAC and TD3."""
-        return self.checkpoint_every if self.off_policy else ROLLOUT_STEPS * self.n_envs
+        return self.checkpoint_every if self.off_policy else self.rollout_steps * self.n_envs
+
+    @property
+    def rollout_steps(self) -> int:
+        """PPO's ``n_steps`` per sub-env (SB3's 2048, or the hyperparameter file's)."""
+        return int((self.hyperparams or {}).get("n_steps", ROLLOUT_STEPS))
 
     @property
     def steps(self) -> int:
@@ -117,6 +124,17 @@ class TrainingSettings:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise InvalidArgument("algo", f"unknown algorithm {self.algo!r}; allowed: {', '.join(ALGORITHMS)}")
+        if self.hyperparams is not None:  # an rl-zoo3 entry (twsbr_gym.tuners.zoo): checked before it sets anything
+            from twsbr_gym.tuners.zoo import check_entry
+
+            check_entry(self.hyperparams, self.algo)
+            n_steps = self.hyperparams.get("n_steps", ROLLOUT_STEPS)
+            if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 2:
+                raise InvalidArgument("hyperparams", f"n_steps: must be an integer >= 2, got {n_steps!r}")
+            if self.n_envs is None and "n_envs" in self.hyperparams:
+                self.n_envs = int(self.hyperparams["n_envs"])
+            if self.buffer_size is None and "buffer_size" in self.hyperparams:
+                self.buffer_size = self.hyperparams["buffer_size"]
         if self.n_envs is None:
             self.n_envs = DEFAULT_ENVS[self.algo]
         if self.checkpoint_every is None and self.off_policy and isinstance(self.n_envs, int):
@@ -304,13 +322,26 @@ def _new_model(settings: TrainingSettings, env: Any) -> Any:
         from twsbr_gym.controllers.mirror_policy import MirrorPolicy
 
         policy = MirrorPolicy
-    if settings.off_policy:
-        kwargs["buffer_size"] = settings.buffer_size
     if settings.algo == "td3":
         from stable_baselines3.common.noise import NormalActionNoise
 
         kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, TD3_NOISE))
-    return _algorithm_class(settings.algo)(policy, env, **kwargs)
+    if settings.hyperparams is not None:  # an rl-zoo3 entry: its algorithm arguments over SB3's defaults
+        from twsbr_gym.tuners.zoo import algorithm_kwargs
+
+        zoo = algorithm_kwargs(settings.hyperparams, settings.algo)
+        if kwargs["policy_kwargs"] is not None:
+            zoo["policy_kwargs"] = {**zoo.get("policy_kwargs", {}), **kwargs["policy_kwargs"]}
+        kwargs.update(zoo)
+    if settings.off_policy:
+        kwargs["buffer_size"] = settings.buffer_size
+    try:
+        return _algorithm_class(settings.algo)(policy, env, **kwargs)
+    except (TypeError, ValueError, AssertionError) as exc:  # SB3's own checks of the file's values
+        if settings.hyperparams is None:
+            raise
+        raise InvalidArgument("hyperparams", f"SB3's {settings.algo.upper()} refused the file's values: "
+                                             f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 
 TD3_NOISE = 0.1

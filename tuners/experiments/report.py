@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym.tuners.experiments import rl_seeds
 from twsbr_gym.tuners.experiments.claims import run_key
-from twsbr_gym.tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, SFSMC, SMC
+from twsbr_gym.tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, RL_PREFIXES, SFSMC, SMC
 from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
 from twsbr_gym.tuners.runtime.files import atomic_write, write_json
 
@@ -43,7 +44,7 @@ def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any]
     _figures(folder, results, extras)
     atomic_write(folder / "report.md", _report(results, timings).encode())
     files = ["report.md", "results.json", "results.csv", "timings.json", "response_nominal.png", "response_paper.png",
-             "convergence.png"]
+             "convergence.png", *seed_figures(results, folder)]
     if results.get("monte_carlo"):
         mc = results["monte_carlo"]
         pareto_figure(_pareto_points(results), {"physical floor": mc["floor"], "causal floor": mc["floor_causal"]},
@@ -53,10 +54,17 @@ def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any]
     return files
 
 
+def _algo(key: str) -> str:
+    """The algorithm of an RL row's key (``sac-seed1`` -> ``sac``)."""
+    return next((a for a in RL_PREFIXES if key == a or key.startswith(f"{a}-")), "ppo")
+
+
 def _ppo_rows(results: dict[str, Any]) -> list[tuple[str, str]]:
-    """``(key, label)`` of every PPO model of the study: ``ppo`` -> PPO, ``ppo-robust`` -> PPO (robust)."""
+    """``(key, label)`` of every RL model of the study: ``ppo`` -> PPO, ``ppo-robust`` -> PPO (robust),
+    ``sac-seed1`` -> SAC (seed1)."""
     names = results.get("ppo_models") or ({"ppo": "model.zip"} if results.get("ppo_model") else {})
-    return [(k, "PPO" if k == "ppo" else f"PPO ({k.removeprefix('ppo-')})") for k in names]
+    return [(k, _algo(k).upper() if k == _algo(k) else f"{_algo(k).upper()} ({k.removeprefix(_algo(k) + '-')})")
+            for k in names]
 
 
 def _baselines(results: dict[str, Any]) -> list[tuple[str, str]]:
@@ -66,7 +74,7 @@ def _baselines(results: dict[str, Any]) -> list[tuple[str, str]]:
 
 def _group(key: str) -> str:
     """The family a study row belongs to, the Pareto plot's colour."""
-    return {"lqr": "LQR", "mpc": "MPC"}.get(key, "PPO" if key.startswith("ppo") else key.split("-")[0].upper())
+    return {"lqr": "LQR", "mpc": "MPC"}.get(key, key.split("-")[0].upper())
 
 
 def _pareto_points(results: dict[str, Any]) -> list[ParetoPoint]:
@@ -128,6 +136,21 @@ def _figures(folder: Path, results: dict[str, Any], extras: dict[str, Any]) -> N
             per_iter[c["label"]] = c["evaluations"] // (len(c["histories"][0]))
     convergence_figure(series, folder / "convergence.png", per_iteration=per_iter,
                        title="Best-so-far fitness, median and IQR over seeds (benchmark objective)")
+    for args in seed_figures(results, folder).values():
+        rl_seeds.learning_figure(*args)
+
+
+def seed_figures(results: dict[str, Any], folder: Path) -> dict[str, tuple[Any, Path, str]]:
+    """The learning-curve figures of the study's RL agents over seeds: one per algorithm, and
+    ``rl-learning.png`` comparing them (file name -> the arguments of `rl_seeds.learning_figure`)."""
+    curves = _seed_curves(results)
+    out = {f"rl-learning-{algo.lower()}.png": ({algo: c}, folder / f"rl-learning-{algo.lower()}.png",
+                                               f"{algo} on TWSBR-v0's task distribution: held-out evaluations")
+           for algo, c in curves.items()}
+    if curves:
+        out["rl-learning.png"] = (curves, folder / "rl-learning.png",
+                                  f"{' and '.join(curves)} compared: held-out evaluations")
+    return out
 
 
 def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
@@ -173,6 +196,7 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
             "at the top, 5 draws). The SMC's model-based part "
             "uses the nominal plant throughout.", ""]
     out += _monte_carlo_table(results, timings)
+    out += _seed_table(results)
     out += ["## The paper's claims", ""]
     for c in results["claims"]:
         out.append(f"- **{'holds' if c['holds'] else 'does not hold'}**: {c['claim']}. {c['evidence']}.")
@@ -194,6 +218,54 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
             "*Best-so-far fitness against evaluations, median and IQR over the seeds, per tuner and controller "
             "(benchmark objective).*"]
     return "\n".join(out) + "\n"
+
+
+def _seed_rows(results: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The RL models with a training record as `rl_seeds` rows, and the reference rows (the
+    untuned LQR; the Monte-Carlo-tuned SFSMC's best seed, whose rest ISEs are the median over its
+    seeds)."""
+    base, training = results.get("monte_carlo_baselines") or {}, results.get("rl_training") or {}
+
+    def row(label: str, rates: dict[str, Any], key: str, ise_step: float | None = None) -> dict[str, Any]:
+        r = results["robustness"][key]
+
+        def ise(s: str) -> float:
+            return float("inf") if r[s]["fall_rate"] == 1 else r[s]["ise"]["median"]
+        return {"policy": label, **{k: rates[k] for k in ("fall_rate", "fall_rate_ci95", "fall_rate_survivable")},
+                "ise_step": ise("step") if ise_step is None else ise_step, "ise_step_rest": ise("step-rest"),
+                "ise_back_rest": ise("step-back"), "training": training.get(key)}
+
+    rows = [row(label, base[key], key) for key, label in _ppo_rows(results) if key in training and key in base]
+    refs = [row("LQR (untuned)", base["lqr"], "lqr")] if "lqr" in base else []
+    for c in results["configs"]:
+        if c["controller"] == "sfsmc" and c["objective"] == "monte-carlo" and c["role"] == "main" and "monte_carlo" in c:
+            i = c["seeds"].index(c["best_seed"])
+            refs.append(row(f"{c['label']} (best seed)", c["monte_carlo"]["best_seed"], c["key"], c["benchmark_ise"][i]))
+    return rows, refs
+
+
+def _seed_curves(results: dict[str, Any]) -> dict[str, list[list[dict[str, Any]]]]:
+    """Each algorithm's seeds' held-out curves (algorithms of two seeds or more)."""
+    rows, _ = _seed_rows(results)
+    return {algo: [r["training"]["curve"] for r in members] for algo, members in rl_seeds.groups(rows).items()}
+
+
+def _seed_table(results: dict[str, Any]) -> list[str]:
+    rows, refs = _seed_rows(results)
+    curves = _seed_curves(results)
+    if not curves:
+        return []
+    return ["## Table 4: RL agents over seeds", "",
+            f"Each seed of `twsbr train-rl` on the same {results['monte_carlo']['draws']} Monte-Carlo draws as Table 3; "
+            "the median row is each column's median over the seeds, with the median seed's interval; env-steps are "
+            "the run's, the kept (best held-out) model's in brackets; wall time on the machine that trained. The "
+            "references' rest ISEs of the tuned SFSMC are the median over its seeds.", "",
+            *rl_seeds.table_lines(rows, refs), "",
+            *[line for algo in curves for line in (f"![{algo} learning curves](rl-learning-{algo.lower()}.png)", "",
+              f"*{algo}: the held-out score and fall rate over env-steps, each seed (thin), the median (thick) and "
+              "the interquartile range over seeds.*", "")],
+            "![learning curves compared](rl-learning.png)", "",
+            "*The algorithms' medians and interquartile ranges on one env-step axis (log scale).*", ""]
 
 
 def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list[str]:

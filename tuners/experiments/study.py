@@ -22,13 +22,14 @@ import numpy as np
 
 from twsbr_gym import metrics
 from twsbr_gym.controllers.compose import Stacked
-from twsbr_gym.controllers.ppo import PPOPolicy
+from twsbr_gym.controllers.ppo import SB3Policy
 from twsbr_gym.controllers.presets import get_preset
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import get_scenario
 from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, succeeded, summarize_mc
 from twsbr_gym.tuners.experiments.claims import judge_claims, run_key
+from twsbr_gym.tuners.experiments.rl_seeds import training_record
 from twsbr_gym.tuners.optimizers import Result, algorithm_label, lockstep_minimize, make_optimizer
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
 from twsbr_gym.tuners.runtime.tasks import run_tasks
@@ -168,14 +169,25 @@ def _from_payload(data: dict[str, Any], cfg: Config, seeds: list[int]) -> dict[s
             "env_steps": data["env_steps"]}
 
 
+RL_PREFIXES = ("ppo", "sac", "td3", "a2c", "ddpg")
+
+
 def ppo_labels(models: list[str]) -> list[str]:
-    """The study's label of each PPO model: ``ppo`` for ``model.zip``/``ppo-model.zip``, else the
-    file's stem without ``-model`` (``ppo-robust-model.zip`` -> ``ppo-robust``), made unique."""
+    """The study's label of each RL model: ``<algo>-seed<k>`` for the ``model.zip`` of a
+    ``twsbr train-rl`` run folder (its ``result.json`` says; with ``-relative`` or ``-mirror`` for
+    those observations), else ``ppo`` for ``model.zip``/``ppo-model.zip`` and otherwise the file's
+    stem without ``-model`` (``ppo-robust-model.zip`` -> ``ppo-robust``, prefixed ``ppo-`` unless
+    it starts with an algorithm's name), made unique."""
     labels: list[str] = []
     for path in models:
         stem = Path(path).stem
         stem = stem[: -len("-model")] if stem.endswith("-model") else stem
-        base = "ppo" if stem in ("model", "ppo") else stem if stem.startswith("ppo") else f"ppo-{stem}"
+        record = training_record(path)
+        if record is not None:
+            kind = "-mirror" if record["mirror"] else "-relative" if record["observation"] == "relative" else ""
+            base = f"{record['algo']}{kind}-seed{record['seed']}"
+        else:
+            base = "ppo" if stem in ("model", "ppo") else stem if stem.startswith(RL_PREFIXES) else f"ppo-{stem}"
         label, k = base, 2
         while label in labels:
             label, k = f"{base}-{k}", k + 1
@@ -249,7 +261,7 @@ def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callab
         parts.append((t["config"].key, t["config"].spec.build(x), len(t["results"])))
     parts += baseline_parts()
     for label, path in ppo.items():
-        parts.append((label, PPOPolicy.load(path), 1))
+        parts.append((label, SB3Policy.load(path), 1))
     t_tune = time.perf_counter() - t0
     evaluation, trajectories = evaluate_parts(parts, log)
     t_eval = time.perf_counter() - t0 - t_tune
@@ -314,6 +326,7 @@ def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str,
     matrix = robustness_matrix(evaluation)
     results = {"schema_version": 2, "seeds": list(seeds), "ppo_model": bool(ppo),
                "ppo_models": {label: Path(path).name for label, path in ppo.items()},
+               "rl_training": {label: record for label, path in ppo.items() if (record := training_record(path))},
                "settings": {"mpso": {"population": 30, "iterations": 20}, "mcs": {"population": 25, "iterations": 20},
                             "max_voltage": 24.0, "phi": 1.0, "reference": "1 m step at t = 1 s",
                             "eval_scenarios": [s[0] for s in EVAL_SCENARIOS],
