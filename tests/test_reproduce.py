@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 from killing import default_sigint
 
+from twsbr_gym.tuners.experiments.study import RL_PREFIXES
+
 ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs" / "results"
 
@@ -33,20 +35,24 @@ def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     doc = json.loads(out.stdout)
     folder = Path(doc["folder"])
+    want_figures = [p.name for p in DOCS.glob("rl-learning*.png")]
+    assert sorted(doc["files"]) == sorted(["report.md", "results.json", "results.csv", "timings.json",
+                                           "response_nominal.png", "response_paper.png", "convergence.png",
+                                           "pareto.png", *want_figures])
     for f in ("report.md", "results.json", "results.csv", "timings.json", "response_nominal.png",
-              "response_paper.png", "convergence.png", "pareto.png"):
+              "response_paper.png", "convergence.png", "pareto.png", *want_figures):
         assert (folder / f).exists(), f
     # Bit for bit on the machine that made them. Across CPUs the last bits of three pieces differ
     # (the LQR's LAPACK gain, pycma's eigendecompositions, numpy's SIMD power: to about 1e-13) and
-    # the PPO agents' float32 torch kernels (to about 1e-8): every number agrees to 1e-9, the PPO
+    # the RL agents' float32 torch kernels (to about 1e-8): every number agrees to 1e-9, the RL
     # rows' to 1e-6, and every count, verdict and key exactly.
     got, want = json.loads((folder / "results.json").read_text()), json.loads((DOCS / "results.json").read_text())
-    assert [d for d in _disagreements(got, want, 1e-9) if "ppo" not in d] == []
+    assert [d for d in _disagreements(got, want, 1e-9) if not any(a in d for a in RL_PREFIXES)] == []
     assert _disagreements(got, want, 1e-6) == []
     got_rows, want_rows = _csv(folder / "results.csv"), _csv(DOCS / "results.csv")
     assert [r[0] for r in got_rows] == [r[0] for r in want_rows]
     for g, w in zip(got_rows, want_rows, strict=True):
-        assert _disagreements(g, w, 1e-6 if str(w[0]).startswith("ppo") else 1e-9) == [], w[:2]
+        assert _disagreements(g, w, 1e-6 if str(w[0]).startswith(RL_PREFIXES) else 1e-9) == [], w[:2]
     report = (folder / "report.md").read_text().splitlines()
     checked = (DOCS / "report.md").read_text().splitlines()
     assert [line for line in report if "took" not in line and "per seed" not in line] == \

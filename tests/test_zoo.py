@@ -230,3 +230,25 @@ def test_rl_zoo3_trains_enjoys_and_records_an_agent_that_twsbr_judges(tmp_path):
     agent = SAC.load(tmp_path / "logs" / "sac" / "TWSBR-v0_1" / "TWSBR-v0.zip", device="cpu")
     assert (agent.num_timesteps, agent.batch_size, agent.learning_starts) == (500, 256, 100)
     assert agent._n_updates == 500 - 100  # one gradient step per env-step after the warm-up
+
+
+def test_a_run_from_a_zoo_file_resumes_from_its_checkpoint_with_the_file_s_values(tmp_path):
+    """The entry is part of the run's settings: a resume rebuilds the agent from the checkpoint with
+    the file's n_steps and learning rate, and ends where the uninterrupted run ended."""
+    import shutil
+
+    from twsbr_gym.tuners.rl_training import CHECKPOINT, load_checkpoint, train_agent
+
+    entry = {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "learning_rate": 1e-3, "n_envs": 1}
+    s = TrainingSettings(timesteps=192, eval_every=64, eval_episodes=2, seed=5, hyperparams=entry)
+    assert (s.n_envs, s.segment, s.steps) == (1, 64, 192)
+    quiet = {"log": lambda m: None, "progress_bar": False}
+    a = train_agent(s, tmp_path, **quiet)
+    state = load_checkpoint(tmp_path)
+    assert state["settings"]["hyperparams"] == entry and state["algorithm"]["num_timesteps"] == 128
+    (tmp_path / "b").mkdir()
+    shutil.copy(tmp_path / CHECKPOINT, tmp_path / "b" / CHECKPOINT)
+    b = train_agent(TrainingSettings(**state["settings"]), tmp_path / "b", resume=True, **quiet)
+    strip = [{k: v for k, v in c.items() if k != "seconds"} for c in a["curve"]]
+    assert strip == [{k: v for k, v in c.items() if k != "seconds"} for c in b["curve"]]
+    assert [c["timesteps"] for c in a["curve"]] == [64, 128, 192]

@@ -144,10 +144,10 @@ def seed_figures(results: dict[str, Any], folder: Path) -> dict[str, tuple[Any, 
     """The learning-curve figures of the study's RL agents over seeds: one per algorithm, and
     ``rl-learning.png`` comparing them (file name -> the arguments of `rl_seeds.learning_figure`)."""
     curves = _seed_curves(results)
-    out = {f"rl-learning-{algo.lower()}.png": ({algo: c}, folder / f"rl-learning-{algo.lower()}.png",
+    out = {f"rl-learning-{_slug(algo)}.png": ({algo: c}, folder / f"rl-learning-{_slug(algo)}.png",
                                                f"{algo} on TWSBR-v0's task distribution: held-out evaluations")
            for algo, c in curves.items()}
-    if curves:
+    if len(curves) > 1:
         out["rl-learning.png"] = (curves, folder / "rl-learning.png",
                                   f"{' and '.join(curves)} compared: held-out evaluations")
     return out
@@ -244,6 +244,11 @@ def _seed_rows(results: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict
     return rows, refs
 
 
+def _slug(group: str) -> str:
+    """A file name's part for an agent group (``PPO relative`` -> ``ppo-relative``)."""
+    return group.lower().replace(" ", "-")
+
+
 def _seed_curves(results: dict[str, Any]) -> dict[str, list[list[dict[str, Any]]]]:
     """Each algorithm's seeds' held-out curves (algorithms of two seeds or more)."""
     rows, _ = _seed_rows(results)
@@ -261,11 +266,12 @@ def _seed_table(results: dict[str, Any]) -> list[str]:
             "the run's, the kept (best held-out) model's in brackets; wall time on the machine that trained. The "
             "references' rest ISEs of the tuned SFSMC are the median over its seeds.", "",
             *rl_seeds.table_lines(rows, refs), "",
-            *[line for algo in curves for line in (f"![{algo} learning curves](rl-learning-{algo.lower()}.png)", "",
+            *[line for algo in curves for line in (f"![{algo} learning curves](rl-learning-{_slug(algo)}.png)", "",
               f"*{algo}: the held-out score and fall rate over env-steps, each seed (thin), the median (thick) and "
               "the interquartile range over seeds.*", "")],
-            "![learning curves compared](rl-learning.png)", "",
-            "*The algorithms' medians and interquartile ranges on one env-step axis (log scale).*", ""]
+            *(["![learning curves compared](rl-learning.png)", "",
+               "*The algorithms' medians and interquartile ranges on one env-step axis (log scale).*", ""]
+              if len(curves) > 1 else [])]
 
 
 def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list[str]:
