@@ -147,7 +147,7 @@ def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_a_point_per_upd
 def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_path, monkeypatch):
     """The sub-envs of a randomised run are seeded from PPO_ENV_SEED (apart from the judged draws),
     and the evaluation that picks the model is the held-out set of the same distribution, scored
-    ISE of the upright + 10 x fall rate."""
+    by the mean episode cost: ISE upright, 10 for a fall."""
     from stable_baselines3 import PPO
 
     from twsbr_gym.controllers.ppo import PPOPolicy
@@ -169,9 +169,12 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     held_out = evaluate_policy_batched(PPOPolicy(model), 12, seed=HELD_OUT_SEED, scenario="monte-carlo",
                                        reference="random", uncertainties=[Actuator(voltage_limit={"uniform": [12, 24]})])
     assert {k: v for k, v in result["best"].items() if k in held_out} == held_out
-    assert result["best"]["score"] == pytest.approx((held_out["ise_upright_mean"] or 0) + 10 * held_out["fall_rate"])
+    f = held_out["fall_rate"]
+    assert result["best"]["score"] == pytest.approx((1 - f) * (held_out["ise_upright_mean"] or 0) + 10 * f)
     assert robust_score({"ise_upright_mean": None, "fall_rate": 1.0}) == 10.0
-    assert robust_score({"ise_upright_mean": 0.5, "fall_rate": 0.25}) == 3.0
+    assert robust_score({"ise_upright_mean": 0.5, "fall_rate": 0.25}) == 0.75 * 0.5 + 2.5
+    # the SAC seed that kept its untrained weights: upright in 43 % at ISE 5.491 now beats falling always
+    assert robust_score({"ise_upright_mean": 5.491, "fall_rate": 0.57}) == pytest.approx(8.061, abs=1e-3) < 10.0
     assert seen == [5, PPO_ENV_SEED + 5 * 2**20]  # SB3 seeds it with the PPO seed; the run moves it
 
 

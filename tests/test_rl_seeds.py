@@ -59,7 +59,7 @@ def test_the_learning_figure_draws_the_median_and_the_interquartile_band_of_the_
 
 
 def test_a_training_record_is_read_only_from_a_train_rl_folder(tmp_path):
-    ev = {"timesteps": 4096, "score": 3.0, "fall_rate": 0.25, "balance": 0.75}
+    ev = {"timesteps": 4096, "score": 99.0, "fall_rate": 0.25, "balance": 0.75, "ise_upright_mean": 2.0}
     result = {"command": "train-rl", "algo": "sac", "settings": {"seed": 7, "scenario": "monte-carlo",
                                                                  "reference": "random", "observation": "relative"},
               "best": {**ev, "timesteps": 2048}, "final": ev, "curve": [{**ev, "timesteps": 2048}, ev], "seconds": 90.5}
@@ -70,6 +70,7 @@ def test_a_training_record_is_read_only_from_a_train_rl_folder(tmp_path):
         ("sac", 7, 4096, 2048, 90.5)
     assert record["observation"] == "relative" and record["mirror"] is False
     assert [c["timesteps"] for c in record["curve"]] == [2048, 4096]
+    assert record["curve"][1]["score"] == 0.75 * 2.0 + 10 * 0.25  # rescored by the mean episode cost
     assert training_record(tmp_path / "other.zip") is None  # not the folder's model.zip
     (tmp_path / "result.json").write_text(json.dumps({**result, "command": "evaluate"}))
     assert training_record(tmp_path / "model.zip") is None

@@ -19,8 +19,8 @@ Training on a task distribution (``scenario="monte-carlo"``, ``reference="random
 Monte-Carlo draw that ``twsbr evaluate`` judges), and the evaluation during training runs on a fixed held-out
 set of the same distribution
 ([`twsbr_gym.tuners.evaluation.HELD_OUT_SEED`][twsbr_gym.tuners.evaluation.HELD_OUT_SEED]); the best model is
-the one with the lowest ``ISE of the upright episodes + FALL_WEIGHT x fall rate`` there (the robust tuning's
-weight).
+the one with the lowest mean episode cost there (`robust_score`: an upright episode costs its ISE, a fall the
+robust tuning's ``FALL_WEIGHT``).
 
 Training is resumable: at the start of every rollout (after each PPO update; for SAC and TD3 every
 segment, between a gradient step and the next env-step) the whole training state - the model with
@@ -253,9 +253,13 @@ def _file_digest(path: str) -> str:
 
 
 def robust_score(ev: dict[str, Any]) -> float:
-    """``ISE of the upright episodes + FALL_WEIGHT x fall rate`` of one held-out evaluation (lower is
-    better; every episode fallen scores ``FALL_WEIGHT`` plus nothing)."""
-    return (ev["ise_upright_mean"] or 0.0) + FALL_WEIGHT * ev["fall_rate"]
+    """The mean cost of a held-out evaluation's episodes: an upright episode costs its ISE, a fall
+    ``FALL_WEIGHT``; ``(1 - fall rate) x ISE of the upright episodes + FALL_WEIGHT x fall rate``
+    (lower is better). Every episode fallen scores ``FALL_WEIGHT``, so a policy that always falls
+    never beats one that keeps some episodes upright at an ISE below it. (The earlier score added
+    the upright episodes' mean ISE unweighted: an agent upright in 43 % of the episodes at ISE 5.5
+    scored 11.2, worse than one that always fell, 10.0, and SAC kept its untrained weights.)"""
+    return (1.0 - ev["fall_rate"]) * (ev["ise_upright_mean"] or 0.0) + FALL_WEIGHT * ev["fall_rate"]
 
 
 def _better(a: dict[str, Any], b: dict[str, Any] | None, randomised: bool = False) -> bool:

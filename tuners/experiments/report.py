@@ -127,7 +127,8 @@ def _figures(folder: Path, results: dict[str, Any], extras: dict[str, Any]) -> N
         curves.append(("LQR", tr, offsets["lqr"][0]))
         curves.append(("SFSMC, paper's gains", tr, offsets["sfsmc-paper-mpso"][0]))
         for name, label in _ppo_rows(results):
-            curves.append((label, tr, offsets[name][0]))
+            if name not in (results.get("rl_training") or {}):  # the seeds' agents: Table 4 and its curves
+                curves.append((label, tr, offsets[name][0]))
         response_figure(curves, folder / fname, title=title)
     series, per_iter = {}, {}
     for c in results["configs"]:

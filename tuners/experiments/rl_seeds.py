@@ -4,7 +4,8 @@ curves of the held-out score with the median and interquartile range over seeds.
 
 An agent knows its training through the ``result.json`` that ``twsbr train-rl`` wrote beside its
 ``model.zip`` (`training_record`): the algorithm, seed, env-steps run, the step of the kept (best)
-model, the wall time and the held-out evaluations. ``twsbr evaluate`` stores that record with the
+model, the wall time and the held-out evaluations (scored by today's
+`twsbr_gym.tuners.rl_training.robust_score` from their fall rate and ISE). ``twsbr evaluate`` stores that record with the
 policy, so the leaderboard and the study read it from their own inputs.
 
 The table (`table_lines`) has one row per seed, then the algorithm's median row (each column's
@@ -45,8 +46,7 @@ def training_record(model: str | Path) -> dict[str, Any] | None:
             "reference": s.get("reference"), "observation": s.get("observation", "absolute"),
             "mirror": s.get("mirror", False), "env_steps": data["final"]["timesteps"],
             "best_steps": data["best"]["timesteps"], "seconds": data["seconds"],
-            "curve": [{"timesteps": c["timesteps"], "score": c["score"] if "score" in c else robust_score(c),
-                       "fall_rate": c["fall_rate"]}
+            "curve": [{"timesteps": c["timesteps"], "score": robust_score(c), "fall_rate": c["fall_rate"]}
                       for c in data["curve"]]}
 
 
@@ -115,8 +115,8 @@ def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str
 
 def learning_figure(curves: dict[str, list[list[dict[str, Any]]]], path: str | Path | None, title: str = "") -> Any:
     """Held-out evaluations over env-steps, per algorithm: each seed (thin), the median over seeds
-    (thick) and the interquartile range (band); the score (ISE of the upright episodes + 10 x fall
-    rate, lower is better; log scale) above, the fall rate below. ``curves`` maps an algorithm to
+    (thick) and the interquartile range (band); the score (the mean episode cost: the ISE of an
+    upright episode, 10 for a fall; lower is better; log scale) above, the fall rate below. ``curves`` maps an algorithm to
     its seeds' curves (``timesteps``, ``score``, ``fall_rate``), which share their evaluation steps."""
     from twsbr_gym.tuners.figures.plots import _finish, pyplot
 
@@ -138,7 +138,7 @@ def learning_figure(curves: dict[str, list[list[dict[str, Any]]]], path: str | P
             ax.fill_between(steps, q1, q3, color=colour, alpha=0.2, lw=0,
                             label=f"{algo}: interquartile range" if ax is a1 else None)
     a1.set_yscale("log")
-    a1.set_ylabel("held-out score\n(ISE upright [m^2 s] + 10 x falls)")
+    a1.set_ylabel("held-out score: mean episode cost\n(ISE [m^2 s] if upright, 10 if fallen)")
     a1.legend(fontsize=8, loc="upper right")
     a2.set_ylabel("held-out fall rate")
     a2.set_ylim(-0.02, 1.02)
