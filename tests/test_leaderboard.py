@@ -10,11 +10,13 @@ import numpy as np
 import pytest
 
 from twsbr_gym.cli.main import main
-from twsbr_gym.tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, table_lines
+from twsbr_gym.tuners.experiments.rl_seeds import group_name, groups, median_seed
+from twsbr_gym.tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, seed_section, table_lines
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ["docs/results/leaderboard/built-ins/result.json", "docs/results/leaderboard/mpc/result.json",
-           "docs/results/leaderboard/full-state/result.json"]
+           "docs/results/leaderboard/full-state/result.json", "docs/results/leaderboard/rl-ppo/result.json",
+           "docs/results/leaderboard/rl-sac/result.json"]
 PAGE = ROOT / "docs" / "leaderboard.md"
 FIGURE = "docs/results/leaderboard.png"
 
@@ -42,7 +44,8 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     by = {r["policy"]: r for r in rows}
     assert set(by) == {"LQR (default)", "SFSMC (default)", "SMC decoupled (default)", "PPO (results/ppo-model.zip)",
                        "PPO (results/ppo-robust-model.zip)", "full-state feedback (full-state-tune/result.json)",
-                       "MPC (default)"}
+                       "MPC (default)", "PPO (ppo-mirror-seed0/model.zip)",
+                       *(f"{a.upper()} ({a}-seed{k}/model.zip)" for a in ("ppo", "sac") for k in range(3))}
     # the presets' falls on these draws, pinned since they were tuned (docs/robustness.md)
     assert [round(by[k]["fall_rate"] * 1000) for k in ("LQR (default)", "SFSMC (default)",
                                                         "SMC decoupled (default)")] == [291, 164, 174]
@@ -66,6 +69,31 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     readme, page = (ROOT / "README.md").read_text(), PAGE.read_text()
     assert all(line in readme for line in table_lines(rows))  # the README shows the table, the page both
     assert all(line in page for line in table_lines(rows) + band_lines(rows, shared))
+
+
+def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_references():
+    """Three seeds of PPO and of SAC, their training records carried by evaluate; PPO's median seed
+    falls no more often than the LQR (the falls pinned as the evaluate run printed them)."""
+    rows, _ = read_rows([ROOT / r for r in RESULTS])
+    by = {r["policy"]: r for r in rows}
+    g = groups(rows)
+    assert list(g) == ["PPO relative", "SAC relative"]
+    ppo, sac = g["PPO relative"], g["SAC relative"]
+    assert [r["training"]["seed"] for r in ppo] == [0, 1, 2] == [r["training"]["seed"] for r in sac]
+    assert [round(r["fall_rate"] * 1000) for r in ppo] == [154, 151, 155]
+    assert [r["training"]["env_steps"] for r in ppo] == [1_015_808] * 3
+    assert [r["training"]["env_steps"] for r in sac] == [100_000] * 3
+    assert median_seed(ppo)["training"]["seed"] == 0 and median_seed(ppo)["fall_rate"] <= by["LQR (default)"]["fall_rate"]
+    assert by["PPO (ppo-mirror-seed0/model.zip)"]["training"]["mirror"] is True  # one seed: not a group
+    lines = seed_section(rows)
+    assert lines[-3].startswith("| LQR (default) | - | 0.291 [0.264, 0.320] |")
+    assert lines[-2].startswith("| SFSMC (default) | - | 0.164 [0.142, 0.188] |")
+    assert any(line.startswith("| **PPO relative median** | 0 (median seed) | **0.154** [0.133, 0.178] |")
+               for line in lines)
+    page, readme = PAGE.read_text(), (ROOT / "README.md").read_text()
+    assert all(line in page for line in lines)
+    summary = [line for line in lines if line.startswith("| **") or "(default) | - |" in line]
+    assert len(summary) == 4 and all(line in readme for line in summary)  # the README: the medians and references
 
 
 def _result(draws: int = 4, seed: int = 0, fall: float = 0.25, per_step: float | None = 1.5e-6) -> dict:
@@ -120,7 +148,10 @@ def test_the_figure_draws_each_row_with_its_interval_and_is_never_written_over_a
     bars = [c.get_segments()[0][:, 0] for c in ax.collections if c.get_segments()]
     np.testing.assert_allclose(bars, [by[r["policy"]]["fall_rate_ci95"] for r in rows])  # Wilson, row by row
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert labels[:len(rows)] == [r["policy"] for r in rows] and len(labels) == len(rows) + 3  # + -1 m, 2 floors
+    # one entry a row, but one for each RL group's seeds; + the -1 m marker and the two floors
+    names = list(dict.fromkeys(group_name(r["training"]) if r.get("training") else r["policy"] for r in rows))
+    assert labels[:len(names)] == names and len(labels) == len(names) + 3
+    assert "PPO relative" in names and "SAC relative" in names and len(names) == len(rows) - 4
     (tmp_path / "r.json").write_text(json.dumps(_result()))
     foreign = tmp_path / "plot.png"
     foreign.write_bytes(b"\x89PNG not mine")

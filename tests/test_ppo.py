@@ -174,7 +174,8 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     assert robust_score({"ise_upright_mean": None, "fall_rate": 1.0}) == 10.0
     assert robust_score({"ise_upright_mean": 0.5, "fall_rate": 0.25}) == 0.75 * 0.5 + 2.5
     # the SAC seed that kept its untrained weights: upright in 43 % at ISE 5.491 now beats falling always
-    assert robust_score({"ise_upright_mean": 5.491, "fall_rate": 0.57}) == pytest.approx(8.061, abs=1e-3) < 10.0
+    kept = robust_score({"ise_upright_mean": 5.491, "fall_rate": 0.57})
+    assert kept == pytest.approx(0.43 * 5.491 + 5.7) and kept < robust_score({"ise_upright_mean": None, "fall_rate": 1.0})
     assert seen == [5, PPO_ENV_SEED + 5 * 2**20]  # SB3 seeds it with the PPO seed; the run moves it
 
 

@@ -31,7 +31,7 @@ def test_reproduce_needs_a_ppo_choice_and_valid_seeds(tmp_path):
 def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
     meta = json.loads((DOCS / "command.json").read_text())
     extra = meta["args"]
-    out = run(tmp_path / "r", *extra)
+    out = run(tmp_path / "r", *extra, "--executor", "process", "--workers", "2")  # the same bits on any executor (a test)
     assert out.returncode == 0, out.stderr[-2000:]
     doc = json.loads(out.stdout)
     folder = Path(doc["folder"])

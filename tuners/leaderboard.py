@@ -124,11 +124,11 @@ def band_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
 def pareto_points(rows: list[Row]) -> list[Any]:
     """The rows as points of
     [`twsbr_gym.tuners.figures.plots.pareto_figure`][twsbr_gym.tuners.figures.plots.pareto_figure], each its
-    own colour."""
+    own colour, but the seeds of one RL group share theirs (`rl_seeds.group_name`)."""
     from twsbr_gym.tuners.figures.plots import ParetoPoint
 
     return [ParetoPoint(r["policy"], r["fall_rate"], tuple(r["fall_rate_ci95"]), r["ise_step"], r["ise_back"],
-                        r["policy"]) for r in rows]
+                        rl_seeds.group_name(r["training"]) if r.get("training") else r["policy"]) for r in rows]
 
 
 FIGURE_SOFTWARE = "twsbr leaderboard"

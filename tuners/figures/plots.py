@@ -232,9 +232,10 @@ def pareto_figure(points: Sequence[ParetoPoint], floors: dict[str, float], path:
     draws``) as a vertical line; the ISE axis is logarithmic (a fragile or one-sided tuning lies a
     decade above the rest)."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(9, 5.5))
+    fig, ax = plt.subplots(figsize=(11.5, 5.5))
     groups = list(dict.fromkeys(p.group for p in points))
-    colours = dict(zip(groups, plt.get_cmap("tab10").colors, strict=False))
+    palette = plt.get_cmap("tab10" if len(groups) <= 10 else "tab20").colors
+    colours = {g: palette[i % len(palette)] for i, g in enumerate(groups)}  # more than 20 groups: colours repeat
     for p in points:
         colour, shape = colours[p.group], PARETO_SHAPES.get(p.kind, "s")
         size = 12 if shape == "*" else 7
@@ -264,5 +265,5 @@ def pareto_figure(points: Sequence[ParetoPoint], floors: dict[str, float], path:
     ax.yaxis.set_major_formatter(FormatStrFormatter("%g"))
     ax.yaxis.set_minor_formatter(FormatStrFormatter("%g"))
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(handles=handles, fontsize=8, loc="best")
-    return _finish(fig, path, title)
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    return _finish(fig, path, title)  # the legend beside the axes: it hides no point
