@@ -31,7 +31,7 @@ from twsbr_gym.tuners.evaluation import (
     draw_rows,
     evaluation_draw_seeds,
     monte_carlo_tasks,
-    nominal_ise,
+    nominal_episodes,
     run_mc_task,
     strip_timings,
     summarize_mc,
@@ -154,11 +154,13 @@ def evaluate(ctx: typer.Context,
         evaluation_draw_seeds(seed, monte_carlo)  # refuses a bad --seed before any folder exists
         refs = _policies(list(controller or []), list(params or []), variant)
         # the nominal episodes first: a policy that cannot act is refused before any folder exists
-        nominal = {ref.label: nominal_ise(ref.build(), ref.label) for ref, _ in refs}
+        episodes = {ref.label: nominal_episodes(ref.build(), ref.label) for ref, _ in refs}
+        nominal = {label: {k: e["ise"] for k, e in ep.items()} for label, ep in episodes.items()}
+        nominal_fell = {label: {k: e["fell"] for k, e in ep.items()} for label, ep in episodes.items()}
         plan = {"schema_version": 1, "command": "evaluate", "command_line": command_line(),
                 "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor},
                 "policies": [{**r.to_dict(), "source": src, "training": training_record(r.model) if r.model else None}
-                             for r, src in refs], "nominal_ise": nominal}
+                             for r, src in refs], "nominal_ise": nominal, "nominal_fell": nominal_fell}
         folder = run_folder("evaluate", out)
         write_json(folder / PLAN, plan)
     settings = plan["settings"]
@@ -181,7 +183,8 @@ def evaluate(ctx: typer.Context,
     nominal = plan["nominal_ise"]
     summary = summarize_mc(results, timing=True)
     for label, ise in nominal.items():
-        summary["policies"][label]["nominal_ise"] = ise
+        summary["policies"][label]["nominal_ise"] = ise  # up to a fall: nominal_fell says which fell
+        summary["policies"][label]["nominal_fell"] = plan.get("nominal_fell", {}).get(label, dict.fromkeys(ise, False))
     rows = draw_rows(results)
     with io.StringIO(newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))

@@ -90,6 +90,7 @@ def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_re
     assert lines[-2].startswith("| SFSMC (default) | - | 0.164 [0.142, 0.188] |")
     assert any(line.startswith("| **PPO relative median** | 0 (median seed) | **0.154** [0.133, 0.178] |")
                for line in lines)
+    assert "| SAC relative | 2 | 1.000 [0.996, 1.000] | 1.000 | fell | fell | fell |" in "\n".join(lines)
     page, readme = PAGE.read_text(), (ROOT / "README.md").read_text()
     assert all(line in page for line in lines)
     summary = [line for line in lines if line.startswith("| **") or "(default) | - |" in line]
@@ -111,6 +112,30 @@ def test_a_row_shows_each_figure_in_its_column(tmp_path):
     assert table_lines(rows)[2:] == ["| mine | 0.250 [0.100, 0.400] | 0.333 | 0.000 | 0.250 | 0.500 | 1.2346 | 4.0000 | "
                                      "2.0000 | 3.0000 | 1.50 | 1 |",
                                      "", "1. `twsbr evaluate --controller a|b`"]
+
+
+def test_a_nominal_episode_that_fell_shows_fell_not_its_ise_and_no_point(tmp_path):
+    """The ISE up to a fall is small and would rank a falling policy first: the row says fell, the
+    plot leaves a fallen +1 m step out and a fallen -1 m step without its hollow marker."""
+    fell = _result()
+    fell["policies"] = [{"label": "mine"}, {"label": "faller"}]
+    s = fell["summary"]["policies"]
+    s["faller"] = {**s["mine"], "nominal_fell": {"+1 m from theta0 = 0.1": False, "+1 m from rest": True,
+                                                  "-1 m from rest": False, "-1 m from theta0 = 0.1": True}}
+    s["other"] = {**s["mine"], "nominal_fell": dict.fromkeys(s["mine"]["nominal_ise"], True)}
+    fell["policies"].append({"label": "other"})
+    (tmp_path / "r.json").write_text(json.dumps(fell))
+    rows, _ = read_rows([tmp_path / "r.json"])
+    by = {r["policy"]: r for r in rows}
+    lines = {line.split(" | ")[0][2:]: line for line in table_lines(rows)[2:5]}
+    assert "| 1.2346 | fell | fell | 3.0000 |" in lines["faller"]
+    assert "| 1.2346 | 4.0000 | 2.0000 | 3.0000 |" in lines["mine"]  # no nominal_fell (an older file): none fell
+    assert "| fell | fell | fell | fell |" in lines["other"]
+    from twsbr_gym.tuners.leaderboard import pareto_points
+
+    points = {p.label: p for p in pareto_points(rows)}
+    assert set(points) == {"mine", "faller"} and points["faller"].ise_back is None and points["mine"].ise_back == 4.0
+    assert by["other"]["ise_step"] == float("inf")
 
 
 @pytest.mark.parametrize(("files", "message"), [
@@ -146,7 +171,9 @@ def test_the_figure_draws_each_row_with_its_interval_and_is_never_written_over_a
     ax = figure(rows, shared).axes[0]
     by = {r["policy"]: r for r in rows}
     bars = [c.get_segments()[0][:, 0] for c in ax.collections if c.get_segments()]
-    np.testing.assert_allclose(bars, [by[r["policy"]]["fall_rate_ci95"] for r in rows])  # Wilson, row by row
+    shown = [r for r in rows if np.isfinite(r["ise_step"])]  # SAC seed 2's +1 m step fell: no point
+    assert len(shown) == len(rows) - 1
+    np.testing.assert_allclose(bars, [by[r["policy"]]["fall_rate_ci95"] for r in shown])  # Wilson, row by row
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     # one entry a row, but one for each RL group's seeds; + the -1 m marker and the two floors
     names = list(dict.fromkeys(group_name(r["training"]) if r.get("training") else r["policy"] for r in rows))

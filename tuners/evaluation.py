@@ -36,8 +36,8 @@ from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, m
 from twsbr_gym.task import EnvConfig
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
-           "PolicyRef", "NOMINAL", "nominal_ise", "monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "summarize_mc",
-           "draw_rows", "strip_timings",
+           "PolicyRef", "NOMINAL", "nominal_episodes", "nominal_ise", "monte_carlo_tasks", "run_mc_task", "run_mc_chunk",
+           "summarize_mc", "draw_rows", "strip_timings",
            "evaluation_draw_seeds", "training_draw_seeds", "PPO_ENV_SEED", "HELD_OUT_SEED",
            "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
            "MAX_DRAW_SEED"]
@@ -119,17 +119,27 @@ step from rest and from the same lean (a tuning that uses the lean shows as the 
 first and the last)."""
 
 
-def nominal_ise(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
-                max_voltage: float = 24.0) -> dict[str, float]:
-    """The ISEs [m^2 s] of the four `NOMINAL` episodes, the policy's actions checked as on
-    the suite (``checked`` False: taken as the env takes them, for the tuners' own laws)."""
+def nominal_episodes(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
+                     max_voltage: float = 24.0) -> dict[str, dict[str, Any]]:
+    """The four `NOMINAL` episodes' ``ise`` [m^2 s] (up to a fall) and whether each ``fell``, the
+    policy's actions checked as on the suite (``checked`` False: taken as the env takes them, for
+    the tuners' own laws)."""
     acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
     _, rows = benchmark_episodes(acting, max_voltage)
     env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0},
                            max_voltage=max_voltage)
     back = metrics.summarize(rollout(acting, env, options={"state": [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0]]}))
-    return {NOMINAL[0]: float(rows["theta0=0.1"]["ise"]), NOMINAL[1]: float(rows["rest"]["ise"]),
-            NOMINAL[2]: float(back["ise"][0]), NOMINAL[3]: float(back["ise"][1])}
+    return {NOMINAL[0]: {"ise": float(rows["theta0=0.1"]["ise"]), "fell": bool(rows["theta0=0.1"]["fell"])},
+            NOMINAL[1]: {"ise": float(rows["rest"]["ise"]), "fell": bool(rows["rest"]["fell"])},
+            NOMINAL[2]: {"ise": float(back["ise"][0]), "fell": bool(back["fell"][0])},
+            NOMINAL[3]: {"ise": float(back["ise"][1]), "fell": bool(back["fell"][1])}}
+
+
+def nominal_ise(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
+                max_voltage: float = 24.0) -> dict[str, float]:
+    """The ISEs [m^2 s] of the four `NOMINAL` episodes (`nominal_episodes`; an episode that fell
+    counts up to its fall)."""
+    return {k: v["ise"] for k, v in nominal_episodes(policy, label, checked, max_voltage).items()}
 
 
 def succeeded(fell: Any, final_error: Any) -> bool:

@@ -3,7 +3,7 @@
 Each row is one policy of one ``result.json``: its fall rate with the Wilson 95 % interval, the
 fall rate on the survivable and on the causally survivable draws, both floors (the share of draws
 no controller with the voltage limit survives, and no controller that answers one period late),
-the ISE [m^2 s] of the +1 m and -1 m steps from theta0 = 0.1 and of the -1 m step from rest,
+the ISE [m^2 s] of the +1 m and -1 m steps from theta0 = 0.1 and from rest (``fell`` for an episode that fell),
 the policy's own wall time per env-step, and the command that made the file (numbered below the
 table). Rows are ordered by fall rate, then by the +1 m ISE. Files judged on other draws (another count or seed)
 are refused: a leaderboard compares policies on the same draws or not at all.
@@ -68,6 +68,8 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
                                              f"others {shared['draws']} of seed {shared['seed']}: one leaderboard, "
                                              "one set of draws")
         for ref, s in pairs:
+            fell = s.get("nominal_fell") or {}  # an episode that fell has no ISE to rank (older files: none fell)
+            s = {**s, "nominal_ise": {k: math.inf if fell.get(k) else v for k, v in s["nominal_ise"].items()}}
             rows.append({"policy": ref["label"], "fall_rate": s["fall_rate"], "fall_rate_ci95": s["fall_rate_ci95"],
                          "fall_rate_survivable": s["fall_rate_survivable"], "floor": data["summary"]["floor"],
                          "fall_rate_causal_survivable": s["fall_rate_causal_survivable"],
@@ -94,7 +96,7 @@ def commands(rows: list[Row]) -> list[str]:
 def table_lines(rows: list[Row]) -> list[str]:
     """The Markdown table of the rows, then the numbered commands that made them (the table's
     ``run`` column)."""
-    runs = commands(rows)
+    runs, cell = commands(rows), rl_seeds.ise_cell
     lines = ["| policy | falls [95 % CI] | on survivable draws | on causally survivable | floor | causal floor "
              "| ISE +1 m | ISE -1 m | ISE +1 m from rest | ISE -1 m from rest | us per env-step | run |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -102,7 +104,8 @@ def table_lines(rows: list[Row]) -> list[str]:
         lo, hi = r["fall_rate_ci95"]
         lines.append(f"| {r['policy']} | {r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_survivable']:.3f} "
                      f"| {r['fall_rate_causal_survivable']:.3f} | {r['floor']:.3f} | {r['floor_causal']:.3f} "
-                     f"| {r['ise_step']:.4f} | {r['ise_back']:.4f} | {r['ise_step_rest']:.4f} | {r['ise_back_rest']:.4f} "
+                     f"| {cell(r['ise_step'])} | {cell(r['ise_back'])} | {cell(r['ise_step_rest'])} "
+                     f"| {cell(r['ise_back_rest'])} "
                      f"| {_us(r['seconds_per_step'])} | {runs.index(r['command']) + 1} |")
     return [*lines, "", *(f"{k}. `{c}`" for k, c in enumerate(runs, 1))]
 
@@ -124,11 +127,14 @@ def band_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
 def pareto_points(rows: list[Row]) -> list[Any]:
     """The rows as points of
     [`twsbr_gym.tuners.figures.plots.pareto_figure`][twsbr_gym.tuners.figures.plots.pareto_figure], each its
-    own colour, but the seeds of one RL group share theirs (`rl_seeds.group_name`)."""
+    own colour, but the seeds of one RL group share theirs (`rl_seeds.group_name`); a row whose +1 m
+    step fell is left out, a -1 m step that fell has no hollow marker."""
     from twsbr_gym.tuners.figures.plots import ParetoPoint
 
-    return [ParetoPoint(r["policy"], r["fall_rate"], tuple(r["fall_rate_ci95"]), r["ise_step"], r["ise_back"],
-                        rl_seeds.group_name(r["training"]) if r.get("training") else r["policy"]) for r in rows]
+    return [ParetoPoint(r["policy"], r["fall_rate"], tuple(r["fall_rate_ci95"]), r["ise_step"],
+                        r["ise_back"] if math.isfinite(r["ise_back"]) else None,
+                        rl_seeds.group_name(r["training"]) if r.get("training") else r["policy"])
+            for r in rows if math.isfinite(r["ise_step"])]  # a +1 m step that fell has no point (the table says)
 
 
 FIGURE_SOFTWARE = "twsbr leaderboard"

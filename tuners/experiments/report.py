@@ -223,7 +223,7 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
 
 def _seed_rows(results: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """The RL models with a training record as `rl_seeds` rows, and the reference rows (the
-    untuned LQR; the Monte-Carlo-tuned SFSMC's best seed, whose rest ISEs are the median over its
+    untuned LQR; each Monte-Carlo-tuned SFSMC's best seed, whose rest ISEs are the median over its
     seeds)."""
     base, training = results.get("monte_carlo_baselines") or {}, results.get("rl_training") or {}
 
@@ -239,7 +239,7 @@ def _seed_rows(results: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict
     rows = [row(label, base[key], key) for key, label in _ppo_rows(results) if key in training and key in base]
     refs = [row("LQR (untuned)", base["lqr"], "lqr")] if "lqr" in base else []
     for c in results["configs"]:
-        if c["controller"] == "sfsmc" and c["objective"] == "monte-carlo" and c["role"] == "main" and "monte_carlo" in c:
+        if c["controller"] == "sfsmc" and c["objective"] == "monte-carlo" and "monte_carlo" in c:
             i = c["seeds"].index(c["best_seed"])
             refs.append(row(f"{c['label']} (best seed)", c["monte_carlo"]["best_seed"], c["key"], c["benchmark_ise"][i]))
     return rows, refs

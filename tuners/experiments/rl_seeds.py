@@ -24,7 +24,8 @@ import numpy as np
 from twsbr_gym.tuners.rl_training import robust_score
 from twsbr_gym.tuners.runtime.files import read_json
 
-__all__ = ["training_record", "group_name", "groups", "median_seed", "table_lines", "learning_figure", "TRAINING_COMMANDS"]
+__all__ = ["training_record", "ise_cell", "group_name", "groups", "median_seed", "table_lines", "learning_figure",
+           "TRAINING_COMMANDS"]
 TRAINING_COMMANDS = ("train-rl", "train-ppo")
 Row = dict[str, Any]
 
@@ -74,15 +75,15 @@ def median_seed(rows: Sequence[Row]) -> Row:
     return ranked[(len(ranked) - 1) // 2]
 
 
-def _ise(value: float | None) -> str:
+def ise_cell(value: float | None) -> str:
     """An ISE cell: ``fell`` for an episode that fell (an infinite ISE), ``-`` for none."""
     return "-" if value is None else "fell" if not np.isfinite(value) else f"{value:.4f}"
 
 
 def _cells(r: Row) -> str:
     lo, hi = r["fall_rate_ci95"]
-    return (f"{r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_survivable']:.3f} | {_ise(r['ise_step'])} "
-            f"| {_ise(r['ise_step_rest'])} | {_ise(r['ise_back_rest'])}")
+    return (f"{r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_survivable']:.3f} | {ise_cell(r['ise_step'])} "
+            f"| {ise_cell(r['ise_step_rest'])} | {ise_cell(r['ise_back_rest'])}")
 
 
 def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str]:
@@ -103,8 +104,8 @@ def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str
 
         train = [r["training"] for r in members]
         lines.append(f"| **{algo} median** | {mid['training']['seed']} (median seed) | **{med('fall_rate'):.3f}** "
-                     f"[{lo:.3f}, {hi:.3f}] | {med('fall_rate_survivable'):.3f} | {_ise(med('ise_step'))} "
-                     f"| {_ise(med('ise_step_rest'))} | {_ise(med('ise_back_rest'))} "
+                     f"[{lo:.3f}, {hi:.3f}] | {med('fall_rate_survivable'):.3f} | {ise_cell(med('ise_step'))} "
+                     f"| {ise_cell(med('ise_step_rest'))} | {ise_cell(med('ise_back_rest'))} "
                      f"| {int(np.median([t['env_steps'] for t in train])):,} "
                      f"({int(np.median([t['best_steps'] for t in train])):,}) "
                      f"| {np.median([t['seconds'] for t in train]) / 60:.1f} min |")
