@@ -161,7 +161,7 @@ def test_the_checked_in_matrix_is_what_the_checked_in_controllers_score():
     results = json.loads((DOCS / "results.json").read_text())
     evaluation, _ = evaluate_parts(_checked_in_parts(results) + baseline_parts())
     matrix = json.loads(json.dumps(robustness_matrix(evaluation)))  # as results.json holds it
-    checked = {label: row for label, row in results["robustness"].items() if not label.startswith("ppo")}
+    checked = {label: row for label, row in results["robustness"].items() if not label.startswith(RL_PREFIXES)}
     assert sorted(matrix) == sorted(checked) and len(matrix) == 25
     # Bit for bit on the machine that made it; across CPUs two pieces differ in their last bits,
     # so the matrix agrees to about 1e-14 there: the LQR's gain (a Riccati solution from LAPACK,

@@ -141,3 +141,20 @@ def test_the_docs_lqr_falls_where_twsbr_evaluate_says_the_preset_falls_on_1000_d
         judged = [row["fell"] == "True" for row in csv.DictReader(fh)]
     assert [r["fell"] for r in mine.policies["my LQR"].rows] == judged
     assert [r["fell"] for r in mine.policies["lqr"].rows] == judged and sum(judged) == 291
+
+
+def test_a_policy_that_falls_on_the_nominal_steps_shows_fell_not_an_ise():
+    """A policy that does nothing falls from the 0.1 rad lean (and stays at the unstable upright
+    from rest, untouched): its ISE up to the fall is small (it would look better than the LQR),
+    so the table says fell and nominal_fell says which."""
+    import numpy as np
+
+    result = evaluate({"idle": lambda obs: np.zeros(len(obs)), "lqr": "lqr"}, draws=4, seed=0)
+    idle, lqr = result.policies["idle"], result.policies["lqr"]
+    assert idle.nominal_fell == {NOMINAL[0]: True, NOMINAL[1]: False, NOMINAL[2]: False, NOMINAL[3]: True}
+    assert not any(lqr.nominal_fell.values())
+    assert idle.nominal_ise[NOMINAL[1]] == pytest.approx(9.0, abs=0.02)  # 1 m off for 9 s, upright
+    assert idle.nominal_ise[NOMINAL[0]] < lqr.nominal_ise[NOMINAL[0]]  # the ISE up to its fall
+    rows = {line.split()[0]: line for line in result.table().splitlines()[2:]}
+    assert rows["idle"].split()[-2:] == ["fell", "fell"] and rows["lqr"].split()[-1] == f"{lqr.nominal_ise[NOMINAL[3]]:.4f}"
+    assert json.loads(result.to_json())["policies"]["idle"]["nominal_fell"][NOMINAL[3]] is True

@@ -196,7 +196,7 @@ def test_a_train_rl_folder_s_model_is_labelled_by_its_algorithm_seed_and_observa
         folder.mkdir()
         (folder / "model.zip").write_bytes(b"")
         s = {"seed": 0, "observation": "absolute", "mirror": False, **settings}
-        ev = {"timesteps": 10, "score": 1.0, "fall_rate": 0.5}
+        ev = {"timesteps": 10, "score": 1.0, "fall_rate": 0.5, "ise_upright_mean": 2.0}
         (folder / "result.json").write_text(json.dumps({"command": command, "algo": s.pop("algo", "ppo"), "settings": s,
                                                         "final": ev, "best": ev, "curve": [ev], "seconds": 1.0}))
         return str(folder / "model.zip")

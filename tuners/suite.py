@@ -26,7 +26,7 @@ from typing import Any
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user import action_function
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.tuners.evaluation import NOMINAL, nominal_ise, run_mc_chunk, summarize_mc
+from twsbr_gym.tuners.evaluation import NOMINAL, nominal_episodes, run_mc_chunk, summarize_mc
 
 __all__ = ["evaluate", "SuiteResult", "PolicyResult", "as_policy", "policy_result", "NOMINAL"]
 
@@ -65,6 +65,8 @@ class PolicyResult:
     nominal_ise: dict[str, float]
     seconds_per_step: float
     rows: list[dict[str, Any]] = field(repr=False)
+    nominal_fell: dict[str, bool] = field(default_factory=dict)
+    """Which `NOMINAL` episodes fell (their ISE counts up to the fall)."""
 
 
 @dataclass
@@ -101,9 +103,14 @@ class SuiteResult:
             ise = p.ise_upright["median"]
             ci = f"{lo:.3f}-{hi:.3f}"
             lines.append(f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} "
-                         f"{ise if ise is not None else float('nan'):11.4f} {p.nominal_ise[NOMINAL[0]]:7.4f} "
-                         f"{p.nominal_ise[NOMINAL[3]]:7.4f}")
+                         f"{ise if ise is not None else float('nan'):11.4f} {_nominal(p, NOMINAL[0])} "
+                         f"{_nominal(p, NOMINAL[3])}")
         return "\n".join(lines)
+
+
+def _nominal(p: PolicyResult, episode: str) -> str:
+    """A nominal ISE for the table: ``fell`` where the episode fell."""
+    return f"{'fell':>7s}" if p.nominal_fell.get(episode) else f"{p.nominal_ise[episode]:7.4f}"
 
 
 def _none_for_nan(value: Any) -> Any:
@@ -119,17 +126,18 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise InvalidArgument(name, f"must be an integer >= 1, got {value!r}")
     built = {label: as_policy(p, label) for label, p in named.items()}
-    nominal = {label: nominal_ise(p, label) for label, p in built.items()}  # first: a policy that cannot act
+    nominal = {label: nominal_episodes(p, label) for label, p in built.items()}  # first: a policy that cannot act
     results = [run_mc_chunk(list(built.items()), seed, start, min(chunk, draws - start))
                for start in range(0, draws, chunk)]
     summary = summarize_mc(results, timing=True)
-    out = {label: policy_result(label, summary["policies"][label], nominal[label], results) for label in built}
+    out = {label: policy_result(label, summary["policies"][label], {k: e["ise"] for k, e in nominal[label].items()},
+                                results, {k: e["fell"] for k, e in nominal[label].items()}) for label in built}
     return SuiteResult(draws, seed, summary["floor"], summary["floor_causal"], summary["bands"], summary["band_draws"],
                        out)
 
 
 def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float],
-                  results: list[dict[str, Any]]) -> PolicyResult:
+                  results: list[dict[str, Any]], nominal_fell: dict[str, bool] | None = None) -> PolicyResult:
     """One policy's `PolicyResult` from its entry of
     [`twsbr_gym.tuners.evaluation.summarize_mc`][twsbr_gym.tuners.evaluation.summarize_mc] (with timing), its
     nominal ISEs and the chunks' results (``twsbr evaluate`` builds its own the same way)."""
@@ -140,7 +148,7 @@ def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float]
     return PolicyResult(label, summary["falls"], summary["fall_rate"], summary["fall_rate_ci95"],
                         summary["fall_rate_survivable"], summary["fall_rate_causal_survivable"], summary["band_falls"],
                         summary["falls_recoverable_at_onset"], summary["ise_upright"], nominal,
-                        math.nan if per_step is None else per_step, rows)
+                        math.nan if per_step is None else per_step, rows, dict(nominal_fell or {}))
 
 
 def _label(policy: Any, i: int) -> str:
