@@ -33,6 +33,7 @@ from twsbr_gym.tuners.evaluation import (
     monte_carlo_tasks,
     nominal_episodes,
     run_mc_task,
+    split_nominal,
     strip_timings,
     summarize_mc,
 )
@@ -154,9 +155,9 @@ def evaluate(ctx: typer.Context,
         evaluation_draw_seeds(seed, monte_carlo)  # refuses a bad --seed before any folder exists
         refs = _policies(list(controller or []), list(params or []), variant)
         # the nominal episodes first: a policy that cannot act is refused before any folder exists
-        episodes = {ref.label: nominal_episodes(ref.build(), ref.label) for ref, _ in refs}
-        nominal = {label: {k: e["ise"] for k, e in ep.items()} for label, ep in episodes.items()}
-        nominal_fell = {label: {k: e["fell"] for k, e in ep.items()} for label, ep in episodes.items()}
+        split = {ref.label: split_nominal(nominal_episodes(ref.build(), ref.label)) for ref, _ in refs}
+        nominal = {label: ise for label, (ise, _) in split.items()}
+        nominal_fell = {label: fell for label, (_, fell) in split.items()}
         plan = {"schema_version": 1, "command": "evaluate", "command_line": command_line(),
                 "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor},
                 "policies": [{**r.to_dict(), "source": src, "training": training_record(r.model) if r.model else None}

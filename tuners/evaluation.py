@@ -36,8 +36,8 @@ from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, m
 from twsbr_gym.task import EnvConfig
 
 __all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
-           "PolicyRef", "NOMINAL", "nominal_episodes", "nominal_ise", "monte_carlo_tasks", "run_mc_task", "run_mc_chunk",
-           "summarize_mc", "draw_rows", "strip_timings",
+           "PolicyRef", "NOMINAL", "nominal_episodes", "nominal_ise", "split_nominal", "monte_carlo_tasks", "run_mc_task",
+           "run_mc_chunk", "summarize_mc", "draw_rows", "strip_timings",
            "evaluation_draw_seeds", "training_draw_seeds", "PPO_ENV_SEED", "HELD_OUT_SEED",
            "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
            "MAX_DRAW_SEED"]
@@ -129,17 +129,21 @@ def nominal_episodes(policy: RolloutPolicy, label: str = "policy", checked: bool
     env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0},
                            max_voltage=max_voltage)
     back = metrics.summarize(rollout(acting, env, options={"state": [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0]]}))
-    return {NOMINAL[0]: {"ise": float(rows["theta0=0.1"]["ise"]), "fell": bool(rows["theta0=0.1"]["fell"])},
-            NOMINAL[1]: {"ise": float(rows["rest"]["ise"]), "fell": bool(rows["rest"]["fell"])},
-            NOMINAL[2]: {"ise": float(back["ise"][0]), "fell": bool(back["fell"][0])},
-            NOMINAL[3]: {"ise": float(back["ise"][1]), "fell": bool(back["fell"][1])}}
+    found = [(rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]), (rows["rest"]["ise"], rows["rest"]["fell"]),
+             (back["ise"][0], back["fell"][0]), (back["ise"][1], back["fell"][1])]
+    return {name: {"ise": float(ise), "fell": bool(fell)} for name, (ise, fell) in zip(NOMINAL, found, strict=True)}
+
+
+def split_nominal(episodes: dict[str, dict[str, Any]]) -> tuple[dict[str, float], dict[str, bool]]:
+    """`nominal_episodes` as the results store it: the ISEs and, apart, which episodes fell."""
+    return {k: e["ise"] for k, e in episodes.items()}, {k: e["fell"] for k, e in episodes.items()}
 
 
 def nominal_ise(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
                 max_voltage: float = 24.0) -> dict[str, float]:
     """The ISEs [m^2 s] of the four `NOMINAL` episodes (`nominal_episodes`; an episode that fell
     counts up to its fall)."""
-    return {k: v["ise"] for k, v in nominal_episodes(policy, label, checked, max_voltage).items()}
+    return split_nominal(nominal_episodes(policy, label, checked, max_voltage))[0]
 
 
 def succeeded(fell: Any, final_error: Any) -> bool:

@@ -26,7 +26,7 @@ from typing import Any
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user import action_function
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.tuners.evaluation import NOMINAL, nominal_episodes, run_mc_chunk, summarize_mc
+from twsbr_gym.tuners.evaluation import NOMINAL, nominal_episodes, run_mc_chunk, split_nominal, summarize_mc
 
 __all__ = ["evaluate", "SuiteResult", "PolicyResult", "as_policy", "policy_result", "NOMINAL"]
 
@@ -126,12 +126,13 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise InvalidArgument(name, f"must be an integer >= 1, got {value!r}")
     built = {label: as_policy(p, label) for label, p in named.items()}
-    nominal = {label: nominal_episodes(p, label) for label, p in built.items()}  # first: a policy that cannot act
+    nominal = {label: split_nominal(nominal_episodes(p, label)) for label, p in built.items()}  # first: a policy
+    # that cannot act is refused before any draw
     results = [run_mc_chunk(list(built.items()), seed, start, min(chunk, draws - start))
                for start in range(0, draws, chunk)]
     summary = summarize_mc(results, timing=True)
-    out = {label: policy_result(label, summary["policies"][label], {k: e["ise"] for k, e in nominal[label].items()},
-                                results, {k: e["fell"] for k, e in nominal[label].items()}) for label in built}
+    out = {label: policy_result(label, summary["policies"][label], nominal[label][0], results, nominal[label][1])
+           for label in built}
     return SuiteResult(draws, seed, summary["floor"], summary["floor_causal"], summary["bands"], summary["band_draws"],
                        out)
 

@@ -37,11 +37,11 @@ from pathlib import Path
 from typing import Any
 
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.rl_training import ALGORITHMS
 
 __all__ = ["ENV_ID", "hyperparams_file", "read_hyperparams", "check_entry", "algorithm_kwargs"]
 ENV_ID = "TWSBR-v0"
 FOLDER = Path(__file__).with_name("hyperparams")
-ALGORITHMS = ("ppo", "sac", "td3")
 ZOO_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "policy", "normalize", "policy_kwargs", "noise_type", "noise_std")
 """rl-zoo3's keys the project's loop reads itself (the rest go to the SB3 constructor)."""
 ZOO_ONLY = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "monitor_kwargs", "replay_buffer_class",
