@@ -84,7 +84,13 @@ def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_re
     assert [r["training"]["env_steps"] for r in ppo] == [1_015_808] * 3
     assert [r["training"]["env_steps"] for r in sac] == [100_000] * 3
     assert median_seed(ppo)["training"]["seed"] == 0 and median_seed(ppo)["fall_rate"] <= by["LQR (default)"]["fall_rate"]
-    assert by["PPO (ppo-mirror-seed0/model.zip)"]["training"]["mirror"] is True  # one seed: not a group
+    mirror = by["PPO (ppo-mirror-seed0/model.zip)"]
+    assert mirror["training"]["mirror"] is True  # one seed: not a group
+    # the -1 m / +1 m ratio from rest (docs/ppo.md): 1 by construction for the mirror, learned by the relative agents
+    ratio = {r["policy"]: r["ise_back_rest"] / r["ise_step_rest"] for r in (mirror, *ppo)}
+    assert [round(v, 3) for v in ratio.values()] == [0.998, 1.017, 0.213, 0.948]
+    assert mirror["ise_step_rest"] == pytest.approx(3.7407, abs=5e-5)
+    assert ppo[0]["ise_step_rest"] == pytest.approx(2.0165, abs=5e-5)
     lines = seed_section(rows)
     assert lines[-3].startswith("| LQR (default) | - | 0.291 [0.264, 0.320] |")
     assert lines[-2].startswith("| SFSMC (default) | - | 0.164 [0.142, 0.188] |")
