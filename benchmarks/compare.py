@@ -80,17 +80,40 @@ def for_layout(text: str, root: Path) -> str:
 
 
 def measure(root: Path, snippet: str | None, cache: Path) -> float:
-    env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(cache),
-           "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator"}
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(root),
+        "MPLBACKEND": "Agg",
+        "NUMBA_CACHE_DIR": str(cache),
+        "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator",
+    }
     if snippet is not None:
-        out = subprocess.run([sys.executable, "-c", for_layout(snippet, root)], cwd=root, env=env, check=True,
-                             capture_output=True, text=True)
+        out = subprocess.run(
+            [sys.executable, "-c", for_layout(snippet, root)], cwd=root, env=env, check=True, capture_output=True, text=True
+        )
         return float(out.stdout.split()[-1])
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", for_layout("twsbr_gym.cli", root), "tune", "--algo", "mcs", "--controller",
-                        "sfsmc", "--seed", "0",
-                        "--out", str(Path(tmp) / "run")], cwd=root, env=env, check=True, capture_output=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                for_layout("twsbr_gym.cli", root),
+                "tune",
+                "--algo",
+                "mcs",
+                "--controller",
+                "sfsmc",
+                "--seed",
+                "0",
+                "--out",
+                str(Path(tmp) / "run"),
+            ],
+            cwd=root,
+            env=env,
+            check=True,
+            capture_output=True,
+        )
         return time.perf_counter() - start
 
 
@@ -113,8 +136,7 @@ def main() -> None:
             ours, base = statistics.median(runs["ours"]), statistics.median(runs["base"])
             ratio = ours / base if higher else base / ours  # > 1: ours is faster
             rows.append({"id": fid, "what": what, "ours": ours, "base": base, "speed_ratio": ratio, "runs": runs})
-            print(f"{fid:11s} {what:40s} ours {ours:10.4g}  base {base:10.4g}  ours/base speed {ratio:5.2f}",
-                  flush=True)
+            print(f"{fid:11s} {what:40s} ours {ours:10.4g}  base {base:10.4g}  ours/base speed {ratio:5.2f}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1) + "\n")
 

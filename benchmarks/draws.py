@@ -47,14 +47,28 @@ def main() -> None:
             refs.append(PolicyRef(f"seed {seed}", spec, tuple(res.best_x)))
         summary = summarize_mc([run_mc_task(t) for t in monte_carlo_tasks(refs, args.evaluation_draws, 0, 250)])
         unseen = [summary["policies"][r.label]["fall_rate"] for r in refs[1:]]
-        rows.append((n, statistics.mean(train_falls), statistics.mean(unseen), min(unseen), max(unseen),
-                     summary["policies"]["LQR"]["fall_rate"], statistics.mean(seconds)))
-        print(f"draws {n}: training fall {rows[-1][1]:.3f}, unseen {rows[-1][2]:.3f} [{rows[-1][3]:.3f}, "
-              f"{rows[-1][4]:.3f}], LQR {rows[-1][5]:.3f}, {rows[-1][6]:.1f} s per run", flush=True)
-    lines = ["| training draws | fall rate on them | fall rate, 1,000 unseen draws (mean [min, max] over seeds) | "
-             "LQR, same draws | seconds per tuning run |", "|---|---|---|---|---|"]
-    lines += [f"| {n} | {tr:.3f} | {m:.3f} [{lo:.3f}, {hi:.3f}] | {lqr:.3f} | {sec:.1f} |"
-              for n, tr, m, lo, hi, lqr, sec in rows]
+        rows.append(
+            (
+                n,
+                statistics.mean(train_falls),
+                statistics.mean(unseen),
+                min(unseen),
+                max(unseen),
+                summary["policies"]["LQR"]["fall_rate"],
+                statistics.mean(seconds),
+            )
+        )
+        print(
+            f"draws {n}: training fall {rows[-1][1]:.3f}, unseen {rows[-1][2]:.3f} [{rows[-1][3]:.3f}, "
+            f"{rows[-1][4]:.3f}], LQR {rows[-1][5]:.3f}, {rows[-1][6]:.1f} s per run",
+            flush=True,
+        )
+    lines = [
+        "| training draws | fall rate on them | fall rate, 1,000 unseen draws (mean [min, max] over seeds) | "
+        "LQR, same draws | seconds per tuning run |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [f"| {n} | {tr:.3f} | {m:.3f} [{lo:.3f}, {hi:.3f}] | {lqr:.3f} | {sec:.1f} |" for n, tr, m, lo, hi, lqr, sec in rows]
     print("\n".join(lines))
     if args.markdown:
         args.markdown.write_text("\n".join(lines) + "\n")

@@ -35,8 +35,12 @@ MODULES = {  # what the project computes -> the tests that guard it (mutmut runs
     # those among them that reached the mutated function)
     "twsbr_gym/dynamics.py": ["tests/test_physics.py", "tests/test_kills.py"],
     "twsbr_gym/task.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_env.py"],
-    "twsbr_gym/references.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_env.py",
-                                "tests/test_training_distribution.py"],
+    "twsbr_gym/references.py": [
+        "tests/test_kills.py",
+        "tests/test_arguments.py",
+        "tests/test_env.py",
+        "tests/test_training_distribution.py",
+    ],
     "twsbr_gym/uncertainty.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_uncertainty.py"],
     "twsbr_gym/metrics.py": ["tests/test_kills.py", "tests/test_controllers.py"],
     "controllers/laws.py": ["tests/test_kills.py", "tests/test_controllers.py"],
@@ -117,15 +121,24 @@ def _scratch_path(name: str) -> str:
 def _config(modules: list[str], isolation: str, tests: list[str]) -> str:
     mutated = [_scratch_path(m) for m in modules]
     copy = ["tests/", "docs/", "constraints.txt"]
-    return "\n".join(["", "[tool.mutmut]", 'source_paths = ["twsbr_gym/"]',
-                      f"only_mutate = {json.dumps(mutated)}", f"also_copy = {json.dumps(copy)}",
-                      f"pytest_add_cli_args_test_selection = {json.dumps(tests)}",
-                      'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q", "-m", "not slow"]',
-                      f'process_isolation = "{isolation}"', ""])
+    return "\n".join(
+        [
+            "",
+            "[tool.mutmut]",
+            'source_paths = ["twsbr_gym/"]',
+            f"only_mutate = {json.dumps(mutated)}",
+            f"also_copy = {json.dumps(copy)}",
+            f"pytest_add_cli_args_test_selection = {json.dumps(tests)}",
+            'pytest_add_cli_args = ["-p", "no:cacheprovider", "-x", "-q", "-m", "not slow"]',
+            f'process_isolation = "{isolation}"',
+            "",
+        ]
+    )
 
 
-def run(modules: list[str], max_children: int, keep: bool = False, isolation: str = "fork",
-        tests: list[str] | None = None) -> dict:
+def run(
+    modules: list[str], max_children: int, keep: bool = False, isolation: str = "fork", tests: list[str] | None = None
+) -> dict:
     scratch = Path(tempfile.mkdtemp(prefix="twsbr-mutation-"))
     try:
         files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
@@ -139,10 +152,12 @@ def run(modules: list[str], max_children: int, keep: bool = False, isolation: st
             f.write(_config(modules, isolation, tests or sorted({t for m in modules for t in MODULES[m]})))
         env = {**os.environ, "TWSBR_NUMBA": "0", "TWSBR_MUTATION": "1"}  # tests/conftest.py: numba off
         mutmut = [sys.executable, "-m", "mutmut"]
-        subprocess.run([*mutmut, "run", "--max-children", str(max_children)], cwd=scratch, env=env,
-                       stdout=subprocess.DEVNULL, check=False)
-        listing = subprocess.run([*mutmut, "results", "--all", "true"], cwd=scratch, env=env, capture_output=True,
-                                 text=True).stdout
+        subprocess.run(
+            [*mutmut, "run", "--max-children", str(max_children)], cwd=scratch, env=env, stdout=subprocess.DEVNULL, check=False
+        )
+        listing = subprocess.run(
+            [*mutmut, "results", "--all", "true"], cwd=scratch, env=env, capture_output=True, text=True
+        ).stdout
         status = {}
         for line in listing.splitlines():
             if ":" in line:
@@ -158,11 +173,16 @@ def run(modules: list[str], max_children: int, keep: bool = False, isolation: st
             print(f"the scratch copy (mutmut browse there): {scratch}")
         else:
             shutil.rmtree(scratch, ignore_errors=True)
-    by_module = {m: _score({k: v for k, v in status.items() if k.startswith(_dotted(m))}, survivors)
-                 for m in modules}
-    return {"modules": modules, "isolation": isolation, "mutants": len(status), **_score(status, survivors),
-            "by_module": by_module, "equivalent": EQUIVALENT,
-            "survivors": {name: {"status": status[name], "diff": diff} for name, diff in survivors.items()}}
+    by_module = {m: _score({k: v for k, v in status.items() if k.startswith(_dotted(m))}, survivors) for m in modules}
+    return {
+        "modules": modules,
+        "isolation": isolation,
+        "mutants": len(status),
+        **_score(status, survivors),
+        "by_module": by_module,
+        "equivalent": EQUIVALENT,
+        "survivors": {name: {"status": status[name], "diff": diff} for name, diff in survivors.items()},
+    }
 
 
 def _dotted(module: str) -> str:
@@ -182,11 +202,16 @@ def _score(status: dict[str, str], survivors: dict[str, list[str]]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--module", action="append", choices=list(MODULES), help="a module to mutate (repeatable; "
-                    "default: all of them)")
+    ap.add_argument(
+        "--module", action="append", choices=list(MODULES), help="a module to mutate (repeatable; default: all of them)"
+    )
     ap.add_argument("--max-children", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--isolation", choices=("fork", "spawn"), default="fork",
-                    help="fork each mutant's tests from one imported process, or spawn a fresh one")
+    ap.add_argument(
+        "--isolation",
+        choices=("fork", "spawn"),
+        default="fork",
+        help="fork each mutant's tests from one imported process, or spawn a fresh one",
+    )
     ap.add_argument("--tests", nargs="+", default=None, help="the test files to run (default: those of MODULES)")
     ap.add_argument("--min-score", type=float, default=None, help="exit 1 if the score is below this (0 to 1)")
     ap.add_argument("--json", type=Path, default=None)

@@ -79,10 +79,19 @@ def one_thread(fn):
 
 def b1(quick: bool) -> dict:
     steps = 10_000 if quick else 40_000
-    r = interleave({"twsbr": lambda: single_env_rate("TWSBR-v0", steps),
-                    "cartpole": lambda: single_env_rate("CartPole-v1", steps)}, 3 if quick else 5)
-    return {"id": "B1", "what": "gym.make single env, random actions, steps/s", "ours": r["twsbr"],
-            "peer": r["cartpole"], "peer_name": "CartPole-v1", "ratio": r["twsbr"] / r["cartpole"], "target": 0.7}
+    r = interleave(
+        {"twsbr": lambda: single_env_rate("TWSBR-v0", steps), "cartpole": lambda: single_env_rate("CartPole-v1", steps)},
+        3 if quick else 5,
+    )
+    return {
+        "id": "B1",
+        "what": "gym.make single env, random actions, steps/s",
+        "ours": r["twsbr"],
+        "peer": r["cartpole"],
+        "peer_name": "CartPole-v1",
+        "ratio": r["twsbr"] / r["cartpole"],
+        "target": 0.7,
+    }
 
 
 def b2(quick: bool) -> list[dict]:
@@ -96,23 +105,56 @@ def b2(quick: bool) -> list[dict]:
         runs = {"twsbr": [], "single": [], "cartpole": []}
         for _ in range(repeats):  # interleaved: ours on numba's threads, ours on one thread, the peer
             runs["twsbr"].append(vector_rate(lambda n=n: gym.make_vec("TWSBR-v0", num_envs=n), steps))
-            runs["single"].append(one_thread(
-                lambda n=n, steps=steps: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), steps)))
+            runs["single"].append(
+                one_thread(lambda n=n, steps=steps: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), steps))
+            )
             runs["cartpole"].append(vector_rate(lambda n=n: CartPoleVectorEnv(num_envs=n), steps))
         r = {k: statistics.median(v) for k, v in runs.items()}
         ratios = sorted(a / b for a, b in zip(runs["twsbr"], runs["cartpole"], strict=True))
-        out.append({"id": "B2", "what": f"native vector env env-steps/s, N = {n}", "ours": r["twsbr"],
-                    "peer": r["cartpole"], "peer_name": "CartPoleVectorEnv", "ratio": r["twsbr"] / r["cartpole"],
-                    "ratio_range": [ratios[0], ratios[-1]], "target": 0.8 if n == 1024 else None})
-        out.append({"id": "B2", "what": f"  the same on one thread, N = {n}", "ours": r["single"],
-                    "peer": r["cartpole"], "peer_name": "CartPoleVectorEnv", "ratio": r["single"] / r["cartpole"],
-                    "target": None})
+        out.append(
+            {
+                "id": "B2",
+                "what": f"native vector env env-steps/s, N = {n}",
+                "ours": r["twsbr"],
+                "peer": r["cartpole"],
+                "peer_name": "CartPoleVectorEnv",
+                "ratio": r["twsbr"] / r["cartpole"],
+                "ratio_range": [ratios[0], ratios[-1]],
+                "target": 0.8 if n == 1024 else None,
+            }
+        )
+        out.append(
+            {
+                "id": "B2",
+                "what": f"  the same on one thread, N = {n}",
+                "ours": r["single"],
+                "peer": r["cartpole"],
+                "peer_name": "CartPoleVectorEnv",
+                "ratio": r["single"] / r["cartpole"],
+                "target": None,
+            }
+        )
     n = 256
-    r = interleave({"native": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), 400),
-                    "sync": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n, vectorization_mode="sync"),
-                                                40 if quick else 100)}, 3)
-    out.append({"id": "B2", "what": "native vs SyncVectorEnv of TWSBR, N = 256", "ours": r["native"], "peer": r["sync"],
-                "peer_name": "SyncVectorEnv(TWSBR)", "ratio": r["native"] / r["sync"], "target": 30.0})
+    r = interleave(
+        {
+            "native": lambda: vector_rate(lambda: gym.make_vec("TWSBR-v0", num_envs=n), 400),
+            "sync": lambda: vector_rate(
+                lambda: gym.make_vec("TWSBR-v0", num_envs=n, vectorization_mode="sync"), 40 if quick else 100
+            ),
+        },
+        3,
+    )
+    out.append(
+        {
+            "id": "B2",
+            "what": "native vs SyncVectorEnv of TWSBR, N = 256",
+            "ours": r["native"],
+            "peer": r["sync"],
+            "peer_name": "SyncVectorEnv(TWSBR)",
+            "ratio": r["native"] / r["sync"],
+            "target": 30.0,
+        }
+    )
     return out
 
 
@@ -142,9 +184,17 @@ def b3(quick: bool) -> dict:
     ours = time.perf_counter() - start
     per_candidate = statistics.median(loop_baseline_seconds_per_candidate() for _ in range(3 if quick else 5))
     baseline = per_candidate * res.evaluations
-    return {"id": "B3", "what": "MCS/SFSMC tuning at the paper's settings (1,025 evaluations), wall s",
-            "ours": ours, "peer": baseline, "peer_name": "per-step loop over gym.make (scaled by evaluations)",
-            "ratio": baseline / ours, "target": 50.0, "target_wall_s": 10.0, "best_cost": res.best_cost}
+    return {
+        "id": "B3",
+        "what": "MCS/SFSMC tuning at the paper's settings (1,025 evaluations), wall s",
+        "ours": ours,
+        "peer": baseline,
+        "peer_name": "per-step loop over gym.make (scaled by evaluations)",
+        "ratio": baseline / ours,
+        "target": 50.0,
+        "target_wall_s": 10.0,
+        "best_cost": res.best_cost,
+    }
 
 
 def b4(quick: bool) -> list[dict]:
@@ -157,20 +207,48 @@ def b4(quick: bool) -> list[dict]:
     out = Path(tempfile.mkdtemp()) / "reproduce"
     # warm-up: the paper's part alone (no Monte-Carlo rows), so that its kernels are compiled and
     # cached (as after any first run); the timed run then loads them
-    subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--mc-seeds", "0",
-                    "--mc-draws", "0", "--out", str(out.with_name("warm-up"))], cwd=ROOT, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "twsbr_gym.cli.main",
+            "reproduce",
+            "--skip-ppo",
+            "--mc-seeds",
+            "0",
+            "--mc-draws",
+            "0",
+            "--out",
+            str(out.with_name("warm-up")),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+    )
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--out", str(out)],
-                          cwd=ROOT, capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     seconds = time.perf_counter() - start
     if proc.returncode != 0:
         return [{"id": "B4", "what": what, "skipped": proc.stderr.strip()[-300:]}]
     t = json.loads((out / "timings.json").read_text())
-    return [{"id": "B4", "what": what, "ours": seconds, "target_wall_s": 600.0},
-            {"id": "B4", "what": "  its paper part: tuning the paper's configurations + scenario evaluation, s",
-             "ours": t["paper_tuning_seconds"] + t["evaluation_seconds"], "target_wall_s": 30.0},
-            {"id": "B4", "what": "  its robust part: Monte-Carlo tuning (2 seeds) + 1,000-draw evaluation, s",
-             "ours": t["monte_carlo_tuning_seconds"] + t["monte_carlo_evaluation_seconds"]}]
+    return [
+        {"id": "B4", "what": what, "ours": seconds, "target_wall_s": 600.0},
+        {
+            "id": "B4",
+            "what": "  its paper part: tuning the paper's configurations + scenario evaluation, s",
+            "ours": t["paper_tuning_seconds"] + t["evaluation_seconds"],
+            "target_wall_s": 30.0,
+        },
+        {
+            "id": "B4",
+            "what": "  its robust part: Monte-Carlo tuning (2 seeds) + 1,000-draw evaluation, s",
+            "ours": t["monte_carlo_tuning_seconds"] + t["monte_carlo_evaluation_seconds"],
+        },
+    ]
 
 
 def b5(quick: bool) -> dict:
@@ -191,10 +269,22 @@ def b5(quick: bool) -> dict:
         model.learn(total_timesteps=steps)
         return model.num_timesteps / (time.perf_counter() - start)
 
-    r = interleave({"twsbr": lambda: rate(lambda: make_sb3_vec_env(8)),
-                    "cartpole": lambda: rate(lambda: make_vec_env("CartPole-v1", n_envs=8, seed=0))}, 1 if quick else 2)
-    return {"id": "B5", "what": "PPO (SB3 defaults, 8 envs) env-steps/s", "ours": r["twsbr"], "peer": r["cartpole"],
-            "peer_name": "same PPO on CartPole-v1 (DummyVecEnv)", "ratio": r["twsbr"] / r["cartpole"], "target": 0.8}
+    r = interleave(
+        {
+            "twsbr": lambda: rate(lambda: make_sb3_vec_env(8)),
+            "cartpole": lambda: rate(lambda: make_vec_env("CartPole-v1", n_envs=8, seed=0)),
+        },
+        1 if quick else 2,
+    )
+    return {
+        "id": "B5",
+        "what": "PPO (SB3 defaults, 8 envs) env-steps/s",
+        "ours": r["twsbr"],
+        "peer": r["cartpole"],
+        "peer_name": "same PPO on CartPole-v1 (DummyVecEnv)",
+        "ratio": r["twsbr"] / r["cartpole"],
+        "target": 0.8,
+    }
 
 
 def kernel_rate(n: int, steps: int) -> float:
@@ -233,16 +323,25 @@ def b6(quick: bool) -> list[dict]:
         os.environ["TWSBR_NUMBA"] = "0"
         numpy_rate = statistics.median(kernel_rate(n, steps) for _ in range(3))
         os.environ.pop("TWSBR_NUMBA")
-        out.append({"id": "B6",
-                    "what": f"step kernel (amplifier, RK4, task) env-steps/s, one thread, N = {n} (numba; numpy as peer)",
-                    "ours": numba_rate, "peer": numpy_rate, "peer_name": "numpy path", "ratio": numba_rate / numpy_rate,
-                    "fraction_of_bandwidth_bound": numba_rate / 2.5e8, "numba": kernels.use_numba()})
+        out.append(
+            {
+                "id": "B6",
+                "what": f"step kernel (amplifier, RK4, task) env-steps/s, one thread, N = {n} (numba; numpy as peer)",
+                "ours": numba_rate,
+                "peer": numpy_rate,
+                "peer_name": "numpy path",
+                "ratio": numba_rate / numpy_rate,
+                "fraction_of_bandwidth_bound": numba_rate / 2.5e8,
+                "numba": kernels.use_numba(),
+            }
+        )
     return out
 
 
 def scaling(path: Path, quick: bool) -> dict:
     sizes = [1, 4, 16, 64, 256, 1024, 4096, 16384] + ([] if quick else [65536])
     rates = [vector_rate(lambda n=n: gym.make_vec("TWSBR-v0", num_envs=n), max(10, 200_000 // n)) for n in sizes]
+
     def evaluation_seconds(obj: ControllerObjective, population: int) -> float:
         x = np.tile(obj.space.defaults, (population, 1))
         obj(x)  # warm (the fused kernel compiles once)
@@ -279,8 +378,14 @@ def scaling(path: Path, quick: bool) -> dict:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {"sizes": sizes, "env_steps_per_s": rates, "populations": pops, "evaluation_seconds": times,
-            "horizons_steps": horizons, "horizon_evaluation_seconds": horizon_times}
+    return {
+        "sizes": sizes,
+        "env_steps_per_s": rates,
+        "populations": pops,
+        "evaluation_seconds": times,
+        "horizons_steps": horizons,
+        "horizon_evaluation_seconds": horizon_times,
+    }
 
 
 def b7(quick: bool) -> dict:
@@ -295,9 +400,16 @@ def b7(quick: bool) -> dict:
     steps = fused.env_steps
     r = interleave({"fused": lambda: _seconds(fused, x), "numpy": lambda: _seconds(loop, x)}, 3)
     rate = steps / r["fused"]
-    return {"id": "B7", "what": f"Monte-Carlo objective, 12 x {draws + 2} episodes, one call: s (kernel vs numpy)",
-            "ours": r["fused"], "peer": r["numpy"], "peer_name": "the objective's numpy path", "ratio": r["numpy"] / r["fused"],
-            "target": 10.0, "env_steps_per_s": rate}
+    return {
+        "id": "B7",
+        "what": f"Monte-Carlo objective, 12 x {draws + 2} episodes, one call: s (kernel vs numpy)",
+        "ours": r["fused"],
+        "peer": r["numpy"],
+        "peer_name": "the objective's numpy path",
+        "ratio": r["numpy"] / r["fused"],
+        "target": 10.0,
+        "env_steps_per_s": rate,
+    }
 
 
 def _seconds(obj, x) -> float:
@@ -313,12 +425,34 @@ def b8(quick: bool) -> dict:
 
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "tune", "--algo", "cmaes", "--controller", "sfsmc",
-                        "--objective", "monte-carlo", "--seed", "0", "--out", str(Path(tmp) / "t")], cwd=ROOT, check=True,
-                       capture_output=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "twsbr_gym.cli.main",
+                "tune",
+                "--algo",
+                "cmaes",
+                "--controller",
+                "sfsmc",
+                "--objective",
+                "monte-carlo",
+                "--seed",
+                "0",
+                "--out",
+                str(Path(tmp) / "t"),
+            ],
+            cwd=ROOT,
+            check=True,
+            capture_output=True,
+        )
         wall = time.perf_counter() - start
-    return {"id": "B8", "what": "twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0, wall s",
-            "ours": wall, "target_wall_s": 60.0}
+    return {
+        "id": "B8",
+        "what": "twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0, wall s",
+        "ours": wall,
+        "target_wall_s": 60.0,
+    }
 
 
 TUNE = ["tune", "--algo", "mcs", "--controller", "sfsmc", "--seed", "0"]
@@ -326,8 +460,9 @@ TUNE = ["tune", "--algo", "mcs", "--controller", "sfsmc", "--seed", "0"]
 
 def _wall(args: list[str], env: dict[str, str]) -> float:
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "twsbr_gym.cli", *args], cwd=ROOT, check=True, capture_output=True,
-                   env={**os.environ, **env})
+    subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli", *args], cwd=ROOT, check=True, capture_output=True, env={**os.environ, **env}
+    )
     return time.perf_counter() - start
 
 
@@ -339,15 +474,27 @@ def b9(quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         cold, warm = [], []
         for k in range(2 if quick else 3):
-            env = {"NUMBA_CACHE_DIR": str(Path(tmp) / f"cache-{k}"),
-                   "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator"}  # only this run's own cache
+            env = {
+                "NUMBA_CACHE_DIR": str(Path(tmp) / f"cache-{k}"),
+                "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator",
+            }  # only this run's own cache
             cold.append(_wall([*TUNE, "--out", str(Path(tmp) / f"cold-{k}")], env))
             if k == 0:
                 warm = [_wall([*TUNE, "--out", str(Path(tmp) / f"warm-{i}")], env) for i in range(5)]
     cold_s, warm_s = statistics.median(cold), statistics.median(warm)
-    return [{"id": "B9", "what": "twsbr tune --algo mcs --controller sfsmc --seed 0, wall s, warm cache (cold: peer)",
-             "ours": warm_s, "peer": cold_s, "peer_name": "the same with an empty kernel cache", "ratio": cold_s / warm_s,
-             "target_wall_s": 2.5, "warm_runs": warm, "cold_runs": cold}]
+    return [
+        {
+            "id": "B9",
+            "what": "twsbr tune --algo mcs --controller sfsmc --seed 0, wall s, warm cache (cold: peer)",
+            "ours": warm_s,
+            "peer": cold_s,
+            "peer_name": "the same with an empty kernel cache",
+            "ratio": cold_s / warm_s,
+            "target_wall_s": 2.5,
+            "warm_runs": warm,
+            "cold_runs": cold,
+        }
+    ]
 
 
 SWEEP_SPEC = """algorithms = ["mpso", "mcs"]
@@ -373,18 +520,38 @@ def b10(quick: bool) -> list[dict]:
             for ex in runs:
                 extra = ["--workers", "2"] if ex == "process" else []
                 env = {"NUMBA_NUM_THREADS": "1"} if ex == "serial-1-thread" else {}
-                runs[ex].append(_wall(["sweep", str(spec), "--executor", ex.split("-")[0], *extra,
-                                       "--out", str(Path(tmp) / f"{ex}-{i}")], env))
+                runs[ex].append(
+                    _wall(
+                        ["sweep", str(spec), "--executor", ex.split("-")[0], *extra, "--out", str(Path(tmp) / f"{ex}-{i}")], env
+                    )
+                )
         results = [json.loads((Path(tmp) / f"{ex}-0" / "sweep.json").read_text())["results"] for ex in runs]
         same = all(r == results[0] for r in results)
     serial, process, one = (statistics.median(runs[k]) for k in ("serial", "process", "serial-1-thread"))
     what = "twsbr sweep, 40 paper-setting tune runs, 2 worker processes, wall s"
-    return [{"id": "B10", "what": f"{what} (serial: peer)", "ours": process, "peer": serial,
-             "peer_name": "--executor serial", "ratio": serial / process, "target": 1.6, "identical_results": same,
-             "runs": runs},
-            {"id": "B10", "what": "  the same against serial with numba on one thread", "ours": process, "peer": one,
-             "peer_name": "serial, NUMBA_NUM_THREADS=1", "ratio": one / process, "target": None,
-             "identical_results": same}]
+    return [
+        {
+            "id": "B10",
+            "what": f"{what} (serial: peer)",
+            "ours": process,
+            "peer": serial,
+            "peer_name": "--executor serial",
+            "ratio": serial / process,
+            "target": 1.6,
+            "identical_results": same,
+            "runs": runs,
+        },
+        {
+            "id": "B10",
+            "what": "  the same against serial with numba on one thread",
+            "ours": process,
+            "peer": one,
+            "peer_name": "serial, NUMBA_NUM_THREADS=1",
+            "ratio": one / process,
+            "target": None,
+            "identical_results": same,
+        },
+    ]
 
 
 def main() -> None:
@@ -402,8 +569,14 @@ def main() -> None:
     rows += b6(args.quick)
     rows += [b7(args.quick), b8(args.quick), *b9(args.quick), *b10(args.quick)]
     scale = scaling(args.plot, args.quick)
-    machine = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
-               "numpy": np.__version__, "gymnasium": gym.__version__, "numba": kernels.use_numba()}
+    machine = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "numpy": np.__version__,
+        "gymnasium": gym.__version__,
+        "numba": kernels.use_numba(),
+    }
     print(f"{'id':<4} {'what':<66} {'ours':>12} {'peer':>12} {'ratio':>8} {'target':>8}")
     for r in rows:
         if "skipped" in r:
@@ -416,12 +589,19 @@ def main() -> None:
     total = time.perf_counter() - start
     print(f"total {total:.0f} s; scaling plot: {args.plot}")
     if args.markdown:
-        lines = ["# Benchmarks", "", "`python benchmarks/run.py --markdown benchmarks/README.md` (full run; `--quick` for a",
-                 "smaller one). Medians over interleaved repeats, ours and the peer in the same process.", "",
-                 f"Machine: {machine['cpus']} CPUs, {machine['machine']}, Python {machine['python']}, numpy "
-                 f"{machine['numpy']}, gymnasium {machine['gymnasium']}, numba kernel {'on' if machine['numba'] else 'off'}; "
-                 f"run took {total:.0f} s.", "",
-                 "| id | what | ours | peer | ratio | target |", "|---|---|---|---|---|---|"]
+        lines = [
+            "# Benchmarks",
+            "",
+            "`python benchmarks/run.py --markdown benchmarks/README.md` (full run; `--quick` for a",
+            "smaller one). Medians over interleaved repeats, ours and the peer in the same process.",
+            "",
+            f"Machine: {machine['cpus']} CPUs, {machine['machine']}, Python {machine['python']}, numpy "
+            f"{machine['numpy']}, gymnasium {machine['gymnasium']}, numba kernel {'on' if machine['numba'] else 'off'}; "
+            f"run took {total:.0f} s.",
+            "",
+            "| id | what | ours | peer | ratio | target |",
+            "|---|---|---|---|---|---|",
+        ]
         for r in rows:
             if "skipped" in r:
                 lines.append(f"| {r['id']} | {r['what']} | skipped: {r['skipped']} | | | |")
@@ -432,23 +612,29 @@ def main() -> None:
                 ratio += " ({:.2f}-{:.2f})".format(*r["ratio_range"])
             target = r.get("target") or r.get("target_wall_s") or "-"
             lines.append(f"| {r['id']} | {r['what']} | {r['ours']:.4g} | {peer} | {ratio} | {target} |")
-        lines += ["", "Scaling (env-steps/s of the native vector env against N; one fitness evaluation against",
-                  "the population and against the episode horizon): `benchmarks/scaling.png`.", "",
-                  "How the vector env gets there: its whole step (amplifier and delay, RK4, reference,",
-                  "termination, reward, observation, info arrays and a plain sub-env's autoreset) is one",
-                  "compiled numba loop (`twsbr_gym.kernels.step_batch`, made of `twsbr_gym.step`), run on numba's",
-                  "threads (`prange`) from 512 sub-envs on; each sub-env is computed alone, so the numbers are",
-                  "the same on any number of threads (tested to 1e-12 against the numpy path). The row \"on one",
-                  "thread\" is the same env with the threads off. Resets draw each sub-env's start tilt from its",
-                  "own generator (sub-env i equals a single env seeded seed + i), 64 tilts per call ahead; with",
-                  "random actions ~17 of 1,024 robots fall and reset every step. The kernels are compiled once",
-                  "and cached on disk (B9: cold against warm start). This machine's speed drifts by up to ~2x",
-                  "between runs; the ratios are same-process and interleaved (the range of B2 at N = 1,024 is",
-                  "over its 7 interleaved pairs).", ""]
+        lines += [
+            "",
+            "Scaling (env-steps/s of the native vector env against N; one fitness evaluation against",
+            "the population and against the episode horizon): `benchmarks/scaling.png`.",
+            "",
+            "How the vector env gets there: its whole step (amplifier and delay, RK4, reference,",
+            "termination, reward, observation, info arrays and a plain sub-env's autoreset) is one",
+            "compiled numba loop (`twsbr_gym.kernels.step_batch`, made of `twsbr_gym.step`), run on numba's",
+            "threads (`prange`) from 512 sub-envs on; each sub-env is computed alone, so the numbers are",
+            'the same on any number of threads (tested to 1e-12 against the numpy path). The row "on one',
+            "thread\" is the same env with the threads off. Resets draw each sub-env's start tilt from its",
+            "own generator (sub-env i equals a single env seeded seed + i), 64 tilts per call ahead; with",
+            "random actions ~17 of 1,024 robots fall and reset every step. The kernels are compiled once",
+            "and cached on disk (B9: cold against warm start). This machine's speed drifts by up to ~2x",
+            "between runs; the ratios are same-process and interleaved (the range of B2 at N = 1,024 is",
+            "over its 7 interleaved pairs).",
+            "",
+        ]
         args.markdown.write_text("\n".join(lines))
     if args.json:
-        args.json.write_text(json.dumps({"machine": machine, "rows": rows, "scaling": scale, "seconds": total,
-                                         "quick": args.quick}, indent=2))
+        args.json.write_text(
+            json.dumps({"machine": machine, "rows": rows, "scaling": scale, "seconds": total, "quick": args.quick}, indent=2)
+        )
 
 
 if __name__ == "__main__":

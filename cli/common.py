@@ -32,8 +32,22 @@ from twsbr_gym.serialization import jsonable
 from twsbr_gym.tuners.runtime.children import silence
 from twsbr_gym.tuners.runtime.files import write_json
 
-__all__ = ["console", "emit", "fail", "flag", "choice", "write_json", "run_folder", "versions", "fmt",
-           "reject_with_resume", "UsageFailure", "SCHEMA_VERSION", "CLAIM", "release_unused_folders"]
+__all__ = [
+    "console",
+    "emit",
+    "fail",
+    "flag",
+    "choice",
+    "write_json",
+    "run_folder",
+    "versions",
+    "fmt",
+    "reject_with_resume",
+    "UsageFailure",
+    "SCHEMA_VERSION",
+    "CLAIM",
+    "release_unused_folders",
+]
 
 SCHEMA_VERSION = 1
 
@@ -56,8 +70,14 @@ def choice(option: str, value: str, allowed: list[str] | tuple[str, ...]) -> str
     return value
 
 
-_FLAGS = {"switching": "--no-switching", "spec": "--controller", "algo": "--algo", "policy": "--controller", "results": "RESULTS",
-          "solver": "--controller"}
+_FLAGS = {
+    "switching": "--no-switching",
+    "spec": "--controller",
+    "algo": "--algo",
+    "policy": "--controller",
+    "results": "RESULTS",
+    "solver": "--controller",
+}
 
 invocation: list[str] = []
 """The arguments of the running command line (set by [`twsbr_gym.cli.main.main`][twsbr_gym.cli.main.main]): what a result
@@ -243,8 +263,13 @@ def erased_on_refusal(progress: Any) -> Iterator[None]:
 
 
 def versions() -> dict[str, str]:
-    return {"twsbr_gym": twsbr_gym.__version__, "python": platform.python_version(), "numpy": np.__version__,
-            "scipy": importlib.metadata.version("scipy"), "gymnasium": gymnasium.__version__}
+    return {
+        "twsbr_gym": twsbr_gym.__version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": importlib.metadata.version("scipy"),
+        "gymnasium": gymnasium.__version__,
+    }
 
 
 def fmt(v: Any, digits: int = 4) -> str:

@@ -67,8 +67,10 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
         source = params[k] if params else None
         volts = recorded_voltage(source)
         if volts is not None and volts != 24.0:
-            fail(f"--params: {source} was tuned at {volts:g} V; the Monte-Carlo suite judges every policy at 24 V "
-                 f"(simulate it at its own limit: twsbr simulate --params {source})")
+            fail(
+                f"--params: {source} was tuned at {volts:g} V; the Monte-Carlo suite judges every policy at 24 V "
+                f"(simulate it at its own limit: twsbr simulate --params {source})"
+            )
         policy, spec, where = build_policy(name, variant, source, 24.0)
         short = "/".join(Path(source).parts[-2:]) if source and Path(source).exists() else (source or "default")
         fixed = "law" in where and spec is None  # a user's policy without parameters: its name alone
@@ -124,21 +126,23 @@ def band_table(summary: dict) -> Table:
     return t
 
 
-def evaluate(ctx: typer.Context,
-             controller: list[str] = typer.Option(None, "--controller",
-                                                  help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
-             variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
-             params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
-             monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
-             seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),
-             chunk: int = typer.Option(250, "--chunk", help="draws per task (one batched rollout each)"),
-             executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
-             workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
-             address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
-             out: Path = typer.Option(None, "--out", help="run folder (default runs/evaluate-<timestamp>)"),
-             resume: Path = typer.Option(None, "--resume", help="continue an interrupted evaluation in its folder "
-                                                                "(its finished chunks are kept)"),
-             json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def evaluate(
+    ctx: typer.Context,
+    controller: list[str] = typer.Option(None, "--controller", help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
+    variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
+    params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
+    monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
+    seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),
+    chunk: int = typer.Option(250, "--chunk", help="draws per task (one batched rollout each)"),
+    executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
+    workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
+    address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
+    out: Path = typer.Option(None, "--out", help="run folder (default runs/evaluate-<timestamp>)"),
+    resume: Path = typer.Option(
+        None, "--resume", help="continue an interrupted evaluation in its folder (its finished chunks are kept)"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     check_executor(executor, workers, address)
     if resume is not None:
         if out is not None:
@@ -158,28 +162,41 @@ def evaluate(ctx: typer.Context,
         split = {ref.label: split_nominal(nominal_episodes(ref.build(), ref.label)) for ref, _ in refs}
         nominal = {label: ise for label, (ise, _) in split.items()}
         nominal_fell = {label: fell for label, (_, fell) in split.items()}
-        plan = {"schema_version": 1, "command": "evaluate", "command_line": command_line(),
-                "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor},
-                "policies": [{**r.to_dict(), "source": src, "training": training_record(r.model) if r.model else None}
-                             for r, src in refs], "nominal_ise": nominal, "nominal_fell": nominal_fell}
+        plan = {
+            "schema_version": 1,
+            "command": "evaluate",
+            "command_line": command_line(),
+            "settings": {"draws": monte_carlo, "seed": seed, "chunk": chunk, "executor": executor},
+            "policies": [
+                {**r.to_dict(), "source": src, "training": training_record(r.model) if r.model else None} for r, src in refs
+            ],
+            "nominal_ise": nominal,
+            "nominal_fell": nominal_fell,
+        }
         folder = run_folder("evaluate", out)
         write_json(folder / PLAN, plan)
     settings = plan["settings"]
     monte_carlo, seed = settings["draws"], settings["seed"]
     policies = [PolicyRef.from_dict({k: v for k, v in p.items() if k not in PLAN_ONLY}) for p in plan["policies"]]
     tasks = monte_carlo_tasks(policies, monte_carlo, seed, settings["chunk"])
-    with Progress(TextColumn("[bold]Monte-Carlo draws"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, transient=False) as bar:
+    with Progress(
+        TextColumn("[bold]Monte-Carlo draws"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=False,
+    ) as bar:
         task = bar.add_task("draws", total=monte_carlo)
         try:
             with open_executor(executor, workers, address) as pool, erased_on_refusal(bar):
-                results = run_saved_tasks(tasks, run_mc_task, folder, pool, log=lambda m: None,
-                                          on_done=lambda r: bar.advance(task, r["task"]["count"]))
+                results = run_saved_tasks(
+                    tasks, run_mc_task, folder, pool, log=lambda m: None, on_done=lambda r: bar.advance(task, r["task"]["count"])
+                )
         except KeyboardInterrupt:
             bar.stop()
             done = len(list((folder / "tasks").glob("*.json")))
-            console.print(f"interrupted after {done} of {len(tasks)} chunks; resume with: twsbr evaluate --resume "
-                          f"{folder}")
+            console.print(f"interrupted after {done} of {len(tasks)} chunks; resume with: twsbr evaluate --resume {folder}")
             raise SystemExit(130) from None
     nominal = plan["nominal_ise"]
     summary = summarize_mc(results, timing=True)
@@ -194,28 +211,58 @@ def evaluate(ctx: typer.Context,
         atomic_write(folder / "draws.csv", fh.getvalue().encode())
     draws = [d for res in results for d in res["draws"]]
     falls = {p.label: [f for res in results for f in res["policies"][p.label]["fell"]] for p in policies}
-    robustness_figure([d["push"] for d in draws], [d["payload_mass"] for d in draws],
-                      [d["beyond_floor"] for d in draws], falls, folder / "robustness.png",
-                      title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}",
-                      push_fraction=[d["push_fraction"] for d in draws])
-    result = {"schema_version": 1, "command": "evaluate", "command_line": plan["command_line"], "settings": settings,
-              "policies": plan["policies"], "summary": summary, "versions": versions(),
-              "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/", "plan": PLAN},
-              "folder": str(folder)}
+    robustness_figure(
+        [d["push"] for d in draws],
+        [d["payload_mass"] for d in draws],
+        [d["beyond_floor"] for d in draws],
+        falls,
+        folder / "robustness.png",
+        title=f"Monte-Carlo robustness: {monte_carlo} draws of seed {seed}",
+        push_fraction=[d["push_fraction"] for d in draws],
+    )
+    result = {
+        "schema_version": 1,
+        "command": "evaluate",
+        "command_line": plan["command_line"],
+        "settings": settings,
+        "policies": plan["policies"],
+        "summary": summary,
+        "versions": versions(),
+        "files": {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/", "plan": PLAN},
+        "folder": str(folder),
+    }
     write_json(folder / "result.json", result)
-    t = Table(title=f"{monte_carlo} draws; floor {summary['floor']:.3f}, causal floor {summary['floor_causal']:.3f} "
-                    "(beyond any controller)")
-    for col, just in (("policy", "left"), ("falls", "right"), ("95 % CI", "right"), ("survivable", "right"),
-                      ("ISE upright, median [IQR]", "right")):
+    t = Table(
+        title=f"{monte_carlo} draws; floor {summary['floor']:.3f}, causal floor {summary['floor_causal']:.3f} "
+        "(beyond any controller)"
+    )
+    for col, just in (
+        ("policy", "left"),
+        ("falls", "right"),
+        ("95 % CI", "right"),
+        ("survivable", "right"),
+        ("ISE upright, median [IQR]", "right"),
+    ):
         t.add_column(col, justify=just, overflow="fold")
     for label, s in summary["policies"].items():
         q = s["ise_upright"]
         lo, hi = s["fall_rate_ci95"]
-        t.add_row(label, f"{s['fall_rate']:.3f}", f"{lo:.3f}-{hi:.3f}", f"{s['fall_rate_survivable']:.3f}",
-                  f"{fmt(q['median'])} [{fmt(q['q1'], 3)}, {fmt(q['q3'], 3)}]")
+        t.add_row(
+            label,
+            f"{s['fall_rate']:.3f}",
+            f"{lo:.3f}-{hi:.3f}",
+            f"{s['fall_rate_survivable']:.3f}",
+            f"{fmt(q['median'])} [{fmt(q['q1'], 3)}, {fmt(q['q3'], 3)}]",
+        )
     console.print(t)
     console.print(band_table(summary))
     console.print(f"wrote {folder}/result.json, draws.csv, robustness.png")
     if json_out:
-        emit({"command": "evaluate", "folder": str(folder), "summary": summary,
-              "chunks": [r["id"] for r in strip_timings(results)]})
+        emit(
+            {
+                "command": "evaluate",
+                "folder": str(folder),
+                "summary": summary,
+                "chunks": [r["id"] for r in strip_timings(results)],
+            }
+        )

@@ -11,14 +11,18 @@ from twsbr_gym.dynamics import linearize, static_tilt_limit
 from twsbr_gym.params import PARAMETER_UNITS, PlantParams, derive, payload_geometry
 
 
-def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload mass M [kg]"),
-         payload_position: float = typer.Option(1.0, "--payload-position", help="payload position factor y (Q = y l)"),
-         simplified_motor: bool = typer.Option(False, "--simplified-motor", help="back-EMF on the wheel speed only"),
-         symbolic: bool = typer.Option(False, "--symbolic", help="also A and B as CasADi's Jacobians of the symbolic "
-                                                                 "model (the symbolic extra)"),
-         zoo: str = typer.Option(None, "--zoo", help="ppo | sac | td3: print only the path of the shipped rl-zoo3 "
-                                                     "hyperparameter file (for --conf-file)"),
-         json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def info(
+    payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload mass M [kg]"),
+    payload_position: float = typer.Option(1.0, "--payload-position", help="payload position factor y (Q = y l)"),
+    simplified_motor: bool = typer.Option(False, "--simplified-motor", help="back-EMF on the wheel speed only"),
+    symbolic: bool = typer.Option(
+        False, "--symbolic", help="also A and B as CasADi's Jacobians of the symbolic model (the symbolic extra)"
+    ),
+    zoo: str = typer.Option(
+        None, "--zoo", help="ppo | sac | td3: print only the path of the shipped rl-zoo3 hyperparameter file (for --conf-file)"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     """Print the plant parameters, derived constants, the linearisation (A, B) and its poles."""
     if zoo is not None:
         from twsbr_gym.tuners.zoo import ALGORITHMS, hyperparams_file
@@ -41,27 +45,55 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and all(np.isfinite(list(c)))):
             raise OverflowError
     except (OverflowError, FloatingPointError, ZeroDivisionError):
-        fail(f"--payload-mass: {payload_mass:g} kg at y = {payload_position:g} overflows the derived constants "
-             "(a payload within a few orders of magnitude of the robot's 6 kg is allowed)")
+        fail(
+            f"--payload-mass: {payload_mass:g} kg at y = {payload_position:g} overflows the derived constants "
+            "(a payload within a few orders of magnitude of the robot's 6 kg is allowed)"
+        )
     checked = None
     if symbolic:
         from twsbr_gym.symbolic import parameter_vector, symbolic_linearization
 
-        a_sym, b_sym = symbolic_linearization(simplified_motor)(np.zeros(4), 0.0,
-                                                                  parameter_vector(p, payload_mass, payload_position))
-        checked = {"A": np.array(a_sym), "B": np.array(b_sym).ravel(),
-                   "max_difference": float(max(np.abs(np.array(a_sym) - a).max(), np.abs(np.array(b_sym).ravel() - b).max()))}
+        a_sym, b_sym = symbolic_linearization(simplified_motor)(
+            np.zeros(4), 0.0, parameter_vector(p, payload_mass, payload_position)
+        )
+        checked = {
+            "A": np.array(a_sym),
+            "B": np.array(b_sym).ravel(),
+            "max_difference": float(max(np.abs(np.array(a_sym) - a).max(), np.abs(np.array(b_sym).ravel() - b).max())),
+        }
     poles = np.linalg.eigvals(a)
     poles = poles[np.argsort(poles.real)]
-    derived = {"beta": c.beta, "mL": c.mL, "J": c.J, "a": c.a, "Lg": g.Lg, "Ig": g.Ig, "Q": g.Q,
-               "det_min": c.beta * c.J - c.mL**2}
-    limits = {"12": static_tilt_limit(12.0, p, payload_mass, payload_position),
-              "24": static_tilt_limit(24.0, p, payload_mass, payload_position)}
+    derived = {
+        "beta": c.beta,
+        "mL": c.mL,
+        "J": c.J,
+        "a": c.a,
+        "Lg": g.Lg,
+        "Ig": g.Ig,
+        "Q": g.Q,
+        "det_min": c.beta * c.J - c.mL**2,
+    }
+    limits = {
+        "12": static_tilt_limit(12.0, p, payload_mass, payload_position),
+        "24": static_tilt_limit(24.0, p, payload_mass, payload_position),
+    }
     if json_out:
-        emit({"command": "info", "params": p.to_dict(), "units": PARAMETER_UNITS,
-              "payload": {"mass": payload_mass, "position": payload_position}, "simplified_motor": simplified_motor,
-              "derived": derived, "A": a, "B": b, "poles_real": poles.real, "poles_imag": poles.imag,
-              "static_tilt_limit": limits, **({"symbolic": checked} if checked else {})})
+        emit(
+            {
+                "command": "info",
+                "params": p.to_dict(),
+                "units": PARAMETER_UNITS,
+                "payload": {"mass": payload_mass, "position": payload_position},
+                "simplified_motor": simplified_motor,
+                "derived": derived,
+                "A": a,
+                "B": b,
+                "poles_real": poles.real,
+                "poles_imag": poles.imag,
+                "static_tilt_limit": limits,
+                **({"symbolic": checked} if checked else {}),
+            }
+        )
         return
     t = Table(title="Plant parameters (Table I)")
     t.add_column("parameter")
@@ -78,8 +110,9 @@ def info(payload_mass: float = typer.Option(0.0, "--payload-mass", help="payload
     console.print(d)
     console.print("A =", np.array2string(a, precision=7, suppress_small=True))
     console.print("B =", np.array2string(b, precision=7))
-    console.print("open-loop poles [1/s]:", ", ".join(f"{z.real:+.5f}" + (f"{z.imag:+.5f}j" if abs(z.imag) > 1e-12 else "")
-                                                      for z in poles))
+    console.print(
+        "open-loop poles [1/s]:", ", ".join(f"{z.real:+.5f}" + (f"{z.imag:+.5f}j" if abs(z.imag) > 1e-12 else "") for z in poles)
+    )
     console.print(f"static tilt limit: {limits['12']:.4f} rad at 12 V, {limits['24']:.4f} rad at 24 V")
     if checked:
         console.print(f"CasADi's Jacobians of the symbolic model differ from A, B by {checked['max_difference']:.1e}")

@@ -13,12 +13,18 @@ from twsbr_gym.tuners.leaderboard import MARKER, figure_png, made_here, read_row
 from twsbr_gym.tuners.runtime.files import atomic_write
 
 
-def leaderboard(results: list[Path] = typer.Argument(None, help="result.json files of twsbr evaluate"),
-                out: Path = typer.Option(None, "--out", help="write the Markdown page here (a page this command "
-                                                             "made before is replaced; any other file is refused)"),
-                figure: Path = typer.Option(None, "--figure", help="write the Pareto plot (ISE against falls, "
-                                                                   "Wilson intervals, both floors) to this .png"),
-                json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def leaderboard(
+    results: list[Path] = typer.Argument(None, help="result.json files of twsbr evaluate"),
+    out: Path = typer.Option(
+        None,
+        "--out",
+        help="write the Markdown page here (a page this command made before is replaced; any other file is refused)",
+    ),
+    figure: Path = typer.Option(
+        None, "--figure", help="write the Pareto plot (ISE against falls, Wilson intervals, both floors) to this .png"
+    ),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     """Rank the policies of evaluate results (same draws): fall rate [95 % CI] beside the floor, ISEs,
     time per step and the command that made each row; --out writes the Markdown page, --figure
     the Pareto plot."""
@@ -41,17 +47,36 @@ def leaderboard(results: list[Path] = typer.Argument(None, help="result.json fil
     if figure is not None:
         atomic_write(figure, figure_png(rows, shared))
     t = Table(title=f"{shared['draws']} draws of seed {shared['seed']}; floor {shared['floor']:.3f}")
-    for col, just in (("policy", "left"), ("falls", "right"), ("95 % CI", "right"), ("survivable", "right"),
-                      ("ISE +1 m", "right"), ("ISE -1 m", "right")):
+    for col, just in (
+        ("policy", "left"),
+        ("falls", "right"),
+        ("95 % CI", "right"),
+        ("survivable", "right"),
+        ("ISE +1 m", "right"),
+        ("ISE -1 m", "right"),
+    ):
         t.add_column(col, justify=just, overflow="fold")
     for r in rows:
         lo, hi = r["fall_rate_ci95"]
-        t.add_row(r["policy"], f"{r['fall_rate']:.3f}", f"{lo:.3f}-{hi:.3f}", f"{r['fall_rate_survivable']:.3f}",
-                  f"{r['ise_step']:.4f}", f"{r['ise_back']:.4f}")
+        t.add_row(
+            r["policy"],
+            f"{r['fall_rate']:.3f}",
+            f"{lo:.3f}-{hi:.3f}",
+            f"{r['fall_rate_survivable']:.3f}",
+            f"{r['ise_step']:.4f}",
+            f"{r['ise_back']:.4f}",
+        )
     console.print(t)
     for written in (out, figure):
         if written is not None:
             console.print(f"wrote {written}")
     if json_out:
-        emit({"command": "leaderboard", **shared, "rows": rows, "out": str(out) if out else None,
-              "figure": str(figure) if figure else None})
+        emit(
+            {
+                "command": "leaderboard",
+                **shared,
+                "rows": rows,
+                "out": str(out) if out else None,
+                "figure": str(figure) if figure else None,
+            }
+        )

@@ -19,8 +19,9 @@ AGENTS = ("ppo", "sb3")
 A2C or DDPG, read from the file)."""
 CONTROLLER_HELP = " | ".join(f for f in FAMILIES if not is_reference(f)) + " | PATH.py:NAME | package.module:NAME"
 """``--controller``'s help: the registered families and a user's own law."""
-VARIANT_HELP = "; ".join(f"{k} only: " + " | ".join(f.variant for f in members(k))
-                         for k in controller_kinds() if any(f.variant for f in members(k)))
+VARIANT_HELP = "; ".join(
+    f"{k} only: " + " | ".join(f.variant for f in members(k)) for k in controller_kinds() if any(f.variant for f in members(k))
+)
 """``--variant``'s help: the kinds with variants and theirs, from the registry."""
 
 
@@ -74,14 +75,16 @@ def _saved_spec(data: dict[str, Any], path: str, asked: ControllerSpec, variant:
     phi = (data.get("settings") or {}).get("phi", data.get("phi", 1.0))
     switching = asked.switching and data.get("switching") is not False
     try:
-        return ControllerSpec(asked.controller, variant or saved_variant or asked.variant, switching,
-                              phi if asked.family.takes_phi else 1.0)
+        return ControllerSpec(
+            asked.controller, variant or saved_variant or asked.variant, switching, phi if asked.family.takes_phi else 1.0
+        )
     except InvalidArgument as exc:
         fail(f"--params: {path}: {exc.detail}")
 
 
-def spec_from_flags(controller: str, variant: str | None, switching: bool = True, phi: float = 1.0,
-                    also: tuple[str, ...] = AGENTS) -> tuple[ControllerSpec, str | None]:
+def spec_from_flags(
+    controller: str, variant: str | None, switching: bool = True, phi: float = 1.0, also: tuple[str, ...] = AGENTS
+) -> tuple[ControllerSpec, str | None]:
     """The member ``--controller`` (a registered family's name), ``--variant`` and
     ``--no-switching`` name, and the variant asked for by name (None: the kind's default);
     ``also``: the other values the command takes, for the refusal's list. A user's law
@@ -100,8 +103,9 @@ def spec_from_flags(controller: str, variant: str | None, switching: bool = True
     return spec, named
 
 
-def build_policy(controller: str, variant: str | None, params: str | None, max_voltage: float,
-                 switching: bool = True) -> tuple[Any, ControllerSpec | None, dict[str, Any]]:
+def build_policy(
+    controller: str, variant: str | None, params: str | None, max_voltage: float, switching: bool = True
+) -> tuple[Any, ControllerSpec | None, dict[str, Any]]:
     """The policy, its spec (None for an SB3 agent) and a description of where its parameters came
     from. ``controller`` is a registered family's name (``smc:aggregated``, ``sfsmc:nosw``),
     ``ppo`` or ``sb3`` (any SB3 algorithm's ``model.zip``, the algorithm read from the file);
@@ -121,8 +125,10 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
         policy, source, tunable = load_policy(controller)
         if not tunable:  # a fixed policy or a factory of one
             if params is not None or variant is not None:
-                fail(f"{'--params' if params is not None else '--variant'}: {controller} is a fixed policy "
-                     "(no parameter space); give none")
+                fail(
+                    f"{'--params' if params is not None else '--variant'}: {controller} is a fixed policy "
+                    "(no parameter space); give none"
+                )
             return policy, None, {"source": controller, "law": source.to_dict(), "label": source.ref.rpartition(":")[2]}
     asked, named = spec_from_flags(controller, variant, switching)
     values: Any = None
@@ -138,8 +144,10 @@ def build_policy(controller: str, variant: str | None, params: str | None, max_v
         except ValueError as exc:
             if "variant" in str(exc):
                 fail(f"--params: {exc}")
-            fail(f"--params: {params!r} is neither a file nor a preset of {asked.controller}; presets: "
-                 f"{', '.join(p for f in members(asked.controller) for p in f.presets)}")
+            fail(
+                f"--params: {params!r} is neither a file nor a preset of {asked.controller}; presets: "
+                f"{', '.join(p for f in members(asked.controller) for p in f.presets)}"
+            )
         source = {"source": f"preset {params}"}
     try:
         if isinstance(values, dict):

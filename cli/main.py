@@ -45,24 +45,37 @@ def _version(value: bool) -> None:
         raise typer.Exit(0)
 
 
-app = typer.Typer(name="twsbr", help="Two-wheeled self-balancing robot: simulate, tune and compare controllers.",
-                  add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
-                  context_settings={"help_option_names": ["-h", "--help"]})
+app = typer.Typer(
+    name="twsbr",
+    help="Two-wheeled self-balancing robot: simulate, tune and compare controllers.",
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
 
 
 @app.callback()
-def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                       help="print the version and exit")) -> None:
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version and exit"),
+) -> None:
     """Two-wheeled self-balancing robot: simulate, tune and compare controllers."""
 
 
 TRAIN_PPO_HELP = "Train SB3's PPO on the native vector env: train-rl --algo ppo (the options are train-rl's)."
 
-for _name, _fn, _help in (("info", info, None), ("scenarios", scenarios, None), ("simulate", simulate, None),
-                          ("tune", tune, TUNE_HELP), ("train-rl", train_rl, None), ("train-ppo", train_rl, TRAIN_PPO_HELP),
-                          ("reproduce", reproduce, None),
-                          ("sweep", sweep, None), ("evaluate", evaluate, EVALUATE_HELP),
-                          ("leaderboard", leaderboard, None)):
+for _name, _fn, _help in (
+    ("info", info, None),
+    ("scenarios", scenarios, None),
+    ("simulate", simulate, None),
+    ("tune", tune, TUNE_HELP),
+    ("train-rl", train_rl, None),
+    ("train-ppo", train_rl, TRAIN_PPO_HELP),
+    ("reproduce", reproduce, None),
+    ("sweep", sweep, None),
+    ("evaluate", evaluate, EVALUATE_HELP),
+    ("leaderboard", leaderboard, None),
+):
     app.command(_name, help=_help, short_help=SUMMARIES[_name])(_fn)
 
 
@@ -116,7 +129,7 @@ def _run(argv: list[str]) -> int:
     except Exception as exc:  # click's usage errors (bad option, missing value) reach us here
         message = getattr(exc, "format_message", None)
         if message is not None and getattr(exc, "exit_code", None) is not None:
-            return _error(' '.join(message().split()), int(exc.exit_code))  # one prefix for every error
+            return _error(" ".join(message().split()), int(exc.exit_code))  # one prefix for every error
         if type(exc).__name__ == "Abort":
             return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
         release_unused_folders()

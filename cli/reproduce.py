@@ -12,23 +12,29 @@ from twsbr_gym.inputs import read_json
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 
 
-def reproduce(ctx: typer.Context,
-              seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
-              out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
-              skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
-              rl_model: list[Path] = typer.Option(None, "--rl-model", help="an SB3 agent's model.zip (PPO, SAC, "
-                                                  "TD3, ...; repeatable: each is a row; the model.zip of a twsbr "
-                                                  "train-rl folder brings its seed and learning curve)"),
-              ppo_model: list[Path] = typer.Option(None, "--ppo-model", help="the same as --rl-model (its older "
-                                                   "name)"),
-              mc_seeds: int = typer.Option(None, "--mc-seeds",
-                                           help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"),
-              mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
-              resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
-              executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
-              workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
-              address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
-              json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def reproduce(
+    ctx: typer.Context,
+    seeds: int = typer.Option(10, "--seeds", help="seeds per configuration (0 .. N-1)"),
+    out: Path = typer.Option(None, "--out", help="run folder (default runs/reproduce-<timestamp>)"),
+    skip_ppo: bool = typer.Option(False, "--skip-ppo", help="leave the PPO baseline out"),
+    rl_model: list[Path] = typer.Option(
+        None,
+        "--rl-model",
+        help="an SB3 agent's model.zip (PPO, SAC, "
+        "TD3, ...; repeatable: each is a row; the model.zip of a twsbr "
+        "train-rl folder brings its seed and learning curve)",
+    ),
+    ppo_model: list[Path] = typer.Option(None, "--ppo-model", help="the same as --rl-model (its older name)"),
+    mc_seeds: int = typer.Option(
+        None, "--mc-seeds", help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"
+    ),
+    mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
+    resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
+    executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
+    workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
+    address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     """Tune SMC and SFSMC with MPSO and MCS over the seeds, evaluate everything, write report.md."""
     if resume is not None:
         if out is not None:
@@ -71,8 +77,16 @@ def reproduce(ctx: typer.Context,
 
     if resume is None:
         folder = run_folder("reproduce", out)
-        write_json(folder / "study.json", {"seeds": seeds, "skip_ppo": skip_ppo, "mc_seeds": mc_seeds,
-                                           "mc_draws": mc_draws, "ppo_models": [str(m) for m in ppo_model]})
+        write_json(
+            folder / "study.json",
+            {
+                "seeds": seeds,
+                "skip_ppo": skip_ppo,
+                "mc_seeds": mc_seeds,
+                "mc_draws": mc_draws,
+                "ppo_models": [str(m) for m in ppo_model],
+            },
+        )
     else:
         folder = resume
     (folder / "partial").mkdir(exist_ok=True)
@@ -80,9 +94,15 @@ def reproduce(ctx: typer.Context,
 
     try:
         with open_executor(executor, workers, address) as pool:
-            results, timings, extras = run_study(list(range(seeds)), [str(m) for m in ppo_model],
-                                                 log=lambda m: console.print(m), checkpoint_dir=folder / "partial",
-                                                 executor=pool, mc_seeds=mc_seeds, mc_draws=mc_draws)
+            results, timings, extras = run_study(
+                list(range(seeds)),
+                [str(m) for m in ppo_model],
+                log=lambda m: console.print(m),
+                checkpoint_dir=folder / "partial",
+                executor=pool,
+                mc_seeds=mc_seeds,
+                mc_draws=mc_draws,
+            )
     except KeyboardInterrupt:
         console.print(f"interrupted; finished configurations are saved; resume with: twsbr reproduce --resume {folder}")
         raise SystemExit(130) from None
@@ -92,5 +112,12 @@ def reproduce(ctx: typer.Context,
         console.print(f"[{'green' if c['holds'] else 'red'}]{'holds' if c['holds'] else 'does not hold'}[/]: {c['claim']}")
     console.print(f"wrote {', '.join(files)} to {folder} in {timings['total_seconds']:.1f} s")
     if json_out:
-        emit({"command": "reproduce", "folder": str(folder), "files": files, "claims": results["claims"],
-              "seconds": timings["total_seconds"]})
+        emit(
+            {
+                "command": "reproduce",
+                "folder": str(folder),
+                "files": files,
+                "claims": results["claims"],
+                "seconds": timings["total_seconds"],
+            }
+        )

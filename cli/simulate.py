@@ -42,19 +42,25 @@ def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
 PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLERS)
 
 
-def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + " | ppo | sb3"),
-             variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
-             params: str = typer.Option(None, "--params", help=f"a preset ({PRESET_LIST}), a result.json of `twsbr tune`, "
-                                        "or for ppo a model.zip of `twsbr train-ppo`"),
-             scenario: str = typer.Option("nominal", "--scenario", help="a scenario name (twsbr scenarios) or file"),
-             reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
-             theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad] (default: the scenario file's "
-                                          "initial_tilt, else 0.1)"),
-             max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V] (default: the "
-                                               "limit a --params result.json was tuned at, else 24)"),
-             seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
-             out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
-             json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def simulate(
+    ctx: typer.Context,
+    controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + " | ppo | sb3"),
+    variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
+    params: str = typer.Option(
+        None,
+        "--params",
+        help=f"a preset ({PRESET_LIST}), a result.json of `twsbr tune`, or for ppo a model.zip of `twsbr train-ppo`",
+    ),
+    scenario: str = typer.Option("nominal", "--scenario", help="a scenario name (twsbr scenarios) or file"),
+    reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
+    theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad] (default: the scenario file's initial_tilt, else 0.1)"),
+    max_voltage: float = typer.Option(
+        24.0, "--max-voltage", help="amplifier limit [V] (default: the limit a --params result.json was tuned at, else 24)"
+    ),
+    seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
+    out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     """Run one episode, print its metrics, write response.png, trajectory.csv and result.json."""
     if reference is not None:
         choice("--reference", reference, REFERENCE_NAMES)
@@ -73,8 +79,11 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
         fail(f"--scenario: {detail}")
     # the amplifier limit: the option given > the limit the parameters were tuned at > 24 V
     recorded = recorded_voltage(params)
-    voltage_source = "option" if ctx.get_parameter_source("max_voltage").name == "COMMANDLINE" else \
-        ("params" if recorded is not None else "default")
+    voltage_source = (
+        "option"
+        if ctx.get_parameter_source("max_voltage").name == "COMMANDLINE"
+        else ("params" if recorded is not None else "default")
+    )
     if voltage_source == "params":
         max_voltage = recorded
     policy, spec, source = build_policy(controller, variant, params, max_voltage)
@@ -83,8 +92,7 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
     tilt_source = "option" if explicit else ("scenario" if sc.initial_tilt is not None else "default")
     tilt = sc.initial_tilt if tilt_source == "scenario" else theta0
     env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=tilt, max_voltage=max_voltage)
-    tr = rollout(CheckedPolicy(label_of(spec, source), action_function(policy)) if spec is None else policy, env,
-                 seed=seed)
+    tr = rollout(CheckedPolicy(label_of(spec, source), action_function(policy)) if spec is None else policy, env, seed=seed)
     folder = run_folder("simulate", out)  # after the episode: a policy refused while it runs leaves no folder
     theta0 = float(tr.theta[0, 0])
     m = metrics.row(metrics.summarize(tr))
@@ -97,19 +105,38 @@ def simulate(ctx: typer.Context, controller: str = typer.Option(..., "--controll
         n = len(tr.t)
         f, _ = force_terms(tr.t, np.repeat(env.force_terms[:1], n, axis=0), np.repeat(env.episodes.heights[:1], n, axis=0))
         force = (tr.t, f)
-    response_figure([(label, tr, 0)], folder / "response.png", force=force, max_voltage=volts,
-                    title=f"{label} ({source['source']}): scenario {sc.name}, {ref.name} reference,\n"
-                          f"theta0 = {theta0} rad, {volts:g} V limit")
+    response_figure(
+        [(label, tr, 0)],
+        folder / "response.png",
+        force=force,
+        max_voltage=volts,
+        title=f"{label} ({source['source']}): scenario {sc.name}, {ref.name} reference,\n"
+        f"theta0 = {theta0} rad, {volts:g} V limit",
+    )
     write_csv(folder / "trajectory.csv", tr.to_columns(0))
-    result = {"command": "simulate", "controller": controller, "variant": spec.variant if spec else None,
-              "params": policy.params_dict() if spec else None, "params_source": source,
-              "scenario": sc.to_dict(), "reference": env.config.reference.to_dict(), "theta0": theta0,
-              "theta0_source": tilt_source, "max_voltage": max_voltage,
-              "max_voltage_source": voltage_source, "seed": seed, "metrics": m, "versions": versions(),
-              "files": {"response": "response.png", "trajectory": "trajectory.csv"}, "folder": str(folder)}
+    result = {
+        "command": "simulate",
+        "controller": controller,
+        "variant": spec.variant if spec else None,
+        "params": policy.params_dict() if spec else None,
+        "params_source": source,
+        "scenario": sc.to_dict(),
+        "reference": env.config.reference.to_dict(),
+        "theta0": theta0,
+        "theta0_source": tilt_source,
+        "max_voltage": max_voltage,
+        "max_voltage_source": voltage_source,
+        "seed": seed,
+        "metrics": m,
+        "versions": versions(),
+        "files": {"response": "response.png", "trajectory": "trajectory.csv"},
+        "folder": str(folder),
+    }
     write_json(folder / "result.json", {"schema_version": 1, **result})
-    rows = [(metrics.METRIC_NAMES.get(k, k), ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, ""))
-            for k, v in m.items()]
+    rows = [
+        (metrics.METRIC_NAMES.get(k, k), ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, ""))
+        for k, v in m.items()
+    ]
     console.print(vertical_table(f"{label} on {sc.name}", rows))
     console.print(f"wrote {folder}/result.json, response.png, trajectory.csv")
     if json_out:

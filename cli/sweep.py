@@ -15,13 +15,15 @@ from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 
 
-def sweep(spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),
-          executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
-          workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
-          address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
-          out: Path = typer.Option(None, "--out", help="run folder (default runs/sweep-<timestamp>)"),
-          resume: Path = typer.Option(None, "--resume", help="continue a stopped sweep: skip its finished tasks"),
-          json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def sweep(
+    spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),
+    executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
+    workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
+    address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
+    out: Path = typer.Option(None, "--out", help="run folder (default runs/sweep-<timestamp>)"),
+    resume: Path = typer.Option(None, "--resume", help="continue a stopped sweep: skip its finished tasks"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     """Run a grid of tuning runs; each finished task lands in tasks/<id>.json at once."""
 
     check_executor(executor, workers, address)

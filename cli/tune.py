@@ -31,16 +31,19 @@ from twsbr_gym.tuners.runtime.files import read_json
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
-_ALGOS = "\n".join(f"--algo {name}: {cls.__doc__.strip().splitlines()[0].removesuffix('; ask/tell.')}."
-                   for name, cls in OPTIMIZERS.items())
+_ALGOS = "\n".join(
+    f"--algo {name}: {cls.__doc__.strip().splitlines()[0].removesuffix('; ask/tell.')}." for name, cls in OPTIMIZERS.items()
+)
 HELP = f"""Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
 
 {_ALGOS}
 --objective monte-carlo: the benchmark episodes plus --draws training draws of the Monte-Carlo
 suite; each fall among the draws costs 10/draws. The whole population is evaluated in one batched
 rollout; a checkpoint is written after every iteration."""
-_DEFAULTS = {key: ", ".join(f"{getattr(cls, 'default_' + key)} {name}" for name, cls in OPTIMIZERS.items())
-             for key in ("population", "iterations")}
+_DEFAULTS = {
+    key: ", ".join(f"{getattr(cls, 'default_' + key)} {name}" for name, cls in OPTIMIZERS.items())
+    for key in ("population", "iterations")
+}
 
 
 def parse_options(items: list[str]) -> dict[str, object]:
@@ -57,24 +60,27 @@ def parse_options(items: list[str]) -> dict[str, object]:
     return out
 
 
-def tune(ctx: typer.Context,
-         algo: str = typer.Option("mcs", "--algo", help=" | ".join(OPTIMIZERS)),
-         controller: str = typer.Option("sfsmc", "--controller", help=CONTROLLER_HELP + " (LQR tunes its Q weights)"),
-         variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
-         no_switching: bool = typer.Option(False, "--no-switching", help="sfsmc: pure state feedback (k_x = 0)"),
-         iterations: int = typer.Option(None, "--iterations",
-                                        help=f"update steps after the initial evaluation ({_DEFAULTS['iterations']})"),
-         population: int = typer.Option(None, "--population", help=_DEFAULTS["population"]),
-         seed: int = typer.Option(0, "--seed", help="seed of the optimiser and the episodes"),
-         objective: str = typer.Option("benchmark", "--objective", help="benchmark | robust | single | monte-carlo"),
-         draws: int = typer.Option(DEFAULT_DRAWS, "--draws", help="monte-carlo: training draws"),
-         option: list[str] = typer.Option(None, "--option", help="optimiser option KEY=VALUE (repeatable)"),
-         scenario: list[str] = typer.Option(None, "--scenario", help="custom episodes (repeatable): names or files"),
-         max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
-         phi: float = typer.Option(1.0, "--phi", help="boundary layer of the sliding-mode controllers"),
-         out: Path = typer.Option(None, "--out", help="run folder (default runs/tune-<timestamp>)"),
-         resume: Path = typer.Option(None, "--resume", help="continue the run in this folder from its checkpoint"),
-         json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout")) -> None:
+def tune(
+    ctx: typer.Context,
+    algo: str = typer.Option("mcs", "--algo", help=" | ".join(OPTIMIZERS)),
+    controller: str = typer.Option("sfsmc", "--controller", help=CONTROLLER_HELP + " (LQR tunes its Q weights)"),
+    variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
+    no_switching: bool = typer.Option(False, "--no-switching", help="sfsmc: pure state feedback (k_x = 0)"),
+    iterations: int = typer.Option(
+        None, "--iterations", help=f"update steps after the initial evaluation ({_DEFAULTS['iterations']})"
+    ),
+    population: int = typer.Option(None, "--population", help=_DEFAULTS["population"]),
+    seed: int = typer.Option(0, "--seed", help="seed of the optimiser and the episodes"),
+    objective: str = typer.Option("benchmark", "--objective", help="benchmark | robust | single | monte-carlo"),
+    draws: int = typer.Option(DEFAULT_DRAWS, "--draws", help="monte-carlo: training draws"),
+    option: list[str] = typer.Option(None, "--option", help="optimiser option KEY=VALUE (repeatable)"),
+    scenario: list[str] = typer.Option(None, "--scenario", help="custom episodes (repeatable): names or files"),
+    max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
+    phi: float = typer.Option(1.0, "--phi", help="boundary layer of the sliding-mode controllers"),
+    out: Path = typer.Option(None, "--out", help="run folder (default runs/tune-<timestamp>)"),
+    resume: Path = typer.Option(None, "--resume", help="continue the run in this folder from its checkpoint"),
+    json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
+) -> None:
     if resume is not None:
         if out is not None:
             fail("--resume: continues in its own folder; do not pass --out with it")
@@ -93,9 +99,18 @@ def tune(ctx: typer.Context,
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")
     else:
         spec, _ = spec_from_flags(controller, variant, not no_switching, phi, also=())
-        settings = TuneSettings(algo=algo, spec=spec, iterations=iterations, population=population, seed=seed,
-                                objective=objective, scenarios=list(scenario or []), max_voltage=max_voltage,
-                                draws=draws, options=parse_options(option or []))
+        settings = TuneSettings(
+            algo=algo,
+            spec=spec,
+            iterations=iterations,
+            population=population,
+            seed=seed,
+            objective=objective,
+            scenarios=list(scenario or []),
+            max_voltage=max_voltage,
+            draws=draws,
+            options=parse_options(option or []),
+        )
         folder = run_folder("tune", out)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", GameableObjectiveWarning)
@@ -105,12 +120,22 @@ def tune(ctx: typer.Context,
         run.checkpoint()
     s = run.settings
     # the figures are drawn on the other core, matplotlib imported there while the tuner runs
-    with FigureWorker() as figures, Progress(
-            TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} it"),
-            TextColumn("best {task.fields[best]}"), TextColumn("{task.fields[rate]} eval/s"),
-            TimeElapsedColumn(), console=console, transient=False) as bar:
-        task = bar.add_task(f"{s.algo} {s.spec.name}", total=s.iterations, completed=run.optimizer.t,
-                            best=fmt(run.optimizer.best_cost), rate="-")
+    with (
+        FigureWorker() as figures,
+        Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} it"),
+            TextColumn("best {task.fields[best]}"),
+            TextColumn("{task.fields[rate]} eval/s"),
+            TimeElapsedColumn(),
+            console=console,
+            transient=False,
+        ) as bar,
+    ):
+        task = bar.add_task(
+            f"{s.algo} {s.spec.name}", total=s.iterations, completed=run.optimizer.t, best=fmt(run.optimizer.best_cost), rate="-"
+        )
 
         def progress(opt):
             rate = opt.evaluations / opt.seconds if opt.seconds > 0 else 0.0
@@ -139,18 +164,31 @@ def show_result(result: dict, folder: Path, json_out: bool, wrote: bool = True) 
     console.print(t)
     m = result["metrics"]
     rest = result["episodes"]["rest"]
-    console.print(vertical_table("Tuned controller on the benchmark episodes (1 m step at t = 1 s)", [
-        ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"), ("ISE -1 m from theta0 = 0.1", fmt(m.get("ise_back")), "m^2 s"),
-        ("ISE from rest", ise_text(rest), "m^2 s"),
-        ("settling time t_s", fmt(m["settling_time"]), "s"), ("hitting time t_h", fmt(m["hitting_time"]), "s"),
-        ("overshoot", fmt(m["overshoot"]), "%"), ("peak voltage", fmt(m["peak_voltage"]), "V"),
-        ("chattering", fmt(m["chattering"]), "V/s"), ("best cost", fmt(result["best_cost"], 6), ""),
-        ("evaluations", str(result["evaluations"]), ""), ("env-steps", str(result["env_steps"]), ""),
-        ("tuning time", f"{result['seconds']:.2f}", "s")]))
-    files = ", ".join(f for f in ("result.json", "checkpoint.json", "convergence.png", "response.png")
-                      if (folder / f).exists())
+    console.print(
+        vertical_table(
+            "Tuned controller on the benchmark episodes (1 m step at t = 1 s)",
+            [
+                ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"),
+                ("ISE -1 m from theta0 = 0.1", fmt(m.get("ise_back")), "m^2 s"),
+                ("ISE from rest", ise_text(rest), "m^2 s"),
+                ("settling time t_s", fmt(m["settling_time"]), "s"),
+                ("hitting time t_h", fmt(m["hitting_time"]), "s"),
+                ("overshoot", fmt(m["overshoot"]), "%"),
+                ("peak voltage", fmt(m["peak_voltage"]), "V"),
+                ("chattering", fmt(m["chattering"]), "V/s"),
+                ("best cost", fmt(result["best_cost"], 6), ""),
+                ("evaluations", str(result["evaluations"]), ""),
+                ("env-steps", str(result["env_steps"]), ""),
+                ("tuning time", f"{result['seconds']:.2f}", "s"),
+            ],
+        )
+    )
+    files = ", ".join(f for f in ("result.json", "checkpoint.json", "convergence.png", "response.png") if (folder / f).exists())
     verdict = "success" if m["success"] else "NOT successful"
-    console.print(f"{verdict}: wrote {files} to {folder}" if wrote else
-                  f"{verdict} (a finished run: nothing written; its files are in {folder})")
+    console.print(
+        f"{verdict}: wrote {files} to {folder}"
+        if wrote
+        else f"{verdict} (a finished run: nothing written; its files are in {folder})"
+    )
     if json_out:
         emit({**{k: v for k, v in result.items() if k != "schema_version"}, "folder": str(folder)})

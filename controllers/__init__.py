@@ -17,13 +17,37 @@ from twsbr_gym.controllers.sfsmc import SFSMC
 from twsbr_gym.controllers.smc import SMC, VARIANTS
 from twsbr_gym.controllers.spec import CONTROLLERS, ControllerSpec
 
-__all__ = ["Policy", "ParameterSpace", "LQR", "SFSMC", "SMC", "VARIANTS", "lqr_gain", "PRESETS", "Stacked",
-           "get_preset", "preset_names", "make_controller", "CONTROLLERS", "ControllerSpec", "FAMILIES", "Family",
-           "register_family"]
+__all__ = [
+    "Policy",
+    "ParameterSpace",
+    "LQR",
+    "SFSMC",
+    "SMC",
+    "VARIANTS",
+    "lqr_gain",
+    "PRESETS",
+    "Stacked",
+    "get_preset",
+    "preset_names",
+    "make_controller",
+    "CONTROLLERS",
+    "ControllerSpec",
+    "FAMILIES",
+    "Family",
+    "register_family",
+]
 
 
-def make_controller(controller: str, params: Any = None, *, variant: str | None = None, switching: bool = True,
-                    phi: float = 1.0, max_voltage: float = 24.0, strict: bool = True) -> Policy:
+def make_controller(
+    controller: str,
+    params: Any = None,
+    *,
+    variant: str | None = None,
+    switching: bool = True,
+    phi: float = 1.0,
+    max_voltage: float = 24.0,
+    strict: bool = True,
+) -> Policy:
     """``make_controller("smc", X, variant="aggregated")``: params ``(d,)`` or ``(n, d)``, a
     preset name (an SMC preset brings its variant), or None for the member's defaults."""
     if isinstance(params, str):

@@ -28,8 +28,7 @@ def errors(obs: np.ndarray) -> tuple[np.ndarray, ...]:
     return (obs[:, 4] - obs[:, 0], obs[:, 5] - obs[:, 1], -obs[:, 2], -obs[:, 3], obs[:, 6])
 
 
-def nominal_plant(params: PlantParams | None = None, payload_mass: float = 0.0,
-                  payload_position: float = 1.0) -> PlantConstants:
+def nominal_plant(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0) -> PlantConstants:
     """The model a model-based controller believes in (never the env's true plant)."""
     return derive(params or PlantParams(), payload_mass, payload_position)
 
@@ -78,8 +77,9 @@ class ParameterSpace:
             bad = np.flatnonzero(np.any((arr < lo) | (arr > hi), axis=0))
             if bad.size:
                 j = int(bad[0])
-                raise ValueError(f"parameter {self.names[j]} must lie in [{lo[j]:g}, {hi[j]:g}] {self.units[j]}, "
-                                 f"got {arr[:, j].tolist()}")
+                raise ValueError(
+                    f"parameter {self.names[j]} must lie in [{lo[j]:g}, {hi[j]:g}] {self.units[j]}, got {arr[:, j].tolist()}"
+                )
         return arr
 
     def as_dict(self, x: Any) -> dict[str, float]:
@@ -99,8 +99,13 @@ class ParameterSpace:
         return np.array([float(values[n]) for n in self.names])
 
     def to_dict(self) -> dict[str, Any]:
-        return {"names": list(self.names), "units": list(self.units), "lower": list(self.lower),
-                "upper": list(self.upper), "defaults": list(self.defaults)}
+        return {
+            "names": list(self.names),
+            "units": list(self.units),
+            "lower": list(self.lower),
+            "upper": list(self.upper),
+            "defaults": list(self.defaults),
+        }
 
 
 def law_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.ndarray:
@@ -186,8 +191,9 @@ class Policy(RolloutPolicy):
 
     __call__ = act
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
         """Stable-baselines3's signature, so ``evaluate_policy`` scores it unchanged (float32
         actions, as the action space)."""
         return self.act(observation).astype(np.float32), None

@@ -30,8 +30,7 @@ class Stacked(RolloutPolicy):
 
     def act(self, obs: Any) -> np.ndarray:
         bounds = self._acting_bounds
-        return np.concatenate([p.act(obs[a:b]) for (p, _), a, b in zip(self._acting, bounds[:-1], bounds[1:],
-                                                                          strict=True)])
+        return np.concatenate([p.act(obs[a:b]) for (p, _), a, b in zip(self._acting, bounds[:-1], bounds[1:], strict=True)])
 
     def sliding_variable(self, obs: Any) -> np.ndarray | None:
         out = []
@@ -55,8 +54,10 @@ def _merge_laws(parts: list[tuple[RolloutPolicy, int]]) -> list[tuple[RolloutPol
             group = LawRows.of(policy, rows)
             last = merged[-1][0] if merged else None
             if isinstance(last, LawRows) and (last.law_name, last.max_voltage) == (group.law_name, group.max_voltage):
-                merged[-1] = (LawRows(group.law_name, np.concatenate([last.params, group.params]), group.max_voltage),
-                              merged[-1][1] + rows)
+                merged[-1] = (
+                    LawRows(group.law_name, np.concatenate([last.params, group.params]), group.max_voltage),
+                    merged[-1][1] + rows,
+                )
                 continue
             merged.append((group, rows))
         else:

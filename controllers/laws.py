@@ -133,6 +133,11 @@ def compiled_voltage(law_name: str, obs: np.ndarray, columns: np.ndarray) -> np.
     if law_name not in _batched:
         _batched[law_name] = _build_batched(law_name)
     out = np.empty(obs.shape[0])
-    jit.call(_batched[law_name], f"{law_name} law", np.ascontiguousarray(obs, dtype=float),
-             np.ascontiguousarray(columns, dtype=float), out)
+    jit.call(
+        _batched[law_name],
+        f"{law_name} law",
+        np.ascontiguousarray(obs, dtype=float),
+        np.ascontiguousarray(columns, dtype=float),
+        out,
+    )
     return out

@@ -16,8 +16,13 @@ from twsbr_gym.params import PlantParams
 __all__ = ["LQR", "lqr_gain"]
 
 
-def lqr_gain(q: Any = (300.0, 0.0, 10.0, 0.0), r: float = 1.0, params: PlantParams | None = None,
-             payload_mass: float = 0.0, payload_position: float = 1.0) -> np.ndarray:
+def lqr_gain(
+    q: Any = (300.0, 0.0, 10.0, 0.0),
+    r: float = 1.0,
+    params: PlantParams | None = None,
+    payload_mass: float = 0.0,
+    payload_position: float = 1.0,
+) -> np.ndarray:
     """``G`` [V/m, V s/m, V/rad, V s/rad] with ``Va = G (s - s_ref)``."""
     from scipy.linalg import solve_continuous_are  # imported here: 0.2 s that most commands never need
 
@@ -39,11 +44,14 @@ class LQR(Policy):
     space = ParameterSpace(
         names=("q_x", "q_x_dot", "q_theta", "q_theta_dot"),
         units=("1/m^2", "s^2/m^2", "1/rad^2", "s^2/rad^2"),
-        lower=(0.01, 0.0, 0.0, 0.0), upper=(1000.0, 1000.0, 1000.0, 1000.0),
-        defaults=preset_params("lqr"))
+        lower=(0.01, 0.0, 0.0, 0.0),
+        upper=(1000.0, 1000.0, 1000.0, 1000.0),
+        defaults=preset_params("lqr"),
+    )
 
-    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True,
-                 r: float = 1.0, plant: PlantParams | None = None):
+    def __init__(
+        self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, r: float = 1.0, plant: PlantParams | None = None
+    ):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
         self.r = float(r)
         self.plant = plant
@@ -57,7 +65,6 @@ class LQR(Policy):
     def law_params(self):
         return self.gain
 
-
     def describe(self):
         return {**super().describe(), "gain": self.gain[0].tolist(), "r": self.r}
 
@@ -67,7 +74,16 @@ def lqr_law_params(theta: np.ndarray, phi: float | None = None, r: float = 1.0) 
     return np.stack([lqr_gain(row, r) for row in theta])
 
 
-register_family(Family("lqr", "lqr", "lqr", "LQR", LQR.space,
-                       lambda params=None, max_voltage=24.0, strict=True, phi=1.0: LQR(params, max_voltage=max_voltage,
-                                                                                       strict=strict),
-                       law_name="lqr", law_params=lqr_law_params, takes_phi=False))
+register_family(
+    Family(
+        "lqr",
+        "lqr",
+        "lqr",
+        "LQR",
+        LQR.space,
+        lambda params=None, max_voltage=24.0, strict=True, phi=1.0: LQR(params, max_voltage=max_voltage, strict=strict),
+        law_name="lqr",
+        law_params=lqr_law_params,
+        takes_phi=False,
+    )
+)

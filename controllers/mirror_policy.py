@@ -37,7 +37,7 @@ class MirrorPolicy(ActorCriticPolicy):
             raise ValueError("MirrorPolicy needs a Box action space (a diagonal Gaussian)")
 
     def _heads(self, obs: th.Tensor) -> tuple[Distribution, th.Tensor]:
-        sigma = th.where(obs[:, REFERENCE_INDEX:REFERENCE_INDEX + 1] >= 0, 1.0, -1.0).to(obs.dtype)
+        sigma = th.where(obs[:, REFERENCE_INDEX : REFERENCE_INDEX + 1] >= 0, 1.0, -1.0).to(obs.dtype)
         latent_pi, latent_vf = self.mlp_extractor(self.extract_features(obs * sigma))
         mean = sigma * self.action_net(latent_pi)
         return self.action_dist.proba_distribution(mean, self.log_std), self.value_net(latent_vf)

@@ -72,8 +72,16 @@ class MPCProblem:
         horizon [s]; mode_bound: the soft bound's fraction of the mode's capacity (0: none).
     """
 
-    def __init__(self, q_x: float, q_theta: float, q_theta_dot: float, r: float, horizon: float, mode_bound: float,
-                 max_voltage: float = 24.0):
+    def __init__(
+        self,
+        q_x: float,
+        q_theta: float,
+        q_theta_dot: float,
+        r: float,
+        horizon: float,
+        mode_bound: float,
+        max_voltage: float = 24.0,
+    ):
         from scipy.linalg import solve_discrete_are
 
         n = int(round(horizon / DT))
@@ -86,8 +94,9 @@ class MPCProblem:
         try:
             p = solve_discrete_are(ad, bd[:, None], q, np.array([[rv]]))
         except (np.linalg.LinAlgError, ValueError) as exc:
-            raise InvalidArgument("params", f"MPC weights {[q_x, q_theta, q_theta_dot, r]} have no stabilising "
-                                            f"terminal cost ({exc})") from None
+            raise InvalidArgument(
+                "params", f"MPC weights {[q_x, q_theta, q_theta_dot, r]} have no stabilising terminal cost ({exc})"
+            ) from None
         phi = np.stack([np.linalg.matrix_power(ad, k + 1) for k in range(n)])  # (N, 4, 4): e_{k+1} from e0
         gamma = np.zeros((n, 4, n))  # e_{k+1} from u_j, j <= k
         for k in range(n):
@@ -127,11 +136,13 @@ class MPCProblem:
 
     def _cost(self, u: np.ndarray, lin: np.ndarray, q0: np.ndarray) -> np.ndarray:
         excess = np.maximum(np.abs(u @ self.mode_m.T + q0) - self.mode_bound, 0.0) if self.rho else 0.0
-        return 0.5 * np.einsum("rn,rn->r", u @ self.h, u) + np.einsum("rn,rn->r", lin, u) + \
-            0.5 * self.rho * np.sum(excess * excess, axis=-1)
+        return (
+            0.5 * np.einsum("rn,rn->r", u @ self.h, u)
+            + np.einsum("rn,rn->r", lin, u)
+            + 0.5 * self.rho * np.sum(excess * excess, axis=-1)
+        )
 
-    def _projected_newton(self, u: np.ndarray, lin: np.ndarray, q0: np.ndarray, tol: float,
-                          max_steps: int) -> np.ndarray:
+    def _projected_newton(self, u: np.ndarray, lin: np.ndarray, q0: np.ndarray, tol: float, max_steps: int) -> np.ndarray:
         mode, m = self.mode_m, u.shape[1]
         eye = np.eye(m, dtype=bool)
         todo = np.arange(u.shape[0])
@@ -146,8 +157,11 @@ class MPCProblem:
             todo, uu, ll, qq, g, bounded, step = (a[~done] for a in (todo, uu, ll, qq, g, bounded, step))
             if todo.size == 0:
                 break
-            k = self.h[None] + self.rho * (mode.T[None] * bounded[:, None, :]) @ mode if self.rho else \
-                np.broadcast_to(self.h, (len(todo), m, m))
+            k = (
+                self.h[None] + self.rho * (mode.T[None] * bounded[:, None, :]) @ mode
+                if self.rho
+                else np.broadcast_to(self.h, (len(todo), m, m))
+            )
             width = np.minimum(1e-3, np.max(np.abs(step), axis=1, keepdims=True))  # each row its own
             held = ((uu <= -1.0 + width) & (g > 0)) | ((uu >= 1.0 - width) & (g < 0))
             system = np.where(held[:, :, None] | held[:, None, :], eye[None] * 1.0, k)
@@ -159,8 +173,9 @@ class MPCProblem:
             new = np.clip(uu + d, -1.0, 1.0)
             for _ in range(30):  # Armijo along the arc, per row
                 cost = self._cost(new, ll, qq)
-                decrease = np.einsum("rn,rn->r", g, np.where(held, uu - new, 0.0)) + \
-                    np.einsum("rn,rn->r", g, np.where(held, 0.0, -alpha[:, None] * d))
+                decrease = np.einsum("rn,rn->r", g, np.where(held, uu - new, 0.0)) + np.einsum(
+                    "rn,rn->r", g, np.where(held, 0.0, -alpha[:, None] * d)
+                )
                 ok = cost <= base - 1e-4 * decrease + 1e-13 * np.abs(base)
                 if ok.all():
                     break
@@ -207,8 +222,7 @@ class OSQPSolver:
         n = problem.horizon
         eye, zero = np.eye(n), np.zeros((n, n))
         rho = problem.rho if problem.rho else 1.0
-        self.constraints = sp.csc_matrix(np.block([[eye, zero], [problem.mode_m, -eye], [-problem.mode_m, -eye],
-                                                   [zero, eye]]))
+        self.constraints = sp.csc_matrix(np.block([[eye, zero], [problem.mode_m, -eye], [-problem.mode_m, -eye], [zero, eye]]))
         self.hessian = sp.csc_matrix(np.block([[problem.h, zero], [zero, rho * eye]]))
         self.solvers: dict[int, Any] = {}
 
@@ -216,8 +230,19 @@ class OSQPSolver:
         solver = self.solvers.get(row) if self.warm else None
         if solver is None:
             solver = self.osqp.OSQP()
-            solver.setup(self.hessian, lin, self.constraints, lower, upper, eps_abs=self.eps, eps_rel=self.eps,
-                         max_iter=400_000, polishing=True, verbose=False, warm_starting=True)
+            solver.setup(
+                self.hessian,
+                lin,
+                self.constraints,
+                lower,
+                upper,
+                eps_abs=self.eps,
+                eps_rel=self.eps,
+                max_iter=400_000,
+                polishing=True,
+                verbose=False,
+                warm_starting=True,
+            )
             if self.warm:
                 self.solvers[row] = solver
         else:
@@ -235,8 +260,7 @@ class OSQPSolver:
             for i in range(len(e0)):
                 lower = np.concatenate([-np.ones(n), np.full(2 * n, -np.inf), np.zeros(n)])
                 upper = np.concatenate([np.ones(n), bound - q0[i], bound + q0[i], np.full(n, np.inf)])
-                solver = self._solver(i if rows is None else int(rows[i]), np.concatenate([lin[i], np.zeros(n)]),
-                                      lower, upper)
+                solver = self._solver(i if rows is None else int(rows[i]), np.concatenate([lin[i], np.zeros(n)]), lower, upper)
                 out[i] = solver.solve(raise_error=True).x[:n]
         return out
 
@@ -260,8 +284,10 @@ class MPC(Policy):
     space = ParameterSpace(
         names=("q_x", "q_theta", "q_theta_dot", "r", "horizon", "mode_bound"),
         units=("1/m^2", "1/rad^2", "s^2/rad^2", "1/V^2", "s", "1"),
-        lower=(0.01, 0.0, 0.0, 1e-3, 0.01, 0.0), upper=(1e5, 1e5, 1e5, 100.0, 1.0, 1.0),
-        defaults=preset_params("mpc"))
+        lower=(0.01, 0.0, 0.0, 1e-3, 0.01, 0.0),
+        upper=(1e5, 1e5, 1e5, 100.0, 1.0, 1.0),
+        defaults=preset_params("mpc"),
+    )
 
     def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, solver: str = "batched"):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
@@ -271,8 +297,7 @@ class MPC(Policy):
         if solver not in SOLVERS:
             raise InvalidArgument("solver", f"one of {list(SOLVERS)}, got {solver!r}")
         self.solver = solver
-        self._osqp = {id(problem): OSQPSolver(problem, OSQP_EPS) for problem, _ in self._groups} \
-            if solver == "osqp" else {}
+        self._osqp = {id(problem): OSQPSolver(problem, OSQP_EPS) for problem, _ in self._groups} if solver == "osqp" else {}
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
         s_ref = np.column_stack([obs[:, 4], obs[:, 5], np.zeros(len(obs)), np.zeros(len(obs))])
@@ -290,9 +315,18 @@ class MPC(Policy):
 
 
 for _solver in SOLVERS:
-    register_family(Family(
-        "mpc" if _solver == "batched" else f"mpc:{_solver}", "mpc", "mpc" if _solver == "batched" else f"mpc-{_solver}",
-        "MPC" if _solver == "batched" else "MPC (OSQP)", MPC.space,
-        lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_solver: MPC(
-            params, max_voltage=max_voltage, strict=strict, solver=_s),
-        variant=_solver, takes_phi=False, default=_solver == "batched"))
+    register_family(
+        Family(
+            "mpc" if _solver == "batched" else f"mpc:{_solver}",
+            "mpc",
+            "mpc" if _solver == "batched" else f"mpc-{_solver}",
+            "MPC" if _solver == "batched" else "MPC (OSQP)",
+            MPC.space,
+            lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_solver: MPC(
+                params, max_voltage=max_voltage, strict=strict, solver=_s
+            ),
+            variant=_solver,
+            takes_phi=False,
+            default=_solver == "batched",
+        )
+    )

@@ -13,8 +13,7 @@ import numpy as np
 
 from twsbr_gym.rollout import RolloutPolicy
 
-__all__ = ["PPOPolicy", "SB3Policy", "load_ppo_policy", "load_sb3_policy", "sb3_algorithm", "SB3_ALGORITHMS",
-           "RL_EXTRA_HINT"]
+__all__ = ["PPOPolicy", "SB3Policy", "load_ppo_policy", "load_sb3_policy", "sb3_algorithm", "SB3_ALGORITHMS", "RL_EXTRA_HINT"]
 
 SB3_ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 """The SB3 algorithms whose saved agents the suite judges."""
@@ -42,8 +41,10 @@ def sb3_algorithm(path: str | Path) -> str:
         raise ValueError(f"{path} is not a stable-baselines3 model.zip ({type(exc).__name__}: {exc})") from None
     top = module.partition(".")[0] if isinstance(module, str) else ""
     if not top.isidentifier() or importlib.util.find_spec(top) is None:  # sb3-contrib's algorithms, say
-        raise ValueError(f"{path} holds a policy of {module!r}, which cannot be imported here; loadable: "
-                         f"{', '.join(SB3_ALGORITHMS)} of stable-baselines3")
+        raise ValueError(
+            f"{path} holds a policy of {module!r}, which cannot be imported here; loadable: "
+            f"{', '.join(SB3_ALGORITHMS)} of stable-baselines3"
+        )
     for name in ("sac", "td3"):
         if module.startswith(f"stable_baselines3.{name}."):
             return name.upper()
@@ -62,8 +63,7 @@ class SB3Policy(RolloutPolicy):
         self.max_voltage = float(max_voltage)
 
     @classmethod
-    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = None
-             ) -> SB3Policy:
+    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = None) -> SB3Policy:
         """Load ``model.zip`` with ``algorithm`` (one of `SB3_ALGORITHMS`; default: read
         from the file, `sb3_algorithm`)."""
         sb3 = _sb3()
@@ -76,11 +76,13 @@ class SB3Policy(RolloutPolicy):
         try:
             model = getattr(sb3, algorithm).load(str(path), device=device)
         except Exception as exc:  # SB3 raises many kinds for a foreign or truncated zip
-            raise ValueError(f"{path} is not a loadable stable-baselines3 {algorithm} model "
-                             f"({type(exc).__name__}: {exc})") from None
+            raise ValueError(
+                f"{path} is not a loadable stable-baselines3 {algorithm} model ({type(exc).__name__}: {exc})"
+            ) from None
         if model.observation_space.shape != (7,) or model.action_space.shape != (1,):
-            raise ValueError(f"{path}: the model's spaces {model.observation_space} / {model.action_space} "
-                             "are not those of TWSBR-v0")
+            raise ValueError(
+                f"{path}: the model's spaces {model.observation_space} / {model.action_space} are not those of TWSBR-v0"
+            )
         return cls(model, max_voltage)
 
     def act(self, obs: Any) -> np.ndarray:
@@ -92,8 +94,9 @@ class SB3Policy(RolloutPolicy):
 
     __call__ = act
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
         return self.act(observation).astype(np.float32), None
 
     def sliding_variable(self, obs: Any) -> None:
@@ -112,8 +115,7 @@ class PPOPolicy(SB3Policy):
     name = "ppo"
 
     @classmethod
-    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = "PPO"
-             ) -> SB3Policy:
+    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = "PPO") -> SB3Policy:
         return super().load(path, max_voltage, device, algorithm)
 
 

@@ -27,31 +27,54 @@ ROBUST = "twsbr tune --algo cmaes --objective monte-carlo --seed 0"
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (docs/model.md)"},
-    ("sfsmc", "default"): {"params": [9.612910144185946, 20.121856506084658,
-                                     522.0988356716736, 144.9526881457114, 0.9620548985796483, 40.0198503176479],
-                           "source": f"{ROBUST} --controller sfsmc"},
-    ("sfsmc", "robust-4"): {"params": [78.24, 90.46, 441.1, 150.0, 0.1, 19.30],
-                            "source": "robust objective (four episodes), feasibility study (docs/controllers.md)"},
+    ("sfsmc", "default"): {
+        "params": [
+            9.612910144185946,
+            20.121856506084658,
+            522.0988356716736,
+            144.9526881457114,
+            0.9620548985796483,
+            40.0198503176479,
+        ],
+        "source": f"{ROBUST} --controller sfsmc",
+    },
+    ("sfsmc", "robust-4"): {
+        "params": [78.24, 90.46, 441.1, 150.0, 0.1, 19.30],
+        "source": "robust objective (four episodes), feasibility study (docs/controllers.md)",
+    },
     ("sfsmc", "paper-mpso"): {"params": [44.0, 23.0, 1.45, 0.1, 2.0, 44.38], "source": "paper, Table IV (MPSO)"},
     ("sfsmc", "paper-mcs"): {"params": [44.0, 20.0, 1.7, 0.1, 1.8, 44.27], "source": "paper, Table V (MCS)"},
-    ("smc", "default"): {"params": [1.0791981624243026, 7.331811290907752,
-                                    10.709341629150032, 37.70214884079744], "variant": "decoupled",
-                         "source": f"{ROBUST} --controller smc"},
-    ("smc", "robust-4"): {"params": [0.764, 2.534, 12.607, 50.0], "variant": "decoupled",
-                          "source": "robust objective (four episodes), feasibility study (docs/controllers.md)"},
-    ("smc", "aggregated"): {"params": [0.828, 2.936, 0.790, 40.12], "variant": "aggregated",
-                            "source": "robust objective (four episodes), feasibility study (docs/controllers.md)"},
-    ("smc", "aggregated-robust"): {"params": [1.4152038316947626, 27.271997840984373,
-                                              2.140151943393553, 1.1604692402416135], "variant": "aggregated",
-                                   "source": f"{ROBUST} --controller smc --variant aggregated (does not settle "
-                                             "within 10 s from rest: ISE 2.21)"},
+    ("smc", "default"): {
+        "params": [1.0791981624243026, 7.331811290907752, 10.709341629150032, 37.70214884079744],
+        "variant": "decoupled",
+        "source": f"{ROBUST} --controller smc",
+    },
+    ("smc", "robust-4"): {
+        "params": [0.764, 2.534, 12.607, 50.0],
+        "variant": "decoupled",
+        "source": "robust objective (four episodes), feasibility study (docs/controllers.md)",
+    },
+    ("smc", "aggregated"): {
+        "params": [0.828, 2.936, 0.790, 40.12],
+        "variant": "aggregated",
+        "source": "robust objective (four episodes), feasibility study (docs/controllers.md)",
+    },
+    ("smc", "aggregated-robust"): {
+        "params": [1.4152038316947626, 27.271997840984373, 2.140151943393553, 1.1604692402416135],
+        "variant": "aggregated",
+        "source": f"{ROBUST} --controller smc --variant aggregated (does not settle within 10 s from rest: ISE 2.21)",
+    },
     ("smc", "paper-mpso"): {"params": [1.3, 1.0, 44.58, 1.0], "variant": "printed", "source": "paper, Table IV (MPSO)"},
     ("smc", "paper-mcs"): {"params": [1.32, 1.0, 43.24, 1.0], "variant": "printed", "source": "paper, Table V (MCS)"},
-    ("mpc", "default"): {"params": [4000.0, 10000.0, 10000.0, 1.0 / 576.0, 0.3, 0.5],
-                         "source": "hand-tuned on 100 training draws: Q = diag(4000, 0, 1e4, 1e4), r = 1 on Va/24 V, "
-                                   "the unstable mode bound at half its capacity (docs/controllers.md)"},
-    ("mpc", "lqr-weights"): {"params": [300.0, 10.0, 0.0, 1.0, 0.3, 0.0],
-                             "source": "the LQR's weights, the voltage limit only (no mode bound)"},
+    ("mpc", "default"): {
+        "params": [4000.0, 10000.0, 10000.0, 1.0 / 576.0, 0.3, 0.5],
+        "source": "hand-tuned on 100 training draws: Q = diag(4000, 0, 1e4, 1e4), r = 1 on Va/24 V, "
+        "the unstable mode bound at half its capacity (docs/controllers.md)",
+    },
+    ("mpc", "lqr-weights"): {
+        "params": [300.0, 10.0, 0.0, 1.0, 0.3, 0.0],
+        "source": "the LQR's weights, the voltage limit only (no mode bound)",
+    },
 }
 """The presets: ``(controller, name) -> {"params": [...], "source": how they were made}``; a
 preset without a variant belongs to every variant of its controller."""

@@ -78,8 +78,7 @@ class Family:
         """The presets of [`twsbr_gym.controllers.presets.PRESETS`][twsbr_gym.controllers.presets.PRESETS]
         that belong to this member (a preset
         that names no variant belongs to every variant of its kind)."""
-        return [n for (c, n), p in PRESETS.items()
-                if c == self.controller and p.get("variant", self.variant) == self.variant]
+        return [n for (c, n), p in PRESETS.items() if c == self.controller and p.get("variant", self.variant) == self.variant]
 
     def preset(self, name: str) -> tuple[float, ...]:
         if name not in self.presets:

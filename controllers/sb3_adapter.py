@@ -20,11 +20,27 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["SB3VecEnv", "make_sb3_vec_env", "ALGORITHM_STATE", "algorithm_state", "restore_algorithm_state",
-           "REPLAY_STATE", "replay_state", "restore_replay_state"]
+__all__ = [
+    "SB3VecEnv",
+    "make_sb3_vec_env",
+    "ALGORITHM_STATE",
+    "algorithm_state",
+    "restore_algorithm_state",
+    "REPLAY_STATE",
+    "replay_state",
+    "restore_replay_state",
+]
 
-ALGORITHM_STATE = ("num_timesteps", "_n_updates", "_episode_num", "_last_obs", "_last_episode_starts",
-                   "_last_original_obs", "ep_info_buffer", "ep_success_buffer")
+ALGORITHM_STATE = (
+    "num_timesteps",
+    "_n_updates",
+    "_episode_num",
+    "_last_obs",
+    "_last_episode_starts",
+    "_last_original_obs",
+    "ep_info_buffer",
+    "ep_success_buffer",
+)
 """What of an SB3 algorithm a bit-identical resume needs beyond its saved ``model.zip``: SB3 keeps
 these on the algorithm object, some of them private. The one place the project touches SB3's
 internals; ``tests/test_ppo.py`` fails if SB3 stops having any of them."""
@@ -42,8 +58,10 @@ def _require(obj: Any, missing: list[str]) -> None:
     if missing:
         import stable_baselines3
 
-        raise RuntimeError(f"stable-baselines3 {stable_baselines3.__version__} has no {missing} on {type(obj).__name__}: "
-                           "its training state cannot be checkpointed")
+        raise RuntimeError(
+            f"stable-baselines3 {stable_baselines3.__version__} has no {missing} on {type(obj).__name__}: "
+            "its training state cannot be checkpointed"
+        )
 
 
 def restore_algorithm_state(model: Any, state: dict[str, Any]) -> None:
@@ -63,20 +81,33 @@ def replay_state(buffer: Any) -> dict[str, Any]:
     """The filled part of a replay buffer (a ``RuntimeError`` naming what this SB3 lacks)."""
     _require(buffer, [k for k in (*REPLAY_STATE, "pos", "full", "buffer_size") if getattr(buffer, k, None) is None])
     filled = buffer.buffer_size if buffer.full else buffer.pos
-    return {"pos": int(buffer.pos), "full": bool(buffer.full),
-            "arrays": {k: np.array(getattr(buffer, k)[:filled]) for k in REPLAY_STATE}}
+    return {
+        "pos": int(buffer.pos),
+        "full": bool(buffer.full),
+        "arrays": {k: np.array(getattr(buffer, k)[:filled]) for k in REPLAY_STATE},
+    }
 
 
 def restore_replay_state(buffer: Any, state: dict[str, Any]) -> None:
     """Put back what `replay_state` took into a fresh buffer of the same size."""
     for key in REPLAY_STATE:
         rows = state["arrays"][key]
-        getattr(buffer, key)[:len(rows)] = rows
+        getattr(buffer, key)[: len(rows)] = rows
     buffer.pos, buffer.full = state["pos"], state["full"]
 
 
-_SCALAR_INFO = ("t", "voltage", "saturated", "tracking_error", "fallen", "lost", "numerical_blowup", "force",
-                "payload_mass", "payload_position")
+_SCALAR_INFO = (
+    "t",
+    "voltage",
+    "saturated",
+    "tracking_error",
+    "fallen",
+    "lost",
+    "numerical_blowup",
+    "force",
+    "payload_mass",
+    "payload_position",
+)
 
 
 class SB3VecEnv(VecEnv):
@@ -90,8 +121,9 @@ class SB3VecEnv(VecEnv):
     def __init__(self, venv: TWSBRVectorEnv):
         venv = getattr(venv, "unwrapped", venv)
         if not isinstance(venv, TWSBRVectorEnv):
-            raise ValueError(f"SB3VecEnv takes a TWSBR vector env (gym.make_vec('TWSBR-v0', num_envs=n)), "
-                             f"got {type(venv).__name__}")
+            raise ValueError(
+                f"SB3VecEnv takes a TWSBR vector env (gym.make_vec('TWSBR-v0', num_envs=n)), got {type(venv).__name__}"
+            )
         if venv.autoreset_mode != AutoresetMode.SAME_STEP:  # SB3 resets before its first step
             venv.autoreset_mode = AutoresetMode.SAME_STEP
             venv.metadata = {**venv.metadata, "autoreset_mode": AutoresetMode.SAME_STEP}

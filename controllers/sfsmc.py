@@ -21,12 +21,18 @@ __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap
 SFSMC_SPACE = ParameterSpace(
     names=("K1", "K2", "K3", "K4", "lambda_x", "k_x"),
     units=("V/m", "V s/m", "V/rad", "V s/rad", "1/s", "V"),
-    lower=(0.0, 0.0, 0.0, 0.0, 0.1, 0.0), upper=(100.0, 100.0, 600.0, 150.0, 10.0, 50.0),
-    defaults=preset_params("sfsmc"))
+    lower=(0.0, 0.0, 0.0, 0.0, 0.1, 0.0),
+    upper=(100.0, 100.0, 600.0, 150.0, 10.0, 50.0),
+    defaults=preset_params("sfsmc"),
+)
 
 STATE_FEEDBACK_SPACE = ParameterSpace(
-    names=SFSMC_SPACE.names[:4], units=SFSMC_SPACE.units[:4],
-    lower=SFSMC_SPACE.lower[:4], upper=SFSMC_SPACE.upper[:4], defaults=SFSMC_SPACE.defaults[:4])
+    names=SFSMC_SPACE.names[:4],
+    units=SFSMC_SPACE.units[:4],
+    lower=SFSMC_SPACE.lower[:4],
+    upper=SFSMC_SPACE.upper[:4],
+    defaults=SFSMC_SPACE.defaults[:4],
+)
 
 
 class SFSMC(Policy):
@@ -41,8 +47,9 @@ class SFSMC(Policy):
 
     name = "sfsmc"
 
-    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True,
-                 phi: float = 1.0, switching: bool = True):
+    def __init__(
+        self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, phi: float = 1.0, switching: bool = True
+    ):
         self.switching = bool(switching)
         self.space = SFSMC_SPACE if self.switching else STATE_FEEDBACK_SPACE
         if not phi > 0:
@@ -81,13 +88,25 @@ def state_feedback_law_params(theta: np.ndarray, phi: float) -> np.ndarray:
 
 
 for _name, _switching, _space, _rows, _label in (
-        ("sfsmc", True, SFSMC_SPACE, sfsmc_law_params, "SFSMC"),
-        ("sfsmc:nosw", False, STATE_FEEDBACK_SPACE, state_feedback_law_params, "SFSMC k_x=0")):
-    register_family(Family(
-        _name, "sfsmc", "sfsmc-sw" if _switching else "sfsmc-nosw", _label, _space,
-        lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_switching: SFSMC(
-            params, max_voltage=max_voltage, strict=strict, phi=phi, switching=_s),
-        law_name="state_feedback_smc", law_params=_rows, switching=_switching, default=_switching))
+    ("sfsmc", True, SFSMC_SPACE, sfsmc_law_params, "SFSMC"),
+    ("sfsmc:nosw", False, STATE_FEEDBACK_SPACE, state_feedback_law_params, "SFSMC k_x=0"),
+):
+    register_family(
+        Family(
+            _name,
+            "sfsmc",
+            "sfsmc-sw" if _switching else "sfsmc-nosw",
+            _label,
+            _space,
+            lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_switching: SFSMC(
+                params, max_voltage=max_voltage, strict=strict, phi=phi, switching=_s
+            ),
+            law_name="state_feedback_smc",
+            law_params=_rows,
+            switching=_switching,
+            default=_switching,
+        )
+    )
 
 
 def linear_stability_gap(k: np.ndarray) -> float:

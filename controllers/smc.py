@@ -32,14 +32,26 @@ from twsbr_gym.params import PlantParams
 __all__ = ["SMC", "SMC_SPACES", "VARIANTS", "aggregated_alpha_limit", "aggregated_sliding_poles"]
 
 _DECOUPLED = ParameterSpace(
-    names=("lambda_x", "lambda_th", "k_x", "k_th"), units=("1/s", "1/s", "m/s^2", "rad/s^2"),
-    lower=(0.1, 0.1, 0.0, 0.0), upper=(10.0, 10.0, 50.0, 50.0), defaults=preset_params("smc"))
+    names=("lambda_x", "lambda_th", "k_x", "k_th"),
+    units=("1/s", "1/s", "m/s^2", "rad/s^2"),
+    lower=(0.1, 0.1, 0.0, 0.0),
+    upper=(10.0, 10.0, 50.0, 50.0),
+    defaults=preset_params("smc"),
+)
 _PRINTED = ParameterSpace(
-    names=_DECOUPLED.names, units=_DECOUPLED.units, lower=_DECOUPLED.lower, upper=_DECOUPLED.upper,
-    defaults=preset_params("smc", "paper-mpso"))
+    names=_DECOUPLED.names,
+    units=_DECOUPLED.units,
+    lower=_DECOUPLED.lower,
+    upper=_DECOUPLED.upper,
+    defaults=preset_params("smc", "paper-mpso"),
+)
 _AGGREGATED = ParameterSpace(
-    names=("lambda_x", "lambda_th", "alpha", "k"), units=("1/s", "1/s", "rad/m", "rad/s^2"),
-    lower=(0.1, 0.1, 0.05, 0.0), upper=(10.0, 50.0, 2.5, 50.0), defaults=preset_params("smc", "aggregated"))
+    names=("lambda_x", "lambda_th", "alpha", "k"),
+    units=("1/s", "1/s", "rad/m", "rad/s^2"),
+    lower=(0.1, 0.1, 0.05, 0.0),
+    upper=(10.0, 50.0, 2.5, 50.0),
+    defaults=preset_params("smc", "aggregated"),
+)
 SMC_SPACES = {"decoupled": _DECOUPLED, "printed": _PRINTED, "aggregated": _AGGREGATED}
 VARIANTS = tuple(SMC_SPACES)
 
@@ -54,9 +66,17 @@ class SMC(Policy):
 
     name = "smc"
 
-    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True,
-                 variant: str = "decoupled", phi: float = 1.0, plant: PlantParams | None = None,
-                 payload_mass: float = 0.0, payload_position: float = 1.0):
+    def __init__(
+        self,
+        params: Any = None,
+        max_voltage: float = 24.0,
+        strict: bool = True,
+        variant: str = "decoupled",
+        phi: float = 1.0,
+        plant: PlantParams | None = None,
+        payload_mass: float = 0.0,
+        payload_position: float = 1.0,
+    ):
         if variant not in SMC_SPACES:
             raise ValueError(f"unknown SMC variant {variant!r}; allowed: {list(VARIANTS)}")
         self.variant = variant
@@ -104,11 +124,22 @@ def smc_law_params(theta: np.ndarray, phi: float, nominal: Any = None) -> np.nda
 
 
 for _variant in VARIANTS:
-    register_family(Family(
-        "smc" if _variant == "decoupled" else f"smc:{_variant}", "smc", f"smc-{_variant}", f"SMC {_variant}",
-        SMC_SPACES[_variant], lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _v=_variant: SMC(
-            params, max_voltage=max_voltage, strict=strict, variant=_v, phi=phi),
-        law_name=f"smc_{_variant}", law_params=smc_law_params, variant=_variant, default=_variant == "decoupled"))
+    register_family(
+        Family(
+            "smc" if _variant == "decoupled" else f"smc:{_variant}",
+            "smc",
+            f"smc-{_variant}",
+            f"SMC {_variant}",
+            SMC_SPACES[_variant],
+            lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _v=_variant: SMC(
+                params, max_voltage=max_voltage, strict=strict, variant=_v, phi=phi
+            ),
+            law_name=f"smc_{_variant}",
+            law_params=smc_law_params,
+            variant=_variant,
+            default=_variant == "decoupled",
+        )
+    )
 
 
 def aggregated_alpha_limit(params: PlantParams | None = None) -> float:
@@ -118,8 +149,7 @@ def aggregated_alpha_limit(params: PlantParams | None = None) -> float:
     return float(-b_th[0] / b_x[0])
 
 
-def aggregated_sliding_poles(lambda_x: float, lambda_th: float, alpha: float,
-                             params: PlantParams | None = None) -> np.ndarray:
+def aggregated_sliding_poles(lambda_x: float, lambda_th: float, alpha: float, params: PlantParams | None = None) -> np.ndarray:
     """Poles of the linearised reduced (sliding) dynamics on ``S = 0`` of the aggregated law.
 
     On the surface the equivalent control makes ``S_dot = 0``; with the state

@@ -77,8 +77,11 @@ class ControllerSpec:
             object.__setattr__(self, "variant", variant)
         elif self.variant is not None:
             having = [k for k in controller_kinds() if any(f.variant for f in members(k))]
-            raise InvalidArgument("variant", f"only the {', '.join(having)} controller has variants "
-                                             f"({', '.join(f.variant for k in having for f in members(k))})")
+            raise InvalidArgument(
+                "variant",
+                f"only the {', '.join(having)} controller has variants "
+                f"({', '.join(f.variant for k in having for f in members(k))})",
+            )
         if not isinstance(self.switching, bool):
             raise InvalidArgument("switching", f"must be true or false, got {self.switching!r}")
         if not any(f.switching == self.switching and f.variant == self.variant for f in found):
@@ -89,8 +92,9 @@ class ControllerSpec:
         object.__setattr__(self, "phi", float(self.phi))
 
     @classmethod
-    def with_preset(cls, controller: str, name: str, variant: str | None = None, switching: bool = True,
-                    phi: float = 1.0) -> tuple[ControllerSpec, tuple[float, ...]]:
+    def with_preset(
+        cls, controller: str, name: str, variant: str | None = None, switching: bool = True, phi: float = 1.0
+    ) -> tuple[ControllerSpec, tuple[float, ...]]:
         """The member of ``controller`` that holds the preset ``name`` (a preset of the SMC names
         its variant) and the preset's parameters; ``ValueError`` naming the presets there are."""
         cls(controller, variant, switching, phi)  # the kind and its options, checked first
@@ -154,8 +158,7 @@ class ControllerSpec:
             raise InvalidArgument("controller", f"expected a table with keys controller, variant, switching, phi; got {data!r}")
         unknown = sorted(set(data) - {"controller", "variant", "switching", "phi", "sha256"})
         if unknown:
-            raise InvalidArgument("controller", f"unknown key(s) {unknown}; allowed: controller, variant, switching, "
-                                                "phi, sha256")
+            raise InvalidArgument("controller", f"unknown key(s) {unknown}; allowed: controller, variant, switching, phi, sha256")
         return cls(**data)
 
     # -- what a spec does ---------------------------------------------------------------------------

@@ -51,8 +51,17 @@ from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.task import NUMERIC_KINDS
 
-__all__ = ["TunableLaw", "Source", "is_reference", "load", "register_law", "load_policy", "action_function",
-           "CheckedPolicy", "LawPolicy"]
+__all__ = [
+    "TunableLaw",
+    "Source",
+    "is_reference",
+    "load",
+    "register_law",
+    "load_policy",
+    "action_function",
+    "CheckedPolicy",
+    "LawPolicy",
+]
 
 _MODULE_REF = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
 
@@ -171,8 +180,7 @@ def _takes_no_arguments(fn: Any) -> bool:
         sig = inspect.signature(fn)
     except (TypeError, ValueError):
         return False
-    return all(p.default is not p.empty or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
-               for p in sig.parameters.values())
+    return all(p.default is not p.empty or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in sig.parameters.values())
 
 
 def _is_law(obj: Any) -> bool:
@@ -187,8 +195,7 @@ def as_space(space: Any, where: str) -> ParameterSpace:
     get = space.get if isinstance(space, Mapping) else (lambda k, d=None: getattr(space, k, d))
     missing = [f for f in fields if get(f) is None]
     if missing:
-        raise InvalidArgument("controller", f"{where}: its space has no {', '.join(missing)} "
-                                            f"(a space gives {', '.join(fields)})")
+        raise InvalidArgument("controller", f"{where}: its space has no {', '.join(missing)} (a space gives {', '.join(fields)})")
     values = {f: list(get(f)) if isinstance(get(f), list | tuple) else get(f) for f in fields}
     for f in fields:
         v = values[f]
@@ -196,8 +203,7 @@ def as_space(space: Any, where: str) -> ParameterSpace:
             raise InvalidArgument("controller", f"{where}: space {f} must be a list, got {v!r}")
         want_str = f in ("names", "units")
         if any(isinstance(e, bool) or not isinstance(e, str if want_str else int | float) for e in v):
-            raise InvalidArgument("controller", f"{where}: space {f} must be {'strings' if want_str else 'numbers'}, "
-                                                f"got {v!r}")
+            raise InvalidArgument("controller", f"{where}: space {f} must be {'strings' if want_str else 'numbers'}, got {v!r}")
     try:
         return ParameterSpace(*(tuple(values[f]) for f in fields))
     except ValueError as exc:
@@ -216,9 +222,12 @@ def action_function(obj: Any, label: str = "policy") -> Callable[[np.ndarray], A
         return act
     if callable(obj) and not inspect.isclass(obj):
         return obj
-    raise InvalidArgument("policy", f"{label} is of type {type(obj).__name__}, not a policy: give a batched callable "
-                                    "obs (n, 7) -> action (n,), an object with act(obs) or predict(obs), a "
-                                    "zero-argument factory of one, or a law with space and build")
+    raise InvalidArgument(
+        "policy",
+        f"{label} is of type {type(obj).__name__}, not a policy: give a batched callable "
+        "obs (n, 7) -> action (n,), an object with act(obs) or predict(obs), a "
+        "zero-argument factory of one, or a law with space and build",
+    )
 
 
 class CheckedPolicy:
@@ -239,16 +248,21 @@ class CheckedPolicy:
         except InvalidArgument:
             raise
         except Exception as exc:  # the user's code: its type and message, where it happened
-            raise InvalidArgument("policy", f"{self.label} raised {type(exc).__name__}: {exc} "
-                                            f"({self._where(None)})") from None
+            raise InvalidArgument("policy", f"{self.label} raised {type(exc).__name__}: {exc} ({self._where(None)})") from None
         self.seconds += time.perf_counter() - start
         a = np.asarray(out)
         if a.shape in ((), (1,)) and n > 1:
-            raise InvalidArgument("policy", f"{self.label} returned one action for {n} observations: a policy takes "
-                                            "a batch obs (n, 7) -> action (n,) or (n, 1) (docs/evaluate.md)")
+            raise InvalidArgument(
+                "policy",
+                f"{self.label} returned one action for {n} observations: a policy takes "
+                "a batch obs (n, 7) -> action (n,) or (n, 1) (docs/evaluate.md)",
+            )
         if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in NUMERIC_KINDS:
-            raise InvalidArgument("policy", f"{self.label} returned {a.dtype} of shape {a.shape} for observations "
-                                            f"({n}, 7); expected real numbers of shape ({n},) or ({n}, 1)")
+            raise InvalidArgument(
+                "policy",
+                f"{self.label} returned {a.dtype} of shape {a.shape} for observations "
+                f"({n}, 7); expected real numbers of shape ({n},) or ({n}, 1)",
+            )
         a = a.astype(float).reshape(n, 1)
         bad = np.flatnonzero(~np.isfinite(a[:, 0]))
         if bad.size:
@@ -277,8 +291,9 @@ class LawPolicy:
 
     boundary_layer = None
 
-    def __init__(self, law: Any, space: ParameterSpace, params: Any, max_voltage: float = 24.0, strict: bool = True,
-                 label: str = "law"):
+    def __init__(
+        self, law: Any, space: ParameterSpace, params: Any, max_voltage: float = 24.0, strict: bool = True, label: str = "law"
+    ):
         self.law, self.space, self.label = law, space, label
         try:
             self.theta = space.validate(space.defaults if params is None else params, strict=strict)
@@ -335,8 +350,9 @@ def _law_params(law: Any, where: str) -> Callable[[np.ndarray, float], np.ndarra
     def law_params(theta: np.ndarray, phi: float) -> np.ndarray:
         rows = np.asarray(theta if rows_of is None else rows_of(theta), dtype=float)
         if rows.ndim != 2 or rows.shape[0] != theta.shape[0]:
-            raise InvalidArgument("controller", f"{where}.law_params must return ({theta.shape[0]}, d') rows, "
-                                                f"got shape {rows.shape}")
+            raise InvalidArgument(
+                "controller", f"{where}.law_params must return ({theta.shape[0]}, d') rows, got shape {rows.shape}"
+            )
         return np.ascontiguousarray(rows)
 
     return law_params
@@ -352,9 +368,18 @@ def _family(law: Any, source: Source) -> Family:
     def build(params: Any = None, max_voltage: float = 24.0, strict: bool = True, phi: float = 1.0) -> LawPolicy:
         return LawPolicy(law, space, params, max_voltage, strict, label)
 
-    return Family(source.ref, source.ref, re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "law", label, space,
-                  build, law_params=_law_params(law, name) if callable(voltage) else None, takes_phi=False,
-                  law=voltage if callable(voltage) else None, source=source)
+    return Family(
+        source.ref,
+        source.ref,
+        re.sub(r"[^a-z0-9]+", "-", name.lower()).strip("-") or "law",
+        label,
+        space,
+        build,
+        law_params=_law_params(law, name) if callable(voltage) else None,
+        takes_phi=False,
+        law=voltage if callable(voltage) else None,
+        source=source,
+    )
 
 
 def register_law(ref: str, sha256: str | None = None) -> Family:
@@ -362,16 +387,22 @@ def register_law(ref: str, sha256: str | None = None) -> Family:
     canonical ref); with ``sha256``, a file whose hash is now another is refused."""
     obj, source = load(ref)
     if sha256 is not None and source.sha256 != sha256:
-        raise InvalidArgument("controller", f"{source.path or ref} has changed since this run recorded it (sha256 "
-                                            f"{sha256[:12]}..., now {str(source.sha256)[:12]}...); restore it or "
-                                            "start a new run")
+        raise InvalidArgument(
+            "controller",
+            f"{source.path or ref} has changed since this run recorded it (sha256 "
+            f"{sha256[:12]}..., now {str(source.sha256)[:12]}...); restore it or "
+            "start a new run",
+        )
     known = FAMILIES.get(source.ref)
     if known is not None and known.source == source:
         return known
     law = _instance(obj)
     if not _is_law(law):
-        raise InvalidArgument("controller", f"{ref} is not a tunable law: a law has a space (names, units, lower, "
-                                            "upper, defaults) and build(theta, max_voltage) (docs/evaluate.md)")
+        raise InvalidArgument(
+            "controller",
+            f"{ref} is not a tunable law: a law has a space (names, units, lower, "
+            "upper, defaults) and build(theta, max_voltage) (docs/evaluate.md)",
+        )
     family = _family(law, source)
     FAMILIES.pop(source.ref, None)  # the file changed within this process: its new content replaces it
     return register_family(family)

@@ -30,13 +30,21 @@ def sweep_spec(folder: Path) -> Path:
     import json
 
     spec = folder / "grid.json"
-    spec.write_text(json.dumps({"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc"],
-                                "objectives": ["robust"], "seeds": 3, "iterations": 25}))
+    spec.write_text(
+        json.dumps(
+            {
+                "algorithms": ["mpso", "mcs"],
+                "controllers": ["sfsmc", "smc"],
+                "objectives": ["robust"],
+                "seeds": 3,
+                "iterations": 25,
+            }
+        )
+    )
     return spec
 
 
-def wait_for(proc: subprocess.Popen, progress: Callable[[Path], int], folder: Path, at: int,
-             timeout: float = 300.0) -> None:
+def wait_for(proc: subprocess.Popen, progress: Callable[[Path], int], folder: Path, at: int, timeout: float = 300.0) -> None:
     """Poll ``progress(folder)`` until it reaches ``at`` (or the process ends, or the timeout);
     unreadable progress (a file not yet written) counts as not there yet."""
     deadline = time.time() + timeout
@@ -55,22 +63,31 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def interrupt(args: list[str], progress: Callable[[Path], int], folder: Path, at: int,
-              sig: int = signal.SIGINT) -> tuple[int, str]:
+def interrupt(
+    args: list[str], progress: Callable[[Path], int], folder: Path, at: int, sig: int = signal.SIGINT
+) -> tuple[int, str]:
     """Run the command, send ``sig`` (SIGINT: Ctrl-C) once ``progress(folder) >= at``; its exit
     code and stderr."""
-    proc = subprocess.Popen([*TWSBR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-                            cwd=ROOT, preexec_fn=default_sigint)
+    proc = subprocess.Popen(
+        [*TWSBR, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT, preexec_fn=default_sigint
+    )
     wait_for(proc, progress, folder, at)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err
 
 
-def kill_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path], list[str]],
-                    progress: Callable[[Path], int], finished: Callable[[Path], bool], base: Path,
-                    points: tuple[int, ...] = (1, 2, 3, 4, 5), max_delay: float = 0.0, seed: int = 0,
-                    timeout: float = 300.0) -> list[tuple[Path, subprocess.CompletedProcess, bool]]:
+def kill_and_resume(
+    start: Callable[[Path], list[str]],
+    resume: Callable[[Path], list[str]],
+    progress: Callable[[Path], int],
+    finished: Callable[[Path], bool],
+    base: Path,
+    points: tuple[int, ...] = (1, 2, 3, 4, 5),
+    max_delay: float = 0.0,
+    seed: int = 0,
+    timeout: float = 300.0,
+) -> list[tuple[Path, subprocess.CompletedProcess, bool]]:
     """For each kill point ``k``: start the command in a new folder, SIGKILL it once
     ``progress(folder) >= k`` (plus a random delay of up to ``max_delay`` s, so that kills land
     inside writes and computations, not only just after a checkpoint), then run the resume
@@ -79,8 +96,7 @@ def kill_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path],
     outcomes = []
     for k in points:
         folder = base / f"kill-{k}"
-        proc = subprocess.Popen([*TWSBR, *start(folder)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                env=ENV, cwd=ROOT)
+        proc = subprocess.Popen([*TWSBR, *start(folder)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=ROOT)
         wait_for(proc, progress, folder, k, timeout)
         time.sleep(rng.uniform(0.0, max_delay))
         proc.send_signal(signal.SIGKILL)
@@ -95,8 +111,9 @@ def kill_group_at_iteration(command: list[str], folder: Path, iteration: int, ti
     group (the run and its figure worker) once its checkpoint is past ``iteration``; the exit code."""
     import json
 
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=ROOT,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=ROOT, start_new_session=True
+    )
     deadline = time.time() + timeout
     while time.time() < deadline and proc.poll() is None:
         try:
@@ -124,9 +141,16 @@ def group_members(pgid: int) -> list[int]:
     return found
 
 
-def signal_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path], list[str]],
-                      progress: Callable[[Path], int], base: Path, sig: int, points: tuple[int, ...],
-                      max_delay: float, seed: int) -> list[dict]:
+def signal_and_resume(
+    start: Callable[[Path], list[str]],
+    resume: Callable[[Path], list[str]],
+    progress: Callable[[Path], int],
+    base: Path,
+    sig: int,
+    points: tuple[int, ...],
+    max_delay: float,
+    seed: int,
+) -> list[dict]:
     """For each point ``k``: start the command in a new folder and process group with its stdout
     piped to a reader, send ``sig`` to the main process alone once ``progress(folder) >= k`` (plus
     a random delay of up to ``max_delay`` s), then note whether the reader saw EOF within 10 s,
@@ -137,8 +161,9 @@ def signal_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path
     outcomes = []
     for n, k in enumerate(points):
         folder = base / f"{signal.Signals(sig).name}-{n}"
-        proc = subprocess.Popen([*TWSBR, *start(folder)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                env=ENV, cwd=ROOT, start_new_session=True)
+        proc = subprocess.Popen(
+            [*TWSBR, *start(folder)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=ENV, cwd=ROOT, start_new_session=True
+        )
         reader = threading.Thread(target=proc.stdout.read, daemon=True)
         reader.start()
         wait_for(proc, progress, folder, k)
@@ -154,6 +179,14 @@ def signal_and_resume(start: Callable[[Path], list[str]], resume: Callable[[Path
         left = group_members(proc.pid)
         for pid in left:  # do not let a failure leak into the next run
             os.kill(pid, signal.SIGKILL)
-        outcomes.append({"folder": folder, "signalled": signalled, "code": proc.returncode,
-                         "eof": not reader.is_alive(), "left": left, "resumed": cli(*resume(folder), check=False)})
+        outcomes.append(
+            {
+                "folder": folder,
+                "signalled": signalled,
+                "code": proc.returncode,
+                "eof": not reader.is_alive(),
+                "left": left,
+                "resumed": cli(*resume(folder), check=False),
+            }
+        )
     return outcomes

@@ -61,14 +61,15 @@ class OnePlusLambda(Optimizer):
     def _tell(self, x, f):
         i = int(np.argmin(f))
         if self.phase != "init":
-            self.sigma = self.sigma * (1.5 if f[i] < self.best_cost else 1.5 ** -0.25)
+            self.sigma = self.sigma * (1.5 if f[i] < self.best_cost else 1.5**-0.25)
         if f[i] < self.best_cost or self.parent is None:
             self.parent = x[i].copy()
         self._finish_iteration(x[i], f[i])
 
 
-TILT_PD_SPACE = ParameterSpace(names=("k_theta", "k_omega"), units=("V/rad", "V s/rad"),
-                               lower=(0.0, 0.0), upper=(500.0, 100.0), defaults=(300.0, 60.0))
+TILT_PD_SPACE = ParameterSpace(
+    names=("k_theta", "k_omega"), units=("V/rad", "V s/rad"), lower=(0.0, 0.0), upper=(500.0, 100.0), defaults=(300.0, 60.0)
+)
 
 
 class TiltPD(Policy):
@@ -80,10 +81,17 @@ class TiltPD(Policy):
         return self.theta[:, 0] * obs[:, 2] + self.theta[:, 1] * obs[:, 3]
 
 
-TILT_PD = Family("tilt-pd", "tilt-pd", "tilt-pd", "tilt PD", TILT_PD_SPACE,
-                 lambda params=None, max_voltage=24.0, strict=True, phi=1.0:
-                     TiltPD(TILT_PD_SPACE.defaults if params is None else params, max_voltage, strict),
-                 takes_phi=False)
+TILT_PD = Family(
+    "tilt-pd",
+    "tilt-pd",
+    "tilt-pd",
+    "tilt PD",
+    TILT_PD_SPACE,
+    lambda params=None, max_voltage=24.0, strict=True, phi=1.0: TiltPD(
+        TILT_PD_SPACE.defaults if params is None else params, max_voltage, strict
+    ),
+    takes_phi=False,
+)
 
 
 def register() -> None:

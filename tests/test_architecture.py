@@ -43,23 +43,30 @@ def _imported_layers(path: Path) -> set[str]:
 
 @pytest.mark.parametrize("package", LAYERS)
 def test_imports_point_down_the_layers(package):
-    above = set(LAYERS[LAYERS.index(package) + 1:])
+    above = set(LAYERS[LAYERS.index(package) + 1 :])
     bad = {str(p.relative_to(ROOT)): sorted(_imported_layers(p) & above) for p in _modules(package)}
     assert not {k: v for k, v in bad.items() if v}
 
 
 def test_the_check_sees_a_backward_import(tmp_path):
     f = tmp_path / "m.py"
-    f.write_text("import numpy\nfrom twsbr_gym.tuners.optimizers import MCS\n\ndef f():\n    import twsbr_gym.cli.main\n"
-                 "    from twsbr_gym import controllers\n")
+    f.write_text(
+        "import numpy\nfrom twsbr_gym.tuners.optimizers import MCS\n\ndef f():\n    import twsbr_gym.cli.main\n"
+        "    from twsbr_gym import controllers\n"
+    )
     assert _imported_layers(f) == {"numpy", "twsbr_gym", "controllers", "tuners", "cli"}
 
 
 def test_no_module_imports_a_folder_by_its_bare_name():
     """``import controllers`` (or ``tuners``, ``cli``) would import a user's own module of that
     name, or the folder a second time under another name: every import goes through ``twsbr_gym``."""
-    bare = {f"{p.relative_to(ROOT)}: {name}" for pkg in [*LAYERS, "tests", "benchmarks"] for p in _modules(pkg)
-            for name in _imported(p) if name.split(".")[0] in LAYERS[1:]}
+    bare = {
+        f"{p.relative_to(ROOT)}: {name}"
+        for pkg in [*LAYERS, "tests", "benchmarks"]
+        for p in _modules(pkg)
+        for name in _imported(p)
+        if name.split(".")[0] in LAYERS[1:]
+    }
     assert bare == set()
 
 
@@ -74,8 +81,7 @@ def _private_reads(path: Path) -> list[str]:
 
 
 def test_no_private_attribute_is_read_outside_its_object():
-    found = [hit for pkg in ("controllers", "tuners", "cli", "benchmarks") for p in _modules(pkg)
-             for hit in _private_reads(p)]
+    found = [hit for pkg in ("controllers", "tuners", "cli", "benchmarks") for p in _modules(pkg) for hit in _private_reads(p)]
     assert found == []
 
 
@@ -83,7 +89,6 @@ def test_the_private_check_sees_one(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f(env, self):\n    return env._x + self._y + env.__class__.__name__.__len__()\n")
     assert [h.split(" ")[1] for h in _private_reads(f)] == ["._x"]
-
 
 
 def test_no_file_of_the_project_refers_to_material_outside_it():
@@ -106,7 +111,7 @@ def test_no_package_names_a_package_above_it_even_as_a_string():
     """An upward reference the import check cannot see: a package's name as a string constant."""
     found = []
     for package in LAYERS:
-        above = set(LAYERS[LAYERS.index(package) + 1:])
+        above = set(LAYERS[LAYERS.index(package) + 1 :])
         above |= {f"twsbr_gym.{name}" for name in above}
         for path in _modules(package):
             for node in ast.walk(ast.parse(path.read_text())):
@@ -123,14 +128,21 @@ def test_the_ground_floor_stays_small():
     from twsbr_gym import kernels
 
     assert len((ROOT / "twsbr_gym" / "vector_env.py").read_text().splitlines()) <= 300
-    long = [f"{p.name}:{n.name} {n.end_lineno - n.lineno + 1}" for p in _modules("twsbr_gym")
-            for n in ast.walk(ast.parse(p.read_text())) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)
-            and n.end_lineno - n.lineno + 1 > 60]
+    long = [
+        f"{p.name}:{n.name} {n.end_lineno - n.lineno + 1}"
+        for p in _modules("twsbr_gym")
+        for n in ast.walk(ast.parse(p.read_text()))
+        if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef) and n.end_lineno - n.lineno + 1 > 60
+    ]
     assert long == []
     pytest.importorskip("numba")
     from twsbr_gym.controllers.laws import compiled_laws
 
-    dispatchers = [kernels.compiled_vector_step(False), kernels._build_fused(compiled_laws().lqr),
-                   *kernels.compiled_step(), *compiled_laws()]
+    dispatchers = [
+        kernels.compiled_vector_step(False),
+        kernels._build_fused(compiled_laws().lqr),
+        *kernels.compiled_step(),
+        *compiled_laws(),
+    ]
     widest = max(len(inspect.signature(d.py_func).parameters) for d in dispatchers)
     assert widest <= 12

@@ -23,26 +23,31 @@ def test_scenarios_lists_the_registry():
     assert {"nominal", "payload", "push", "mismatch", "noisy", "hard-12v", "paper"} <= set(names)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["tune", "--algo", "ga"], "--algo: unknown value 'ga'; allowed: mcs, mpso"),
-    (["tune", "--controller", "pid"],
-     "--controller: unknown value 'pid'; allowed: lqr, sfsmc, sfsmc:nosw, smc, smc:printed, smc:aggregated"),
-    (["tune", "--scenario", "windy"], "--scenario: unknown value 'windy'; allowed: nominal"),
-    (["tune", "--iterations", "0"], "--iterations: must be an integer >= 1"),
-    (["tune", "--population", "-5"], "--population: must be an integer >= 2"),
-    (["tune", "--iterations", "abc"], "'--iterations'"),
-    (["tune", "--objective", "fast"], "--objective: unknown value 'fast'; allowed: benchmark, robust, single"),
-    (["tune", "--resume", "/nonexistent/run"], "--resume: /nonexistent/run is not a folder"),
-    (["tune", "--resume", "/tmp", "--iterations", "3"], "--iterations: not with --resume"),
-    (["train-ppo", "--resume", "/tmp", "--n-envs", "3"], "--n-envs: not with --resume"),
-    (["reproduce", "--resume", "/tmp", "--seeds", "3"], "--seeds: not with --resume"),
-    (["simulate", "--controller", "sfsmc", "--params", "paper-xyz"], "--params: 'paper-xyz' is neither a file nor a preset"),
-    (["simulate", "--controller", "smc", "--variant", "fancy"], "--variant: unknown value 'fancy'"),
-    (["simulate", "--controller", "sfsmc", "--params", "/nonexistent.json"], "--params: cannot read"),
-    (["simulate", "--controller", "lqr", "--reference", "zigzag"], "--reference: unknown value 'zigzag'"),
-    (["info", "--payload-mass", "-1"], "--payload-mass: must be >= 0 kg"),
-    (["frobnicate"], "No such command"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["tune", "--algo", "ga"], "--algo: unknown value 'ga'; allowed: mcs, mpso"),
+        (
+            ["tune", "--controller", "pid"],
+            "--controller: unknown value 'pid'; allowed: lqr, sfsmc, sfsmc:nosw, smc, smc:printed, smc:aggregated",
+        ),
+        (["tune", "--scenario", "windy"], "--scenario: unknown value 'windy'; allowed: nominal"),
+        (["tune", "--iterations", "0"], "--iterations: must be an integer >= 1"),
+        (["tune", "--population", "-5"], "--population: must be an integer >= 2"),
+        (["tune", "--iterations", "abc"], "'--iterations'"),
+        (["tune", "--objective", "fast"], "--objective: unknown value 'fast'; allowed: benchmark, robust, single"),
+        (["tune", "--resume", "/nonexistent/run"], "--resume: /nonexistent/run is not a folder"),
+        (["tune", "--resume", "/tmp", "--iterations", "3"], "--iterations: not with --resume"),
+        (["train-ppo", "--resume", "/tmp", "--n-envs", "3"], "--n-envs: not with --resume"),
+        (["reproduce", "--resume", "/tmp", "--seeds", "3"], "--seeds: not with --resume"),
+        (["simulate", "--controller", "sfsmc", "--params", "paper-xyz"], "--params: 'paper-xyz' is neither a file nor a preset"),
+        (["simulate", "--controller", "smc", "--variant", "fancy"], "--variant: unknown value 'fancy'"),
+        (["simulate", "--controller", "sfsmc", "--params", "/nonexistent.json"], "--params: cannot read"),
+        (["simulate", "--controller", "lqr", "--reference", "zigzag"], "--reference: unknown value 'zigzag'"),
+        (["info", "--payload-mass", "-1"], "--payload-mass: must be >= 0 kg"),
+        (["frobnicate"], "No such command"),
+    ],
+)
 def test_usage_errors_are_one_line_exit_2(args, needle, tmp_path, capsys):
     from twsbr_gym.cli.main import main  # in-process: the same entry point as the console script, without its start-up
 
@@ -91,8 +96,10 @@ def _assert_response_png(path, panels: int, curves: int) -> None:
         assert hits > 500, f"curve {k} not drawn"
 
 
-@pytest.mark.parametrize("algo, evaluations, best_cost, env_steps", [("mcs", 1025, 1.80599086551064, 1_258_703),
-                                                                     ("mpso", 630, 1.7790328432030837, 860_746)])
+@pytest.mark.parametrize(
+    "algo, evaluations, best_cost, env_steps",
+    [("mcs", 1025, 1.80599086551064, 1_258_703), ("mpso", 630, 1.7790328432030837, 860_746)],
+)
 @pytest.mark.portable
 def test_tune_at_the_papers_settings_tracks_and_is_reproducible(tmp_path, algo, evaluations, best_cost, env_steps):
     """`twsbr tune --algo mcs|mpso --controller sfsmc --seed 0`, as issued, twice: the pinned
@@ -120,8 +127,18 @@ def test_tune_folder_and_replay(tmp_path):
 
     assert matplotlib.image.imread(tmp_path / "a" / "convergence.png").shape[:2] == (495, 770)  # 7 x 4.5 in at 110 dpi
     _assert_response_png(tmp_path / "a" / "response.png", panels=5, curves=2)
-    replay = json.loads(cli("simulate", "--controller", "sfsmc", "--params", str(tmp_path / "a" / "result.json"),
-                            "--out", str(tmp_path / "r"), "--json").stdout)
+    replay = json.loads(
+        cli(
+            "simulate",
+            "--controller",
+            "sfsmc",
+            "--params",
+            str(tmp_path / "a" / "result.json"),
+            "--out",
+            str(tmp_path / "r"),
+            "--json",
+        ).stdout
+    )
     assert replay["metrics"]["ise"] == pytest.approx(a["metrics"]["ise"], rel=1e-12)
 
 
@@ -132,9 +149,13 @@ def test_tune_resumes_after_sigkill_to_the_same_result(tmp_path, algo):
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = json.loads((full / "result.json").read_text())
-    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: ["tune", "--resume", str(f), "--json"],
-                               lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"],
-                               lambda f: (f / "result.json").exists(), tmp_path)
+    outcomes = kill_and_resume(
+        lambda f: [*args, "--out", str(f)],
+        lambda f: ["tune", "--resume", str(f), "--json"],
+        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"],
+        lambda f: (f / "result.json").exists(),
+        tmp_path,
+    )
     for _, resumed, _ in outcomes:
         got = json.loads(resumed.stdout)
         assert got["best_params"] == expected["best_params"] and got["history"] == expected["history"]
@@ -157,12 +178,28 @@ def test_main_returns_exit_codes_in_process(capsys):
     assert "allowed: mcs, mpso" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("args", [
-    ["info"], ["scenarios"], ["simulate", "--controller", "sfsmc", "--params", "paper-mpso"],
-    ["tune", "--algo", "mpso", "--controller", "smc", "--iterations", "1", "--population", "4"],
-    ["evaluate", "--controller", "lqr", "--controller", "smc:aggregated", "--params", "default", "--params",
-     "aggregated-robust", "--monte-carlo", "4"],
-])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["info"],
+        ["scenarios"],
+        ["simulate", "--controller", "sfsmc", "--params", "paper-mpso"],
+        ["tune", "--algo", "mpso", "--controller", "smc", "--iterations", "1", "--population", "4"],
+        [
+            "evaluate",
+            "--controller",
+            "lqr",
+            "--controller",
+            "smc:aggregated",
+            "--params",
+            "default",
+            "--params",
+            "aggregated-robust",
+            "--monte-carlo",
+            "4",
+        ],
+    ],
+)
 def test_every_table_fits_80_columns(args, tmp_path):
     import os
     import subprocess
@@ -171,8 +208,13 @@ def test_every_table_fits_80_columns(args, tmp_path):
     from killing import ROOT
 
     out_args = ["--out", str(tmp_path / "o")] if args[0] in ("simulate", "tune", "evaluate") else []
-    out = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", *args, *out_args], capture_output=True, text=True, cwd=ROOT,
-                         env={**os.environ, "COLUMNS": "80", "MPLBACKEND": "Agg"})
+    out = subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli.main", *args, *out_args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "COLUMNS": "80", "MPLBACKEND": "Agg"},
+    )
     assert out.returncode == 0, out.stderr[-1500:]
     table = [line for line in out.stderr.splitlines() if any(c in line for c in "┃│┏└┡")]
     assert len(table) >= 4  # tables were printed (a run folder's path may be longer: it is not cut)
@@ -191,12 +233,15 @@ def test_help_version_and_no_command():
         assert cli(*args, check=False).stderr.startswith("twsbr: error: ")
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["simulate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
-    (["tune", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
-    (["evaluate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**40)"),
-    (["train-ppo", "--seed", "-1"], "--seed: must be an integer in [0, 2**32)"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["simulate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
+        (["tune", "--seed", "-1"], "--seed: must be an integer in [0, 2**63)"),
+        (["evaluate", "--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**40)"),
+        (["train-ppo", "--seed", "-1"], "--seed: must be an integer in [0, 2**32)"),
+    ],
+)
 def test_negative_seeds_are_one_line_and_leave_no_folder(args, needle, tmp_path):
     out = cli(*args, "--out", str(tmp_path / "o"), check=False)
     assert out.returncode == 2 and out.stderr.strip().splitlines() == [out.stderr.strip()], out.stderr
@@ -204,8 +249,9 @@ def test_negative_seeds_are_one_line_and_leave_no_folder(args, needle, tmp_path)
 
 
 def test_a_fallen_episode_is_shown_as_fallen(tmp_path):
-    doc = json.loads(cli("simulate", "--controller", "sfsmc", "--params", "paper-mpso", "--out", str(tmp_path / "s"),
-                         "--json").stdout)
+    doc = json.loads(
+        cli("simulate", "--controller", "sfsmc", "--params", "paper-mpso", "--out", str(tmp_path / "s"), "--json").stdout
+    )
     out = cli("simulate", "--controller", "sfsmc", "--params", "paper-mpso", "--out", str(tmp_path / "t"))
     assert doc["metrics"]["fell"] and "fell at 0.32 s" in out.stderr
     row = next(line for line in out.stderr.splitlines() if line.startswith("│ ISE "))
@@ -219,22 +265,28 @@ def test_an_engine_that_is_not_installed_is_refused_before_any_folder(tmp_path, 
     monkeypatch.setitem(executors._ENGINES, "dask", ("no_such_engine_module", "distributed"))  # as if not installed
     assert main(["evaluate", "--controller", "lqr", "--executor", "dask", "--out", str(tmp_path / "e")]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == "twsbr: error: --executor: dask needs the distributed extra: pip install -c constraints.txt -e " \
-                  "'.[distributed]'" and not (tmp_path / "e").exists()
+    assert (
+        err == "twsbr: error: --executor: dask needs the distributed extra: pip install -c constraints.txt -e '.[distributed]'"
+        and not (tmp_path / "e").exists()
+    )
     out = cli("evaluate", "--controller", "lqr", "--executor", "ray", "--out", str(tmp_path / "r"), check=False)
-    assert out.returncode == 2 and out.stderr.strip() == ("twsbr: error: --executor: unknown value 'ray'; allowed: "
-                                                          "serial, process, dask")
+    assert out.returncode == 2 and out.stderr.strip() == (
+        "twsbr: error: --executor: unknown value 'ray'; allowed: serial, process, dask"
+    )
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.parametrize(("algo", "option", "message"), [
-    ("mpso", "c1=nan", "option c1 of mpso must be a finite number, got 'nan'"),
-    ("mpso", "c1=abc", "option c1 of mpso must be a finite number, got 'abc'"),
-    ("mpso", "c1=[1]", "option c1 of mpso must be a finite number, got [1]"),
-    ("mpso", "c1=true", "option c1 of mpso must be a finite number, got True"),
-    ("mcs", "pa=abc", "option pa of mcs must be a finite number, got 'abc'"),
-    ("mcs", "inertia=3", "option inertia of mcs must be a string, got 3"),
-])
+@pytest.mark.parametrize(
+    ("algo", "option", "message"),
+    [
+        ("mpso", "c1=nan", "option c1 of mpso must be a finite number, got 'nan'"),
+        ("mpso", "c1=abc", "option c1 of mpso must be a finite number, got 'abc'"),
+        ("mpso", "c1=[1]", "option c1 of mpso must be a finite number, got [1]"),
+        ("mpso", "c1=true", "option c1 of mpso must be a finite number, got True"),
+        ("mcs", "pa=abc", "option pa of mcs must be a finite number, got 'abc'"),
+        ("mcs", "inertia=3", "option inertia of mcs must be a string, got 3"),
+    ],
+)
 def test_an_optimiser_option_is_taken_as_given_or_refused_in_one_line(algo, option, message, tmp_path, capsys):
     rc = main(["tune", "--algo", algo, "--option", option, "--iterations", "1", "--out", str(tmp_path / "run")])
     err = capsys.readouterr().err
@@ -242,14 +294,24 @@ def test_an_optimiser_option_is_taken_as_given_or_refused_in_one_line(algo, opti
     assert not (tmp_path / "run").exists()
 
 
-@pytest.mark.parametrize(("data", "message"), [
-    ({"controller": "sfsmc", "switching": "no", "params": {"K1": 9.6, "K2": 20.1, "K3": 522.1, "K4": 145.0,
-                                                            "lambda_x": 0.96, "k_x": 40.0}},
-     "switching must be true or false, got 'no'"),
-    ({"params": {"K1": True, "K2": 20.1, "K3": 522.1, "K4": 145.0, "lambda_x": 0.96, "k_x": 40.0}},
-     "parameter K1 must be a number, got True"),
-    ({"params": None}, "its parameters must be a table of name: value (or a list), got None"),
-])
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        (
+            {
+                "controller": "sfsmc",
+                "switching": "no",
+                "params": {"K1": 9.6, "K2": 20.1, "K3": 522.1, "K4": 145.0, "lambda_x": 0.96, "k_x": 40.0},
+            },
+            "switching must be true or false, got 'no'",
+        ),
+        (
+            {"params": {"K1": True, "K2": 20.1, "K3": 522.1, "K4": 145.0, "lambda_x": 0.96, "k_x": 40.0}},
+            "parameter K1 must be a number, got True",
+        ),
+        ({"params": None}, "its parameters must be a table of name: value (or a list), got None"),
+    ],
+)
 def test_a_params_file_is_taken_as_given(data, message, tmp_path, capsys):
     (tmp_path / "p.json").write_text(json.dumps(data))
     rc = main(["simulate", "--controller", "sfsmc", "--params", str(tmp_path / "p.json"), "--out", str(tmp_path / "o")])

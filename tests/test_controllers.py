@@ -31,8 +31,9 @@ def test_lqr_survives_payload_push_and_12v(scenario, vmax):
     assert not m["fell"].any() and np.all(m["final_error"] < 0.05)
 
 
-@pytest.mark.parametrize("controller, preset, variant", [("lqr", None, None), ("sfsmc", None, None),
-                                                         ("smc", None, None), ("smc", "aggregated", None)])
+@pytest.mark.parametrize(
+    "controller, preset, variant", [("lqr", None, None), ("sfsmc", None, None), ("smc", None, None), ("smc", "aggregated", None)]
+)
 def test_default_presets_balance_and_settle(controller, preset, variant):
     pol = make_controller(controller, preset, variant=variant)
     m = metrics.summarize(run(pol))
@@ -71,8 +72,13 @@ def test_batched_equals_per_row():
 
 def test_sliding_condition_of_the_aggregated_smc():
     assert aggregated_alpha_limit() == pytest.approx(2.8155, abs=1e-4)
-    for lx, lth, alpha, stable in [(0.8, 2.9, 0.8, True), (2.0, 1.0, 0.8, False), (0.8, 2.9, 2.9, False),
-                                   (0.8, 2.9, -0.1, False), (0.5, 5.0, 2.7, True)]:
+    for lx, lth, alpha, stable in [
+        (0.8, 2.9, 0.8, True),
+        (2.0, 1.0, 0.8, False),
+        (0.8, 2.9, 2.9, False),
+        (0.8, 2.9, -0.1, False),
+        (0.5, 5.0, 2.7, True),
+    ]:
         poles = aggregated_sliding_poles(lx, lth, alpha)
         assert (np.max(poles.real) < 0) == stable, (lx, lth, alpha, poles)
 
@@ -129,10 +135,24 @@ def _synthetic(x, theta=None, volt=None, dt=0.01, amp=1.0, t0=0.0, sliding=None,
     th = z if theta is None else np.asarray(theta, float)[:, None]
     v = np.zeros((n - 1, 1)) if volt is None else np.asarray(volt, float)[:, None]
     ref = np.where(np.arange(n)[:, None] * dt >= t0, amp, 0.0)
-    return Trajectory(t=np.arange(n) * dt, x=x, x_dot=z, theta=th, theta_dot=z, x_ref=ref, error=ref - x,
-                      voltage=v, action=v / 24, sliding=None if sliding is None else np.asarray(sliding, float)[:, None],
-                      boundary_layer=1.0, steps=np.array([n - 1 if steps is None else steps]), fell=np.array([fell]),
-                      dt=dt, step_amplitude=amp, step_time=t0)
+    return Trajectory(
+        t=np.arange(n) * dt,
+        x=x,
+        x_dot=z,
+        theta=th,
+        theta_dot=z,
+        x_ref=ref,
+        error=ref - x,
+        voltage=v,
+        action=v / 24,
+        sliding=None if sliding is None else np.asarray(sliding, float)[:, None],
+        boundary_layer=1.0,
+        steps=np.array([n - 1 if steps is None else steps]),
+        fell=np.array([fell]),
+        dt=dt,
+        step_amplitude=amp,
+        step_time=t0,
+    )
 
 
 def test_metrics_on_known_signals():
@@ -165,8 +185,14 @@ def test_metrics_on_known_signals():
     assert metrics.max_tilt(fell)[0] == pytest.approx(0.6 * 40 / 100)
 
 
-SPECS = [("lqr", None, True), ("sfsmc", None, True), ("sfsmc", None, False), ("smc", "decoupled", True),
-         ("smc", "printed", True), ("smc", "aggregated", True)]
+SPECS = [
+    ("lqr", None, True),
+    ("sfsmc", None, True),
+    ("sfsmc", None, False),
+    ("smc", "decoupled", True),
+    ("smc", "printed", True),
+    ("smc", "aggregated", True),
+]
 
 
 @pytest.mark.parametrize("controller, variant, switching", SPECS)
@@ -185,16 +211,26 @@ def test_the_compiled_law_equals_the_numpy_law_for_every_controller(controller, 
     n = COMPILED_MIN_ROWS + 5
     lo, hi = spec.space.bounds
     policy = spec.build(lo + (hi - lo) * rng.uniform(0.2, 0.8, (n, len(lo))))
-    obs = np.column_stack([rng.normal(0, 0.5, n), rng.normal(0, 0.5, n), rng.normal(0, 0.1, n),
-                           rng.normal(0, 0.5, n), rng.choice([0.0, 1.0], n), np.zeros(n), np.zeros(n)])
+    obs = np.column_stack(
+        [
+            rng.normal(0, 0.5, n),
+            rng.normal(0, 0.5, n),
+            rng.normal(0, 0.1, n),
+            rng.normal(0, 0.5, n),
+            rng.choice([0.0, 1.0], n),
+            np.zeros(n),
+            np.zeros(n),
+        ]
+    )
     for pol in (policy, spec.build(policy.theta[0])):
         columns = pol.law_params().T.copy()
         expected = np.broadcast_to(getattr(LAWS, pol.law_name)(*obs.T, columns), (n,))
         got = law_voltage(pol.law_name, obs, columns)
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
         assert np.ptp(got) > 1.0  # the rows differ: a law that ignored its row would fail
-        small = law_voltage(pol.law_name, obs[: COMPILED_MIN_ROWS - 1], columns[:, : COMPILED_MIN_ROWS - 1]
-                            if columns.shape[1] > 1 else columns)
+        small = law_voltage(
+            pol.law_name, obs[: COMPILED_MIN_ROWS - 1], columns[:, : COMPILED_MIN_ROWS - 1] if columns.shape[1] > 1 else columns
+        )
         np.testing.assert_allclose(small, expected[: COMPILED_MIN_ROWS - 1], rtol=1e-12, atol=1e-12)
 
 
@@ -210,8 +246,7 @@ def test_stacked_parts_of_one_kind_give_each_parts_own_sliding_variable():
     lqr = LQR()
     stacked = Stacked([(a, 3), (b, 2), (lqr, 1), (c, 2)])
     obs = rng.normal(0, 0.3, (8, 7))
-    expected = np.concatenate([a.sliding_variable(obs[:3]), b.sliding_variable(obs[3:5]), [np.nan],
-                               c.sliding_variable(obs[6:8])])
+    expected = np.concatenate([a.sliding_variable(obs[:3]), b.sliding_variable(obs[3:5]), [np.nan], c.sliding_variable(obs[6:8])])
     np.testing.assert_array_equal(stacked.sliding_variable(obs), expected)
     # lambda_x * e_x + e_x_dot by hand for row 0 (lambda_x = 0.5) and row 4 (lambda_x = 1.0)
     for row, lam in ((0, 0.5), (4, 1.0)):

@@ -41,8 +41,13 @@ def site(tmp_path_factory) -> Path:
     pytest.importorskip("mkdocs")
     pytest.importorskip("mkdocstrings")
     out = tmp_path_factory.mktemp("site")
-    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(out)], cwd=ROOT,
-                          capture_output=True, text=True, env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"})
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"},
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     return out
 
@@ -62,7 +67,7 @@ def _target(page: str, ref: str) -> str | None:
     """A page's relative reference as a path from the site root; None for another site's."""
     if re.match(r"^[a-z]+:", ref) or ref.startswith("//"):
         return None
-    return unquote(urljoin("http://site/" + page, ref.split("#")[0].split("?")[0]))[len("http://site/"):]
+    return unquote(urljoin("http://site/" + page, ref.split("#")[0].split("?")[0]))[len("http://site/") :]
 
 
 def test_the_model_page_has_math_typeset_by_a_script_the_site_serves(site):
@@ -83,14 +88,15 @@ def test_the_model_page_has_math_typeset_by_a_script_the_site_serves(site):
 
 
 def test_no_page_shows_a_raw_sphinx_role(site):
-    raw = {name: sorted(set(re.findall(r":(?:func|class|data|meth|mod|attr|exc|obj):`?[\w.]*", text)))
-           for name, (text, _) in _pages(site).items()}
+    raw = {
+        name: sorted(set(re.findall(r":(?:func|class|data|meth|mod|attr|exc|obj):`?[\w.]*", text)))
+        for name, (text, _) in _pages(site).items()
+    }
     assert {k: v for k, v in raw.items() if v} == {}
 
 
 def test_the_role_check_sees_one():
-    assert re.findall(r":(?:func|class|data|meth|mod|attr|exc|obj):`?[\w.]*", "see :func:`twsbr_gym.x`") == \
-        [":func:`twsbr_gym.x"]
+    assert re.findall(r":(?:func|class|data|meth|mod|attr|exc|obj):`?[\w.]*", "see :func:`twsbr_gym.x`") == [":func:`twsbr_gym.x"]
 
 
 def test_every_png_and_gif_under_docs_is_shown_on_some_page_with_a_caption(site):
@@ -100,13 +106,14 @@ def test_every_png_and_gif_under_docs_is_shown_on_some_page_with_a_caption(site)
             target = _target(name, src)
             if target:
                 shown[target] = (name, src)
-    pictures = sorted(p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").rglob("*")
-                      if p.suffix.lower() in (".png", ".gif"))
+    pictures = sorted(
+        p.relative_to(ROOT / "docs").as_posix() for p in (ROOT / "docs").rglob("*") if p.suffix.lower() in (".png", ".gif")
+    )
     assert "robot-push.gif" in pictures and len(pictures) >= 15
     assert [p for p in pictures if p not in shown] == []
     for picture, (name, src) in shown.items():  # each followed by its caption: an emphasised line after it
         text = _pages(site)[name][0]
-        after = text[text.index(f'src="{src}"'):].split("</p>", 1)[1].lstrip()
+        after = text[text.index(f'src="{src}"') :].split("</p>", 1)[1].lstrip()
         caption = re.match(r"<p><em>(.*?)</em></p>", after, flags=re.S)
         assert caption and len(re.sub(r"<[^>]+>", "", caption[1])) >= 40, (picture, name)
 

@@ -65,6 +65,7 @@ def test_sb3_check_env_passes():
 
 def _spec_step(s, va, force_top, force_axle, c, z, dt=0.01):
     """model.md's equations written out again, independently of twsbr_gym.dynamics."""
+
     def f(st):
         x, xd, th, thd = st
         omega = xd / c.r - thd
@@ -90,8 +91,10 @@ def test_step_is_one_rk4_step_of_the_spec_equations():
     for _ in range(40):
         mass, y = rng.uniform(0, 3), rng.uniform(0.5, 2)
         f_top, f_axle = rng.uniform(-30, 30), rng.uniform(-30, 30)
-        models = [Force(profile="step", amplitude=f_top, start=0.0, point="top"),
-                  Force(profile="step", amplitude=f_axle, start=0.0, point="axle")]
+        models = [
+            Force(profile="step", amplitude=f_top, start=0.0, point="top"),
+            Force(profile="step", amplitude=f_axle, start=0.0, point="axle"),
+        ]
         env = twsbr_gym.TWSBREnv(payload_mass=mass, payload_position=y, uncertainties=models)
         s = rng.uniform([-1, -1, -0.3, -1], [1, 1, 0.3, 1])
         env.reset(seed=1, options={"state": s})
@@ -162,17 +165,20 @@ def test_out_of_range_action_is_clipped_and_flagged():
     assert not info["saturated"] and info["voltage"] == -12.0
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"body_mass": -1.0}, "body_mass must be > 0"),
-    ({"wheel_mass": -0.1}, "wheel_mass must be >= 0"),
-    ({"wheel_radius": 0.0}, "wheel_radius must be > 0"),
-    ({"payload_mass": -2.0}, "payload_mass must be >= 0"),
-    ({"reference": "zigzag"}, r"unknown reference 'zigzag'; allowed: \['step', 'sine', 's-curve', 'zero', 'random'\]"),
-    ({"bogus": 1.0}, "unknown plant parameter"),
-    ({"max_voltage": 0.0}, "max_voltage must be > 0"),
-    ({"substeps": 0}, "substeps must be an integer"),
-    ({"render_mode": "ascii"}, "render_mode must be one of"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"body_mass": -1.0}, "body_mass must be > 0"),
+        ({"wheel_mass": -0.1}, "wheel_mass must be >= 0"),
+        ({"wheel_radius": 0.0}, "wheel_radius must be > 0"),
+        ({"payload_mass": -2.0}, "payload_mass must be >= 0"),
+        ({"reference": "zigzag"}, r"unknown reference 'zigzag'; allowed: \['step', 'sine', 's-curve', 'zero', 'random'\]"),
+        ({"bogus": 1.0}, "unknown plant parameter"),
+        ({"max_voltage": 0.0}, "max_voltage must be > 0"),
+        ({"substeps": 0}, "substeps must be an integer"),
+        ({"render_mode": "ascii"}, "render_mode must be one of"),
+    ],
+)
 def test_invalid_constructor_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         twsbr_gym.TWSBREnv(**kwargs)
@@ -286,11 +292,14 @@ def test_vector_equals_single_envs(mode):
     n = 6
     payload = np.array([0.0, 0.5, 1.0, 2.0, 0.0, 3.0])
     position = np.array([1.0, 1.5, 0.5, 1.5, 1.0, 1.0])
-    native = TWSBRVectorEnv(n, autoreset_mode=mode, payload_mass=payload, payload_position=position,
-                            max_episode_steps=150)
-    sync = SyncVectorEnv([
-        (lambda i=i: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(payload_mass=payload[i], payload_position=position[i]), 150))
-        for i in range(n)], autoreset_mode=mode)
+    native = TWSBRVectorEnv(n, autoreset_mode=mode, payload_mass=payload, payload_position=position, max_episode_steps=150)
+    sync = SyncVectorEnv(
+        [
+            (lambda i=i: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(payload_mass=payload[i], payload_position=position[i]), 150))
+            for i in range(n)
+        ],
+        autoreset_mode=mode,
+    )
     g = np.array([17.3205, 29.5269, 263.1277, 48.3097])
     rng = np.random.default_rng(0)
 
@@ -363,8 +372,9 @@ def test_vector_state_option_and_bad_input():
         TWSBRVectorEnv(3, payload_mass=np.ones(2))
 
 
-@pytest.mark.parametrize("scenarios", [["nominal", "push", "noisy", "hard-12v", "delay", "mismatch"], ["nominal"]],
-                         ids=["uncertain", "plain"])
+@pytest.mark.parametrize(
+    "scenarios", [["nominal", "push", "noisy", "hard-12v", "delay", "mismatch"], ["nominal"]], ids=["uncertain", "plain"]
+)
 def test_fast_step_paths_equal_the_numpy_path(monkeypatch, scenarios):
     """The compiled step on numba's threads, the compiled serial loop and the numpy path give the
     same numbers (1e-12) on a batch large enough for the parallel kernel, with forces, noise,
@@ -430,21 +440,24 @@ def test_without_pygame_the_env_advertises_no_render_mode_and_check_env_passes()
     import subprocess
     import sys
 
-    script = ("import sys; sys.modules['pygame'] = None\n"
-              "import gymnasium as gym, twsbr_gym\n"
-              "from gymnasium.utils.env_checker import check_env\n"
-              "env = gym.make('TWSBR-v0')\n"
-              "assert env.metadata['render_modes'] == [], env.metadata\n"
-              "check_env(env.unwrapped)\n"
-              "check_env(env)\n"
-              "try:\n"
-              "    gym.make('TWSBR-v0', render_mode='rgb_array')\n"
-              "except ValueError as exc:\n"
-              "    print(exc)\n")
+    script = (
+        "import sys; sys.modules['pygame'] = None\n"
+        "import gymnasium as gym, twsbr_gym\n"
+        "from gymnasium.utils.env_checker import check_env\n"
+        "env = gym.make('TWSBR-v0')\n"
+        "assert env.metadata['render_modes'] == [], env.metadata\n"
+        "check_env(env.unwrapped)\n"
+        "check_env(env)\n"
+        "try:\n"
+        "    gym.make('TWSBR-v0', render_mode='rgb_array')\n"
+        "except ValueError as exc:\n"
+        "    print(exc)\n"
+    )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip() == ("render_mode 'rgb_array' needs pygame, the render extra: pip install -c "
-                                  "constraints.txt -e '.[render]'")
+    assert out.stdout.strip() == (
+        "render_mode 'rgb_array' needs pygame, the render extra: pip install -c constraints.txt -e '.[render]'"
+    )
 
 
 def test_a_step_after_the_end_warns_once_and_earns_nothing():

@@ -19,8 +19,15 @@ from twsbr_gym.tuners.experiments.sweep import run_tune_task, sweep_tasks
 from twsbr_gym.tuners.runtime.executors import open_executor
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 
-SPEC = {"algorithms": ["mpso", "mcs"], "controllers": ["sfsmc", "smc:aggregated"], "objectives": ["benchmark"],
-        "seeds": [0, 1], "iterations": 2, "population": 6, "lockstep": False}
+SPEC = {
+    "algorithms": ["mpso", "mcs"],
+    "controllers": ["sfsmc", "smc:aggregated"],
+    "objectives": ["benchmark"],
+    "seeds": [0, 1],
+    "iterations": 2,
+    "population": 6,
+    "lockstep": False,
+}
 
 
 def _run(kind, folder, fn=run_tune_task, tasks=None, **kw):
@@ -97,8 +104,10 @@ def test_cli_sweep_and_evaluate(tmp_path, capsys):
     assert doc["tasks"] == 4
     assert main(["sweep", "--resume", str(tmp_path / "sw")]) == 0
     assert "skipping 4 finished" in capsys.readouterr().err
-    assert main(["evaluate", "--controller", "lqr", "--monte-carlo", "6", "--chunk", "3", "--out", str(tmp_path / "ev"),
-                 "--json"]) == 0
+    assert (
+        main(["evaluate", "--controller", "lqr", "--monte-carlo", "6", "--chunk", "3", "--out", str(tmp_path / "ev"), "--json"])
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out)["summary"]
     assert summary["draws"] == 6
     bad = tmp_path / "bad.toml"
@@ -124,14 +133,15 @@ def test_process_workers_share_the_cores_between_their_numba_pools(monkeypatch):
 def test_a_killed_parent_takes_its_process_pool_with_it_and_its_stdout_reaches_eof():
     """SIGKILL of the process that holds a pool: no worker holds its stdout (the reader sees EOF)
     and none is alive 5 s later."""
-    script = ("import os, signal, time\n"
-              "from twsbr_gym.tuners.runtime.executors import open_executor\n"
-              "with open_executor('process', workers=2) as pool:\n"
-              "    pids = {pool.submit(time.sleep, 0.2) and pool.submit(os.getpid).result() for _ in range(8)}\n"
-              "    print(*pids, flush=True)\n"
-              "    os.kill(os.getpid(), signal.SIGKILL)\n")
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).parents[1])
+    script = (
+        "import os, signal, time\n"
+        "from twsbr_gym.tuners.runtime.executors import open_executor\n"
+        "with open_executor('process', workers=2) as pool:\n"
+        "    pids = {pool.submit(time.sleep, 0.2) and pool.submit(os.getpid).result() for _ in range(8)}\n"
+        "    print(*pids, flush=True)\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, cwd=Path(__file__).parents[1])
     workers = [int(p) for p in proc.stdout.readline().split()]
     assert workers and proc.pid not in workers
     reader = threading.Thread(target=proc.stdout.read, daemon=True)

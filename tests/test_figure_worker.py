@@ -113,8 +113,10 @@ def test_a_tuning_run_hands_both_figures_to_its_worker(tmp_path):
 
     recorder = Recorder()
     result = TuningRun(TuneSettings(algo="random", iterations=1, population=4, seed=0), tmp_path).run(figures=recorder)
-    assert recorder.names == [("convergence_figure", str(tmp_path / "convergence.png")),
-                              ("response_figure", str(tmp_path / "response.png"))]
+    assert recorder.names == [
+        ("convergence_figure", str(tmp_path / "convergence.png")),
+        ("response_figure", str(tmp_path / "response.png")),
+    ]
     assert _pixels(tmp_path / "convergence.png") == CONVERGENCE_PIXELS
     assert np.isfinite(result["best_cost"])
 
@@ -133,14 +135,15 @@ def _alive(pid: int) -> bool:
 def test_the_child_ends_with_its_parent_and_does_not_hold_its_stdout(how):
     """A parent killed while its child draws: the reader of the parent's stdout sees EOF at once
     (the child holds no copy of it), and the child is gone within 5 s."""
-    script = ("import os, signal, sys, time\n"
-              "from twsbr_gym.tuners.figures.worker import FigureWorker\n"
-              "w = FigureWorker(background=True)\n"
-              "print(w.pid, flush=True)\n"
-              "time.sleep(1.0)\n"
-              f"os.kill(os.getpid(), signal.{how})\n")
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
-                            cwd=Path(__file__).parents[1])
+    script = (
+        "import os, signal, sys, time\n"
+        "from twsbr_gym.tuners.figures.worker import FigureWorker\n"
+        "w = FigureWorker(background=True)\n"
+        "print(w.pid, flush=True)\n"
+        "time.sleep(1.0)\n"
+        f"os.kill(os.getpid(), signal.{how})\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, cwd=Path(__file__).parents[1])
     child = int(proc.stdout.readline())
     assert child != proc.pid and _alive(child)
     result: list[str] = []

@@ -45,9 +45,13 @@ def test_the_response_figure_draws_each_episode_and_the_reference():
     volts = _lines(fig.axes[3])[0]
     assert len(volts.get_ydata()) == n - 1  # one voltage per step
     np.testing.assert_array_equal(volts.get_ydata(), tr.voltage[: n - 1, 0])
-    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == ["LQR, theta0 = 0.1", "LQR, from rest",
-                                                                            "reference x_ref", "push starts",
-                                                                            "+-24 V limit"]
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        "LQR, theta0 = 0.1",
+        "LQR, from rest",
+        "reference x_ref",
+        "push starts",
+        "+-24 V limit",
+    ]
     assert position[0].get_linestyle() != position[1].get_linestyle()  # episodes apart by dash, not colour only
     limits = [line for line in fig.axes[3].get_lines() if len(set(line.get_ydata())) == 1]
     assert sorted(line.get_ydata()[0] for line in limits) == [-24.0, 24.0]  # the amplifier's limit on the panel
@@ -105,23 +109,36 @@ def test_the_robustness_and_pareto_figures_plot_their_points():
     edges = np.linspace(0, 3, 7)
     expected = [np.mean((np.abs(push) > 20)[(payload >= a) & (payload < b)]) for a, b in zip(edges[:-1], edges[1:], strict=True)]
     np.testing.assert_allclose(payload_rate, expected)
-    points = [ParetoPoint("SFSMC / CMA-ES / monte-carlo", 0.164, (0.142, 0.188), 0.92, 1.97, "SFSMC", "monte-carlo"),
-              ParetoPoint("LQR", 0.291, (0.264, 0.320), 1.0453, None, "LQR")]
+    points = [
+        ParetoPoint("SFSMC / CMA-ES / monte-carlo", 0.164, (0.142, 0.188), 0.92, 1.97, "SFSMC", "monte-carlo"),
+        ParetoPoint("LQR", 0.291, (0.264, 0.320), 1.0453, None, "LQR"),
+    ]
     fig = pareto_figure(points, {"physical floor": 0.098, "causal floor": 0.138}, None)
     ax = fig.axes[0]
     bars = [c for c in ax.collections if c.get_segments()]  # the Wilson intervals, one per point
     assert [tuple(np.round(b.get_segments()[0][:, 0], 6)) for b in bars] == [(0.142, 0.188), (0.264, 0.32)]
     filled = [m for m in ax.get_lines() if m.get_marker() in ("*", "s") and m.get_markerfacecolor() != "none"]
     assert [(m.get_xdata()[0], m.get_ydata()[0], m.get_marker()) for m in filled][:2] == [
-        (0.164, 0.92, "*"), (0.291, 1.0453, "s")]  # the objective's shape; an untuned policy: a square
+        (0.164, 0.92, "*"),
+        (0.291, 1.0453, "s"),
+    ]  # the objective's shape; an untuned policy: a square
     hollow = [m for m in ax.get_lines() if m.get_markerfacecolor() == "none" and len(m.get_xdata())]
     assert [(m.get_xdata()[0], m.get_ydata()[0]) for m in hollow] == [(0.164, 1.97)]  # only the known -1 m step
     floors = [line for line in ax.get_lines() if line.get_linestyle() in ("--", ":")]
     assert [(list(f.get_xdata()), f.get_label()) for f in floors] == [
-        ([0.098, 0.098], "physical floor (0.098)"), ([0.138, 0.138], "causal floor (0.138)")]
+        ([0.098, 0.098], "physical floor (0.098)"),
+        ([0.138, 0.138], "causal floor (0.138)"),
+    ]
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert labels == ["SFSMC", "LQR", "monte-carlo", "untuned", "hollow: -1 m step (filled: +1 m)",
-                      "physical floor (0.098)", "causal floor (0.138)"]  # one entry per group, not per point
+    assert labels == [
+        "SFSMC",
+        "LQR",
+        "monte-carlo",
+        "untuned",
+        "hollow: -1 m step (filled: +1 m)",
+        "physical floor (0.098)",
+        "causal floor (0.138)",
+    ]  # one entry per group, not per point
     assert ax.get_yscale() == "log"
 
 
@@ -135,8 +152,7 @@ def test_simulate_draws_the_push_as_a_force_trace_and_its_own_voltage_limit(tmp_
 
     env = make_rollout_env(1, scenario=get_scenario("push"), max_voltage=12.0)
     tr = rollout(ControllerSpec("sfsmc").build(max_voltage=12.0), env, seed=0)
-    f, _ = force_terms(tr.t, np.repeat(env.force_terms, len(tr.t), axis=0), np.repeat(env.episodes.heights,
-                                                                                     len(tr.t), axis=0))
+    f, _ = force_terms(tr.t, np.repeat(env.force_terms, len(tr.t), axis=0), np.repeat(env.episodes.heights, len(tr.t), axis=0))
     fig = response_figure([("SFSMC", tr, 0)], None, force=(tr.t, f), max_voltage=12.0)
     assert fig.axes[-1].get_ylabel() == "disturbance force F [N]"
     (trace,) = fig.axes[-1].get_lines()

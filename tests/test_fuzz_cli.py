@@ -13,22 +13,91 @@ from twsbr_gym.cli.main import main
 
 OPTIONS = {
     "info": ["--payload-mass", "--payload-position", "--json", "--simplified-motor", "--bogus"],
-    "simulate": ["--controller", "--variant", "--params", "--scenario", "--reference", "--theta0", "--max-voltage",
-                 "--seed", "--bogus"],
-    "tune": ["--algo", "--controller", "--variant", "--iterations", "--population", "--objective", "--scenario",
-             "--max-voltage", "--phi", "--resume", "--bogus"],
+    "simulate": [
+        "--controller",
+        "--variant",
+        "--params",
+        "--scenario",
+        "--reference",
+        "--theta0",
+        "--max-voltage",
+        "--seed",
+        "--bogus",
+    ],
+    "tune": [
+        "--algo",
+        "--controller",
+        "--variant",
+        "--iterations",
+        "--population",
+        "--objective",
+        "--scenario",
+        "--max-voltage",
+        "--phi",
+        "--resume",
+        "--bogus",
+    ],
     "reproduce": ["--seeds", "--ppo-model", "--bogus"],
-    "train-ppo": ["--timesteps", "--n-envs", "--device", "--scenario", "--resume", "--reference", "--voltage-limit",
-                  "--init-model", "--bogus"],
+    "train-ppo": [
+        "--timesteps",
+        "--n-envs",
+        "--device",
+        "--scenario",
+        "--resume",
+        "--reference",
+        "--voltage-limit",
+        "--init-model",
+        "--bogus",
+    ],
     "sweep": ["--executor", "--workers", "--address", "--resume", "--json", "--bogus"],
-    "evaluate": ["--controller", "--variant", "--params", "--monte-carlo", "--seed", "--chunk", "--executor",
-                 "--workers", "--bogus"],
+    "evaluate": [
+        "--controller",
+        "--variant",
+        "--params",
+        "--monte-carlo",
+        "--seed",
+        "--chunk",
+        "--executor",
+        "--workers",
+        "--bogus",
+    ],
 }
-VALUES = st.one_of(st.sampled_from(["nan", "inf", "-1", "0", "1e309", "", "lqr", "ppo", "mcs", "x" * 50, "-5",
-                                    "decoupled", "paper-xyz", "/nonexistent", "3.5", "--json", "-1e300", "1e18",
-                                    "1000000000", "10000000", "true", "[1, 2]", "ÿ", "日本語", "12,24", "24,12", "random",
-                                    "monte-carlo", "/dev/zero"]),
-                   st.text(max_size=12))
+VALUES = st.one_of(
+    st.sampled_from(
+        [
+            "nan",
+            "inf",
+            "-1",
+            "0",
+            "1e309",
+            "",
+            "lqr",
+            "ppo",
+            "mcs",
+            "x" * 50,
+            "-5",
+            "decoupled",
+            "paper-xyz",
+            "/nonexistent",
+            "3.5",
+            "--json",
+            "-1e300",
+            "1e18",
+            "1000000000",
+            "10000000",
+            "true",
+            "[1, 2]",
+            "ÿ",
+            "日本語",
+            "12,24",
+            "24,12",
+            "random",
+            "monte-carlo",
+            "/dev/zero",
+        ]
+    ),
+    st.text(max_size=12),
+)
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -60,9 +129,19 @@ def test_random_arguments_never_traceback(capsys, tmp_path, command, data):
         assert len(err.strip().splitlines()) == 1 and "error" in err, (argv, err)
 
 
-@pytest.mark.parametrize("content", ["", "{", "[]", '{"best_params": "x"}', '{"controller": "lqr", "best_params": [1]}',
-                                     '{"controller": "smc", "variant": "zzz", "best_params": [1, 1, 1, 1]}',
-                                     '{"params": {"K1": 1}}', "\x00\x01binary"])
+@pytest.mark.parametrize(
+    "content",
+    [
+        "",
+        "{",
+        "[]",
+        '{"best_params": "x"}',
+        '{"controller": "lqr", "best_params": [1]}',
+        '{"controller": "smc", "variant": "zzz", "best_params": [1, 1, 1, 1]}',
+        '{"params": {"K1": 1}}',
+        "\x00\x01binary",
+    ],
+)
 def test_malformed_params_files(tmp_path, capsys, content):
     f = tmp_path / "result.json"
     f.write_text(content)
@@ -74,16 +153,25 @@ def test_malformed_params_files(tmp_path, capsys, content):
         assert not (out / "result.json").exists()
 
 
-@pytest.mark.parametrize("content", ["", "{", '{"optimizer": {}}', '{"optimizer": {"version": 99}, "settings": {}}',
-                                     '{"kind": "twsbr-tune", "settings": {"algo": "ga"}, "optimizer": {}}'])
+@pytest.mark.parametrize(
+    "content",
+    [
+        "",
+        "{",
+        '{"optimizer": {}}',
+        '{"optimizer": {"version": 99}, "settings": {}}',
+        '{"kind": "twsbr-tune", "settings": {"algo": "ga"}, "optimizer": {}}',
+    ],
+)
 def test_malformed_checkpoints(tmp_path, capsys, content):
     (tmp_path / "checkpoint.json").write_text(content)
     assert main(["tune", "--resume", str(tmp_path)]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("content", [b"", b"garbage", b"\x80\x04\x95", b"\x80\x04}\x94.",
-                                     b"\x80\x04\x95\x0b\x00\x00\x00\x00\x00\x00\x00]\x94K\x01a."])
+@pytest.mark.parametrize(
+    "content", [b"", b"garbage", b"\x80\x04\x95", b"\x80\x04}\x94.", b"\x80\x04\x95\x0b\x00\x00\x00\x00\x00\x00\x00]\x94K\x01a."]
+)
 def test_malformed_ppo_checkpoints(tmp_path, capsys, content):
     pytest.importorskip("stable_baselines3")
     (tmp_path / "checkpoint.pkl").write_bytes(content)
@@ -93,9 +181,16 @@ def test_malformed_ppo_checkpoints(tmp_path, capsys, content):
     assert not (tmp_path / "result.json").exists()
 
 
-@pytest.mark.parametrize("content, suffix", [("{", ".json"), ('{"name": 3}', ".json"), ("name = ", ".toml"),
-                                             ('{"name": "x", "uncertainties": [{"type": "laser"}]}', ".json"),
-                                             ('{"name": "x", "initial_tilt": "up"}', ".json")])
+@pytest.mark.parametrize(
+    "content, suffix",
+    [
+        ("{", ".json"),
+        ('{"name": 3}', ".json"),
+        ("name = ", ".toml"),
+        ('{"name": "x", "uncertainties": [{"type": "laser"}]}', ".json"),
+        ('{"name": "x", "initial_tilt": "up"}', ".json"),
+    ],
+)
 def test_malformed_scenario_files(tmp_path, capsys, content, suffix):
     f = tmp_path / f"s{suffix}"
     f.write_text(content)
@@ -110,8 +205,9 @@ def test_sigint_sigterm_and_sighup_stop_tune_cleanly_and_resume(tmp_path, sig, c
     the resume line; the exit code is 128 + the signal's number, as a shell reports it."""
     folder = tmp_path / "run"
     args = ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "40", "--population", "300"]
-    rc, err = interrupt([*args, "--out", str(folder)],
-                        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], folder, 2, sig)
+    rc, err = interrupt(
+        [*args, "--out", str(folder)], lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], folder, 2, sig
+    )
     assert rc == code, err
     assert "resume with: twsbr tune --resume" in err and "Traceback" not in err
     assert not (folder / "result.json").exists()
@@ -154,8 +250,10 @@ def _make_file(tmp_path, kind: str, argument: str):
     elif kind == "deep":
         path.write_text("[" * 50_000 + "]" * 50_000)
     elif kind == "wrong-types":
-        path.write_text('{"name": 5, "seeds": "many", "uncertainties": {"type": 3}, "optimizer": 1, "settings": [],'
-                        ' "controller": 7, "best_params": "x", "digest": 1}')
+        path.write_text(
+            '{"name": 5, "seeds": "many", "uncertainties": {"type": 3}, "optimizer": 1, "settings": [],'
+            ' "controller": 7, "best_params": "x", "digest": 1}'
+        )
     elif kind == "empty":
         path.write_text("")
     return str(folder if argument == "tune --resume" else path)

@@ -33,8 +33,11 @@ def _checkout_copy(target: Path) -> Path:
 def wheel(tmp_path_factory) -> Path:
     base = tmp_path_factory.mktemp("wheel")
     source = _checkout_copy(base / "src")
-    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(base / "dist"),
-                           str(source)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(base / "dist"), str(source)],
+        capture_output=True,
+        text=True,
+    )
     if proc.returncode != 0 and "setuptools" in proc.stderr and "Could not find" in proc.stderr:
         pytest.skip("no package index to fetch the build backend from")
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -50,9 +53,15 @@ def test_the_wheel_claims_one_top_level_import_name_and_holds_every_folder_under
         entry_points = z.read(f"{dist_info}/entry_points.txt").decode()
     roots = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert roots == {"twsbr_gym"} and top_level == ["twsbr_gym"]
-    for module in ("twsbr_gym/controllers/laws.py", "twsbr_gym/tuners/suite.py", "twsbr_gym/cli/main.py",
-                   "twsbr_gym/tuners/optimizers/mcs.py", "twsbr_gym/env.py", "twsbr_gym/tuners/zoo.py",
-                   *(f"twsbr_gym/tuners/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3"))):
+    for module in (
+        "twsbr_gym/controllers/laws.py",
+        "twsbr_gym/tuners/suite.py",
+        "twsbr_gym/cli/main.py",
+        "twsbr_gym/tuners/optimizers/mcs.py",
+        "twsbr_gym/env.py",
+        "twsbr_gym/tuners/zoo.py",
+        *(f"twsbr_gym/tuners/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3")),
+    ):
         assert module in names, module  # the links became the folders' files; rl-zoo3's files as package data
     assert "twsbr = twsbr_gym.cli.entry:run" in entry_points
 
@@ -68,17 +77,20 @@ def test_a_users_controllers_tuners_and_cli_modules_break_nothing(tmp_path):
     out = subprocess.run([str(twsbr), "info", "--json"], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout)["poles_real"]  # the real `twsbr info`
-    out = subprocess.run([sys.executable, "-m", "twsbr_gym.cli", "scenarios", "--json"], cwd=tmp_path,
-                         capture_output=True, text=True, env=env)
+    out = subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli", "scenarios", "--json"], cwd=tmp_path, capture_output=True, text=True, env=env
+    )
     assert out.returncode == 0 and "payload" in out.stdout, out.stderr[-2000:]
-    code = ("import controllers, tuners, cli\n"
-            "from twsbr_gym.controllers import make_controller\n"
-            "from twsbr_gym.tuners.suite import evaluate\n"
-            "import twsbr_gym.cli.main\n"
-            "assert (controllers.MINE, tuners.MINE, cli.MINE) == ('controllers', 'tuners', 'cli')\n"
-            "assert make_controller('lqr').act([[0, 0, 0.1, 0, 0, 0, 0]]).shape == (1, 1)\n"
-            "r = evaluate({'lqr': 'lqr'}, draws=4, seed=0)\n"
-            "print(sorted(r.policies), r.draws)\n")
+    code = (
+        "import controllers, tuners, cli\n"
+        "from twsbr_gym.controllers import make_controller\n"
+        "from twsbr_gym.tuners.suite import evaluate\n"
+        "import twsbr_gym.cli.main\n"
+        "assert (controllers.MINE, tuners.MINE, cli.MINE) == ('controllers', 'tuners', 'cli')\n"
+        "assert make_controller('lqr').act([[0, 0, 0.1, 0, 0, 0, 0]]).shape == (1, 1)\n"
+        "r = evaluate({'lqr': 'lqr'}, draws=4, seed=0)\n"
+        "print(sorted(r.policies), r.draws)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["['lqr']", "4"]
@@ -89,20 +101,24 @@ def test_the_wheel_installed_alone_serves_the_api_beside_a_users_modules(wheel, 
     arrived as ``twsbr_gym.controllers`` etc., and a user's ``controllers.py`` beside them is
     still the user's."""
     target = tmp_path / "site"
-    proc = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert not (target / "twsbr_gym" / "controllers").is_symlink() and (target / "twsbr_gym" / "controllers").is_dir()
     work = tmp_path / "work"
     work.mkdir()
     (work / "controllers.py").write_text("MINE = 'controllers'\n")
-    code = ("import controllers, twsbr_gym, twsbr_gym.controllers as c, twsbr_gym.cli.main\n"
-            "from twsbr_gym.controllers import make_controller\n"
-            "print(controllers.MINE, c.__file__, twsbr_gym.__file__)\n"
-            "assert make_controller('lqr').act([[0, 0, 0.1, 0, 0, 0, 0]]).shape == (1, 1)\n")
+    code = (
+        "import controllers, twsbr_gym, twsbr_gym.controllers as c, twsbr_gym.cli.main\n"
+        "from twsbr_gym.controllers import make_controller\n"
+        "print(controllers.MINE, c.__file__, twsbr_gym.__file__)\n"
+        "assert make_controller('lqr').act([[0, 0, 0.1, 0, 0, 0, 0]]).shape == (1, 1)\n"
+    )
     env = {**{k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, "PYTHONPATH": str(target)}
     out = subprocess.run([sys.executable, "-c", code], cwd=work, capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     mine, package, core = out.stdout.split()
     assert mine == "controllers" and Path(package).is_relative_to(target) and Path(core).is_relative_to(target)
-

@@ -98,7 +98,8 @@ def test_the_parallel_and_the_serial_kernel_are_two_cache_entries(tmp_path):
     """The same closure compiled with ``parallel=True`` and without are different kernels: one
     must not load the other (the parallel loop would run on one thread)."""
     code = STEP.replace("env = TWSBRVectorEnv(", "kernels.PARALLEL_MIN_ENVS = 1\nenv = TWSBRVectorEnv(").replace(
-        "compiled_vector_step(False)", "compiled_vector_step(True)")
+        "compiled_vector_step(False)", "compiled_vector_step(True)"
+    )
     assert "PARALLEL_MIN_ENVS = 1" in code and "compiled_vector_step(True)" in code
     assert _run(STEP, NUMBA_CACHE_DIR=str(tmp_path)).returncode == 0  # the serial kernel, cached
     out = _run(code, NUMBA_CACHE_DIR=str(tmp_path))

@@ -16,9 +16,15 @@ def test_reproduce_resumes_after_sigkill_at_five_points(tmp_path):
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = (full / "results.json").read_bytes()
-    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: ["reproduce", "--resume", str(f)],
-                               lambda f: len(list((f / "partial").glob("*.json"))), lambda f: (f / "results.json").exists(),
-                               tmp_path, max_delay=0.5, seed=1)
+    outcomes = kill_and_resume(
+        lambda f: [*args, "--out", str(f)],
+        lambda f: ["reproduce", "--resume", str(f)],
+        lambda f: len(list((f / "partial").glob("*.json"))),
+        lambda f: (f / "results.json").exists(),
+        tmp_path,
+        max_delay=0.5,
+        seed=1,
+    )
     for folder, resumed, _ in outcomes:
         assert "Traceback" not in resumed.stderr
         assert (folder / "results.json").read_bytes() == expected
@@ -30,9 +36,15 @@ def test_sweep_resumes_after_sigkill_at_five_points(tmp_path):
     full = tmp_path / "full"
     cli("sweep", str(spec), "--out", str(full))
     expected = (full / "sweep.json").read_bytes()
-    outcomes = kill_and_resume(lambda f: ["sweep", str(spec), "--out", str(f)], lambda f: ["sweep", "--resume", str(f)],
-                               lambda f: len(list((f / "tasks").glob("*.json"))), lambda f: (f / "sweep.json").exists(),
-                               tmp_path, max_delay=0.3, seed=2)
+    outcomes = kill_and_resume(
+        lambda f: ["sweep", str(spec), "--out", str(f)],
+        lambda f: ["sweep", "--resume", str(f)],
+        lambda f: len(list((f / "tasks").glob("*.json"))),
+        lambda f: (f / "sweep.json").exists(),
+        tmp_path,
+        max_delay=0.3,
+        seed=2,
+    )
     for folder, resumed, _ in outcomes:
         assert "Traceback" not in resumed.stderr
         assert (folder / "sweep.json").read_bytes() == expected
@@ -47,10 +59,40 @@ def _policy_weights(folder):
 
 
 TRAININGS = {  # algorithm -> (its command line, env-steps per checkpoint); six checkpoints each
-    "ppo": (["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3", "--eval-every", "4096",
-             "--eval-episodes", "5"], 2048),
-    "sac": (["train-rl", "--algo", "sac", "--timesteps", str(128 * 6), "--checkpoint-every", "128", "--seed", "3",
-             "--eval-every", "128", "--eval-episodes", "3"], 128),
+    "ppo": (
+        [
+            "train-ppo",
+            "--timesteps",
+            str(2048 * 6),
+            "--n-envs",
+            "1",
+            "--seed",
+            "3",
+            "--eval-every",
+            "4096",
+            "--eval-episodes",
+            "5",
+        ],
+        2048,
+    ),
+    "sac": (
+        [
+            "train-rl",
+            "--algo",
+            "sac",
+            "--timesteps",
+            str(128 * 6),
+            "--checkpoint-every",
+            "128",
+            "--seed",
+            "3",
+            "--eval-every",
+            "128",
+            "--eval-episodes",
+            "3",
+        ],
+        128,
+    ),
 }
 
 
@@ -75,8 +117,15 @@ def test_training_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path
     def checkpoints(folder):
         return load_checkpoint(folder)["algorithm"]["num_timesteps"] // unit
 
-    outcomes = kill_and_resume(lambda f: [*args, "--out", str(f)], lambda f: [command, "--resume", str(f), "--json"],
-                               checkpoints, lambda f: (f / "result.json").exists(), tmp_path, max_delay=1.0, seed=3)
+    outcomes = kill_and_resume(
+        lambda f: [*args, "--out", str(f)],
+        lambda f: [command, "--resume", str(f), "--json"],
+        checkpoints,
+        lambda f: (f / "result.json").exists(),
+        tmp_path,
+        max_delay=1.0,
+        seed=3,
+    )
     for folder, resumed, _ in outcomes:
         same(json.loads(resumed.stdout))
         assert _policy_weights(folder) == _policy_weights(full)

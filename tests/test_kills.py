@@ -47,8 +47,9 @@ def test_termination_thresholds_on_both_sides(sign):
 
 def _velocity_jump(profile: str, amplitude: float, **kw) -> tuple[float, list[float]]:
     """x_dot after the force window, starting at rest upright with 0 V; the forces the env reports."""
-    env = twsbr_gym.TWSBREnv(reference="zero", uncertainties=[Force(profile=profile, amplitude=amplitude, start=0.0,
-                                                                    point="axle", **kw)])
+    env = twsbr_gym.TWSBREnv(
+        reference="zero", uncertainties=[Force(profile=profile, amplitude=amplitude, start=0.0, point="axle", **kw)]
+    )
     env.reset(options={"state": [0.0, 0.0, 0.0, 0.0]})
     forces, speed = [], []
     for _ in range(10):
@@ -75,8 +76,9 @@ def test_the_size_of_every_force_profile_against_the_mass_matrix():
     assert v == pytest.approx(1.0 * gain, rel=0.05)
     _, forces = _velocity_jump("sine", 10.0, frequency=5.0, duration=1.0)
     assert forces == pytest.approx([10.0 * np.sin(2 * np.pi * 5.0 * 0.01 * k) for k in range(10)], abs=1e-9)
-    env = twsbr_gym.TWSBREnv(uncertainties=[Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0, rate=0.5,
-                                                  gust_duration=0.2)])
+    env = twsbr_gym.TWSBREnv(
+        uncertainties=[Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0, rate=0.5, gust_duration=0.2)]
+    )
     sizes, lengths = [], []
     for seed in range(40):
         env.reset(seed=seed)
@@ -89,15 +91,18 @@ def test_the_size_of_every_force_profile_against_the_mass_matrix():
     assert lengths == pytest.approx([0.2] * len(lengths))
 
 
-@pytest.mark.parametrize(("theta", "action", "error", "expected"), [
-    (0.0, 0.0, 0.0, 1.0),
-    (0.25, 0.0, 0.0, 0.75),  # 1 - (0.25 / 0.5)^2
-    (0.0, 1.0, 0.0, 0.99),  # 1 - 0.01
-    (0.0, 0.0, 0.5, 0.6),  # 1 - 0.8 * 0.5 / 1.0
-    (0.0, 0.0, -0.5, 0.6),
-    (0.25, 1.0, 1.5, 0.74 * (1 - 0.8 * 1.5 / 2.0)),
-    (0.6, 0.0, 0.0, 0.0),  # beyond the tilt scale: min(1, .) caps the penalty
-])
+@pytest.mark.parametrize(
+    ("theta", "action", "error", "expected"),
+    [
+        (0.0, 0.0, 0.0, 1.0),
+        (0.25, 0.0, 0.0, 0.75),  # 1 - (0.25 / 0.5)^2
+        (0.0, 1.0, 0.0, 0.99),  # 1 - 0.01
+        (0.0, 0.0, 0.5, 0.6),  # 1 - 0.8 * 0.5 / 1.0
+        (0.0, 0.0, -0.5, 0.6),
+        (0.25, 1.0, 1.5, 0.74 * (1 - 0.8 * 1.5 / 2.0)),
+        (0.6, 0.0, 0.0, 0.0),  # beyond the tilt scale: min(1, .) caps the penalty
+    ],
+)
 def test_reward_formula_at_several_points(theta, action, error, expected):
     from twsbr_gym.task import RewardWeights, reward
 
@@ -137,12 +142,16 @@ def test_default_optimiser_constants_are_the_documented_ones():
     assert (settings["c1"], settings["c2"], settings["population"], settings["iterations"]) == (2.0, 2.0, 30, 20)
 
 
-@pytest.mark.parametrize("argv", [
-    ["info", "--json"], ["scenarios", "--json"],
-    ["simulate", "--controller", "lqr", "--json"],
-    ["tune", "--iterations", "1", "--population", "2", "--json"],
-    ["evaluate", "--controller", "lqr", "--monte-carlo", "4", "--json"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["info", "--json"],
+        ["scenarios", "--json"],
+        ["simulate", "--controller", "lqr", "--json"],
+        ["tune", "--iterations", "1", "--population", "2", "--json"],
+        ["evaluate", "--controller", "lqr", "--monte-carlo", "4", "--json"],
+    ],
+)
 def test_every_json_command_prints_exactly_one_document(tmp_path, capsys, argv):
     from twsbr_gym.cli.main import main
 
@@ -172,8 +181,11 @@ def test_the_linearisation_and_the_static_tilt_limit_take_the_payload_as_given()
 
     def hand(max_voltage, payload_mass=0.0, payload_position=1.0):  # the root of its documented equation
         c = derive(p, payload_mass, payload_position)
-        return brentq(lambda th: c.beta * c.mL * c.g * math.sin(th)
-                      - c.a * max_voltage * (c.beta + c.mL * math.cos(th) / c.r), 0.0, math.pi / 2)
+        return brentq(
+            lambda th: c.beta * c.mL * c.g * math.sin(th) - c.a * max_voltage * (c.beta + c.mL * math.cos(th) / c.r),
+            0.0,
+            math.pi / 2,
+        )
 
     assert static_tilt_limit(24.0, p, 2.0) == pytest.approx(hand(24.0, 2.0), abs=1e-12)
     assert static_tilt_limit(24.0, p, 2.0) != pytest.approx(static_tilt_limit(24.0, p), abs=1e-6)
@@ -189,8 +201,12 @@ def _hand_accel(c, x_dot, theta, theta_dot, voltage, force, moment):
 
     torque = c.a * (voltage - c.Ke * (x_dot / c.r - c.coupling * theta_dot))
     mass = np.array([[c.beta, c.mL * math.cos(theta)], [c.mL * math.cos(theta), c.J]])
-    rhs = np.array([torque / c.r + c.mL * theta_dot**2 * math.sin(theta) + force,
-                    c.mL * c.g * math.sin(theta) - torque + moment * math.cos(theta)])
+    rhs = np.array(
+        [
+            torque / c.r + c.mL * theta_dot**2 * math.sin(theta) + force,
+            c.mL * c.g * math.sin(theta) - torque + moment * math.cos(theta),
+        ]
+    )
     return np.linalg.solve(mass, rhs)
 
 
@@ -204,14 +220,18 @@ def test_the_dynamics_built_now_are_the_equations_of_motion_and_rk4():
     d = make_dynamics(math.sin, math.cos)
     for params, payload in ((PlantParams(), 0.0), (PlantParams(wheel_radius=0.1, body_mass=9.0), 1.5)):
         c = derive(params, payload, 1.2)
-        for state, v, f, m in (((0.3, 0.2, -0.5), 6.0, 2.0, 1.5), ((-1.0, -0.4, 2.0), -20.0, -5.0, 0.0),
-                               ((0.0, 0.0, 0.0), 1.0, 0.0, 0.0)):
+        for state, v, f, m in (
+            ((0.3, 0.2, -0.5), 6.0, 2.0, 1.5),
+            ((-1.0, -0.4, 2.0), -20.0, -5.0, 0.0),
+            ((0.0, 0.0, 0.0), 1.0, 0.0, 0.0),
+        ):
             got = d.accel(*state, v, f, m, c)
             np.testing.assert_allclose(got, _hand_accel(c, *state, v, f, m), rtol=1e-12, atol=1e-12)
             fx, fth, bx, bth = d.affine_split(*state, f, m, c)
             for volts in (-7.0, 3.0):
-                np.testing.assert_allclose((fx + bx * volts, fth + bth * volts), d.accel(*state, volts, f, m, c),
-                                           rtol=1e-12, atol=1e-12)
+                np.testing.assert_allclose(
+                    (fx + bx * volts, fth + bth * volts), d.accel(*state, volts, f, m, c), rtol=1e-12, atol=1e-12
+                )
 
             def deriv(s, c=c, v=v, f=f, m=m):
                 xdd, thdd = _hand_accel(c, s[1], s[2], s[3], v, f, m)
@@ -266,7 +286,8 @@ def test_the_laws_built_now_are_the_documented_formulas(phi):
     k = (78.0, 90.0, 441.0, 150.0, 0.6, 19.0, phi)
     s = (0.6 * e + ed) / phi
     assert laws.state_feedback_smc(*OBSERVATION, k) == pytest.approx(
-        -78.0 * e - 90.0 * ed + 441.0 * th + 150.0 * thd - 19.0 * max(-1.0, min(1.0, s)), rel=1e-12)
+        -78.0 * e - 90.0 * ed + 441.0 * th + 150.0 * thd - 19.0 * max(-1.0, min(1.0, s)), rel=1e-12
+    )
 
     c = derive(PlantParams(), 0.5, 1.0)
     f_x, f_th = _hand_accel(c, xd, th, thd, 0.0, 0.0, 0.0)
@@ -298,22 +319,25 @@ def test_every_law_goes_through_the_given_jit():
 
     wrapped = []
     make_laws(make_dynamics(math.sin, math.cos).affine_split, jit=lambda f: wrapped.append(f.__name__) or f)
-    assert sorted(wrapped) == sorted(["sat", "_smc_terms", "lqr", "state_feedback_smc", "smc_decoupled",
-                                      "smc_printed", "smc_aggregated"])
+    assert sorted(wrapped) == sorted(
+        ["sat", "_smc_terms", "lqr", "state_feedback_smc", "smc_decoupled", "smc_printed", "smc_aggregated"]
+    )
 
 
-@pytest.mark.parametrize(("action", "voltage"), [
-    (-2.0, -16.5),  # clipped to -1: -24 V, the amplifier's 18 V limit, then 1.5 V of dead-zone
-    (-0.5, -10.5),  # -12 V, less the dead-zone
-    (0.05, 0.0),  # 1.2 V is inside the 1.5 V dead-zone
-    (0.3, 5.7),  # 7.2 V - 1.5 V
-    (1.5, 16.5),
-])
+@pytest.mark.parametrize(
+    ("action", "voltage"),
+    [
+        (-2.0, -16.5),  # clipped to -1: -24 V, the amplifier's 18 V limit, then 1.5 V of dead-zone
+        (-0.5, -10.5),  # -12 V, less the dead-zone
+        (0.05, 0.0),  # 1.2 V is inside the 1.5 V dead-zone
+        (0.3, 5.7),  # 7.2 V - 1.5 V
+        (1.5, 16.5),
+    ],
+)
 def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage):
     from twsbr_gym.task import float_step_rule, make_step_rule
 
-    for rule, wrap in ((float_step_rule(), float),
-                       (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
+    for rule, wrap in ((float_step_rule(), float), (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
         a, v = rule.command(wrap(action), 24.0, 18.0, 1.5, 0.0)
         assert float(a) == max(-1.0, min(1.0, action)) and float(v) == pytest.approx(voltage, abs=1e-12)
         # an offset of -3 V before the limit: -2 -> -27 V -> -18 V -> -16.5 V; 0.3 -> 4.2 V -> 2.7 V
@@ -323,29 +347,31 @@ def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage
         assert float(shifted) == pytest.approx(expected, abs=1e-12)
 
 
-@pytest.mark.parametrize(("state", "error", "expected"), [
-    ((0.0, 0.0, 0.49, 0.0), 0.0, (False, False, False)),
-    ((0.0, 0.0, 0.51, 0.0), 0.0, (True, False, False)),
-    ((0.0, 0.0, -0.51, 0.0), 0.0, (True, False, False)),
-    ((0.0, 0.0, 0.0, 0.0), 5.01, (False, True, False)),
-    ((0.0, 0.0, 0.0, 0.0), -5.01, (False, True, False)),
-    ((0.0, 0.0, 0.0, 0.0), -4.99, (False, False, False)),
-    ((0.0, 0.0, 0.5, 0.0), 5.0, (False, False, False)),  # on the limits: only beyond them ends the episode
-    ((0.0, 0.0, -0.5, 0.0), -5.0, (False, False, False)),
-    ((1000.0, -1000.0, 0.0, 1000.0), 0.0, (False, False, False)),  # on the observation bounds: inside
-    ((-1000.0, 1000.0, 0.0, -1000.0), 0.0, (False, False, False)),
-    ((0.0, 0.0, math.pi, 0.0), 0.0, (True, False, False)),  # fallen, but on the bounds: not blown up
-    ((1001.0, 0.0, 0.0, 0.0), 0.0, (False, False, True)),
-    ((0.0, -1001.0, 0.0, 0.0), 0.0, (False, False, True)),
-    ((0.0, 0.0, 0.0, 1001.0), 0.0, (False, False, True)),
-    ((0.0, 0.0, float("nan"), 0.0), 0.0, (False, False, True)),
-])
+@pytest.mark.parametrize(
+    ("state", "error", "expected"),
+    [
+        ((0.0, 0.0, 0.49, 0.0), 0.0, (False, False, False)),
+        ((0.0, 0.0, 0.51, 0.0), 0.0, (True, False, False)),
+        ((0.0, 0.0, -0.51, 0.0), 0.0, (True, False, False)),
+        ((0.0, 0.0, 0.0, 0.0), 5.01, (False, True, False)),
+        ((0.0, 0.0, 0.0, 0.0), -5.01, (False, True, False)),
+        ((0.0, 0.0, 0.0, 0.0), -4.99, (False, False, False)),
+        ((0.0, 0.0, 0.5, 0.0), 5.0, (False, False, False)),  # on the limits: only beyond them ends the episode
+        ((0.0, 0.0, -0.5, 0.0), -5.0, (False, False, False)),
+        ((1000.0, -1000.0, 0.0, 1000.0), 0.0, (False, False, False)),  # on the observation bounds: inside
+        ((-1000.0, 1000.0, 0.0, -1000.0), 0.0, (False, False, False)),
+        ((0.0, 0.0, math.pi, 0.0), 0.0, (True, False, False)),  # fallen, but on the bounds: not blown up
+        ((1001.0, 0.0, 0.0, 0.0), 0.0, (False, False, True)),
+        ((0.0, -1001.0, 0.0, 0.0), 0.0, (False, False, True)),
+        ((0.0, 0.0, 0.0, 1001.0), 0.0, (False, False, True)),
+        ((0.0, 0.0, float("nan"), 0.0), 0.0, (False, False, True)),
+    ],
+)
 def test_the_step_rule_built_now_judges_both_sides_of_every_limit(state, error, expected):
     from twsbr_gym.task import RewardWeights, float_step_rule, make_step_rule
 
     w = RewardWeights()
-    for rule, wrap in ((float_step_rule(), float),
-                       (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
+    for rule, wrap in ((float_step_rule(), float), (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
         fallen, lost, blown, r = rule.judge(*(wrap(v) for v in state), wrap(error), wrap(0.5), 0.5, 5.0, w)
         assert (bool(fallen), bool(lost), bool(blown)) == expected
         theta, e = state[2], abs(error)
@@ -368,15 +394,21 @@ def test_the_episode_plant_of_chosen_sub_envs_is_their_own_scaled_plant():
     from twsbr_gym.uncertainty import Payload
 
     names = PlantParams.names()
-    cfg = EnvConfig.build(body_mass=np.array([5.0, 6.0, 7.0]), payload_mass=np.array([0.0, 1.0, 2.0]),
-                          payload_position=np.array([1.0, 1.5, 2.0]), force_height=np.array([0.3, 0.4, 0.5]),
-                          simplified_motor=True)
+    cfg = EnvConfig.build(
+        body_mass=np.array([5.0, 6.0, 7.0]),
+        payload_mass=np.array([0.0, 1.0, 2.0]),
+        payload_position=np.array([1.0, 1.5, 2.0]),
+        force_height=np.array([0.3, 0.4, 0.5]),
+        simplified_motor=True,
+    )
     factors = np.ones((2, len(names)))
     factors[0, names.index("body_mass")] = 1.1
     factors[1, names.index("com_height")] = 0.9
     c, heights = episode_plant(cfg, {"factors": factors}, np.array([2, 0]))
-    expected = [derive(PlantParams(body_mass=7.7), 2.0, 2.0, True),
-                derive(PlantParams(body_mass=5.0, com_height=0.18), 0.0, 1.0, True)]
+    expected = [
+        derive(PlantParams(body_mass=7.7), 2.0, 2.0, True),
+        derive(PlantParams(body_mass=5.0, com_height=0.18), 0.0, 1.0, True),
+    ]
     for row, want in enumerate(expected):
         np.testing.assert_allclose([v[row] for v in c], list(want), rtol=1e-12)
     np.testing.assert_allclose(heights, [[0.5, 0.2, 0.0], [0.3, 0.18, 0.0]], rtol=1e-12)
@@ -386,8 +418,7 @@ def test_the_episode_plant_of_chosen_sub_envs_is_their_own_scaled_plant():
     np.testing.assert_allclose(heights, [[0.4, 0.2, 0.0], [0.36, 0.18, 0.0]], rtol=1e-12)
     np.testing.assert_allclose(c.mL, [1.32, 1.08], rtol=1e-12)  # m l with the body 10 % heavier, l 10 % shorter
     np.testing.assert_array_equal(c.coupling, [1.0, 1.0])
-    drawn = {"factors": np.ones((2, len(names))), "payload_mass": np.array([3.0, 0.5]),
-             "payload_position": np.array([0.5, 2.0])}
+    drawn = {"factors": np.ones((2, len(names))), "payload_mass": np.array([3.0, 0.5]), "payload_position": np.array([0.5, 2.0])}
     c, _ = episode_plant(EnvConfig.build(uncertainties=[Payload(mass=1.0)]), drawn, slice(None))
     for row, (m, y) in enumerate(((3.0, 0.5), (0.5, 2.0))):  # a payload model's draw, not the constructor's
         np.testing.assert_allclose([v[row] for v in c], list(derive(PlantParams(), m, y)), rtol=1e-12)
@@ -400,34 +431,47 @@ def test_the_env_configuration_defaults_and_refusals_are_the_documented_ones():
     assert (cfg.payload_mass, cfg.payload_position, cfg.force_height, cfg.dt, cfg.substeps) == (0.0, 1.0, None, 0.01, 1)
     assert cfg.reference.to_dict() == {"name": "step", "amplitude": 1.0, "t0": 1.0}  # docs/env.md
     assert (cfg.max_voltage, cfg.tilt_limit, cfg.error_limit, cfg.simplified_motor) == (24.0, 0.5, 5.0, False)
-    for argument, value, message in (("dt", -0.01, "dt must be > 0, got -0.01"), ("dt", 0.0, "dt must be > 0, got 0.0"),
-                                     ("max_voltage", float("inf"), "max_voltage must be > 0, got inf"),
-                                     ("tilt_limit", float("nan"), "tilt_limit must be > 0, got nan"),
-                                     ("error_limit", "five", "error_limit must be a number, got 'five'")):
+    for argument, value, message in (
+        ("dt", -0.01, "dt must be > 0, got -0.01"),
+        ("dt", 0.0, "dt must be > 0, got 0.0"),
+        ("max_voltage", float("inf"), "max_voltage must be > 0, got inf"),
+        ("tilt_limit", float("nan"), "tilt_limit must be > 0, got nan"),
+        ("error_limit", "five", "error_limit must be a number, got 'five'"),
+    ):
         with pytest.raises(ValueError) as info:
             EnvConfig.build(**{argument: value})
         assert str(info.value) == message
     assert EnvConfig.build(dt=0.02, error_limit=1e-3).dt == 0.02
 
 
-@pytest.mark.parametrize(("argument", "value", "message"), [
-    ("payload_mass", -1.0, "payload_mass must be >= 0 kg, got -1.0"),
-    ("payload_mass", "heavy", "payload_mass must be >= 0 kg, got 'heavy'"),
-    ("payload_mass", [1.0, float("nan")], "payload_mass must be >= 0 kg, got [1.0, nan]"),
-    ("payload_position", float("inf"), "payload_position must be finite (a multiple of com_height), got inf"),
-    ("payload_position", "top", "payload_position must be finite (a multiple of com_height), got 'top'"),
-    ("force_height", -0.1, "force_height must be >= 0 m, got -0.1"),
-    ("force_height", [0.2, float("nan")], "force_height must be >= 0 m, got [0.2, nan]"),
-    ("substeps", 0, "substeps must be an integer in [1, 1000], got 0"),
-    ("substeps", 1001, "substeps must be an integer in [1, 1000], got 1001"),
-    ("substeps", True, "substeps must be an integer in [1, 1000], got True"),
-    ("substeps", 2.0, "substeps must be an integer in [1, 1000], got 2.0"),
-    ("simplified_motor", "yes", "simplified_motor must be True or False, got 'yes'"),
-    ("initial_tilt", {"uniform": [1]}, "initial_tilt: expected a number or {'uniform': [lo, hi]} / "
-                                       "{'normal': [mean, std]}, got {'uniform': [1]}"),
-    ("initial_tilt", {"uniform": [-4, 4]}, "initial_tilt must lie within the observation bounds +-pi rad (a normal's "
-                                           "mean +- 8 std too), got {'uniform': [-4.0, 4.0]}"),
-])
+@pytest.mark.parametrize(
+    ("argument", "value", "message"),
+    [
+        ("payload_mass", -1.0, "payload_mass must be >= 0 kg, got -1.0"),
+        ("payload_mass", "heavy", "payload_mass must be >= 0 kg, got 'heavy'"),
+        ("payload_mass", [1.0, float("nan")], "payload_mass must be >= 0 kg, got [1.0, nan]"),
+        ("payload_position", float("inf"), "payload_position must be finite (a multiple of com_height), got inf"),
+        ("payload_position", "top", "payload_position must be finite (a multiple of com_height), got 'top'"),
+        ("force_height", -0.1, "force_height must be >= 0 m, got -0.1"),
+        ("force_height", [0.2, float("nan")], "force_height must be >= 0 m, got [0.2, nan]"),
+        ("substeps", 0, "substeps must be an integer in [1, 1000], got 0"),
+        ("substeps", 1001, "substeps must be an integer in [1, 1000], got 1001"),
+        ("substeps", True, "substeps must be an integer in [1, 1000], got True"),
+        ("substeps", 2.0, "substeps must be an integer in [1, 1000], got 2.0"),
+        ("simplified_motor", "yes", "simplified_motor must be True or False, got 'yes'"),
+        (
+            "initial_tilt",
+            {"uniform": [1]},
+            "initial_tilt: expected a number or {'uniform': [lo, hi]} / {'normal': [mean, std]}, got {'uniform': [1]}",
+        ),
+        (
+            "initial_tilt",
+            {"uniform": [-4, 4]},
+            "initial_tilt must lie within the observation bounds +-pi rad (a normal's "
+            "mean +- 8 std too), got {'uniform': [-4.0, 4.0]}",
+        ),
+    ],
+)
 def test_every_env_argument_is_refused_with_its_own_message(argument, value, message):
     from twsbr_gym.task import EnvConfig
 
@@ -440,8 +484,14 @@ def test_the_env_configuration_takes_the_values_on_its_limits_and_every_document
     from twsbr_gym.task import EnvConfig, RewardWeights
     from twsbr_gym.uncertainty import Payload
 
-    cfg = EnvConfig.build(force_height=0.0, substeps=1000, uncertainties=Payload(mass=1.0),
-                          reward_weights={"tilt_scale": 0.4}, initial_tilt=0.02, simplified_motor=np.True_)
+    cfg = EnvConfig.build(
+        force_height=0.0,
+        substeps=1000,
+        uncertainties=Payload(mass=1.0),
+        reward_weights={"tilt_scale": 0.4},
+        initial_tilt=0.02,
+        simplified_motor=np.True_,
+    )
     assert cfg.force_height == 0.0 and cfg.substeps == 1000 and cfg.simplified_motor is True
     assert [m.kind for m in cfg.uncertainties] == ["payload"] and cfg.weights == RewardWeights(tilt_scale=0.4)
     assert cfg.initial_tilt.bounds == (0.02, 0.02)
@@ -611,18 +661,22 @@ def test_a_checkpoint_loads_back_and_every_damage_is_refused_with_its_message(tm
 
     missing = tmp_path / "missing.json"
     assert refused("missing.json", None) == f"cannot read checkpoint {missing} (No such file or directory)"
-    assert refused("bad.json", "{oops") == (f"{tmp_path / 'bad.json'}: not a twsbr checkpoint (checkpoint is not "
-                                           "valid JSON (Expecting property name enclosed in double quotes at line 1))")
+    assert refused("bad.json", "{oops") == (
+        f"{tmp_path / 'bad.json'}: not a twsbr checkpoint (checkpoint is not "
+        "valid JSON (Expecting property name enclosed in double quotes at line 1))"
+    )
     assert refused("list.json", "[1, 2]") == f"{tmp_path / 'list.json'}: not a twsbr checkpoint (no digest)"
     assert refused("nodigest.json", '{"iteration": 2}') == f"{tmp_path / 'nodigest.json'}: not a twsbr checkpoint (no digest)"
     edited = dict(stored, iteration=3)
     assert refused("edited.json", _json.dumps(edited)) == (
         f"{tmp_path / 'edited.json'}: the checkpoint's digest does not match its content (edited or damaged); "
-        "it cannot be resumed")
+        "it cannot be resumed"
+    )
 
 
-@pytest.mark.parametrize(("inertia", "pinned"), [("step", 7.836379189581398), ("none", 7.476602938337722),
-                                                 ("position", 0.0698477437430922)])
+@pytest.mark.parametrize(
+    ("inertia", "pinned"), [("step", 7.836379189581398), ("none", 7.476602938337722), ("position", 0.0698477437430922)]
+)
 def test_mcs_on_the_sphere_follows_its_pinned_path(inertia, pinned):
     """Five iterations of the seeded nests on a shifted sphere, in each inertia mode (this code,
     seed 1): a changed draw, step or discovery shows."""
@@ -637,10 +691,13 @@ def test_mcs_defaults_and_mantegnas_levy_step():
     from twsbr_gym.tuners.optimizers.mcs import MCS
 
     opt = MCS([0.0, -1.0], [1.0, 1.0])
-    assert (opt.iterations, opt.population, opt.alpha0, opt.beta, opt.pa, opt.inertia) == (20, 25, 0.01, 1.5, 0.25,
-                                                                                           "step")
+    assert (opt.iterations, opt.population, opt.alpha0, opt.beta, opt.pa, opt.inertia) == (20, 25, 0.01, 1.5, 0.25, "step")
     assert {k: opt.settings()[k] for k in ("alpha0", "beta", "pa", "inertia")} == {
-        "alpha0": 0.01, "beta": 1.5, "pa": 0.25, "inertia": "step"}
+        "alpha0": 0.01,
+        "beta": 1.5,
+        "pa": 0.25,
+        "inertia": "step",
+    }
     np.testing.assert_array_equal(opt.ask(), MCS([0.0, -1.0], [1.0, 1.0], seed=0).ask())  # the default seed is 0
     for beta in (1.5, 1.2):
         opt = MCS([0.0], [1.0], beta=beta, seed=4)
@@ -658,8 +715,15 @@ def test_the_random_reference_draws_by_its_normalised_weights_and_describes_itse
     assert kinds == {StepReference, SCurveReference}  # weights 1:1 of the four: half steps, half s-curves
     default = RandomReference()
     doc = default.to_dict()
-    assert doc == {"name": "random", "amplitude": [-1.5, 1.5], "start": [0.5, 4.0], "duration": [1.0, 4.0],
-                   "sine_amplitude": 0.75, "period": [5.0, 20.0], "weights": [0.4, 0.2, 0.2, 0.2]}
+    assert doc == {
+        "name": "random",
+        "amplitude": [-1.5, 1.5],
+        "start": [0.5, 4.0],
+        "duration": [1.0, 4.0],
+        "sine_amplitude": 0.75,
+        "period": [5.0, 20.0],
+        "weights": [0.4, 0.2, 0.2, 0.2],
+    }
     assert make_reference(doc) == default
     with pytest.raises(ValueError) as info:
         default(np.zeros(2))
@@ -673,14 +737,31 @@ def _two_episodes(dt=0.1):
 
     t = np.arange(11) * dt
     ref = np.where(t >= 0.2, -2.0, 0.0)[:, None] * np.ones((1, 2))
-    x = np.stack([np.r_[0, 0, -0.5, -1.5, -2.3, -2.1, -2.02, -2.01, -2.0, -2.0, -2.0],
-                  np.r_[0, 0, -0.2, -0.4, -0.6, 9, 9, 9, 9, 9, 9]], axis=1)
-    theta = np.stack([np.r_[0, .1, -.2, .1, 0, 0, 0, 0, 0, 0, 0], np.r_[0, .1, .2, .4, .6, 9, 9, 9, 9, 9, 9]], axis=1)
+    x = np.stack(
+        [np.r_[0, 0, -0.5, -1.5, -2.3, -2.1, -2.02, -2.01, -2.0, -2.0, -2.0], np.r_[0, 0, -0.2, -0.4, -0.6, 9, 9, 9, 9, 9, 9]],
+        axis=1,
+    )
+    theta = np.stack([np.r_[0, 0.1, -0.2, 0.1, 0, 0, 0, 0, 0, 0, 0], np.r_[0, 0.1, 0.2, 0.4, 0.6, 9, 9, 9, 9, 9, 9]], axis=1)
     volt = np.stack([np.r_[1, -2, 3, 0, 0, 0, 0, 0, 0, 0], np.r_[4, 4, -4, 4, 50, 50, 50, 50, 50, 50]], axis=1)
     sliding = np.stack([np.r_[5, 5, 5, 2, 0.5, 0, 0, 0, 0, 0, 0], np.full(11, 5.0)], axis=1).astype(float)
-    return Trajectory(t=t, x=x, x_dot=0 * x, theta=theta, theta_dot=0 * x, x_ref=ref, error=ref - x, voltage=volt,
-                      action=volt / 24, sliding=sliding, boundary_layer=1.0, steps=np.array([10, 4]),
-                      fell=np.array([False, True]), dt=dt, step_amplitude=-2.0, step_time=0.2)
+    return Trajectory(
+        t=t,
+        x=x,
+        x_dot=0 * x,
+        theta=theta,
+        theta_dot=0 * x,
+        x_ref=ref,
+        error=ref - x,
+        voltage=volt,
+        action=volt / 24,
+        sliding=sliding,
+        boundary_layer=1.0,
+        steps=np.array([10, 4]),
+        fell=np.array([False, True]),
+        dt=dt,
+        step_amplitude=-2.0,
+        step_time=0.2,
+    )
 
 
 def test_every_metric_of_two_hand_made_episodes():
@@ -691,8 +772,7 @@ def test_every_metric_of_two_hand_made_episodes():
     e1 = np.abs(tr.error[:4, 1])  # sub-env 1 took 4 steps
     np.testing.assert_allclose(metrics.ise(tr), [np.sum(e0**2) * 0.1, np.sum(e1**2) * 0.1], rtol=1e-12)
     np.testing.assert_allclose(metrics.iae(tr), [np.sum(e0) * 0.1, np.sum(e1) * 0.1], rtol=1e-12)
-    np.testing.assert_allclose(metrics.itae(tr), [np.sum(tr.t[:10] * e0) * 0.1, np.sum(tr.t[:4] * e1) * 0.1],
-                               rtol=1e-12)
+    np.testing.assert_allclose(metrics.itae(tr), [np.sum(tr.t[:10] * e0) * 0.1, np.sum(tr.t[:4] * e1) * 0.1], rtol=1e-12)
     # |e| <= 2 % of 2 m = 0.04 m from sample 6 on (e = 0.02 there): settled 0.6 - 0.2 = 0.4 s after the step
     np.testing.assert_allclose(metrics.settling_time(tr), [0.4, np.inf], rtol=1e-12)
     np.testing.assert_allclose(metrics.overshoot(tr), [15.0, 0.0], rtol=1e-12)  # -2.3 m: 0.3 / 2 beyond a -2 m step
@@ -704,8 +784,9 @@ def test_every_metric_of_two_hand_made_episodes():
     np.testing.assert_allclose(metrics.hitting_time(tr), [0.3, np.inf], rtol=1e-12)
     np.testing.assert_allclose(metrics.fall_time(tr), [np.nan, 0.4], rtol=1e-12)
     np.testing.assert_allclose(metrics.final_error(tr), [0.0, 1.4], atol=1e-12)
-    np.testing.assert_allclose(metrics.fitness(tr), [metrics.ise(tr)[0], 1000 + 100 * (1.0 - 0.4) + metrics.ise(tr)[1]],
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        metrics.fitness(tr), [metrics.ise(tr)[0], 1000 + 100 * (1.0 - 0.4) + metrics.ise(tr)[1]], rtol=1e-12
+    )
     summary = metrics.summarize(tr)
     assert set(summary) == set(metrics.METRIC_UNITS) and summary["fell"].tolist() == [False, True]
     assert metrics.row(summary, 1)["settling_time"] is None and metrics.row(summary, 0)["settling_time"] == 0.4
@@ -728,9 +809,16 @@ def test_the_step_by_step_objective_gives_the_lqr_its_documented_costs():
     assert obj(obj.space.defaults) == pytest.approx(ise.sum(), rel=1e-12)
     doc = obj.describe()
     assert {k: doc[k] for k in ("controller", "objective", "max_voltage", "seed", "max_episode_steps")} == {
-        "controller": "lqr", "objective": "benchmark", "max_voltage": 24.0, "seed": 0, "max_episode_steps": 1000}
+        "controller": "lqr",
+        "objective": "benchmark",
+        "max_voltage": 24.0,
+        "seed": 0,
+        "max_episode_steps": 1000,
+    }
     assert [(e["name"], e["initial_tilt"], e["reference"]) for e in doc["episodes"]] == [
-        ("theta0=0.1", 0.1, "step"), ("rest", 0.0, "step")]
+        ("theta0=0.1", 0.1, "step"),
+        ("rest", 0.0, "step"),
+    ]
 
 
 def test_the_monte_carlo_objective_describes_its_draws_and_seeds_each_episode():
@@ -770,10 +858,24 @@ def test_settling_and_hitting_times_on_the_edges():
     s[3:, 1] = 1.0  # exactly 5 % of its value at the step (0.05 x 20 is 1.0 in floating point too)
     s[10, 2] = 0.0  # enters at the last sample
     volt = np.full((10, 4), 0.5)
-    tr = Trajectory(t=np.arange(11) * 0.1, x=1 - e, x_dot=0 * e, theta=0 * e, theta_dot=0 * e, x_ref=np.ones((11, 4)),
-                    error=e, voltage=volt, action=volt / 24, sliding=s, boundary_layer=1.0,
-                    steps=np.array([3, 10, 10, 10]), fell=np.array([True, False, False, False]), dt=0.1,
-                    step_amplitude=1.0, step_time=0.0)
+    tr = Trajectory(
+        t=np.arange(11) * 0.1,
+        x=1 - e,
+        x_dot=0 * e,
+        theta=0 * e,
+        theta_dot=0 * e,
+        x_ref=np.ones((11, 4)),
+        error=e,
+        voltage=volt,
+        action=volt / 24,
+        sliding=s,
+        boundary_layer=1.0,
+        steps=np.array([3, 10, 10, 10]),
+        fell=np.array([True, False, False, False]),
+        dt=0.1,
+        step_amplitude=1.0,
+        step_time=0.0,
+    )
     np.testing.assert_allclose(metrics.settling_time(tr), [np.inf, 0.5, np.inf, 0.0])
     np.testing.assert_allclose(metrics.hitting_time(tr), [np.inf, 0.3, 1.0, np.inf])
     np.testing.assert_allclose(metrics.peak_voltage(tr), [0.5] * 4)  # samples after the fall count as 0 V
@@ -789,8 +891,13 @@ def test_the_start_tilt_must_lie_within_the_bounds_normals_by_eight_standard_dev
 
     for tilt in ({"normal": [0.0, 0.36]}, {"uniform": [-math.pi, math.pi]}, {"normal": [-2.8, 0.04]}):
         EnvConfig.build(initial_tilt=tilt)  # 8 x 0.36 = 2.88 rad; the bounds themselves; -2.8 - 0.32 > -pi
-    for tilt in ({"normal": [-3.0, 0.02]}, {"normal": [3.0, 0.02]}, {"normal": [0.0, 0.4]}, {"uniform": [-4.0, 0.0]},
-                 {"uniform": [0.0, 3.2]}):
+    for tilt in (
+        {"normal": [-3.0, 0.02]},
+        {"normal": [3.0, 0.02]},
+        {"normal": [0.0, 0.4]},
+        {"uniform": [-4.0, 0.0]},
+        {"uniform": [0.0, 3.2]},
+    ):
         with pytest.raises(ValueError, match="initial_tilt must lie within the observation bounds"):
             EnvConfig.build(initial_tilt=tilt)
     assert EnvConfig.build(payload_position=-0.5).payload_position == -0.5  # below the axle is a position too
@@ -836,12 +943,13 @@ def test_the_limits_of_a_force_are_on_the_documented_side():
 
     Force(duration=0.0, frequency=0.0, rate=0.0, gust_duration=0.0, dt=1.0)  # zero is allowed but for dt
     Force(profile="gusts", rate=2.0, duration=4.0)  # 8 expected gusts: the most allowed
-    for make, message in ((lambda: Force(dt=0.0), "force dt must be >= 0 (dt > 0), got 0.0"),
-                          (lambda: Force(profile="gusts", rate=2.01, duration=4.0), "rate x duration"),
-                          (lambda: Force(profile="gusts", duration=math.inf),
-                           "gusts need a finite duration (the window in which they arrive)"),
-                          (lambda: Force(point="knee"), "unknown force point 'knee'"),
-                          (lambda: Force(start="soon"), "force start: expected a number")):
+    for make, message in (
+        (lambda: Force(dt=0.0), "force dt must be >= 0 (dt > 0), got 0.0"),
+        (lambda: Force(profile="gusts", rate=2.01, duration=4.0), "rate x duration"),
+        (lambda: Force(profile="gusts", duration=math.inf), "gusts need a finite duration (the window in which they arrive)"),
+        (lambda: Force(point="knee"), "unknown force point 'knee'"),
+        (lambda: Force(start="soon"), "force start: expected a number"),
+    ):
         with pytest.raises(ValueError) as info:
             make()
         assert message in str(info.value)
@@ -861,8 +969,11 @@ def test_the_mismatch_noise_and_empty_draws_are_the_documented_ones():
     noise = SensorNoise(std={"theta": 0.1}, bias=-0.2, bias_std=0.05)  # a negative bias is a bias
     assert noise.std == (0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0)
     got = noise.sample(np.random.default_rng(2), 2)["noise_bias"]
-    np.testing.assert_allclose(got, np.array([-0.2] * 4 + [0.0] * 3) + np.array([0.05] * 4 + [0.0] * 3)
-                               * np.random.default_rng(2).standard_normal((2, 7)), rtol=1e-12)
+    np.testing.assert_allclose(
+        got,
+        np.array([-0.2] * 4 + [0.0] * 3) + np.array([0.05] * 4 + [0.0] * 3) * np.random.default_rng(2).standard_normal((2, 7)),
+        rtol=1e-12,
+    )
     empty = UncertaintySet().sample_episode(np.random.default_rng(0), 2)
     assert empty["payload_mass"].tolist() == [0.0, 0.0] and empty["payload_position"].tolist() == [1.0, 1.0]
     assert empty["force_terms"].shape == (2, 0, 6) and empty["delay"].dtype == np.int64
@@ -928,8 +1039,11 @@ def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_e
     obj = ControllerObjective("sfsmc", fused=False, max_voltage=12.0, max_episode_steps=300)
     weak = np.array(obj.space.bounds[0])  # the weakest gains: 0 V; falls from theta0 = 0.1, stays at rest from 0
     j, ise, fell = obj.episode_costs(weak)
-    tr = rollout(ControllerSpec("sfsmc").build(weak, max_voltage=12.0), make_rollout_env(
-        1, initial_tilt=0.1, max_voltage=12.0, max_episode_steps=300), seed=0)
+    tr = rollout(
+        ControllerSpec("sfsmc").build(weak, max_voltage=12.0),
+        make_rollout_env(1, initial_tilt=0.1, max_voltage=12.0, max_episode_steps=300),
+        seed=0,
+    )
     assert fell.tolist() == [[True, False]] and tr.fell[0]
     assert ise[0, 0] == pytest.approx(metrics.ise(tr)[0], rel=1e-12)  # nothing added after the fall
     assert ise[0, 1] == pytest.approx(2.0, rel=1e-12)  # at rest at 0 m: a 1 m error from 1 s to 3 s
@@ -937,8 +1051,13 @@ def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_e
     obj.episode_costs(weak)
     assert obj.episodes_run == 4 and obj.env_steps == 2 * (tr.steps[0] + 300)
     env = obj.env(3)
-    assert (env.num_envs, env.max_voltage, env.max_episode_steps, env.common_random_numbers,
-            env.autoreset_mode) == (6, 12.0, 300, 2, AutoresetMode.DISABLED)  # 3 candidates x 2 episodes
+    assert (env.num_envs, env.max_voltage, env.max_episode_steps, env.common_random_numbers, env.autoreset_mode) == (
+        6,
+        12.0,
+        300,
+        2,
+        AutoresetMode.DISABLED,
+    )  # 3 candidates x 2 episodes
     outside = np.array(obj.space.bounds[1]) * 2  # beyond the box: built anyway (the tuners clip, not the policy)
     assert obj.make_policy(outside[None, :]).max_voltage == 12.0
 
@@ -971,8 +1090,10 @@ def test_the_objective_warns_only_for_the_single_episode_and_takes_custom_scenar
 
     with pytest.warns(GameableObjectiveWarning) as caught:
         ControllerObjective("lqr", "single")
-    assert str(caught[0].message) == ("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find "
-                                      "controllers with no position loop that let the initial lean carry the robot ~1 m")
+    assert str(caught[0].message) == (
+        "the 'single' objective (theta0 = 0.1 only) is gameable: tuners find "
+        "controllers with no position loop that let the initial lean carry the robot ~1 m"
+    )
     if not os.environ.get("TWSBR_MUTATION"):  # mutmut's trampolines add frames between the caller and the warning
         assert caught[0].filename == __file__  # reported where the objective was made
     with warnings.catch_warnings():
@@ -1018,14 +1139,13 @@ def test_an_atomic_write_goes_through_a_hidden_temporary_file_beside_its_target(
     monkeypatch.setattr(os, "replace", lambda src, dst: moves.append((src, dst)) or real(src, dst))
     target = tmp_path / "result.json"
     atomic_write(target, b"{}")
-    (src, dst), = moves
+    ((src, dst),) = moves
     src = type(target)(src)
     assert dst == target and src.parent == target.parent  # a rename within one folder (one file system)
     assert src.name.startswith(".result.json.") and src.name.endswith(".tmp") and target.read_bytes() == b"{}"
 
 
-def test_a_failed_atomic_write_raises_an_os_error_that_names_the_target_with_its_errno_and_message(tmp_path,
-                                                                                                 monkeypatch):
+def test_a_failed_atomic_write_raises_an_os_error_that_names_the_target_with_its_errno_and_message(tmp_path, monkeypatch):
     """A full disk keeps its errno and message and names the file being written (not the hidden
     temporary); an OSError without a message gives its text; nothing is left behind."""
     import errno
@@ -1041,8 +1161,7 @@ def test_a_failed_atomic_write_raises_an_os_error_that_names_the_target_with_its
     monkeypatch.setattr(os, "fsync", full)
     with pytest.raises(OSError) as info:
         atomic_write(target, b"{}")
-    assert (info.value.errno, info.value.strerror, info.value.filename) == (errno.ENOSPC, "No space left on device",
-                                                                              str(target))
+    assert (info.value.errno, info.value.strerror, info.value.filename) == (errno.ENOSPC, "No space left on device", str(target))
 
     def bare(fd):
         raise OSError("the device went away")

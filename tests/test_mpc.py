@@ -75,12 +75,15 @@ def test_the_mpc_family_builds_by_name_and_groups_rows_by_their_parameters():
     assert a[0] != a[1]
 
 
-@pytest.mark.parametrize(("values", "message"), [
-    ({"horizon": 0.0}, "parameter horizon must lie in [0.01, 1] s"),
-    ({"horizon": 1.5}, "parameter horizon must lie in [0.01, 1] s"),
-    ({"q_theta": -1.0}, "parameter q_theta must lie in [0, 100000] 1/rad^2"),
-    ({"r": 0.0}, "parameter r must lie in [0.001, 100] 1/V^2"),
-])
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        ({"horizon": 0.0}, "parameter horizon must lie in [0.01, 1] s"),
+        ({"horizon": 1.5}, "parameter horizon must lie in [0.01, 1] s"),
+        ({"q_theta": -1.0}, "parameter q_theta must lie in [0, 100000] 1/rad^2"),
+        ({"r": 0.0}, "parameter r must lie in [0.001, 100] 1/V^2"),
+    ],
+)
 def test_a_bad_mpc_parameter_is_one_line_exit_2(values, message, tmp_path, capsys):
     params = dict(zip(MPC.space.names, MPC.space.defaults, strict=True)) | values
     (tmp_path / "p.json").write_text(json.dumps({"params": params}))
@@ -94,8 +97,9 @@ def test_a_missing_extra_is_one_line(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "casadi", None)
     assert main(["info", "--symbolic"]) == 2
     err = capsys.readouterr().err
-    assert err.strip() == ("twsbr: error: --symbolic: the symbolic model needs CasADi: pip install -c constraints.txt "
-                           "-e '.[symbolic]'")
+    assert err.strip() == (
+        "twsbr: error: --symbolic: the symbolic model needs CasADi: pip install -c constraints.txt -e '.[symbolic]'"
+    )
     monkeypatch.setitem(sys.modules, "osqp", None)
     with pytest.raises(InvalidArgument, match=r"^solver: the OSQP reference solver needs osqp"):
         osqp_solution(MPCProblem(1.0, 1.0, 1.0, 1.0, 0.1, 0.0), np.zeros((1, 4)), np.zeros((1, 4)))
@@ -142,8 +146,9 @@ def test_without_osqp_mpc_osqp_is_one_line_exit_2_and_no_folder(monkeypatch, tmp
     for command in (["simulate"], ["evaluate", "--monte-carlo", "4"]):
         rc = main([*command, "--controller", "mpc:osqp", "--params", "default", "--out", str(tmp_path / "o")])
         err = capsys.readouterr().err
-        assert rc == 2 and err.strip() == ("twsbr: error: --controller: the OSQP reference solver needs osqp: pip "
-                                           "install -c constraints.txt -e '.[mpc]'")
+        assert rc == 2 and err.strip() == (
+            "twsbr: error: --controller: the OSQP reference solver needs osqp: pip install -c constraints.txt -e '.[mpc]'"
+        )
         assert not (tmp_path / "o").exists()
     assert main(["simulate", "--controller", "mpc", "--params", "default", "--out", str(tmp_path / "b")]) == 0
 
@@ -154,7 +159,12 @@ def test_mpc_osqp_under_json_prints_exactly_one_document(tmp_path):
 
     from killing import ENV, ROOT, TWSBR
 
-    out = subprocess.run([*TWSBR, "simulate", "--controller", "mpc:osqp", "--params", "default", "--out",
-                          str(tmp_path / "s"), "--json"], capture_output=True, text=True, env=ENV, cwd=ROOT)
+    out = subprocess.run(
+        [*TWSBR, "simulate", "--controller", "mpc:osqp", "--params", "default", "--out", str(tmp_path / "s"), "--json"],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout)["metrics"]["ise"] == pytest.approx(0.9031, abs=5e-5)

@@ -10,10 +10,7 @@ from scipy.linalg import solve_continuous_are
 from twsbr_gym.dynamics import BATCHED, SCALAR, linearize, mechanical_energy, motor_power, static_tilt_limit
 from twsbr_gym.params import PlantConstants, PlantParams, derive, payload_geometry
 
-A_SPEC = np.array([[0, 1, 0, 0],
-                   [0, -0.0748829, -5.98087, 0.0057660],
-                   [0, 0, 0, 1],
-                   [0, 0.2108306, 35.75292, -0.0162340]])
+A_SPEC = np.array([[0, 1, 0, 0], [0, -0.0748829, -5.98087, 0.0057660], [0, 0, 0, 1], [0, 0.2108306, 35.75292, -0.0162340]])
 B_SPEC = np.array([0, 0.1258900, 0, -0.3544462])
 
 pytestmark = pytest.mark.portable  # also run on every other supported Python
@@ -190,8 +187,9 @@ def test_scalar_and_batched_paths_agree():
     v, f, m = rng.uniform(-24, 24, n), rng.uniform(-20, 20, n), rng.uniform(-8, 8, n)
     out = BATCHED.advance(*s, v, f, m, cb, 0.01, 3)
     for i in range(n):
-        ci = derive(PlantParams(body_mass=float(params.body_mass[i]), com_height=float(params.com_height[i])),
-                    float(pm[i]), float(py[i]))
+        ci = derive(
+            PlantParams(body_mass=float(params.body_mass[i]), com_height=float(params.com_height[i])), float(pm[i]), float(py[i])
+        )
         oi = SCALAR.advance(*(float(q[i]) for q in s), float(v[i]), float(f[i]), float(m[i]), ci, 0.01, 3)
         np.testing.assert_allclose(oi, [o[i] for o in out], rtol=1e-12, atol=1e-14)
         assert isinstance(ci, PlantConstants)

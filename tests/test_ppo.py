@@ -20,16 +20,20 @@ from twsbr_gym.controllers.sb3_adapter import SB3VecEnv, make_sb3_vec_env  # noq
 
 
 def test_twsbr_gym_and_the_cli_import_without_torch_or_sb3():
-    code = ("import sys; import twsbr_gym, twsbr_gym.controllers, twsbr_gym.tuners.tuning.objective, "
-            "twsbr_gym.tuners.tuning.session, twsbr_gym.cli.main; "
-            "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)")
+    code = (
+        "import sys; import twsbr_gym, twsbr_gym.controllers, twsbr_gym.tuners.tuning.objective, "
+        "twsbr_gym.tuners.tuning.session, twsbr_gym.cli.main; "
+        "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False False"
 
 
 def test_train_ppo_without_the_rl_extra_says_which_extra():
-    code = ("import sys; sys.modules['stable_baselines3'] = None; sys.modules['torch'] = None; "
-            "from twsbr_gym.cli.main import main; sys.exit(main(['train-ppo', '--timesteps', '10']))")
+    code = (
+        "import sys; sys.modules['stable_baselines3'] = None; sys.modules['torch'] = None; "
+        "from twsbr_gym.cli.main import main; sys.exit(main(['train-ppo', '--timesteps', '10']))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 2 and "rl extra" in out.stderr and "Traceback" not in out.stderr
 
@@ -56,8 +60,9 @@ def test_adapter_matches_dummy_vec_env():
             assert r1[3][i]["TimeLimit.truncated"] == r2[3][i]["TimeLimit.truncated"]
             if r1[2][i]:
                 dones_seen += 1
-                np.testing.assert_allclose(r1[3][i]["terminal_observation"], r2[3][i]["terminal_observation"],
-                                           rtol=1e-5, atol=1e-6)
+                np.testing.assert_allclose(
+                    r1[3][i]["terminal_observation"], r2[3][i]["terminal_observation"], rtol=1e-5, atol=1e-6
+                )
     assert dones_seen >= n
     assert ours.env_is_wrapped(gym.Wrapper) == [False] * n
     assert ours.get_attr("max_voltage") == [24.0] * n
@@ -85,15 +90,19 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     here = evaluate_policy_batched(PPOPolicy.load(tmp_path / "model.zip"), 8)
     assert {k: a["best"][k] for k in here} == here  # the saved model is the best evaluated one
     assert a["best"] in a["curve"] and a["final"] == a["curve"][-1]  # the saved and the last model are on the curve
-    code = ("import json; from twsbr_gym.controllers.ppo import PPOPolicy; "
-            "from twsbr_gym.tuners.evaluation import evaluate_policy_batched; "
-            f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))")
+    code = (
+        "import json; from twsbr_gym.controllers.ppo import PPOPolicy; "
+        "from twsbr_gym.tuners.evaluation import evaluate_policy_batched; "
+        f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))"
+    )
     there = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
     assert here == there
 
 
-@pytest.mark.parametrize("task", [{}, pytest.param({"scenario": "monte-carlo", "reference": "random",
-                                                    "voltage_limit": [12, 24]}, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "task",
+    [{}, pytest.param({"scenario": "monte-carlo", "reference": "random", "voltage_limit": [12, 24]}, marks=pytest.mark.slow)],
+)
 def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path, task):
     """The checkpoint taken at the start of the last rollout, resumed in another folder, ends in
     exactly the run that never stopped (same evaluations, same final policy), on the nominal task
@@ -139,8 +148,12 @@ def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_a_point_per_upd
     assert small.steps == 4_096 and [c["timesteps"] for c in result["curve"]] == [4_096]
     assert all(c["fall_rate"] is not None for c in result["curve"])
     (tmp_path / "ten").mkdir()
-    three = train_agent(TrainingSettings(timesteps=3 * 2048, n_envs=1, seed=3, eval_episodes=2, eval_every=1000),
-                      tmp_path / "ten", log=lambda m: None, progress_bar=False)
+    three = train_agent(
+        TrainingSettings(timesteps=3 * 2048, n_envs=1, seed=3, eval_episodes=2, eval_every=1000),
+        tmp_path / "ten",
+        log=lambda m: None,
+        progress_bar=False,
+    )
     assert [c["timesteps"] for c in three["curve"]] == [2048, 4096, 6144]  # one after each update
 
 
@@ -155,8 +168,9 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     from twsbr_gym.tuners.rl_training import TrainingSettings, robust_score, train_agent
     from twsbr_gym.uncertainty import Actuator
 
-    s = TrainingSettings(timesteps=2048, n_envs=2, seed=5, eval_episodes=12, scenario="monte-carlo", reference="random",
-                    voltage_limit=[12, 24])
+    s = TrainingSettings(
+        timesteps=2048, n_envs=2, seed=5, eval_episodes=12, scenario="monte-carlo", reference="random", voltage_limit=[12, 24]
+    )
     assert s.randomised and not TrainingSettings().randomised
     from twsbr_gym.controllers.sb3_adapter import SB3VecEnv
 
@@ -166,8 +180,14 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     assert PPO_ENV_SEED > 1_000_003 * (2**40) and HELD_OUT_SEED - PPO_ENV_SEED > 2**32 * 2**20
     result = train_agent(s, tmp_path, log=lambda m: None, progress_bar=False)
     model = PPO.load(tmp_path / "model.zip")
-    held_out = evaluate_policy_batched(PPOPolicy(model), 12, seed=HELD_OUT_SEED, scenario="monte-carlo",
-                                       reference="random", uncertainties=[Actuator(voltage_limit={"uniform": [12, 24]})])
+    held_out = evaluate_policy_batched(
+        PPOPolicy(model),
+        12,
+        seed=HELD_OUT_SEED,
+        scenario="monte-carlo",
+        reference="random",
+        uncertainties=[Actuator(voltage_limit={"uniform": [12, 24]})],
+    )
     assert {k: v for k, v in result["best"].items() if k in held_out} == held_out
     f = held_out["fall_rate"]
     assert result["best"]["score"] == pytest.approx((1 - f) * (held_out["ise_upright_mean"] or 0) + 10 * f)
@@ -214,8 +234,23 @@ def test_timesteps_zero_converts_a_trained_agent_to_the_mirror_policy(tmp_path):
     assert main(["train-ppo", "--timesteps", "0", "--out", str(tmp_path / "no")]) == 2  # 0 only with --init-model
     assert not (tmp_path / "no").exists()
     source = "docs/results/ppo-model.zip"
-    assert main(["train-ppo", "--init-model", source, "--mirror", "--timesteps", "0", "--eval-episodes", "2",
-                 "--out", str(tmp_path / "m")]) == 0
+    assert (
+        main(
+            [
+                "train-ppo",
+                "--init-model",
+                source,
+                "--mirror",
+                "--timesteps",
+                "0",
+                "--eval-episodes",
+                "2",
+                "--out",
+                str(tmp_path / "m"),
+            ]
+        )
+        == 0
+    )
     converted, original = PPO.load(tmp_path / "m" / "model.zip"), PPO.load(source)
     assert isinstance(converted.policy, MirrorPolicy)
     o = np.random.default_rng(1).normal(size=(32, 7)).astype(np.float32)
@@ -290,8 +325,9 @@ def test_one_line_turns_gym_make_vec_into_an_sb3_vec_env_whatever_its_autoreset_
         built.step_async(a)
         (o1, r1, d1, _), (o2, r2, d2, _) = adapted.step_wait(), built.step_wait()
         assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
-    PPO("MlpPolicy", SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=2)), n_steps=32, batch_size=32, n_epochs=1,
-        device="cpu", seed=0).learn(64)
+    PPO(
+        "MlpPolicy", SB3VecEnv(gym.make_vec("TWSBR-v0", num_envs=2)), n_steps=32, batch_size=32, n_epochs=1, device="cpu", seed=0
+    ).learn(64)
     with pytest.raises(ValueError, match="SB3VecEnv takes a TWSBR vector env"):
         SB3VecEnv(gym.make_vec("CartPole-v1", num_envs=2))
 
@@ -305,8 +341,7 @@ def test_cuda_on_a_machine_without_it_is_refused_not_recorded(tmp_path, capsys):
 
     rc = main(["train-ppo", "--timesteps", "64", "--device", "cuda", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
-    assert rc == 2 and err.startswith("twsbr: error: --device: cuda is not available here") and \
-        len(err.strip().splitlines()) == 1
+    assert rc == 2 and err.startswith("twsbr: error: --device: cuda is not available here") and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
 
 
@@ -318,8 +353,25 @@ def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path
     from twsbr_gym.tuners.rl_training import TrainingSettings
 
     assert TrainingSettings(timesteps=4096, n_envs=2).steps == 4096 and TrainingSettings(timesteps=4097, n_envs=2).steps == 8192
-    assert main(["train-ppo", "--timesteps", "3000", "--n-envs", "1", "--eval-every", "1000", "--eval-episodes", "2",
-                 "--out", str(tmp_path / "p"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "train-ppo",
+                "--timesteps",
+                "3000",
+                "--n-envs",
+                "1",
+                "--eval-every",
+                "1000",
+                "--eval-episodes",
+                "2",
+                "--out",
+                str(tmp_path / "p"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     result = json.loads(captured.out)
     assert "--timesteps 3,000: runs 4,096 env-steps" in captured.err.replace("\n", " ")
@@ -327,8 +379,9 @@ def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path
     assert result["final"]["timesteps"] == 4096
 
 
-SHIFTED = np.array([[5.0, 0.2, 0.1, 0.3, 6.0, 0.4, 0.5], [0.0, 0.2, 0.1, 0.3, 1.0, 0.4, 0.5],
-                    [-3.0, 0.2, 0.1, 0.3, -2.0, 0.4, 0.5]])
+SHIFTED = np.array(
+    [[5.0, 0.2, 0.1, 0.3, 6.0, 0.4, 0.5], [0.0, 0.2, 0.1, 0.3, 1.0, 0.4, 0.5], [-3.0, 0.2, 0.1, 0.3, -2.0, 0.4, 0.5]]
+)
 """One state 1 m behind its reference, at three places along the track."""
 
 
@@ -365,6 +418,7 @@ def test_an_agent_on_the_relative_observation_acts_alike_wherever_the_step_is_an
     env = make_sb3_vec_env(1)
     relative = PPO("MlpPolicy", env, seed=0, policy_kwargs={"features_extractor_class": RelativeFeatures})
     absolute = PPO("MlpPolicy", env, seed=0)
+
     def spread(model):  # the largest difference between the three places' actions (float32 products: ~1e-9)
         acts = model.predict(SHIFTED, deterministic=True)[0][:, 0]
         return float(acts.max() - acts.min())
@@ -379,9 +433,27 @@ def test_an_agent_on_the_relative_observation_acts_alike_wherever_the_step_is_an
 def test_fine_tuning_across_observations_is_refused_naming_the_model(tmp_path, capsys):
     from twsbr_gym.cli.main import main
 
-    assert main(["train-ppo", "--init-model", "docs/results/ppo-model.zip", "--observation", "relative",
-                 "--timesteps", "2048", "--n-envs", "1", "--out", str(tmp_path / "r")]) == 2
+    assert (
+        main(
+            [
+                "train-ppo",
+                "--init-model",
+                "docs/results/ppo-model.zip",
+                "--observation",
+                "relative",
+                "--timesteps",
+                "2048",
+                "--n-envs",
+                "1",
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip()
-    assert err == ("twsbr: error: --init-model: docs/results/ppo-model.zip reads the absolute observation; this run "
-                   "trains on the relative one")
+    assert err == (
+        "twsbr: error: --init-model: docs/results/ppo-model.zip reads the absolute observation; this run "
+        "trains on the relative one"
+    )
     assert not (tmp_path / "r").exists()

@@ -17,7 +17,7 @@ def test_the_first_screen_says_what_it_is_the_pythons_the_two_commands_gym_make_
     assert 'gym.make("TWSBR-v0"' in screen and "import twsbr_gym" in screen
     picture = re.search(r"!\[[^\]]+\]\(([^)]+)\)", screen)
     assert picture and (ROOT / picture[1]).is_file()
-    before = screen[:screen.index("```")]
+    before = screen[: screen.index("```")]
     assert len(re.findall(r"[.!?](?:\s|$)", before.split("Python 3.11")[0])) <= 2  # what it is, in two sentences
 
 

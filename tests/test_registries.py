@@ -27,8 +27,12 @@ from twsbr_gym.uncertainty import MODELS, Actuator, UncertaintySet, model_from_d
 
 TESTS = Path(__file__).parent
 ROOT = TESTS.parent
-PLUGIN_CLI = [sys.executable, "-c", f"import sys; sys.path.insert(0, {str(TESTS)!r}); import registry_plugins; "
-              "registry_plugins.register(); from twsbr_gym.cli.entry import run; from twsbr_gym.cli.main import main; run(main)"]
+PLUGIN_CLI = [
+    sys.executable,
+    "-c",
+    f"import sys; sys.path.insert(0, {str(TESTS)!r}); import registry_plugins; "
+    "registry_plugins.register(); from twsbr_gym.cli.entry import run; from twsbr_gym.cli.main import main; run(main)",
+]
 
 
 @pytest.fixture(autouse=True)
@@ -70,8 +74,7 @@ def _actions(n, steps, seed=7):
 def test_single_env_equals_vector_env_with_the_new_model():
     models = [ActuatorBias({"uniform": [-4.0, 4.0]}), Actuator(delay=2)]
     n, steps = 4, 120
-    venv = gym.make_vec("TWSBR-v0", num_envs=n, vectorization_mode="vector_entry_point", uncertainties=models,
-                        scenario="noisy")
+    venv = gym.make_vec("TWSBR-v0", num_envs=n, vectorization_mode="vector_entry_point", uncertainties=models, scenario="noisy")
     obs_v, _ = venv.reset(seed=11)
     offsets = venv.unwrapped.episodes.amplifier.voltage_offset.copy()  # this episode's biases, one per sub-env
     acts = _actions(n, steps)
@@ -98,8 +101,10 @@ def test_single_env_equals_vector_env_with_the_new_model():
 
 
 def _biased(episodes):
-    return [Scenario(s.name, reference=s.reference, initial_tilt=s.initial_tilt,
-                     uncertainties=(*s.uncertainties, ActuatorBias(1.5))) for s in episodes]
+    return [
+        Scenario(s.name, reference=s.reference, initial_tilt=s.initial_tilt, uncertainties=(*s.uncertainties, ActuatorBias(1.5)))
+        for s in episodes
+    ]
 
 
 def test_the_fused_monte_carlo_objective_takes_the_new_model():
@@ -113,8 +118,9 @@ def test_the_fused_monte_carlo_objective_takes_the_new_model():
     stepped = ControllerObjective("sfsmc", scenarios=episodes, seed=3, fused=False).episode_costs(x)
     for a, b in zip(fused, stepped, strict=True):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
-    unbiased = ControllerObjective("sfsmc", scenarios=objective_episodes("monte-carlo", draws=12, seed=3),
-                                   seed=3).episode_costs(x)
+    unbiased = ControllerObjective("sfsmc", scenarios=objective_episodes("monte-carlo", draws=12, seed=3), seed=3).episode_costs(
+        x
+    )
     assert not np.allclose(fused[1], unbiased[1])  # the bias acted
 
 
@@ -152,8 +158,7 @@ def test_the_new_optimiser_converges_and_refuses_unknown_options():
 
 
 def _plugin_cli(*args):
-    out = subprocess.run([*PLUGIN_CLI, *args], capture_output=True, text=True, cwd=ROOT,
-                         env={**os.environ, "MPLBACKEND": "Agg"})
+    out = subprocess.run([*PLUGIN_CLI, *args], capture_output=True, text=True, cwd=ROOT, env={**os.environ, "MPLBACKEND": "Agg"})
     assert out.returncode == 0, out.stderr[-2000:]
     return out
 
@@ -194,8 +199,11 @@ def test_the_cli_takes_and_lists_the_registered_family(tmp_path, capsys):
 
     params = tmp_path / "pd.json"
     params.write_text(json.dumps({"params": {"k_theta": 300.0, "k_omega": 60.0}}))
-    result = json.loads(_plugin_cli("simulate", "--controller", "tilt-pd", "--params", str(params), "--json",
-                                    "--out", str(tmp_path / "run")).stdout)
+    result = json.loads(
+        _plugin_cli(
+            "simulate", "--controller", "tilt-pd", "--params", str(params), "--json", "--out", str(tmp_path / "run")
+        ).stdout
+    )
     assert result["controller"] == "tilt-pd" and result["params"] == {"k_theta": 300.0, "k_omega": 60.0}
     assert result["metrics"]["fell"] is False  # it balances, without tracking
     assert main(["simulate", "--controller", "nope"]) == 2

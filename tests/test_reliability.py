@@ -70,15 +70,18 @@ def _set(path: tuple, value):
             target = target[key]
         target[path[-1]] = value(target[path[-1]]) if callable(value) else value
         return d
+
     return mutate
 
 
 def _resealed(mutation):
     """The mutation, with the digest recomputed (as a careful forger would)."""
+
     def mutate(d):
         d = mutation(d)
         d.pop("digest", None)
         return {**d, "digest": content_digest(d)}
+
     return mutate
 
 
@@ -215,8 +218,12 @@ def test_twenty_concurrent_tune_pairs_on_one_folder(tmp_path):
     args = ["tune", "--iterations", "1", "--population", "4", "--json"]
     for k in range(20):
         out = tmp_path / f"pair{k}"
-        procs = [subprocess.Popen([*TWSBR, *args, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                  text=True, env=ENV, cwd=ROOT) for _ in range(2)]
+        procs = [
+            subprocess.Popen(
+                [*TWSBR, *args, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT
+            )
+            for _ in range(2)
+        ]
         done = [p.communicate(timeout=300) for p in procs]
         codes = sorted(p.returncode for p in procs)
         assert codes == [0, 2], (codes, [d[1][-500:] for d in done])
@@ -229,8 +236,7 @@ def test_twenty_concurrent_tune_pairs_on_one_folder(tmp_path):
 
 def test_a_refused_run_leaves_no_folder(tmp_path, capsys):
     out = tmp_path / "new"
-    _one_error(capsys, main(["simulate", "--controller", "sfsmc", "--params", str(tmp_path / "none.json"),
-                             "--out", str(out)]))
+    _one_error(capsys, main(["simulate", "--controller", "sfsmc", "--params", str(tmp_path / "none.json"), "--out", str(out)]))
     assert not out.exists()
     bad = tmp_path / "bad.json"
     bad.write_text('{"name": "x", "uncertainties": [{"type": "force", "profile": "gusts", "rate": 1e300}]}')
@@ -239,12 +245,15 @@ def test_a_refused_run_leaves_no_folder(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- limits and files
-@pytest.mark.parametrize("argv, match", [
-    (["tune", "--iterations", "1000000000"], "--iterations: at most 100,000"),
-    (["tune", "--population", "10000000"], "--population: a population of 10,000,000 x 2 episodes would need"),
-    (["evaluate", "--controller", "lqr", "--monte-carlo", "1000000000"], "--monte-carlo: must be an integer in"),
-    (["train-ppo", "--n-envs", "10000000"], "--n-envs: at most 4096"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["tune", "--iterations", "1000000000"], "--iterations: at most 100,000"),
+        (["tune", "--population", "10000000"], "--population: a population of 10,000,000 x 2 episodes would need"),
+        (["evaluate", "--controller", "lqr", "--monte-carlo", "1000000000"], "--monte-carlo: must be an integer in"),
+        (["train-ppo", "--n-envs", "10000000"], "--n-envs: at most 4096"),
+    ],
+)
 def test_counts_beyond_the_limits_are_refused_at_once(tmp_path, capsys, argv, match):
     if argv[0] == "train-ppo":
         pytest.importorskip("stable_baselines3")
@@ -264,10 +273,15 @@ def test_make_vec_refuses_what_would_not_fit():
 
 
 def test_sweep_specs_are_validated_before_any_task(tmp_path, capsys):
-    cases = {'{"seeds": 1000000000}': "seeds': a count in [1, 10,000]", '{"population": 1}': "population': null",
-             '{"population": "abc"}': "population': null", '{"lockstep": "no"}': "lockstep': true or false",
-             '{"seeds": [0, 0]}': "1 repeated", '{"algorithms": "mcs"}': "algorithms': a non-empty list",
-             '{"iterations": 1e9}': "iterations': an integer"}
+    cases = {
+        '{"seeds": 1000000000}': "seeds': a count in [1, 10,000]",
+        '{"population": 1}': "population': null",
+        '{"population": "abc"}': "population': null",
+        '{"lockstep": "no"}': "lockstep': true or false",
+        '{"seeds": [0, 0]}': "1 repeated",
+        '{"algorithms": "mcs"}': "algorithms': a non-empty list",
+        '{"iterations": 1e9}': "iterations': an integer",
+    }
     for text, match in cases.items():
         spec = tmp_path / "spec.json"
         spec.write_text(text)
@@ -290,9 +304,12 @@ def test_fifos_and_devices_are_refused_without_blocking(tmp_path, capsys, fifo):
     folder.mkdir()
     os.mkfifo(folder / "checkpoint.json")
     for path in (str(fifo), "/dev/zero"):
-        for argv in (["simulate", "--controller", "sfsmc", "--params", path], ["simulate", "--controller", "lqr",
-                                                                               "--scenario", path],
-                     ["sweep", path], ["evaluate", "--controller", "sfsmc", "--params", path, "--monte-carlo", "2"]):
+        for argv in (
+            ["simulate", "--controller", "sfsmc", "--params", path],
+            ["simulate", "--controller", "lqr", "--scenario", path],
+            ["sweep", path],
+            ["evaluate", "--controller", "sfsmc", "--params", path, "--monte-carlo", "2"],
+        ):
             line = _one_error(capsys, main([*argv, "--out", str(tmp_path / "o")]))
             assert "not a regular file" in line, line
     line = _one_error(capsys, main(["tune", "--resume", str(folder)]))
@@ -303,35 +320,42 @@ def test_files_of_the_wrong_kind_give_one_line(tmp_path, capsys):
     cases = {"nonutf.json": b"\xff\xfe\x00", "deep.json": b"[" * 100_000 + b"]" * 100_000}
     for name, content in cases.items():
         (tmp_path / name).write_bytes(content)
-        line = _one_error(capsys, main(["simulate", "--controller", "sfsmc", "--params", str(tmp_path / name),
-                                        "--out", str(tmp_path / "o")]))
+        line = _one_error(
+            capsys, main(["simulate", "--controller", "sfsmc", "--params", str(tmp_path / name), "--out", str(tmp_path / "o")])
+        )
         assert ("not UTF-8" if "utf" in name else "nests too deep") in line
-    scenario_cases = {'{"name": "m", "uncertainties": [{"type": "mismatch", "parameters": 5}]}': "parameter names",
-                      '{"name": "m", "uncertainties": [{"type": "mismatch", "factors": [1]}]}': "mismatch factors",
-                      '{"name": "g", "uncertainties": [{"type": "force", "profile": "gusts", "rate": 1e300}]}':
-                          "expected number of gusts",
-                      '{"name": "x", "uncertainties": [{"type": "bogus"}]}': "unknown uncertainty model 'bogus'",
-                      '{"name": "x", "uncertainties": [{"type": "actuator", "voltage_limit": {"uniform": [24, 12]}}]}':
-                          "low <= high"}
+    scenario_cases = {
+        '{"name": "m", "uncertainties": [{"type": "mismatch", "parameters": 5}]}': "parameter names",
+        '{"name": "m", "uncertainties": [{"type": "mismatch", "factors": [1]}]}': "mismatch factors",
+        '{"name": "g", "uncertainties": [{"type": "force", "profile": "gusts", "rate": 1e300}]}': "expected number of gusts",
+        '{"name": "x", "uncertainties": [{"type": "bogus"}]}': "unknown uncertainty model 'bogus'",
+        '{"name": "x", "uncertainties": [{"type": "actuator", "voltage_limit": {"uniform": [24, 12]}}]}': "low <= high",
+    }
     for text, match in scenario_cases.items():
         (tmp_path / "s.json").write_text(text)
-        line = _one_error(capsys, main(["simulate", "--controller", "lqr", "--scenario", str(tmp_path / "s.json"),
-                                        "--out", str(tmp_path / "o")]))
+        line = _one_error(
+            capsys,
+            main(["simulate", "--controller", "lqr", "--scenario", str(tmp_path / "s.json"), "--out", str(tmp_path / "o")]),
+        )
         assert match in line, line
 
 
 def test_os_errors_on_the_run_folder_give_one_line(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    for argv in (["simulate", "--controller", "lqr"], ["tune", "--iterations", "1", "--population", "2"],
-                 ["evaluate", "--controller", "lqr", "--monte-carlo", "2"]):
+    for argv in (
+        ["simulate", "--controller", "lqr"],
+        ["tune", "--iterations", "1", "--population", "2"],
+        ["evaluate", "--controller", "lqr", "--monte-carlo", "2"],
+    ):
         line = _one_error(capsys, main([*argv, "--out", str(blocker / "sub")]))
         assert "--out: cannot create" in line and "Not a directory" in line
 
 
 def test_control_characters_in_a_named_file_are_printed_escaped_on_the_one_line(tmp_path, capsys):
-    line = _one_error(capsys, main(["train-ppo", "--init-model", "bad\r\nname", "--timesteps", "0",
-                                    "--out", str(tmp_path / "run")]))
+    line = _one_error(
+        capsys, main(["train-ppo", "--init-model", "bad\r\nname", "--timesteps", "0", "--out", str(tmp_path / "run")])
+    )
     assert "--init-model" in line and "bad\\r\\nname" in line
     assert not (tmp_path / "run").exists()
 
@@ -365,8 +389,15 @@ def test_ctrl_c_during_start_up_exits_130_with_one_line(tmp_path, where):
     marker = tmp_path / "importing"
     (tmp_path / "sitecustomize.py").write_text(HOLD_AN_IMPORT.format(marker=str(marker), wait=WAITS[where]))
     env = {**ENV, "PYTHONPATH": os.pathsep.join([str(tmp_path), ENV.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "twsbr_gym.cli", "info"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, cwd=ROOT, preexec_fn=default_sigint)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "twsbr_gym.cli", "info"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        preexec_fn=default_sigint,
+    )
     deadline = time.time() + 60
     while not marker.exists() and proc.poll() is None and time.time() < deadline:
         time.sleep(0.01)
@@ -401,8 +432,10 @@ def test_simulate_takes_the_files_tilt_unless_the_option_is_given(tmp_path, caps
     capsys.readouterr()
 
 
-@pytest.mark.parametrize("action", [True, np.array([True]), "0.1", np.array(["0.1"]), 1j, np.array([1 + 0j]),
-                                    np.datetime64("2026-01-01"), None, [[0.1, 0.2]]])
+@pytest.mark.parametrize(
+    "action",
+    [True, np.array([True]), "0.1", np.array(["0.1"]), 1j, np.array([1 + 0j]), np.datetime64("2026-01-01"), None, [[0.1, 0.2]]],
+)
 def test_actions_must_be_real_numbers(action):
     env = twsbr_gym.TWSBREnv()
     env.reset(seed=0)
@@ -454,8 +487,12 @@ def test_a_reset_that_raises_leaves_the_env_as_it_was():
     venvs = [TWSBRVectorEnv(3, scenario="noisy") for _ in range(2)]
     for v in venvs:
         v.reset(seed=1)
-    for options, seed in (({"reference": "sine", "state": np.zeros((2, 4))}, 7), ({}, [1, 2]), ({}, [1, -2, 3]),
-                          ({"reference": "sine", "reset_mask": np.ones(2, bool)}, 7)):
+    for options, seed in (
+        ({"reference": "sine", "state": np.zeros((2, 4))}, 7),
+        ({}, [1, 2]),
+        ({}, [1, -2, 3]),
+        ({"reference": "sine", "reset_mask": np.ones(2, bool)}, 7),
+    ):
         with pytest.raises(ValueError):
             venvs[0].reset(seed=seed, options=options)
     for _ in range(10):
@@ -495,15 +532,20 @@ def test_under_json_an_error_is_one_document_too(tmp_path, capsys):
     captured = capsys.readouterr()
     doc = json.loads(captured.out)
     line = captured.err.strip()
-    assert doc == {"schema_version": 1, "command": "simulate", "error": {"code": 2, "message": line.removeprefix(
-        "twsbr: error: ")}} and line.startswith("twsbr: error: --controller: unknown value 'pid'")
+    assert doc == {
+        "schema_version": 1,
+        "command": "simulate",
+        "error": {"code": 2, "message": line.removeprefix("twsbr: error: ")},
+    } and line.startswith("twsbr: error: --controller: unknown value 'pid'")
     assert main(["simulate", "--controller", "pid"]) == 2 and capsys.readouterr().out == ""  # without --json: none
 
 
 def test_a_finished_tune_resumed_says_it_wrote_nothing_and_a_run_names_every_file(tmp_path, capsys):
     folder = tmp_path / "t"
-    assert main(["tune", "--algo", "random", "--controller", "lqr", "--iterations", "1", "--population", "4",
-                 "--out", str(folder)]) == 0
+    assert (
+        main(["tune", "--algo", "random", "--controller", "lqr", "--iterations", "1", "--population", "4", "--out", str(folder)])
+        == 0
+    )
     err = capsys.readouterr().err
     assert f"wrote result.json, checkpoint.json, convergence.png, response.png to {folder}" in err.replace("\n", "")
     before = {p.name: p.read_bytes() for p in folder.iterdir()}

@@ -16,8 +16,12 @@ DOCS = ROOT / "docs" / "results"
 
 
 def run(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--out", str(out), "--json", *extra],
-                          capture_output=True, text=True, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--out", str(out), "--json", *extra],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
 
 
 def test_reproduce_needs_a_ppo_choice_and_valid_seeds(tmp_path):
@@ -36,11 +40,30 @@ def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
     doc = json.loads(out.stdout)
     folder = Path(doc["folder"])
     want_figures = [p.name for p in DOCS.glob("rl-learning*.png")]
-    assert sorted(doc["files"]) == sorted(["report.md", "results.json", "results.csv", "timings.json",
-                                           "response_nominal.png", "response_paper.png", "convergence.png",
-                                           "pareto.png", *want_figures])
-    for f in ("report.md", "results.json", "results.csv", "timings.json", "response_nominal.png",
-              "response_paper.png", "convergence.png", "pareto.png", *want_figures):
+    assert sorted(doc["files"]) == sorted(
+        [
+            "report.md",
+            "results.json",
+            "results.csv",
+            "timings.json",
+            "response_nominal.png",
+            "response_paper.png",
+            "convergence.png",
+            "pareto.png",
+            *want_figures,
+        ]
+    )
+    for f in (
+        "report.md",
+        "results.json",
+        "results.csv",
+        "timings.json",
+        "response_nominal.png",
+        "response_paper.png",
+        "convergence.png",
+        "pareto.png",
+        *want_figures,
+    ):
         assert (folder / f).exists(), f
     # Bit for bit on the machine that made them. Across CPUs the last bits of three pieces differ
     # (the LQR's LAPACK gain, pycma's eigendecompositions, numpy's SIMD power: to about 1e-13) and
@@ -55,8 +78,9 @@ def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
         assert _disagreements(g, w, 1e-6 if str(w[0]).startswith(RL_PREFIXES) else 1e-9) == [], w[:2]
     report = (folder / "report.md").read_text().splitlines()
     checked = (DOCS / "report.md").read_text().splitlines()
-    assert [line for line in report if "took" not in line and "per seed" not in line] == \
-        [line for line in checked if "took" not in line and "per seed" not in line]
+    assert [line for line in report if "took" not in line and "per seed" not in line] == [
+        line for line in checked if "took" not in line and "per seed" not in line
+    ]
     results = json.loads((folder / "results.json").read_text())
     verdicts = {c["claim"]: c["holds"] for c in results["claims"]}
     assert verdicts["MCS beats MPSO (SFSMC, benchmark objective)"] is False
@@ -69,10 +93,28 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     import time
 
     folder = tmp_path / "r"
-    proc = subprocess.Popen([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--skip-ppo", "--seeds", "2",
-                             "--mc-seeds", "0", "--mc-draws", "0", "--out",
-                             str(folder)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=default_sigint)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "twsbr_gym.cli.main",
+            "reproduce",
+            "--skip-ppo",
+            "--seeds",
+            "2",
+            "--mc-seeds",
+            "0",
+            "--mc-draws",
+            "0",
+            "--out",
+            str(folder),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=default_sigint,
+    )
     deadline = time.time() + 300
     while time.time() < deadline and len(list((folder / "partial").glob("*.json"))) < 3:
         time.sleep(0.05)
@@ -80,8 +122,12 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130 and "resume with: twsbr reproduce --resume" in err, err[-1000:]
     assert not (folder / "results.json").exists()
-    out = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--resume", str(folder)], cwd=ROOT,
-                         capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--resume", str(folder)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stderr[-1000:]
     assert "reused" in out.stderr
     fresh = run(tmp_path / "fresh", "--skip-ppo", "--seeds", "2", "--mc-seeds", "0", "--mc-draws", "0")

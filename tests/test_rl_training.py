@@ -39,8 +39,11 @@ def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_repl
     assert _without_seconds([a["final"]]) == _without_seconds([b["final"]])
 
     emptied = load_checkpoint(tmp_path)  # the same checkpoint with its buffer forgotten: another run
-    emptied["replay_buffer"] = {**emptied["replay_buffer"], "pos": 0,
-                                "arrays": {k: v[:0] for k, v in emptied["replay_buffer"]["arrays"].items()}}
+    emptied["replay_buffer"] = {
+        **emptied["replay_buffer"],
+        "pos": 0,
+        "arrays": {k: v[:0] for k, v in emptied["replay_buffer"]["arrays"].items()},
+    }
     import hashlib
     import pickle
 
@@ -55,42 +58,88 @@ def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_repl
 
 def test_sac_from_the_command_line_is_judged_by_evaluate_like_any_sb3_agent(tmp_path, capsys):
     folder = tmp_path / "sac"
-    assert main(["train-rl", "--algo", "sac", "--timesteps", "300", "--checkpoint-every", "150", "--eval-episodes",
-                 "4", "--out", str(folder), "--json"]) == 0
+    assert (
+        main(
+            [
+                "train-rl",
+                "--algo",
+                "sac",
+                "--timesteps",
+                "300",
+                "--checkpoint-every",
+                "150",
+                "--eval-episodes",
+                "4",
+                "--out",
+                str(folder),
+                "--json",
+            ]
+        )
+        == 0
+    )
     doc = json.loads(capsys.readouterr().out)
     assert doc["command"] == "train-rl" and doc["algo"] == "sac" and doc["final"]["timesteps"] == 300
     assert json.loads((folder / "result.json").read_text())["settings"]["buffer_size"] == 300
-    assert main(["evaluate", "--controller", "sb3", "--params", str(folder / "model.zip"), "--monte-carlo", "8",
-                 "--chunk", "8", "--out", str(tmp_path / "ev"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--controller",
+                "sb3",
+                "--params",
+                str(folder / "model.zip"),
+                "--monte-carlo",
+                "8",
+                "--chunk",
+                "8",
+                "--out",
+                str(tmp_path / "ev"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
     (label,) = result["summary"]["policies"]
     assert label.startswith("SAC") and 0.0 <= result["summary"]["policies"][label]["fall_rate"] <= 1.0
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["train-rl", "--algo", "dqn"], "--algo: unknown algorithm 'dqn'; allowed: ppo, sac, td3"),
-    (["train-ppo", "--algo", "sac"], "--algo: train-ppo trains PPO; for 'sac' use twsbr train-rl --algo sac"),
-    (["train-rl", "--algo", "sac", "--mirror"], "--mirror: the mirror policy is an actor-critic of PPO's; not for sac"),
-    (["train-rl", "--algo", "ppo", "--buffer-size", "1000"],
-     "--buffer-size: is SAC's and TD3's replay buffer; PPO has none (got 1000)"),
-    (["train-rl", "--algo", "ppo", "--checkpoint-every", "100"],
-     "--checkpoint-every: PPO checkpoints after every rollout; the option is SAC's and TD3's (got 100)"),
-    (["train-rl", "--algo", "td3", "--n-envs", "2", "--checkpoint-every", "3"],
-     "--checkpoint-every: must be a positive multiple of n_envs (2), got 3"),
-    (["train-rl", "--algo", "sac", "--buffer-size", "0"],
-     "--buffer-size: must be an integer in [n_envs (1), 100,000,000], got 0"),
-    (["train-rl", "--algo", "ppo", "--mirror", "--observation", "relative"],
-     "--mirror: the mirror policy's sign reads the absolute x_ref: it is not translation invariant, so it does not "
-     "go with the relative observation"),
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["train-rl", "--algo", "dqn"], "--algo: unknown algorithm 'dqn'; allowed: ppo, sac, td3"),
+        (["train-ppo", "--algo", "sac"], "--algo: train-ppo trains PPO; for 'sac' use twsbr train-rl --algo sac"),
+        (["train-rl", "--algo", "sac", "--mirror"], "--mirror: the mirror policy is an actor-critic of PPO's; not for sac"),
+        (
+            ["train-rl", "--algo", "ppo", "--buffer-size", "1000"],
+            "--buffer-size: is SAC's and TD3's replay buffer; PPO has none (got 1000)",
+        ),
+        (
+            ["train-rl", "--algo", "ppo", "--checkpoint-every", "100"],
+            "--checkpoint-every: PPO checkpoints after every rollout; the option is SAC's and TD3's (got 100)",
+        ),
+        (
+            ["train-rl", "--algo", "td3", "--n-envs", "2", "--checkpoint-every", "3"],
+            "--checkpoint-every: must be a positive multiple of n_envs (2), got 3",
+        ),
+        (
+            ["train-rl", "--algo", "sac", "--buffer-size", "0"],
+            "--buffer-size: must be an integer in [n_envs (1), 100,000,000], got 0",
+        ),
+        (
+            ["train-rl", "--algo", "ppo", "--mirror", "--observation", "relative"],
+            "--mirror: the mirror policy's sign reads the absolute x_ref: it is not translation invariant, so it does not "
+            "go with the relative observation",
+        ),
+    ],
+)
 def test_bad_training_options_are_one_line_and_leave_no_folder(tmp_path, capsys, argv, message):
     assert main([*argv, "--out", str(tmp_path / "r")]) == 2
     assert capsys.readouterr().err.strip() == f"twsbr: error: {message}"
     assert not (tmp_path / "r").exists()
 
 
-def test_a_replay_buffer_that_would_not_fit_in_memory_is_refused_before_anything_is_allocated(tmp_path, capsys,
-                                                                                             monkeypatch):
+def test_a_replay_buffer_that_would_not_fit_in_memory_is_refused_before_anything_is_allocated(tmp_path, capsys, monkeypatch):
     import twsbr_gym.limits as limits
 
     monkeypatch.setattr(limits, "available_memory", lambda: 10**9)  # 1 GB: 800 MB to spare
@@ -98,12 +147,15 @@ def test_a_replay_buffer_that_would_not_fit_in_memory_is_refused_before_anything
     fits = int(0.8e9 // (4 * TRANSITION_BYTES))  # the buffer and the three copies a checkpoint makes
     assert TrainingSettings(algo="sac", timesteps=fits, buffer_size=fits).buffer_size == fits
     big = fits + 10
-    assert main(["train-rl", "--algo", "sac", "--timesteps", str(big), "--buffer-size", str(big), "--out",
-                 str(tmp_path / "r")]) == 2
-    assert capsys.readouterr().err.strip() == (f"twsbr: error: --buffer-size: a replay buffer of {big:,} transitions "
-                                               f"(with the copies a checkpoint makes) would need about "
-                                               f"{4 * big * TRANSITION_BYTES / 1e9:.1f} GB of memory; "
-                                               "this machine has 0.8 GB to spare")
+    assert (
+        main(["train-rl", "--algo", "sac", "--timesteps", str(big), "--buffer-size", str(big), "--out", str(tmp_path / "r")]) == 2
+    )
+    assert capsys.readouterr().err.strip() == (
+        f"twsbr: error: --buffer-size: a replay buffer of {big:,} transitions "
+        f"(with the copies a checkpoint makes) would need about "
+        f"{4 * big * TRANSITION_BYTES / 1e9:.1f} GB of memory; "
+        "this machine has 0.8 GB to spare"
+    )
     assert not (tmp_path / "r").exists()
 
 
@@ -124,12 +176,12 @@ def test_a_checkpoint_inside_the_random_warm_up_resumes_bit_identically(tmp_path
 def test_a_sac_or_td3_run_resumed_by_train_ppo_is_refused_by_name(tmp_path, capsys):
     folder = tmp_path / "sac"
     folder.mkdir()
-    train_agent(TrainingSettings(algo="sac", timesteps=96, checkpoint_every=48, eval_every=48, eval_episodes=2),
-                folder, **QUIET)
+    train_agent(TrainingSettings(algo="sac", timesteps=96, checkpoint_every=48, eval_every=48, eval_episodes=2), folder, **QUIET)
     (folder / "result.json").unlink(missing_ok=True)
     assert main(["train-ppo", "--resume", str(folder)]) == 2
-    assert capsys.readouterr().err.strip() == (f"twsbr: error: --resume: {folder} is a sac run; resume it with "
-                                               f"twsbr train-rl --resume {folder}")
+    assert capsys.readouterr().err.strip() == (
+        f"twsbr: error: --resume: {folder} is a sac run; resume it with twsbr train-rl --resume {folder}"
+    )
 
 
 def test_an_off_policy_conversion_run_gets_a_buffer_for_its_envs(tmp_path):
@@ -173,7 +225,6 @@ def test_an_off_policy_agent_on_the_relative_observation_is_translation_invarian
     assert abs(acts[0] - acts[1]) < 1e-6
     acts = absolute.predict(shifted, deterministic=True)[0][:, 0]
     assert abs(acts[0] - acts[1]) > 1e-5
-
 
 
 def test_a_checkpoint_of_the_earlier_ppo_format_is_named_as_such(tmp_path):

@@ -111,15 +111,21 @@ def test_monte_carlo_cost_is_the_nominal_cost_plus_the_weighted_fall_share():
     assert obj.describe()["draws"] == 12
 
 
-@pytest.mark.parametrize("models", [(SensorNoise(),), (Actuator(dead_zone=1.5),), (Actuator(delay=2),),
-                                    (Actuator(voltage_limit=18.0, dead_zone=0.3, delay=1),),
-                                    (Actuator(dead_zone=0.3), SensorNoise(bias_std=0.002)),
-                                    (SensorNoise(std=0.0, bias={"x": 2000.0, "x_ref": 2000.0}),)])  # readings clipped
+@pytest.mark.parametrize(
+    "models",
+    [
+        (SensorNoise(),),
+        (Actuator(dead_zone=1.5),),
+        (Actuator(delay=2),),
+        (Actuator(voltage_limit=18.0, dead_zone=0.3, delay=1),),
+        (Actuator(dead_zone=0.3), SensorNoise(bias_std=0.002)),
+        (SensorNoise(std=0.0, bias={"x": 2000.0, "x_ref": 2000.0}),),
+    ],
+)  # readings clipped
 def test_episode_kernel_equals_the_step_by_step_path_under_each_model(models):
     if not episodes.available():
         pytest.skip("numba path disabled")
-    scenarios = [Scenario("a", initial_tilt=0.08, uncertainties=models), Scenario("b", initial_tilt=-0.03,
-                                                                                  uncertainties=models)]
+    scenarios = [Scenario("a", initial_tilt=0.08, uncertainties=models), Scenario("b", initial_tilt=-0.03, uncertainties=models)]
     fused = ControllerObjective("sfsmc", scenarios=scenarios, seed=3)
     loop = ControllerObjective("sfsmc", scenarios=scenarios, seed=3, fused=False)
     x = np.random.default_rng(1).uniform(*fused.space.bounds, (6, 6))
@@ -186,14 +192,17 @@ def test_cmaes_refuses_unknown_and_reserved_options():
         CMAES([0, 0], [1, 1], sigma0=2.0)
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--algo", "cmaes", "--option", "tolfacupx2=3"], "--option: unknown pycma option(s) ['tolfacupx2']"),
-    (["--algo", "cmaes", "--population", "1"], "--population: must be an integer >= 2"),
-    (["--algo", "mcs", "--option", "c1=2"], "--option: unknown option(s) ['c1'] for mcs"),
-    (["--algo", "cmaes", "--option", "sigma0"], "--option: expected KEY=VALUE"),
-    (["--draws", "10"], "--draws: only for --objective monte-carlo"),
-    (["--objective", "robust", "--scenario", "push"], "--scenario: custom episodes replace the objective"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--algo", "cmaes", "--option", "tolfacupx2=3"], "--option: unknown pycma option(s) ['tolfacupx2']"),
+        (["--algo", "cmaes", "--population", "1"], "--population: must be an integer >= 2"),
+        (["--algo", "mcs", "--option", "c1=2"], "--option: unknown option(s) ['c1'] for mcs"),
+        (["--algo", "cmaes", "--option", "sigma0"], "--option: expected KEY=VALUE"),
+        (["--draws", "10"], "--draws: only for --objective monte-carlo"),
+        (["--objective", "robust", "--scenario", "push"], "--scenario: custom episodes replace the objective"),
+    ],
+)
 def test_tune_refuses_bad_optimiser_input_in_one_line(args, needle, tmp_path):
     out = cli("tune", *args, "--out", str(tmp_path / "o"), check=False)
     assert out.returncode == 2 and out.stderr.strip().splitlines() == [out.stderr.strip()], out.stderr
@@ -214,9 +223,28 @@ def test_monte_carlo_chunks_judge_every_policy_on_the_same_draws():
 
 def test_evaluate_compares_controllers_and_ppo_on_the_same_draws(tmp_path):
     pytest.importorskip("stable_baselines3")
-    out = cli("evaluate", "--controller", "lqr", "--controller", "sfsmc", "--controller", "ppo", "--params", "default",
-              "--params", "paper-mpso", "--params", "docs/results/ppo-model.zip", "--monte-carlo", "30", "--chunk", "20",
-              "--out", str(tmp_path / "e"), "--json")
+    out = cli(
+        "evaluate",
+        "--controller",
+        "lqr",
+        "--controller",
+        "sfsmc",
+        "--controller",
+        "ppo",
+        "--params",
+        "default",
+        "--params",
+        "paper-mpso",
+        "--params",
+        "docs/results/ppo-model.zip",
+        "--monte-carlo",
+        "30",
+        "--chunk",
+        "20",
+        "--out",
+        str(tmp_path / "e"),
+        "--json",
+    )
     doc = json.loads(out.stdout)
     assert out.stdout.count("\n") == 1 and doc["schema_version"] == 1
     pols = doc["summary"]["policies"]
@@ -228,16 +256,23 @@ def test_evaluate_compares_controllers_and_ppo_on_the_same_draws(tmp_path):
     assert saved["summary"] == doc["summary"] and saved["settings"]["draws"] == 30
 
 
-@pytest.mark.parametrize("make, needle", [
-    (lambda d: ["--controller", "sfsmc", "--params", str(d / "missing.json")], "--params: cannot read"),
-    (lambda d: ["--controller", "sfsmc", "--params", "docs/results/ppo-model.zip"],
-     "is a zip archive, not a JSON parameter file"),
-    (lambda d: ["--controller", "sfsmc", "--params", str(d / "foreign.json")], "--params:"),
-    (lambda d: ["--controller", "lqr", "--controller", "sfsmc", "--params", "a", "--params", "b", "--params", "c"],
-     "--params: give one per --controller"),
-    (lambda d: ["--controller", "lqr", "--monte-carlo", "0"], "--monte-carlo: must be an integer in [1, 1,000,000]"),
-    (lambda d: ["--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**40)"),
-])
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda d: ["--controller", "sfsmc", "--params", str(d / "missing.json")], "--params: cannot read"),
+        (
+            lambda d: ["--controller", "sfsmc", "--params", "docs/results/ppo-model.zip"],
+            "is a zip archive, not a JSON parameter file",
+        ),
+        (lambda d: ["--controller", "sfsmc", "--params", str(d / "foreign.json")], "--params:"),
+        (
+            lambda d: ["--controller", "lqr", "--controller", "sfsmc", "--params", "a", "--params", "b", "--params", "c"],
+            "--params: give one per --controller",
+        ),
+        (lambda d: ["--controller", "lqr", "--monte-carlo", "0"], "--monte-carlo: must be an integer in [1, 1,000,000]"),
+        (lambda d: ["--controller", "lqr", "--seed", "-1"], "--seed: must be an integer in [0, 2**40)"),
+    ],
+)
 def test_evaluate_refuses_bad_input_and_leaves_no_folder(make, needle, tmp_path):
     (tmp_path / "foreign.json").write_text('{"weights": [1, 2]}')
     out = cli("evaluate", *make(tmp_path), "--out", str(tmp_path / "e"), check=False)
@@ -248,8 +283,22 @@ def test_evaluate_refuses_bad_input_and_leaves_no_folder(make, needle, tmp_path)
 # ---------------------------------------------------------------- presets that are what they say
 def test_the_robust_sfsmc_preset_is_what_its_command_makes(tmp_path):
     """`twsbr tune --algo cmaes --controller sfsmc --objective monte-carlo --seed 0`, as issued."""
-    doc = json.loads(cli("tune", "--algo", "cmaes", "--controller", "sfsmc", "--objective", "monte-carlo", "--seed", "0",
-                         "--out", str(tmp_path / "t"), "--json").stdout)
+    doc = json.loads(
+        cli(
+            "tune",
+            "--algo",
+            "cmaes",
+            "--controller",
+            "sfsmc",
+            "--objective",
+            "monte-carlo",
+            "--seed",
+            "0",
+            "--out",
+            str(tmp_path / "t"),
+            "--json",
+        ).stdout
+    )
     # bit for bit on one machine; across CPUs pycma's eigendecompositions (LAPACK, whose kernels
     # OpenBLAS picks per CPU) differ in their last bits: the preset, made elsewhere, agrees to 1e-13
     assert doc["best_vector"] == pytest.approx(get_preset("sfsmc", "default")["params"], rel=1e-11, abs=0)
@@ -259,9 +308,12 @@ def test_the_robust_sfsmc_preset_is_what_its_command_makes(tmp_path):
 
 @pytest.mark.portable
 def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
-    refs = [PolicyRef("lqr", ControllerSpec("lqr")), PolicyRef("sfsmc", ControllerSpec("sfsmc")),
-            PolicyRef("smc", ControllerSpec("smc")), PolicyRef("old", ControllerSpec("sfsmc"),
-                                                           tuple(get_preset("sfsmc", "robust-4")["params"]))]
+    refs = [
+        PolicyRef("lqr", ControllerSpec("lqr")),
+        PolicyRef("sfsmc", ControllerSpec("sfsmc")),
+        PolicyRef("smc", ControllerSpec("smc")),
+        PolicyRef("old", ControllerSpec("sfsmc"), tuple(get_preset("sfsmc", "robust-4")["params"])),
+    ]
     s = summarize_mc([run_mc_task(t) for t in monte_carlo_tasks(refs, 1000, 0, 250)])
     fall = {k: v["fall_rate"] for k, v in s["policies"].items()}
     assert fall == {"lqr": 0.291, "sfsmc": 0.164, "smc": 0.174, "old": 0.579}
@@ -276,7 +328,6 @@ def test_robust_presets_beat_the_lqr_on_unseen_draws_and_nominal_ise():
     # of the LQR's falls most were still recoverable when the push began, of the SFSMC's almost none
     assert s["policies"]["lqr"]["falls_recoverable_at_onset"] == 120
     assert s["policies"]["sfsmc"]["falls_recoverable_at_onset"] == 3
-    nominal = {name: benchmark_episodes(ControllerSpec(name).build())[1]["theta0=0.1"]["ise"] for name in ("lqr", "sfsmc",
-                                                                                                         "smc")}
+    nominal = {name: benchmark_episodes(ControllerSpec(name).build())[1]["theta0=0.1"]["ise"] for name in ("lqr", "sfsmc", "smc")}
     assert nominal["lqr"] == pytest.approx(1.0453, abs=1e-4)
     assert nominal["sfsmc"] < nominal["lqr"] and nominal["smc"] < nominal["lqr"]

@@ -16,8 +16,23 @@ from killing import ENV, ROOT, TWSBR, cli, default_sigint, interrupt, sweep_spec
 
 from twsbr_gym.cli.main import main
 
-EVALUATE = ["evaluate", "--controller", "lqr", "--controller", "sfsmc", "--params", "default", "--params", "default",
-            "--monte-carlo", "48", "--chunk", "8", "--seed", "3"]
+EVALUATE = [
+    "evaluate",
+    "--controller",
+    "lqr",
+    "--controller",
+    "sfsmc",
+    "--params",
+    "default",
+    "--params",
+    "default",
+    "--monte-carlo",
+    "48",
+    "--chunk",
+    "8",
+    "--seed",
+    "3",
+]
 
 
 def _chunks(folder: Path) -> int:
@@ -32,8 +47,10 @@ def _without_timing(result: dict) -> dict:
     return result
 
 
-@pytest.mark.parametrize(("sig", "code"), [pytest.param(signal.SIGTERM, 143, marks=pytest.mark.portable),
-                                           pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    ("sig", "code"),
+    [pytest.param(signal.SIGTERM, 143, marks=pytest.mark.portable), pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow)],
+)
 def test_an_interrupted_evaluate_resumes_to_the_uninterrupted_result(tmp_path, sig, code):
     folder = tmp_path / "run"
     rc, err = interrupt([*EVALUATE, "--out", str(folder)], _chunks, folder, 2, sig)
@@ -64,8 +81,18 @@ def test_evaluate_resume_refuses_what_it_cannot_continue(tmp_path, capsys):
 def _race(args: list[str], at: Path) -> tuple[list[int], list[str]]:
     """Two identical ``--resume`` at once; the one left running after the other has answered is
     killed (a race needs one refusal, not a finished run)."""
-    procs = [subprocess.Popen([*TWSBR, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV,
-                              cwd=ROOT, preexec_fn=default_sigint) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [*TWSBR, *args],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+            cwd=ROOT,
+            preexec_fn=default_sigint,
+        )
+        for _ in range(2)
+    ]
     deadline = time.time() + 120
     while all(p.poll() is None for p in procs) and time.time() < deadline:
         time.sleep(0.01)
@@ -83,15 +110,49 @@ def _ppo_rollouts(folder: Path) -> int:
 
 
 STARTS = {  # command -> (its arguments for a run folder, its progress, the progress to stop at)
-    "tune": (lambda tmp, f: ["tune", "--algo", "mpso", "--controller", "sfsmc", "--iterations", "40", "--population",
-                             "300", "--out", str(f)],
-             lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], 1),
+    "tune": (
+        lambda tmp, f: [
+            "tune",
+            "--algo",
+            "mpso",
+            "--controller",
+            "sfsmc",
+            "--iterations",
+            "40",
+            "--population",
+            "300",
+            "--out",
+            str(f),
+        ],
+        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"],
+        1,
+    ),
     "evaluate": (lambda tmp, f: [*EVALUATE, "--out", str(f)], _chunks, 1),
     "sweep": (lambda tmp, f: ["sweep", str(sweep_spec(tmp)), "--out", str(f)], _chunks, 1),
-    "train-ppo": (lambda tmp, f: ["train-ppo", "--timesteps", str(2048 * 6), "--n-envs", "1", "--seed", "3",
-                                  "--eval-every", "4096", "--eval-episodes", "5", "--out", str(f)], _ppo_rollouts, 1),
-    "reproduce": (lambda tmp, f: ["reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0", "--mc-draws", "0",
-                                  "--out", str(f)], lambda f: len(list((f / "partial").glob("*.json"))), 1),
+    "train-ppo": (
+        lambda tmp, f: [
+            "train-ppo",
+            "--timesteps",
+            str(2048 * 6),
+            "--n-envs",
+            "1",
+            "--seed",
+            "3",
+            "--eval-every",
+            "4096",
+            "--eval-episodes",
+            "5",
+            "--out",
+            str(f),
+        ],
+        _ppo_rollouts,
+        1,
+    ),
+    "reproduce": (
+        lambda tmp, f: ["reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0", "--mc-draws", "0", "--out", str(f)],
+        lambda f: len(list((f / "partial").glob("*.json"))),
+        1,
+    ),
 }
 
 
@@ -106,19 +167,21 @@ def _interrupted(command: str, tmp_path: Path, sig: int = signal.SIGINT) -> tupl
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("command", "sig", "code"), [
-    *[(c, signal.SIGTERM, 143) for c in ("evaluate", "sweep", "train-ppo", "reproduce")],
-    ("evaluate", signal.SIGHUP, 129)])  # SIGHUP takes the same path as SIGTERM; tune's is in the default run
-def test_sigterm_and_sighup_stop_every_long_command_at_a_safe_point_with_its_resume_line(tmp_path, command, sig,
-                                                                                        code):
+@pytest.mark.parametrize(
+    ("command", "sig", "code"),
+    [*[(c, signal.SIGTERM, 143) for c in ("evaluate", "sweep", "train-ppo", "reproduce")], ("evaluate", signal.SIGHUP, 129)],
+)  # SIGHUP takes the same path as SIGTERM; tune's is in the default run
+def test_sigterm_and_sighup_stop_every_long_command_at_a_safe_point_with_its_resume_line(tmp_path, command, sig, code):
     folder, rc, err = _interrupted(command, tmp_path, sig)
     assert rc == code, err[-2000:]
     assert f"resume with: twsbr {command} --resume {folder}" in err.replace("\n", "") and "Traceback" not in err
     assert cli(command, "--resume", str(folder)).returncode == 0
 
 
-@pytest.mark.parametrize(("command", "races"), [("tune", 2), ("evaluate", 2), *[
-    pytest.param(c, 20, marks=pytest.mark.slow, id=f"{c}-20") for c in STARTS]])
+@pytest.mark.parametrize(
+    ("command", "races"),
+    [("tune", 2), ("evaluate", 2), *[pytest.param(c, 20, marks=pytest.mark.slow, id=f"{c}-20") for c in STARTS]],
+)
 def test_two_resumes_of_one_folder_race_and_exactly_one_runs(tmp_path, command, races):
     made, rc, err = _interrupted(command, tmp_path)
     assert rc == 130, err[-2000:]
@@ -128,14 +191,21 @@ def test_two_resumes_of_one_folder_race_and_exactly_one_runs(tmp_path, command, 
         codes, errs = _race([command, "--resume", str(folder)], folder)
         refused = [e for c, e in zip(codes, errs, strict=True) if c == 2]
         assert len(refused) == 1, (codes, errs)
-        assert refused[0].strip() == (f"twsbr: error: --resume: {folder} is in use by another twsbr process (a run or "
-                                      "a resume); wait for it to end")
+        assert refused[0].strip() == (
+            f"twsbr: error: --resume: {folder} is in use by another twsbr process (a run or a resume); wait for it to end"
+        )
 
 
 def test_a_resume_while_the_first_run_still_runs_is_refused(tmp_path):
     folder = tmp_path / "run"
-    first = subprocess.Popen([*TWSBR, *EVALUATE[:-6], "--monte-carlo", "400", "--chunk", "8", "--out", str(folder)],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    first = subprocess.Popen(
+        [*TWSBR, *EVALUATE[:-6], "--monte-carlo", "400", "--chunk", "8", "--out", str(folder)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+    )
     deadline = time.time() + 120
     while not (folder / "evaluate.json").exists() and time.time() < deadline:
         time.sleep(0.01)
@@ -156,24 +226,40 @@ def test_a_run_started_without_stderr_finishes_and_no_file_takes_its_messages(tm
     import os
 
     folder = tmp_path / "run"
-    out = subprocess.run([*TWSBR, *TUNE_SMALL, "--out", str(folder), "--json"], stdout=subprocess.PIPE, text=True,
-                         env=ENV, cwd=ROOT, preexec_fn=lambda: os.close(2))
+    out = subprocess.run(
+        [*TWSBR, *TUNE_SMALL, "--out", str(folder), "--json"],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+        preexec_fn=lambda: os.close(2),
+    )
     assert out.returncode == 0
     assert json.loads(out.stdout)["best_params"] == json.loads((folder / "result.json").read_text())["best_params"]
     json.loads((folder / "checkpoint.json").read_text())
     assert (folder / ".twsbr-run").read_text().strip().isdigit()
 
 
-@pytest.mark.parametrize("command", [[*TUNE_SMALL], [*EVALUATE], pytest.param(
-    ["train-ppo", "--timesteps", "4096", "--n-envs", "1", "--eval-every", "2048", "--eval-episodes", "2"],
-    marks=pytest.mark.slow, id="train-ppo")])
+@pytest.mark.parametrize(
+    "command",
+    [
+        [*TUNE_SMALL],
+        [*EVALUATE],
+        pytest.param(
+            ["train-ppo", "--timesteps", "4096", "--n-envs", "1", "--eval-every", "2048", "--eval-episodes", "2"],
+            marks=pytest.mark.slow,
+            id="train-ppo",
+        ),
+    ],
+)
 def test_a_reader_of_stderr_that_goes_away_does_not_stop_the_run(tmp_path, command):
     """``twsbr ... 2>&1 | head -c 10``: the run writes its files and exits 0 (rich would exit 1)."""
     if command[0] == "train-ppo":
         pytest.importorskip("stable_baselines3")
     folder = tmp_path / "run"
-    proc = subprocess.Popen([*TWSBR, *command, "--out", str(folder)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, env=ENV, cwd=ROOT)
+    proc = subprocess.Popen(
+        [*TWSBR, *command, "--out", str(folder)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=ENV, cwd=ROOT
+    )
     proc.stderr.read(10)
     proc.stderr.close()
     assert proc.wait(timeout=300) == 0
@@ -182,8 +268,14 @@ def test_a_reader_of_stderr_that_goes_away_does_not_stop_the_run(tmp_path, comma
 
 def test_a_closed_stdout_under_json_still_writes_every_file_and_exits_0(tmp_path):
     folder = tmp_path / "run"
-    proc = subprocess.Popen([*TWSBR, *TUNE_SMALL, "--out", str(folder), "--json"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    proc = subprocess.Popen(
+        [*TWSBR, *TUNE_SMALL, "--out", str(folder), "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+    )
     proc.stdout.close()
     err = proc.stderr.read()
     assert proc.wait(timeout=300) == 0, err
@@ -208,31 +300,47 @@ def _same_sweep(folder: Path, full: Path) -> None:
 
 def _same_ppo(folder: Path, full: Path) -> None:
     got, want = (json.loads((f / "result.json").read_text()) for f in (folder, full))
-    assert [{k: v for k, v in c.items() if k != "seconds"} for c in got["curve"]] == \
-        [{k: v for k, v in c.items() if k != "seconds"} for c in want["curve"]]
+    assert [{k: v for k, v in c.items() if k != "seconds"} for c in got["curve"]] == [
+        {k: v for k, v in c.items() if k != "seconds"} for c in want["curve"]
+    ]
 
 
 SIGNALLED = {  # command -> (start arguments, resume command, progress, the check against the uninterrupted run)
-    "tune": (lambda tmp, f: [*TUNE_SMALL[:5], "--iterations", "12", "--population", "120", "--seed", "0", "--json",
-                             "--out", str(f)],
-             lambda f: ["tune", "--resume", str(f)],
-             lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"], _same_tune, 0.3),
-    "evaluate": (lambda tmp, f: [*EVALUATE, "--json", "--out", str(f)], lambda f: ["evaluate", "--resume", str(f)],
-                 _chunks, _same_evaluate, 0.5),
-    "sweep": (lambda tmp, f: ["sweep", str(sweep_spec(tmp)), "--executor", "process", "--workers", "2", "--json",
-                              "--out", str(f)],
-              lambda f: ["sweep", "--resume", str(f), "--executor", "process", "--workers", "2"], _chunks,
-              _same_sweep, 0.5),
-    "train-ppo": (lambda tmp, f: [*STARTS["train-ppo"][0](tmp, f)[:-2], "--json", "--out", str(f)],
-                  lambda f: ["train-ppo", "--resume", str(f)], _ppo_rollouts, _same_ppo, 1.0),
+    "tune": (
+        lambda tmp, f: [*TUNE_SMALL[:5], "--iterations", "12", "--population", "120", "--seed", "0", "--json", "--out", str(f)],
+        lambda f: ["tune", "--resume", str(f)],
+        lambda f: json.loads((f / "checkpoint.json").read_text())["optimizer"]["t"],
+        _same_tune,
+        0.3,
+    ),
+    "evaluate": (
+        lambda tmp, f: [*EVALUATE, "--json", "--out", str(f)],
+        lambda f: ["evaluate", "--resume", str(f)],
+        _chunks,
+        _same_evaluate,
+        0.5,
+    ),
+    "sweep": (
+        lambda tmp, f: ["sweep", str(sweep_spec(tmp)), "--executor", "process", "--workers", "2", "--json", "--out", str(f)],
+        lambda f: ["sweep", "--resume", str(f), "--executor", "process", "--workers", "2"],
+        _chunks,
+        _same_sweep,
+        0.5,
+    ),
+    "train-ppo": (
+        lambda tmp, f: [*STARTS["train-ppo"][0](tmp, f)[:-2], "--json", "--out", str(f)],
+        lambda f: ["train-ppo", "--resume", str(f)],
+        _ppo_rollouts,
+        _same_ppo,
+        1.0,
+    ),
 }
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("command", list(SIGNALLED))
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_five_random_signals_per_command_leave_no_process_and_resume_to_the_uninterrupted_result(tmp_path, command,
-                                                                                                sig):
+def test_five_random_signals_per_command_leave_no_process_and_resume_to_the_uninterrupted_result(tmp_path, command, sig):
     """Over the four long commands, 5 SIGTERM and 5 SIGKILL points each (20 + 20) at random
     moments, stdout piped to a reader: the reader sees EOF, no process of the run (figure
     worker, pool workers, resource tracker) is alive 5 s after the main one ends, and the resume
@@ -244,8 +352,9 @@ def test_five_random_signals_per_command_leave_no_process_and_resume_to_the_unin
     start, resume, progress, same, delay = SIGNALLED[command]
     full = tmp_path / "full"
     cli(*start(tmp_path, full))
-    outcomes = signal_and_resume(lambda f: start(tmp_path, f), resume, progress, tmp_path, sig, (1, 1, 2, 2, 3),
-                                 delay, seed=int(sig))
+    outcomes = signal_and_resume(
+        lambda f: start(tmp_path, f), resume, progress, tmp_path, sig, (1, 1, 2, 2, 3), delay, seed=int(sig)
+    )
     for o in outcomes:
         assert o["eof"], o
         assert o["left"] == [], o

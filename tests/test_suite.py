@@ -56,30 +56,38 @@ def test_every_kind_of_policy_is_taken_and_the_result_is_json():
 
     lqr = make_controller("lqr")
     sb3_like = type("Model", (), {"predict": lambda self, obs, deterministic=True: (lqr.act(obs), None)})()
-    result = evaluate({"name": "lqr", "act": lqr, "predict": sb3_like, "callable": lambda obs: lqr.act(obs)[:, 0]},
-                      draws=20, seed=3)
+    result = evaluate(
+        {"name": "lqr", "act": lqr, "predict": sb3_like, "callable": lambda obs: lqr.act(obs)[:, 0]}, draws=20, seed=3
+    )
     falls = {label: [r["fell"] for r in p.rows] for label, p in result.policies.items()}
     assert falls["name"] == falls["act"] == falls["predict"] == falls["callable"]
     doc = json.loads(result.to_json())
     assert doc["schema_version"] == 1 and doc["draws"] == 20 and set(doc["policies"]) == set(falls)
     lines = result.table().splitlines()
-    assert lines[0] == (f"20 draws of seed 3; floor {result.floor:.3f}, causal {result.floor_causal:.3f} (beyond any "
-                        "controller); ISE of the 1 m steps from theta0 = 0.1")
+    assert lines[0] == (
+        f"20 draws of seed 3; floor {result.floor:.3f}, causal {result.floor_causal:.3f} (beyond any "
+        "controller); ISE of the 1 m steps from theta0 = 0.1"
+    )
     assert [line.split()[0] for line in lines[2:]] == list(falls)  # one row per policy, in order
     name = result.policies["name"]
     assert lines[2].split()[1:3] == [f"{name.fall_rate:.3f}", f"{name.fall_rate_ci95[0]:.3f}-{name.fall_rate_ci95[1]:.3f}"]
 
 
-@pytest.mark.parametrize(("policy", "message"), [
-    (lambda obs: 0.0, "returned one action for 2 observations: a policy takes a batch"),  # the nominal first
-    (lambda obs: np.zeros((len(obs), 2)), "returned float64 of shape (2, 2)"),
-    (lambda obs: np.where(obs[:, 4] > 0.5, np.nan, 0.0), "returned nan (step 100)"),  # the nominal step at 1 s
-    (lambda obs: np.where(np.arange(len(obs)) == 7, np.nan, 0.0) if len(obs) == 20 else np.zeros(len(obs)),
-     "returned nan (draw 7, step 0)"),  # on the Monte-Carlo draws
-    (lambda obs: 1 / 0, "raised ZeroDivisionError: division by zero (step 0)"),
-    (42, "is of type int, not a policy"),
-    ("pid", "unknown controller 'pid'; allowed: lqr"),
-])
+@pytest.mark.parametrize(
+    ("policy", "message"),
+    [
+        (lambda obs: 0.0, "returned one action for 2 observations: a policy takes a batch"),  # the nominal first
+        (lambda obs: np.zeros((len(obs), 2)), "returned float64 of shape (2, 2)"),
+        (lambda obs: np.where(obs[:, 4] > 0.5, np.nan, 0.0), "returned nan (step 100)"),  # the nominal step at 1 s
+        (
+            lambda obs: np.where(np.arange(len(obs)) == 7, np.nan, 0.0) if len(obs) == 20 else np.zeros(len(obs)),
+            "returned nan (draw 7, step 0)",
+        ),  # on the Monte-Carlo draws
+        (lambda obs: 1 / 0, "raised ZeroDivisionError: division by zero (step 0)"),
+        (42, "is of type int, not a policy"),
+        ("pid", "unknown controller 'pid'; allowed: lqr"),
+    ],
+)
 def test_a_bad_policy_gets_one_line_naming_it(policy, message):
     with pytest.raises(InvalidArgument) as info:
         evaluate({"bad": policy}, draws=20, seed=0)
@@ -116,9 +124,21 @@ def test_an_sb3_sac_agent_is_judged_by_twsbr_evaluate(tmp_path):
     model.learn(1000)
     model.save(tmp_path / "sac.zip")
     assert sb3_algorithm(tmp_path / "sac.zip") == "SAC"
-    doc = json.loads(cli("evaluate", "--controller", "sb3", "--params", str(tmp_path / "sac.zip"), "--monte-carlo", "40",
-                         "--out", str(tmp_path / "run"), "--json").stdout)
-    (label, judged), = doc["summary"]["policies"].items()
+    doc = json.loads(
+        cli(
+            "evaluate",
+            "--controller",
+            "sb3",
+            "--params",
+            str(tmp_path / "sac.zip"),
+            "--monte-carlo",
+            "40",
+            "--out",
+            str(tmp_path / "run"),
+            "--json",
+        ).stdout
+    )
+    ((label, judged),) = doc["summary"]["policies"].items()
     assert label.startswith("SAC (") and doc["summary"]["draws"] == 40
     suite = evaluate({"sac": SB3Policy.load(tmp_path / "sac.zip")}, draws=40, seed=0)
     assert suite.policies["sac"].falls == judged["falls"]
@@ -135,8 +155,19 @@ def test_the_docs_lqr_falls_where_twsbr_evaluate_says_the_preset_falls_on_1000_d
     from killing import cli
 
     mine = _run_doc_example(1000, monkeypatch)["result"]
-    cli("evaluate", "--controller", "lqr", "--params", "default", "--monte-carlo", "1000", "--seed", "0",
-        "--out", str(tmp_path / "run"))
+    cli(
+        "evaluate",
+        "--controller",
+        "lqr",
+        "--params",
+        "default",
+        "--monte-carlo",
+        "1000",
+        "--seed",
+        "0",
+        "--out",
+        str(tmp_path / "run"),
+    )
     with open(tmp_path / "run" / "draws.csv", newline="") as fh:
         judged = [row["fell"] == "True" for row in csv.DictReader(fh)]
     assert [r["fell"] for r in mine.policies["my LQR"].rows] == judged

@@ -32,16 +32,19 @@ class _Doubles:
         return np.array(out)
 
 
-@pytest.mark.parametrize(("u", "expected"), [
-    ([0.1, 0.0, 1.0, 0.5], StepReference(-1.5, 4.0)),
-    ([0.39, 0.75, 0.0, 0.9], StepReference(0.75, 0.5)),
-    ([0.4, 1.0, 0.5, 0.0], SCurveReference(1.5, 2.25, 1.0)),
-    ([0.59, 0.5, 0.2, 1.0], SCurveReference(0.0, 1.2, 4.0)),
-    ([0.6, 0.0, 0.0, 0.3], SineReference(-0.75, 1 / 5.0)),
-    ([0.79, 0.75, 1.0, 0.3], SineReference(0.375, 1 / 20.0)),
-    ([0.8, 0.3, 0.3, 0.3], ZeroReference()),
-    ([0.999, 0.3, 0.3, 0.3], ZeroReference()),
-])
+@pytest.mark.parametrize(
+    ("u", "expected"),
+    [
+        ([0.1, 0.0, 1.0, 0.5], StepReference(-1.5, 4.0)),
+        ([0.39, 0.75, 0.0, 0.9], StepReference(0.75, 0.5)),
+        ([0.4, 1.0, 0.5, 0.0], SCurveReference(1.5, 2.25, 1.0)),
+        ([0.59, 0.5, 0.2, 1.0], SCurveReference(0.0, 1.2, 4.0)),
+        ([0.6, 0.0, 0.0, 0.3], SineReference(-0.75, 1 / 5.0)),
+        ([0.79, 0.75, 1.0, 0.3], SineReference(0.375, 1 / 20.0)),
+        ([0.8, 0.3, 0.3, 0.3], ZeroReference()),
+        ([0.999, 0.3, 0.3, 0.3], ZeroReference()),
+    ],
+)
 def test_random_reference_maps_four_uniforms_as_documented(u, expected):
     got = RandomReference().sample(_Doubles(u))
     assert type(got) is type(expected)
@@ -104,8 +107,9 @@ def test_vector_env_equals_seeded_single_envs_under_the_training_distribution(mo
 
     n = 5
     native = TWSBRVectorEnv(n, autoreset_mode=mode, max_episode_steps=120, **KWARGS)
-    sync = SyncVectorEnv([lambda: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(**KWARGS), 120) for _ in range(n)],
-                         autoreset_mode=mode)
+    sync = SyncVectorEnv(
+        [lambda: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(**KWARGS), 120) for _ in range(n)], autoreset_mode=mode
+    )
     g = np.array([17.3205, 29.5269, 263.1277, 48.3097])
 
     def policy(obs, k):  # LQR on the noisy observation; a kick now and then so that some fall
@@ -181,9 +185,16 @@ def test_start_episodes_refuses_a_random_reference():
 def test_the_study_labels_each_ppo_model_by_its_file():
     from twsbr_gym.tuners.experiments.study import ppo_labels
 
-    assert ppo_labels(["docs/results/ppo-model.zip", "docs/results/ppo-robust-model.zip", "runs/x/model.zip",
-                       "a/agent.zip", "b/model.zip", "c/sac-agent.zip"]) == ["ppo", "ppo-robust", "ppo-2", "ppo-agent",
-                                                                         "ppo-3", "sac-agent"]
+    assert ppo_labels(
+        [
+            "docs/results/ppo-model.zip",
+            "docs/results/ppo-robust-model.zip",
+            "runs/x/model.zip",
+            "a/agent.zip",
+            "b/model.zip",
+            "c/sac-agent.zip",
+        ]
+    ) == ["ppo", "ppo-robust", "ppo-2", "ppo-agent", "ppo-3", "sac-agent"]
 
 
 def test_a_train_rl_folder_s_model_is_labelled_by_its_algorithm_seed_and_observation(tmp_path):
@@ -197,23 +208,43 @@ def test_a_train_rl_folder_s_model_is_labelled_by_its_algorithm_seed_and_observa
         (folder / "model.zip").write_bytes(b"")
         s = {"seed": 0, "observation": "absolute", "mirror": False, **settings}
         ev = {"timesteps": 10, "score": 1.0, "fall_rate": 0.5, "ise_upright_mean": 2.0}
-        (folder / "result.json").write_text(json.dumps({"command": command, "algo": s.pop("algo", "ppo"), "settings": s,
-                                                        "final": ev, "best": ev, "curve": [ev], "seconds": 1.0}))
+        (folder / "result.json").write_text(
+            json.dumps(
+                {
+                    "command": command,
+                    "algo": s.pop("algo", "ppo"),
+                    "settings": s,
+                    "final": ev,
+                    "best": ev,
+                    "curve": [ev],
+                    "seconds": 1.0,
+                }
+            )
+        )
         return str(folder / "model.zip")
 
-    models = [run("a", algo="sac", seed=2), run("b", seed=1, observation="relative"), run("c", seed=0, mirror=True),
-              run("d", command="train-ppo", seed=0), run("e", algo="sac", seed=2), run("f", command="tune")]
+    models = [
+        run("a", algo="sac", seed=2),
+        run("b", seed=1, observation="relative"),
+        run("c", seed=0, mirror=True),
+        run("d", command="train-ppo", seed=0),
+        run("e", algo="sac", seed=2),
+        run("f", command="tune"),
+    ]
     assert ppo_labels(models) == ["sac-seed2", "ppo-relative-seed1", "ppo-mirror-seed0", "ppo-seed0", "sac-seed2-2", "ppo"]
 
 
-@pytest.mark.parametrize(("argv", "match"), [
-    (["--reference", "nope"], "--reference: unknown reference 'nope'"),
-    (["--voltage-limit", "24,12"], "--voltage-limit: must be LOW,HIGH with 0 < LOW <= HIGH"),
-    (["--voltage-limit", "12"], "--voltage-limit: must be LOW,HIGH"),
-    (["--voltage-limit", "a,b"], "--voltage-limit: must be LOW,HIGH in V"),
-    (["--scenario", "SCENARIO_FILE"], "unknown uncertainty model 'laser'"),
-    (["--init-model", "MISSING"], "--init-model: cannot read model file"),
-])
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--reference", "nope"], "--reference: unknown reference 'nope'"),
+        (["--voltage-limit", "24,12"], "--voltage-limit: must be LOW,HIGH with 0 < LOW <= HIGH"),
+        (["--voltage-limit", "12"], "--voltage-limit: must be LOW,HIGH"),
+        (["--voltage-limit", "a,b"], "--voltage-limit: must be LOW,HIGH in V"),
+        (["--scenario", "SCENARIO_FILE"], "unknown uncertainty model 'laser'"),
+        (["--init-model", "MISSING"], "--init-model: cannot read model file"),
+    ],
+)
 def test_train_ppo_refuses_bad_task_options_in_one_line(tmp_path, capsys, argv, match):
     pytest.importorskip("stable_baselines3")
     from twsbr_gym.cli.main import main

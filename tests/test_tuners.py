@@ -21,8 +21,7 @@ def rastrigin(x):
 
 def ackley(x):
     d = x.shape[1]
-    return (-20 * np.exp(-0.2 * np.sqrt(np.sum(x**2, 1) / d)) - np.exp(np.sum(np.cos(2 * np.pi * x), 1) / d)
-            + 20 + np.e)
+    return -20 * np.exp(-0.2 * np.sqrt(np.sum(x**2, 1) / d)) - np.exp(np.sum(np.cos(2 * np.pi * x), 1) / d) + 20 + np.e
 
 
 class Counter:
@@ -155,8 +154,7 @@ def test_quality_anchors(f, d, b, mpso_med, mcs_med):
 @pytest.mark.slow
 def test_quality_anchors_standard_cs_1000_iterations():
     s = np.median([MCS(*box(10), seed=k, iterations=1000, inertia="none").minimize(sphere).best_cost for k in range(5)])
-    a = np.median([MCS(*box(10, 32.768), seed=k, iterations=1000, inertia="none").minimize(ackley).best_cost
-                   for k in range(5)])
+    a = np.median([MCS(*box(10, 32.768), seed=k, iterations=1000, inertia="none").minimize(ackley).best_cost for k in range(5)])
     assert s < 5e-16 and a < 2e-5
 
 
@@ -191,9 +189,16 @@ def test_objective_population_is_one_batched_rollout():
     assert list(fused._envs) == [2]  # one env of the two episodes, whatever the population
 
 
-@pytest.mark.parametrize("controller, variant, objective", [("sfsmc", None, "robust"), ("lqr", None, "benchmark"),
-                                                            ("smc", "decoupled", "robust"), ("smc", "aggregated", "benchmark"),
-                                                            ("smc", "printed", "benchmark")])
+@pytest.mark.parametrize(
+    "controller, variant, objective",
+    [
+        ("sfsmc", None, "robust"),
+        ("lqr", None, "benchmark"),
+        ("smc", "decoupled", "robust"),
+        ("smc", "aggregated", "benchmark"),
+        ("smc", "printed", "benchmark"),
+    ],
+)
 def test_fused_kernel_equals_the_step_by_step_path(controller, variant, objective):
     from twsbr_gym import kernels
     from twsbr_gym.tuners.tuning.objective import ControllerObjective
@@ -239,8 +244,10 @@ def test_a_resealed_cmaes_checkpoint_carrying_a_pickle_is_refused_and_runs_nothi
     # the forgery: the strategy replaced by a pickle that would run code, the digest resealed
     marker = tmp_path / "pwned"
     forged = load_checkpoint(tmp_path / "full" / "checkpoint.json")
-    forged["optimizer"]["library"] = {"cma": forged["optimizer"]["library"]["cma"],
-                                      "state": base64.b64encode(pickle.dumps(_RunsCode(str(marker)))).decode()}
+    forged["optimizer"]["library"] = {
+        "cma": forged["optimizer"]["library"]["cma"],
+        "state": base64.b64encode(pickle.dumps(_RunsCode(str(marker)))).decode(),
+    }
     forged["optimizer"]["phase"] = "iterate"
     save_checkpoint(tmp_path / "full" / "checkpoint.json", forged)
     (tmp_path / "full" / "result.json").unlink()

@@ -28,8 +28,10 @@ def lqr(obs):
 def test_vector_equals_single_for_every_scenario(name):
     n = 4
     native = TWSBRVectorEnv(n, scenario=name, max_episode_steps=300, autoreset_mode=AutoresetMode.SAME_STEP)
-    sync = SyncVectorEnv([lambda: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(scenario=name), 300) for _ in range(n)],
-                         autoreset_mode=AutoresetMode.SAME_STEP)
+    sync = SyncVectorEnv(
+        [lambda: gym.wrappers.TimeLimit(twsbr_gym.TWSBREnv(scenario=name), 300) for _ in range(n)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
     o1, i1 = native.reset(seed=5)
     o2, i2 = sync.reset(seed=5)
     np.testing.assert_allclose(o1, o2, rtol=1e-12, atol=1e-12)
@@ -72,8 +74,9 @@ def test_payload_shifts_the_pole_as_model_md():
 
 
 def test_constant_axle_force_accelerates_as_the_equations_say():
-    env = twsbr_gym.TWSBREnv(uncertainties=[Force(profile="step", amplitude=10.0, start=0.0, point="axle")],
-                             torque_constant=0.0, back_emf_constant=0.0)
+    env = twsbr_gym.TWSBREnv(
+        uncertainties=[Force(profile="step", amplitude=10.0, start=0.0, point="axle")], torque_constant=0.0, back_emf_constant=0.0
+    )
     env.reset(seed=0, options={"state": [0, 0, 0, 0]})
     c = env.plant
     obs, *_ = env.step(np.array([0.0]))
@@ -133,8 +136,12 @@ def test_actuator_delay_dead_zone_and_limit():
 
 
 def test_common_random_numbers_across_candidates():
-    venv = TWSBRVectorEnv(6, scenario=["mismatch", "payload"], common_random_numbers=2,
-                          uncertainties=[Force(profile="gusts", amplitude=5.0, start=0.0, duration=10.0)])
+    venv = TWSBRVectorEnv(
+        6,
+        scenario=["mismatch", "payload"],
+        common_random_numbers=2,
+        uncertainties=[Force(profile="gusts", amplitude=5.0, start=0.0, duration=10.0)],
+    )
     obs, info = venv.reset(seed=3)
     factors = venv.mismatch_factors
     np.testing.assert_array_equal(factors[0], factors[2])
@@ -143,17 +150,20 @@ def test_common_random_numbers_across_candidates():
     assert not np.array_equal(factors[0], factors[1]) and np.array_equal(obs[0], obs[2])
 
 
-@pytest.mark.parametrize("make, match", [
-    (lambda: twsbr_gym.TWSBREnv(scenario="windy"), r"unknown scenario 'windy'; allowed: \['nominal'"),
-    (lambda: Payload(mass=-1.0), "payload mass must be >= 0"),
-    (lambda: Force(duration=-0.1), "duration must be >= 0"),
-    (lambda: Force(profile="tornado"), r"unknown force profile 'tornado'; allowed"),
-    (lambda: SensorNoise(std=-0.1), "std must be >= 0"),
-    (lambda: ParameterMismatch(factors={"body_mass": 0.0}), "factor for body_mass must be > 0"),
-    (lambda: ParameterMismatch(relative=1.0), r"relative must be in \[0, 1\)"),
-    (lambda: ParameterMismatch(parameters=("mass",)), "unknown plant parameter"),
-    (lambda: Actuator(delay=-1), "delay must be an integer"),
-])
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: twsbr_gym.TWSBREnv(scenario="windy"), r"unknown scenario 'windy'; allowed: \['nominal'"),
+        (lambda: Payload(mass=-1.0), "payload mass must be >= 0"),
+        (lambda: Force(duration=-0.1), "duration must be >= 0"),
+        (lambda: Force(profile="tornado"), r"unknown force profile 'tornado'; allowed"),
+        (lambda: SensorNoise(std=-0.1), "std must be >= 0"),
+        (lambda: ParameterMismatch(factors={"body_mass": 0.0}), "factor for body_mass must be > 0"),
+        (lambda: ParameterMismatch(relative=1.0), r"relative must be in \[0, 1\)"),
+        (lambda: ParameterMismatch(parameters=("mass",)), "unknown plant parameter"),
+        (lambda: Actuator(delay=-1), "delay must be an integer"),
+    ],
+)
 def test_bad_uncertainty_input(make, match):
     with pytest.raises(ValueError, match=match):
         make()
@@ -240,10 +250,13 @@ def test_single_draw_fast_path_equals_numpy_uniform():
         assert all(u.sample(a, 1)[0] == b.uniform(lo, hi, size=1)[0] for _ in range(2000))
 
 
-@pytest.mark.parametrize("wrapper, first, second", [
-    ("SensorNoiseWrapper", {"std": [0.01] * 7}, {"std": [0.02] * 7}),
-    ("PayloadWrapper", {"mass": 1.0}, {"mass": 2.0}),
-])
+@pytest.mark.parametrize(
+    "wrapper, first, second",
+    [
+        ("SensorNoiseWrapper", {"std": [0.01] * 7}, {"std": [0.02] * 7}),
+        ("PayloadWrapper", {"mass": 1.0}, {"mass": 2.0}),
+    ],
+)
 def test_a_second_wrapper_of_a_kind_is_refused_and_the_first_keeps_acting(wrapper, first, second):
     import gymnasium as gym
 
@@ -254,6 +267,7 @@ def test_a_second_wrapper_of_a_kind_is_refused_and_the_first_keeps_acting(wrappe
         getattr(w, wrapper)(env, **second)
     (model,) = [m for m in env.unwrapped.config.uncertainties if m.kind == env.model.kind]
     assert model is env.model  # the model the wrapper shows is the one that acts
-    both = w.DisturbanceWrapper(w.DisturbanceWrapper(gym.make("TWSBR-v0"), profile="pulse", amplitude=5.0),
-                                profile="step", amplitude=-2.0)
+    both = w.DisturbanceWrapper(
+        w.DisturbanceWrapper(gym.make("TWSBR-v0"), profile="pulse", amplitude=5.0), profile="step", amplitude=-2.0
+    )
     assert [m.kind for m in both.unwrapped.config.uncertainties] == ["force", "force"]  # forces add up

@@ -148,8 +148,7 @@ def test_an_edited_file_is_refused_by_the_hash_a_run_recorded(law_file):
     spec = ControllerSpec(f"{law_file}:Gains")
     assert ControllerSpec.from_dict(spec.to_dict()) == spec
     law_file.write_text(LAW + "\n# edited\n")
-    with pytest.raises(InvalidArgument, match=r"law\.py has changed since this run recorded it \(sha256 "
-                                              + spec.sha256[:12]):
+    with pytest.raises(InvalidArgument, match=r"law\.py has changed since this run recorded it \(sha256 " + spec.sha256[:12]):
         ControllerSpec.from_dict(spec.to_dict())
     assert ControllerSpec(f"{law_file}:Gains").sha256 != spec.sha256  # as it is now: the new content
 
@@ -185,29 +184,49 @@ BAD = [  # (command, controller (law file's NAME or a ref), extra arguments, wha
     ("tune", "{law}:Nope", [], "--controller: {where} has no attribute 'Nope'; it defines: BadSpace, BoomLaw, CALLS"),
     ("evaluate", "{law}:CONSTANT", [], "--controller: CONSTANT is of type int, not a policy"),
     ("tune", "{law}:tilt", [], "--controller: {law}:tilt is not a tunable law: a law has a space"),
-    ("evaluate", "{law}:two_columns", [], "--controller: two_columns returned float64 of shape (2, 2) for "
-                                          "observations (2, 7); expected real numbers of shape (2,) or (2, 1)"),
+    (
+        "evaluate",
+        "{law}:two_columns",
+        [],
+        "--controller: two_columns returned float64 of shape (2, 2) for "
+        "observations (2, 7); expected real numbers of shape (2,) or (2, 1)",
+    ),
     ("simulate", "{law}:words", [], "--controller: words returned <U2 of shape (1,) for observations (1, 7)"),
     ("evaluate", "{law}:one_action", [], "--controller: one_action returned one action for 2 observations"),
     ("evaluate", "{law}:nan_late", [], "--controller: nan_late returned nan (draw 3, step 5)"),
     ("evaluate", "{law}:boom", [], "--controller: boom raised ZeroDivisionError: boom (draws 0-39, step 0)"),
     ("tune", "{law}:BoomLaw", [], "--controller: BoomLaw raised ZeroDivisionError: at once (step 0)"),
     ("simulate", "{law}:boom_at_once", [], "--controller: boom_at_once raised ZeroDivisionError: at once (step 0)"),
-    ("tune", "{law}:BadSpace", [], "--controller: BadSpace: parameter space: lower must be < upper for every "
-                                   "parameter; not so for ['k']"),
+    (
+        "tune",
+        "{law}:BadSpace",
+        [],
+        "--controller: BadSpace: parameter space: lower must be < upper for every parameter; not so for ['k']",
+    ),
     ("evaluate", "{law}:tilt", ["--params", "x.json"], "--params: {law}:tilt is a fixed policy"),
-    ("evaluate", "sb3", ["--params", "{dir}/empty.zip"], "--params: {dir}/empty.zip is not a stable-baselines3 "
-                                                         "model.zip (KeyError"),
-    ("evaluate", "sb3", ["--params", "{dir}/contrib.zip"], "--params: {dir}/contrib.zip holds a policy of "
-                                                           "'no_such_rl_library.qrdqn.policies', which cannot be imported here"),
-    ("simulate", "sb3", ["--params", "{dir}/broken.zip"], "--params: {dir}/broken.zip is not a loadable "
-                                                          "stable-baselines3 SAC model"),
+    (
+        "evaluate",
+        "sb3",
+        ["--params", "{dir}/empty.zip"],
+        "--params: {dir}/empty.zip is not a stable-baselines3 model.zip (KeyError",
+    ),
+    (
+        "evaluate",
+        "sb3",
+        ["--params", "{dir}/contrib.zip"],
+        "--params: {dir}/contrib.zip holds a policy of 'no_such_rl_library.qrdqn.policies', which cannot be imported here",
+    ),
+    (
+        "simulate",
+        "sb3",
+        ["--params", "{dir}/broken.zip"],
+        "--params: {dir}/broken.zip is not a loadable stable-baselines3 SAC model",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("command", "controller", "extra", "message"), BAD)
-def test_every_bad_user_input_is_one_line_exit_2_and_no_folder(command, controller, extra, message, law_file,
-                                                              tmp_path, capsys):
+def test_every_bad_user_input_is_one_line_exit_2_and_no_folder(command, controller, extra, message, law_file, tmp_path, capsys):
     _zips(tmp_path)
     fill = {"law": str(law_file), "dir": str(tmp_path), "where": str(law_file)}
     argv = [command, "--controller", controller.format(**fill), *[e.format(**fill) for e in extra]]
@@ -224,33 +243,74 @@ def test_a_user_law_tunes_resumes_after_sigkill_and_is_judged_and_an_edit_is_ref
     objective, killed and resumed to the same result, judged with its result.json; after an edit
     of the file, ``--resume`` and ``--params`` refuse it by name."""
     ref = f"{law_file}:Gains"
-    args = ["tune", "--algo", "cmaes", "--controller", ref, "--objective", "monte-carlo", "--seed", "0",
-            "--iterations", "6", "--draws", "16"]
-    full = subprocess.run([*TWSBR, *args, "--out", str(tmp_path / "full"), "--json"], capture_output=True, text=True,
-                          env=ENV, cwd=ROOT)
+    args = [
+        "tune",
+        "--algo",
+        "cmaes",
+        "--controller",
+        ref,
+        "--objective",
+        "monte-carlo",
+        "--seed",
+        "0",
+        "--iterations",
+        "6",
+        "--draws",
+        "16",
+    ]
+    full = subprocess.run(
+        [*TWSBR, *args, "--out", str(tmp_path / "full"), "--json"], capture_output=True, text=True, env=ENV, cwd=ROOT
+    )
     assert full.returncode == 0, full.stderr[-2000:]
     expected = json.loads(full.stdout)
     assert expected["law_source"]["sha256"] == expected["settings"]["sha256"] and len(expected["history"]) == 7
     folder = tmp_path / "killed"
     returncode = kill_group_at_iteration([*TWSBR, *args, "--out", str(folder)], folder, 2)
     assert returncode == -signal.SIGKILL and not (folder / "result.json").exists()
-    resumed = subprocess.run([*TWSBR, "tune", "--resume", str(folder), "--json"], capture_output=True, text=True,
-                             env=ENV, cwd=ROOT)
+    resumed = subprocess.run(
+        [*TWSBR, "tune", "--resume", str(folder), "--json"], capture_output=True, text=True, env=ENV, cwd=ROOT
+    )
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     got = json.loads(resumed.stdout)
     assert got["best_params"] == expected["best_params"] and got["history"] == expected["history"]
-    judged = subprocess.run([*TWSBR, "evaluate", "--controller", ref, "--params", str(folder / "result.json"),
-                             "--monte-carlo", "20", "--out", str(tmp_path / "judged"), "--json"],
-                            capture_output=True, text=True, env=ENV, cwd=ROOT)
+    judged = subprocess.run(
+        [
+            *TWSBR,
+            "evaluate",
+            "--controller",
+            ref,
+            "--params",
+            str(folder / "result.json"),
+            "--monte-carlo",
+            "20",
+            "--out",
+            str(tmp_path / "judged"),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=ROOT,
+    )
     assert judged.returncode == 0, judged.stderr[-2000:]
     policy = json.loads((tmp_path / "judged" / "result.json").read_text())["policies"][0]
     assert policy["params"] == list(expected["best_vector"]) and policy["spec"]["sha256"] == expected["settings"]["sha256"]
     law_file.write_text(LAW + "\n# edited after the run\n")
-    for argv in (["tune", "--resume", str(tmp_path / "full")],
-                 ["evaluate", "--controller", ref, "--params", str(folder / "result.json"), "--monte-carlo", "5",
-                  "--out", str(tmp_path / "after")]):
+    for argv in (
+        ["tune", "--resume", str(tmp_path / "full")],
+        [
+            "evaluate",
+            "--controller",
+            ref,
+            "--params",
+            str(folder / "result.json"),
+            "--monte-carlo",
+            "5",
+            "--out",
+            str(tmp_path / "after"),
+        ],
+    ):
         out = subprocess.run([*TWSBR, *argv], capture_output=True, text=True, env=ENV, cwd=ROOT)
         assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
         assert f"{law_file} has changed since this run recorded it" in out.stderr
     assert not (tmp_path / "after").exists()
-

@@ -24,12 +24,19 @@ from twsbr_gym.tuners.zoo import algorithm_kwargs, hyperparams_file, policy_kwar
 
 # SB3's documented defaults (its docs' signatures), the values the shipped files must restate
 SB3_DEFAULTS = {
-    "ppo": {"learning_rate": 3e-4, "n_steps": 2048, "batch_size": 64, "n_epochs": 10, "gamma": 0.99,
-            "gae_lambda": 0.95, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5},
-    "sac": {"learning_rate": 3e-4, "batch_size": 256, "tau": 0.005, "gamma": 0.99, "learning_starts": 100,
-            "gradient_steps": 1},
-    "td3": {"learning_rate": 1e-3, "batch_size": 256, "tau": 0.005, "gamma": 0.99, "learning_starts": 100,
-            "gradient_steps": 1},
+    "ppo": {
+        "learning_rate": 3e-4,
+        "n_steps": 2048,
+        "batch_size": 64,
+        "n_epochs": 10,
+        "gamma": 0.99,
+        "gae_lambda": 0.95,
+        "ent_coef": 0.0,
+        "vf_coef": 0.5,
+        "max_grad_norm": 0.5,
+    },
+    "sac": {"learning_rate": 3e-4, "batch_size": 256, "tau": 0.005, "gamma": 0.99, "learning_starts": 100, "gradient_steps": 1},
+    "td3": {"learning_rate": 1e-3, "batch_size": 256, "tau": 0.005, "gamma": 0.99, "learning_starts": 100, "gradient_steps": 1},
 }
 
 
@@ -62,8 +69,15 @@ def test_each_shipped_file_restates_the_defaults_train_rl_trains_with(algo):
 
 
 def test_the_file_s_values_reach_the_agent():
-    entry = {"policy": "MlpPolicy", "learning_rate": 1e-3, "batch_size": 32, "train_freq": [2, "step"],
-             "policy_kwargs": "dict(net_arch=[32, 16], activation_fn=nn.Tanh)", "noise_type": "normal", "noise_std": 0.3}
+    entry = {
+        "policy": "MlpPolicy",
+        "learning_rate": 1e-3,
+        "batch_size": 32,
+        "train_freq": [2, "step"],
+        "policy_kwargs": "dict(net_arch=[32, 16], activation_fn=nn.Tanh)",
+        "noise_type": "normal",
+        "noise_std": 0.3,
+    }
     kwargs = algorithm_kwargs(entry, "sac")
     import torch
 
@@ -77,17 +91,30 @@ def test_the_file_s_values_reach_the_agent():
     assert float(m.action_noise._sigma[0]) == 0.3
 
 
-@pytest.mark.parametrize(("text", "expected"), [
-    ("dict(net_arch=[64, 64])", {"net_arch": [64, 64]}),
-    ("dict(net_arch=dict(pi=[8], vf=[4]), activation_fn=nn.ReLU, log_std_init=-1.5)",
-     {"net_arch": {"pi": [8], "vf": [4]}, "activation_fn": "nn.ReLU", "log_std_init": -1.5}),
-])
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("dict(net_arch=[64, 64])", {"net_arch": [64, 64]}),
+        (
+            "dict(net_arch=dict(pi=[8], vf=[4]), activation_fn=nn.ReLU, log_std_init=-1.5)",
+            {"net_arch": {"pi": [8], "vf": [4]}, "activation_fn": "nn.ReLU", "log_std_init": -1.5},
+        ),
+    ],
+)
 def test_policy_kwargs_are_parsed_not_evaluated(text, expected):
     assert policy_kwargs(text) == expected
 
 
-@pytest.mark.parametrize("text", ["__import__('os').system('touch pwned')", "dict(net_arch=open('x'))",
-                                  "dict(activation_fn=os.system)", "dict(**x)", "dict(net_arch=[64,"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "__import__('os').system('touch pwned')",
+        "dict(net_arch=open('x'))",
+        "dict(activation_fn=os.system)",
+        "dict(**x)",
+        "dict(net_arch=[64,",
+    ],
+)
 def test_policy_kwargs_that_would_run_code_are_refused(text, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(InvalidArgument, match="policy_kwargs"):
@@ -124,9 +151,14 @@ def test_a_bad_zoo_file_is_one_line_and_exit_2_with_no_folder(entry, algo, messa
     assert not out.exists()
 
 
-@pytest.mark.parametrize(("text", "message"), [("TWSBR-v0: [1, 2", "is not YAML"),
-                                               ("CartPole-v1: {policy: MlpPolicy}", "has no 'TWSBR-v0' entry"),
-                                               ("TWSBR-v0: 3", "must be a mapping")])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("TWSBR-v0: [1, 2", "is not YAML"),
+        ("CartPole-v1: {policy: MlpPolicy}", "has no 'TWSBR-v0' entry"),
+        ("TWSBR-v0: 3", "must be a mapping"),
+    ],
+)
 def test_a_file_that_is_not_a_zoo_entry_is_refused(text, message, tmp_path, capsys):
     path = tmp_path / "x.yml"
     path.write_text(text)
@@ -146,8 +178,10 @@ def test_sb3_s_own_refusal_of_a_value_leaves_no_folder(tmp_path, capsys):
 
 def test_the_file_sets_steps_envs_and_task_unless_an_option_says_otherwise(tmp_path, capsys):
     path = tmp_path / "small.yml"
-    path.write_text("TWSBR-v0:\n  n_timesteps: 256\n  n_envs: 2\n  n_steps: 64\n  batch_size: 32\n  n_epochs: 1\n"
-                    "  env_kwargs: {scenario: monte-carlo, reference: random}\n")
+    path.write_text(
+        "TWSBR-v0:\n  n_timesteps: 256\n  n_envs: 2\n  n_steps: 64\n  batch_size: 32\n  n_epochs: 1\n"
+        "  env_kwargs: {scenario: monte-carlo, reference: random}\n"
+    )
     base = ["train-rl", "--hyperparams", str(path), "--eval-episodes", "2", "--json"]
     assert main([*base, "--out", str(tmp_path / "a")]) == 0
     a = json.loads(capsys.readouterr().out)["settings"]
@@ -192,12 +226,36 @@ def test_rl_zoo3_trains_enjoys_and_records_an_agent_that_twsbr_judges(tmp_path):
     imageio = pytest.importorskip("imageio")
     from stable_baselines3 import PPO
 
-    conf = subprocess.run([sys.executable, "-m", "twsbr_gym.cli", "info", "--zoo", "ppo"], capture_output=True,
-                          text=True, check=True).stdout.strip()
+    conf = subprocess.run(
+        [sys.executable, "-m", "twsbr_gym.cli", "info", "--zoo", "ppo"], capture_output=True, text=True, check=True
+    ).stdout.strip()
     assert Path(conf) == hyperparams_file("ppo").resolve()
-    _run(["-m", "rl_zoo3.train", "--algo", "ppo", "--env", "TWSBR-v0", "--gym-packages", "twsbr_gym", "--conf-file", conf,
-          "-n", "2048", "--seed", "0", "--eval-freq", "-1", "-f", "logs", "--hyperparams", "n_envs:2", "n_steps:512"],
-         tmp_path)
+    _run(
+        [
+            "-m",
+            "rl_zoo3.train",
+            "--algo",
+            "ppo",
+            "--env",
+            "TWSBR-v0",
+            "--gym-packages",
+            "twsbr_gym",
+            "--conf-file",
+            conf,
+            "-n",
+            "2048",
+            "--seed",
+            "0",
+            "--eval-freq",
+            "-1",
+            "-f",
+            "logs",
+            "--hyperparams",
+            "n_envs:2",
+            "n_steps:512",
+        ],
+        tmp_path,
+    )
     run = tmp_path / "logs" / "ppo" / "TWSBR-v0_1"
     saved = yaml.unsafe_load((run / "TWSBR-v0" / "config.yml").read_text())
     assert dict(saved)["env_kwargs"] == {"scenario": "monte-carlo", "reference": "random"}
@@ -205,26 +263,115 @@ def test_rl_zoo3_trains_enjoys_and_records_an_agent_that_twsbr_judges(tmp_path):
     assert (model.n_steps, model.n_envs, model.batch_size, model.num_timesteps) == (512, 2, 64, 2048)
     episodes = sum(len(open(f).readlines()) - 2 for f in run.glob("*.monitor.csv"))
     assert episodes > 2048 / 1000  # Monte-Carlo episodes, most ended by a fall (an untrained agent)
-    enjoy = _run(["-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", "TWSBR-v0", "--gym-packages", "twsbr_gym",
-                  "-f", "logs", "--exp-id", "1", "-n", "300", "--no-render", "--deterministic"], tmp_path)
+    enjoy = _run(
+        [
+            "-m",
+            "rl_zoo3.enjoy",
+            "--algo",
+            "ppo",
+            "--env",
+            "TWSBR-v0",
+            "--gym-packages",
+            "twsbr_gym",
+            "-f",
+            "logs",
+            "--exp-id",
+            "1",
+            "-n",
+            "300",
+            "--no-render",
+            "--deterministic",
+        ],
+        tmp_path,
+    )
     assert "Mean reward" in enjoy.stdout
-    _run(["-m", "twsbr_gym.tuners.zoo", "record_video", "--algo", "ppo", "--env", "TWSBR-v0", "-f", "logs",
-          "--exp-id", "1", "-n", "120", "--deterministic", "-o", "videos"], tmp_path)
+    _run(
+        [
+            "-m",
+            "twsbr_gym.tuners.zoo",
+            "record_video",
+            "--algo",
+            "ppo",
+            "--env",
+            "TWSBR-v0",
+            "-f",
+            "logs",
+            "--exp-id",
+            "1",
+            "-n",
+            "120",
+            "--deterministic",
+            "-o",
+            "videos",
+        ],
+        tmp_path,
+    )
     [video] = list((tmp_path / "videos").glob("*.mp4"))
     frames = imageio.mimread(video, memtest=False)
     assert len(frames) >= 120 and frames[0].shape[2] == 3
 
-    sim = _run(["-m", "twsbr_gym.cli", "simulate", "--controller", "sb3", "--params", str(run / "TWSBR-v0.zip"),
-                "--out", "sim", "--json"], tmp_path)
+    sim = _run(
+        [
+            "-m",
+            "twsbr_gym.cli",
+            "simulate",
+            "--controller",
+            "sb3",
+            "--params",
+            str(run / "TWSBR-v0.zip"),
+            "--out",
+            "sim",
+            "--json",
+        ],
+        tmp_path,
+    )
     assert json.loads(sim.stdout)["metrics"]["ise"] == pytest.approx(_own_ise(model), rel=1e-9, abs=1e-12)
-    ev = _run(["-m", "twsbr_gym.cli", "evaluate", "--controller", "sb3", "--params", str(run / "TWSBR-v0.zip"),
-               "--monte-carlo", "20", "--chunk", "20", "--out", "ev", "--json"], tmp_path)
+    ev = _run(
+        [
+            "-m",
+            "twsbr_gym.cli",
+            "evaluate",
+            "--controller",
+            "sb3",
+            "--params",
+            str(run / "TWSBR-v0.zip"),
+            "--monte-carlo",
+            "20",
+            "--chunk",
+            "20",
+            "--out",
+            "ev",
+            "--json",
+        ],
+        tmp_path,
+    )
     [(label, row)] = json.loads(ev.stdout)["summary"]["policies"].items()
     assert label.startswith("PPO") and row["falls"] == round(row["fall_rate"] * 20)
 
     sac = hyperparams_file("sac").resolve()
-    _run(["-m", "rl_zoo3.train", "--algo", "sac", "--env", "TWSBR-v0", "--gym-packages", "twsbr_gym", "--conf-file",
-          str(sac), "-n", "500", "--seed", "0", "--eval-freq", "-1", "-f", "logs"], tmp_path)
+    _run(
+        [
+            "-m",
+            "rl_zoo3.train",
+            "--algo",
+            "sac",
+            "--env",
+            "TWSBR-v0",
+            "--gym-packages",
+            "twsbr_gym",
+            "--conf-file",
+            str(sac),
+            "-n",
+            "500",
+            "--seed",
+            "0",
+            "--eval-freq",
+            "-1",
+            "-f",
+            "logs",
+        ],
+        tmp_path,
+    )
     from stable_baselines3 import SAC
 
     agent = SAC.load(tmp_path / "logs" / "sac" / "TWSBR-v0_1" / "TWSBR-v0.zip", device="cpu")

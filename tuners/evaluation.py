@@ -35,12 +35,34 @@ from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollo
 from twsbr_gym.scenarios import PUSH_DURATION, Scenario, monte_carlo_scenario, monte_carlo_values
 from twsbr_gym.task import EnvConfig
 
-__all__ = ["BENCHMARK_STARTS", "benchmark_episodes", "succeeded", "evaluate_policy_batched", "EVAL_SEED",
-           "PolicyRef", "NOMINAL", "nominal_episodes", "nominal_ise", "split_nominal", "monte_carlo_tasks", "run_mc_task",
-           "run_mc_chunk", "summarize_mc", "draw_rows", "strip_timings",
-           "evaluation_draw_seeds", "training_draw_seeds", "PPO_ENV_SEED", "HELD_OUT_SEED",
-           "noise_seeds", "draws", "draw_values", "wilson_interval", "MAX_DRAWS",
-           "MAX_DRAW_SEED"]
+__all__ = [
+    "BENCHMARK_STARTS",
+    "benchmark_episodes",
+    "succeeded",
+    "evaluate_policy_batched",
+    "EVAL_SEED",
+    "PolicyRef",
+    "NOMINAL",
+    "nominal_episodes",
+    "nominal_ise",
+    "split_nominal",
+    "monte_carlo_tasks",
+    "run_mc_task",
+    "run_mc_chunk",
+    "summarize_mc",
+    "draw_rows",
+    "strip_timings",
+    "evaluation_draw_seeds",
+    "training_draw_seeds",
+    "PPO_ENV_SEED",
+    "HELD_OUT_SEED",
+    "noise_seeds",
+    "draws",
+    "draw_values",
+    "wilson_interval",
+    "MAX_DRAWS",
+    "MAX_DRAW_SEED",
+]
 
 BENCHMARK_STARTS = {"theta0=0.1": [0.0, 0.0, 0.1, 0.0], "rest": [0.0, 0.0, 0.0, 0.0]}
 """The benchmark episodes' start states ``[x, x_dot, theta, theta_dot]``."""
@@ -119,18 +141,22 @@ step from rest and from the same lean (a tuning that uses the lean shows as the 
 first and the last)."""
 
 
-def nominal_episodes(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
-                     max_voltage: float = 24.0) -> dict[str, dict[str, Any]]:
+def nominal_episodes(
+    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = 24.0
+) -> dict[str, dict[str, Any]]:
     """The four `NOMINAL` episodes' ``ise`` [m^2 s] (up to a fall) and whether each ``fell``, the
     policy's actions checked as on the suite (``checked`` False: taken as the env takes them, for
     the tuners' own laws)."""
     acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
     _, rows = benchmark_episodes(acting, max_voltage)
-    env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0},
-                           max_voltage=max_voltage)
+    env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0}, max_voltage=max_voltage)
     back = metrics.summarize(rollout(acting, env, options={"state": [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0]]}))
-    found = [(rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]), (rows["rest"]["ise"], rows["rest"]["fell"]),
-             (back["ise"][0], back["fell"][0]), (back["ise"][1], back["fell"][1])]
+    found = [
+        (rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]),
+        (rows["rest"]["ise"], rows["rest"]["fell"]),
+        (back["ise"][0], back["fell"][0]),
+        (back["ise"][1], back["fell"][1]),
+    ]
     return {name: {"ise": float(ise), "fell": bool(fell)} for name, (ise, fell) in zip(NOMINAL, found, strict=True)}
 
 
@@ -139,8 +165,9 @@ def split_nominal(episodes: dict[str, dict[str, Any]]) -> tuple[dict[str, float]
     return {k: e["ise"] for k, e in episodes.items()}, {k: e["fell"] for k, e in episodes.items()}
 
 
-def nominal_ise(policy: RolloutPolicy, label: str = "policy", checked: bool = True,
-                max_voltage: float = 24.0) -> dict[str, float]:
+def nominal_ise(
+    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = 24.0
+) -> dict[str, float]:
     """The ISEs [m^2 s] of the four `NOMINAL` episodes (`nominal_episodes`; an episode that fell
     counts up to its fall)."""
     return split_nominal(nominal_episodes(policy, label, checked, max_voltage))[0]
@@ -151,8 +178,9 @@ def succeeded(fell: Any, final_error: Any) -> bool:
     return bool(np.all(metrics.tracked(fell, final_error)))
 
 
-def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None,
-                            **env_kwargs: Any) -> dict[str, Any]:
+def evaluate_policy_batched(
+    policy: RolloutPolicy, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None, **env_kwargs: Any
+) -> dict[str, Any]:
     """Deterministic evaluation of any policy on ``episodes`` seeded starts of the start
     distribution, in one batched rollout: balance rate, track rate (`metrics.tracked`), ISE."""
     env = make_rollout_env(episodes, scenario=scenario, **env_kwargs)
@@ -161,11 +189,16 @@ def evaluate_policy_batched(policy: RolloutPolicy, episodes: int = 100, seed: in
     upright = ~m["fell"]
     track = metrics.tracked(m["fell"], m["final_error"])
     finite_ts = m["settling_time"][np.isfinite(m["settling_time"])]
-    return {"balance": float(upright.mean()), "track": float(track.mean()), "ise_mean": float(m["ise"].mean()),
-            "ise_upright_mean": float(m["ise"][upright].mean()) if upright.any() else None,
-            "ise_median": float(np.median(m["ise"])), "fall_rate": float(m["fell"].mean()),
-            "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
-            "episodes": episodes}
+    return {
+        "balance": float(upright.mean()),
+        "track": float(track.mean()),
+        "ise_mean": float(m["ise"].mean()),
+        "ise_upright_mean": float(m["ise"][upright].mean()) if upright.any() else None,
+        "ise_median": float(np.median(m["ise"])),
+        "fall_rate": float(m["fell"].mean()),
+        "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
+        "episodes": episodes,
+    }
 
 
 # ----------------------------------------------------------------------------- Monte-Carlo robustness
@@ -190,8 +223,12 @@ class PolicyRef:
         return self.spec.build(self.params, max_voltage=max_voltage)
 
     def to_dict(self) -> dict[str, Any]:
-        data = {"label": self.label, "spec": self.spec.to_dict() if self.spec else None,
-                "params": list(self.params) if self.params is not None else None, "model": self.model}
+        data = {
+            "label": self.label,
+            "spec": self.spec.to_dict() if self.spec else None,
+            "params": list(self.params) if self.params is not None else None,
+            "model": self.model,
+        }
         return {**data, "law": self.law, "sha256": self.sha256} if self.law is not None else data
 
     @classmethod
@@ -205,8 +242,16 @@ def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) 
     """``n`` evaluation draws of ``seed`` in chunks of ``chunk``, every policy on every draw; each
     task a JSON-able dict whose id is its identity."""
     evaluation_draw_seeds(seed, n)  # refuses a seed or a count out of range
-    return [{"id": f"mc-{seed}-{start:07d}", "policies": [p.to_dict() for p in policies], "seed": seed,
-             "start": start, "count": min(chunk, n - start)} for start in range(0, n, chunk)]
+    return [
+        {
+            "id": f"mc-{seed}-{start:07d}",
+            "policies": [p.to_dict() for p in policies],
+            "seed": seed,
+            "start": start,
+            "count": min(chunk, n - start),
+        }
+        for start in range(0, n, chunk)
+    ]
 
 
 def _floor(scenario: Scenario, max_voltage: float) -> dict[str, Any]:
@@ -219,8 +264,13 @@ def _floor(scenario: Scenario, max_voltage: float) -> dict[str, Any]:
     plant = PlantConstants(*(float(v[0]) for v in episode.plant))
     mode = mode_of(plant, float(episode.heights[0, 0]))
     limit = mode_push_limit(max_voltage, PUSH_DURATION, mode)
-    return {"limit": limit, "causal": causal_push_limit(limit, mode[0], config.dt), "mode": mode,
-            "w": mode_vector(linearization(plant)[0])[1], "dt": config.dt}
+    return {
+        "limit": limit,
+        "causal": causal_push_limit(limit, mode[0], config.dt),
+        "mode": mode,
+        "w": mode_vector(linearization(plant)[0])[1],
+        "dt": config.dt,
+    }
 
 
 FLOOR_BANDS = (0.0, 0.5, 0.75, 0.9, 1.0, math.inf)
@@ -236,8 +286,7 @@ def _onset(tr: Trajectory, j: int, push_time: float, push: float, floor: dict[st
     if tr.steps[j] <= k0:
         return None
     s = np.array([tr.x[k0, j], tr.x_dot[k0, j], tr.theta[k0, j], tr.theta_dot[k0, j]])
-    return recoverable(float(floor["w"] @ s), float(tr.voltage[k0, j]), push, floor["mode"], 24.0,
-                       active.size * dt, dt)
+    return recoverable(float(floor["w"] @ s), float(tr.voltage[k0, j]), push, floor["mode"], 24.0, active.size * dt, dt)
 
 
 def run_mc_task(task: dict[str, Any]) -> dict[str, Any]:
@@ -258,8 +307,7 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     seeds = evaluation_draw_seeds(seed, count, start)
     values = [draw_values(d) for d in seeds]
     chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
-    checked = [CheckedPolicy(label, action_function(p, label), list(range(start, start + count)))
-               for label, p in policies]
+    checked = [CheckedPolicy(label, action_function(p, label), list(range(start, start + count))) for label, p in policies]
     policy = Stacked([(p, count) for p in checked])
     env = make_rollout_env(count * len(policies), scenario=chunk, common_random_numbers=count)
     tr = rollout(policy, env, seed=noise_seeds(seeds) * len(policies))
@@ -268,20 +316,32 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     out = {}
     for j, (label, _) in enumerate(policies):
         sl = slice(j * count, (j + 1) * count)
-        out[label] = {"fell": m["fell"][sl].tolist(), "fall_time": m["fall_time"][sl].tolist(),
-                      "ise": m["ise"][sl].tolist(), "final_error": m["final_error"][sl].tolist(),
-                      "recoverable_at_onset": [_onset(tr, j * count + k, v["push_time"], v["push"], f)
-                                               for k, (v, f) in enumerate(zip(values, floors, strict=True))]}
-    rows = [{"draw": start + k, "draw_seed": d, **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
-             **{f"factor_{name}": f for name, f in v["factors"].items()}, "push_limit": fl["limit"],
-             "push_limit_causal": fl["causal"]}
-            for k, (d, v, fl) in enumerate(zip(seeds, values, floors, strict=True))]
+        out[label] = {
+            "fell": m["fell"][sl].tolist(),
+            "fall_time": m["fall_time"][sl].tolist(),
+            "ise": m["ise"][sl].tolist(),
+            "final_error": m["final_error"][sl].tolist(),
+            "recoverable_at_onset": [
+                _onset(tr, j * count + k, v["push_time"], v["push"], f)
+                for k, (v, f) in enumerate(zip(values, floors, strict=True))
+            ],
+        }
+    rows = [
+        {
+            "draw": start + k,
+            "draw_seed": d,
+            **{k2: v2 for k2, v2 in v.items() if k2 != "factors"},
+            **{f"factor_{name}": f for name, f in v["factors"].items()},
+            "push_limit": fl["limit"],
+            "push_limit_causal": fl["causal"],
+        }
+        for k, (d, v, fl) in enumerate(zip(seeds, values, floors, strict=True))
+    ]
     for r in rows:
         r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
         r["beyond_causal_floor"] = abs(r["push"]) >= r["push_limit_causal"]
         r["push_fraction"] = abs(r["push"]) / r["push_limit"]
-    timing = {label: {"seconds": c.seconds, "env_steps": c.env_steps} for (label, _), c in zip(policies, checked,
-                                                                                                strict=True)}
+    timing = {label: {"seconds": c.seconds, "env_steps": c.env_steps} for (label, _), c in zip(policies, checked, strict=True)}
     return {"draws": rows, "policies": out, "timing": timing}
 
 
@@ -316,29 +376,40 @@ def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[st
     fraction = np.array([r["push_fraction"] for r in rows])
     band = np.searchsorted(FLOOR_BANDS, fraction, side="right") - 1
     n = beyond.size
-    out: dict[str, Any] = {"draws": n, "floor": float(beyond.mean()), "floor_draws": int(beyond.sum()),
-                           "floor_causal": float(causal.mean()), "floor_causal_draws": int(causal.sum()),
-                           "bands": [_band_name(b) for b in range(len(FLOOR_BANDS) - 1)],
-                           "band_draws": np.bincount(band, minlength=len(FLOOR_BANDS) - 1).tolist(), "policies": {}}
+    out: dict[str, Any] = {
+        "draws": n,
+        "floor": float(beyond.mean()),
+        "floor_draws": int(beyond.sum()),
+        "floor_causal": float(causal.mean()),
+        "floor_causal_draws": int(causal.sum()),
+        "bands": [_band_name(b) for b in range(len(FLOOR_BANDS) - 1)],
+        "band_draws": np.bincount(band, minlength=len(FLOOR_BANDS) - 1).tolist(),
+        "policies": {},
+    }
     for label in results[0]["policies"]:
-        col = {k: np.concatenate([np.asarray(res["policies"][label][k], dtype=float) for res in results])
-               for k in ("fell", "ise", "final_error", "fall_time")}
+        col = {
+            k: np.concatenate([np.asarray(res["policies"][label][k], dtype=float) for res in results])
+            for k in ("fell", "ise", "final_error", "fall_time")
+        }
         fell = col["fell"].astype(bool)
         k = int(fell.sum())
         low, high = wilson_interval(k, n)
         survivable = ~beyond
         onset = [v for res in results for v in res["policies"][label].get("recoverable_at_onset", [])]
         out["policies"][label] = {
-            "fall_rate": k / n, "fall_rate_ci95": [low, high], "falls": k,
+            "fall_rate": k / n,
+            "fall_rate_ci95": [low, high],
+            "falls": k,
             "fall_rate_survivable": float(fell[survivable].mean()) if survivable.any() else math.nan,
             "fall_rate_causal_survivable": float(fell[~causal].mean()) if (~causal).any() else math.nan,
             "band_falls": np.bincount(band[fell], minlength=len(FLOOR_BANDS) - 1).tolist(),
             "falls_recoverable_at_onset": sum(1 for f, r in zip(fell, onset, strict=False) if f and r),
             "track_rate": float(np.mean(metrics.tracked(fell, col["final_error"]))),
-            "ise_upright": _quartiles(col["ise"][~fell]), "upright": int((~fell).sum())}
+            "ise_upright": _quartiles(col["ise"][~fell]),
+            "upright": int((~fell).sum()),
+        }
         if timing:
-            out["policies"][label]["seconds_per_step"] = _seconds_per_step([res.get("timing", {}).get(label)
-                                                                            for res in results])
+            out["policies"][label]["seconds_per_step"] = _seconds_per_step([res.get("timing", {}).get(label) for res in results])
     return out
 
 
@@ -361,7 +432,15 @@ def draw_rows(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for res in results:
         for label, col in res["policies"].items():
             for k, draw in enumerate(res["draws"]):
-                rows.append({**draw, "policy": label, "fell": bool(col["fell"][k]), "fall_time": col["fall_time"][k],
-                             "ise": col["ise"][k], "final_error": col["final_error"][k],
-                             "recoverable_at_onset": col["recoverable_at_onset"][k]})
+                rows.append(
+                    {
+                        **draw,
+                        "policy": label,
+                        "fell": bool(col["fell"][k]),
+                        "fall_time": col["fall_time"][k],
+                        "ise": col["ise"][k],
+                        "final_error": col["final_error"][k],
+                        "recoverable_at_onset": col["recoverable_at_onset"][k],
+                    }
+                )
     return rows

@@ -142,14 +142,20 @@ class TrainingSettings:
         if self.mirror is True and self.algo != "ppo":
             raise InvalidArgument("mirror", f"the mirror policy is an actor-critic of PPO's; not for {self.algo}")
         if self.eval_every is None:  # ten evaluations over the budget (at most one per rollout: after its update)
-            self.eval_every = max(self.n_envs, self.steps // 10 // self.n_envs * self.n_envs) \
-                if isinstance(self.timesteps, int) and isinstance(self.n_envs, int) and self.n_envs > 0 else 0
+            self.eval_every = (
+                max(self.n_envs, self.steps // 10 // self.n_envs * self.n_envs)
+                if isinstance(self.timesteps, int) and isinstance(self.n_envs, int) and self.n_envs > 0
+                else 0
+            )
         for name in ("timesteps", "n_envs", "eval_every", "eval_episodes"):
             v = getattr(self, name)
             least = 0 if name == "timesteps" and self.init_model is not None else 1  # 0: evaluate (or convert) only
             if isinstance(v, bool) or not isinstance(v, int) or v < least:
-                raise InvalidArgument(name, f"must be an integer >= {least}, got {v!r}"
-                                      + (" (0 is allowed with init_model)" if name == "timesteps" else ""))
+                raise InvalidArgument(
+                    name,
+                    f"must be an integer >= {least}, got {v!r}"
+                    + (" (0 is allowed with init_model)" if name == "timesteps" else ""),
+                )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
             raise InvalidArgument("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
         if not isinstance(self.mirror, bool):
@@ -157,25 +163,35 @@ class TrainingSettings:
         if self.observation not in OBSERVATIONS:
             raise InvalidArgument("observation", f"unknown value {self.observation!r}; allowed: {', '.join(OBSERVATIONS)}")
         if self.mirror and self.observation == "relative":
-            raise InvalidArgument("mirror", "the mirror policy's sign reads the absolute x_ref: it is not translation "
-                                            "invariant, so it does not go with the relative observation")
+            raise InvalidArgument(
+                "mirror",
+                "the mirror policy's sign reads the absolute x_ref: it is not translation "
+                "invariant, so it does not go with the relative observation",
+            )
         if self.device not in ("cpu", "cuda", "auto"):
             raise InvalidArgument("device", f"unknown value {self.device!r}; allowed: cpu, cuda, auto")
         if self.device == "cuda":
             import torch
 
             if not torch.cuda.is_available():  # torch would train on the CPU and the run would record cuda
-                raise InvalidArgument("device", f"cuda is not available here (torch {torch.__version__} sees no CUDA "
-                                                "device); use cpu, or auto to take a GPU where there is one")
+                raise InvalidArgument(
+                    "device",
+                    f"cuda is not available here (torch {torch.__version__} sees no CUDA "
+                    "device); use cpu, or auto to take a GPU where there is one",
+                )
         if self.init_model is not None:
             digest = _file_digest(self.init_model)
             if self.init_model_sha256 not in (None, digest):
-                raise InvalidArgument("init_model", f"{self.init_model} is not the file this run started from "
-                                                    f"(sha256 {digest[:12]}..., expected {self.init_model_sha256[:12]}...)")
+                raise InvalidArgument(
+                    "init_model",
+                    f"{self.init_model} is not the file this run started from "
+                    f"(sha256 {digest[:12]}..., expected {self.init_model_sha256[:12]}...)",
+                )
             self.init_model_sha256 = digest
         if self.timesteps > MAX_TIMESTEPS:
-            raise InvalidArgument("timesteps", f"at most {MAX_TIMESTEPS:,} (about a week at 1,300 env-steps/s), "
-                                               f"got {self.timesteps:,}")
+            raise InvalidArgument(
+                "timesteps", f"at most {MAX_TIMESTEPS:,} (about a week at 1,300 env-steps/s), got {self.timesteps:,}"
+            )
         if self.n_envs > MAX_ENVS:
             raise InvalidArgument("n_envs", f"at most {MAX_ENVS} sub-envs, got {self.n_envs}")
         if self.scenario is not None:
@@ -186,15 +202,20 @@ class TrainingSettings:
             raise InvalidArgument("reference", str(exc)) from None
         self._check_buffer()
         if not self.off_policy and self.checkpoint_every is not None:
-            raise InvalidArgument("checkpoint_every", f"PPO checkpoints after every rollout; the option is SAC's and "
-                                                      f"TD3's (got {self.checkpoint_every!r})")
+            raise InvalidArgument(
+                "checkpoint_every",
+                f"PPO checkpoints after every rollout; the option is SAC's and TD3's (got {self.checkpoint_every!r})",
+            )
         c = self.checkpoint_every
         if self.off_policy and (isinstance(c, bool) or not isinstance(c, int) or c < 1 or c % self.n_envs):
             raise InvalidArgument("checkpoint_every", f"must be a positive multiple of n_envs ({self.n_envs}), got {c!r}")
         if self.voltage_limit is not None:
             limits = list(self.voltage_limit)
-            if len(limits) != 2 or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in limits) \
-                    or not 0 < limits[0] <= limits[1] < float("inf"):
+            if (
+                len(limits) != 2
+                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in limits)
+                or not 0 < limits[0] <= limits[1] < float("inf")
+            ):
                 raise InvalidArgument("voltage_limit", f"must be LOW,HIGH with 0 < LOW <= HIGH [V], got {self.voltage_limit!r}")
             self.voltage_limit = [float(v) for v in limits]
 
@@ -212,9 +233,11 @@ class TrainingSettings:
             raise InvalidArgument("buffer_size", f"must be an integer in [n_envs ({self.n_envs}), {MAX_BUFFER:,}], got {v!r}")
         from twsbr_gym.limits import require_memory
 
-        require_memory(CHECKPOINT_COPIES * v * TRANSITION_BYTES, "buffer_size",
-                       f"a replay buffer of {v:,} transitions (with the copies a checkpoint makes)")
-
+        require_memory(
+            CHECKPOINT_COPIES * v * TRANSITION_BYTES,
+            "buffer_size",
+            f"a replay buffer of {v:,} transitions (with the copies a checkpoint makes)",
+        )
 
 
 OBSERVATIONS = ("absolute", "relative")
@@ -292,13 +315,11 @@ def load_checkpoint(folder: str | Path) -> dict[str, Any]:
     raw = read_input(path, "training checkpoint", max_bytes=MAX_CHECKPOINT_BYTES)
     head, _, data = raw.partition(b"\n")
     if head.startswith(b"twsbr-ppo-checkpoint sha256:"):
-        raise ValueError(f"{path}: a PPO checkpoint of an earlier twsbr-gym (before train-rl); resume it with "
-                         "that version")
+        raise ValueError(f"{path}: a PPO checkpoint of an earlier twsbr-gym (before train-rl); resume it with that version")
     if not head.startswith(CHECKPOINT_MAGIC):
         raise ValueError(f"{path}: not a twsbr training checkpoint (no digest header)")
-    if head[len(CHECKPOINT_MAGIC):].decode("ascii", "replace") != hashlib.sha256(data).hexdigest():
-        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); "
-                         "it cannot be resumed")
+    if head[len(CHECKPOINT_MAGIC) :].decode("ascii", "replace") != hashlib.sha256(data).hexdigest():
+        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); it cannot be resumed")
     try:
         state = pickle.loads(data)
     except Exception as exc:  # truncated or foreign bytes raise many kinds
@@ -318,9 +339,12 @@ def _new_model(settings: TrainingSettings, env: Any) -> Any:
     """A fresh SB3 model of ``settings.algo`` on ``env`` (SB3's defaults, see the module)."""
     from twsbr_gym.controllers.relative import RelativeFeatures
 
-    kwargs: dict[str, Any] = {"seed": settings.seed, "device": settings.device, "verbose": 0,
-                              "policy_kwargs": {"features_extractor_class": RelativeFeatures}
-                              if settings.observation == "relative" else None}
+    kwargs: dict[str, Any] = {
+        "seed": settings.seed,
+        "device": settings.device,
+        "verbose": 0,
+        "policy_kwargs": {"features_extractor_class": RelativeFeatures} if settings.observation == "relative" else None,
+    }
     policy = "MlpPolicy"
     if settings.mirror:
         from twsbr_gym.controllers.mirror_policy import MirrorPolicy
@@ -344,8 +368,11 @@ def _new_model(settings: TrainingSettings, env: Any) -> Any:
     except (TypeError, ValueError, AssertionError) as exc:  # SB3's own checks of the file's values
         if settings.hyperparams is None:
             raise
-        raise InvalidArgument("hyperparams", f"SB3's {settings.algo.upper()} refused the file's values: "
-                                             f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise InvalidArgument(
+            "hyperparams",
+            f"SB3's {settings.algo.upper()} refused the file's values: "
+            f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+        ) from None
 
 
 TD3_NOISE = 0.1
@@ -360,17 +387,22 @@ def _start_weights(model: Any, settings: TrainingSettings) -> None:
     try:
         start_from = _algorithm_class(settings.algo).load(settings.init_model, device=settings.device)
     except Exception as exc:  # SB3 raises many kinds for a file that is not its model
-        raise InvalidArgument("init_model", f"{settings.init_model} is not an SB3 {name} model.zip "
-                                            f"({type(exc).__name__})") from None
+        raise InvalidArgument(
+            "init_model", f"{settings.init_model} is not an SB3 {name} model.zip ({type(exc).__name__})"
+        ) from None
     if is_relative(start_from) != (settings.observation == "relative"):
-        raise InvalidArgument("init_model", f"{settings.init_model} reads the "
-                                            f"{'relative' if is_relative(start_from) else 'absolute'} "
-                                            f"observation; this run trains on the {settings.observation} one")
+        raise InvalidArgument(
+            "init_model",
+            f"{settings.init_model} reads the "
+            f"{'relative' if is_relative(start_from) else 'absolute'} "
+            f"observation; this run trains on the {settings.observation} one",
+        )
     model.policy.load_state_dict(start_from.policy.state_dict())
 
 
-def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], None] = print,
-                progress_bar: bool = True, resume: bool = False) -> dict[str, Any]:
+def train_agent(
+    settings: TrainingSettings, folder: Path, log: Callable[[str], None] = print, progress_bar: bool = True, resume: bool = False
+) -> dict[str, Any]:
     """Train, evaluate periodically, keep the best model; write ``model.zip``, ``result.json``
     data (returned) and ``learning.png``; checkpoint every segment (``resume=True`` continues from
     ``folder/checkpoint.pkl``, whose settings must equal ``settings``)."""
@@ -434,14 +466,20 @@ def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], N
                 return  # nothing new since the last checkpoint (or the start), or inside a segment
             self._evaluate()  # after an update: the first rollout's evaluation would judge the untrained policy
             self.saved_at = m.num_timesteps
-            state = {"format": CHECKPOINT_FORMAT, "settings": asdict(settings), "model": model_bytes(),
-                     "env": pickle.dumps(m.get_env()), "algorithm": algorithm_state(m),
-                     "replay_buffer": replay_state(m.replay_buffer) if settings.off_policy else None,
-                     "action_space_rng": m.action_space.np_random.bit_generator.state,  # SAC/TD3's warm-up actions
-                     "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                             "python": random.getstate()},
-                     "curve": curve, "best": best, "next_eval": next_eval,
-                     "seconds": time.perf_counter() - start}
+            state = {
+                "format": CHECKPOINT_FORMAT,
+                "settings": asdict(settings),
+                "model": model_bytes(),
+                "env": pickle.dumps(m.get_env()),
+                "algorithm": algorithm_state(m),
+                "replay_buffer": replay_state(m.replay_buffer) if settings.off_policy else None,
+                "action_space_rng": m.action_space.np_random.bit_generator.state,  # SAC/TD3's warm-up actions
+                "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
+                "curve": curve,
+                "best": best,
+                "next_eval": next_eval,
+                "seconds": time.perf_counter() - start,
+            }
             body = pickle.dumps(state)
             atomic_write(folder / CHECKPOINT, CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
 
@@ -460,18 +498,19 @@ def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], N
             if _better(ev, best, settings.randomised):
                 best = ev
                 atomic_write(folder / "model.zip", model_bytes())
-            log(f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
+            log(
+                f"{ev['timesteps']:>9} steps: balance {ev['balance']:.2f}, track {ev['track']:.2f}, "
                 f"fall rate {ev['fall_rate']:.3f}, ISE of the upright "
                 f"{'-' if ev['ise_upright_mean'] is None else format(ev['ise_upright_mean'], '.3f')}"
-                + (f", score {ev['score']:.3f}" if "score" in ev else ""))
+                + (f", score {ev['score']:.3f}" if "score" in ev else "")
+            )
 
         def _on_step(self) -> bool:
             return True
 
     remaining = settings.steps - model.num_timesteps  # the progress bar's total is what runs
     if remaining > 0:
-        model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar,
-                    reset_num_timesteps=not resume)
+        model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar, reset_num_timesteps=not resume)
     seconds = time.perf_counter() - start
     final = evaluate_during_training(SB3Policy(model), settings)
     final["timesteps"] = int(model.num_timesteps)
@@ -483,10 +522,19 @@ def train_agent(settings: TrainingSettings, folder: Path, log: Callable[[str], N
         atomic_write(folder / "model.zip", model_bytes())
     _learning_figure(curve, folder / "learning.png", settings.algo.upper())
     command = "train-ppo" if settings.algo == "ppo" else "train-rl"
-    return {"command": command, "algo": settings.algo, "settings": asdict(settings), "best": best, "final": final,
-            "curve": curve, "seconds": seconds, "env_steps_per_second": model.num_timesteps / seconds,
-            "device_used": str(model.device), "resumed": resume,
-            "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT}}
+    return {
+        "command": command,
+        "algo": settings.algo,
+        "settings": asdict(settings),
+        "best": best,
+        "final": final,
+        "curve": curve,
+        "seconds": seconds,
+        "env_steps_per_second": model.num_timesteps / seconds,
+        "device_used": str(model.device),
+        "resumed": resume,
+        "files": {"model": "model.zip", "learning": "learning.png", "checkpoint": CHECKPOINT},
+    }
 
 
 def _without_seconds(ev: dict[str, Any]) -> dict[str, Any]:

@@ -85,26 +85,37 @@ class SuiteResult:
     policies: dict[str, PolicyResult]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"schema_version": 1, "kind": "twsbr-suite", "draws": self.draws, "seed": self.seed,
-                "floor": self.floor, "floor_causal": self.floor_causal, "bands": self.bands,
-                "band_draws": self.band_draws, "policies": {k: asdict(v) for k, v in self.policies.items()}}
+        return {
+            "schema_version": 1,
+            "kind": "twsbr-suite",
+            "draws": self.draws,
+            "seed": self.seed,
+            "floor": self.floor,
+            "floor_causal": self.floor_causal,
+            "bands": self.bands,
+            "band_draws": self.band_draws,
+            "policies": {k: asdict(v) for k, v in self.policies.items()},
+        }
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=1, allow_nan=False, default=_none_for_nan) + "\n"
 
     def table(self) -> str:
         """A plain table: how often each falls beside how well it tracks."""
-        lines = [f"{self.draws} draws of seed {self.seed}; floor {self.floor:.3f}, causal {self.floor_causal:.3f} "
-                 "(beyond any controller); ISE of the 1 m steps from theta0 = 0.1",
-                 f"{'policy':16s} {'falls':>6s} {'95 % CI':>13s} {'survivable':>10s} {'ISE upright':>11s} {'+1 m':>7s}"
-                 f" {'-1 m':>7s}"]
+        lines = [
+            f"{self.draws} draws of seed {self.seed}; floor {self.floor:.3f}, causal {self.floor_causal:.3f} "
+            "(beyond any controller); ISE of the 1 m steps from theta0 = 0.1",
+            f"{'policy':16s} {'falls':>6s} {'95 % CI':>13s} {'survivable':>10s} {'ISE upright':>11s} {'+1 m':>7s} {'-1 m':>7s}",
+        ]
         for label, p in self.policies.items():
             lo, hi = p.fall_rate_ci95
             ise = p.ise_upright["median"]
             ci = f"{lo:.3f}-{hi:.3f}"
-            lines.append(f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} "
-                         f"{ise if ise is not None else float('nan'):11.4f} {_nominal(p, NOMINAL[0])} "
-                         f"{_nominal(p, NOMINAL[3])}")
+            lines.append(
+                f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} "
+                f"{ise if ise is not None else float('nan'):11.4f} {_nominal(p, NOMINAL[0])} "
+                f"{_nominal(p, NOMINAL[3])}"
+            )
         return "\n".join(lines)
 
 
@@ -117,8 +128,7 @@ def _none_for_nan(value: Any) -> Any:
     return None
 
 
-def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed: int = 0,
-             chunk: int = 250) -> SuiteResult:
+def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed: int = 0, chunk: int = 250) -> SuiteResult:
     """Every policy on draws ``0 .. draws - 1`` of evaluation seed ``seed`` (in chunks of
     ``chunk`` draws, one batched rollout each) and on the `NOMINAL` episodes."""
     named = dict(policies) if isinstance(policies, Mapping) else {_label(p, i): p for i, p in enumerate(policies)}
@@ -128,28 +138,50 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
     built = {label: as_policy(p, label) for label, p in named.items()}
     nominal = {label: split_nominal(nominal_episodes(p, label)) for label, p in built.items()}  # first: a policy
     # that cannot act is refused before any draw
-    results = [run_mc_chunk(list(built.items()), seed, start, min(chunk, draws - start))
-               for start in range(0, draws, chunk)]
+    results = [run_mc_chunk(list(built.items()), seed, start, min(chunk, draws - start)) for start in range(0, draws, chunk)]
     summary = summarize_mc(results, timing=True)
-    out = {label: policy_result(label, summary["policies"][label], nominal[label][0], results, nominal[label][1])
-           for label in built}
-    return SuiteResult(draws, seed, summary["floor"], summary["floor_causal"], summary["bands"], summary["band_draws"],
-                       out)
+    out = {
+        label: policy_result(label, summary["policies"][label], nominal[label][0], results, nominal[label][1]) for label in built
+    }
+    return SuiteResult(draws, seed, summary["floor"], summary["floor_causal"], summary["bands"], summary["band_draws"], out)
 
 
-def policy_result(label: str, summary: dict[str, Any], nominal: dict[str, float],
-                  results: list[dict[str, Any]], nominal_fell: dict[str, bool] | None = None) -> PolicyResult:
+def policy_result(
+    label: str,
+    summary: dict[str, Any],
+    nominal: dict[str, float],
+    results: list[dict[str, Any]],
+    nominal_fell: dict[str, bool] | None = None,
+) -> PolicyResult:
     """One policy's `PolicyResult` from its entry of
     [`twsbr_gym.tuners.evaluation.summarize_mc`][twsbr_gym.tuners.evaluation.summarize_mc] (with timing), its
     nominal ISEs and the chunks' results (``twsbr evaluate`` builds its own the same way)."""
-    rows = [{**d, "fell": bool(res["policies"][label]["fell"][k]), "ise": res["policies"][label]["ise"][k],
-             "recoverable_at_onset": res["policies"][label]["recoverable_at_onset"][k]}
-            for res in results for k, d in enumerate(res["draws"])]
+    rows = [
+        {
+            **d,
+            "fell": bool(res["policies"][label]["fell"][k]),
+            "ise": res["policies"][label]["ise"][k],
+            "recoverable_at_onset": res["policies"][label]["recoverable_at_onset"][k],
+        }
+        for res in results
+        for k, d in enumerate(res["draws"])
+    ]
     per_step = summary.get("seconds_per_step")
-    return PolicyResult(label, summary["falls"], summary["fall_rate"], summary["fall_rate_ci95"],
-                        summary["fall_rate_survivable"], summary["fall_rate_causal_survivable"], summary["band_falls"],
-                        summary["falls_recoverable_at_onset"], summary["ise_upright"], nominal,
-                        math.nan if per_step is None else per_step, rows, dict(nominal_fell or {}))
+    return PolicyResult(
+        label,
+        summary["falls"],
+        summary["fall_rate"],
+        summary["fall_rate_ci95"],
+        summary["fall_rate_survivable"],
+        summary["fall_rate_causal_survivable"],
+        summary["band_falls"],
+        summary["falls_recoverable_at_onset"],
+        summary["ise_upright"],
+        nominal,
+        math.nan if per_step is None else per_step,
+        rows,
+        dict(nominal_fell or {}),
+    )
 
 
 def _label(policy: Any, i: int) -> str:

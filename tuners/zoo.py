@@ -44,8 +44,16 @@ ENV_ID = "TWSBR-v0"
 FOLDER = Path(__file__).with_name("hyperparams")
 ZOO_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "policy", "normalize", "policy_kwargs", "noise_type", "noise_std")
 """rl-zoo3's keys the project's loop reads itself (the rest go to the SB3 constructor)."""
-ZOO_ONLY = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "monitor_kwargs", "replay_buffer_class",
-            "replay_buffer_kwargs", "normalize_kwargs")
+ZOO_ONLY = (
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "callback",
+    "monitor_kwargs",
+    "replay_buffer_class",
+    "replay_buffer_kwargs",
+    "normalize_kwargs",
+)
 """rl-zoo3's keys that only rl-zoo3 runs (wrappers, callbacks, custom buffers)."""
 SET_BY_RUN = ("env", "policy", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model", "action_noise")
 """Constructor arguments the loop sets from its own options."""
@@ -67,8 +75,9 @@ def read_hyperparams(path: str | Path, algo: str) -> dict[str, Any]:
     try:
         import yaml
     except ImportError:
-        raise InvalidArgument("hyperparams", "reading an rl-zoo3 file needs PyYAML: pip install -c constraints.txt "
-                                             "-e '.[zoo]'") from None
+        raise InvalidArgument(
+            "hyperparams", "reading an rl-zoo3 file needs PyYAML: pip install -c constraints.txt -e '.[zoo]'"
+        ) from None
     from twsbr_gym.inputs import read_text
 
     try:
@@ -82,8 +91,10 @@ def read_hyperparams(path: str | Path, algo: str) -> dict[str, Any]:
     except RecursionError:
         raise InvalidArgument("hyperparams", f"{path} nests too deeply for a hyperparameter file") from None
     if not isinstance(data, dict) or ENV_ID not in data:
-        raise InvalidArgument("hyperparams", f"{path} has no {ENV_ID!r} entry (rl-zoo3's format: "
-                                             f"{ENV_ID}: {{n_timesteps: ..., policy: MlpPolicy, ...}})")
+        raise InvalidArgument(
+            "hyperparams",
+            f"{path} has no {ENV_ID!r} entry (rl-zoo3's format: {ENV_ID}: {{n_timesteps: ..., policy: MlpPolicy, ...}})",
+        )
     entry = data[ENV_ID]
     check_entry(entry, algo, where=f"{path}: ")
     return entry
@@ -102,35 +113,47 @@ def check_entry(entry: Any, algo: str, where: str = "") -> None:
     if algo not in ALGORITHMS:
         raise InvalidArgument.unknown("algo", algo, ALGORITHMS)
     if not isinstance(entry, dict) or not all(isinstance(k, str) for k in entry):
-        raise InvalidArgument("hyperparams", f"{where}the {ENV_ID} entry must be a mapping of names to values, "
-                                             f"got {entry!r}")
+        raise InvalidArgument("hyperparams", f"{where}the {ENV_ID} entry must be a mapping of names to values, got {entry!r}")
     arguments = _constructor_arguments(algo)
     for key, value in entry.items():
         if key in ZOO_ONLY:
-            raise InvalidArgument("hyperparams", f"{where}{key!r} is rl-zoo3's own (run it with python -m "
-                                                 f"rl_zoo3.train); twsbr train-rl does not take it")
+            raise InvalidArgument(
+                "hyperparams",
+                f"{where}{key!r} is rl-zoo3's own (run it with python -m rl_zoo3.train); twsbr train-rl does not take it",
+            )
         if key not in ZOO_KEYS and key not in arguments:
-            raise InvalidArgument("hyperparams", f"{where}unknown key {key!r} for {algo}; allowed: "
-                                                 f"{', '.join(sorted({*ZOO_KEYS, *arguments}))}")
+            raise InvalidArgument(
+                "hyperparams", f"{where}unknown key {key!r} for {algo}; allowed: {', '.join(sorted({*ZOO_KEYS, *arguments}))}"
+            )
         if key in SCHEDULED and isinstance(value, str):
-            raise InvalidArgument("hyperparams", f"{where}{key}: {value!r} is an rl-zoo3 schedule; twsbr train-rl "
-                                                 "takes a number")
-        if key in ("n_timesteps", "n_envs") and (isinstance(value, bool) or not isinstance(value, int | float)
-                                                 or value != int(value) or value < 1):
+            raise InvalidArgument("hyperparams", f"{where}{key}: {value!r} is an rl-zoo3 schedule; twsbr train-rl takes a number")
+        if key in ("n_timesteps", "n_envs") and (
+            isinstance(value, bool) or not isinstance(value, int | float) or value != int(value) or value < 1
+        ):
             raise InvalidArgument("hyperparams", f"{where}{key}: must be a positive whole number, got {value!r}")
     if entry.get("policy", "MlpPolicy") != "MlpPolicy":
-        raise InvalidArgument("hyperparams", f"{where}policy: twsbr train-rl trains MlpPolicy (--mirror for the "
-                                             f"mirror policy), got {entry['policy']!r}")
+        raise InvalidArgument(
+            "hyperparams",
+            f"{where}policy: twsbr train-rl trains MlpPolicy (--mirror for the mirror policy), got {entry['policy']!r}",
+        )
     if entry.get("normalize", False) is not False:
-        raise InvalidArgument("hyperparams", f"{where}normalize: twsbr train-rl runs without VecNormalize "
-                                             f"(false or absent), got {entry['normalize']!r}")
+        raise InvalidArgument(
+            "hyperparams",
+            f"{where}normalize: twsbr train-rl runs without VecNormalize (false or absent), got {entry['normalize']!r}",
+        )
     env_kwargs = entry.get("env_kwargs", {})
     if not isinstance(env_kwargs, dict) or not set(env_kwargs) <= set(ENV_KWARGS):
-        raise InvalidArgument("hyperparams", f"{where}env_kwargs: a mapping of {', '.join(ENV_KWARGS)} "
-                                             f"(the other options are twsbr train-rl's), got {env_kwargs!r}")
+        raise InvalidArgument(
+            "hyperparams",
+            f"{where}env_kwargs: a mapping of {', '.join(ENV_KWARGS)} "
+            f"(the other options are twsbr train-rl's), got {env_kwargs!r}",
+        )
     if ("noise_type" in entry) != ("noise_std" in entry) or entry.get("noise_type", "normal") != "normal":
-        raise InvalidArgument("hyperparams", f"{where}noise_type and noise_std: both, with noise_type 'normal'; got "
-                                             f"{entry.get('noise_type')!r} and {entry.get('noise_std')!r}")
+        raise InvalidArgument(
+            "hyperparams",
+            f"{where}noise_type and noise_std: both, with noise_type 'normal'; got "
+            f"{entry.get('noise_type')!r} and {entry.get('noise_std')!r}",
+        )
     if "noise_type" in entry and algo == "ppo":
         raise InvalidArgument("hyperparams", f"{where}noise_type: action noise is SAC's and TD3's, not PPO's")
     std = entry.get("noise_std", 0.1)
@@ -147,8 +170,11 @@ def policy_kwargs(value: Any, where: str = "") -> dict[str, Any]:
         return dict(value)
     if not isinstance(value, str):
         raise InvalidArgument("hyperparams", f"{where}policy_kwargs: a string dict(...) or a mapping, got {value!r}")
-    bad = InvalidArgument("hyperparams", f"{where}policy_kwargs: {value!r} is not dict(name=literal, ...) with "
-                                         f"activation_fn one of nn.{', nn.'.join(ACTIVATIONS)}")
+    bad = InvalidArgument(
+        "hyperparams",
+        f"{where}policy_kwargs: {value!r} is not dict(name=literal, ...) with "
+        f"activation_fn one of nn.{', nn.'.join(ACTIVATIONS)}",
+    )
     try:
         call = ast.parse(value, mode="eval").body
     except SyntaxError:
@@ -161,8 +187,12 @@ def policy_kwargs(value: Any, where: str = "") -> dict[str, Any]:
             raise bad
         node = kw.value
         if kw.arg == "activation_fn":
-            if not (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "nn"
-                    and node.attr in ACTIVATIONS):
+            if not (
+                isinstance(node, ast.Attribute)
+                and isinstance(node.value, ast.Name)
+                and node.value.id == "nn"
+                and node.attr in ACTIVATIONS
+            ):
                 raise bad
             out[kw.arg] = f"nn.{node.attr}"
             continue
@@ -208,7 +238,6 @@ def _record_video(argv: list[str]) -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) < 2 or sys.argv[1] != "record_video":
-        print("usage: python -m twsbr_gym.tuners.zoo record_video --algo ALGO --env TWSBR-v0 -f LOGS ...",
-              file=sys.stderr)
+        print("usage: python -m twsbr_gym.tuners.zoo record_video --algo ALGO --env TWSBR-v0 -f LOGS ...", file=sys.stderr)
         raise SystemExit(2)
     _record_video(sys.argv[2:])

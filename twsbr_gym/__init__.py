@@ -14,8 +14,18 @@ from twsbr_gym.vector_env import TWSBRVectorEnv
 
 __version__ = "0.1.0"
 
-__all__ = ["TWSBREnv", "TWSBRVectorEnv", "PlantParams", "PlantConstants", "derive", "Scenario",
-           "SCENARIOS", "get_scenario", "monte_carlo", "__version__"]
+__all__ = [
+    "TWSBREnv",
+    "TWSBRVectorEnv",
+    "PlantParams",
+    "PlantConstants",
+    "derive",
+    "Scenario",
+    "SCENARIOS",
+    "get_scenario",
+    "monte_carlo",
+    "__version__",
+]
 
 if "TWSBR-v0" not in registry:
     register(

@@ -24,8 +24,18 @@ import numpy as np
 
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["Dynamics", "make_dynamics", "SCALAR", "BATCHED", "linearize", "linearization", "affine_split",
-           "mechanical_energy", "motor_power", "static_tilt_limit"]
+__all__ = [
+    "Dynamics",
+    "make_dynamics",
+    "SCALAR",
+    "BATCHED",
+    "linearize",
+    "linearization",
+    "affine_split",
+    "mechanical_energy",
+    "motor_power",
+    "static_tilt_limit",
+]
 
 
 class Dynamics(NamedTuple):
@@ -37,8 +47,9 @@ class Dynamics(NamedTuple):
     advance: Callable[..., tuple[Any, Any, Any, Any]]
 
 
-def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
-                  jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> Dynamics:
+def make_dynamics(
+    sin: Callable[[Any], Any], cos: Callable[[Any], Any], jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None
+) -> Dynamics:
     """``accel``, ``affine_split``, ``rk4_step`` and ``advance`` on ``sin``/``cos`` (compiled by ``jit`` if given)."""
     wrap = jit if jit is not None else (lambda f: f)
 
@@ -55,7 +66,6 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         det = c.beta * c.J - m12 * m12  # >= beta J - mL^2 > 0
         return (c.J * f_x - m12 * f_th) / det, (c.beta * f_th - m12 * f_x) / det
 
-
     @wrap
     def affine_split(x_dot, theta, theta_dot, force, force_moment, c):
         """The plant is affine in ``Va``: ``x_ddot = f_x + b_x Va``, ``theta_ddot = f_th + b_th Va``;
@@ -63,7 +73,6 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         f_x, f_th = accel(x_dot, theta, theta_dot, 0.0, force, force_moment, c)
         g_x, g_th = accel(x_dot, theta, theta_dot, 1.0, force, force_moment, c)
         return f_x, f_th, g_x - f_x, g_th - f_th
-
 
     @wrap
     def rk4_step(x, x_dot, theta, theta_dot, voltage, force, force_moment, c, dt):
@@ -80,19 +89,19 @@ def make_dynamics(sin: Callable[[Any], Any], cos: Callable[[Any], Any],
         td4 = theta_dot + dt * a3t
         a4x, a4t = accel(xd4, theta + dt * td3, td4, voltage, force, force_moment, c)
         w = dt / 6.0
-        return (x + w * (x_dot + 2.0 * xd2 + 2.0 * xd3 + xd4),
-                x_dot + w * (a1x + 2.0 * a2x + 2.0 * a3x + a4x),
-                theta + w * (theta_dot + 2.0 * td2 + 2.0 * td3 + td4),
-                theta_dot + w * (a1t + 2.0 * a2t + 2.0 * a3t + a4t))
-
+        return (
+            x + w * (x_dot + 2.0 * xd2 + 2.0 * xd3 + xd4),
+            x_dot + w * (a1x + 2.0 * a2x + 2.0 * a3x + a4x),
+            theta + w * (theta_dot + 2.0 * td2 + 2.0 * td3 + td4),
+            theta_dot + w * (a1t + 2.0 * a2t + 2.0 * a3t + a4t),
+        )
 
     @wrap
     def advance(x, x_dot, theta, theta_dot, voltage, force, force_moment, c, dt, substeps):
         """``substeps`` RK4 steps covering one control period ``dt`` [s]."""
         h = dt / substeps
         for _ in range(substeps):
-            x, x_dot, theta, theta_dot = rk4_step(x, x_dot, theta, theta_dot, voltage, force,
-                                                  force_moment, c, h)
+            x, x_dot, theta, theta_dot = rk4_step(x, x_dot, theta, theta_dot, voltage, force, force_moment, c, h)
         return x, x_dot, theta, theta_dot
 
     return Dynamics(accel, affine_split, rk4_step, advance)
@@ -105,15 +114,16 @@ BATCHED = make_dynamics(np.sin, np.cos)
 """The physics on numpy arrays, one array of shape ``(n_envs,)`` per state component."""
 
 
-def affine_split(x_dot: Any, theta: Any, theta_dot: Any, c: PlantConstants,
-                 force: Any = 0.0, force_moment: Any = 0.0) -> tuple[Any, Any, Any, Any]:
+def affine_split(
+    x_dot: Any, theta: Any, theta_dot: Any, c: PlantConstants, force: Any = 0.0, force_moment: Any = 0.0
+) -> tuple[Any, Any, Any, Any]:
     """`Dynamics.affine_split` on numpy arrays: ``(f_x, f_th, b_x, b_th)``."""
     return BATCHED.affine_split(x_dot, theta, theta_dot, force, force_moment, c)
 
 
-def linearize(params: PlantParams | None = None, payload_mass: float = 0.0,
-              payload_position: float = 1.0, simplified_motor: bool = False
-              ) -> tuple[np.ndarray, np.ndarray]:
+def linearize(
+    params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0, simplified_motor: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Analytic linearisation ``s_dot = A s + B Va`` at upright rest, state ``(x, x_dot, theta, theta_dot)``."""
     return linearization(derive(params or PlantParams(), payload_mass, payload_position, simplified_motor))
 
@@ -124,19 +134,22 @@ def linearization(c: PlantConstants) -> tuple[np.ndarray, np.ndarray]:
     d0 = c.beta * c.J - c.mL**2
     b2 = c.a * (c.J + c.mL * c.r) / (c.r * d0)
     b4 = -c.a * (c.beta * c.r + c.mL) / (c.r * d0)
-    a_mat = np.array([
-        [0.0, 1.0, 0.0, 0.0],
-        [0.0, -c.Ke / c.r * b2, -c.mL**2 * c.g / d0, c.coupling * c.Ke * b2],
-        [0.0, 0.0, 0.0, 1.0],
-        [0.0, -c.Ke / c.r * b4, c.beta * c.mL * c.g / d0, c.coupling * c.Ke * b4],
-    ])
+    a_mat = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, -c.Ke / c.r * b2, -(c.mL**2) * c.g / d0, c.coupling * c.Ke * b2],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, -c.Ke / c.r * b4, c.beta * c.mL * c.g / d0, c.coupling * c.Ke * b4],
+        ]
+    )
     return a_mat, np.array([0.0, b2, 0.0, b4])
 
 
 def mechanical_energy(x_dot: Any, theta: Any, theta_dot: Any, c: PlantConstants) -> Any:
     """Kinetic plus potential energy [J] (potential zero at the axle height)."""
-    return (0.5 * c.beta * x_dot**2 + c.mL * np.cos(theta) * x_dot * theta_dot
-            + 0.5 * c.J * theta_dot**2 + c.mL * c.g * np.cos(theta))
+    return (
+        0.5 * c.beta * x_dot**2 + c.mL * np.cos(theta) * x_dot * theta_dot + 0.5 * c.J * theta_dot**2 + c.mL * c.g * np.cos(theta)
+    )
 
 
 def motor_power(x_dot: Any, theta_dot: Any, voltage: Any, c: PlantConstants) -> Any:
@@ -145,8 +158,9 @@ def motor_power(x_dot: Any, theta_dot: Any, voltage: Any, c: PlantConstants) -> 
     return c.a * (voltage - c.Ke * omega) * omega
 
 
-def static_tilt_limit(max_voltage: float, params: PlantParams | None = None,
-                      payload_mass: float = 0.0, payload_position: float = 1.0) -> float:
+def static_tilt_limit(
+    max_voltage: float, params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0
+) -> float:
     """Largest tilt [rad] from rest at which full voltage still stops the tilt from growing.
 
     Root of ``beta mL g sin(theta) = a Vmax (beta + mL cos(theta) / r)``.

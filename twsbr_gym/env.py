@@ -116,22 +116,34 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     Invalid values raise ``ValueError`` naming the argument and what is allowed.
     """
 
-    metadata = {"render_modes": list(RENDER_MODES) if importlib.util.find_spec("pygame") else [],
-                "render_fps": 100}  # 1 / dt: "human" plays in real time; the modes only where pygame can serve them
+    metadata = {
+        "render_modes": list(RENDER_MODES) if importlib.util.find_spec("pygame") else [],
+        "render_fps": 100,
+    }  # 1 / dt: "human" plays in real time; the modes only where pygame can serve them
 
-    def __init__(self, render_mode: str | None = None, *, scenario: Any = None, reference: Any = None,
-                 initial_tilt: Any = None, uncertainties: Any = (), **kwargs: Any):
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        scenario: Any = None,
+        reference: Any = None,
+        initial_tilt: Any = None,
+        uncertainties: Any = (),
+        **kwargs: Any,
+    ):
         if render_mode in RENDER_MODES and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r} needs pygame, the render extra: "
-                             "pip install -c constraints.txt -e '.[render]'")
+            raise ValueError(
+                f"render_mode {render_mode!r} needs pygame, the render extra: pip install -c constraints.txt -e '.[render]'"
+            )
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {list(RENDER_MODES)} or None, got {render_mode!r}")
         reference, initial_tilt, models = merge_scenario(scenario, reference, initial_tilt, uncertainties)
         for name in ("payload_mass", "payload_position", "force_height"):
             if name in kwargs and kwargs[name] is not None and np.ndim(kwargs[name]) != 0:
                 raise ValueError(f"{name} must be a number for the single env, got {kwargs[name]!r}")
-        self.config = EnvConfig.build(reference=reference if reference is not None else "step",
-                                      initial_tilt=initial_tilt, uncertainties=models, **kwargs)
+        self.config = EnvConfig.build(
+            reference=reference if reference is not None else "step", initial_tilt=initial_tilt, uncertainties=models, **kwargs
+        )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / self.config.dt))}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -204,17 +216,22 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     def episode_info(self) -> dict[str, Any]:
         """The sampled uncertainty values of this episode."""
         mass, position = self.episode.payload[0].tolist()
-        return {"payload_mass": mass, "payload_position": position,
-                "mismatch_factors": dict(zip(PlantParams.names(), self.episode.factors[0].tolist(), strict=True))}
+        return {
+            "payload_mass": mass,
+            "payload_position": position,
+            "mismatch_factors": dict(zip(PlantParams.names(), self.episode.factors[0].tolist(), strict=True)),
+        }
 
     def step(self, action: Any):
         if self.state is None or self.plant is None:
             raise gym.error.ResetNeeded("Call reset before step.")
         if self._ended:
             if not self._warned_after_end:
-                gym.logger.warn("You are calling 'step()' even though this environment has already returned "
-                                "terminated = True. You should always call 'reset()' once you receive "
-                                "'terminated = True' -- any further steps are undefined behavior.")
+                gym.logger.warn(
+                    "You are calling 'step()' even though this environment has already returned "
+                    "terminated = True. You should always call 'reset()' once you receive "
+                    "'terminated = True' -- any further steps are undefined behavior."
+                )
                 self._warned_after_end = True
         a = action_to_float(action)
         cfg = self.config
@@ -225,8 +242,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
             force, moment = float(f[0]), float(m[0])
         ref = self._ref(self._k + 1)
         x, x_dot, theta, theta_dot, self._head, voltage, error, fallen, lost, blown, r = SCALAR_STEP.control(
-            self.state, a, voltage, (self._ring, 0, self._head), self._delay, self.plant, (force, moment), ref[0],
-            self._task)
+            self.state, a, voltage, (self._ring, 0, self._head), self._delay, self.plant, (force, moment), ref[0], self._task
+        )
         voltage = float(voltage)
         self._k += 1
         self.state = (x, x_dot, theta, theta_dot)
@@ -234,9 +251,18 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         obs = self._observation(ref)
         if blown:
             obs = BATCHED_STEP.settle(obs, HIGH)
-        info = {"t": self._k * cfg.dt, "voltage": voltage, "saturated": saturated, "tracking_error": error,
-                "fallen": fallen, "lost": lost, "numerical_blowup": blown, "force": force,
-                "payload_mass": self._payload[0], "payload_position": self._payload[1]}
+        info = {
+            "t": self._k * cfg.dt,
+            "voltage": voltage,
+            "saturated": saturated,
+            "tracking_error": error,
+            "fallen": fallen,
+            "lost": lost,
+            "numerical_blowup": blown,
+            "force": force,
+            "payload_mass": self._payload[0],
+            "payload_position": self._payload[1],
+        }
         if self.render_mode == "human":
             self.render()
         if self._ended:  # as Gymnasium's classic-control envs do: no reward after the end
@@ -259,8 +285,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
     def render(self):
         if self.render_mode is None:
             assert self.spec is not None
-            gym.logger.warn("You are calling render without specifying any render mode. Set "
-                            f'render_mode at initialization, e.g. gym.make("{self.spec.id}", render_mode="rgb_array")')
+            gym.logger.warn(
+                "You are calling render without specifying any render mode. Set "
+                f'render_mode at initialization, e.g. gym.make("{self.spec.id}", render_mode="rgb_array")'
+            )
             return None
         if self.state is None:
             return None

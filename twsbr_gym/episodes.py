@@ -51,10 +51,17 @@ class Episodes(NamedTuple):
 
     @classmethod
     def empty(cls, n: int, terms: int = 0) -> Episodes:
-        return cls(PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields)), np.zeros((n, 3)),
-                   np.zeros((n, terms, TERM_FIELDS)), np.zeros((n, 7)), np.zeros((n, 7)), np.zeros(n, dtype=bool),
-                   Amplifier(np.full(n, np.inf), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64)),
-                   np.zeros((n, 2)), np.ones((n, len(PlantParams.names()))))
+        return cls(
+            PlantConstants(*(np.zeros(n) for _ in PlantConstants._fields)),
+            np.zeros((n, 3)),
+            np.zeros((n, terms, TERM_FIELDS)),
+            np.zeros((n, 7)),
+            np.zeros((n, 7)),
+            np.zeros(n, dtype=bool),
+            Amplifier(np.full(n, np.inf), np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64)),
+            np.zeros((n, 2)),
+            np.ones((n, len(PlantParams.names()))),
+        )
 
     def assign(self, rows: Any, other: Episodes) -> None:
         """Write ``other`` (one row per index of ``rows``) into rows ``rows`` in place."""
@@ -89,10 +96,17 @@ def tabulate(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(
     plant, heights = episode_plant(config, draw, index)
     mass, position = episode_payload(config, draw, index)
     n = draw["factors"].shape[0]
-    return Episodes(plant, heights, draw["force_terms"], draw["noise_std"], draw["noise_bias"],
-                    np.full(n, config.uncertainties.has_noise),
-                    Amplifier(draw["voltage_limit"], draw["dead_zone"], draw["voltage_offset"], draw["delay"]),
-                    np.stack([mass, position], axis=1), draw["factors"])
+    return Episodes(
+        plant,
+        heights,
+        draw["force_terms"],
+        draw["noise_std"],
+        draw["noise_bias"],
+        np.full(n, config.uncertainties.has_noise),
+        Amplifier(draw["voltage_limit"], draw["dead_zone"], draw["voltage_offset"], draw["delay"]),
+        np.stack([mass, position], axis=1),
+        draw["factors"],
+    )
 
 
 class EpisodeBatch(NamedTuple):

@@ -22,7 +22,7 @@ def shown(value: Any) -> str:
     text = repr(value)
     if len(text) <= SHOWN_CHARACTERS:
         return text
-    return f"{text[:SHOWN_CHARACTERS - 3]}... ({len(str(value))} characters)"
+    return f"{text[: SHOWN_CHARACTERS - 3]}... ({len(str(value))} characters)"
 
 
 class InvalidArgument(ValueError):
@@ -41,5 +41,6 @@ class InvalidArgument(ValueError):
     def unknown(cls, argument: str, value: Any, allowed: Iterable[Any]) -> InvalidArgument:
         """An unknown choice: ``unknown controller 'pid'; allowed: lqr, sfsmc, smc``."""
         names = ", ".join(str(a) for a in allowed)
-        return cls(argument, f"unknown value {shown(value)}; allowed: {names}",
-                   f"unknown {argument} {shown(value)}; allowed: {names}")
+        return cls(
+            argument, f"unknown value {shown(value)}; allowed: {names}", f"unknown {argument} {shown(value)}; allowed: {names}"
+        )

@@ -32,12 +32,12 @@ import numpy as np
 from twsbr_gym.dynamics import BATCHED, linearization
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 
-__all__ = ["unstable_mode", "mode_of", "mode_vector", "push_limit", "mode_push_limit", "causal_push_limit",
-           "recoverable"]
+__all__ = ["unstable_mode", "mode_of", "mode_vector", "push_limit", "mode_push_limit", "causal_push_limit", "recoverable"]
 
 
-def unstable_mode(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0,
-                  force_height: float | None = None) -> tuple[float, float, float]:
+def unstable_mode(
+    params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0, force_height: float | None = None
+) -> tuple[float, float, float]:
     """``(lambda [1/s], w.b [per V], w.f [per N])`` of the linearised plant at upright rest (``w``
     the unit left eigenvector of the unstable pole; ``force_height`` [m] defaults to the top, ``2 l``)."""
     params = params or PlantParams()
@@ -66,8 +66,14 @@ def mode_vector(a: np.ndarray) -> tuple[float, np.ndarray]:
     return float(values[k].real), w / np.linalg.norm(w)
 
 
-def push_limit(max_voltage: float, duration: float, params: PlantParams | None = None, payload_mass: float = 0.0,
-               payload_position: float = 1.0, force_height: float | None = None) -> float:
+def push_limit(
+    max_voltage: float,
+    duration: float,
+    params: PlantParams | None = None,
+    payload_mass: float = 0.0,
+    payload_position: float = 1.0,
+    force_height: float | None = None,
+) -> float:
     """The largest pulse amplitude [N] of ``duration`` [s] that the unstable mode can absorb at
     ``max_voltage`` [V] (pushes at or above it make every controller fall)."""
     return mode_push_limit(max_voltage, duration, unstable_mode(params, payload_mass, payload_position, force_height))
@@ -88,8 +94,9 @@ def causal_push_limit(limit: float, lam: float, dt: float) -> float:
     return limit * math.exp(-lam * dt)
 
 
-def recoverable(q0: float, v0: float, push: float, mode: tuple[float, float, float], max_voltage: float,
-                duration: float, dt: float) -> bool:
+def recoverable(
+    q0: float, v0: float, push: float, mode: tuple[float, float, float], max_voltage: float, duration: float, dt: float
+) -> bool:
     """Whether the mode can still be held after a pulse ``push`` [N] of ``duration`` [s] that
     begins with the mode at ``q0`` and ``v0`` [V] committed for its first period ``dt``: some
     voltage within ``max_voltage`` from ``dt`` on ends the pulse with ``|q| < |w.b| Vmax / lambda``

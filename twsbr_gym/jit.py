@@ -36,6 +36,7 @@ from typing import Any
 
 __all__ = ["njit", "call", "source_digest", "kernel_cache"]
 
+
 @cache
 def source_digest(package: str = "twsbr_gym") -> str:
     """SHA-256 over the ``.py`` files of an imported package (names and bytes), or over the one
@@ -68,8 +69,7 @@ def _packages(value: Any, seen: set[int]) -> set[str]:
 
 
 def _code_parts(code: types.CodeType) -> list[bytes]:
-    parts = [code.co_code, repr(code.co_names).encode(), repr(code.co_varnames).encode(),
-             repr(code.co_freevars).encode()]
+    parts = [code.co_code, repr(code.co_names).encode(), repr(code.co_varnames).encode(), repr(code.co_freevars).encode()]
     for const in code.co_consts:
         parts += _code_parts(const) if isinstance(const, types.CodeType) else [repr(const).encode()]
     return parts
@@ -180,7 +180,9 @@ def call(dispatcher: Any, label: str, *args: Any) -> Any:
     _called.add(dispatcher)
     if sum(dispatcher.stats.cache_misses.values()):
         where = kernel_cache(dispatcher)
-        print(f"twsbr: compiled the {label} kernel in {time.perf_counter() - t0:.1f} s "
-              + (f"(cached in {where} for later runs)" if where else "(no writable cache directory: in memory only)"),
-              file=sys.stderr)
+        print(
+            f"twsbr: compiled the {label} kernel in {time.perf_counter() - t0:.1f} s "
+            + (f"(cached in {where} for later runs)" if where else "(no writable cache directory: in memory only)"),
+            file=sys.stderr,
+        )
     return out

@@ -28,9 +28,21 @@ from twsbr_gym.dynamics import Dynamics, make_dynamics
 from twsbr_gym.params import PlantConstants
 from twsbr_gym.step import BATCHED_STEP, HIGH, Amplifier, Step, Task, choose, make_step
 
-__all__ = ["step_batch", "StepState", "StepResult", "Disturbance", "Restart", "Reference", "run_episodes",
-           "compiled_step", "compiled_vector_step", "compiled_dynamics", "numba_available", "use_numba",
-           "PARALLEL_MIN_ENVS"]
+__all__ = [
+    "step_batch",
+    "StepState",
+    "StepResult",
+    "Disturbance",
+    "Restart",
+    "Reference",
+    "run_episodes",
+    "compiled_step",
+    "compiled_vector_step",
+    "compiled_dynamics",
+    "numba_available",
+    "use_numba",
+    "PARALLEL_MIN_ENVS",
+]
 
 
 @functools.cache
@@ -176,8 +188,16 @@ def _build_step(parallel: bool) -> Any:
             if not mask[i]:  # a restarting sub-env reports its first observation
                 k += 1
                 state[0, i], state[1, i], state[2, i], state[3, i], counters[1, i], v, _, f, lo, b, rw = control(
-                    (state[0, i], state[1, i], state[2, i], state[3, i]), a, v, (fifo, i, counters[1, i]), delay[i],
-                    plant_row(plant, i), (force[i], moment[i]), table[ri, 0, k], task)
+                    (state[0, i], state[1, i], state[2, i], state[3, i]),
+                    a,
+                    v,
+                    (fifo, i, counters[1, i]),
+                    delay[i],
+                    plant_row(plant, i),
+                    (force[i], moment[i]),
+                    table[ri, 0, k],
+                    task,
+                )
                 counters[0, i] = k
             for j in range(4):
                 obs[i, j] = state[j, i]
@@ -207,8 +227,17 @@ def compiled_vector_step(parallel: bool) -> Any:
     return _step[parallel]
 
 
-def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
-                restarting: Restart, ref: Reference, task: Task, out: StepResult) -> None:
+def _numpy_step(
+    st: StepState,
+    plant: PlantConstants,
+    amp: Amplifier,
+    action: np.ndarray,
+    dist: Disturbance,
+    restarting: Restart,
+    ref: Reference,
+    task: Task,
+    out: StepResult,
+) -> None:
     """The same step on numpy: the pieces of `BATCHED_STEP` on the rows that step."""
     s = BATCHED_STEP
     table, rows = ref
@@ -223,8 +252,16 @@ def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np
     out.reward[:] = 0.0
     if live.size:
         *new, st.head[live], v[live], _, f, lo, b, rw = s.control(
-            tuple(st.values[:, live]), a[live], v[live], (st.fifo, live, st.head[live]), amp.delay[live],
-            _plant_row(plant, live), (dist.force[live], dist.moment[live]), x_ref[live], task)
+            tuple(st.values[:, live]),
+            a[live],
+            v[live],
+            (st.fifo, live, st.head[live]),
+            amp.delay[live],
+            _plant_row(plant, live),
+            (dist.force[live], dist.moment[live]),
+            x_ref[live],
+            task,
+        )
         st.values[:, live] = new
         out.fallen[live], out.lost[live], out.blown[live], out.reward[live] = f, lo, b, rw
     st.k[:] = k
@@ -237,9 +274,18 @@ def _numpy_step(st: StepState, plant: PlantConstants, amp: Amplifier, action: np
     out.truncated[:] = (k >= task.max_steps) & ~restart
 
 
-def step_batch(st: StepState, plant: PlantConstants, amp: Amplifier, action: np.ndarray, dist: Disturbance,
-               restart: Restart, ref: Reference, task: Task, parallel: bool | None = None,
-               compiled: bool | None = None) -> StepResult:
+def step_batch(
+    st: StepState,
+    plant: PlantConstants,
+    amp: Amplifier,
+    action: np.ndarray,
+    dist: Disturbance,
+    restart: Restart,
+    ref: Reference,
+    task: Task,
+    parallel: bool | None = None,
+    compiled: bool | None = None,
+) -> StepResult:
     """One control period of the vector env's task for every sub-env not in ``restart.mask``.
 
     ``action`` (``(n,)``, unclipped) goes through the amplifier ``amp`` and the actuator's ring;
@@ -303,8 +349,8 @@ def _build_fused(law: Any) -> Any:
                     act = 0.0
                 a, v, _ = actuate(act, (limit[ep], dead_zone[ep], offset[ep]), task.max_voltage)
                 x, xd, th, thd, head, v, _, fallen, lost, blown, _ = control(
-                    (x, xd, th, thd), a, v, (fifo, 0, head), delay[ep], c, (force[k, ep], moment[k, ep]), ref[k + 1, 0],
-                    task)
+                    (x, xd, th, thd), a, v, (fifo, 0, head), delay[ep], c, (force[k, ep], moment[k, ep]), ref[k + 1, 0], task
+                )
                 if fallen or lost or blown:
                     taken = k + 1
                     break
@@ -333,8 +379,24 @@ def run_episodes(law: Any, params: np.ndarray, batch: Any, label: str = "episode
     out_ise = np.empty(n)
     out_steps = np.empty(n, dtype=np.int64)
     with PARALLEL_LOCK:  # numba's default threading layer is not thread-safe
-        tables = (batch.state, batch.first_observation, batch.reference, batch.force, batch.force_moment, batch.noise,
-                  batch.noise_row)  # a parallel loop takes flat records only
-        jit.call(_fused[law], f"{label} episode", tables, batch.task, batch.episodes.plant, batch.episodes.amplifier,
-                 np.ascontiguousarray(params, dtype=float), out_ise, out_steps)
+        tables = (
+            batch.state,
+            batch.first_observation,
+            batch.reference,
+            batch.force,
+            batch.force_moment,
+            batch.noise,
+            batch.noise_row,
+        )  # a parallel loop takes flat records only
+        jit.call(
+            _fused[law],
+            f"{label} episode",
+            tables,
+            batch.task,
+            batch.episodes.plant,
+            batch.episodes.amplifier,
+            np.ascontiguousarray(params, dtype=float),
+            out_ise,
+            out_steps,
+        )
     return out_ise, out_steps

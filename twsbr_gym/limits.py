@@ -44,5 +44,6 @@ def require_memory(nbytes: int, argument: str, what: str) -> None:
     """Refuse (``InvalidArgument(argument)``) a request of ``nbytes`` that would not fit."""
     room = MEMORY_SHARE * available_memory()
     if nbytes > room:
-        raise InvalidArgument(argument, f"{what} would need about {nbytes / 1e9:.1f} GB of memory; "
-                                        f"this machine has {room / 1e9:.1f} GB to spare")
+        raise InvalidArgument(
+            argument, f"{what} would need about {nbytes / 1e9:.1f} GB of memory; this machine has {room / 1e9:.1f} GB to spare"
+        )

@@ -13,10 +13,29 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["ise", "iae", "itae", "settling_time", "hitting_time", "overshoot", "max_tilt",
-           "peak_voltage", "control_energy", "chattering", "fall_time", "fitness", "summarize",
-           "penalised_cost", "tracked", "FALL_PENALTY", "FALL_PENALTY_RATE", "TRACK_TOLERANCE", "METRIC_UNITS",
-           "METRIC_NAMES", "HIT_FRACTION"]
+__all__ = [
+    "ise",
+    "iae",
+    "itae",
+    "settling_time",
+    "hitting_time",
+    "overshoot",
+    "max_tilt",
+    "peak_voltage",
+    "control_energy",
+    "chattering",
+    "fall_time",
+    "fitness",
+    "summarize",
+    "penalised_cost",
+    "tracked",
+    "FALL_PENALTY",
+    "FALL_PENALTY_RATE",
+    "TRACK_TOLERANCE",
+    "METRIC_UNITS",
+    "METRIC_NAMES",
+    "HIT_FRACTION",
+]
 
 FALL_PENALTY = 1000.0
 """What a fall costs at least: more than any upright episode's ISE."""
@@ -36,14 +55,40 @@ def penalised_cost(ise: Any, fell: Any, fall_time: Any, horizon: float) -> Any:
 def tracked(fell: Any, final_error: Any) -> Any:
     """Upright for the whole episode and ``|e(T)| < TRACK_TOLERANCE``."""
     return ~np.asarray(fell, dtype=bool) & (np.asarray(final_error) < TRACK_TOLERANCE)
-METRIC_UNITS = {"ise": "m^2 s", "iae": "m s", "itae": "m s^2", "settling_time": "s", "hitting_time": "s",
-                "overshoot": "%", "max_tilt": "rad", "peak_voltage": "V", "control_energy": "V^2 s",
-                "chattering": "V/s", "fell": "", "fall_time": "s", "final_error": "m", "fitness": ""}
-METRIC_NAMES = {"ise": "ISE", "iae": "IAE", "itae": "ITAE", "settling_time": "settling time t_s",
-                "hitting_time": "hitting time t_h", "overshoot": "overshoot", "max_tilt": "max tilt |theta|",
-                "peak_voltage": "peak voltage |Va|", "control_energy": "control energy", "chattering": "chattering",
-                "fell": "fell", "fall_time": "fall time", "final_error": "final error |x_ref - x|",
-                "fitness": "fitness (fall-penalised ISE)"}
+
+
+METRIC_UNITS = {
+    "ise": "m^2 s",
+    "iae": "m s",
+    "itae": "m s^2",
+    "settling_time": "s",
+    "hitting_time": "s",
+    "overshoot": "%",
+    "max_tilt": "rad",
+    "peak_voltage": "V",
+    "control_energy": "V^2 s",
+    "chattering": "V/s",
+    "fell": "",
+    "fall_time": "s",
+    "final_error": "m",
+    "fitness": "",
+}
+METRIC_NAMES = {
+    "ise": "ISE",
+    "iae": "IAE",
+    "itae": "ITAE",
+    "settling_time": "settling time t_s",
+    "hitting_time": "hitting time t_h",
+    "overshoot": "overshoot",
+    "max_tilt": "max tilt |theta|",
+    "peak_voltage": "peak voltage |Va|",
+    "control_energy": "control energy",
+    "chattering": "chattering",
+    "fell": "fell",
+    "fall_time": "fall time",
+    "final_error": "final error |x_ref - x|",
+    "fitness": "fitness (fall-penalised ISE)",
+}
 """How tables and figures name each metric (result files keep the keys)."""
 
 
@@ -100,7 +145,7 @@ def hitting_time(tr: Trajectory) -> np.ndarray:
     k0 = int(round(tr.step_time / tr.dt))
     out = np.full(tr.n, np.inf)
     for i in range(tr.n):
-        s = np.abs(tr.sliding[k0: int(tr.steps[i]) + 1, i])
+        s = np.abs(tr.sliding[k0 : int(tr.steps[i]) + 1, i])
         if s.size:
             hits = np.flatnonzero(s <= HIT_FRACTION * s[0])
             if hits.size:
@@ -153,11 +198,22 @@ def final_error(tr: Trajectory) -> np.ndarray:
 
 def summarize(tr: Trajectory) -> dict[str, np.ndarray]:
     """Every metric, each an array over sub-envs."""
-    return {"ise": ise(tr), "iae": iae(tr), "itae": itae(tr), "settling_time": settling_time(tr),
-            "hitting_time": hitting_time(tr), "overshoot": overshoot(tr), "max_tilt": max_tilt(tr),
-            "peak_voltage": peak_voltage(tr), "control_energy": control_energy(tr),
-            "chattering": chattering(tr), "fell": tr.fell.copy(), "fall_time": fall_time(tr),
-            "final_error": final_error(tr), "fitness": fitness(tr)}
+    return {
+        "ise": ise(tr),
+        "iae": iae(tr),
+        "itae": itae(tr),
+        "settling_time": settling_time(tr),
+        "hitting_time": hitting_time(tr),
+        "overshoot": overshoot(tr),
+        "max_tilt": max_tilt(tr),
+        "peak_voltage": peak_voltage(tr),
+        "control_energy": control_energy(tr),
+        "chattering": chattering(tr),
+        "fell": tr.fell.copy(),
+        "fall_time": fall_time(tr),
+        "final_error": final_error(tr),
+        "fitness": fitness(tr),
+    }
 
 
 def row(metrics: dict[str, np.ndarray], i: int = 0) -> dict[str, Any]:

@@ -13,8 +13,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["PlantParams", "PlantConstants", "PayloadGeometry", "derive", "payload_geometry",
-           "PARAMETER_UNITS"]
+__all__ = ["PlantParams", "PlantConstants", "PayloadGeometry", "derive", "payload_geometry", "PARAMETER_UNITS"]
 
 PARAMETER_UNITS: dict[str, str] = {
     "body_mass": "kg",
@@ -159,8 +158,9 @@ def mass_terms(p: Any, m: Any, payload_position: Any) -> tuple[Any, Any, Any, An
     return beta, ml, j, 2.0 * p.torque_constant / p.resistance
 
 
-def derive(params: PlantParams, payload_mass: Any = 0.0, payload_position: Any = 1.0,
-           simplified_motor: bool = False) -> PlantConstants:
+def derive(
+    params: PlantParams, payload_mass: Any = 0.0, payload_position: Any = 1.0, simplified_motor: bool = False
+) -> PlantConstants:
     """Derive the constants of the equations of motion (the one place that does it).
 
     ``payload_mass`` [kg] is a point mass at ``payload_position * com_height`` along the body axis.
@@ -173,6 +173,9 @@ def derive(params: PlantParams, payload_mass: Any = 0.0, payload_position: Any =
     if isinstance(beta, float):
         return PlantConstants(beta, ml, j, a, float(p.back_emf_constant), float(r), float(p.gravity), coupling)
     shape = np.broadcast(beta, ml, j, a, r).shape
-    return PlantConstants(*(np.broadcast_to(np.asarray(v, dtype=float), shape).copy() for v in
-                            (beta, ml, j, a, p.back_emf_constant, r, p.gravity, coupling)))
-
+    return PlantConstants(
+        *(
+            np.broadcast_to(np.asarray(v, dtype=float), shape).copy()
+            for v in (beta, ml, j, a, p.back_emf_constant, r, p.gravity, coupling)
+        )
+    )

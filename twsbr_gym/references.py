@@ -18,8 +18,18 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Reference", "StepReference", "SineReference", "SCurveReference", "ZeroReference",
-           "CallableReference", "RandomReference", "make_reference", "REFERENCE_NAMES", "ReferenceTable"]
+__all__ = [
+    "Reference",
+    "StepReference",
+    "SineReference",
+    "SCurveReference",
+    "ZeroReference",
+    "CallableReference",
+    "RandomReference",
+    "make_reference",
+    "REFERENCE_NAMES",
+    "ReferenceTable",
+]
 
 
 def _finite(name: str, value: float) -> float:
@@ -146,8 +156,9 @@ class CallableReference(Reference):
         try:
             r, rd, rdd = (np.broadcast_to(np.asarray(v, dtype=float), t.shape).copy() for v in out)
         except (TypeError, ValueError) as exc:
-            raise ValueError("a callable reference must return (x_ref, x_ref_dot, x_ref_ddot) "
-                             f"broadcastable to the shape of t; got {out!r}") from exc
+            raise ValueError(
+                f"a callable reference must return (x_ref, x_ref_dot, x_ref_ddot) broadcastable to the shape of t; got {out!r}"
+            ) from exc
         return r, rd, rdd
 
     def to_dict(self) -> dict[str, Any]:
@@ -204,8 +215,10 @@ class RandomReference(Reference):
         except (TypeError, ValueError):
             w = ()
         if len(w) != 4 or not all(math.isfinite(v) and v >= 0 for v in w) or not sum(w) > 0:
-            raise ValueError("random reference weights must be four numbers >= 0 (step, s-curve, sine, zero) "
-                             f"with a positive sum, got {self.weights!r}")
+            raise ValueError(
+                "random reference weights must be four numbers >= 0 (step, s-curve, sine, zero) "
+                f"with a positive sum, got {self.weights!r}"
+            )
         object.__setattr__(self, "weights", w)
 
     def __call__(self, t):

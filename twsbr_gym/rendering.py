@@ -24,8 +24,9 @@ class Renderer:
         except ImportError as exc:
             from gymnasium.error import DependencyNotInstalled
 
-            raise DependencyNotInstalled("rendering needs the render extra: "
-                                         "pip install -c constraints.txt -e '.[render]'") from exc
+            raise DependencyNotInstalled(
+                "rendering needs the render extra: pip install -c constraints.txt -e '.[render]'"
+            ) from exc
         self.pygame, self.gfxdraw = pygame, gfxdraw
         self.mode, self.fps = mode, fps
         if mode == "human":
@@ -35,8 +36,15 @@ class Renderer:
             self.screen = pygame.Surface((WIDTH, HEIGHT))
         self.clock = pygame.time.Clock()
 
-    def draw(self, state: tuple[float, float, float, float], x_ref: float, params: PlantParams,
-             payload_mass: float, payload_position: float, force: float) -> np.ndarray | None:
+    def draw(
+        self,
+        state: tuple[float, float, float, float],
+        x_ref: float,
+        params: PlantParams,
+        payload_mass: float,
+        payload_position: float,
+        force: float,
+    ) -> np.ndarray | None:
         pg, gfx = self.pygame, self.gfxdraw
         x, _, theta, _ = state
         surf = pg.Surface((WIDTH, HEIGHT))
@@ -89,4 +97,3 @@ class Renderer:
         if self.mode == "human":
             self.pygame.display.quit()
         self.pygame.quit()
-

@@ -79,20 +79,43 @@ class Trajectory:
 
     def select(self, idx: Any) -> Trajectory:
         """The trajectory of some sub-envs."""
+
         def pick(a):
             return None if a is None else a[:, idx]
 
-        return Trajectory(self.t, pick(self.x), pick(self.x_dot), pick(self.theta), pick(self.theta_dot),
-                          pick(self.x_ref), pick(self.error), pick(self.voltage), pick(self.action),
-                          pick(self.sliding), self.boundary_layer, self.steps[idx], self.fell[idx], self.dt,
-                          self.step_amplitude, self.step_time, self.reference)
+        return Trajectory(
+            self.t,
+            pick(self.x),
+            pick(self.x_dot),
+            pick(self.theta),
+            pick(self.theta_dot),
+            pick(self.x_ref),
+            pick(self.error),
+            pick(self.voltage),
+            pick(self.action),
+            pick(self.sliding),
+            self.boundary_layer,
+            self.steps[idx],
+            self.fell[idx],
+            self.dt,
+            self.step_amplitude,
+            self.step_time,
+            self.reference,
+        )
 
     def to_columns(self, i: int = 0) -> dict[str, np.ndarray]:
         """One sub-env's trajectory as CSV-ready columns (cut at its termination)."""
         n = int(self.steps[i]) + 1
-        cols = {"t": self.t[:n], "x": self.x[:n, i], "x_dot": self.x_dot[:n, i], "theta": self.theta[:n, i],
-                "theta_dot": self.theta_dot[:n, i], "x_ref": self.x_ref[:n, i], "error": self.error[:n, i],
-                "voltage": np.append(self.voltage[: n - 1, i], np.nan)}
+        cols = {
+            "t": self.t[:n],
+            "x": self.x[:n, i],
+            "x_dot": self.x_dot[:n, i],
+            "theta": self.theta[:n, i],
+            "theta_dot": self.theta_dot[:n, i],
+            "x_ref": self.x_ref[:n, i],
+            "error": self.error[:n, i],
+            "voltage": np.append(self.voltage[: n - 1, i], np.nan),
+        }
         if self.sliding is not None:
             cols["sliding"] = self.sliding[:n, i]
         return cols
@@ -103,8 +126,9 @@ def make_rollout_env(num_envs: int, **kwargs: Any) -> TWSBRVectorEnv:
     return TWSBRVectorEnv(num_envs, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
 
 
-def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, options: dict | None = None,
-            max_steps: int | None = None) -> Trajectory:
+def rollout(
+    policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, options: dict | None = None, max_steps: int | None = None
+) -> Trajectory:
     """Run ``policy.act`` (observations ``(n, 7)`` -> actions ``(n, 1)``) for one episode per
     sub-env. Sub-envs that terminate are held at zero action and masked from then on."""
     if env.autoreset_mode != AutoresetMode.DISABLED:
@@ -155,8 +179,24 @@ def rollout(policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, opt
     if sliding is not None:
         sliding = np.take_along_axis(sliding, last, axis=0)
     ref = env.config.reference
-    shared = None if ref.random else np.broadcast_to(  # a random reference differs per sub-env: see x_ref
-        np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float), (horizon + 1,)).copy()
-    return Trajectory(t=np.arange(horizon + 1) * env.dt, voltage=volt, action=act, sliding=sliding,
-                      boundary_layer=getattr(policy, "boundary_layer", None), steps=steps, fell=fell, dt=env.dt,
-                      step_amplitude=ref.amplitude_for_metrics, step_time=ref.start_time, reference=shared, **rec)
+    shared = (
+        None
+        if ref.random
+        else np.broadcast_to(  # a random reference differs per sub-env: see x_ref
+            np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float), (horizon + 1,)
+        ).copy()
+    )
+    return Trajectory(
+        t=np.arange(horizon + 1) * env.dt,
+        voltage=volt,
+        action=act,
+        sliding=sliding,
+        boundary_layer=getattr(policy, "boundary_layer", None),
+        steps=steps,
+        fell=fell,
+        dt=env.dt,
+        step_amplitude=ref.amplitude_for_metrics,
+        step_time=ref.start_time,
+        reference=shared,
+        **rec,
+    )

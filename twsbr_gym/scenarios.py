@@ -29,9 +29,20 @@ from twsbr_gym.uncertainty import (
     register_model,
 )
 
-__all__ = ["Scenario", "SCENARIOS", "get_scenario", "scenario_names", "register_scenario", "monte_carlo",
-           "monte_carlo_values", "monte_carlo_scenario", "PUSH_DURATION", "load_scenario_file",
-           "resolve_scenario", "merge_scenario"]
+__all__ = [
+    "Scenario",
+    "SCENARIOS",
+    "get_scenario",
+    "scenario_names",
+    "register_scenario",
+    "monte_carlo",
+    "monte_carlo_values",
+    "monte_carlo_scenario",
+    "PUSH_DURATION",
+    "load_scenario_file",
+    "resolve_scenario",
+    "merge_scenario",
+]
 
 
 @dataclass(frozen=True)
@@ -68,14 +79,21 @@ class Scenario:
         tilt = self.initial_tilt
         if tilt is not None:
             tilt = as_distribution(tilt).to_dict()
-        return {"name": self.name, "description": self.description, "reference": ref,
-                "initial_tilt": tilt, "uncertainties": [m.to_dict() for m in self.uncertainties]}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "reference": ref,
+            "initial_tilt": tilt,
+            "uncertainties": [m.to_dict() for m in self.uncertainties],
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "scenario") -> Scenario:
         if not isinstance(data, dict):
-            raise ValueError(f"{source}: expected a table/object with keys name, description, reference, "
-                             f"initial_tilt, uncertainties; got {type(data).__name__}")
+            raise ValueError(
+                f"{source}: expected a table/object with keys name, description, reference, "
+                f"initial_tilt, uncertainties; got {type(data).__name__}"
+            )
         allowed = {"name", "description", "reference", "initial_tilt", "uncertainties"}
         unknown = sorted(set(data) - allowed)
         if unknown:
@@ -87,9 +105,13 @@ class Scenario:
             raise ValueError(f"{source}: key 'uncertainties' must be a list of models, got {unc!r}")
         try:
             models = UncertaintySet.from_list(unc).models
-            return cls(name=data["name"], description=str(data.get("description", "")),
-                       reference=data.get("reference"), initial_tilt=data.get("initial_tilt"),
-                       uncertainties=tuple(models))
+            return cls(
+                name=data["name"],
+                description=str(data.get("description", "")),
+                reference=data.get("reference"),
+                initial_tilt=data.get("initial_tilt"),
+                uncertainties=tuple(models),
+            )
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None
 
@@ -111,20 +133,28 @@ for _s in (
     Scenario("nominal", "Table I plant, 1 m step at t = 1 s, no uncertainty"),
     Scenario("payload", "2 kg payload at y = 1.5 (0.3 m up the body)", uncertainties=(PAYLOAD,)),
     Scenario("push", "20 N push at the top for 0.1 s at t = 5 s", uncertainties=(PUSH,)),
-    Scenario("mismatch", "every physical parameter scaled by U(0.9, 1.1) per episode",
-             uncertainties=(ParameterMismatch(relative=0.1),)),
-    Scenario("noisy", "Gaussian sensor noise (5 mm, 0.02 m/s, 5 mrad, 0.02 rad/s)",
-             uncertainties=(SensorNoise(),)),
+    Scenario(
+        "mismatch", "every physical parameter scaled by U(0.9, 1.1) per episode", uncertainties=(ParameterMismatch(relative=0.1),)
+    ),
+    Scenario("noisy", "Gaussian sensor noise (5 mm, 0.02 m/s, 5 mrad, 0.02 rad/s)", uncertainties=(SensorNoise(),)),
     Scenario("hard-12v", "the amplifier saturates at 12 V", uncertainties=(Actuator(voltage_limit=12.0),)),
-    Scenario("paper", "the paper's uncertainties: step reference with the payload and the push",
-             reference="step", uncertainties=(PAYLOAD, PUSH)),
-    Scenario("gusts", "random gusts at the top (0.5 per second, 10 N rms, 0.2 s each)",
-             uncertainties=(Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0,
-                                  rate=0.5, gust_duration=0.2),)),
+    Scenario(
+        "paper",
+        "the paper's uncertainties: step reference with the payload and the push",
+        reference="step",
+        uncertainties=(PAYLOAD, PUSH),
+    ),
+    Scenario(
+        "gusts",
+        "random gusts at the top (0.5 per second, 10 N rms, 0.2 s each)",
+        uncertainties=(Force(profile="gusts", amplitude=10.0, start=0.0, duration=10.0, rate=0.5, gust_duration=0.2),),
+    ),
     Scenario("delay", "one control step of actuator delay", uncertainties=(Actuator(delay=1),)),
-    Scenario("randomized", "domain randomisation: payload U(0, 3) kg at y ~ U(0.5, 2), +-10 % mismatch",
-             uncertainties=(Payload(mass={"uniform": [0.0, 3.0]}, position={"uniform": [0.5, 2.0]}),
-                            ParameterMismatch(relative=0.1))),
+    Scenario(
+        "randomized",
+        "domain randomisation: payload U(0, 3) kg at y ~ U(0.5, 2), +-10 % mismatch",
+        uncertainties=(Payload(mass={"uniform": [0.0, 3.0]}, position={"uniform": [0.5, 2.0]}), ParameterMismatch(relative=0.1)),
+    ),
     Scenario("sine", "sine reference, 0.5 m at 0.1 Hz", reference="sine"),
     Scenario("s-curve", "quintic s-curve reference, 1 m over 3 s from t = 1 s", reference="s-curve"),
 ):
@@ -170,8 +200,11 @@ def resolve_scenario(spec: Any) -> Scenario:
                 raise InvalidArgument("scenario", msg, msg)
             return found[0]
     names = scenario_names()
-    raise InvalidArgument("scenario", f"unknown value {shown(spec)}; allowed: {', '.join(names)} or a .json/.toml file",
-                          f"unknown scenario {shown(spec)}; allowed: {names} or a .json/.toml file")
+    raise InvalidArgument(
+        "scenario",
+        f"unknown value {shown(spec)}; allowed: {', '.join(names)} or a .json/.toml file",
+        f"unknown scenario {shown(spec)}; allowed: {names} or a .json/.toml file",
+    )
 
 
 PUSH_DURATION = 0.1
@@ -185,11 +218,17 @@ MC_INITIAL_TILT = (-0.1, 0.1)
 robust tuning objective: one set of numbers."""
 
 
-def monte_carlo_values(rng: np.random.Generator, *, payload_mass: tuple[float, float] = MC_PAYLOAD_MASS,
-                       payload_position: tuple[float, float] = MC_PAYLOAD_POSITION,
-                       push: tuple[float, float] = MC_PUSH, push_time: tuple[float, float] = MC_PUSH_TIME,
-                       mismatch: float = MC_MISMATCH, initial_tilt: tuple[float, float] = MC_INITIAL_TILT,
-                       noise: bool = True) -> dict[str, Any]:
+def monte_carlo_values(
+    rng: np.random.Generator,
+    *,
+    payload_mass: tuple[float, float] = MC_PAYLOAD_MASS,
+    payload_position: tuple[float, float] = MC_PAYLOAD_POSITION,
+    push: tuple[float, float] = MC_PUSH,
+    push_time: tuple[float, float] = MC_PUSH_TIME,
+    mismatch: float = MC_MISMATCH,
+    initial_tilt: tuple[float, float] = MC_INITIAL_TILT,
+    noise: bool = True,
+) -> dict[str, Any]:
     """One draw of the Monte-Carlo suite from ``rng``: by default a payload U(0, 3) kg at
     y ~ U(0.5, 2), one 0.1 s pulse of U(-30, 30) N at the top starting at U(2, 8) s, every
     parameter scaled by U(0.9, 1.1), a start tilt U(-0.1, 0.1) rad and the ``noisy`` scenario's
@@ -201,16 +240,24 @@ def monte_carlo_values(rng: np.random.Generator, *, payload_mass: tuple[float, f
     start = float(rng.uniform(*push_time))
     factors = {k: float(rng.uniform(1 - mismatch, 1 + mismatch)) for k in PlantParams.names()}
     tilt = float(rng.uniform(*initial_tilt))
-    return {"payload_mass": mass, "payload_position": pos, "push": amp, "push_time": start, "factors": factors,
-            "initial_tilt": tilt, "noise": bool(noise)}
+    return {
+        "payload_mass": mass,
+        "payload_position": pos,
+        "push": amp,
+        "push_time": start,
+        "factors": factors,
+        "initial_tilt": tilt,
+        "noise": bool(noise),
+    }
 
 
 def monte_carlo_scenario(values: dict[str, Any], name: str, description: str = "") -> Scenario:
     """The scenario of one draw's values (`monte_carlo_values`): every value fixed."""
-    models: list[Model] = [Payload(mass=values["payload_mass"], position=values["payload_position"]),
-                           Force(profile="pulse", amplitude=values["push"], start=values["push_time"],
-                                 duration=PUSH_DURATION),
-                           ParameterMismatch(relative=0.0, factors=values["factors"])]
+    models: list[Model] = [
+        Payload(mass=values["payload_mass"], position=values["payload_position"]),
+        Force(profile="pulse", amplitude=values["push"], start=values["push_time"], duration=PUSH_DURATION),
+        ParameterMismatch(relative=0.0, factors=values["factors"]),
+    ]
     if values["noise"]:
         models.append(SensorNoise())
     return Scenario(name, description, reference=None, initial_tilt=values["initial_tilt"], uncertainties=tuple(models))
@@ -224,8 +271,10 @@ def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
         raise ValueError(f"monte_carlo needs n >= 1, got {n!r}")
     rng = np.random.default_rng(seed)
-    return [monte_carlo_scenario(monte_carlo_values(rng, **ranges), f"mc-{seed}-{i}", f"Monte-Carlo draw {i} of seed {seed}")
-            for i in range(n)]
+    return [
+        monte_carlo_scenario(monte_carlo_values(rng, **ranges), f"mc-{seed}-{i}", f"Monte-Carlo draw {i} of seed {seed}")
+        for i in range(n)
+    ]
 
 
 @dataclass(frozen=True)
@@ -260,14 +309,18 @@ class MonteCarloSuite(Model):
 
 
 register_model(MonteCarloSuite)
-register_scenario(Scenario(
-    "monte-carlo", "each episode a fresh draw of the Monte-Carlo suite: payload U(0, 3) kg at y ~ U(0.5, 2), "
-    "a U(-30, 30) N pulse at U(2, 8) s, +-10 % mismatch, tilt U(-0.1, 0.1) rad, sensor noise",
-    initial_tilt=0.0, uncertainties=(MonteCarloSuite(),)))
+register_scenario(
+    Scenario(
+        "monte-carlo",
+        "each episode a fresh draw of the Monte-Carlo suite: payload U(0, 3) kg at y ~ U(0.5, 2), "
+        "a U(-30, 30) N pulse at U(2, 8) s, +-10 % mismatch, tilt U(-0.1, 0.1) rad, sensor noise",
+        initial_tilt=0.0,
+        uncertainties=(MonteCarloSuite(),),
+    )
+)
 
 
-def merge_scenario(scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any
-                   ) -> tuple[Any, Any, list[Model]]:
+def merge_scenario(scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any) -> tuple[Any, Any, list[Model]]:
     """Combine a scenario with explicit arguments (explicit ones win; models add up)."""
     if isinstance(uncertainties, Model):
         uncertainties = [uncertainties]
@@ -275,6 +328,8 @@ def merge_scenario(scenario: Any, reference: Any, initial_tilt: Any, uncertainti
     if scenario is None:
         return reference, initial_tilt, models
     sc = resolve_scenario(scenario)
-    return (reference if reference is not None else sc.reference,
-            initial_tilt if initial_tilt is not None else sc.initial_tilt,
-            [*sc.uncertainties, *models])
+    return (
+        reference if reference is not None else sc.reference,
+        initial_tilt if initial_tilt is not None else sc.initial_tilt,
+        [*sc.uncertainties, *models],
+    )

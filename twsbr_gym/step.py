@@ -69,9 +69,18 @@ class Task(NamedTuple):
 def task_of(config: Any, max_steps: int) -> Task:
     """The `Task` of an [`twsbr_gym.task.EnvConfig`][twsbr_gym.task.EnvConfig]."""
     w = config.weights
-    return Task(float(config.max_voltage), float(config.dt), int(config.substeps), float(config.tilt_limit),
-                float(config.error_limit), float(w.tilt_scale), float(w.action_weight), float(w.tracking_weight),
-                float(w.tracking_scale), int(max_steps))
+    return Task(
+        float(config.max_voltage),
+        float(config.dt),
+        int(config.substeps),
+        float(config.tilt_limit),
+        float(config.error_limit),
+        float(w.tilt_scale),
+        float(w.action_weight),
+        float(w.tracking_weight),
+        float(w.tracking_scale),
+        int(max_steps),
+    )
 
 
 class Step(NamedTuple):
@@ -90,9 +99,14 @@ def choose(condition: Any, a: Any, b: Any) -> Any:
     return a if condition else b
 
 
-def make_step(sin: Callable[[Any], Any], cos: Callable[[Any], Any], where: Callable[..., Any],
-              minimum: Callable[..., Any], maximum: Callable[..., Any],
-              jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> Step:
+def make_step(
+    sin: Callable[[Any], Any],
+    cos: Callable[[Any], Any],
+    where: Callable[..., Any],
+    minimum: Callable[..., Any],
+    maximum: Callable[..., Any],
+    jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None,
+) -> Step:
     """The control period on floats, arrays or compiled (``jit``): one text for every path."""
     wrap = jit if jit is not None else (lambda f: f)
     dyn = make_dynamics(sin, cos, jit)
@@ -120,11 +134,13 @@ def make_step(sin: Callable[[Any], Any], cos: Callable[[Any], Any], where: Calla
         """The rest of the period after ``actuate``: ``(x, x_dot, theta, theta_dot, head, voltage
         applied, error, fallen, lost, blown_up, reward)``; ``push = (force [N], moment [N m])``."""
         v, head = delay(v, ring, d)
-        x, x_dot, theta, theta_dot = advance(state[0], state[1], state[2], state[3], v, push[0], push[1], c,
-                                             task.dt, task.substeps)
+        x, x_dot, theta, theta_dot = advance(
+            state[0], state[1], state[2], state[3], v, push[0], push[1], c, task.dt, task.substeps
+        )
         error = x_ref_next - x
-        fallen, lost, blown, reward = judge(x, x_dot, theta, theta_dot, error, a, task.tilt_limit, task.error_limit,
-                                            task)  # the task holds the reward weights by their names
+        fallen, lost, blown, reward = judge(
+            x, x_dot, theta, theta_dot, error, a, task.tilt_limit, task.error_limit, task
+        )  # the task holds the reward weights by their names
         return x, x_dot, theta, theta_dot, head, v, error, fallen, lost, blown, reward
 
     def read(value, noise, high):

@@ -38,8 +38,7 @@ def _casadi() -> Any:
     return casadi
 
 
-def parameter_vector(params: PlantParams | None = None, payload_mass: float = 0.0,
-                     payload_position: float = 1.0) -> np.ndarray:
+def parameter_vector(params: PlantParams | None = None, payload_mass: float = 0.0, payload_position: float = 1.0) -> np.ndarray:
     """``p`` of `symbolic_model` for these parameters and payload."""
     params = params or PlantParams()
     return np.array([float(getattr(params, n)) for n in PlantParams.names()] + [payload_mass, payload_position])
@@ -54,12 +53,12 @@ def symbolic_model(simplified_motor: bool = False) -> Any:
     p = ca.SX.sym("p", len(names) + 2)
     fields = SimpleNamespace(**{n: p[i] for i, n in enumerate(names)})
     beta, ml, j, a = mass_terms(fields, p[len(names)], p[len(names) + 1])
-    c = PlantConstants(beta, ml, j, a, fields.back_emf_constant, fields.wheel_radius, fields.gravity,
-                       0.0 if simplified_motor else 1.0)
+    c = PlantConstants(
+        beta, ml, j, a, fields.back_emf_constant, fields.wheel_radius, fields.gravity, 0.0 if simplified_motor else 1.0
+    )
     x_ddot, theta_ddot = make_dynamics(ca.sin, ca.cos).accel(s[1], s[2], s[3], va, force, moment, c)
     s_dot = ca.vertcat(s[1], x_ddot, s[3], theta_ddot)
-    return ca.Function("twsbr", [s, va, force, moment, p], [s_dot],
-                       ["s", "va", "force", "force_moment", "p"], ["s_dot"])
+    return ca.Function("twsbr", [s, va, force, moment, p], [s_dot], ["s", "va", "force", "force_moment", "p"], ["s_dot"])
 
 
 def symbolic_linearization(simplified_motor: bool = False) -> Any:
@@ -69,5 +68,4 @@ def symbolic_linearization(simplified_motor: bool = False) -> Any:
     f = symbolic_model(simplified_motor)
     s, va, p = ca.SX.sym("s", 4), ca.SX.sym("va"), ca.SX.sym("p", f.size1_in(4))
     s_dot = f(s, va, 0.0, 0.0, p)
-    return ca.Function("twsbr_ab", [s, va, p], [ca.jacobian(s_dot, s), ca.jacobian(s_dot, va)],
-                       ["s", "va", "p"], ["A", "B"])
+    return ca.Function("twsbr_ab", [s, va, p], [ca.jacobian(s_dot, s), ca.jacobian(s_dot, va)], ["s", "va", "p"], ["A", "B"])

@@ -18,14 +18,47 @@ from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.references import Reference, make_reference
 from twsbr_gym.uncertainty import Distribution, Model, Normal, UncertaintySet, as_distribution
 
-__all__ = ["EnvConfig", "RewardWeights", "reward", "outcome", "episode_plant", "OBS_HIGH", "StepRule",
-           "make_step_rule", "SCALAR_RULE", "BATCHED_RULE", "DEFAULT_DT", "TILT_LIMIT", "ERROR_LIMIT", "START_TILT",
-           "action_to_float", "parse_state", "check_options", "NUMERIC_KINDS", "positive_int", "vector_arguments",
-           "batched_actions"]
+__all__ = [
+    "EnvConfig",
+    "RewardWeights",
+    "reward",
+    "outcome",
+    "episode_plant",
+    "OBS_HIGH",
+    "StepRule",
+    "make_step_rule",
+    "SCALAR_RULE",
+    "BATCHED_RULE",
+    "DEFAULT_DT",
+    "TILT_LIMIT",
+    "ERROR_LIMIT",
+    "START_TILT",
+    "action_to_float",
+    "parse_state",
+    "check_options",
+    "NUMERIC_KINDS",
+    "positive_int",
+    "vector_arguments",
+    "batched_actions",
+]
 
-ENV_ARGUMENTS = ("max_voltage", "simplified_motor", "payload_mass", "payload_position", "force_height", "substeps",
-                 "dt", "reference", "initial_tilt", "scenario", "uncertainties", "tilt_limit", "error_limit",
-                 "reward_weights", "render_mode")
+ENV_ARGUMENTS = (
+    "max_voltage",
+    "simplified_motor",
+    "payload_mass",
+    "payload_position",
+    "force_height",
+    "substeps",
+    "dt",
+    "reference",
+    "initial_tilt",
+    "scenario",
+    "uncertainties",
+    "tilt_limit",
+    "error_limit",
+    "reward_weights",
+    "render_mode",
+)
 """The env's keyword arguments besides the plant parameters (both faces; the vector env adds its own)."""
 DEFAULT_DT = 0.01
 TILT_LIMIT = 0.5
@@ -46,10 +79,11 @@ class RewardWeights:
     tracking_scale: float = 0.5
 
     def __post_init__(self) -> None:
-        if not (self.tilt_scale > 0 and self.tracking_scale > 0 and self.action_weight >= 0
-                and 0 <= self.tracking_weight < 1):
-            raise ValueError("reward weights: tilt_scale > 0, tracking_scale > 0, action_weight >= 0 and "
-                             f"0 <= tracking_weight < 1 are allowed, got {self}")
+        if not (self.tilt_scale > 0 and self.tracking_scale > 0 and self.action_weight >= 0 and 0 <= self.tracking_weight < 1):
+            raise ValueError(
+                "reward weights: tilt_scale > 0, tracking_scale > 0, action_weight >= 0 and "
+                f"0 <= tracking_weight < 1 are allowed, got {self}"
+            )
 
 
 def make_reward(minimum: Callable[[Any, Any], Any]) -> Callable[..., Any]:
@@ -70,8 +104,9 @@ def reward(theta: Any, action: Any, error: Any, w: RewardWeights, minimum: Any =
     return make_reward(minimum)(theta, action, error, w)
 
 
-def outcome(x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_limit: float,
-            error_limit: float) -> tuple[Any, Any, Any]:
+def outcome(
+    x: Any, x_dot: Any, theta: Any, theta_dot: Any, error: Any, tilt_limit: float, error_limit: float
+) -> tuple[Any, Any, Any]:
     """``(fallen, lost, blown_up)`` on floats or arrays; ``blown_up`` flags a non-finite state or
     one outside the observation bounds."""
     fallen = abs(theta) > tilt_limit
@@ -90,8 +125,12 @@ class StepRule(NamedTuple):
     judge: Callable[..., tuple[Any, Any, Any, Any]]
 
 
-def make_step_rule(where: Callable[..., Any], minimum: Callable[..., Any], maximum: Callable[..., Any],
-                   jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None) -> StepRule:
+def make_step_rule(
+    where: Callable[..., Any],
+    minimum: Callable[..., Any],
+    maximum: Callable[..., Any],
+    jit: Callable[[Callable[..., Any]], Callable[..., Any]] | None = None,
+) -> StepRule:
     """The step rule on floats (``where`` a conditional, ``min``, ``max``), arrays (``np.where``,
     ``np.minimum``, ``np.maximum``) or compiled (``jit``): one set of formulas for every path."""
     wrap = jit if jit is not None else (lambda f: f)
@@ -171,16 +210,30 @@ class EnvConfig:
     weights: RewardWeights = field(default_factory=RewardWeights)
 
     @classmethod
-    def build(cls, *, max_voltage: float = 24.0, simplified_motor: bool = False,
-              payload_mass: Any = 0.0, payload_position: Any = 1.0, force_height: Any = None,
-              substeps: int = 1, dt: float = DEFAULT_DT, reference: Any = "step",
-              uncertainties: Any = (), initial_tilt: Any = None, tilt_limit: float = TILT_LIMIT,
-              error_limit: float = ERROR_LIMIT, reward_weights: RewardWeights | dict | None = None,
-              **plant: Any) -> EnvConfig:
+    def build(
+        cls,
+        *,
+        max_voltage: float = 24.0,
+        simplified_motor: bool = False,
+        payload_mass: Any = 0.0,
+        payload_position: Any = 1.0,
+        force_height: Any = None,
+        substeps: int = 1,
+        dt: float = DEFAULT_DT,
+        reference: Any = "step",
+        uncertainties: Any = (),
+        initial_tilt: Any = None,
+        tilt_limit: float = TILT_LIMIT,
+        error_limit: float = ERROR_LIMIT,
+        reward_weights: RewardWeights | dict | None = None,
+        **plant: Any,
+    ) -> EnvConfig:
         unknown = sorted(set(plant) - set(PlantParams.names()))
         if unknown:
-            raise ValueError(f"unknown plant parameter or argument(s) {unknown}; allowed: the plant parameters "
-                             f"{list(PlantParams.names())} and {list(ENV_ARGUMENTS)}")
+            raise ValueError(
+                f"unknown plant parameter or argument(s) {unknown}; allowed: the plant parameters "
+                f"{list(PlantParams.names())} and {list(ENV_ARGUMENTS)}"
+            )
         params = PlantParams.from_kwargs(**plant)
         _check_numbers("payload_mass", payload_mass, ">= 0 kg", nonnegative=True)
         _check_numbers("payload_position", payload_position, "finite (a multiple of com_height)")
@@ -196,22 +249,35 @@ class EnvConfig:
             reward_weights = RewardWeights(**reward_weights)
         if not isinstance(simplified_motor, bool | np.bool_):
             raise ValueError(f"simplified_motor must be True or False, got {simplified_motor!r}")
-        tilt = (as_distribution({"uniform": [-START_TILT, START_TILT]}) if initial_tilt is None
-                else as_distribution(initial_tilt, "initial_tilt"))
+        tilt = (
+            as_distribution({"uniform": [-START_TILT, START_TILT]})
+            if initial_tilt is None
+            else as_distribution(initial_tilt, "initial_tilt")
+        )
         low, high = tilt.bounds
         if isinstance(tilt, Normal):  # unbounded: 8 standard deviations stand for its support
             low, high = tilt.mean - 8 * tilt.std, tilt.mean + 8 * tilt.std
         if not (-math.pi <= low and high <= math.pi):
-            raise ValueError(f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean "
-                             f"+- 8 std too), got {tilt.to_dict()!r}")
-        return cls(params=params, max_voltage=_positive("max_voltage", max_voltage),
-                   simplified_motor=bool(simplified_motor), payload_mass=payload_mass,
-                   payload_position=payload_position, force_height=force_height,
-                   substeps=int(substeps), dt=_positive("dt", dt), reference=make_reference(reference),
-                   uncertainties=uncertainties, initial_tilt=tilt,
-                   tilt_limit=_positive("tilt_limit", tilt_limit),
-                   error_limit=_positive("error_limit", error_limit),
-                   weights=reward_weights or RewardWeights())
+            raise ValueError(
+                f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean "
+                f"+- 8 std too), got {tilt.to_dict()!r}"
+            )
+        return cls(
+            params=params,
+            max_voltage=_positive("max_voltage", max_voltage),
+            simplified_motor=bool(simplified_motor),
+            payload_mass=payload_mass,
+            payload_position=payload_position,
+            force_height=force_height,
+            substeps=int(substeps),
+            dt=_positive("dt", dt),
+            reference=make_reference(reference),
+            uncertainties=uncertainties,
+            initial_tilt=tilt,
+            tilt_limit=_positive("tilt_limit", tilt_limit),
+            error_limit=_positive("error_limit", error_limit),
+            weights=reward_weights or RewardWeights(),
+        )
 
 
 class ConfiguredEnv:
@@ -235,8 +301,7 @@ class ConfiguredEnv:
         return self.config.params
 
 
-def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)
-                  ) -> tuple[PlantConstants, np.ndarray]:
+def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)) -> tuple[PlantConstants, np.ndarray]:
     """The true plant of the sub-envs ``index`` for one episode draw (arrays of their length).
 
     Returns the derived constants and the force heights ``(n, 3)`` [m] of the top, CoM and axle.
@@ -246,8 +311,10 @@ def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = s
     p = config.params
     names = PlantParams.names()
     values = {k: np.asarray(getattr(p, k), dtype=float) for k in names}
-    scaled = {k: (np.broadcast_to(values[k], (n,)) if values[k].ndim == 0 else values[k][index]) * draw["factors"][:, j]
-              for j, k in enumerate(names)}
+    scaled = {
+        k: (np.broadcast_to(values[k], (n,)) if values[k].ndim == 0 else values[k][index]) * draw["factors"][:, j]
+        for j, k in enumerate(names)
+    }
     true = PlantParams(**scaled)
     pm, py = episode_payload(config, draw, index)
     c = derive(true, pm, py, config.simplified_motor)
@@ -256,8 +323,7 @@ def episode_plant(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = s
     return c, heights
 
 
-def episode_payload(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def episode_payload(config: EnvConfig, draw: dict[str, np.ndarray], index: Any = slice(None)) -> tuple[np.ndarray, np.ndarray]:
     """``(payload_mass [kg], payload_position)`` of the sub-envs ``index``: a payload model's draw,
     else the constructor's payload."""
     if config.uncertainties.has_payload:
@@ -305,8 +371,10 @@ def parse_state(state: Any, n: int | None = None) -> np.ndarray:
         raise ValueError(f"options['state'] must be 4 numbers [x, x_dot, theta, theta_dot], got {state!r}") from None
     shapes = [(4,)] if n is None else [(4,), (n, 4)]
     if arr.shape not in shapes:
-        raise ValueError(f"options['state'] must have shape {' or '.join(map(str, shapes))} "
-                         f"([x, x_dot, theta, theta_dot]), got shape {arr.shape}")
+        raise ValueError(
+            f"options['state'] must have shape {' or '.join(map(str, shapes))} "
+            f"([x, x_dot, theta, theta_dot]), got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"options['state'] must be finite, got {arr.tolist()}")
     if np.any(np.abs(arr) > OBS_HIGH[:4]):
@@ -332,8 +400,14 @@ def positive_int(name: str, value: Any) -> int:
     return int(value)
 
 
-def vector_arguments(num_envs: Any, max_episode_steps: Any, autoreset_mode: Any, render_mode: Any,
-                     common_random_numbers: Any, kwargs: dict[str, Any]) -> tuple[int, int, Any, int | None]:
+def vector_arguments(
+    num_envs: Any,
+    max_episode_steps: Any,
+    autoreset_mode: Any,
+    render_mode: Any,
+    common_random_numbers: Any,
+    kwargs: dict[str, Any],
+) -> tuple[int, int, Any, int | None]:
     """The vector env's own arguments checked: ``(num_envs, max_episode_steps, autoreset_mode,
     common_random_numbers)``; every plant or task argument a number or one value per sub-env."""
     from gymnasium.vector import AutoresetMode
@@ -360,8 +434,10 @@ def batched_actions(actions: Any, n: int) -> np.ndarray:
     a non-numeric dtype or a non-finite value (naming the sub-envs)."""
     a = np.asarray(actions)
     if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in NUMERIC_KINDS:
-        raise ValueError(f"actions must be real numbers of shape ({n}, 1) or ({n},), got "
-                         f"{'shape ' + str(a.shape) if a.dtype.kind in NUMERIC_KINDS else 'dtype ' + str(a.dtype)}")
+        raise ValueError(
+            f"actions must be real numbers of shape ({n}, 1) or ({n},), got "
+            f"{'shape ' + str(a.shape) if a.dtype.kind in NUMERIC_KINDS else 'dtype ' + str(a.dtype)}"
+        )
     a = np.asarray(a, dtype=float).reshape(n)
     if not np.isfinite(a).all():
         bad = ~np.isfinite(a)

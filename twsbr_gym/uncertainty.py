@@ -31,10 +31,29 @@ import numpy as np
 
 from twsbr_gym.params import PlantParams
 
-__all__ = ["Distribution", "Fixed", "Uniform", "Normal", "as_distribution", "Payload", "Force",
-           "ParameterMismatch", "SensorNoise", "Actuator", "UncertaintySet", "force_terms",
-           "FORCE_KINDS", "FORCE_POINTS", "model_from_dict", "MODEL_NAMES", "MODELS", "register_model",
-           "neutral_draw", "CHANNELS", "OBS_NAMES"]
+__all__ = [
+    "Distribution",
+    "Fixed",
+    "Uniform",
+    "Normal",
+    "as_distribution",
+    "Payload",
+    "Force",
+    "ParameterMismatch",
+    "SensorNoise",
+    "Actuator",
+    "UncertaintySet",
+    "force_terms",
+    "FORCE_KINDS",
+    "FORCE_POINTS",
+    "model_from_dict",
+    "MODEL_NAMES",
+    "MODELS",
+    "register_model",
+    "neutral_draw",
+    "CHANNELS",
+    "OBS_NAMES",
+]
 
 OBS_NAMES = ("x", "x_dot", "theta", "theta_dot", "x_ref", "x_ref_dot", "x_ref_ddot")
 FORCE_KINDS = ("step", "pulse", "impulse", "sine", "gusts")
@@ -141,7 +160,7 @@ def as_distribution(value: Any, name: str = "value") -> Distribution:
         if isinstance(value, int | float | np.floating | np.integer):
             return Fixed(float(value))
         if isinstance(value, dict) and len(value) == 1:
-            (kind, args), = value.items()
+            ((kind, args),) = value.items()
             try:
                 lo, hi = (float(v) for v in args)
             except (TypeError, ValueError):
@@ -241,8 +260,10 @@ class Force(Model):
         if self.profile == "gusts" and not math.isfinite(self.duration):
             raise ValueError("gusts need a finite duration (the window in which they arrive)")
         if self.profile == "gusts" and self.rate * self.duration > MAX_GUSTS / 2:
-            raise ValueError(f"gusts: rate x duration (the expected number of gusts, {self.rate * self.duration:.3g}) "
-                             f"must be at most {MAX_GUSTS // 2}: an episode holds at most {MAX_GUSTS} gusts")
+            raise ValueError(
+                f"gusts: rate x duration (the expected number of gusts, {self.rate * self.duration:.3g}) "
+                f"must be at most {MAX_GUSTS // 2}: an episode holds at most {MAX_GUSTS} gusts"
+            )
 
     @property
     def n_terms(self) -> int:
@@ -272,10 +293,18 @@ class Force(Model):
         return {"force_terms": terms}
 
     def to_dict(self):
-        return {"type": self.kind, "profile": self.profile, "amplitude": self.amplitude.to_dict(),
-                "start": self.start.to_dict(), "duration": self.duration, "point": self.point,
-                "frequency": self.frequency, "rate": self.rate, "gust_duration": self.gust_duration,
-                "dt": self.dt}
+        return {
+            "type": self.kind,
+            "profile": self.profile,
+            "amplitude": self.amplitude.to_dict(),
+            "start": self.start.to_dict(),
+            "duration": self.duration,
+            "point": self.point,
+            "frequency": self.frequency,
+            "rate": self.rate,
+            "gust_duration": self.gust_duration,
+            "dt": self.dt,
+        }
 
 
 @dataclass(frozen=True)
@@ -296,8 +325,9 @@ class ParameterMismatch(Model):
         if not (0 <= rel < 1):
             raise ValueError(f"mismatch relative must be in [0, 1) so that factors stay > 0, got {self.relative!r}")
         names = PlantParams.names()
-        if self.parameters is not None and (not isinstance(self.parameters, list | tuple)
-                                            or not all(isinstance(p, str) for p in self.parameters)):
+        if self.parameters is not None and (
+            not isinstance(self.parameters, list | tuple) or not all(isinstance(p, str) for p in self.parameters)
+        ):
             raise ValueError(f"mismatch parameters must be a list of parameter names, got {self.parameters!r}")
         if not isinstance(self.factors, dict):
             raise ValueError(f"mismatch factors must be a table of parameter: factor, got {self.factors!r}")
@@ -323,8 +353,7 @@ class ParameterMismatch(Model):
         return {"factors": out}
 
     def to_dict(self):
-        return {"type": self.kind, "relative": self.relative, "parameters": list(self.parameters),
-                "factors": dict(self.factors)}
+        return {"type": self.kind, "relative": self.relative, "parameters": list(self.parameters), "factors": dict(self.factors)}
 
 
 def _per_component(value: Any, name: str) -> np.ndarray:
@@ -390,8 +419,9 @@ class Actuator(Model):
         if self.voltage_limit is not None:
             limit = as_distribution(self.voltage_limit, "actuator voltage_limit")
             if not limit.bounds[0] > 0 or not math.isfinite(limit.bounds[1]):
-                raise ValueError("actuator voltage_limit must be > 0 V (a uniform's low too; no normal), "
-                                 f"got {limit.to_dict()!r}")
+                raise ValueError(
+                    f"actuator voltage_limit must be > 0 V (a uniform's low too; no normal), got {limit.to_dict()!r}"
+                )
             object.__setattr__(self, "voltage_limit", limit)
         if not (float(self.dead_zone) >= 0 and math.isfinite(float(self.dead_zone))):
             raise ValueError(f"actuator dead_zone must be >= 0 V, got {self.dead_zone!r}")
@@ -401,8 +431,11 @@ class Actuator(Model):
 
     def sample(self, rng, n):
         limit = np.full(n, math.inf) if self.voltage_limit is None else self.voltage_limit.sample(rng, n)
-        return {"voltage_limit": limit, "dead_zone": np.full(n, float(self.dead_zone)),
-                "delay": np.full(n, self.delay, dtype=np.int64)}
+        return {
+            "voltage_limit": limit,
+            "dead_zone": np.full(n, float(self.dead_zone)),
+            "delay": np.full(n, self.delay, dtype=np.int64),
+        }
 
     def to_dict(self):
         limit = None if self.voltage_limit is None else self.voltage_limit.to_dict()
@@ -420,11 +453,19 @@ def neutral_draw(n: int) -> dict[str, np.ndarray]:
     - the amplifier, on every command: ``voltage_limit``, ``dead_zone``, ``voltage_offset`` [V] and
       ``delay`` [periods];
     - the start, at reset: ``initial_tilt`` [rad] (NaN: the env's start-tilt distribution decides)."""
-    return {"initial_tilt": np.full(n, np.nan), "payload_mass": np.zeros(n), "payload_position": np.ones(n),
-            "factors": np.ones((n, len(PlantParams.names()))), "force_terms": np.zeros((n, 0, TERM_FIELDS)),
-            "noise_std": np.zeros((n, 7)), "noise_bias": np.zeros((n, 7)),
-            "voltage_limit": np.full(n, math.inf), "dead_zone": np.zeros(n), "voltage_offset": np.zeros(n),
-            "delay": np.zeros(n, dtype=np.int64)}
+    return {
+        "initial_tilt": np.full(n, np.nan),
+        "payload_mass": np.zeros(n),
+        "payload_position": np.ones(n),
+        "factors": np.ones((n, len(PlantParams.names()))),
+        "force_terms": np.zeros((n, 0, TERM_FIELDS)),
+        "noise_std": np.zeros((n, 7)),
+        "noise_bias": np.zeros((n, 7)),
+        "voltage_limit": np.full(n, math.inf),
+        "dead_zone": np.zeros(n),
+        "voltage_offset": np.zeros(n),
+        "delay": np.zeros(n, dtype=np.int64),
+    }
 
 
 CHANNELS = tuple(neutral_draw(0))
@@ -454,8 +495,9 @@ def register_model(cls: type[Model], *, unique: bool = True) -> type[Model]:
         raise ValueError(f"an uncertainty model is a subclass of Model with its own kind, got {cls!r}")
     unknown = sorted(set(cls.channels) - set(CHANNELS))
     if not cls.channels or unknown:
-        raise ValueError(f"uncertainty model {kind!r} must name the channels it writes, of {list(CHANNELS)}; got "
-                         f"{list(cls.channels)}")
+        raise ValueError(
+            f"uncertainty model {kind!r} must name the channels it writes, of {list(CHANNELS)}; got {list(cls.channels)}"
+        )
     if kind in MODELS and MODELS[kind].cls is not cls:
         raise ValueError(f"uncertainty model {kind!r} is already registered ({MODELS[kind].cls.__name__})")
     order = MODELS[kind].order if kind in MODELS else len(MODELS)
@@ -463,8 +505,7 @@ def register_model(cls: type[Model], *, unique: bool = True) -> type[Model]:
     return cls
 
 
-for _cls, _unique in ((Payload, True), (Force, False), (ParameterMismatch, True), (SensorNoise, True),
-                      (Actuator, True)):
+for _cls, _unique in ((Payload, True), (Force, False), (ParameterMismatch, True), (SensorNoise, True), (Actuator, True)):
     register_model(_cls, unique=_unique)
 MODEL_NAMES = tuple(MODELS)
 """The built-in models' kinds (`MODELS` holds every registered one)."""
@@ -514,8 +555,10 @@ class UncertaintySet:
         unique = MODELS[model.kind].unique if model.kind in MODELS else True
         present = [m for m in self.models if m.kind == model.kind]
         if unique and present:
-            raise ValueError(f"the env already has a {model.kind} model ({present[0].to_dict()}); at most one "
-                             f"{model.kind} model per env: build it with the one you want")
+            raise ValueError(
+                f"the env already has a {model.kind} model ({present[0].to_dict()}); at most one "
+                f"{model.kind} model per env: build it with the one you want"
+            )
         return UncertaintySet([*self.models, model])
 
     @property
@@ -540,8 +583,10 @@ class UncertaintySet:
             values = m.sample(rng, n)
             unknown = sorted(set(values) - set(m.channels) & set(CHANNELS)) + sorted(set(values) - set(CHANNELS))
             if unknown:
-                raise ValueError(f"uncertainty model {m.kind!r} drew {unknown}: beyond its channels {list(m.channels)} "
-                                 f"(the channels are {list(CHANNELS)})")
+                raise ValueError(
+                    f"uncertainty model {m.kind!r} drew {unknown}: beyond its channels {list(m.channels)} "
+                    f"(the channels are {list(CHANNELS)})"
+                )
             if "force_terms" in values:
                 terms.append(values.pop("force_terms"))
             draw.update(values)

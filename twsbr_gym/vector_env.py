@@ -49,24 +49,37 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, *, max_episode_steps: int = 1000,
-                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, scenario: Any = None,
-                 reference: Any = None, initial_tilt: Any = None, uncertainties: Any = (),
-                 common_random_numbers: int | None = None, render_mode: str | None = None, **kwargs: Any):
-        n, steps, self.autoreset_mode, crn = task.vector_arguments(num_envs, max_episode_steps, autoreset_mode,
-                                                              render_mode, common_random_numbers, kwargs)
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        max_episode_steps: int = 1000,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        scenario: Any = None,
+        reference: Any = None,
+        initial_tilt: Any = None,
+        uncertainties: Any = (),
+        common_random_numbers: int | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ):
+        n, steps, self.autoreset_mode, crn = task.vector_arguments(
+            num_envs, max_episode_steps, autoreset_mode, render_mode, common_random_numbers, kwargs
+        )
         slots = scenario if isinstance(scenario, list | tuple) else [scenario]
         if not slots:
             raise ValueError("scenario list must not be empty")
         require_memory(vector_env_bytes(n, steps), "num_envs", f"{n:,} sub-envs")
-        self.configs = [EnvConfig.build(reference=ref if ref is not None else "step", initial_tilt=tilt,
-                                        uncertainties=models, **kwargs)
-                        for ref, tilt, models in (merge_scenario(sc, reference, initial_tilt, uncertainties) for sc in slots)]
+        self.configs = [
+            EnvConfig.build(reference=ref if ref is not None else "step", initial_tilt=tilt, uncertainties=models, **kwargs)
+            for ref, tilt, models in (merge_scenario(sc, reference, initial_tilt, uncertainties) for sc in slots)
+        ]
         n_terms = max(c.uncertainties.n_force_terms for c in self.configs)
         require_memory(vector_env_bytes(n, steps, self.configs[0].reference.random, n_terms), "num_envs", f"{n:,} sub-envs")
         if len({repr(c.reference) for c in self.configs}) > 1:
-            raise ValueError("all scenarios of one vector env must share a reference, got "
-                             f"{sorted({repr(c.reference) for c in self.configs})}")
+            raise ValueError(
+                f"all scenarios of one vector env must share a reference, got {sorted({repr(c.reference) for c in self.configs})}"
+            )
         self.config, self.num_envs, self.max_episode_steps = self.configs[0], n, steps
         self.metadata, self.render_mode = {**self.metadata, "autoreset_mode": self.autoreset_mode}, None
         self.common_random_numbers = crn
@@ -103,8 +116,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         mask = options.pop("reset_mask", None)
         mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask)
         if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
-            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) "
-                             f"with at least one True, got {mask!r}")
+            raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},) with at least one True, got {mask!r}")
         seeds = parse_seeds(seed, n, self.common_random_numbers)  # every argument is checked before anything changes
         ref = make_reference(options["reference"]) if "reference" in options else None
         states = np.broadcast_to(parse_state(options["state"], n), (n, 4)) if "state" in options else None
@@ -121,8 +133,12 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._done[mask] = False
         self._has_reset, self._source.prefetched, self._whole_reset = True, None, bool(mask.all())
         obs = self._observation_rows(np.arange(n), noise=mask)  # sub-envs not reset draw no noise
-        info = {"t": self._state.k * self.dt, "tracking_error": self.tracking_error(),
-                "payload_mass": self.episodes.payload[:, 0].copy(), "payload_position": self.episodes.payload[:, 1].copy()}
+        info = {
+            "t": self._state.k * self.dt,
+            "tracking_error": self.tracking_error(),
+            "payload_mass": self.episodes.payload[:, 0].copy(),
+            "payload_position": self.episodes.payload[:, 1].copy(),
+        }
         return obs, _with_masks(info, mask.copy())
 
     def _reset_rows(self, mask: np.ndarray, seeds: list[Any] | None = None, states: np.ndarray | None = None) -> None:
@@ -183,10 +199,16 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         obs, _ = self.reset(seed=seed, options=options)
         noise, noise_row = self._source.noise_table(horizon, self.episodes)
         self._has_reset = False  # the generators are spent
-        return EpisodeBatch(self._state.values.copy(), self.episodes.copy(), obs,
-                            np.ascontiguousarray(self._references.covering(horizon)[0, :, : horizon + 1].T),
-                            *self.episodes.force_table(horizon, self.dt), noise, noise_row,
-                            task_of(self.config, self.max_episode_steps))
+        return EpisodeBatch(
+            self._state.values.copy(),
+            self.episodes.copy(),
+            obs,
+            np.ascontiguousarray(self._references.covering(horizon)[0, :, : horizon + 1].T),
+            *self.episodes.force_table(horizon, self.dt),
+            noise,
+            noise_row,
+            task_of(self.config, self.max_episode_steps),
+        )
 
     def prefetch_noise(self, steps: int | None = None) -> None:
         """Draw the sensor noise of the next ``steps`` (default ``max_episode_steps``) observations
@@ -243,17 +265,42 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         dist = self._disturbance()
         furthest = self.max_episode_steps if self.autoreset_mode != AutoresetMode.DISABLED else int(self._state.k.max()) + 1
         ref = self._references.record(furthest)  # (table, rows), as kernels.Reference
-        res = kernels.step_batch(self._state, self.episodes.plant, self.episodes.amplifier, a, dist,
-                                 kernels.Restart(restart, tilts is not None, *(tilts or kernels.NO_RESTART_TILTS)), ref,
-                                 self._task, compiled=self._compiled)
+        res = kernels.step_batch(
+            self._state,
+            self.episodes.plant,
+            self.episodes.amplifier,
+            a,
+            dist,
+            kernels.Restart(restart, tilts is not None, *(tilts or kernels.NO_RESTART_TILTS)),
+            ref,
+            self._task,
+            compiled=self._compiled,
+        )
         stepped = _read_only(~restart) if next_step else self._everyone  # the sub-envs that stepped
         force = dist.force if dist.force is not self._no_force else _read_only(dist.force.view())
         everyone, pay = self._everyone, self.episodes.payload
-        info = {"t": res.t, "_t": everyone, "voltage": res.voltage, "_voltage": stepped, "saturated": res.saturated,
-                "_saturated": stepped, "tracking_error": res.error, "_tracking_error": everyone, "fallen": res.fallen,
-                "_fallen": stepped, "lost": res.lost, "_lost": stepped, "numerical_blowup": res.blown,
-                "_numerical_blowup": stepped, "force": force, "_force": stepped, "payload_mass": pay[:, 0].copy(),
-                "_payload_mass": everyone, "payload_position": pay[:, 1].copy(), "_payload_position": everyone}
+        info = {
+            "t": res.t,
+            "_t": everyone,
+            "voltage": res.voltage,
+            "_voltage": stepped,
+            "saturated": res.saturated,
+            "_saturated": stepped,
+            "tracking_error": res.error,
+            "_tracking_error": everyone,
+            "fallen": res.fallen,
+            "_fallen": stepped,
+            "lost": res.lost,
+            "_lost": stepped,
+            "numerical_blowup": res.blown,
+            "_numerical_blowup": stepped,
+            "force": force,
+            "_force": stepped,
+            "payload_mass": pay[:, 0].copy(),
+            "_payload_mass": everyone,
+            "payload_position": pay[:, 1].copy(),
+            "_payload_position": everyone,
+        }
         done = res.terminated | res.truncated
         self._done = done if self.autoreset_mode != AutoresetMode.SAME_STEP else np.zeros(n, dtype=bool)
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
@@ -276,8 +323,6 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         pass
-
-
 
 
 def _read_only(mask: np.ndarray) -> np.ndarray:

@@ -16,8 +16,15 @@ import numpy as np
 from twsbr_gym.observations import RELATIVE_BOUND, relative_observation
 from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise
 
-__all__ = ["UncertaintyWrapper", "PayloadWrapper", "DisturbanceWrapper", "ParameterMismatchWrapper",
-           "SensorNoiseWrapper", "ActuatorWrapper", "RelativeObservation"]
+__all__ = [
+    "UncertaintyWrapper",
+    "PayloadWrapper",
+    "DisturbanceWrapper",
+    "ParameterMismatchWrapper",
+    "SensorNoiseWrapper",
+    "ActuatorWrapper",
+    "RelativeObservation",
+]
 
 
 class UncertaintyWrapper(gym.Wrapper):
@@ -82,4 +89,3 @@ class RelativeObservation(gym.ObservationWrapper, gym.utils.RecordConstructorArg
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
         return relative_observation(observation)
-

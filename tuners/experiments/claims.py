@@ -39,44 +39,70 @@ def judge_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
         for metric, text in (("ise", "ISE"), ("settling_time", "settling time t_s"), ("hitting_time", "hitting time t_h")):
             a, b = med(f, metric), med(s, metric)
             holds = a is not None and b is not None and a < b
-            claims.append({"claim": f"SFSMC beats SMC in {text} ({algo.upper()})", "holds": bool(holds),
-                           "evidence": f"median {text}: SFSMC {fmt(a)} vs SMC {fmt(b)} (benchmark objective, theta0 = 0.1)"})
+            claims.append(
+                {
+                    "claim": f"SFSMC beats SMC in {text} ({algo.upper()})",
+                    "holds": bool(holds),
+                    "evidence": f"median {text}: SFSMC {fmt(a)} vs SMC {fmt(b)} (benchmark objective, theta0 = 0.1)",
+                }
+            )
     for spec in (SMC, SFSMC):
         for objective in ("benchmark", "robust"):
             a = _cfg(results, run_key(spec, "mcs", objective))["best_costs"]
             b = _cfg(results, run_key(spec, "mpso", objective))["best_costs"]
             p = float(mannwhitneyu(a, b, alternative="less").pvalue)
             ma, mb = float(np.median(a)), float(np.median(b))
-            claims.append({"claim": f"MCS beats MPSO ({spec.controller.upper()}, {objective} objective)",
-                           "holds": bool(ma < mb and p < 0.05),
-                           "evidence": f"median best fitness MCS {ma:.4f} vs MPSO {mb:.4f} ({100 * (ma - mb) / mb:+.1f} %), "
-                                       f"one-sided Mann-Whitney p = {p:.3g}, {len(a)} seeds"})
+            claims.append(
+                {
+                    "claim": f"MCS beats MPSO ({spec.controller.upper()}, {objective} objective)",
+                    "holds": bool(ma < mb and p < 0.05),
+                    "evidence": f"median best fitness MCS {ma:.4f} vs MPSO {mb:.4f} ({100 * (ma - mb) / mb:+.1f} %), "
+                    f"one-sided Mann-Whitney p = {p:.3g}, {len(a)} seeds",
+                }
+            )
     falls = [results["robustness"][k]["step"]["fall_rate"] for k in results["robustness"] if "paper-" in k]
-    claims.append({"claim": "The paper's printed gains balance and track the robot", "holds": bool(max(falls) == 0),
-                   "evidence": f"fall rate of the four printed gain sets from theta0 = 0.1: {falls} (docs/model.md: "
-                               "the tilt gains are ~100x too small, stability needs K3 > 101 V/rad)"})
+    claims.append(
+        {
+            "claim": "The paper's printed gains balance and track the robot",
+            "holds": bool(max(falls) == 0),
+            "evidence": f"fall rate of the four printed gain sets from theta0 = 0.1: {falls} (docs/model.md: "
+            "the tilt gains are ~100x too small, stability needs K3 > 101 V/rad)",
+        }
+    )
     for algo in ("mpso", "mcs"):
         rs = results["robustness"]
         ma, mb = rs[run_key(SFSMC, algo, "benchmark")]["mismatch"], rs[run_key(SMC, algo, "benchmark")]["mismatch"]
         a, b, ia, ib = ma["fall_rate"], mb["fall_rate"], ma["ise"]["median"], mb["ise"]["median"]
-        claims.append({"claim": f"SFSMC is more robust than the model-based SMC to parameter mismatch ({algo.upper()})",
-                       "holds": bool(a < b or (a == b and ia is not None and ib is not None and ia < ib)),
-                       "evidence": f"+-10 % mismatch, 5 draws per seed: fall rate SFSMC {a:.2f} vs SMC {b:.2f}, "
-                                   f"median ISE {fmt(ia)} vs {fmt(ib)}"})
+        claims.append(
+            {
+                "claim": f"SFSMC is more robust than the model-based SMC to parameter mismatch ({algo.upper()})",
+                "holds": bool(a < b or (a == b and ia is not None and ib is not None and ia < ib)),
+                "evidence": f"+-10 % mismatch, 5 draws per seed: fall rate SFSMC {a:.2f} vs SMC {b:.2f}, "
+                f"median ISE {fmt(ia)} vs {fmt(ib)}",
+            }
+        )
     for algo in ("mpso", "mcs"):
         a, b = med(run_key(SFSMC, algo, "benchmark")), med(run_key(NO_SWITCHING, algo, "benchmark"))
-        claims.append({"claim": f"The SFSMC's switching term improves on pure state feedback ({algo.upper()})",
-                       "holds": bool(a is not None and b is not None and a < 0.98 * b),
-                       "evidence": f"median ISE with switching {fmt(a)} vs k_x = 0 {fmt(b)} "
-                                   f"({100 * (a - b) / b:+.1f} %; 'improves' needs > 2 %)"})
+        claims.append(
+            {
+                "claim": f"The SFSMC's switching term improves on pure state feedback ({algo.upper()})",
+                "holds": bool(a is not None and b is not None and a < 0.98 * b),
+                "evidence": f"median ISE with switching {fmt(a)} vs k_x = 0 {fmt(b)} "
+                f"({100 * (a - b) / b:+.1f} %; 'improves' needs > 2 %)",
+            }
+        )
     for spec in (SMC, SFSMC):
         rs = results["robustness"]
         fb = max(rs[run_key(spec, a, "benchmark")][s]["fall_rate"] for a in ("mpso", "mcs") for s in ("payload", "push"))
         fr = max(rs[run_key(spec, a, "robust")][s]["fall_rate"] for a in ("mpso", "mcs") for s in ("payload", "push"))
-        claims.append({"claim": f"{spec.controller.upper()} tuned on the nominal step survives the paper's payload and push",
-                       "holds": bool(fb == 0),
-                       "evidence": f"worst fall rate over payload/push: benchmark-tuned {fb:.2f}, robust-tuned {fr:.2f}; "
-                                   f"LQR {max(rs['lqr']['payload']['fall_rate'], rs['lqr']['push']['fall_rate']):.2f}"})
+        claims.append(
+            {
+                "claim": f"{spec.controller.upper()} tuned on the nominal step survives the paper's payload and push",
+                "holds": bool(fb == 0),
+                "evidence": f"worst fall rate over payload/push: benchmark-tuned {fb:.2f}, robust-tuned {fr:.2f}; "
+                f"LQR {max(rs['lqr']['payload']['fall_rate'], rs['lqr']['push']['fall_rate']):.2f}",
+            }
+        )
     if results.get("monte_carlo") and any(c["objective"] == "monte-carlo" for c in results["configs"]):
         claims += _robust_claims(results)
     return claims
@@ -92,24 +118,35 @@ def _robust_claims(results: dict[str, Any]) -> list[dict[str, Any]]:
 
     for algo in ("cmaes", "mpso", "mcs"):
         a, b = mc(SFSMC, algo)["monte_carlo"]["fall_rate_median"], mc(SMC, algo)["monte_carlo"]["fall_rate_median"]
-        claims.append({"claim": f"SFSMC is more robust than the model-based SMC under robust tuning "
-                                f"({algorithm_label(algo)})",
-                       "holds": bool(a < b),
-                       "evidence": f"median fall rate over seeds on {draws} Monte-Carlo draws: SFSMC {a:.3f} vs SMC {b:.3f}"})
+        claims.append(
+            {
+                "claim": f"SFSMC is more robust than the model-based SMC under robust tuning ({algorithm_label(algo)})",
+                "holds": bool(a < b),
+                "evidence": f"median fall rate over seeds on {draws} Monte-Carlo draws: SFSMC {a:.3f} vs SMC {b:.3f}",
+            }
+        )
     a = mc(SFSMC, "cmaes")["monte_carlo"]["fall_rate_median"]
     b = mc(NO_SWITCHING, "cmaes")["monte_carlo"]["fall_rate_median"]
-    claims.append({"claim": "The SFSMC's switching term improves robustness under robust tuning (CMA-ES)",
-                   "holds": bool(a < b - 0.01),
-                   "evidence": f"median fall rate with switching {a:.3f} vs k_x = 0 {b:.3f} ('improves' needs 1 point less)"})
+    claims.append(
+        {
+            "claim": "The SFSMC's switching term improves robustness under robust tuning (CMA-ES)",
+            "holds": bool(a < b - 0.01),
+            "evidence": f"median fall rate with switching {a:.3f} vs k_x = 0 {b:.3f} ('improves' needs 1 point less)",
+        }
+    )
     lqr = results["monte_carlo_baselines"]["lqr"]["fall_rate"]
     lqr_ise = results["robustness"]["lqr"]["step"]["ise"]["median"]
     best = mc(SFSMC, "cmaes")
     fall = best["monte_carlo"]["best_seed"]["fall_rate"]
     ise = best["benchmark_ise"][best["seeds"].index(best["best_seed"])]
-    claims.append({"claim": "Robust tuning (SFSMC, CMA-ES) beats the untuned LQR on both falls and nominal ISE",
-                   "holds": bool(fall < lqr and ise <= lqr_ise),
-                   "evidence": f"best seed: fall rate {fall:.3f} vs LQR {lqr:.3f} on {draws} draws, nominal ISE "
-                               f"{ise:.4f} vs {lqr_ise:.4f} (theta0 = 0.1); floor {results['monte_carlo']['floor']:.3f}"})
+    claims.append(
+        {
+            "claim": "Robust tuning (SFSMC, CMA-ES) beats the untuned LQR on both falls and nominal ISE",
+            "holds": bool(fall < lqr and ise <= lqr_ise),
+            "evidence": f"best seed: fall rate {fall:.3f} vs LQR {lqr:.3f} on {draws} draws, nominal ISE "
+            f"{ise:.4f} vs {lqr_ise:.4f} (theta0 = 0.1); floor {results['monte_carlo']['floor']:.3f}",
+        }
+    )
     return claims
 
 

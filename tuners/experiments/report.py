@@ -43,13 +43,24 @@ def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any]
     _csv(folder / "results.csv", results)
     _figures(folder, results, extras)
     atomic_write(folder / "report.md", _report(results, timings).encode())
-    files = ["report.md", "results.json", "results.csv", "timings.json", "response_nominal.png", "response_paper.png",
-             "convergence.png", *seed_figures(results, folder)]
+    files = [
+        "report.md",
+        "results.json",
+        "results.csv",
+        "timings.json",
+        "response_nominal.png",
+        "response_paper.png",
+        "convergence.png",
+        *seed_figures(results, folder),
+    ]
     if results.get("monte_carlo"):
         mc = results["monte_carlo"]
-        pareto_figure(_pareto_points(results), {"physical floor": mc["floor"], "causal floor": mc["floor_causal"]},
-                      folder / "pareto.png",
-                      title=f"Nominal ISE against Monte-Carlo fall rate ({results['monte_carlo']['draws']} draws)")
+        pareto_figure(
+            _pareto_points(results),
+            {"physical floor": mc["floor"], "causal floor": mc["floor_causal"]},
+            folder / "pareto.png",
+            title=f"Nominal ISE against Monte-Carlo fall rate ({results['monte_carlo']['draws']} draws)",
+        )
         files.append("pareto.png")
     return files
 
@@ -63,8 +74,7 @@ def _ppo_rows(results: dict[str, Any]) -> list[tuple[str, str]]:
     """``(key, label)`` of every RL model of the study: ``ppo`` -> PPO, ``ppo-robust`` -> PPO (robust),
     ``sac-seed1`` -> SAC (seed1)."""
     names = results.get("ppo_models") or ({"ppo": "model.zip"} if results.get("ppo_model") else {})
-    return [(k, _algo(k).upper() if k == _algo(k) else f"{_algo(k).upper()} ({k.removeprefix(_algo(k) + '-')})")
-            for k in names]
+    return [(k, _algo(k).upper() if k == _algo(k) else f"{_algo(k).upper()} ({k.removeprefix(_algo(k) + '-')})") for k in names]
 
 
 def _baselines(results: dict[str, Any]) -> list[tuple[str, str]]:
@@ -87,27 +97,50 @@ def _pareto_points(results: dict[str, Any]) -> list[ParetoPoint]:
             if not c["benchmark_fell"][i]:
                 b = c["monte_carlo"]["best_seed"]
                 back = None if c["benchmark_fell_back"][i] else c["benchmark_ise_back"][i]
-                points.append(ParetoPoint(c["label"], b["fall_rate"], tuple(b["fall_rate_ci95"]), c["benchmark_ise"][i],
-                                          back, _group(c["key"]), c["objective"]))
+                points.append(
+                    ParetoPoint(
+                        c["label"],
+                        b["fall_rate"],
+                        tuple(b["fall_rate_ci95"]),
+                        c["benchmark_ise"][i],
+                        back,
+                        _group(c["key"]),
+                        c["objective"],
+                    )
+                )
     for name, label in _baselines(results):
         base = (results.get("monte_carlo_baselines") or {}).get(name)
         rows = results["robustness"][name]
         if base is not None and not rows["step"]["fall_rate"]:
             back = None if rows["step-back-lean"]["fall_rate"] else rows["step-back-lean"]["ise"]["median"]
-            points.append(ParetoPoint(label, base["fall_rate"], tuple(base["fall_rate_ci95"]),
-                                      rows["step"]["ise"]["median"], back, _group(name)))
+            points.append(
+                ParetoPoint(
+                    label, base["fall_rate"], tuple(base["fall_rate_ci95"]), rows["step"]["ise"]["median"], back, _group(name)
+                )
+            )
     return points
 
 
 def _csv(path: Path, results: dict[str, Any]) -> None:
     with io.StringIO(newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["controller_key", "scenario", "episodes", "fall_rate", "ise_median", "ise_q1", "ise_q3",
-                    "settling_time_median"])
+        w.writerow(
+            ["controller_key", "scenario", "episodes", "fall_rate", "ise_median", "ise_q1", "ise_q3", "settling_time_median"]
+        )
         for key, rows in results["robustness"].items():
             for name, r in rows.items():
-                w.writerow([key, name, r["episodes"], r["fall_rate"], r["ise"]["median"], r["ise"]["q1"], r["ise"]["q3"],
-                            r["settling_time"]["median"]])
+                w.writerow(
+                    [
+                        key,
+                        name,
+                        r["episodes"],
+                        r["fall_rate"],
+                        r["ise"]["median"],
+                        r["ise"]["q1"],
+                        r["ise"]["q3"],
+                        r["settling_time"]["median"],
+                    ]
+                )
         atomic_write(path, fh.getvalue().encode())
 
 
@@ -120,8 +153,10 @@ def _figures(folder: Path, results: dict[str, Any], extras: dict[str, Any]) -> N
     best = {c["key"]: c["seeds"].index(c["best_seed"]) for c in results["configs"]}
     show = [run_key(spec, algo, "benchmark") for spec in (SMC, SFSMC) for algo in ("mpso", "mcs")]
     labels = {c["key"]: c["label"] for c in results["configs"]}
-    for scenario, fname, title in (("step", "response_nominal.png", "Nominal: 1 m step at t = 1 s, theta0 = 0.1 rad"),
-                                   ("paper", "response_paper.png", "Payload 2 kg at y = 1.5 and a 20 N push at t = 5 s")):
+    for scenario, fname, title in (
+        ("step", "response_nominal.png", "Nominal: 1 m step at t = 1 s, theta0 = 0.1 rad"),
+        ("paper", "response_paper.png", "Payload 2 kg at y = 1.5 and a 20 N push at t = 5 s"),
+    ):
         tr = traj[scenario]
         curves = [(f"{labels[k]} (best seed)", tr, offsets[k][0] + best[k]) for k in show]
         curves.append(("LQR", tr, offsets["lqr"][0]))
@@ -135,8 +170,12 @@ def _figures(folder: Path, results: dict[str, Any], extras: dict[str, Any]) -> N
         if c["objective"] == "benchmark" and c["role"] == "main":
             series[c["label"]] = c["histories"]
             per_iter[c["label"]] = c["evaluations"] // (len(c["histories"][0]))
-    convergence_figure(series, folder / "convergence.png", per_iteration=per_iter,
-                       title="Best-so-far fitness, median and IQR over seeds (benchmark objective)")
+    convergence_figure(
+        series,
+        folder / "convergence.png",
+        per_iteration=per_iter,
+        title="Best-so-far fitness, median and IQR over seeds (benchmark objective)",
+    )
     for args in seed_figures(results, folder).values():
         rl_seeds.learning_figure(*args)
 
@@ -145,26 +184,36 @@ def seed_figures(results: dict[str, Any], folder: Path) -> dict[str, tuple[Any, 
     """The learning-curve figures of the study's RL agents over seeds: one per algorithm, and
     ``rl-learning.png`` comparing them (file name -> the arguments of `rl_seeds.learning_figure`)."""
     curves = _seed_curves(results)
-    out = {f"rl-learning-{_slug(algo)}.png": ({algo: c}, folder / f"rl-learning-{_slug(algo)}.png",
-                                               f"{algo} on TWSBR-v0's task distribution: held-out evaluations")
-           for algo, c in curves.items()}
+    out = {
+        f"rl-learning-{_slug(algo)}.png": (
+            {algo: c},
+            folder / f"rl-learning-{_slug(algo)}.png",
+            f"{algo} on TWSBR-v0's task distribution: held-out evaluations",
+        )
+        for algo, c in curves.items()
+    }
     if len(curves) > 1:
-        out["rl-learning.png"] = (curves, folder / "rl-learning.png",
-                                  f"{' and '.join(curves)} compared: held-out evaluations")
+        out["rl-learning.png"] = (curves, folder / "rl-learning.png", f"{' and '.join(curves)} compared: held-out evaluations")
     return out
 
 
 def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
     cfgs = {c["key"]: c for c in results["configs"]}
     n = len(results["seeds"])
-    out = ["# The paper's experiment, reproduced", "",
-           f"Seeds {results['seeds'][0]}-{results['seeds'][-1]} ({n} per configuration), 20 iterations, "
-           "MPSO 30 particles / MCS 25 nests, 1 m step at t = 1 s, 24 V, phi = 1. Median [IQR] over seeds. "
-           "Generated by `twsbr reproduce`; every number below is computed, except the paper's (quoted from its "
-           "Tables VI and VII, whose step amplitude and solver are not given: compare orderings, not values).", "",
-           "## Table 1: the paper's Tables VI/VII beside ours (benchmark objective, theta0 = 0.1)", "",
-           "| controller / tuner | paper t_s | paper t_h | paper ISE | our t_s [s] | our t_h [s] | our ISE [m^2 s] | "
-           "success | tuning time [s] | evaluations |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out = [
+        "# The paper's experiment, reproduced",
+        "",
+        f"Seeds {results['seeds'][0]}-{results['seeds'][-1]} ({n} per configuration), 20 iterations, "
+        "MPSO 30 particles / MCS 25 nests, 1 m step at t = 1 s, 24 V, phi = 1. Median [IQR] over seeds. "
+        "Generated by `twsbr reproduce`; every number below is computed, except the paper's (quoted from its "
+        "Tables VI and VII, whose step amplitude and solver are not given: compare orderings, not values).",
+        "",
+        "## Table 1: the paper's Tables VI/VII beside ours (benchmark objective, theta0 = 0.1)",
+        "",
+        "| controller / tuner | paper t_s | paper t_h | paper ISE | our t_s [s] | our t_h [s] | our ISE [m^2 s] | "
+        "success | tuning time [s] | evaluations |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for spec in (SMC, SFSMC):
         for algo in ("mpso", "mcs"):
             c = cfgs[run_key(spec, algo, "benchmark")]
@@ -172,52 +221,85 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
             name = spec.controller.upper()
             b = c["benchmark"]
             table = "VI" if algo == "mpso" else "VII"
-            out.append(f"| {name} / {algo.upper()} | {ts} (Table {table}) | {th} | {ise} | {_miq(b['settling_time'])} | "
-                       f"{_miq(b['hitting_time'])} | {_miq(b['ise'])} | {sum(c['success'])}/{len(c['seeds'])} | "
-                       f"{timings['per_config'][c['key']] / n:.2f} per seed (lockstep) | {c['evaluations']} |")
-    out += ["", "Other configurations:", "", "| configuration | ISE (theta0 = 0.1) | t_s | success | best fitness |",
-            "|---|---|---|---|---|"]
+            out.append(
+                f"| {name} / {algo.upper()} | {ts} (Table {table}) | {th} | {ise} | {_miq(b['settling_time'])} | "
+                f"{_miq(b['hitting_time'])} | {_miq(b['ise'])} | {sum(c['success'])}/{len(c['seeds'])} | "
+                f"{timings['per_config'][c['key']] / n:.2f} per seed (lockstep) | {c['evaluations']} |"
+            )
+    out += [
+        "",
+        "Other configurations:",
+        "",
+        "| configuration | ISE (theta0 = 0.1) | t_s | success | best fitness |",
+        "|---|---|---|---|---|",
+    ]
     for c in results["configs"]:
-        out.append(f"| {c['label']} | {_miq(c['benchmark']['ise'])} | {_miq(c['benchmark']['settling_time'])} | "
-                   f"{sum(c['success'])}/{len(c['seeds'])} | {_f(float(np.median(c['best_costs'])), 4)} |")
+        out.append(
+            f"| {c['label']} | {_miq(c['benchmark']['ise'])} | {_miq(c['benchmark']['settling_time'])} | "
+            f"{sum(c['success'])}/{len(c['seeds'])} | {_f(float(np.median(c['best_costs'])), 4)} |"
+        )
     names = [s[0] for s in EVAL_SCENARIOS]
-    out += ["", "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
-            "brackets; `fell` where every episode fell)", "",
-            "| controller | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    out += [
+        "",
+        "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
+        "brackets; `fell` where every episode fell)",
+        "",
+        "| controller | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
     baseline_names = dict(_baselines(results))
     for key, rows in results["robustness"].items():
         label = cfgs[key]["label"] if key in cfgs else baseline_names.get(key, key)
-        cells = [("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]['ise']['median'])) + f" ({rows[s]['fall_rate']:.2f})"
-                 for s in names]
+        cells = [
+            ("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]["ise"]["median"])) + f" ({rows[s]['fall_rate']:.2f})"
+            for s in names
+        ]
         out.append(f"| {label} | " + " | ".join(cells) + " |")
-    out += ["", "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), step-back-lean (-1 m, theta0 = 0.1), "
-            "sine (0.5 m, 0.1 Hz), s-curve, payload "
-            "(2 kg at y = 1.5), push (20 N at the top, 0.1 s at t = 5 s), paper (payload and push), mismatch (+-10 % on "
-            "every parameter, 5 draws), noisy (sensor noise, 5 draws), 12V (amplifier limit), gusts (random 10 N rms gusts "
-            "at the top, 5 draws). The SMC's model-based part "
-            "uses the nominal plant throughout.", ""]
+    out += [
+        "",
+        "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), step-back-lean (-1 m, theta0 = 0.1), "
+        "sine (0.5 m, 0.1 Hz), s-curve, payload "
+        "(2 kg at y = 1.5), push (20 N at the top, 0.1 s at t = 5 s), paper (payload and push), mismatch (+-10 % on "
+        "every parameter, 5 draws), noisy (sensor noise, 5 draws), 12V (amplifier limit), gusts (random 10 N rms gusts "
+        "at the top, 5 draws). The SMC's model-based part "
+        "uses the nominal plant throughout.",
+        "",
+    ]
     out += _monte_carlo_table(results, timings)
     out += _seed_table(results)
     out += ["## The paper's claims", ""]
     for c in results["claims"]:
         out.append(f"- **{'holds' if c['holds'] else 'does not hold'}**: {c['claim']}. {c['evidence']}.")
-    out += ["", "## The paper's own gains", "",
-            "The printed SFSMC gains K = [44, 23, 1.45, 0.1] (Table IV) and [44, 20, 1.7, 0.1] (Table V) and the printed "
-            "SMC (Tables IV/V) fall on the corrected model: their tilt gains are about 100 times too small (linear "
-            "stability needs K3 > 100.9 + 0.355 K1 V/rad; docs/model.md), and the printed SMC pushes its position "
-            "channel towards the target, the minimum-phase sign, on a non-minimum-phase plant. See the fall rates of "
-            "the `*-paper-*` rows above.", "",
-            f"Tuning took {timings['tuning_seconds']:.1f} s and evaluation {timings['evaluation_seconds']:.1f} s on this machine "
-            "(timings.json).", "", "## Figures", "",
-            "![the nominal step](response_nominal.png)", "",
-            "*The best-tuned seed of each benchmark configuration on the nominal 1 m step at t = 1 s from "
-            "theta0 = 0.1 rad: position, tilt, voltage (with the +-24 V limit) and the sliding variable.*", "",
-            "![the paper's scenario](response_paper.png)", "",
-            "*The paper's scenario, a 2 kg payload at y = 1.5 and a 20 N push at the top at t = 5 s: the "
-            "benchmark-tuned sliding-mode controllers fall when the payload shifts the balance point.*", "",
-            "![convergence](convergence.png)", "",
-            "*Best-so-far fitness against evaluations, median and IQR over the seeds, per tuner and controller "
-            "(benchmark objective).*"]
+    out += [
+        "",
+        "## The paper's own gains",
+        "",
+        "The printed SFSMC gains K = [44, 23, 1.45, 0.1] (Table IV) and [44, 20, 1.7, 0.1] (Table V) and the printed "
+        "SMC (Tables IV/V) fall on the corrected model: their tilt gains are about 100 times too small (linear "
+        "stability needs K3 > 100.9 + 0.355 K1 V/rad; docs/model.md), and the printed SMC pushes its position "
+        "channel towards the target, the minimum-phase sign, on a non-minimum-phase plant. See the fall rates of "
+        "the `*-paper-*` rows above.",
+        "",
+        f"Tuning took {timings['tuning_seconds']:.1f} s and evaluation {timings['evaluation_seconds']:.1f} s on this machine "
+        "(timings.json).",
+        "",
+        "## Figures",
+        "",
+        "![the nominal step](response_nominal.png)",
+        "",
+        "*The best-tuned seed of each benchmark configuration on the nominal 1 m step at t = 1 s from "
+        "theta0 = 0.1 rad: position, tilt, voltage (with the +-24 V limit) and the sliding variable.*",
+        "",
+        "![the paper's scenario](response_paper.png)",
+        "",
+        "*The paper's scenario, a 2 kg payload at y = 1.5 and a 20 N push at the top at t = 5 s: the "
+        "benchmark-tuned sliding-mode controllers fall when the payload shifts the balance point.*",
+        "",
+        "![convergence](convergence.png)",
+        "",
+        "*Best-so-far fitness against evaluations, median and IQR over the seeds, per tuner and controller "
+        "(benchmark objective).*",
+    ]
     return "\n".join(out) + "\n"
 
 
@@ -232,9 +314,15 @@ def _seed_rows(results: dict[str, Any]) -> tuple[list[dict[str, Any]], list[dict
 
         def ise(s: str) -> float:
             return float("inf") if r[s]["fall_rate"] == 1 else r[s]["ise"]["median"]
-        return {"policy": label, **{k: rates[k] for k in ("fall_rate", "fall_rate_ci95", "fall_rate_survivable")},
-                "ise_step": ise("step") if ise_step is None else ise_step, "ise_step_rest": ise("step-rest"),
-                "ise_back_rest": ise("step-back"), "training": training.get(key)}
+
+        return {
+            "policy": label,
+            **{k: rates[k] for k in ("fall_rate", "fall_rate_ci95", "fall_rate_survivable")},
+            "ise_step": ise("step") if ise_step is None else ise_step,
+            "ise_step_rest": ise("step-rest"),
+            "ise_back_rest": ise("step-back"),
+            "training": training.get(key),
+        }
 
     rows = [row(label, base[key], key) for key, label in _ppo_rows(results) if key in training and key in base]
     refs = [row("LQR (untuned)", base["lqr"], "lqr")] if "lqr" in base else []
@@ -261,60 +349,95 @@ def _seed_table(results: dict[str, Any]) -> list[str]:
     curves = _seed_curves(results)
     if not curves:
         return []
-    return ["## Table 4: RL agents over seeds", "",
-            f"Each seed of `twsbr train-rl` on the same {results['monte_carlo']['draws']} Monte-Carlo draws as Table 3; "
-            "the median row is each column's median over the seeds, with the median seed's interval; env-steps are "
-            "the run's, the kept (best held-out) model's in brackets; wall time on the machine that trained. The "
-            "references' rest ISEs of the tuned SFSMC are the median over its seeds.", "",
-            *rl_seeds.table_lines(rows, refs), "",
-            *[line for algo in curves for line in (f"![{algo} learning curves](rl-learning-{_slug(algo)}.png)", "",
-              f"*{algo}: the held-out score and fall rate over env-steps, each seed (thin), the median (thick) and "
-              "the interquartile range over seeds.*", "")],
-            *(["![learning curves compared](rl-learning.png)", "",
-               "*The algorithms' medians and interquartile ranges on one env-step axis (log scale).*", ""]
-              if len(curves) > 1 else [])]
+    return [
+        "## Table 4: RL agents over seeds",
+        "",
+        f"Each seed of `twsbr train-rl` on the same {results['monte_carlo']['draws']} Monte-Carlo draws as Table 3; "
+        "the median row is each column's median over the seeds, with the median seed's interval; env-steps are "
+        "the run's, the kept (best held-out) model's in brackets; wall time on the machine that trained. The "
+        "references' rest ISEs of the tuned SFSMC are the median over its seeds.",
+        "",
+        *rl_seeds.table_lines(rows, refs),
+        "",
+        *[
+            line
+            for algo in curves
+            for line in (
+                f"![{algo} learning curves](rl-learning-{_slug(algo)}.png)",
+                "",
+                f"*{algo}: the held-out score and fall rate over env-steps, each seed (thin), the median (thick) and "
+                "the interquartile range over seeds.*",
+                "",
+            )
+        ],
+        *(
+            [
+                "![learning curves compared](rl-learning.png)",
+                "",
+                "*The algorithms' medians and interquartile ranges on one env-step axis (log scale).*",
+                "",
+            ]
+            if len(curves) > 1
+            else []
+        ),
+    ]
 
 
 def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list[str]:
     mc = results.get("monte_carlo")
     if not mc:
         return []
-    out = [f"## Table 3: the Monte-Carlo suite ({mc['draws']} evaluation draws, never used in tuning)", "",
-           f"Payload U(0, 3) kg, a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) "
-           f"rad, sensor noise. Physical floor: {mc['floor']:.3f} of the draws carry a push no controller with "
-           f"|Va| <= 24 V can absorb, {mc['floor_causal']:.3f} one that no controller answering a control period "
-           f"late (as every sampled one does) can. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
-           f"interval; ISE [m^2 s]: the best seed's nominal +1 m and -1 m steps (theta0 = 0.1).", "",
-           "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "
-           "survivable draws | causally survivable | ISE +1 m / -1 m |", "|---|---|---|---|---|---|---|"]
+    out = [
+        f"## Table 3: the Monte-Carlo suite ({mc['draws']} evaluation draws, never used in tuning)",
+        "",
+        f"Payload U(0, 3) kg, a 0.1 s push of U(-30, 30) N at U(2, 8) s, +-10 % mismatch, start tilt U(-0.1, 0.1) "
+        f"rad, sensor noise. Physical floor: {mc['floor']:.3f} of the draws carry a push no controller with "
+        f"|Va| <= 24 V can absorb, {mc['floor_causal']:.3f} one that no controller answering a control period "
+        f"late (as every sampled one does) can. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
+        f"interval; ISE [m^2 s]: the best seed's nominal +1 m and -1 m steps (theta0 = 0.1).",
+        "",
+        "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "
+        "survivable draws | causally survivable | ISE +1 m / -1 m |",
+        "|---|---|---|---|---|---|---|",
+    ]
 
     def ise(fell: bool, value: float) -> str:
         return "fell" if fell else f"{value:.4f}"
 
     def rates(b: dict[str, Any]) -> str:
-        return (f"{b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, {b['fall_rate_ci95'][1]:.3f}] | "
-                f"{b['fall_rate_survivable']:.3f} | {b['fall_rate_causal_survivable']:.3f}")
+        return (
+            f"{b['fall_rate']:.3f} [{b['fall_rate_ci95'][0]:.3f}, {b['fall_rate_ci95'][1]:.3f}] | "
+            f"{b['fall_rate_survivable']:.3f} | {b['fall_rate_causal_survivable']:.3f}"
+        )
 
     for c in results["configs"]:
         if "monte_carlo" not in c:
             continue
         i = c["seeds"].index(c["best_seed"])
-        out.append(f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
-                   f"{rates(c['monte_carlo']['best_seed'])} | {ise(c['benchmark_fell'][i], c['benchmark_ise'][i])} / "
-                   f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} |")
+        out.append(
+            f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
+            f"{rates(c['monte_carlo']['best_seed'])} | {ise(c['benchmark_fell'][i], c['benchmark_ise'][i])} / "
+            f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} |"
+        )
     for name, label in _baselines(results):
         b = (results.get("monte_carlo_baselines") or {}).get(name)
         if b is not None:
             step, back = results["robustness"][name]["step"], results["robustness"][name]["step-back-lean"]
-            out.append(f"| {label} | - | {b['fall_rate']:.3f} | {rates(b)} | "
-                       f"{ise(step['fall_rate'] == 1, step['ise']['median'])} / "
-                       f"{ise(back['fall_rate'] == 1, back['ise']['median'])} |")
+            out.append(
+                f"| {label} | - | {b['fall_rate']:.3f} | {rates(b)} | "
+                f"{ise(step['fall_rate'] == 1, step['ise']['median'])} / "
+                f"{ise(back['fall_rate'] == 1, back['ise']['median'])} |"
+            )
     per_step = timings.get("seconds_per_step") or {}
     took = [f"{label} took {per_step[name] * 1e6:.2f} us" for name, label in _baselines(results) if per_step.get(name)]
     if took:
-        out += ["", f"Time per env-step of each policy's own computation on this machine (timings.json): "
-                    f"{', '.join(took)}."]
-    return out + ["", "![Monte-Carlo fall rate against the ISE of both steps](pareto.png)", "",
-                  "*Every configuration's best-tuned seed and the baselines: the fall rate on the Monte-Carlo draws "
-                  "with its Wilson 95 % interval against the ISE [m^2 s] of the +1 m step (filled) and of the -1 m "
-                  "step (hollow) from theta0 = 0.1; dashed: the physical floor, dotted: the causal floor.*", ""]
+        out += ["", f"Time per env-step of each policy's own computation on this machine (timings.json): {', '.join(took)}."]
+    return out + [
+        "",
+        "![Monte-Carlo fall rate against the ISE of both steps](pareto.png)",
+        "",
+        "*Every configuration's best-tuned seed and the baselines: the fall rate on the Monte-Carlo draws "
+        "with its Wilson 95 % interval against the ISE [m^2 s] of the +1 m step (filled) and of the -1 m "
+        "step (hollow) from theta0 = 0.1; dashed: the physical floor, dotted: the causal floor.*",
+        "",
+    ]

@@ -24,8 +24,16 @@ import numpy as np
 from twsbr_gym.tuners.rl_training import robust_score
 from twsbr_gym.tuners.runtime.files import read_json
 
-__all__ = ["training_record", "ise_cell", "group_name", "groups", "median_seed", "table_lines", "learning_figure",
-           "TRAINING_COMMANDS"]
+__all__ = [
+    "training_record",
+    "ise_cell",
+    "group_name",
+    "groups",
+    "median_seed",
+    "table_lines",
+    "learning_figure",
+    "TRAINING_COMMANDS",
+]
 TRAINING_COMMANDS = ("train-rl", "train-ppo")
 Row = dict[str, Any]
 
@@ -43,12 +51,18 @@ def training_record(model: str | Path) -> dict[str, Any] | None:
     if not isinstance(data, dict) or data.get("command") not in TRAINING_COMMANDS:
         return None
     s = data["settings"]
-    return {"algo": data.get("algo", s.get("algo", "ppo")), "seed": s["seed"], "scenario": s.get("scenario"),
-            "reference": s.get("reference"), "observation": s.get("observation", "absolute"),
-            "mirror": s.get("mirror", False), "env_steps": data["final"]["timesteps"],
-            "best_steps": data["best"]["timesteps"], "seconds": data["seconds"],
-            "curve": [{"timesteps": c["timesteps"], "score": robust_score(c), "fall_rate": c["fall_rate"]}
-                      for c in data["curve"]]}
+    return {
+        "algo": data.get("algo", s.get("algo", "ppo")),
+        "seed": s["seed"],
+        "scenario": s.get("scenario"),
+        "reference": s.get("reference"),
+        "observation": s.get("observation", "absolute"),
+        "mirror": s.get("mirror", False),
+        "env_steps": data["final"]["timesteps"],
+        "best_steps": data["best"]["timesteps"],
+        "seconds": data["seconds"],
+        "curve": [{"timesteps": c["timesteps"], "score": robust_score(c), "fall_rate": c["fall_rate"]} for c in data["curve"]],
+    }
 
 
 def group_name(training: dict[str, Any]) -> str:
@@ -82,20 +96,25 @@ def ise_cell(value: float | None) -> str:
 
 def _cells(r: Row) -> str:
     lo, hi = r["fall_rate_ci95"]
-    return (f"{r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_survivable']:.3f} | {ise_cell(r['ise_step'])} "
-            f"| {ise_cell(r['ise_step_rest'])} | {ise_cell(r['ise_back_rest'])}")
+    return (
+        f"{r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_survivable']:.3f} | {ise_cell(r['ise_step'])} "
+        f"| {ise_cell(r['ise_step_rest'])} | {ise_cell(r['ise_back_rest'])}"
+    )
 
 
 def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str]:
     """The Markdown table: each algorithm's seeds, its median row, then the reference rows."""
-    lines = ["| agent | seed | falls [95 % CI] | on survivable draws | ISE +1 m (theta0 = 0.1) | ISE +1 m from rest "
-             "| ISE -1 m from rest | env-steps (kept model at) | wall time |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| agent | seed | falls [95 % CI] | on survivable draws | ISE +1 m (theta0 = 0.1) | ISE +1 m from rest "
+        "| ISE -1 m from rest | env-steps (kept model at) | wall time |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for algo, members in groups(rows).items():
         for r in members:
             t = r["training"]
-            lines.append(f"| {algo} | {t['seed']} | {_cells(r)} | {t['env_steps']:,} ({t['best_steps']:,}) "
-                         f"| {t['seconds'] / 60:.1f} min |")
+            lines.append(
+                f"| {algo} | {t['seed']} | {_cells(r)} | {t['env_steps']:,} ({t['best_steps']:,}) | {t['seconds'] / 60:.1f} min |"
+            )
         mid = median_seed(members)
         lo, hi = mid["fall_rate_ci95"]
 
@@ -103,12 +122,14 @@ def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str
             return float(np.median([r[key] for r in of]))
 
         train = [r["training"] for r in members]
-        lines.append(f"| **{algo} median** | {mid['training']['seed']} (median seed) | **{med('fall_rate'):.3f}** "
-                     f"[{lo:.3f}, {hi:.3f}] | {med('fall_rate_survivable'):.3f} | {ise_cell(med('ise_step'))} "
-                     f"| {ise_cell(med('ise_step_rest'))} | {ise_cell(med('ise_back_rest'))} "
-                     f"| {int(np.median([t['env_steps'] for t in train])):,} "
-                     f"({int(np.median([t['best_steps'] for t in train])):,}) "
-                     f"| {np.median([t['seconds'] for t in train]) / 60:.1f} min |")
+        lines.append(
+            f"| **{algo} median** | {mid['training']['seed']} (median seed) | **{med('fall_rate'):.3f}** "
+            f"[{lo:.3f}, {hi:.3f}] | {med('fall_rate_survivable'):.3f} | {ise_cell(med('ise_step'))} "
+            f"| {ise_cell(med('ise_step_rest'))} | {ise_cell(med('ise_back_rest'))} "
+            f"| {int(np.median([t['env_steps'] for t in train])):,} "
+            f"({int(np.median([t['best_steps'] for t in train])):,}) "
+            f"| {np.median([t['seconds'] for t in train]) / 60:.1f} min |"
+        )
     for r in references:
         lines.append(f"| {r['policy']} | - | {_cells(r)} | - | - |")
     return lines
@@ -134,10 +155,18 @@ def learning_figure(curves: dict[str, list[list[dict[str, Any]]]], path: str | P
             q1, med, q3 = np.percentile(values, [25, 50, 75], axis=0)
             for v in values:
                 ax.plot(steps, v, color=colour, lw=0.7, alpha=0.35)
-            ax.plot(steps, med, color=colour, lw=2.2, marker="o", ms=3.5,
-                    label=f"{algo}: median of {len(seeds)} seeds" if ax is a1 else None)
-            ax.fill_between(steps, q1, q3, color=colour, alpha=0.2, lw=0,
-                            label=f"{algo}: interquartile range" if ax is a1 else None)
+            ax.plot(
+                steps,
+                med,
+                color=colour,
+                lw=2.2,
+                marker="o",
+                ms=3.5,
+                label=f"{algo}: median of {len(seeds)} seeds" if ax is a1 else None,
+            )
+            ax.fill_between(
+                steps, q1, q3, color=colour, alpha=0.2, lw=0, label=f"{algo}: interquartile range" if ax is a1 else None
+            )
     a1.set_yscale("log")
     a1.set_ylabel("held-out score: mean episode cost\n(ISE [m^2 s] if upright, 10 if fallen)")
     a1.legend(fontsize=8, loc="upper right")

@@ -71,12 +71,14 @@ class Config:
 CONFIGS: tuple[Config, ...] = tuple(
     [Config(spec, a, o) for spec in (SMC, SFSMC) for a in ("mpso", "mcs") for o in ("benchmark", "robust")]
     + [Config(ControllerSpec("sfsmc", switching=False), a, "benchmark", "ablation") for a in ("mpso", "mcs")]
-    + [Config(ControllerSpec("smc", "printed"), a, "benchmark", "ablation") for a in ("mpso", "mcs")])
+    + [Config(ControllerSpec("smc", "printed"), a, "benchmark", "ablation") for a in ("mpso", "mcs")]
+)
 """The paper's configurations (and their ablations), tuned over every seed of the study."""
 
 MC_CONFIGS: tuple[Config, ...] = tuple(
     [Config(spec, a, "monte-carlo", "robust") for spec in (SMC, SFSMC) for a in ("cmaes", "mpso", "mcs")]
-    + [Config(ControllerSpec("sfsmc", switching=False), "cmaes", "monte-carlo", "robust")])
+    + [Config(ControllerSpec("sfsmc", switching=False), "cmaes", "monte-carlo", "robust")]
+)
 """Robust tuning: the Monte-Carlo objective (150 training draws) with CMA-ES, MPSO and MCS, over
 fewer seeds than the paper's rows (``--mc-seeds``, default 2): each run evaluates 152 episodes per
 candidate, 76 times the benchmark objective."""
@@ -100,8 +102,10 @@ EVAL_SCENARIOS: tuple[tuple[str, str, float, Any, int, float], ...] = (
 )
 
 PAPER_TABLES = {  # Tables VI (MPSO) and VII (MCS) of the paper: t_s [s], t_h [s], ISE
-    ("smc", "mpso"): (4.57, 4.0, 0.06), ("sfsmc", "mpso"): (4.3, 2.3, 0.041),
-    ("smc", "mcs"): (3.8, 3.2, 0.047), ("sfsmc", "mcs"): (3.43, 2.0, 0.038),
+    ("smc", "mpso"): (4.57, 4.0, 0.06),
+    ("sfsmc", "mpso"): (4.3, 2.3, 0.041),
+    ("smc", "mcs"): (3.8, 3.2, 0.047),
+    ("sfsmc", "mcs"): (3.43, 2.0, 0.038),
 }
 
 
@@ -127,20 +131,25 @@ def tune_config(cfg: Config, seeds: list[int]) -> dict[str, Any]:
         objectives = [ControllerObjective(cfg.spec, cfg.objective)]
         results = lockstep_minimize([make_optimizer(cfg.algo, lo, hi, seed=s) for s in seeds], objectives[0])
     seconds = time.perf_counter() - start
-    return {"config": cfg, "space": cfg.spec.space, "results": results, "seconds": seconds,
-            "env_steps": sum(o.env_steps for o in objectives)}
+    return {
+        "config": cfg,
+        "space": cfg.spec.space,
+        "results": results,
+        "seconds": seconds,
+        "env_steps": sum(o.env_steps for o in objectives),
+    }
 
 
-def evaluate_parts(parts: list[tuple[str, Any, int]], log: Callable[[str], None] = lambda m: None
-                   ) -> tuple[dict, dict]:
+def evaluate_parts(parts: list[tuple[str, Any, int]], log: Callable[[str], None] = lambda m: None) -> tuple[dict, dict]:
     """Every (label, policy, rows) on every evaluation scenario; returns metrics and trajectories."""
     out: dict[str, dict[str, Any]] = {}
     keep: dict[str, Trajectory] = {}
     for name, scenario, tilt, ref, draws, vmax in EVAL_SCENARIOS:
         policy = Stacked([(pol, rows) for _, pol, rows in parts]).repeat_rows(draws)
         n = sum(rows * draws for _, _, rows in parts)
-        env = make_rollout_env(n, scenario=get_scenario(scenario), initial_tilt=tilt, reference=ref,
-                               max_voltage=vmax, common_random_numbers=draws)
+        env = make_rollout_env(
+            n, scenario=get_scenario(scenario), initial_tilt=tilt, reference=ref, max_voltage=vmax, common_random_numbers=draws
+        )
         tr = rollout(policy, env, seed=2024)
         m = metrics.summarize(tr)
         keep[name] = tr
@@ -157,16 +166,25 @@ def _tune_payload(task: tuple[dict[str, Any], list[int]]) -> dict[str, Any]:
     """A task for any executor: one configuration's seeds in lockstep, as JSON-able data."""
     cfg, seeds = task
     t = tune_config(Config.from_dict(cfg), seeds)
-    return {"key": t["config"].key, "results": [r.to_dict() for r in t["results"]], "seconds": t["seconds"],
-            "env_steps": t["env_steps"]}
+    return {
+        "key": t["config"].key,
+        "results": [r.to_dict() for r in t["results"]],
+        "seconds": t["seconds"],
+        "env_steps": t["env_steps"],
+    }
 
 
 def _from_payload(data: dict[str, Any], cfg: Config, seeds: list[int]) -> dict[str, Any]:
     results = [Result(**{**r, "best_x": np.asarray(r["best_x"], dtype=float)}) for r in data["results"]]
     if data.get("key") != cfg.key or [r.settings.get("seed") for r in results] != list(seeds):
         raise ValueError(f"not a partial result of {cfg.key} for seeds {list(seeds)}")
-    return {"config": cfg, "space": cfg.spec.space, "results": results, "seconds": data["seconds"],
-            "env_steps": data["env_steps"]}
+    return {
+        "config": cfg,
+        "space": cfg.spec.space,
+        "results": results,
+        "seconds": data["seconds"],
+        "env_steps": data["env_steps"],
+    }
 
 
 RL_PREFIXES = ("ppo", "sac", "td3", "a2c", "ddpg")
@@ -201,8 +219,9 @@ def baseline_parts() -> list[tuple[str, Any, int]]:
     parts: list[tuple[str, Any, int]] = [(name, ControllerSpec(name).build(), 1) for name, _ in BASELINES]
     for preset in ("paper-mpso", "paper-mcs"):
         for spec in (SFSMC, ControllerSpec("smc", "printed")):
-            parts.append((f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]),
-                          1))
+            parts.append(
+                (f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]), 1)
+            )
     return parts
 
 
@@ -215,15 +234,24 @@ def robustness_matrix(evaluation: dict[str, dict[str, Any]]) -> dict[str, dict[s
         for name, *_ in EVAL_SCENARIOS:
             m = per_scenario[name]
             up = ~m["fell"].ravel()
-            matrix[label][name] = {"ise": _quartiles(m["ise"].ravel()[up]),
-                                   "settling_time": _quartiles(m["settling_time"].ravel()),
-                                   "fall_rate": float(np.mean(m["fell"])), "episodes": int(m["fell"].size)}
+            matrix[label][name] = {
+                "ise": _quartiles(m["ise"].ravel()[up]),
+                "settling_time": _quartiles(m["settling_time"].ravel()),
+                "fall_rate": float(np.mean(m["fell"])),
+                "episodes": int(m["fell"].size),
+            }
     return matrix
 
 
-def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callable[[str], None] = print,
-              checkpoint_dir: Path | None = None, executor: Any = None, mc_seeds: int = 2, mc_draws: int = 1000
-              ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+def run_study(
+    seeds: list[int],
+    ppo_models: list[str] | None = None,
+    log: Callable[[str], None] = print,
+    checkpoint_dir: Path | None = None,
+    executor: Any = None,
+    mc_seeds: int = 2,
+    mc_draws: int = 1000,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     """Returns ``(results, timings, trajectories)``; ``results`` depends on the seeds only.
 
     Each configuration is one task for ``executor`` (serial by default). With ``checkpoint_dir``
@@ -270,24 +298,31 @@ def run_study(seeds: list[int], ppo_models: list[str] | None = None, log: Callab
     per_step = {k: v.pop("seconds_per_step", None) for k, v in monte_carlo["policies"].items()} if monte_carlo else {}
     results = _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds)
     per_config = {t["config"].key: t["seconds"] for t in tuned}
-    timings = {"tuning_seconds": t_tune, "evaluation_seconds": t_eval, "monte_carlo_evaluation_seconds": t_mc,
-               "paper_tuning_seconds": sum(v for k, v in per_config.items() if not k.endswith("monte-carlo")),
-               "monte_carlo_tuning_seconds": sum(v for k, v in per_config.items() if k.endswith("monte-carlo")),
-               "per_config": per_config,
-               "seconds_per_step": {k: v for k, v in per_step.items() if "#" not in k}}
+    timings = {
+        "tuning_seconds": t_tune,
+        "evaluation_seconds": t_eval,
+        "monte_carlo_evaluation_seconds": t_mc,
+        "paper_tuning_seconds": sum(v for k, v in per_config.items() if not k.endswith("monte-carlo")),
+        "monte_carlo_tuning_seconds": sum(v for k, v in per_config.items() if k.endswith("monte-carlo")),
+        "per_config": per_config,
+        "seconds_per_step": {k: v for k, v in per_step.items() if "#" not in k},
+    }
     return results, timings, {"trajectories": trajectories, "parts": parts, "tuned": tuned}
 
 
-def _monte_carlo(tuned: list[dict[str, Any]], ppo: dict[str, str], draws: int, executor: Any,
-                 log: Callable[[str], None]) -> dict[str, Any]:
+def _monte_carlo(
+    tuned: list[dict[str, Any]], ppo: dict[str, str], draws: int, executor: Any, log: Callable[[str], None]
+) -> dict[str, Any]:
     """Every tuned controller (each seed), the LQR and PPO on the same ``draws`` evaluation draws."""
-    refs = [PolicyRef(f"{t['config'].key}#{r.settings['seed']}", t["config"].spec, tuple(float(v) for v in r.best_x))
-            for t in tuned for r in t["results"]]
+    refs = [
+        PolicyRef(f"{t['config'].key}#{r.settings['seed']}", t["config"].spec, tuple(float(v) for v in r.best_x))
+        for t in tuned
+        for r in t["results"]
+    ]
     refs += [PolicyRef(name, ControllerSpec(name)) for name, _ in BASELINES]
     refs += [PolicyRef(label, model=path) for label, path in ppo.items()]
     chunks: list[dict[str, Any]] = []
-    run_tasks(monte_carlo_tasks(refs, draws, MC_EVAL_SEED, 250), run_mc_task,
-              lambda task, res: chunks.append(res), executor)
+    run_tasks(monte_carlo_tasks(refs, draws, MC_EVAL_SEED, 250), run_mc_task, lambda task, res: chunks.append(res), executor)
     chunks.sort(key=lambda r: r["task"]["start"])
     log(f"evaluated {len(refs)} policies on {draws} Monte-Carlo draws")
     return summarize_mc(chunks, timing=True)
@@ -302,39 +337,73 @@ def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str,
         costs = [r.best_cost for r in t["results"]]
         best = int(np.argmin(costs))
         step = ev["step"]
-        configs.append({
-            "key": cfg.key, "label": cfg.label, "controller": cfg.spec.controller,
-            "variant": cfg.spec.variant, "switching": cfg.spec.switching, "algo": cfg.algo,
-            "objective": cfg.objective, "role": cfg.role,
-            "seeds": cfg_seeds, "best_costs": costs,
-            "histories": [r.history for r in t["results"]], "evaluations": t["results"][0].evaluations,
-            "env_steps": t["env_steps"], "params": [t["space"].as_dict(r.best_x) for r in t["results"]],
-            "best_seed": cfg_seeds[best], "best_params": t["space"].as_dict(t["results"][best].best_x),
-            "success": [succeeded([ev[e]["fell"][i, 0] for e in ("step", "step-rest")],
-                                  [ev[e]["final_error"][i, 0] for e in ("step", "step-rest")]) for i in range(len(cfg_seeds))],
-            "benchmark": {k: _quartiles(step[k][:, 0]) for k in ("ise", "settling_time", "hitting_time", "overshoot",
-                                                                 "max_tilt", "peak_voltage", "chattering")},
-            "benchmark_ise": [float(v) for v in step["ise"][:, 0]], "benchmark_fell": [bool(v) for v in step["fell"][:, 0]],
-            "benchmark_ise_back": [float(v) for v in ev["step-back-lean"]["ise"][:, 0]],
-            "benchmark_fell_back": [bool(v) for v in ev["step-back-lean"]["fell"][:, 0]],
-        })
+        configs.append(
+            {
+                "key": cfg.key,
+                "label": cfg.label,
+                "controller": cfg.spec.controller,
+                "variant": cfg.spec.variant,
+                "switching": cfg.spec.switching,
+                "algo": cfg.algo,
+                "objective": cfg.objective,
+                "role": cfg.role,
+                "seeds": cfg_seeds,
+                "best_costs": costs,
+                "histories": [r.history for r in t["results"]],
+                "evaluations": t["results"][0].evaluations,
+                "env_steps": t["env_steps"],
+                "params": [t["space"].as_dict(r.best_x) for r in t["results"]],
+                "best_seed": cfg_seeds[best],
+                "best_params": t["space"].as_dict(t["results"][best].best_x),
+                "success": [
+                    succeeded(
+                        [ev[e]["fell"][i, 0] for e in ("step", "step-rest")],
+                        [ev[e]["final_error"][i, 0] for e in ("step", "step-rest")],
+                    )
+                    for i in range(len(cfg_seeds))
+                ],
+                "benchmark": {
+                    k: _quartiles(step[k][:, 0])
+                    for k in ("ise", "settling_time", "hitting_time", "overshoot", "max_tilt", "peak_voltage", "chattering")
+                },
+                "benchmark_ise": [float(v) for v in step["ise"][:, 0]],
+                "benchmark_fell": [bool(v) for v in step["fell"][:, 0]],
+                "benchmark_ise_back": [float(v) for v in ev["step-back-lean"]["ise"][:, 0]],
+                "benchmark_fell_back": [bool(v) for v in ev["step-back-lean"]["fell"][:, 0]],
+            }
+        )
         if monte_carlo is not None:
             mc = [monte_carlo["policies"][f"{cfg.key}#{s}"] for s in cfg_seeds]
-            configs[-1]["monte_carlo"] = {"fall_rate": [m["fall_rate"] for m in mc],
-                                          "fall_rate_median": float(np.median([m["fall_rate"] for m in mc])),
-                                          "best_seed": mc[best]}
+            configs[-1]["monte_carlo"] = {
+                "fall_rate": [m["fall_rate"] for m in mc],
+                "fall_rate_median": float(np.median([m["fall_rate"] for m in mc])),
+                "best_seed": mc[best],
+            }
     matrix = robustness_matrix(evaluation)
-    results = {"schema_version": 2, "seeds": list(seeds), "ppo_model": bool(ppo),
-               "ppo_models": {label: Path(path).name for label, path in ppo.items()},
-               "rl_training": {label: record for label, path in ppo.items() if (record := training_record(path))},
-               "settings": {"mpso": {"population": 30, "iterations": 20}, "mcs": {"population": 25, "iterations": 20},
-                            "max_voltage": 24.0, "phi": 1.0, "reference": "1 m step at t = 1 s",
-                            "eval_scenarios": [s[0] for s in EVAL_SCENARIOS],
-                            "monte_carlo": {"seeds": mc_seeds, "evaluation_seed": MC_EVAL_SEED,
-                                            "draws": monte_carlo["draws"] if monte_carlo else 0}},
-               "monte_carlo": {k: v for k, v in monte_carlo.items() if k != "policies"} if monte_carlo else None,
-               "monte_carlo_baselines": {k: v for k, v in monte_carlo["policies"].items() if "#" not in k}
-               if monte_carlo else None,
-               "configs": configs, "robustness": matrix, "paper_tables": {f"{c}-{a}": v for (c, a), v in PAPER_TABLES.items()}}
+    results = {
+        "schema_version": 2,
+        "seeds": list(seeds),
+        "ppo_model": bool(ppo),
+        "ppo_models": {label: Path(path).name for label, path in ppo.items()},
+        "rl_training": {label: record for label, path in ppo.items() if (record := training_record(path))},
+        "settings": {
+            "mpso": {"population": 30, "iterations": 20},
+            "mcs": {"population": 25, "iterations": 20},
+            "max_voltage": 24.0,
+            "phi": 1.0,
+            "reference": "1 m step at t = 1 s",
+            "eval_scenarios": [s[0] for s in EVAL_SCENARIOS],
+            "monte_carlo": {
+                "seeds": mc_seeds,
+                "evaluation_seed": MC_EVAL_SEED,
+                "draws": monte_carlo["draws"] if monte_carlo else 0,
+            },
+        },
+        "monte_carlo": {k: v for k, v in monte_carlo.items() if k != "policies"} if monte_carlo else None,
+        "monte_carlo_baselines": {k: v for k, v in monte_carlo["policies"].items() if "#" not in k} if monte_carlo else None,
+        "configs": configs,
+        "robustness": matrix,
+        "paper_tables": {f"{c}-{a}": v for (c, a), v in PAPER_TABLES.items()},
+    }
     results["claims"] = judge_claims(results)
     return results

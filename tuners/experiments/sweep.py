@@ -34,10 +34,15 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     unknown = sorted(set(data) - SPEC_KEYS)
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {unknown}; allowed: {sorted(SPEC_KEYS)}")
-    spec = {"algorithms": data.get("algorithms", ["mpso", "mcs"]), "controllers": data.get("controllers", ["sfsmc"]),
-            "objectives": data.get("objectives", ["benchmark"]), "seeds": data.get("seeds", 10),
-            "iterations": data.get("iterations", 20), "population": data.get("population"),
-            "lockstep": data.get("lockstep", False)}
+    spec = {
+        "algorithms": data.get("algorithms", ["mpso", "mcs"]),
+        "controllers": data.get("controllers", ["sfsmc"]),
+        "objectives": data.get("objectives", ["benchmark"]),
+        "seeds": data.get("seeds", 10),
+        "iterations": data.get("iterations", 20),
+        "population": data.get("population"),
+        "lockstep": data.get("lockstep", False),
+    }
     for key in ("algorithms", "controllers", "objectives"):
         values = spec[key]
         if not isinstance(values, list) or not values or not all(isinstance(v, str) for v in values):
@@ -65,15 +70,16 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     if not isinstance(seeds, list) or not seeds or not all(_is_int(v) and 0 <= v < 2**63 for v in seeds):
         raise ValueError(f"{path}: key 'seeds': a count or a list of integers in [0, 2**63), got {spec['seeds']!r}")
     if len(seeds) > MAX_SWEEP_SEEDS or len(set(seeds)) != len(seeds):
-        raise ValueError(f"{path}: key 'seeds': at most {MAX_SWEEP_SEEDS:,} distinct seeds (each a task id), "
-                         f"got {len(seeds):,} with {len(seeds) - len(set(seeds))} repeated")
+        raise ValueError(
+            f"{path}: key 'seeds': at most {MAX_SWEEP_SEEDS:,} distinct seeds (each a task id), "
+            f"got {len(seeds):,} with {len(seeds) - len(set(seeds))} repeated"
+        )
     spec["seeds"] = seeds
     if not _is_int(spec["iterations"]) or not 1 <= spec["iterations"] <= MAX_ITERATIONS:
         raise ValueError(f"{path}: key 'iterations': an integer in [1, {MAX_ITERATIONS:,}], got {spec['iterations']!r}")
     population = spec["population"]
     if population is not None and (not _is_int(population) or population < 2):
-        raise ValueError(f"{path}: key 'population': null (each algorithm's default) or an integer >= 2, "
-                         f"got {population!r}")
+        raise ValueError(f"{path}: key 'population': null (each algorithm's default) or an integer >= 2, got {population!r}")
     largest = population or 30
     episodes = max(len(OBJECTIVES[o]) + (DEFAULT_DRAWS if o == "monte-carlo" else 0) for o in spec["objectives"])
     batch = largest * (len(seeds) if spec["lockstep"] else 1) * episodes
@@ -101,9 +107,17 @@ def sweep_tasks(spec: dict[str, Any]) -> list[dict[str, Any]]:
                 groups = [spec["seeds"]] if spec["lockstep"] else [[s] for s in spec["seeds"]]
                 for seeds in groups:
                     sid = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
-                    tasks.append({"id": f"{a}-{c.replace(':', '_')}-{o}-seed{sid}", "algo": a, "controller": c,
-                                  "objective": o, "seeds": seeds, "iterations": spec["iterations"],
-                                  "population": spec["population"]})
+                    tasks.append(
+                        {
+                            "id": f"{a}-{c.replace(':', '_')}-{o}-seed{sid}",
+                            "algo": a,
+                            "controller": c,
+                            "objective": o,
+                            "seeds": seeds,
+                            "iterations": spec["iterations"],
+                            "population": spec["population"],
+                        }
+                    )
     return tasks
 
 
@@ -112,9 +126,26 @@ def run_tune_task(task: dict[str, Any]) -> dict[str, Any]:
     obj = ControllerObjective(ControllerSpec.parse(task["controller"]), task["objective"])
     lo, hi = obj.space.bounds
     start = time.perf_counter()
-    results = lockstep_minimize([make_optimizer(task["algo"], lo, hi, seed=s, iterations=task["iterations"],
-                                                population=task["population"]) for s in task["seeds"]], obj)
-    return {"id": task["id"], "task": task,
-            "runs": [{"seed": s, "best_params": obj.space.as_dict(r.best_x), "best_cost": r.best_cost,
-                      "history": r.history, "evaluations": r.evaluations} for s, r in zip(task["seeds"], results, strict=True)],
-            "env_steps": obj.env_steps, "seconds": time.perf_counter() - start}
+    results = lockstep_minimize(
+        [
+            make_optimizer(task["algo"], lo, hi, seed=s, iterations=task["iterations"], population=task["population"])
+            for s in task["seeds"]
+        ],
+        obj,
+    )
+    return {
+        "id": task["id"],
+        "task": task,
+        "runs": [
+            {
+                "seed": s,
+                "best_params": obj.space.as_dict(r.best_x),
+                "best_cost": r.best_cost,
+                "history": r.history,
+                "evaluations": r.evaluations,
+            }
+            for s, r in zip(task["seeds"], results, strict=True)
+        ],
+        "env_steps": obj.env_steps,
+        "seconds": time.perf_counter() - start,
+    }

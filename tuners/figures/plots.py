@@ -15,8 +15,16 @@ import numpy as np
 
 from twsbr_gym.rollout import Trajectory
 
-__all__ = ["LINE_STYLES", "pyplot", "response_figure", "convergence_figure", "robustness_figure", "pareto_figure", "ParetoPoint",
-           "PARETO_SHAPES"]
+__all__ = [
+    "LINE_STYLES",
+    "pyplot",
+    "response_figure",
+    "convergence_figure",
+    "robustness_figure",
+    "pareto_figure",
+    "ParetoPoint",
+    "PARETO_SHAPES",
+]
 
 
 def pyplot():
@@ -33,9 +41,14 @@ LINE_STYLES = ("-", "--", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (8, 2)))
 """One dash pattern per curve (besides its colour): episodes stay apart in grey print too."""
 
 
-def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | Path | None, title: str = "",
-                    marks: Sequence[float] = (), force: tuple[np.ndarray, np.ndarray] | None = None,
-                    max_voltage: float | None = 24.0) -> Any:
+def response_figure(
+    curves: Sequence[tuple[str, Trajectory, int]],
+    path: str | Path | None,
+    title: str = "",
+    marks: Sequence[float] = (),
+    force: tuple[np.ndarray, np.ndarray] | None = None,
+    max_voltage: float | None = 24.0,
+) -> Any:
     """Position (with the reference over the whole horizon), tilt, error, voltage (with the
     +-``max_voltage`` limit) and, where a curve has one, the sliding variable against time; one
     colour and dash pattern per ``(label, trajectory, sub-env index)`` in every panel, one legend
@@ -65,8 +78,9 @@ def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | P
         ax.axhline(0.0, color="k", lw=0.6, alpha=0.5)
     if max_voltage is not None:
         for sign in (1, -1):
-            axes[3].axhline(sign * max_voltage, color="0.35", ls=(0, (2, 2)), lw=0.9,
-                            label=f"+-{max_voltage:g} V limit" if sign > 0 else None)
+            axes[3].axhline(
+                sign * max_voltage, color="0.35", ls=(0, (2, 2)), lw=0.9, label=f"+-{max_voltage:g} V limit" if sign > 0 else None
+            )
     if force is not None:
         axes[-1].plot(force[0], force[1], color="C3", lw=1.4, label="disturbance force F")
         axes[-1].legend(loc="upper right", fontsize=8)
@@ -82,8 +96,9 @@ def response_figure(curves: Sequence[tuple[str, Trajectory, int]], path: str | P
     return _finish(fig, path, title)
 
 
-def convergence_figure(series: dict[str, Any], path: str | Path | None, per_iteration: dict[str, int] | None = None,
-                       title: str = "Convergence") -> Any:
+def convergence_figure(
+    series: dict[str, Any], path: str | Path | None, per_iteration: dict[str, int] | None = None, title: str = "Convergence"
+) -> Any:
     """Best-so-far cost against evaluations. ``series[label]`` is one history ``(T+1,)`` or
     several ``(seeds, T+1)`` (drawn as median and interquartile band); ``per_iteration[label]``
     the evaluations per iteration (initial population = one iteration's worth)."""
@@ -152,9 +167,16 @@ def wilson(k: int, m: int) -> tuple[float, float]:
     return wilson_interval(k, m)
 
 
-def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.ndarray, falls: dict[str, np.ndarray],
-                      path: str | Path | None = None, title: str = "", push_fraction: np.ndarray | None = None,
-                      bands: tuple[float, ...] = (0.0, 0.5, 0.75, 0.9, 1.0)) -> Any:
+def robustness_figure(
+    push: np.ndarray,
+    payload: np.ndarray,
+    beyond_floor: np.ndarray,
+    falls: dict[str, np.ndarray],
+    path: str | Path | None = None,
+    title: str = "",
+    push_fraction: np.ndarray | None = None,
+    bands: tuple[float, ...] = (0.0, 0.5, 0.75, 0.9, 1.0),
+) -> Any:
     """Fall probability against the push amplitude |F| [N] and against the payload mass [kg], one
     line per policy (``falls[label]``: fell per draw) with its Wilson 95 % band, the physical floor
     (the share of draws no controller survives) dashed; with ``push_fraction`` (|F| over each draw's own limit), a
@@ -163,16 +185,23 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
     plt = pyplot()
     n = 2 if push_fraction is None else 3
     fig, axes = plt.subplots(1, n, figsize=(5.5 * n, 4.5), sharey=True)
-    panels = ((axes[0], np.abs(push), np.linspace(0.0, 30.0, 13), "push amplitude |F| [N] (0.1 s at the top)"),
-              (axes[1], payload, np.linspace(0.0, 3.0, 7), "payload mass [kg]"))
+    panels = (
+        (axes[0], np.abs(push), np.linspace(0.0, 30.0, 13), "push amplitude |F| [N] (0.1 s at the top)"),
+        (axes[1], payload, np.linspace(0.0, 3.0, 7), "payload mass [kg]"),
+    )
     for ax, x, edges, xlabel in panels:
         mid = 0.5 * (edges[:-1] + edges[1:])
         for k, (label, fell) in enumerate(falls.items()):
             rate, low, high = _binned(x, np.asarray(fell, dtype=bool), edges)
             ax.plot(mid, rate, marker="o", ms=4, color=f"C{k % 10}", label=label)
             ax.fill_between(mid, low, high, color=f"C{k % 10}", alpha=0.15, lw=0)  # the Wilson 95 % band
-        ax.plot(mid, _binned_rate(x, np.asarray(beyond_floor, dtype=bool), edges), "k--", lw=1.5,
-                label="physical floor (no controller survives)")
+        ax.plot(
+            mid,
+            _binned_rate(x, np.asarray(beyond_floor, dtype=bool), edges),
+            "k--",
+            lw=1.5,
+            label="physical floor (no controller survives)",
+        )
         ax.set_xlabel(xlabel)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(True, alpha=0.3)
@@ -181,8 +210,7 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
         frac = np.asarray(push_fraction, dtype=float)
         edges = np.array([*bands, max(float(frac.max()), bands[-1]) + 1e-9])
         which = np.clip(np.searchsorted(edges, frac, side="right") - 1, 0, len(edges) - 2)
-        names = [f"<{edges[1]:g}", *(f"{a:g}-{b:g}" for a, b in zip(edges[1:-2], edges[2:-1], strict=True)),
-                 f">={edges[-2]:g}"]
+        names = [f"<{edges[1]:g}", *(f"{a:g}-{b:g}" for a, b in zip(edges[1:-2], edges[2:-1], strict=True)), f">={edges[-2]:g}"]
         width = 0.8 / max(len(falls), 1)
         for j, (label, fell) in enumerate(falls.items()):
             fell = np.asarray(fell, dtype=bool)
@@ -193,8 +221,15 @@ def robustness_figure(push: np.ndarray, payload: np.ndarray, beyond_floor: np.nd
                 rate.append(k / m if m else np.nan)
                 low.append(rate[-1] - lo if m else 0.0)
                 high.append(hi - rate[-1] if m else 0.0)
-            ax.errorbar(np.arange(len(names)) + (j - (len(falls) - 1) / 2) * width, rate, yerr=[low, high],
-                        fmt="o", ms=4, capsize=2, label=label)
+            ax.errorbar(
+                np.arange(len(names)) + (j - (len(falls) - 1) / 2) * width,
+                rate,
+                yerr=[low, high],
+                fmt="o",
+                ms=4,
+                capsize=2,
+                label=label,
+            )
         ax.set_xticks(np.arange(len(names)), names)
         ax.set_xlabel("push / the draw's push limit (>= 1: beyond the floor)")
         ax.grid(True, alpha=0.3)
@@ -223,8 +258,9 @@ PARETO_SHAPES = {"benchmark": "o", "robust": "^", "monte-carlo": "*", "": "s"}
 """Marker per point kind (a study configuration's objective; ``""``: an untuned or other policy)."""
 
 
-def pareto_figure(points: Sequence[ParetoPoint], floors: dict[str, float], path: str | Path | None = None,
-                  title: str = "") -> Any:
+def pareto_figure(
+    points: Sequence[ParetoPoint], floors: dict[str, float], path: str | Path | None = None, title: str = ""
+) -> Any:
     """Nominal ISE [m^2 s] against the Monte-Carlo fall rate: one filled marker per point at its
     +1 m ISE with the Wilson 95 % interval as a horizontal error bar, a hollow one at its -1 m ISE
     joined to it (an asymmetric tuning shows as a long joint), colour per ``group`` and shape per
@@ -247,18 +283,19 @@ def pareto_figure(points: Sequence[ParetoPoint], floors: dict[str, float], path:
     handles = [plt.Line2D([], [], color=colours[g], marker="o", ls="none", label=g) for g in groups if g]
     kinds = list(dict.fromkeys(p.kind for p in points))
     if len(kinds) > 1:
-        handles += [plt.Line2D([], [], color="0.3", marker=PARETO_SHAPES.get(k, "s"), ls="none",
-                               label=k or "untuned") for k in kinds]
+        handles += [
+            plt.Line2D([], [], color="0.3", marker=PARETO_SHAPES.get(k, "s"), ls="none", label=k or "untuned") for k in kinds
+        ]
     if any(p.ise_back is not None for p in points):
-        handles.append(plt.Line2D([], [], color="0.3", marker="o", mfc="none", ls="none",
-                                  label="hollow: -1 m step (filled: +1 m)"))
+        handles.append(
+            plt.Line2D([], [], color="0.3", marker="o", mfc="none", ls="none", label="hollow: -1 m step (filled: +1 m)")
+        )
     for (name, share), style in zip(floors.items(), ("--", ":", "-."), strict=False):
         handles.append(ax.axvline(share, color="k", ls=style, lw=1.2, label=f"{name} ({share:.3f})"))
     ax.set_xlabel("fall rate on the Monte-Carlo suite (bars: Wilson 95 % interval)")
     both = any(p.ise_back is not None for p in points)
     ax.set_ylabel(f"nominal ISE, {'+-' if both else ''}1 m step from theta0 = 0.1 rad [m^2 s]")
-    ax.set_xlim(0.0, max([p.fall_rate if p.ci is None else p.ci[1] for p in points] + list(floors.values())) * 1.05
-                + 0.02)
+    ax.set_xlim(0.0, max([p.fall_rate if p.ci is None else p.ci[1] for p in points] + list(floors.values())) * 1.05 + 0.02)
     from matplotlib.ticker import FormatStrFormatter
 
     ax.set_yscale("log")

@@ -84,8 +84,7 @@ class FigureWorker:
 
             ctx = mp.get_context("fork")
             self._conn, child = ctx.Pipe()
-            self._process = ctx.Process(target=_serve, args=(child, self._conn, os.getpid()), name="twsbr-figures",
-                                        daemon=True)
+            self._process = ctx.Process(target=_serve, args=(child, self._conn, os.getpid()), name="twsbr-figures", daemon=True)
             self._process.start()
             child.close()
 

@@ -25,9 +25,24 @@ from twsbr_gym.tuners.optimizers.mcs import MCS, mantegna_sigma
 from twsbr_gym.tuners.optimizers.mpso import MPSO
 from twsbr_gym.tuners.optimizers.random_search import RandomSearch
 
-__all__ = ["Optimizer", "Result", "MCS", "MPSO", "CMAES", "RandomSearch", "OPTIMIZERS", "register_optimizer",
-           "algorithms", "algorithm_label", "make_optimizer", "optimizer_options", "inertia_schedule",
-           "lockstep_minimize", "sanitize_costs", "mantegna_sigma"]
+__all__ = [
+    "Optimizer",
+    "Result",
+    "MCS",
+    "MPSO",
+    "CMAES",
+    "RandomSearch",
+    "OPTIMIZERS",
+    "register_optimizer",
+    "algorithms",
+    "algorithm_label",
+    "make_optimizer",
+    "optimizer_options",
+    "inertia_schedule",
+    "lockstep_minimize",
+    "sanitize_costs",
+    "mantegna_sigma",
+]
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {}
 """The optimisers by name: one entry per class; each class holds its own defaults and options."""
@@ -88,9 +103,16 @@ def _check_option(cls: type, algo: str, name: str, value: Any) -> None:
         raise ValueError(f"option {name} of {algo} must be {kind}, got {value!r}")
 
 
-def make_optimizer(algo: str, lower: Any, upper: Any, *, iterations: int | None = None,
-                   population: int | None = None, seed: int | None = 0, options: dict[str, Any] | None = None
-                   ) -> Optimizer:
+def make_optimizer(
+    algo: str,
+    lower: Any,
+    upper: Any,
+    *,
+    iterations: int | None = None,
+    population: int | None = None,
+    seed: int | None = 0,
+    options: dict[str, Any] | None = None,
+) -> Optimizer:
     """The optimiser named ``algo`` over the box ``[lower, upper]`` (``None``: the class's
     default); ``options`` are its keyword options (for CMA-ES, unknown names go to pycma, which
     must know them)."""

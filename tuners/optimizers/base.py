@@ -80,8 +80,9 @@ class Optimizer:
     """Whether unknown option names go to a library (CMA-ES: pycma) instead of being refused."""
     _arrays: tuple[str, ...] = ()
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
-                 seed: int | None = 0):
+    def __init__(
+        self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None, seed: int | None = 0
+    ):
         iterations = self.default_iterations if iterations is None else iterations
         population = self.default_population if population is None else population
         lo, hi = np.asarray(lower, dtype=float).ravel(), np.asarray(upper, dtype=float).ravel()
@@ -139,8 +140,7 @@ class Optimizer:
         raise NotImplementedError
 
     # -- driving it -----------------------------------------------------------------------------
-    def minimize(self, objective: Callable[[np.ndarray], Any],
-                 callback: Callable[[Optimizer], None] | None = None) -> Result:
+    def minimize(self, objective: Callable[[np.ndarray], Any], callback: Callable[[Optimizer], None] | None = None) -> Result:
         """Run to the end: one batched ``objective(X) -> costs`` call per population and phase.
         ``callback(self)`` runs after the initial evaluation and after every iteration
         (checkpoints, progress)."""
@@ -167,9 +167,16 @@ class Optimizer:
         self.phase = "done" if self.t >= self.iterations else "iterate"
 
     def result(self) -> Result:
-        return Result(best_x=self.best_x.copy(), best_cost=float(self.best_cost), history=list(self.history),
-                      evaluations=self.evaluations, iterations=self.t, seconds=self.seconds,
-                      algorithm=self.algorithm, settings=self.settings())
+        return Result(
+            best_x=self.best_x.copy(),
+            best_cost=float(self.best_cost),
+            history=list(self.history),
+            evaluations=self.evaluations,
+            iterations=self.t,
+            seconds=self.seconds,
+            algorithm=self.algorithm,
+            settings=self.settings(),
+        )
 
     def settings(self) -> dict[str, Any]:
         return {"iterations": self.iterations, "population": self.population, "seed": self.seed}
@@ -179,11 +186,23 @@ class Optimizer:
         if self._pending is not None:
             raise RuntimeError("checkpoint between tell() and the next ask() only")
         arrays = {k: getattr(self, k).tolist() for k in self._arrays if getattr(self, k, None) is not None}
-        return {"version": CHECKPOINT_VERSION, "algorithm": self.algorithm, "settings": self.settings(),
-                "lower": self.lower.tolist(), "upper": self.upper.tolist(), "t": self.t, "phase": self.phase,
-                "evaluations": self.evaluations, "history": self.history, "best_x": self.best_x.tolist(),
-                "best_cost": self.best_cost, "seconds": self.seconds, "arrays": arrays,
-                "rng": self.rng.bit_generator.state, **self._extra_state()}
+        return {
+            "version": CHECKPOINT_VERSION,
+            "algorithm": self.algorithm,
+            "settings": self.settings(),
+            "lower": self.lower.tolist(),
+            "upper": self.upper.tolist(),
+            "t": self.t,
+            "phase": self.phase,
+            "evaluations": self.evaluations,
+            "history": self.history,
+            "best_x": self.best_x.tolist(),
+            "best_cost": self.best_cost,
+            "seconds": self.seconds,
+            "arrays": arrays,
+            "rng": self.rng.bit_generator.state,
+            **self._extra_state(),
+        }
 
     def _extra_state(self) -> dict[str, Any]:
         """State beyond the arrays and the generator (a library's own object), JSON-able."""
@@ -210,13 +229,17 @@ class Optimizer:
             expected = (n - 1, self.population * (1 + self.evaluations_per_iteration * t) + extra)
             got = (t, self.evaluations)
         if got != expected or not 0 <= t <= self.iterations or (phase == "done") != (t >= self.iterations):
-            raise ValueError(f"checkpoint progress is inconsistent: iteration {t} of {self.iterations}, phase {phase}, "
-                             f"{n} history entries, {self.evaluations} evaluations (a population of {self.population})")
+            raise ValueError(
+                f"checkpoint progress is inconsistent: iteration {t} of {self.iterations}, phase {phase}, "
+                f"{n} history entries, {self.evaluations} evaluations (a population of {self.population})"
+            )
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("version") != CHECKPOINT_VERSION or state.get("algorithm") != self.algorithm:
-            raise ValueError(f"checkpoint is for {state.get('algorithm')!r} v{state.get('version')}, "
-                             f"not {self.algorithm!r} v{CHECKPOINT_VERSION}")
+            raise ValueError(
+                f"checkpoint is for {state.get('algorithm')!r} v{state.get('version')}, "
+                f"not {self.algorithm!r} v{CHECKPOINT_VERSION}"
+            )
         if state["settings"] != self.settings():
             raise ValueError(f"checkpoint settings {state['settings']} differ from this run's {self.settings()}")
         if not (np.array_equal(state["lower"], self.lower) and np.array_equal(state["upper"], self.upper)):
@@ -240,8 +263,9 @@ class Optimizer:
         self.check_progress()
 
 
-def lockstep_minimize(optimizers: list[Optimizer], objective: Callable[[np.ndarray], Any],
-                      callback: Callable[[list[Optimizer]], None] | None = None) -> list[Result]:
+def lockstep_minimize(
+    optimizers: list[Optimizer], objective: Callable[[np.ndarray], Any], callback: Callable[[list[Optimizer]], None] | None = None
+) -> list[Result]:
     """Run several optimisers (e.g. seeds) in lockstep: each phase, one objective call on their
     stacked populations. Results equal separate runs exactly."""
     while not all(o.done for o in optimizers):
@@ -252,7 +276,7 @@ def lockstep_minimize(optimizers: list[Optimizer], objective: Callable[[np.ndarr
         share = (time.perf_counter() - start) / len(live)
         pos = 0
         for o, x in zip(live, xs, strict=True):
-            o.tell(x, costs[pos: pos + len(x)])
+            o.tell(x, costs[pos : pos + len(x)])
             o.seconds += share
             pos += len(x)
         if callback is not None and any(o.iteration_ended for o in live):

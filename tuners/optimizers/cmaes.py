@@ -69,8 +69,17 @@ class CMAES(Optimizer):
     options = ("sigma0",)
     library_options = True
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
-                 seed: int | None = 0, sigma0: float = DEFAULT_SIGMA0, options: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        lower: Any,
+        upper: Any,
+        *,
+        iterations: int | None = None,
+        population: int | None = None,
+        seed: int | None = 0,
+        sigma0: float = DEFAULT_SIGMA0,
+        options: dict[str, Any] | None = None,
+    ):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
         if not (isinstance(sigma0, int | float) and 0 < sigma0 <= 1):
             raise ValueError(f"sigma0 must be in (0, 1] (a fraction of each parameter's range), got {sigma0!r}")
@@ -90,8 +99,16 @@ class CMAES(Optimizer):
 
     def _new_strategy(self) -> Any:
         """pycma's strategy at the start of the run (its normal source seeded afresh)."""
-        opts = {**self.options, "bounds": [0.0, 1.0], "popsize": self.population, "randn": _Normal(self._seed),
-                "verbose": -9, "verb_log": 0, "verb_disp": 0, "seed": np.nan}
+        opts = {
+            **self.options,
+            "bounds": [0.0, 1.0],
+            "popsize": self.population,
+            "randn": _Normal(self._seed),
+            "verbose": -9,
+            "verb_log": 0,
+            "verb_disp": 0,
+            "seed": np.nan,
+        }
         try:
             return _cma().CMAEvolutionStrategy(np.full(self.dim, 0.5), self.sigma0, opts)
         except Exception as exc:  # pycma raises several kinds for bad option values
@@ -130,9 +147,10 @@ class CMAES(Optimizer):
             except (TypeError, KeyError, ValueError):
                 raise ValueError(f"checkpoint's CMA-ES generation {k} is not two lists of numbers") from None
             asked = np.array(es.ask(), dtype=float)
-            if asked.shape != x.shape or not np.array_equal(asked, x) or len(told) != len(x) or \
-                    not all(np.isfinite(told)):
-                raise ValueError(f"checkpoint's CMA-ES generation {k} does not replay from seed {self._seed}: "
-                                 "the file was changed or made by another run")
+            if asked.shape != x.shape or not np.array_equal(asked, x) or len(told) != len(x) or not all(np.isfinite(told)):
+                raise ValueError(
+                    f"checkpoint's CMA-ES generation {k} does not replay from seed {self._seed}: "
+                    "the file was changed or made by another run"
+                )
             es.tell(list(asked), told)
         self.es, self._generations = es, [{"x": g["x"], "f": g["f"]} for g in generations]

@@ -45,9 +45,19 @@ class MCS(Optimizer):
     evaluations_per_iteration = 2  # the Levy flights, then the abandoned nests
     phases = ("init", "iterate", "discover", "done")
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
-                 seed: int | None = 0, alpha0: float = 0.01, beta: float = 1.5, pa: float = 0.25,
-                 inertia: str = "step"):
+    def __init__(
+        self,
+        lower: Any,
+        upper: Any,
+        *,
+        iterations: int | None = None,
+        population: int | None = None,
+        seed: int | None = 0,
+        alpha0: float = 0.01,
+        beta: float = 1.5,
+        pa: float = 0.25,
+        inertia: str = "step",
+    ):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
         if inertia not in INERTIA_MODES:
             raise ValueError(f"unknown inertia {inertia!r}; allowed: {list(INERTIA_MODES)}")
@@ -62,8 +72,7 @@ class MCS(Optimizer):
         self.x = self.f = None
 
     def settings(self):
-        return {**super().settings(), "alpha0": self.alpha0, "beta": self.beta, "pa": self.pa,
-                "inertia": self.inertia}
+        return {**super().settings(), "alpha0": self.alpha0, "beta": self.beta, "pa": self.pa, "inertia": self.inertia}
 
     def levy(self, n: int, d: int) -> np.ndarray:
         u = self.rng.normal(0.0, self.sigma_u, size=(n, d))

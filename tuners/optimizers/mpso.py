@@ -26,8 +26,18 @@ class MPSO(Optimizer):
     options = ("c1", "c2", "vmax_fraction")
     _arrays = ("x", "v", "p", "fp")
 
-    def __init__(self, lower: Any, upper: Any, *, iterations: int | None = None, population: int | None = None,
-                 seed: int | None = 0, c1: float = 2.0, c2: float = 2.0, vmax_fraction: float = 0.2):
+    def __init__(
+        self,
+        lower: Any,
+        upper: Any,
+        *,
+        iterations: int | None = None,
+        population: int | None = None,
+        seed: int | None = 0,
+        c1: float = 2.0,
+        c2: float = 2.0,
+        vmax_fraction: float = 0.2,
+    ):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
         for name, v in (("c1", c1), ("c2", c2)):
             if not (np.isfinite(v) and v >= 0):
@@ -51,8 +61,7 @@ class MPSO(Optimizer):
         r1 = self.rng.uniform(size=(n, d))
         r2 = self.rng.uniform(size=(n, d))
         g = self.p[int(np.argmin(self.fp))]
-        self.v = np.clip(w * self.v + self.c1 * r1 * (self.p - self.x) + self.c2 * r2 * (g - self.x),
-                         -self.vmax, self.vmax)
+        self.v = np.clip(w * self.v + self.c1 * r1 * (self.p - self.x) + self.c2 * r2 * (g - self.x), -self.vmax, self.vmax)
         self.x = np.clip(self.x + self.v, self.lower, self.upper)
         return self.x
 

@@ -33,8 +33,9 @@ def check_executor(kind: str, workers: int | None = None, address: str | None = 
     if kind not in EXECUTORS:
         raise InvalidArgument.unknown("executor", kind, EXECUTORS)
     if kind in _ENGINES and importlib.util.find_spec(_ENGINES[kind][0]) is None:
-        raise InvalidArgument("executor", f"{kind} needs the {_ENGINES[kind][1]} extra: "
-                                          f"pip install -c constraints.txt -e '.[{_ENGINES[kind][1]}]'")
+        raise InvalidArgument(
+            "executor", f"{kind} needs the {_ENGINES[kind][1]} extra: pip install -c constraints.txt -e '.[{_ENGINES[kind][1]}]'"
+        )
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise InvalidArgument("workers", f"must be an integer >= 1, got {workers!r}")
     if address is not None and kind not in _ENGINES:
@@ -96,8 +97,9 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
         import multiprocessing as mp
 
         threads = max(1, (os.cpu_count() or 1) // n)
-        pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=pool_worker,
-                                      initargs=(os.getpid(), threads))
+        pool = cf.ProcessPoolExecutor(
+            max_workers=n, mp_context=mp.get_context("spawn"), initializer=pool_worker, initargs=(os.getpid(), threads)
+        )
         try:
             yield pool
         except BaseException:  # an error, Ctrl-C, SIGTERM: queued tasks dropped, running ones stopped now
@@ -111,6 +113,8 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
             with Client(address) as client:
                 yield DaskExecutor(client)
         else:
-            with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                    Client(cluster) as client:
+            with (
+                LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+                Client(cluster) as client,
+            ):
                 yield DaskExecutor(client)

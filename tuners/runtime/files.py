@@ -17,8 +17,16 @@ from typing import Any
 from twsbr_gym.inputs import MAX_INPUT_BYTES, read_input, read_json
 from twsbr_gym.serialization import jsonable
 
-__all__ = ["atomic_write", "write_json", "save_checkpoint", "load_checkpoint", "read_input", "read_json",
-           "MAX_INPUT_BYTES", "content_digest"]
+__all__ = [
+    "atomic_write",
+    "write_json",
+    "save_checkpoint",
+    "load_checkpoint",
+    "read_input",
+    "read_json",
+    "MAX_INPUT_BYTES",
+    "content_digest",
+]
 
 
 def atomic_write(path: str | Path, data: bytes) -> None:
@@ -50,8 +58,7 @@ def _write_replacing(path: Path, data: bytes) -> None:
         raise
 
 
-def write_json(path: str | Path, data: Any, *, indent: int | None = 2, sort_keys: bool = False,
-               newline: bool = False) -> None:
+def write_json(path: str | Path, data: Any, *, indent: int | None = 2, sort_keys: bool = False, newline: bool = False) -> None:
     """``data`` as a JSON document (numpy values made plain, NaN and inf as null), atomically."""
     text = json.dumps(jsonable(data), indent=indent, sort_keys=sort_keys, allow_nan=False)
     atomic_write(path, (text + ("\n" if newline else "")).encode())
@@ -81,6 +88,5 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path}: not a twsbr checkpoint (no digest)")
     digest = data.pop("digest")
     if digest != content_digest(data):
-        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); "
-                         "it cannot be resumed")
+        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); it cannot be resumed")
     return data

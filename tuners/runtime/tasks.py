@@ -19,8 +19,9 @@ __all__ = ["run_tasks", "run_saved_tasks"]
 T = TypeVar("T")
 
 
-def run_tasks(tasks: Iterable[T], fn: Callable[[T], Any], on_done: Callable[[T, Any], None],
-              executor: cf.Executor | None = None) -> None:
+def run_tasks(
+    tasks: Iterable[T], fn: Callable[[T], Any], on_done: Callable[[T, Any], None], executor: cf.Executor | None = None
+) -> None:
     """Call ``fn(task)`` for every task on ``executor`` and ``on_done(task, result)`` as each ends."""
     tasks = list(tasks)
     if executor is None or isinstance(executor, SerialExecutor):  # one at a time, each saved as it ends
@@ -32,9 +33,14 @@ def run_tasks(tasks: Iterable[T], fn: Callable[[T], Any], on_done: Callable[[T, 
         on_done(futures[fut], fut.result())
 
 
-def run_saved_tasks(tasks: list[dict[str, Any]], fn: Callable[[dict[str, Any]], dict[str, Any]], folder: Path,
-                    executor: cf.Executor | None = None, log: Callable[[str], None] = print,
-                    on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+def run_saved_tasks(
+    tasks: list[dict[str, Any]],
+    fn: Callable[[dict[str, Any]], dict[str, Any]],
+    folder: Path,
+    executor: cf.Executor | None = None,
+    log: Callable[[str], None] = print,
+    on_done: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
     """Run the tasks (dicts with an ``id``) not yet in ``folder/tasks/``; write each result to
     ``tasks/<id>.json`` as it lands (``on_done(result)`` after); return all results in task order."""
     done_dir = Path(folder) / "tasks"

@@ -39,8 +39,7 @@ from twsbr_gym.tuners.evaluation import noise_seeds, training_draw_seeds
 from twsbr_gym.tuners.tuning import episodes as episode_kernel
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning", "FALL_WEIGHT",
-           "DEFAULT_DRAWS"]
+__all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning", "FALL_WEIGHT", "DEFAULT_DRAWS"]
 
 FALL_WEIGHT = 10.0
 """What falling in every Monte-Carlo draw adds to the ``monte-carlo`` cost."""
@@ -58,15 +57,20 @@ def _episode(name: str, tilt: float, *models: Any) -> Scenario:
 
 OBJECTIVES: dict[str, tuple[Scenario, ...]] = {
     "benchmark": (_episode("theta0=0.1", 0.1), _episode("rest", 0.0)),
-    "robust": (_episode("theta0=0.1", 0.1), _episode("rest", 0.0), _episode("payload", 0.0, PAYLOAD),
-               _episode("push", 0.1, PUSH)),
+    "robust": (
+        _episode("theta0=0.1", 0.1),
+        _episode("rest", 0.0),
+        _episode("payload", 0.0, PAYLOAD),
+        _episode("push", 0.1, PUSH),
+    ),
     "single": (_episode("theta0=0.1", 0.1),),
     "monte-carlo": (_episode("theta0=0.1", 0.1), _episode("rest", 0.0)),  # + the training draws
 }
 
 
-def objective_episodes(objective: str | None = "benchmark", scenarios: list[Any] | None = None, *,
-                       draws: int = DEFAULT_DRAWS, seed: int = 0) -> tuple[Scenario, ...]:
+def objective_episodes(
+    objective: str | None = "benchmark", scenarios: list[Any] | None = None, *, draws: int = DEFAULT_DRAWS, seed: int = 0
+) -> tuple[Scenario, ...]:
     """The episodes of a named objective, or of custom scenarios (names, files or Scenarios)."""
     if scenarios:
         return tuple(resolve_scenario(s) for s in scenarios)
@@ -106,12 +110,18 @@ class ControllerObjective:
         # the env seeds of the episodes: common to all candidates; the Monte-Carlo draws' noise apart
         # from every draw's values (twsbr_gym.tuners.evaluation.noise_seeds)
         nominal = len(OBJECTIVES["monte-carlo"])
-        self._episode_seeds = ([self.seed + j for j in range(nominal)]
-                               + noise_seeds(training_draw_seeds(self.seed, self.draws))) if self.monte_carlo else None
+        self._episode_seeds = (
+            ([self.seed + j for j in range(nominal)] + noise_seeds(training_draw_seeds(self.seed, self.draws)))
+            if self.monte_carlo
+            else None
+        )
         if self.objective == "single" and not self.scenarios:
-            warnings.warn("the 'single' objective (theta0 = 0.1 only) is gameable: tuners find controllers with "
-                          "no position loop that let the initial lean carry the robot ~1 m", GameableObjectiveWarning,
-                          stacklevel=3)  # past the dataclass __init__, to the caller
+            warnings.warn(
+                "the 'single' objective (theta0 = 0.1 only) is gameable: tuners find controllers with "
+                "no position loop that let the initial lean carry the robot ~1 m",
+                GameableObjectiveWarning,
+                stacklevel=3,
+            )  # past the dataclass __init__, to the caller
         self.space: ParameterSpace = self.spec.space
         self._envs: dict[int, TWSBRVectorEnv] = {}
         self._batch: EpisodeBatch | None = None  # pragma: no mutate (the compiled branch's)
@@ -128,10 +138,14 @@ class ControllerObjective:
     def env(self, n_candidates: int) -> TWSBRVectorEnv:
         n = n_candidates * self.n_episodes
         if n not in self._envs:
-            self._envs[n] = TWSBRVectorEnv(n, scenario=list(self.episodes), max_voltage=self.max_voltage,
-                                           autoreset_mode=AutoresetMode.DISABLED,
-                                           max_episode_steps=self.max_episode_steps,
-                                           common_random_numbers=self.n_episodes)
+            self._envs[n] = TWSBRVectorEnv(
+                n,
+                scenario=list(self.episodes),
+                max_voltage=self.max_voltage,
+                autoreset_mode=AutoresetMode.DISABLED,
+                max_episode_steps=self.max_episode_steps,
+                common_random_numbers=self.n_episodes,
+            )
         return self._envs[n]
 
     def episode_costs(self, x: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -188,11 +202,18 @@ class ControllerObjective:
         return j[:, :nominal].sum(axis=1) + FALL_WEIGHT * fell[:, nominal:].mean(axis=1)
 
     def describe(self) -> dict[str, Any]:
-        return {"controller": self.spec.controller, "variant": self.spec.variant, "switching": self.spec.switching,
-                **({"sha256": self.spec.sha256} if self.spec.sha256 else {}),
-                "objective": None if self.scenarios else self.objective,
-                **({"draws": self.draws, "fall_weight": FALL_WEIGHT,
-                    "first_draw_seed": training_draw_seeds(self.seed, 1)[0]}
-                   if self.monte_carlo else {"episodes": [e.to_dict() for e in self.episodes]}),
-                "max_voltage": self.max_voltage,
-                "seed": self.seed, "max_episode_steps": self.max_episode_steps}
+        return {
+            "controller": self.spec.controller,
+            "variant": self.spec.variant,
+            "switching": self.spec.switching,
+            **({"sha256": self.spec.sha256} if self.spec.sha256 else {}),
+            "objective": None if self.scenarios else self.objective,
+            **(
+                {"draws": self.draws, "fall_weight": FALL_WEIGHT, "first_draw_seed": training_draw_seeds(self.seed, 1)[0]}
+                if self.monte_carlo
+                else {"episodes": [e.to_dict() for e in self.episodes]}
+            ),
+            "max_voltage": self.max_voltage,
+            "seed": self.seed,
+            "max_episode_steps": self.max_episode_steps,
+        }

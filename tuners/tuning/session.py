@@ -73,42 +73,58 @@ class TuneSettings:
         for sc in self.scenarios:
             resolve_scenario(sc)  # InvalidArgument("scenario", ...) for an unknown name or a bad file
         if self.scenarios and self.objective != "benchmark":
-            raise InvalidArgument("scenario", f"custom episodes replace the objective; pass --scenario or "
-                                              f"--objective {self.objective}, not both")
+            raise InvalidArgument(
+                "scenario", f"custom episodes replace the objective; pass --scenario or --objective {self.objective}, not both"
+            )
         if isinstance(self.draws, bool) or not isinstance(self.draws, int) or not 1 <= self.draws <= MAX_OBJECTIVE_DRAWS:
             raise InvalidArgument("draws", f"must be an integer in [1, {MAX_OBJECTIVE_DRAWS}], got {self.draws!r}")
         if self.draws != DEFAULT_DRAWS and self.objective != "monte-carlo":
             raise InvalidArgument("draws", "only for --objective monte-carlo")
         if self.iterations > MAX_ITERATIONS:
-            raise InvalidArgument("iterations", f"at most {MAX_ITERATIONS:,} (one history entry and one checkpoint "
-                                                f"per iteration), got {self.iterations:,}")
-        episodes = len(self.scenarios) or len(OBJECTIVES[self.objective]) + (
-            self.draws if self.objective == "monte-carlo" else 0)
-        require_memory(self.population * episodes * TUNING_BYTES_PER_EPISODE, "population",
-                       f"a population of {self.population:,} x {episodes} episodes")
+            raise InvalidArgument(
+                "iterations",
+                f"at most {MAX_ITERATIONS:,} (one history entry and one checkpoint per iteration), got {self.iterations:,}",
+            )
+        episodes = len(self.scenarios) or len(OBJECTIVES[self.objective]) + (self.draws if self.objective == "monte-carlo" else 0)
+        require_memory(
+            self.population * episodes * TUNING_BYTES_PER_EPISODE,
+            "population",
+            f"a population of {self.population:,} x {episodes} episodes",
+        )
         try:
             self.optimizer(np.zeros(self.spec.space.dim), np.ones(self.spec.space.dim))
         except ValueError as exc:
             raise InvalidArgument("option", str(exc)) from None
+
     def to_dict(self) -> dict[str, Any]:
-        return {"algo": self.algo, **self.spec.to_dict(), "iterations": self.iterations, "population": self.population,
-                "seed": self.seed, "objective": self.objective, "scenarios": list(self.scenarios),
-                "max_voltage": self.max_voltage, "draws": self.draws, "options": dict(self.options)}
+        return {
+            "algo": self.algo,
+            **self.spec.to_dict(),
+            "iterations": self.iterations,
+            "population": self.population,
+            "seed": self.seed,
+            "objective": self.objective,
+            "scenarios": list(self.scenarios),
+            "max_voltage": self.max_voltage,
+            "draws": self.draws,
+            "options": dict(self.options),
+        }
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TuneSettings:
         d = dict(data)
-        spec = ControllerSpec.from_dict({k: d.pop(k) for k in ("controller", "variant", "switching", "phi", "sha256")
-                                     if k in d})
+        spec = ControllerSpec.from_dict({k: d.pop(k) for k in ("controller", "variant", "switching", "phi", "sha256") if k in d})
         return cls(spec=spec, **d)
 
     def objective_fn(self) -> ControllerObjective:
-        return ControllerObjective(self.spec, self.objective, list(self.scenarios) or None, self.max_voltage,
-                                   seed=self.seed, draws=self.draws)
+        return ControllerObjective(
+            self.spec, self.objective, list(self.scenarios) or None, self.max_voltage, seed=self.seed, draws=self.draws
+        )
 
     def optimizer(self, lower: np.ndarray, upper: np.ndarray) -> Optimizer:
-        return make_optimizer(self.algo, lower, upper, iterations=self.iterations, population=self.population,
-                              seed=self.seed, options=self.options)
+        return make_optimizer(
+            self.algo, lower, upper, iterations=self.iterations, population=self.population, seed=self.seed, options=self.options
+        )
 
 
 class TuningRun:
@@ -126,8 +142,10 @@ class TuningRun:
             identity = self.identity()
             for key, value in identity.items():
                 if data.get("identity", {}).get(key) != value:
-                    raise ValueError(f"{self.folder / CHECKPOINT}: its {key.replace('_', ' ')} "
-                                     f"{data.get('identity', {}).get(key)!r} is not this run's {value!r}")
+                    raise ValueError(
+                        f"{self.folder / CHECKPOINT}: its {key.replace('_', ' ')} "
+                        f"{data.get('identity', {}).get(key)!r} is not this run's {value!r}"
+                    )
             self.optimizer.load_state_dict(data["optimizer"])
             steps = data.get("env_steps")
             if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
@@ -157,13 +175,18 @@ class TuningRun:
             raise InvalidArgument("resume", getattr(exc, "detail", str(exc))) from None
 
     def checkpoint(self) -> None:
-        save_checkpoint(self.folder / CHECKPOINT, {"kind": "twsbr-tune", "settings": self.settings.to_dict(),
-                                                  "identity": self.identity(),
-                                                  "optimizer": self.optimizer.state_dict(),
-                                                  "env_steps": self.objective.env_steps})
+        save_checkpoint(
+            self.folder / CHECKPOINT,
+            {
+                "kind": "twsbr-tune",
+                "settings": self.settings.to_dict(),
+                "identity": self.identity(),
+                "optimizer": self.optimizer.state_dict(),
+                "env_steps": self.objective.env_steps,
+            },
+        )
 
-    def run(self, progress: Callable[[Optimizer], None] | None = None,
-            figures: FigureWorker | None = None) -> dict[str, Any]:
+    def run(self, progress: Callable[[Optimizer], None] | None = None, figures: FigureWorker | None = None) -> dict[str, Any]:
         """Tune (from the checkpoint if resumed), then `finish`; ``figures`` draws the figures
         (default: in this process, as they are made)."""
         opt = self.optimizer
@@ -186,20 +209,38 @@ class TuningRun:
         space = self.objective.space
         with figures or FigureWorker(background=False) as drawer:
             per_iter = (res.evaluations - s.population) // max(res.iterations, 1)  # evaluations per iteration
-            drawer.draw("convergence_figure", {s.algo: res.history}, self.folder / "convergence.png",
-                        per_iteration={s.algo: per_iter},
-                        title=f"{s.algo.upper()} on {spec.label}, "
-                              + (f"objective {s.objective}" if not s.scenarios else "custom episodes"))
+            drawer.draw(
+                "convergence_figure",
+                {s.algo: res.history},
+                self.folder / "convergence.png",
+                per_iteration={s.algo: per_iter},
+                title=f"{s.algo.upper()} on {spec.label}, "
+                + (f"objective {s.objective}" if not s.scenarios else "custom episodes"),
+            )
             metric, per_episode = self._benchmark(res.best_x, drawer)
         return {
-            "command": "tune", "settings": s.to_dict(), "algorithm": s.algo, "controller": spec.controller,
-            "variant": spec.variant, "switching": spec.switching,
+            "command": "tune",
+            "settings": s.to_dict(),
+            "algorithm": s.algo,
+            "controller": spec.controller,
+            "variant": spec.variant,
+            "switching": spec.switching,
             **({"law_source": spec.family.source.to_dict()} if spec.family.source is not None else {}),
-            "seed": s.seed, "objective": self.objective.describe(), "parameter_space": space.to_dict(),
-            "best_params": space.as_dict(res.best_x), "best_vector": res.best_x.tolist(), "best_cost": res.best_cost,
-            "history": res.history, "evaluations": res.evaluations, "iterations": res.iterations,
-            "env_steps": self.objective.env_steps, "seconds": res.seconds, "metrics": metric,
-            "episodes": per_episode, "optimizer_settings": res.settings, "resumed_from_iteration": self.resumed_from,
+            "seed": s.seed,
+            "objective": self.objective.describe(),
+            "parameter_space": space.to_dict(),
+            "best_params": space.as_dict(res.best_x),
+            "best_vector": res.best_x.tolist(),
+            "best_cost": res.best_cost,
+            "history": res.history,
+            "evaluations": res.evaluations,
+            "iterations": res.iterations,
+            "env_steps": self.objective.env_steps,
+            "seconds": res.seconds,
+            "metrics": metric,
+            "episodes": per_episode,
+            "optimizer_settings": res.settings,
+            "resumed_from_iteration": self.resumed_from,
             "versions": {"twsbr_gym": twsbr_gym.__version__, "numpy": np.__version__},
             "files": {"checkpoint": CHECKPOINT, "response": "response.png", "convergence": "convergence.png"},
             "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
@@ -215,13 +256,13 @@ class TuningRun:
         metric = dict(per_episode["theta0=0.1"])
         metric["ise_rest"] = per_episode["rest"]["ise"]
         metric["ise_back"] = nominal_ise(policy, checked=False, max_voltage=s.max_voltage)[NOMINAL[3]]  # -1 m, same lean
-        metric["success"] = succeeded([e["fell"] for e in per_episode.values()],
-                                      [e["final_error"] for e in per_episode.values()])
+        metric["success"] = succeeded([e["fell"] for e in per_episode.values()], [e["final_error"] for e in per_episode.values()])
         label = f"{spec.label} tuned by {s.algo}"
         if s.scenarios:  # the figure shows the episodes it was tuned on
             episodes = self.objective.episodes
-            env = make_rollout_env(len(episodes), scenario=list(episodes), max_voltage=s.max_voltage,
-                                   common_random_numbers=len(episodes))
+            env = make_rollout_env(
+                len(episodes), scenario=list(episodes), max_voltage=s.max_voltage, common_random_numbers=len(episodes)
+            )
             shown = rollout(policy.repeat_rows(1), env, seed=s.seed)
             curves = [(e.name, shown, i) for i, e in enumerate(episodes)]  # the controller is in the title
             title = f"{label} (seed {s.seed}) on its tuning episodes"
