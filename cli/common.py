@@ -8,11 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import importlib.metadata
 import json
 import math
 import os
-import platform
 import shlex
 import shutil
 import sys
@@ -20,17 +18,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, NoReturn
 
-import gymnasium
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
-import twsbr_gym
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
 from twsbr_gym.tuners.runtime.children import silence
 from twsbr_gym.tuners.runtime.files import write_json
+from twsbr_gym.tuners.runtime.provenance import versions
 
 __all__ = [
     "console",
@@ -42,7 +38,6 @@ __all__ = [
     "run_folder",
     "versions",
     "fmt",
-    "reject_with_resume",
     "UsageFailure",
     "SCHEMA_VERSION",
     "CLAIM",
@@ -117,18 +112,6 @@ def emit(data: dict[str, Any]) -> None:
             pass
     if lost:
         console.print("stdout is closed: the JSON document was not delivered (the run's files are complete)")
-
-
-def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
-    """A resumed run keeps the settings it was started with: an option given on the command line
-    next to ``--resume`` (other than ``--json`` and those in ``keep``) is a usage error, not
-    silently ignored."""
-    for param in ctx.command.params:
-        if param.name in ("resume", "json_out", *keep):
-            continue
-        source = ctx.get_parameter_source(param.name)
-        if source is not None and source.name == "COMMANDLINE":
-            fail(f"{param.opts[0]}: not with --resume (a resumed run keeps the settings it was started with)")
 
 
 CLAIM = ".twsbr-run"
@@ -260,16 +243,6 @@ def erased_on_refusal(progress: Any) -> Iterator[None]:
         progress.live.stop()
         progress.stop = lambda: None  # rich's stop would print a blank line where stderr is no terminal
         raise
-
-
-def versions() -> dict[str, str]:
-    return {
-        "twsbr_gym": twsbr_gym.__version__,
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": importlib.metadata.version("scipy"),
-        "gymnasium": gymnasium.__version__,
-    }
 
 
 def fmt(v: Any, digits: int = 4) -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import typer
@@ -29,23 +30,44 @@ def leaderboard(
     time per step and the command that made each row; --out writes the Markdown page, --figure
     the Pareto plot."""
     rows, shared = read_rows(list(results or []))
-    if out is not None:
-        if out.is_dir() or (out.exists() and not out.read_text(errors="replace").startswith(MARKER)):
-            fail(f"--out: {out} exists and is not a page twsbr leaderboard made; choose another file")
-        if not out.parent.is_dir():
-            fail(f"--out: no folder {out.parent}")
-    if figure is not None:
-        if figure.suffix.lower() != ".png":
-            fail(f"--figure: a .png file, got {figure}")
-        if figure.is_dir() or (figure.exists() and not made_here(figure)):
-            fail(f"--figure: {figure} exists and is not a figure twsbr leaderboard made; choose another file")
-        if not figure.parent.is_dir():
-            fail(f"--figure: no folder {figure.parent}")
+    _check_target(out, "--out", "a page", lambda path: path.read_text(errors="replace").startswith(MARKER))
+    if figure is not None and figure.suffix.lower() != ".png":
+        fail(f"--figure: a .png file, got {figure}")
+    _check_target(figure, "--figure", "a figure", made_here)
     if out is not None:
         link = None if figure is None else Path(os.path.relpath(figure.resolve(), out.resolve().parent)).as_posix()
         atomic_write(out, render(rows, shared, command_line(), link).encode())
     if figure is not None:
         atomic_write(figure, figure_png(rows, shared))
+    show_rows(rows, shared)
+    for written in (out, figure):
+        if written is not None:
+            console.print(f"wrote {written}")
+    if json_out:
+        emit(
+            {
+                "command": "leaderboard",
+                **shared,
+                "rows": rows,
+                "out": str(out) if out else None,
+                "figure": str(figure) if figure else None,
+            }
+        )
+
+
+def _check_target(path: Path | None, option: str, what: str, made: Callable[[Path], bool]) -> None:
+    """A file this command may write: new, or a regular file it made before (``made``); a folder,
+    a pipe, a device or anyone else's file is refused without being read."""
+    if path is None:
+        return
+    if path.exists() and (not path.is_file() or not made(path)):
+        fail(f"{option}: {path} exists and is not {what} twsbr leaderboard made; choose another file")
+    if not path.parent.is_dir():
+        fail(f"{option}: no folder {path.parent}")
+
+
+def show_rows(rows: list[dict], shared: dict) -> None:
+    """The ranking on stderr."""
     t = Table(title=f"{shared['draws']} draws of seed {shared['seed']}; floor {shared['floor']:.3f}")
     for col, just in (
         ("policy", "left"),
@@ -67,16 +89,3 @@ def leaderboard(
             f"{r['ise_back']:.4f}",
         )
     console.print(t)
-    for written in (out, figure):
-        if written is not None:
-            console.print(f"wrote {written}")
-    if json_out:
-        emit(
-            {
-                "command": "leaderboard",
-                **shared,
-                "rows": rows,
-                "out": str(out) if out else None,
-                "figure": str(figure) if figure else None,
-            }
-        )

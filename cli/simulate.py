@@ -6,6 +6,7 @@ import csv
 import io
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import typer
@@ -20,6 +21,7 @@ from twsbr_gym.errors import shown
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
+from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.plots import response_figure
 from twsbr_gym.tuners.runtime.files import atomic_write
 from twsbr_gym.uncertainty import force_terms
@@ -55,37 +57,17 @@ def simulate(
     reference: str = typer.Option(None, "--reference", help="step | sine | s-curve | zero"),
     theta0: float = typer.Option(0.1, "--theta0", help="start tilt [rad] (default: the scenario file's initial_tilt, else 0.1)"),
     max_voltage: float = typer.Option(
-        24.0, "--max-voltage", help="amplifier limit [V] (default: the limit a --params result.json was tuned at, else 24)"
+        MAX_VOLTAGE,
+        "--max-voltage",
+        help=f"amplifier limit [V] (default: the limit a --params result.json was tuned at, else {MAX_VOLTAGE:g})",
     ),
     seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     """Run one episode, print its metrics, write response.png, trajectory.csv and result.json."""
-    if reference is not None:
-        choice("--reference", reference, REFERENCE_NAMES)
-    if not np.isfinite(theta0) or abs(theta0) >= 0.5:
-        fail(f"--theta0: must be a finite tilt with |theta0| < 0.5 rad, got {theta0}")
-    if not 0 <= seed < 2**63:
-        fail(f"--seed: must be an integer in [0, 2**63), got {seed}")
-    if not np.isfinite(max_voltage) or max_voltage <= 0:
-        fail(f"--max-voltage: must be > 0 V, got {max_voltage}")
-    try:
-        sc = resolve_scenario(scenario)
-    except ValueError as exc:
-        detail = str(exc)
-        if not scenario.endswith((".json", ".toml")) and not os.path.exists(scenario):
-            detail = f"unknown value {shown(scenario)}; allowed: {', '.join(scenario_names())}"
-        fail(f"--scenario: {detail}")
-    # the amplifier limit: the option given > the limit the parameters were tuned at > 24 V
-    recorded = recorded_voltage(params)
-    voltage_source = (
-        "option"
-        if ctx.get_parameter_source("max_voltage").name == "COMMANDLINE"
-        else ("params" if recorded is not None else "default")
-    )
-    if voltage_source == "params":
-        max_voltage = recorded
+    sc = _checked(reference, theta0, seed, max_voltage, scenario)
+    max_voltage, voltage_source = _voltage(ctx, params, max_voltage)
     policy, spec, source = build_policy(controller, variant, params, max_voltage)
     # one rule for a value both an option and the file can set: the option given > the file > the default
     explicit = ctx.get_parameter_source("theta0").name == "COMMANDLINE"
@@ -97,22 +79,7 @@ def simulate(
     theta0 = float(tr.theta[0, 0])
     m = metrics.row(metrics.summarize(tr))
     label = label_of(spec, source)
-    limits = [m.voltage_limit.bounds[0] for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
-    volts = min([max_voltage, *limits])
-    ref = env.config.reference
-    force = None
-    if env.force_terms.shape[1]:  # the disturbance this episode drew, at every sample
-        n = len(tr.t)
-        f, _ = force_terms(tr.t, np.repeat(env.force_terms[:1], n, axis=0), np.repeat(env.episodes.heights[:1], n, axis=0))
-        force = (tr.t, f)
-    response_figure(
-        [(label, tr, 0)],
-        folder / "response.png",
-        force=force,
-        max_voltage=volts,
-        title=f"{label} ({source['source']}): scenario {sc.name}, {ref.name} reference,\n"
-        f"theta0 = {theta0} rad, {volts:g} V limit",
-    )
+    _figure(tr, env, sc, label, source, theta0, max_voltage, folder)
     write_csv(folder / "trajectory.csv", tr.to_columns(0))
     result = {
         "command": "simulate",
@@ -133,11 +100,65 @@ def simulate(
         "folder": str(folder),
     }
     write_json(folder / "result.json", {"schema_version": 1, **result})
+    show_metrics(m, f"{label} on {sc.name}")
+    console.print(f"wrote {folder}/result.json, response.png, trajectory.csv")
+    if json_out:
+        emit(result)
+
+
+def _checked(reference: str | None, theta0: float, seed: int, max_voltage: float, scenario: str) -> Any:
+    """The options checked (one line naming a bad one) and the scenario they name."""
+    if reference is not None:
+        choice("--reference", reference, REFERENCE_NAMES)
+    if not np.isfinite(theta0) or abs(theta0) >= 0.5:
+        fail(f"--theta0: must be a finite tilt with |theta0| < 0.5 rad, got {theta0}")
+    if not 0 <= seed < 2**63:
+        fail(f"--seed: must be an integer in [0, 2**63), got {seed}")
+    if not np.isfinite(max_voltage) or max_voltage <= 0:
+        fail(f"--max-voltage: must be > 0 V, got {max_voltage}")
+    try:
+        sc = resolve_scenario(scenario)
+    except ValueError as exc:
+        detail = str(exc)
+        if not scenario.endswith((".json", ".toml")) and not os.path.exists(scenario):
+            detail = f"unknown value {shown(scenario)}; allowed: {', '.join(scenario_names())}"
+        fail(f"--scenario: {detail}")
+    return sc
+
+
+def _voltage(ctx: typer.Context, params: str | None, max_voltage: float) -> tuple[float, str]:
+    """The amplifier limit and where it came from: the option given > the limit the parameters
+    were tuned at > the task's."""
+    recorded = recorded_voltage(params)
+    if ctx.get_parameter_source("max_voltage").name == "COMMANDLINE":
+        return max_voltage, "option"
+    return (recorded, "params") if recorded is not None else (max_voltage, "default")
+
+
+def _figure(tr: Any, env: Any, sc: Any, label: str, source: dict, theta0: float, max_voltage: float, folder: Path) -> None:
+    """``response.png``: the episode with the limit it ran at and the disturbance it drew."""
+    limits = [m.voltage_limit.bounds[0] for m in sc.uncertainties if m.kind == "actuator" and m.voltage_limit is not None]
+    volts = min([max_voltage, *limits])
+    ref = env.config.reference
+    force = None
+    if env.force_terms.shape[1]:  # the disturbance this episode drew, at every sample
+        n = len(tr.t)
+        f, _ = force_terms(tr.t, np.repeat(env.force_terms[:1], n, axis=0), np.repeat(env.episodes.heights[:1], n, axis=0))
+        force = (tr.t, f)
+    response_figure(
+        [(label, tr, 0)],
+        folder / "response.png",
+        force=force,
+        max_voltage=volts,
+        title=f"{label} ({source['source']}): scenario {sc.name}, {ref.name} reference,\n"
+        f"theta0 = {theta0} rad, {volts:g} V limit",
+    )
+
+
+def show_metrics(m: dict, title: str) -> None:
+    """The episode's metrics as a quantity / value / unit table on stderr."""
     rows = [
         (metrics.METRIC_NAMES.get(k, k), ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, ""))
         for k, v in m.items()
     ]
-    console.print(vertical_table(f"{label} on {sc.name}", rows))
-    console.print(f"wrote {folder}/result.json, response.png, trajectory.csv")
-    if json_out:
-        emit(result)
+    console.print(vertical_table(title, rows))

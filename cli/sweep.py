@@ -7,15 +7,17 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from twsbr_gym.cli.common import console, emit, fail, fmt, lock_for_resume, run_folder, write_json
+from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, write_json
+from twsbr_gym.cli.resuming import resumed
 from twsbr_gym.inputs import read_json
-from twsbr_gym.tuners.evaluation import strip_timings
 from twsbr_gym.tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.tuners.suite.chunks import strip_timings
 
 
 def sweep(
+    ctx: typer.Context,
     spec: Path = typer.Argument(None, help="a TOML/JSON grid: algorithms, controllers, objectives, seeds"),
     executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
     workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
@@ -27,14 +29,10 @@ def sweep(
     """Run a grid of tuning runs; each finished task lands in tasks/<id>.json at once."""
 
     check_executor(executor, workers, address)
-    if resume is not None:
-        if out is not None or spec is not None:
-            fail("--resume: continues its own folder with its own spec; pass neither SPEC nor --out")
-        try:
-            data = read_json(resume / "spec.json", "sweep settings")
-        except (OSError, ValueError):
-            fail(f"--resume: {resume} is not a `twsbr sweep` folder (no readable spec.json)")
-        lock_for_resume(resume)
+    if resume is not None and spec is not None:
+        fail("SPEC: not with --resume (a resumed sweep keeps its own spec)")
+    data = resumed(ctx, resume, result="sweep.json", read=_saved_spec, keep=("executor", "workers", "address"))
+    if data is not None:
         folder = resume
     else:
         if spec is None:
@@ -65,3 +63,11 @@ def sweep(
     console.print(f"wrote {folder}/sweep.json ({sum(r['seconds'] for r in results):.1f} task-seconds)")
     if json_out:
         emit({"command": "sweep", "folder": str(folder), "tasks": len(results), "results": strip_timings(results)})
+
+
+def _saved_spec(folder: Path) -> dict:
+    """The spec an interrupted sweep was started with."""
+    try:
+        return read_json(folder / "spec.json", "sweep settings")
+    except (OSError, ValueError):
+        fail(f"--resume: {folder} is not a `twsbr sweep` folder (no readable spec.json)")

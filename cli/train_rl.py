@@ -6,11 +6,13 @@ from __future__ import annotations
 import contextlib
 import sys
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.table import Table
 
-from twsbr_gym.cli.common import console, emit, fail, fmt, lock_for_resume, reject_with_resume, run_folder, versions, write_json
+from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, versions, write_json
+from twsbr_gym.cli.resuming import resumed
 
 
 def train_rl(
@@ -72,101 +74,90 @@ def train_rl(
     """Train an SB3 agent (SB3's defaults, no VecNormalize) on the native vector env; keep the best
     evaluated model."""
     command = ctx.info_name or "train-rl"
+    _require_rl(command)
+    from twsbr_gym.tuners.rl.training import settings_from_options
+
+    if command == "train-ppo" and algo != "ppo":
+        fail(f"--algo: train-ppo trains PPO; for {algo!r} use twsbr train-rl --algo {algo}")
+    settings = resumed(ctx, resume, read=lambda folder: _saved_settings(folder, command))
+    if settings is not None:
+        folder = resume
+    else:
+        given = {n for n in ("timesteps", "scenario", "reference") if ctx.get_parameter_source(n).name == "COMMANDLINE"}
+        names = ("timesteps", "n_envs", "seed", "scenario", "device", "eval_every", "eval_episodes", "reference")
+        names += ("mirror", "observation", "algo", "buffer_size", "checkpoint_every", "hyperparams")
+        options = {name: ctx.params[name] for name in names}
+        options["init_model"] = str(init_model) if init_model else None
+        options["voltage_limit"] = _limits(voltage_limit)
+        settings = settings_from_options(options, given)
+        if settings.steps != settings.timesteps:
+            console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, " + _rounding(settings))
+        folder = run_folder(command, out)
+    result = _train(settings, folder, command, resumed_run=resume is not None)
+    show_result(result, settings, folder, json_out)
+
+
+def _require_rl(command: str) -> None:
     try:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError:
         fail(f"{command}: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
-    from twsbr_gym.tuners.rl_training import TrainingSettings, load_checkpoint
-    from twsbr_gym.tuners.rl_training import train_agent as run
 
-    if command == "train-ppo" and algo != "ppo":
-        fail(f"--algo: train-ppo trains PPO; for {algo!r} use twsbr train-rl --algo {algo}")
 
-    if resume is not None:
-        if out is not None:
-            fail("--resume: continues in its own folder; do not pass --out with it")
-        reject_with_resume(ctx)
-        if (resume / "result.json").exists():
-            fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
-        try:
-            saved = load_checkpoint(resume)["settings"]
-            settings = TrainingSettings(**saved)
-        except (ValueError, TypeError) as exc:
-            fail(f"--resume: {exc}")
-        if command == "train-ppo" and settings.algo != "ppo":
-            fail(f"--resume: {resume} is a {settings.algo} run; resume it with twsbr train-rl --resume {resume}")
-        lock_for_resume(resume)
-        if (resume / "result.json").exists():  # finished while we waited for the lock
-            fail(f"--resume: {resume} is a finished run (it has result.json); nothing to resume")
-    limits = None
-    if voltage_limit is not None:
-        try:
-            limits = [float(v) for v in voltage_limit.split(",")]
-        except ValueError:
-            fail(f"--voltage-limit: must be LOW,HIGH in V (e.g. 12,24), got {voltage_limit!r}")
-    if resume is None:
-        entry = None
-        if hyperparams is not None:  # the file's run settings where no option says otherwise
-            from twsbr_gym.tuners.zoo import read_hyperparams
+def _saved_settings(folder: Path, command: str) -> Any:
+    """The settings an interrupted training run in ``folder`` was started with."""
+    from twsbr_gym.tuners.rl.training import TrainingSettings, load_checkpoint
 
-            entry = read_hyperparams(hyperparams, algo)
-            given = {
-                name for name in ("timesteps", "scenario", "reference") if ctx.get_parameter_source(name).name == "COMMANDLINE"
-            }
-            env_kwargs = entry.get("env_kwargs", {})
-            if "timesteps" not in given and "n_timesteps" in entry:
-                timesteps = int(entry["n_timesteps"])
-            if "scenario" not in given and "scenario" in env_kwargs:
-                scenario = env_kwargs["scenario"]
-            if "reference" not in given and "reference" in env_kwargs:
-                reference = env_kwargs["reference"]
-        settings = TrainingSettings(
-            timesteps=timesteps,
-            n_envs=n_envs,
-            seed=seed,
-            scenario=scenario,
-            device=device,
-            eval_every=eval_every,
-            eval_episodes=eval_episodes,
-            reference=reference,
-            voltage_limit=limits,
-            init_model=str(init_model) if init_model else None,
-            mirror=mirror,
-            observation=observation,
-            algo=algo,
-            buffer_size=buffer_size,
-            checkpoint_every=checkpoint_every,
-            hyperparams=entry,
-            hyperparams_file=str(hyperparams) if hyperparams is not None else None,
-        )
-        if settings.steps != settings.timesteps:
-            console.print(
-                f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, "
-                + (
-                    f"a multiple of {settings.n_envs} envs"
-                    if settings.off_policy
-                    else f"whole rollouts of {settings.n_envs} envs x {settings.rollout_steps:,} steps"
-                )
-            )
-        folder = run_folder(command, out)
-    else:
-        folder = resume
+    try:
+        settings = TrainingSettings(**load_checkpoint(folder)["settings"])
+    except (ValueError, TypeError) as exc:
+        fail(f"--resume: {exc}")
+    if command == "train-ppo" and settings.algo != "ppo":
+        fail(f"--resume: {folder} is a {settings.algo} run; resume it with twsbr train-rl --resume {folder}")
+    return settings
+
+
+def _limits(voltage_limit: str | None) -> list[float] | None:
+    if voltage_limit is None:
+        return None
+    try:
+        return [float(v) for v in voltage_limit.split(",")]
+    except ValueError:
+        fail(f"--voltage-limit: must be LOW,HIGH in V (e.g. 12,24), got {voltage_limit!r}")
+
+
+def _rounding(settings: Any) -> str:
+    if settings.off_policy:
+        return f"a multiple of {settings.n_envs} envs"
+    return f"whole rollouts of {settings.n_envs} envs x {settings.rollout_steps:,} steps"
+
+
+def _train(settings: Any, folder: Path, command: str, resumed_run: bool) -> dict:
+    """The training to its end (SB3's progress bar on stderr); Ctrl-C or a signal keeps the last
+    checkpoint and prints the resume line. The result as written to ``result.json``."""
+    import stable_baselines3
+    import torch
+
+    from twsbr_gym.tuners.rl.training import train_agent
+
     try:
         with contextlib.redirect_stdout(sys.stderr):  # SB3's progress bar prints to stdout; keep it for JSON
-            result = run(settings, folder, log=console.print, progress_bar=True, resume=resume is not None)
+            result = train_agent(settings, folder, log=console.print, progress_bar=True, resume=resumed_run)
     except KeyboardInterrupt:
         console.print(
             f"interrupted; the training state of the last checkpoint is in {folder}/checkpoint.pkl; "
             f"resume with: twsbr {command} --resume {folder}"
         )
         raise SystemExit(130) from None
-    import stable_baselines3
-    import torch
-
     result["command"] = command
     result["versions"] = {**versions(), "torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__}
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
+    return result
+
+
+def show_result(result: dict, settings: Any, folder: Path, json_out: bool) -> None:
+    """The best and the final model's evaluation on stderr (and the result under ``--json``)."""
     t = Table(title=f"{settings.algo.upper()}, deterministic evaluation")
     for col in ("model", "steps", "balance", "track", "fall rate", "ISE upright"):
         t.add_column(col, justify="right")

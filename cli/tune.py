@@ -18,16 +18,15 @@ from twsbr_gym.cli.common import (
     fail,
     fmt,
     ise_text,
-    lock_for_resume,
-    reject_with_resume,
     run_folder,
     vertical_table,
     write_json,
 )
 from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
+from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS
-from twsbr_gym.tuners.runtime.files import read_json
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
 from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
@@ -75,27 +74,15 @@ def tune(
     draws: int = typer.Option(DEFAULT_DRAWS, "--draws", help="monte-carlo: training draws"),
     option: list[str] = typer.Option(None, "--option", help="optimiser option KEY=VALUE (repeatable)"),
     scenario: list[str] = typer.Option(None, "--scenario", help="custom episodes (repeatable): names or files"),
-    max_voltage: float = typer.Option(24.0, "--max-voltage", help="amplifier limit [V]"),
+    max_voltage: float = typer.Option(MAX_VOLTAGE, "--max-voltage", help="amplifier limit [V]"),
     phi: float = typer.Option(1.0, "--phi", help="boundary layer of the sliding-mode controllers"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/tune-<timestamp>)"),
     resume: Path = typer.Option(None, "--resume", help="continue the run in this folder from its checkpoint"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
-    if resume is not None:
-        if out is not None:
-            fail("--resume: continues in its own folder; do not pass --out with it")
-        reject_with_resume(ctx)
-        run = TuningRun.resume(resume)
-        lock_for_resume(resume)
+    run = resumed(ctx, resume, read=TuningRun.resume)
+    if run is not None:
         folder = resume
-        if (folder / "result.json").is_file():  # a finished run: show it, change nothing
-            try:
-                done = read_json(folder / "result.json", "result")
-                show_result(done, folder, json_out, wrote=False)
-            except (ValueError, KeyError, TypeError) as exc:
-                fail(f"--resume: {folder} is finished but its result.json is unreadable ({exc})")
-            console.print(f"{folder} is a finished run; nothing to resume (its result.json is unchanged)")
-            return
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")
     else:
         spec, _ = spec_from_flags(controller, variant, not no_switching, phi, also=())
@@ -112,12 +99,26 @@ def tune(
             options=parse_options(option or []),
         )
         folder = run_folder("tune", out)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", GameableObjectiveWarning)
-            run = TuningRun(settings, folder)
-        for w in caught:
-            console.print(f"[yellow]warning:[/yellow] {w.message}")
-        run.checkpoint()
+        run = _start(settings, folder)
+    result = _run_with_progress(run, folder)
+    write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
+    show_result(result, folder, json_out)
+
+
+def _start(settings: TuneSettings, folder: Path) -> TuningRun:
+    """A new run in ``folder``, its first checkpoint written; a gameable objective's warning shown."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", GameableObjectiveWarning)
+        run = TuningRun(settings, folder)
+    for w in caught:
+        console.print(f"[yellow]warning:[/yellow] {w.message}")
+    run.checkpoint()
+    return run
+
+
+def _run_with_progress(run: TuningRun, folder: Path) -> dict:
+    """The run to its end under a progress bar (its figures drawn on the other core); Ctrl-C or a
+    signal stops it at a checkpoint with the resume line."""
     s = run.settings
     # the figures are drawn on the other core, matplotlib imported there while the tuner runs
     with (
@@ -148,11 +149,10 @@ def tune(
             bar.stop()
             console.print(f"interrupted after iteration {run.optimizer.t}; resume with: twsbr tune --resume {folder}")
             sys.exit(130)
-    write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
-    show_result(result, folder, json_out)
+    return result
 
 
-def show_result(result: dict, folder: Path, json_out: bool, wrote: bool = True) -> None:
+def show_result(result: dict, folder: Path, json_out: bool) -> None:
     """The result's tables on stderr (and its JSON document on stdout with ``--json``)."""
     s = TuneSettings.from_dict(result["settings"])
     t = Table(title=f"{s.algo.upper()} / {s.spec.label}: best parameters")
@@ -185,10 +185,6 @@ def show_result(result: dict, folder: Path, json_out: bool, wrote: bool = True) 
     )
     files = ", ".join(f for f in ("result.json", "checkpoint.json", "convergence.png", "response.png") if (folder / f).exists())
     verdict = "success" if m["success"] else "NOT successful"
-    console.print(
-        f"{verdict}: wrote {files} to {folder}"
-        if wrote
-        else f"{verdict} (a finished run: nothing written; its files are in {folder})"
-    )
+    console.print(f"{verdict}: wrote {files} to {folder}")
     if json_out:
         emit({**{k: v for k, v in result.items() if k != "schema_version"}, "folder": str(folder)})

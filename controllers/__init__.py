@@ -16,6 +16,7 @@ from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
 from twsbr_gym.controllers.sfsmc import SFSMC
 from twsbr_gym.controllers.smc import SMC, VARIANTS
 from twsbr_gym.controllers.spec import CONTROLLERS, ControllerSpec
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = [
     "Policy",
@@ -45,7 +46,7 @@ def make_controller(
     variant: str | None = None,
     switching: bool = True,
     phi: float = 1.0,
-    max_voltage: float = 24.0,
+    max_voltage: float = MAX_VOLTAGE,
     strict: bool = True,
 ) -> Policy:
     """``make_controller("smc", X, variant="aggregated")``: params ``(d,)`` or ``(n, d)``, a

@@ -19,6 +19,7 @@ from twsbr_gym.controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
 from twsbr_gym.kernels import use_numba
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.rollout import RolloutPolicy
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["ParameterSpace", "Policy", "errors", "nominal_plant"]
 
@@ -132,7 +133,7 @@ class Policy(RolloutPolicy):
     name = "policy"
     space: ParameterSpace
 
-    def __init__(self, params: Any, max_voltage: float = 24.0, strict: bool = True):
+    def __init__(self, params: Any, max_voltage: float = MAX_VOLTAGE, strict: bool = True):
         self.theta = self.space.validate(params, strict=strict)
         self._columns: np.ndarray | None = None
         if not (isinstance(max_voltage, int | float) and math.isfinite(max_voltage) and max_voltage > 0):

@@ -23,6 +23,10 @@ class Stacked(RolloutPolicy):
         self.bounds = np.cumsum([0] + [n for _, n in self.parts])
         layers = [p.boundary_layer for p, _ in self.parts]
         self.boundary_layer = 1.0 if any(layer is not None for layer in layers) else None
+        periods = {p.control_period for p, _ in self.parts if getattr(p, "control_period", None) is not None}
+        if len(periods) > 1:
+            raise ValueError(f"policies built for different control periods {sorted(periods)} s cannot share one rollout")
+        self.control_period = periods.pop() if periods else None
         self._acting = _merge_laws(self.parts)
         self._acting_bounds = np.cumsum([0] + [n for _, n in self._acting])
         self._sliding = _merge_kinds(self.parts)

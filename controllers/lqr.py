@@ -9,9 +9,10 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.presets import preset_params
-from twsbr_gym.controllers.registry import Family, register_family
+from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.params import PlantParams
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["LQR", "lqr_gain"]
 
@@ -50,7 +51,12 @@ class LQR(Policy):
     )
 
     def __init__(
-        self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, r: float = 1.0, plant: PlantParams | None = None
+        self,
+        params: Any = None,
+        max_voltage: float = MAX_VOLTAGE,
+        strict: bool = True,
+        r: float = 1.0,
+        plant: PlantParams | None = None,
     ):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
         self.r = float(r)
@@ -81,7 +87,7 @@ register_family(
         "lqr",
         "LQR",
         LQR.space,
-        lambda params=None, max_voltage=24.0, strict=True, phi=1.0: LQR(params, max_voltage=max_voltage, strict=strict),
+        builder(LQR, takes_phi=False),
         law_name="lqr",
         law_params=lqr_law_params,
         takes_phi=False,

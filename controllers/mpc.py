@@ -1,7 +1,8 @@
 """Linear MPC on the nominal linearisation, every sub-env's QP solved in one batched loop.
 
 The model is the nominal plant's linearisation at upright rest ([`twsbr_gym.dynamics.linearize`][twsbr_gym.dynamics.linearize]),
-held over each control period ``dt = 0.01 s`` (zero-order hold): ``e_{k+1} = Ad e_k + Bd u_k`` with
+held over each control period ``dt`` (``dt=`` of the constructor, the task's 0.01 s by default; a rollout on an
+env of another period is refused) with a zero-order hold: ``e_{k+1} = Ad e_k + Bd u_k`` with
 the error ``e = s - s_ref``, ``s_ref = (x_ref, x_ref_dot, 0, 0)`` held over the horizon (as the
 LQR holds it) and ``u = Va / Vmax`` in ``[-1, 1]``. Over a horizon of ``N = horizon / dt`` steps
 it minimises
@@ -37,14 +38,14 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.presets import preset_params
-from twsbr_gym.controllers.registry import Family, register_family
+from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.floor import mode_vector
+from twsbr_gym.task import DEFAULT_DT, MAX_VOLTAGE
 
-__all__ = ["MPC", "MPCProblem", "OSQPSolver", "osqp_solution", "SOLVERS", "OSQP_EPS", "DT", "MODE_PENALTY", "MPC_EXTRA_HINT"]
+__all__ = ["MPC", "MPCProblem", "OSQPSolver", "osqp_solution", "SOLVERS", "OSQP_EPS", "MODE_PENALTY", "MPC_EXTRA_HINT"]
 
-DT = 0.01
 """The control period [s] the model is discretised at (the env's)."""
 MODE_PENALTY = 1e3
 """``rho``: the weight of the squared excess of the mode over its bound."""
@@ -80,17 +81,18 @@ class MPCProblem:
         r: float,
         horizon: float,
         mode_bound: float,
-        max_voltage: float = 24.0,
+        max_voltage: float = MAX_VOLTAGE,
+        dt: float = DEFAULT_DT,
     ):
         from scipy.linalg import solve_discrete_are
 
-        n = int(round(horizon / DT))
+        n = int(round(horizon / dt))
         if not 1 <= n <= 200:
-            raise InvalidArgument("params", f"MPC horizon must be 1 to 200 steps of {DT} s, got {horizon!r} s")
+            raise InvalidArgument("params", f"MPC horizon must be 1 to 200 steps of {dt} s, got {horizon!r} s")
         a, b = linearize()
-        ad, bd = _discretize(a, b * max_voltage, DT)
-        q = np.diag([q_x, 0.0, q_theta, q_theta_dot]) * DT
-        rv = r * max_voltage**2 * DT
+        ad, bd = _discretize(a, b * max_voltage, dt)
+        q = np.diag([q_x, 0.0, q_theta, q_theta_dot]) * dt
+        rv = r * max_voltage**2 * dt
         try:
             p = solve_discrete_are(ad, bd[:, None], q, np.array([[rv]]))
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -272,8 +274,8 @@ def osqp_solution(problem: MPCProblem, e0: np.ndarray, s_ref: np.ndarray, eps: f
 
 
 @functools.lru_cache(maxsize=64)
-def _problem(row: tuple[float, ...], max_voltage: float) -> MPCProblem:
-    return MPCProblem(*row, max_voltage=max_voltage)
+def _problem(row: tuple[float, ...], max_voltage: float, dt: float) -> MPCProblem:
+    return MPCProblem(*row, max_voltage=max_voltage, dt=dt)
 
 
 class MPC(Policy):
@@ -289,9 +291,18 @@ class MPC(Policy):
         defaults=preset_params("mpc"),
     )
 
-    def __init__(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, solver: str = "batched"):
+    def __init__(
+        self,
+        params: Any = None,
+        max_voltage: float = MAX_VOLTAGE,
+        strict: bool = True,
+        solver: str = "batched",
+        dt: float = DEFAULT_DT,
+    ):
         super().__init__(self.space.defaults if params is None else params, max_voltage, strict)
-        self.problems = [_problem(tuple(float(v) for v in row), self.max_voltage) for row in self.theta]
+        self.control_period = float(dt)
+        """The period [s] the model is discretised at: a rollout on an env of another ``dt`` is refused."""
+        self.problems = [_problem(tuple(float(v) for v in row), self.max_voltage, self.control_period) for row in self.theta]
         groups = np.unique(self.theta, axis=0, return_inverse=True)[1].ravel()  # found once, not every step
         self._groups = [(self.problems[int(at[0])], at) for at in (np.flatnonzero(groups == g) for g in np.unique(groups))]
         if solver not in SOLVERS:
@@ -322,9 +333,7 @@ for _solver in SOLVERS:
             "mpc" if _solver == "batched" else f"mpc-{_solver}",
             "MPC" if _solver == "batched" else "MPC (OSQP)",
             MPC.space,
-            lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_solver: MPC(
-                params, max_voltage=max_voltage, strict=strict, solver=_s
-            ),
+            builder(MPC, takes_phi=False, solver=_solver),
             variant=_solver,
             takes_phi=False,
             default=_solver == "batched",

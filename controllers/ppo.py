@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.rollout import RolloutPolicy
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["PPOPolicy", "SB3Policy", "load_ppo_policy", "load_sb3_policy", "sb3_algorithm", "SB3_ALGORITHMS", "RL_EXTRA_HINT"]
 
@@ -58,12 +59,14 @@ class SB3Policy(RolloutPolicy):
     name = "sb3"
     boundary_layer = None
 
-    def __init__(self, model: Any, max_voltage: float = 24.0):
+    def __init__(self, model: Any, max_voltage: float = MAX_VOLTAGE):
         self.model = model
         self.max_voltage = float(max_voltage)
 
     @classmethod
-    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = None) -> SB3Policy:
+    def load(
+        cls, path: str | Path, max_voltage: float = MAX_VOLTAGE, device: str = "cpu", algorithm: str | None = None
+    ) -> SB3Policy:
         """Load ``model.zip`` with ``algorithm`` (one of `SB3_ALGORITHMS`; default: read
         from the file, `sb3_algorithm`)."""
         sb3 = _sb3()
@@ -115,13 +118,15 @@ class PPOPolicy(SB3Policy):
     name = "ppo"
 
     @classmethod
-    def load(cls, path: str | Path, max_voltage: float = 24.0, device: str = "cpu", algorithm: str | None = "PPO") -> SB3Policy:
+    def load(
+        cls, path: str | Path, max_voltage: float = MAX_VOLTAGE, device: str = "cpu", algorithm: str | None = "PPO"
+    ) -> SB3Policy:
         return super().load(path, max_voltage, device, algorithm)
 
 
-def load_sb3_policy(path: str | Path, max_voltage: float = 24.0, algorithm: str | None = None) -> SB3Policy:
+def load_sb3_policy(path: str | Path, max_voltage: float = MAX_VOLTAGE, algorithm: str | None = None) -> SB3Policy:
     return SB3Policy.load(path, max_voltage, algorithm=algorithm)
 
 
-def load_ppo_policy(path: str | Path, max_voltage: float = 24.0) -> SB3Policy:
+def load_ppo_policy(path: str | Path, max_voltage: float = MAX_VOLTAGE) -> SB3Policy:
     return PPOPolicy.load(path, max_voltage)

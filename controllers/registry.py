@@ -20,6 +20,7 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.presets import PRESETS
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["Family", "FAMILIES", "register_family", "controller_kinds", "members", "family_named"]
 
@@ -88,6 +89,17 @@ class Family:
 
 FAMILIES: dict[str, Family] = {}
 """The registered families by ``name``."""
+
+
+def builder(make: Callable[..., Any], *, takes_phi: bool = True, **options: Any) -> Callable[..., Any]:
+    """A family's ``build(params=None, max_voltage=MAX_VOLTAGE, strict=True, phi=1.0)`` for a
+    policy class (or any callable) taking ``(params, max_voltage=, strict=)``, ``phi=`` where
+    ``takes_phi``, and the member's fixed ``options`` (``variant=``, ``switching=``, ...)."""
+
+    def build(params: Any = None, max_voltage: float = MAX_VOLTAGE, strict: bool = True, phi: float = 1.0) -> Any:
+        return make(params, max_voltage=max_voltage, strict=strict, **({"phi": phi} if takes_phi else {}), **options)
+
+    return build
 
 
 def register_family(family: Family) -> Family:

@@ -13,8 +13,9 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy, errors
 from twsbr_gym.controllers.presets import preset_params
-from twsbr_gym.controllers.registry import Family, register_family
+from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]
 
@@ -48,7 +49,7 @@ class SFSMC(Policy):
     name = "sfsmc"
 
     def __init__(
-        self, params: Any = None, max_voltage: float = 24.0, strict: bool = True, phi: float = 1.0, switching: bool = True
+        self, params: Any = None, max_voltage: float = MAX_VOLTAGE, strict: bool = True, phi: float = 1.0, switching: bool = True
     ):
         self.switching = bool(switching)
         self.space = SFSMC_SPACE if self.switching else STATE_FEEDBACK_SPACE
@@ -98,9 +99,7 @@ for _name, _switching, _space, _rows, _label in (
             "sfsmc-sw" if _switching else "sfsmc-nosw",
             _label,
             _space,
-            lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _s=_switching: SFSMC(
-                params, max_voltage=max_voltage, strict=strict, phi=phi, switching=_s
-            ),
+            builder(SFSMC, switching=_switching),
             law_name="state_feedback_smc",
             law_params=_rows,
             switching=_switching,

@@ -25,9 +25,10 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy, errors, nominal_plant
 from twsbr_gym.controllers.presets import preset_params
-from twsbr_gym.controllers.registry import Family, register_family
+from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import affine_split, linearize
 from twsbr_gym.params import PlantParams
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["SMC", "SMC_SPACES", "VARIANTS", "aggregated_alpha_limit", "aggregated_sliding_poles"]
 
@@ -69,7 +70,7 @@ class SMC(Policy):
     def __init__(
         self,
         params: Any = None,
-        max_voltage: float = 24.0,
+        max_voltage: float = MAX_VOLTAGE,
         strict: bool = True,
         variant: str = "decoupled",
         phi: float = 1.0,
@@ -131,9 +132,7 @@ for _variant in VARIANTS:
             f"smc-{_variant}",
             f"SMC {_variant}",
             SMC_SPACES[_variant],
-            lambda params=None, max_voltage=24.0, strict=True, phi=1.0, _v=_variant: SMC(
-                params, max_voltage=max_voltage, strict=strict, variant=_v, phi=phi
-            ),
+            builder(SMC, variant=_variant),
             law_name=f"smc_{_variant}",
             law_params=smc_law_params,
             variant=_variant,

@@ -28,6 +28,7 @@ from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.registry import FAMILIES, Family, controller_kinds, members
 from twsbr_gym.controllers.user import is_reference, register_law
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 
@@ -171,7 +172,7 @@ class ControllerSpec:
         """Presets that fit this spec (an SMC preset belongs to one variant)."""
         return self.family.presets
 
-    def build(self, params: Any = None, max_voltage: float = 24.0, strict: bool = True) -> Policy:
+    def build(self, params: Any = None, max_voltage: float = MAX_VOLTAGE, strict: bool = True) -> Policy:
         """The (batched) controller with parameters ``(d,)`` or ``(n, d)`` (None: the defaults)."""
         return self.family.build(params, max_voltage=max_voltage, strict=strict, phi=self.phi)
 

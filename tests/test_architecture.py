@@ -121,13 +121,14 @@ def test_no_package_names_a_package_above_it_even_as_a_string():
 
 
 def test_the_ground_floor_stays_small():
-    """The vector env in at most 300 lines, no function of ``twsbr_gym`` over 60 lines, no compiled
-    kernel over 12 arguments (grouped in records): where the ground floor grew hard to change."""
+    """The vector env in at most 320 formatted lines, no function of ``twsbr_gym`` over 60 lines, no
+    compiled kernel over 12 arguments (grouped in records): where the ground floor grew hard to change.
+    The code is ``ruff format``-ed (CI checks it), so the limits measure code, not packing."""
     import inspect
 
     from twsbr_gym import kernels
 
-    assert len((ROOT / "twsbr_gym" / "vector_env.py").read_text().splitlines()) <= 300
+    assert len((ROOT / "twsbr_gym" / "vector_env.py").read_text().splitlines()) <= 320
     long = [
         f"{p.name}:{n.name} {n.end_lineno - n.lineno + 1}"
         for p in _modules("twsbr_gym")
@@ -146,3 +147,140 @@ def test_the_ground_floor_stays_small():
     ]
     widest = max(len(inspect.signature(d.py_func).parameters) for d in dispatchers)
     assert widest <= 12
+
+
+# ----------------------------------------------------------------------------- no import cycle
+def _module_names() -> dict[str, Path]:
+    """Every module of the project by its installed name (``twsbr_gym.tuners.suite.chunks``)."""
+    names = {}
+    for package in LAYERS:
+        for path in _modules(package):
+            parts = list(path.relative_to(ROOT).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            names[".".join(parts if package == "twsbr_gym" else ["twsbr_gym", *parts])] = path
+    return names
+
+
+def _import_graph(names: dict[str, Path]) -> dict[str, set[str]]:
+    """Module -> the project's modules it imports, at module level or inside a function alike; a
+    ``from package import name`` counts the submodule ``name`` where there is one."""
+    graph = {}
+    for name, path in names.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                    base = ".".join([*up, *([node.module] if node.module else [])])
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in names else base for a in node.names]
+            else:
+                continue
+            for target in targets:
+                while target and target not in names:
+                    target = target.rpartition(".")[0]
+                if target and target != name:
+                    found.add(target)
+        graph[name] = found
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_cycle_among_the_projects_modules():
+    """Within a layer too, and counting imports inside functions (the way a circle hides)."""
+    assert _cycles(_import_graph(_module_names())) == []
+
+
+def test_the_cycle_check_sees_a_circle_hidden_in_a_function(tmp_path):
+    (tmp_path / "twsbr_gym").mkdir()
+    a, b = tmp_path / "twsbr_gym" / "a.py", tmp_path / "twsbr_gym" / "b.py"
+    a.write_text("from twsbr_gym.b import X\n")
+    b.write_text("X = 1\n\ndef f():\n    from twsbr_gym import a\n    return a\n")
+    graph = _import_graph({"twsbr_gym.a": a, "twsbr_gym.b": b})
+    assert graph == {"twsbr_gym.a": {"twsbr_gym.b"}, "twsbr_gym.b": {"twsbr_gym.a"}}
+    assert _cycles(graph) == [["twsbr_gym.a", "twsbr_gym.b"]]
+    b.write_text("X = 1\n")
+    assert _cycles(_import_graph({"twsbr_gym.a": a, "twsbr_gym.b": b})) == []
+
+
+# ----------------------------------------------------------------------------- thin commands
+COMMAND_LINES = 40
+"""The most lines of its own a CLI command's function has: its body after the docstring (the
+signature only declares its options)."""
+
+
+def _own_lines(fn: ast.FunctionDef) -> int:
+    body = fn.body[1:] if fn.body and isinstance(fn.body[0], ast.Expr) and isinstance(fn.body[0].value, ast.Constant) else fn.body
+    return body[-1].end_lineno - body[0].lineno + 1 if body else 0
+
+
+def _commands() -> dict[str, ast.FunctionDef]:
+    """The functions ``cli/main.py`` registers as commands (``app.command(...)(fn)``), by name."""
+    from twsbr_gym.cli.main import app
+
+    wanted = {(c.callback.__module__, c.callback.__name__) for c in app.registered_commands}
+    found = {}
+    for path in _modules("cli"):
+        module = "twsbr_gym.cli." + path.stem
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, ast.FunctionDef) and (module, node.name) in wanted:
+                found[f"{path.stem}.{node.name}"] = node
+    assert len(found) == len(wanted)
+    return found
+
+
+def test_every_cli_command_is_thin():
+    long = {name: _own_lines(fn) for name, fn in _commands().items() if _own_lines(fn) > COMMAND_LINES}
+    assert long == {}
+
+
+def test_the_own_lines_count_the_body_not_the_signature():
+    fn = ast.parse('def f(\n    a=1,\n    b=2,\n):\n    """Doc."""\n    x = a\n    return x\n').body[0]
+    assert _own_lines(fn) == 2
+
+
+# ----------------------------------------------------------------------------- one home per constant
+def test_the_voltage_limit_has_one_home():
+    """The 24 V limit is written as a number in one module (``twsbr_gym.task.MAX_VOLTAGE``);
+    every default and the suite's judgement read it."""
+    homes = set()
+    for package in LAYERS:
+        for path in _modules(package):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Constant) and type(node.value) in (int, float) and node.value == 24:
+                    homes.add(str(path.relative_to(ROOT)))
+    assert homes - {"twsbr_gym/limits.py"} == {"twsbr_gym/task.py"}  # limits.py: 24 bytes per reference row

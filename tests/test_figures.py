@@ -9,7 +9,6 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from twsbr_gym.controllers.spec import ControllerSpec  # noqa: E402
-from twsbr_gym.tuners.evaluation import benchmark_episodes  # noqa: E402
 from twsbr_gym.tuners.figures.plots import (  # noqa: E402
     ParetoPoint,
     convergence_figure,
@@ -17,6 +16,7 @@ from twsbr_gym.tuners.figures.plots import (  # noqa: E402
     response_figure,
     robustness_figure,
 )
+from twsbr_gym.tuners.suite.nominal import benchmark_episodes
 
 RESPONSE_LABELS = ["position x [m]", "tilt theta [rad]", "error x_ref - x [m]", "voltage Va [V]"]
 
@@ -164,7 +164,7 @@ def test_simulate_draws_the_push_as_a_force_trace_and_its_own_voltage_limit(tmp_
 
 
 def test_the_robustness_figure_draws_each_fall_rate_with_its_wilson_band():
-    from twsbr_gym.tuners.evaluation import wilson_interval
+    from twsbr_gym.tuners.suite.verdict import wilson_interval
 
     rng = np.random.default_rng(1)
     push, payload = rng.uniform(-30, 30, 400), rng.uniform(0, 3, 400)

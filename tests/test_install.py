@@ -60,7 +60,7 @@ def test_the_wheel_claims_one_top_level_import_name_and_holds_every_folder_under
         "twsbr_gym/tuners/optimizers/mcs.py",
         "twsbr_gym/env.py",
         "twsbr_gym/tuners/zoo.py",
-        *(f"twsbr_gym/tuners/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3")),
+        *(f"twsbr_gym/tuners/rl/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3")),
     ):
         assert module in names, module  # the links became the folders' files; rl-zoo3's files as package data
     assert "twsbr = twsbr_gym.cli.entry:run" in entry_points

@@ -102,7 +102,7 @@ def test_training_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path
     the same evaluations, the same best and final weights as the run that never stopped (SAC's
     replay buffer included)."""
     pytest.importorskip("stable_baselines3")
-    from twsbr_gym.tuners.rl_training import load_checkpoint
+    from twsbr_gym.tuners.rl.training import load_checkpoint
 
     args, unit = TRAININGS[algo]
     command = args[0]

@@ -823,7 +823,7 @@ def test_the_step_by_step_objective_gives_the_lqr_its_documented_costs():
 
 def test_the_monte_carlo_objective_describes_its_draws_and_seeds_each_episode():
     from twsbr_gym.errors import InvalidArgument
-    from twsbr_gym.tuners.evaluation import noise_seeds, training_draw_seeds
+    from twsbr_gym.tuners.suite.seeds import noise_seeds, training_draw_seeds
     from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
     obj = ControllerObjective("sfsmc", "monte-carlo", draws=3, seed=2)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from twsbr_gym.cli.main import main
-from twsbr_gym.tuners.experiments.rl_seeds import group_name, groups, median_seed
 from twsbr_gym.tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, seed_section, table_lines
+from twsbr_gym.tuners.rl.seeds import group_name, groups, median_seed
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = [

@@ -73,8 +73,8 @@ def test_adapter_matches_dummy_vec_env():
 
 def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     from twsbr_gym.controllers.ppo import PPOPolicy
-    from twsbr_gym.tuners.evaluation import evaluate_policy_batched
-    from twsbr_gym.tuners.rl_training import TrainingSettings, train_agent
+    from twsbr_gym.tuners.rl.training import TrainingSettings, train_agent
+    from twsbr_gym.tuners.suite.nominal import evaluate_policy_batched
 
     s = TrainingSettings(timesteps=2048 * 2, n_envs=2, seed=1, eval_every=2048, eval_episodes=8)
     with warnings.catch_warnings():
@@ -92,7 +92,7 @@ def test_short_training_is_reproducible_and_reloads_identically(tmp_path):
     assert a["best"] in a["curve"] and a["final"] == a["curve"][-1]  # the saved and the last model are on the curve
     code = (
         "import json; from twsbr_gym.controllers.ppo import PPOPolicy; "
-        "from twsbr_gym.tuners.evaluation import evaluate_policy_batched; "
+        "from twsbr_gym.tuners.suite.nominal import evaluate_policy_batched; "
         f"print(json.dumps(evaluate_policy_batched(PPOPolicy.load({str(tmp_path / 'model.zip')!r}), 8)))"
     )
     there = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
@@ -109,7 +109,7 @@ def test_training_resumes_from_its_checkpoint_bit_identically(tmp_path, task):
     and on the training distribution."""
     import shutil
 
-    from twsbr_gym.tuners.rl_training import CHECKPOINT, TrainingSettings, load_checkpoint, train_agent
+    from twsbr_gym.tuners.rl.training import CHECKPOINT, TrainingSettings, load_checkpoint, train_agent
 
     s = TrainingSettings(timesteps=2048 * 3, n_envs=1, seed=2, eval_every=2048, eval_episodes=6, **task)
     a = train_agent(s, tmp_path, log=lambda m: None, progress_bar=False)
@@ -138,7 +138,7 @@ def test_ppo_policy_in_simulate_and_bad_model(tmp_path):
 
 
 def test_the_budget_is_whole_rollouts_and_the_learning_curve_has_a_point_per_update(tmp_path):
-    from twsbr_gym.tuners.rl_training import TrainingSettings, train_agent
+    from twsbr_gym.tuners.rl.training import TrainingSettings, train_agent
 
     s = TrainingSettings(timesteps=20_000, n_envs=8)
     assert s.steps == 32_768 and s.eval_every == 3_272  # 2 rollouts of 8 x 2048; a tenth of them, in whole vector steps
@@ -164,8 +164,9 @@ def test_training_on_the_distribution_uses_its_own_seeds_and_a_held_out_set(tmp_
     from stable_baselines3 import PPO
 
     from twsbr_gym.controllers.ppo import PPOPolicy
-    from twsbr_gym.tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
-    from twsbr_gym.tuners.rl_training import TrainingSettings, robust_score, train_agent
+    from twsbr_gym.tuners.rl.training import TrainingSettings, robust_score, train_agent
+    from twsbr_gym.tuners.suite.nominal import evaluate_policy_batched
+    from twsbr_gym.tuners.suite.seeds import HELD_OUT_SEED, PPO_ENV_SEED
     from twsbr_gym.uncertainty import Actuator
 
     s = TrainingSettings(
@@ -350,7 +351,7 @@ def test_train_ppo_runs_whole_rollouts_and_evaluates_only_after_updates(tmp_path
     progress bar's total); with an evaluation asked every 1,000 steps, the policy is judged once
     per update (2,048 and 4,096), never the untrained one a rollout has not changed."""
     from twsbr_gym.cli.main import main
-    from twsbr_gym.tuners.rl_training import TrainingSettings
+    from twsbr_gym.tuners.rl.training import TrainingSettings
 
     assert TrainingSettings(timesteps=4096, n_envs=2).steps == 4096 and TrainingSettings(timesteps=4097, n_envs=2).steps == 8192
     assert (

@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from twsbr_gym.tuners.experiments.rl_seeds import groups, learning_figure, median_seed, table_lines, training_record
+from twsbr_gym.tuners.rl.seeds import groups, learning_figure, median_seed, table_lines, training_record
 
 
 def _row(algo, seed, fall, ise, steps=1000, seconds=600.0, survivable=None):

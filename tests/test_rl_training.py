@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from twsbr_gym.cli.main import main  # noqa: E402
-from twsbr_gym.tuners.rl_training import CHECKPOINT, TRANSITION_BYTES, TrainingSettings, load_checkpoint, train_agent  # noqa: E402
+from twsbr_gym.tuners.rl.training import CHECKPOINT, TRANSITION_BYTES, TrainingSettings, load_checkpoint, train_agent  # noqa: E402
 
 QUIET = {"log": lambda m: None, "progress_bar": False}
 
@@ -47,7 +47,7 @@ def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_repl
     import hashlib
     import pickle
 
-    from twsbr_gym.tuners.rl_training import CHECKPOINT_MAGIC
+    from twsbr_gym.tuners.rl.training import CHECKPOINT_MAGIC
 
     body = pickle.dumps(emptied)
     (tmp_path / "c").mkdir()

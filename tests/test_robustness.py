@@ -15,21 +15,13 @@ from twsbr_gym.dynamics import linearize
 from twsbr_gym.floor import push_limit, unstable_mode
 from twsbr_gym.params import PlantParams
 from twsbr_gym.scenarios import Scenario, monte_carlo
-from twsbr_gym.tuners.evaluation import (
-    MAX_DRAW_SEED,
-    MAX_DRAWS,
-    PolicyRef,
-    benchmark_episodes,
-    draws,
-    evaluation_draw_seeds,
-    monte_carlo_tasks,
-    run_mc_task,
-    summarize_mc,
-    training_draw_seeds,
-    wilson_interval,
-)
 from twsbr_gym.tuners.optimizers import make_optimizer
 from twsbr_gym.tuners.optimizers.cmaes import CMAES
+from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
+from twsbr_gym.tuners.suite.nominal import benchmark_episodes
+from twsbr_gym.tuners.suite.policies import PolicyRef
+from twsbr_gym.tuners.suite.seeds import MAX_DRAW_SEED, MAX_DRAWS, draws, evaluation_draw_seeds, training_draw_seeds
+from twsbr_gym.tuners.suite.verdict import summarize_mc, wilson_interval
 from twsbr_gym.tuners.tuning import episodes
 from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT, ControllerObjective
 from twsbr_gym.uncertainty import Actuator, SensorNoise

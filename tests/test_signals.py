@@ -104,7 +104,7 @@ def _race(args: list[str], at: Path) -> tuple[list[int], list[str]]:
 
 
 def _ppo_rollouts(folder: Path) -> int:
-    from twsbr_gym.tuners.rl_training import load_checkpoint
+    from twsbr_gym.tuners.rl.training import load_checkpoint
 
     return load_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
 

@@ -13,8 +13,11 @@ import pytest
 
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, summarize_mc
-from twsbr_gym.tuners.suite import NOMINAL, evaluate
+from twsbr_gym.tuners.suite import evaluate
+from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
+from twsbr_gym.tuners.suite.nominal import NOMINAL
+from twsbr_gym.tuners.suite.policies import PolicyRef
+from twsbr_gym.tuners.suite.verdict import summarize_mc
 
 ROOT = Path(__file__).resolve().parents[1]
 

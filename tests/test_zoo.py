@@ -19,8 +19,8 @@ yaml = pytest.importorskip("yaml")
 
 from twsbr_gym.cli.main import main  # noqa: E402
 from twsbr_gym.errors import InvalidArgument  # noqa: E402
-from twsbr_gym.tuners.rl_training import TrainingSettings, _new_model  # noqa: E402
-from twsbr_gym.tuners.zoo import algorithm_kwargs, hyperparams_file, policy_kwargs, read_hyperparams  # noqa: E402
+from twsbr_gym.tuners.rl.training import TrainingSettings, _new_model  # noqa: E402
+from twsbr_gym.tuners.rl.zoo import algorithm_kwargs, hyperparams_file, policy_kwargs, read_hyperparams  # noqa: E402
 
 # SB3's documented defaults (its docs' signatures), the values the shipped files must restate
 SB3_DEFAULTS = {
@@ -288,7 +288,7 @@ def test_rl_zoo3_trains_enjoys_and_records_an_agent_that_twsbr_judges(tmp_path):
     _run(
         [
             "-m",
-            "twsbr_gym.tuners.zoo",
+            "twsbr_gym.tuners.rl.zoo",
             "record_video",
             "--algo",
             "ppo",
@@ -384,7 +384,7 @@ def test_a_run_from_a_zoo_file_resumes_from_its_checkpoint_with_the_file_s_value
     the file's n_steps and learning rate, and ends where the uninterrupted run ended."""
     import shutil
 
-    from twsbr_gym.tuners.rl_training import CHECKPOINT, load_checkpoint, train_agent
+    from twsbr_gym.tuners.rl.training import CHECKPOINT, load_checkpoint, train_agent
 
     entry = {"n_steps": 64, "batch_size": 32, "n_epochs": 2, "learning_rate": 1e-3, "n_envs": 1}
     s = TrainingSettings(timesteps=192, eval_every=64, eval_episodes=2, seed=5, hyperparams=entry)

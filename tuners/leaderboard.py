@@ -18,9 +18,10 @@ from pathlib import Path
 from typing import Any
 
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.tuners.evaluation import NOMINAL
-from twsbr_gym.tuners.experiments import rl_seeds
+from twsbr_gym.tuners.rl import seeds as rl_seeds
 from twsbr_gym.tuners.runtime.files import read_json
+from twsbr_gym.tuners.suite.nominal import NOMINAL
+from twsbr_gym.tuners.suite.verdict import SuiteResult
 
 __all__ = [
     "MARKER",
@@ -44,11 +45,10 @@ Row = dict[str, Any]
 
 
 def _policies(data: dict[str, Any], path: Path) -> list[tuple[dict[str, Any], dict[str, Any]]]:
-    if not isinstance(data, dict) or data.get("command") != "evaluate" or not isinstance(data.get("summary"), dict):
-        raise InvalidArgument("results", f"{path} is not a result.json of twsbr evaluate")
-    summary = data["summary"]["policies"]
+    result = SuiteResult.from_dict(data, str(path))  # the one Monte-Carlo result type: refuses anything else
+    summary = result.summary["policies"]
     pairs = []
-    for ref in data.get("policies", []):
+    for ref in result.entries:
         s = summary.get(ref.get("label")) if isinstance(ref, dict) else None
         if s is None or "nominal_ise" not in s or "seconds_per_step" not in s or NOMINAL[3] not in s["nominal_ise"]:
             raise InvalidArgument(

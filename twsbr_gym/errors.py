@@ -8,9 +8,10 @@ in one place.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from numbers import Integral
 from typing import Any
 
-__all__ = ["InvalidArgument", "shown"]
+__all__ = ["InvalidArgument", "shown", "is_integer", "require_integer"]
 
 SHOWN_CHARACTERS = 60
 """How much of a value a message repeats (a 300-character name is cut, with its length)."""
@@ -44,3 +45,20 @@ class InvalidArgument(ValueError):
         return cls(
             argument, f"unknown value {shown(value)}; allowed: {names}", f"unknown {argument} {shown(value)}; allowed: {names}"
         )
+
+
+def is_integer(value: Any) -> bool:
+    """A whole number as given: a Python or numpy integer, never a bool (``True`` is not 1) nor a
+    float that happens to be whole (``3.0`` is not 3)."""
+    return isinstance(value, Integral) and not isinstance(value, bool)
+
+
+def require_integer(argument: str, value: Any, low: int | None = None, high: int | None = None, span: str | None = None) -> int:
+    """``value`` as an ``int`` if it is an integer (`is_integer`) in ``[low, high]``; else
+    `InvalidArgument` naming ``argument``: ``must be an integer in [1, 10000], got 0`` (``span``
+    says the range in other words, e.g. ``"[0, 2**40)"``)."""
+    if not is_integer(value) or (low is not None and value < low) or (high is not None and value > high):
+        if span is None:
+            span = f"in [{low}, {high}]" if low is not None and high is not None else (f">= {low}" if low is not None else "")
+        raise InvalidArgument(argument, f"must be an integer {span}".rstrip() + f", got {shown(value)}")
+    return int(value)

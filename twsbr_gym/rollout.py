@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -126,6 +127,44 @@ def make_rollout_env(num_envs: int, **kwargs: Any) -> TWSBRVectorEnv:
     return TWSBRVectorEnv(num_envs, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
 
 
+def check_control_period(policy: Any, dt: float) -> None:
+    """A policy that says what control period it was built for (``control_period`` [s], as the MPC
+    does) runs only on an env of that ``dt``: one discretised for 0.01 s would silently misbehave
+    at 0.02 s."""
+    period = getattr(policy, "control_period", None)
+    if period is not None and not math.isclose(period, dt, rel_tol=1e-9):
+        raise ValueError(
+            f"the policy was built for a control period of {period:g} s and the env steps {dt:g} s: build it with dt={dt:g}"
+        )
+
+
+def _hold_where_ended(rec: dict[str, np.ndarray], sliding: np.ndarray | None, steps: np.ndarray, horizon: int) -> Any:
+    """Every recorded row held at its sub-env's last step from then on (in place), the tracking
+    error added; the sliding variable held alike (returned)."""
+    last = np.minimum(np.arange(horizon + 1)[:, None], steps[None, :])
+    for key in list(rec):
+        rec[key] = np.take_along_axis(rec[key], last, axis=0)
+    rec["error"] = rec["x_ref"] - rec["x"]
+    return None if sliding is None else np.take_along_axis(sliding, last, axis=0)
+
+
+def _shared_reference(ref: Any, horizon: int, dt: float) -> np.ndarray | None:
+    """The reference every sub-env shares, ``(horizon + 1,)`` [m]; None for a random one (it
+    differs per sub-env: see the trajectory's ``x_ref``)."""
+    if ref.random:
+        return None
+    return np.broadcast_to(np.asarray(ref(np.arange(horizon + 1) * dt)[0], dtype=float), (horizon + 1,)).copy()
+
+
+def _finite_actions(actions: Any, alive: np.ndarray) -> np.ndarray:
+    """A policy's actions as ``(n, 1)`` floats, non-finite ones made finite (NaN 0, +-inf +-1),
+    and zero for sub-envs already down."""
+    a = np.asarray(actions, dtype=float).reshape(alive.size, 1)
+    if not np.isfinite(a).all():
+        a = np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0)
+    return np.where(alive[:, None], a, 0.0)
+
+
 def rollout(
     policy: RolloutPolicy, env: TWSBRVectorEnv, *, seed: Any = None, options: dict | None = None, max_steps: int | None = None
 ) -> Trajectory:
@@ -133,6 +172,7 @@ def rollout(
     sub-env. Sub-envs that terminate are held at zero action and masked from then on."""
     if env.autoreset_mode != AutoresetMode.DISABLED:
         raise ValueError("rollout needs a vector env with autoreset_mode=DISABLED (see make_rollout_env)")
+    check_control_period(policy, env.dt)
     obs, _ = env.reset(seed=seed, options=options)
     n = env.num_envs
     horizon = int(max_steps or env.max_episode_steps)
@@ -158,10 +198,7 @@ def rollout(
 
     record(0, obs)
     for k in range(horizon):
-        a = np.asarray(policy.act(obs), dtype=float).reshape(n, 1)
-        if not np.isfinite(a).all():
-            a = np.nan_to_num(a, nan=0.0, posinf=1.0, neginf=-1.0)
-        a = np.where(alive[:, None], a, 0.0)
+        a = _finite_actions(policy.act(obs), alive)
         obs, _, term, _, info = env.step(a)
         volt[k] = np.where(alive, info["voltage"], 0.0)
         act[k] = a[:, 0]
@@ -172,20 +209,8 @@ def rollout(
         alive &= ~term
         if not alive.any():
             break
-    last = np.minimum(np.arange(horizon + 1)[:, None], steps[None, :])  # a sub-env is held where it ended
-    for key in recorded:
-        rec[key] = np.take_along_axis(rec[key], last, axis=0)
-    rec["error"] = rec["x_ref"] - rec["x"]
-    if sliding is not None:
-        sliding = np.take_along_axis(sliding, last, axis=0)
+    sliding = _hold_where_ended(rec, sliding, steps, horizon)
     ref = env.config.reference
-    shared = (
-        None
-        if ref.random
-        else np.broadcast_to(  # a random reference differs per sub-env: see x_ref
-            np.asarray(ref(np.arange(horizon + 1) * env.dt)[0], dtype=float), (horizon + 1,)
-        ).copy()
-    )
     return Trajectory(
         t=np.arange(horizon + 1) * env.dt,
         voltage=volt,
@@ -197,6 +222,6 @@ def rollout(
         dt=env.dt,
         step_amplitude=ref.amplitude_for_metrics,
         step_time=ref.start_time,
-        reference=shared,
+        reference=_shared_reference(ref, horizon, env.dt),
         **rec,
     )

@@ -99,6 +99,21 @@ def choose(condition: Any, a: Any, b: Any) -> Any:
     return a if condition else b
 
 
+def make_sensor(where: Callable[..., Any]) -> tuple[Callable[..., Any], Callable[..., Any]]:
+    """``(read, settle)``: a sensor's reading and the observation of a blown-up state."""
+
+    def read(value, noise, high):
+        """A sensor's reading: ``value + noise`` clipped into ``+-high`` (NaN passes through)."""
+        v = value + noise
+        return where(v > high, high, where(v < -high, -high, v))
+
+    def settle(value, high):
+        """The observation of a blown-up state: NaN read as 0, everything clipped into ``+-high``."""
+        return where(value != value, 0.0, where(value > high, high, where(value < -high, -high, value)))
+
+    return read, settle
+
+
 def make_step(
     sin: Callable[[Any], Any],
     cos: Callable[[Any], Any],
@@ -143,15 +158,6 @@ def make_step(
         )  # the task holds the reward weights by their names
         return x, x_dot, theta, theta_dot, head, v, error, fallen, lost, blown, reward
 
-    def read(value, noise, high):
-        """A sensor's reading: ``value + noise`` clipped into ``+-high`` (NaN passes through)."""
-        v = value + noise
-        return where(v > high, high, where(v < -high, -high, v))
-
-    def settle(value, high):
-        """The observation of a blown-up state: NaN read as 0, everything clipped into ``+-high``."""
-        return where(value != value, 0.0, where(value > high, high, where(value < -high, -high, value)))
-
     def restart(i, values, counters, starts):
         """Rows ``i`` restart at rest at their next start tilt, step 0 (a plain sub-env's autoreset):
         ``values`` the rows ``x, x_dot, theta, theta_dot``, ``counters`` the rows ``k, head``,
@@ -164,6 +170,7 @@ def make_step(
         nxt[0, i] += 1
         counters[0, i] = 0
 
+    read, settle = make_sensor(where)
     return Step(actuate, delay, wrap(control), wrap(read), wrap(settle), wrap(restart))
 
 

@@ -14,11 +14,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from twsbr_gym.errors import is_integer
+from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.references import Reference, make_reference
+from twsbr_gym.scenarios import merge_scenario
 from twsbr_gym.uncertainty import Distribution, Model, Normal, UncertaintySet, as_distribution
 
 __all__ = [
+    "slot_configs",
+    "read_only",
+    "with_masks",
     "EnvConfig",
     "RewardWeights",
     "reward",
@@ -30,6 +36,7 @@ __all__ = [
     "SCALAR_RULE",
     "BATCHED_RULE",
     "DEFAULT_DT",
+    "MAX_VOLTAGE",
     "TILT_LIMIT",
     "ERROR_LIMIT",
     "START_TILT",
@@ -61,6 +68,10 @@ ENV_ARGUMENTS = (
 )
 """The env's keyword arguments besides the plant parameters (both faces; the vector env adds its own)."""
 DEFAULT_DT = 0.01
+"""The control period [s]: one action held for this long (zero-order hold)."""
+MAX_VOLTAGE = 24.0
+"""The amplifier limit [V] of the task: ``|Va| <= MAX_VOLTAGE`` unless an env or a run is given
+another (the one home of the 24 V every default and the suite's judgement read)."""
 TILT_LIMIT = 0.5
 ERROR_LIMIT = 5.0
 START_TILT = 0.05
@@ -195,7 +206,7 @@ class EnvConfig:
     """Validated constructor arguments common to `TWSBREnv` and `TWSBRVectorEnv`."""
 
     params: PlantParams = field(default_factory=PlantParams)
-    max_voltage: float = 24.0
+    max_voltage: float = MAX_VOLTAGE
     simplified_motor: bool = False
     payload_mass: Any = 0.0
     payload_position: Any = 1.0
@@ -213,7 +224,7 @@ class EnvConfig:
     def build(
         cls,
         *,
-        max_voltage: float = 24.0,
+        max_voltage: float = MAX_VOLTAGE,
         simplified_motor: bool = False,
         payload_mass: Any = 0.0,
         payload_position: Any = 1.0,
@@ -239,7 +250,7 @@ class EnvConfig:
         _check_numbers("payload_position", payload_position, "finite (a multiple of com_height)")
         if force_height is not None:
             _check_numbers("force_height", force_height, ">= 0 m", nonnegative=True)
-        if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or not 1 <= substeps <= 1000:
+        if not is_integer(substeps) or not 1 <= substeps <= 1000:
             raise ValueError(f"substeps must be an integer in [1, 1000], got {substeps!r}")
         if isinstance(uncertainties, Model):
             uncertainties = [uncertainties]
@@ -249,19 +260,7 @@ class EnvConfig:
             reward_weights = RewardWeights(**reward_weights)
         if not isinstance(simplified_motor, bool | np.bool_):
             raise ValueError(f"simplified_motor must be True or False, got {simplified_motor!r}")
-        tilt = (
-            as_distribution({"uniform": [-START_TILT, START_TILT]})
-            if initial_tilt is None
-            else as_distribution(initial_tilt, "initial_tilt")
-        )
-        low, high = tilt.bounds
-        if isinstance(tilt, Normal):  # unbounded: 8 standard deviations stand for its support
-            low, high = tilt.mean - 8 * tilt.std, tilt.mean + 8 * tilt.std
-        if not (-math.pi <= low and high <= math.pi):
-            raise ValueError(
-                f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean "
-                f"+- 8 std too), got {tilt.to_dict()!r}"
-            )
+        tilt = start_tilt(initial_tilt)
         return cls(
             params=params,
             max_voltage=_positive("max_voltage", max_voltage),
@@ -278,6 +277,24 @@ class EnvConfig:
             error_limit=_positive("error_limit", error_limit),
             weights=reward_weights or RewardWeights(),
         )
+
+
+def start_tilt(initial_tilt: Any) -> Distribution:
+    """The start tilt's distribution [rad] (None: ``U(-START_TILT, START_TILT)``), within the
+    observation bounds ``+-pi`` (a normal's mean +- 8 standard deviations too)."""
+    tilt = (
+        as_distribution({"uniform": [-START_TILT, START_TILT]})
+        if initial_tilt is None
+        else as_distribution(initial_tilt, "initial_tilt")
+    )
+    low, high = tilt.bounds
+    if isinstance(tilt, Normal):  # unbounded: 8 standard deviations stand for its support
+        low, high = tilt.mean - 8 * tilt.std, tilt.mean + 8 * tilt.std
+    if not (-math.pi <= low and high <= math.pi):
+        raise ValueError(
+            f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean +- 8 std too), got {tilt.to_dict()!r}"
+        )
+    return tilt
 
 
 class ConfiguredEnv:
@@ -443,3 +460,42 @@ def batched_actions(actions: Any, n: int) -> np.ndarray:
         bad = ~np.isfinite(a)
         raise ValueError(f"actions must be finite; sub-env(s) {np.flatnonzero(bad).tolist()} got {a[bad].tolist()}")
     return a
+
+
+def slot_configs(
+    n: int, steps: int, scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any, kwargs: dict[str, Any]
+) -> list[EnvConfig]:
+    """The configurations of a vector env's scenario slots (one scenario, or a list of ``m``:
+    sub-env ``i`` takes slot ``i % m``), its memory checked before and after their force terms
+    are known; every slot must share one reference."""
+    slots = scenario if isinstance(scenario, list | tuple) else [scenario]
+    if not slots:
+        raise ValueError("scenario list must not be empty")
+    require_memory(vector_env_bytes(n, steps), "num_envs", f"{n:,} sub-envs")
+    configs = [
+        EnvConfig.build(reference=ref if ref is not None else "step", initial_tilt=tilt, uncertainties=models, **kwargs)
+        for ref, tilt, models in (merge_scenario(sc, reference, initial_tilt, uncertainties) for sc in slots)
+    ]
+    n_terms = max(c.uncertainties.n_force_terms for c in configs)
+    require_memory(vector_env_bytes(n, steps, configs[0].reference.random, n_terms), "num_envs", f"{n:,} sub-envs")
+    if len({repr(c.reference) for c in configs}) > 1:
+        raise ValueError(
+            f"all scenarios of one vector env must share a reference, got {sorted({repr(c.reference) for c in configs})}"
+        )
+    return configs
+
+
+def read_only(mask: np.ndarray) -> np.ndarray:
+    mask.flags.writeable = False
+    return mask
+
+
+def with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """``info`` with Gymnasium's ``_key`` mask beside every key, ``mask`` for all (read-only:
+    shared between keys, never copied)."""
+    mask = read_only(mask)
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        out[key] = value
+        out[f"_{key}"] = mask
+    return out

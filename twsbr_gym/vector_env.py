@@ -12,11 +12,9 @@ from gymnasium.vector.utils import batch_space
 
 from twsbr_gym import kernels, task
 from twsbr_gym.episodes import EpisodeBatch, Episodes, EpisodeSource, parse_seeds, tabulate
-from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.references import ReferenceTable, make_reference
-from twsbr_gym.scenarios import merge_scenario
 from twsbr_gym.step import task_of
-from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, check_options, parse_state
+from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, check_options, parse_state, read_only, with_masks
 from twsbr_gym.uncertainty import force_terms
 
 __all__ = ["TWSBRVectorEnv", "EpisodeBatch"]
@@ -66,20 +64,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         n, steps, self.autoreset_mode, crn = task.vector_arguments(
             num_envs, max_episode_steps, autoreset_mode, render_mode, common_random_numbers, kwargs
         )
-        slots = scenario if isinstance(scenario, list | tuple) else [scenario]
-        if not slots:
-            raise ValueError("scenario list must not be empty")
-        require_memory(vector_env_bytes(n, steps), "num_envs", f"{n:,} sub-envs")
-        self.configs = [
-            EnvConfig.build(reference=ref if ref is not None else "step", initial_tilt=tilt, uncertainties=models, **kwargs)
-            for ref, tilt, models in (merge_scenario(sc, reference, initial_tilt, uncertainties) for sc in slots)
-        ]
+        self.configs = task.slot_configs(n, steps, scenario, reference, initial_tilt, uncertainties, kwargs)
         n_terms = max(c.uncertainties.n_force_terms for c in self.configs)
-        require_memory(vector_env_bytes(n, steps, self.configs[0].reference.random, n_terms), "num_envs", f"{n:,} sub-envs")
-        if len({repr(c.reference) for c in self.configs}) > 1:
-            raise ValueError(
-                f"all scenarios of one vector env must share a reference, got {sorted({repr(c.reference) for c in self.configs})}"
-            )
         self.config, self.num_envs, self.max_episode_steps = self.configs[0], n, steps
         self.metadata, self.render_mode = {**self.metadata, "autoreset_mode": self.autoreset_mode}, None
         self.common_random_numbers = crn
@@ -96,8 +82,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         self._done = np.zeros(n, dtype=bool)
         self._has_reset, self._whole_reset = False, False
         self._plain = not any(c.uncertainties or c.reference.random for c in self.configs)
-        self._everyone = _read_only(np.ones(n, dtype=bool))
-        self._no_force = _read_only(np.zeros(n))  # force and moment [N, N m] without force terms
+        self._everyone = read_only(np.ones(n, dtype=bool))
+        self._no_force = read_only(np.zeros(n))  # force and moment [N, N m] without force terms
         self._compiled, self._task = kernels.use_numba(), task_of(self.config, steps)
 
     @property
@@ -139,7 +125,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             "payload_mass": self.episodes.payload[:, 0].copy(),
             "payload_position": self.episodes.payload[:, 1].copy(),
         }
-        return obs, _with_masks(info, mask.copy())
+        return obs, with_masks(info, mask.copy())
 
     def _reset_rows(self, mask: np.ndarray, seeds: list[Any] | None = None, states: np.ndarray | None = None) -> None:
         """Reset the sub-envs in ``mask``, each drawing from its own generator in the single env's
@@ -276,8 +262,8 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
             self._task,
             compiled=self._compiled,
         )
-        stepped = _read_only(~restart) if next_step else self._everyone  # the sub-envs that stepped
-        force = dist.force if dist.force is not self._no_force else _read_only(dist.force.view())
+        stepped = read_only(~restart) if next_step else self._everyone  # the sub-envs that stepped
+        force = dist.force if dist.force is not self._no_force else read_only(dist.force.view())
         everyone, pay = self._everyone, self.episodes.payload
         info = {
             "t": res.t,
@@ -312,7 +298,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         final_obs = np.zeros_like(obs)
         final_obs[done] = obs[done]
         info["final_obs"], info["_final_obs"] = final_obs, done.copy()
-        info["final_info"] = _with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done.copy())
+        info["final_info"] = with_masks({k: v.copy() for k, v in info.items() if not k.startswith("_")}, done.copy())
         info["_final_info"] = done.copy()
         self._reset_rows(done)
         obs[done] = self._observation_rows(np.flatnonzero(done))
@@ -323,19 +309,3 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         pass
-
-
-def _read_only(mask: np.ndarray) -> np.ndarray:
-    mask.flags.writeable = False
-    return mask
-
-
-def _with_masks(info: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
-    """``info`` with Gymnasium's ``_key`` mask beside every key, ``mask`` for all (read-only:
-    shared between keys, never copied)."""
-    mask = _read_only(mask)
-    out: dict[str, Any] = {}
-    for key, value in info.items():
-        out[key] = value
-        out[f"_{key}"] = mask
-    return out

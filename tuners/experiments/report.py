@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.tuners.experiments import rl_seeds
 from twsbr_gym.tuners.experiments.claims import run_key
 from twsbr_gym.tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, RL_PREFIXES, SFSMC, SMC
 from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
+from twsbr_gym.tuners.rl import seeds as rl_seeds
 from twsbr_gym.tuners.runtime.files import atomic_write, write_json
 
 __all__ = ["write_outputs"]

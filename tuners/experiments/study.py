@@ -27,12 +27,16 @@ from twsbr_gym.controllers.presets import get_preset
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import get_scenario
-from twsbr_gym.tuners.evaluation import PolicyRef, monte_carlo_tasks, run_mc_task, succeeded, summarize_mc
+from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.experiments.claims import judge_claims, run_key
-from twsbr_gym.tuners.experiments.rl_seeds import training_record
 from twsbr_gym.tuners.optimizers import Result, algorithm_label, lockstep_minimize, make_optimizer
+from twsbr_gym.tuners.rl.seeds import training_record
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
 from twsbr_gym.tuners.runtime.tasks import run_tasks
+from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
+from twsbr_gym.tuners.suite.nominal import succeeded
+from twsbr_gym.tuners.suite.policies import PolicyRef
+from twsbr_gym.tuners.suite.verdict import summarize_mc
 from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
 __all__ = ["BASELINES", "Config", "CONFIGS", "EVAL_SCENARIOS", "PAPER_TABLES", "run_study", "ppo_labels"]
@@ -86,19 +90,19 @@ MC_EVAL_SEED = 0
 
 # (name, scenario, start tilt, reference, draws, max voltage)
 EVAL_SCENARIOS: tuple[tuple[str, str, float, Any, int, float], ...] = (
-    ("step", "nominal", 0.1, "step", 1, 24.0),
-    ("step-rest", "nominal", 0.0, "step", 1, 24.0),
-    ("step-back", "nominal", 0.0, {"name": "step", "amplitude": -1.0, "t0": 1.0}, 1, 24.0),
-    ("step-back-lean", "nominal", 0.1, {"name": "step", "amplitude": -1.0, "t0": 1.0}, 1, 24.0),
-    ("sine", "nominal", 0.0, "sine", 1, 24.0),
-    ("s-curve", "nominal", 0.0, "s-curve", 1, 24.0),
-    ("payload", "payload", 0.0, "step", 1, 24.0),
-    ("push", "push", 0.1, "step", 1, 24.0),
-    ("paper", "paper", 0.1, "step", 1, 24.0),
-    ("mismatch", "mismatch", 0.1, "step", 5, 24.0),
-    ("noisy", "noisy", 0.1, "step", 5, 24.0),
-    ("12V", "hard-12v", 0.1, "step", 1, 24.0),
-    ("gusts", "gusts", 0.1, "step", 5, 24.0),
+    ("step", "nominal", 0.1, "step", 1, MAX_VOLTAGE),
+    ("step-rest", "nominal", 0.0, "step", 1, MAX_VOLTAGE),
+    ("step-back", "nominal", 0.0, {"name": "step", "amplitude": -1.0, "t0": 1.0}, 1, MAX_VOLTAGE),
+    ("step-back-lean", "nominal", 0.1, {"name": "step", "amplitude": -1.0, "t0": 1.0}, 1, MAX_VOLTAGE),
+    ("sine", "nominal", 0.0, "sine", 1, MAX_VOLTAGE),
+    ("s-curve", "nominal", 0.0, "s-curve", 1, MAX_VOLTAGE),
+    ("payload", "payload", 0.0, "step", 1, MAX_VOLTAGE),
+    ("push", "push", 0.1, "step", 1, MAX_VOLTAGE),
+    ("paper", "paper", 0.1, "step", 1, MAX_VOLTAGE),
+    ("mismatch", "mismatch", 0.1, "step", 5, MAX_VOLTAGE),
+    ("noisy", "noisy", 0.1, "step", 5, MAX_VOLTAGE),
+    ("12V", "hard-12v", 0.1, "step", 1, MAX_VOLTAGE),
+    ("gusts", "gusts", 0.1, "step", 5, MAX_VOLTAGE),
 )
 
 PAPER_TABLES = {  # Tables VI (MPSO) and VII (MCS) of the paper: t_s [s], t_h [s], ISE
@@ -389,7 +393,7 @@ def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str,
         "settings": {
             "mpso": {"population": 30, "iterations": 20},
             "mcs": {"population": 25, "iterations": 20},
-            "max_voltage": 24.0,
+            "max_voltage": MAX_VOLTAGE,
             "phi": 1.0,
             "reference": "1 m step at t = 1 s",
             "eval_scenarios": [s[0] for s in EVAL_SCENARIOS],

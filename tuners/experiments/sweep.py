@@ -1,7 +1,7 @@
 """Sweeps: a grid of tuning runs (algorithms x controllers x objectives x seeds) from a small TOML/JSON spec,
 run through any executor by
 [`twsbr_gym.tuners.runtime.tasks.run_saved_tasks`][twsbr_gym.tuners.runtime.tasks.run_saved_tasks] (as the
-Monte-Carlo chunks of [`twsbr_gym.tuners.evaluation`][twsbr_gym.tuners.evaluation] are): each finished task is
+Monte-Carlo chunks of [`twsbr_gym.tuners.suite.chunks`][twsbr_gym.tuners.suite.chunks] are): each finished task is
 written to ``tasks/<id>.json`` at once, so a stopped sweep resumes by skipping finished tasks; ``sweep.json``
 collects them in task order.
 """

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.rollout import Trajectory
+from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = [
     "LINE_STYLES",
@@ -47,7 +48,7 @@ def response_figure(
     title: str = "",
     marks: Sequence[float] = (),
     force: tuple[np.ndarray, np.ndarray] | None = None,
-    max_voltage: float | None = 24.0,
+    max_voltage: float | None = MAX_VOLTAGE,
 ) -> Any:
     """Position (with the reference over the whole horizon), tilt, error, voltage (with the
     +-``max_voltage`` limit) and, where a curve has one, the sliding variable against time; one
@@ -162,7 +163,7 @@ def wilson(k: int, m: int) -> tuple[float, float]:
     """The Wilson 95 % interval of ``k`` hits in ``m`` trials (the suite's own); NaN for ``m = 0``."""
     if m == 0:
         return float("nan"), float("nan")
-    from twsbr_gym.tuners.evaluation import wilson_interval
+    from twsbr_gym.tuners.suite.verdict import wilson_interval
 
     return wilson_interval(k, m)
 

@@ -4,7 +4,7 @@ become a batched fitness ``f(X) -> costs`` evaluated in one rollout of the nativ
 Objectives: ``benchmark`` (the 1 m step from ``theta0 = 0.1`` and from rest), ``robust`` (plus a 2 kg payload
 and a 20 N push), ``single`` (``theta0 = 0.1`` only; gameable) and ``monte-carlo``: the two benchmark episodes
 plus ``draws`` training draws of the Monte-Carlo suite (payload, push, mismatch, start tilt, sensor noise;
-[`twsbr_gym.tuners.evaluation.training_draw_seeds`][twsbr_gym.tuners.evaluation.training_draw_seeds], never
+[`twsbr_gym.tuners.suite.seeds.training_draw_seeds`][twsbr_gym.tuners.suite.seeds.training_draw_seeds], never
 one that ``twsbr evaluate`` judges), with the cost
 
     J = sum of the benchmark episodes' penalised costs + FALL_WEIGHT * (falls among the draws) / draws
@@ -34,8 +34,9 @@ from twsbr_gym.episodes import EpisodeBatch
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
-from twsbr_gym.tuners.evaluation import draws as make_draws
-from twsbr_gym.tuners.evaluation import noise_seeds, training_draw_seeds
+from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.tuners.suite.seeds import draws as make_draws
+from twsbr_gym.tuners.suite.seeds import noise_seeds, training_draw_seeds
 from twsbr_gym.tuners.tuning import episodes as episode_kernel
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
@@ -95,7 +96,7 @@ class ControllerObjective:
     spec: ControllerSpec | str = "sfsmc"
     objective: str = "benchmark"
     scenarios: list[Any] | None = None
-    max_voltage: float = 24.0
+    max_voltage: float = MAX_VOLTAGE
     seed: int = 0
     max_episode_steps: int = 1000
     fused: bool = True
@@ -108,7 +109,7 @@ class ControllerObjective:
         self.monte_carlo = self.objective == "monte-carlo" and not self.scenarios
         self.episodes = objective_episodes(self.objective, self.scenarios, draws=self.draws, seed=self.seed)
         # the env seeds of the episodes: common to all candidates; the Monte-Carlo draws' noise apart
-        # from every draw's values (twsbr_gym.tuners.evaluation.noise_seeds)
+        # from every draw's values (twsbr_gym.tuners.suite.seeds.noise_seeds)
         nominal = len(OBJECTIVES["monte-carlo"])
         self._episode_seeds = (
             ([self.seed + j for j in range(nominal)] + noise_seeds(training_draw_seeds(self.seed, self.draws)))

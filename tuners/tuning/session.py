@@ -19,10 +19,11 @@ from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.limits import require_memory
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.tuners.evaluation import NOMINAL, benchmark_episodes, nominal_ise, succeeded
+from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
+from twsbr_gym.tuners.suite.nominal import NOMINAL, benchmark_episodes, nominal_ise, succeeded
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 
 __all__ = ["TuneSettings", "TuningRun", "CHECKPOINT"]
@@ -49,7 +50,7 @@ class TuneSettings:
     seed: int = 0
     objective: str = "benchmark"
     scenarios: list[str] = field(default_factory=list)
-    max_voltage: float = 24.0
+    max_voltage: float = MAX_VOLTAGE
     draws: int = DEFAULT_DRAWS
     options: dict[str, Any] = field(default_factory=dict)
 

@@ -5,7 +5,7 @@ curves of the held-out score with the median and interquartile range over seeds.
 An agent knows its training through the ``result.json`` that ``twsbr train-rl`` wrote beside its
 ``model.zip`` (`training_record`): the algorithm, seed, env-steps run, the step of the kept (best)
 model, the wall time and the held-out evaluations (scored by today's
-`twsbr_gym.tuners.rl_training.robust_score` from their fall rate and ISE). ``twsbr evaluate`` stores that record with the
+`twsbr_gym.tuners.rl.training.robust_score` from their fall rate and ISE). ``twsbr evaluate`` stores that record with the
 policy, so the leaderboard and the study read it from their own inputs.
 
 The table (`table_lines`) has one row per seed, then the algorithm's median row (each column's
@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.tuners.rl_training import robust_score
+from twsbr_gym.tuners.rl.training import robust_score
 from twsbr_gym.tuners.runtime.files import read_json
 
 __all__ = [

@@ -15,10 +15,10 @@ env-steps (PPO after each rollout), and evaluate every ``eval_every`` at those p
 
 Training on a task distribution (``scenario="monte-carlo"``, ``reference="random"``, a drawn amplifier limit
 ``voltage_limit=[low, high]``): the sub-envs are seeded from
-[`twsbr_gym.tuners.evaluation.PPO_ENV_SEED`][twsbr_gym.tuners.evaluation.PPO_ENV_SEED] on (apart from every
+[`twsbr_gym.tuners.suite.seeds.PPO_ENV_SEED`][twsbr_gym.tuners.suite.seeds.PPO_ENV_SEED] on (apart from every
 Monte-Carlo draw that ``twsbr evaluate`` judges), and the evaluation during training runs on a fixed held-out
 set of the same distribution
-([`twsbr_gym.tuners.evaluation.HELD_OUT_SEED`][twsbr_gym.tuners.evaluation.HELD_OUT_SEED]); the best model is
+([`twsbr_gym.tuners.suite.seeds.HELD_OUT_SEED`][twsbr_gym.tuners.suite.seeds.HELD_OUT_SEED]); the best model is
 the one with the lowest mean episode cost there (`robust_score`: an upright episode costs its ISE, a fall the
 robust tuning's ``FALL_WEIGHT``).
 
@@ -47,25 +47,20 @@ import numpy as np
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.tuners.evaluation import HELD_OUT_SEED, PPO_ENV_SEED, evaluate_policy_batched
+from twsbr_gym.tuners.rl.algorithms import ALGORITHMS, DEFAULT_ENVS, OFF_POLICY
+from twsbr_gym.tuners.rl.zoo import algorithm_kwargs, check_entry, read_hyperparams
 from twsbr_gym.tuners.runtime.files import atomic_write
+from twsbr_gym.tuners.suite.nominal import evaluate_policy_batched
+from twsbr_gym.tuners.suite.seeds import HELD_OUT_SEED, PPO_ENV_SEED
 from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT
 from twsbr_gym.uncertainty import Actuator
 
-__all__ = ["TrainingSettings", "train_agent", "load_checkpoint", "CHECKPOINT", "ALGORITHMS"]
+__all__ = ["TrainingSettings", "settings_from_options", "train_agent", "load_checkpoint", "CHECKPOINT"]
 CHECKPOINT = "checkpoint.pkl"
 CHECKPOINT_FORMAT = ("twsbr-rl-checkpoint", 3)
 CHECKPOINT_MAGIC = b"twsbr-rl-checkpoint sha256:"
 """A training checkpoint is this magic, the SHA-256 of the pickle (64 hex digits), a newline, the pickle:
 the digest is checked before anything is unpickled."""
-
-
-ALGORITHMS = ("ppo", "sac", "td3")
-"""The algorithms ``twsbr train-rl --algo`` trains (SB3's)."""
-OFF_POLICY = ("sac", "td3")
-DEFAULT_ENVS = {"ppo": 8, "sac": 1, "td3": 1}
-"""Sub-envs by default: PPO's 8 x 2048-step rollouts; one for SAC and TD3 (one gradient step per
-env-step, as their papers and SB3 run them)."""
 
 
 @dataclass
@@ -124,9 +119,7 @@ class TrainingSettings:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise InvalidArgument("algo", f"unknown algorithm {self.algo!r}; allowed: {', '.join(ALGORITHMS)}")
-        if self.hyperparams is not None:  # an rl-zoo3 entry (twsbr_gym.tuners.zoo): checked before it sets anything
-            from twsbr_gym.tuners.zoo import check_entry
-
+        if self.hyperparams is not None:  # an rl-zoo3 entry (twsbr_gym.tuners.rl.zoo): checked before it sets anything
             check_entry(self.hyperparams, self.algo)
             n_steps = self.hyperparams.get("n_steps", ROLLOUT_STEPS)
             if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 2:
@@ -305,6 +298,24 @@ def evaluate_during_training(policy: Any, settings: TrainingSettings) -> dict[st
     return ev
 
 
+def settings_from_options(options: dict[str, Any], given: set[str]) -> TrainingSettings:
+    """`TrainingSettings` from a command's options; with ``options["hyperparams"]`` (an rl-zoo3
+    file), its TWSBR-v0 entry sets ``n_timesteps``, ``scenario`` and ``reference`` where the
+    options named in ``given`` (those set explicitly) do not."""
+    options = dict(options)
+    path = options.pop("hyperparams", None)
+    entry = None
+    if path is not None:
+        entry = read_hyperparams(path, options.get("algo", "ppo"))
+        env_kwargs = entry.get("env_kwargs", {})
+        if "timesteps" not in given and "n_timesteps" in entry:
+            options["timesteps"] = int(entry["n_timesteps"])
+        for key in ("scenario", "reference"):
+            if key not in given and key in env_kwargs:
+                options[key] = env_kwargs[key]
+    return TrainingSettings(**options, hyperparams=entry, hyperparams_file=str(path) if path is not None else None)
+
+
 def load_checkpoint(folder: str | Path) -> dict[str, Any]:
     """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
     file is missing, truncated or not a twsbr training checkpoint. The file is a pickle (as SB3's own
@@ -355,8 +366,6 @@ def _new_model(settings: TrainingSettings, env: Any) -> Any:
 
         kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, TD3_NOISE))
     if settings.hyperparams is not None:  # an rl-zoo3 entry: its algorithm arguments over SB3's defaults
-        from twsbr_gym.tuners.zoo import algorithm_kwargs
-
         zoo = algorithm_kwargs(settings.hyperparams, settings.algo)
         if kwargs["policy_kwargs"] is not None:
             zoo["policy_kwargs"] = {**zoo.get("policy_kwargs", {}), **kwargs["policy_kwargs"]}

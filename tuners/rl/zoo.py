@@ -23,7 +23,7 @@ of rl-zoo3's keys, checked here before anything trains (`read_hyperparams`):
 
 A zoo-trained agent is an SB3 ``model.zip`` like any other: ``twsbr evaluate --controller sb3
 --params logs/sac/TWSBR-v0_1/TWSBR-v0.zip`` judges it on the suite. rl-zoo3's ``record_video``
-has no ``--gym-packages``; ``python -m twsbr_gym.tuners.zoo record_video ARGS`` is that script with
+has no ``--gym-packages``; ``python -m twsbr_gym.tuners.rl.zoo record_video ARGS`` is that script with
 TWSBR-v0 registered.
 """
 
@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.tuners.rl_training import ALGORITHMS
+from twsbr_gym.tuners.rl.algorithms import ALGORITHMS
 
 __all__ = ["ENV_ID", "hyperparams_file", "read_hyperparams", "check_entry", "algorithm_kwargs"]
 ENV_ID = "TWSBR-v0"
@@ -238,6 +238,6 @@ def _record_video(argv: list[str]) -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) < 2 or sys.argv[1] != "record_video":
-        print("usage: python -m twsbr_gym.tuners.zoo record_video --algo ALGO --env TWSBR-v0 -f LOGS ...", file=sys.stderr)
+        print("usage: python -m twsbr_gym.tuners.rl.zoo record_video --algo ALGO --env TWSBR-v0 -f LOGS ...", file=sys.stderr)
         raise SystemExit(2)
     _record_video(sys.argv[2:])

@@ -1,0 +1,74 @@
+"""``--resume DIR``, the same for every command: continue an interrupted run in its own folder.
+
+`resumed` is the one preamble: no ``--out`` beside it, no other option given on the command line
+(a resumed run keeps the settings it was started with), the folder checked to be this command's,
+its lock taken (a second process on the folder is refused). A finished run (its result file is
+there) is answered the same by every command: it says so, changes nothing, prints its result
+under ``--json`` and exits 0."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from twsbr_gym.cli.common import console, emit, fail, lock_for_resume
+from twsbr_gym.tuners.runtime.files import read_json
+
+__all__ = ["resumed", "finished", "reject_with_resume"]
+
+
+def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
+    """A resumed run keeps the settings it was started with: an option given on the command line
+    next to ``--resume`` (other than ``--json`` and those in ``keep``) is a usage error, not
+    silently ignored."""
+    for param in ctx.command.params:
+        if param.name in ("resume", "json_out", *keep):
+            continue
+        source = ctx.get_parameter_source(param.name)
+        if source is not None and source.name == "COMMANDLINE":
+            fail(f"{param.opts[0]}: not with --resume (a resumed run keeps the settings it was started with)")
+
+
+def finished(folder: Path, result: str, json_out: bool) -> bool:
+    """Whether ``folder`` holds a finished run (its ``result`` file); if it does, say so and print
+    that result under ``--json``."""
+    path = folder / result
+    if not path.is_file():
+        return False
+    try:
+        data = read_json(path, "result")
+    except ValueError as exc:
+        fail(f"--resume: {folder} is finished but its {result} is unreadable ({exc})")
+    console.print(f"{folder} is a finished run; nothing to resume (its {result} is unchanged)")
+    if json_out:
+        emit({k: v for k, v in data.items() if k != "schema_version"} if isinstance(data, dict) else {"result": data})
+    return True
+
+
+def resumed(
+    ctx: typer.Context,
+    resume: Path | None,
+    *,
+    result: str = "result.json",
+    read: Callable[[Path], Any] | None = None,
+    keep: tuple[str, ...] = (),
+) -> Any:
+    """``None`` without ``--resume``; else what ``read(folder)`` makes of the interrupted run's
+    saved state (it fails in one line on a folder that is not this command's), with the
+    folder's lock held. A finished run ends the command here (exit 0, `finished`)."""
+    if resume is None:
+        return None
+    if ctx.params.get("out") is not None:
+        fail("--resume: continues in its own folder; do not pass --out with it")
+    reject_with_resume(ctx, keep)
+    json_out = bool(ctx.params.get("json_out"))
+    if finished(resume, result, json_out):
+        raise typer.Exit(0)
+    state = read(resume) if read is not None else resume
+    lock_for_resume(resume)
+    if finished(resume, result, json_out):  # it finished while we waited for the lock
+        raise typer.Exit(0)
+    return state

@@ -1,0 +1,94 @@
+"""The guard every policy on the suite acts through, a built-in's as a user's: its action
+function (`action_function`) and `CheckedPolicy`, which checks each action's shape, dtype and
+finiteness, names the draw and step of a failure, and times the policy's own computation."""
+
+from __future__ import annotations
+
+import inspect
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.task import NUMERIC_KINDS
+
+__all__ = ["action_function", "CheckedPolicy"]
+
+
+# ----------------------------------------------------------------------------- a policy, checked
+def action_function(obj: Any, label: str = "policy") -> Callable[[np.ndarray], Any]:
+    """The batched action function of a policy object: SB3-style ``predict``, ``act``, or the
+    callable itself; else one line saying what a policy is."""
+    predict = getattr(obj, "predict", None)
+    if callable(predict) and not hasattr(obj, "act"):
+        return lambda obs: predict(obs, deterministic=True)[0]
+    act = getattr(obj, "act", None)
+    if callable(act):
+        return act
+    if callable(obj) and not inspect.isclass(obj):
+        return obj
+    raise InvalidArgument(
+        "policy",
+        f"{label} is of type {type(obj).__name__}, not a policy: give a batched callable "
+        "obs (n, 7) -> action (n,), an object with act(obs) or predict(obs), a "
+        "zero-argument factory of one, or a law with space and build",
+    )
+
+
+class CheckedPolicy:
+    """A policy as a rollout takes it: batched actions checked (shape, dtype, finite) and timed;
+    a failure names the policy, the draw (``rows[i]`` for observation row ``i``) and the step."""
+
+    boundary_layer = None
+
+    def __init__(self, label: str, act: Callable[[np.ndarray], Any], rows: list[Any] | None = None):
+        self.label, self._act, self.rows = label, act, rows
+        self.seconds, self.env_steps, self.step = 0.0, 0, 0
+        self.control_period = getattr(getattr(act, "__self__", None), "control_period", None)
+        """The period [s] the checked policy was built for, if it says (a rollout holds it to the env's)."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        n = obs.shape[0]
+        start = time.perf_counter()
+        try:
+            out = self._act(obs.copy())
+        except InvalidArgument:
+            raise
+        except Exception as exc:  # the user's code: its type and message, where it happened
+            raise InvalidArgument("policy", f"{self.label} raised {type(exc).__name__}: {exc} ({self._where(None)})") from None
+        self.seconds += time.perf_counter() - start
+        a = np.asarray(out)
+        if a.shape in ((), (1,)) and n > 1:
+            raise InvalidArgument(
+                "policy",
+                f"{self.label} returned one action for {n} observations: a policy takes "
+                "a batch obs (n, 7) -> action (n,) or (n, 1) (docs/evaluate.md)",
+            )
+        if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in NUMERIC_KINDS:
+            raise InvalidArgument(
+                "policy",
+                f"{self.label} returned {a.dtype} of shape {a.shape} for observations "
+                f"({n}, 7); expected real numbers of shape ({n},) or ({n}, 1)",
+            )
+        a = a.astype(float).reshape(n, 1)
+        bad = np.flatnonzero(~np.isfinite(a[:, 0]))
+        if bad.size:
+            raise InvalidArgument("policy", f"{self.label} returned {a[bad[0], 0]} ({self._where(int(bad[0]))})")
+        self.env_steps += n
+        self.step += 1
+        return a
+
+    def _where(self, row: int | None) -> str:
+        """``draw 3, step 5`` (``row`` None: the whole batch, ``draws 0-39, step 5``)."""
+        if not self.rows:
+            return f"step {self.step}"
+        draw = f"draws {self.rows[0]}-{self.rows[-1]}" if row is None else f"draw {self.rows[row]}"
+        return f"{draw}, step {self.step}"
+
+    def repeat_rows(self, k: int) -> CheckedPolicy:
+        return self
+
+    def sliding_variable(self, obs: Any) -> None:
+        return None

@@ -1,0 +1,145 @@
+"""Loading a user's law or policy from ``PATH.py:NAME`` or ``package.module:NAME``, hashing
+its file (`Source`), and telling what kind of object it named."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.task import MAX_VOLTAGE
+
+__all__ = ["TunableLaw", "Source", "is_reference", "load", "instance", "takes_no_arguments", "is_law"]
+
+
+_MODULE_REF = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
+
+
+@runtime_checkable
+class TunableLaw(Protocol):
+    """A law ``twsbr tune`` can tune: what the built-in families implement.
+
+    ``space``: a [`twsbr_gym.controllers.base.ParameterSpace`][twsbr_gym.controllers.base.ParameterSpace], or
+    a mapping (or object) with ``names``, ``units``, ``lower``, ``upper``, ``defaults`` (one entry per
+    parameter, SI units). ``build(theta, max_voltage)``: ``theta`` ``(n, d)`` -> a batched policy for ``n``
+    observation rows, row ``i`` under parameters ``theta[i]``, returning normalised actions."""
+
+    space: Any
+
+    def build(self, theta: np.ndarray, max_voltage: float = MAX_VOLTAGE) -> Any: ...
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where a user's object came from: ``ref`` (``path/law.py:NAME``, the path relative to the
+    working folder when inside it, else absolute; or ``pkg.mod:NAME``), the file's ``path`` and
+    its ``sha256`` (None for a module without a file)."""
+
+    ref: str
+    path: str | None
+    sha256: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"ref": self.ref, "path": self.path, "sha256": self.sha256}
+
+
+def is_reference(text: Any) -> bool:
+    """Whether ``text`` names a user's object (``something.py:NAME`` or ``pkg.mod:NAME``) rather
+    than a registered family (``smc:aggregated`` is a family: ``smc`` is no module of a user)."""
+    if not isinstance(text, str) or ":" not in text:
+        return False
+    where, _, name = text.rpartition(":")
+    return bool(name) and (where.endswith(".py") or ("." in where and bool(_MODULE_REF.match(text))))
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _split(ref: str) -> tuple[str, str]:
+    where, _, name = ref.rpartition(":")
+    if not name.isidentifier():
+        raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
+    return where, name
+
+
+def _import_file(where: str) -> tuple[Any, Path, str]:
+    path = Path(where).expanduser()
+    if not path.is_file():
+        raise InvalidArgument("controller", f"no such file: {where}")
+    path = path.resolve()
+    sha = _digest(path)
+    name = f"twsbr_user_{sha[:20]}"  # one module per content: an edited file is another module
+    module = sys.modules.get(name)
+    if module is None:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # before running it: dataclasses and pickling look it up
+        try:
+            spec.loader.exec_module(module)
+        except BaseException as exc:
+            del sys.modules[name]
+            if not isinstance(exc, Exception):
+                raise
+            raise InvalidArgument("controller", f"{where} failed to load: {type(exc).__name__}: {exc}") from None
+    return module, path, sha
+
+
+def _import_module(where: str) -> tuple[Any, Path | None, str | None]:
+    try:
+        module = importlib.import_module(where)
+    except ModuleNotFoundError as exc:
+        raise InvalidArgument("controller", f"no module named {exc.name or where!r} (for {where})") from None
+    except Exception as exc:
+        raise InvalidArgument("controller", f"{where} failed to import: {type(exc).__name__}: {exc}") from None
+    file = getattr(module, "__file__", None)
+    path = Path(file).resolve() if file else None
+    return module, path, _digest(path) if path is not None else None
+
+
+def load(ref: str) -> tuple[Any, Source]:
+    """The object ``ref`` names and its `Source` (the file hashed as it is now)."""
+    if not is_reference(ref):
+        raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
+    where, name = _split(ref)
+    module, path, sha = _import_file(where) if where.endswith(".py") else _import_module(where)
+    if not hasattr(module, name):
+        defined = sorted(k for k in vars(module) if not k.startswith("_"))[:12]
+        raise InvalidArgument("controller", f"{where} has no attribute {name!r}; it defines: {', '.join(defined)}")
+    canonical = f"{_shown(path)}:{name}" if where.endswith(".py") else ref
+    return getattr(module, name), Source(canonical, _shown(path) if path else None, sha)
+
+
+def _shown(path: Path) -> str:
+    """A file as a run records it: relative to the working folder when inside it (a result
+    checked into a project names its law portably), else absolute."""
+    try:
+        return path.relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def instance(obj: Any) -> Any:
+    """A class taking no arguments, instantiated; anything else as it is."""
+    return obj() if inspect.isclass(obj) and takes_no_arguments(obj) else obj
+
+
+def takes_no_arguments(fn: Any) -> bool:
+    try:
+        sig = inspect.signature(fn)
+    except (TypeError, ValueError):
+        return False
+    return all(p.default is not p.empty or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) for p in sig.parameters.values())
+
+
+def is_law(obj: Any) -> bool:
+    return hasattr(obj, "space") and callable(getattr(obj, "build", None))

@@ -1,0 +1,105 @@
+"""The nominal episodes every policy is judged on beside the draws: the two benchmark episodes a
+tuning run is scored on, the four `NOMINAL` steps of the suite, the verdict "upright and
+tracking", and seeded starts of the start distribution (RL's evaluation).
+
+The rules themselves (what counts as tracking) are [`twsbr_gym.metrics.tracked`][twsbr_gym.metrics.tracked]."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from twsbr_gym import metrics
+from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function
+from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollout
+from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.tuners.suite.seeds import EVAL_SEED
+
+__all__ = [
+    "BENCHMARK_STARTS",
+    "benchmark_episodes",
+    "NOMINAL",
+    "nominal_episodes",
+    "split_nominal",
+    "nominal_ise",
+    "succeeded",
+    "evaluate_policy_batched",
+]
+
+BENCHMARK_STARTS = {"theta0=0.1": [0.0, 0.0, 0.1, 0.0], "rest": [0.0, 0.0, 0.0, 0.0]}
+"""The benchmark episodes' start states ``[x, x_dot, theta, theta_dot]``."""
+
+
+def benchmark_episodes(policy: RolloutPolicy, max_voltage: float = MAX_VOLTAGE) -> tuple[Trajectory, dict[str, dict[str, Any]]]:
+    """Both benchmark episodes in one rollout: the trajectory and each episode's metrics row."""
+    env = make_rollout_env(len(BENCHMARK_STARTS), initial_tilt=0.0, max_voltage=max_voltage)
+    tr = rollout(policy, env, options={"state": list(BENCHMARK_STARTS.values())})
+    summary = metrics.summarize(tr)
+    return tr, {name: metrics.row(summary, i) for i, name in enumerate(BENCHMARK_STARTS)}
+
+
+NOMINAL = ("+1 m from theta0 = 0.1", "+1 m from rest", "-1 m from rest", "-1 m from theta0 = 0.1")
+"""The nominal episodes: the 1 m step at t = 1 s from a 0.1 rad lean and from rest, and the -1 m
+step from rest and from the same lean (a tuning that uses the lean shows as the gap between the
+first and the last)."""
+
+
+def nominal_episodes(
+    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = MAX_VOLTAGE
+) -> dict[str, dict[str, Any]]:
+    """The four `NOMINAL` episodes' ``ise`` [m^2 s] (up to a fall) and whether each ``fell``, the
+    policy's actions checked as on the suite (``checked`` False: taken as the env takes them, for
+    the tuners' own laws)."""
+    acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
+    _, rows = benchmark_episodes(acting, max_voltage)
+    env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0}, max_voltage=max_voltage)
+    back = metrics.summarize(rollout(acting, env, options={"state": [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0]]}))
+    found = [
+        (rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]),
+        (rows["rest"]["ise"], rows["rest"]["fell"]),
+        (back["ise"][0], back["fell"][0]),
+        (back["ise"][1], back["fell"][1]),
+    ]
+    return {name: {"ise": float(ise), "fell": bool(fell)} for name, (ise, fell) in zip(NOMINAL, found, strict=True)}
+
+
+def split_nominal(episodes: dict[str, dict[str, Any]]) -> tuple[dict[str, float], dict[str, bool]]:
+    """`nominal_episodes` as the results store it: the ISEs and, apart, which episodes fell."""
+    return {k: e["ise"] for k, e in episodes.items()}, {k: e["fell"] for k, e in episodes.items()}
+
+
+def nominal_ise(
+    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = MAX_VOLTAGE
+) -> dict[str, float]:
+    """The ISEs [m^2 s] of the four `NOMINAL` episodes (`nominal_episodes`; an episode that fell
+    counts up to its fall)."""
+    return split_nominal(nominal_episodes(policy, label, checked, max_voltage))[0]
+
+
+def succeeded(fell: Any, final_error: Any) -> bool:
+    """The verdict of a tuned controller: every benchmark episode upright and tracking."""
+    return bool(np.all(metrics.tracked(fell, final_error)))
+
+
+def evaluate_policy_batched(
+    policy: RolloutPolicy, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None, **env_kwargs: Any
+) -> dict[str, Any]:
+    """Deterministic evaluation of any policy on ``episodes`` seeded starts of the start
+    distribution, in one batched rollout: balance rate, track rate (`metrics.tracked`), ISE."""
+    env = make_rollout_env(episodes, scenario=scenario, **env_kwargs)
+    tr = rollout(policy, env, seed=seed)
+    m = metrics.summarize(tr)
+    upright = ~m["fell"]
+    track = metrics.tracked(m["fell"], m["final_error"])
+    finite_ts = m["settling_time"][np.isfinite(m["settling_time"])]
+    return {
+        "balance": float(upright.mean()),
+        "track": float(track.mean()),
+        "ise_mean": float(m["ise"].mean()),
+        "ise_upright_mean": float(m["ise"][upright].mean()) if upright.any() else None,
+        "ise_median": float(np.median(m["ise"])),
+        "fall_rate": float(m["fell"].mean()),
+        "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
+        "episodes": episodes,
+    }
