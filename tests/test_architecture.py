@@ -5,8 +5,8 @@ import ast
 from pathlib import Path
 
 import pytest
+from cli_process import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ["twsbr_gym", "controllers", "tuners", "cli"]  # each may import only those before it
 """The folders of the layout; installed, the last three are ``twsbr_gym.controllers``,
 ``twsbr_gym.tuners`` and ``twsbr_gym.cli`` (their links inside ``twsbr_gym/`` are not followed

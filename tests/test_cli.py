@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from killing import cli, kill_and_resume
+from cli_process import cli, kill_and_resume
 
 from twsbr_gym.cli.main import main
 
@@ -205,7 +205,7 @@ def test_every_table_fits_80_columns(args, tmp_path):
     import subprocess
     import sys
 
-    from killing import ROOT
+    from cli_process import ROOT
 
     out_args = ["--out", str(tmp_path / "o")] if args[0] in ("simulate", "tune", "evaluate") else []
     out = subprocess.run(

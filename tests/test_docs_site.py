@@ -13,8 +13,7 @@ from pathlib import Path
 from urllib.parse import unquote, urljoin
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from cli_process import ROOT
 
 
 class _Page(HTMLParser):

@@ -5,9 +5,9 @@ import json
 import signal
 
 import pytest
+from cli_process import cli, interrupt
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from killing import cli, interrupt
 
 from twsbr_gym.cli.main import main
 

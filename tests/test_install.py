@@ -12,8 +12,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
+from cli_process import ROOT
 
 
 def _checkout_copy(target: Path) -> Path:

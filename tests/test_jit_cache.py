@@ -6,13 +6,12 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
 
 pytest.importorskip("numba")
 
-ROOT = Path(__file__).resolve().parents[1]
+from cli_process import ROOT
 
 # One vector-env step of 4 sub-envs on the compiled path: prints the kernel's cache statistics
 # and the observation of sub-env 0 after 5 steps of action 0.5.

@@ -6,7 +6,7 @@ import json
 import zipfile
 
 import pytest
-from killing import cli, interrupt, kill_and_resume, sweep_spec
+from cli_process import cli, interrupt, kill_and_resume, sweep_spec
 
 pytestmark = pytest.mark.slow
 

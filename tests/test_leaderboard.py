@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_process import ROOT
 
 from twsbr_gym.cli.main import main
 from twsbr_gym.tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, seed_section, table_lines
 from twsbr_gym.tuners.rl.seeds import group_name, groups, median_seed
 
-ROOT = Path(__file__).resolve().parents[1]
 RESULTS = [
     "docs/results/leaderboard/built-ins/result.json",
     "docs/results/leaderboard/mpc/result.json",

@@ -158,7 +158,7 @@ def test_mpc_osqp_under_json_prints_exactly_one_document(tmp_path):
     """OSQP's C code prints on stdout even when not verbose; the policy keeps it out of --json."""
     import subprocess
 
-    from killing import ENV, ROOT, TWSBR
+    from cli_process import ENV, ROOT, TWSBR
 
     out = subprocess.run(
         [*TWSBR, "simulate", "--controller", "mpc:osqp", "--params", "default", "--out", str(tmp_path / "s"), "--json"],
@@ -169,3 +169,21 @@ def test_mpc_osqp_under_json_prints_exactly_one_document(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads(out.stdout)["metrics"]["ise"] == pytest.approx(0.9031, abs=5e-5)
+
+
+def test_an_mpc_built_for_one_period_refuses_an_env_of_another():
+    """The MPC discretises its model at the period it was built for: on an env of another ``dt``
+    it is refused in one line, and one built at that ``dt`` runs (its Hessian of the other period)."""
+    from twsbr_gym.controllers.compose import Stacked
+    from twsbr_gym.rollout import make_rollout_env, rollout
+    from twsbr_gym.tuners.suite.nominal import nominal_episodes
+
+    env = make_rollout_env(1, dt=0.02, initial_tilt=0.0)
+    with pytest.raises(ValueError, match="built for a control period of 0.01 s and the env steps 0.02 s"):
+        rollout(MPC(), env)
+    with pytest.raises(ValueError, match="control period"):  # the suite's guard and stacking keep the period
+        rollout(Stacked([(MPC(), 1)]), env)
+    coarse = MPC(dt=0.02)
+    assert coarse.problems[0].horizon == MPC().problems[0].horizon // 2  # the same horizon in seconds
+    assert not rollout(coarse, env).fell[0]
+    assert not any(e["fell"] for e in nominal_episodes(MPC(), "mpc").values())  # the suite's own period

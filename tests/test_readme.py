@@ -1,9 +1,9 @@
 """The README's first screen and its test command, which CI runs as written."""
 
 import re
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from cli_process import ROOT
+
 README = (ROOT / "README.md").read_text()
 
 

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import registry_plugins
-from killing import kill_group_at_iteration
+from cli_process import kill_group_at_iteration
 from registry_plugins import ActuatorBias
 
 import twsbr_gym  # noqa: F401  (registers TWSBR-v0)

@@ -15,7 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from killing import ENV, ROOT, TWSBR, default_sigint
+from cli_process import ENV, ROOT, TWSBR, default_sigint
 
 import twsbr_gym
 from twsbr_gym.cli.main import main

@@ -7,11 +7,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from killing import default_sigint
+from cli_process import ROOT, default_sigint
 
 from twsbr_gym.tuners.experiments.study import RL_PREFIXES
 
-ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs" / "results"
 
 

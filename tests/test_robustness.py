@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from killing import cli
+from cli_process import cli
 
 from twsbr_gym.controllers.presets import get_preset
 from twsbr_gym.controllers.spec import ControllerSpec

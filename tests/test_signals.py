@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from killing import ENV, ROOT, TWSBR, cli, default_sigint, interrupt, sweep_spec
+from cli_process import ENV, ROOT, TWSBR, cli, default_sigint, interrupt, sweep_spec
 
 from twsbr_gym.cli.main import main
 
@@ -345,7 +345,7 @@ def test_five_random_signals_per_command_leave_no_process_and_resume_to_the_unin
     moments, stdout piped to a reader: the reader sees EOF, no process of the run (figure
     worker, pool workers, resource tracker) is alive 5 s after the main one ends, and the resume
     ends in the uninterrupted result."""
-    from killing import signal_and_resume
+    from cli_process import signal_and_resume
 
     if command == "train-ppo":
         pytest.importorskip("stable_baselines3")

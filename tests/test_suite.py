@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_process import ROOT
 
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.errors import InvalidArgument
@@ -18,8 +19,6 @@ from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
 from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.verdict import summarize_mc
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def _doc_example(draws: int) -> str:
@@ -118,7 +117,7 @@ def test_an_sb3_sac_agent_is_judged_by_twsbr_evaluate(tmp_path):
     (the algorithm read from the file); the same draws judged through the suite agree."""
     pytest.importorskip("stable_baselines3")
     import gymnasium as gym
-    from killing import cli
+    from cli_process import cli
     from stable_baselines3 import SAC
 
     from twsbr_gym.controllers.ppo import SB3Policy, sb3_algorithm
@@ -155,7 +154,7 @@ def test_the_docs_lqr_falls_where_twsbr_evaluate_says_the_preset_falls_on_1000_d
     lqr --params default --monte-carlo 1000 --seed 0`, draw for draw."""
     import csv
 
-    from killing import cli
+    from cli_process import cli
 
     mine = _run_doc_example(1000, monkeypatch)["result"]
     cli(

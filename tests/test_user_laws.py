@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from killing import kill_group_at_iteration
+from cli_process import ROOT, kill_group_at_iteration
 
 from twsbr_gym.cli.main import main
 from twsbr_gym.controllers.registry import FAMILIES
@@ -20,7 +20,6 @@ from twsbr_gym.controllers.user import TunableLaw, is_reference, load_policy
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
-ROOT = Path(__file__).resolve().parents[1]
 TWSBR = [sys.executable, "-m", "twsbr_gym.cli.main"]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 

@@ -1,4 +1,7 @@
-"""SIGKILL at several points of a CLI run, then resume: the helper the kill-and-resume tests share."""
+"""The CLI as a separate process, for the tests that need one: running `twsbr`, signalling it, SIGKILL at
+several points of a run and resuming it (the helpers the kill-and-resume and signal tests share).
+
+Also the checkout's `ROOT`, one home for every test."""
 
 from __future__ import annotations
 
@@ -11,7 +14,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-ROOT = Path(__file__).parents[1]
+ROOT = Path(__file__).resolve().parents[1]
+"""The checkout: the one home of the path every test that reads a file of the project starts from."""
 TWSBR = [sys.executable, "-m", "twsbr_gym.cli.main"]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 

@@ -1,0 +1,73 @@
+"""``--resume`` on a finished run: every command gives the same answer (it says the run is
+finished, changes nothing, prints the result under ``--json``, exits 0), through one helper."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from twsbr_gym.cli.main import main
+
+FINISHED = {  # command -> the file whose presence marks its run finished, and a file its run writes first
+    "tune": ("result.json", "checkpoint.json"),
+    "evaluate": ("result.json", "evaluate.json"),
+    "train-rl": ("result.json", "checkpoint.pkl"),
+    "sweep": ("sweep.json", "spec.json"),
+    "reproduce": ("results.json", "study.json"),
+}
+
+
+def _snapshot(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.name != ".twsbr-run"}
+
+
+@pytest.mark.parametrize("command", sorted(FINISHED))
+def test_a_finished_run_resumed_is_answered_the_same_by_every_command(command, tmp_path, capsys):
+    result, started = FINISHED[command]
+    folder = tmp_path / "run"
+    folder.mkdir()
+    document = {"schema_version": 1, "command": command, "answer": [1.5, None, "kept"]}
+    (folder / result).write_text(json.dumps(document))
+    (folder / started).write_text("{}")
+    before = _snapshot(folder)
+    code = main([command, "--resume", str(folder), "--json"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert json.loads(captured.out) == document  # one document: the finished run's result
+    assert f"{folder} is a finished run; nothing to resume (its {result} is unchanged)" in captured.err
+    assert _snapshot(folder) == before
+
+
+@pytest.mark.parametrize("command", sorted(FINISHED))
+def test_an_option_beside_resume_is_refused_by_every_command(command, tmp_path, capsys):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / FINISHED[command][0]).write_text("{}")
+    code = main([command, "--resume", str(folder), "--out", str(tmp_path / "other")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == ["twsbr: error: --resume: continues in its own folder; do not pass --out with it"]
+    assert not (tmp_path / "other").exists()
+
+
+def test_a_real_tune_run_resumed_after_it_finished(tmp_path, capsys):
+    folder = tmp_path / "tune"
+    args = ["tune", "--algo", "mcs", "--controller", "lqr", "--iterations", "1", "--population", "4", "--out", str(folder)]
+    assert main([*args, "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)
+    before = _snapshot(folder)
+    assert main(["tune", "--resume", str(folder), "--json"]) == 0
+    captured = capsys.readouterr()
+    again = json.loads(captured.out)
+    assert again == first  # the same result document, read from the finished run
+    assert "is a finished run" in captured.err
+    assert _snapshot(folder) == before
+
+
+def test_an_unreadable_finished_result_is_one_line(tmp_path, capsys):
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "result.json").write_text("{not json")
+    code = main(["evaluate", "--resume", str(folder)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "is finished but its result.json is unreadable" in err[0]
