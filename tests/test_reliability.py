@@ -551,5 +551,5 @@ def test_a_finished_tune_resumed_says_it_wrote_nothing_and_a_run_names_every_fil
     before = {p.name: p.read_bytes() for p in folder.iterdir()}
     assert main(["tune", "--resume", str(folder)]) == 0
     err = capsys.readouterr().err
-    assert "nothing written" in err and "wrote" not in err
+    assert f"{folder} is a finished run; nothing to resume (its result.json is unchanged)" in err and "wrote" not in err
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before

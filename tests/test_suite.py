@@ -63,8 +63,9 @@ def test_every_kind_of_policy_is_taken_and_the_result_is_json():
     )
     falls = {label: [r["fell"] for r in p.rows] for label, p in result.policies.items()}
     assert falls["name"] == falls["act"] == falls["predict"] == falls["callable"]
-    doc = json.loads(result.to_json())
-    assert doc["schema_version"] == 1 and doc["draws"] == 20 and set(doc["policies"]) == set(falls)
+    doc = json.loads(result.to_json())  # the one Monte-Carlo result: twsbr evaluate's result.json
+    assert doc["schema_version"] == 1 and doc["command"] == "evaluate" and doc["settings"]["draws"] == 20
+    assert set(doc["summary"]["policies"]) == set(falls) and [p["label"] for p in doc["policies"]] == list(falls)
     lines = result.table().splitlines()
     assert lines[0] == (
         f"20 draws of seed 3; floor {result.floor:.3f}, causal {result.floor_causal:.3f} (beyond any "
@@ -190,4 +191,24 @@ def test_a_policy_that_falls_on_the_nominal_steps_shows_fell_not_an_ise():
     assert idle.nominal_ise[NOMINAL[0]] < lqr.nominal_ise[NOMINAL[0]]  # the ISE up to its fall
     rows = {line.split()[0]: line for line in result.table().splitlines()[2:]}
     assert rows["idle"].split()[-2:] == ["fell", "fell"] and rows["lqr"].split()[-1] == f"{lqr.nominal_ise[NOMINAL[3]]:.4f}"
-    assert json.loads(result.to_json())["policies"]["idle"]["nominal_fell"][NOMINAL[3]] is True
+    assert json.loads(result.to_json())["summary"]["policies"]["idle"]["nominal_fell"][NOMINAL[3]] is True
+
+
+def test_the_suites_result_is_the_one_the_leaderboard_reads(tmp_path):
+    """One result type: the Python suite's ``to_json`` (a policy without timing, so NaN, included)
+    is a ``result.json`` that ``twsbr leaderboard`` ranks, and reads back to the same verdict."""
+    from twsbr_gym.tuners.leaderboard import read_rows
+    from twsbr_gym.tuners.suite.verdict import SuiteResult
+
+    result = evaluate({"lqr": "lqr", "idle": lambda obs: np.zeros(len(obs))}, draws=6, seed=2)
+    result.summary["policies"]["idle"]["seconds_per_step"] = float("nan")  # not timed: NaN, as JSON null
+    path = tmp_path / "result.json"
+    path.write_text(result.to_json())
+    back = SuiteResult.from_dict(json.loads(path.read_text()))
+    assert back.policies["lqr"].falls == result.policies["lqr"].falls and back.floor == result.floor
+    assert np.isnan(back.policies["idle"].seconds_per_step)
+    rows, shared = read_rows([path])
+    assert [r["policy"] for r in rows] == sorted(["lqr", "idle"], key=lambda k: result.policies[k].fall_rate)
+    assert (shared["draws"], shared["seed"]) == (6, 2)
+    with pytest.raises(ValueError, match="is not a result.json of twsbr evaluate"):
+        SuiteResult.from_dict({"kind": "twsbr-suite"}, "old.json")
