@@ -104,7 +104,7 @@ def test_cli_sweep_and_evaluate(tmp_path, capsys):
     doc = json.loads(capsys.readouterr().out)
     assert doc["tasks"] == 4
     assert main(["sweep", "--resume", str(tmp_path / "sw")]) == 0
-    assert "skipping 4 finished" in capsys.readouterr().err
+    assert "is a finished run; nothing to resume (its sweep.json is unchanged)" in capsys.readouterr().err
     assert (
         main(["evaluate", "--controller", "lqr", "--monte-carlo", "6", "--chunk", "3", "--out", str(tmp_path / "ev"), "--json"])
         == 0

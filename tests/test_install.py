@@ -54,11 +54,13 @@ def test_the_wheel_claims_one_top_level_import_name_and_holds_every_folder_under
     assert roots == {"twsbr_gym"} and top_level == ["twsbr_gym"]
     for module in (
         "twsbr_gym/controllers/laws.py",
-        "twsbr_gym/tuners/suite.py",
+        "twsbr_gym/tuners/suite/__init__.py",
+        "twsbr_gym/tuners/suite/verdict.py",
+        "twsbr_gym/controllers/user/guard.py",
         "twsbr_gym/cli/main.py",
         "twsbr_gym/tuners/optimizers/mcs.py",
         "twsbr_gym/env.py",
-        "twsbr_gym/tuners/zoo.py",
+        "twsbr_gym/tuners/rl/zoo.py",
         *(f"twsbr_gym/tuners/rl/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3")),
     ):
         assert module in names, module  # the links became the folders' files; rl-zoo3's files as package data

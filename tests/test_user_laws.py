@@ -295,8 +295,8 @@ def test_a_user_law_tunes_resumes_after_sigkill_and_is_judged_and_an_edit_is_ref
     policy = json.loads((tmp_path / "judged" / "result.json").read_text())["policies"][0]
     assert policy["params"] == list(expected["best_vector"]) and policy["spec"]["sha256"] == expected["settings"]["sha256"]
     law_file.write_text(LAW + "\n# edited after the run\n")
+    # (a finished run resumed reads only its result file, loading no law: tests/test_resume.py)
     for argv in (
-        ["tune", "--resume", str(tmp_path / "full")],
         [
             "evaluate",
             "--controller",

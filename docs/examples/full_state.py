@@ -17,25 +17,19 @@ class FullState:
     """Full-state feedback; the defaults are the LQR preset's gains (Q = diag(300, 0, 10, 0), R = 1)."""
 
     label = "full-state feedback"
-    space = {
-        "names": ["k_x", "k_v", "k_theta", "k_omega"],
-        "units": ["V/m", "V s/m", "V/rad", "V s/rad"],
-        "lower": [0.0, 0.0, 50.0, 0.0],
-        "upper": [100.0, 150.0, 1000.0, 200.0],
-        "defaults": [17.3205, 29.5269, 263.1277, 48.3097],
-    }
+    space = {"names": ["k_x", "k_v", "k_theta", "k_omega"],
+             "units": ["V/m", "V s/m", "V/rad", "V s/rad"],
+             "lower": [0.0, 0.0, 50.0, 0.0],
+             "upper": [100.0, 150.0, 1000.0, 200.0],
+             "defaults": [17.3205, 29.5269, 263.1277, 48.3097]}
 
     def build(self, theta, max_voltage=24.0):
         """A batched policy: observation row i under gains theta[i]; actions are Va / max_voltage."""
         gains = np.asarray(theta, dtype=float)
 
         def act(obs):
-            va = (
-                gains[:, 0] * (obs[:, 0] - obs[:, 4])
-                + gains[:, 1] * (obs[:, 1] - obs[:, 5])
-                + gains[:, 2] * obs[:, 2]
-                + gains[:, 3] * obs[:, 3]
-            )
+            va = (gains[:, 0] * (obs[:, 0] - obs[:, 4]) + gains[:, 1] * (obs[:, 1] - obs[:, 5])
+                  + gains[:, 2] * obs[:, 2] + gains[:, 3] * obs[:, 3])
             return va / max_voltage
 
         return act
