@@ -12,8 +12,9 @@ cache key). ``--isolation fork`` (the default) forks each mutant's test run from
 imported the project once: the module-level dynamics, step rule and laws keep their unmutated
 import-time copies there, so a mutant inside a factory (``make_dynamics``, ``make_step_rule``,
 ``make_laws``, ``make_reward``) is caught only by the tests that build it at run time, and each of
-them has such tests (tests/test_kills.py). ``--isolation spawn`` starts a fresh process per mutant,
-so that the import-time copies carry the mutant too: slower (about 4 s per mutant and child).
+them has such tests (each feature file's section of checks written against planted bugs).
+``--isolation spawn`` starts a fresh process per mutant, so that the import-time copies carry the
+mutant too: slower (about 4 s per mutant and child).
 Prints the score (detected over all mutants, those listed in `EQUIVALENT` left out) and the
 survivors with their diffs; ``--json`` writes them. Long: not in CI.
 """
@@ -33,21 +34,27 @@ ROOT = Path(__file__).resolve().parents[1]
 
 MODULES = {  # what the project computes -> the tests that guard it (mutmut runs, for each mutant,
     # those among them that reached the mutated function)
-    "twsbr_gym/dynamics.py": ["tests/test_physics.py", "tests/test_kills.py"],
-    "twsbr_gym/task.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_env.py"],
+    "twsbr_gym/dynamics.py": ["tests/test_physics.py", "tests/test_env.py"],
+    "twsbr_gym/task.py": ["tests/test_env.py", "tests/test_arguments.py"],
     "twsbr_gym/references.py": [
-        "tests/test_kills.py",
+        "tests/test_references.py",
         "tests/test_arguments.py",
         "tests/test_env.py",
         "tests/test_training_distribution.py",
     ],
-    "twsbr_gym/uncertainty.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_uncertainty.py"],
-    "twsbr_gym/metrics.py": ["tests/test_kills.py", "tests/test_controllers.py"],
-    "controllers/laws.py": ["tests/test_kills.py", "tests/test_controllers.py"],
-    "tuners/optimizers/mpso.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_tuners.py"],
-    "tuners/optimizers/mcs.py": ["tests/test_kills.py", "tests/test_arguments.py", "tests/test_tuners.py"],
-    "tuners/tuning/objective.py": ["tests/test_kills.py", "tests/test_tuners.py", "tests/test_robustness.py"],
-    "tuners/runtime/files.py": ["tests/test_kills.py", "tests/test_reliability.py"],
+    "twsbr_gym/distributions.py": ["tests/test_uncertainty.py", "tests/test_arguments.py"],
+    "twsbr_gym/uncertainty.py": ["tests/test_uncertainty.py", "tests/test_arguments.py"],
+    "twsbr_gym/metrics.py": ["tests/test_metrics.py", "tests/test_controllers.py"],
+    "controllers/laws.py": ["tests/test_controllers.py"],
+    "tuners/optimizers/mpso.py": ["tests/test_tuners.py", "tests/test_arguments.py"],
+    "tuners/optimizers/mcs.py": ["tests/test_tuners.py", "tests/test_arguments.py"],
+    "tuners/tuning/objective.py": [
+        "tests/test_tuners.py",
+        "tests/test_metrics.py",
+        "tests/test_env.py",
+        "tests/test_robustness.py",
+    ],
+    "tuners/runtime/files.py": ["tests/test_files.py", "tests/test_env.py", "tests/test_reliability.py"],
 }
 """The dynamics, the task's rules (reward, termination, the episode's plant), references,
 uncertainty models, metrics and fitness, the control laws, MPSO, MCS, the objective, checkpoint

@@ -24,7 +24,7 @@ from rich.table import Table
 
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
-from twsbr_gym.tuners.runtime.children import silence
+from twsbr_gym.streams import silence
 from twsbr_gym.tuners.runtime.files import write_json
 from twsbr_gym.tuners.runtime.provenance import versions
 

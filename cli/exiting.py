@@ -68,7 +68,7 @@ class ForgivingStream:
                 self._lose()
 
     def _lose(self) -> None:
-        from twsbr_gym.tuners.runtime.children import silence
+        from twsbr_gym.streams import silence
 
         self.lost = True
         try:
@@ -86,14 +86,13 @@ def guard_streams() -> None:
     meant for stderr), and stdout and stderr become `ForgivingStream` s."""
     import os
 
+    from twsbr_gym.streams import silence
+
     for fd, name in ((0, "stdin"), (1, "stdout"), (2, "stderr")):
         try:
             os.fstat(fd)
         except OSError:
-            null = os.open(os.devnull, os.O_RDWR)
-            if null != fd:
-                os.dup2(null, fd)
-                os.close(null)
+            silence(fd)
             setattr(sys, name, open(fd, "r" if fd == 0 else "w", closefd=False))  # noqa: SIM115
     sys.stdout, sys.stderr = ForgivingStream(sys.stdout), ForgivingStream(sys.stderr)
 

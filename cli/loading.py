@@ -11,7 +11,7 @@ from twsbr_gym.controllers.base import Policy
 from twsbr_gym.controllers.registry import FAMILIES, controller_kinds, members
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user import is_reference, load_policy
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, is_number
 from twsbr_gym.tuners.runtime.files import read_json
 
 AGENTS = ("ppo", "sb3")
@@ -53,7 +53,7 @@ def recorded_voltage(params: str | None) -> float | None:
     volts = settings.get("max_voltage") if isinstance(settings, dict) else None
     if volts is None:
         return None
-    if isinstance(volts, bool) or not isinstance(volts, int | float) or not math.isfinite(volts) or volts <= 0:
+    if not is_number(volts) or not math.isfinite(volts) or volts <= 0:
         fail(f"--params: {params}: settings.max_voltage must be a number > 0 V, got {volts!r}")
     return float(volts)
 

@@ -27,7 +27,7 @@ from twsbr_gym.cli.resuming import resumed
 from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS
-from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, GameableObjectiveWarning
+from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, FALL_WEIGHT, GameableObjectiveWarning
 from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
 _ALGOS = "\n".join(
@@ -37,7 +37,7 @@ HELP = f"""Tune a controller's parameters on an objective (the ISE of its episod
 
 {_ALGOS}
 --objective monte-carlo: the benchmark episodes plus --draws training draws of the Monte-Carlo
-suite; each fall among the draws costs 10/draws. The whole population is evaluated in one batched
+suite; each fall among the draws costs {FALL_WEIGHT:g}/draws. The whole population is evaluated in one batched
 rollout; a checkpoint is written after every iteration."""
 _DEFAULTS = {
     key: ", ".join(f"{getattr(cls, 'default_' + key)} {name}" for name, cls in OPTIMIZERS.items())

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
+from twsbr_gym.errors import is_number
 from twsbr_gym.kernels import use_numba
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.rollout import RolloutPolicy
@@ -95,7 +96,7 @@ class ParameterSpace:
         if missing:
             raise ValueError(f"missing parameter(s) {missing}; expected {list(self.names)}")
         for n in self.names:  # taken as given: true is not 1.0, "9.6" is not 9.6
-            if isinstance(values[n], bool) or not isinstance(values[n], int | float):
+            if not is_number(values[n]):
                 raise ValueError(f"parameter {n} must be a number, got {values[n]!r}")
         return np.array([float(values[n]) for n in self.names])
 

@@ -27,11 +27,7 @@ before it), which the exact solve makes unnecessary.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import os
-import sys
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -42,6 +38,7 @@ from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.floor import mode_vector
+from twsbr_gym.streams import silenced
 from twsbr_gym.task import DEFAULT_DT, MAX_VOLTAGE
 
 __all__ = ["MPC", "MPCProblem", "OSQPSolver", "osqp_solution", "SOLVERS", "OSQP_EPS", "MODE_PENALTY", "MPC_EXTRA_HINT"]
@@ -190,22 +187,6 @@ class MPCProblem:
 MPC_EXTRA_HINT = "the OSQP reference solver needs osqp: pip install -c constraints.txt -e '.[mpc]'"
 
 
-@contextlib.contextmanager
-def _c_stdout_silenced() -> Iterator[None]:
-    """File descriptor 1 on ``/dev/null`` for the block: what a C library prints there would
-    otherwise land in a ``--json`` document."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
 class OSQPSolver:
     """OSQP on the slack form of one `MPCProblem` (``min u'Hu/2 + lin'u + rho/2 |s|^2`` with
     ``|q_k| / q_max - s_k <= mode_bound``, ``s >= 0``, ``-1 <= u <= 1``), one solver per row kept
@@ -258,7 +239,7 @@ class OSQPSolver:
         q0 = e0 @ problem.mode_e.T + (s_ref @ problem.mode_w)[:, None]
         bound = problem.mode_bound if problem.rho else np.inf
         out = np.empty((len(e0), n))
-        with _c_stdout_silenced():  # OSQP's polish prints a line on stdout even when not verbose
+        with silenced(1):  # OSQP's polish prints a line on stdout even when not verbose
             for i in range(len(e0)):
                 lower = np.concatenate([-np.ones(n), np.full(2 * n, -np.inf), np.zeros(n)])
                 upper = np.concatenate([np.ones(n), bound - q0[i], bound + q0[i], np.full(n, np.inf)])

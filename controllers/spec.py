@@ -27,7 +27,7 @@ from twsbr_gym.controllers import lqr, mpc, sfsmc, smc  # noqa: F401  (the built
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.registry import FAMILIES, Family, controller_kinds, members
 from twsbr_gym.controllers.user import is_reference, register_law
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, is_number
 from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
@@ -88,7 +88,7 @@ class ControllerSpec:
         if not any(f.switching == self.switching and f.variant == self.variant for f in found):
             dropping = [k for k in controller_kinds() if any(not f.switching for f in members(k))]
             raise InvalidArgument("switching", f"only the {', '.join(dropping)} controller can drop its switching term")
-        if isinstance(self.phi, bool) or not isinstance(self.phi, int | float) or not (math.isfinite(self.phi) and self.phi > 0):
+        if not is_number(self.phi) or not (math.isfinite(self.phi) and self.phi > 0):
             raise InvalidArgument("phi", f"must be > 0, got {self.phi!r}")
         object.__setattr__(self, "phi", float(self.phi))
 

@@ -11,8 +11,9 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
+from twsbr_gym.distributions import as_distribution
 from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, register_optimizer
-from twsbr_gym.uncertainty import MODELS, Model, as_distribution, register_model
+from twsbr_gym.uncertainty import MODELS, Model, register_model
 
 
 @dataclass(frozen=True)

@@ -8,21 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from twsbr_gym.distributions import Normal, as_distribution
 from twsbr_gym.references import CallableReference, RandomReference, SCurveReference, SineReference, StepReference, make_reference
 from twsbr_gym.task import RewardWeights
 from twsbr_gym.tuners.optimizers.mcs import MCS
 from twsbr_gym.tuners.optimizers.mpso import MPSO
-from twsbr_gym.uncertainty import (
-    Actuator,
-    Force,
-    Normal,
-    ParameterMismatch,
-    Payload,
-    SensorNoise,
-    UncertaintySet,
-    as_distribution,
-    model_from_dict,
-)
+from twsbr_gym.uncertainty import Actuator, Force, ParameterMismatch, Payload, SensorNoise, UncertaintySet, model_from_dict
 
 INF, NAN = float("inf"), float("nan")
 WEIGHTS = "random reference weights must be four numbers >= 0 (step, s-curve, sine, zero) with a positive sum, got "
@@ -264,3 +255,74 @@ def _voltages(folder):
 
     with open(folder / "trajectory.csv") as fh:
         return [float(row["voltage"]) for row in csv.DictReader(fh)]
+
+
+def test_the_one_integer_and_number_check_takes_values_as_given():
+    """``True`` is not 1, ``3.0`` is not 3, a numpy integer is an integer; the refusal names the
+    argument and its range (the one check the seeds, the suite, the plans and the settings use)."""
+    import numpy as np
+
+    from twsbr_gym.errors import InvalidArgument, is_integer, is_number, require_integer
+
+    assert [is_integer(v) for v in (3, np.int64(3), True, np.bool_(True), 3.0, "3", None)] == [
+        True,
+        True,
+        False,
+        False,
+        False,
+        False,
+        False,
+    ]
+    assert [is_number(v) for v in (1, 2.5, np.float32(1), True, "1", None)] == [True, True, True, False, False, False]
+    assert require_integer("chunk", np.int64(7), 1, 10) == 7 and type(require_integer("chunk", np.int64(7), 1, 10)) is int
+    for bad, message in (
+        (0, "chunk: must be an integer in [1, 10], got 0"),
+        (True, "chunk: must be an integer in [1, 10], got True"),
+        (2.0, "chunk: must be an integer in [1, 10], got 2.0"),
+    ):
+        with pytest.raises(InvalidArgument) as caught:
+            require_integer("chunk", bad, 1, 10)
+        assert str(caught.value) == message
+    with pytest.raises(InvalidArgument, match=r"^seed: must be an integer in \[0, 2\*\*40\), got -1$"):
+        require_integer("seed", -1, 0, 2**40 - 1, span="in [0, 2**40)")
+    with pytest.raises(InvalidArgument, match=r"^draws: must be an integer >= 1, got 0$"):
+        require_integer("draws", 0, low=1)
+
+
+# ----------------------------------------------------------------------------- checks written against planted bugs
+
+
+@pytest.mark.parametrize(
+    ("argument", "value", "message"),
+    [
+        ("payload_mass", -1.0, "payload_mass must be >= 0 kg, got -1.0"),
+        ("payload_mass", "heavy", "payload_mass must be >= 0 kg, got 'heavy'"),
+        ("payload_mass", [1.0, float("nan")], "payload_mass must be >= 0 kg, got [1.0, nan]"),
+        ("payload_position", float("inf"), "payload_position must be finite (a multiple of com_height), got inf"),
+        ("payload_position", "top", "payload_position must be finite (a multiple of com_height), got 'top'"),
+        ("force_height", -0.1, "force_height must be >= 0 m, got -0.1"),
+        ("force_height", [0.2, float("nan")], "force_height must be >= 0 m, got [0.2, nan]"),
+        ("substeps", 0, "substeps must be an integer in [1, 1000], got 0"),
+        ("substeps", 1001, "substeps must be an integer in [1, 1000], got 1001"),
+        ("substeps", True, "substeps must be an integer in [1, 1000], got True"),
+        ("substeps", 2.0, "substeps must be an integer in [1, 1000], got 2.0"),
+        ("simplified_motor", "yes", "simplified_motor must be True or False, got 'yes'"),
+        (
+            "initial_tilt",
+            {"uniform": [1]},
+            "initial_tilt: expected a number or {'uniform': [lo, hi]} / {'normal': [mean, std]}, got {'uniform': [1]}",
+        ),
+        (
+            "initial_tilt",
+            {"uniform": [-4, 4]},
+            "initial_tilt must lie within the observation bounds +-pi rad (a normal's "
+            "mean +- 8 std too), got {'uniform': [-4.0, 4.0]}",
+        ),
+    ],
+)
+def test_every_env_argument_is_refused_with_its_own_message(argument, value, message):
+    from twsbr_gym.task import EnvConfig
+
+    with pytest.raises(ValueError) as info:
+        EnvConfig.build(**{argument: value})
+    assert str(info.value) == message

@@ -2,6 +2,7 @@
 resume after SIGKILL."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -201,7 +202,6 @@ def test_main_returns_exit_codes_in_process(capsys):
     ],
 )
 def test_every_table_fits_80_columns(args, tmp_path):
-    import os
     import subprocess
     import sys
 
@@ -326,3 +326,28 @@ def test_a_seed_beyond_2_63_and_a_bool_voltage_are_refused(tmp_path, capsys):
     assert "--seed: must be an integer in [0, 2**63), got 18446744073709551616" in capsys.readouterr().err
     with pytest.raises(ValueError, match=r"max_voltage must be a number, got True"):
         gym.make("TWSBR-v0", max_voltage=True)
+
+
+# ----------------------------------------------------------------------------- checks written against planted bugs
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["info", "--json"],
+        ["scenarios", "--json"],
+        ["simulate", "--controller", "lqr", "--json"],
+        ["tune", "--iterations", "1", "--population", "2", "--json"],
+        ["evaluate", "--controller", "lqr", "--monte-carlo", "4", "--json"],
+    ],
+)
+def test_every_json_command_prints_exactly_one_document(tmp_path, capsys, argv):
+    from twsbr_gym.cli.main import main
+
+    if argv[0] in ("simulate", "tune", "evaluate"):
+        argv = [*argv, "--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert out.endswith("}\n") and out.count("\n") == 1, out[-200:]
+    doc = json.loads(out)
+    assert doc["schema_version"] >= 1

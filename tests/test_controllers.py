@@ -1,11 +1,15 @@
 """Controllers (docs/controllers.md) and metrics (docs/metrics.md)."""
 
+import math
+
 import numpy as np
 import pytest
+from hand import hand_acceleration
 
 from twsbr_gym import metrics
 from twsbr_gym.controllers import LQR, SFSMC, SMC, make_controller
 from twsbr_gym.controllers.smc import aggregated_alpha_limit, aggregated_sliding_poles
+from twsbr_gym.params import PlantParams, derive
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 
 STARTS = {"state": [[0, 0, 0.1, 0], [0, 0, 0.0, 0]]}
@@ -271,3 +275,64 @@ def test_a_fallen_sub_env_is_held_where_it_fell_in_the_recording():
     assert np.all(tr.voltage[s:, 1] == 0.0) and tr.voltage[s - 1, 1] != 0.0
     np.testing.assert_array_equal(tr.error, tr.x_ref - tr.x)
     np.testing.assert_allclose(tr.x[:, 0], alone.x[:, 0], rtol=1e-12, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- checks written against planted bugs
+
+
+OBSERVATION = (0.3, -0.2, 0.05, -0.4, 1.0, 0.1, 0.02)  # x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot
+
+
+@pytest.mark.parametrize("phi", [0.05, 5.0])  # the boundary layer saturated and not
+def test_the_laws_built_now_are_the_documented_formulas(phi):
+    """``make_laws`` called at run time, each law against its formula of docs/controllers.md on
+    floats; the SMCs through their sliding surfaces with the plant solved by hand."""
+
+    from twsbr_gym.controllers.laws import make_laws
+    from twsbr_gym.dynamics import make_dynamics
+
+    laws = make_laws(make_dynamics(math.sin, math.cos).affine_split)
+    x, xd, th, thd, r, rd, rdd = OBSERVATION
+    e, ed = r - x, rd - xd
+    for z in (-3.0, -0.4, 0.0, 0.7, 2.0):
+        assert laws.sat(z) == pytest.approx(min(1.0, max(-1.0, z)), abs=1e-15)
+    gains = (3.0, 4.0, 60.0, 9.0)
+    assert laws.lqr(*OBSERVATION, gains) == pytest.approx(3.0 * (x - r) + 4.0 * (xd - rd) + 60.0 * th + 9.0 * thd)
+    k = (78.0, 90.0, 441.0, 150.0, 0.6, 19.0, phi)
+    s = (0.6 * e + ed) / phi
+    assert laws.state_feedback_smc(*OBSERVATION, k) == pytest.approx(
+        -78.0 * e - 90.0 * ed + 441.0 * th + 150.0 * thd - 19.0 * max(-1.0, min(1.0, s)), rel=1e-12
+    )
+
+    c = derive(PlantParams(), 0.5, 1.0)
+    f_x, f_th = hand_acceleration(c, xd, th, thd, 0.0, 0.0, 0.0)
+    b_x, b_th = hand_acceleration(c, xd, th, thd, 1.0, 0.0, 0.0) - (f_x, f_th)
+    lam_x, lam_th = 0.8, 6.0
+    s_x, s_th = lam_x * e + ed, -lam_th * th - thd
+    sat = lambda z: max(-1.0, min(1.0, z))  # noqa: E731
+
+    def surface_rates(volts):  # d/dt of s_x and s_th under the voltage ``volts``, the plant by hand
+        xdd, thdd = hand_acceleration(c, xd, th, thd, volts, 0.0, 0.0)
+        return lam_x * ed + rdd - xdd, -lam_th * thd - thdd
+
+    alpha, gain = 0.3, 25.0
+    v = laws.smc_aggregated(*OBSERVATION, (lam_x, lam_th, alpha, gain, phi, *c))
+    rx, rth = surface_rates(v)  # the aggregated surface reaches: dS/dt = -k sat(S / phi)
+    assert alpha * rx + rth == pytest.approx(-gain * sat((alpha * s_x + s_th) / phi), rel=1e-9)
+    u_x = (lam_x * ed + rdd - f_x + 2.0 * sat(s_x / phi)) / b_x
+    u_th = (-lam_th * thd - f_th + 30.0 * sat(s_th / phi)) / b_th
+    params = (lam_x, lam_th, 2.0, 30.0, phi, *c)
+    assert laws.smc_decoupled(*OBSERVATION, params) == pytest.approx(-u_x + u_th, rel=1e-12)
+    assert laws.smc_printed(*OBSERVATION, params) == pytest.approx(u_x + u_th, rel=1e-12)
+
+
+def test_every_law_goes_through_the_given_jit():
+
+    from twsbr_gym.controllers.laws import make_laws
+    from twsbr_gym.dynamics import make_dynamics
+
+    wrapped = []
+    make_laws(make_dynamics(math.sin, math.cos).affine_split, jit=lambda f: wrapped.append(f.__name__) or f)
+    assert sorted(wrapped) == sorted(
+        ["sat", "_smc_terms", "lqr", "state_feedback_smc", "smc_decoupled", "smc_printed", "smc_aggregated"]
+    )

@@ -13,6 +13,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import twsbr_gym
 from twsbr_gym.params import PlantParams, derive
+from twsbr_gym.uncertainty import Force
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
 pytestmark = pytest.mark.portable  # also run on every other supported Python
@@ -85,7 +86,6 @@ def _spec_step(s, va, force_top, force_axle, c, z, dt=0.01):
 
 
 def test_step_is_one_rk4_step_of_the_spec_equations():
-    from twsbr_gym.uncertainty import Force
 
     rng = np.random.default_rng(0)
     for _ in range(40):
@@ -477,3 +477,220 @@ def test_a_step_after_the_end_warns_once_and_earns_nothing():
     env.reset(seed=0)
     _, r, term, _, _ = env.step(np.array([0.0], dtype=np.float32))
     assert not term and r != 0.0  # a reset starts a new episode
+
+
+# ----------------------------------------------------------------------------- checks written against planted bugs
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_termination_thresholds_on_both_sides(sign):
+    env = twsbr_gym.TWSBREnv(reference="zero")
+    env.reset(options={"state": [sign * 4.999, sign * 1.0, 0.0, 0.0]})  # |e| crosses 5 m after the step
+    *_, term, _, info = env.step(np.zeros(1))
+    assert term and info["lost"] and not info["fallen"]
+    env.reset(options={"state": [sign * 4.9, 0.0, 0.0, 0.0]})  # |e| stays below 5 m
+    *_, term, _, info = env.step(np.zeros(1))
+    assert not term and not info["lost"]
+    env.reset(options={"state": [0.0, 0.0, sign * 0.49, sign * 2.0]})
+    *_, term, _, info = env.step(np.zeros(1))
+    assert term and info["fallen"]
+    env.reset(options={"state": [0.0, 0.0, sign * 0.45, 0.0]})
+    *_, term, _, info = env.step(np.zeros(1))
+    assert not term and not info["fallen"]
+
+
+@pytest.mark.parametrize(
+    ("theta", "action", "error", "expected"),
+    [
+        (0.0, 0.0, 0.0, 1.0),
+        (0.25, 0.0, 0.0, 0.75),  # 1 - (0.25 / 0.5)^2
+        (0.0, 1.0, 0.0, 0.99),  # 1 - 0.01
+        (0.0, 0.0, 0.5, 0.6),  # 1 - 0.8 * 0.5 / 1.0
+        (0.0, 0.0, -0.5, 0.6),
+        (0.25, 1.0, 1.5, 0.74 * (1 - 0.8 * 1.5 / 2.0)),
+        (0.6, 0.0, 0.0, 0.0),  # beyond the tilt scale: min(1, .) caps the penalty
+    ],
+)
+def test_reward_formula_at_several_points(theta, action, error, expected):
+    from twsbr_gym.task import RewardWeights, reward
+
+    assert reward(theta, action, error, RewardWeights()) == pytest.approx(expected, abs=1e-12)
+    got = reward(np.array([theta]), np.array([action]), np.array([error]), RewardWeights(), np.minimum)
+    assert got[0] == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("action", "voltage"),
+    [
+        (-2.0, -16.5),  # clipped to -1: -24 V, the amplifier's 18 V limit, then 1.5 V of dead-zone
+        (-0.5, -10.5),  # -12 V, less the dead-zone
+        (0.05, 0.0),  # 1.2 V is inside the 1.5 V dead-zone
+        (0.3, 5.7),  # 7.2 V - 1.5 V
+        (1.5, 16.5),
+    ],
+)
+def test_the_step_rule_built_now_commands_the_documented_voltage(action, voltage):
+    from twsbr_gym.task import float_step_rule, make_step_rule
+
+    for rule, wrap in ((float_step_rule(), float), (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
+        a, v = rule.command(wrap(action), 24.0, 18.0, 1.5, 0.0)
+        assert float(a) == max(-1.0, min(1.0, action)) and float(v) == pytest.approx(voltage, abs=1e-12)
+        # an offset of -3 V before the limit: -2 -> -27 V -> -18 V -> -16.5 V; 0.3 -> 4.2 V -> 2.7 V
+        _, shifted = rule.command(wrap(action), 24.0, 18.0, 1.5, -3.0)
+        expected = min(18.0, max(-18.0, max(-1.0, min(1.0, action)) * 24.0 - 3.0))
+        expected = max(expected - 1.5, 0.0) + min(expected + 1.5, 0.0)
+        assert float(shifted) == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("state", "error", "expected"),
+    [
+        ((0.0, 0.0, 0.49, 0.0), 0.0, (False, False, False)),
+        ((0.0, 0.0, 0.51, 0.0), 0.0, (True, False, False)),
+        ((0.0, 0.0, -0.51, 0.0), 0.0, (True, False, False)),
+        ((0.0, 0.0, 0.0, 0.0), 5.01, (False, True, False)),
+        ((0.0, 0.0, 0.0, 0.0), -5.01, (False, True, False)),
+        ((0.0, 0.0, 0.0, 0.0), -4.99, (False, False, False)),
+        ((0.0, 0.0, 0.5, 0.0), 5.0, (False, False, False)),  # on the limits: only beyond them ends the episode
+        ((0.0, 0.0, -0.5, 0.0), -5.0, (False, False, False)),
+        ((1000.0, -1000.0, 0.0, 1000.0), 0.0, (False, False, False)),  # on the observation bounds: inside
+        ((-1000.0, 1000.0, 0.0, -1000.0), 0.0, (False, False, False)),
+        ((0.0, 0.0, math.pi, 0.0), 0.0, (True, False, False)),  # fallen, but on the bounds: not blown up
+        ((1001.0, 0.0, 0.0, 0.0), 0.0, (False, False, True)),
+        ((0.0, -1001.0, 0.0, 0.0), 0.0, (False, False, True)),
+        ((0.0, 0.0, 0.0, 1001.0), 0.0, (False, False, True)),
+        ((0.0, 0.0, float("nan"), 0.0), 0.0, (False, False, True)),
+    ],
+)
+def test_the_step_rule_built_now_judges_both_sides_of_every_limit(state, error, expected):
+    from twsbr_gym.task import RewardWeights, float_step_rule, make_step_rule
+
+    w = RewardWeights()
+    for rule, wrap in ((float_step_rule(), float), (make_step_rule(np.where, np.minimum, np.maximum), np.array)):
+        fallen, lost, blown, r = rule.judge(*(wrap(v) for v in state), wrap(error), wrap(0.5), 0.5, 5.0, w)
+        assert (bool(fallen), bool(lost), bool(blown)) == expected
+        theta, e = state[2], abs(error)
+        upright = 1.0 - min(1.0, (theta / 0.5) ** 2 + 0.01 * 0.25)
+        assert float(r) == (0.0 if expected[2] else pytest.approx(upright * (1 - 0.8 * e / (e + 0.5)), abs=1e-12))
+
+
+def test_every_step_rule_function_goes_through_the_given_jit():
+    from twsbr_gym.task import make_step_rule
+
+    wrapped = []
+    make_step_rule(np.where, np.minimum, np.maximum, jit=lambda f: wrapped.append(f.__name__) or f)
+    assert sorted(wrapped) == sorted(["outcome", "reward", "where", "command", "judge"])
+
+
+def test_the_episode_plant_of_chosen_sub_envs_is_their_own_scaled_plant():
+    """``episode_plant`` for sub-envs 2 and 0 of per-sub-env parameters, payloads and force
+    heights, the simplified motor, and mismatch factors: each row is ``derive`` of its own plant."""
+    from twsbr_gym.task import EnvConfig, episode_plant
+    from twsbr_gym.uncertainty import Payload
+
+    names = PlantParams.names()
+    cfg = EnvConfig.build(
+        body_mass=np.array([5.0, 6.0, 7.0]),
+        payload_mass=np.array([0.0, 1.0, 2.0]),
+        payload_position=np.array([1.0, 1.5, 2.0]),
+        force_height=np.array([0.3, 0.4, 0.5]),
+        simplified_motor=True,
+    )
+    factors = np.ones((2, len(names)))
+    factors[0, names.index("body_mass")] = 1.1
+    factors[1, names.index("com_height")] = 0.9
+    c, heights = episode_plant(cfg, {"factors": factors}, np.array([2, 0]))
+    expected = [
+        derive(PlantParams(body_mass=7.7), 2.0, 2.0, True),
+        derive(PlantParams(body_mass=5.0, com_height=0.18), 0.0, 1.0, True),
+    ]
+    for row, want in enumerate(expected):
+        np.testing.assert_allclose([v[row] for v in c], list(want), rtol=1e-12)
+    np.testing.assert_allclose(heights, [[0.5, 0.2, 0.0], [0.3, 0.18, 0.0]], rtol=1e-12)
+
+    nominal = EnvConfig.build()  # force height: the top, twice the CoM height; payload 0 kg at y = 1
+    c, heights = episode_plant(nominal, {"factors": factors}, slice(None))
+    np.testing.assert_allclose(heights, [[0.4, 0.2, 0.0], [0.36, 0.18, 0.0]], rtol=1e-12)
+    np.testing.assert_allclose(c.mL, [1.32, 1.08], rtol=1e-12)  # m l with the body 10 % heavier, l 10 % shorter
+    np.testing.assert_array_equal(c.coupling, [1.0, 1.0])
+    drawn = {"factors": np.ones((2, len(names))), "payload_mass": np.array([3.0, 0.5]), "payload_position": np.array([0.5, 2.0])}
+    c, _ = episode_plant(EnvConfig.build(uncertainties=[Payload(mass=1.0)]), drawn, slice(None))
+    for row, (m, y) in enumerate(((3.0, 0.5), (0.5, 2.0))):  # a payload model's draw, not the constructor's
+        np.testing.assert_allclose([v[row] for v in c], list(derive(PlantParams(), m, y)), rtol=1e-12)
+
+
+def test_the_env_configuration_defaults_and_refusals_are_the_documented_ones():
+    from twsbr_gym.task import EnvConfig
+
+    cfg = EnvConfig.build()
+    assert (cfg.payload_mass, cfg.payload_position, cfg.force_height, cfg.dt, cfg.substeps) == (0.0, 1.0, None, 0.01, 1)
+    assert cfg.reference.to_dict() == {"name": "step", "amplitude": 1.0, "t0": 1.0}  # docs/env.md
+    assert (cfg.max_voltage, cfg.tilt_limit, cfg.error_limit, cfg.simplified_motor) == (24.0, 0.5, 5.0, False)
+    for argument, value, message in (
+        ("dt", -0.01, "dt must be > 0, got -0.01"),
+        ("dt", 0.0, "dt must be > 0, got 0.0"),
+        ("max_voltage", float("inf"), "max_voltage must be > 0, got inf"),
+        ("tilt_limit", float("nan"), "tilt_limit must be > 0, got nan"),
+        ("error_limit", "five", "error_limit must be a number, got 'five'"),
+    ):
+        with pytest.raises(ValueError) as info:
+            EnvConfig.build(**{argument: value})
+        assert str(info.value) == message
+    assert EnvConfig.build(dt=0.02, error_limit=1e-3).dt == 0.02
+
+
+def test_the_env_configuration_takes_the_values_on_its_limits_and_every_documented_form():
+    from twsbr_gym.task import EnvConfig, RewardWeights
+    from twsbr_gym.uncertainty import Payload
+
+    cfg = EnvConfig.build(
+        force_height=0.0,
+        substeps=1000,
+        uncertainties=Payload(mass=1.0),
+        reward_weights={"tilt_scale": 0.4},
+        initial_tilt=0.02,
+        simplified_motor=np.True_,
+    )
+    assert cfg.force_height == 0.0 and cfg.substeps == 1000 and cfg.simplified_motor is True
+    assert [m.kind for m in cfg.uncertainties] == ["payload"] and cfg.weights == RewardWeights(tilt_scale=0.4)
+    assert cfg.initial_tilt.bounds == (0.02, 0.02)
+    assert EnvConfig.build(substeps=np.int64(1)).substeps == 1
+
+
+def test_the_module_level_helpers_take_their_documented_defaults(tmp_path):
+    from twsbr_gym.dynamics import affine_split
+    from twsbr_gym.task import float_step_rule
+    from twsbr_gym.tuners.runtime.files import load_checkpoint
+    from twsbr_gym.tuners.tuning.objective import _episode
+    from twsbr_gym.uncertainty import Payload
+
+    c = derive(PlantParams(), 0.0, 1.0)
+    assert affine_split(0.2, 0.1, -0.3, c) == affine_split(0.2, 0.1, -0.3, c, 0.0, 0.0)
+    assert affine_split(0.2, 0.1, -0.3, c) != affine_split(0.2, 0.1, -0.3, c, 1.0, 1.0)
+    wrapped = []
+    float_step_rule(jit=lambda f: wrapped.append(f.__name__) or f)
+    assert sorted(wrapped) == ["_choose", "command", "judge", "outcome", "reward"]
+    bad = tmp_path / "checkpoint.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match=r"not a twsbr checkpoint \(checkpoint is not valid JSON"):
+        load_checkpoint(bad)
+    scenario = _episode("payload", 0.05, Payload(mass=1.0))
+    assert (scenario.name, scenario.initial_tilt, scenario.uncertainties) == ("payload", 0.05, (Payload(mass=1.0),))
+    assert scenario.reference == "step"
+
+
+def test_the_start_tilt_must_lie_within_the_bounds_normals_by_eight_standard_deviations():
+    from twsbr_gym.task import EnvConfig
+
+    for tilt in ({"normal": [0.0, 0.36]}, {"uniform": [-math.pi, math.pi]}, {"normal": [-2.8, 0.04]}):
+        EnvConfig.build(initial_tilt=tilt)  # 8 x 0.36 = 2.88 rad; the bounds themselves; -2.8 - 0.32 > -pi
+    for tilt in (
+        {"normal": [-3.0, 0.02]},
+        {"normal": [3.0, 0.02]},
+        {"normal": [0.0, 0.4]},
+        {"uniform": [-4.0, 0.0]},
+        {"uniform": [0.0, 3.2]},
+    ):
+        with pytest.raises(ValueError, match="initial_tilt must lie within the observation bounds"):
+            EnvConfig.build(initial_tilt=tilt)
+    assert EnvConfig.build(payload_position=-0.5).payload_position == -0.5  # below the axle is a position too

@@ -1,9 +1,11 @@
 """Pins the facts of docs/model.md."""
 
 import itertools
+import math
 
 import numpy as np
 import pytest
+from hand import hand_acceleration
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
@@ -229,3 +231,88 @@ def test_the_papers_gains_are_unstable_under_every_sign_pattern():
     for signs in itertools.product((1, -1), repeat=4):
         g = k * np.array(signs)
         assert np.max(np.linalg.eigvals(a + np.outer(b, g)).real) > 0
+
+
+# ----------------------------------------------------------------------------- checks written against planted bugs
+
+
+def test_the_linearisation_and_the_static_tilt_limit_take_the_payload_as_given():
+    """Mutants that survived a mutation run of dynamics.py: the payload height's default (1 m
+    above the axle's body frame, as everywhere) and the payload itself in the static tilt limit."""
+
+    from scipy.optimize import brentq
+
+    from twsbr_gym.dynamics import linearize, static_tilt_limit
+
+    p = PlantParams()
+    a1, b1 = linearize(p, 1.5)
+    a_given, b_given = linearize(p, 1.5, 1.0)
+    a_high, _ = linearize(p, 1.5, 2.0)
+    assert np.array_equal(a1, a_given) and np.array_equal(b1, b_given) and not np.array_equal(a1, a_high)
+
+    def hand(max_voltage, payload_mass=0.0, payload_position=1.0):  # the root of its documented equation
+        c = derive(p, payload_mass, payload_position)
+        return brentq(
+            lambda th: c.beta * c.mL * c.g * math.sin(th) - c.a * max_voltage * (c.beta + c.mL * math.cos(th) / c.r),
+            0.0,
+            math.pi / 2,
+        )
+
+    assert static_tilt_limit(24.0, p, 2.0) == pytest.approx(hand(24.0, 2.0), abs=1e-12)
+    assert static_tilt_limit(24.0, p, 2.0) != pytest.approx(static_tilt_limit(24.0, p), abs=1e-6)
+    assert static_tilt_limit(24.0, p, 2.0) == static_tilt_limit(24.0, p, 2.0, 1.0) != static_tilt_limit(24.0, p, 2.0, 2.0)
+    c = derive(p)  # a voltage whose limit lies between pi/3 and pi/2: the whole quarter turn is searched
+    v = c.beta * c.mL * c.g * math.sin(1.2) / (c.a * (c.beta + c.mL * math.cos(1.2) / c.r))
+    assert static_tilt_limit(v, p) == pytest.approx(1.2, abs=1e-9)
+
+
+def test_the_dynamics_built_now_are_the_equations_of_motion_and_rk4():
+    """``make_dynamics`` called at run time (not the module's import-time copies), checked against
+    the equations solved by hand and a textbook RK4 written here."""
+
+    from twsbr_gym.dynamics import make_dynamics
+
+    d = make_dynamics(math.sin, math.cos)
+    for params, payload in ((PlantParams(), 0.0), (PlantParams(wheel_radius=0.1, body_mass=9.0), 1.5)):
+        c = derive(params, payload, 1.2)
+        for state, v, f, m in (
+            ((0.3, 0.2, -0.5), 6.0, 2.0, 1.5),
+            ((-1.0, -0.4, 2.0), -20.0, -5.0, 0.0),
+            ((0.0, 0.0, 0.0), 1.0, 0.0, 0.0),
+        ):
+            got = d.accel(*state, v, f, m, c)
+            np.testing.assert_allclose(got, hand_acceleration(c, *state, v, f, m), rtol=1e-12, atol=1e-12)
+            fx, fth, bx, bth = d.affine_split(*state, f, m, c)
+            for volts in (-7.0, 3.0):
+                np.testing.assert_allclose(
+                    (fx + bx * volts, fth + bth * volts), d.accel(*state, volts, f, m, c), rtol=1e-12, atol=1e-12
+                )
+
+            def deriv(s, c=c, v=v, f=f, m=m):
+                xdd, thdd = hand_acceleration(c, s[1], s[2], s[3], v, f, m)
+                return np.array([s[1], xdd, s[3], thdd])
+
+            s0 = np.array([0.4, *state])
+            for dt in (0.01, 0.03):
+                k1 = deriv(s0)
+                k2 = deriv(s0 + dt / 2 * k1)
+                k3 = deriv(s0 + dt / 2 * k2)
+                k4 = deriv(s0 + dt * k3)
+                expected = s0 + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                np.testing.assert_allclose(d.rk4_step(*s0, v, f, m, c, dt), expected, rtol=1e-12, atol=1e-12)
+            three = tuple(s0)
+            for _ in range(3):
+                three = d.rk4_step(*three, v, f, m, c, 0.01 / 3)
+            np.testing.assert_allclose(d.advance(*s0, v, f, m, c, 0.01, 3), three, rtol=1e-13, atol=1e-13)
+            assert d.advance(*s0, v, f, m, c, 0.01, 1) == d.rk4_step(*s0, v, f, m, c, 0.01)
+
+
+def test_every_dynamics_function_goes_through_the_given_jit():
+    """The compiled paths get the formulas through ``jit`` (a mutant that skips it survived the
+    numpy-path mutation run)."""
+
+    from twsbr_gym.dynamics import make_dynamics
+
+    wrapped = []
+    make_dynamics(math.sin, math.cos, jit=lambda f: wrapped.append(f.__name__) or f)
+    assert wrapped == ["accel", "affine_split", "rk4_step", "advance"]

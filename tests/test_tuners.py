@@ -1,6 +1,7 @@
 """MPSO and MCS exactly as docs/tuners.md defines them, and the objective on the vector env."""
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -262,3 +263,230 @@ def test_a_resealed_cmaes_checkpoint_carrying_a_pickle_is_refused_and_runs_nothi
     save_checkpoint(tmp_path / "full" / "checkpoint.json", forged)
     assert main(["tune", "--resume", str(tmp_path / "full")]) == 2
     assert "generation 1 does not replay from seed 2" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- checks written against planted bugs
+
+
+def test_default_optimiser_constants_are_the_documented_ones():
+    from twsbr_gym.tuners.optimizers.mcs import MCS, mantegna_sigma
+    from twsbr_gym.tuners.optimizers.mpso import MPSO
+
+    mcs = MCS(np.zeros(2), np.ones(2))
+    assert (mcs.beta, mcs.pa, mcs.alpha0, mcs.inertia) == (1.5, 0.25, 0.01, "step")
+    assert mcs.sigma_u == pytest.approx(0.6965745, abs=1e-7) == mantegna_sigma(1.5)
+    assert (mcs.population, mcs.iterations) == (25, 20)
+    pso = MPSO(np.zeros(2), np.ones(2))
+    settings = pso.settings()
+    assert (settings["c1"], settings["c2"], settings["population"], settings["iterations"]) == (2.0, 2.0, 30, 20)
+
+
+def test_mpso_defaults_bounds_and_personal_bests():
+    from twsbr_gym.tuners.optimizers.mpso import MPSO
+
+    lower, upper = np.array([-1.0, 0.0]), np.array([1.0, 10.0])
+    default = MPSO(lower, upper)
+    assert (default.iterations, default.population, default.c1, default.c2) == (20, 30, 2.0, 2.0)
+    assert default.settings()["vmax_fraction"] == 0.2 and "x" not in default.state_dict().get("arrays", {})
+    first = default.ask()
+    np.testing.assert_array_equal(first, MPSO(lower, upper, seed=0).ask())  # the default seed is 0
+    np.testing.assert_allclose(default.vmax, [0.4, 2.0])
+    assert np.all(np.abs(default.v) <= default.vmax) and (default.v < 0).any() and (default.v > 0).any()
+    assert MPSO(lower, upper, iterations=5).iterations == 5
+
+    flat = MPSO(lower, upper, iterations=6, population=8, seed=2, vmax_fraction=3.0)  # big steps hit the walls
+    start = None
+    while not flat.done:
+        x = flat.ask()
+        start = x.copy() if start is None else start
+        assert np.all(x >= lower) and np.all(x <= upper) and np.all(np.abs(flat.v) <= flat.vmax)
+        flat.tell(x, np.ones(len(x)))  # no point is better: the personal bests stay the first positions
+    np.testing.assert_array_equal(flat.p, start)
+    assert (flat.x == lower).any() and (flat.x == upper).any()
+
+
+def test_mpso_on_the_sphere_follows_its_pinned_path():
+    """Five iterations of the seeded swarm on a shifted sphere: pinned, so that a changed random
+    draw (r1, r2 one per particle and dimension) or update shows."""
+    from twsbr_gym.tuners.optimizers.mpso import MPSO
+
+    opt = MPSO([-5.0] * 3, [5.0] * 3, iterations=5, population=10, seed=1)
+    result = opt.minimize(lambda x: np.sum((x - 0.3) ** 2, axis=1))
+    assert result.best_cost == pytest.approx(PINNED_MPSO_SPHERE, rel=1e-12)
+
+
+PINNED_MPSO_SPHERE = 0.0781087932992394  # this code, seed 1 (numpy 2 PCG64)
+
+
+@pytest.mark.parametrize(
+    ("inertia", "pinned"), [("step", 7.836379189581398), ("none", 7.476602938337722), ("position", 0.0698477437430922)]
+)
+def test_mcs_on_the_sphere_follows_its_pinned_path(inertia, pinned):
+    """Five iterations of the seeded nests on a shifted sphere, in each inertia mode (this code,
+    seed 1): a changed draw, step or discovery shows."""
+    from twsbr_gym.tuners.optimizers.mcs import MCS
+
+    opt = MCS([-5.0] * 3, [5.0] * 3, iterations=5, population=10, seed=1, inertia=inertia)
+    assert opt.minimize(lambda x: np.sum((x - 0.3) ** 2, axis=1)).best_cost == pytest.approx(pinned, rel=1e-12)
+    assert opt.evaluations == 10 * (1 + 2 * 5)
+
+
+def test_mcs_defaults_and_mantegnas_levy_step():
+    from twsbr_gym.tuners.optimizers.mcs import MCS
+
+    opt = MCS([0.0, -1.0], [1.0, 1.0])
+    assert (opt.iterations, opt.population, opt.alpha0, opt.beta, opt.pa, opt.inertia) == (20, 25, 0.01, 1.5, 0.25, "step")
+    assert {k: opt.settings()[k] for k in ("alpha0", "beta", "pa", "inertia")} == {
+        "alpha0": 0.01,
+        "beta": 1.5,
+        "pa": 0.25,
+        "inertia": "step",
+    }
+    np.testing.assert_array_equal(opt.ask(), MCS([0.0, -1.0], [1.0, 1.0], seed=0).ask())  # the default seed is 0
+    for beta in (1.5, 1.2):
+        opt = MCS([0.0], [1.0], beta=beta, seed=4)
+        rng = np.random.default_rng(4)
+        u = rng.normal(0.0, opt.sigma_u, size=(3, 2))  # Mantegna: u ~ N(0, sigma_u^2), v ~ N(0, 1)
+        v = rng.normal(0.0, 1.0, size=(3, 2))
+        np.testing.assert_array_equal(opt.levy(3, 2), u / np.abs(v) ** (1.0 / beta))
+
+
+def test_the_step_by_step_objective_gives_the_lqr_its_documented_costs():
+    """The objective's numpy path (the one without numba) on the LQR preset: ISE 1.0453 from
+    theta0 = 0.1 and 1.3427 from rest (docs/results), 1,000 upright steps each."""
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
+
+    obj = ControllerObjective("lqr", fused=False)
+    j, ise, fell = obj.episode_costs(obj.space.defaults)
+    np.testing.assert_allclose(ise, [[1.0453, 1.3427]], atol=1e-4)
+    assert np.array_equal(j, ise) and not fell.any() and (obj.env_steps, obj.episodes_run) == (2000, 2)
+    assert obj(obj.space.defaults) == pytest.approx(ise.sum(), rel=1e-12)
+    doc = obj.describe()
+    assert {k: doc[k] for k in ("controller", "objective", "max_voltage", "seed", "max_episode_steps")} == {
+        "controller": "lqr",
+        "objective": "benchmark",
+        "max_voltage": 24.0,
+        "seed": 0,
+        "max_episode_steps": 1000,
+    }
+    assert [(e["name"], e["initial_tilt"], e["reference"]) for e in doc["episodes"]] == [
+        ("theta0=0.1", 0.1, "step"),
+        ("rest", 0.0, "step"),
+    ]
+
+
+def test_the_monte_carlo_objective_describes_its_draws_and_seeds_each_episode():
+    from twsbr_gym.errors import InvalidArgument
+    from twsbr_gym.tuners.suite.seeds import noise_seeds, training_draw_seeds
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
+
+    obj = ControllerObjective("sfsmc", "monte-carlo", draws=3, seed=2)
+    doc = obj.describe()
+    assert (doc["draws"], doc["fall_weight"], doc["first_draw_seed"]) == (3, 10.0, training_draw_seeds(2, 1)[0])
+    assert "episodes" not in doc and obj.n_episodes == 5
+    one = [2, 3, *noise_seeds(training_draw_seeds(2, 3))]  # the nominal episodes at seed + j, then each draw's
+    assert obj._seeds(2) == one * 2 and ControllerObjective("lqr", seed=7)._seeds(3) == 7
+    for draws in (0, True, 2.0):
+        with pytest.raises(InvalidArgument) as info:
+            ControllerObjective("lqr", draws=draws)
+        assert str(info.value) == f"draws: must be an integer >= 1, got {draws!r}"
+    with pytest.raises(InvalidArgument) as info:
+        ControllerObjective("lqr", objective="hard")
+    assert str(info.value) == "unknown objective 'hard'; allowed: benchmark, robust, single, monte-carlo"
+
+
+def test_mcs_phases_ties_and_infinite_steps():
+    import copy
+
+    from twsbr_gym.tuners.optimizers.mcs import MCS
+
+    opt = MCS([-1.0, -1.0], [1.0, 1.0], iterations=3, population=6, seed=3, beta=0.5)  # beta in (0, 2]
+    x0 = opt.ask()
+    f0 = np.arange(6, 0, -1.0)
+    opt.tell(x0, f0)
+    assert opt.best_cost == 1.0 and np.array_equal(opt.best_x, x0[5]) and opt.phase == "iterate"
+    x1 = opt.ask()
+    opt.tell(x1, f0)  # every new nest is as good as its old one: not worse, so it is kept
+    np.testing.assert_array_equal(opt.x, x1)
+    assert opt.phase == "discover"
+    opt.check_progress()  # a checkpoint taken here describes one point of the run
+    resumed = MCS([-1.0, -1.0], [1.0, 1.0], iterations=3, population=6, seed=3, beta=0.5)
+    resumed.load_state_dict(copy.deepcopy(opt.state_dict()))
+    np.testing.assert_array_equal(resumed.ask(), opt.ask())
+    opt.tell(opt.ask(), f0)
+    assert opt.phase == "iterate" and opt.t == 1
+
+    inf = MCS([-1.0, -1.0], [1.0, 1.0], iterations=2, population=6, seed=4)
+    start = inf.ask()
+    inf.tell(start, np.arange(6.0))  # the best nest is nest 0
+    inf.levy = lambda n, d: np.full((n, d), np.inf)  # an infinite Levy step
+    e = copy.deepcopy(inf.rng).standard_normal((6, 2))
+    step = (inf.x - inf.x[0]) * e  # the sign of each infinite move; 0 x inf for the best nest itself
+    expected = np.where(step > 0, 1.0, np.where(step < 0, -1.0, 0.0))  # to the walls; the best nest's NaN -> 0
+    with np.errstate(invalid="ignore"):  # the best nest's 0 x inf
+        np.testing.assert_array_equal(inf.ask(), expected)
+
+
+def test_the_step_by_step_objective_counts_what_it_runs_and_builds_its_env_and_episodes():
+    from gymnasium.vector import AutoresetMode
+
+    from twsbr_gym import metrics
+    from twsbr_gym.controllers.spec import ControllerSpec
+    from twsbr_gym.rollout import make_rollout_env, rollout
+    from twsbr_gym.scenarios import resolve_scenario
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective, objective_episodes
+
+    obj = ControllerObjective("sfsmc", fused=False, max_voltage=12.0, max_episode_steps=300)
+    weak = np.array(obj.space.bounds[0])  # the weakest gains: 0 V; falls from theta0 = 0.1, stays at rest from 0
+    j, ise, fell = obj.episode_costs(weak)
+    tr = rollout(
+        ControllerSpec("sfsmc").build(weak, max_voltage=12.0),
+        make_rollout_env(1, initial_tilt=0.1, max_voltage=12.0, max_episode_steps=300),
+        seed=0,
+    )
+    assert fell.tolist() == [[True, False]] and tr.fell[0]
+    assert ise[0, 0] == pytest.approx(metrics.ise(tr)[0], rel=1e-12)  # nothing added after the fall
+    assert ise[0, 1] == pytest.approx(2.0, rel=1e-12)  # at rest at 0 m: a 1 m error from 1 s to 3 s
+    assert obj.env_steps == tr.steps[0] + 300
+    obj.episode_costs(weak)
+    assert obj.episodes_run == 4 and obj.env_steps == 2 * (tr.steps[0] + 300)
+    env = obj.env(3)
+    assert (env.num_envs, env.max_voltage, env.max_episode_steps, env.common_random_numbers, env.autoreset_mode) == (
+        6,
+        12.0,
+        300,
+        2,
+        AutoresetMode.DISABLED,
+    )  # 3 candidates x 2 episodes
+    outside = np.array(obj.space.bounds[1]) * 2  # beyond the box: built anyway (the tuners clip, not the policy)
+    assert obj.make_policy(outside[None, :]).max_voltage == 12.0
+
+    assert objective_episodes(scenarios=["nominal"]) == (resolve_scenario("nominal"),)
+    mc = objective_episodes("monte-carlo", draws=2)
+    assert mc == objective_episodes("monte-carlo", draws=2, seed=0) != objective_episodes("monte-carlo", draws=2, seed=1)
+    assert ControllerObjective("lqr", "monte-carlo", draws=1).n_episodes == 3
+
+
+def test_the_objective_warns_only_for_the_single_episode_and_takes_custom_scenarios():
+    import warnings
+
+    from twsbr_gym.scenarios import resolve_scenario
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective, GameableObjectiveWarning, objective_episodes
+
+    with pytest.warns(GameableObjectiveWarning) as caught:
+        ControllerObjective("lqr", "single")
+    assert str(caught[0].message) == (
+        "the 'single' objective (theta0 = 0.1 only) is gameable: tuners find "
+        "controllers with no position loop that let the initial lean carry the robot ~1 m"
+    )
+    if not os.environ.get("TWSBR_MUTATION"):  # mutmut's trampolines add frames between the caller and the warning
+        assert caught[0].filename == __file__  # reported where the objective was made
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ControllerObjective("lqr")
+        custom = ControllerObjective("smc:aggregated", "single", scenarios=["nominal"])
+    assert custom.episodes == (resolve_scenario("nominal"),) and custom.describe()["objective"] is None
+    assert {k: custom.describe()[k] for k in ("variant", "switching")} == {"variant": "aggregated", "switching": True}
+    assert objective_episodes() == objective_episodes("benchmark") != objective_episodes("robust")
+    mc = ControllerObjective("lqr", "monte-carlo", draws=2, seed=5)
+    assert mc.episodes == objective_episodes("monte-carlo", draws=2, seed=5)

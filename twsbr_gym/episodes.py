@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium.utils import seeding
 
+from twsbr_gym.errors import is_integer
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.step import Amplifier, Task
 from twsbr_gym.task import EnvConfig, episode_payload, episode_plant
@@ -149,7 +150,7 @@ def parse_seeds(seed: Any, n: int, group: int | None) -> list[Any]:
     common random numbers) or a list of ``n`` seeds."""
     if seed is None:
         return [None] * n
-    if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+    if is_integer(seed):
         return [int(seed) + (i % group if group else i) for i in range(n)]
     try:
         seeds = list(seed)
@@ -157,7 +158,7 @@ def parse_seeds(seed: Any, n: int, group: int | None) -> list[Any]:
         raise ValueError(f"seed must be None, an int or a list of {n} seeds, got {seed!r}") from None
     if len(seeds) != n:
         raise ValueError(f"seed must be None, an int or a list of {n} seeds, got a list of {len(seeds)}")
-    bad = [s for s in seeds if s is not None and (isinstance(s, bool) or not isinstance(s, int | np.integer) or s < 0)]
+    bad = [s for s in seeds if s is not None and (not is_integer(s) or s < 0)]
     if bad:
         raise ValueError(f"seeds must be None or integers >= 0, got {bad[:3]!r}")
     return seeds

@@ -8,10 +8,10 @@ in one place.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from numbers import Integral
+from numbers import Integral, Real
 from typing import Any
 
-__all__ = ["InvalidArgument", "shown", "is_integer", "require_integer"]
+__all__ = ["InvalidArgument", "shown", "is_integer", "is_number", "require_integer"]
 
 SHOWN_CHARACTERS = 60
 """How much of a value a message repeats (a 300-character name is cut, with its length)."""
@@ -51,6 +51,11 @@ def is_integer(value: Any) -> bool:
     """A whole number as given: a Python or numpy integer, never a bool (``True`` is not 1) nor a
     float that happens to be whole (``3.0`` is not 3)."""
     return isinstance(value, Integral) and not isinstance(value, bool)
+
+
+def is_number(value: Any) -> bool:
+    """A real number as given (int, float or their numpy kinds), never a bool: ``True`` is not 1 V."""
+    return isinstance(value, Real) and not isinstance(value, bool)
 
 
 def require_integer(argument: str, value: Any, low: int | None = None, high: int | None = None, span: str | None = None) -> int:

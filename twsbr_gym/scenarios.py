@@ -13,21 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument, shown
+from twsbr_gym.distributions import as_distribution
+from twsbr_gym.errors import InvalidArgument, is_integer, shown
 from twsbr_gym.inputs import read_document
 from twsbr_gym.params import PlantParams
 from twsbr_gym.references import make_reference
-from twsbr_gym.uncertainty import (
-    Actuator,
-    Force,
-    Model,
-    ParameterMismatch,
-    Payload,
-    SensorNoise,
-    UncertaintySet,
-    as_distribution,
-    register_model,
-)
+from twsbr_gym.uncertainty import Actuator, Force, Model, ParameterMismatch, Payload, SensorNoise, UncertaintySet, register_model
 
 __all__ = [
     "Scenario",
@@ -268,7 +259,7 @@ def monte_carlo(n: int, seed: Any, **ranges: Any) -> list[Scenario]:
 
     Every value is drawn here and stored as a fixed number, so the set serialises and replays
     exactly (the mismatch factors included). ``ranges`` override `monte_carlo_values`'s."""
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+    if not is_integer(n) or n < 1:
         raise ValueError(f"monte_carlo needs n >= 1, got {n!r}")
     rng = np.random.default_rng(seed)
     return [

@@ -14,12 +14,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from twsbr_gym.distributions import Distribution, Normal, as_distribution
 from twsbr_gym.errors import is_integer
 from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.params import PlantConstants, PlantParams, derive
 from twsbr_gym.references import Reference, make_reference
 from twsbr_gym.scenarios import merge_scenario
-from twsbr_gym.uncertainty import Distribution, Model, Normal, UncertaintySet, as_distribution
+from twsbr_gym.uncertainty import Model, UncertaintySet
 
 __all__ = [
     "slot_configs",
@@ -412,7 +413,7 @@ def check_options(options: dict | None, allowed: tuple[str, ...]) -> dict:
 
 def positive_int(name: str, value: Any) -> int:
     """``value`` as an int >= 1 (a bool is not a number), else ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+    if not is_integer(value) or value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
 
@@ -441,7 +442,7 @@ def vector_arguments(
         if np.ndim(value) not in (0,) and np.shape(value) != (n,):
             raise ValueError(f"{name} must be a number or an array of shape ({n},), got shape {np.shape(value)}")
     crn = common_random_numbers
-    if crn is not None and (isinstance(crn, bool) or int(crn) < 1):
+    if crn is not None and (not is_integer(crn) or crn < 1):
         raise ValueError(f"common_random_numbers must be None or an integer >= 1, got {common_random_numbers!r}")
     return n, steps, mode, None if crn is None else int(crn)
 

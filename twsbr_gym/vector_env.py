@@ -12,6 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 from twsbr_gym import kernels, task
 from twsbr_gym.episodes import EpisodeBatch, Episodes, EpisodeSource, parse_seeds, tabulate
+from twsbr_gym.errors import is_integer
 from twsbr_gym.references import ReferenceTable, make_reference
 from twsbr_gym.step import task_of
 from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, check_options, parse_state, read_only, with_masks
@@ -106,7 +107,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         seeds = parse_seeds(seed, n, self.common_random_numbers)  # every argument is checked before anything changes
         ref = make_reference(options["reference"]) if "reference" in options else None
         states = np.broadcast_to(parse_state(options["state"], n), (n, 4)) if "state" in options else None
-        if isinstance(seed, int | np.integer) and not isinstance(seed, bool) and mask.all():
+        if is_integer(seed) and mask.all():
             super().reset(seed=int(seed))
         if ref is not None:
             for c in self.configs:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.errors import is_integer
 from twsbr_gym.inputs import read_document
 from twsbr_gym.limits import require_memory
 from twsbr_gym.tuners.optimizers import OPTIMIZERS, lockstep_minimize, make_optimizer
@@ -63,11 +64,11 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     if not isinstance(spec["lockstep"], bool):
         raise ValueError(f"{path}: key 'lockstep': true or false, got {spec['lockstep']!r}")
     seeds = spec["seeds"]
-    if _is_int(seeds):
+    if is_integer(seeds):
         if not 1 <= seeds <= MAX_SWEEP_SEEDS:
             raise ValueError(f"{path}: key 'seeds': a count in [1, {MAX_SWEEP_SEEDS:,}], got {seeds!r}")
         seeds = list(range(seeds))
-    if not isinstance(seeds, list) or not seeds or not all(_is_int(v) and 0 <= v < 2**63 for v in seeds):
+    if not isinstance(seeds, list) or not seeds or not all(is_integer(v) and 0 <= v < 2**63 for v in seeds):
         raise ValueError(f"{path}: key 'seeds': a count or a list of integers in [0, 2**63), got {spec['seeds']!r}")
     if len(seeds) > MAX_SWEEP_SEEDS or len(set(seeds)) != len(seeds):
         raise ValueError(
@@ -75,10 +76,10 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
             f"got {len(seeds):,} with {len(seeds) - len(set(seeds))} repeated"
         )
     spec["seeds"] = seeds
-    if not _is_int(spec["iterations"]) or not 1 <= spec["iterations"] <= MAX_ITERATIONS:
+    if not is_integer(spec["iterations"]) or not 1 <= spec["iterations"] <= MAX_ITERATIONS:
         raise ValueError(f"{path}: key 'iterations': an integer in [1, {MAX_ITERATIONS:,}], got {spec['iterations']!r}")
     population = spec["population"]
-    if population is not None and (not _is_int(population) or population < 2):
+    if population is not None and (not is_integer(population) or population < 2):
         raise ValueError(f"{path}: key 'population': null (each algorithm's default) or an integer >= 2, got {population!r}")
     largest = population or 30
     episodes = max(len(OBJECTIVES[o]) + (DEFAULT_DRAWS if o == "monte-carlo" else 0) for o in spec["objectives"])
@@ -92,10 +93,6 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
 
 MAX_SWEEP_SEEDS = 10_000
 """Seeds of one sweep (each seed is a task per algorithm, controller and objective)."""
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def sweep_tasks(spec: dict[str, Any]) -> list[dict[str, Any]]:

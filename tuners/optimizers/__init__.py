@@ -19,6 +19,7 @@ import inspect
 import math
 from typing import Any
 
+from twsbr_gym.errors import is_number
 from twsbr_gym.tuners.optimizers.base import Optimizer, Result, inertia_schedule, lockstep_minimize, sanitize_costs
 from twsbr_gym.tuners.optimizers.cmaes import CMAES
 from twsbr_gym.tuners.optimizers.mcs import MCS, mantegna_sigma
@@ -95,7 +96,7 @@ def _check_option(cls: type, algo: str, name: str, value: Any) -> None:
     if isinstance(default, bool):
         ok, kind = isinstance(value, bool), "true or false"
     elif isinstance(default, int | float):
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        ok = is_number(value) and math.isfinite(value)
         kind = "a finite number"
     else:
         ok, kind = isinstance(value, type(default)), "a string" if isinstance(default, str) else type(default).__name__

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym.errors import is_integer
+
 __all__ = ["Optimizer", "Result", "inertia_schedule", "sanitize_costs", "CHECKPOINT_VERSION", "lockstep_minimize"]
 
 CHECKPOINT_VERSION = 1
@@ -60,7 +62,7 @@ class Result:
 
 
 def _check_int(name: str, value: Any, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+    if not is_integer(value) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     return int(value)
 

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, is_integer, is_number
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.tuners.rl.algorithms import ALGORITHMS, DEFAULT_ENVS, OFF_POLICY
@@ -122,7 +122,7 @@ class TrainingSettings:
         if self.hyperparams is not None:  # an rl-zoo3 entry (twsbr_gym.tuners.rl.zoo): checked before it sets anything
             check_entry(self.hyperparams, self.algo)
             n_steps = self.hyperparams.get("n_steps", ROLLOUT_STEPS)
-            if isinstance(n_steps, bool) or not isinstance(n_steps, int) or n_steps < 2:
+            if not is_integer(n_steps) or n_steps < 2:
                 raise InvalidArgument("hyperparams", f"n_steps: must be an integer >= 2, got {n_steps!r}")
             if self.n_envs is None and "n_envs" in self.hyperparams:
                 self.n_envs = int(self.hyperparams["n_envs"])
@@ -143,13 +143,13 @@ class TrainingSettings:
         for name in ("timesteps", "n_envs", "eval_every", "eval_episodes"):
             v = getattr(self, name)
             least = 0 if name == "timesteps" and self.init_model is not None else 1  # 0: evaluate (or convert) only
-            if isinstance(v, bool) or not isinstance(v, int) or v < least:
+            if not is_integer(v) or v < least:
                 raise InvalidArgument(
                     name,
                     f"must be an integer >= {least}, got {v!r}"
                     + (" (0 is allowed with init_model)" if name == "timesteps" else ""),
                 )
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+        if not is_integer(self.seed) or not 0 <= self.seed < 2**32:
             raise InvalidArgument("seed", f"must be an integer in [0, 2**32), got {self.seed!r}")
         if not isinstance(self.mirror, bool):
             raise InvalidArgument("mirror", f"must be true or false, got {self.mirror!r}")
@@ -200,15 +200,11 @@ class TrainingSettings:
                 f"PPO checkpoints after every rollout; the option is SAC's and TD3's (got {self.checkpoint_every!r})",
             )
         c = self.checkpoint_every
-        if self.off_policy and (isinstance(c, bool) or not isinstance(c, int) or c < 1 or c % self.n_envs):
+        if self.off_policy and (not is_integer(c) or c < 1 or c % self.n_envs):
             raise InvalidArgument("checkpoint_every", f"must be a positive multiple of n_envs ({self.n_envs}), got {c!r}")
         if self.voltage_limit is not None:
             limits = list(self.voltage_limit)
-            if (
-                len(limits) != 2
-                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in limits)
-                or not 0 < limits[0] <= limits[1] < float("inf")
-            ):
+            if len(limits) != 2 or not all(is_number(v) for v in limits) or not 0 < limits[0] <= limits[1] < float("inf"):
                 raise InvalidArgument("voltage_limit", f"must be LOW,HIGH with 0 < LOW <= HIGH [V], got {self.voltage_limit!r}")
             self.voltage_limit = [float(v) for v in limits]
 
@@ -222,7 +218,7 @@ class TrainingSettings:
         if self.buffer_size is None:
             self.buffer_size = min(DEFAULT_BUFFER, max(self.steps, self.n_envs))
         v = self.buffer_size
-        if isinstance(v, bool) or not isinstance(v, int) or not self.n_envs <= v <= MAX_BUFFER:
+        if not is_integer(v) or not self.n_envs <= v <= MAX_BUFFER:
             raise InvalidArgument("buffer_size", f"must be an integer in [n_envs ({self.n_envs}), {MAX_BUFFER:,}], got {v!r}")
         from twsbr_gym.limits import require_memory
 

@@ -36,7 +36,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, is_number
 from twsbr_gym.tuners.rl.algorithms import ALGORITHMS
 
 __all__ = ["ENV_ID", "hyperparams_file", "read_hyperparams", "check_entry", "algorithm_kwargs"]
@@ -127,9 +127,7 @@ def check_entry(entry: Any, algo: str, where: str = "") -> None:
             )
         if key in SCHEDULED and isinstance(value, str):
             raise InvalidArgument("hyperparams", f"{where}{key}: {value!r} is an rl-zoo3 schedule; twsbr train-rl takes a number")
-        if key in ("n_timesteps", "n_envs") and (
-            isinstance(value, bool) or not isinstance(value, int | float) or value != int(value) or value < 1
-        ):
+        if key in ("n_timesteps", "n_envs") and (not is_number(value) or value != int(value) or value < 1):
             raise InvalidArgument("hyperparams", f"{where}{key}: must be a positive whole number, got {value!r}")
     if entry.get("policy", "MlpPolicy") != "MlpPolicy":
         raise InvalidArgument(
@@ -157,7 +155,7 @@ def check_entry(entry: Any, algo: str, where: str = "") -> None:
     if "noise_type" in entry and algo == "ppo":
         raise InvalidArgument("hyperparams", f"{where}noise_type: action noise is SAC's and TD3's, not PPO's")
     std = entry.get("noise_std", 0.1)
-    if isinstance(std, bool) or not isinstance(std, int | float) or not 0 <= std < float("inf"):
+    if not is_number(std) or not 0 <= std < float("inf"):
         raise InvalidArgument("hyperparams", f"{where}noise_std: must be a number >= 0, got {std!r}")
     if "policy_kwargs" in entry:
         policy_kwargs(entry["policy_kwargs"], where)

@@ -14,6 +14,8 @@ import os
 import signal
 import sys
 
+from twsbr_gym.streams import silence
+
 __all__ = ["end_with_parent", "release_streams", "silence", "pool_worker"]
 
 _PR_SET_PDEATHSIG = 1
@@ -31,16 +33,6 @@ def end_with_parent(parent: int) -> None:
             pass
     if os.getppid() != parent:
         os.kill(os.getpid(), signal.SIGKILL)
-
-
-def silence(fd: int) -> None:
-    """Point descriptor ``fd`` at ``/dev/null`` (nothing written there reaches anyone, nothing fails)."""
-    try:
-        devnull = os.open(os.devnull, os.O_RDWR)
-        os.dup2(devnull, fd)
-        os.close(devnull)
-    except OSError:
-        pass
 
 
 def release_streams() -> None:

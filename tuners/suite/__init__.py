@@ -32,6 +32,7 @@ from twsbr_gym.errors import require_integer
 from twsbr_gym.tuners.suite.chunks import run_mc_chunk
 from twsbr_gym.tuners.suite.nominal import NOMINAL, nominal_episodes, split_nominal
 from twsbr_gym.tuners.suite.policies import as_policy
+from twsbr_gym.tuners.suite.seeds import check_draws
 from twsbr_gym.tuners.suite.verdict import PolicyResult, SuiteResult, policy_rows, summarize_mc, with_nominal
 
 __all__ = ["evaluate", "SuiteResult", "PolicyResult", "as_policy", "NOMINAL"]
@@ -43,6 +44,7 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
     named = dict(policies) if isinstance(policies, Mapping) else {_label(p, i): p for i, p in enumerate(policies)}
     for name, value in (("draws", draws), ("chunk", chunk)):
         require_integer(name, value, low=1)
+    check_draws(seed, 0, draws)
     built = {label: as_policy(p, label) for label, p in named.items()}
     nominal = {label: split_nominal(nominal_episodes(p, label)) for label, p in built.items()}  # first: a policy
     # that cannot act is refused before any draw

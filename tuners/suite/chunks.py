@@ -15,7 +15,7 @@ from twsbr_gym.scenarios import monte_carlo_scenario
 from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.suite.floors import draw_floor, recoverable_at_onset
 from twsbr_gym.tuners.suite.policies import PolicyRef
-from twsbr_gym.tuners.suite.seeds import draw_values, evaluation_draw_seeds, noise_seeds
+from twsbr_gym.tuners.suite.seeds import check_draws, draw_integers, draw_values, noise_seeds
 
 __all__ = ["monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "strip_timings", "draw_rows"]
 
@@ -23,7 +23,7 @@ __all__ = ["monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "strip_timings", 
 def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) -> list[dict[str, Any]]:
     """``n`` evaluation draws of ``seed`` in chunks of ``chunk``, every policy on every draw; each
     task a JSON-able dict whose id is its identity."""
-    evaluation_draw_seeds(seed, n)  # refuses a seed or a count out of range
+    check_draws(seed, 0, n)  # the one check of the seed and the count
     return [
         {
             "id": f"mc-{seed}-{start:07d}",
@@ -51,7 +51,7 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     ([`twsbr_gym.controllers.user.CheckedPolicy`][twsbr_gym.controllers.user.CheckedPolicy]). Returns the
     draws' rows (values, floor), per policy the episodes' ``fell``, ``fall_time``, ``ise`` and
     ``final_error``, and ``timing``: per policy its own seconds and env-steps."""
-    seeds = evaluation_draw_seeds(seed, count, start)
+    seeds = draw_integers(seed, count, start)  # checked where the tasks were made
     values = [draw_values(d) for d in seeds]
     chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
     checked = [CheckedPolicy(label, action_function(p, label), list(range(start, start + count))) for label, p in policies]

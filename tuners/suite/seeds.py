@@ -23,6 +23,8 @@ __all__ = [
     "PPO_ENV_SEED",
     "HELD_OUT_SEED",
     "noise_seeds",
+    "check_draws",
+    "draw_integers",
     "evaluation_draw_seeds",
     "training_draw_seeds",
     "draw_values",
@@ -65,21 +67,29 @@ def noise_seeds(draw_seeds: list[int]) -> list[int]:
     return [NOISE_OFFSET + int(d) for d in draw_seeds]
 
 
-def _check_draws(seed: int, start: int, count: int) -> None:
+def check_draws(seed: int, start: int, count: int) -> None:
+    """Refuse an evaluation seed outside ``[0, 2**40)`` or draws past `MAX_DRAWS` (one line naming
+    ``seed`` or ``draws``): the one check, where a run's draws are first made."""
     require_integer("seed", seed, 0, MAX_DRAW_SEED - 1, span="in [0, 2**40)")
     if not (0 <= start and 0 <= count and start + count <= MAX_DRAWS):
         raise InvalidArgument("draws", f"at most {MAX_DRAWS:,} draws per seed, got {start + count:,}")
 
 
-def evaluation_draw_seeds(seed: int, count: int, start: int = 0) -> list[int]:
-    """The integers of evaluation draws ``start .. start + count - 1`` of ``seed``."""
-    _check_draws(seed, start, count)
+def draw_integers(seed: int, count: int, start: int = 0) -> list[int]:
+    """The integers of evaluation draws ``start .. start + count - 1`` of a seed `check_draws`
+    has passed (a chunk of tasks made by ``monte_carlo_tasks``)."""
     return [int(seed) * DRAW_STRIDE + start + k for k in range(count)]
+
+
+def evaluation_draw_seeds(seed: int, count: int, start: int = 0) -> list[int]:
+    """The integers of evaluation draws ``start .. start + count - 1`` of ``seed``, checked."""
+    check_draws(seed, start, count)
+    return draw_integers(seed, count, start)
 
 
 def training_draw_seeds(seed: int, count: int) -> list[int]:
     """The integers of the training draws ``0 .. count - 1`` of tuning seed ``seed``."""
-    _check_draws(seed, 0, count)
+    check_draws(seed, 0, count)
     return [TRAINING_OFFSET + int(seed) * DRAW_STRIDE + k for k in range(count)]
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 import twsbr_gym
 from twsbr_gym.controllers.spec import ControllerSpec
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, is_integer
 from twsbr_gym.limits import require_memory
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
@@ -63,9 +63,9 @@ class TuneSettings:
             self.iterations = OPTIMIZERS[self.algo].default_iterations
         for name, low in (("iterations", 1), ("population", 2)):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            if not is_integer(v) or v < low:
                 raise InvalidArgument(name, f"must be an integer >= {low}, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**63:
+        if not is_integer(self.seed) or not 0 <= self.seed < 2**63:
             raise InvalidArgument("seed", f"must be an integer in [0, 2**63), got {self.seed!r}")
         if self.objective not in OBJECTIVES:
             raise InvalidArgument.unknown("objective", self.objective, OBJECTIVES)
@@ -77,7 +77,7 @@ class TuneSettings:
             raise InvalidArgument(
                 "scenario", f"custom episodes replace the objective; pass --scenario or --objective {self.objective}, not both"
             )
-        if isinstance(self.draws, bool) or not isinstance(self.draws, int) or not 1 <= self.draws <= MAX_OBJECTIVE_DRAWS:
+        if not is_integer(self.draws) or not 1 <= self.draws <= MAX_OBJECTIVE_DRAWS:
             raise InvalidArgument("draws", f"must be an integer in [1, {MAX_OBJECTIVE_DRAWS}], got {self.draws!r}")
         if self.draws != DEFAULT_DRAWS and self.objective != "monte-carlo":
             raise InvalidArgument("draws", "only for --objective monte-carlo")
@@ -149,7 +149,7 @@ class TuningRun:
                     )
             self.optimizer.load_state_dict(data["optimizer"])
             steps = data.get("env_steps")
-            if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+            if not is_integer(steps) or steps < 0:
                 raise ValueError(f"{self.folder / CHECKPOINT}: env_steps must be an integer >= 0, got {steps!r}")
             self.objective.env_steps = steps
             self.resumed_from = self.optimizer.t
