@@ -21,7 +21,7 @@ from twsbr_gym.cli.common import (
 from twsbr_gym.cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from twsbr_gym.cli.resuming import resumed
 from twsbr_gym.controllers.registry import FAMILIES
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.runs import PLAN, plan_evaluation, plan_tasks, read_plan, run_evaluation

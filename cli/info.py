@@ -8,8 +8,7 @@ from rich.table import Table
 
 from twsbr_gym.cli.common import console, emit, fail, fmt
 from twsbr_gym.dynamics import linearize, static_tilt_limit
-from twsbr_gym.params import PARAMETER_UNITS, PlantParams, derive, payload_geometry
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE, PARAMETER_UNITS, PlantParams, derive, payload_geometry
 
 
 def info(

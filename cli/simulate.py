@@ -18,10 +18,10 @@ from twsbr_gym.controllers.presets import preset_names
 from twsbr_gym.controllers.spec import CONTROLLERS
 from twsbr_gym.controllers.user import CheckedPolicy, action_function
 from twsbr_gym.errors import shown
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.references import REFERENCE_NAMES
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario, scenario_names
-from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.plots import response_figure
 from twsbr_gym.tuners.runtime.files import atomic_write
 from twsbr_gym.uncertainty import force_terms

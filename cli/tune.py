@@ -24,7 +24,7 @@ from twsbr_gym.cli.common import (
 )
 from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
 from twsbr_gym.cli.resuming import resumed
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, FALL_WEIGHT, GameableObjectiveWarning

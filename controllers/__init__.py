@@ -16,7 +16,7 @@ from twsbr_gym.controllers.registry import FAMILIES, Family, register_family
 from twsbr_gym.controllers.sfsmc import SFSMC
 from twsbr_gym.controllers.smc import SMC, VARIANTS
 from twsbr_gym.controllers.spec import CONTROLLERS, ControllerSpec
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = [
     "Policy",

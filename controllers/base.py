@@ -18,9 +18,8 @@ import numpy as np
 from twsbr_gym.controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
 from twsbr_gym.errors import is_number
 from twsbr_gym.kernels import use_numba
-from twsbr_gym.params import PlantConstants, PlantParams, derive
+from twsbr_gym.params import MAX_VOLTAGE, PlantConstants, PlantParams, derive
 from twsbr_gym.rollout import RolloutPolicy
-from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["ParameterSpace", "Policy", "errors", "nominal_plant"]
 

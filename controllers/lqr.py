@@ -11,8 +11,7 @@ from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.presets import preset_params
 from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
-from twsbr_gym.params import PlantParams
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE, PlantParams
 
 __all__ = ["LQR", "lqr_gain"]
 

@@ -38,8 +38,8 @@ from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.floor import mode_vector
+from twsbr_gym.params import DEFAULT_DT, MAX_VOLTAGE
 from twsbr_gym.streams import silenced
-from twsbr_gym.task import DEFAULT_DT, MAX_VOLTAGE
 
 __all__ = ["MPC", "MPCProblem", "OSQPSolver", "osqp_solution", "SOLVERS", "OSQP_EPS", "MODE_PENALTY", "MPC_EXTRA_HINT"]
 

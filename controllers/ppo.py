@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import RolloutPolicy
-from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = ["PPOPolicy", "SB3Policy", "load_ppo_policy", "load_sb3_policy", "sb3_algorithm", "SB3_ALGORITHMS", "RL_EXTRA_HINT"]
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.presets import PRESETS
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["Family", "FAMILIES", "register_family", "controller_kinds", "members", "family_named"]
 

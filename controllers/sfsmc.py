@@ -15,7 +15,7 @@ from twsbr_gym.controllers.base import ParameterSpace, Policy, errors
 from twsbr_gym.controllers.presets import preset_params
 from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["SFSMC", "SFSMC_SPACE", "STATE_FEEDBACK_SPACE", "linear_stability_gap"]
 

@@ -27,8 +27,7 @@ from twsbr_gym.controllers.base import ParameterSpace, Policy, errors, nominal_p
 from twsbr_gym.controllers.presets import preset_params
 from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import affine_split, linearize
-from twsbr_gym.params import PlantParams
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE, PlantParams
 
 __all__ = ["SMC", "SMC_SPACES", "VARIANTS", "aggregated_alpha_limit", "aggregated_sliding_poles"]
 

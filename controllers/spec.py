@@ -28,7 +28,7 @@ from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.registry import FAMILIES, Family, controller_kinds, members
 from twsbr_gym.controllers.user import is_reference, register_law
 from twsbr_gym.errors import InvalidArgument, is_number
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 

@@ -1,10 +1,13 @@
-"""The CLI as a separate process, for the tests that need one: running `twsbr`, signalling it, SIGKILL at
-several points of a run and resuming it (the helpers the kill-and-resume and signal tests share).
+"""The CLI for the tests: what one in-process command printed (`Ran`, made by the ``twsbr``
+fixture of conftest.py), and the CLI as a separate process for the tests that need one: running
+`twsbr`, signalling it, SIGKILL at several points of a run and resuming it (the helpers the
+kill-and-resume and signal tests share).
 
 Also the checkout's `ROOT`, one home for every test."""
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -12,6 +15,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,3 +198,23 @@ def signal_and_resume(
             }
         )
     return outcomes
+
+
+@dataclass
+class Ran:
+    """One in-process ``twsbr`` command: its exit code and what it printed."""
+
+    code: int
+    out: str
+    err: str
+
+    def one_error(self) -> str:
+        """The one line of a refusal (exit 2, nothing else on stderr)."""
+        lines = self.err.strip().splitlines()
+        assert self.code == 2 and len(lines) == 1 and lines[0].startswith("twsbr: error:"), (self.code, lines)
+        return lines[0]
+
+    def document(self) -> dict:
+        """The one JSON document of ``--json``."""
+        assert self.code == 0, self.err
+        return json.loads(self.out)

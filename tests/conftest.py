@@ -30,3 +30,42 @@ def pytest_collection_modifyitems(config, items):
         source = inspect.getsource(getattr(item, "function", lambda: None))
         if "subprocess" in source or "cli(" in source or "interrupt(" in source:
             item.add_marker(pytest.mark.skip(reason="starts the command line in a subprocess"))
+
+
+# ----------------------------------------------------------------------------- shared setup
+import pytest  # noqa: E402
+from cli_process import Ran  # noqa: E402
+
+
+@pytest.fixture
+def twsbr(capsys):
+    """``twsbr(*argv)``: the command run in this process (``twsbr_gym.cli.main.main``)."""
+    from twsbr_gym.cli.main import main
+
+    def run(*argv: str) -> Ran:
+        capsys.readouterr()
+        code = main([str(a) for a in argv])
+        captured = capsys.readouterr()
+        return Ran(code, captured.out, captured.err)
+
+    return run
+
+
+TINY_TUNE = ("tune", "--algo", "mcs", "--controller", "lqr", "--iterations", "1", "--population", "4")
+"""The smallest tune run with every file of a real one (a few tenths of a second)."""
+TINY_EVALUATE = ("evaluate", "--controller", "lqr", "--monte-carlo", "4", "--chunk", "2")
+"""The smallest evaluation: two chunks of two draws."""
+
+
+@pytest.fixture
+def tuned(tmp_path, twsbr):
+    """A finished tiny tune run: ``(folder, its --json document)``."""
+    folder = tmp_path / "tuned"
+    return folder, twsbr(*TINY_TUNE, "--out", folder, "--json").document()
+
+
+@pytest.fixture
+def evaluated(tmp_path, twsbr):
+    """A finished tiny evaluation: ``(folder, its --json document)``."""
+    folder = tmp_path / "evaluated"
+    return folder, twsbr(*TINY_EVALUATE, "--out", folder, "--json").document()

@@ -275,7 +275,7 @@ def test_the_own_lines_count_the_body_not_the_signature():
 
 # ----------------------------------------------------------------------------- one home per constant
 def test_the_voltage_limit_has_one_home():
-    """The 24 V limit is written as a number in one module (``twsbr_gym.task.MAX_VOLTAGE``);
+    """The 24 V limit is written as a number in one module (``twsbr_gym.params.MAX_VOLTAGE``);
     every default and the suite's judgement read it."""
     homes = set()
     for package in LAYERS:
@@ -283,4 +283,4 @@ def test_the_voltage_limit_has_one_home():
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.Constant) and type(node.value) in (int, float) and node.value == 24:
                     homes.add(str(path.relative_to(ROOT)))
-    assert homes - {"twsbr_gym/limits.py"} == {"twsbr_gym/task.py"}  # limits.py: 24 bytes per reference row
+    assert homes - {"twsbr_gym/limits.py"} == {"twsbr_gym/params.py"}  # limits.py: 24 bytes per reference row

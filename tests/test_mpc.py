@@ -58,7 +58,7 @@ def test_without_saturation_or_bound_the_mpc_is_the_discrete_lqr_of_its_weights(
     e0 = np.array([[0.01, 0.0, 0.002, -0.01]])
     a, b = linearize()
     from twsbr_gym.controllers.mpc import _discretize
-    from twsbr_gym.task import DEFAULT_DT as DT
+    from twsbr_gym.params import DEFAULT_DT as DT
 
     ad, bd = _discretize(a, b * 24.0, DT)
     q, r = np.diag([300.0, 0.0, 10.0, 0.0]) * DT, np.array([[576.0 * DT]])

@@ -15,7 +15,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from cli_process import ENV, ROOT, TWSBR, default_sigint
+from cli_process import ENV, ROOT, TWSBR, Ran, default_sigint
 
 import twsbr_gym
 from twsbr_gym.cli.main import main
@@ -27,9 +27,8 @@ SMALL = {"algo": "mcs", "population": 6, "iterations": 4}
 
 
 def _one_error(capsys, rc: int) -> str:
-    err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and err[0].startswith("twsbr: error:"), (rc, err)
-    return err[0]
+    """The one line of a refusal just printed (`cli_process.Ran.one_error`)."""
+    return Ran(rc, "", capsys.readouterr().err).one_error()
 
 
 class Stop(Exception):

@@ -19,7 +19,10 @@ FINISHED = {  # command -> the file whose presence marks its run finished, and a
 
 
 def _snapshot(folder):
-    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.name != ".twsbr-run"}
+    """Every file of a run folder (its chunks too) with its bytes, the claim file aside."""
+    return {
+        str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file() and p.name != ".twsbr-run"
+    }
 
 
 @pytest.mark.parametrize("command", sorted(FINISHED))
@@ -50,24 +53,25 @@ def test_an_option_beside_resume_is_refused_by_every_command(command, tmp_path, 
     assert not (tmp_path / "other").exists()
 
 
-def test_a_real_tune_run_resumed_after_it_finished(tmp_path, capsys):
-    folder = tmp_path / "tune"
-    args = ["tune", "--algo", "mcs", "--controller", "lqr", "--iterations", "1", "--population", "4", "--out", str(folder)]
-    assert main([*args, "--json"]) == 0
-    first = json.loads(capsys.readouterr().out)
+def test_a_real_tune_run_resumed_after_it_finished(tuned, twsbr):
+    folder, first = tuned
     before = _snapshot(folder)
-    assert main(["tune", "--resume", str(folder), "--json"]) == 0
-    captured = capsys.readouterr()
-    again = json.loads(captured.out)
-    assert again == first  # the same result document, read from the finished run
-    assert "is a finished run" in captured.err
+    again = twsbr("tune", "--resume", folder, "--json")
+    assert again.document() == first  # the same result document, read from the finished run
+    assert "is a finished run" in again.err
     assert _snapshot(folder) == before
 
 
-def test_an_unreadable_finished_result_is_one_line(tmp_path, capsys):
+def test_a_real_evaluation_resumed_after_it_finished(evaluated, twsbr):
+    folder, _ = evaluated
+    before = _snapshot(folder)
+    again = twsbr("evaluate", "--resume", folder, "--json", "--executor", "serial")
+    assert again.document() == json.loads((folder / "result.json").read_text())
+    assert _snapshot(folder) == before
+
+
+def test_an_unreadable_finished_result_is_one_line(tmp_path, twsbr):
     folder = tmp_path / "run"
     folder.mkdir()
     (folder / "result.json").write_text("{not json")
-    code = main(["evaluate", "--resume", str(folder)])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and "is finished but its result.json is unreadable" in err[0]
+    assert "is finished but its result.json is unreadable" in twsbr("evaluate", "--resume", folder).one_error()

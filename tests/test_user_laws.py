@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 from cli_process import ROOT, kill_group_at_iteration
 
-from twsbr_gym.cli.main import main
 from twsbr_gym.controllers.registry import FAMILIES
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user import TunableLaw, is_reference, load_policy
@@ -172,11 +171,6 @@ def _zips(folder: Path) -> None:
             z.writestr("data", json.dumps({"policy_class": {"__module__": module}}))
 
 
-def _cli(argv: list[str], capsys) -> tuple[int, str]:
-    rc = main(argv)
-    return rc, capsys.readouterr().err
-
-
 BAD = [  # (command, controller (law file's NAME or a ref), extra arguments, what the one line says)
     ("evaluate", "{dir}/nope.py:Gains", [], "--controller: no such file: "),
     ("simulate", "no_such_package.mod:Gains", [], "--controller: no module named 'no_such_package'"),
@@ -225,14 +219,13 @@ BAD = [  # (command, controller (law file's NAME or a ref), extra arguments, wha
 
 
 @pytest.mark.parametrize(("command", "controller", "extra", "message"), BAD)
-def test_every_bad_user_input_is_one_line_exit_2_and_no_folder(command, controller, extra, message, law_file, tmp_path, capsys):
+def test_every_bad_user_input_is_one_line_exit_2_and_no_folder(command, controller, extra, message, law_file, tmp_path, twsbr):
     _zips(tmp_path)
     fill = {"law": str(law_file), "dir": str(tmp_path), "where": str(law_file)}
     argv = [command, "--controller", controller.format(**fill), *[e.format(**fill) for e in extra]]
     argv += {"evaluate": ["--monte-carlo", "40", "--chunk", "40"], "tune": ["--iterations", "1"]}.get(command, [])
     out = tmp_path / "run"
-    rc, err = _cli([*argv, "--out", str(out)], capsys)
-    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    err = twsbr(*argv, "--out", out).one_error()
     assert err.startswith("twsbr: error: " + message.format(**fill)), err
     assert not out.exists()
 
@@ -240,7 +233,7 @@ def test_every_bad_user_input_is_one_line_exit_2_and_no_folder(command, controll
 def test_a_user_law_tunes_resumes_after_sigkill_and_is_judged_and_an_edit_is_refused(law_file, tmp_path):
     """Acceptance: the law written outside the package, tuned by CMA-ES on the Monte-Carlo
     objective, killed and resumed to the same result, judged with its result.json; after an edit
-    of the file, ``--resume`` and ``--params`` refuse it by name."""
+    of the file, ``--params`` refuses it by name."""
     ref = f"{law_file}:Gains"
     args = [
         "tune",

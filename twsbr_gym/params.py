@@ -13,7 +13,23 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["PlantParams", "PlantConstants", "PayloadGeometry", "derive", "payload_geometry", "PARAMETER_UNITS"]
+__all__ = [
+    "PlantParams",
+    "PlantConstants",
+    "PayloadGeometry",
+    "derive",
+    "payload_geometry",
+    "PARAMETER_UNITS",
+    "DEFAULT_DT",
+    "MAX_VOLTAGE",
+]
+
+DEFAULT_DT = 0.01
+"""The control period [s]: one action held for this long (zero-order hold)."""
+MAX_VOLTAGE = 24.0
+"""The amplifier limit [V] of the robot's amplifier: ``|Va| <= MAX_VOLTAGE`` unless an env or a run is given
+another (the one home of the 24 V every default and the suite's judgement read)."""
+
 
 PARAMETER_UNITS: dict[str, str] = {
     "body_mass": "kg",

@@ -17,7 +17,7 @@ import numpy as np
 from twsbr_gym.distributions import Distribution, Normal, as_distribution
 from twsbr_gym.errors import is_integer
 from twsbr_gym.limits import require_memory, vector_env_bytes
-from twsbr_gym.params import PlantConstants, PlantParams, derive
+from twsbr_gym.params import DEFAULT_DT, MAX_VOLTAGE, PlantConstants, PlantParams, derive
 from twsbr_gym.references import Reference, make_reference
 from twsbr_gym.scenarios import merge_scenario
 from twsbr_gym.uncertainty import Model, UncertaintySet
@@ -36,8 +36,6 @@ __all__ = [
     "make_step_rule",
     "SCALAR_RULE",
     "BATCHED_RULE",
-    "DEFAULT_DT",
-    "MAX_VOLTAGE",
     "TILT_LIMIT",
     "ERROR_LIMIT",
     "START_TILT",
@@ -68,11 +66,6 @@ ENV_ARGUMENTS = (
     "render_mode",
 )
 """The env's keyword arguments besides the plant parameters (both faces; the vector env adds its own)."""
-DEFAULT_DT = 0.01
-"""The control period [s]: one action held for this long (zero-order hold)."""
-MAX_VOLTAGE = 24.0
-"""The amplifier limit [V] of the task: ``|Va| <= MAX_VOLTAGE`` unless an env or a run is given
-another (the one home of the 24 V every default and the suite's judgement read)."""
 TILT_LIMIT = 0.5
 ERROR_LIMIT = 5.0
 START_TILT = 0.05

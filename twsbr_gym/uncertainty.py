@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.distributions import as_distribution
-from twsbr_gym.params import PlantParams
+from twsbr_gym.params import DEFAULT_DT, PlantParams
 
 __all__ = [
     "Payload",
@@ -127,7 +127,7 @@ class Force(Model):
     frequency: float = 1.0
     rate: float = 0.5
     gust_duration: float = 0.2
-    dt: float = 0.01
+    dt: float = DEFAULT_DT
     kind = "force"
     channels = ("force_terms",)
 

@@ -16,7 +16,7 @@ from twsbr_gym.controllers.registry import FAMILIES, Family, builder, register_f
 from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function
 from twsbr_gym.controllers.user.loading import Source, instance, is_law, load, takes_no_arguments
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["as_space", "LawPolicy", "register_law", "load_policy"]
 

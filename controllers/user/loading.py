@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["TunableLaw", "Source", "is_reference", "load", "instance", "takes_no_arguments", "is_law"]
 

@@ -25,9 +25,9 @@ from twsbr_gym.controllers.compose import Stacked
 from twsbr_gym.controllers.ppo import SB3Policy
 from twsbr_gym.controllers.presets import get_preset
 from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import Trajectory, make_rollout_env, rollout
 from twsbr_gym.scenarios import get_scenario
-from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.experiments.claims import judge_claims, run_key
 from twsbr_gym.tuners.optimizers import Result, algorithm_label, lockstep_minimize, make_optimizer
 from twsbr_gym.tuners.rl.seeds import training_record

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import Trajectory
-from twsbr_gym.task import MAX_VOLTAGE
 
 __all__ = [
     "LINE_STYLES",

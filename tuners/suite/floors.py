@@ -13,10 +13,10 @@ import numpy as np
 from twsbr_gym.dynamics import linearization
 from twsbr_gym.episodes import tabulate
 from twsbr_gym.floor import causal_push_limit, mode_of, mode_push_limit, mode_vector, recoverable
-from twsbr_gym.params import PlantConstants
+from twsbr_gym.params import MAX_VOLTAGE, PlantConstants
 from twsbr_gym.rollout import Trajectory
 from twsbr_gym.scenarios import PUSH_DURATION, Scenario
-from twsbr_gym.task import MAX_VOLTAGE, EnvConfig
+from twsbr_gym.task import EnvConfig
 
 __all__ = ["FLOOR_BANDS", "draw_floor", "recoverable_at_onset", "band_name"]
 

@@ -12,8 +12,8 @@ import numpy as np
 
 from twsbr_gym import metrics
 from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollout
-from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.suite.seeds import EVAL_SEED
 
 __all__ = [

@@ -11,7 +11,7 @@ from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user.bridge import load_policy
 from twsbr_gym.controllers.user.guard import action_function
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.task import MAX_VOLTAGE
+from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["PolicyRef", "as_policy"]
 

@@ -33,8 +33,8 @@ from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.episodes import EpisodeBatch
 from twsbr_gym.errors import InvalidArgument, is_integer
 from twsbr_gym.metrics import penalised_cost
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
-from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.suite.seeds import draws as make_draws
 from twsbr_gym.tuners.suite.seeds import noise_seeds, training_draw_seeds
 from twsbr_gym.tuners.tuning import episodes as episode_kernel

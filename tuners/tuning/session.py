@@ -17,9 +17,9 @@ import twsbr_gym
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.errors import InvalidArgument, is_integer
 from twsbr_gym.limits import require_memory
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import resolve_scenario
-from twsbr_gym.task import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
