@@ -103,13 +103,13 @@ def evaluate(
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     check_executor(executor, workers, address)
-    plan = resumed(ctx, resume, read=read_plan, keep=("executor", "workers", "address"))
+    plan = resumed(ctx, resume, kinds=("evaluate",), read=read_plan, keep=("executor", "workers", "address"))
     if plan is not None:
         folder, tasks = resume, plan_tasks(plan)
         console.print(f"resuming {folder}: {len(list((folder / 'tasks').glob('*.json')))} chunk(s) done")
     else:
-        refs = _policies(list(controller or []), list(params or []), variant)
-        plan, tasks = plan_evaluation(refs, monte_carlo, seed, chunk, executor, command_line())
+        policies = lambda: _policies(list(controller or []), list(params or []), variant)  # noqa: E731
+        plan, tasks = plan_evaluation(policies, monte_carlo, seed, chunk, executor, command_line())
         folder = run_folder("evaluate", out)
         write_json(folder / PLAN, plan)
     result, chunks = _run(plan, tasks, folder, executor, workers, address)

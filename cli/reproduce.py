@@ -38,7 +38,9 @@ def reproduce(
 ) -> None:
     """Tune SMC and SFSMC with MPSO and MCS over the seeds, evaluate everything, write report.md."""
     check_executor(executor, workers, address)
-    study = resumed(ctx, resume, result="results.json", read=read_study, keep=("executor", "workers", "address"))
+    study = resumed(
+        ctx, resume, result="results.json", marker="report.md", read=read_study, keep=("executor", "workers", "address")
+    )
     if study is not None:
         folder = resume
     else:

@@ -32,19 +32,22 @@ def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
             fail(f"{param.opts[0]}: not with --resume (a resumed run keeps the settings it was started with)")
 
 
-def finished(folder: Path, result: str, json_out: bool) -> bool:
-    """Whether ``folder`` holds a finished run (its ``result`` file); if it does, say so and print
-    that result under ``--json``."""
-    path = folder / result
-    if not path.is_file():
+def finished(folder: Path, result: str, json_out: bool, kinds: tuple[str, ...] = (), marker: str | None = None) -> bool:
+    """Whether ``folder`` holds a finished run (its ``marker`` file, by default ``result``) of one
+    of ``kinds`` (the ``command`` its result records; none: any); if it does, say so and print
+    the result under ``--json``. A result of another command is not this command's to answer:
+    its folder is then refused by the command's own reader, as any folder not its own."""
+    if not (folder / (marker or result)).is_file():
         return False
     try:
-        data = read_json(path, "result")
+        data = read_json(folder / result, "result")
     except ValueError as exc:
         fail(f"--resume: {folder} is finished but its {result} is unreadable ({exc})")
+    if kinds and not (isinstance(data, dict) and data.get("command") in kinds):
+        return False
     console.print(f"{folder} is a finished run; nothing to resume (its {result} is unchanged)")
     if json_out:
-        emit({k: v for k, v in data.items() if k != "schema_version"} if isinstance(data, dict) else {"result": data})
+        emit(data if isinstance(data, dict) else {"result": data})  # the file's own schema_version kept
     return True
 
 
@@ -53,22 +56,25 @@ def resumed(
     resume: Path | None,
     *,
     result: str = "result.json",
+    kinds: tuple[str, ...] = (),
+    marker: str | None = None,
     read: Callable[[Path], Any] | None = None,
     keep: tuple[str, ...] = (),
 ) -> Any:
     """``None`` without ``--resume``; else what ``read(folder)`` makes of the interrupted run's
     saved state (it fails in one line on a folder that is not this command's), with the
-    folder's lock held. A finished run ends the command here (exit 0, `finished`)."""
+    folder's lock held. A finished run of this command (`finished`) ends the command here, exit 0."""
     if resume is None:
         return None
     if ctx.params.get("out") is not None:
         fail("--resume: continues in its own folder; do not pass --out with it")
     reject_with_resume(ctx, keep)
     json_out = bool(ctx.params.get("json_out"))
-    if finished(resume, result, json_out):
+    done = (resume, result, json_out, kinds, marker)
+    if finished(*done):
         raise typer.Exit(0)
     state = read(resume) if read is not None else resume
     lock_for_resume(resume)
-    if finished(resume, result, json_out):  # it finished while we waited for the lock
+    if finished(*done):  # it finished while we waited for the lock
         raise typer.Exit(0)
     return state

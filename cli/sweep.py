@@ -29,9 +29,9 @@ def sweep(
     """Run a grid of tuning runs; each finished task lands in tasks/<id>.json at once."""
 
     check_executor(executor, workers, address)
-    if resume is not None and spec is not None:
-        fail("SPEC: not with --resume (a resumed sweep keeps its own spec)")
-    data = resumed(ctx, resume, result="sweep.json", read=_saved_spec, keep=("executor", "workers", "address"))
+    if resume is not None and (spec is not None or out is not None):
+        fail("--resume: continues its own folder with its own spec; pass neither SPEC nor --out")
+    data = resumed(ctx, resume, result="sweep.json", kinds=("sweep",), read=_saved_spec, keep=("executor", "workers", "address"))
     if data is not None:
         folder = resume
     else:

@@ -13,6 +13,7 @@ from rich.table import Table
 
 from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, versions, write_json
 from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.tuners.rl.seeds import TRAINING_COMMANDS
 
 
 def train_rl(
@@ -79,7 +80,7 @@ def train_rl(
 
     if command == "train-ppo" and algo != "ppo":
         fail(f"--algo: train-ppo trains PPO; for {algo!r} use twsbr train-rl --algo {algo}")
-    settings = resumed(ctx, resume, read=lambda folder: _saved_settings(folder, command))
+    settings = resumed(ctx, resume, kinds=TRAINING_COMMANDS, read=lambda folder: _saved_settings(folder, command))
     if settings is not None:
         folder = resume
     else:

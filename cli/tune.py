@@ -80,7 +80,7 @@ def tune(
     resume: Path = typer.Option(None, "--resume", help="continue the run in this folder from its checkpoint"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
-    run = resumed(ctx, resume, read=TuningRun.resume)
+    run = resumed(ctx, resume, kinds=("tune",), read=TuningRun.resume)
     if run is not None:
         folder = resume
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")

@@ -9,12 +9,12 @@ import pytest
 
 from twsbr_gym.cli.main import main
 
-FINISHED = {  # command -> the file whose presence marks its run finished, and a file its run writes first
-    "tune": ("result.json", "checkpoint.json"),
-    "evaluate": ("result.json", "evaluate.json"),
-    "train-rl": ("result.json", "checkpoint.pkl"),
-    "sweep": ("sweep.json", "spec.json"),
-    "reproduce": ("results.json", "study.json"),
+FINISHED = {  # command -> its result file, and the files its finished run holds beside it
+    "tune": ("result.json", ["checkpoint.json"]),
+    "evaluate": ("result.json", ["evaluate.json"]),
+    "train-rl": ("result.json", ["checkpoint.pkl"]),
+    "sweep": ("sweep.json", ["spec.json"]),
+    "reproduce": ("results.json", ["study.json", "report.md"]),  # report.md, written last, marks it finished
 }
 
 
@@ -27,12 +27,13 @@ def _snapshot(folder):
 
 @pytest.mark.parametrize("command", sorted(FINISHED))
 def test_a_finished_run_resumed_is_answered_the_same_by_every_command(command, tmp_path, capsys):
-    result, started = FINISHED[command]
+    result, beside = FINISHED[command]
     folder = tmp_path / "run"
     folder.mkdir()
-    document = {"schema_version": 1, "command": command, "answer": [1.5, None, "kept"]}
+    document = {"schema_version": 2, "command": command, "answer": [1.5, None, "kept"]}  # its own schema kept
     (folder / result).write_text(json.dumps(document))
-    (folder / started).write_text("{}")
+    for name in beside:
+        (folder / name).write_text("{}")
     before = _snapshot(folder)
     code = main([command, "--resume", str(folder), "--json"])
     captured = capsys.readouterr()
@@ -49,7 +50,12 @@ def test_an_option_beside_resume_is_refused_by_every_command(command, tmp_path, 
     (folder / FINISHED[command][0]).write_text("{}")
     code = main([command, "--resume", str(folder), "--out", str(tmp_path / "other")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and err == ["twsbr: error: --resume: continues in its own folder; do not pass --out with it"]
+    own = (
+        "its own folder with its own spec; pass neither SPEC nor --out"
+        if command == "sweep"
+        else "in its own folder; do not pass --out with it"
+    )
+    assert code == 2 and err == [f"twsbr: error: --resume: continues {own}"]
     assert not (tmp_path / "other").exists()
 
 
@@ -75,3 +81,21 @@ def test_an_unreadable_finished_result_is_one_line(tmp_path, twsbr):
     folder.mkdir()
     (folder / "result.json").write_text("{not json")
     assert "is finished but its result.json is unreadable" in twsbr("evaluate", "--resume", folder).one_error()
+
+
+def test_another_commands_finished_run_is_not_answered_as_finished(tuned, twsbr):
+    """``evaluate --resume`` on a finished tune folder, ``tune --resume`` on an evaluation's: each
+    refuses the folder as not its own, as it refuses any folder that is not."""
+    folder, _ = tuned
+    assert "is not an interrupted `twsbr evaluate` folder" in twsbr("evaluate", "--resume", folder).one_error()
+    assert "is a finished run" not in twsbr("sweep", "--resume", folder).err
+
+
+def test_a_study_whose_report_was_never_written_is_not_finished(tmp_path, twsbr):
+    """A study stopped while it wrote its outputs (results.json there, report.md not yet) is
+    resumed, not answered as finished: here its settings are read and checked again."""
+    folder = tmp_path / "study"
+    folder.mkdir()
+    (folder / "results.json").write_text("{}")
+    (folder / "study.json").write_text(json.dumps({"seeds": 0, "skip_ppo": True}))
+    assert twsbr("reproduce", "--resume", folder).one_error() == "twsbr: error: --seeds: must be an integer in [1, 100], got 0"

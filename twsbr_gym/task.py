@@ -458,10 +458,10 @@ def batched_actions(actions: Any, n: int) -> np.ndarray:
 
 def slot_configs(
     n: int, steps: int, scenario: Any, reference: Any, initial_tilt: Any, uncertainties: Any, kwargs: dict[str, Any]
-) -> list[EnvConfig]:
+) -> tuple[list[EnvConfig], int]:
     """The configurations of a vector env's scenario slots (one scenario, or a list of ``m``:
-    sub-env ``i`` takes slot ``i % m``), its memory checked before and after their force terms
-    are known; every slot must share one reference."""
+    sub-env ``i`` takes slot ``i % m``) and the force terms a sub-env holds at most, the memory
+    checked before and after those are known; every slot must share one reference."""
     slots = scenario if isinstance(scenario, list | tuple) else [scenario]
     if not slots:
         raise ValueError("scenario list must not be empty")
@@ -476,7 +476,7 @@ def slot_configs(
         raise ValueError(
             f"all scenarios of one vector env must share a reference, got {sorted({repr(c.reference) for c in configs})}"
         )
-    return configs
+    return configs, n_terms
 
 
 def read_only(mask: np.ndarray) -> np.ndarray:

@@ -29,7 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.distributions import as_distribution
+from twsbr_gym.distributions import (  # noqa: F401  (importable from here too; their home is distributions)
+    Distribution,
+    Fixed,
+    Normal,
+    Uniform,
+    as_distribution,
+)
 from twsbr_gym.params import DEFAULT_DT, PlantParams
 
 __all__ = [

@@ -65,8 +65,7 @@ class TWSBRVectorEnv(ConfiguredEnv, VectorEnv):
         n, steps, self.autoreset_mode, crn = task.vector_arguments(
             num_envs, max_episode_steps, autoreset_mode, render_mode, common_random_numbers, kwargs
         )
-        self.configs = task.slot_configs(n, steps, scenario, reference, initial_tilt, uncertainties, kwargs)
-        n_terms = max(c.uncertainties.n_force_terms for c in self.configs)
+        self.configs, n_terms = task.slot_configs(n, steps, scenario, reference, initial_tilt, uncertainties, kwargs)
         self.config, self.num_envs, self.max_episode_steps = self.configs[0], n, steps
         self.metadata, self.render_mode = {**self.metadata, "autoreset_mode": self.autoreset_mode}, None
         self.common_random_numbers = crn

@@ -37,12 +37,12 @@ def _miq(q: dict[str, Any], digits: int = 3) -> str:
 
 
 def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any], extras: dict[str, Any]) -> list[str]:
+    """Every output of the study in ``folder``, ``report.md`` last: a folder with it is finished."""
     folder = Path(folder)
     write_json(folder / "results.json", results, indent=1, sort_keys=True, newline=True)
     write_json(folder / "timings.json", timings, indent=1, newline=True)
     _csv(folder / "results.csv", results)
     _figures(folder, results, extras)
-    atomic_write(folder / "report.md", _report(results, timings).encode())
     files = [
         "report.md",
         "results.json",
@@ -62,6 +62,7 @@ def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any]
             title=f"Nominal ISE against Monte-Carlo fall rate ({results['monte_carlo']['draws']} draws)",
         )
         files.append("pareto.png")
+    atomic_write(folder / "report.md", _report(results, timings).encode())  # last: the study is finished
     return files
 
 

@@ -18,7 +18,7 @@ import os
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from twsbr_gym.errors import InvalidArgument, is_integer
+from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.tuners.runtime.children import pool_worker
 
 __all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor"]
@@ -36,8 +36,8 @@ def check_executor(kind: str, workers: int | None = None, address: str | None = 
         raise InvalidArgument(
             "executor", f"{kind} needs the {_ENGINES[kind][1]} extra: pip install -c constraints.txt -e '.[{_ENGINES[kind][1]}]'"
         )
-    if workers is not None and (not is_integer(workers) or workers < 1):
-        raise InvalidArgument("workers", f"must be an integer >= 1, got {workers!r}")
+    if workers is not None:
+        require_integer("workers", workers, low=1)
     if address is not None and kind not in _ENGINES:
         raise InvalidArgument("address", "only for the dask executor")
 

@@ -30,7 +30,7 @@ from typing import Any
 
 from twsbr_gym.errors import require_integer
 from twsbr_gym.tuners.suite.chunks import run_mc_chunk
-from twsbr_gym.tuners.suite.nominal import NOMINAL, nominal_episodes, split_nominal
+from twsbr_gym.tuners.suite.nominal import NOMINAL, nominal_of
 from twsbr_gym.tuners.suite.policies import as_policy
 from twsbr_gym.tuners.suite.seeds import check_draws
 from twsbr_gym.tuners.suite.verdict import PolicyResult, SuiteResult, policy_rows, summarize_mc, with_nominal
@@ -46,14 +46,9 @@ def evaluate(policies: Mapping[str, Any] | list[Any], *, draws: int = 1000, seed
         require_integer(name, value, low=1)
     check_draws(seed, 0, draws)
     built = {label: as_policy(p, label) for label, p in named.items()}
-    nominal = {label: split_nominal(nominal_episodes(p, label)) for label, p in built.items()}  # first: a policy
-    # that cannot act is refused before any draw
+    nominal_ise, nominal_fell = nominal_of(built)  # first: a policy that cannot act is refused before any draw
     results = [run_mc_chunk(list(built.items()), seed, start, min(chunk, draws - start)) for start in range(0, draws, chunk)]
-    summary = with_nominal(
-        summarize_mc(results, timing=True),
-        {label: ise for label, (ise, _) in nominal.items()},
-        {label: fell for label, (_, fell) in nominal.items()},
-    )
+    summary = with_nominal(summarize_mc(results, timing=True), nominal_ise, nominal_fell)
     return SuiteResult(
         {"draws": draws, "seed": seed, "chunk": chunk, "executor": "serial"},
         summary,

@@ -20,10 +20,11 @@ from twsbr_gym.tuners.suite.seeds import check_draws, draw_integers, draw_values
 __all__ = ["monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "strip_timings", "draw_rows"]
 
 
-def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int) -> list[dict[str, Any]]:
+def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int, checked: bool = False) -> list[dict[str, Any]]:
     """``n`` evaluation draws of ``seed`` in chunks of ``chunk``, every policy on every draw; each
     task a JSON-able dict whose id is its identity."""
-    check_draws(seed, 0, n)  # the one check of the seed and the count
+    if not checked:  # the one check of the seed and the count, unless the caller made it
+        check_draws(seed, 0, n)
     return [
         {
             "id": f"mc-{seed}-{start:07d}",
@@ -50,7 +51,9 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     chunking. Every policy (built-in or not) is taken as a user's is: its actions checked and timed
     ([`twsbr_gym.controllers.user.CheckedPolicy`][twsbr_gym.controllers.user.CheckedPolicy]). Returns the
     draws' rows (values, floor), per policy the episodes' ``fell``, ``fall_time``, ``ise`` and
-    ``final_error``, and ``timing``: per policy its own seconds and env-steps."""
+    ``final_error``, and ``timing``: per policy its own seconds and env-steps. The seed is taken as
+    checked (a task of `monte_carlo_tasks`, or after [`check_draws`][twsbr_gym.tuners.suite.seeds.check_draws]):
+    it is checked once, where a run's draws are first made."""
     seeds = draw_integers(seed, count, start)  # checked where the tasks were made
     values = [draw_values(d) for d in seeds]
     chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]

@@ -22,6 +22,7 @@ __all__ = [
     "NOMINAL",
     "nominal_episodes",
     "split_nominal",
+    "nominal_of",
     "nominal_ise",
     "succeeded",
     "evaluate_policy_batched",
@@ -67,6 +68,13 @@ def nominal_episodes(
 def split_nominal(episodes: dict[str, dict[str, Any]]) -> tuple[dict[str, float], dict[str, bool]]:
     """`nominal_episodes` as the results store it: the ISEs and, apart, which episodes fell."""
     return {k: e["ise"] for k, e in episodes.items()}, {k: e["fell"] for k, e in episodes.items()}
+
+
+def nominal_of(policies: dict[str, RolloutPolicy]) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, bool]]]:
+    """Every labelled policy's `NOMINAL` episodes as the results store them: by label, the ISEs
+    and, apart, which episodes fell (a policy that cannot act is refused here, before any draw)."""
+    split = {label: split_nominal(nominal_episodes(policy, label)) for label, policy in policies.items()}
+    return {label: ise for label, (ise, _) in split.items()}, {label: fell for label, (_, fell) in split.items()}
 
 
 def nominal_ise(

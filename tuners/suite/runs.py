@@ -22,9 +22,9 @@ from twsbr_gym.tuners.runtime.files import atomic_write, read_json, write_json
 from twsbr_gym.tuners.runtime.provenance import versions
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import draw_rows, monte_carlo_tasks, run_mc_task
-from twsbr_gym.tuners.suite.nominal import nominal_episodes, split_nominal
+from twsbr_gym.tuners.suite.nominal import nominal_of
 from twsbr_gym.tuners.suite.policies import PolicyRef
-from twsbr_gym.tuners.suite.seeds import MAX_DRAWS
+from twsbr_gym.tuners.suite.seeds import MAX_DRAWS, check_draws
 from twsbr_gym.tuners.suite.verdict import SuiteResult, summarize_mc, with_nominal
 
 __all__ = ["PLAN", "MAX_CHUNK", "plan_evaluation", "read_plan", "plan_tasks", "run_evaluation"]
@@ -40,15 +40,18 @@ MAX_CHUNK = 10_000
 
 
 def plan_evaluation(
-    refs: list[tuple[PolicyRef, str]], draws: int, seed: int, chunk: int, executor: str, command_line: str
+    policies: Callable[[], list[tuple[PolicyRef, str]]], draws: int, seed: int, chunk: int, executor: str, command_line: str
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The plan and the tasks of an evaluation of every ``(policy, source)`` on ``draws`` draws of
-    ``seed``: every argument checked and every policy's nominal episodes run first, so a policy
-    that cannot act is refused before any folder exists."""
+    """The plan and the tasks of an evaluation of every ``(policy, source)`` that ``policies()``
+    names on ``draws`` draws of ``seed``: the numbers checked first (the seed once, before any
+    policy is loaded), then every policy's nominal episodes run, so a policy that cannot act is
+    refused before any folder exists."""
     require_integer("monte_carlo", draws, 1, MAX_DRAWS, span=f"in [1, {MAX_DRAWS:,}]")
     require_integer("chunk", chunk, 1, MAX_CHUNK)
-    tasks = monte_carlo_tasks([ref for ref, _ in refs], draws, seed, chunk)  # refuses a bad seed
-    split = {ref.label: split_nominal(nominal_episodes(ref.build(), ref.label)) for ref, _ in refs}
+    check_draws(seed, 0, draws)
+    refs = policies()
+    tasks = monte_carlo_tasks([ref for ref, _ in refs], draws, seed, chunk, checked=True)
+    nominal_ise, nominal_fell = nominal_of({ref.label: ref.build() for ref, _ in refs})
     plan = {
         "schema_version": 1,
         "command": "evaluate",
@@ -57,8 +60,8 @@ def plan_evaluation(
         "policies": [
             {**r.to_dict(), "source": src, "training": training_record(r.model) if r.model else None} for r, src in refs
         ],
-        "nominal_ise": {label: ise for label, (ise, _) in split.items()},
-        "nominal_fell": {label: fell for label, (_, fell) in split.items()},
+        "nominal_ise": nominal_ise,
+        "nominal_fell": nominal_fell,
     }
     return plan, tasks
 

@@ -31,7 +31,7 @@ from gymnasium.vector import AutoresetMode
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.episodes import EpisodeBatch
-from twsbr_gym.errors import InvalidArgument, is_integer
+from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
@@ -104,8 +104,7 @@ class ControllerObjective:
 
     def __post_init__(self) -> None:
         self.spec = ControllerSpec.parse(self.spec)
-        if not is_integer(self.draws) or self.draws < 1:
-            raise InvalidArgument("draws", f"must be an integer >= 1, got {self.draws!r}")
+        self.draws = require_integer("draws", self.draws, low=1)
         self.monte_carlo = self.objective == "monte-carlo" and not self.scenarios
         self.episodes = objective_episodes(self.objective, self.scenarios, draws=self.draws, seed=self.seed)
         # the env seeds of the episodes: common to all candidates; the Monte-Carlo draws' noise apart

@@ -15,7 +15,7 @@ import numpy as np
 
 import twsbr_gym
 from twsbr_gym.controllers.spec import ControllerSpec
-from twsbr_gym.errors import InvalidArgument, is_integer
+from twsbr_gym.errors import InvalidArgument, is_integer, require_integer
 from twsbr_gym.limits import require_memory
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import make_rollout_env, rollout
@@ -62,11 +62,8 @@ class TuneSettings:
         if self.iterations is None:
             self.iterations = OPTIMIZERS[self.algo].default_iterations
         for name, low in (("iterations", 1), ("population", 2)):
-            v = getattr(self, name)
-            if not is_integer(v) or v < low:
-                raise InvalidArgument(name, f"must be an integer >= {low}, got {v!r}")
-        if not is_integer(self.seed) or not 0 <= self.seed < 2**63:
-            raise InvalidArgument("seed", f"must be an integer in [0, 2**63), got {self.seed!r}")
+            setattr(self, name, require_integer(name, getattr(self, name), low))  # a numpy integer stored as int
+        self.seed = require_integer("seed", self.seed, 0, 2**63 - 1, span="in [0, 2**63)")
         if self.objective not in OBJECTIVES:
             raise InvalidArgument.unknown("objective", self.objective, OBJECTIVES)
         if not (isinstance(self.max_voltage, int | float) and math.isfinite(self.max_voltage) and self.max_voltage > 0):
@@ -77,8 +74,7 @@ class TuneSettings:
             raise InvalidArgument(
                 "scenario", f"custom episodes replace the objective; pass --scenario or --objective {self.objective}, not both"
             )
-        if not is_integer(self.draws) or not 1 <= self.draws <= MAX_OBJECTIVE_DRAWS:
-            raise InvalidArgument("draws", f"must be an integer in [1, {MAX_OBJECTIVE_DRAWS}], got {self.draws!r}")
+        self.draws = require_integer("draws", self.draws, 1, MAX_OBJECTIVE_DRAWS)
         if self.draws != DEFAULT_DRAWS and self.objective != "monte-carlo":
             raise InvalidArgument("draws", "only for --objective monte-carlo")
         if self.iterations > MAX_ITERATIONS:
