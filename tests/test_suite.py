@@ -202,8 +202,7 @@ def test_the_suites_result_is_the_one_the_leaderboard_reads(tmp_path):
 
     result = evaluate({"lqr": "lqr", "idle": lambda obs: np.zeros(len(obs))}, draws=6, seed=2)
     result.summary["policies"]["idle"]["seconds_per_step"] = float("nan")  # not timed: NaN, as JSON null
-    path = tmp_path / "result.json"
-    path.write_text(result.to_json())
+    path = result.save(tmp_path / "result.json")
     back = SuiteResult.from_dict(json.loads(path.read_text()))
     assert back.policies["lqr"].falls == result.policies["lqr"].falls and back.floor == result.floor
     assert np.isnan(back.policies["idle"].seconds_per_step)

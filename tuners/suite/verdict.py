@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,6 +15,7 @@ import numpy as np
 from twsbr_gym import metrics
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
+from twsbr_gym.tuners.runtime.files import atomic_write
 from twsbr_gym.tuners.suite.floors import FLOOR_BANDS, band_name
 from twsbr_gym.tuners.suite.nominal import NOMINAL
 
@@ -188,6 +190,11 @@ class SuiteResult:
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
+
+    def save(self, path: str | Path) -> Path:
+        """Write `to_json` to ``path`` atomically (a ``result.json`` ``twsbr leaderboard`` reads)."""
+        atomic_write(path, self.to_json().encode())
+        return Path(path)
 
     @classmethod
     def from_dict(cls, data: Any, where: str = "result") -> SuiteResult:
