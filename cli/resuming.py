@@ -32,11 +32,19 @@ def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
             fail(f"{param.opts[0]}: not with --resume (a resumed run keeps the settings it was started with)")
 
 
-def finished(folder: Path, result: str, json_out: bool, kinds: tuple[str, ...] = (), marker: str | None = None) -> bool:
+def finished(
+    folder: Path,
+    result: str,
+    json_out: bool,
+    kinds: tuple[str, ...] = (),
+    marker: str | None = None,
+    owns: Callable[[dict[str, Any]], bool] | None = None,
+) -> bool:
     """Whether ``folder`` holds a finished run (its ``marker`` file, by default ``result``) of one
-    of ``kinds`` (the ``command`` its result records; none: any); if it does, say so and print
-    the result under ``--json``. A result of another command is not this command's to answer:
-    its folder is then refused by the command's own reader, as any folder not its own."""
+    of ``kinds`` (the ``command`` its result records; none: any) that ``owns`` accepts (a further
+    test of the result, e.g. its algorithm); if it does, say so and print the result under
+    ``--json``. A result of another command is not this command's to answer: its folder is then
+    refused by the command's own reader, as any folder not its own."""
     if not (folder / (marker or result)).is_file():
         return False
     try:
@@ -44,6 +52,8 @@ def finished(folder: Path, result: str, json_out: bool, kinds: tuple[str, ...] =
     except ValueError as exc:
         fail(f"--resume: {folder} is finished but its {result} is unreadable ({exc})")
     if kinds and not (isinstance(data, dict) and data.get("command") in kinds):
+        return False
+    if owns is not None and not (isinstance(data, dict) and owns(data)):
         return False
     console.print(f"{folder} is a finished run; nothing to resume (its {result} is unchanged)")
     if json_out:
@@ -58,6 +68,7 @@ def resumed(
     result: str = "result.json",
     kinds: tuple[str, ...] = (),
     marker: str | None = None,
+    owns: Callable[[dict[str, Any]], bool] | None = None,
     read: Callable[[Path], Any] | None = None,
     keep: tuple[str, ...] = (),
 ) -> Any:
@@ -70,7 +81,7 @@ def resumed(
         fail("--resume: continues in its own folder; do not pass --out with it")
     reject_with_resume(ctx, keep)
     json_out = bool(ctx.params.get("json_out"))
-    done = (resume, result, json_out, kinds, marker)
+    done = (resume, result, json_out, kinds, marker, owns)
     if finished(*done):
         raise typer.Exit(0)
     state = read(resume) if read is not None else resume

@@ -80,7 +80,8 @@ def train_rl(
 
     if command == "train-ppo" and algo != "ppo":
         fail(f"--algo: train-ppo trains PPO; for {algo!r} use twsbr train-rl --algo {algo}")
-    settings = resumed(ctx, resume, kinds=TRAINING_COMMANDS, read=lambda folder: _saved_settings(folder, command))
+    ppo_only = (lambda data: data.get("algo", "ppo") == "ppo") if command == "train-ppo" else None
+    settings = resumed(ctx, resume, kinds=TRAINING_COMMANDS, owns=ppo_only, read=lambda folder: _saved_settings(folder, command))
     if settings is not None:
         folder = resume
     else:

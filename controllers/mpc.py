@@ -1,7 +1,7 @@
 """Linear MPC on the nominal linearisation, every sub-env's QP solved in one batched loop.
 
 The model is the nominal plant's linearisation at upright rest ([`twsbr_gym.dynamics.linearize`][twsbr_gym.dynamics.linearize]),
-held over each control period ``dt`` (``dt=`` of the constructor, the task's 0.01 s by default; a rollout on an
+held over each control period ``dt`` (``dt=`` of the constructor, ``twsbr_gym.params.DEFAULT_DT`` by default; a rollout on an
 env of another period is refused) with a zero-order hold: ``e_{k+1} = Ad e_k + Bd u_k`` with
 the error ``e = s - s_ref``, ``s_ref = (x_ref, x_ref_dot, 0, 0)`` held over the horizon (as the
 LQR holds it) and ``u = Va / Vmax`` in ``[-1, 1]``. Over a horizon of ``N = horizon / dt`` steps

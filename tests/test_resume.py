@@ -99,3 +99,15 @@ def test_a_study_whose_report_was_never_written_is_not_finished(tmp_path, twsbr)
     (folder / "results.json").write_text("{}")
     (folder / "study.json").write_text(json.dumps({"seeds": 0, "skip_ppo": True}))
     assert twsbr("reproduce", "--resume", folder).one_error() == "twsbr: error: --seeds: must be an integer in [1, 100], got 0"
+
+
+def test_train_ppo_does_not_answer_a_finished_sac_run(tmp_path, twsbr):
+    """A train-rl folder of SAC is not train-ppo's: it is refused by name, finished or not."""
+    folder = tmp_path / "sac"
+    folder.mkdir()
+    (folder / "result.json").write_text(json.dumps({"schema_version": 1, "command": "train-rl", "algo": "sac"}))
+    assert "is a finished run" not in twsbr("train-ppo", "--resume", folder).err
+    ppo = tmp_path / "ppo"
+    ppo.mkdir()
+    (ppo / "result.json").write_text(json.dumps({"schema_version": 1, "command": "train-rl", "algo": "ppo"}))
+    assert twsbr("train-ppo", "--resume", ppo, "--json").document()["algo"] == "ppo"
