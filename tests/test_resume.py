@@ -88,7 +88,7 @@ def test_another_commands_finished_run_is_not_answered_as_finished(tuned, twsbr)
     refuses the folder as not its own, as it refuses any folder that is not."""
     folder, _ = tuned
     assert "is not an interrupted `twsbr evaluate` folder" in twsbr("evaluate", "--resume", folder).one_error()
-    assert "is a finished run" not in twsbr("sweep", "--resume", folder).err
+    assert "is not a `twsbr sweep` folder" in twsbr("sweep", "--resume", folder).one_error()
 
 
 def test_a_study_whose_report_was_never_written_is_not_finished(tmp_path, twsbr):
