@@ -264,6 +264,25 @@ def ise_text(metrics: dict[str, Any]) -> str:
     return fmt(metrics.get("ise"))
 
 
+def nominal_rows(metrics: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """The four nominal ISEs beside their causal floors, and ``T``, as `vertical_table` rows."""
+    from twsbr_gym.tuners.suite.nominal import NOMINAL
+
+    floors, ratios, fell = metrics.get("nominal_floor") or {}, metrics.get("nominal_floor_ratio") or {}, metrics["nominal_fell"]
+    rows = [
+        (
+            f"ISE {name}",
+            "fell"
+            if fell.get(name)
+            else f"{fmt(metrics['nominal_ise'][name])}"
+            + (f" = {ratios[name]:.2f} x floor {floors[name]:.4f}" if name in floors else ""),
+            "m^2 s",
+        )
+        for name in NOMINAL
+    ]
+    return [*rows, ("tracking ratio T (1: at the floor)", fmt(metrics.get("tracking_ratio"), 4), "")]
+
+
 def vertical_table(title: str, rows: list[tuple[str, str, str]]) -> Table:
     """A quantity / value / unit table: fits 80 columns however many quantities there are."""
     t = Table(title=title)

@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 
 from twsbr_gym.cli.common import (
     command_line,
@@ -23,6 +24,7 @@ from twsbr_gym.cli.resuming import resumed
 from twsbr_gym.controllers.registry import FAMILIES
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.runs import PLAN, plan_evaluation, plan_tasks, read_plan, run_evaluation
 from twsbr_gym.tuners.suite.seeds import MAX_DRAWS
@@ -39,7 +41,29 @@ rate with its Wilson 95 % interval beside the physical floor (the share of pushe
 with |Va| <= 24 V can absorb), and writes result.json, draws.csv and robustness.png."""
 
 
-def _policies(controllers: list[str], params: list[str], variant: str | None) -> list[tuple[PolicyRef, str]]:
+def _name(source: str | None) -> str:
+    """What a policy's file is called in its label: a ``model.zip`` or ``result.json`` by its
+    folder, any other file by its stem, a preset by its name (never a path)."""
+    if not source or not Path(source).exists():
+        return source or "default"
+    path = Path(source)
+    return path.parent.name if path.name in ("model.zip", "result.json") and path.parent.name else path.stem
+
+
+def _labels(given: list[str], count: int) -> list[str | None]:
+    """The ``--label`` of each policy (None: made from its name), one per policy, distinct, not blank."""
+    if not given:
+        return [None] * count
+    if len(given) != count:
+        fail(f"--label: give one per policy ({count}), or none; got {len(given)}")
+    if any(not label.strip() for label in given) or len(set(given)) != len(given):
+        fail("--label: each label must be distinct and not blank")
+    return list(given)
+
+
+def _policies(
+    controllers: list[str], params: list[str], variant: str | None, given: list[str] = ()
+) -> list[tuple[PolicyRef, str]]:
     if not controllers:
         fail(f"--controller: give at least one ({', '.join([*FAMILIES, *AGENTS])})")
     if len(controllers) == 1 and len(params) > 1:
@@ -48,6 +72,7 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
         fail(f"--params: give one per --controller ({len(controllers)}), or none, or one --controller; got {len(params)}")
     refs: list[tuple[PolicyRef, str]] = []
     labels: set[str] = set()
+    chosen = _labels(list(given), len(controllers))
     for k, name in enumerate(controllers):
         source = params[k] if params else None
         volts = recorded_voltage(source)
@@ -57,9 +82,8 @@ def _policies(controllers: list[str], params: list[str], variant: str | None) ->
                 f"(simulate it at its own limit: twsbr simulate --params {source})"
             )
         policy, spec, where = build_policy(name, variant, source, MAX_VOLTAGE)
-        short = "/".join(Path(source).parts[-2:]) if source and Path(source).exists() else (source or "default")
         fixed = "law" in where and spec is None  # a user's policy without parameters: its name alone
-        label = where["label"] if fixed else f"{spec.label if spec else where['label']} ({short})"
+        label = chosen[k] or (where["label"] if fixed else f"{spec.label if spec else where['label']} ({_name(source)})")
         if label in labels:
             label = f"{label} #{k + 1}"
         labels.add(label)
@@ -81,7 +105,7 @@ def band_table(summary: dict) -> Table:
     t.add_column("recoverable when pushed", justify="right")
     t.add_row("(draws)", *(str(n) for n in summary["band_draws"]), "")
     for label, s in summary["policies"].items():
-        t.add_row(label, *(str(k) for k in s["band_falls"]), str(s["falls_recoverable_at_onset"]))
+        t.add_row(Text(label), *(str(k) for k in s["band_falls"]), str(s["falls_recoverable_at_onset"]))
     return t
 
 
@@ -90,6 +114,7 @@ def evaluate(
     controller: list[str] = typer.Option(None, "--controller", help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
     variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
     params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
+    label: list[str] = typer.Option(None, "--label", help="the name of each policy in the results (one per policy)"),
     monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
     seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),
     chunk: int = typer.Option(250, "--chunk", help="draws per task (one batched rollout each)"),
@@ -108,7 +133,7 @@ def evaluate(
         folder, tasks = resume, plan_tasks(plan)
         console.print(f"resuming {folder}: {len(list((folder / 'tasks').glob('*.json')))} chunk(s) done")
     else:
-        policies = lambda: _policies(list(controller or []), list(params or []), variant)  # noqa: E731
+        policies = lambda: _policies(list(controller or []), list(params or []), variant, list(label or []))  # noqa: E731
         plan, tasks = plan_evaluation(policies, monte_carlo, seed, chunk, executor, command_line())
         folder = run_folder("evaluate", out)
         write_json(folder / PLAN, plan)
@@ -160,7 +185,7 @@ def show_result(result: SuiteResult) -> None:
         q = s["ise_upright"]
         lo, hi = s["fall_rate_ci95"]
         t.add_row(
-            label,
+            Text(label),
             f"{s['fall_rate']:.3f}",
             f"{lo:.3f}-{hi:.3f}",
             f"{s['fall_rate_survivable']:.3f}",
@@ -168,3 +193,24 @@ def show_result(result: SuiteResult) -> None:
         )
     console.print(t)
     console.print(band_table(summary))
+    console.print(tracking_table(summary))
+
+
+def tracking_table(summary: dict) -> Table:
+    """Each policy's nominal ISEs [m^2 s] with each over its causal floor, and ``T``."""
+    floor = summary.get("tracking_floor")
+    heads = ("+1 m lean", "+1 m rest", "-1 m rest", "-1 m lean")
+    sums = f"; causal floors sum to {floor['causal_sum']:.3f}" if floor else ""
+    t = Table(title=f"nominal ISE \\[m^2 s] (over its causal floor){sums}")
+    t.add_column("policy", overflow="fold")
+    for head, name in zip(heads, NOMINAL, strict=True):
+        t.add_column(head if not floor else f"{head}\n{floor['causal'][name]:.3f}", justify="right")
+    t.add_column("T", justify="right")
+    for label, s in summary["policies"].items():
+        ratios, fell = s.get("nominal_floor_ratio") or {}, s.get("nominal_fell") or {}
+        cells = [
+            "fell" if fell.get(n) else f"{s['nominal_ise'][n]:.4f}" + (f"\n({ratios[n]:.2f})" if n in ratios else "")
+            for n in NOMINAL
+        ]
+        t.add_row(Text(label), *cells, fmt(s.get("tracking_ratio"), 4) if s.get("tracking_ratio") is not None else "fell")
+    return t

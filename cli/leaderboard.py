@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
-from twsbr_gym.cli.common import command_line, console, emit, fail
+from twsbr_gym.cli.common import command_line, console, emit, fail, fmt
 from twsbr_gym.tuners.leaderboard import MARKER, figure_png, made_here, read_rows, render
 from twsbr_gym.tuners.runtime.files import atomic_write
 
@@ -22,13 +24,14 @@ def leaderboard(
         help="write the Markdown page here (a page this command made before is replaced; any other file is refused)",
     ),
     figure: Path = typer.Option(
-        None, "--figure", help="write the Pareto plot (ISE against falls, Wilson intervals, both floors) to this .png"
+        None, "--figure", help="write the plot (fall rate against T, Wilson intervals, both floors) to this .png"
     ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
-    """Rank the policies of evaluate results (same draws): fall rate [95 % CI] beside the floor, ISEs,
-    time per step and the command that made each row; --out writes the Markdown page, --figure
-    the Pareto plot."""
+    """Rank the policies of evaluate results (same suite) by Pareto layer on falls and tracking:
+    fall rate [95 % CI] beside the floors, the tracking ratio T, the paired McNemar p against the
+    fewest falls, time per step and the command that made each row; --out writes the Markdown
+    page, --figure the plot of falls against T."""
     rows, shared = read_rows(list(results or []))
     _check_target(out, "--out", "a page", lambda path: path.read_text(errors="replace").startswith(MARKER))
     if figure is not None and figure.suffix.lower() != ".png":
@@ -67,25 +70,33 @@ def _check_target(path: Path | None, option: str, what: str, made: Callable[[Pat
 
 
 def show_rows(rows: list[dict], shared: dict) -> None:
-    """The ranking on stderr."""
-    t = Table(title=f"{shared['draws']} draws of seed {shared['seed']}; floor {shared['floor']:.3f}")
+    """The ranking on stderr (80 columns)."""
+    floor = shared.get("tracking_floor")
+    tracking = f", tracking floor {floor['causal_sum']:.3f} m^2 s" if floor else ""
+    t = Table(
+        title=f"{shared['draws']} draws of seed {shared['seed']}; floor {shared['floor']:.3f}, "
+        f"causal {shared['floor_causal']:.3f}{tracking}"
+    )
     for col, just in (
+        ("rank", "right"),
+        ("layer", "right"),
         ("policy", "left"),
         ("falls", "right"),
-        ("95 % CI", "right"),
-        ("survivable", "right"),
-        ("ISE +1 m", "right"),
-        ("ISE -1 m", "right"),
+        ("above causal", "right"),
+        ("T", "right"),
+        ("paired p", "right"),
     ):
         t.add_column(col, justify=just, overflow="fold")
     for r in rows:
-        lo, hi = r["fall_rate_ci95"]
+        paired = r["paired"]
+        p = "reference" if paired["reference"] == r["rank"] else f"{paired['p']:.3f}" + (" tie" if paired["tie"] else "")
         t.add_row(
-            r["policy"],
+            str(r["rank"]),
+            str(r["layer"]),
+            Text(r["policy"]),
             f"{r['fall_rate']:.3f}",
-            f"{lo:.3f}-{hi:.3f}",
-            f"{r['fall_rate_survivable']:.3f}",
-            f"{r['ise_step']:.4f}",
-            f"{r['ise_back']:.4f}",
+            f"{r['points_above_causal_floor']:+.1f} pts",
+            "fell" if math.isinf(r["tracking_ratio"]) else fmt(r["tracking_ratio"], 4),
+            p,
         )
     console.print(t)

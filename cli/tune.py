@@ -18,6 +18,7 @@ from twsbr_gym.cli.common import (
     fail,
     fmt,
     ise_text,
+    nominal_rows,
     run_folder,
     vertical_table,
     write_json,
@@ -169,8 +170,8 @@ def show_result(result: dict, folder: Path, json_out: bool) -> None:
             "Tuned controller on the benchmark episodes (1 m step at t = 1 s)",
             [
                 ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"),
-                ("ISE -1 m from theta0 = 0.1", fmt(m.get("ise_back")), "m^2 s"),
                 ("ISE from rest", ise_text(rest), "m^2 s"),
+                *nominal_rows(m),
                 ("settling time t_s", fmt(m["settling_time"]), "s"),
                 ("hitting time t_h", fmt(m["hitting_time"]), "s"),
                 ("overshoot", fmt(m["overshoot"]), "%"),

@@ -23,3 +23,24 @@ def jsonable(obj: Any) -> Any:
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+MARKDOWN_LITERAL = {ord(ch): f"&#{ord(ch)};" for ch in "&<>\"'|`*_[]\\#!~"}
+"""The characters a label may not hand to Markdown or HTML as marks, as character references."""
+
+
+def markdown_text(text: Any) -> str:
+    """``text`` as literal Markdown table text: HTML, ``|``, backticks, emphasis and link marks as
+    character references (one pass), a newline as a space."""
+    return " ".join(str(text).splitlines()).translate(MARKDOWN_LITERAL)
+
+
+def markdown_code(text: Any) -> str:
+    """``text`` as one inline Markdown code span: fenced by more backticks than it holds in a row,
+    padded where it starts or ends with one, a newline as a space."""
+    import re
+
+    flat = " ".join(str(text).splitlines())
+    fence = "`" * (max((len(run) for run in re.findall(r"`+", flat)), default=0) + 1)
+    pad = " " if flat.startswith("`") or flat.endswith("`") else ""
+    return f"{fence}{pad}{flat}{pad}{fence}"

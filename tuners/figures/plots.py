@@ -259,6 +259,49 @@ PARETO_SHAPES = {"benchmark": "o", "robust": "^", "monte-carlo": "*", "": "s"}
 """Marker per point kind (a study configuration's objective; ``""``: an untuned or other policy)."""
 
 
+def _group_colours(plt: Any, points: Sequence[ParetoPoint]) -> dict[str, Any]:
+    """One colour per point group, in the order the groups first come (more than 20: they repeat)."""
+    groups = list(dict.fromkeys(p.group for p in points))
+    palette = plt.get_cmap("tab10" if len(groups) <= 10 else "tab20").colors
+    return {g: palette[i % len(palette)] for i, g in enumerate(groups)}
+
+
+def tracking_figure(
+    points: Sequence[ParetoPoint],
+    fall_floors: dict[str, float],
+    tracking_floors: dict[str, float],
+    path: str | Path | None = None,
+    title: str = "",
+) -> Any:
+    """The Monte-Carlo fall rate against the tracking ratio ``T`` (a point's ``ise`` field): one
+    marker per point with the Wilson 95 % interval as a vertical bar, colour per ``group`` (one
+    legend entry each); each fall-rate floor (``label -> share of the draws``) a horizontal line
+    and each tracking floor (``label -> its T``: 1 for the causal floor) a vertical one. ``T`` is
+    on a log axis (an agent that does not track lies several times above the rest)."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(11.5, 6.0))
+    colours = _group_colours(plt, points)
+    for p in points:
+        yerr = None if p.ci is None else [[p.fall_rate - p.ci[0]], [p.ci[1] - p.fall_rate]]
+        ax.errorbar([p.ise], [p.fall_rate], yerr=yerr, fmt="o", ms=8, color=colours[p.group], capsize=3, lw=1)
+    handles = [plt.Line2D([], [], color=colours[g], marker="o", ms=8, ls="none", label=g) for g in colours if g]
+    for (name, share), style in zip(fall_floors.items(), ("--", ":"), strict=False):
+        handles.append(ax.axhline(share, color="k", ls=style, lw=1.2, label=f"{name} ({share:.3f})"))
+    for (name, t), style in zip(tracking_floors.items(), ("-", "-."), strict=False):
+        handles.append(ax.axvline(t, color="0.35", ls=style, lw=1.4, label=f"{name} (T = {t:.3g})"))
+    ax.set_xlabel("tracking ratio T: the four nominal ISEs over their causal floors (1 = at the floor)")
+    ax.set_ylabel("fall rate on the Monte-Carlo draws (bars: Wilson 95 % interval)")
+    ax.set_xscale("log")
+    from matplotlib.ticker import FormatStrFormatter
+
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    ax.set_ylim(0.0, max([p.fall_rate if p.ci is None else p.ci[1] for p in points] + list(fall_floors.values())) * 1.05 + 0.02)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(handles=handles, fontsize=10, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    return _finish(fig, path, title)
+
+
 def pareto_figure(
     points: Sequence[ParetoPoint], floors: dict[str, float], path: str | Path | None = None, title: str = ""
 ) -> Any:
@@ -270,9 +313,8 @@ def pareto_figure(
     decade above the rest)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(11.5, 5.5))
-    groups = list(dict.fromkeys(p.group for p in points))
-    palette = plt.get_cmap("tab10" if len(groups) <= 10 else "tab20").colors
-    colours = {g: palette[i % len(palette)] for i, g in enumerate(groups)}  # more than 20 groups: colours repeat
+    colours = _group_colours(plt, points)
+    groups = list(colours)
     for p in points:
         colour, shape = colours[p.group], PARETO_SHAPES.get(p.kind, "s")
         size = 12 if shape == "*" else 7

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym.serialization import markdown_text
 from twsbr_gym.tuners.rl.training import robust_score
 from twsbr_gym.tuners.runtime.files import read_json
 
@@ -131,7 +132,7 @@ def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str
             f"| {np.median([t['seconds'] for t in train]) / 60:.1f} min |"
         )
     for r in references:
-        lines.append(f"| {r['policy']} | - | {_cells(r)} | - | - |")
+        lines.append(f"| {markdown_text(r['policy'])} | - | {_cells(r)} | - | - |")
     return lines
 
 

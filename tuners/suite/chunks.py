@@ -17,7 +17,7 @@ from twsbr_gym.tuners.suite.floors import draw_floor, recoverable_at_onset
 from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.seeds import check_draws, draw_integers, draw_values, noise_seeds
 
-__all__ = ["monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "strip_timings", "draw_rows"]
+__all__ = ["monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "suite_draws", "strip_timings", "draw_rows"]
 
 
 def monte_carlo_tasks(policies: list[PolicyRef], n: int, seed: int, chunk: int, checked: bool = False) -> list[dict[str, Any]]:
@@ -54,15 +54,12 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     ``final_error``, and ``timing``: per policy its own seconds and env-steps. The seed is taken as
     checked (a task of `monte_carlo_tasks`, or after [`check_draws`][twsbr_gym.tuners.suite.seeds.check_draws]):
     it is checked once, where a run's draws are first made."""
-    seeds = draw_integers(seed, count, start)  # checked where the tasks were made
-    values = [draw_values(d) for d in seeds]
-    chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
+    seeds, values, chunk, floors, rows = suite_draws(seed, start, count)  # the seed checked where the tasks were made
     checked = [CheckedPolicy(label, action_function(p, label), list(range(start, start + count))) for label, p in policies]
     policy = Stacked([(p, count) for p in checked])
     env = make_rollout_env(count * len(policies), scenario=chunk, common_random_numbers=count)
     tr = rollout(policy, env, seed=noise_seeds(seeds) * len(policies))
     m = metrics.summarize(tr)
-    floors = [draw_floor(sc, MAX_VOLTAGE) for sc in chunk]
     out = {}
     for j, (label, _) in enumerate(policies):
         sl = slice(j * count, (j + 1) * count)
@@ -76,6 +73,19 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
                 for k, (v, f) in enumerate(zip(values, floors, strict=True))
             ],
         }
+    timing = {label: {"seconds": c.seconds, "env_steps": c.env_steps} for (label, _), c in zip(policies, checked, strict=True)}
+    return {"draws": rows, "policies": out, "timing": timing}
+
+
+def suite_draws(seed: int, start: int, count: int) -> tuple[list[int], list[dict[str, Any]], list[Any], list[Any], list[Any]]:
+    """Draws ``start .. start + count - 1`` of evaluation seed ``seed`` without any policy: their
+    integer seeds, drawn values, scenarios, floors and rows (every drawn value, the push limits,
+    whether the push is beyond the floor and its causal version, and the push as a fraction of
+    the limit), the same whatever the chunking."""
+    seeds = draw_integers(seed, count, start)
+    values = [draw_values(d) for d in seeds]
+    chunk = [monte_carlo_scenario(v, f"mc-{d}-0") for v, d in zip(values, seeds, strict=True)]
+    floors = [draw_floor(sc, MAX_VOLTAGE) for sc in chunk]
     rows = [
         {
             "draw": start + k,
@@ -91,8 +101,7 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
         r["beyond_floor"] = abs(r["push"]) >= r["push_limit"]
         r["beyond_causal_floor"] = abs(r["push"]) >= r["push_limit_causal"]
         r["push_fraction"] = abs(r["push"]) / r["push_limit"]
-    timing = {label: {"seconds": c.seconds, "env_steps": c.env_steps} for (label, _), c in zip(policies, checked, strict=True)}
-    return {"draws": rows, "policies": out, "timing": timing}
+    return seeds, values, chunk, floors, rows
 
 
 def strip_timings(results: list[dict[str, Any]]) -> list[dict[str, Any]]:

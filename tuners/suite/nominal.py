@@ -6,6 +6,7 @@ The rules themselves (what counts as tracking) are [`twsbr_gym.metrics.tracked`]
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -20,6 +21,10 @@ __all__ = [
     "BENCHMARK_STARTS",
     "benchmark_episodes",
     "NOMINAL",
+    "STEP_TIME",
+    "NominalEpisode",
+    "nominal_scenarios",
+    "causal_pairs",
     "nominal_episodes",
     "split_nominal",
     "nominal_of",
@@ -45,6 +50,32 @@ NOMINAL = ("+1 m from theta0 = 0.1", "+1 m from rest", "-1 m from rest", "-1 m f
 step from rest and from the same lean (a tuning that uses the lean shows as the gap between the
 first and the last)."""
 
+STEP_TIME = 1.0
+"""When the nominal episodes' step comes [s]."""
+
+
+@dataclass(frozen=True)
+class NominalEpisode:
+    """One `NOMINAL` episode: its name, its start state ``(x, x_dot, theta, theta_dot)`` and the
+    step's amplitude [m] (at `STEP_TIME`)."""
+
+    name: str
+    start: tuple[float, ...]
+    amplitude: float
+
+
+def nominal_scenarios() -> dict[str, NominalEpisode]:
+    """The four `NOMINAL` episodes, by name."""
+    lean, rest = tuple(BENCHMARK_STARTS["theta0=0.1"]), tuple(BENCHMARK_STARTS["rest"])
+    starts = {NOMINAL[0]: (lean, 1.0), NOMINAL[1]: (rest, 1.0), NOMINAL[2]: (rest, -1.0), NOMINAL[3]: (lean, -1.0)}
+    return {name: NominalEpisode(name, start, amplitude) for name, (start, amplitude) in starts.items()}
+
+
+def causal_pairs() -> dict[str, tuple[str, str]]:
+    """The +1 m and -1 m episodes that share a start, by start: a causal controller cannot tell
+    them apart before the step."""
+    return {"theta0 = 0.1": (NOMINAL[0], NOMINAL[3]), "rest": (NOMINAL[1], NOMINAL[2])}
+
 
 def nominal_episodes(
     policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = MAX_VOLTAGE
@@ -54,8 +85,10 @@ def nominal_episodes(
     the tuners' own laws)."""
     acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
     _, rows = benchmark_episodes(acting, max_voltage)
-    env = make_rollout_env(2, initial_tilt=0.0, reference={"name": "step", "amplitude": -1.0, "t0": 1.0}, max_voltage=max_voltage)
-    back = metrics.summarize(rollout(acting, env, options={"state": [[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0]]}))
+    backward = [nominal_scenarios()[name] for name in NOMINAL[2:]]
+    reference = {"name": "step", "amplitude": backward[0].amplitude, "t0": STEP_TIME}
+    env = make_rollout_env(2, initial_tilt=0.0, reference=reference, max_voltage=max_voltage)
+    back = metrics.summarize(rollout(acting, env, options={"state": [list(e.start) for e in backward]}))
     found = [
         (rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]),
         (rows["rest"]["ise"], rows["rest"]["fell"]),

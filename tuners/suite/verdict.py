@@ -16,10 +16,12 @@ from twsbr_gym import metrics
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
 from twsbr_gym.tuners.runtime.files import atomic_write
-from twsbr_gym.tuners.suite.floors import FLOOR_BANDS, band_name
+from twsbr_gym.tuners.suite.digest import suite_digest, suite_facts
+from twsbr_gym.tuners.suite.floors import FLOOR_BANDS
 from twsbr_gym.tuners.suite.nominal import NOMINAL
+from twsbr_gym.tuners.suite.tracking_floor import ise_ratios, tracking_ratio
 
-__all__ = ["wilson_interval", "summarize_mc", "with_nominal", "policy_rows", "PolicyResult", "SuiteResult"]
+__all__ = ["wilson_interval", "mcnemar", "summarize_mc", "with_nominal", "policy_rows", "PolicyResult", "SuiteResult"]
 
 
 def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -28,6 +30,19 @@ def wilson_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
 
     ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
     return float(ci.low), float(ci.high)
+
+
+def mcnemar(fell: Any, fell_reference: Any) -> dict[str, Any]:
+    """The exact McNemar test of two policies on the same draws (boolean arrays of who fell):
+    ``b`` the draws only the first fell on, ``c`` those only the reference fell on, and the
+    two-sided ``p`` of ``b`` among the ``b + c`` discordant draws under a fair coin (scipy's
+    ``binomtest``; 1 without a discordant draw)."""
+    from scipy.stats import binomtest
+
+    a, r = np.asarray(fell, dtype=bool), np.asarray(fell_reference, dtype=bool)
+    b, c = int(np.sum(a & ~r)), int(np.sum(~a & r))
+    p = 1.0 if b + c == 0 else float(binomtest(b, b + c, 0.5).pvalue)
+    return {"b": b, "c": c, "p": p}
 
 
 def _quartiles(values: np.ndarray) -> dict[str, float | None]:
@@ -45,19 +60,10 @@ def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[st
     rows = [r for res in results for r in res["draws"]]
     beyond = np.array([r["beyond_floor"] for r in rows], dtype=bool)
     causal = np.array([r["beyond_causal_floor"] for r in rows], dtype=bool)
-    fraction = np.array([r["push_fraction"] for r in rows])
-    band = np.searchsorted(FLOOR_BANDS, fraction, side="right") - 1
+    band = np.searchsorted(FLOOR_BANDS, np.array([r["push_fraction"] for r in rows]), side="right") - 1
+    draw_index = np.array([r["draw"] for r in rows], dtype=int)
     n = beyond.size
-    out: dict[str, Any] = {
-        "draws": n,
-        "floor": float(beyond.mean()),
-        "floor_draws": int(beyond.sum()),
-        "floor_causal": float(causal.mean()),
-        "floor_causal_draws": int(causal.sum()),
-        "bands": [band_name(b) for b in range(len(FLOOR_BANDS) - 1)],
-        "band_draws": np.bincount(band, minlength=len(FLOOR_BANDS) - 1).tolist(),
-        "policies": {},
-    }
+    out: dict[str, Any] = {**suite_facts(rows), "suite_digest": suite_digest(rows), "policies": {}}
     for label in results[0]["policies"]:
         col = {
             k: np.concatenate([np.asarray(res["policies"][label][k], dtype=float) for res in results])
@@ -79,6 +85,7 @@ def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[st
             "track_rate": float(np.mean(metrics.tracked(fell, col["final_error"]))),
             "ise_upright": _quartiles(col["ise"][~fell]),
             "upright": int((~fell).sum()),
+            "fell_draws": draw_index[fell].tolist(),
         }
         if timing:
             out["policies"][label]["seconds_per_step"] = _seconds_per_step([res.get("timing", {}).get(label) for res in results])
@@ -98,9 +105,11 @@ class PolicyResult:
     survivable draws (within the floor) and on the causally survivable ones (within the causal
     floor), the falls per band of push size (a fraction of each draw's limit), how many falls
     were still recoverable when the push began, the median [IQR] ISE [m^2 s] of the upright
-    episodes, the nominal episodes' ISEs (up to a fall) and which of them fell, the policy's own
-    wall time per env-step [s] (NaN where it was not timed) and, from a run in this process, one
-    row per draw."""
+    episodes, the nominal episodes' ISEs (up to a fall), which of them fell, each over its causal
+    tracking floor and the tracking ratio ``T`` (their sum over the floors' sum: 1 at the limit,
+    inf after a nominal fall, NaN without a floor), the policy's own wall time per env-step [s]
+    (NaN where it was not timed), the draws it fell on (``fell_draws``, empty in files made before
+    they were kept) and, from a run in this process, one row per draw."""
 
     label: str
     falls: int
@@ -117,6 +126,9 @@ class PolicyResult:
     nominal_fell: dict[str, bool] = field(default_factory=dict)
     track_rate: float = math.nan
     upright: int = 0
+    nominal_floor_ratio: dict[str, float] = field(default_factory=dict)
+    tracking_ratio: float = math.nan
+    fell_draws: list[int] | None = None
 
 
 @dataclass
@@ -260,16 +272,31 @@ def _policy_result(label: str, s: dict[str, Any], rows: list[dict[str, Any]]) ->
         s.get("nominal_fell", {}),
         _number(s.get("track_rate")),
         s.get("upright", 0),
+        {k: _number(v) if v is not None else math.inf for k, v in s.get("nominal_floor_ratio", {}).items()},
+        _ratio(s.get("tracking_ratio"), s.get("nominal_fell", {})),
+        s.get("fell_draws"),
     )
+
+
+def _ratio(value: Any, fell: dict[str, bool]) -> float:
+    """A stored tracking ratio: JSON holds inf as null, so a null after a nominal fall is inf."""
+    if value is None:
+        return math.inf if any(fell.values()) else math.nan
+    return float(value)
 
 
 def with_nominal(
     summary: dict[str, Any], nominal_ise: dict[str, dict[str, float]], nominal_fell: dict[str, dict[str, bool]]
 ) -> dict[str, Any]:
-    """``summary`` with each policy's nominal episodes: their ISEs (up to a fall) and which fell."""
+    """``summary`` with each policy's nominal episodes: their ISEs (up to a fall), which fell, each
+    ISE over its causal tracking floor and the tracking ratio ``T`` (`tracking_ratio`)."""
+    floor = summary.get("tracking_floor")
     for label, ise in nominal_ise.items():
+        fell = nominal_fell.get(label, dict.fromkeys(ise, False))
         summary["policies"][label]["nominal_ise"] = ise
-        summary["policies"][label]["nominal_fell"] = nominal_fell.get(label, dict.fromkeys(ise, False))
+        summary["policies"][label]["nominal_fell"] = fell
+        summary["policies"][label]["nominal_floor_ratio"] = ise_ratios(ise, fell, floor)
+        summary["policies"][label]["tracking_ratio"] = tracking_ratio(ise, fell, floor)
     return summary
 
 

@@ -23,7 +23,8 @@ from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
-from twsbr_gym.tuners.suite.nominal import NOMINAL, benchmark_episodes, nominal_ise, succeeded
+from twsbr_gym.tuners.suite.nominal import NOMINAL, benchmark_episodes, nominal_episodes, split_nominal, succeeded
+from twsbr_gym.tuners.suite.tracking_floor import nominal_tracking
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 
 __all__ = ["TuneSettings", "TuningRun", "CHECKPOINT"]
@@ -252,7 +253,9 @@ class TuningRun:
         tr, per_episode = benchmark_episodes(policy, s.max_voltage)
         metric = dict(per_episode["theta0=0.1"])
         metric["ise_rest"] = per_episode["rest"]["ise"]
-        metric["ise_back"] = nominal_ise(policy, checked=False, max_voltage=s.max_voltage)[NOMINAL[3]]  # -1 m, same lean
+        ise, fell = split_nominal(nominal_episodes(policy, checked=False, max_voltage=s.max_voltage))
+        metric["ise_back"] = ise[NOMINAL[3]]  # -1 m, same lean
+        metric.update(nominal_tracking(ise, fell, s.max_voltage))
         metric["success"] = succeeded([e["fell"] for e in per_episode.values()], [e["final_error"] for e in per_episode.values()])
         label = f"{spec.label} tuned by {s.algo}"
         if s.scenarios:  # the figure shows the episodes it was tuned on
