@@ -20,8 +20,8 @@ control period ``dt`` (zero-order hold), on the nominal plant stepped exactly as
 
 The problem is solved by multiple shooting with IPOPT (CasADi's ``nlpsol``, exact Hessian), from
 an LQR's closed-loop trajectory as the first guess. `solve_floors` makes the committed file
-(`FLOOR_FILE`, the ISEs and every input sequence); ``python -m twsbr_gym.tuners.suite.tracking_floor``
-writes it again. `tracking_floors` reads the committed ISEs (no CasADi needed) and `tracking_ratio`
+(`FLOOR_FILE`, the ISEs; the input sequences and states go to an ``.npz``); `FLOOR_COMMAND`
+writes them again. `tracking_floors` reads the committed ISEs (no CasADi needed) and `tracking_ratio`
 is a policy's headline number ``T``: the sum of its four nominal ISEs over the sum of their causal
 floors (1: at the limit; a nominal fall makes it infinite).
 """
@@ -61,7 +61,7 @@ EPISODE_SECONDS = 10.0
 FLOOR_FILE = Path(__file__).with_name("tracking_floors.json")
 """The committed floors: per voltage the clairvoyant and causal ISE of each episode."""
 
-FLOOR_COMMAND = "python -m twsbr_gym.tuners.suite.tracking_floor"
+FLOOR_COMMAND = "python -m twsbr_gym.tuners.suite.solve_floors"
 """The command that writes `FLOOR_FILE` (and the solutions) again."""
 
 
@@ -217,11 +217,15 @@ def solve(
     x = np.asarray(solver(x0=guess, lbx=lower, ubx=upper, lbg=0.0, ubg=0.0)["x"]).ravel()
     status = solver.stats()["return_status"]
     out: dict[str, Any] = {"ise": {}, "actions": {}, "states": {}, "status": status}
-    at = shared
+    at, first = shared, None
     for sc in scenarios:
         actions = np.clip(np.r_[x[:shared], x[at : at + n_own]], -1.0, 1.0)
         plan = np.vstack([np.asarray(sc.start, dtype=float), x[at + n_own : at + n_own + 4 * steps].reshape(steps, 4)])
         at += n_own + 4 * steps
+        if first is None:
+            first = plan
+        elif shared:  # one trajectory until the step: the scenarios' copies agree to the solver's tolerance
+            plan[: shared + 1] = first[: shared + 1]
         ise, upright, _ = replay_ise(actions[None, :], sc, max_voltage, plan, dt, substeps, step_time)
         if not upright[0]:
             raise RuntimeError(f"the tracking floor of {sc.name!r} at {max_voltage:g} V left the tilt limit ({status})")
@@ -298,7 +302,7 @@ def floor_of(max_voltage: float = MAX_VOLTAGE) -> dict[str, Any] | None:
     floors = tracking_floors(max_voltage)
     if floors is None:
         return None
-    return {**floors, "causal_sum": float(sum(floors["causal"].values())), "command": FLOOR_COMMAND}
+    return {**floors, "causal_sum": float(sum(floors["causal"].values()))}
 
 
 def tracking_ratio(nominal_ise: dict[str, float], nominal_fell: dict[str, bool], floor: dict[str, Any] | None) -> float:
@@ -336,25 +340,3 @@ def nominal_tracking(
         "nominal_floor_ratio": ise_ratios(nominal_ise, nominal_fell, floor),
         "tracking_ratio": tracking_ratio(nominal_ise, nominal_fell, floor),
     }
-
-
-def main(argv: Sequence[str] | None = None) -> None:  # pragma: no cover - the maintainer's command, minutes of IPOPT
-    """Solve every floor; write `FLOOR_FILE` and the solutions (``--solutions``, an ``.npz``)."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog=FLOOR_COMMAND, description="solve the tracking floors and write them")
-    parser.add_argument("--solutions", required=True, type=Path, help="the .npz to write the inputs and states to")
-    args = parser.parse_args(argv)
-    if args.solutions.suffix != ".npz" or args.solutions.exists() or not args.solutions.parent.is_dir():
-        parser.error(f"--solutions: a new .npz file in an existing folder, got {args.solutions}")
-    summary, arrays = solve_floors()
-    summary["command"] = f"{FLOOR_COMMAND} --solutions {args.solutions.as_posix()}"
-    np.savez_compressed(args.solutions, **arrays)
-    FLOOR_FILE.write_text(json.dumps(summary, indent=1) + "\n")
-    for volts, found in summary["voltages"].items():
-        for kind in ("clairvoyant", "causal"):
-            print(f"{volts} V {kind}: " + ", ".join(f"{n}: {v:.6f}" for n, v in found[kind]["ise"].items()))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()

@@ -1,0 +1,178 @@
+"""The tracking floor: the committed solutions are what they claim (their ISEs, measured on the
+project's numpy physics, and optimal against every perturbation of their inputs), a short version
+re-solves in seconds with the symmetries physics demands, and every controller sits above it."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from cli_process import ROOT
+
+from twsbr_gym.tuners.suite import tracking_floor as tf
+from twsbr_gym.tuners.suite.nominal import NOMINAL, causal_pairs, nominal_ise, nominal_scenarios
+
+SOLUTIONS = ROOT / "docs" / "results" / "tracking-floor" / "solutions.npz"
+VOLTAGES = (24.0, 12.0)
+
+
+@pytest.fixture(scope="module")
+def committed():
+    with np.load(SOLUTIONS) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    return json.loads(tf.FLOOR_FILE.read_text()), arrays
+
+
+def _solution(arrays, volts, kind, name):
+    return arrays[tf.solution_key(volts, kind, name, "actions")], arrays[tf.solution_key(volts, kind, name, "states")]
+
+
+def test_the_committed_ises_are_their_inputs_replayed_on_the_numpy_physics(committed):
+    summary, arrays = committed
+    assert summary["command"] == f"{tf.FLOOR_COMMAND} --solutions docs/results/tracking-floor/solutions.npz"
+    scenarios = nominal_scenarios()
+    for volts in VOLTAGES:
+        found = summary["voltages"][f"{volts:g}"]
+        for kind in ("clairvoyant", "causal"):
+            for name in NOMINAL:
+                actions, plan = _solution(arrays, volts, kind, name)
+                assert np.all(np.abs(actions) <= 1.0) and actions.shape == (1000,) and plan.shape == (1001, 4)
+                ise, upright, applied = tf.replay_ise(actions[None, :], scenarios[name], volts, plan)
+                # held on its own plan, the feedback corrects only the solver's rounding (grown along the
+                # saturated stretches, where clipped inputs cannot correct it): what was applied is the solution
+                assert upright[0] and np.mean(np.abs(applied[0] - actions)) < 1e-2
+                assert ise[0] == pytest.approx(found[kind]["ise"][name], rel=1e-9)
+                # the ISE of the plan's own positions, by hand: e_k = r_k - x_k before action k, times dt
+                r = np.where(np.arange(1000) * 0.01 >= 1.0, scenarios[name].amplitude, 0.0)
+                assert ise[0] == pytest.approx(np.sum((r - plan[:-1, 0]) ** 2) * 0.01, rel=1e-4)
+        for start, (a, b) in causal_pairs().items():
+            assert found["causal"]["pair_sum"][start] == pytest.approx(found["causal"]["ise"][a] + found["causal"]["ise"][b])
+            # non-anticipative: the two episodes share every input before the step at t = 1 s
+            shared_a, shared_b = _solution(arrays, volts, "causal", a)[0][:100], _solution(arrays, volts, "causal", b)[0][:100]
+            assert np.array_equal(shared_a, shared_b)
+            assert not np.allclose(_solution(arrays, volts, "causal", a)[0][100:], _solution(arrays, volts, "causal", b)[0][100:])
+
+
+def _perturbations(rng, base, count, size):
+    """``count`` perturbed copies of ``base`` inside the bounds: one to three inputs moved by
+    ``size`` either way (a saturated input can only move inwards)."""
+    rows = []
+    for _ in range(count):
+        delta = np.zeros_like(base)
+        at = rng.integers(0, base.size, rng.integers(1, 4))
+        delta[at] = rng.choice([-1.0, 1.0], at.size) * size
+        rows.append(np.clip(base + delta, -1.0, 1.0))
+    return np.array(rows)
+
+
+def _pair_sums(volts, pair, actions, plans, shared_rows, own_rows):
+    """The pair's summed ISE for each perturbation: the shared inputs the same in both episodes."""
+    scenarios = nominal_scenarios()
+    total = np.zeros(shared_rows.shape[0])
+    upright = np.ones(shared_rows.shape[0], dtype=bool)
+    applied_shared = []
+    for name, own in zip(pair, own_rows, strict=True):
+        rows = np.hstack([shared_rows, own])
+        ise, up, applied = tf.replay_ise(rows, scenarios[name], volts, plans[name])
+        total += ise
+        upright &= up
+        applied_shared.append(applied[:, : shared_rows.shape[1]])
+    assert np.array_equal(applied_shared[0], applied_shared[1])  # what was applied is still non-anticipative
+    return total, upright
+
+
+@pytest.mark.parametrize(("volts", "sizes"), [(24.0, (1e-3, 1e-2)), (12.0, (1e-5, 1e-4))])
+def test_no_perturbation_of_the_committed_causal_inputs_lowers_the_pair_sum(committed, volts, sizes):
+    """A perturbed sequence is replayed held on the plan; one that falls is outside the problem's
+    bounds (the optimum rides the edge of what full voltage can still recover: at 12 V one input
+    moved by 1e-4 often makes it fall), every other one costs at least the committed sum."""
+    summary, arrays = committed
+    rng = np.random.default_rng(7)
+    for start, pair in causal_pairs().items():
+        actions = {name: _solution(arrays, volts, "causal", name)[0] for name in pair}
+        plans = {name: _solution(arrays, volts, "causal", name)[1] for name in pair}
+        best = summary["voltages"][f"{volts:g}"]["causal"]["pair_sum"][start]
+        for size in sizes:
+            shared = _perturbations(rng, actions[pair[0]][:100], 40, size)
+            own = [_perturbations(rng, actions[name][100:], 40, size) for name in pair]
+            sums, upright = _pair_sums(volts, pair, actions, plans, shared, own)
+            assert upright.sum() >= 8, (start, size)
+            assert np.all(sums[upright] >= best * (1 - 1e-7)), (start, size, float(np.min(sums[upright] - best)))
+            assert np.max(sums[upright] - best) > 1e-7  # the perturbations were felt
+
+
+def test_the_clairvoyant_floor_is_below_the_causal_one_and_less_voltage_never_does_better(committed):
+    summary, _ = committed
+    v24, v12 = summary["voltages"]["24"], summary["voltages"]["12"]
+    for found in (v24, v12):
+        for start, (a, b) in causal_pairs().items():
+            assert found["clairvoyant"]["ise"][a] + found["clairvoyant"]["ise"][b] < found["causal"]["pair_sum"][start]
+    for start in causal_pairs():  # every 12 V input sequence is also a 24 V one
+        assert v12["causal"]["pair_sum"][start] > v24["causal"]["pair_sum"][start]
+    for name in NOMINAL:
+        assert v12["clairvoyant"]["ise"][name] > v24["clairvoyant"]["ise"][name]
+    # from rest the +1 m and -1 m steps are mirror images: the same clairvoyant floor
+    assert v24["clairvoyant"]["ise"][NOMINAL[1]] == pytest.approx(v24["clairvoyant"]["ise"][NOMINAL[2]], rel=1e-7)
+    # the independent computation behind the issue: the best nominal ISE from rest (the MPC's 1.168) is more
+    # than a quarter above the least a causal controller can reach
+    assert 0.85 < v24["causal"]["ise"][NOMINAL[1]] < 1.168 / 1.25
+
+
+@pytest.mark.parametrize("controller", ["lqr", "sfsmc", "smc", "mpc"])
+def test_every_built_in_controller_is_above_the_causal_floor_of_each_pair(controller):
+    from twsbr_gym.controllers.spec import ControllerSpec
+
+    ise = nominal_ise(ControllerSpec.parse(controller).build())
+    floors = tf.tracking_floors(24.0)
+    for a, b in causal_pairs().values():
+        assert ise[a] + ise[b] > floors["causal"][a] + floors["causal"][b]
+    assert tf.tracking_ratio(ise, dict.fromkeys(ise, False), tf.floor_of(24.0)) > 1.0
+
+
+def test_a_short_problem_re_solves_in_seconds_with_the_symmetries_physics_demands():
+    scenarios = nominal_scenarios()
+    steps = 300  # 3 s: the step at 1 s and two seconds after it (at 2 s the end state would ride the tilt limit)
+    rest_up, rest_down = scenarios[NOMINAL[1]], scenarios[NOMINAL[2]]
+    up = tf.solve([rest_up], 0, steps)
+    down = tf.solve([rest_down], 0, steps)
+    assert up["status"] == down["status"] == "Solve_Succeeded"
+    assert up["total"] == pytest.approx(down["total"], rel=1e-7)  # mirror images
+    assert np.allclose(up["actions"][rest_up.name], -down["actions"][rest_down.name], atol=1e-5)
+    pair = tf.solve([rest_up, rest_down], tf.shared_periods(steps), steps)
+    assert pair["status"] == "Solve_Succeeded"
+    assert pair["total"] > up["total"] + down["total"]  # not knowing the direction costs
+    # the short solution is a local optimum too
+    rng = np.random.default_rng(3)
+    names = (rest_up.name, rest_down.name)
+    shared = _perturbations(rng, pair["actions"][names[0]][:100], 30, 1e-3)
+    own = [_perturbations(rng, pair["actions"][n][100:], 30, 1e-3) for n in names]
+    sums, upright = _pair_sums(24.0, names, pair["actions"], pair["states"], shared, own)
+    assert upright.mean() >= 0.25 and np.all(sums[upright] >= pair["total"] * (1 - 1e-7))
+    # a causal controller (the LQR) over the same two seconds does worse than the floor
+    from twsbr_gym.controllers.spec import ControllerSpec
+    from twsbr_gym.rollout import make_rollout_env, rollout
+
+    lqr = ControllerSpec.parse("lqr").build()
+    total = 0.0
+    for sc in (rest_up, rest_down):
+        env = make_rollout_env(1, initial_tilt=0.0, reference={"name": "step", "amplitude": sc.amplitude, "t0": 1.0})
+        tr = rollout(lqr, env, options={"state": [list(sc.start)]}, max_steps=steps)
+        total += float(np.sum(tr.error[:steps, 0] ** 2) * 0.01)
+    assert total > pair["total"]
+
+
+def test_the_tracking_ratio_by_hand():
+    floor = tf.floor_of(24.0)
+    at_floor = dict(floor["causal"])
+    fell = dict.fromkeys(NOMINAL, False)
+    assert tf.tracking_ratio(at_floor, fell, floor) == pytest.approx(1.0)
+    doubled = {k: 2 * v for k, v in at_floor.items()}
+    assert tf.tracking_ratio(doubled, fell, floor) == pytest.approx(2.0)
+    one = {**at_floor, NOMINAL[0]: at_floor[NOMINAL[0]] + floor["causal_sum"]}  # one episode worse by the whole sum
+    assert tf.tracking_ratio(one, fell, floor) == pytest.approx(2.0)
+    assert tf.ise_ratios(one, fell, floor)[NOMINAL[0]] == pytest.approx(1.0 + floor["causal_sum"] / at_floor[NOMINAL[0]])
+    assert math.isinf(tf.tracking_ratio(at_floor, {**fell, NOMINAL[2]: True}, floor))
+    assert math.isnan(tf.tracking_ratio(at_floor, fell, None)) and tf.floor_of(17.0) is None
+    assert floor["causal_sum"] == pytest.approx(sum(floor["causal"].values()))
