@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -11,8 +10,8 @@ import typer
 from rich.table import Table
 from rich.text import Text
 
-from twsbr_gym.cli.common import command_line, console, emit, fail, fmt
-from twsbr_gym.tuners.leaderboard import MARKER, figure_png, made_here, read_rows, render
+from twsbr_gym.cli.common import command_line, console, emit, fail
+from twsbr_gym.tuners.leaderboard import MARKER, figure_png, made_here, paired_cell, ratio_cell, read_rows, render
 from twsbr_gym.tuners.runtime.files import atomic_write
 
 
@@ -88,15 +87,13 @@ def show_rows(rows: list[dict], shared: dict) -> None:
     ):
         t.add_column(col, justify=just, overflow="fold")
     for r in rows:
-        paired = r["paired"]
-        p = "reference" if paired["reference"] == r["rank"] else f"{paired['p']:.3f}" + (" tie" if paired["tie"] else "")
         t.add_row(
             str(r["rank"]),
             str(r["layer"]),
             Text(r["policy"]),
             f"{r['fall_rate']:.3f}",
             f"{r['points_above_causal_floor']:+.1f} pts",
-            "fell" if math.isinf(r["tracking_ratio"]) else fmt(r["tracking_ratio"], 4),
-            p,
+            ratio_cell(r["tracking_ratio"]),
+            paired_cell(r),
         )
     console.print(t)

@@ -11,8 +11,21 @@ import pytest
 from cli_process import ROOT
 
 from twsbr_gym.cli.main import main
-from twsbr_gym.tuners.leaderboard import MARKER, band_lines, figure, made_here, read_rows, seed_section, table_lines
+from twsbr_gym.tuners.leaderboard import (
+    MARKER,
+    band_lines,
+    detail_lines,
+    figure,
+    headline_lines,
+    made_here,
+    rank_rows,
+    read_rows,
+    render,
+    seed_section,
+    tracking_points,
+)
 from twsbr_gym.tuners.rl.seeds import group_name, groups, median_seed
+from twsbr_gym.tuners.suite.nominal import NOMINAL
 
 RESULTS = [
     "docs/results/leaderboard/built-ins/result.json",
@@ -50,12 +63,12 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
         "LQR (default)",
         "SFSMC (default)",
         "SMC decoupled (default)",
-        "PPO (results/ppo-model.zip)",
-        "PPO (results/ppo-robust-model.zip)",
-        "full-state feedback (full-state-tune/result.json)",
+        "PPO (ppo-model)",
+        "PPO (ppo-robust-model)",
+        "full-state feedback (full-state-tune)",
         "MPC (default)",
-        "PPO (ppo-mirror-seed0/model.zip)",
-        *(f"{a.upper()} ({a}-seed{k}/model.zip)" for a in ("ppo", "sac") for k in range(3)),
+        "PPO (ppo-mirror-seed0)",
+        *(f"{a.upper()} ({a}-seed{k})" for a in ("ppo", "sac") for k in range(3)),
     }
     # the presets' falls on these draws, pinned since they were tuned (docs/robustness.md)
     assert [round(by[k]["fall_rate"] * 1000) for k in ("LQR (default)", "SFSMC (default)", "SMC decoupled (default)")] == [
@@ -68,12 +81,29 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     # the -1 m step from the same lean, the independent prototype's figures: 1.6959 and 1.9703
     assert by["LQR (default)"]["ise_back"] == pytest.approx(1.6959, abs=5e-5)
     assert by["SFSMC (default)"]["ise_back"] == pytest.approx(1.9703, abs=5e-5)
-    assert by["full-state feedback (full-state-tune/result.json)"]["command"] == (
+    assert by["full-state feedback (full-state-tune)"]["command"] == (
         "twsbr evaluate --controller docs/examples/full_state.py:FullState --params "
         "docs/results/leaderboard/full-state-tune/result.json --monte-carlo 1000 --seed 0 --out "
         "docs/results/leaderboard/full-state"
     )
-    assert [r["fall_rate"] for r in rows] == sorted(r["fall_rate"] for r in rows)
+    # ranked by Pareto layer, then by fall rate; layer 1 by brute force: no other row is at least as good on
+    # both falls and T and better on one
+    assert [(r["layer"], r["fall_rate"]) for r in rows] == sorted((r["layer"], r["fall_rate"]) for r in rows)
+    t = {r["policy"]: r["tracking_ratio"] for r in rows}
+    front = {
+        a["policy"]
+        for a in rows
+        if not any(
+            b["fall_rate"] <= a["fall_rate"]
+            and t[b["policy"]] <= t[a["policy"]]
+            and (b["fall_rate"], t[b["policy"]]) != (a["fall_rate"], t[a["policy"]])
+            for b in rows
+        )
+    }
+    assert front == {r["policy"] for r in rows if r["layer"] == 1}
+    # T by hand: the LQR's and the SFSMC's four nominal ISEs (pinned above and in the study) over the causal floors' sum
+    assert t["LQR (default)"] == pytest.approx((1.0453387 + 1.3426971 * 2 + 1.6959427) / 3.6857334, rel=1e-6)
+    assert t["SFSMC (default)"] == pytest.approx((0.9199701 + 1.3638999 * 2 + 1.9702946) / 3.6857334, rel=1e-6)
     # falls by push size: the SFSMC's, the MPC's and the LQR's band counts as the evaluate runs printed them
     bands = {line.split(" | ")[0][2:]: line for line in band_lines(rows, shared)[2:]}
     assert band_lines(rows, shared)[0].startswith(
@@ -83,8 +113,8 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     assert bands["MPC (default)"] == "| MPC (default) | 3 | 15 | 26 | 41 | 89 | 174 | 5 |"
     assert bands["LQR (default)"] == "| LQR (default) | 10 | 23 | 90 | 70 | 98 | 291 | 120 |"
     readme, page = (ROOT / "README.md").read_text(), PAGE.read_text()
-    assert all(line in readme for line in table_lines(rows))  # the README shows the table, the page both
-    assert all(line in page for line in table_lines(rows) + band_lines(rows, shared))
+    assert all(line in readme for line in headline_lines(rows))  # the README shows the headline, the page all
+    assert all(line in page for line in headline_lines(rows) + detail_lines(rows, shared) + band_lines(rows, shared))
 
 
 def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_references():
@@ -100,7 +130,7 @@ def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_re
     assert [r["training"]["env_steps"] for r in ppo] == [1_015_808] * 3
     assert [r["training"]["env_steps"] for r in sac] == [100_000] * 3
     assert median_seed(ppo)["training"]["seed"] == 0 and median_seed(ppo)["fall_rate"] <= by["LQR (default)"]["fall_rate"]
-    mirror = by["PPO (ppo-mirror-seed0/model.zip)"]
+    mirror = by["PPO (ppo-mirror-seed0)"]
     assert mirror["training"]["mirror"] is True  # one seed: not a group
     # the -1 m / +1 m ratio from rest (docs/ppo.md): 1 by construction for the mirror, learned by the relative agents
     ratio = {r["policy"]: r["ise_back_rest"] / r["ise_step_rest"] for r in (mirror, *ppo)}
@@ -118,96 +148,198 @@ def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_re
     assert len(summary) == 4 and all(line in readme for line in summary)  # the README: the medians and references
 
 
-def _result(draws: int = 4, seed: int = 0, fall: float = 0.25, per_step: float | None = 1.5e-6) -> dict:
-    return {
-        "command": "evaluate",
-        "command_line": "twsbr evaluate --controller a|b",
-        "settings": {"draws": draws, "seed": seed},
-        "policies": [{"label": "mine"}],
-        "summary": {
-            "floor": 0.25,
-            "floor_causal": 0.5,
-            "policies": {
-                "mine": {
-                    "fall_rate": fall,
-                    "fall_rate_ci95": [0.1, 0.4],
-                    "fall_rate_survivable": 1 / 3,
-                    "fall_rate_causal_survivable": 0.0,
-                    "seconds_per_step": per_step,
-                    "nominal_ise": {
-                        "+1 m from theta0 = 0.1": 1.23456,
-                        "+1 m from rest": 2.0,
-                        "-1 m from rest": 3.0,
-                        "-1 m from theta0 = 0.1": 4.0,
-                    },
-                }
-            },
-        },
-    }
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A Python-suite result of two presets on 6 draws, saved as twsbr evaluate writes it."""
+    from twsbr_gym.tuners.suite import evaluate
+
+    path = tmp_path_factory.mktemp("small") / "result.json"
+    evaluate({"LQR": "lqr", "SFSMC": "sfsmc"}, draws=6, seed=0).save(path)
+    return json.loads(path.read_text())
 
 
-def test_a_row_shows_each_figure_in_its_column(tmp_path):
-    (tmp_path / "r.json").write_text(json.dumps(_result()))
-    rows, _ = read_rows([tmp_path / "r.json"])
-    assert table_lines(rows)[2:] == [
-        "| mine | 0.250 [0.100, 0.400] | 0.333 | 0.000 | 0.250 | 0.500 | 1.2346 | 4.0000 | 2.0000 | 3.0000 | 1.50 | 1 |",
-        "",
-        "1. `twsbr evaluate --controller a|b`",
-    ]
+def _write(tmp_path, data, name="r.json"):
+    (tmp_path / name).write_text(json.dumps(data))
+    return tmp_path / name
 
 
-def test_a_nominal_episode_that_fell_shows_fell_not_its_ise_and_no_point(tmp_path):
-    """The ISE up to a fall is small and would rank a falling policy first: the row says fell, the
-    plot leaves a fallen +1 m step out and a fallen -1 m step without its hollow marker."""
-    fell = _result()
-    fell["policies"] = [{"label": "mine"}, {"label": "faller"}]
-    s = fell["summary"]["policies"]
-    s["faller"] = {
-        **s["mine"],
-        "nominal_fell": {
-            "+1 m from theta0 = 0.1": False,
-            "+1 m from rest": True,
-            "-1 m from rest": False,
-            "-1 m from theta0 = 0.1": True,
-        },
-    }
-    s["other"] = {**s["mine"], "nominal_fell": dict.fromkeys(s["mine"]["nominal_ise"], True)}
-    fell["policies"].append({"label": "other"})
-    (tmp_path / "r.json").write_text(json.dumps(fell))
-    rows, _ = read_rows([tmp_path / "r.json"])
+def test_a_row_shows_each_figure_in_its_column(tmp_path, small):
+    rows, shared = read_rows([_write(tmp_path, small)])
     by = {r["policy"]: r for r in rows}
-    lines = {line.split(" | ")[0][2:]: line for line in table_lines(rows)[2:5]}
-    assert "| 1.2346 | fell | fell | 3.0000 |" in lines["faller"]
-    assert "| 1.2346 | 4.0000 | 2.0000 | 3.0000 |" in lines["mine"]  # no nominal_fell (an older file): none fell
-    assert "| fell | fell | fell | fell |" in lines["other"]
-    from twsbr_gym.tuners.leaderboard import pareto_points
+    lqr = small["summary"]["policies"]["LQR"]
+    floor = shared["tracking_floor"]
+    # the LQR's T by hand: its four nominal ISEs over the four causal floors
+    t = sum(lqr["nominal_ise"].values()) / sum(floor["causal"].values())
+    assert by["LQR"]["tracking_ratio"] == pytest.approx(t)
+    lo, hi = lqr["fall_rate_ci95"]
+    line = next(x for x in headline_lines(rows) if "| LQR |" in x)
+    points = 100 * (lqr["fall_rate"] - small["summary"]["floor_causal"])
+    assert line.startswith(f"| {by['LQR']['rank']} | {by['LQR']['layer']} | LQR | {lqr['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] ")
+    assert f"| {points:+.1f} pts | {t:.3f} |" in line
+    detail = next(x for x in detail_lines(rows, shared) if "| LQR |" in x)
+    cells = [f"{lqr['nominal_ise'][n]:.3f} ({lqr['nominal_ise'][n] / floor['causal'][n]:.2f})" for n in NOMINAL]
+    assert " | ".join(cells) in detail
+    assert f"{floor['causal_sum']:.3f} m^2 s" in render(rows, shared, "twsbr leaderboard r.json")
 
-    points = {p.label: p for p in pareto_points(rows)}
-    assert set(points) == {"mine", "faller"} and points["faller"].ise_back is None and points["mine"].ise_back == 4.0
-    assert by["other"]["ise_step"] == float("inf")
+
+def _row(label, falls, t, draws=1000):
+    return {"policy": label, "fall_rate": len(falls) / draws, "tracking_ratio": t, "fell_draws": sorted(falls)}
+
+
+def test_three_rows_rank_by_pareto_layer_with_mcnemar_against_the_fewest_falls():
+    """A dominates B (fewer falls, better tracking); C tracks better than A but falls more: A and C
+    make layer 1, B layer 2. The paired p-values are scipy's exact binomial test on the
+    discordant draws, built here by hand."""
+    from scipy.stats import binomtest
+
+    a = _row("A", range(100), 1.3)  # falls on draws 0..99
+    b = _row("B", [*range(90), *range(100, 160)], 1.5)  # only B: 100..159 (60); only A: 90..99 (10)
+    c = _row("C", [*range(95), *range(200, 300)], 1.1)  # only C: 100 draws; only A: 95..99 (5)
+    rows = rank_rows([b, c, a], 1000)
+    assert [r["policy"] for r in rows] == ["A", "C", "B"]
+    assert [r["layer"] for r in rows] == [1, 1, 2] and [r["rank"] for r in rows] == [1, 2, 3]
+    by = {r["policy"]: r for r in rows}
+    assert by["B"]["dominated_by"] == [1] and by["A"]["dominated_by"] == [] == by["C"]["dominated_by"]
+    assert by["A"]["paired"]["reference"] == 1 and by["A"]["paired"]["p"] == 1.0
+    assert (by["B"]["paired"]["b"], by["B"]["paired"]["c"]) == (60, 10)
+    assert by["B"]["paired"]["p"] == pytest.approx(binomtest(10, 70, 0.5).pvalue, rel=1e-12)
+    assert (by["C"]["paired"]["b"], by["C"]["paired"]["c"]) == (100, 5)
+    assert by["C"]["paired"]["p"] == pytest.approx(binomtest(5, 105, 0.5).pvalue, rel=1e-12)
+    # D falls on A's draws but one and tracks worse: a tie with A on falls, and now the reference
+    d = _row("D", range(1, 100), 1.4)
+    rows = rank_rows([a, b, c, d], 1000)
+    by = {r["policy"]: r for r in rows}
+    assert [r["policy"] for r in rows] == ["D", "A", "C", "B"] and [r["layer"] for r in rows] == [1, 1, 1, 2]
+    assert by["B"]["dominated_by"] == [1, 2] and by["A"]["dominated_by"] == []
+    assert (by["A"]["paired"]["b"], by["A"]["paired"]["c"], by["A"]["paired"]["p"]) == (1, 0, 1.0) and by["A"]["paired"]["tie"]
+    assert (by["B"]["paired"]["b"], by["B"]["paired"]["c"]) == (61, 10) and not by["B"]["paired"]["tie"]
+    assert by["B"]["paired"]["p"] == pytest.approx(binomtest(10, 71, 0.5).pvalue, rel=1e-12)
+    for r in rows:
+        r.update(fall_rate_ci95=[0.0, 1.0], seconds_per_step=1e-6, points_above_causal_floor=1.0, command="twsbr x")
+        r.update(fall_rate_survivable=0.0, fall_rate_causal_survivable=0.0)
+        r.update(dict.fromkeys(("ise_step", "ise_back", "ise_step_rest", "ise_back_rest"), 1.0))
+    lines = {x.split(" | ")[2]: x for x in headline_lines(rows)[2:]}
+    assert lines["D"] == "| 1 | 1 | D | 0.099 [0.000, 1.000] | +1.0 pts | 1.400 | reference | 1.00 |"
+    assert lines["A"] == "| 2 | 1 | A | 0.100 [0.000, 1.000] | +1.0 pts | 1.300 | 1.000 (tie) | 1.00 |"
+    assert lines["C"].endswith("| 1.100 | <0.001 | 1.00 |")
+    assert lines["B"] == "| 4 | 2 | B | 0.150 [0.000, 1.000] | +1.0 pts | 1.500 | <0.001 | 1.00 |"
+    detail = {x.split(" | ")[1]: x for x in detail_lines(rows, {})[2:6]}
+    assert detail["B"].startswith("| 4 | B | 1, 2 | ") and detail["B"].endswith("| 61 / 10 | 1 |")
+    assert detail["D"].startswith("| 1 | D | - | ") and detail["D"].endswith("| - | 1 |")
+
+
+def test_a_nominal_episode_that_fell_shows_fell_and_has_no_point(tmp_path, small):
+    """The ISE up to a fall is small and would rank a falling policy first: T is infinite, the
+    row says fell and the plot leaves the row out."""
+    data = json.loads(json.dumps(small))
+    s = data["summary"]["policies"]["SFSMC"]
+    s["nominal_fell"][NOMINAL[1]] = True
+    s["tracking_ratio"] = None
+    s["nominal_floor_ratio"][NOMINAL[1]] = None
+    rows, shared = read_rows([_write(tmp_path, data)])
+    by = {r["policy"]: r for r in rows}
+    assert by["SFSMC"]["tracking_ratio"] == float("inf") and by["SFSMC"]["ise_step_rest"] == float("inf")
+    assert "| fell |" in next(x for x in headline_lines(rows) if "| SFSMC |" in x)
+    assert "| fell |" in next(x for x in detail_lines(rows, shared) if "| SFSMC |" in x)
+    assert [p.label for p in tracking_points(rows)] == ["LQR"]
+    assert by["LQR"]["layer"] == 1  # a fall never dominates
+
+
+def _edit(data, path, value):
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value(node[path[-1]]) if callable(value) else value
+    return data
 
 
 @pytest.mark.parametrize(
-    ("files", "message"),
+    ("path", "value", "message"),
     [
-        ({"a": _result(), "b": _result(draws=5)}, "judged 5 draws of seed 0, the others 4 of seed 0"),
-        ({"a": _result(), "b": _result(seed=1)}, "judged 4 draws of seed 1"),
-        ({"a": {"command": "tune"}}, "is not a result.json of twsbr evaluate"),
+        (("summary", "floor"), lambda v: v + 0.01, "its floor is not what its 6 draws of seed 0 give"),
+        (("summary", "floor_causal"), 0.0, "its floor_causal is not what its 6 draws"),
+        (("summary", "tracking_floor", "causal", NOMINAL[0]), 0.5, "its tracking_floor is not what"),
+        (("settings", "draws"), 5, "its suite digest is not that of 5 draws of seed 0"),
+        (("summary", "draws"), 5, "its draws is not what its 6 draws of seed 0 give"),
+        (("summary", "suite_digest"), "0" * 64, "its suite digest is not that of 6 draws of seed 0"),
+        (("summary", "policies", "LQR", "fell_draws"), lambda v: v[1:] if v else [0], "policy 'LQR': its falls"),
+        (("summary", "policies", "LQR", "tracking_ratio"), 1.0, "policy 'LQR': its falls, fall rate or T disagree"),
     ],
 )
-def test_results_of_other_draws_or_commands_are_refused(files, message, tmp_path, capsys):
-    paths = []
-    for name, data in files.items():
-        (tmp_path / f"{name}.json").write_text(json.dumps(data))
-        paths.append(str(tmp_path / f"{name}.json"))
-    assert main(["leaderboard", *paths, "--out", str(tmp_path / "page.md")]) == 2
+def test_a_result_with_its_floor_draws_or_digest_edited_is_refused_in_one_line(tmp_path, small, capsys, path, value, message):
+    data = _edit(json.loads(json.dumps(small)), path, value)
+    assert main(["leaderboard", str(_write(tmp_path, data)), "--out", str(tmp_path / "page.md")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("twsbr: error: RESULTS: ") and message in err and len(err.strip().splitlines()) == 1
+    assert err.startswith("twsbr: error: RESULTS: ") and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "page.md").exists()
 
 
-def test_a_file_the_command_did_not_make_is_never_replaced(tmp_path, capsys):
-    (tmp_path / "r.json").write_text(json.dumps(_result()))
+def test_results_of_other_draws_or_commands_are_refused(tmp_path, small, capsys):
+    from twsbr_gym.tuners.suite import evaluate
+
+    other = tmp_path / "other.json"
+    evaluate({"LQR 5": "lqr"}, draws=5, seed=0).save(other)
+    cases = [
+        ([_write(tmp_path, small), other], "judged 5 draws of seed 0, the others 6 of seed 0"),
+        ([_write(tmp_path, {"command": "tune"}, "t.json")], "is not a result.json of twsbr evaluate"),
+        ([_write(tmp_path, small), _write(tmp_path, small, "again.json")], "both hold a policy labelled 'LQR'"),
+    ]
+    for paths, message in cases:
+        assert main(["leaderboard", *map(str, paths), "--out", str(tmp_path / "page.md")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("twsbr: error: RESULTS: ") and message in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "page.md").exists()
+
+
+LABELS = ["a | b", "two\nlines", "<script>alert(1)</script>", "`tick` **bold** [link](x)"]
+
+
+def test_labels_with_pipes_newlines_html_or_backticks_render_as_text(tmp_path, small):
+    """The page through Python-Markdown (what mkdocs renders): every label is one cell holding
+    its own text, and no element a label spelled exists."""
+    import html
+    import re
+
+    import markdown
+
+    data = json.loads(json.dumps(small))
+    policies = data["summary"]["policies"]
+    for old, new in zip(("LQR", "SFSMC"), LABELS[:2], strict=True):
+        policies[new] = policies.pop(old)
+    for entry, new in zip(data["policies"], LABELS[:2], strict=True):
+        entry["label"] = new
+    other = json.loads(json.dumps(data))
+    other["summary"]["policies"] = {LABELS[2 + k]: v for k, v in enumerate(policies.values())}
+    for entry, new in zip(other["policies"], LABELS[2:], strict=True):
+        entry["label"] = new
+    rows, shared = read_rows([_write(tmp_path, data), _write(tmp_path, other, "o.json")])
+    page = markdown.markdown(render(rows, shared, "twsbr leaderboard r.json o.json"), extensions=["tables"])
+    assert "<script>" not in page and "<strong>bold</strong>" not in page and "<code>tick</code>" not in page
+    assert '<a href="x">' not in page
+    for table in re.findall(r"<table>.*?</table>", page, flags=re.S)[:2]:
+        body = re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)[1:]
+        cells = [[html.unescape(c) for c in re.findall(r"<td>(.*?)</td>", row, flags=re.S)] for row in body]
+        assert len(body) == 4 and len({len(c) for c in cells}) == 1  # no label split a row or added a cell
+        assert sorted(c[2] if len(c) == 8 else c[1] for c in cells) == sorted(x.replace("\n", " ") for x in LABELS)
+
+
+def test_the_python_suite_result_saved_is_a_row_of_the_page(tmp_path, small, capsys, monkeypatch):
+    """SuiteResult.save writes what twsbr leaderboard reads: evaluate({...}) to the page."""
+    monkeypatch.chdir(tmp_path)
+    _write(tmp_path, small, "result.json")
+    assert main(["leaderboard", "result.json", "--out", "page.md", "--figure", "page.png", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    rows = {r["policy"]: r for r in doc["rows"]}
+    assert set(rows) == {"LQR", "SFSMC"} and doc["digest"] == small["summary"]["suite_digest"]
+    for label, r in rows.items():
+        assert r["tracking_ratio"] == small["summary"]["policies"][label]["tracking_ratio"]
+        assert r["fell_draws"] == small["summary"]["policies"][label]["fell_draws"]
+    page = (tmp_path / "page.md").read_text()
+    assert "| LQR |" in page and "| SFSMC |" in page and "](page.png)" in page and made_here(tmp_path / "page.png")
+
+
+def test_a_file_the_command_did_not_make_is_never_replaced(tmp_path, capsys, small):
+    _write(tmp_path, small)
     mine = tmp_path / "notes.md"
     mine.write_text("# my notes\n")
     assert main(["leaderboard", str(tmp_path / "r.json"), "--out", str(mine)]) == 2
@@ -218,20 +350,21 @@ def test_a_file_the_command_did_not_make_is_never_replaced(tmp_path, capsys):
     assert main(["leaderboard", str(tmp_path / "r.json"), "--out", str(page)]) == 0  # its own page: replaced
 
 
-def test_the_figure_draws_each_row_with_its_interval_and_is_never_written_over_a_foreign_png(tmp_path, capsys):
+def test_the_figure_draws_each_row_with_its_interval_and_is_never_written_over_a_foreign_png(tmp_path, capsys, small):
     rows, shared = read_rows([ROOT / r for r in RESULTS])
     ax = figure(rows, shared).axes[0]
     by = {r["policy"]: r for r in rows}
-    bars = [c.get_segments()[0][:, 0] for c in ax.collections if c.get_segments()]
-    shown = [r for r in rows if np.isfinite(r["ise_step"])]  # SAC seed 2's +1 m step fell: no point
-    assert len(shown) == len(rows) - 1
-    np.testing.assert_allclose(bars, [by[r["policy"]]["fall_rate_ci95"] for r in shown])  # Wilson, row by row
+    bars = [c.get_segments()[0] for c in ax.collections if c.get_segments()]
+    shown = [r for r in rows if np.isfinite(r["tracking_ratio"])]  # the SAC seeds fell on a nominal step: no point
+    assert len(shown) == len(rows) - 3
+    np.testing.assert_allclose([b[:, 1] for b in bars], [by[r["policy"]]["fall_rate_ci95"] for r in shown])  # Wilson
+    np.testing.assert_allclose([b[0, 0] for b in bars], [r["tracking_ratio"] for r in shown])  # at each row's T
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    # one entry a row, but one for each RL group's seeds; + the -1 m marker and the two floors
-    names = list(dict.fromkeys(group_name(r["training"]) if r.get("training") else r["policy"] for r in rows))
+    # one entry a row, but one for each RL group's seeds; + the two fall-rate floors and the causal tracking floor
+    names = list(dict.fromkeys(group_name(r["training"]) if r.get("training") else r["policy"] for r in shown))
     assert labels[: len(names)] == names and len(labels) == len(names) + 3
-    assert "PPO relative" in names and "SAC relative" in names and len(names) == len(rows) - 4
-    (tmp_path / "r.json").write_text(json.dumps(_result()))
+    assert "PPO relative" in names and labels[-1] == "causal tracking floor (T = 1)"
+    _write(tmp_path, small)
     foreign = tmp_path / "plot.png"
     foreign.write_bytes(b"\x89PNG not mine")
     assert main(["leaderboard", str(tmp_path / "r.json"), "--figure", str(foreign)]) == 2
@@ -256,9 +389,9 @@ def test_the_near_floor_table_is_what_its_run_found_at_the_documented_parameters
     names = {
         "SFSMC `default` (for reference)": "SFSMC (default)",
         "MPC, mode bound 0.5 (`default`)": "MPC (default)",
-        "MPC, mode bound 0.3": "MPC (near-floor/bound-0.3.json)",
-        "MPC, mode bound 0.3, `q_x = 1500` (a gentler step)": "MPC (near-floor/bound-0.3-qx-1500.json)",
-        "MPC, mode bound 0.2, `q_x = 1500`": "MPC (near-floor/bound-0.2-qx-1500.json)",
+        "MPC, mode bound 0.3": "MPC (bound-0.3)",
+        "MPC, mode bound 0.3, `q_x = 1500` (a gentler step)": "MPC (bound-0.3-qx-1500)",
+        "MPC, mode bound 0.2, `q_x = 1500`": "MPC (bound-0.2-qx-1500)",
     }
     for text, label in names.items():
         r = by[label]
@@ -267,9 +400,21 @@ def test_the_near_floor_table_is_what_its_run_found_at_the_documented_parameters
             f"| {text} | {r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] | {r['fall_rate_causal_survivable']:.3f} | "
             f"{r['ise_step']:.3f} / {r['ise_back']:.3f} |"
         ) in page, text
-    assert round(by["MPC (near-floor/bound-0.3-qx-1500.json)"]["fall_rate"] * 1000) == 157  # the best attempt
+    assert round(by["MPC (bound-0.3-qx-1500)"]["fall_rate"] * 1000) == 157  # the best attempt
     recorded = json.loads(paths[1].read_text())["policies"]
     for ref in recorded[1:]:
         name = ref["source"].rsplit("/", 1)[-1]
         params = json.loads((ROOT / "docs/examples/near-floor" / name).read_text())["params"]
         assert ref["params"] == list(params.values()), name
+
+
+def test_the_readmes_first_paragraph_says_how_far_the_best_policy_is_from_each_floor():
+    rows, _ = read_rows([ROOT / r for r in RESULTS])
+    best, tracker = rows[0], min(rows, key=lambda r: r["tracking_ratio"])
+    paragraph = " ".join((ROOT / "README.md").read_text().split("\n\n")[1].split())
+    assert (
+        f"The best-ranked policy on its leaderboard, {best['policy']}, falls on {100 * best['fall_rate']:.1f} % of the "
+        f"draws, {best['points_above_causal_floor']:.1f} points above the causal floor of falls, but its nominal ISEs are "
+        f"T = {best['tracking_ratio']:.2f} times the tracking floor (the best tracker, {tracker['policy']}, is at "
+        f"T = {tracker['tracking_ratio']:.2f})."
+    ) in paragraph

@@ -240,7 +240,7 @@ def test_evaluate_compares_controllers_and_ppo_on_the_same_draws(tmp_path):
     doc = json.loads(out.stdout)
     assert out.stdout.count("\n") == 1 and doc["schema_version"] == 1
     pols = doc["summary"]["policies"]
-    assert list(pols) == ["LQR (default)", "SFSMC (paper-mpso)", "PPO (results/ppo-model.zip)"]
+    assert list(pols) == ["LQR (default)", "SFSMC (paper-mpso)", "PPO (ppo-model)"]
     assert pols["SFSMC (paper-mpso)"]["fall_rate"] == 1.0  # the paper's gains fall on every draw
     rows = (tmp_path / "e" / "draws.csv").read_text().splitlines()
     assert len(rows) == 1 + 3 * 30 and rows[0].startswith("draw,draw_seed,payload_mass,payload_position,push")

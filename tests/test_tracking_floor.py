@@ -176,3 +176,52 @@ def test_the_tracking_ratio_by_hand():
     assert math.isinf(tf.tracking_ratio(at_floor, {**fell, NOMINAL[2]: True}, floor))
     assert math.isnan(tf.tracking_ratio(at_floor, fell, None)) and tf.floor_of(17.0) is None
     assert floor["causal_sum"] == pytest.approx(sum(floor["causal"].values()))
+
+
+def test_the_robustness_page_shows_the_committed_floors_and_their_command(committed):
+    summary, _ = committed
+    page = (ROOT / "docs" / "robustness.md").read_text()
+    for volts in ("24", "12"):
+        for kind in ("causal", "clairvoyant"):
+            ise = summary["voltages"][volts][kind]["ise"]
+            row = f"| {volts} V, {kind} | " + " | ".join(f"{ise[n]:.4f}" for n in NOMINAL) + f" | {sum(ise.values()):.4f} |"
+            assert row in page, row
+    sums = {(v, k): sum(summary["voltages"][v][k]["ise"].values()) for v in ("24", "12") for k in ("causal", "clairvoyant")}
+    assert f"ratio ({sums['24', 'clairvoyant'] / sums['24', 'causal']:.3f})" in page
+    assert f"causal floors by {round(100 * (sums['12', 'causal'] / sums['24', 'causal'] - 1))} %" in page
+    assert 4 < sums["12", "clairvoyant"] / sums["24", "clairvoyant"] < 5 and "more than fourfold" in page
+    assert f"    {summary['command']}" in page
+
+
+def test_tune_reports_each_nominal_ise_beside_its_floor_and_t(tmp_path, twsbr):
+    from conftest import TINY_TUNE
+
+    ran = twsbr(*TINY_TUNE, "--out", tmp_path / "t", "--json")
+    assert ran.code == 0
+    m = ran.document()["metrics"]
+    floors = tf.tracking_floors(24.0)["causal"]
+    assert m["nominal_floor"] == floors and set(m["nominal_ise"]) == set(NOMINAL)
+    assert m["ise"] == m["nominal_ise"][NOMINAL[0]] and m["ise_back"] == m["nominal_ise"][NOMINAL[3]]
+    assert m["ise_rest"] == m["nominal_ise"][NOMINAL[1]]
+    assert m["tracking_ratio"] == pytest.approx(sum(m["nominal_ise"].values()) / sum(floors.values()), rel=1e-12)
+    for name in NOMINAL:
+        assert m["nominal_floor_ratio"][name] == pytest.approx(m["nominal_ise"][name] / floors[name], rel=1e-12)
+        ise = m["nominal_ise"][name]
+        assert f"ISE {name}" in ran.err and f"= {ise / floors[name]:.2f} x floor {floors[name]:.4f}" in ran.err
+    assert "tracking ratio T" in ran.err and f"{m['tracking_ratio']:.4g}" in ran.err
+
+
+def test_evaluate_reports_each_nominal_ise_beside_its_floor_and_t(tmp_path, twsbr):
+    from conftest import TINY_EVALUATE
+
+    ran = twsbr(*TINY_EVALUATE, "--out", tmp_path / "e", "--json")
+    assert ran.code == 0
+    summary = ran.document()["summary"]
+    floor = tf.floor_of(24.0)
+    assert summary["tracking_floor"] == floor
+    s = summary["policies"]["LQR (default)"]
+    assert s["tracking_ratio"] == pytest.approx(sum(s["nominal_ise"].values()) / floor["causal_sum"], rel=1e-12)
+    saved = json.loads((tmp_path / "e" / "result.json").read_text())["summary"]
+    assert saved["policies"]["LQR (default)"]["tracking_ratio"] == s["tracking_ratio"]
+    assert f"causal floors sum to {floor['causal_sum']:.3f}" in ran.err
+    assert f"{s['tracking_ratio']:.4g}" in ran.err and f"({s['nominal_floor_ratio'][NOMINAL[1]]:.2f})" in ran.err

@@ -48,6 +48,8 @@ __all__ = [
     "dominates",
     "render",
     "headline_lines",
+    "ratio_cell",
+    "paired_cell",
     "detail_lines",
     "band_lines",
     "commands",
@@ -251,11 +253,13 @@ def _us(seconds: float | None) -> str:
     return "-" if seconds is None or not math.isfinite(seconds) else f"{seconds * 1e6:.2f}"
 
 
-def _ratio_cell(t: float | None) -> str:
+def ratio_cell(t: float | None) -> str:
+    """A ``T`` cell: ``fell`` after a nominal fall, ``-`` without a floor."""
     return "-" if t is None or math.isnan(t) else "fell" if math.isinf(t) else f"{t:.3f}"
 
 
-def _paired_cell(row: Row) -> str:
+def paired_cell(row: Row) -> str:
+    """A paired-p cell: ``reference`` for the fewest falls, ``(tie)`` after a p at or above `SIGNIFICANCE`."""
     paired = row["paired"]
     if paired["reference"] == row["rank"]:
         return "reference"
@@ -280,7 +284,7 @@ def headline_lines(rows: list[Row]) -> list[str]:
         lo, hi = r["fall_rate_ci95"]
         lines.append(
             f"| {r['rank']} | {r['layer']} | {markdown_text(r['policy'])} | {r['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] "
-            f"| {r['points_above_causal_floor']:+.1f} pts | {_ratio_cell(r['tracking_ratio'])} | {_paired_cell(r)} "
+            f"| {r['points_above_causal_floor']:+.1f} pts | {ratio_cell(r['tracking_ratio'])} | {paired_cell(r)} "
             f"| {_us(r['seconds_per_step'])} |"
         )
     return lines
@@ -362,10 +366,7 @@ def figure(rows: list[Row], shared: dict[str, Any]) -> Any:
     from twsbr_gym.tuners.figures.plots import tracking_figure
 
     falls = {"physical floor": shared["floor"], "causal floor": shared["floor_causal"]}
-    floor = shared.get("tracking_floor")
-    tracking = {"causal tracking floor": 1.0}
-    if floor:
-        tracking["clairvoyant tracking floor"] = sum(floor["clairvoyant"].values()) / floor["causal_sum"]
+    tracking = {"causal tracking floor": 1.0}  # the clairvoyant one (T ~ 0.1) would squeeze every point to the right
     title = f"Falls against tracking on {shared['draws']:,} draws of seed {shared['seed']}"
     return tracking_figure(tracking_points(rows), falls, tracking, None, title=title)
 
@@ -483,8 +484,7 @@ def render(rows: list[Row], shared: dict[str, Any], command: str, figure_link: s
                     f"![fall rate against the tracking ratio]({figure_link})",
                     "",
                     "*Each row's fall rate with its Wilson 95 % interval against T; dashed: the physical floor, dotted: "
-                    "the causal floor; solid: the causal tracking floor (T = 1), dash-dotted: the clairvoyant one. A row "
-                    "with a nominal fall has no point.*",
+                    "the causal floor; solid: the causal tracking floor (T = 1). A row with a nominal fall has no point.*",
                     "",
                 ]
                 if figure_link

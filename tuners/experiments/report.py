@@ -14,7 +14,15 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.tuners.experiments.claims import run_key
-from twsbr_gym.tuners.experiments.study import BASELINES, EVAL_SCENARIOS, PAPER_TABLES, RL_PREFIXES, SFSMC, SMC
+from twsbr_gym.tuners.experiments.study import (
+    BASELINES,
+    EVAL_SCENARIOS,
+    PAPER_TABLES,
+    RL_PREFIXES,
+    SFSMC,
+    SMC,
+    matrix_tracking_ratio,
+)
 from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
 from twsbr_gym.tuners.rl import seeds as rl_seeds
 from twsbr_gym.tuners.runtime.files import atomic_write, write_json
@@ -384,6 +392,11 @@ def _seed_table(results: dict[str, Any]) -> list[str]:
     ]
 
 
+def _t(value: float | None) -> str:
+    """A tracking ratio's cell: ``inf`` after a nominal fall, ``-`` without a floor."""
+    return "-" if value is None or math.isnan(value) else "inf" if math.isinf(value) else f"{value:.3f}"
+
+
 def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list[str]:
     mc = results.get("monte_carlo")
     if not mc:
@@ -395,11 +408,14 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
         f"rad, sensor noise. Physical floor: {mc['floor']:.3f} of the draws carry a push no controller with "
         f"|Va| <= 24 V can absorb, {mc['floor_causal']:.3f} one that no controller answering a control period "
         f"late (as every sampled one does) can. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
-        f"interval; ISE [m^2 s]: the best seed's nominal +1 m and -1 m steps (theta0 = 0.1).",
+        f"interval; ISE [m^2 s]: the best seed's nominal +1 m and -1 m steps (theta0 = 0.1); T: the best seed's four "
+        "nominal ISEs (+-1 m from the lean and from rest) over their causal tracking floors, "
+        + (f"which sum to {floor['causal_sum']:.3f} m^2 s " if (floor := results.get("tracking_floor")) else "")
+        + "(1: as well as any causal 24 V controller can track; inf: a nominal episode fell).",
         "",
         "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "
-        "survivable draws | causally survivable | ISE +1 m / -1 m |",
-        "|---|---|---|---|---|---|---|",
+        "survivable draws | causally survivable | ISE +1 m / -1 m | T |",
+        "|---|---|---|---|---|---|---|---|",
     ]
 
     def ise(fell: bool, value: float) -> str:
@@ -415,10 +431,11 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
         if "monte_carlo" not in c:
             continue
         i = c["seeds"].index(c["best_seed"])
+        t = (c.get("tracking_ratio") or [None] * (i + 1))[i]  # older results: none
         out.append(
             f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
             f"{rates(c['monte_carlo']['best_seed'])} | {ise(c['benchmark_fell'][i], c['benchmark_ise'][i])} / "
-            f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} |"
+            f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} | {_t(t)} |"
         )
     for name, label in _baselines(results):
         b = (results.get("monte_carlo_baselines") or {}).get(name)
@@ -427,7 +444,8 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
             out.append(
                 f"| {label} | - | {b['fall_rate']:.3f} | {rates(b)} | "
                 f"{ise(step['fall_rate'] == 1, step['ise']['median'])} / "
-                f"{ise(back['fall_rate'] == 1, back['ise']['median'])} |"
+                f"{ise(back['fall_rate'] == 1, back['ise']['median'])} | "
+                f"{_t(matrix_tracking_ratio(results['robustness'][name]))} |"
             )
     per_step = timings.get("seconds_per_step") or {}
     took = [f"{label} took {per_step[name] * 1e6:.2f} us" for name, label in _baselines(results) if per_step.get(name)]

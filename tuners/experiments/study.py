@@ -34,8 +34,9 @@ from twsbr_gym.tuners.rl.seeds import training_record
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
 from twsbr_gym.tuners.runtime.tasks import run_tasks
 from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
-from twsbr_gym.tuners.suite.nominal import succeeded
+from twsbr_gym.tuners.suite.nominal import NOMINAL, succeeded
 from twsbr_gym.tuners.suite.policies import PolicyRef
+from twsbr_gym.tuners.suite.tracking_floor import floor_of, tracking_ratio
 from twsbr_gym.tuners.suite.verdict import summarize_mc
 from twsbr_gym.tuners.tuning.objective import ControllerObjective
 
@@ -87,6 +88,9 @@ MC_CONFIGS: tuple[Config, ...] = tuple(
 fewer seeds than the paper's rows (``--mc-seeds``, default 2): each run evaluates 152 episodes per
 candidate, 76 times the benchmark objective."""
 MC_EVAL_SEED = 0
+
+NOMINAL_SCENARIOS = {"step": NOMINAL[0], "step-rest": NOMINAL[1], "step-back": NOMINAL[2], "step-back-lean": NOMINAL[3]}
+"""The study's evaluation scenarios that are the suite's four nominal episodes."""
 
 # (name, scenario, start tilt, reference, draws, max voltage)
 EVAL_SCENARIOS: tuple[tuple[str, str, float, Any, int, float], ...] = (
@@ -227,6 +231,14 @@ def baseline_parts() -> list[tuple[str, Any, int]]:
                 (f"{spec.name.replace(':', '-')}-{preset}", spec.build(get_preset(spec.controller, preset)["params"]), 1)
             )
     return parts
+
+
+def matrix_tracking_ratio(rows: dict[str, Any]) -> float:
+    """``T`` of an untuned row of the robustness matrix (one episode per nominal scenario): its
+    four nominal ISEs over their causal floors, inf if one fell."""
+    ise = {name: rows[key]["ise"]["median"] for key, name in NOMINAL_SCENARIOS.items()}
+    fell = {name: bool(rows[key]["fall_rate"]) for key, name in NOMINAL_SCENARIOS.items()}
+    return tracking_ratio({k: v if v is not None else 0.0 for k, v in ise.items()}, fell, floor_of(MAX_VOLTAGE))
 
 
 def robustness_matrix(evaluation: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -374,6 +386,14 @@ def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str,
                 "benchmark_fell": [bool(v) for v in step["fell"][:, 0]],
                 "benchmark_ise_back": [float(v) for v in ev["step-back-lean"]["ise"][:, 0]],
                 "benchmark_fell_back": [bool(v) for v in ev["step-back-lean"]["fell"][:, 0]],
+                "tracking_ratio": [
+                    tracking_ratio(
+                        {name: float(ev[key]["ise"][i, 0]) for key, name in NOMINAL_SCENARIOS.items()},
+                        {name: bool(ev[key]["fell"][i, 0]) for key, name in NOMINAL_SCENARIOS.items()},
+                        floor_of(MAX_VOLTAGE),
+                    )
+                    for i in range(len(cfg_seeds))
+                ],
             }
         )
         if monte_carlo is not None:
@@ -386,6 +406,7 @@ def _assemble(tuned, evaluation, seeds, ppo, monte_carlo, mc_seeds) -> dict[str,
     matrix = robustness_matrix(evaluation)
     results = {
         "schema_version": 2,
+        "tracking_floor": floor_of(MAX_VOLTAGE),
         "seeds": list(seeds),
         "ppo_model": bool(ppo),
         "ppo_models": {label: Path(path).name for label, path in ppo.items()},

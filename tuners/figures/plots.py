@@ -292,10 +292,14 @@ def tracking_figure(
     ax.set_xlabel("tracking ratio T: the four nominal ISEs over their causal floors (1 = at the floor)")
     ax.set_ylabel("fall rate on the Monte-Carlo draws (bars: Wilson 95 % interval)")
     ax.set_xscale("log")
-    from matplotlib.ticker import FormatStrFormatter
+    from matplotlib.ticker import FixedLocator, FormatStrFormatter, NullFormatter
 
+    high = max([p.ise for p in points] + list(tracking_floors.values())) * 1.2
+    low = min([p.ise for p in points] + list(tracking_floors.values())) / 1.1
+    ax.set_xlim(low, high)
+    ax.xaxis.set_major_locator(FixedLocator([t for t in (0.1, 0.2, 0.5, 1, 1.5, 2, 3, 5, 7, 10, 20, 50) if low <= t <= high]))
     ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_ylim(0.0, max([p.fall_rate if p.ci is None else p.ci[1] for p in points] + list(fall_floors.values())) * 1.05 + 0.02)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(handles=handles, fontsize=10, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
