@@ -55,12 +55,14 @@ MODULES = {  # what the project computes -> the tests that guard it (mutmut runs
         "tests/test_robustness.py",
     ],
     "tuners/runtime/files.py": ["tests/test_files.py", "tests/test_env.py", "tests/test_reliability.py"],
+    "tuners/suite/tracking_floor.py": ["tests/test_tracking_floor.py"],
+    "tuners/leaderboard.py": ["tests/test_leaderboard.py"],
 }
 """The dynamics, the task's rules (reward, termination, the episode's plant), references,
 uncertainty models, metrics and fitness, the control laws, MPSO, MCS, the objective, checkpoint
-files. The tests are the default run's in-process ones; under this script the tests that start
-the command line in a subprocess skip (tests/conftest.py: mutmut cannot see into them, and on the
-numpy path they run for minutes)."""
+files, the tracking floor and the leaderboard's ranking. The tests are the default run's
+in-process ones; under this script the tests that start the command line in a subprocess skip
+(tests/conftest.py: mutmut cannot see into them, and on the numpy path they run for minutes)."""
 
 DETECTED = ("killed", "timeout", "segfault", "caught by type check")
 """mutmut's outcomes that a test run notices (a hang is a failed CI run). Every other outcome of a

@@ -69,11 +69,12 @@ def test_every_kind_of_policy_is_taken_and_the_result_is_json():
     lines = result.table().splitlines()
     assert lines[0] == (
         f"20 draws of seed 3; floor {result.floor:.3f}, causal {result.floor_causal:.3f} (beyond any "
-        "controller); ISE of the 1 m steps from theta0 = 0.1"
+        "controller); tracking floor 3.686 m^2 s; ISE of the 1 m steps from theta0 = 0.1"
     )
     assert [line.split()[0] for line in lines[2:]] == list(falls)  # one row per policy, in order
     name = result.policies["name"]
     assert lines[2].split()[1:3] == [f"{name.fall_rate:.3f}", f"{name.fall_rate_ci95[0]:.3f}-{name.fall_rate_ci95[1]:.3f}"]
+    assert lines[2].split()[4] == f"{sum(name.nominal_ise.values()) / result.tracking_floor['causal_sum']:.3f}"  # T
 
 
 @pytest.mark.parametrize(
@@ -190,7 +191,8 @@ def test_a_policy_that_falls_on_the_nominal_steps_shows_fell_not_an_ise():
     assert idle.nominal_ise[NOMINAL[1]] == pytest.approx(9.0, abs=0.02)  # 1 m off for 9 s, upright
     assert idle.nominal_ise[NOMINAL[0]] < lqr.nominal_ise[NOMINAL[0]]  # the ISE up to its fall
     rows = {line.split()[0]: line for line in result.table().splitlines()[2:]}
-    assert rows["idle"].split()[-2:] == ["fell", "fell"] and rows["lqr"].split()[-1] == f"{lqr.nominal_ise[NOMINAL[3]]:.4f}"
+    assert rows["idle"].split()[-3:] == ["fell", "fell", "fell"]  # T, then both steps from the lean
+    assert rows["lqr"].split()[-1] == f"{lqr.nominal_ise[NOMINAL[3]]:.4f}"
     assert json.loads(result.to_json())["summary"]["policies"]["idle"]["nominal_fell"][NOMINAL[3]] is True
 
 

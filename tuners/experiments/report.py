@@ -410,7 +410,13 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
         f"late (as every sampled one does) can. Fall rate: median over seeds, and the best-tuned seed's with its Wilson 95 % "
         f"interval; ISE [m^2 s]: the best seed's nominal +1 m and -1 m steps (theta0 = 0.1); T: the best seed's four "
         "nominal ISEs (+-1 m from the lean and from rest) over their causal tracking floors, "
-        + (f"which sum to {floor['causal_sum']:.3f} m^2 s " if (floor := results.get("tracking_floor")) else "")
+        + (
+            f"which sum to {floor['causal_sum']:.3f} m^2 s ("
+            + ", ".join(f"{name}: {value:.3f}" for name, value in floor["causal"].items())
+            + ") "
+            if (floor := results.get("tracking_floor"))
+            else ""
+        )
         + "(1: as well as any causal 24 V controller can track; inf: a nominal episode fell).",
         "",
         "| controller / tuner / objective | seeds | fall rate (median) | best seed: fall rate [95 % CI] | "

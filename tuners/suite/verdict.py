@@ -226,21 +226,33 @@ class SuiteResult:
             data.get("folder"),
         )
 
+    @property
+    def tracking_floor(self) -> dict[str, Any] | None:
+        """The causal and clairvoyant tracking floors of the nominal episodes [m^2 s] and the sum
+        of the causal ones (None where none was computed)."""
+        return self.summary.get("tracking_floor")
+
+    @property
+    def suite_digest(self) -> str | None:
+        return self.summary.get("suite_digest")
+
     def table(self) -> str:
-        """A plain table: how often each falls beside how well it tracks."""
+        """A plain table: how often each falls beside how well it tracks (the nominal ISEs of
+        the 1 m steps from theta0 = 0.1 and ``T``, the four nominal ISEs over their causal floors)."""
+        floor = self.tracking_floor
+        tracking = f"; tracking floor {floor['causal_sum']:.3f} m^2 s" if floor else ""
         lines = [
             f"{self.draws} draws of seed {self.seed}; floor {self.floor:.3f}, causal {self.floor_causal:.3f} "
-            "(beyond any controller); ISE of the 1 m steps from theta0 = 0.1",
-            f"{'policy':16s} {'falls':>6s} {'95 % CI':>13s} {'survivable':>10s} {'ISE upright':>11s} {'+1 m':>7s} {'-1 m':>7s}",
+            f"(beyond any controller){tracking}; ISE of the 1 m steps from theta0 = 0.1",
+            f"{'policy':16s} {'falls':>6s} {'95 % CI':>13s} {'survivable':>10s} {'T':>6s} {'+1 m':>7s} {'-1 m':>7s}",
         ]
         for label, p in self.policies.items():
             lo, hi = p.fall_rate_ci95
-            ise = p.ise_upright["median"]
             ci = f"{lo:.3f}-{hi:.3f}"
+            t = "fell" if math.isinf(p.tracking_ratio) else "-" if math.isnan(p.tracking_ratio) else f"{p.tracking_ratio:.3f}"
             lines.append(
-                f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} "
-                f"{ise if ise is not None else float('nan'):11.4f} {_nominal(p, NOMINAL[0])} "
-                f"{_nominal(p, NOMINAL[3])}"
+                f"{label[:16]:16s} {p.fall_rate:6.3f} {ci:>13s} {p.fall_rate_survivable:10.3f} {t:>6s} "
+                f"{_nominal(p, NOMINAL[0])} {_nominal(p, NOMINAL[3])}"
             )
         return "\n".join(lines)
 
