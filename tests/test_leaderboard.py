@@ -418,3 +418,33 @@ def test_the_readmes_first_paragraph_says_how_far_the_best_policy_is_from_each_f
         f"T = {best['tracking_ratio']:.2f} times the tracking floor (the best tracker, {tracker['policy']}, is at "
         f"T = {tracker['tracking_ratio']:.2f})."
     ) in paragraph
+
+
+def test_evaluate_names_each_policy_by_its_label_or_its_files_name(tmp_path, twsbr):
+    from conftest import TINY_EVALUATE
+
+    ran = twsbr(
+        *TINY_EVALUATE, "--controller", "sfsmc", "--label", "mine | `x`", "--label", "other", "--out", tmp_path / "a", "--json"
+    )
+    assert ran.code == 0 and list(ran.document()["summary"]["policies"]) == ["mine | `x`", "other"]
+    for argv, message in (
+        (("--label", "one"), "--label: give one per policy (2), or none; got 1"),
+        (("--label", "x", "--label", "x"), "--label: each label must be distinct and not blank"),
+        (("--label", " ", "--label", "x"), "--label: each label must be distinct and not blank"),
+    ):
+        bad = twsbr(*TINY_EVALUATE, "--controller", "sfsmc", *argv, "--out", tmp_path / "b")
+        assert bad.code == 2 and bad.err.strip() == f"twsbr: error: {message}" and not (tmp_path / "b").exists()
+    # without --label: a model or a tune result by its folder, never a path
+    ran = twsbr(
+        "evaluate",
+        "--controller",
+        "ppo",
+        "--params",
+        ROOT / "docs/results/ppo-model.zip",
+        "--monte-carlo",
+        "2",
+        "--out",
+        tmp_path / "c",
+        "--json",
+    )
+    assert ran.code == 0 and list(ran.document()["summary"]["policies"]) == ["PPO (ppo-model)"]
