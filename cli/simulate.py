@@ -16,7 +16,7 @@ from twsbr_gym.cli.common import choice, console, emit, fail, fmt, ise_text, run
 from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from twsbr_gym.controllers.presets import preset_names
 from twsbr_gym.controllers.spec import CONTROLLERS
-from twsbr_gym.controllers.user import CheckedPolicy, action_function
+from twsbr_gym.controllers.user import CheckedPolicy
 from twsbr_gym.errors import shown
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.references import REFERENCE_NAMES
@@ -74,7 +74,7 @@ def simulate(
     tilt_source = "option" if explicit else ("scenario" if sc.initial_tilt is not None else "default")
     tilt = sc.initial_tilt if tilt_source == "scenario" else theta0
     env = make_rollout_env(1, scenario=sc, reference=reference, initial_tilt=tilt, max_voltage=max_voltage)
-    tr = rollout(CheckedPolicy(label_of(spec, source), action_function(policy)) if spec is None else policy, env, seed=seed)
+    tr = rollout(CheckedPolicy.of(policy, label_of(spec, source)) if spec is None else policy, env, seed=seed)
     folder = run_folder("simulate", out)  # after the episode: a policy refused while it runs leaves no folder
     theta0 = float(tr.theta[0, 0])
     m = metrics.row(metrics.summarize(tr))

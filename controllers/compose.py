@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.controllers.base import Policy, law_voltage
-from twsbr_gym.rollout import RolloutPolicy
+from twsbr_gym.rollout import RolloutPolicy, begin_episodes
 
 __all__ = ["Stacked"]
 
@@ -35,6 +35,12 @@ class Stacked(RolloutPolicy):
     def act(self, obs: Any) -> np.ndarray:
         bounds = self._acting_bounds
         return np.concatenate([p.act(obs[a:b]) for (p, _), a, b in zip(self._acting, bounds[:-1], bounds[1:], strict=True)])
+
+    def reset(self, starts: Any) -> None:
+        """The episode contract, part by part: each policy is told about its own rows."""
+        bounds = self._acting_bounds
+        for (p, _), a, b in zip(self._acting, bounds[:-1], bounds[1:], strict=True):
+            begin_episodes(p, np.asarray(starts, dtype=bool)[a:b])
 
     def sliding_variable(self, obs: Any) -> np.ndarray | None:
         out = []

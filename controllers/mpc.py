@@ -232,6 +232,11 @@ class OSQPSolver:
             solver.update(q=lin, l=lower, u=upper)
         return solver
 
+    def forget(self, rows: np.ndarray) -> None:
+        """Drop the warm solvers of ``rows`` (their episodes begin: nothing carries over)."""
+        for row in np.flatnonzero(rows).tolist():
+            self.solvers.pop(row, None)
+
     def solve(self, e0: np.ndarray, s_ref: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """The minimiser ``(n, N)``, row ``i`` solved by the solver of ``rows[i]`` (default ``i``)."""
         problem, n = self.problem, self.problem.horizon
@@ -290,6 +295,12 @@ class MPC(Policy):
             raise InvalidArgument("solver", f"one of {list(SOLVERS)}, got {solver!r}")
         self.solver = solver
         self._osqp = {id(problem): OSQPSolver(problem, OSQP_EPS) for problem, _ in self._groups} if solver == "osqp" else {}
+
+    def reset(self, starts: Any) -> None:
+        """The episode contract: OSQP's warm starts (its only memory) are dropped for the rows
+        whose episode begins; the batched solve keeps nothing from step to step."""
+        for solver in self._osqp.values():
+            solver.forget(np.asarray(starts, dtype=bool))
 
     def voltage(self, obs: np.ndarray) -> np.ndarray:
         s_ref = np.column_stack([obs[:, 4], obs[:, 5], np.zeros(len(obs)), np.zeros(len(obs))])

@@ -13,7 +13,7 @@ from gymnasium.vector import AutoresetMode
 
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["Trajectory", "RolloutPolicy", "rollout", "make_rollout_env"]
+__all__ = ["Trajectory", "RolloutPolicy", "begin_episodes", "rollout", "make_rollout_env"]
 
 
 class RolloutPolicy(Protocol):
@@ -23,7 +23,13 @@ class RolloutPolicy(Protocol):
     method giving the sliding variable per row for sliding-mode controllers (returning None, or
     itself None or absent, for the others); ``boundary_layer``: the
     layer ``phi`` the hitting time is measured against (None without a sliding variable);
-    ``repeat_rows(k)``: a policy in which every parameter row serves ``k`` consecutive rows."""
+    ``repeat_rows(k)``: a policy in which every parameter row serves ``k`` consecutive rows.
+
+    **The episode contract.** A policy with memory (an integral, an observer, a recurrent agent)
+    has ``reset(starts)``: ``starts`` is a boolean ``(n,)`` array of the rows whose episode begins,
+    and every path that runs episodes calls it before the first action of each (`begin_episodes`),
+    with ``n`` the number of rows the following calls of ``act`` hold. A row's memory is that row's
+    only. A policy without ``reset`` is taken as memoryless."""
 
     boundary_layer: float | None = None
 
@@ -122,6 +128,15 @@ class Trajectory:
         return cols
 
 
+def begin_episodes(policy: Any, starts: Any) -> None:
+    """The episode contract: tell ``policy`` which rows begin an episode (``reset(starts)``,
+    ``starts`` a boolean ``(n,)`` array), if it has memory to clear; a policy without ``reset``
+    is memoryless and is told nothing."""
+    reset = getattr(policy, "reset", None)
+    if callable(reset):
+        reset(np.array(starts, dtype=bool))
+
+
 def make_rollout_env(num_envs: int, **kwargs: Any) -> TWSBRVectorEnv:
     """A vector env without autoreset, for recorded episodes."""
     return TWSBRVectorEnv(num_envs, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
@@ -175,6 +190,7 @@ def rollout(
     check_control_period(policy, env.dt)
     obs, _ = env.reset(seed=seed, options=options)
     n = env.num_envs
+    begin_episodes(policy, np.ones(n, dtype=bool))
     horizon = int(max_steps or env.max_episode_steps)
     if "reset_mask" not in (options or {}):  # the same noise, drawn in one call per generator
         env.prefetch_noise(horizon)

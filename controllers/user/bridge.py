@@ -13,7 +13,7 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace
 from twsbr_gym.controllers.registry import FAMILIES, Family, builder, register_family
-from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function
+from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function, reset_function
 from twsbr_gym.controllers.user.loading import Source, instance, is_law, load, takes_no_arguments
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.params import MAX_VOLTAGE
@@ -80,8 +80,13 @@ class LawPolicy:
                 built = self.law.build(rows.copy(), max_voltage=self.max_voltage)
             except Exception as exc:
                 raise InvalidArgument("policy", f"{self.label}.build raised {type(exc).__name__}: {exc}") from None
-            self._built[n] = CheckedPolicy(self.label, action_function(built, f"{self.label}.build(...)"))
+            acts = action_function(built, f"{self.label}.build(...)")
+            self._built[n] = CheckedPolicy(self.label, acts, reset=reset_function(built))
         return self._built[n]
+
+    def reset(self, starts: Any) -> None:
+        """The episode contract: the built policy of these rows is told which episodes begin."""
+        self._for(len(starts)).reset(starts)
 
     def act(self, obs: Any) -> np.ndarray:
         arr = np.asarray(obs, dtype=float)

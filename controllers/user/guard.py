@@ -14,7 +14,7 @@ import numpy as np
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.task import NUMERIC_KINDS
 
-__all__ = ["action_function", "CheckedPolicy"]
+__all__ = ["reset_function", "action_function", "CheckedPolicy"]
 
 
 # ----------------------------------------------------------------------------- a policy, checked
@@ -37,14 +37,27 @@ def action_function(obj: Any, label: str = "policy") -> Callable[[np.ndarray], A
     )
 
 
+def reset_function(obj: Any) -> Callable[[np.ndarray], Any] | None:
+    """A policy object's ``reset(starts)`` of the episode contract, or None (memoryless)."""
+    reset = getattr(obj, "reset", None)
+    return reset if callable(reset) and not inspect.isclass(obj) else None
+
+
 class CheckedPolicy:
     """A policy as a rollout takes it: batched actions checked (shape, dtype, finite) and timed;
-    a failure names the policy, the draw (``rows[i]`` for observation row ``i``) and the step."""
+    a failure names the policy, the draw (``rows[i]`` for observation row ``i``) and the step.
+    ``reset`` is the policy's ``reset(starts)`` of the episode contract (None: memoryless)."""
 
     boundary_layer = None
 
-    def __init__(self, label: str, act: Callable[[np.ndarray], Any], rows: list[Any] | None = None):
-        self.label, self._act, self.rows = label, act, rows
+    def __init__(
+        self,
+        label: str,
+        act: Callable[[np.ndarray], Any],
+        rows: list[Any] | None = None,
+        reset: Callable[[np.ndarray], Any] | None = None,
+    ):
+        self.label, self._act, self.rows, self._reset = label, act, rows, reset
         self.seconds, self.env_steps, self.step = 0.0, 0, 0
         self.control_period = getattr(getattr(act, "__self__", None), "control_period", None)
         """The period [s] the checked policy was built for, if it says (a rollout holds it to the env's)."""
@@ -79,6 +92,27 @@ class CheckedPolicy:
         self.env_steps += n
         self.step += 1
         return a
+
+    @classmethod
+    def of(cls, policy: Any, label: str, rows: list[Any] | None = None) -> CheckedPolicy:
+        """``policy``'s action function and ``reset``, checked under ``label``."""
+        return cls(label, action_function(policy, label), rows, reset_function(policy))
+
+    @property
+    def has_memory(self) -> bool:
+        """Whether the policy says it keeps state (it has ``reset``)."""
+        return self._reset is not None
+
+    def reset(self, starts: np.ndarray) -> None:
+        """The episode contract: the policy's own ``reset(starts)``, its failure in one line."""
+        if self._reset is None:
+            return
+        try:
+            self._reset(np.array(starts, dtype=bool))
+        except InvalidArgument:
+            raise
+        except Exception as exc:  # the user's code
+            raise InvalidArgument("policy", f"{self.label}'s reset(starts) raised {type(exc).__name__}: {exc}") from None
 
     def _where(self, row: int | None) -> str:
         """``draw 3, step 5`` (``row`` None: the whole batch, ``draws 0-39, step 5``)."""

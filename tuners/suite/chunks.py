@@ -9,7 +9,7 @@ from typing import Any
 
 from twsbr_gym import metrics
 from twsbr_gym.controllers.compose import Stacked
-from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function
+from twsbr_gym.controllers.user.guard import CheckedPolicy
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import monte_carlo_scenario
@@ -55,7 +55,7 @@ def run_mc_chunk(policies: list[tuple[str, Any]], seed: int, start: int, count: 
     checked (a task of `monte_carlo_tasks`, or after [`check_draws`][twsbr_gym.tuners.suite.seeds.check_draws]):
     it is checked once, where a run's draws are first made."""
     seeds, values, chunk, floors, rows = suite_draws(seed, start, count)  # the seed checked where the tasks were made
-    checked = [CheckedPolicy(label, action_function(p, label), list(range(start, start + count))) for label, p in policies]
+    checked = [CheckedPolicy.of(p, label, list(range(start, start + count))) for label, p in policies]
     policy = Stacked([(p, count) for p in checked])
     env = make_rollout_env(count * len(policies), scenario=chunk, common_random_numbers=count)
     tr = rollout(policy, env, seed=noise_seeds(seeds) * len(policies))

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym import metrics
-from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function
+from twsbr_gym.controllers.user.guard import CheckedPolicy
+from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import RolloutPolicy, Trajectory, make_rollout_env, rollout
 from twsbr_gym.tuners.suite.seeds import EVAL_SEED
@@ -77,24 +78,45 @@ def causal_pairs() -> dict[str, tuple[str, str]]:
     return {"theta0 = 0.1": (NOMINAL[0], NOMINAL[3]), "rest": (NOMINAL[1], NOMINAL[2])}
 
 
-def nominal_episodes(
-    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = MAX_VOLTAGE
-) -> dict[str, dict[str, Any]]:
-    """The four `NOMINAL` episodes' ``ise`` [m^2 s] (up to a fall) and whether each ``fell``, the
-    policy's actions checked as on the suite (``checked`` False: taken as the env takes them, for
-    the tuners' own laws)."""
-    acting = CheckedPolicy(label, action_function(policy, label)) if checked else policy
-    _, rows = benchmark_episodes(acting, max_voltage)
+def _nominal_runs(acting: RolloutPolicy, max_voltage: float) -> tuple[list[tuple[float, bool]], list[np.ndarray]]:
+    """The four `NOMINAL` episodes (two rollouts): each ``(ise, fell)`` and the actions taken."""
+    tr, rows = benchmark_episodes(acting, max_voltage)
     backward = [nominal_scenarios()[name] for name in NOMINAL[2:]]
     reference = {"name": "step", "amplitude": backward[0].amplitude, "t0": STEP_TIME}
     env = make_rollout_env(2, initial_tilt=0.0, reference=reference, max_voltage=max_voltage)
-    back = metrics.summarize(rollout(acting, env, options={"state": [list(e.start) for e in backward]}))
+    back_tr = rollout(acting, env, options={"state": [list(e.start) for e in backward]})
+    back = metrics.summarize(back_tr)
     found = [
         (rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]),
         (rows["rest"]["ise"], rows["rest"]["fell"]),
         (back["ise"][0], back["fell"][0]),
         (back["ise"][1], back["fell"][1]),
     ]
+    return found, [tr.action, back_tr.action]
+
+
+def nominal_episodes(
+    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = MAX_VOLTAGE
+) -> dict[str, dict[str, Any]]:
+    """The four `NOMINAL` episodes' ``ise`` [m^2 s] (up to a fall) and whether each ``fell``, the
+    policy's actions checked as on the suite (``checked`` False: taken as the env takes them, for
+    the tuners' own laws).
+
+    Checked, the episodes run twice, and a policy that acts differently the second time breaks
+    the episode contract ([`twsbr_gym.rollout.RolloutPolicy`][twsbr_gym.rollout.RolloutPolicy]): it
+    keeps state without ``reset(starts)``, or its ``reset`` does not clear it. It is refused in
+    one line, before any draw."""
+    acting = CheckedPolicy.of(policy, label) if checked else policy
+    found, actions = _nominal_runs(acting, max_voltage)
+    if checked:
+        _, again = _nominal_runs(acting, max_voltage)
+        if not all(np.array_equal(a, b, equal_nan=True) for a, b in zip(actions, again, strict=True)):
+            broken = (
+                "acts differently on the same episode after reset(starts): its reset must clear every row's memory"
+                if acting.has_memory
+                else "keeps state from one episode to the next but has no reset(starts)"
+            )
+            raise InvalidArgument("policy", f"{label} {broken} (the episode contract, docs/evaluate.md)")
     return {name: {"ise": float(ise), "fell": bool(fell)} for name, (ise, fell) in zip(NOMINAL, found, strict=True)}
 
 

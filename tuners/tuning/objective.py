@@ -34,6 +34,7 @@ from twsbr_gym.episodes import EpisodeBatch
 from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.params import MAX_VOLTAGE
+from twsbr_gym.rollout import begin_episodes
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
 from twsbr_gym.tuners.suite.seeds import draws as make_draws
 from twsbr_gym.tuners.suite.seeds import noise_seeds, training_draw_seeds
@@ -164,6 +165,7 @@ class ControllerObjective:
         policy = self.make_policy(np.repeat(x, m, axis=0))
         env = self.env(n)
         obs, _ = env.reset(seed=self._seeds(n))
+        begin_episodes(policy, np.ones(n * m, dtype=bool))
         ise = np.zeros(n * m)
         alive = np.ones(n * m, dtype=bool)
         steps = np.full(n * m, self.max_episode_steps)

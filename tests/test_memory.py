@@ -1,0 +1,131 @@
+"""Policies with memory on the suite: the episode contract (``reset(starts)`` before every
+episode's first action, a row's state its own) makes a stateful policy's per-draw results
+independent of the chunking, the executor and a resume, and equal to running each draw alone
+with a fresh policy; a policy that keeps state without saying so is refused before any draw."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_process import ROOT, cli, interrupt
+
+from twsbr_gym.rollout import make_rollout_env
+from twsbr_gym.scenarios import monte_carlo_scenario
+from twsbr_gym.tuners.suite.seeds import draw_integers, draw_values, noise_seeds
+
+LAW = ROOT / "docs" / "examples" / "integral.py"
+DRAWS = 200
+
+
+def _integral():
+    spec = importlib.util.spec_from_file_location("integral_example", LAW)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.Integral
+
+
+def _per_draw(folder: Path) -> list[tuple[int, bool, float]]:
+    with open(folder / "draws.csv", newline="") as f:
+        return [(int(r["draw"]), r["fell"] == "True", float(r["ise"])) for r in csv.DictReader(f)]
+
+
+def _alone(k: int) -> tuple[int, bool, float]:
+    """Draw ``k`` of seed 0 run by hand, alone, with a fresh policy: the draw's scenario and its
+    sensor noise as the suite defines them, the ISE summed before each action."""
+    policy = _integral()()
+    (d,) = draw_integers(0, 1, k)
+    env = make_rollout_env(1, scenario=[monte_carlo_scenario(draw_values(d), f"mc-{d}-0")], common_random_numbers=1)
+    obs, _ = env.reset(seed=noise_seeds([d]))
+    policy.reset(np.array([True]))
+    ise, fell = 0.0, False
+    for _ in range(env.max_episode_steps):
+        ise += float(env.tracking_error()[0] ** 2) * env.dt
+        obs, _, terminated, _, _ = env.step(np.asarray(policy.act(obs), dtype=float).reshape(1, 1))
+        if terminated[0]:
+            fell = True
+            break
+    return k, fell, ise
+
+
+def _same_draws(found: list[tuple[int, bool, float]], want: list[tuple[int, bool, float]]) -> bool:
+    """The same draws, falls and ISEs (the loop by hand sums its ISE in another order: 1e-12)."""
+    return [r[:2] for r in found] == [r[:2] for r in want] and np.allclose(
+        [r[2] for r in found], [r[2] for r in want], rtol=1e-12
+    )
+
+
+def _evaluate(out: Path, *extra: str) -> list[str]:
+    return ["evaluate", "--controller", f"{LAW}:Integral", "--monte-carlo", str(DRAWS), "--seed", "0", *extra, "--out", str(out)]
+
+
+@pytest.mark.slow
+def test_a_policy_with_memory_is_judged_alike_whatever_the_chunk_executor_or_resume(tmp_path):
+    runs = {
+        "chunk 7": _evaluate(tmp_path / "c7", "--chunk", "7"),
+        "chunk 200": _evaluate(tmp_path / "c200", "--chunk", "200"),
+        "process": _evaluate(tmp_path / "proc", "--chunk", "50", "--executor", "process", "--workers", "2"),
+    }
+    for argv in runs.values():
+        cli(*argv)
+    folder = tmp_path / "resumed"
+    code, err = interrupt(
+        _evaluate(folder, "--chunk", "20"), lambda f: len(list((f / "tasks").glob("*.json"))), folder, 1, signal.SIGTERM
+    )
+    assert code == 143 and "resume with" in err, err
+    cli("evaluate", "--resume", str(folder))
+    want = _per_draw(tmp_path / "c200")
+    assert sum(fell for _, fell, _ in want) > 0  # draws that fell and draws that did not
+    for name, found in {**{k: _per_draw(Path(v[-1])) for k, v in runs.items()}, "resumed": _per_draw(folder)}.items():
+        assert found == want, name
+    # each draw alone with a fresh policy, by hand
+    assert _same_draws([_alone(k) for k in range(0, DRAWS, 9)], [want[k] for k in range(0, DRAWS, 9)])
+
+
+def test_the_suite_runs_each_draw_as_if_alone_with_its_own_memory():
+    """In one process: chunks of 7 and of 30, every 9th draw against the hand-written loop."""
+    from twsbr_gym.tuners.suite import evaluate
+
+    seven = evaluate({"integral": _integral()()}, draws=30, chunk=7).policies["integral"].rows
+    thirty = evaluate({"integral": _integral()()}, draws=30, chunk=30).policies["integral"].rows
+    by_chunk = [[(r["draw"], r["fell"], r["ise"]) for r in rows] for rows in (seven, thirty)]
+    assert by_chunk[0] == by_chunk[1]
+    assert _same_draws([_alone(k) for k in range(0, 30, 9)], [by_chunk[0][k] for k in range(0, 30, 9)])
+
+
+COUNTER = '''
+import numpy as np
+
+class Counting:
+    """Gets bolder with every call and never forgets: state without reset."""
+    def __init__(self):
+        self.calls = 0
+    def act(self, obs):
+        self.calls += 1
+        return np.clip(obs[:, :4] @ np.array([17.3, 29.5, 263.1, 48.3]) / 24.0 * (1 + 1e-3 * self.calls), -1, 1)
+
+class Forgetful(Counting):
+    """Has reset(starts), but it clears nothing."""
+    def reset(self, starts):
+        pass
+'''
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("Counting", "Counting keeps state from one episode to the next but has no reset(starts)"),
+        ("Forgetful", "Forgetful acts differently on the same episode after reset(starts)"),
+    ],
+)
+def test_a_policy_that_keeps_state_without_honouring_the_contract_is_refused_before_any_draw(tmp_path, twsbr, name, message):
+    law = tmp_path / "counting.py"
+    law.write_text(COUNTER)
+    ran = twsbr("evaluate", "--controller", f"{law}:{name}", "--monte-carlo", "4", "--out", tmp_path / "run")
+    assert ran.code == 2 and ran.err.startswith(f"twsbr: error: --controller: {message}"), ran.err
+    assert "(the episode contract, docs/evaluate.md)" in ran.err and len(ran.err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
