@@ -27,6 +27,14 @@ ROBUST = "twsbr tune --algo cmaes --objective monte-carlo --seed 0"
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (docs/model.md)"},
+    ("lqr-i", "default"): {
+        "params": [300.0, 0.0, 10.0, 0.0, 30.0],
+        "source": "the LQR's default weights and q_z = 30 (docs/controllers.md)",
+    },
+    ("observer", "default"): {
+        "params": [300.0, 0.0, 10.0, 0.0, 1.0],
+        "source": "the LQR's default weights and q_w = 1 V^2 (docs/controllers.md)",
+    },
     ("sfsmc", "default"): {
         "params": [
             9.612910144185946,

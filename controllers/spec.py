@@ -23,7 +23,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from twsbr_gym.controllers import lqr, mpc, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
+from twsbr_gym.controllers import lqr, memory, mpc, sfsmc, smc  # noqa: F401  (the built-in families register themselves)
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.registry import FAMILIES, Family, controller_kinds, members
 from twsbr_gym.controllers.user import is_reference, register_law
@@ -32,7 +32,7 @@ from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["ControllerSpec", "CONTROLLERS", "DEFAULT_VARIANT"]
 
-CONTROLLERS = ("lqr", "sfsmc", "smc", "mpc")
+CONTROLLERS = ("lqr", "sfsmc", "smc", "mpc", "lqr-i", "observer")
 """The built-in kinds ([`controller_kinds`][twsbr_gym.controllers.registry.controller_kinds] lists every
 registered one)."""
 DEFAULT_VARIANT = "decoupled"

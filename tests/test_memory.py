@@ -129,3 +129,102 @@ def test_a_policy_that_keeps_state_without_honouring_the_contract_is_refused_bef
     assert ran.code == 2 and ran.err.startswith(f"twsbr: error: --controller: {message}"), ran.err
     assert "(the episode contract, docs/evaluate.md)" in ran.err and len(ran.err.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+MEASURED_LAW = '''
+import numpy as np
+
+
+class Measured:
+    """Position and tilt only, the velocities by a backward difference kept per row."""
+
+    label = "measured feedback"
+    space = {"names": ["k_x", "k_v", "k_theta", "k_omega"], "units": ["V/m", "V s/m", "V/rad", "V s/rad"],
+             "lower": [0.0, 0.0, 50.0, 0.0], "upper": [100.0, 150.0, 1000.0, 200.0],
+             "defaults": [17.3205, 29.5269, 263.1277, 48.3097]}
+
+    def build(self, theta, max_voltage=24.0):
+        return MeasuredPolicy(np.asarray(theta, dtype=float), max_voltage)
+
+
+class MeasuredPolicy:
+    observation = "measured"
+
+    def __init__(self, gains, max_voltage):
+        self.gains, self.max_voltage, self.last = gains, max_voltage, None
+
+    def reset(self, starts):
+        if self.last is None or len(self.last) != len(starts):
+            self.last = np.full((len(starts), 2), np.nan)
+        self.last[starts] = np.nan
+
+    def act(self, obs):
+        assert obs.shape[1] == 5, obs.shape  # x, theta, x_ref, x_ref_dot, x_ref_ddot: nothing else
+        now = obs[:, :2]
+        rate = np.where(np.isnan(self.last), 0.0, (now - np.nan_to_num(self.last)) / 0.01)
+        self.last = now.copy()
+        g = self.gains
+        va = g[:, 0] * (obs[:, 0] - obs[:, 2]) + g[:, 1] * (rate[:, 0] - obs[:, 3]) + g[:, 2] * obs[:, 1] + g[:, 3] * rate[:, 1]
+        return va / self.max_voltage
+'''
+
+
+def test_a_policy_on_the_measured_observation_tunes_and_evaluates_through_the_cli(tmp_path, twsbr):
+    law = tmp_path / "measured.py"
+    law.write_text(MEASURED_LAW)
+    tuned = twsbr(
+        "tune",
+        "--algo",
+        "random",
+        "--controller",
+        f"{law}:Measured",
+        "--iterations",
+        "1",
+        "--population",
+        "3",
+        "--out",
+        tmp_path / "t",
+        "--json",
+    )
+    assert tuned.code == 0, tuned.err
+    assert tuned.document()["metrics"]["fell"] is False  # the backward difference balances the nominal step
+    ran = twsbr(
+        "evaluate",
+        "--controller",
+        f"{law}:Measured",
+        "--params",
+        tmp_path / "t" / "result.json",
+        "--monte-carlo",
+        "6",
+        "--out",
+        tmp_path / "e",
+        "--json",
+    )
+    assert ran.code == 0, ran.err
+    # judged on the draws (whose sensor noise a plain backward difference amplifies: it falls)
+    assert ran.document()["summary"]["policies"]["measured feedback (t)"]["falls"] == 6
+
+
+def test_the_measured_env_passes_both_checkers_and_sees_the_full_envs_channels():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env as gymnasium_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    from twsbr_gym.observations import MEASURED, OBSERVATION_NAMES, observation_channels
+
+    measured = gym.make("TWSBR-v0", observation="measured", scenario="noisy")
+    gymnasium_check(measured.unwrapped, skip_render_check=True)
+    sb3_check(measured.unwrapped)
+    assert measured.observation_space.shape == (5,)
+    full = gym.make("TWSBR-v0", scenario="noisy")
+    idx = [OBSERVATION_NAMES.index(n) for n in MEASURED]
+    a, b = measured.reset(seed=4)[0], full.reset(seed=4)[0]
+    assert np.array_equal(a, b[idx])  # the same noise: one draw of all seven, then the channels kept
+    for _ in range(20):
+        a, b = measured.step(np.array([0.2], dtype=np.float32))[0], full.step(np.array([0.2], dtype=np.float32))[0]
+        assert np.array_equal(a, b[idx])
+    assert gym.make("TWSBR-v0", observation=("theta", "x")).reset(seed=0)[0].shape == (2,)
+    assert observation_channels(("theta", "x")) == (2, 0)
+    for bad in ("velocity", ("x", "x"), (), ("x", 3), True):
+        with pytest.raises(ValueError, match="observation must be 'full', 'measured' or a tuple of distinct channel names"):
+            gym.make("TWSBR-v0", observation=bad)

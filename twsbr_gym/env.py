@@ -10,6 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from twsbr_gym.episodes import start_tilt, tabulate
+from twsbr_gym.observations import observation_channels
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import merge_scenario
@@ -110,6 +111,9 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
       a dict with parameters, or a callable ``t_array -> (x_ref, x_ref_dot, x_ref_ddot)``;
     * ``scenario``: a registered name (``twsbr scenarios``), a ``.json``/``.toml`` file or a
       [`twsbr_gym.scenarios.Scenario`][twsbr_gym.scenarios.Scenario]; ``uncertainties``: extra models;
+    * ``observation``: ``"full"`` (the seven channels above), ``"measured"`` (``x``, ``theta`` and
+      the reference: what a real robot senses, no velocity) or a tuple of channel names
+      ([`twsbr_gym.observations`][twsbr_gym.observations]); the observation space holds those channels' bounds;
     * ``tilt_limit`` (0.5 rad), ``error_limit`` (5 m), ``reward_weights``, ``render_mode``
       (``"rgb_array"`` or ``"human"``; needs pygame, the ``render`` extra).
 
@@ -129,6 +133,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         reference: Any = None,
         initial_tilt: Any = None,
         uncertainties: Any = (),
+        observation: Any = "full",
         **kwargs: Any,
     ):
         if render_mode in RENDER_MODES and render_mode not in self.metadata["render_modes"]:
@@ -147,7 +152,11 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": max(1, round(1.0 / self.config.dt))}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float64)
+        self.channels = observation_channels(observation)
+        """The indices of the observed channels (``observation``, [`twsbr_gym.observations`][twsbr_gym.observations])."""
+        self._all_channels = len(self.channels) == len(OBS_HIGH) and self.channels == tuple(range(len(OBS_HIGH)))
+        high = OBS_HIGH[list(self.channels)]
+        self.observation_space = spaces.Box(-high, high, dtype=np.float64)
         self.state: tuple[float, float, float, float] | None = None
         self.plant: PlantConstants | None = None
         self._renderer = None
@@ -280,7 +289,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         if self._noisy:
             e = self.episode
             obs = BATCHED_STEP.read(obs, e.noise_bias[0] + e.noise_std[0] * self.np_random.standard_normal(7), HIGH)
-        return obs
+        return obs if self._all_channels else obs[list(self.channels)]
 
     def render(self):
         if self.render_mode is None:

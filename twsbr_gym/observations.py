@@ -1,4 +1,12 @@
-"""The observation in relative form: what a translation-invariant agent sees.
+"""The observation's channels, what a real robot measures of them, and the relative form.
+
+The env observes ``OBSERVATION_NAMES``; ``observation="measured"`` keeps `MEASURED`, what a real
+TWSBR senses (the wheel encoders' position and the IMU's tilt, no velocity) beside the
+reference it is given, and any tuple of channel names keeps those (`observation_channels`).
+A policy that declares ``observation = "measured"`` (or a tuple of names) is handed only those
+channels by every path of the suite, in the order named.
+
+**The relative form**: what a translation-invariant agent sees.
 
 The env observes ``(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot)`` [m, m/s, rad,
 rad/s, m, m/s, m/s^2]. The task is the same wherever it happens: a step from 5 m to 6 m is a step
@@ -17,7 +25,41 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RELATIVE", "RELATIVE_NAMES", "RELATIVE_BOUND", "relative_observation"]
+__all__ = [
+    "OBSERVATION_NAMES",
+    "MEASURED",
+    "observation_channels",
+    "RELATIVE",
+    "RELATIVE_NAMES",
+    "RELATIVE_BOUND",
+    "relative_observation",
+]
+
+OBSERVATION_NAMES = ("x", "x_dot", "theta", "theta_dot", "x_ref", "x_ref_dot", "x_ref_ddot")
+"""The env's observation channels, in order [m, m/s, rad, rad/s, m, m/s, m/s^2]."""
+
+MEASURED = ("x", "theta", "x_ref", "x_ref_dot", "x_ref_ddot")
+"""``observation="measured"``: the position and the tilt, as a real robot senses them (with the
+sensor noise of the scenario), and the reference; not the velocities."""
+
+
+def observation_channels(observation: object) -> tuple[int, ...]:
+    """The indices of ``observation``: ``"full"`` (every channel), ``"measured"`` (`MEASURED`) or
+    a tuple of distinct names of `OBSERVATION_NAMES`; anything else raises ``ValueError`` saying
+    what is allowed."""
+    if isinstance(observation, str) and observation in ("full", "measured"):
+        names = OBSERVATION_NAMES if observation == "full" else MEASURED
+    elif isinstance(observation, (tuple, list)) and observation and all(isinstance(n, str) for n in observation):
+        names = tuple(observation)
+    else:
+        names = ()
+    if not names or len(set(names)) != len(names) or not set(names) <= set(OBSERVATION_NAMES):
+        raise ValueError(
+            f"observation must be 'full', 'measured' or a tuple of distinct channel names of {list(OBSERVATION_NAMES)}, "
+            f"got {observation!r}"
+        )
+    return tuple(OBSERVATION_NAMES.index(n) for n in names)
+
 
 RELATIVE_NAMES = ("x_minus_x_ref", "x_dot_minus_x_ref_dot", "theta", "theta_dot", "x_ref_dot", "x_ref_ddot")
 """The relative observation's components, in order."""

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.observations import observation_channels
 from twsbr_gym.task import NUMERIC_KINDS
 
 __all__ = ["reset_function", "action_function", "CheckedPolicy"]
@@ -20,7 +21,21 @@ __all__ = ["reset_function", "action_function", "CheckedPolicy"]
 # ----------------------------------------------------------------------------- a policy, checked
 def action_function(obj: Any, label: str = "policy") -> Callable[[np.ndarray], Any]:
     """The batched action function of a policy object: SB3-style ``predict``, ``act``, or the
-    callable itself; else one line saying what a policy is."""
+    callable itself; else one line saying what a policy is. A policy that declares
+    ``observation = "measured"`` (or a tuple of channel names,
+    [`twsbr_gym.observations`][twsbr_gym.observations]) is handed only those channels."""
+    act = _acting(obj, label)
+    declared = getattr(obj, "observation", None) if not isinstance(obj, np.ndarray) else None
+    if declared is None or callable(declared):
+        return act
+    try:
+        channels = list(observation_channels(declared))
+    except ValueError as exc:
+        raise InvalidArgument("policy", f"{label}: {exc}") from None
+    return lambda obs: act(obs[:, channels])
+
+
+def _acting(obj: Any, label: str) -> Callable[[np.ndarray], Any]:
     predict = getattr(obj, "predict", None)
     if callable(predict) and not hasattr(obj, "act"):
         return lambda obs: predict(obs, deterministic=True)[0]
