@@ -14,10 +14,23 @@ import numpy as np
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import RolloutPolicy
 
-__all__ = ["PPOPolicy", "SB3Policy", "load_ppo_policy", "load_sb3_policy", "sb3_algorithm", "SB3_ALGORITHMS", "RL_EXTRA_HINT"]
+__all__ = [
+    "PPOPolicy",
+    "SB3Policy",
+    "RecurrentSB3Policy",
+    "load_ppo_policy",
+    "load_sb3_policy",
+    "sb3_algorithm",
+    "SB3_ALGORITHMS",
+    "RL_EXTRA_HINT",
+]
 
-SB3_ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
-"""The SB3 algorithms whose saved agents the suite judges."""
+SB3_ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG", "RECURRENTPPO")
+"""The SB3 algorithms whose saved agents the suite judges (``RecurrentPPO`` is sb3-contrib's,
+the ``zoo`` extra)."""
+
+CONTRIB = {"RECURRENTPPO": "RecurrentPPO"}
+"""The algorithms of sb3-contrib among them, by their upper-case name."""
 
 RL_EXTRA_HINT = "the PPO baseline needs the rl extra: pip install -c constraints.txt -e '.[rl]'"
 
@@ -49,6 +62,8 @@ def sb3_algorithm(path: str | Path) -> str:
     for name in ("sac", "td3"):
         if module.startswith(f"stable_baselines3.{name}."):
             return name.upper()
+    if module.startswith(("sb3_contrib.ppo_recurrent.", "sb3_contrib.common.recurrent.")):
+        return "RECURRENTPPO"
     return "PPO" if "clip_range" in data else "A2C"
 
 
@@ -77,7 +92,7 @@ class SB3Policy(RolloutPolicy):
         if algorithm not in SB3_ALGORITHMS:
             raise ValueError(f"unknown SB3 algorithm {algorithm!r}; allowed: {', '.join(SB3_ALGORITHMS)}")
         try:
-            model = getattr(sb3, algorithm).load(str(path), device=device)
+            model = _algorithm_class(sb3, algorithm).load(str(path), device=device)
         except Exception as exc:  # SB3 raises many kinds for a foreign or truncated zip
             raise ValueError(
                 f"{path} is not a loadable stable-baselines3 {algorithm} model ({type(exc).__name__}: {exc})"
@@ -86,7 +101,7 @@ class SB3Policy(RolloutPolicy):
             raise ValueError(
                 f"{path}: the model's spaces {model.observation_space} / {model.action_space} are not those of TWSBR-v0"
             )
-        return cls(model, max_voltage)
+        return (RecurrentSB3Policy if algorithm in CONTRIB else cls)(model, max_voltage)
 
     def act(self, obs: Any) -> np.ndarray:
         arr = np.asarray(obs, dtype=np.float32)
@@ -110,6 +125,61 @@ class SB3Policy(RolloutPolicy):
 
     def describe(self) -> dict[str, Any]:
         return {"controller": self.name, "algorithm": type(self.model).__name__, "max_voltage": self.max_voltage}
+
+
+def _algorithm_class(sb3: Any, algorithm: str) -> Any:
+    if algorithm not in CONTRIB:
+        return getattr(sb3, algorithm)
+    try:
+        import sb3_contrib
+    except ImportError:
+        raise ValueError(f"a {CONTRIB[algorithm]} agent needs sb3-contrib: pip install -c constraints.txt -e '.[zoo]'") from None
+    return getattr(sb3_contrib, CONTRIB[algorithm])
+
+
+PAD_ROWS = 8
+"""A recurrent agent's batch is padded to a multiple of this many rows (`RecurrentSB3Policy`)."""
+
+
+class RecurrentSB3Policy(SB3Policy):
+    """A recurrent agent (sb3-contrib's ``RecurrentPPO``): its LSTM state is kept per row and
+    cleared for the rows whose episode begins, as SB3 does with ``episode_start`` (the episode
+    contract, [`twsbr_gym.rollout.RolloutPolicy`][twsbr_gym.rollout.RolloutPolicy])."""
+
+    def __init__(self, model: Any, max_voltage: float = MAX_VOLTAGE):
+        super().__init__(model, max_voltage)
+        self._lstm: Any = None
+        self._starts = np.zeros(0, dtype=bool)
+
+    def reset(self, starts: Any) -> None:
+        starts = np.asarray(starts, dtype=bool)
+        if starts.shape != self._starts.shape:  # a new batch: every row begins, with a zero state
+            self._lstm, self._starts = None, np.ones(starts.shape, dtype=bool)
+        else:
+            self._starts = self._starts | starts
+
+    def act(self, obs: Any) -> np.ndarray:
+        arr = np.asarray(obs, dtype=np.float32)
+        single = arr.ndim == 1
+        batch = arr[None] if single else arr
+        n = len(batch)
+        if self._starts.shape != (n,):
+            self.reset(np.ones(n, dtype=bool))
+        # torch's LSTM takes another path for a batch of a few rows, whose last bits differ: padded
+        # to a multiple of PAD_ROWS, each row's actions are the same in any batch (any --chunk)
+        rows = max(PAD_ROWS, -(-n // PAD_ROWS) * PAD_ROWS)
+        padded = np.zeros((rows, batch.shape[1]), dtype=np.float32)
+        padded[:n] = batch
+        starts = np.ones(rows, dtype=bool)
+        starts[:n] = self._starts
+        state = None if self._lstm is None else tuple(np.pad(s, ((0, 0), (0, rows - n), (0, 0))) for s in self._lstm)
+        a, state = self.model.predict(padded, state=state, episode_start=starts, deterministic=True)
+        self._lstm = tuple(s[:, :n] for s in state)
+        self._starts = np.zeros(n, dtype=bool)
+        a = np.clip(np.asarray(a[:n], dtype=float).reshape(-1, 1), -1.0, 1.0)
+        return a[0] if single else a
+
+    __call__ = act
 
 
 class PPOPolicy(SB3Policy):

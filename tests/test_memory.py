@@ -228,3 +228,64 @@ def test_the_measured_env_passes_both_checkers_and_sees_the_full_envs_channels()
     for bad in ("velocity", ("x", "x"), (), ("x", 3), True):
         with pytest.raises(ValueError, match="observation must be 'full', 'measured' or a tuple of distinct channel names"):
             gym.make("TWSBR-v0", observation=bad)
+
+
+@pytest.fixture(scope="module")
+def recurrent_agent(tmp_path_factory):
+    """A tiny RecurrentPPO agent (sb3-contrib), trained for a few env-steps on TWSBR-v0."""
+    import gymnasium as gym
+    from sb3_contrib import RecurrentPPO
+
+    path = tmp_path_factory.mktemp("recurrent") / "model.zip"
+    kwargs = {"lstm_hidden_size": 8, "n_lstm_layers": 1, "net_arch": [8]}
+    model = RecurrentPPO(
+        "MlpLstmPolicy", gym.make("TWSBR-v0"), n_steps=32, batch_size=32, n_epochs=1, policy_kwargs=kwargs, seed=0
+    )
+    model.learn(32)
+    model.save(path)
+    return path
+
+
+def test_a_recurrent_agents_lstm_state_is_cleared_row_by_row_where_an_episode_begins(recurrent_agent):
+    from twsbr_gym.controllers.ppo import RecurrentSB3Policy, SB3Policy
+
+    policy = SB3Policy.load(recurrent_agent)
+    assert isinstance(policy, RecurrentSB3Policy)
+    rng = np.random.default_rng(0)
+    obs = [rng.normal(0.0, 0.3, (3, 7)) for _ in range(4)]
+    fresh = SB3Policy.load(recurrent_agent)
+    policy.reset(np.ones(3, dtype=bool))
+    first = [policy.act(o) for o in obs[:3]]
+    fresh.reset(np.ones(3, dtype=bool))
+    assert np.array_equal(fresh.act(obs[0]), first[0])  # the same start, the same first action
+    assert not np.array_equal(fresh.act(obs[0]), first[1])  # the state moves on: memory, not a function of obs
+    policy.reset(np.array([False, True, False]))  # row 1 begins again
+    again = policy.act(obs[3])
+    fresh.reset(np.ones(3, dtype=bool))
+    restarted = fresh.act(obs[3])
+    assert again[1, 0] == restarted[1, 0] and again[0, 0] != restarted[0, 0] and again[2, 0] != restarted[2, 0]
+
+
+def test_a_recurrent_agent_is_judged_by_evaluate_alike_whatever_the_chunk(tmp_path, twsbr, recurrent_agent):
+    docs = []
+    for chunk in ("2", "6"):
+        ran = twsbr(
+            "evaluate",
+            "--controller",
+            "sb3",
+            "--params",
+            recurrent_agent,
+            "--monte-carlo",
+            "6",
+            "--chunk",
+            chunk,
+            "--out",
+            tmp_path / chunk,
+            "--json",
+        )
+        assert ran.code == 0, ran.err
+        docs.append(ran.document()["summary"]["policies"])
+    assert list(docs[0]) == [f"RecurrentPPO ({recurrent_agent.parent.name})"]
+    assert _per_draw(tmp_path / "2") == _per_draw(tmp_path / "6")
+    (label,) = docs[0]
+    assert docs[0][label]["nominal_ise"] == docs[1][label]["nominal_ise"]
