@@ -31,6 +31,7 @@ RESULTS = [
     "docs/results/leaderboard/built-ins/result.json",
     "docs/results/leaderboard/mpc/result.json",
     "docs/results/leaderboard/full-state/result.json",
+    "docs/results/leaderboard/memory/result.json",
     "docs/results/leaderboard/rl-ppo/result.json",
     "docs/results/leaderboard/rl-sac/result.json",
 ]
@@ -67,6 +68,9 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
         "PPO (ppo-robust-model)",
         "full-state feedback (full-state-tune)",
         "MPC (default)",
+        "LQR (tuned on the suite)",
+        "LQR + integral action (tuned)",
+        "observer output feedback (tuned)",
         "PPO (ppo-mirror-seed0)",
         *(f"{a.upper()} ({a}-seed{k})" for a in ("ppo", "sac") for k in range(3)),
     }

@@ -289,3 +289,33 @@ def test_a_recurrent_agent_is_judged_by_evaluate_alike_whatever_the_chunk(tmp_pa
     assert _per_draw(tmp_path / "2") == _per_draw(tmp_path / "6")
     (label,) = docs[0]
     assert docs[0][label]["nominal_ise"] == docs[1][label]["nominal_ise"]
+
+
+def test_the_controllers_page_shows_what_memory_and_output_feedback_cost_paired_on_the_same_draws():
+    import json
+
+    from twsbr_gym.tuners.suite.verdict import mcnemar
+
+    result = json.loads((ROOT / "docs/results/leaderboard/memory/result.json").read_text())
+    policies = result["summary"]["policies"]
+    assert result["command_line"].startswith(
+        "twsbr evaluate --controller lqr --params docs/results/leaderboard/lqr-tune/result.json"
+    )
+    falls = {}
+    for label, s in policies.items():
+        falls[label] = np.zeros(1000, dtype=bool)
+        falls[label][s["fell_draws"]] = True
+    page = (ROOT / "docs" / "controllers.md").read_text()
+    base = "LQR (tuned on the suite)"
+    for label in ("LQR + integral action (tuned)", "observer output feedback (tuned)"):
+        test = mcnemar(falls[label], falls[base])
+        s = policies[label]
+        p = "<0.001" if test["p"] < 0.001 else f"{test['p']:.3f}"
+        row = f"| {label} | {s['fall_rate']:.3f} [{s['fall_rate_ci95'][0]:.3f}, {s['fall_rate_ci95'][1]:.3f}] | "
+        assert f"{row}{s['tracking_ratio']:.3f} | {test['b']} / {test['c']} | {p} |" in page, label
+        assert test["b"] > test["c"] and test["p"] < 0.05  # memory and output feedback both cost falls here
+    assert policies["LQR + integral action (tuned)"]["tracking_ratio"] < policies[base]["tracking_ratio"]  # it tracks better
+    # the tuned families' parameters are their tune runs' (the step-by-step path, on the Monte-Carlo objective)
+    for entry, folder in zip(result["policies"][1:], ("lqr-i-tune", "observer-tune"), strict=True):
+        tune = json.loads((ROOT / "docs/results/leaderboard" / folder / "result.json").read_text())
+        assert entry["params"] == tune["best_vector"] and tune["objective"]["objective"] == "monte-carlo"
