@@ -114,6 +114,17 @@ class _Remembering(Policy):
             self._allocate(len(starts))
         self._fresh |= starts
 
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        """SB3's signature (``evaluate_policy`` over a ``VecEnv``): its ``episode_start`` flags are
+        the contract's ``starts``."""
+        if episode_start is not None:
+            starts = np.atleast_1d(np.asarray(episode_start, dtype=bool))
+            if starts.any() or starts.shape != self._fresh.shape:
+                self.reset(starts if starts.shape == self._fresh.shape else np.ones(starts.shape, dtype=bool))
+        return super().predict(observation, state, episode_start, deterministic)
+
     def _allocate(self, n: int) -> None:
         raise NotImplementedError
 

@@ -319,3 +319,32 @@ def test_the_controllers_page_shows_what_memory_and_output_feedback_cost_paired_
     for entry, folder in zip(result["policies"][1:], ("lqr-i-tune", "observer-tune"), strict=True):
         tune = json.loads((ROOT / "docs/results/leaderboard" / folder / "result.json").read_text())
         assert entry["params"] == tune["best_vector"] and tune["objective"]["objective"] == "monte-carlo"
+
+
+@pytest.mark.parametrize("family", ["lqr-i", "observer"])
+def test_a_gymnasium_loop_and_sb3s_evaluate_policy_run_a_policy_with_memory_as_the_suite_does(family):
+    """The same nominal episode three ways: the suite's rollout, a plain Gymnasium loop that calls
+    reset([True]) after env.reset, and SB3's evaluate_policy, which hands predict episode_start."""
+    import gymnasium as gym
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from twsbr_gym.controllers.spec import ControllerSpec
+    from twsbr_gym.tuners.suite.nominal import NOMINAL, nominal_ise
+
+    want = nominal_ise(ControllerSpec.parse(family).build(), checked=False)[NOMINAL[1]]  # +1 m from rest
+    policy = ControllerSpec.parse(family).build()
+    env = gym.make("TWSBR-v0", initial_tilt=0.0)
+    for _ in range(2):  # a second episode: the memory of the first is gone
+        obs, info = env.reset(seed=0)
+        policy.reset(np.array([True]))
+        ise, done = info["tracking_error"] ** 2 * 0.01, False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(policy.act(obs).astype(np.float32))
+            done = terminated or truncated
+            ise += 0.0 if done else info["tracking_error"] ** 2 * 0.01
+        assert ise == pytest.approx(want, rel=1e-7)  # the single env on floats, the suite on arrays: to 1e-12 a step
+    vec = DummyVecEnv([lambda: gym.make("TWSBR-v0", initial_tilt=0.0)] * 2)
+    vec.seed(0)
+    rewards, _ = evaluate_policy(policy, vec, n_eval_episodes=4, return_episode_rewards=True)
+    assert len(set(np.round(rewards, 9))) == 1  # four episodes, each with a fresh memory: the same return
