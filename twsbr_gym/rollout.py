@@ -200,9 +200,7 @@ def rollout(
     act = np.zeros((horizon, n))
     slide_fn = getattr(policy, "sliding_variable", None)  # a method, None, or absent
     sliding = np.full((horizon + 1, n), np.nan) if slide_fn is not None and slide_fn(obs) is not None else None
-    alive = np.ones(n, dtype=bool)
-    steps = np.full(n, horizon)
-    fell = np.zeros(n, dtype=bool)
+    alive, steps, fell = np.ones(n, dtype=bool), np.full(n, horizon), np.zeros(n, dtype=bool)
 
     def record(k, o):  # every sub-env; those already down are overwritten with their last values below
         st = env.state
