@@ -158,6 +158,14 @@ class RecurrentSB3Policy(SB3Policy):
         else:
             self._starts = self._starts | starts
 
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[np.ndarray, None]:
+        """SB3's signature (``evaluate_policy``): its ``episode_start`` flags are the contract's ``starts``."""
+        if episode_start is not None:
+            self.reset(np.atleast_1d(np.asarray(episode_start, dtype=bool)))
+        return super().predict(observation, state, episode_start, deterministic)
+
     def act(self, obs: Any) -> np.ndarray:
         arr = np.asarray(obs, dtype=np.float32)
         single = arr.ndim == 1

@@ -16,6 +16,7 @@ from twsbr_gym.tuners.leaderboard import (
     band_lines,
     detail_lines,
     figure,
+    figure_png,
     headline_lines,
     made_here,
     rank_rows,
@@ -267,15 +268,39 @@ def _edit(data, path, value):
         (("summary", "draws"), 5, "its draws is not what its 6 draws of seed 0 give"),
         (("summary", "suite_digest"), "0" * 64, "its suite digest is not that of 6 draws of seed 0"),
         (("summary", "policies", "LQR", "fell_draws"), lambda v: v[1:] if v else [0], "policy 'LQR': its falls"),
-        (("summary", "policies", "LQR", "tracking_ratio"), 1.0, "policy 'LQR': its falls, fall rate or T disagree"),
+        (("summary", "policies", "LQR", "tracking_ratio"), 1.0, "policy 'LQR': its falls, fall rates or T disagree"),
+        (
+            ("summary", "policies", "LQR", "fall_rate_survivable"),
+            lambda v: v + 0.5,
+            "policy 'LQR': its falls, fall rates or T disagree",
+        ),
+        (("summary", "policies", "LQR", "fall_rate_ci95"), [0.0, 1.0], "policy 'LQR': its falls, fall rates or T"),
+        (("summary", "policies", "LQR", "band_falls"), lambda v: [sum(v), *[0] * (len(v) - 1)], "policy 'LQR': its falls"),
+        (("summary", "policies", "LQR", "nominal_fell"), "none", "policy 'LQR': its falls, fall rates or T"),
+        (("summary", "policies", "LQR", "nominal_ise"), lambda v: {k: "x" for k in v}, "policy 'LQR': its falls"),
     ],
 )
 def test_a_result_with_its_floor_draws_or_digest_edited_is_refused_in_one_line(tmp_path, small, capsys, path, value, message):
     data = _edit(json.loads(json.dumps(small)), path, value)
+    if path[-1] == "band_falls":
+        assert data["summary"]["policies"]["LQR"]["band_falls"] != small["summary"]["policies"]["LQR"]["band_falls"]
     assert main(["leaderboard", str(_write(tmp_path, data)), "--out", str(tmp_path / "page.md")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("twsbr: error: RESULTS: ") and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "page.md").exists()
+
+
+def test_an_edited_nominal_ise_whose_t_is_recomputed_but_below_the_floor_is_refused(tmp_path, small, capsys):
+    """Consistent with itself, and impossible: no causal controller tracks below the causal floor."""
+    from twsbr_gym.tuners.suite.tracking_floor import tracking_ratio
+
+    data = json.loads(json.dumps(small))
+    s = data["summary"]["policies"]["LQR"]
+    s["nominal_ise"] = {k: 0.5 * v for k, v in data["summary"]["tracking_floor"]["causal"].items()}
+    s["tracking_ratio"] = tracking_ratio(s["nominal_ise"], s["nominal_fell"], data["summary"]["tracking_floor"])
+    assert s["tracking_ratio"] == pytest.approx(0.5)
+    assert main(["leaderboard", str(_write(tmp_path, data))]) == 2
+    assert "policy 'LQR': its falls, fall rates or T disagree" in capsys.readouterr().err
 
 
 def test_results_of_other_draws_or_commands_are_refused(tmp_path, small, capsys):
@@ -295,7 +320,7 @@ def test_results_of_other_draws_or_commands_are_refused(tmp_path, small, capsys)
         assert not (tmp_path / "page.md").exists()
 
 
-LABELS = ["a | b", "two\nlines", "<script>alert(1)</script>", "`tick` **bold** [link](x)"]
+LABELS = ["a | b {: onclick=alert(1) }", "two\nlines $\\badcmd$", "<script>alert(1)</script>", "`tick` **bold** [link](x)"]
 
 
 def test_labels_with_pipes_newlines_html_or_backticks_render_as_text(tmp_path, small):
@@ -317,8 +342,10 @@ def test_labels_with_pipes_newlines_html_or_backticks_render_as_text(tmp_path, s
     for entry, new in zip(other["policies"], LABELS[2:], strict=True):
         entry["label"] = new
     rows, shared = read_rows([_write(tmp_path, data), _write(tmp_path, other, "o.json")])
-    page = markdown.markdown(render(rows, shared, "twsbr leaderboard r.json o.json"), extensions=["tables"])
+    page = markdown.markdown(render(rows, shared, "twsbr leaderboard r.json o.json"), extensions=["tables", "attr_list"])
     assert "<script>" not in page and "<strong>bold</strong>" not in page and "<code>tick</code>" not in page
+    assert "onclick=" not in page.replace("onclick=alert", "")  # an attribute list in a label stays text
+    figure_png(rows, shared)  # a label's $...$ is text on the plot too, not math that fails to parse
     assert '<a href="x">' not in page
     for table in re.findall(r"<table>.*?</table>", page, flags=re.S)[:2]:
         body = re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)[1:]

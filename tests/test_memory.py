@@ -112,6 +112,15 @@ class Forgetful(Counting):
     """Has reset(starts), but it clears nothing."""
     def reset(self, starts):
         pass
+
+class Alternating(Counting):
+    """Its reset toggles a hidden mode: the same in every second rollout."""
+    def __init__(self):
+        self.mode = 0
+    def reset(self, starts):
+        self.mode = 1 - self.mode
+    def act(self, obs):
+        return np.clip(obs[:, :4] @ np.array([17.3, 29.5, 263.1, 48.3]) / 24.0 * (1 + 0.01 * self.mode), -1, 1)
 '''
 
 
@@ -120,6 +129,7 @@ class Forgetful(Counting):
     [
         ("Counting", "Counting keeps state from one episode to the next but has no reset(starts)"),
         ("Forgetful", "Forgetful acts differently on the same episode after reset(starts)"),
+        ("Alternating", "Alternating acts differently on the same episode after reset(starts)"),
     ],
 )
 def test_a_policy_that_keeps_state_without_honouring_the_contract_is_refused_before_any_draw(tmp_path, twsbr, name, message):
@@ -264,6 +274,11 @@ def test_a_recurrent_agents_lstm_state_is_cleared_row_by_row_where_an_episode_be
     fresh.reset(np.ones(3, dtype=bool))
     restarted = fresh.act(obs[3])
     assert again[1, 0] == restarted[1, 0] and again[0, 0] != restarted[0, 0] and again[2, 0] != restarted[2, 0]
+    # SB3's evaluate_policy says it with episode_start: the same rows begin
+    fresh.reset(np.ones(3, dtype=bool))
+    [fresh.act(o) for o in obs[:3]]
+    via_sb3, _ = fresh.predict(obs[3], episode_start=np.array([False, True, False]))
+    assert np.array_equal(via_sb3, again.astype(np.float32))
 
 
 def test_a_recurrent_agent_is_judged_by_evaluate_alike_whatever_the_chunk(tmp_path, twsbr, recurrent_agent):

@@ -126,16 +126,50 @@ def _check_suite(result: SuiteResult, path: Path) -> dict[str, Any]:
     return expected
 
 
-def _check_policy(s: dict[str, Any], draws: int, floor: dict[str, Any], path: Path, label: str) -> None:
-    """A row's own figures agree: its falls with the draws it fell on, its fall rate, ``T``."""
-    fell = s["fell_draws"]
-    ok = isinstance(fell, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in fell)
-    ok = ok and fell == sorted(set(fell)) and all(0 <= k < draws for k in fell) and len(fell) == s.get("falls")
-    ok = ok and _same(s.get("fall_rate"), len(fell) / draws) and sum(s.get("band_falls") or []) == len(fell)
-    t = tracking_ratio(s["nominal_ise"], s.get("nominal_fell") or {}, floor)
-    ok = ok and (s["tracking_ratio"] is None and not math.isfinite(t) or _same(s["tracking_ratio"], t))
+def _check_policy(s: dict[str, Any], suite: dict[str, Any], path: Path, label: str) -> None:
+    """A row's figures are what the draws it fell on make of them (its falls, fall rates with
+    their interval, falls by band) and its ``T`` what its nominal ISEs make of the floor, at
+    least 1 (no causal controller tracks better than the causal floor)."""
+    try:
+        ok = _consistent(s, suite)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError):
+        ok = False
     if not ok:
-        raise InvalidArgument("results", f"{path}: policy {label!r}: its falls, fall rate or T disagree (the file was edited)")
+        raise InvalidArgument(
+            "results",
+            f"{path}: policy {label!r}: its falls, fall rates or T disagree with its draws and floors (the file was edited)",
+        )
+
+
+def _consistent(s: dict[str, Any], suite: dict[str, Any]) -> bool:
+    from twsbr_gym.tuners.suite.verdict import wilson_interval
+
+    draws, per_draw = suite["draws"], suite["per_draw"]
+    fell = s["fell_draws"]
+    if not (isinstance(fell, list) and all(isinstance(k, int) and not isinstance(k, bool) for k in fell)):
+        return False
+    if fell != sorted(set(fell)) or not all(0 <= k < draws for k in fell) or len(fell) != s.get("falls"):
+        return False
+    mask = np.zeros(draws, dtype=bool)
+    mask[fell] = True
+    bands = np.bincount(per_draw["band"][mask], minlength=len(suite["bands"])).tolist()
+    survivable, causal = ~per_draw["beyond"], ~per_draw["beyond_causal"]
+    figures = {
+        "fall_rate": len(fell) / draws,
+        "fall_rate_ci95": list(wilson_interval(len(fell), draws)),
+        "fall_rate_survivable": float(mask[survivable].mean()) if survivable.any() else None,
+        "fall_rate_causal_survivable": float(mask[causal].mean()) if causal.any() else None,
+        "band_falls": bands,
+    }
+    if not all(_same(s.get(key), value) for key, value in figures.items()):
+        return False
+    ise, nominal_fell = s["nominal_ise"], s.get("nominal_fell") or {}
+    if not isinstance(nominal_fell, dict) or not all(isinstance(ise[n], (int, float)) and ise[n] >= 0 for n in NOMINAL):
+        return False
+    t = tracking_ratio(ise, nominal_fell, suite["tracking_floor"])
+    if s["tracking_ratio"] is None:
+        return not math.isfinite(t)
+    return _same(s["tracking_ratio"], t) and t >= 1.0 - 1e-9
 
 
 def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
@@ -154,7 +188,7 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
         result = SuiteResult.from_dict(data, str(path))  # the one Monte-Carlo result type: refuses anything else
         pairs = _policies(result, Path(path))
         suite = _check_suite(result, Path(path))
-        draws = {"seed": result.seed, **{k: suite[k] for k in FACT_KEYS}, "digest": suite["digest"]}
+        draws = {"seed": result.seed, **{k: suite[k] for k in FACT_KEYS}, "digest": suite["digest"]}  # not per_draw
         if shared is None:
             shared = draws
         elif (draws["draws"], draws["seed"]) != (shared["draws"], shared["seed"]):
@@ -166,7 +200,7 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
             )
         for ref, s in pairs:
             label = ref["label"]
-            _check_policy(s, result.draws, suite["tracking_floor"], Path(path), label)
+            _check_policy(s, suite, Path(path), label)
             if label in where:
                 raise InvalidArgument(
                     "results", f"{path} and {where[label]} both hold a policy labelled {label!r}: judge one again with --label"

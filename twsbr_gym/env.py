@@ -259,7 +259,7 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._last_force, self._last_voltage = force, voltage
         obs = self._observation(ref)
         if blown:
-            obs = BATCHED_STEP.settle(obs, HIGH)
+            obs = BATCHED_STEP.settle(obs, HIGH[list(self.channels)])
         info = {
             "t": self._k * cfg.dt,
             "voltage": voltage,

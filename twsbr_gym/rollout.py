@@ -190,7 +190,7 @@ def rollout(
     check_control_period(policy, env.dt)
     obs, _ = env.reset(seed=seed, options=options)
     n = env.num_envs
-    begin_episodes(policy, np.ones(n, dtype=bool))
+    begin_episodes(policy, (options or {}).get("reset_mask", np.ones(n, dtype=bool)))
     horizon = int(max_steps or env.max_episode_steps)
     if "reset_mask" not in (options or {}):  # the same noise, drawn in one call per generator
         env.prefetch_noise(horizon)

@@ -25,8 +25,9 @@ def jsonable(obj: Any) -> Any:
     return obj
 
 
-MARKDOWN_LITERAL = {ord(ch): f"&#{ord(ch)};" for ch in "&<>\"'|`*_[]\\#!~"}
-"""The characters a label may not hand to Markdown or HTML as marks, as character references."""
+MARKDOWN_LITERAL = {ord(ch): f"&#{ord(ch)};" for ch in "&<>\"'|`*_[]{}$\\#!~:"}
+"""The characters a label may not hand to Markdown, its extensions (attribute lists ``{: ...}``,
+math ``$...$``) or HTML as marks, as character references."""
 
 
 def markdown_text(text: Any) -> str:

@@ -13,7 +13,7 @@ import numpy as np
 
 from twsbr_gym.controllers.base import ParameterSpace
 from twsbr_gym.controllers.registry import FAMILIES, Family, builder, register_family
-from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function, reset_function
+from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function, reset_function, with_channels
 from twsbr_gym.controllers.user.loading import Source, instance, is_law, load, takes_no_arguments
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.params import MAX_VOLTAGE
@@ -81,7 +81,10 @@ class LawPolicy:
             except Exception as exc:
                 raise InvalidArgument("policy", f"{self.label}.build raised {type(exc).__name__}: {exc}") from None
             acts = action_function(built, f"{self.label}.build(...)")
-            self._built[n] = CheckedPolicy(self.label, acts, reset=reset_function(built))
+            if getattr(built, "observation", None) is None:  # declared on the law rather than on what it builds
+                acts = with_channels(acts, getattr(self.law, "observation", None), self.label)
+            period = getattr(built, "control_period", None)
+            self._built[n] = CheckedPolicy(self.label, acts, reset=reset_function(built), control_period=period)
         return self._built[n]
 
     def reset(self, starts: Any) -> None:

@@ -24,8 +24,11 @@ def action_function(obj: Any, label: str = "policy") -> Callable[[np.ndarray], A
     callable itself; else one line saying what a policy is. A policy that declares
     ``observation = "measured"`` (or a tuple of channel names,
     [`twsbr_gym.observations`][twsbr_gym.observations]) is handed only those channels."""
-    act = _acting(obj, label)
-    declared = getattr(obj, "observation", None) if not isinstance(obj, np.ndarray) else None
+    return with_channels(_acting(obj, label), getattr(obj, "observation", None), label)
+
+
+def with_channels(act: Callable[[np.ndarray], Any], declared: Any, label: str) -> Callable[[np.ndarray], Any]:
+    """``act`` handed only the ``declared`` observation channels (None: all seven)."""
     if declared is None or callable(declared):
         return act
     try:
@@ -71,10 +74,13 @@ class CheckedPolicy:
         act: Callable[[np.ndarray], Any],
         rows: list[Any] | None = None,
         reset: Callable[[np.ndarray], Any] | None = None,
+        control_period: float | None = None,
     ):
         self.label, self._act, self.rows, self._reset = label, act, rows, reset
         self.seconds, self.env_steps, self.step = 0.0, 0, 0
-        self.control_period = getattr(getattr(act, "__self__", None), "control_period", None)
+        if control_period is None:
+            control_period = getattr(getattr(act, "__self__", None), "control_period", None)
+        self.control_period = control_period
         """The period [s] the checked policy was built for, if it says (a rollout holds it to the env's)."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -111,7 +117,7 @@ class CheckedPolicy:
     @classmethod
     def of(cls, policy: Any, label: str, rows: list[Any] | None = None) -> CheckedPolicy:
         """``policy``'s action function and ``reset``, checked under ``label``."""
-        return cls(label, action_function(policy, label), rows, reset_function(policy))
+        return cls(label, action_function(policy, label), rows, reset_function(policy), getattr(policy, "control_period", None))
 
     @property
     def has_memory(self) -> bool:

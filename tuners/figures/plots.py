@@ -29,10 +29,12 @@ __all__ = [
 
 
 def pyplot():
-    """``matplotlib.pyplot`` on the Agg backend (imported on first use: half a second)."""
+    """``matplotlib.pyplot`` on the Agg backend (imported on first use: half a second), text as
+    text: a label with ``$`` (a user's, say) is never parsed as math."""
     import matplotlib
 
     matplotlib.use("Agg")
+    matplotlib.rcParams["text.parse_math"] = False
     import matplotlib.pyplot as plt
 
     return plt

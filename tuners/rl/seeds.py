@@ -114,7 +114,8 @@ def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str
         for r in members:
             t = r["training"]
             lines.append(
-                f"| {algo} | {t['seed']} | {_cells(r)} | {t['env_steps']:,} ({t['best_steps']:,}) | {t['seconds'] / 60:.1f} min |"
+                f"| {markdown_text(algo)} | {markdown_text(t['seed'])} | {_cells(r)} | {t['env_steps']:,} ({t['best_steps']:,}) "
+                f"| {t['seconds'] / 60:.1f} min |"
             )
         mid = median_seed(members)
         lo, hi = mid["fall_rate_ci95"]
@@ -124,7 +125,8 @@ def table_lines(rows: Sequence[Row], references: Sequence[Row] = ()) -> list[str
 
         train = [r["training"] for r in members]
         lines.append(
-            f"| **{algo} median** | {mid['training']['seed']} (median seed) | **{med('fall_rate'):.3f}** "
+            f"| **{markdown_text(algo)} median** | {markdown_text(mid['training']['seed'])} (median seed) "
+            f"| **{med('fall_rate'):.3f}** "
             f"[{lo:.3f}, {hi:.3f}] | {med('fall_rate_survivable'):.3f} | {ise_cell(med('ise_step'))} "
             f"| {ise_cell(med('ise_step_rest'))} | {ise_cell(med('ise_back_rest'))} "
             f"| {int(np.median([t['env_steps'] for t in train])):,} "

@@ -84,10 +84,16 @@ def suite_digest(rows: list[dict[str, Any]], max_voltage: float = MAX_VOLTAGE) -
 
 def expected_suite(draws: int, seed: int, max_voltage: float = MAX_VOLTAGE) -> dict[str, Any]:
     """`suite_facts` and ``digest`` of ``draws`` draws of evaluation seed ``seed``, made from the
-    code (no policy runs: about a second per thousand draws)."""
+    code (no policy runs: about a second per thousand draws), and ``per_draw``: which draws are
+    beyond the floor and its causal version, and each draw's band of push size."""
     from twsbr_gym.tuners.suite.chunks import suite_draws
     from twsbr_gym.tuners.suite.seeds import check_draws
 
     check_draws(seed, 0, draws)
     rows = suite_draws(seed, 0, draws)[4]
-    return {**suite_facts(rows, max_voltage), "digest": suite_digest(rows, max_voltage)}
+    per_draw = {
+        "beyond": np.array([r["beyond_floor"] for r in rows], dtype=bool),
+        "beyond_causal": np.array([r["beyond_causal_floor"] for r in rows], dtype=bool),
+        "band": np.searchsorted(FLOOR_BANDS, np.array([r["push_fraction"] for r in rows]), side="right") - 1,
+    }
+    return {**suite_facts(rows, max_voltage), "digest": suite_digest(rows, max_voltage), "per_draw": per_draw}

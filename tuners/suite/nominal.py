@@ -78,21 +78,29 @@ def causal_pairs() -> dict[str, tuple[str, str]]:
     return {"theta0 = 0.1": (NOMINAL[0], NOMINAL[3]), "rest": (NOMINAL[1], NOMINAL[2])}
 
 
-def _nominal_runs(acting: RolloutPolicy, max_voltage: float) -> tuple[list[tuple[float, bool]], list[np.ndarray]]:
-    """The four `NOMINAL` episodes (two rollouts): each ``(ise, fell)`` and the actions taken."""
-    tr, rows = benchmark_episodes(acting, max_voltage)
-    backward = [nominal_scenarios()[name] for name in NOMINAL[2:]]
-    reference = {"name": "step", "amplitude": backward[0].amplitude, "t0": STEP_TIME}
-    env = make_rollout_env(2, initial_tilt=0.0, reference=reference, max_voltage=max_voltage)
-    back_tr = rollout(acting, env, options={"state": [list(e.start) for e in backward]})
-    back = metrics.summarize(back_tr)
-    found = [
-        (rows["theta0=0.1"]["ise"], rows["theta0=0.1"]["fell"]),
-        (rows["rest"]["ise"], rows["rest"]["fell"]),
-        (back["ise"][0], back["fell"][0]),
-        (back["ise"][1], back["fell"][1]),
-    ]
-    return found, [tr.action, back_tr.action]
+def _nominal_runs(
+    acting: RolloutPolicy, max_voltage: float, backward_first: bool = False
+) -> tuple[list[tuple[float, bool]], list[np.ndarray]]:
+    """The four `NOMINAL` episodes (two rollouts, the -1 m steps first if ``backward_first``):
+    each ``(ise, fell)`` and the actions taken (forward rollout's, then backward's)."""
+
+    def forward():
+        tr, rows = benchmark_episodes(acting, max_voltage)
+        return tr.action, [(rows[k]["ise"], rows[k]["fell"]) for k in ("theta0=0.1", "rest")]
+
+    def backward():
+        steps = [nominal_scenarios()[name] for name in NOMINAL[2:]]
+        reference = {"name": "step", "amplitude": steps[0].amplitude, "t0": STEP_TIME}
+        env = make_rollout_env(2, initial_tilt=0.0, reference=reference, max_voltage=max_voltage)
+        tr = rollout(acting, env, options={"state": [list(e.start) for e in steps]})
+        m = metrics.summarize(tr)
+        return tr.action, [(m["ise"][0], m["fell"][0]), (m["ise"][1], m["fell"][1])]
+
+    if backward_first:
+        (back_actions, back), (actions, found) = backward(), forward()
+    else:
+        (actions, found), (back_actions, back) = forward(), backward()
+    return [*found, *back], [actions, back_actions]
 
 
 def nominal_episodes(
@@ -108,8 +116,8 @@ def nominal_episodes(
     one line, before any draw."""
     acting = CheckedPolicy.of(policy, label) if checked else policy
     found, actions = _nominal_runs(acting, max_voltage)
-    if checked:
-        _, again = _nominal_runs(acting, max_voltage)
+    if checked:  # again, in the other order: a memory that alternates from rollout to rollout shows too
+        _, again = _nominal_runs(acting, max_voltage, backward_first=True)
         if not all(np.array_equal(a, b, equal_nan=True) for a, b in zip(actions, again, strict=True)):
             broken = (
                 "acts differently on the same episode after reset(starts): its reset must clear every row's memory"
