@@ -62,8 +62,10 @@ def test_the_wheel_claims_one_top_level_import_name_and_holds_every_folder_under
         "twsbr_gym/env.py",
         "twsbr_gym/tuners/rl/zoo.py",
         *(f"twsbr_gym/tuners/rl/hyperparams/{algo}.yml" for algo in ("ppo", "sac", "td3")),
+        "twsbr_gym/tuners/suite/tracking_floors.json",
+        "twsbr_gym/controllers/memory.py",
     ):
-        assert module in names, module  # the links became the folders' files; rl-zoo3's files as package data
+        assert module in names, module  # the links became the folders' files; rl-zoo3's and the floors' files as package data
     assert "twsbr = twsbr_gym.cli.entry:run" in entry_points
 
 
