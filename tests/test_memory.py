@@ -363,3 +363,13 @@ def test_a_gymnasium_loop_and_sb3s_evaluate_policy_run_a_policy_with_memory_as_t
     vec.seed(0)
     rewards, _ = evaluate_policy(policy, vec, n_eval_episodes=4, return_episode_rewards=True)
     assert len(set(np.round(rewards, 9))) == 1  # four episodes, each with a fresh memory: the same return
+
+
+def test_a_measured_env_that_blows_up_reads_its_own_channels_clipped():
+    import gymnasium as gym
+
+    env = gym.make("TWSBR-v0", observation="measured", max_voltage=1e9).unwrapped
+    env.reset(seed=0)
+    obs, _, terminated, _, info = env.step(np.array([1.0], dtype=np.float32))
+    assert info["numerical_blowup"] and terminated and obs.shape == (5,)
+    assert env.observation_space.contains(obs)  # each channel clipped into its own bound (x at 1e3, theta at pi)
