@@ -36,6 +36,7 @@ from twsbr_gym.distributions import (  # noqa: F401  (importable from here too; 
     Uniform,
     as_distribution,
 )
+from twsbr_gym.observations import OBSERVATION_NAMES
 from twsbr_gym.params import DEFAULT_DT, PlantParams
 
 __all__ = [
@@ -57,7 +58,7 @@ __all__ = [
     "OBS_NAMES",
 ]
 
-OBS_NAMES = ("x", "x_dot", "theta", "theta_dot", "x_ref", "x_ref_dot", "x_ref_ddot")
+OBS_NAMES = OBSERVATION_NAMES  # the one list of channels lives with the observation
 FORCE_KINDS = ("step", "pulse", "impulse", "sine", "gusts")
 FORCE_POINTS = ("top", "com", "axle")
 MAX_GUSTS = 16

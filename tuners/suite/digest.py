@@ -24,7 +24,7 @@ from twsbr_gym.tuners.suite.floors import FLOOR_BANDS, band_name
 from twsbr_gym.tuners.suite.nominal import STEP_TIME, nominal_scenarios
 from twsbr_gym.tuners.suite.tracking_floor import floor_of
 
-__all__ = ["DIGEST_DIGITS", "suite_facts", "suite_digest", "expected_suite", "FACT_KEYS"]
+__all__ = ["DIGEST_DIGITS", "draw_flags", "suite_facts", "suite_digest", "expected_suite", "FACT_KEYS"]
 
 DIGEST_DIGITS = 9
 """Significant digits of a float in the digest."""
@@ -33,13 +33,20 @@ FACT_KEYS = ("draws", "floor", "floor_draws", "floor_causal", "floor_causal_draw
 """The figures a result states about its suite (top-level keys of its summary)."""
 
 
+def draw_flags(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per draw row: beyond the floor, beyond its causal version, and its band of push size (an
+    index of `FLOOR_BANDS`): what the facts, a verdict and the leaderboard's checks count."""
+    beyond = np.array([r["beyond_floor"] for r in rows], dtype=bool)
+    causal = np.array([r["beyond_causal_floor"] for r in rows], dtype=bool)
+    band = np.searchsorted(FLOOR_BANDS, np.array([r["push_fraction"] for r in rows]), side="right") - 1
+    return beyond, causal, band
+
+
 def suite_facts(rows: list[dict[str, Any]], max_voltage: float = MAX_VOLTAGE) -> dict[str, Any]:
     """The figures of the suite the draw ``rows`` make: how many, the share and count beyond the
     floor and beyond its causal version, the bands of push size with their draws, and the
     tracking floor at ``max_voltage`` (`floor_of`)."""
-    beyond = np.array([r["beyond_floor"] for r in rows], dtype=bool)
-    causal = np.array([r["beyond_causal_floor"] for r in rows], dtype=bool)
-    band = np.searchsorted(FLOOR_BANDS, np.array([r["push_fraction"] for r in rows]), side="right") - 1
+    beyond, causal, band = draw_flags(rows)
     return {
         "draws": int(beyond.size),
         "floor": float(beyond.mean()),
@@ -91,9 +98,5 @@ def expected_suite(draws: int, seed: int, max_voltage: float = MAX_VOLTAGE) -> d
 
     check_draws(seed, 0, draws)
     rows = suite_draws(seed, 0, draws)[4]
-    per_draw = {
-        "beyond": np.array([r["beyond_floor"] for r in rows], dtype=bool),
-        "beyond_causal": np.array([r["beyond_causal_floor"] for r in rows], dtype=bool),
-        "band": np.searchsorted(FLOOR_BANDS, np.array([r["push_fraction"] for r in rows]), side="right") - 1,
-    }
+    per_draw = dict(zip(("beyond", "beyond_causal", "band"), draw_flags(rows), strict=True))
     return {**suite_facts(rows, max_voltage), "digest": suite_digest(rows, max_voltage), "per_draw": per_draw}

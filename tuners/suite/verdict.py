@@ -16,7 +16,7 @@ from twsbr_gym import metrics
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
 from twsbr_gym.tuners.runtime.files import atomic_write
-from twsbr_gym.tuners.suite.digest import suite_digest, suite_facts
+from twsbr_gym.tuners.suite.digest import draw_flags, suite_digest, suite_facts
 from twsbr_gym.tuners.suite.floors import FLOOR_BANDS
 from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.suite.tracking_floor import ise_ratios, tracking_ratio
@@ -58,9 +58,7 @@ def summarize_mc(results: list[dict[str, Any]], timing: bool = False) -> dict[st
     ``timing``, the policy's own wall time per env-step [s] (a measurement: left out of results
     that must be the same bits every run)."""
     rows = [r for res in results for r in res["draws"]]
-    beyond = np.array([r["beyond_floor"] for r in rows], dtype=bool)
-    causal = np.array([r["beyond_causal_floor"] for r in rows], dtype=bool)
-    band = np.searchsorted(FLOOR_BANDS, np.array([r["push_fraction"] for r in rows]), side="right") - 1
+    beyond, causal, band = draw_flags(rows)
     draw_index = np.array([r["draw"] for r in rows], dtype=int)
     n = beyond.size
     out: dict[str, Any] = {**suite_facts(rows), "suite_digest": suite_digest(rows), "policies": {}}
