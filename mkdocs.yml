@@ -8,6 +8,7 @@ theme:
   features:
     - navigation.sections
     - content.code.copy
+    - toc.integrate  # the page's contents in the left column: the text column is wide enough for the tables
 plugins:
   - search
   - mkdocstrings:
@@ -54,6 +55,7 @@ extra_javascript:  # KaTeX (MIT, docs/assets/katex/LICENSE) is served from the s
   - assets/katex-init.js
 extra_css:
   - assets/katex/katex.min.css
+  - assets/tables.css
 exclude_docs: |
   make_response.py
   make_animation.py

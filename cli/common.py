@@ -257,6 +257,12 @@ def fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def settling_text(v: Any) -> str:
+    """A settling or hitting time [s] in a table: "never" where it is infinite (``inf`` in Python,
+    ``null`` in ``result.json``: the episode never settled, or fell)."""
+    return "never" if v is None or (isinstance(v, float) and math.isinf(v)) else fmt(v)
+
+
 def ise_text(metrics: dict[str, Any]) -> str:
     """An episode's ISE, or that it fell: a fallen episode's small ISE must not look like the best."""
     if metrics.get("fell"):

@@ -69,7 +69,10 @@ def _policies(
     if len(controllers) == 1 and len(params) > 1:
         controllers = controllers * len(params)
     if params and len(params) != len(controllers):
-        fail(f"--params: give one per --controller ({len(controllers)}), or none, or one --controller; got {len(params)}")
+        fail(
+            f"--params: give one per --controller ({len(controllers)}; `default` for a policy's own defaults "
+            f"or a fixed policy), or none, or one --controller; got {len(params)}"
+        )
     refs: list[tuple[PolicyRef, str]] = []
     labels: set[str] = set()
     chosen = _labels(list(given), len(controllers))

@@ -14,6 +14,10 @@ from twsbr_gym.controllers.user import is_reference, load_policy
 from twsbr_gym.errors import InvalidArgument, is_number
 from twsbr_gym.tuners.runtime.files import read_json
 
+DEFAULT = "default"
+"""``--params default``: a policy's own defaults, whatever it is (a family's ``default`` preset, the
+defaults of a user's law's space, nothing for a fixed policy), so policies of every kind can share
+one ``evaluate`` with one ``--params`` each."""
 AGENTS = ("ppo", "sb3")
 """``--controller`` values for saved SB3 agents: ``ppo`` (a PPO model.zip), ``sb3`` (PPO, SAC, TD3,
 A2C or DDPG, read from the file)."""
@@ -124,15 +128,15 @@ def build_policy(
     if is_reference(controller):
         policy, source, tunable = load_policy(controller)
         if not tunable:  # a fixed policy or a factory of one
-            if params is not None or variant is not None:
+            if params not in (None, DEFAULT) or variant is not None:
                 fail(
                     f"{'--params' if params is not None else '--variant'}: {controller} is a fixed policy "
-                    "(no parameter space); give none"
+                    f"(no parameter space); give none, or --params {DEFAULT} beside other policies' --params"
                 )
             return policy, None, {"source": controller, "law": source.to_dict(), "label": source.ref.rpartition(":")[2]}
     asked, named = spec_from_flags(controller, variant, switching)
     values: Any = None
-    if params is None:
+    if params is None or (params == DEFAULT and asked.sha256 is not None):  # a user's law: its space's defaults
         spec, source = asked, {"source": "default preset"}  # the parameter space's defaults (of the member)
     elif Path(params).suffix == ".json" or Path(params).exists() or asked.sha256 is not None:
         data = load_params_file(Path(params))

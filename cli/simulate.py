@@ -12,7 +12,19 @@ import numpy as np
 import typer
 
 from twsbr_gym import metrics
-from twsbr_gym.cli.common import choice, console, emit, fail, fmt, ise_text, run_folder, versions, vertical_table, write_json
+from twsbr_gym.cli.common import (
+    choice,
+    console,
+    emit,
+    fail,
+    fmt,
+    ise_text,
+    run_folder,
+    settling_text,
+    versions,
+    vertical_table,
+    write_json,
+)
 from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from twsbr_gym.controllers.presets import preset_names
 from twsbr_gym.controllers.spec import CONTROLLERS
@@ -155,10 +167,13 @@ def _figure(tr: Any, env: Any, sc: Any, label: str, source: dict, theta0: float,
     )
 
 
+def _value_text(name: str, v: Any, m: dict) -> str:
+    if name == "ise":
+        return ise_text(m)
+    return settling_text(v) if name in ("settling_time", "hitting_time") else fmt(v)
+
+
 def show_metrics(m: dict, title: str) -> None:
     """The episode's metrics as a quantity / value / unit table on stderr."""
-    rows = [
-        (metrics.METRIC_NAMES.get(k, k), ise_text(m) if k == "ise" else fmt(v), metrics.METRIC_UNITS.get(k, ""))
-        for k, v in m.items()
-    ]
+    rows = [(metrics.METRIC_NAMES.get(k, k), _value_text(k, v, m), metrics.METRIC_UNITS.get(k, "")) for k, v in m.items()]
     console.print(vertical_table(title, rows))

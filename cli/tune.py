@@ -20,6 +20,7 @@ from twsbr_gym.cli.common import (
     ise_text,
     nominal_rows,
     run_folder,
+    settling_text,
     vertical_table,
     write_json,
 )
@@ -172,8 +173,8 @@ def show_result(result: dict, folder: Path, json_out: bool) -> None:
                 ("ISE from theta0 = 0.1", ise_text(m), "m^2 s"),
                 ("ISE from rest", ise_text(rest), "m^2 s"),
                 *nominal_rows(m),
-                ("settling time t_s", fmt(m["settling_time"]), "s"),
-                ("hitting time t_h", fmt(m["hitting_time"]), "s"),
+                ("settling time t_s", settling_text(m["settling_time"]), "s"),
+                ("hitting time t_h", settling_text(m["hitting_time"]), "s"),
                 ("overshoot", fmt(m["overshoot"]), "%"),
                 ("peak voltage", fmt(m["peak_voltage"]), "V"),
                 ("chattering", fmt(m["chattering"]), "V/s"),
@@ -185,7 +186,8 @@ def show_result(result: dict, folder: Path, json_out: bool) -> None:
         )
     )
     files = ", ".join(f for f in ("result.json", "checkpoint.json", "convergence.png", "response.png") if (folder / f).exists())
-    verdict = "success" if m["success"] else "NOT successful"
-    console.print(f"{verdict}: wrote {files} to {folder}")
+    if not m["success"]:  # success: upright and within 2 cm of the reference at the end of both episodes
+        console.print(f"NOT successful: {m['shortfall']} (success: docs/metrics.md#the-two-rules-every-evaluation-shares)")
+    console.print(f"{'success' if m['success'] else 'done'}: wrote {files} to {folder}")
     if json_out:
         emit({**{k: v for k, v in result.items() if k != "schema_version"}, "folder": str(folder)})

@@ -4,15 +4,13 @@ A spec names the family (``lqr``, ``sfsmc``, ``smc``), the SMC's variant, whethe
 its switching term and the boundary layer ``phi``. It knows its parameter space, builds the
 (batched) controller for a parameter array, and has one key and one text form:
 
-====================  ==================  ==================
-spec                  ``name`` (parsed)   ``key`` (files)
-====================  ==================  ==================
-LQR                   ``lqr``             ``lqr``
-SFSMC                 ``sfsmc``           ``sfsmc-sw``
-SFSMC, ``k_x = 0``    ``sfsmc:nosw``      ``sfsmc-nosw``
-SMC decoupled         ``smc``             ``smc-decoupled``
-SMC aggregated        ``smc:aggregated``  ``smc-aggregated``
-====================  ==================  ==================
+| spec | ``name`` (parsed) | ``key`` (files) |
+|---|---|---|
+| LQR | ``lqr`` | ``lqr`` |
+| SFSMC | ``sfsmc`` | ``sfsmc-sw`` |
+| SFSMC, ``k_x = 0`` | ``sfsmc:nosw`` | ``sfsmc-nosw`` |
+| SMC decoupled | ``smc`` | ``smc-decoupled`` |
+| SMC aggregated | ``smc:aggregated`` | ``smc-aggregated`` |
 
 ``ControllerSpec.parse(spec.name) == spec`` for every spec with the default ``phi``.
 """
@@ -20,6 +18,7 @@ SMC aggregated        ``smc:aggregated``  ``smc-aggregated``
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -173,7 +172,10 @@ class ControllerSpec:
         return self.family.presets
 
     def build(self, params: Any = None, max_voltage: float = MAX_VOLTAGE, strict: bool = True) -> Policy:
-        """The (batched) controller with parameters ``(d,)`` or ``(n, d)`` (None: the defaults)."""
+        """The (batched) controller with parameters ``(d,)`` or ``(n, d)``, or a table of name:
+        value (a tune's ``best_params``); None: the defaults."""
+        if isinstance(params, Mapping):
+            params = self.space.from_dict(dict(params))
         return self.family.build(params, max_voltage=max_voltage, strict=strict, phi=self.phi)
 
     def law_params(self, x: Any) -> Any:

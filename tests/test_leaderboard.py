@@ -18,6 +18,7 @@ from twsbr_gym.tuners.leaderboard import (
     figure,
     figure_png,
     headline_lines,
+    ise_lines,
     made_here,
     rank_rows,
     read_rows,
@@ -53,7 +54,9 @@ def test_the_documented_command_regenerates_the_page_unchanged(tmp_path, monkeyp
     (tmp_path / "docs" / "results" / "leaderboard.png").write_bytes((ROOT / FIGURE).read_bytes())
     assert main(["leaderboard", *RESULTS, "--out", "docs/leaderboard.md", "--figure", FIGURE]) == 0
     assert (tmp_path / "docs" / "leaderboard.md").read_bytes() == PAGE.read_bytes()
-    assert f"    twsbr leaderboard {' '.join(RESULTS)} --out docs/leaderboard.md --figure {FIGURE}" in PAGE.read_text()
+    assert (
+        f"\n```sh\ntwsbr leaderboard {' '.join(RESULTS)} --out docs/leaderboard.md --figure {FIGURE}\n```\n" in PAGE.read_text()
+    )
     assert made_here(tmp_path / FIGURE) and f"]({FIGURE.removeprefix('docs/')})" in PAGE.read_text()
 
 
@@ -119,7 +122,8 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     assert bands["LQR (default)"] == "| LQR (default) | 10 | 23 | 90 | 70 | 98 | 291 | 120 |"
     readme, page = (ROOT / "README.md").read_text(), PAGE.read_text()
     assert all(line in readme for line in headline_lines(rows))  # the README shows the headline, the page all
-    assert all(line in page for line in headline_lines(rows) + detail_lines(rows, shared) + band_lines(rows, shared))
+    shown = headline_lines(rows) + detail_lines(rows, shared) + ise_lines(rows, shared) + band_lines(rows, shared)
+    assert all(line in page for line in shown)
 
 
 def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_references():
@@ -181,7 +185,7 @@ def test_a_row_shows_each_figure_in_its_column(tmp_path, small):
     points = 100 * (lqr["fall_rate"] - small["summary"]["floor_causal"])
     assert line.startswith(f"| {by['LQR']['rank']} | {by['LQR']['layer']} | LQR | {lqr['fall_rate']:.3f} [{lo:.3f}, {hi:.3f}] ")
     assert f"| {points:+.1f} pts | {t:.3f} |" in line
-    detail = next(x for x in detail_lines(rows, shared) if "| LQR |" in x)
+    detail = next(x for x in ise_lines(rows, shared) if "| LQR |" in x)
     cells = [f"{lqr['nominal_ise'][n]:.3f} ({lqr['nominal_ise'][n] / floor['causal'][n]:.2f})" for n in NOMINAL]
     assert " | ".join(cells) in detail
     assert f"{floor['causal_sum']:.3f} m^2 s" in render(rows, shared, "twsbr leaderboard r.json")
@@ -245,7 +249,7 @@ def test_a_nominal_episode_that_fell_shows_fell_and_has_no_point(tmp_path, small
     by = {r["policy"]: r for r in rows}
     assert by["SFSMC"]["tracking_ratio"] == float("inf") and by["SFSMC"]["ise_step_rest"] == float("inf")
     assert "| fell |" in next(x for x in headline_lines(rows) if "| SFSMC |" in x)
-    assert "| fell |" in next(x for x in detail_lines(rows, shared) if "| SFSMC |" in x)
+    assert "| fell |" in next(x for x in ise_lines(rows, shared) if "| SFSMC |" in x)
     assert [p.label for p in tracking_points(rows)] == ["LQR"]
     assert by["LQR"]["layer"] == 1  # a fall never dominates
 
@@ -310,7 +314,10 @@ def test_results_of_other_draws_or_commands_are_refused(tmp_path, small, capsys)
     evaluate({"LQR 5": "lqr"}, draws=5, seed=0).save(other)
     cases = [
         ([_write(tmp_path, small), other], "judged 5 draws of seed 0, the others 6 of seed 0"),
-        ([_write(tmp_path, {"command": "tune"}, "t.json")], "is not a result.json of twsbr evaluate"),
+        (
+            [_write(tmp_path, {"command": "tune"}, "t.json")],
+            "is not a result.json of twsbr evaluate (it is a tune's: judge it first",
+        ),
         ([_write(tmp_path, small), _write(tmp_path, small, "again.json")], "both hold a policy labelled 'LQR'"),
     ]
     for paths, message in cases:

@@ -24,8 +24,9 @@ from twsbr_gym.tuners.suite.verdict import summarize_mc
 def _doc_example(draws: int) -> str:
     """The Python example of docs/evaluate.md, with ``draws`` draws."""
     text = (ROOT / "docs" / "evaluate.md").read_text()
-    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
-    assert len(code.strip().splitlines()) <= 12 + 1  # twelve lines and the blank one after the imports
+    law, use = re.findall(r"```python\n(.*?)```", text, re.S)[:2]  # my_laws.py, and its evaluation
+    assert len(law.strip().splitlines()) <= 10 and use.startswith("from my_laws import my_lqr\n")
+    code = law + use.removeprefix("from my_laws import my_lqr\n")
     return code.replace("draws=1000", f"draws={draws}").replace("print(", "result = (").replace(".table())", ")")
 
 

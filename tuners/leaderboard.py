@@ -51,6 +51,7 @@ __all__ = [
     "ratio_cell",
     "paired_cell",
     "detail_lines",
+    "ise_lines",
     "band_lines",
     "commands",
     "tracking_points",
@@ -330,26 +331,33 @@ def _ise_cell(value: float, floor: float) -> str:
 
 def detail_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
     """The detail table: who dominates each row, its fall rates on the survivable and causally
-    survivable draws, the four nominal ISEs (each over its causal floor), the discordant draws
-    against the reference and the run that made it; then the numbered runs."""
+    survivable draws, the discordant draws against the reference and the run that made it; then
+    the numbered runs."""
     runs = commands(rows)
-    causal = (shared.get("tracking_floor") or {}).get("causal")
-    floors = [causal[name] if causal else math.nan for name in NOMINAL]
-    keys = ("ise_step", "ise_step_rest", "ise_back_rest", "ise_back")
     lines = [
-        "| rank | policy | dominated by | on survivable | on causally survivable | +1 m, lean | +1 m, rest | -1 m, rest "
-        "| -1 m, lean | only it fell / only the reference | run |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| rank | policy | dominated by | on survivable | on causally survivable | only it fell / only the reference | run |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         dom = ", ".join(str(k) for k in r["dominated_by"]) or "-"
-        ises = " | ".join(_ise_cell(r[k], f) for k, f in zip(keys, floors, strict=True))
         pair = "-" if r["paired"]["reference"] == r["rank"] else f"{r['paired']['b']} / {r['paired']['c']}"
         lines.append(
             f"| {r['rank']} | {markdown_text(r['policy'])} | {dom} | {r['fall_rate_survivable']:.3f} "
-            f"| {r['fall_rate_causal_survivable']:.3f} | {ises} | {pair} | {runs.index(r['command']) + 1} |"
+            f"| {r['fall_rate_causal_survivable']:.3f} | {pair} | {runs.index(r['command']) + 1} |"
         )
     return [*lines, "", *(f"{k}. {markdown_code(c)}" for k, c in enumerate(runs, 1))]
+
+
+def ise_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
+    """The four nominal ISEs of each row, each over its causal floor in brackets."""
+    causal = (shared.get("tracking_floor") or {}).get("causal")
+    floors = [causal[name] if causal else math.nan for name in NOMINAL]
+    keys = ("ise_step", "ise_step_rest", "ise_back_rest", "ise_back")
+    lines = ["| rank | policy | +1 m, lean | +1 m, rest | -1 m, rest | -1 m, lean |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        ises = " | ".join(_ise_cell(r[k], f) for k, f in zip(keys, floors, strict=True))
+        lines.append(f"| {r['rank']} | {markdown_text(r['policy'])} | {ises} |")
+    return lines
 
 
 def band_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
@@ -495,10 +503,14 @@ def render(rows: list[Row], shared: dict[str, Any], command: str, figure_link: s
             *headline_lines(rows),
             "",
             "Details: the ranks that dominate each row, its fall rate on the survivable and the causally survivable "
-            "draws, the nominal ISEs [m^2 s] with each over its causal floor in brackets, the draws on which only "
-            "it or only the reference fell, and the command that made it (listed below the table).",
+            "draws, the draws on which only it or only the reference fell, and the command that made it (listed "
+            "below the table).",
             "",
             *detail_lines(rows, shared),
+            "",
+            "The nominal ISEs [m^2 s], each over its causal floor in brackets (1: at the floor):",
+            "",
+            *ise_lines(rows, shared),
             "",
             *(
                 [
@@ -526,9 +538,11 @@ def render(rows: list[Row], shared: dict[str, Any], command: str, figure_link: s
             ),
             "Add your own row: judge your policy with `twsbr evaluate --controller PATH.py:NAME --label NAME --monte-carlo "
             f"{shared['draws']} --seed {shared['seed']} --out runs/mine` ([how](evaluate.md)) and regenerate this "
-            "page with its result.json beside the others:",
+            "page with its result.json beside the others (this page was made by):",
             "",
-            f"    {command}",
+            "```sh",
+            command,
+            "```",
             "",
         ]
     )

@@ -181,16 +181,12 @@ class RandomReference(Reference):
     """A reference drawn afresh for every episode, from four uniforms ``u0..u3`` of the sub-env's
     generator (always four, so the generator advances alike whatever is drawn):
 
-    ==================  ========================  ===============================================
-    ``u0`` in           reference                 parameters from ``u1, u2, u3``
-    ==================  ========================  ===============================================
-    ``[0, 0.4)``        step                      amplitude U(``amplitude``), t0 U(``start``)
-    ``[0.4, 0.6)``      s-curve                   amplitude U(``amplitude``), t0 U(``start``),
-                                                  duration U(``duration``)
-    ``[0.6, 0.8)``      sine                      amplitude U(+-``sine_amplitude``), frequency
-                                                  1 / U(``period``)
-    ``[0.8, 1)``        zero (hold still)         -
-    ==================  ========================  ===============================================
+    | ``u0`` in | reference | parameters from ``u1, u2, u3`` |
+    |---|---|---|
+    | ``[0, 0.4)`` | step | amplitude U(``amplitude``), t0 U(``start``) |
+    | ``[0.4, 0.6)`` | s-curve | amplitude U(``amplitude``), t0 U(``start``), duration U(``duration``) |
+    | ``[0.6, 0.8)`` | sine | amplitude U(+-``sine_amplitude``), frequency 1 / U(``period``) |
+    | ``[0.8, 1)`` | zero (hold still) | - |
 
     Defaults: ``amplitude`` (-1.5, 1.5) m, ``start`` (0.5, 4) s, ``duration`` (1, 4) s,
     ``sine_amplitude`` 0.75 m, ``period`` (5, 20) s; ``weights`` the four probabilities."""

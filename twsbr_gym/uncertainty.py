@@ -4,15 +4,13 @@ Each model is a small, serialisable object with ``sample(rng, n)``: it draws its
 for ``n`` sub-envs from the caller's `numpy.random.Generator` and returns arrays with a
 leading axis of length ``n``. Where the values act is fixed and the same for both faces of the env:
 
-=================  ==========================================================================
-model              applied
-=================  ==========================================================================
-Payload            plant constants at reset (``derive`` with the sampled mass and position)
-ParameterMismatch  plant constants at reset (every named parameter times its factor)
-Force              inside the integration, held over each control step (``force_terms``)
-SensorNoise        on the returned observation after each step (the true state is untouched)
-Actuator           on the commanded voltage before integration (limit, dead-zone, delay)
-=================  ==========================================================================
+| model | applied |
+|---|---|
+| Payload | plant constants at reset (``derive`` with the sampled mass and position) |
+| ParameterMismatch | plant constants at reset (every named parameter times its factor) |
+| Force | inside the integration, held over each control step (``force_terms``) |
+| SensorNoise | on the returned observation after each step (the true state is untouched) |
+| Actuator | on the commanded voltage before integration (limit, dead-zone, delay) |
 
 The single env ([`twsbr_gym.env.TWSBREnv`][twsbr_gym.env.TWSBREnv]), its wrappers and the vector env
 ([`twsbr_gym.vector_env.TWSBRVectorEnv`][twsbr_gym.vector_env.TWSBRVectorEnv]) all call

@@ -13,7 +13,7 @@
   (`register_law`), so ``twsbr tune``, ``simulate`` and ``evaluate`` run it on the path the
   built-ins take.
 
-A law may also give the compiled episode loop a function (the tuners' fast path)::
+A law may also give the compiled episode loop a function (the tuners' fast path):
 
     @staticmethod
     def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):  # -> Va [V]

@@ -220,7 +220,7 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
         "## Table 1: the paper's Tables VI/VII beside ours (benchmark objective, theta0 = 0.1)",
         "",
         "| controller / tuner | paper t_s | paper t_h | paper ISE | our t_s [s] | our t_h [s] | our ISE [m^2 s] | "
-        "success | tuning time [s] | evaluations |",
+        "success | tuning time [s] (lockstep) | evaluations |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for spec in (SMC, SFSMC):
@@ -231,9 +231,9 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
             b = c["benchmark"]
             table = "VI" if algo == "mpso" else "VII"
             out.append(
-                f"| {name} / {algo.upper()} | {ts} (Table {table}) | {th} | {ise} | {_miq(b['settling_time'])} | "
+                f"| {name} / {algo.upper()} (Table {table}) | {ts} | {th} | {ise} | {_miq(b['settling_time'])} | "
                 f"{_miq(b['hitting_time'])} | {_miq(b['ise'])} | {sum(c['success'])}/{len(c['seeds'])} | "
-                f"{timings['per_config'][c['key']] / n:.2f} per seed (lockstep) | {c['evaluations']} |"
+                f"{timings['per_config'][c['key']] / n:.2f} per seed | {c['evaluations']} |"
             )
     out += [
         "",
@@ -252,18 +252,24 @@ def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
         "",
         "## Table 2: robustness (median ISE of the upright episodes over seeds and draws; fall rate in "
         "brackets; `fell` where every episode fell)",
-        "",
-        "| controller | " + " | ".join(names) + " |",
-        "|---|" + "---|" * len(names),
     ]
     baseline_names = dict(_baselines(results))
-    for key, rows in results["robustness"].items():
-        label = cfgs[key]["label"] if key in cfgs else baseline_names.get(key, key)
-        cells = [
-            ("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]["ise"]["median"])) + f" ({rows[s]['fall_rate']:.2f})"
-            for s in names
+    half = names.index("payload")  # two tables that fit the page: the references, then the uncertainties
+    for title, shown in (("the nominal plant, every reference", names[:half]), ("under uncertainty", names[half:])):
+        out += [
+            "",
+            f"{title[0].upper()}{title[1:]}:",
+            "",
+            "| controller | " + " | ".join(shown) + " |",
+            "|---|" + "---|" * len(shown),
         ]
-        out.append(f"| {label} | " + " | ".join(cells) + " |")
+        for key, rows in results["robustness"].items():
+            label = cfgs[key]["label"] if key in cfgs else baseline_names.get(key, key)
+            cells = [
+                ("fell" if rows[s]["fall_rate"] == 1 else _f(rows[s]["ise"]["median"])) + f" ({rows[s]['fall_rate']:.2f})"
+                for s in shown
+            ]
+            out.append(f"| {label} | " + " | ".join(cells) + " |")
     out += [
         "",
         "Scenarios: step (theta0 = 0.1), step-rest, step-back (-1 m), step-back-lean (-1 m, theta0 = 0.1), "

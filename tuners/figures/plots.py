@@ -281,7 +281,7 @@ def tracking_figure(
     and each tracking floor (``label -> its T``: 1 for the causal floor) a vertical one. ``T`` is
     on a log axis (an agent that does not track lies several times above the rest)."""
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(11.5, 6.0))
+    fig, ax = plt.subplots(figsize=(8.5, 7.5))  # 935 px wide: shown at its size in the docs' text column
     colours = _group_colours(plt, points)
     for p in points:
         yerr = None if p.ci is None else [[p.fall_rate - p.ci[0]], [p.ci[1] - p.fall_rate]]
@@ -304,8 +304,8 @@ def tracking_figure(
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_ylim(0.0, max([p.fall_rate if p.ci is None else p.ci[1] for p in points] + list(fall_floors.values())) * 1.05 + 0.02)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(handles=handles, fontsize=10, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-    return _finish(fig, path, title)
+    ax.legend(handles=handles, fontsize=11, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, borderaxespad=0.0)
+    return _finish(fig, path, title)  # the legend below the axes, in two columns: it hides no point
 
 
 def pareto_figure(

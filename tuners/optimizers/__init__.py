@@ -3,14 +3,12 @@
 ``make_optimizer("mcs", lower, upper, iterations=None, population=None, seed=0)`` builds one by
 name from `OPTIMIZERS` (``register_optimizer`` adds one); ``None`` takes the class's default:
 
-=========  ==========  ==========  ===================  ==========================================
-algo       population  iterations  evaluations          what
-=========  ==========  ==========  ===================  ==========================================
-mpso       30          20          N (1 + T) = 630      the paper's PSO (Shi & Eberhart)
-mcs        25          20          n (1 + 2T) = 1,025   the paper's cuckoo search (Yang & Deb)
-cmaes      12          30          lambda (1 + T) = 372 CMA-ES (pycma), sigma0 = 0.25 of each range
-random     25          40          n (1 + T) = 1,025    uniform random search (the floor)
-=========  ==========  ==========  ===================  ==========================================
+| algo | population | iterations | evaluations | what |
+|---|---|---|---|---|
+| mpso | 30 | 20 | N (1 + T) = 630 | the paper's PSO (Shi & Eberhart) |
+| mcs | 25 | 20 | n (1 + 2T) = 1,025 | the paper's cuckoo search (Yang & Deb) |
+| cmaes | 12 | 30 | lambda (1 + T) = 372 | CMA-ES (pycma), sigma0 = 0.25 of each range |
+| random | 25 | 40 | n (1 + T) = 1,025 | uniform random search (the floor) |
 """
 
 from __future__ import annotations
@@ -46,7 +44,9 @@ __all__ = [
 ]
 
 OPTIMIZERS: dict[str, type[Optimizer]] = {}
-"""The optimisers by name: one entry per class; each class holds its own defaults and options."""
+"""The optimisers by name (``mpso``, ``mcs``, ``cmaes``, ``random``, each added by `register_optimizer`
+when this module is imported, and any a user registers): one entry per class; each class holds its
+own defaults and options."""
 
 
 def register_optimizer(cls: type[Optimizer]) -> type[Optimizer]:

@@ -2,7 +2,7 @@
 
 The project ships one file per algorithm (``hyperparams/ppo.yml``, ``sac.yml``, ``td3.yml`` beside
 this module; `hyperparams_file`) in rl-zoo3's format: a mapping from env id to the run's settings.
-rl-zoo3 reads them as they are::
+rl-zoo3 reads them as they are:
 
     python -m rl_zoo3.train --algo sac --env TWSBR-v0 --gym-packages twsbr_gym \\
         --conf-file "$(twsbr info --zoo sac)"

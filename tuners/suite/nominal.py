@@ -153,6 +153,20 @@ def succeeded(fell: Any, final_error: Any) -> bool:
     return bool(np.all(metrics.tracked(fell, final_error)))
 
 
+def shortfall(episodes: dict[str, dict[str, Any]]) -> str | None:
+    """Why a tuned controller does not succeed (`succeeded`), in words, from its benchmark
+    episodes' metrics by name; None when it does."""
+    for name, e in episodes.items():
+        if e["fell"]:
+            return f"it fell in the episode {name} at t = {e['fall_time']:.2f} s"
+        if not e["final_error"] < metrics.TRACK_TOLERANCE:
+            return (
+                f"in the episode {name} it ends {e['final_error'] * 100:.1f} cm from the reference, "
+                f"not within {metrics.TRACK_TOLERANCE * 100:g} cm"
+            )
+    return None
+
+
 def evaluate_policy_batched(
     policy: RolloutPolicy, episodes: int = 100, seed: int = EVAL_SEED, scenario: Any = None, **env_kwargs: Any
 ) -> dict[str, Any]:

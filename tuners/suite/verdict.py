@@ -213,7 +213,9 @@ class SuiteResult:
         ok = isinstance(data, dict) and data.get("command") == "evaluate" and isinstance(data.get("summary"), dict)
         ok = ok and isinstance(data.get("settings"), dict) and isinstance(data.get("policies"), list)
         if not ok:
-            raise InvalidArgument("results", f"{where} is not a result.json of twsbr evaluate")
+            tuned = isinstance(data, dict) and data.get("command") == "tune"
+            hint = f" (it is a tune's: judge it first, twsbr evaluate --controller C --params {where})" if tuned else ""
+            raise InvalidArgument("results", f"{where} is not a result.json of twsbr evaluate{hint}")
         return cls(
             data["settings"],
             data["summary"],

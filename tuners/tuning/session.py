@@ -23,7 +23,7 @@ from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS, Optimizer, make_optimizer
 from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
-from twsbr_gym.tuners.suite.nominal import NOMINAL, benchmark_episodes, nominal_episodes, split_nominal, succeeded
+from twsbr_gym.tuners.suite.nominal import NOMINAL, benchmark_episodes, nominal_episodes, shortfall, split_nominal, succeeded
 from twsbr_gym.tuners.suite.tracking_floor import nominal_tracking
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, OBJECTIVES, ControllerObjective
 
@@ -257,6 +257,7 @@ class TuningRun:
         metric["ise_back"] = ise[NOMINAL[3]]  # -1 m, same lean
         metric.update(nominal_tracking(ise, fell, s.max_voltage))
         metric["success"] = succeeded([e["fell"] for e in per_episode.values()], [e["final_error"] for e in per_episode.values()])
+        metric["shortfall"] = shortfall(per_episode)
         label = f"{spec.label} tuned by {s.algo}"
         if s.scenarios:  # the figure shows the episodes it was tuned on
             episodes = self.objective.episodes
