@@ -161,3 +161,46 @@ def test_the_leaderboard_figure_is_shown_at_its_size_with_a_legend_a_reader_can_
     assert width <= 940  # the text column is 938 px at 1,280 px: the picture is not scaled down
     legend = fig.axes[0].get_legend()
     assert all(t.get_fontsize() >= 11 for t in legend.get_texts()) and len(legend.get_texts()) == 14
+
+
+def test_the_readmes_verdicts_on_the_papers_claims_are_the_committed_results():
+    study = json.loads((ROOT / "docs/results/results.json").read_text())
+    suite = json.loads((ROOT / "docs/results/leaderboard/built-ins/result.json").read_text())["summary"]["policies"]
+    readme = " ".join(
+        (ROOT / "README.md").read_text().split("## What the paper's claims come to", 1)[1].split("\n## ")[0].split()
+    )
+    evaluations = {c["key"].split("-")[-2]: c["evaluations"] for c in study["configs"] if c["key"].endswith("benchmark")}
+    claims = {c["claim"]: c["holds"] for c in study["claims"]}
+    mcs = [v for k, v in claims.items() if k.startswith("MCS beats MPSO")]
+    assert len(mcs) == 4 and not any(mcs) and "MPSO is ahead in all four pairs" in readme
+    assert f"MCS spends {100 * (evaluations['mcs'] / evaluations['mpso'] - 1):.0f} % more evaluations" in readme
+    sfsmc, lqr = suite["SFSMC (default)"], suite["LQR (default)"]
+    lean = next(iter(sfsmc["nominal_ise"]))
+    expected = (
+        f"the SFSMC falls in {100 * sfsmc['fall_rate']:.1f} % of the draws against the untuned LQR's "
+        f"{100 * lqr['fall_rate']:.1f} %, at a better nominal ISE ({sfsmc['nominal_ise'][lean]:.3f} against "
+        f"{lqr['nominal_ise'][lean]:.3f})"
+    )
+    assert expected in readme
+
+
+def test_the_light_rl_route_names_a_cpu_build_the_pin_admits():
+    from packaging.specifiers import SpecifierSet
+
+    pin = next(
+        line.split(";")[0].strip() for line in (ROOT / "constraints.txt").read_text().splitlines() if line.startswith("torch==")
+    )
+    version = pin.removeprefix("torch==")
+    page = " ".join((ROOT / "docs/ppo.md").read_text().split())
+    assert f"torch `{version}+cpu`" in page and f"the pin `{pin}`" in page
+    assert SpecifierSet(f"=={version}").contains(f"{version}+cpu")  # the constraint takes the CPU build
+    assert '-e ".[rl]" --extra-index-url https://download.pytorch.org/whl/cpu' in page
+    assert "about 3 GB to download" in page and "about 200 MB" in page
+
+
+def test_the_add_your_row_command_keeps_every_row_of_the_committed_page():
+    made_by = re.search(r"```sh\n(twsbr leaderboard .*?)\n```", (ROOT / "docs/leaderboard.md").read_text())[1]
+    page = re.findall(r"docs/results/leaderboard/[\w-]+/result\.json", made_by)
+    text = (ROOT / "docs/evaluate.md").read_text()
+    (folders,) = re.findall(r"twsbr leaderboard docs/results/leaderboard/\{([\w,-]+)\}/result\.json runs/mine/result\.json", text)
+    assert [f"docs/results/leaderboard/{f}/result.json" for f in folders.split(",")] == page and len(page) >= 6
