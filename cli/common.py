@@ -95,19 +95,39 @@ last_error: list[str] = []
 """The one line of the command's failure, for its ``--json`` error document."""
 
 
+document_stream: list[Any] = []
+"""Where `emit` writes while a ``--json`` command runs: the process's stdout, held aside while
+``sys.stdout`` is stderr, so that what a user's code prints cannot break the one document."""
+
+
+@contextlib.contextmanager
+def stdout_held(json_out: bool) -> Iterator[None]:
+    """While a command runs under ``--json``: ``print()`` anywhere in the process (a user's law
+    included) goes to stderr, and only `emit` writes to stdout."""
+    document_stream[:] = [sys.stdout]
+    if json_out:
+        sys.stdout = sys.stderr
+    try:
+        yield
+    finally:
+        sys.stdout = document_stream[0]
+        document_stream.clear()
+
+
 def emit(data: dict[str, Any]) -> None:
     """The one JSON document on stdout. If stdout's reader has gone, the document is dropped (the
     run's files are already written) and the command still ends with its own code."""
     emitted.append(True)
     text = json.dumps(jsonable({"schema_version": SCHEMA_VERSION, **data}), allow_nan=False) + "\n"
+    out = document_stream[0] if document_stream else sys.stdout
     try:
-        sys.stdout.write(text)
-        sys.stdout.flush()
-        lost = getattr(sys.stdout, "lost", False)  # the process's forgiving stdout (twsbr_gym.cli.exiting)
+        out.write(text)
+        out.flush()
+        lost = getattr(out, "lost", False)  # the process's forgiving stdout (twsbr_gym.cli.exiting)
     except (OSError, ValueError):
         lost = True
         try:
-            silence(sys.stdout.fileno())
+            silence(out.fileno())
         except (OSError, ValueError):
             pass
     if lost:

@@ -116,7 +116,14 @@ def evaluate(
     ctx: typer.Context,
     controller: list[str] = typer.Option(None, "--controller", help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
     variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
-    params: list[str] = typer.Option(None, "--params", help="a preset, result.json or model.zip (repeatable)"),
+    params: list[str] = typer.Option(
+        None,
+        "--params",
+        help=(
+            "a preset, result.json or model.zip (repeatable; `default`: the policy's own defaults; "
+            "a model.zip is read without unpickling anything)"
+        ),
+    ),
     label: list[str] = typer.Option(None, "--label", help="the name of each policy in the results (one per policy)"),
     monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
     seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),

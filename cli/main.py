@@ -11,6 +11,7 @@ import typer
 import twsbr_gym
 from twsbr_gym.cli import common
 from twsbr_gym.cli.common import UsageFailure, discard_claimed_folders, flag, release_locks, release_unused_folders
+from twsbr_gym.cli.environment import environment_problem
 from twsbr_gym.cli.evaluate import HELP as EVALUATE_HELP
 from twsbr_gym.cli.evaluate import evaluate
 from twsbr_gym.cli.exiting import INTERRUPTED, exit_code, finish
@@ -88,12 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     common.emitted.clear()
     common.last_error.clear()
     try:
-        try:
-            code = _run(argv)
-        except SystemExit as exc:  # a command that saved its state and chose its code (130 after Ctrl-C)
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-        if code and "--json" in argv and not common.emitted:  # a failure is a document too
-            _error_document(argv, code)
+        with common.stdout_held("--json" in argv):
+            try:
+                problem = environment_problem()
+                code = _error(problem) if problem else _run(argv)
+            except SystemExit as exc:  # a command that saved its state and chose its code (130 after Ctrl-C)
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            if code and "--json" in argv and not common.emitted:  # a failure is a document too
+                _error_document(argv, code)
         return code
     finally:
         release_locks()
@@ -113,9 +116,8 @@ def _run(argv: list[str]) -> int:
     except UsageFailure as exc:
         return _error(str(exc))
     except InvalidArgument as exc:  # a library's refusal of an argument the command passed on
-        if exc.argument in ("policy", "hyperparams"):  # found while running a user's policy (or building an
-            # agent from a file's values): the run cannot be finished
-            discard_claimed_folders()
+        discard_claimed_folders()  # found before or during the run (a user's law, a file's value, a missing
+        # solver): the run cannot be finished, and the new folder it claimed goes with what it holds
         return _error(f"{flag(exc.argument)}: {exc.detail}")
     except KeyboardInterrupt:
         return _error("interrupted", INTERRUPTED, prefix="twsbr: ")

@@ -46,7 +46,7 @@ def train_rl(
         "step", "--reference", help="step | sine | s-curve | zero | random (a new step, s-curve, sine or hold every episode)"
     ),
     init_model: Path = typer.Option(
-        None, "--init-model", help="start from this model.zip's weights (fine-tuning; its sha256 is recorded)"
+        None, "--init-model", help="start from this model.zip's weights (fine-tuning; its sha256 is recorded; nothing unpickled)"
     ),
     voltage_limit: str = typer.Option(
         None, "--voltage-limit", help="LOW,HIGH: draw the amplifier limit U(LOW, HIGH) V per episode (unobserved)"

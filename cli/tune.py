@@ -32,8 +32,9 @@ from twsbr_gym.tuners.optimizers import OPTIMIZERS
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, FALL_WEIGHT, GameableObjectiveWarning
 from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
-_ALGOS = "\n".join(
-    f"--algo {name}: {cls.__doc__.strip().splitlines()[0].removesuffix('; ask/tell.')}." for name, cls in OPTIMIZERS.items()
+_ALGOS = "\n".join(  # a class's docstring is None under python -OO
+    f"--algo {name}: {(cls.__doc__ or name).strip().splitlines()[0].removesuffix('; ask/tell.')}."
+    for name, cls in OPTIMIZERS.items()
 )
 HELP = f"""Tune a controller's parameters on an objective (the ISE of its episodes, a fall costing more).
 

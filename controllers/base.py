@@ -52,6 +52,13 @@ class ParameterSpace:
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(lo >= hi):
             bad = [self.names[i] for i in np.flatnonzero(~(lo < hi))]
             raise ValueError(f"parameter space: lower must be < upper for every parameter; not so for {bad}")
+        twice = sorted({n for n in self.names if list(self.names).count(n) > 1})
+        if twice:  # a table of name: value would keep one of them, and a tuned vector would run shifted
+            raise ValueError(f"parameter space: every name must be distinct; {twice} appear more than once")
+        x0 = np.asarray(self.defaults, float)
+        outside = [self.names[i] for i in np.flatnonzero(~((lo <= x0) & (x0 <= hi)))]
+        if outside:  # a run from the defaults would hold parameters the space refuses to evaluate later
+            raise ValueError(f"parameter space: every default must lie within [lower, upper]; not so for {outside}")
 
     @property
     def dim(self) -> int:

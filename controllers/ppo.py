@@ -91,8 +91,14 @@ class SB3Policy(RolloutPolicy):
         algorithm = sb3_algorithm(path) if algorithm is None else str(algorithm).upper()
         if algorithm not in SB3_ALGORITHMS:
             raise ValueError(f"unknown SB3 algorithm {algorithm!r}; allowed: {', '.join(SB3_ALGORITHMS)}")
+        from twsbr_gym.controllers.sb3_zip import custom_objects
+
         try:
-            model = _algorithm_class(sb3, algorithm).load(str(path), device=device)
+            replaced = custom_objects(path)  # nothing is unpickled: a zip from anywhere runs no code here
+        except (OSError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path} is not a stable-baselines3 model.zip ({type(exc).__name__}: {exc})") from None
+        try:
+            model = _algorithm_class(sb3, algorithm).load(str(path), device=device, custom_objects=replaced)
         except Exception as exc:  # SB3 raises many kinds for a foreign or truncated zip
             raise ValueError(
                 f"{path} is not a loadable stable-baselines3 {algorithm} model ({type(exc).__name__}: {exc})"

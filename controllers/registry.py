@@ -130,4 +130,4 @@ def family_named(name: str) -> Family | None:
 def _compiled_user_law(law: Callable[..., float]) -> Any:  # pragma: no mutate block
     from twsbr_gym import jit
 
-    return jit.njit(error_model="numpy")(law)
+    return jit.njit(error_model="numpy", boundscheck=True)(law)

@@ -7,11 +7,12 @@ in one place.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import contextlib
+from collections.abc import Callable, Iterable, Iterator
 from numbers import Integral, Real
 from typing import Any
 
-__all__ = ["InvalidArgument", "shown", "is_integer", "is_number", "require_integer"]
+__all__ = ["InvalidArgument", "shown", "is_integer", "is_number", "require_integer", "user_code"]
 
 SHOWN_CHARACTERS = 60
 """How much of a value a message repeats (a 300-character name is cut, with its length)."""
@@ -45,6 +46,34 @@ class InvalidArgument(ValueError):
         return cls(
             argument, f"unknown value {shown(value)}; allowed: {names}", f"unknown {argument} {shown(value)}; allowed: {names}"
         )
+
+
+@contextlib.contextmanager
+def user_code(argument: str, failure: Callable[[BaseException], str]) -> Iterator[None]:
+    """Around a call of code the project did not write (a user's law, factory, policy or module):
+    whatever it raises, `SystemExit`, `GeneratorExit` and any other `BaseException` included,
+    becomes one ``InvalidArgument(argument, failure(exc))``, so no user code ends a run with its
+    own exit code, a traceback or nothing at all. Ctrl-C (`KeyboardInterrupt`) stays Ctrl-C, and
+    a refusal of the law already worded (an `InvalidArgument` of ``argument``, ``policy`` or
+    ``controller``) passes as it is; one the law raised of another argument (``seed``, say) is the
+    law's failure too, not the option's."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise
+    except InvalidArgument as exc:
+        if exc.argument in (argument, "policy", "controller"):  # a refusal of the law already, worded
+            raise
+        raise InvalidArgument(argument, failure(exc)) from None  # the law's own, of some argument of ours
+    except BaseException as exc:  # noqa: BLE001 - the user's code: every way out is its failure
+        raise InvalidArgument(argument, failure(exc)) from None
+
+
+def raised(exc: BaseException) -> str:
+    """``SystemExit(0)`` as a failure's words: its type and message (``sys.exit`` with its code)."""
+    if isinstance(exc, SystemExit):
+        return f"called sys.exit({exc.code!r})"
+    return f"raised {type(exc).__name__}: {exc}" if str(exc) else f"raised {type(exc).__name__}"
 
 
 def is_integer(value: Any) -> bool:

@@ -55,8 +55,11 @@ def numba_available() -> bool:
 
 
 def use_numba() -> bool:
-    """Whether the kernels take the compiled path (numba installed and ``TWSBR_NUMBA`` != 0)."""
-    return os.environ.get("TWSBR_NUMBA", "1") != "0" and numba_available()
+    """Whether the kernels take the compiled path: numba installed, ``TWSBR_NUMBA`` != 0 and
+    numba's own ``NUMBA_DISABLE_JIT`` unset (with it numba hands back plain Python functions,
+    which the numpy path runs far faster than the compiled loops would run uncompiled)."""
+    disabled = os.environ.get("NUMBA_DISABLE_JIT", "0").strip() not in ("", "0")
+    return os.environ.get("TWSBR_NUMBA", "1") != "0" and not disabled and numba_available()
 
 
 def compiled_dynamics() -> Dynamics:

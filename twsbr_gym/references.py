@@ -159,6 +159,11 @@ class CallableReference(Reference):
             raise ValueError(
                 f"a callable reference must return (x_ref, x_ref_dot, x_ref_ddot) broadcastable to the shape of t; got {out!r}"
             ) from exc
+        for name, values in (("x_ref", r), ("x_ref_dot", rd), ("x_ref_ddot", rdd)):
+            if not np.all(np.isfinite(values)):  # it would be the observation and the reward: NaN, never a fall
+                k = np.flatnonzero(~np.isfinite(values.ravel()))[0]
+                at = f"{float(values.ravel()[k])} at t = {t.ravel()[k]:g} s"
+                raise ValueError(f"a callable reference returned a non-finite {name} ({at})")
         return r, rd, rdd
 
     def to_dict(self) -> dict[str, Any]:

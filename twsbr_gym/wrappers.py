@@ -27,13 +27,16 @@ __all__ = [
 ]
 
 
-class UncertaintyWrapper(gym.Wrapper):
-    """Attach ``model`` to the wrapped TWSBR env (it acts from the next ``reset``)."""
+class UncertaintyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Attach ``model`` to the wrapped TWSBR env (it acts from the next ``reset``). Its arguments
+    are recorded in the env's spec, so gymnasium can make the same stack anew (``check_env``,
+    ``gym.make(env.spec)``)."""
 
     model_type: type[Model] = Model
 
     def __init__(self, env: gym.Env, model: Model | None = None, **kwargs: Any):
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(self, model=model, **kwargs)
+        gym.Wrapper.__init__(self, env)
         if model is None:
             model = self.model_type(**kwargs)
         if not isinstance(model, self.model_type):

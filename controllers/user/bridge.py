@@ -15,7 +15,7 @@ from twsbr_gym.controllers.base import ParameterSpace
 from twsbr_gym.controllers.registry import FAMILIES, Family, builder, register_family
 from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function, reset_function, with_channels
 from twsbr_gym.controllers.user.loading import Source, instance, is_law, load, takes_no_arguments
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, raised, user_code
 from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["as_space", "LawPolicy", "register_law", "load_policy"]
@@ -76,10 +76,8 @@ class LawPolicy:
             if self.n_rows not in (1, n):
                 raise ValueError(f"{self.label} holds {self.n_rows} parameter rows but got {n} observations")
             rows = np.repeat(self.theta, n, axis=0) if self.n_rows == 1 else self.theta
-            try:
+            with user_code("policy", lambda exc: f"{self.label}.build {raised(exc)}"):
                 built = self.law.build(rows.copy(), max_voltage=self.max_voltage)
-            except Exception as exc:
-                raise InvalidArgument("policy", f"{self.label}.build raised {type(exc).__name__}: {exc}") from None
             acts = action_function(built, f"{self.label}.build(...)")
             if getattr(built, "observation", None) is None:  # declared on the law rather than on what it builds
                 acts = with_channels(acts, getattr(self.law, "observation", None), self.label)
@@ -152,6 +150,50 @@ def _family(law: Any, source: Source) -> Family:
     )
 
 
+PROBE_STATES = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [0.1, 0.0, 0.05, 0.0, 1.0, 0.0, 0.0],
+        [-0.3, 0.2, -0.02, 0.1, 0.0, 0.0, 0.0],
+        [0.5, -0.4, 0.1, -0.3, 1.0, 0.2, 0.05],
+        [-1.0, 0.0, 0.2, 0.0, -1.0, 0.0, 0.0],
+    ]
+)
+"""States ``(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot)`` at which a law's compiled
+``voltage`` and its ``build`` must agree (the tuners run the one, every evaluation the other)."""
+AGREEMENT_VOLTS = 1e-6
+"""How far [V] the two may differ at a probe state (after the amplifier's clip)."""
+
+
+def check_agreement(family: Family, law: Any) -> None:
+    """Refuse a law whose ``voltage`` and ``build`` are two laws: at `PROBE_STATES`, for the
+    space's defaults and two more points of it, both must give the same voltage within
+    `AGREEMENT_VOLTS` (clipped to the amplifier's limit, as the plant sees them)."""
+    space = family.space
+    lo, hi = np.asarray(space.lower, float), np.asarray(space.upper, float)
+    theta = np.vstack([space.defaults, lo + 0.25 * (hi - lo), lo + 0.75 * (hi - lo)])
+    rows = family.law_params(theta, 1.0)
+    policy = family.build(theta, max_voltage=MAX_VOLTAGE)
+    name = family.label
+    for state in PROBE_STATES:
+        policy.reset(np.ones(len(theta), dtype=bool))
+        built = np.clip(
+            np.asarray(policy.act(np.tile(state, (len(theta), 1))), float).reshape(-1) * MAX_VOLTAGE, -MAX_VOLTAGE, MAX_VOLTAGE
+        )
+        with user_code("controller", lambda exc, s=state: f"{name}.voltage {raised(exc)} at the state {s.tolist()}"):
+            direct = np.array([float(law.voltage(*state, row)) for row in rows])
+        direct = np.clip(direct, -MAX_VOLTAGE, MAX_VOLTAGE)
+        off = np.flatnonzero(~(np.abs(direct - built) <= AGREEMENT_VOLTS))
+        if off.size:
+            i = off[0]
+            raise InvalidArgument(
+                "controller",
+                f"{name}'s voltage() and build() disagree: at the state {state.tolist()} with parameters "
+                f"{theta[i].tolist()} voltage() gives {direct[i]:.6g} V and build() {built[i]:.6g} V (the tuners run "
+                "voltage(), every evaluation build(): make them one law)",
+            )
+
+
 def register_law(ref: str, sha256: str | None = None) -> Family:
     """The family of the tunable law ``ref`` names (loaded, hashed, registered under its
     canonical ref); with ``sha256``, a file whose hash is now another is refused."""
@@ -174,6 +216,8 @@ def register_law(ref: str, sha256: str | None = None) -> Family:
             "upper, defaults) and build(theta, max_voltage) (docs/evaluate.md)",
         )
     family = _family(law, source)
+    if family.law is not None:
+        check_agreement(family, law)
     FAMILIES.pop(source.ref, None)  # the file changed within this process: its new content replaces it
     return register_family(family)
 
@@ -187,9 +231,7 @@ def load_policy(ref: str, sha256: str | None = None, max_voltage: float = MAX_VO
     if is_law(instance(obj)):
         return register_law(ref).build(None, max_voltage=max_voltage), source, True
     if (inspect.isfunction(obj) or inspect.isclass(obj)) and takes_no_arguments(obj):
-        try:
+        with user_code("controller", lambda exc: f"{ref} {raised(exc)} when called"):
             obj = obj()
-        except Exception as exc:
-            raise InvalidArgument("controller", f"{ref} raised {type(exc).__name__}: {exc} when called") from None
     action_function(obj, ref.rpartition(":")[2])  # refuses what is not a policy, by name
     return obj, source, False

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, raised, user_code
 from twsbr_gym.observations import observation_channels
 from twsbr_gym.task import NUMERIC_KINDS
 
@@ -86,12 +86,8 @@ class CheckedPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         n = obs.shape[0]
         start = time.perf_counter()
-        try:
+        with user_code("policy", lambda exc: f"{self.label} {raised(exc)} ({self._where(None)})"):
             out = self._act(obs.copy())
-        except InvalidArgument:
-            raise
-        except Exception as exc:  # the user's code: its type and message, where it happened
-            raise InvalidArgument("policy", f"{self.label} raised {type(exc).__name__}: {exc} ({self._where(None)})") from None
         self.seconds += time.perf_counter() - start
         a = np.asarray(out)
         if a.shape in ((), (1,)) and n > 1:
@@ -128,12 +124,8 @@ class CheckedPolicy:
         """The episode contract: the policy's own ``reset(starts)``, its failure in one line."""
         if self._reset is None:
             return
-        try:
+        with user_code("policy", lambda exc: f"{self.label}'s reset(starts) {raised(exc)}"):
             self._reset(np.array(starts, dtype=bool))
-        except InvalidArgument:
-            raise
-        except Exception as exc:  # the user's code
-            raise InvalidArgument("policy", f"{self.label}'s reset(starts) raised {type(exc).__name__}: {exc}") from None
 
     def _where(self, row: int | None) -> str:
         """``draw 3, step 5`` (``row`` None: the whole batch, ``draws 0-39, step 5``)."""

@@ -15,7 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, raised, user_code
 from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["TunableLaw", "Source", "is_reference", "load", "instance", "takes_no_arguments", "is_law"]
@@ -85,22 +85,20 @@ def _import_file(where: str) -> tuple[Any, Path, str]:
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module  # before running it: dataclasses and pickling look it up
         try:
-            spec.loader.exec_module(module)
-        except BaseException as exc:
+            with user_code("controller", lambda exc: f"{where} failed to load: it {raised(exc)}"):
+                spec.loader.exec_module(module)
+        except BaseException:
             del sys.modules[name]
-            if not isinstance(exc, Exception):
-                raise
-            raise InvalidArgument("controller", f"{where} failed to load: {type(exc).__name__}: {exc}") from None
+            raise
     return module, path, sha
 
 
 def _import_module(where: str) -> tuple[Any, Path | None, str | None]:
-    try:
-        module = importlib.import_module(where)
-    except ModuleNotFoundError as exc:
-        raise InvalidArgument("controller", f"no module named {exc.name or where!r} (for {where})") from None
-    except Exception as exc:
-        raise InvalidArgument("controller", f"{where} failed to import: {type(exc).__name__}: {exc}") from None
+    with user_code("controller", lambda exc: f"{where} failed to import: it {raised(exc)}"):
+        try:
+            module = importlib.import_module(where)
+        except ModuleNotFoundError as exc:
+            raise InvalidArgument("controller", f"no module named {exc.name or where!r} (for {where})") from None
     file = getattr(module, "__file__", None)
     path = Path(file).resolve() if file else None
     return module, path, _digest(path) if path is not None else None

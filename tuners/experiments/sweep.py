@@ -8,6 +8,8 @@ collects them in task order.
 
 from __future__ import annotations
 
+import hashlib
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -95,6 +97,19 @@ MAX_SWEEP_SEEDS = 10_000
 """Seeds of one sweep (each seed is a task per algorithm, controller and objective)."""
 
 
+def controller_id(controller: str) -> str:
+    """A controller as it stands in a task id (a file name): a family's name with ``:`` as ``_``
+    (``smc_aggregated``); a user's law (``PATH.py:NAME``, ``pkg.mod:NAME``) by its file's stem and
+    name and a digest of the whole reference (``full_state_FullState-3f2a9c1e``), so no path
+    separator reaches the id and two files of one name stay two tasks."""
+    plain = controller.replace(":", "_")
+    if re.fullmatch(r"[A-Za-z0-9_.-]+", plain) and not controller.rpartition(":")[0].endswith(".py"):
+        return plain
+    where, _, name = controller.rpartition(":")
+    stem = re.sub(r"[^A-Za-z0-9_-]+", "_", Path(where).stem if where.endswith(".py") else where)
+    return f"{stem}_{name}-{hashlib.sha256(controller.encode()).hexdigest()[:8]}"
+
+
 def sweep_tasks(spec: dict[str, Any]) -> list[dict[str, Any]]:
     """The tasks of a sweep, each with an id made of its identity (never of its position)."""
     tasks = []
@@ -106,7 +121,7 @@ def sweep_tasks(spec: dict[str, Any]) -> list[dict[str, Any]]:
                     sid = f"{seeds[0]}" if len(seeds) == 1 else f"{seeds[0]}-{seeds[-1]}"
                     tasks.append(
                         {
-                            "id": f"{a}-{c.replace(':', '_')}-{o}-seed{sid}",
+                            "id": f"{a}-{controller_id(c)}-{o}-seed{sid}",
                             "algo": a,
                             "controller": c,
                             "objective": o,

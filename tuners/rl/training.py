@@ -37,6 +37,7 @@ import io
 import pickle
 import random
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -387,10 +388,15 @@ TD3_NOISE = 0.1
 def _start_weights(model: Any, settings: TrainingSettings) -> None:
     """Fine-tuning: ``settings.init_model``'s weights into ``model`` (same algorithm and observation)."""
     from twsbr_gym.controllers.relative import is_relative
+    from twsbr_gym.controllers.sb3_zip import custom_objects
 
     name = settings.algo.upper()
     try:
-        start_from = _algorithm_class(settings.algo).load(settings.init_model, device=settings.device)
+        replaced = custom_objects(settings.init_model)  # nothing is unpickled: the zip runs no code here
+    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+        raise InvalidArgument("init_model", str(exc)) from None
+    try:
+        start_from = _algorithm_class(settings.algo).load(settings.init_model, device=settings.device, custom_objects=replaced)
     except Exception as exc:  # SB3 raises many kinds for a file that is not its model
         raise InvalidArgument(
             "init_model", f"{settings.init_model} is not an SB3 {name} model.zip ({type(exc).__name__})"

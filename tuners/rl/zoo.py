@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ast
 import inspect
+import math
 import runpy
 import sys
 from pathlib import Path
@@ -69,6 +70,28 @@ def hyperparams_file(algo: str) -> Path:
     return FOLDER / f"{algo}.yml"
 
 
+MAX_EXPANDED_VALUES = 100_000
+"""The most values (scalars, lists, mappings) a hyperparameter file may hold once every YAML alias
+is expanded: rl-zoo3's own files hold a few hundred."""
+
+
+def within_size(data: Any, budget: int) -> bool:
+    """Whether ``data``, every alias expanded (a shared list counts each time it is reached), holds
+    at most ``budget`` values; stops counting as soon as it is over."""
+    stack, seen = [data], 0
+    while stack:
+        value = stack.pop()
+        seen += 1
+        if seen > budget:
+            return False
+        if isinstance(value, dict):
+            stack.extend(value.keys())
+            stack.extend(value.values())
+        elif isinstance(value, list | tuple):
+            stack.extend(value)
+    return True
+
+
 def read_hyperparams(path: str | Path, algo: str) -> dict[str, Any]:
     """The ``TWSBR-v0`` entry of an rl-zoo3 file, checked for ``algo`` (`check_entry`); an
     `InvalidArgument` of ``hyperparams`` names the first thing wrong."""
@@ -90,6 +113,10 @@ def read_hyperparams(path: str | Path, algo: str) -> dict[str, Any]:
         raise InvalidArgument("hyperparams", f"{path} is not YAML ({str(exc).splitlines()[0]})") from None
     except RecursionError:
         raise InvalidArgument("hyperparams", f"{path} nests too deeply for a hyperparameter file") from None
+    if not within_size(data, MAX_EXPANDED_VALUES):  # aliases of aliases: a few hundred bytes, gigabytes when used
+        raise InvalidArgument(
+            "hyperparams", f"{path} expands (through its YAML aliases) to more than {MAX_EXPANDED_VALUES:,} values"
+        )
     if not isinstance(data, dict) or ENV_ID not in data:
         raise InvalidArgument(
             "hyperparams",
@@ -105,6 +132,31 @@ def _constructor_arguments(algo: str) -> list[str]:
 
     cls = getattr(stable_baselines3, algo.upper())
     return [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", *SET_BY_RUN, *ZOO_ONLY)]
+
+
+def _defaults(algo: str) -> dict[str, Any]:
+    import stable_baselines3
+
+    cls = getattr(stable_baselines3, algo.upper())
+    return {k: p.default for k, p in inspect.signature(cls.__init__).parameters.items() if p.default is not p.empty}
+
+
+def value_problem(value: Any, default: Any) -> str | None:
+    """Why ``value`` cannot stand where SB3's default is ``default``, in words; None if it can.
+    A number must be a finite real (never a bool, never NaN); a bool default takes a bool; a whole
+    default (an int) takes a whole number or, as SB3's ``train_freq``, a list."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return "must be a finite number"
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "must be true or false"
+    if isinstance(default, int):
+        whole = is_number(value) and float(value).is_integer()
+        return None if whole or isinstance(value, list) else "must be a whole number"
+    if isinstance(default, float):
+        return None if is_number(value) else "must be a number"
+    if isinstance(default, str):
+        return None if isinstance(value, str) or is_number(value) else "must be a number or a string"
+    return None
 
 
 def check_entry(entry: Any, algo: str, where: str = "") -> None:
@@ -129,6 +181,10 @@ def check_entry(entry: Any, algo: str, where: str = "") -> None:
             raise InvalidArgument("hyperparams", f"{where}{key}: {value!r} is an rl-zoo3 schedule; twsbr train-rl takes a number")
         if key in ("n_timesteps", "n_envs") and (not is_number(value) or value != int(value) or value < 1):
             raise InvalidArgument("hyperparams", f"{where}{key}: must be a positive whole number, got {value!r}")
+        problem = value_problem(value, _defaults(algo).get(key)) if key in arguments else None
+        if problem:  # SB3 would take it and fail inside its training loop, with a traceback
+            default = _defaults(algo)[key]
+            raise InvalidArgument("hyperparams", f"{where}{key}: {problem} (SB3's default: {default!r}), got {value!r}")
     if entry.get("policy", "MlpPolicy") != "MlpPolicy":
         raise InvalidArgument(
             "hyperparams",

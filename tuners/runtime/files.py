@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.inputs import MAX_INPUT_BYTES, read_input, read_json
 from twsbr_gym.serialization import jsonable
 
@@ -70,8 +71,17 @@ def content_digest(payload: dict[str, Any]) -> str:
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """A checkpoint: compact JSON with the ``digest`` of its content, written atomically."""
-    atomic_write(path, json.dumps({**payload, "digest": content_digest(payload)}).encode())
+    """A checkpoint: compact JSON with the ``digest`` of its content, written atomically. One
+    larger than a resume may read (`MAX_INPUT_BYTES`) is refused before it is written: a run that
+    could never resume does not start pretending it could."""
+    text = json.dumps({**payload, "digest": content_digest(payload)}).encode()
+    if len(text) > MAX_INPUT_BYTES:
+        raise InvalidArgument(
+            "controller",
+            f"its checkpoint would be {len(text) / 2**20:.1f} MiB, more than the {MAX_INPUT_BYTES / 2**20:.0f} MiB a "
+            "resume reads: too many parameters (or too large a population) to tune resumably",
+        )
+    atomic_write(path, text)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

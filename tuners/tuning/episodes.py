@@ -14,6 +14,7 @@ import numpy as np
 from twsbr_gym import kernels
 from twsbr_gym.controllers.registry import Family
 from twsbr_gym.episodes import EpisodeBatch
+from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["run_episodes", "available"]
 
@@ -26,5 +27,17 @@ def available() -> bool:
 def run_episodes(family: Family, params: np.ndarray, batch: EpisodeBatch) -> tuple[np.ndarray, np.ndarray]:
     """``(ISE [m^2 s], steps taken)`` per sub-env of ``batch`` under the compiled law of
     ``family`` (a built-in's or a user's) with one parameter row per sub-env (``params`` of shape
-    ``(n, d')``, as the family's ``law_params``)."""
-    return kernels.run_episodes(family.compiled_law(), params, batch, label=family.law_name or family.key)
+    ``(n, d')``, as the family's ``law_params``). A user's compiled ``voltage`` runs with bounds
+    checks: reading past its parameter row is its failure, one `InvalidArgument` naming it, never
+    stray memory or a crash."""
+    if family.law is None:
+        return kernels.run_episodes(family.compiled_law(), params, batch, label=family.law_name or family.key)
+    try:
+        return kernels.run_episodes(family.compiled_law(), params, batch, label=family.key)
+    except (IndexError, SystemError) as exc:  # numba's bounds check; raised inside the parallel loop: SystemError
+        cause = exc if isinstance(exc, IndexError) else (exc.__cause__ or exc.__context__ or exc)
+        raise InvalidArgument(
+            "policy",
+            f"{family.key}'s voltage() failed in the compiled loop: {type(cause).__name__}: {cause} (it reads p[k] "
+            f"for k < {params.shape[1]}, the columns of law_params)",
+        ) from None

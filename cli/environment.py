@@ -1,0 +1,39 @@
+"""The process's environment as input: variables that the libraries underneath read at import
+and would answer with a traceback are checked first, and a bad one is one line naming it."""
+
+from __future__ import annotations
+
+import os
+
+__all__ = ["environment_problem"]
+
+
+def _threads(value: str) -> str | None:
+    try:
+        ok = int(value) >= 1
+    except ValueError:
+        ok = False
+    return None if ok else f"NUMBA_NUM_THREADS: must be an integer >= 1 (numba's thread count), got {value!r}"
+
+
+def _backend(value: str) -> str | None:
+    try:
+        import matplotlib  # reads MPLBACKEND at import, and refuses an unknown one
+
+        matplotlib.get_backend()
+    except (ValueError, ImportError) as exc:
+        return f"MPLBACKEND: {value!r} is not a matplotlib backend this machine can use ({type(exc).__name__}); Agg writes files"
+    return None
+
+
+CHECKS = {"NUMBA_NUM_THREADS": _threads, "MPLBACKEND": _backend}
+"""Each variable that is checked, with its check (run only when the variable is set)."""
+
+
+def environment_problem() -> str | None:
+    """The first variable of `CHECKS` that is set to a value its library refuses, in one line."""
+    for name, check in CHECKS.items():
+        value = os.environ.get(name)
+        if value is not None and (problem := check(value)):
+            return problem
+    return None

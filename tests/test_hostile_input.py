@@ -1,0 +1,420 @@
+"""User code and user files as hostile input to a run's integrity: a law that exits, raises any
+`BaseException` or prints; a parameter space with twin names or defaults outside its bounds; a
+hyperparameter file whose aliases expand to gigabytes. Each ends in one line naming the law or
+file and what it did, a non-zero exit, no run folder, and under ``--json`` one document."""
+
+from __future__ import annotations
+
+import json
+import re
+import textwrap
+
+import pytest
+
+LAWS = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+
+    class Boom(BaseException):
+        pass
+
+    def exits(obs):
+        sys.exit(0)
+
+    def exits_130(obs):
+        sys.exit(130)
+
+    def booms(obs):
+        raise Boom("bang")
+
+    def generator_exit(obs):
+        raise GeneratorExit
+
+    def prints(obs):
+        print("hello from the law")
+        return np.zeros(len(obs))
+
+    def factory():
+        sys.exit(0)
+
+    class ExitsInBuild:
+        space = {"names": ["k"], "units": ["V"], "lower": [0.0], "upper": [1.0], "defaults": [0.5]}
+
+        def build(self, theta, max_voltage=24.0):
+            raise SystemExit(3)
+
+    class Twins:
+        space = {"names": ["k", "k"], "units": ["V", "V"], "lower": [0.0, 0.0], "upper": [100.0, 300.0],
+                 "defaults": [68.55, 97.57]}
+
+        def build(self, theta, max_voltage=24.0):
+            return lambda obs: np.zeros(len(obs))
+
+    class DefaultsOutside:
+        space = {"names": ["a"], "units": ["V"], "lower": [0.0], "upper": [1.0], "defaults": [5.0]}
+
+        def build(self, theta, max_voltage=24.0):
+            return lambda obs: np.zeros(len(obs))
+    """
+)
+
+
+@pytest.fixture
+def laws(tmp_path):
+    path = tmp_path / "hostile.py"
+    path.write_text(LAWS)
+    (tmp_path / "exits_on_import.py").write_text("import sys\nsys.exit(0)\ndef law(obs):\n    return obs[:, 0]\n")
+    return path
+
+
+def _refused(ran, folder, *words):
+    """One line on stderr naming what the law did, exit 2, no folder, one JSON error document."""
+    line = ran.one_error()
+    assert all(w in line for w in words), line
+    assert not folder.exists()
+    document = json.loads(ran.out)  # the whole of stdout is one document
+    assert document["error"]["code"] == 2 and document["error"]["message"] in line
+    return line
+
+
+@pytest.mark.parametrize(
+    ("name", "words"),
+    [
+        ("exits", ("exits called sys.exit(0)",)),
+        ("exits_130", ("exits_130 called sys.exit(130)",)),
+        ("booms", ("booms raised Boom: bang",)),
+        ("generator_exit", ("generator_exit raised GeneratorExit",)),
+        ("factory", ("factory called sys.exit(0) when called",)),
+    ],
+)
+def test_a_law_that_exits_or_raises_any_base_exception_in_evaluate_is_one_line_and_exit_2(laws, tmp_path, twsbr, name, words):
+    folder = tmp_path / "run"
+    ran = twsbr("evaluate", "--controller", f"{laws}:{name}", "--monte-carlo", "4", "--out", folder, "--json")
+    _refused(ran, folder, "--controller", *words)
+
+
+def test_a_law_that_exits_on_import_or_in_build_ends_tune_with_one_line(laws, tmp_path, twsbr):
+    folder = tmp_path / "run"
+    ran = twsbr("evaluate", "--controller", f"{tmp_path}/exits_on_import.py:law", "--out", folder, "--json")
+    _refused(ran, folder, "exits_on_import.py failed to load: it called sys.exit(0)")
+    tune = ("tune", "--algo", "random", "--iterations", "1", "--population", "2", "--out", folder, "--json")
+    ran = twsbr(*tune, "--controller", f"{laws}:ExitsInBuild")
+    _refused(ran, folder, "ExitsInBuild.build called sys.exit(3)")
+
+
+def test_what_a_law_prints_goes_to_stderr_and_stdout_stays_one_document(laws, tmp_path, twsbr):
+    ran = twsbr("evaluate", "--controller", f"{laws}:prints", "--monte-carlo", "4", "--out", tmp_path / "run", "--json")
+    assert ran.code == 0, ran.err
+    assert json.loads(ran.out)["command"] == "evaluate" and "hello from the law" in ran.err
+
+
+def test_a_space_with_twin_names_or_defaults_outside_its_bounds_is_refused_before_a_run(laws, tmp_path, twsbr):
+    tune = ("tune", "--algo", "random", "--iterations", "1", "--population", "2", "--out", tmp_path / "run")
+    line = twsbr(*tune, "--controller", f"{laws}:Twins").one_error()
+    assert "every name must be distinct; ['k'] appear more than once" in line
+    line = twsbr(*tune, "--controller", f"{laws}:DefaultsOutside").one_error()
+    assert "every default must lie within [lower, upper]; not so for ['a']" in line
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_billion_laughs_hyperparameter_file_is_refused_at_once(tmp_path):
+    pytest.importorskip("yaml")
+    from twsbr_gym.errors import InvalidArgument
+    from twsbr_gym.tuners.rl.zoo import MAX_EXPANDED_VALUES, read_hyperparams, within_size
+
+    lines = ['a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for k in range(1, 9):  # 9 ** 9 = 387 million strings once expanded, from a few hundred bytes
+        lines.append(f"{chr(97 + k)}: &{chr(97 + k)} [" + ", ".join([f"*{chr(96 + k)}"] * 9) + "]")
+    lines.append("TWSBR-v0: {n_timesteps: 1000, policy: MlpPolicy, x: *i}")
+    path = tmp_path / "laughs.yml"
+    path.write_text("\n".join(lines) + "\n")
+    assert len(path.read_bytes()) < 500
+    with pytest.raises(InvalidArgument, match=f"expands .through its YAML aliases. to more than {MAX_EXPANDED_VALUES:,}"):
+        read_hyperparams(path, "sac")
+    assert within_size({"a": [1, 2, [3]]}, 7) and not within_size({"a": [1, 2, [3]]}, 6)  # dict, key, list, 1, 2, [3], 3
+
+
+# -- model.zip files: loading one runs no code from it ------------------------------------------
+
+
+class _Payload:
+    """Unpickled, it creates the file ``path``: what a hostile zip's serialised entry would do."""
+
+    def __init__(self, path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.path}",))
+
+
+def _hostile_zip(tmp_path, marker, key="policy_class"):
+    """The committed PPO agent with a pickle that creates ``marker`` in its ``data`` entry ``key``."""
+    import base64
+    import pickle
+    import zipfile
+
+    from cli_process import ROOT
+
+    source = ROOT / "docs/results/rl/ppo-seed0/model.zip"
+    out = tmp_path / f"hostile-{key}.zip"
+    with zipfile.ZipFile(source) as z, zipfile.ZipFile(out, "w") as w:
+        for item in z.infolist():
+            content = z.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(content)
+                payload = base64.b64encode(pickle.dumps(_Payload(marker))).decode()
+                entry = data.get(key) if isinstance(data.get(key), dict) else {":type:": "<class 'object'>"}
+                data[key] = {**entry, ":serialized:": payload}
+                content = json.dumps(data).encode()
+            w.writestr(item, content)
+    pickle.loads(base64.b64decode(json.loads(zipfile.ZipFile(out).read("data"))[key][":serialized:"]))  # the payload works
+    assert marker.exists()
+    marker.unlink()
+    return out
+
+
+def _zip_commands(model, folder):
+    return [
+        ("evaluate", "--controller", "sb3", "--params", model, "--monte-carlo", "2", "--out", folder / "e"),
+        ("evaluate", "--controller", "ppo", "--params", model, "--monte-carlo", "2", "--out", folder / "p"),
+        ("simulate", "--controller", "sb3", "--params", model, "--out", folder / "s"),
+        ("train-ppo", "--init-model", model, "--timesteps", "0", "--eval-episodes", "2", "--out", folder / "t"),
+        ("train-rl", "--algo", "ppo", "--init-model", model, "--observation", "relative", "--timesteps", "16",
+         "--n-envs", "2", "--eval-episodes", "2", "--out", folder / "r"),
+    ]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_a_zip_whose_policy_class_pickle_would_create_a_file_creates_none_under_every_command(tmp_path, twsbr):
+    pytest.importorskip("stable_baselines3")
+    marker = tmp_path / "pwned"
+    model = _hostile_zip(tmp_path, marker)
+    for command in _zip_commands(model, tmp_path):
+        ran = twsbr(*command)
+        assert not marker.exists(), command  # the pickle was never loaded
+        assert ran.code in (0, 2), (command, ran.err)  # loaded from its plain text, or refused in one line
+    assert twsbr(*_zip_commands(model, tmp_path / "again")[0]).code == 0  # the agent itself loads and is judged
+
+
+def test_a_zip_with_a_serialised_entry_that_cannot_be_rebuilt_is_refused_by_name(tmp_path, twsbr):
+    pytest.importorskip("stable_baselines3")
+    marker = tmp_path / "pwned"
+    model = _hostile_zip(tmp_path, marker, key="evil")
+    for command in [*_zip_commands(model, tmp_path)[:1], ("reproduce", "--rl-model", model, "--out", tmp_path / "y")]:
+        line = twsbr(*command).one_error()
+        assert "holds a serialised 'evil'" in line and "run code from the file" in line and not marker.exists()
+
+
+def test_a_small_zip_of_a_huge_member_is_refused_before_it_is_decompressed(tmp_path):
+    import zipfile
+
+    from twsbr_gym.controllers.sb3_zip import MAX_MEMBER_BYTES, check_archive
+
+    bomb = tmp_path / "bomb.zip"
+    with zipfile.ZipFile(bomb, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        with z.open("policy.pth", "w", force_zip64=True) as member:
+            chunk = bytes(2**20)
+            for _ in range(MAX_MEMBER_BYTES // 2**20 + 1):
+                member.write(chunk)
+    assert bomb.stat().st_size < 2 * 2**20
+    with pytest.raises(ValueError, match="decompresses to 537,919,488 bytes, more than 536,870,912"):
+        check_archive(bomb)
+
+
+# -- more of a law's ways to fail, and the environment ------------------------------------------
+
+MORE_LAWS = textwrap.dedent(
+    """
+    import numpy as np
+    from twsbr_gym.errors import InvalidArgument
+
+    SPACE = {"names": ["k"], "units": ["V/rad"], "lower": [50.0], "upper": [500.0], "defaults": [200.0]}
+
+    def blames_the_seed(obs):
+        raise InvalidArgument("seed", "my own complaint")
+
+    class WrongRows:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            return lambda obs: np.zeros(len(obs))
+
+        def law_params(self, theta):
+            return np.zeros(3)
+
+        @staticmethod
+        def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+            return 0.0
+
+    class TwoLaws:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            g = np.asarray(theta)
+            return lambda obs: g[:, 0] * obs[:, 2] / max_voltage
+
+        @staticmethod
+        def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+            return 2.0 * p[0] * theta
+
+    class ReadsPastItsRow:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            g = np.asarray(theta)
+            return lambda obs: g[:, 0] * 0.0 * obs[:, 2]
+
+        @staticmethod
+        def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+            return p[0] * 0.0 * theta + (p[1000000] * 0.0 if x_ref > 0.5 and x < 0.05 else 0.0)  # after the step
+    """
+)
+TINY = ("tune", "--algo", "random", "--iterations", "1", "--population", "2")
+
+
+@pytest.fixture
+def more(tmp_path):
+    path = tmp_path / "more.py"
+    path.write_text(MORE_LAWS)
+    return path
+
+
+def test_a_laws_own_refusal_of_another_argument_is_the_laws_failure(more, tmp_path, twsbr):
+    folder = tmp_path / "run"
+    ran = twsbr("evaluate", "--controller", f"{more}:blames_the_seed", "--monte-carlo", "4", "--out", folder, "--json")
+    line = _refused(ran, folder, "--controller: blames_the_seed raised InvalidArgument: seed: my own complaint")
+    assert "--seed" not in line
+
+
+def test_a_refusal_found_after_the_folder_was_made_leaves_no_folder(more, tmp_path, twsbr, monkeypatch):
+    folder = tmp_path / "run"
+    _refused(twsbr(*TINY, "--controller", f"{more}:WrongRows", "--out", folder, "--json"), folder, "law_params must return")
+    monkeypatch.setitem(__import__("sys").modules, "osqp", None)  # a machine without the mpc extra
+    _refused(twsbr(*TINY, "--controller", "mpc:osqp", "--out", folder, "--json"), folder, "needs osqp")
+
+
+def test_a_law_whose_voltage_and_build_disagree_is_refused_by_name(more, tmp_path, twsbr):
+    folder = tmp_path / "run"
+    line = _refused(twsbr(*TINY, "--controller", f"{more}:TwoLaws", "--out", folder, "--json"), folder, "disagree")
+    assert "voltage() gives 20 V and build() 10 V" in line  # 2 x 200 V/rad x 0.05 rad against 200 x 0.05
+
+
+def test_a_compiled_voltage_that_reads_past_its_row_fails_in_one_line_not_in_stray_memory(more, tmp_path, twsbr):
+    pytest.importorskip("numba")
+    from twsbr_gym import kernels
+
+    if not kernels.use_numba():
+        pytest.skip("the compiled path is off")
+    folder = tmp_path / "run"
+    ran = twsbr(*TINY, "--controller", f"{more}:ReadsPastItsRow", "--out", folder, "--json")  # from rest it stays at x = 0
+    _refused(ran, folder, "voltage() failed in the compiled loop: IndexError", "for k < 1")
+
+
+def test_a_checkpoint_a_resume_could_not_read_is_refused_before_it_is_written(tmp_path, twsbr, monkeypatch):
+    from twsbr_gym.errors import InvalidArgument
+    from twsbr_gym.tuners.runtime import files
+
+    with pytest.raises(InvalidArgument, match="more than the 16 MiB a resume reads"):
+        files.save_checkpoint(tmp_path / "c.json", {"x": "0" * (16 * 2**20)})
+    assert not (tmp_path / "c.json").exists()
+    monkeypatch.setattr(files, "MAX_INPUT_BYTES", 1000)  # as a 10,000-parameter CMA-ES run's 25 MB checkpoint
+    folder = tmp_path / "run"
+    _refused(twsbr(*TINY, "--controller", "lqr", "--out", folder, "--json"), folder, "its checkpoint would be")
+
+
+def test_a_sweep_of_a_law_in_a_file_saves_its_tasks(tmp_path, twsbr):
+    from cli_process import ROOT
+
+    from twsbr_gym.tuners.experiments.sweep import controller_id
+
+    law = f"{ROOT}/docs/examples/full_state.py:FullState"
+    spec = tmp_path / "grid.toml"
+    spec.write_text(f'algorithms = ["random"]\ncontrollers = ["{law}"]\nseeds = [0]\niterations = 1\npopulation = 2\n')
+    ran = twsbr("sweep", spec, "--out", tmp_path / "sweep", "--json")
+    assert ran.code == 0, ran.err
+    (task,) = (tmp_path / "sweep" / "tasks").iterdir()
+    assert task.name.startswith("random-full_state_FullState-") and "/" not in controller_id(law)
+    assert controller_id("smc:aggregated") == "smc_aggregated" and controller_id(law) != controller_id(
+        "other/full_state.py:FullState"
+    )
+
+
+@pytest.mark.parametrize(
+    ("variable", "value", "said"),
+    [
+        ("NUMBA_NUM_THREADS", "0", "NUMBA_NUM_THREADS: must be an integer >= 1"),
+        ("NUMBA_NUM_THREADS", "many", "NUMBA_NUM_THREADS: must be an integer >= 1"),
+        ("MPLBACKEND", "bogus", "MPLBACKEND: 'bogus' is not a matplotlib backend"),
+    ],
+)
+def test_an_environment_variable_a_library_would_refuse_is_one_line(tmp_path, variable, value, said):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, variable: value}
+    args = [sys.executable, "-m", "twsbr_gym.cli.main", *TINY, "--controller", "lqr", "--out", str(tmp_path / "run"), "--json"]
+    out = subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 2 and out.stderr.strip().startswith(f"twsbr: error: {said}"), out.stderr[-2000:]
+    assert len(out.stderr.strip().splitlines()) == 1 and json.loads(out.stdout)["error"]["code"] == 2
+
+
+@pytest.mark.parametrize("variable", ["PYTHONOPTIMIZE=2", "NUMBA_DISABLE_JIT=1"])
+def test_commands_run_under_optimised_python_and_without_numbas_jit(tmp_path, variable):
+    import os
+    import subprocess
+    import sys
+
+    name, value = variable.split("=")
+    env = {**os.environ, name: value}
+    version = subprocess.run([sys.executable, "-m", "twsbr_gym.cli.main", "--version"], capture_output=True, text=True, env=env)
+    assert version.returncode == 0 and version.stdout.startswith("twsbr-gym "), version.stderr[-2000:]
+    args = [sys.executable, "-m", "twsbr_gym.cli.main", *TINY, "--controller", "lqr", "--out", str(tmp_path / "run"), "--json"]
+    out = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert json.loads(out.stdout)["best_cost"] > 0
+
+
+def test_gymnasiums_own_check_env_passes_on_every_uncertainty_wrapper():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from twsbr_gym import wrappers
+
+    for wrapper in ("PayloadWrapper", "DisturbanceWrapper", "ParameterMismatchWrapper", "SensorNoiseWrapper", "ActuatorWrapper"):
+        env = getattr(wrappers, wrapper)(gym.make("TWSBR-v0"))
+        check_env(env, skip_render_check=True)  # it makes the stack anew from the spec: the wrapper's arguments recorded
+        assert env.spec.additional_wrappers[-1].name == wrapper
+
+
+def test_a_callable_reference_that_returns_nan_is_refused_not_observed():
+    import gymnasium as gym
+    import numpy as np
+
+    env = gym.make("TWSBR-v0", reference=lambda t: (np.where(t > 0.05, np.nan, 0.0), 0 * t, 0 * t))
+    with pytest.raises(ValueError, match="returned a non-finite x_ref .nan at t = 0.06 s."):
+        env.reset(seed=0)
+
+
+@pytest.mark.parametrize(
+    ("line", "said"),
+    [
+        ("gamma: 'abc'", "gamma: must be a number (SB3's default: 0.99), got 'abc'"),
+        ("gamma: .nan", "gamma: must be a finite number"),
+        ("learning_rate: true", "learning_rate: must be a number"),
+        ("batch_size: 64.5", "batch_size: must be a whole number"),
+    ],
+)
+def test_a_hyperparameter_of_the_wrong_type_is_refused_before_sb3_sees_it(tmp_path, line, said):
+    pytest.importorskip("yaml")
+    pytest.importorskip("stable_baselines3")
+    from twsbr_gym.errors import InvalidArgument
+    from twsbr_gym.tuners.rl.zoo import read_hyperparams
+
+    path = tmp_path / "hp.yml"
+    path.write_text(f"TWSBR-v0:\n  policy: MlpPolicy\n  n_timesteps: 100\n  {line}\n")
+    with pytest.raises(InvalidArgument, match=re.escape(said)):
+        read_hyperparams(path, "sac")
