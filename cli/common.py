@@ -177,8 +177,19 @@ def _claim(folder: Path, created: bool) -> None:
     except OSError as exc:
         fail(f"--out: cannot write in {folder} ({exc.strerror})")
     _lock(fd)  # new and ours: free
-    os.write(fd, f"{os.getpid()}\n".encode())
+    os.write(fd, f"{os.getpid()}\n{os.getcwd()}\n".encode())  # who runs it, and from where (a resume runs there)
     _claimed.append((folder, created))
+
+
+def working_folder(folder: Path) -> Path | None:
+    """The folder the run in ``folder`` was started from (the second line of its `CLAIM`), if it
+    says and it still exists: what its recorded relative paths (a law's file) are relative to."""
+    try:
+        lines = (folder / CLAIM).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    where = Path(lines[1]) if len(lines) > 1 and lines[1].strip() else None
+    return where if where is not None and where.is_absolute() and where.is_dir() else None
 
 
 def lock_for_resume(folder: Path) -> None:
@@ -234,6 +245,11 @@ def release_unused_folders() -> None:
                     folder.rmdir()
         except OSError:
             pass
+
+
+def forget_claims() -> None:
+    """A new command in this process: the folders earlier commands claimed are theirs, finished."""
+    _claimed.clear()
 
 
 def discard_claimed_folders() -> None:

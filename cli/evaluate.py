@@ -17,16 +17,15 @@ from twsbr_gym.cli.common import (
     fail,
     fmt,
     run_folder,
-    write_json,
 )
 from twsbr_gym.cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
-from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.controllers.registry import FAMILIES
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.suite.policies import PolicyRef
-from twsbr_gym.tuners.suite.runs import PLAN, plan_evaluation, plan_tasks, read_plan, run_evaluation
+from twsbr_gym.tuners.suite.runs import plan_evaluation, plan_tasks, read_plan, run_evaluation, write_plan
 from twsbr_gym.tuners.suite.seeds import MAX_DRAWS
 from twsbr_gym.tuners.suite.verdict import SuiteResult
 
@@ -132,21 +131,19 @@ def evaluate(
     workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
     address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/evaluate-<timestamp>)"),
-    resume: Path = typer.Option(
-        None, "--resume", help="continue an interrupted evaluation in its folder (its finished chunks are kept)"
-    ),
+    resume: Path = resume_option("continue an interrupted evaluation in its folder (its finished chunks are kept)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     check_executor(executor, workers, address)
     plan = resumed(ctx, resume, kinds=("evaluate",), read=read_plan, keep=("executor", "workers", "address"))
     if plan is not None:
-        folder, tasks = resume, plan_tasks(plan)
-        console.print(f"resuming {folder}: {len(list((folder / 'tasks').glob('*.json')))} chunk(s) done")
+        folder, (tasks, done) = resume, plan_tasks(plan, resume)
+        console.print(f"resuming {folder}: {done} chunk(s) done")
     else:
         policies = lambda: _policies(list(controller or []), list(params or []), variant, list(label or []))  # noqa: E731
         plan, tasks = plan_evaluation(policies, monte_carlo, seed, chunk, executor, command_line())
         folder = run_folder("evaluate", out)
-        write_json(folder / PLAN, plan)
+        write_plan(folder, plan)
     result, chunks = _run(plan, tasks, folder, executor, workers, address)
     show_result(result)
     console.print(f"wrote {folder}/result.json, draws.csv, robustness.png")

@@ -4,6 +4,7 @@ Usage errors print one line naming the argument and what is allowed, and exit wi
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
@@ -88,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     common.invocation[:] = argv
     common.emitted.clear()
     common.last_error.clear()
+    common.forget_claims()  # a refusal removes the folders of this command only, never an earlier one's
+    started_in = os.getcwd()  # a resume runs where its run started; the caller's folder is given back
     try:
         with common.stdout_held("--json" in argv):
             try:
@@ -100,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
         return code
     finally:
         release_locks()
+        os.chdir(started_in)
 
 
 def _error_document(argv: list[str], code: int) -> None:

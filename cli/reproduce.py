@@ -8,7 +8,7 @@ from pathlib import Path
 import typer
 
 from twsbr_gym.cli.common import console, emit, run_folder, write_json
-from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.tuners.experiments.settings import STUDY_FILE, read_study, study_settings
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
 
@@ -30,7 +30,7 @@ def reproduce(
         None, "--mc-seeds", help="seeds of the Monte-Carlo-objective rows (default 2, at most --seeds; 0: none)"
     ),
     mc_draws: int = typer.Option(1000, "--mc-draws", help="Monte-Carlo evaluation draws (0: skip)"),
-    resume: Path = typer.Option(None, "--resume", help="continue an interrupted study in its folder"),
+    resume: Path = resume_option("continue an interrupted study in its folder"),
     executor: str = typer.Option("serial", "--executor", help="serial | process | dask"),
     workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
     address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),

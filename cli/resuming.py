@@ -8,16 +8,27 @@ under ``--json`` and exits 0."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from twsbr_gym.cli.common import console, emit, fail, lock_for_resume
+from twsbr_gym.cli.common import console, emit, fail, lock_for_resume, working_folder
 from twsbr_gym.tuners.runtime.files import read_json
 
-__all__ = ["resumed", "finished", "reject_with_resume"]
+__all__ = ["resumed", "finished", "reject_with_resume", "absolute_path", "resume_option"]
+
+
+def absolute_path(path: Path | None) -> Path | None:
+    """``--resume DIR`` as an absolute path (a resume may run from the folder its run started in)."""
+    return None if path is None else Path(os.path.abspath(path))
+
+
+def resume_option(help: str) -> Any:
+    """Every command's ``--resume DIR`` option (made absolute: `absolute_path`)."""
+    return typer.Option(None, "--resume", callback=absolute_path, help=help)
 
 
 def reject_with_resume(ctx: typer.Context, keep: tuple[str, ...] = ()) -> None:
@@ -80,6 +91,9 @@ def resumed(
     if ctx.params.get("out") is not None:
         fail("--resume: continues in its own folder; do not pass --out with it")
     reject_with_resume(ctx, keep)
+    started_in = working_folder(resume)
+    if started_in is not None:  # the run's relative paths (a law's file) mean what they meant when it started
+        os.chdir(started_in)
     json_out = bool(ctx.params.get("json_out"))
     done = (resume, result, json_out, kinds, marker, owns)
     if finished(*done):

@@ -8,7 +8,7 @@ import typer
 from rich.table import Table
 
 from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, write_json
-from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.inputs import read_json
 from twsbr_gym.tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
 from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
@@ -23,7 +23,7 @@ def sweep(
     workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
     address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/sweep-<timestamp>)"),
-    resume: Path = typer.Option(None, "--resume", help="continue a stopped sweep: skip its finished tasks"),
+    resume: Path = resume_option("continue a stopped sweep: skip its finished tasks"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     """Run a grid of tuning runs; each finished task lands in tasks/<id>.json at once."""

@@ -12,7 +12,7 @@ import typer
 from rich.table import Table
 
 from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, versions, write_json
-from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.tuners.rl.seeds import TRAINING_COMMANDS
 
 
@@ -67,9 +67,7 @@ def train_rl(
     eval_every: int = typer.Option(None, "--eval-every", help="steps between evaluations (default: a tenth of the budget)"),
     eval_episodes: int = typer.Option(100, "--eval-episodes", help="seeded evaluation episodes"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/<command>-<timestamp>)"),
-    resume: Path = typer.Option(
-        None, "--resume", help="continue an interrupted run in its folder from its checkpoint (its own settings)"
-    ),
+    resume: Path = resume_option("continue an interrupted run in its folder from its checkpoint (its own settings)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     """Train an SB3 agent (SB3's defaults, no VecNormalize) on the native vector env; keep the best

@@ -25,7 +25,7 @@ from twsbr_gym.cli.common import (
     write_json,
 )
 from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
-from twsbr_gym.cli.resuming import resumed
+from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS
@@ -80,7 +80,7 @@ def tune(
     max_voltage: float = typer.Option(MAX_VOLTAGE, "--max-voltage", help="amplifier limit [V]"),
     phi: float = typer.Option(1.0, "--phi", help="boundary layer of the sliding-mode controllers"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/tune-<timestamp>)"),
-    resume: Path = typer.Option(None, "--resume", help="continue the run in this folder from its checkpoint"),
+    resume: Path = resume_option("continue the run in this folder from its checkpoint"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     run = resumed(ctx, resume, kinds=("tune",), read=TuningRun.resume)

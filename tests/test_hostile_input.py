@@ -418,3 +418,64 @@ def test_a_hyperparameter_of_the_wrong_type_is_refused_before_sb3_sees_it(tmp_pa
     path.write_text(f"TWSBR-v0:\n  policy: MlpPolicy\n  n_timesteps: 100\n  {line}\n")
     with pytest.raises(InvalidArgument, match=re.escape(said)):
         read_hyperparams(path, "sac")
+
+
+# -- what a resume reads back ------------------------------------------------------------------
+
+
+def _interrupted_evaluation(tmp_path, twsbr, name, *policy):
+    folder = tmp_path / name
+    ran = twsbr("evaluate", *policy, "--label", "LQR", "--monte-carlo", "4", "--chunk", "2", "--out", folder)
+    assert ran.code == 0, ran.err
+    (folder / "result.json").unlink()  # as if stopped after its last chunk
+    return folder
+
+
+def test_a_resumed_evaluation_refuses_a_chunk_made_for_another_policy_of_the_same_label(tmp_path, twsbr):
+    from cli_process import ROOT
+
+    mine = _interrupted_evaluation(tmp_path, twsbr, "mine", "--controller", "lqr")
+    tuned = ROOT / "docs/results/leaderboard/lqr-tune/result.json"
+    other = _interrupted_evaluation(tmp_path, twsbr, "other", "--controller", "lqr", "--params", tuned)
+    chunk = "tasks/mc-0-0000000.json"
+    (mine / chunk).write_bytes((other / chunk).read_bytes())  # same id, same label, another LQR's falls
+    line = twsbr("evaluate", "--resume", mine).one_error()
+    assert f"{mine / chunk} is not the result of this run's task mc-0-0000000" in line
+    assert not (mine / "result.json").exists()
+
+
+def test_a_resumed_evaluation_refuses_an_edited_plan_and_a_law_without_its_hash(tmp_path, twsbr):
+    from cli_process import ROOT
+
+    law = f"{ROOT}/docs/examples/integral.py:Integral"
+    folder = _interrupted_evaluation(tmp_path, twsbr, "law", "--controller", law)
+    plan = json.loads((folder / "evaluate.json").read_text())
+    assert plan["policies"][0]["sha256"] is not None
+    plan["policies"][0]["sha256"] = None  # a swapped-in law that would run under the old label
+    (folder / "evaluate.json").write_text(json.dumps(plan))
+    assert "its digest does not match its content" in twsbr("evaluate", "--resume", folder).one_error()
+    from twsbr_gym.tuners.runtime.files import content_digest
+
+    plan.pop("digest")
+    (folder / "evaluate.json").write_text(json.dumps({**plan, "digest": content_digest(plan)}))  # resealed
+    assert "carries no sha256 of its file" in twsbr("evaluate", "--resume", folder).one_error()
+
+
+def test_a_run_of_a_law_in_a_relative_file_resumes_from_another_folder(tmp_path, twsbr, monkeypatch):
+    import os
+    import shutil
+
+    from cli_process import ROOT
+
+    first, other = tmp_path / "first", tmp_path / "other"
+    first.mkdir()
+    other.mkdir()
+    shutil.copy(ROOT / "docs/examples/full_state.py", first / "law.py")
+    monkeypatch.chdir(first)
+    ran = twsbr(*TINY, "--iterations", "2", "--controller", "law.py:FullState", "--out", "run", "--json")
+    best = ran.document()["best_params"]
+    (first / "run" / "result.json").unlink()  # stopped after its last checkpoint
+    monkeypatch.chdir(other)  # where law.py is not
+    resumed = twsbr("tune", "--resume", "../first/run", "--json")
+    assert resumed.code == 0, resumed.err
+    assert resumed.document()["best_params"] == best and os.getcwd() == str(other)  # the caller's folder given back

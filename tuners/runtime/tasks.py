@@ -11,10 +11,16 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.tuners.runtime.executors import SerialExecutor
-from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
+from twsbr_gym.tuners.runtime.files import content_digest, load_checkpoint, save_checkpoint
 
-__all__ = ["run_tasks", "run_saved_tasks"]
+__all__ = ["run_tasks", "run_saved_tasks", "check_saved", "MADE_FOR"]
+
+MADE_FOR = "made_for"
+"""The key of a saved task result that holds the digest of the task it answers (its policies
+with their parameters and file hashes, its draws, its seed): a result is only ever read back as
+the answer to that very task."""
 
 T = TypeVar("T")
 
@@ -49,11 +55,39 @@ def run_saved_tasks(
     if len(pending) < len(tasks):
         log(f"skipping {len(tasks) - len(pending)} finished task(s)")
 
+    check_saved(tasks, folder)
+
     def finished(task: dict[str, Any], res: dict[str, Any]) -> None:
-        save_checkpoint(done_dir / f"{res['id']}.json", res)
+        save_checkpoint(done_dir / f"{res['id']}.json", {**res, MADE_FOR: content_digest(task)})
         log(f"finished {res['id']}")
         if on_done is not None:
             on_done(res)
 
     run_tasks(pending, fn, finished, executor)
-    return [load_checkpoint(done_dir / f"{t['id']}.json") for t in tasks]  # digest-checked, without it
+    return [_saved(done_dir / f"{t['id']}.json", t) for t in tasks]
+
+
+def check_saved(tasks: list[dict[str, Any]], folder: Path) -> int:
+    """How many of ``tasks`` ``folder/tasks/`` holds the results of; a file there that is not the
+    answer to its task (another policy's of the same id, an edited one) is refused by name, before
+    anything runs."""
+    found = [t for t in tasks if (Path(folder) / "tasks" / f"{t['id']}.json").exists()]
+    for task in found:
+        _saved(Path(folder) / "tasks" / f"{task['id']}.json", task)
+    return len(found)
+
+
+def _saved(path: Path, task: dict[str, Any]) -> dict[str, Any]:
+    """The saved result of ``task`` (digest-checked, without the digest and `MADE_FOR`); a file
+    made for another task, or by no task, is refused by name."""
+    try:
+        data = load_checkpoint(path)
+    except ValueError as exc:
+        raise InvalidArgument("resume", str(exc)) from None
+    if data.pop(MADE_FOR, None) != content_digest(task):
+        raise InvalidArgument(
+            "resume",
+            f"{path} is not the result of this run's task {task['id']} (another policy, parameters, draws or seed): "
+            "remove it to compute the task anew",
+        )
+    return data

@@ -18,16 +18,16 @@ from typing import Any
 from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.tuners.figures.plots import robustness_figure
 from twsbr_gym.tuners.rl.seeds import training_record
-from twsbr_gym.tuners.runtime.files import atomic_write, read_json, write_json
+from twsbr_gym.tuners.runtime.files import atomic_write, content_digest, read_json, write_json
 from twsbr_gym.tuners.runtime.provenance import versions
-from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
+from twsbr_gym.tuners.runtime.tasks import check_saved, run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import draw_rows, monte_carlo_tasks, run_mc_task
 from twsbr_gym.tuners.suite.nominal import nominal_of
 from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.seeds import MAX_DRAWS, check_draws
 from twsbr_gym.tuners.suite.verdict import SuiteResult, summarize_mc, with_nominal
 
-__all__ = ["PLAN", "MAX_CHUNK", "plan_evaluation", "read_plan", "plan_tasks", "run_evaluation"]
+__all__ = ["PLAN", "MAX_CHUNK", "plan_evaluation", "write_plan", "read_plan", "plan_tasks", "run_evaluation"]
 
 PLAN = "evaluate.json"
 """What an evaluation will compute, written before its first chunk: ``--resume`` reads it back."""
@@ -66,14 +66,26 @@ def plan_evaluation(
     return plan, tasks
 
 
+def write_plan(folder: Path, plan: dict[str, Any]) -> None:
+    """``folder/evaluate.json``: the plan with the digest of its content (`read_plan` checks it)."""
+    write_json(folder / PLAN, {**plan, "digest": content_digest(plan)})
+
+
 def read_plan(folder: Path) -> dict[str, Any]:
-    """The plan of an interrupted evaluation in ``folder``; one line naming ``resume`` if the
-    folder holds none."""
+    """The plan of an interrupted evaluation in ``folder`` (its digest checked, and every law
+    from a file carrying the hash its file must have); one line naming ``resume`` otherwise."""
     try:
         plan = read_json(folder / PLAN, "evaluation plan")
         if plan.get("command") != "evaluate" or not isinstance(plan.get("policies"), list):
             raise ValueError("not an evaluation plan")
-        _refs(plan)
+        digest = plan.pop("digest", None)
+        if digest != content_digest(plan):
+            raise ValueError("its digest does not match its content: edited or damaged")
+        for ref in _refs(plan):
+            if ref.law is not None and ref.law.rpartition(":")[0].endswith(".py") and not isinstance(ref.sha256, str):
+                raise ValueError(f"the law {ref.law} carries no sha256 of its file")
+    except InvalidArgument as exc:
+        raise InvalidArgument("resume", f"{folder} is not an interrupted `twsbr evaluate` folder ({exc.detail})") from None
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         raise InvalidArgument("resume", f"{folder} is not an interrupted `twsbr evaluate` folder ({exc})") from None
     return plan
@@ -83,11 +95,13 @@ def _refs(plan: dict[str, Any]) -> list[PolicyRef]:
     return [PolicyRef.from_dict({k: v for k, v in p.items() if k not in PLAN_ONLY}) for p in plan["policies"]]
 
 
-def plan_tasks(plan: dict[str, Any]) -> list[dict[str, Any]]:
-    """The tasks of a saved plan (a resumed evaluation's): the same ids and contents as on its
-    first run, so its finished chunks are kept."""
+def plan_tasks(plan: dict[str, Any], folder: Path) -> tuple[list[dict[str, Any]], int]:
+    """The tasks of a saved plan (a resumed evaluation's in ``folder``): the same ids and
+    contents as on its first run, so its finished chunks are kept; and how many are finished
+    (each checked to be its task's answer, `check_saved`)."""
     s = plan["settings"]
-    return monte_carlo_tasks(_refs(plan), s["draws"], s["seed"], s["chunk"])
+    tasks = monte_carlo_tasks(_refs(plan), s["draws"], s["seed"], s["chunk"])
+    return tasks, check_saved(tasks, folder)
 
 
 def run_evaluation(
