@@ -479,3 +479,26 @@ def test_a_run_of_a_law_in_a_relative_file_resumes_from_another_folder(tmp_path,
     resumed = twsbr("tune", "--resume", "../first/run", "--json")
     assert resumed.code == 0, resumed.err
     assert resumed.document()["best_params"] == best and os.getcwd() == str(other)  # the caller's folder given back
+
+
+def test_a_sweep_of_a_law_that_exits_is_one_line_and_leaves_no_folder(laws, tmp_path, twsbr):
+    spec = tmp_path / "grid.toml"
+    grid = f'algorithms = ["random"]\ncontrollers = ["{laws}:ExitsInBuild"]\nseeds = [0]\niterations = 1\npopulation = 2\n'
+    spec.write_text(grid)
+    folder = tmp_path / "sweep"
+    ran = twsbr("sweep", spec, "--out", folder, "--json")
+    *progress, line = ran.err.strip().splitlines()  # the sweep says how many tasks it runs first
+    assert ran.code == 2 and line == "twsbr: error: --controller: ExitsInBuild.build called sys.exit(3)" and len(progress) <= 1
+    assert not folder.exists() and json.loads(ran.out)["error"]["code"] == 2
+
+
+def test_the_leaderboard_written_to_its_own_stdout_pipe_is_refused_not_a_hang(tmp_path):
+    import subprocess
+    import sys
+
+    from cli_process import ROOT
+
+    result = ROOT / "docs/results/leaderboard/mpc/result.json"
+    args = [sys.executable, "-m", "twsbr_gym.cli.main", "leaderboard", str(result), "--out", "/dev/stdout"]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=120)  # stdout a pipe, as in `| cat`
+    assert out.returncode == 2 and "--out: /dev/stdout exists and is not a page twsbr leaderboard made" in out.stderr
