@@ -362,6 +362,7 @@ def test_an_environment_variable_a_library_would_refuse_is_one_line(tmp_path, va
     assert len(out.stderr.strip().splitlines()) == 1 and json.loads(out.stdout)["error"]["code"] == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variable", ["PYTHONOPTIMIZE=2", "NUMBA_DISABLE_JIT=1"])
 def test_commands_run_under_optimised_python_and_without_numbas_jit(tmp_path, variable):
     import os

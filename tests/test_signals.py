@@ -237,7 +237,7 @@ def test_a_run_started_without_stderr_finishes_and_no_file_takes_its_messages(tm
     assert out.returncode == 0
     assert json.loads(out.stdout)["best_params"] == json.loads((folder / "result.json").read_text())["best_params"]
     json.loads((folder / "checkpoint.json").read_text())
-    assert (folder / ".twsbr-run").read_text().strip().isdigit()
+    assert (folder / ".twsbr-run").read_text().splitlines()[0].isdigit()  # the id of the process that made it
 
 
 @pytest.mark.parametrize(
