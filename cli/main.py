@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import Any
 
 import typer
 
@@ -26,6 +27,7 @@ from twsbr_gym.cli.train_rl import train_rl
 from twsbr_gym.cli.tune import HELP as TUNE_HELP
 from twsbr_gym.cli.tune import tune
 from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.tuners.runtime.children import end_with_parent, release_streams
 
 SUMMARIES = {  # one line each in `twsbr --help`, never cut
     "info": "parameters, derived constants, A, B and the open-loop poles",
@@ -81,6 +83,29 @@ for _name, _fn, _help in (
     app.command(_name, help=_help, short_help=SUMMARIES[_name])(_fn)
 
 
+def _forked_child() -> None:
+    """A process a user's code forked from the command: it dies with the command and lets go of
+    its streams, so no child outlives the run and a reader of stdout sees EOF when the run ends."""
+    end_with_parent(os.getppid())
+    release_streams()
+
+
+os.register_at_fork(after_in_child=_forked_child)
+
+_quiet_unraisable: list[bool] = []
+
+
+def _unraisable(hook: Any) -> None:
+    """An exception no code can catch (a ``__del__`` that raises): one note for the command, not
+    a traceback for each (a law's objects may raise thousands)."""
+    if not _quiet_unraisable:
+        _quiet_unraisable.append(True)
+        print(
+            f"twsbr: note: {hook.exc_type.__name__} raised where it cannot be caught (in {hook.object!r:.60}); ignored",
+            file=sys.stderr,
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: Typer with one-line usage errors (exit 2) and no tracebacks."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -91,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     common.last_error.clear()
     common.forget_claims()  # a refusal removes the folders of this command only, never an earlier one's
     started_in = os.getcwd()  # a resume runs where its run started; the caller's folder is given back
+    _quiet_unraisable.clear()
+    previous_hook, sys.unraisablehook = sys.unraisablehook, _unraisable
     try:
         with common.stdout_held("--json" in argv):
             try:
@@ -104,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         release_locks()
         os.chdir(started_in)
+        sys.unraisablehook = previous_hook
 
 
 def _error_document(argv: list[str], code: int) -> None:
@@ -130,6 +158,9 @@ def _run(argv: list[str]) -> int:
         return _error(f"{where}{exc.strerror or exc}")
     except MemoryError:
         return _error("out of memory: ask for fewer episodes, draws, sub-envs or a smaller population")
+    except OverflowError as exc:  # an integer of hundreds of digits in a file, met where a float is needed
+        discard_claimed_folders()
+        return _error(f"a number too large for a float ({exc}); give values within +-1e308")
     except RecursionError:
         return _error("input nests too deep")
     except Exception as exc:  # click's usage errors (bad option, missing value) reach us here

@@ -8,6 +8,7 @@ Every policy kind (the controllers here,
 
 from __future__ import annotations
 
+import collections
 import math
 import sys
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.controllers.laws import COMPILED_MIN_ROWS, LAWS, compiled_voltage
-from twsbr_gym.errors import is_number
+from twsbr_gym.errors import is_number, shown
 from twsbr_gym.kernels import use_numba
 from twsbr_gym.params import MAX_VOLTAGE, PlantConstants, PlantParams, derive
 from twsbr_gym.rollout import RolloutPolicy
@@ -52,7 +53,11 @@ class ParameterSpace:
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))) or np.any(lo >= hi):
             bad = [self.names[i] for i in np.flatnonzero(~(lo < hi))]
             raise ValueError(f"parameter space: lower must be < upper for every parameter; not so for {bad}")
-        twice = sorted({n for n in self.names if list(self.names).count(n) > 1})
+        with np.errstate(over="ignore"):
+            wide = [self.names[i] for i in np.flatnonzero(~np.isfinite(hi - lo))]
+        if wide:  # drawing in a range wider than the floats overflows
+            raise ValueError(f"parameter space: upper - lower must be a finite float for every parameter; not so for {wide}")
+        twice = sorted(n for n, k in collections.Counter(self.names).items() if k > 1)
         if twice:  # a table of name: value would keep one of them, and a tuned vector would run shifted
             raise ValueError(f"parameter space: every name must be distinct; {twice} appear more than once")
         x0 = np.asarray(self.defaults, float)
@@ -72,8 +77,8 @@ class ParameterSpace:
         """``x`` as an ``(n, d)`` float array; raise ``ValueError`` naming what is wrong."""
         try:
             arr = np.asarray(x, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"parameters must be numbers {list(self.names)}, got {x!r}") from None
+        except (TypeError, ValueError, OverflowError):  # an integer of 400 digits is no float
+            raise ValueError(f"parameters must be numbers {list(self.names)} within the floats, got {shown(x)}") from None
         if arr.ndim == 1:
             arr = arr[None, :]
         if arr.ndim != 2 or arr.shape[1] != self.dim:

@@ -6,7 +6,7 @@ on load: a zip from anywhere can run any code then. Beside each pickle SB3 write
 class's module and methods, a space's dtype, shape and bounds, a schedule's value), and SB3's own
 ``custom_objects`` replaces an entry instead of unpickling it. `custom_objects` builds every
 replacement from that plain text, with classes taken only from the packages that define SB3 and
-TWSBR policies; an entry it cannot rebuild is refused by name. The weights (``*.pth``) are loaded
+TWSBR policies (`TRUSTED_MODULES`); an entry it cannot rebuild is refused by name. The weights (``*.pth``) are loaded
 by SB3 with ``torch.load(weights_only=True)``, which runs no code.
 
 The zip is checked first (`check_archive`): its members and their sizes as the archive states
@@ -31,8 +31,20 @@ are well under 1 MiB; a large policy network a few hundred)."""
 MAX_DATA_BYTES = 16 * 2**20
 """The largest ``data`` JSON a model.zip may hold (SB3 writes a few tens of kilobytes)."""
 
-TRUSTED_PACKAGES = ("stable_baselines3", "sb3_contrib", "twsbr_gym", "torch.nn")
-"""The packages a policy class, a features extractor or an activation may come from."""
+TRUSTED_MODULES = (
+    "stable_baselines3.common.policies",
+    "stable_baselines3.sac.policies",
+    "stable_baselines3.td3.policies",
+    "stable_baselines3.dqn.policies",
+    "stable_baselines3.common.torch_layers",
+    "sb3_contrib.common.recurrent.policies",
+    "twsbr_gym.controllers.mirror_policy",
+    "twsbr_gym.controllers.relative",
+    "torch.nn.modules.activation",
+)
+"""The only modules a policy class, a features extractor or an activation may be taken from:
+each is imported only if it is one of these (importing any other module a file names could run
+its code)."""
 
 _CLASS = re.compile(r"^<class '([\w.]+)'>$")
 _METHOD = re.compile(r"^<function (\w+)\.\w+ at 0x[0-9a-f]+>$")
@@ -53,8 +65,8 @@ def check_archive(path: str | Path) -> None:
 
 def _trusted_class(dotted: str, what: str) -> type:
     module, _, name = dotted.rpartition(".")
-    if not any(module == p or module.startswith(p + ".") for p in TRUSTED_PACKAGES):
-        raise ValueError(f"its {what} is {dotted}, from outside {', '.join(TRUSTED_PACKAGES)}")
+    if module not in TRUSTED_MODULES:
+        raise ValueError(f"its {what} is {dotted}, from a module that is not one of SB3's or this project's policy modules")
     try:
         found = getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError):

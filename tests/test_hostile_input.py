@@ -503,3 +503,199 @@ def test_the_leaderboard_written_to_its_own_stdout_pipe_is_refused_not_a_hang(tm
     args = [sys.executable, "-m", "twsbr_gym.cli.main", "leaderboard", str(result), "--out", "/dev/stdout"]
     out = subprocess.run(args, capture_output=True, text=True, timeout=120)  # stdout a pipe, as in `| cat`
     assert out.returncode == 2 and "--out: /dev/stdout exists and is not a page twsbr leaderboard made" in out.stderr
+
+
+# -- the second hostile pass: what it found, held -----------------------------------------------
+
+SECOND = textwrap.dedent(
+    """
+    import os
+    import numpy as np
+
+    SPACE = {"names": ["k"], "units": ["V"], "lower": [0.0], "upper": [1.0], "defaults": [0.5]}
+
+    class BadArray:
+        def __array__(self, dtype=None, copy=None):
+            raise ValueError("no array here")
+
+    def array_raises(obs):
+        return BadArray()
+
+    class Unprintable(Exception):
+        def __str__(self):
+            raise RuntimeError("no words")
+
+    def unprintable(obs):
+        raise Unprintable()
+
+    class ActProperty:
+        @property
+        def act(self):
+            raise RuntimeError("no act")
+
+    act_property = ActProperty()
+
+    class Period:
+        control_period = "abc"
+
+        def act(self, obs):
+            return np.zeros(len(obs))
+
+    period = Period()
+
+    class SpaceProperty:
+        @property
+        def space(self):
+            raise RuntimeError("no space")
+
+        def build(self, theta, max_voltage=24.0):
+            return lambda obs: np.zeros(len(obs))
+
+    class RowsRaise:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            return lambda obs: np.zeros(len(obs))
+
+        def law_params(self, theta):
+            return 1 / 0
+
+        @staticmethod
+        def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+            return 0.0
+
+    class HugeRange:
+        space = {"names": ["k"], "units": ["V"], "lower": [-1e308], "upper": [1e308], "defaults": [0.0]}
+
+        def build(self, theta, max_voltage=24.0):
+            return lambda obs: np.zeros(len(obs))
+
+    def hard_exit(obs):
+        os._exit(0)
+
+    def changes_folder(obs):
+        os.chdir("/")
+        return np.zeros(len(obs))
+
+    class Noisy:
+        def __del__(self):
+            raise RuntimeError("in __del__")
+
+    def leaves_noisy_objects(obs):
+        Noisy()
+        return np.zeros(len(obs))
+
+    def __getattr__(name):
+        raise KeyError(name)
+    """
+)
+
+
+@pytest.fixture
+def second(tmp_path):
+    path = tmp_path / "second.py"
+    path.write_text(SECOND)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("name", "said"),
+    [
+        ("array_raises", "array_raises raised ValueError: no array here"),
+        ("unprintable", "unprintable raised Unprintable: (its message could not be made)"),
+        ("act_property", "act_property: reading its act or predict raised RuntimeError: no act"),
+        ("period", "period: control_period must be a number of seconds > 0, got 'abc'"),
+        ("missing", "reading missing raised KeyError"),
+        ("hard_exit", "hard_exit called os._exit(0)"),
+    ],
+)
+def test_a_policys_code_outside_act_is_guarded_too(second, tmp_path, twsbr, name, said):
+    folder = tmp_path / "run"
+    _refused(twsbr("evaluate", "--controller", f"{second}:{name}", "--monte-carlo", "4", "--out", folder, "--json"), folder, said)
+
+
+@pytest.mark.parametrize(
+    ("name", "said"),
+    [
+        ("SpaceProperty", "reading space or build raised RuntimeError: no space"),
+        ("RowsRaise", "RowsRaise.law_params raised ZeroDivisionError"),
+        ("HugeRange", "upper - lower must be a finite float for every parameter; not so for ['k']"),
+    ],
+)
+def test_a_laws_space_and_rows_are_guarded_and_its_range_must_be_a_float(second, tmp_path, twsbr, name, said):
+    folder = tmp_path / "run"
+    _refused(twsbr(*TINY, "--controller", f"{second}:{name}", "--out", folder, "--json"), folder, said)
+
+
+def test_a_law_that_changes_the_folder_or_leaves_noisy_objects_still_ends_in_its_result(second, tmp_path, twsbr, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for name in ("changes_folder", "leaves_noisy_objects"):
+        ran = twsbr("evaluate", "--controller", f"{second}:{name}", "--monte-carlo", "4", "--out", f"run-{name}", "--json")
+        assert ran.code == 0, ran.err
+        assert (tmp_path / f"run-{name}" / "result.json").is_file()  # where it was asked for, not under /
+        assert ran.err.count("Traceback") == 0 and ran.err.count("twsbr: note:") <= 1
+
+
+def test_numbers_beyond_the_floats_in_a_file_are_one_line(tmp_path, twsbr):
+    big = tmp_path / "big.json"
+    big.write_text(
+        '{"controller": "lqr", "best_params": {"q_x": 1' + "0" * 400 + ', "q_x_dot": 0, "q_theta": 10, "q_theta_dot": 0}}'
+    )
+    line = twsbr("simulate", "--controller", "lqr", "--params", big, "--out", tmp_path / "s").one_error()
+    assert "within the floats" in line or "too large for a float" in line
+    tilt = tmp_path / "tilt.toml"
+    tilt.write_text('name = "i"\ninitial_tilt = 99999999999999999999\n')
+    line = twsbr("simulate", "--controller", "lqr", "--scenario", tilt, "--out", tmp_path / "t").one_error()
+    assert "initial_tilt must lie within the observation bounds" in line and not (tmp_path / "t").exists()
+
+
+def test_two_hundred_thousand_parameter_names_are_checked_in_linear_time():
+    import time
+
+    from twsbr_gym.controllers.base import ParameterSpace
+
+    n = 200_000
+    start = time.perf_counter()
+    ParameterSpace(tuple(f"k{i}" for i in range(n)), ("V",) * n, (0.0,) * n, (1.0,) * n, (0.5,) * n)
+    assert time.perf_counter() - start < 5.0  # the quadratic check took minutes
+
+
+def test_a_zip_naming_a_module_outside_the_policy_modules_imports_nothing(tmp_path):
+    import zipfile
+
+    from cli_process import ROOT
+
+    from twsbr_gym.controllers.sb3_zip import custom_objects
+
+    source = ROOT / "docs/results/rl/ppo-seed0/model.zip"
+    out = tmp_path / "m.zip"
+    with zipfile.ZipFile(source) as z, zipfile.ZipFile(out, "w") as w:
+        for item in z.infolist():
+            content = z.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(content)
+                data["policy_class"]["__module__"] = "twsbr_gym.cli.__main__"  # importing it runs the CLI
+                content = json.dumps(data).encode()
+            w.writestr(item, content)
+    with pytest.raises(ValueError, match="not one of SB3's or this project's policy modules"):
+        custom_objects(out)
+    assert "twsbr_gym.cli.__main__" not in __import__("sys").modules
+
+
+def test_a_child_a_law_forks_does_not_keep_the_readers_stdout_open(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    law = tmp_path / "fork.py"
+    law.write_text(
+        "import os, time\nimport numpy as np\nDONE = []\n"
+        "def forks(obs):\n    if not DONE:\n        DONE.append(1)\n"
+        "        if os.fork() == 0:\n            time.sleep(60)\n            os._exit(0)\n"
+        "    return np.zeros(len(obs))\n"
+    )
+    args = [sys.executable, "-m", "twsbr_gym.cli.main", "evaluate", "--controller", f"{law}:forks", "--monte-carlo", "4"]
+    start = time.perf_counter()
+    out = subprocess.run([*args, "--out", str(tmp_path / "run"), "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate"
+    assert time.perf_counter() - start < 45  # the reader saw EOF when the run ended, not when the child's sleep did

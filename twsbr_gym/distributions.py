@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Distribution", "Fixed", "Uniform", "Normal", "as_distribution"]
+__all__ = ["Distribution", "Fixed", "Uniform", "Normal", "as_distribution", "tilt_within_bounds"]
 
 
 class Distribution:
@@ -121,3 +121,16 @@ def as_distribution(value: Any, name: str = "value") -> Distribution:
     except ValueError as exc:  # a number or bounds the distribution refuses: say whose
         raise ValueError(f"{name}: {exc}") from None
     raise ValueError(f"{name}: expected a number or {{'uniform': [lo, hi]}} / {{'normal': [mean, std]}}, got {value!r}")
+
+
+def tilt_within_bounds(tilt: Distribution) -> Distribution:
+    """``tilt`` [rad], refused (``ValueError``) unless it lies within the observation bounds
+    ``+-pi`` (a normal's mean +- 8 standard deviations standing for its support)."""
+    low, high = tilt.bounds
+    if isinstance(tilt, Normal):
+        low, high = tilt.mean - 8 * tilt.std, tilt.mean + 8 * tilt.std
+    if not (-math.pi <= low and high <= math.pi):
+        raise ValueError(
+            f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean +- 8 std too), got {tilt.to_dict()!r}"
+        )
+    return tilt

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.distributions import as_distribution
+from twsbr_gym.distributions import as_distribution, tilt_within_bounds
 from twsbr_gym.errors import InvalidArgument, is_integer, shown
 from twsbr_gym.inputs import read_document
 from twsbr_gym.params import PlantParams
@@ -60,7 +60,7 @@ class Scenario:
         if self.reference is not None:
             make_reference(self.reference)
         if self.initial_tilt is not None:
-            as_distribution(self.initial_tilt, "initial_tilt")
+            tilt_within_bounds(as_distribution(self.initial_tilt, "initial_tilt"))  # refused at load, not at reset
         object.__setattr__(self, "uncertainties", tuple(UncertaintySet(list(self.uncertainties)).models))
 
     def to_dict(self) -> dict[str, Any]:

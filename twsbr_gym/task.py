@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from twsbr_gym.distributions import Distribution, Normal, as_distribution
+from twsbr_gym.distributions import Distribution, as_distribution, tilt_within_bounds
 from twsbr_gym.errors import is_integer
 from twsbr_gym.limits import require_memory, vector_env_bytes
 from twsbr_gym.params import DEFAULT_DT, MAX_VOLTAGE, PlantConstants, PlantParams, derive
@@ -281,14 +281,7 @@ def start_tilt(initial_tilt: Any) -> Distribution:
         if initial_tilt is None
         else as_distribution(initial_tilt, "initial_tilt")
     )
-    low, high = tilt.bounds
-    if isinstance(tilt, Normal):  # unbounded: 8 standard deviations stand for its support
-        low, high = tilt.mean - 8 * tilt.std, tilt.mean + 8 * tilt.std
-    if not (-math.pi <= low and high <= math.pi):
-        raise ValueError(
-            f"initial_tilt must lie within the observation bounds +-pi rad (a normal's mean +- 8 std too), got {tilt.to_dict()!r}"
-        )
-    return tilt
+    return tilt_within_bounds(tilt)
 
 
 class ConfiguredEnv:

@@ -15,7 +15,7 @@ from twsbr_gym.controllers.base import ParameterSpace
 from twsbr_gym.controllers.registry import FAMILIES, Family, builder, register_family
 from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function, reset_function, with_channels
 from twsbr_gym.controllers.user.loading import Source, instance, is_law, load, takes_no_arguments
-from twsbr_gym.errors import InvalidArgument, raised, user_code
+from twsbr_gym.errors import InvalidArgument, raised, shown, user_code
 from twsbr_gym.params import MAX_VOLTAGE
 
 __all__ = ["as_space", "LawPolicy", "register_law", "load_policy"]
@@ -119,7 +119,12 @@ def _law_params(law: Any, where: str) -> Callable[[np.ndarray, float], np.ndarra
     rows_of = getattr(law, "law_params", None)
 
     def law_params(theta: np.ndarray, phi: float) -> np.ndarray:
-        rows = np.asarray(theta if rows_of is None else rows_of(theta), dtype=float)
+        with user_code("controller", lambda exc: f"{where}.law_params {raised(exc)}"):
+            given = theta if rows_of is None else rows_of(theta)
+        try:
+            rows = np.asarray(given, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise InvalidArgument("controller", f"{where}.law_params must return numbers, got {shown(given)}") from None
         if rows.ndim != 2 or rows.shape[0] != theta.shape[0]:
             raise InvalidArgument(
                 "controller", f"{where}.law_params must return ({theta.shape[0]}, d') rows, got shape {rows.shape}"
@@ -131,9 +136,9 @@ def _law_params(law: Any, where: str) -> Callable[[np.ndarray, float], np.ndarra
 
 def _family(law: Any, source: Source) -> Family:
     name = source.ref.rpartition(":")[2]
-    space = as_space(law.space, name)
-    voltage = getattr(law, "voltage", None)
-    label = getattr(law, "label", None)
+    with user_code("controller", lambda exc: f"{name}: reading its space, voltage or label {raised(exc)}"):
+        given, voltage, label = law.space, getattr(law, "voltage", None), getattr(law, "label", None)
+    space = as_space(given, name)
     label = label if isinstance(label, str) and label else name
 
     return Family(

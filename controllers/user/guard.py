@@ -5,13 +5,14 @@ finiteness, names the draw and step of a failure, and times the policy's own com
 from __future__ import annotations
 
 import inspect
+import math
 import time
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument, raised, user_code
+from twsbr_gym.errors import InvalidArgument, is_number, raised, shown, user_code
 from twsbr_gym.observations import observation_channels
 from twsbr_gym.task import NUMERIC_KINDS
 
@@ -39,10 +40,12 @@ def with_channels(act: Callable[[np.ndarray], Any], declared: Any, label: str) -
 
 
 def _acting(obj: Any, label: str) -> Callable[[np.ndarray], Any]:
-    predict = getattr(obj, "predict", None)
-    if callable(predict) and not hasattr(obj, "act"):
+    with user_code("policy", lambda exc: f"{label}: reading its act or predict {raised(exc)}"):  # a property's code
+        predict = getattr(obj, "predict", None)
+        has_act = hasattr(obj, "act")
+        act = getattr(obj, "act", None)
+    if callable(predict) and not has_act:
         return lambda obs: predict(obs, deterministic=True)[0]
-    act = getattr(obj, "act", None)
     if callable(act):
         return act
     if callable(obj) and not inspect.isclass(obj):
@@ -80,6 +83,9 @@ class CheckedPolicy:
         self.seconds, self.env_steps, self.step = 0.0, 0, 0
         if control_period is None:
             control_period = getattr(getattr(act, "__self__", None), "control_period", None)
+        if control_period is not None and not (is_number(control_period) and 0 < float(control_period) < math.inf):
+            got = shown(control_period)
+            raise InvalidArgument("policy", f"{label}: control_period must be a number of seconds > 0, got {got}")
         self.control_period = control_period
         """The period [s] the checked policy was built for, if it says (a rollout holds it to the env's)."""
 
@@ -88,8 +94,8 @@ class CheckedPolicy:
         start = time.perf_counter()
         with user_code("policy", lambda exc: f"{self.label} {raised(exc)} ({self._where(None)})"):
             out = self._act(obs.copy())
+            a = np.asarray(out)  # an object's __array__ is the policy's code too
         self.seconds += time.perf_counter() - start
-        a = np.asarray(out)
         if a.shape in ((), (1,)) and n > 1:
             raise InvalidArgument(
                 "policy",

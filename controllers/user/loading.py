@@ -110,11 +110,14 @@ def load(ref: str) -> tuple[Any, Source]:
         raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
     where, name = _split(ref)
     module, path, sha = _import_file(where) if where.endswith(".py") else _import_module(where)
-    if not hasattr(module, name):
+    with user_code("controller", lambda exc: f"{where}: reading {name} {raised(exc)}"):  # a module's __getattr__
+        found = hasattr(module, name)
+        obj = getattr(module, name) if found else None
+    if not found:
         defined = sorted(k for k in vars(module) if not k.startswith("_"))[:12]
         raise InvalidArgument("controller", f"{where} has no attribute {name!r}; it defines: {', '.join(defined)}")
     canonical = f"{_shown(path)}:{name}" if where.endswith(".py") else ref
-    return getattr(module, name), Source(canonical, _shown(path) if path else None, sha)
+    return obj, Source(canonical, _shown(path) if path else None, sha)
 
 
 def _shown(path: Path) -> str:
@@ -128,7 +131,10 @@ def _shown(path: Path) -> str:
 
 def instance(obj: Any) -> Any:
     """A class taking no arguments, instantiated; anything else as it is."""
-    return obj() if inspect.isclass(obj) and takes_no_arguments(obj) else obj
+    if not (inspect.isclass(obj) and takes_no_arguments(obj)):
+        return obj
+    with user_code("controller", lambda exc: f"{obj.__name__}() {raised(exc)}"):
+        return obj()
 
 
 def takes_no_arguments(fn: Any) -> bool:
@@ -140,4 +146,7 @@ def takes_no_arguments(fn: Any) -> bool:
 
 
 def is_law(obj: Any) -> bool:
-    return hasattr(obj, "space") and callable(getattr(obj, "build", None))
+    with user_code(
+        "controller", lambda exc: f"{getattr(obj, '__name__', type(obj).__name__)}: reading space or build {raised(exc)}"
+    ):
+        return hasattr(obj, "space") and callable(getattr(obj, "build", None))
