@@ -22,6 +22,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from twsbr_gym.cli.exiting import ForgivingStream
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
 from twsbr_gym.streams import silence
@@ -104,13 +105,31 @@ document_stream: list[Any] = []
 def stdout_held(json_out: bool) -> Iterator[None]:
     """While a command runs under ``--json``: ``print()`` anywhere in the process (a user's law
     included) goes to stderr, and only `emit` writes to stdout."""
-    document_stream[:] = [sys.stdout]
+    original = sys.stdout
+    document_stream[:] = [original]
+    saved = None
     if json_out:
+        try:
+            real = original.fileno() == 1
+        except (OSError, ValueError, AttributeError):  # a stream without a descriptor (a test's capture)
+            real = False
+        if real:  # descriptor 1 itself goes to stderr too: os.write(1, ...) in a law cannot reach the document
+            original.flush()
+            saved = os.dup(1)
+            os.dup2(2, 1)
+            document_stream[:] = [ForgivingStream(open(saved, "w", closefd=False))]  # noqa: SIM115
         sys.stdout = sys.stderr
     try:
         yield
     finally:
-        sys.stdout = document_stream[0]
+        if saved is not None:
+            try:
+                document_stream[0].flush()
+            except (OSError, ValueError):
+                pass
+            os.dup2(saved, 1)
+            os.close(saved)
+        sys.stdout = original
         document_stream.clear()
 
 

@@ -699,3 +699,17 @@ def test_a_child_a_law_forks_does_not_keep_the_readers_stdout_open(tmp_path):
     out = subprocess.run([*args, "--out", str(tmp_path / "run"), "--json"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate"
     assert time.perf_counter() - start < 45  # the reader saw EOF when the run ended, not when the child's sleep did
+
+
+def test_a_law_writing_to_descriptor_1_cannot_reach_the_json_document(tmp_path):
+    import subprocess
+    import sys
+
+    law = tmp_path / "writes.py"
+    law.write_text(
+        "import os\nimport numpy as np\ndef writes(obs):\n    os.write(1, b'noise\\n')\n    return np.zeros(len(obs))\n"
+    )
+    args = [sys.executable, "-m", "twsbr_gym.cli.main", "evaluate", "--controller", f"{law}:writes", "--monte-carlo", "4"]
+    out = subprocess.run([*args, "--out", str(tmp_path / "run"), "--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate"  # the whole of stdout: one document
+    assert "noise" in out.stderr
