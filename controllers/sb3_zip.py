@@ -123,6 +123,8 @@ def _box(entry: dict[str, Any]) -> Any:
 def _schedule(entry: dict[str, Any]) -> Any:
     from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule
 
+    if entry.get(":type:") == "<class 'stable_baselines3.common.utils.ConstantSchedule'>" and "val" in entry:
+        return FloatSchedule(ConstantSchedule(float(entry["val"])))  # rl-zoo3 saves its learning rate so
     m = _SCHEDULE.match(str(entry.get("value_schedule", "")))
     if m is None:  # a schedule that is not constant: only training uses it, and it would start anew
         raise ValueError(f"a schedule {entry.get('value_schedule')!r} that is not a constant")
@@ -141,6 +143,7 @@ REBUILT = {
     "observation_space": _box,
     "action_space": _box,
     "lr_schedule": _schedule,
+    "learning_rate": _schedule,
     "clip_range": _schedule,
     "clip_range_vf": _schedule,
     "train_freq": _train_freq,
