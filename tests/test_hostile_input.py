@@ -713,3 +713,22 @@ def test_a_law_writing_to_descriptor_1_cannot_reach_the_json_document(tmp_path):
     out = subprocess.run([*args, "--out", str(tmp_path / "run"), "--json"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate"  # the whole of stdout: one document
     assert "noise" in out.stderr
+
+
+def test_a_voltage_numba_cannot_compile_is_one_line_and_no_folder(tmp_path, twsbr):
+    pytest.importorskip("numba")
+    from twsbr_gym import kernels
+
+    if not kernels.use_numba():
+        pytest.skip("the compiled path is off")
+    law = tmp_path / "uncompilable.py"
+    law.write_text(
+        "import numpy as np\nclass Bad:\n"
+        '    space = {"names": ["k"], "units": ["V"], "lower": [0.0], "upper": [1.0], "defaults": [0.5]}\n'
+        "    def build(self, theta, max_voltage=24.0):\n        return lambda obs: np.zeros(len(obs))\n"
+        "    @staticmethod\n    def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):\n"
+        '        d = {"a": object()}\n        return 0.0 * x\n'
+    )
+    folder = tmp_path / "run"
+    ran = twsbr(*TINY, "--controller", f"{law}:Bad", "--out", folder, "--json")
+    _refused(ran, folder, "cannot be compiled by numba (TypingError")

@@ -41,3 +41,8 @@ def run_episodes(family: Family, params: np.ndarray, batch: EpisodeBatch) -> tup
             f"{family.key}'s voltage() failed in the compiled loop: {type(cause).__name__}: {cause} (it reads p[k] "
             f"for k < {params.shape[1]}, the columns of law_params)",
         ) from None
+    except Exception as exc:  # numba could not compile it (a TypingError names what it met)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise InvalidArgument(
+            "policy", f"{family.key}'s voltage() cannot be compiled by numba ({type(exc).__name__}: {first[:200]})"
+        ) from None
