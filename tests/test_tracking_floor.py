@@ -225,3 +225,19 @@ def test_evaluate_reports_each_nominal_ise_beside_its_floor_and_t(tmp_path, twsb
     assert saved["policies"]["LQR (default)"]["tracking_ratio"] == s["tracking_ratio"]
     assert f"causal floors sum to {floor['causal_sum']:.3f}" in ran.err
     assert f"{s['tracking_ratio']:.4g}" in ran.err and f"({s['nominal_floor_ratio'][NOMINAL[1]]:.2f})" in ran.err
+
+
+def test_the_reports_floor_sentence_lists_the_nominal_episodes_in_their_own_order():
+    """The study's Table 3 names the four floors in the suite's order, whatever the order of the keys
+    of the results it is given (a results.json read back has them sorted): the sentence built from
+    the committed results is the committed report's, which a fresh run reproduces (a slow test)."""
+    from twsbr_gym.tuners.experiments.report import _monte_carlo_table
+
+    docs = ROOT / "docs" / "results"
+    results = json.loads((docs / "results.json").read_text())
+    results["tracking_floor"]["causal"] = dict(reversed(results["tracking_floor"]["causal"].items()))
+    table = _monte_carlo_table(results, json.loads((docs / "timings.json").read_text()))
+    sentence = next(line for line in table if line.startswith("Payload U(0, 3) kg"))
+    assert sentence in (docs / "report.md").read_text().splitlines()
+    named = [sentence.index(f"{name}: ") for name in NOMINAL]
+    assert named == sorted(named)

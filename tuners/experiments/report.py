@@ -25,6 +25,7 @@ from twsbr_gym.tuners.experiments.study import (
 )
 from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
 from twsbr_gym.tuners.rl import seeds as rl_seeds
+from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.runtime.files import atomic_write, write_json
 
 __all__ = ["write_outputs"]
@@ -418,7 +419,7 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
         "nominal ISEs (+-1 m from the lean and from rest) over their causal tracking floors, "
         + (
             f"which sum to {floor['causal_sum']:.3f} m^2 s ("
-            + ", ".join(f"{name}: {value:.3f}" for name, value in floor["causal"].items())
+            + ", ".join(f"{name}: {floor['causal'][name]:.3f}" for name in NOMINAL)
             + ") "
             if (floor := results.get("tracking_floor"))
             else ""
