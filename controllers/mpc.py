@@ -32,12 +32,15 @@ from typing import Any
 
 import numpy as np
 
+from twsbr_gym import jit
 from twsbr_gym.controllers.base import ParameterSpace, Policy
+from twsbr_gym.controllers.mpc_kernel import ARMIJO_ROUNDING, ARMIJO_SLOPE, ARMIJO_STEPS, HELD_WIDTH, compiled_solve_rows
 from twsbr_gym.controllers.presets import preset_params
 from twsbr_gym.controllers.registry import Family, builder, register_family
 from twsbr_gym.dynamics import linearize
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.floor import mode_vector
+from twsbr_gym.kernels import use_numba
 from twsbr_gym.params import DEFAULT_DT, MAX_VOLTAGE
 from twsbr_gym.streams import silenced
 
@@ -108,29 +111,45 @@ class MPCProblem:
         lam, w = mode_vector(a)
         capacity = abs(w @ b) * max_voltage / lam
         self.mode_m = np.einsum("a,kaj->kj", w, gamma) / capacity  # (N, N): q_{k+1} / q_max from u
+        self.mode_t = np.ascontiguousarray(self.mode_m.T)
         self.mode_e = np.einsum("a,kab->kb", w, phi) / capacity  # (N, 4): from e0
         self.mode_w = w / capacity  # s_ref's part (w.s = w.e + w.s_ref)
         self.mode_bound = float(mode_bound)
         self.horizon = n
         self.rho = MODE_PENALTY if mode_bound > 0 else 0.0
-        self.h_inv = np.linalg.inv(self.h)
         self.h_diag = np.diag(self.h).copy()
+        self.gain = -np.linalg.solve(self.h, self.f)  # (N, 4): the unconstrained optimum per unit e0
+        self.mode_gain = self.mode_m @ self.gain + self.mode_e  # (N, 4): its mode per unit e0
 
     def solve(self, e0: np.ndarray, s_ref: np.ndarray, tol: float = 1e-10, max_steps: int = 100) -> np.ndarray:
         """The minimiser ``(n, N)`` for errors ``e0`` ``(n, 4)`` and references ``s_ref``: the
         unconstrained optimum where it is feasible, else Bertsekas' projected Newton method
         (Newton steps on the free inputs, an Armijo search along the projection arc) on the
         rows not yet converged, until no input of a row moves by more than ``tol`` under a projected
-        gradient step scaled by the Hessian's diagonal. Each row's iterates depend on that row only."""
-        lin = e0 @ self.f.T  # J/2 = u'Hu/2 + lin'u + rho/2 sum h(q): the same minimiser
-        q0 = e0 @ self.mode_e.T + (s_ref @ self.mode_w)[:, None]
-        u = -lin @ self.h_inv
+        gradient step scaled by the Hessian's diagonal. Each row's iterates depend on that row only.
+        Compiled row by row ([`twsbr_gym.controllers.mpc_kernel`][twsbr_gym.controllers.mpc_kernel]), or batched on numpy
+        without numba (`solve_numpy`)."""
+        if not use_numba():
+            return self.solve_numpy(e0, s_ref, tol, max_steps)
+        e0, s_ref = (np.ascontiguousarray(a, dtype=float) for a in (e0, s_ref))
+        out = np.empty((len(e0), self.horizon))
+        arrays = (self.f, self.h, self.h_diag, self.gain, self.mode_m, self.mode_t, self.mode_e, self.mode_gain, self.mode_w)
+        jit.call(compiled_solve_rows(), "MPC", e0, s_ref, *arrays, self.mode_bound, self.rho, tol, max_steps, out)
+        return out
+
+    def solve_numpy(self, e0: np.ndarray, s_ref: np.ndarray, tol: float = 1e-10, max_steps: int = 100) -> np.ndarray:
+        """`solve` batched on numpy: every row at once, the projected Newton steps on the rows not
+        yet converged."""
+        shift = (s_ref @ self.mode_w)[:, None]
+        u = e0 @ self.gain.T
         open_ = np.any(np.abs(u) > 1.0, axis=1)
         if self.rho:
-            open_ |= np.any(np.abs(u @ self.mode_m.T + q0) > self.mode_bound, axis=1)
+            open_ |= np.any(np.abs(e0 @ self.mode_gain.T + shift) > self.mode_bound, axis=1)
         rows = np.flatnonzero(open_)
         if rows.size:
-            u[rows] = self._projected_newton(np.clip(u[rows], -1.0, 1.0), lin[rows], q0[rows], tol, max_steps)
+            lin = e0[rows] @ self.f.T  # J/2 = u'Hu/2 + lin'u + rho/2 sum h(q): the same minimiser
+            q0 = e0[rows] @ self.mode_e.T + shift[rows]
+            u[rows] = self._projected_newton(np.clip(u[rows], -1.0, 1.0), lin, q0, tol, max_steps)
         return u
 
     def _cost(self, u: np.ndarray, lin: np.ndarray, q0: np.ndarray) -> np.ndarray:
@@ -161,7 +180,7 @@ class MPCProblem:
                 if self.rho
                 else np.broadcast_to(self.h, (len(todo), m, m))
             )
-            width = np.minimum(1e-3, np.max(np.abs(step), axis=1, keepdims=True))  # each row its own
+            width = np.minimum(HELD_WIDTH, np.max(np.abs(step), axis=1, keepdims=True))  # each row its own
             held = ((uu <= -1.0 + width) & (g > 0)) | ((uu >= 1.0 - width) & (g < 0))
             system = np.where(held[:, :, None] | held[:, None, :], eye[None] * 1.0, k)
             diag = np.einsum("rnn->rn", k)
@@ -170,12 +189,12 @@ class MPCProblem:
             base = self._cost(uu, ll, qq)
             alpha = np.ones(len(todo))
             new = np.clip(uu + d, -1.0, 1.0)
-            for _ in range(30):  # Armijo along the arc, per row
+            for _ in range(ARMIJO_STEPS):  # Armijo along the arc, per row
                 cost = self._cost(new, ll, qq)
                 decrease = np.einsum("rn,rn->r", g, np.where(held, uu - new, 0.0)) + np.einsum(
                     "rn,rn->r", g, np.where(held, 0.0, -alpha[:, None] * d)
                 )
-                ok = cost <= base - 1e-4 * decrease + 1e-13 * np.abs(base)
+                ok = cost <= base - ARMIJO_SLOPE * decrease + ARMIJO_ROUNDING * np.abs(base)
                 if ok.all():
                     break
                 alpha = np.where(ok, alpha, 0.5 * alpha)

@@ -40,15 +40,34 @@ def test_the_symbolic_model_is_the_numeric_dynamics_and_its_jacobians_are_the_li
         np.testing.assert_allclose(np.array(b_sym).ravel(), b, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("bound", [0.5, 0.0])  # with the unstable mode's soft bound and without
-def test_the_batched_mpc_equals_osqp_on_1000_random_states(bound):
-    problem = MPCProblem(4000.0, 1e4, 1e4, 1 / 576, 0.3, bound)
+def _random_states(n: int = 1000) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(1)
-    e0 = rng.uniform([-1, -1, -0.2, -1], [1, 1, 0.2, 1], size=(1000, 4))
-    s_ref = np.column_stack([np.zeros(1000), rng.uniform(-0.5, 0.5, 1000), np.zeros((1000, 2))])
-    mine = problem.solve(e0, s_ref)
+    e0 = rng.uniform([-1, -1, -0.2, -1], [1, 1, 0.2, 1], size=(n, 4))
+    return e0, np.column_stack([np.zeros(n), rng.uniform(-0.5, 0.5, n), np.zeros((n, 2))])
+
+
+@pytest.mark.parametrize("path", ["compiled", "numpy"])
+@pytest.mark.parametrize("bound", [0.5, 0.0])  # with the unstable mode's soft bound and without
+def test_the_batched_mpc_equals_osqp_on_1000_random_states(bound, path):
+    problem = MPCProblem(4000.0, 1e4, 1e4, 1 / 576, 0.3, bound)
+    e0, s_ref = _random_states()
+    mine = problem.solve(e0, s_ref) if path == "compiled" else problem.solve_numpy(e0, s_ref)
     assert np.mean(np.any(np.abs(mine) >= 1 - 1e-9, axis=1)) > 0.5  # the states drive most inputs to the limit
     np.testing.assert_allclose(mine, osqp_solution(problem, e0, s_ref), rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("bound", [0.5, 0.0])
+def test_the_compiled_solve_is_the_numpy_solve_and_a_row_is_its_own_whatever_the_batch(bound):
+    """The two paths run one method: they agree to rounding of the stopping point (1e-10 on the
+    projected gradient); a row solved alone, or in another batch, is the same bits (threads
+    over rows)."""
+    problem = MPCProblem(4000.0, 1e4, 1e4, 1 / 576, 0.3, bound)
+    e0, s_ref = _random_states()
+    compiled = problem.solve(e0, s_ref)
+    np.testing.assert_allclose(compiled, problem.solve_numpy(e0, s_ref), rtol=0, atol=1e-10)
+    rows = np.random.default_rng(2).permutation(1000)[:37]
+    assert np.array_equal(problem.solve(e0[rows], s_ref[rows]), compiled[rows])
+    assert np.array_equal(problem.solve(e0[rows[:1]], s_ref[rows[:1]]), compiled[rows[:1]])
 
 
 def test_without_saturation_or_bound_the_mpc_is_the_discrete_lqr_of_its_weights():
