@@ -25,8 +25,8 @@ from twsbr_gym.tuners.experiments.study import (
 )
 from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
 from twsbr_gym.tuners.rl import seeds as rl_seeds
-from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.runtime.files import atomic_write, write_json
+from twsbr_gym.tuners.suite.nominal import NOMINAL
 
 __all__ = ["write_outputs"]
 
