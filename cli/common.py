@@ -300,6 +300,15 @@ def erased_on_refusal(progress: Any) -> Iterator[None]:
         raise
 
 
+def stopped_by_lost_worker(exc: Exception, resume_line: str) -> NoReturn:
+    """A worker or the scheduler went away mid-run: one line with what happened and the resume
+    line (the finished work is saved and a resume gives the same numbers), exit 1."""
+    message = f"a worker of the run went away ({exc}); its finished work is saved: resume with: {resume_line}"
+    last_error.append(message)
+    console.print(f"twsbr: error: {message}")
+    raise SystemExit(1)
+
+
 def fmt(v: Any, digits: int = 4) -> str:
     if v is None:
         return "-"

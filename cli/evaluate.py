@@ -17,12 +17,13 @@ from twsbr_gym.cli.common import (
     fail,
     fmt,
     run_folder,
+    stopped_by_lost_worker,
 )
 from twsbr_gym.cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.controllers.registry import FAMILIES
 from twsbr_gym.params import MAX_VOLTAGE
-from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.tuners.runtime.executors import WorkerLost, check_executor, open_executor
 from twsbr_gym.tuners.suite.nominal import NOMINAL
 from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.runs import plan_evaluation, plan_tasks, read_plan, run_evaluation, write_plan
@@ -171,6 +172,8 @@ def _run(plan: dict, tasks: list[dict], folder: Path, executor: str, workers: in
             done = len(list((folder / "tasks").glob("*.json")))
             console.print(f"interrupted after {done} of {len(tasks)} chunks; resume with: twsbr evaluate --resume {folder}")
             raise SystemExit(130) from None
+        except WorkerLost as exc:
+            stopped_by_lost_worker(exc, f"twsbr evaluate --resume {folder} --executor {executor}")
 
 
 def show_result(result: SuiteResult) -> None:

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import typer
 
-from twsbr_gym.cli.common import console, emit, run_folder, write_json
+from twsbr_gym.cli.common import console, emit, run_folder, stopped_by_lost_worker, write_json
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.tuners.experiments.settings import STUDY_FILE, read_study, study_settings
-from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.tuners.runtime.executors import WorkerLost, check_executor, open_executor
 
 
 def reproduce(
@@ -89,3 +89,5 @@ def _run(study: dict, folder: Path, executor: str, workers: int | None, address:
     except KeyboardInterrupt:
         console.print(f"interrupted; finished configurations are saved; resume with: twsbr reproduce --resume {folder}")
         raise SystemExit(130) from None
+    except WorkerLost as exc:
+        stopped_by_lost_worker(exc, f"twsbr reproduce --resume {folder} --executor {executor}")

@@ -7,11 +7,11 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, write_json
+from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, stopped_by_lost_worker, write_json
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.inputs import read_json
 from twsbr_gym.tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
-from twsbr_gym.tuners.runtime.executors import check_executor, open_executor
+from twsbr_gym.tuners.runtime.executors import WorkerLost, check_executor, open_executor
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import strip_timings
 
@@ -51,6 +51,8 @@ def sweep(
     except KeyboardInterrupt:
         console.print(f"interrupted; finished tasks are kept; resume with: twsbr sweep --resume {folder}")
         raise SystemExit(130) from None
+    except WorkerLost as exc:
+        stopped_by_lost_worker(exc, f"twsbr sweep --resume {folder} --executor {executor}")
     summary = {"schema_version": 1, "command": "sweep", "spec": data, "results": strip_timings(results)}
     write_json(folder / "sweep.json", summary)
     t = Table(title="Sweep")

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -21,6 +24,7 @@ from twsbr_gym.cli.common import (
     nominal_rows,
     run_folder,
     settling_text,
+    stopped_by_lost_worker,
     vertical_table,
     write_json,
 )
@@ -29,6 +33,7 @@ from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.figures.worker import FigureWorker
 from twsbr_gym.tuners.optimizers import OPTIMIZERS
+from twsbr_gym.tuners.runtime.executors import WorkerLost, capacity, check_executor, open_executor
 from twsbr_gym.tuners.tuning.objective import DEFAULT_DRAWS, FALL_WEIGHT, GameableObjectiveWarning
 from twsbr_gym.tuners.tuning.session import TuneSettings, TuningRun
 
@@ -79,11 +84,15 @@ def tune(
     scenario: list[str] = typer.Option(None, "--scenario", help="custom episodes (repeatable): names or files"),
     max_voltage: float = typer.Option(MAX_VOLTAGE, "--max-voltage", help="amplifier limit [V]"),
     phi: float = typer.Option(1.0, "--phi", help="boundary layer of the sliding-mode controllers"),
+    executor: str = typer.Option("serial", "--executor", help="serial | process | dask: where candidates run"),
+    workers: int = typer.Option(None, "--workers", help="workers of a local pool or cluster"),
+    address: str = typer.Option(None, "--address", help="join an existing dask scheduler"),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/tune-<timestamp>)"),
     resume: Path = resume_option("continue the run in this folder from its checkpoint"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
-    run = resumed(ctx, resume, kinds=("tune",), read=TuningRun.resume)
+    check_executor(executor, workers, address)
+    run = resumed(ctx, resume, kinds=("tune",), read=TuningRun.resume, keep=("executor", "workers", "address"))
     if run is not None:
         folder = resume
         console.print(f"resuming {folder} at iteration {run.optimizer.t}/{run.settings.iterations}")
@@ -103,7 +112,7 @@ def tune(
         )
         folder = run_folder("tune", out)
         run = _start(settings, folder)
-    result = _run_with_progress(run, folder)
+    result = _run_with_progress(run, folder, (executor, workers, address))
     write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
     show_result(result, folder, json_out)
 
@@ -119,9 +128,10 @@ def _start(settings: TuneSettings, folder: Path) -> TuningRun:
     return run
 
 
-def _run_with_progress(run: TuningRun, folder: Path) -> dict:
-    """The run to its end under a progress bar (its figures drawn on the other core); Ctrl-C or a
-    signal stops it at a checkpoint with the resume line."""
+def _run_with_progress(run: TuningRun, folder: Path, where: tuple[str, int | None, str | None]) -> dict:
+    """The run to its end under a progress bar (its figures drawn on the other core), its
+    populations spread over the executor ``where`` names (serial: one rollout here); Ctrl-C, a
+    signal or a lost worker stops it at a checkpoint with the resume line."""
     s = run.settings
     # the figures are drawn on the other core, matplotlib imported there while the tuner runs
     with (
@@ -146,13 +156,28 @@ def _run_with_progress(run: TuningRun, folder: Path) -> dict:
             bar.update(task, completed=opt.t, best=fmt(opt.best_cost, 5), rate=f"{rate:.0f}")
 
         try:
-            with erased_on_refusal(bar):
-                result = run.run(progress, figures)
+            with erased_on_refusal(bar), _spread(where) as (pool, parts):
+                result = run.run(progress, figures, pool, parts)
         except KeyboardInterrupt:
             bar.stop()
             console.print(f"interrupted after iteration {run.optimizer.t}; resume with: twsbr tune --resume {folder}")
             sys.exit(130)
+        except WorkerLost as exc:
+            bar.stop()
+            stopped_by_lost_worker(exc, f"twsbr tune --resume {folder} --executor {where[0]}")
     return result
+
+
+@contextlib.contextmanager
+def _spread(where: tuple[str, int | None, str | None]) -> Iterator[tuple[Any, int]]:
+    """The pool of ``(executor, workers, address)`` and how many tasks a population makes (one
+    per worker); the serial executor: none, the population in one rollout."""
+    kind, workers, address = where
+    if kind == "serial":
+        yield None, 1
+        return
+    with open_executor(kind, workers, address) as pool:
+        yield pool, capacity(pool, workers)
 
 
 def show_result(result: dict, folder: Path, json_out: bool) -> None:

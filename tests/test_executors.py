@@ -162,3 +162,17 @@ def _alive(pid: int) -> bool:
             return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def _die(task):
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_a_worker_killed_under_a_task_is_a_lost_worker_not_a_traceback():
+    """A process pool whose worker dies mid-task breaks; `run_tasks` says so as `WorkerLost`
+    (which every command turns into one line with its resume command, exit 1)."""
+    from twsbr_gym.tuners.runtime.executors import WorkerLost
+    from twsbr_gym.tuners.runtime.tasks import run_tasks
+
+    with pytest.raises(WorkerLost, match="BrokenProcessPool"), open_executor("process", workers=1) as pool:
+        run_tasks([{"id": "a"}, {"id": "b"}], _die, lambda task, result: None, pool)

@@ -21,7 +21,7 @@ from typing import Any
 from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.tuners.runtime.children import pool_worker
 
-__all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor"]
+__all__ = ["EXECUTORS", "open_executor", "check_executor", "SerialExecutor", "WorkerLost", "result_of", "capacity"]
 
 EXECUTORS = ("serial", "process", "dask")
 _ENGINES = {"dask": ("distributed", "distributed")}  # module, extra
@@ -40,6 +40,28 @@ def check_executor(kind: str, workers: int | None = None, address: str | None = 
         require_integer("workers", workers, low=1)
     if address is not None and kind not in _ENGINES:
         raise InvalidArgument("address", "only for the dask executor")
+
+
+class WorkerLost(RuntimeError):
+    """A worker of a pool or cluster died, or its scheduler went away, while it held a task: the
+    run stops at its last saved state, which ``--resume`` continues from with the same numbers."""
+
+
+def _lost(exc: BaseException) -> bool:
+    """Whether ``exc`` says a worker or the scheduler went away, not that the task itself failed."""
+    if isinstance(exc, cf.process.BrokenProcessPool | cf.CancelledError):  # nothing of ours cancels a running task
+        return True
+    return type(exc).__module__.split(".")[0] == "distributed" and type(exc).__name__ in ("KilledWorker", "CommClosedError")
+
+
+def result_of(fut: cf.Future) -> Any:
+    """``fut.result()``; a lost worker or scheduler raised as `WorkerLost`."""
+    try:
+        return fut.result()
+    except Exception as exc:
+        if _lost(exc):
+            raise WorkerLost(f"{type(exc).__name__}: {exc}".rstrip(": ")) from None
+        raise
 
 
 class SerialExecutor(cf.Executor):
@@ -118,3 +140,12 @@ def open_executor(kind: str = "serial", workers: int | None = None, address: str
                 Client(cluster) as client,
             ):
                 yield DaskExecutor(client)
+
+
+def capacity(executor: cf.Executor, workers: int | None = None) -> int:
+    """How many tasks ``executor`` runs at once: ``workers`` if given, else a dask cluster's
+    worker count or this machine's cores."""
+    if workers:
+        return workers
+    client = getattr(executor, "client", None)
+    return max(1, len(client.nthreads())) if client is not None else os.cpu_count() or 1

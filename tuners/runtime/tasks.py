@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.tuners.runtime.executors import SerialExecutor
+from twsbr_gym.tuners.runtime.executors import SerialExecutor, result_of
 from twsbr_gym.tuners.runtime.files import content_digest, load_checkpoint, save_checkpoint
 
 __all__ = ["run_tasks", "run_saved_tasks", "check_saved", "MADE_FOR"]
@@ -36,7 +36,7 @@ def run_tasks(
         return
     futures = {executor.submit(fn, task): task for task in tasks}
     for fut in cf.as_completed(futures):
-        on_done(futures[fut], fut.result())
+        on_done(futures[fut], result_of(fut))
 
 
 def run_saved_tasks(

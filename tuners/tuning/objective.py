@@ -21,6 +21,9 @@ candidates (common random numbers). Fitness (docs/metrics.md): the sum over epis
 
 from __future__ import annotations
 
+import concurrent.futures as cf
+import hashlib
+import pickle
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -36,12 +39,21 @@ from twsbr_gym.metrics import penalised_cost
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import begin_episodes
 from twsbr_gym.scenarios import PAYLOAD, PUSH, Scenario, resolve_scenario
+from twsbr_gym.tuners.runtime.executors import result_of
 from twsbr_gym.tuners.suite.seeds import draws as make_draws
 from twsbr_gym.tuners.suite.seeds import noise_seeds, training_draw_seeds
 from twsbr_gym.tuners.tuning import episodes as episode_kernel
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
-__all__ = ["OBJECTIVES", "objective_episodes", "ControllerObjective", "GameableObjectiveWarning", "FALL_WEIGHT", "DEFAULT_DRAWS"]
+__all__ = [
+    "OBJECTIVES",
+    "objective_episodes",
+    "ControllerObjective",
+    "GameableObjectiveWarning",
+    "FALL_WEIGHT",
+    "DEFAULT_DRAWS",
+    "candidate_costs",
+]
 
 FALL_WEIGHT = 10.0
 """What falling in every Monte-Carlo draw adds to the ``monte-carlo`` cost."""
@@ -128,6 +140,43 @@ class ControllerObjective:
         self._batch: EpisodeBatch | None = None  # pragma: no mutate (the compiled branch's)
         self.env_steps = 0
         self.episodes_run = 0
+        self.executor: cf.Executor | None = None
+        self.parts = 1
+        self._payload: tuple[str, bytes] | None = None
+
+    def spread(self, executor: cf.Executor | None, parts: int = 1) -> None:
+        """Evaluate each population as up to ``parts`` tasks of candidates on ``executor`` (None:
+        here, in one rollout). Each candidate's episodes are its own whatever the batch (common
+        random numbers per episode, sub-envs and policy rows independent), so the costs are the
+        same bits however the population is split."""
+        self.executor, self.parts = executor, max(1, int(parts))
+
+    def _arguments(self) -> tuple[str, bytes]:
+        """What a worker rebuilds this objective from (the spec by its dict: a law is loaded
+        there and its file hash checked), with its digest: the key of the worker's copy."""
+        if self._payload is None:
+            data = pickle.dumps(
+                (
+                    self.spec.to_dict(),
+                    self.objective,
+                    self.scenarios,
+                    self.max_voltage,
+                    self.seed,
+                    self.max_episode_steps,
+                    self.fused,
+                    self.draws,
+                )
+            )
+            self._payload = (hashlib.sha256(data).hexdigest(), data)
+        return self._payload
+
+    def _spread_costs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`episode_costs` of ``x`` as tasks of candidates on the executor, in candidate order."""
+        futures = [self.executor.submit(candidate_costs, self._arguments(), part) for part in np.array_split(x, self.parts)]
+        done = [result_of(f) for f in futures]
+        self.env_steps += sum(d["env_steps"] for d in done)
+        self.episodes_run += x.shape[0] * self.n_episodes
+        return tuple(np.concatenate([d[k] for d in done]) for k in ("j", "ise", "fell"))  # type: ignore[return-value]
 
     @property
     def n_episodes(self) -> int:
@@ -153,6 +202,8 @@ class ControllerObjective:
         """Per-episode ``(J_e, ISE_e, fell_e)``, each of shape ``(n, m)``."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         n, m = x.shape[0], self.n_episodes
+        if self.executor is not None and n > 1 and self.parts > 1:
+            return self._spread_costs(x)
         # The compiled branch is out of mutation testing's reach (numba cannot compile mutmut's
         # trampolines); tests/test_robustness.py holds it equal to the step-by-step path below.
         rows = self.spec.law_params(np.repeat(x, m, axis=0)) if self.fused and episode_kernel.available() else None
@@ -219,3 +270,24 @@ class ControllerObjective:
             "seed": self.seed,
             "max_episode_steps": self.max_episode_steps,
         }
+
+
+_WORKER_OBJECTIVES: dict[str, ControllerObjective] = {}
+"""A worker's objectives by the digest of their arguments: built once, their episodes and envs kept."""
+
+
+def candidate_costs(arguments: tuple[str, bytes], x: np.ndarray) -> dict[str, Any]:
+    """A task of a spread population (`ControllerObjective.spread`): the objective of
+    ``arguments`` on the candidates ``x``; their ``j``, ``ise``, ``fell`` and the env-steps taken."""
+    digest, data = arguments
+    objective = _WORKER_OBJECTIVES.get(digest)
+    if objective is None:
+        spec, *rest = pickle.loads(data)
+        with warnings.catch_warnings():  # the parent has shown the objective's warnings
+            warnings.simplefilter("ignore", GameableObjectiveWarning)
+            objective = ControllerObjective(ControllerSpec.from_dict(spec), *rest)
+        _WORKER_OBJECTIVES.clear()  # one run's objective at a time
+        _WORKER_OBJECTIVES[digest] = objective
+    before = objective.env_steps
+    j, ise, fell = objective.episode_costs(x)
+    return {"j": j, "ise": ise, "fell": fell, "env_steps": objective.env_steps - before}

@@ -3,6 +3,7 @@ result (``result.json``) and the figures. Used by ``twsbr tune``; the CLI only p
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import json
 import math
 import time
@@ -184,18 +185,30 @@ class TuningRun:
             },
         )
 
-    def run(self, progress: Callable[[Optimizer], None] | None = None, figures: FigureWorker | None = None) -> dict[str, Any]:
+    def run(
+        self,
+        progress: Callable[[Optimizer], None] | None = None,
+        figures: FigureWorker | None = None,
+        executor: cf.Executor | None = None,
+        parts: int = 1,
+    ) -> dict[str, Any]:
         """Tune (from the checkpoint if resumed), then `finish`; ``figures`` draws the figures
-        (default: in this process, as they are made)."""
+        (default: in this process, as they are made). With an ``executor``, each population is
+        evaluated as up to ``parts`` tasks of candidates on it (`ControllerObjective.spread`): the
+        same numbers as in one rollout here."""
         opt = self.optimizer
+        self.objective.spread(executor, parts)
 
         def after_iteration(o: Optimizer) -> None:
             self.checkpoint()
             if progress is not None:
                 progress(o)
 
-        if not opt.done:
-            opt.minimize(self.objective, callback=after_iteration)
+        try:
+            if not opt.done:
+                opt.minimize(self.objective, callback=after_iteration)
+        finally:
+            self.objective.spread(None)
         return self.finish(figures)
 
     def finish(self, figures: FigureWorker | None = None) -> dict[str, Any]:
