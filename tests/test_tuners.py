@@ -490,3 +490,22 @@ def test_the_objective_warns_only_for_the_single_episode_and_takes_custom_scenar
     assert objective_episodes() == objective_episodes("benchmark") != objective_episodes("robust")
     mc = ControllerObjective("lqr", "monte-carlo", draws=2, seed=5)
     assert mc.episodes == objective_episodes("monte-carlo", draws=2, seed=5)
+
+
+def test_cmaes_starts_from_x0_in_the_parameters_units_and_refuses_an_x0_outside_the_box(tmp_path, capsys):
+    """``--option x0=[...]``: pycma's mean starts at x0 mapped to the unit box (hand-computed:
+    0.25 of q_x's [0, 4] range, 0.5 of q_theta's [2, 4]); a point outside, a short list or a
+    bool is one line naming the option, and no folder."""
+    from twsbr_gym.cli.main import main
+    from twsbr_gym.tuners.optimizers.cmaes import CMAES
+
+    opt = CMAES([0.0, 2.0], [4.0, 4.0], population=4, iterations=1, x0=[1.0, 3.0])
+    assert opt.es.mean.tolist() == [0.25, 0.5] and opt.settings()["x0"] == [1.0, 3.0]
+    assert CMAES([0.0, 2.0], [4.0, 4.0], population=4, iterations=1).es.mean.tolist() == [0.5, 0.5]
+    base = ["tune", "--algo", "cmaes", "--controller", "lqr", "--iterations", "1", "--population", "4"]
+    for value, says in (("[0.5,0,0,2000]", "entries [3] do not"), ("[1,1]", "a list of 4 numbers"), ("true", "got True")):
+        assert main([*base, "--option", f"x0={value}", "--out", str(tmp_path / "o")]) == 2
+        assert says in capsys.readouterr().err and not (tmp_path / "o").exists()
+    assert main([*base, "--option", "x0=[300,0,10,0]", "--out", str(tmp_path / "ok"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["settings"]["options"]["x0"] == [300, 0, 10, 0]

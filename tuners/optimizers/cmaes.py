@@ -5,8 +5,9 @@ The library does the work; this adapter only maps the box to the unit cube, feed
 normal source, and keeps its state in checkpoints:
 
 * the search runs in ``[0, 1]^d`` (each parameter scaled by its range), from the centre
-  ``x0 = 0.5``, with step size ``sigma0 = 0.25`` (a quarter of every range) and pycma's own
-  bound handling (``bounds=[0, 1]``, its ``BoundTransform``);
+  ``x0 = 0.5`` (or from the point ``x0`` given in the parameters' own units, a list of ``d``
+  values inside the box), with step size ``sigma0 = 0.25`` (a quarter of every range) and
+  pycma's own bound handling (``bounds=[0, 1]``, its ``BoundTransform``);
 * ``population`` is pycma's ``popsize`` (default here 12; pycma's own default for 6 parameters
   is 9); the initial evaluation is the first generation, so ``T`` iterations cost
   ``population (1 + T)`` evaluations;
@@ -66,7 +67,7 @@ class CMAES(Optimizer):
     label = "CMA-ES"
     default_population = 12
     default_iterations = 30
-    options = ("sigma0",)
+    options = ("sigma0", "x0")
     library_options = True
 
     def __init__(
@@ -78,11 +79,13 @@ class CMAES(Optimizer):
         population: int | None = None,
         seed: int | None = 0,
         sigma0: float = DEFAULT_SIGMA0,
+        x0: list[float] | None = None,
         options: dict[str, Any] | None = None,
     ):
         super().__init__(lower, upper, iterations=iterations, population=population, seed=seed)
         if not (isinstance(sigma0, int | float) and 0 < sigma0 <= 1):
             raise ValueError(f"sigma0 must be in (0, 1] (a fraction of each parameter's range), got {sigma0!r}")
+        self.x0 = None if x0 is None else self._start(x0)
         options = dict(options or {})
         unknown = sorted(set(options) - known_options())
         if unknown:
@@ -110,12 +113,29 @@ class CMAES(Optimizer):
             "seed": np.nan,
         }
         try:
-            return _cma().CMAEvolutionStrategy(np.full(self.dim, 0.5), self.sigma0, opts)
+            unit = np.full(self.dim, 0.5) if self.x0 is None else (np.array(self.x0) - self.lower) / (self.upper - self.lower)
+            return _cma().CMAEvolutionStrategy(unit, self.sigma0, opts)
         except Exception as exc:  # pycma raises several kinds for bad option values
             raise ValueError(f"pycma refused the options {self.options}: {exc}") from None
 
+    def _start(self, x0: Any) -> list[float]:
+        """``x0`` checked: ``d`` finite numbers (not bools) inside the box."""
+        ok = isinstance(x0, list | tuple) and len(x0) == self.dim
+        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in x0)
+        if not ok:
+            raise ValueError(f"x0 must be a list of {self.dim} numbers (the start, in the parameters' units), got {x0!r}")
+        outside = [i for i, v in enumerate(x0) if not self.lower[i] <= v <= self.upper[i]]
+        if outside:
+            raise ValueError(f"x0 must lie inside the box; entries {outside} do not")
+        return [float(v) for v in x0]
+
     def settings(self):
-        return {**super().settings(), "sigma0": self.sigma0, "options": dict(self.options)}
+        return {
+            **super().settings(),
+            "sigma0": self.sigma0,
+            **({"x0": list(self.x0)} if self.x0 is not None else {}),
+            "options": dict(self.options),
+        }
 
     def _ask(self):
         self._unit = np.array(self.es.ask(), dtype=float)

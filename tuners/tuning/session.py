@@ -91,7 +91,7 @@ class TuneSettings:
             f"a population of {self.population:,} x {episodes} episodes",
         )
         try:
-            self.optimizer(np.zeros(self.spec.space.dim), np.ones(self.spec.space.dim))
+            self.optimizer(*self.spec.space.bounds)  # the options checked against the real box (x0 inside it)
         except ValueError as exc:
             raise InvalidArgument("option", str(exc)) from None
 
