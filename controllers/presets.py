@@ -20,10 +20,16 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["PRESETS", "ROBUST", "preset_names", "get_preset", "preset_params"]
+__all__ = ["PRESETS", "ROBUST", "MPC_ROBUST", "preset_names", "get_preset", "preset_params"]
 
 ROBUST = "twsbr tune --algo cmaes --objective monte-carlo --seed 0"
 """The command (with ``--controller``) that made the robust presets (docs/robustness.md)."""
+MPC_ROBUST = (
+    "twsbr tune --algo cmaes --controller mpc --objective monte-carlo --seed 0 "
+    "--option x0=[4000,10000,10000,0.001736111111111111,0.3,0.5] --option sigma0=0.01 --executor process --workers 2"
+)
+"""The command that made the MPC's ``robust`` preset: CMA-ES on the Monte-Carlo objective from the
+default preset (the weights' boxes are wide, so the search starts at a good point, in small steps)."""
 
 PRESETS: dict[tuple[str, str], dict[str, Any]] = {
     ("lqr", "default"): {"params": [300.0, 0.0, 10.0, 0.0], "source": "Q = diag(300, 0, 10, 0), R = 1 (docs/model.md)"},
@@ -78,6 +84,17 @@ PRESETS: dict[tuple[str, str], dict[str, Any]] = {
         "params": [4000.0, 10000.0, 10000.0, 1.0 / 576.0, 0.3, 0.5],
         "source": "hand-tuned on 100 training draws: Q = diag(4000, 0, 1e4, 1e4), r = 1 on Va/24 V, "
         "the unstable mode bound at half its capacity (docs/controllers.md)",
+    },
+    ("mpc", "robust"): {
+        "params": [
+            4420.0320385067425,
+            10774.914140324257,
+            9372.845422687556,
+            0.10642285066742684,
+            0.27563799007720463,
+            0.5030033487935321,
+        ],
+        "source": f"{MPC_ROBUST} (from the default preset, sigma0 = 1 % of every range; docs/controllers.md)",
     },
     ("mpc", "lqr-weights"): {
         "params": [300.0, 10.0, 0.0, 1.0, 0.3, 0.0],

@@ -72,6 +72,7 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
         "PPO (ppo-robust-model)",
         "full-state feedback (full-state-tune)",
         "MPC (default)",
+        "MPC (robust)",
         "LQR (tuned on the suite)",
         "LQR + integral action (tuned)",
         "observer output feedback (tuned)",

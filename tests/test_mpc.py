@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from cli_process import ROOT
 
 from twsbr_gym.cli.main import main
 from twsbr_gym.controllers.mpc import MPC, MPCProblem, osqp_solution
@@ -206,3 +207,74 @@ def test_an_mpc_built_for_one_period_refuses_an_env_of_another():
     assert coarse.problems[0].horizon == MPC().problems[0].horizon // 2  # the same horizon in seconds
     assert not rollout(coarse, env).fell[0]
     assert not any(e["fell"] for e in nominal_episodes(MPC(), "mpc").values())  # the suite's own period
+
+
+ROBUST_RUN = ROOT / "docs/results/leaderboard/mpc-robust-tune"
+
+
+def test_the_robust_mpc_preset_is_its_committed_tune_and_that_tune_is_its_command():
+    """``mpc:robust`` holds the committed run's best parameters, and the run is the preset's
+    documented command (its settings, its CMA-ES start, 12 x 31 evaluations on 150 draws)."""
+    import shlex
+
+    from twsbr_gym.controllers.presets import MPC_ROBUST, get_preset
+
+    result = json.loads((ROBUST_RUN / "result.json").read_text())
+    assert result["best_vector"] == get_preset("mpc", "robust")["params"]
+    words = shlex.split(MPC_ROBUST)
+    from twsbr_gym.cli.tune import parse_options
+
+    options = parse_options([w for before, w in zip(words, words[1:], strict=False) if before == "--option"])
+    assert result["settings"]["options"] == options and result["settings"]["draws"] == 150
+    assert (result["controller"], result["algorithm"], result["seed"], result["evaluations"]) == ("mpc", "cmaes", 0, 12 * 31)
+    assert result["best_cost"] == min(result["history"]) and result["metrics"]["success"]
+
+
+@pytest.mark.slow
+def test_the_robust_mpc_tune_replays_its_first_generations_bit_for_bit(tmp_path):
+    """The documented command, stopped after one iteration, gives the committed run's first two
+    best-so-far costs to the bit (pycma's first generations do not depend on the budget)."""
+    import shlex
+
+    from cli_process import cli
+
+    from twsbr_gym.controllers.presets import MPC_ROBUST
+
+    words = shlex.split(MPC_ROBUST)[1:]
+    doc = json.loads(cli(*words, "--iterations", "1", "--out", str(tmp_path / "t"), "--json").stdout)
+    committed = json.loads((ROBUST_RUN / "result.json").read_text())
+    assert doc["history"] == committed["history"][:2]
+
+
+def test_the_robust_mpc_is_judged_beside_the_default_and_the_sfsmc_as_the_docs_say():
+    """The figures of docs/controllers.md and the README on the tuned MPC, from the result files:
+    its falls with their Wilson interval, McNemar's exact test on the same draws against the
+    default MPC and the SFSMC, T, and the tuning time of the committed run."""
+    from twsbr_gym.tuners.suite.verdict import mcnemar
+
+    read = lambda rel: json.loads((ROOT / rel).read_text())["summary"]["policies"]  # noqa: E731
+    mpc, builtins = read("docs/results/leaderboard/mpc/result.json"), read("docs/results/leaderboard/built-ins/result.json")
+    robust, default, sfsmc = mpc["MPC (robust)"], mpc["MPC (default)"], builtins["SFSMC (default)"]
+
+    def fell(s: dict) -> np.ndarray:
+        out = np.zeros(1000, dtype=bool)
+        out[s["fell_draws"]] = True
+        return out
+
+    vs_default, vs_sfsmc = mcnemar(fell(robust), fell(default)), mcnemar(fell(robust), fell(sfsmc))
+    lo, hi = robust["fall_rate_ci95"]
+    page = " ".join((ROOT / "docs" / "controllers.md").read_text().split())
+    pct = lambda v: f"{100 * v:.1f}"  # noqa: E731
+    assert f"falls in {pct(robust['fall_rate'])} % [{pct(lo)}, {pct(hi)}] against the `default` preset's" in page
+    assert f"preset's {pct(default['fall_rate'])} %" in page and f"the SFSMC's {pct(sfsmc['fall_rate'])} %" in page
+    b, c, p = vs_default.values()
+    assert f"{b} fell only under `robust` and {c} only under `default` (McNemar's exact p = {p:.2f})" in page
+    b, c, p = vs_sfsmc.values()
+    assert f"{b} fell only under `robust` and {c} only under the SFSMC (p = {p:.2f})" in page
+    assert f"(T = {robust['tracking_ratio']:.3f} against {default['tracking_ratio']:.3f})" in page
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert (
+        f"{pct(robust['fall_rate'])} % against {pct(default['fall_rate'])} % of the draws (paired p = {vs_default['p']:.2f})"
+        in readme
+    )
+    assert f"It took {json.loads((ROBUST_RUN / 'result.json').read_text())['seconds'] / 60:.1f} min here" in page

@@ -241,3 +241,20 @@ def test_the_reports_floor_sentence_lists_the_nominal_episodes_in_their_own_orde
     assert sentence in (docs / "report.md").read_text().splitlines()
     named = [sentence.index(f"{name}: ") for name in NOMINAL]
     assert named == sorted(named)
+
+
+def test_the_reports_t_of_a_fallen_best_seed_is_inf_read_back_or_not():
+    """A results.json holds inf as null: the report made from it says ``inf`` for a best seed
+    whose nominal episode fell, as the run that made it did (the slow test compares whole reports)."""
+    from twsbr_gym.tuners.experiments.report import _monte_carlo_table
+
+    docs = ROOT / "docs" / "results"
+    results = json.loads((docs / "results.json").read_text())
+    table = _monte_carlo_table(results, json.loads((docs / "timings.json").read_text()))
+    fallen = [
+        c["label"]
+        for c in results["configs"]
+        if "monte_carlo" in c and c["tracking_ratio"][c["seeds"].index(c["best_seed"])] is None
+    ]
+    assert fallen and all(any(line.startswith(f"| {label} |") and line.endswith("| inf |") for line in table) for label in fallen)
+    assert all(line in (docs / "report.md").read_text().splitlines() for line in table if line.startswith("| "))

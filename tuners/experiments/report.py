@@ -399,13 +399,16 @@ def _seed_table(results: dict[str, Any]) -> list[str]:
     ]
 
 
-def _t(value: float | None) -> str:
-    """A tracking ratio's cell: ``inf`` after a nominal fall, ``-`` without a floor."""
-    return "-" if value is None or math.isnan(value) else "inf" if math.isinf(value) else f"{value:.3f}"
+def _t(value: float | None, floor_known: bool = False) -> str:
+    """A tracking ratio's cell: ``inf`` after a nominal fall, ``-`` without a floor. A results.json
+    holds both inf and NaN as null; with the floor known (``floor_known``) a null can only be a fall."""
+    if value is None:
+        return "inf" if floor_known else "-"
+    return "-" if math.isnan(value) else "inf" if math.isinf(value) else f"{value:.3f}"
 
 
 def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list[str]:
-    mc = results.get("monte_carlo")
+    mc, floor = results.get("monte_carlo"), results.get("tracking_floor")
     if not mc:
         return []
     out = [
@@ -421,7 +424,7 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
             f"which sum to {floor['causal_sum']:.3f} m^2 s ("
             + ", ".join(f"{name}: {floor['causal'][name]:.3f}" for name in NOMINAL)
             + ") "
-            if (floor := results.get("tracking_floor"))
+            if floor
             else ""
         )
         + "(1: as well as any causal 24 V controller can track; inf: a nominal episode fell).",
@@ -448,7 +451,7 @@ def _monte_carlo_table(results: dict[str, Any], timings: dict[str, Any]) -> list
         out.append(
             f"| {c['label']} | {len(c['seeds'])} | {c['monte_carlo']['fall_rate_median']:.3f} | "
             f"{rates(c['monte_carlo']['best_seed'])} | {ise(c['benchmark_fell'][i], c['benchmark_ise'][i])} / "
-            f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} | {_t(t)} |"
+            f"{ise(c['benchmark_fell_back'][i], c['benchmark_ise_back'][i])} | {_t(t, floor is not None)} |"
         )
     for name, label in _baselines(results):
         b = (results.get("monte_carlo_baselines") or {}).get(name)
