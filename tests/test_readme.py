@@ -13,7 +13,7 @@ def test_the_first_screen_says_what_it_is_the_pythons_the_two_commands_gym_make_
     commands = re.findall(r"```bash\n(.+?)\n```", screen)
     assert len(commands) == 2 and all("\n" not in c for c in commands)  # one line each
     assert commands[0].endswith("twsbr tune --algo mcs --controller sfsmc --seed 0")
-    assert commands[1].endswith("python -m pytest -q")
+    assert commands[1].endswith("python -m pytest -q -n 2")
     assert 'gym.make("TWSBR-v0"' in screen and "import twsbr_gym" in screen
     picture = re.search(r"!\[[^\]]+\]\(([^)]+)\)", screen)
     assert picture and (ROOT / picture[1]).is_file()
