@@ -258,3 +258,21 @@ def test_the_reports_t_of_a_fallen_best_seed_is_inf_read_back_or_not():
     ]
     assert fallen and all(any(line.startswith(f"| {label} |") and line.endswith("| inf |") for line in table) for label in fallen)
     assert all(line in (docs / "report.md").read_text().splitlines() for line in table if line.startswith("| "))
+
+
+def test_the_report_is_the_same_text_whatever_the_order_of_the_results_keys():
+    """The committed report is what its results make, read back (keys sorted) or in any other key
+    order, as a fresh run holds them: rows in the report's own order (configurations, baselines,
+    the rest by key)."""
+    import random
+
+    from twsbr_gym.tuners.experiments.report import _report
+
+    docs = ROOT / "docs" / "results"
+    results, timings = json.loads((docs / "results.json").read_text()), json.loads((docs / "timings.json").read_text())
+    shuffled = dict(results)
+    for key in ("robustness", "ppo_models"):
+        items = list(results[key].items())
+        random.Random(1).shuffle(items)
+        shuffled[key] = dict(items)
+    assert _report(shuffled, timings) == _report(results, timings) == (docs / "report.md").read_text()

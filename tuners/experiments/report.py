@@ -207,7 +207,22 @@ def seed_figures(results: dict[str, Any], folder: Path) -> dict[str, tuple[Any, 
     return out
 
 
+def in_report_order(results: dict[str, Any]) -> dict[str, Any]:
+    """The results with their rows in the one order the report shows, whatever the order of their
+    keys (a results.json read back has them sorted): the configurations in their list's order,
+    then the untuned baselines, then the other rows by key, and the RL models by key. So the report
+    made by a run and the report made again from its files are the same text."""
+    rows, configs = results["robustness"], [c["key"] for c in results["configs"]]
+    first = [k for k in (*configs, *(key for key, _ in BASELINES)) if k in rows]
+    order = first + sorted(set(rows) - set(first))
+    ordered = {**results, "robustness": {k: rows[k] for k in order}}
+    if results.get("ppo_models"):
+        ordered["ppo_models"] = dict(sorted(results["ppo_models"].items()))
+    return ordered
+
+
 def _report(results: dict[str, Any], timings: dict[str, Any]) -> str:
+    results = in_report_order(results)
     cfgs = {c["key"]: c for c in results["configs"]}
     n = len(results["seeds"])
     out = [
