@@ -209,6 +209,23 @@ def test_an_mpc_built_for_one_period_refuses_an_env_of_another():
     assert not any(e["fell"] for e in nominal_episodes(MPC(), "mpc").values())  # the suite's own period
 
 
+def test_the_kernels_plain_python_build_is_the_compiled_kernel():
+    """The kernel's text run uncompiled (what mutation testing can reach) equals OSQP and the
+    compiled kernel on rows that need the projected Newton steps, with and without the bound."""
+    from twsbr_gym.controllers.mpc_kernel import make_solve_rows
+
+    plain = make_solve_rows()
+    for bound in (0.5, 0.0):
+        problem = MPCProblem(4000.0, 1e4, 1e4, 1 / 576, 0.3, bound)
+        e0, s_ref = (a[:6] for a in _random_states())
+        out = np.empty((6, problem.horizon))
+        arrays = (problem.f, problem.h, problem.h_diag, problem.gain, problem.mode_m, problem.mode_t, problem.mode_e)
+        plain(e0, s_ref, *arrays, problem.mode_gain, problem.mode_w, problem.mode_bound, problem.rho, 1e-10, 100, out)
+        assert np.any(np.abs(out) >= 1 - 1e-12)  # saturated rows: the Newton branch ran
+        np.testing.assert_allclose(out, osqp_solution(problem, e0, s_ref), rtol=0, atol=1e-6)  # the reference
+        np.testing.assert_allclose(out, problem.solve(e0, s_ref), rtol=0, atol=1e-12)
+
+
 ROBUST_RUN = ROOT / "docs/results/leaderboard/mpc-robust-tune"
 
 
@@ -227,6 +244,7 @@ def test_the_robust_mpc_preset_is_its_committed_tune_and_that_tune_is_its_comman
     options = parse_options([w for before, w in zip(words, words[1:], strict=False) if before == "--option"])
     assert result["settings"]["options"] == options and result["settings"]["draws"] == 150
     assert (result["controller"], result["algorithm"], result["seed"], result["evaluations"]) == ("mpc", "cmaes", 0, 12 * 31)
+    assert result["settings"]["objective"] == words[words.index("--objective") + 1] == "monte-carlo"
     assert result["best_cost"] == min(result["history"]) and result["metrics"]["success"]
 
 
