@@ -90,7 +90,7 @@ def b1(quick: bool) -> dict:
         "peer": r["cartpole"],
         "peer_name": "CartPole-v1",
         "ratio": r["twsbr"] / r["cartpole"],
-        "target": 0.7,
+        "target": 1.0,
     }
 
 

@@ -403,6 +403,33 @@ def test_fast_step_paths_equal_the_numpy_path(monkeypatch, scenarios):
         np.testing.assert_allclose(run("1", parallel_min), reference, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("scenario", ["nominal", "push", "noisy", "hard-12v", "delay", "mismatch"])
+def test_the_single_envs_compiled_period_is_its_python_period_bit_for_bit(monkeypatch, scenario):
+    """The single env steps one compiled call a period (numba) or the same text on Python floats
+    (``TWSBR_NUMBA=0``): the same observations, rewards, ends and info, bit for bit, through
+    pushes, noise, the amplifier's limits, delays and resets."""
+    from twsbr_gym import kernels
+
+    def run(numba_on: str):
+        monkeypatch.setenv("TWSBR_NUMBA", numba_on)
+        env = gym.make("TWSBR-v0", scenario=scenario)
+        obs, _ = env.reset(seed=3)
+        rng = np.random.default_rng(2)
+        out = [obs]
+        for _ in range(400):
+            obs, reward, terminated, truncated, info = env.step(rng.uniform(-1.3, 1.3, 1).astype(np.float32))
+            out += [obs, [reward, terminated, truncated], [info[k] for k in ("voltage", "saturated", "tracking_error", "force")]]
+            if terminated or truncated:
+                out.append(env.reset()[0])
+        assert env.unwrapped._compiled is (numba_on == "1")
+        return np.concatenate([np.asarray(v, dtype=float) for v in out])
+
+    reference = run("0")
+    if not kernels.numba_available():
+        pytest.skip("numba not installed")
+    np.testing.assert_array_equal(run("1"), reference)
+
+
 def test_unknown_keywords_list_every_accepted_one_and_human_rendering_is_real_time():
     import gymnasium as gym
 

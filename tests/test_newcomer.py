@@ -106,11 +106,13 @@ def test_the_readmes_speed_figures_are_the_committed_benchmark_results():
     by = {(r["id"], r["what"].strip()): r for r in rows}
     b3 = next(r for r in rows if r["id"] == "B3")
     b9 = next(r for r in rows if r["id"] == "B9")
+    single = by[("B1", "gym.make single env, random actions, steps/s")]
     cartpole = by[("B2", "native vector env env-steps/s, N = 1024")]
     sync = by[("B2", "native vs SyncVectorEnv of TWSBR, N = 256")]
     text = _speed_paragraph()
     expected = [
         f"takes {b3['ours']:.2f} s in one compiled kernel, {b3['ratio']:.0f} times a per-step loop",
+        f"env steps at {single['ratio']:.2f} times CartPole-v1's speed",
         f"at {cartpole['ratio']:.2f} times CartPole's vector env speed at N = 1,024",
         f"{sync['ratio']:.0f} times a `SyncVectorEnv` of TWSBR at N = 256",
         f"takes {b9['ours']:.1f} s with the kernel cache warm and {b9['peer']:.1f} s on a first run",

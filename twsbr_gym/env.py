@@ -10,11 +10,12 @@ import numpy as np
 from gymnasium import spaces
 
 from twsbr_gym.episodes import start_tilt, tabulate
+from twsbr_gym.kernels import compiled_step, use_numba
 from twsbr_gym.observations import observation_channels
 from twsbr_gym.params import PlantConstants, PlantParams
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import merge_scenario
-from twsbr_gym.step import BATCHED_STEP, HIGH, SCALAR_STEP, task_of
+from twsbr_gym.step import BATCHED_STEP, HIGH, SCALAR_STEP, pack_period, task_of
 from twsbr_gym.task import OBS_HIGH, ConfiguredEnv, EnvConfig, action_to_float, check_options, parse_state
 from twsbr_gym.uncertainty import Model, force_terms
 
@@ -206,6 +207,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._forced = bool(self._terms.shape[1])
         self._task = task_of(cfg, 0)
         self.state = (x, x_dot, theta, theta_dot)
+        self._compiled = use_numba()  # one compiled call a period, or the same text on Python floats
+        self._period = compiled_step().period if self._compiled else SCALAR_STEP.period
+        row = pack_period(self.plant, self._amplifier, self._task)
+        self._row, self._values = (np.array(row), np.array(self.state)) if self._compiled else (row, list(self.state))
         self._k = 0
         self._last_force = 0.0
         self._last_voltage = 0.0
@@ -244,18 +249,17 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
                 self._warned_after_end = True
         a = action_to_float(action)
         cfg = self.config
-        a, voltage, saturated = SCALAR_STEP.actuate(a, self._amplifier, cfg.max_voltage)
         force = moment = 0.0
         if self._forced:
             f, m = force_terms(np.array([self._k * cfg.dt]), self._terms, self._heights)
             force, moment = float(f[0]), float(m[0])
         ref = self._ref(self._k + 1)
-        x, x_dot, theta, theta_dot, self._head, voltage, error, fallen, lost, blown, r = SCALAR_STEP.control(
-            self.state, a, voltage, (self._ring, 0, self._head), self._delay, self.plant, (force, moment), ref[0], self._task
+        values = self._values
+        a, saturated, self._head, voltage, error, fallen, lost, blown, r = self._period(
+            values, self._ring, self._head, self._delay, a, self._row, force, moment, ref[0]
         )
-        voltage = float(voltage)
         self._k += 1
-        self.state = (x, x_dot, theta, theta_dot)
+        self.state = tuple(values.tolist() if self._compiled else values)
         self._last_force, self._last_voltage = force, voltage
         obs = self._observation(ref)
         if blown:

@@ -20,6 +20,10 @@ The period, in order:
    bounds (NaN passes); ``settle``: a blown-up state's observation, NaN as 0 and clipped.
 5. ``restart``: a plain sub-env's autoreset (at rest at its next start tilt, step 0).
 
+``period`` is one env's whole period, ``actuate`` then ``control``, on the flat row of constants
+`pack_period` makes: the single env's step, one compiled call (`twsbr_gym.kernels.compiled_step`)
+or Python floats (`SCALAR_STEP`) without numba.
+
 Each row of arrays is one sub-env; ``i`` indexes the rows (an integer in a compiled loop, an
 index array on numpy), so the same function serves one row and many.
 """
@@ -33,9 +37,21 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from twsbr_gym.dynamics import make_dynamics
+from twsbr_gym.params import PlantConstants
 from twsbr_gym.task import OBS_HIGH, make_step_rule
 
-__all__ = ["Amplifier", "Task", "Step", "make_step", "SCALAR_STEP", "BATCHED_STEP", "task_of", "choose"]
+__all__ = [
+    "Amplifier",
+    "Task",
+    "Step",
+    "make_step",
+    "make_period",
+    "pack_period",
+    "SCALAR_STEP",
+    "BATCHED_STEP",
+    "task_of",
+    "choose",
+]
 
 
 class Amplifier(NamedTuple):
@@ -92,6 +108,13 @@ class Step(NamedTuple):
     read: Callable[..., Any]
     settle: Callable[..., Any]
     restart: Callable[..., None]
+    period: Callable[..., tuple[Any, ...]]
+
+
+def pack_period(plant: PlantConstants, amplifier: tuple[float, float, float], task: Task) -> tuple[float, ...]:
+    """The flat row of constants ``Step.period`` reads: the plant's eight, the amplifier's limit,
+    dead-zone and offset, then the task's ten (a compiled call unboxes one array fast, records slowly)."""
+    return (*(float(v) for v in plant), *(float(v) for v in amplifier), *(float(v) for v in task))
 
 
 def choose(condition: Any, a: Any, b: Any) -> Any:
@@ -112,6 +135,25 @@ def make_sensor(where: Callable[..., Any]) -> tuple[Callable[..., Any], Callable
         return where(value != value, 0.0, where(value > high, high, where(value < -high, -high, value)))
 
     return read, settle
+
+
+def make_period(actuate: Callable[..., Any], control: Callable[..., Any]) -> Callable[..., tuple[Any, ...]]:
+    """``Step.period`` of a step's ``actuate`` and ``control``."""
+
+    def period(state, ring, head, d, action, p, force, moment, x_ref_next):
+        """One env's period on the row ``p`` of `pack_period`: ``state`` (four values, updated in
+        place), the actuator's ``ring`` ``(1, D)`` from slot ``head`` on, ``d`` periods of delay;
+        returns ``(a, saturated, head, voltage applied, error, fallen, lost, blown_up, reward)``."""
+        c = PlantConstants(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])
+        task = Task(p[11], p[12], int(p[13]), p[14], p[15], p[16], p[17], p[18], p[19], int(p[20]))
+        a, v, saturated = actuate(action, (p[8], p[9], p[10]), task.max_voltage)
+        x, x_dot, theta, theta_dot, head, v, error, fallen, lost, blown, reward = control(
+            (state[0], state[1], state[2], state[3]), a, v, (ring, 0, head), d, c, (force, moment), x_ref_next, task
+        )
+        state[0], state[1], state[2], state[3] = x, x_dot, theta, theta_dot
+        return a, saturated, head, v, error, fallen, lost, blown, reward
+
+    return period
 
 
 def make_step(
@@ -170,8 +212,10 @@ def make_step(
         nxt[0, i] += 1
         counters[0, i] = 0
 
+    control = wrap(control)
+
     read, settle = make_sensor(where)
-    return Step(actuate, delay, wrap(control), wrap(read), wrap(settle), wrap(restart))
+    return Step(actuate, delay, control, wrap(read), wrap(settle), wrap(restart), wrap(make_period(actuate, control)))
 
 
 SCALAR_STEP = make_step(math.sin, math.cos, choose, min, max)
