@@ -115,6 +115,14 @@ def test_tune_at_the_papers_settings_tracks_and_is_reproducible(tmp_path, algo, 
     assert a["evaluations"] == evaluations and len(a["history"]) == 21
     _assert_response_png(tmp_path / "a" / "response.png", panels=5, curves=2)
     assert a["metrics"]["success"] and not a["metrics"]["fell"] and a["metrics"]["final_error"] < 0.02
+    # the four nominal episodes (the +1 m ones are the benchmark run, reused) as the suite's own
+    # checked run of the tuned controller finds them
+    from twsbr_gym.controllers.spec import ControllerSpec
+    from twsbr_gym.tuners.suite.nominal import nominal_episodes
+
+    nominal = nominal_episodes(ControllerSpec("sfsmc").build(a["best_params"]))
+    assert a["metrics"]["nominal_ise"] == {k: e["ise"] for k, e in nominal.items()}
+    assert a["metrics"]["nominal_fell"] == {k: e["fell"] for k, e in nominal.items()}
 
 
 def test_tune_folder_and_replay(tmp_path):

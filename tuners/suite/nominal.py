@@ -79,13 +79,17 @@ def causal_pairs() -> dict[str, tuple[str, str]]:
 
 
 def _nominal_runs(
-    acting: RolloutPolicy, max_voltage: float, backward_first: bool = False
+    acting: RolloutPolicy,
+    max_voltage: float,
+    backward_first: bool = False,
+    benchmark: tuple[Trajectory, dict[str, dict[str, Any]]] | None = None,
 ) -> tuple[list[tuple[float, bool]], list[np.ndarray]]:
     """The four `NOMINAL` episodes (two rollouts, the -1 m steps first if ``backward_first``):
-    each ``(ise, fell)`` and the actions taken (forward rollout's, then backward's)."""
+    each ``(ise, fell)`` and the actions taken (forward rollout's, then backward's). The +1 m
+    steps are the benchmark episodes: ``benchmark``, when given, is their run already made."""
 
     def forward():
-        tr, rows = benchmark_episodes(acting, max_voltage)
+        tr, rows = benchmark if benchmark is not None else benchmark_episodes(acting, max_voltage)
         return tr.action, [(rows[k]["ise"], rows[k]["fell"]) for k in ("theta0=0.1", "rest")]
 
     def backward():
@@ -104,18 +108,25 @@ def _nominal_runs(
 
 
 def nominal_episodes(
-    policy: RolloutPolicy, label: str = "policy", checked: bool = True, max_voltage: float = MAX_VOLTAGE
+    policy: RolloutPolicy,
+    label: str = "policy",
+    checked: bool = True,
+    max_voltage: float = MAX_VOLTAGE,
+    benchmark: tuple[Trajectory, dict[str, dict[str, Any]]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """The four `NOMINAL` episodes' ``ise`` [m^2 s] (up to a fall) and whether each ``fell``, the
     policy's actions checked as on the suite (``checked`` False: taken as the env takes them, for
-    the tuners' own laws).
+    the tuners' own laws; then ``benchmark``, the policy's `benchmark_episodes` already run, saves
+    running them again).
 
     Checked, the episodes run twice, and a policy that acts differently the second time breaks
     the episode contract ([`twsbr_gym.rollout.RolloutPolicy`][twsbr_gym.rollout.RolloutPolicy]): it
     keeps state without ``reset(starts)``, or its ``reset`` does not clear it. It is refused in
     one line, before any draw."""
+    if checked and benchmark is not None:
+        raise ValueError("nominal_episodes: a benchmark run is reused only unchecked (checked runs its own)")
     acting = CheckedPolicy.of(policy, label) if checked else policy
-    found, actions = _nominal_runs(acting, max_voltage)
+    found, actions = _nominal_runs(acting, max_voltage, benchmark=benchmark)
     if checked:  # again, in the other order: a memory that alternates from rollout to rollout shows too
         _, again = _nominal_runs(acting, max_voltage, backward_first=True)
         if not all(np.array_equal(a, b, equal_nan=True) for a, b in zip(actions, again, strict=True)):

@@ -266,7 +266,7 @@ class TuningRun:
         tr, per_episode = benchmark_episodes(policy, s.max_voltage)
         metric = dict(per_episode["theta0=0.1"])
         metric["ise_rest"] = per_episode["rest"]["ise"]
-        ise, fell = split_nominal(nominal_episodes(policy, checked=False, max_voltage=s.max_voltage))
+        ise, fell = split_nominal(nominal_episodes(policy, checked=False, max_voltage=s.max_voltage, benchmark=(tr, per_episode)))
         metric["ise_back"] = ise[NOMINAL[3]]  # -1 m, same lean
         metric.update(nominal_tracking(ise, fell, s.max_voltage))
         metric["success"] = succeeded([e["fell"] for e in per_episode.values()], [e["final_error"] for e in per_episode.values()])
