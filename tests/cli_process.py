@@ -24,6 +24,18 @@ TWSBR = [sys.executable, "-m", "twsbr_gym.cli.main"]
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 
 
+PPO_ROLLOUT = 256
+"""The env-steps of the tests' PPO rollouts (SB3's default: 2,048), one checkpoint each."""
+
+
+def ppo_rollout_file(folder: Path) -> Path:
+    """An rl-zoo3 file that sets PPO's rollout to `PPO_ROLLOUT` steps: a training's checkpoints
+    come eight times as often for the same work."""
+    path = folder / "ppo-rollout.yml"
+    path.write_text(f"TWSBR-v0:\n  n_steps: {PPO_ROLLOUT}\n  batch_size: 64\n")
+    return path
+
+
 def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     out = subprocess.run([*TWSBR, *args], capture_output=True, text=True, env=ENV, cwd=ROOT)
     if check:

@@ -6,7 +6,7 @@ import json
 import zipfile
 
 import pytest
-from cli_process import cli, interrupt, kill_and_resume, sweep_spec
+from cli_process import PPO_ROLLOUT, cli, interrupt, kill_and_resume, ppo_rollout_file, sweep_spec
 
 pytestmark = pytest.mark.slow
 
@@ -63,17 +63,19 @@ TRAININGS = {  # algorithm -> (its command line, env-steps per checkpoint); six 
         [
             "train-ppo",
             "--timesteps",
-            str(2048 * 6),
+            str(PPO_ROLLOUT * 6),
             "--n-envs",
             "1",
             "--seed",
             "3",
             "--eval-every",
-            "4096",
+            str(PPO_ROLLOUT * 2),
             "--eval-episodes",
             "5",
+            "--hyperparams",
+            "{rollout}",
         ],
-        2048,
+        PPO_ROLLOUT,
     ),
     "sac": (
         [
@@ -105,6 +107,7 @@ def test_training_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path
     from twsbr_gym.tuners.rl.training import load_checkpoint
 
     args, unit = TRAININGS[algo]
+    args = [a.replace("{rollout}", str(ppo_rollout_file(tmp_path))) for a in args]
     command = args[0]
     full = tmp_path / "full"
     expected = json.loads(cli(*args, "--out", str(full), "--json").stdout)

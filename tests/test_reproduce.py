@@ -136,10 +136,26 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_is_identical_on_every_executor(tmp_path):
+    """Every configuration is one task and the Monte-Carlo evaluation is chunks of draws, on any
+    executor: the same bytes. (The Monte-Carlo objective's configurations are tasks like the others,
+    and the checked-in study, which has them, is reproduced on the process executor above.)"""
     pytest.importorskip("distributed")
     docs = {}
     for kind in ("serial", "process", "dask"):
-        out = run(tmp_path / kind, "--skip-ppo", "--seeds", "1", "--mc-draws", "100", "--executor", kind, "--workers", "2")
+        out = run(
+            tmp_path / kind,
+            "--skip-ppo",
+            "--seeds",
+            "1",
+            "--mc-seeds",
+            "0",
+            "--mc-draws",
+            "100",
+            "--executor",
+            kind,
+            "--workers",
+            "2",
+        )
         assert out.returncode == 0, out.stderr[-1500:]
         docs[kind] = (Path(json.loads(out.stdout)["folder"]) / "results.json").read_bytes()
     assert docs["serial"] == docs["process"] == docs["dask"]

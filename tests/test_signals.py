@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from cli_process import ENV, ROOT, TWSBR, cli, default_sigint, interrupt, sweep_spec
+from cli_process import ENV, PPO_ROLLOUT, ROOT, TWSBR, cli, default_sigint, interrupt, ppo_rollout_file, sweep_spec
 
 from twsbr_gym.cli.main import main
 
@@ -106,7 +106,7 @@ def _race(args: list[str], at: Path) -> tuple[list[int], list[str]]:
 def _ppo_rollouts(folder: Path) -> int:
     from twsbr_gym.tuners.rl.training import load_checkpoint
 
-    return load_checkpoint(folder)["algorithm"]["num_timesteps"] // 2048
+    return load_checkpoint(folder)["algorithm"]["num_timesteps"] // PPO_ROLLOUT
 
 
 STARTS = {  # command -> (its arguments for a run folder, its progress, the progress to stop at)
@@ -133,15 +133,17 @@ STARTS = {  # command -> (its arguments for a run folder, its progress, the prog
         lambda tmp, f: [
             "train-ppo",
             "--timesteps",
-            str(2048 * 6),
+            str(PPO_ROLLOUT * 6),
             "--n-envs",
             "1",
             "--seed",
             "3",
             "--eval-every",
-            "4096",
+            str(PPO_ROLLOUT * 2),
             "--eval-episodes",
             "5",
+            "--hyperparams",
+            str(ppo_rollout_file(tmp)),
             "--out",
             str(f),
         ],
