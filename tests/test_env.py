@@ -418,7 +418,10 @@ def test_the_single_envs_compiled_period_is_its_python_period_bit_for_bit(monkey
         out = [obs]
         for _ in range(400):
             obs, reward, terminated, truncated, info = env.step(rng.uniform(-1.3, 1.3, 1).astype(np.float32))
-            out += [obs, [reward, terminated, truncated], [info[k] for k in ("voltage", "saturated", "tracking_error", "force")]]
+            values = [info[k] for k in ("voltage", "tracking_error", "force", "saturated", "fallen", "lost")]
+            assert [type(v) for v in [reward, *values[:3], *env.unwrapped.state]] == [float] * 8  # not numpy scalars
+            assert [type(v) for v in [terminated, *values[3:]]] == [bool] * 4
+            out += [obs, [reward, terminated, truncated], values]
             if terminated or truncated:
                 out.append(env.reset()[0])
         assert env.unwrapped._compiled is (numba_on == "1")
@@ -428,6 +431,18 @@ def test_the_single_envs_compiled_period_is_its_python_period_bit_for_bit(monkey
     if not kernels.numba_available():
         pytest.skip("numba not installed")
     np.testing.assert_array_equal(run("1"), reference)
+
+
+def test_a_state_set_between_steps_is_where_the_next_step_starts():
+    """As in CartPole, ``env.unwrapped.state = ...`` moves the robot: the next step starts there."""
+    env = gym.make("TWSBR-v0")
+    env.reset(seed=0)
+    env.unwrapped.state = (0.0, 0.0, 0.2, 0.0)
+    moved = env.step(np.zeros(1, dtype=np.float32))[0]
+    fresh = gym.make("TWSBR-v0")
+    fresh.reset(seed=0, options={"state": [0.0, 0.0, 0.2, 0.0]})
+    np.testing.assert_array_equal(moved, fresh.step(np.zeros(1, dtype=np.float32))[0])
+    assert env.unwrapped.state == tuple(moved[:4].tolist())
 
 
 def test_unknown_keywords_list_every_accepted_one_and_human_rendering_is_real_time():

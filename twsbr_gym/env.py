@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 from typing import Any
 
@@ -9,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from twsbr_gym import jit
 from twsbr_gym.episodes import start_tilt, tabulate
 from twsbr_gym.kernels import compiled_step, use_numba
 from twsbr_gym.observations import observation_channels
@@ -158,7 +160,8 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._all_channels = len(self.channels) == len(OBS_HIGH) and self.channels == tuple(range(len(OBS_HIGH)))
         high = OBS_HIGH[list(self.channels)]
         self.observation_space = spaces.Box(-high, high, dtype=np.float64)
-        self.state: tuple[float, float, float, float] | None = None
+        self._values: Any = None  # the state the period steps: an array (compiled) or a list
+        self._state: tuple[float, float, float, float] | None = None
         self.plant: PlantConstants | None = None
         self._renderer = None
         self._k = 0
@@ -169,6 +172,18 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._plant_cache: tuple[Any, Any] = (None, None)
         self._ref_cache: tuple[Any, Any] = (None, None)
         self.episode_reference = self.config.reference
+
+    @property
+    def state(self) -> tuple[float, float, float, float] | None:
+        """``(x, x_dot, theta, theta_dot)`` [m, m/s, rad, rad/s] now; None before the first
+        ``reset``. Set between steps, it is where the next step starts from (as CartPole's)."""
+        return self._state
+
+    @state.setter
+    def state(self, value: Any) -> None:
+        self._state = None if value is None else tuple(float(v) for v in value)
+        if self._state is not None and self._values is not None:
+            self._values[:] = self._state
 
     # -- configuration seams used by the wrappers (one implementation of each model) --------
     def add_uncertainty(self, model: Model) -> None:
@@ -208,7 +223,10 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         self._task = task_of(cfg, 0)
         self.state = (x, x_dot, theta, theta_dot)
         self._compiled = use_numba()  # one compiled call a period, or the same text on Python floats
-        self._period = compiled_step().period if self._compiled else SCALAR_STEP.period
+        if self._compiled:  # through jit.call: a first call that compiles says so on stderr
+            self._period = functools.partial(jit.call, compiled_step().period, "single-env step")
+        else:
+            self._period = SCALAR_STEP.period
         row = pack_period(self.plant, self._amplifier, self._task)
         self._row, self._values = (np.array(row), np.array(self.state)) if self._compiled else (row, list(self.state))
         self._k = 0
@@ -258,8 +276,12 @@ class TWSBREnv(ConfiguredEnv, gym.Env[np.ndarray, np.ndarray]):
         a, saturated, self._head, voltage, error, fallen, lost, blown, r = self._period(
             values, self._ring, self._head, self._delay, a, self._row, force, moment, ref[0]
         )
+        # Python floats and bools either way (on the Python path a delayed voltage comes out of
+        # the ring, an array, as a numpy scalar)
+        voltage, error, r = float(voltage), float(error), float(r)
+        saturated, fallen, lost, blown = bool(saturated), bool(fallen), bool(lost), bool(blown)
         self._k += 1
-        self.state = tuple(values.tolist() if self._compiled else values)
+        self._state = tuple(values.tolist()) if self._compiled else tuple(map(float, values))
         self._last_force, self._last_voltage = force, voltage
         obs = self._observation(ref)
         if blown:

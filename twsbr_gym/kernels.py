@@ -1,4 +1,5 @@
-"""The compiled loops: the vector env's step and the fused episode loop, both made of [`twsbr_gym.step`][twsbr_gym.step].
+"""The compiled loops: the vector env's step and the fused episode loop, both made of [`twsbr_gym.step`][twsbr_gym.step]
+(whose compiled copy, `compiled_step`, also gives the single env its one call a period).
 
 `step_batch` is the vector env's whole step for every sub-env: the control period of
 [`twsbr_gym.step`][twsbr_gym.step] (amplifier, delay, dynamics, outcome and reward), the reference, the

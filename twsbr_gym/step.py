@@ -3,9 +3,10 @@
 `make_step` closes the period's pieces over one set of array operations (``where``,
 ``minimum``, ``maximum``, ``sin``, ``cos``) and an optional compiler, as
 [`twsbr_gym.dynamics.make_dynamics`][twsbr_gym.dynamics.make_dynamics] does for the physics. The single env calls
-`SCALAR_STEP` on Python floats, the vector env's numpy path `BATCHED_STEP` on arrays of
-sub-envs, and the compiled loops of [`twsbr_gym.kernels`][twsbr_gym.kernels] (the vector env's step and the fused
-episode loop) the numba copy; the formulas are the same text.
+the numba copy's ``period`` (or, without numba, `SCALAR_STEP`'s on Python floats), the vector env's
+numpy path `BATCHED_STEP` on arrays of sub-envs, and the compiled loops of
+[`twsbr_gym.kernels`][twsbr_gym.kernels] (the vector env's step and the fused episode loop) the numba
+copy's pieces; the formulas are the same text.
 
 The period, in order:
 
@@ -219,7 +220,7 @@ def make_step(
 
 
 SCALAR_STEP = make_step(math.sin, math.cos, choose, min, max)
-"""The control period on Python floats (the single env)."""
+"""The control period on Python floats (the single env without numba)."""
 
 BATCHED_STEP = make_step(np.sin, np.cos, np.where, np.minimum, np.maximum)
 """The control period on numpy arrays, one row per sub-env (the vector env's numpy path)."""
