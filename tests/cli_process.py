@@ -36,6 +36,14 @@ def ppo_rollout_file(folder: Path) -> Path:
     return path
 
 
+def sac_small_file(folder: Path) -> Path:
+    """An rl-zoo3 file that gives SAC a 64 x 64 network and minibatches of 64 (SB3's default:
+    256 x 256 and 256): each gradient step a tenth of the work, the same code paths."""
+    path = folder / "sac-small.yml"
+    path.write_text('TWSBR-v0:\n  batch_size: 64\n  policy_kwargs: "dict(net_arch=[64, 64])"\n')
+    return path
+
+
 def cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     out = subprocess.run([*TWSBR, *args], capture_output=True, text=True, env=ENV, cwd=ROOT)
     if check:

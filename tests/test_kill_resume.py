@@ -6,7 +6,7 @@ import json
 import zipfile
 
 import pytest
-from cli_process import PPO_ROLLOUT, cli, interrupt, kill_and_resume, ppo_rollout_file, sweep_spec
+from cli_process import PPO_ROLLOUT, cli, interrupt, kill_and_resume, ppo_rollout_file, sac_small_file, sweep_spec
 
 pytestmark = pytest.mark.slow
 
@@ -92,6 +92,8 @@ TRAININGS = {  # algorithm -> (its command line, env-steps per checkpoint); six 
             "128",
             "--eval-episodes",
             "3",
+            "--hyperparams",
+            "{small}",
         ],
         128,
     ),
@@ -100,14 +102,16 @@ TRAININGS = {  # algorithm -> (its command line, env-steps per checkpoint); six 
 
 @pytest.mark.parametrize("algo", list(TRAININGS))
 def test_training_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path, algo):
-    """SIGKILL after 1..5 of six checkpoints (plus up to 1 s), then resume; and Ctrl-C after two:
+    """SIGKILL after 1..5 of six checkpoints (plus up to 0.3 s), then resume; and Ctrl-C after two:
     the same evaluations, the same best and final weights as the run that never stopped (SAC's
     replay buffer included)."""
     pytest.importorskip("stable_baselines3")
+    pytest.importorskip("yaml")  # PPO's rollout comes from an rl-zoo3 file
     from twsbr_gym.tuners.rl.training import load_checkpoint
 
     args, unit = TRAININGS[algo]
-    args = [a.replace("{rollout}", str(ppo_rollout_file(tmp_path))) for a in args]
+    files = {"{rollout}": ppo_rollout_file(tmp_path), "{small}": sac_small_file(tmp_path)}
+    args = [str(files.get(a, a)) for a in args]
     command = args[0]
     full = tmp_path / "full"
     expected = json.loads(cli(*args, "--out", str(full), "--json").stdout)
@@ -126,7 +130,7 @@ def test_training_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path
         checkpoints,
         lambda f: (f / "result.json").exists(),
         tmp_path,
-        max_delay=1.0,
+        max_delay=0.3,  # a checkpoint's worth of steps takes about 0.3-0.5 s
         seed=3,
     )
     for folder, resumed, _ in outcomes:

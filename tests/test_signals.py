@@ -148,7 +148,7 @@ STARTS = {  # command -> (its arguments for a run folder, its progress, the prog
             str(f),
         ],
         _ppo_rollouts,
-        1,
+        4,  # of six rollouts: a resume has one or two left
     ),
     "reproduce": (
         lambda tmp, f: ["reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0", "--mc-draws", "0", "--out", str(f)],
@@ -162,6 +162,7 @@ def _interrupted(command: str, tmp_path: Path, sig: int = signal.SIGINT) -> tupl
     """A run of ``command`` stopped by ``sig`` at its first safe point; its folder, code, stderr."""
     if command == "train-ppo":
         pytest.importorskip("stable_baselines3")
+        pytest.importorskip("yaml")  # PPO's rollout comes from an rl-zoo3 file
     args, progress, at = STARTS[command]
     folder = tmp_path / command
     rc, err = interrupt(args(tmp_path, folder), progress, folder, at, sig)
@@ -351,6 +352,7 @@ def test_five_random_signals_per_command_leave_no_process_and_resume_to_the_unin
 
     if command == "train-ppo":
         pytest.importorskip("stable_baselines3")
+        pytest.importorskip("yaml")  # PPO's rollout comes from an rl-zoo3 file
     start, resume, progress, same, delay = SIGNALLED[command]
     full = tmp_path / "full"
     cli(*start(tmp_path, full))
