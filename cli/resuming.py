@@ -15,7 +15,7 @@ from typing import Any
 
 import typer
 
-from twsbr_gym.cli.common import console, emit, fail, lock_for_resume, working_folder
+from twsbr_gym.cli.common import CLAIM, console, emit, fail, lock_for_resume, working_folder
 from twsbr_gym.tuners.runtime.files import read_json
 
 __all__ = ["resumed", "finished", "reject_with_resume", "absolute_path", "resume_option"]
@@ -98,8 +98,12 @@ def resumed(
     done = (resume, result, json_out, kinds, marker, owns)
     if finished(*done):
         raise typer.Exit(0)
+    claimed = (resume / CLAIM).is_file()  # a twsbr run's folder: locked before its state is read, so
+    if claimed:  # that a second process is refused at once, not after loading what the state needs
+        lock_for_resume(resume)
     state = read(resume) if read is not None else resume
-    lock_for_resume(resume)
+    if not claimed:
+        lock_for_resume(resume)
     if finished(*done):  # it finished while we waited for the lock
         raise typer.Exit(0)
     return state

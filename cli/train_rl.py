@@ -73,13 +73,14 @@ def train_rl(
     """Train an SB3 agent (SB3's defaults, no VecNormalize) on the native vector env; keep the best
     evaluated model."""
     command = ctx.info_name or "train-rl"
-    _require_rl(command)
+    _require_rl(command, load=False)  # loaded below, once a resume holds its folder's lock
     from twsbr_gym.tuners.rl.training import settings_from_options
 
     if command == "train-ppo" and algo != "ppo":
         fail(f"--algo: train-ppo trains PPO; for {algo!r} use twsbr train-rl --algo {algo}")
     ppo_only = (lambda data: data.get("algo", "ppo") == "ppo") if command == "train-ppo" else None
     settings = resumed(ctx, resume, kinds=TRAINING_COMMANDS, owns=ppo_only, read=lambda folder: _saved_settings(folder, command))
+    _require_rl(command)
     if settings is not None:
         folder = resume
     else:
@@ -97,10 +98,16 @@ def train_rl(
     show_result(result, settings, folder, json_out)
 
 
-def _require_rl(command: str) -> None:
+def _require_rl(command: str, load: bool = True) -> None:
+    """The rl extra, imported (``load``) or only found: one line naming the install if it is not there."""
+    from importlib.util import find_spec
+
     try:
-        import stable_baselines3  # noqa: F401
-        import torch  # noqa: F401
+        if not load and (find_spec("stable_baselines3") is None or find_spec("torch") is None):
+            raise ImportError
+        if load:
+            import stable_baselines3  # noqa: F401
+            import torch  # noqa: F401
     except ImportError:
         fail(f"{command}: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
 

@@ -37,10 +37,12 @@ def ppo_rollout_file(folder: Path) -> Path:
 
 
 def sac_small_file(folder: Path) -> Path:
-    """An rl-zoo3 file that gives SAC a 64 x 64 network and minibatches of 64 (SB3's default:
-    256 x 256 and 256): each gradient step a tenth of the work, the same code paths."""
+    """An rl-zoo3 file that gives SAC a 64 x 64 network, minibatches of 64 and a gradient step
+    every 4 env-steps (SB3's default: 256 x 256, 256 and every step): a tenth of the work per
+    gradient step and a quarter of the steps, the same code paths (replay buffer included; the
+    tests' checkpoints fall on multiples of 4)."""
     path = folder / "sac-small.yml"
-    path.write_text('TWSBR-v0:\n  batch_size: 64\n  policy_kwargs: "dict(net_arch=[64, 64])"\n')
+    path.write_text('TWSBR-v0:\n  batch_size: 64\n  train_freq: 4\n  policy_kwargs: "dict(net_arch=[64, 64])"\n')
     return path
 
 
@@ -114,24 +116,18 @@ def kill_and_resume(
     points: tuple[int, ...] = (1, 2, 3, 4, 5),
     max_delay: float = 0.0,
     seed: int = 0,
-    timeout: float = 300.0,
 ) -> list[tuple[Path, subprocess.CompletedProcess, bool]]:
     """For each kill point ``k``: start the command in a new folder, SIGKILL it once
     ``progress(folder) >= k`` (plus a random delay of up to ``max_delay`` s, so that kills land
     inside writes and computations, not only just after a checkpoint), then run the resume
-    command to the end. Returns ``(folder, resumed run, killed before finishing)`` per point."""
-    rng = random.Random(seed)
-    outcomes = []
-    for k in points:
-        folder = base / f"kill-{k}"
-        proc = subprocess.Popen([*TWSBR, *start(folder)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=ROOT)
-        wait_for(proc, progress, folder, k, timeout)
-        time.sleep(rng.uniform(0.0, max_delay))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        killed = proc.returncode == -signal.SIGKILL and not finished(folder)
-        outcomes.append((folder, cli(*resume(folder)), killed))
-    return outcomes
+    command to the end (`signal_and_resume`). Checks at every point that the run's stdout reader
+    saw EOF, that no process of its group (figure worker, pool workers) outlived it by 5 s and that
+    the resume exited 0. Returns ``(folder, resumed run, killed before finishing)`` per point."""
+    outcomes = signal_and_resume(start, resume, progress, base, signal.SIGKILL, points, max_delay, seed, finished)
+    for o in outcomes:
+        assert o["eof"] and o["left"] == [], o
+        assert o["resumed"].returncode == 0, o["resumed"].stderr[-2000:]
+    return [(o["folder"], o["resumed"], o["code"] == -signal.SIGKILL and not o["finished"]) for o in outcomes]
 
 
 def kill_group_at_iteration(command: list[str], folder: Path, iteration: int, timeout: float = 300.0) -> int:
@@ -178,11 +174,13 @@ def signal_and_resume(
     points: tuple[int, ...],
     max_delay: float,
     seed: int,
+    finished: Callable[[Path], bool] | None = None,
 ) -> list[dict]:
     """For each point ``k``: start the command in a new folder and process group with its stdout
     piped to a reader, send ``sig`` to the main process alone once ``progress(folder) >= k`` (plus
     a random delay of up to ``max_delay`` s), then note whether the reader saw EOF within 10 s,
-    which processes of the group outlived the main one by 5 s, and resume it to the end."""
+    which processes of the group outlived the main one by 5 s, whether the run had ``finished``
+    (if given) before the resume, and resume it to the end."""
     import threading
 
     rng = random.Random(seed)
@@ -207,6 +205,7 @@ def signal_and_resume(
         left = group_members(proc.pid)
         for pid in left:  # do not let a failure leak into the next run
             os.kill(pid, signal.SIGKILL)
+        done = finished(folder) if finished is not None else None
         outcomes.append(
             {
                 "folder": folder,
@@ -214,6 +213,7 @@ def signal_and_resume(
                 "code": proc.returncode,
                 "eof": not reader.is_alive(),
                 "left": left,
+                "finished": done,
                 "resumed": cli(*resume(folder), check=False),
             }
         )

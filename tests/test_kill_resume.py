@@ -1,6 +1,8 @@
-"""SIGKILL at five points (and SIGINT) of every command that checkpoints - `reproduce`, `sweep`,
-`train-ppo` (`tune` is in test_cli.py) - then resume: never a corrupt checkpoint, and the resumed
-run ends in the bit-identical result of a run that never stopped (slow: each runs the command ~6x)."""
+"""SIGKILL at five points (and SIGINT) of every command that checkpoints - `reproduce`, `sweep`
+(on a process pool), `train-ppo`, `train-rl --algo sac` (`tune` is in test_cli.py) - then resume:
+never a corrupt checkpoint, no process of the run left behind, and the resumed run ends in the
+bit-identical result of a run that never stopped (slow: each runs the command ~6x). These are the
+SIGKILL points of `sweep` and `train-ppo` that test_signals.py's random signals would repeat."""
 
 import json
 import zipfile
@@ -11,15 +13,16 @@ from cli_process import PPO_ROLLOUT, cli, interrupt, kill_and_resume, ppo_rollou
 pytestmark = pytest.mark.slow
 
 
-def test_reproduce_resumes_after_sigkill_at_five_points(tmp_path):
+def test_reproduce_resumes_after_sigkill_at_five_points_and_after_sigint(tmp_path):
     args = ["reproduce", "--skip-ppo", "--seeds", "1", "--mc-seeds", "0", "--mc-draws", "0"]
     full = tmp_path / "full"
     cli(*args, "--out", str(full))
     expected = (full / "results.json").read_bytes()
+    partials = lambda f: len(list((f / "partial").glob("*.json")))  # noqa: E731
     outcomes = kill_and_resume(
         lambda f: [*args, "--out", str(f)],
         lambda f: ["reproduce", "--resume", str(f)],
-        lambda f: len(list((f / "partial").glob("*.json"))),
+        partials,
         lambda f: (f / "results.json").exists(),
         tmp_path,
         max_delay=0.5,
@@ -30,15 +33,24 @@ def test_reproduce_resumes_after_sigkill_at_five_points(tmp_path):
         assert (folder / "results.json").read_bytes() == expected
     assert sum(killed for *_, killed in outcomes) >= 4
 
+    folder = tmp_path / "sigint"  # Ctrl-C after three configurations: the resume line, then the same bytes
+    rc, err = interrupt([*args, "--out", str(folder)], partials, folder, 3)
+    assert rc == 130 and "resume with: twsbr reproduce --resume" in err, err[-1000:]
+    assert not (folder / "results.json").exists()
+    resumed = cli("reproduce", "--resume", str(folder))
+    assert "reused" in resumed.stderr
+    assert (folder / "results.json").read_bytes() == expected
+
 
 def test_sweep_resumes_after_sigkill_at_five_points(tmp_path):
     spec = sweep_spec(tmp_path)
     full = tmp_path / "full"
-    cli("sweep", str(spec), "--out", str(full))
+    pool = ["--executor", "process", "--workers", "2"]  # a killed sweep leaves no pool worker behind
+    cli("sweep", str(spec), *pool, "--out", str(full))
     expected = (full / "sweep.json").read_bytes()
     outcomes = kill_and_resume(
-        lambda f: ["sweep", str(spec), "--out", str(f)],
-        lambda f: ["sweep", "--resume", str(f)],
+        lambda f: ["sweep", str(spec), *pool, "--out", str(f)],
+        lambda f: ["sweep", "--resume", str(f), *pool],
         lambda f: len(list((f / "tasks").glob("*.json"))),
         lambda f: (f / "sweep.json").exists(),
         tmp_path,

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from cli_process import ROOT, default_sigint
+from cli_process import ROOT
 
 from twsbr_gym.tuners.experiments.study import RL_PREFIXES
 
@@ -84,54 +84,6 @@ def test_checked_in_results_are_reproduced_bit_for_bit(tmp_path):
     verdicts = {c["claim"]: c["holds"] for c in results["claims"]}
     assert verdicts["MCS beats MPSO (SFSMC, benchmark objective)"] is False
     assert verdicts["The paper's printed gains balance and track the robot"] is False
-
-
-@pytest.mark.slow
-def test_interrupted_study_resumes_to_the_same_results(tmp_path):
-    import signal
-    import time
-
-    folder = tmp_path / "r"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "twsbr_gym.cli.main",
-            "reproduce",
-            "--skip-ppo",
-            "--seeds",
-            "2",
-            "--mc-seeds",
-            "0",
-            "--mc-draws",
-            "0",
-            "--out",
-            str(folder),
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        preexec_fn=default_sigint,
-    )
-    deadline = time.time() + 300
-    while time.time() < deadline and len(list((folder / "partial").glob("*.json"))) < 3:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130 and "resume with: twsbr reproduce --resume" in err, err[-1000:]
-    assert not (folder / "results.json").exists()
-    out = subprocess.run(
-        [sys.executable, "-m", "twsbr_gym.cli.main", "reproduce", "--resume", str(folder)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-    )
-    assert out.returncode == 0, out.stderr[-1000:]
-    assert "reused" in out.stderr
-    fresh = run(tmp_path / "fresh", "--skip-ppo", "--seeds", "2", "--mc-seeds", "0", "--mc-draws", "0")
-    assert fresh.returncode == 0
-    assert (folder / "results.json").read_bytes() == (Path(json.loads(fresh.stdout)["folder"]) / "results.json").read_bytes()
 
 
 @pytest.mark.slow

@@ -199,6 +199,30 @@ def test_two_resumes_of_one_folder_race_and_exactly_one_runs(tmp_path, command, 
         )
 
 
+def test_a_training_folder_in_use_is_refused_before_torch_is_loaded(tmp_path):
+    """A second ``train-ppo --resume`` of a run folder another process holds is refused at once:
+    the lock comes before the state is read (reading a training checkpoint loads torch, 2-3 s)."""
+    import fcntl
+    import os
+    import sys
+
+    pytest.importorskip("stable_baselines3")
+    folder = tmp_path / "run"
+    folder.mkdir()
+    fd = os.open(folder / ".twsbr-run", os.O_CREAT | os.O_RDWR, 0o644)  # what a running run holds
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    code = (
+        "import sys; from twsbr_gym.cli.main import main; rc = main(['train-ppo', '--resume', sys.argv[1]]); "
+        "print('torch' in sys.modules, 'stable_baselines3' in sys.modules); sys.exit(rc)"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, env=ENV, cwd=ROOT)
+    os.close(fd)
+    assert out.returncode == 2 and out.stdout.strip() == "False False", (out.stdout, out.stderr)
+    assert out.stderr.strip() == (
+        f"twsbr: error: --resume: {folder} is in use by another twsbr process (a run or a resume); wait for it to end"
+    )
+
+
 def test_a_resume_while_the_first_run_still_runs_is_refused(tmp_path):
     folder = tmp_path / "run"
     first = subprocess.Popen(
@@ -340,14 +364,21 @@ SIGNALLED = {  # command -> (start arguments, resume command, progress, the chec
 }
 
 
+RANDOM_SIGNALS = [
+    *[(signal.SIGTERM, c) for c in SIGNALLED],
+    *[(signal.SIGKILL, c) for c in ("tune", "evaluate")],
+]
+"""The signals of the test below. SIGKILL of `sweep` (on its process pool) and of `train-ppo` is
+test_kill_resume.py's, at five checkpoints, with the same checks of the reader and the group."""
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("command", list(SIGNALLED))
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.parametrize(("sig", "command"), RANDOM_SIGNALS)
 def test_five_random_signals_per_command_leave_no_process_and_resume_to_the_uninterrupted_result(tmp_path, command, sig):
-    """Over the four long commands, 5 SIGTERM and 5 SIGKILL points each (20 + 20) at random
-    moments, stdout piped to a reader: the reader sees EOF, no process of the run (figure
-    worker, pool workers, resource tracker) is alive 5 s after the main one ends, and the resume
-    ends in the uninterrupted result."""
+    """Over the four long commands 5 SIGTERM points each, and over `tune` and `evaluate` 5 SIGKILL
+    points each, at random moments, stdout piped to a reader: the reader sees EOF, no process of
+    the run (figure worker, pool workers, resource tracker) is alive 5 s after the main one ends,
+    and the resume ends in the uninterrupted result."""
     from cli_process import signal_and_resume
 
     if command == "train-ppo":
