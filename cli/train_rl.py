@@ -102,14 +102,17 @@ def _require_rl(command: str, load: bool = True) -> None:
     """The rl extra, imported (``load``) or only found: one line naming the install if it is not there."""
     from importlib.util import find_spec
 
-    try:
-        if not load and (find_spec("stable_baselines3") is None or find_spec("torch") is None):
-            raise ImportError
-        if load:
+    if load:
+        try:
             import stable_baselines3  # noqa: F401
             import torch  # noqa: F401
-    except ImportError:
-        fail(f"{command}: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
+
+            return
+        except ImportError:
+            pass
+    elif find_spec("stable_baselines3") is not None and find_spec("torch") is not None:
+        return
+    fail(f"{command}: needs the rl extra; install it with: pip install -c constraints.txt -e '.[rl]'")
 
 
 def _saved_settings(folder: Path, command: str) -> Any:
