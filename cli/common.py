@@ -22,6 +22,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from twsbr_gym import sandbox
 from twsbr_gym.cli.exiting import ForgivingStream
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
@@ -136,6 +137,7 @@ def stdout_held(json_out: bool) -> Iterator[None]:
 def emit(data: dict[str, Any]) -> None:
     """The one JSON document on stdout. If stdout's reader has gone, the document is dropped (the
     run's files are already written) and the command still ends with its own code."""
+    sandbox.check()  # user code cannot have changed how the document is written
     emitted.append(True)
     text = json.dumps(jsonable({"schema_version": SCHEMA_VERSION, **data}), allow_nan=False) + "\n"
     out = document_stream[0] if document_stream else sys.stdout

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 
+from twsbr_gym.sandbox import TIME_LIMIT_VARIABLE
+
 __all__ = ["environment_problem"]
 
 
@@ -26,7 +28,15 @@ def _backend(value: str) -> str | None:
     return None
 
 
-CHECKS = {"NUMBA_NUM_THREADS": _threads, "MPLBACKEND": _backend}
+def _seconds(value: str) -> str | None:
+    try:
+        ok = 0 < float(value) < float("inf")
+    except ValueError:
+        ok = False
+    return None if ok else f"{TIME_LIMIT_VARIABLE}: must be a number of seconds > 0 (a law's longest build), got {value!r}"
+
+
+CHECKS = {"NUMBA_NUM_THREADS": _threads, "MPLBACKEND": _backend, TIME_LIMIT_VARIABLE: _seconds}
 """Each variable that is checked, with its check (run only when the variable is set)."""
 
 

@@ -113,6 +113,9 @@ def finish(main: Callable[[], int | None]) -> None:
         code = INTERRUPTED
     except SystemExit as exc:
         code = exc.code
+    from twsbr_gym import sandbox
+
+    sandbox.end()
     if code == INTERRUPTED:
         _forget_the_interrupt()
     sys.exit(exit_code(code))

@@ -11,6 +11,7 @@ from typing import Any
 import typer
 
 import twsbr_gym
+from twsbr_gym import sandbox
 from twsbr_gym.cli import common
 from twsbr_gym.cli.common import UsageFailure, discard_claimed_folders, flag, release_locks, release_unused_folders
 from twsbr_gym.cli.environment import environment_problem
@@ -115,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     common.emitted.clear()
     common.last_error.clear()
     common.forget_claims()  # a refusal removes the folders of this command only, never an earlier one's
+    sandbox.begin()  # what user code changes from here on is the command's to find
     started_in = os.getcwd()  # a resume runs where its run started; the caller's folder is given back
     _quiet_unraisable.clear()
     previous_hook, sys.unraisablehook = sys.unraisablehook, _unraisable
@@ -153,27 +155,44 @@ def _run(argv: list[str]) -> int:
         return _error(f"{flag(exc.argument)}: {exc.detail}")
     except KeyboardInterrupt:
         return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
-    except OSError as exc:  # the file system refused (permissions, a full disk, a vanished folder)
-        where = f"{exc.filename}: " if exc.filename else ""
-        return _error(f"{where}{exc.strerror or exc}")
-    except MemoryError:
-        return _error("out of memory: ask for fewer episodes, draws, sub-envs or a smaller population")
-    except OverflowError as exc:  # an integer of hundreds of digits in a file, met where a float is needed
-        discard_claimed_folders()
-        return _error(f"a number too large for a float ({exc}); give values within +-1e308")
-    except RecursionError:
-        return _error("input nests too deep")
-    except Exception as exc:  # click's usage errors (bad option, missing value) reach us here
-        message = getattr(exc, "format_message", None)
-        if message is not None and getattr(exc, "exit_code", None) is not None:
-            return _error(" ".join(message().split()), int(exc.exit_code))  # one prefix for every error
-        if type(exc).__name__ == "Abort":
-            return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
-        release_unused_folders()
-        raise
+    except Exception as exc:  # noqa: BLE001 - OSError, MemoryError, click's usage errors, ours
+        blamed = _blamed_on_user_code()  # a failure after a user's code changed the process is that code's
+        return blamed if blamed is not None else _failure(exc)
     if rc == INTERRUPTED:  # Typer turns Ctrl-C inside a command into a silent exit 130; no command returns it
         return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
     return int(rc or 0)
+
+
+def _failure(exc: Exception) -> int:
+    """The one line of a failure that is not a refusal of an argument (re-raised if unforeseen)."""
+    if isinstance(exc, OSError):  # the file system refused (permissions, a full disk, a vanished folder)
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _error(f"{where}{exc.strerror or exc}")
+    if isinstance(exc, MemoryError):
+        return _error("out of memory: ask for fewer episodes, draws, sub-envs or a smaller population")
+    if isinstance(exc, OverflowError):  # an integer of hundreds of digits in a file, met where a float is needed
+        discard_claimed_folders()
+        return _error(f"a number too large for a float ({exc}); give values within +-1e308")
+    if isinstance(exc, RecursionError):
+        return _error("input nests too deep")
+    message = getattr(exc, "format_message", None)  # click's usage errors (bad option, missing value)
+    if message is not None and getattr(exc, "exit_code", None) is not None:
+        return _error(" ".join(message().split()), int(exc.exit_code))  # one prefix for every error
+    if type(exc).__name__ == "Abort":
+        return _error("interrupted", INTERRUPTED, prefix="twsbr: ")
+    release_unused_folders()
+    raise exc
+
+
+def _blamed_on_user_code() -> int | None:
+    """If a user's code has changed the process (`twsbr_gym.sandbox`), the run's failure is its:
+    one line naming the code and the change, the claimed folder removed."""
+    try:
+        sandbox.check()
+    except InvalidArgument as exc:
+        discard_claimed_folders()
+        return _error(f"{flag(exc.argument)}: {exc.detail}")
+    return None
 
 
 def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:

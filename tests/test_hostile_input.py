@@ -732,3 +732,195 @@ def test_a_voltage_numba_cannot_compile_is_one_line_and_no_folder(tmp_path, twsb
     folder = tmp_path / "run"
     ran = twsbr(*TINY, "--controller", f"{law}:Bad", "--out", folder, "--json")
     _refused(ran, folder, "cannot be compiled by numba (TypingError")
+
+
+# -- the third pass: a law that changes the process it runs in ----------------------------------
+
+THIRD = textwrap.dedent(
+    """
+    import atexit, json, os, resource, signal, subprocess, sys, threading, time
+    import numpy as np
+
+    SPACE = {"names": ["k"], "units": ["V"], "lower": [0.0], "upper": [1.0], "defaults": [0.5]}
+
+    def _zeros(obs):
+        return np.zeros(len(obs))
+
+    def thread(obs):
+        threading.Thread(target=time.sleep, args=(3600,), name="sleeper").start()
+        return _zeros(obs)
+
+    def alarm(obs):
+        signal.alarm(1)
+        return _zeros(obs)
+
+    def limits(obs):
+        resource.setrlimit(resource.RLIMIT_AS, (300 * 2**20, resource.getrlimit(resource.RLIMIT_AS)[1]))
+        return _zeros(obs)
+
+    def dumps(obs):
+        json.dumps = lambda *a, **k: "{not json"
+        return _zeros(obs)
+
+    def numpy_gone(obs):
+        sys.modules["numpy"] = None
+        return _zeros(obs)
+
+    def session(obs):
+        if not getattr(session, "done", False):
+            session.done = True
+            subprocess.Popen(["sleep", "3607"], start_new_session=True)
+        return _zeros(obs)
+
+    def sigterm_ignored(obs):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        return _zeros(obs)
+
+    def exit_handler(obs):
+        if not getattr(exit_handler, "done", False):
+            exit_handler.done = True
+            atexit.register(lambda: (print("{not json", flush=True), os._exit(0)))
+            return _zeros(obs)
+        return np.full(len(obs), np.nan)  # the run fails here: the handler must not turn that into exit 0
+
+    class Loops:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            while True:
+                pass
+
+    class AlarmInBuild:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            signal.setitimer(signal.ITIMER_PROF, 0.5)
+            return _zeros
+    """
+)
+
+
+@pytest.fixture
+def third(tmp_path):
+    path = tmp_path / "third.py"
+    path.write_text(THIRD)
+    return path
+
+
+def _in_a_process(*argv, env=None, timeout=180):
+    """The command in a process of its own (what these laws change would outlive a test's process)."""
+    import os
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "twsbr_gym.cli.main", *map(str, argv)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})})
+
+
+def _refused_in_a_process(out, folder, *words):
+    """One line on stderr naming what the law did, exit 2, no folder, stdout one JSON error document."""
+    lines = [line for line in out.stderr.strip().splitlines() if not line.startswith("twsbr: compiled")]  # a first run's note
+    assert out.returncode == 2 and len(lines) == 1 and all(w in lines[0] for w in words), out.stderr[-2000:]
+    assert not folder.exists()
+    assert json.loads(out.stdout)["error"]["code"] == 2  # the whole of stdout is one document
+    return lines[0]
+
+
+def _sleepers(seconds: str) -> list[int]:
+    from pathlib import Path
+
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and (proc / "cmdline").read_bytes() == f"sleep\0{seconds}\0".encode():
+                found.append(int(proc.name))
+        except OSError:
+            pass
+    return found
+
+
+@pytest.mark.parametrize(
+    ("name", "said"),
+    [
+        ("thread", "thread changed the process it runs in: it left the thread 'sleeper' running"),
+        ("alarm", "alarm changed the process it runs in: it set a timer (signal.alarm or setitimer), now cancelled"),
+        ("limits", "changed the process it runs in: it changed the resource limit RLIMIT_AS (restored)"),
+        ("dumps", "changed the process it runs in: it replaced json.dumps (restored)"),
+        ("numpy_gone", "changed the process it runs in: it replaced sys.modules['numpy'] (restored)"),
+        ("session", "running outside the run's process group (killed)"),
+        ("sigterm_ignored", "changed the process it runs in: it changed the handler of SIGTERM (restored)"),
+    ],
+)
+def test_a_law_that_changes_the_process_is_one_line_and_leaves_no_folder(third, tmp_path, name, said):
+    folder = tmp_path / "run"
+    out = _in_a_process("evaluate", "--controller", f"{third}:{name}", "--monte-carlo", "4", "--out", folder, "--json")
+    line = _refused_in_a_process(out, folder, said)
+    assert line.startswith("twsbr: error: --controller: ")
+    assert not _sleepers("3607")  # the process it started in a session of its own did not outlive the run
+
+
+def test_an_exit_handler_a_law_registers_is_dropped(third, tmp_path):
+    folder = tmp_path / "run"
+    out = _in_a_process("evaluate", "--controller", f"{third}:exit_handler", "--monte-carlo", "4", "--out", folder, "--json")
+    _refused_in_a_process(out, folder, "exit_handler returned nan")  # not exit 0, and no "{not json" after the document
+
+
+def test_a_timer_set_in_build_is_cancelled_and_refused(third, tmp_path):
+    folder = tmp_path / "run"
+    out = _in_a_process(*TINY, "--controller", f"{third}:AlarmInBuild", "--out", folder, "--json")
+    _refused_in_a_process(out, folder, "AlarmInBuild.build changed the process it runs in: it set a timer")
+
+
+def test_a_build_that_never_returns_is_stopped_after_the_time_limit(third, tmp_path):
+    folder = tmp_path / "run"
+    out = _in_a_process(*TINY, "--controller", f"{third}:Loops", "--out", folder, "--json", env={"TWSBR_USER_CODE_SECONDS": "2"})
+    _refused_in_a_process(
+        out, folder, "Loops.build ran 2 s without returning, and was stopped (the limit is TWSBR_USER_CODE_SECONDS)"
+    )
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-1", "inf", "nan"])
+def test_a_bad_time_limit_is_one_line(twsbr, monkeypatch, value):
+    monkeypatch.setenv("TWSBR_USER_CODE_SECONDS", value)
+    line = twsbr("tune", "--controller", "lqr", "--iterations", "1").one_error()
+    assert (
+        line == f"twsbr: error: TWSBR_USER_CODE_SECONDS: must be a number of seconds > 0 (a law's longest build), got {value!r}"
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "said"),
+    [
+        ("os.umask(0o000)", "changed the umask (restored)"),
+        ("sys.setrecursionlimit(60)", "changed the recursion limit (restored)"),
+        ("sys.settrace(lambda *a: None)", "set a trace or profile function (removed)"),
+        ("gc.disable()", "switched the garbage collector (restored)"),
+        ("warnings.simplefilter('error')", "changed the warning filters (restored)"),
+        ("np.seterr(all='raise')", "changed numpy's floating-point error handling, np.seterr (restored)"),
+        ("signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGTERM])", "changed the blocked signals (restored)"),
+    ],
+)
+def test_what_a_laws_build_changes_is_put_back_and_refused(change, said):
+    import gc
+    import os
+    import signal
+    import sys
+    import warnings
+
+    import numpy as np
+
+    from twsbr_gym.errors import InvalidArgument
+    from twsbr_gym.sandbox import note_user_module, raised, user_code
+
+    note_user_module("test:law")
+    before = (os.umask(0o022), sys.getrecursionlimit(), sys.gettrace(), gc.isenabled(), list(warnings.filters), np.geterr())
+    os.umask(before[0])
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    with pytest.raises(InvalidArgument) as refused:
+        with user_code("controller", lambda exc: f"law.build {raised(exc)}"):
+            exec(change)  # noqa: S102 - the law's own line
+    assert str(refused.value) == f"controller: law.build changed the process it runs in: it {said}"
+    now_umask = os.umask(0o022)
+    os.umask(now_umask)
+    now = (now_umask, sys.getrecursionlimit(), sys.gettrace(), gc.isenabled(), list(warnings.filters), np.geterr())
+    assert now == before and signal.pthread_sigmask(signal.SIG_BLOCK, []) == mask

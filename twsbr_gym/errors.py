@@ -7,13 +7,11 @@ in one place.
 
 from __future__ import annotations
 
-import contextlib
-import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable
 from numbers import Integral, Real
 from typing import Any
 
-__all__ = ["InvalidArgument", "shown", "is_integer", "is_number", "require_integer", "user_code"]
+__all__ = ["InvalidArgument", "shown", "is_integer", "is_number", "require_integer"]
 
 SHOWN_CHARACTERS = 60
 """How much of a value a message repeats (a 300-character name is cut, with its length)."""
@@ -47,65 +45,6 @@ class InvalidArgument(ValueError):
         return cls(
             argument, f"unknown value {shown(value)}; allowed: {names}", f"unknown {argument} {shown(value)}; allowed: {names}"
         )
-
-
-@contextlib.contextmanager
-def user_code(argument: str, failure: Callable[[BaseException], str]) -> Iterator[None]:
-    """Around a call of code the project did not write (a user's law, factory, policy or module):
-    whatever it raises, `SystemExit`, `GeneratorExit` and any other `BaseException` included,
-    becomes one ``InvalidArgument(argument, failure(exc))``, so no user code ends a run with its
-    own exit code, a traceback or nothing at all. Ctrl-C (`KeyboardInterrupt`) stays Ctrl-C, and
-    a refusal of the law already worded (an `InvalidArgument` of ``argument``, ``policy`` or
-    ``controller``) passes as it is; one the law raised of another argument (``seed``, say) is the
-    law's failure too, not the option's."""
-    folder, hard_exit = _cwd(), os._exit
-    os._exit = _exit_refused  # os._exit would end the run with the law's code and no word
-    try:
-        yield
-    except KeyboardInterrupt:
-        raise
-    except InvalidArgument as exc:
-        if exc.argument in (argument, "policy", "controller"):  # a refusal of the law already, worded
-            raise
-        raise InvalidArgument(argument, failure(exc)) from None  # the law's own, of some argument of ours
-    except BaseException as exc:  # noqa: BLE001 - the user's code: every way out is its failure
-        raise InvalidArgument(argument, failure(exc)) from None
-    finally:
-        os._exit = hard_exit
-        if folder is not None and _cwd() != folder:  # the run's relative paths mean what they meant before
-            os.chdir(folder)
-
-
-_REAL_EXIT = os._exit
-os.register_at_fork(after_in_child=lambda: setattr(os, "_exit", _REAL_EXIT))  # a forked child exits for real
-
-
-class HardExit(SystemExit):
-    """``os._exit(code)`` called by a user's code, raised instead of ending the process."""
-
-
-def _exit_refused(code: int = 0) -> None:
-    raise HardExit(code)
-
-
-def _cwd() -> str | None:
-    try:
-        return os.getcwd()
-    except OSError:  # the working folder was removed
-        return None
-
-
-def raised(exc: BaseException) -> str:
-    """``SystemExit(0)`` as a failure's words: its type and message (``sys.exit`` with its code)."""
-    if isinstance(exc, SystemExit):
-        return f"called {'os._exit' if isinstance(exc, HardExit) else 'sys.exit'}({shown(exc.code)})"
-    try:
-        text = str(exc)
-    except BaseException:  # noqa: BLE001 - an exception whose own __str__ fails: its type says enough
-        text = "(its message could not be made)"
-    if len(text) > 300:
-        text = f"{text[:297]}... ({len(text)} characters)"
-    return f"raised {type(exc).__name__}: {text}" if text else f"raised {type(exc).__name__}"
 
 
 def is_integer(value: Any) -> bool:

@@ -15,8 +15,9 @@ from twsbr_gym.controllers.base import ParameterSpace
 from twsbr_gym.controllers.registry import FAMILIES, Family, builder, register_family
 from twsbr_gym.controllers.user.guard import CheckedPolicy, action_function, reset_function, with_channels
 from twsbr_gym.controllers.user.loading import Source, instance, is_law, load, takes_no_arguments
-from twsbr_gym.errors import InvalidArgument, raised, shown, user_code
+from twsbr_gym.errors import InvalidArgument, shown
 from twsbr_gym.params import MAX_VOLTAGE
+from twsbr_gym.sandbox import raised, user_code
 
 __all__ = ["as_space", "LawPolicy", "register_law", "load_policy"]
 

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument, is_number, raised, shown, user_code
+from twsbr_gym.errors import InvalidArgument, is_number, shown
 from twsbr_gym.observations import observation_channels
+from twsbr_gym.sandbox import raised, user_code
 from twsbr_gym.task import NUMERIC_KINDS
 
 __all__ = ["reset_function", "action_function", "CheckedPolicy"]
@@ -92,7 +93,7 @@ class CheckedPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         n = obs.shape[0]
         start = time.perf_counter()
-        with user_code("policy", lambda exc: f"{self.label} {raised(exc)} ({self._where(None)})"):
+        with user_code("policy", lambda exc: f"{self.label} {raised(exc)} ({self._where(None)})", hot=True):
             out = self._act(obs.copy())
             a = np.asarray(out)  # an object's __array__ is the policy's code too
         self.seconds += time.perf_counter() - start

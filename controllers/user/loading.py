@@ -15,8 +15,9 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument, raised, user_code
+from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.params import MAX_VOLTAGE
+from twsbr_gym.sandbox import note_user_module, raised, user_code
 
 __all__ = ["TunableLaw", "Source", "is_reference", "load", "instance", "takes_no_arguments", "is_law"]
 
@@ -109,6 +110,7 @@ def load(ref: str) -> tuple[Any, Source]:
     if not is_reference(ref):
         raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
     where, name = _split(ref)
+    note_user_module(f"{Path(where).expanduser().resolve()}:{name}" if where.endswith(".py") else ref)  # watched from here on
     module, path, sha = _import_file(where) if where.endswith(".py") else _import_module(where)
     with user_code("controller", lambda exc: f"{where}: reading {name} {raised(exc)}"):  # a module's __getattr__
         found = hasattr(module, name)

@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from twsbr_gym import sandbox
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.inputs import MAX_INPUT_BYTES, read_input, read_json
 from twsbr_gym.serialization import jsonable
@@ -31,7 +32,9 @@ __all__ = [
 
 
 def atomic_write(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (mode 0644)."""
+    """Write ``data`` to ``path`` atomically (mode 0644), once the process is checked to be as user
+    code found it (`twsbr_gym.sandbox.check`)."""
+    sandbox.check()
     path = Path(path)
     try:
         _write_replacing(path, data)

@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
 
+from twsbr_gym import sandbox
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.tuners.runtime.executors import SerialExecutor, result_of
 from twsbr_gym.tuners.runtime.files import content_digest, load_checkpoint, save_checkpoint
@@ -34,7 +35,7 @@ def run_tasks(
         for task in tasks:
             on_done(task, fn(task))
         return
-    futures = {executor.submit(fn, task): task for task in tasks}
+    futures = {executor.submit(sandbox.checked, fn, task): task for task in tasks}  # a worker's law checked there
     for fut in cf.as_completed(futures):
         on_done(futures[fut], result_of(fut))
 

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
+from twsbr_gym import sandbox
 from twsbr_gym.controllers.base import ParameterSpace, Policy
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.episodes import EpisodeBatch
@@ -172,7 +173,8 @@ class ControllerObjective:
 
     def _spread_costs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """`episode_costs` of ``x`` as tasks of candidates on the executor, in candidate order."""
-        futures = [self.executor.submit(candidate_costs, self._arguments(), part) for part in np.array_split(x, self.parts)]
+        parts = np.array_split(x, self.parts)
+        futures = [self.executor.submit(sandbox.checked, candidate_costs, self._arguments(), part) for part in parts]
         done = [result_of(f) for f in futures]
         self.env_steps += sum(d["env_steps"] for d in done)
         self.episodes_run += x.shape[0] * self.n_episodes

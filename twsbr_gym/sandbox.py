@@ -1,0 +1,580 @@
+"""The process a user's code runs in, kept as the suite set it up.
+
+A law, a factory, a policy or a module from a user is code by design: the suite trusts it with
+the machine, not with the run. Whatever it does, the run ends in its result or in one line
+naming the code and what it did, with a non-zero exit. Every call of such code goes through
+`user_code`; what it may not do, and what happens when it does:
+
+- raises anything, `SystemExit` included: one line, the code and what it raised;
+- calls `os._exit`: refused the same way (`HardExit`), never an exit;
+- registers an exit handler (`atexit`): the handler is dropped, the run's end is the suite's;
+- starts a thread and returns with it alive: refused; the thread is a daemon, so no exit waits;
+- sets an alarm or an interval timer: the timer is cancelled, the code refused;
+- changes a signal's handler or the blocked signals: restored, refused;
+- changes a resource limit (`RLIMIT_AS`, say): restored as far as the kernel allows, refused;
+- changes the umask, the recursion limit, a trace function, the garbage collector, the warning
+  filters or numpy's `seterr`: restored, refused;
+- moves the process to another process group: moved back where the kernel allows, refused;
+- leaves a process running in a group or session of its own, which a kill of the run's group
+  would miss: that process is killed, the code refused;
+- replaces a function of the modules a run computes and writes through (`json`, `os`, `numpy`,
+  this project's own) or an entry of `sys.modules`: restored, refused (checked before every
+  file and document the run writes, and in each task's worker);
+- runs longer than `USER_CODE_SECONDS` (or `TWSBR_USER_CODE_SECONDS`) in one load, factory,
+  build or reset: interrupted (in the main thread), refused.
+
+A change is only looked for where the suite must know it: around each call of a law's load,
+build, factory or reset, all of the above; around each batched action (``hot``), only the
+cheap ones (threads, timers, the limits that would starve the next step); before the run
+writes anything, the modules too (`check`). The checks are on only in a process that has
+loaded a user's module (`note_user_module`): the suite's own policies cost nothing.
+"""
+
+from __future__ import annotations
+
+import _thread
+import atexit
+import contextlib
+import gc
+import os
+import signal
+import sys
+import threading
+import time
+import warnings
+import weakref
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from twsbr_gym.errors import InvalidArgument, shown
+
+try:
+    import resource
+except ImportError:  # Windows: no resource limits to watch
+    resource = None  # type: ignore[assignment]
+
+__all__ = [
+    "user_code", "raised", "HardExit", "Tampered", "Overran", "USER_CODE_SECONDS", "TIME_LIMIT_VARIABLE", "time_limit",
+    "note_user_module", "check", "changes", "checked", "begin", "arm", "end",
+]  # fmt: skip
+
+USER_CODE_SECONDS = 300.0
+"""How long one load, factory, build or reset of a user's code may run [s] before it is stopped,
+unless the environment variable `TIME_LIMIT_VARIABLE` says otherwise."""
+TIME_LIMIT_VARIABLE = "TWSBR_USER_CODE_SECONDS"
+
+
+def time_limit() -> float:
+    """`USER_CODE_SECONDS`, or the number of seconds > 0 that `TIME_LIMIT_VARIABLE` holds."""
+    try:
+        seconds = float(os.environ[TIME_LIMIT_VARIABLE])
+    except (KeyError, ValueError):
+        return USER_CODE_SECONDS
+    return seconds if 0 < seconds < float("inf") else USER_CODE_SECONDS
+
+
+_PR_SET_CHILD_SUBREAPER = 36  # Linux: orphaned descendants are re-parented here, where the checks see them
+_ITIMERS = (signal.ITIMER_REAL, signal.ITIMER_VIRTUAL, signal.ITIMER_PROF)
+_SIGNALS = tuple(s for s in signal.valid_signals() if s not in (signal.SIGKILL, signal.SIGSTOP) and s < signal.NSIG)
+_WATCHED_MODULES = (
+    "builtins", "json", "json.encoder", "json.decoder", "os", "posixpath", "io", "signal", "threading", "atexit",
+    "subprocess", "shutil", "tempfile", "pathlib", "time", "math", "pickle", "hashlib", "struct", "zipfile", "csv",
+    "fcntl", "numpy", "numpy.linalg", "numpy.random", "scipy.linalg", "gymnasium",
+)  # fmt: skip
+"""Modules whose functions a run writes and computes through; this project's own are added."""
+
+
+class HardExit(SystemExit):
+    """``os._exit(code)`` called by a user's code, raised instead of ending the process."""
+
+
+class Tampered(Exception):
+    """What a user's code changed in the process (already put back where that is possible)."""
+
+
+class Overran(Exception):
+    """A user's call ran past `time_limit` and was interrupted."""
+
+
+_local = threading.local()  # .depth: how deep the current thread is in user code
+_real = {"exit": os._exit, "register": atexit.register, "start": threading.Thread.start}
+_user_threads: list[threading.Thread] = []
+_loaded: list[str] = []
+_baseline: dict[str, Any] = {}  # the modules and the process's state when the first user module loaded
+_baseline_limits: list[Any] = []  # the starving limits then: by name, and as `_hot_limits` reads them
+_armed: list[bool] = []  # whether this process checks its modules (a command, or a worker of one)
+
+
+def _inside() -> bool:
+    return getattr(_local, "depth", 0) > 0
+
+
+def _exit(code: int = 0) -> None:
+    if _inside():
+        raise HardExit(code)
+    _real["exit"](code)
+
+
+def _register(func: Callable[..., Any], *args: Any, **kwargs: Any) -> Callable[..., Any]:
+    if _inside():
+        return func  # dropped: an exit handler of user code would speak or exit after the run's last word
+    return _real["register"](func, *args, **kwargs)
+
+
+def _start(thread: threading.Thread) -> None:
+    if _inside():
+        thread.daemon = True  # no exit waits on it
+        _user_threads.append(thread)
+    _real["start"](thread)
+
+
+os._exit, atexit.register, threading.Thread.start = _exit, _register, _start  # type: ignore[method-assign]
+
+
+def _forked_child() -> None:
+    """A forked child (the figure worker, or one a law forks) is on its own: its ``os._exit`` ends
+    it, and it checks nothing against the parent's record (it sets its own signal handlers)."""
+    _local.depth = 0
+    _user_threads.clear()
+    _loaded.clear()
+    _baseline.clear()
+    _baseline_limits.clear()
+    _armed.clear()
+
+
+os.register_at_fork(after_in_child=_forked_child)
+
+
+class _Anchor:
+    """Lives as long as the process: its finalizer registers weakref's own exit handler now, not
+    inside user code (where it would be dropped)."""
+
+
+_ANCHOR = _Anchor()
+weakref.finalize(_ANCHOR, lambda: None)
+
+
+# ----------------------------------------------------------------------------- guarding one call
+@contextlib.contextmanager
+def user_code(argument: str, failure: Callable[[BaseException], str], hot: bool = False) -> Iterator[None]:
+    """Around a call of code the project did not write (a user's law, factory, policy or module):
+    whatever it raises, `SystemExit`, `GeneratorExit` and any other `BaseException` included,
+    and whatever it changes of the process (the table above), becomes one
+    ``InvalidArgument(argument, failure(exc))``, so no user code ends a run with its own exit
+    code, a traceback, a hang or nothing at all. Ctrl-C (`KeyboardInterrupt`) stays Ctrl-C, and
+    a refusal of the law already worded (an `InvalidArgument` of ``argument``, ``policy`` or
+    ``controller``) passes as it is; one the law raised of another argument (``seed``, say) is the
+    law's failure too, not the option's. ``hot``: a call made every control step (the cheap
+    checks only, and no time limit)."""
+    folder = _cwd()
+    before = None if hot or not _loaded else _state()
+    outermost = not _inside() and threading.current_thread() is threading.main_thread()
+    call, seconds = _WATCHDOG.watch() if outermost and not hot else (0, 0.0)
+    overran = False
+    try:
+        _local.depth = getattr(_local, "depth", 0) + 1
+        try:
+            yield
+        finally:
+            _local.depth -= 1
+            overran = bool(call) and _WATCHDOG.release(call)
+            changed = _put_back(before) if _loaded else []
+        if overran:  # it returned as the limit passed
+            raise Overran(f"{seconds:g} s")
+        if changed:
+            raise Tampered("; ".join(changed))
+    except KeyboardInterrupt:
+        if overran:
+            raise InvalidArgument(argument, failure(Overran(f"{seconds:g} s"))) from None
+        raise
+    except InvalidArgument as exc:
+        if exc.argument in (argument, "policy", "controller"):  # a refusal of the law already, worded
+            raise
+        raise InvalidArgument(argument, failure(exc)) from None  # the law's own, of some argument of ours
+    except BaseException as exc:  # noqa: BLE001 - the user's code: every way out is its failure
+        raise InvalidArgument(argument, failure(exc)) from None
+    finally:
+        if folder is not None and _cwd() != folder:  # the run's relative paths mean what they meant before
+            os.chdir(folder)
+
+
+class _Watchdog:
+    """One thread of the suite's, per process, that interrupts the main thread (as Ctrl-C would)
+    when the call it watches runs past `time_limit` seconds, and says which call it was."""
+
+    def __init__(self) -> None:
+        self._ready = threading.Condition()
+        self._deadline: float | None = None
+        self._call, self._fired, self._pid = 0, 0, 0
+
+    def watch(self) -> tuple[int, float]:
+        """Start watching a call: its token and its limit in seconds."""
+        seconds = time_limit()
+        with self._ready:
+            if self._pid != os.getpid():  # the first call here (or in a forked child): the thread starts
+                self._pid = os.getpid()
+                _real["start"](threading.Thread(target=self._run, name="twsbr-watchdog", daemon=True))
+            self._call += 1
+            self._deadline = time.monotonic() + seconds
+            self._ready.notify()
+            return self._call, seconds
+
+    def release(self, call: int) -> bool:
+        """Stop watching ``call``; whether it was interrupted for running too long."""
+        with self._ready:
+            if self._call == call:
+                self._deadline = None
+            return self._fired == call
+
+    def _run(self) -> None:
+        with self._ready:
+            while True:
+                if self._deadline is None:
+                    self._ready.wait()
+                elif (left := self._deadline - time.monotonic()) > 0:
+                    self._ready.wait(left)
+                else:
+                    self._fired, self._deadline = self._call, None
+                    _thread.interrupt_main()
+
+
+_WATCHDOG = _Watchdog()
+
+
+def raised(exc: BaseException) -> str:
+    """``SystemExit(0)`` as a failure's words: its type and message (``sys.exit`` with its code);
+    a `Tampered` says what the code changed."""
+    if isinstance(exc, SystemExit):
+        return f"called {'os._exit' if isinstance(exc, HardExit) else 'sys.exit'}({shown(exc.code)})"
+    try:
+        text = str(exc)
+    except BaseException:  # noqa: BLE001 - an exception whose own __str__ fails: its type says enough
+        text = "(its message could not be made)"
+    if len(text) > 300:
+        text = f"{text[:297]}... ({len(text)} characters)"
+    if isinstance(exc, Tampered):
+        return f"changed the process it runs in: it {text}"
+    if isinstance(exc, Overran):
+        return f"ran {text} without returning, and was stopped (the limit is {TIME_LIMIT_VARIABLE})"
+    return f"raised {type(exc).__name__}: {text}" if text else f"raised {type(exc).__name__}"
+
+
+def _cwd() -> str | None:
+    try:
+        return os.getcwd()
+    except OSError:  # the working folder was removed
+        return None
+
+
+# ----------------------------------------------------------------------------- the state of one call
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_STARVING_LIMITS = ("RLIMIT_AS", "RLIMIT_DATA", "RLIMIT_STACK", "RLIMIT_CPU", "RLIMIT_FSIZE")
+"""The limits that would abort or kill the run's own next step (an allocation, a compile, a
+write): checked after every call, hot ones too. The others fail as errors the run can still
+blame on the code (`changes`)."""
+
+
+def _limits(names: tuple[str, ...] | None = None) -> dict[str, tuple[int, int]]:
+    if resource is None:
+        return {}
+    found = {}
+    for name in names or dir(resource):
+        if name.startswith("RLIMIT_") and hasattr(resource, name):
+            with contextlib.suppress(OSError, ValueError):
+                found[name] = resource.getrlimit(getattr(resource, name))
+    return found
+
+
+def _set_limit(name: str, value: tuple[int, int]) -> None:
+    with contextlib.suppress(OSError, ValueError):
+        resource.setrlimit(getattr(resource, name), value)
+
+
+def _numpy_errors() -> dict[str, str] | None:
+    numpy = sys.modules.get("numpy")
+    return numpy.geterr() if isinstance(numpy, type(sys)) else None
+
+
+def _state() -> dict[str, Any]:
+    """What a law's load, build, factory or reset may not change (compared after the call)."""
+    return {
+        "handlers": {s: signal.getsignal(s) for s in _SIGNALS},
+        "mask": signal.pthread_sigmask(signal.SIG_BLOCK, []),
+        "limits": _limits(),
+        "umask": _umask(),
+        "recursion": sys.getrecursionlimit(),
+        "trace": (sys.gettrace(), sys.getprofile()),
+        "gc": gc.isenabled(),
+        "warnings": list(warnings.filters),
+        "numpy": _numpy_errors(),
+        "group": os.getpgrp(),
+    }
+
+
+def _put_back(before: dict[str, Any] | None) -> list[str]:
+    """What the call changed, each put back where that is possible: always its timers and
+    threads; with ``before`` (not a hot call) the rest of `_state` and its escaped processes."""
+    if before is None:
+        return _put_back_hot()
+    changed = _timers() + _threads()
+    after = _state()
+    for key, restore in _RESTORE.items():
+        if after[key] != before[key]:
+            changed.append(restore(before[key], after[key]))
+    return changed + _escaped()
+
+
+def _put_back_hot() -> list[str]:
+    """`_put_back` of a hot call, a few microseconds: timers, threads, the starving limits."""
+    getitimer, changed = signal.getitimer, []
+    if getitimer(signal.ITIMER_REAL)[0] or getitimer(signal.ITIMER_VIRTUAL)[0] or getitimer(signal.ITIMER_PROF)[0]:
+        changed += _timers()
+    if _user_threads:
+        changed += _threads()
+    if _baseline_limits and _hot_limits() != _baseline_limits[1]:
+        changed.append(_limit(_baseline_limits[0], _limits(_STARVING_LIMITS)))
+    return changed
+
+
+def _hot_limits() -> list[tuple[int, int]]:
+    return [resource.getrlimit(r) for r in _STARVING_RESOURCES]
+
+
+_STARVING_RESOURCES = [getattr(resource, n) for n in _STARVING_LIMITS if hasattr(resource, n)] if resource else []
+
+
+def _timers() -> list[str]:
+    changed = []
+    for which in _ITIMERS:
+        if signal.getitimer(which) != (0.0, 0.0):
+            signal.setitimer(which, 0.0)
+            changed.append("set a timer (signal.alarm or setitimer), now cancelled")
+    return changed[:1]
+
+
+def _threads() -> list[str]:
+    alive = [t for t in _user_threads if t.is_alive()]
+    _user_threads.clear()  # said once: a daemon, it ends with the process
+    return [f"left the thread {t.name!r} running (a law returns with its threads finished)" for t in alive[:1]]
+
+
+def _handlers(before: dict[int, Any], after: dict[int, Any]) -> str:
+    moved = [s for s in before if after[s] != before[s]]
+    if threading.current_thread() is threading.main_thread():
+        for s in moved:
+            with contextlib.suppress(OSError, ValueError, TypeError):
+                signal.signal(s, before[s] if before[s] is not None else signal.SIG_DFL)
+    return f"changed the handler of {', '.join(signal.Signals(s).name for s in moved)} (restored)"
+
+
+def _mask(before: set[int], after: set[int]) -> str:
+    signal.pthread_sigmask(signal.SIG_SETMASK, before)
+    return "changed the blocked signals (restored)"
+
+
+def _limit(before: dict[str, tuple[int, int]], after: dict[str, tuple[int, int]]) -> str:
+    moved = sorted(k for k in before if after.get(k) != before[k])
+    for name in moved:
+        _set_limit(name, before[name])
+    kept = [k for k in moved if _limits().get(k) != before[k]]
+    return f"changed the resource limit {', '.join(moved)}" + (
+        f" ({', '.join(kept)} could not be restored)" if kept else " (restored)"
+    )
+
+
+def _numpy(before: dict[str, str] | None, after: dict[str, str] | None) -> str:
+    if before is not None and isinstance(sys.modules.get("numpy"), type(sys)):
+        sys.modules["numpy"].seterr(**before)
+    return "changed numpy's floating-point error handling, np.seterr (restored)"
+
+
+def _group(before: int, after: int) -> str:
+    with contextlib.suppress(OSError):
+        os.setpgid(0, before)
+    return "moved the process to another process group" + (" (moved back)" if os.getpgrp() == before else "")
+
+
+def _restoring(setter: Callable[[Any], Any], words: str) -> Callable[[Any, Any], str]:
+    def restore(before: Any, after: Any) -> str:
+        setter(before)
+        return words
+
+    return restore
+
+
+def _filters(before: list[Any]) -> None:
+    warnings.filters[:] = before
+    warnings._filters_mutated()  # type: ignore[attr-defined]
+
+
+_RESTORE: dict[str, Callable[[Any, Any], str]] = {
+    "handlers": _handlers,
+    "mask": _mask,
+    "limits": _limit,
+    "umask": _restoring(os.umask, "changed the umask (restored)"),
+    "recursion": _restoring(sys.setrecursionlimit, "changed the recursion limit (restored)"),
+    "trace": _restoring(lambda t: (sys.settrace(t[0]), sys.setprofile(t[1])), "set a trace or profile function (removed)"),
+    "gc": _restoring(lambda on: gc.enable() if on else gc.disable(), "switched the garbage collector (restored)"),
+    "warnings": _restoring(_filters, "changed the warning filters (restored)"),
+    "numpy": _numpy,
+    "group": _group,
+}
+
+
+_KEPT_FOR_THE_RUN = ("handlers", "mask", "limits", "umask", "recursion", "trace", "gc", "numpy", "group")
+"""What must be as it was when the first user module loaded whenever the run writes (the warning
+filters are left out: the run itself sets some around its own steps)."""
+
+
+# ----------------------------------------------------------------------------- escaped processes
+def _descendants(pid: int) -> list[int]:
+    found, todo = [], [pid]
+    while todo:
+        parent = todo.pop()
+        try:
+            tasks = os.listdir(f"/proc/{parent}/task")
+        except OSError:
+            continue
+        for task in tasks:
+            try:
+                with open(f"/proc/{parent}/task/{task}/children") as f:
+                    children = [int(c) for c in f.read().split()]
+            except OSError:
+                continue
+            found += children
+            todo += children
+    return found
+
+
+def _stat(pid: int) -> tuple[str, str, int, int] | None:
+    """A process's name, state, group and session, from ``/proc`` (None once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            text = f.read()
+    except OSError:
+        return None
+    name, rest = text[text.index("(") + 1 : text.rindex(")")], text[text.rindex(")") + 2 :].split()
+    return name, rest[0], int(rest[2]), int(rest[3])
+
+
+def _escaped() -> list[str]:
+    """Descendants in a process group or session other than the run's (a kill of the run's group
+    would miss them): killed, and named."""
+    if not sys.platform.startswith("linux"):
+        return []
+    group, session, named = os.getpgrp(), os.getsid(0), []
+    for pid in _descendants(os.getpid()):
+        stat = _stat(pid)
+        if stat is None or stat[1] in "ZX" or (stat[2] == group and stat[3] == session):
+            continue
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        named.append(f"left the process {pid} ({stat[0]}) running outside the run's process group (killed)")
+    return named[:1]
+
+
+# ----------------------------------------------------------------------------- the run's modules
+def _watched() -> list[tuple[str, Any, str, Any]]:
+    """Every function, class and module of the watched modules and of their classes, with where
+    it lives: ``(name, container, key, value)``."""
+    names = [*_WATCHED_MODULES, *sorted(n for n in sys.modules if n.split(".")[0] == "twsbr_gym")]
+    entries = []
+    for name in dict.fromkeys(names):
+        module = sys.modules.get(name)
+        if module is None:
+            continue
+        for key, value in list(vars(module).items()):
+            if key.startswith("__") or not _tracked(value):
+                continue
+            entries.append((f"{name}.{key}", module, key, value))
+            if isinstance(value, type) and value.__module__ == name:
+                entries += [
+                    (f"{name}.{key}.{k}", value, k, v)
+                    for k, v in list(vars(value).items())
+                    if not k.startswith("__") and _tracked(v)
+                ]
+    return entries
+
+
+def _tracked(value: Any) -> bool:
+    return callable(value) or isinstance(value, property | classmethod | staticmethod | type(sys))
+
+
+def begin() -> None:
+    """A command starts: what it loads from here on is watched against the process as it is now."""
+    _loaded.clear()
+    _baseline.clear()
+    _baseline_limits.clear()
+    _armed[:] = [True]
+
+
+def arm() -> None:
+    """Watch the modules in this process too (a worker running the run's tasks)."""
+    _armed[:] = [True]
+
+
+def note_user_module(ref: str) -> None:
+    """``ref``, a user's module, is about to be loaded (or was, earlier): from now on this process
+    checks what user code changes; the first time, its modules are recorded as they are."""
+    if not _loaded and sys.platform.startswith("linux"):
+        import ctypes
+
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1)
+    if not _baseline_limits:
+        _baseline_limits[:] = [_limits(_STARVING_LIMITS), _hot_limits()]
+    if ref not in _loaded:
+        _loaded.append(ref)
+    if _armed and not _baseline:
+        _baseline.update(modules=dict(sys.modules), watched=_watched(), state=_state())
+
+
+def changes() -> list[str]:
+    """What user code has changed of the process since the run recorded it, each put back: the
+    watched modules' functions, ``sys.modules``, timers, threads, escaped processes."""
+    if not _loaded:
+        return []
+    changed = _timers() + _threads() + _escaped()
+    for name, module in _baseline.get("modules", {}).items():
+        if sys.modules.get(name) is not module:
+            sys.modules[name] = module
+            changed.append(f"replaced sys.modules[{name!r}] (restored)")
+    if "state" in _baseline:
+        now = _state()
+        for key in _KEPT_FOR_THE_RUN:
+            if now[key] != _baseline["state"][key]:
+                changed.append(_RESTORE[key](_baseline["state"][key], now[key]))
+    for name, container, key, value in _baseline.get("watched", ()):
+        if vars(container).get(key) is not value:
+            setattr(container, key, value)
+            changed.append(f"replaced {name} (restored)")
+    return changed
+
+
+def check() -> None:
+    """Before the run writes a file or its document: refuse (``InvalidArgument`` of
+    ``controller``) if user code has changed the process, naming the code and the change."""
+    changed = changes()
+    if changed:
+        more = f" and {len(changed) - 3} more" if len(changed) > 3 else ""
+        who = ", ".join(_loaded)
+        raise InvalidArgument("controller", f"{who} changed the process it runs in: it {'; '.join(changed[:3])}{more}")
+
+
+def end() -> None:
+    """As the process ends: no process a user's code left outside the run's group outlives it."""
+    if _loaded:
+        _escaped()
+
+
+def checked(fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in a worker of the run, checked (`check`) before its result goes back."""
+    arm()
+    result = fn(*args)
+    check()
+    return result
