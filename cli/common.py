@@ -134,10 +134,15 @@ def stdout_held(json_out: bool) -> Iterator[None]:
         document_stream.clear()
 
 
-def emit(data: dict[str, Any]) -> None:
+def emit(data: dict[str, Any], checked: bool = True) -> None:
     """The one JSON document on stdout. If stdout's reader has gone, the document is dropped (the
-    run's files are already written) and the command still ends with its own code."""
-    sandbox.check()  # user code cannot have changed how the document is written
+    run's files are already written) and the command still ends with its own code. ``checked``:
+    refuse first if user code changed the process (`twsbr_gym.sandbox.check`); a failure's
+    document is written in any case, with what was changed put back."""
+    if checked:
+        sandbox.check()  # user code cannot have changed how the document is written
+    else:
+        sandbox.changes()
     emitted.append(True)
     text = json.dumps(jsonable({"schema_version": SCHEMA_VERSION, **data}), allow_nan=False) + "\n"
     out = document_stream[0] if document_stream else sys.stdout
@@ -164,6 +169,25 @@ _claimed: list[tuple[Path, bool]] = []
 _locks: list[int] = []
 """The claim files this process holds locked (``flock``), open until `release_locks`; the
 kernel drops a lock when its process dies however it dies, so no lock outlives its run."""
+_locked_files: dict[int, os.stat_result] = {}
+"""Each held lock's descriptor and the claim file it is open on (a user's code closing it would
+drop the lock: `_locks_held` says so before the run writes)."""
+
+
+def _locks_held() -> list[str]:
+    lost = []
+    for fd, st in list(_locked_files.items()):
+        try:
+            same = os.path.samestat(os.fstat(fd), st)
+        except OSError:
+            same = False
+        if not same:
+            lost.append(f"closed the descriptor of the run folder's lock ({fd}): another process could take the folder")
+            _locked_files.pop(fd)
+    return lost
+
+
+sandbox.WATCHES.append(_locks_held)
 
 
 def _lock(fd: int) -> bool:
@@ -178,11 +202,13 @@ def _lock(fd: int) -> bool:
     except BlockingIOError:
         return False
     _locks.append(fd)
+    _locked_files[fd] = os.fstat(fd)
     return True
 
 
 def release_locks() -> None:
     """End of a command: let go of every folder this process locked."""
+    _locked_files.clear()
     while _locks:
         try:
             os.close(_locks.pop())

@@ -36,7 +36,17 @@ def _seconds(value: str) -> str | None:
     return None if ok else f"{TIME_LIMIT_VARIABLE}: must be a number of seconds > 0 (a law's longest build), got {value!r}"
 
 
-CHECKS = {"NUMBA_NUM_THREADS": _threads, "MPLBACKEND": _backend, TIME_LIMIT_VARIABLE: _seconds}
+NUMBA_LAYERS = ("default", "safe", "threadsafe", "forksafe", "workqueue", "omp", "tbb")
+"""The values numba's ``NUMBA_THREADING_LAYER`` takes (numba's documentation)."""
+
+
+def _layer(value: str) -> str | None:
+    if value in NUMBA_LAYERS:
+        return None
+    return f"NUMBA_THREADING_LAYER: must be one of {', '.join(NUMBA_LAYERS)} (numba's threading layer), got {value!r}"
+
+
+CHECKS = {"NUMBA_NUM_THREADS": _threads, "NUMBA_THREADING_LAYER": _layer, "MPLBACKEND": _backend, TIME_LIMIT_VARIABLE: _seconds}
 """Each variable that is checked, with its check (run only when the variable is set)."""
 
 

@@ -18,14 +18,14 @@ from twsbr_gym.cli.common import (
     fmt,
     run_folder,
     stopped_by_lost_worker,
+    write_json,
 )
-from twsbr_gym.cli.loading import AGENTS, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
+from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, policy_refs
 from twsbr_gym.cli.resuming import resume_option, resumed
-from twsbr_gym.controllers.registry import FAMILIES
-from twsbr_gym.params import MAX_VOLTAGE
+from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.tuners.runtime.executors import WorkerLost, check_executor, open_executor
-from twsbr_gym.tuners.suite.nominal import NOMINAL
-from twsbr_gym.tuners.suite.policies import PolicyRef
+from twsbr_gym.tuners.runtime.provenance import versions
+from twsbr_gym.tuners.suite.nominal import NOMINAL, replay
 from twsbr_gym.tuners.suite.runs import plan_evaluation, plan_tasks, read_plan, run_evaluation, write_plan
 from twsbr_gym.tuners.suite.seeds import MAX_DRAWS
 from twsbr_gym.tuners.suite.verdict import SuiteResult
@@ -39,64 +39,6 @@ a tunable law with a result.json of its `twsbr tune` run); one --controller serv
 --params. Reports each fall
 rate with its Wilson 95 % interval beside the physical floor (the share of pushes no controller
 with |Va| <= 24 V can absorb), and writes result.json, draws.csv and robustness.png."""
-
-
-def _name(source: str | None) -> str:
-    """What a policy's file is called in its label: a ``model.zip`` or ``result.json`` by its
-    folder, any other file by its stem, a preset by its name (never a path)."""
-    if not source or not Path(source).exists():
-        return source or "default"
-    path = Path(source)
-    return path.parent.name if path.name in ("model.zip", "result.json") and path.parent.name else path.stem
-
-
-def _labels(given: list[str], count: int) -> list[str | None]:
-    """The ``--label`` of each policy (None: made from its name), one per policy, distinct, not blank."""
-    if not given:
-        return [None] * count
-    if len(given) != count:
-        fail(f"--label: give one per policy ({count}), or none; got {len(given)}")
-    if any(not label.strip() for label in given) or len(set(given)) != len(given):
-        fail("--label: each label must be distinct and not blank")
-    return list(given)
-
-
-def _policies(
-    controllers: list[str], params: list[str], variant: str | None, given: list[str] = ()
-) -> list[tuple[PolicyRef, str]]:
-    if not controllers:
-        fail(f"--controller: give at least one ({', '.join([*FAMILIES, *AGENTS])})")
-    if len(controllers) == 1 and len(params) > 1:
-        controllers = controllers * len(params)
-    if params and len(params) != len(controllers):
-        fail(
-            f"--params: give one per --controller ({len(controllers)}; `default` for a policy's own defaults "
-            f"or a fixed policy), or none, or one --controller; got {len(params)}"
-        )
-    refs: list[tuple[PolicyRef, str]] = []
-    labels: set[str] = set()
-    chosen = _labels(list(given), len(controllers))
-    for k, name in enumerate(controllers):
-        source = params[k] if params else None
-        volts = recorded_voltage(source)
-        if volts is not None and volts != MAX_VOLTAGE:
-            fail(
-                f"--params: {source} was tuned at {volts:g} V; the Monte-Carlo suite judges every policy at {MAX_VOLTAGE:g} V "
-                f"(simulate it at its own limit: twsbr simulate --params {source})"
-            )
-        policy, spec, where = build_policy(name, variant, source, MAX_VOLTAGE)
-        fixed = "law" in where and spec is None  # a user's policy without parameters: its name alone
-        label = chosen[k] or (where["label"] if fixed else f"{spec.label if spec else where['label']} ({_name(source)})")
-        if label in labels:
-            label = f"{label} #{k + 1}"
-        labels.add(label)
-        if fixed:  # rebuilt from its file (as hashed now) in any process
-            refs.append((PolicyRef(label, law=where["law"]["ref"], sha256=where["law"]["sha256"]), where["source"]))
-        elif spec is None:
-            refs.append((PolicyRef(label, model=str(source)), where["source"]))
-        else:
-            refs.append((PolicyRef(label, spec, tuple(float(v) for v in policy.theta[0])), where["source"]))
-    return refs
 
 
 def band_table(summary: dict) -> Table:
@@ -125,6 +67,9 @@ def evaluate(
         ),
     ),
     label: list[str] = typer.Option(None, "--label", help="the name of each policy in the results (one per policy)"),
+    scenario: list[str] = typer.Option(
+        None, "--scenario", help="judge on these scenario files instead of the draws (repeatable; twsbr attack's worst draws)"
+    ),
     monte_carlo: int = typer.Option(1000, "--monte-carlo", help=f"Monte-Carlo draws (at most {MAX_DRAWS:,})"),
     seed: int = typer.Option(0, "--seed", help="evaluation seed of the draws (never a training seed)"),
     chunk: int = typer.Option(250, "--chunk", help="draws per task (one batched rollout each)"),
@@ -136,12 +81,16 @@ def evaluate(
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     check_executor(executor, workers, address)
+    if scenario:
+        _not_with_scenarios(ctx)
+        refs = policy_refs(list(controller or []), list(params or []), variant, list(label or []))
+        return _on_scenarios(refs, list(scenario), out, json_out)
     plan = resumed(ctx, resume, kinds=("evaluate",), read=read_plan, keep=("executor", "workers", "address"))
     if plan is not None:
         folder, (tasks, done) = resume, plan_tasks(plan, resume)
         console.print(f"resuming {folder}: {done} chunk(s) done")
     else:
-        policies = lambda: _policies(list(controller or []), list(params or []), variant, list(label or []))  # noqa: E731
+        policies = lambda: policy_refs(list(controller or []), list(params or []), variant, list(label or []))  # noqa: E731
         plan, tasks = plan_evaluation(policies, monte_carlo, seed, chunk, executor, command_line())
         folder = run_folder("evaluate", out)
         write_plan(folder, plan)
@@ -174,6 +123,50 @@ def _run(plan: dict, tasks: list[dict], folder: Path, executor: str, workers: in
             raise SystemExit(130) from None
         except WorkerLost as exc:
             stopped_by_lost_worker(exc, f"twsbr evaluate --resume {folder} --executor {executor}")
+
+
+def _not_with_scenarios(ctx: typer.Context) -> None:
+    for name in ("monte_carlo", "chunk", "resume", "executor", "workers", "address"):
+        if ctx.get_parameter_source(name).name == "COMMANDLINE":
+            fail(f"--{name.replace('_', '-')}: not with --scenario (each scenario file is one episode per policy)")
+
+
+def _on_scenarios(refs: list, files: list[str], out: Path | None, json_out: bool) -> None:
+    """Every policy on every scenario file, each an episode alone (its seed, start tilt and
+    reference, as ``twsbr simulate --scenario`` runs it): ``result.json`` and a table."""
+    scenarios = []
+    for file in files:
+        try:
+            scenarios.append(resolve_scenario(file))
+        except ValueError as exc:
+            fail(f"--scenario: {exc}")
+    outcomes = {ref.label: [_outcome(replay(ref.build(), ref.label, sc)) for sc in scenarios] for ref, _ in refs}
+    folder = run_folder("evaluate", out)  # after the episodes: a policy refused while it runs leaves no folder
+    result = {
+        "schema_version": 1,
+        "command": "evaluate",
+        "mode": "scenarios",
+        "command_line": command_line(),
+        "scenarios": [{"file": f, **sc.to_dict()} for f, sc in zip(files, scenarios, strict=True)],
+        "policies": [{**ref.to_dict(), "source": src, "episodes": outcomes[ref.label]} for ref, src in refs],
+        "versions": versions(),
+        "folder": str(folder),
+    }
+    write_json(folder / "result.json", result)
+    t = Table(title="each policy on each scenario: fell, or the ISE \\[m^2 s] of its upright episode")
+    t.add_column("policy", overflow="fold")
+    for file in files:
+        t.add_column(Path(file).stem, justify="right", overflow="fold")
+    for label, rows in outcomes.items():
+        t.add_row(Text(label), *("fell" if r["fell"] else fmt(r["ise"]) for r in rows))
+    console.print(t)
+    console.print(f"wrote {folder}/result.json")
+    if json_out:
+        emit({k: v for k, v in result.items() if k != "schema_version"})
+
+
+def _outcome(row: dict) -> dict:
+    return {k: row[k] for k in ("fell", "fall_time", "ise", "max_tilt", "final_error")}
 
 
 def show_result(result: SuiteResult) -> None:

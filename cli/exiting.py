@@ -118,7 +118,7 @@ def finish(main: Callable[[], int | None]) -> None:
     sandbox.end()
     if code == INTERRUPTED:
         _forget_the_interrupt()
-    sys.exit(exit_code(code))
+    raise SystemExit(exit_code(code))  # not sys.exit: a user's code may have replaced it
 
 
 def _forget_the_interrupt() -> None:

@@ -11,7 +11,7 @@ from rich.table import Table
 from rich.text import Text
 
 from twsbr_gym.cli.common import command_line, console, emit, fail
-from twsbr_gym.tuners.leaderboard import MARKER, figure_png, made_here, paired_cell, ratio_cell, read_rows, render
+from twsbr_gym.tuners.leaderboard import MARKER, attach_attacks, figure_png, made_here, paired_cell, ratio_cell, read_rows, render
 from twsbr_gym.tuners.runtime.files import atomic_write
 
 
@@ -25,6 +25,9 @@ def leaderboard(
     figure: Path = typer.Option(
         None, "--figure", help="write the plot (fall rate against T, Wilson intervals, both floors) to this .png"
     ),
+    attack: list[Path] = typer.Option(
+        None, "--attack", help="result.json files of twsbr attack: each policy's worst-case margin (repeatable)"
+    ),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     """Rank the policies of evaluate results (same suite) by Pareto layer on falls and tracking:
@@ -32,6 +35,7 @@ def leaderboard(
     fewest falls, time per step and the command that made each row; --out writes the Markdown
     page, --figure the plot of falls against T."""
     rows, shared = read_rows(list(results or []))
+    attach_attacks(rows, list(attack or []))
     _check_target(out, "--out", "a page", lambda path: path.read_text(errors="replace").startswith(MARKER))
     if figure is not None and figure.suffix.lower() != ".png":
         fail(f"--figure: a .png file, got {figure}")

@@ -12,7 +12,9 @@ from twsbr_gym.controllers.registry import FAMILIES, controller_kinds, members
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user import is_reference, load_policy
 from twsbr_gym.errors import InvalidArgument, is_number
+from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.runtime.files import read_json
+from twsbr_gym.tuners.suite.policies import PolicyRef
 
 DEFAULT = "default"
 """``--params default``: a policy's own defaults, whatever it is (a family's ``default`` preset, the
@@ -164,3 +166,63 @@ def build_policy(
     if spec.family.source is not None:
         source["law"] = spec.family.source.to_dict()
     return policy, spec, source
+
+
+def _name(source: str | None) -> str:
+    """What a policy's file is called in its label: a ``model.zip`` or ``result.json`` by its
+    folder, any other file by its stem, a preset by its name (never a path)."""
+    if not source or not Path(source).exists():
+        return source or "default"
+    path = Path(source)
+    return path.parent.name if path.name in ("model.zip", "result.json") and path.parent.name else path.stem
+
+
+def _labels(given: list[str], count: int) -> list[str | None]:
+    """The ``--label`` of each policy (None: made from its name), one per policy, distinct, not blank."""
+    if not given:
+        return [None] * count
+    if len(given) != count:
+        fail(f"--label: give one per policy ({count}), or none; got {len(given)}")
+    if any(not label.strip() for label in given) or len(set(given)) != len(given):
+        fail("--label: each label must be distinct and not blank")
+    return list(given)
+
+
+def policy_refs(
+    controllers: list[str], params: list[str], variant: str | None, given: list[str] = ()
+) -> list[tuple[PolicyRef, str]]:
+    """The policies ``--controller``/``--params``/``--label`` name, each as a `PolicyRef` a task
+    carries to any process, with where it came from; judged at the suite's 24 V."""
+    if not controllers:
+        fail(f"--controller: give at least one ({', '.join([*FAMILIES, *AGENTS])})")
+    if len(controllers) == 1 and len(params) > 1:
+        controllers = controllers * len(params)
+    if params and len(params) != len(controllers):
+        fail(
+            f"--params: give one per --controller ({len(controllers)}; `default` for a policy's own defaults "
+            f"or a fixed policy), or none, or one --controller; got {len(params)}"
+        )
+    refs: list[tuple[PolicyRef, str]] = []
+    labels: set[str] = set()
+    chosen = _labels(list(given), len(controllers))
+    for k, name in enumerate(controllers):
+        source = params[k] if params else None
+        volts = recorded_voltage(source)
+        if volts is not None and volts != MAX_VOLTAGE:
+            fail(
+                f"--params: {source} was tuned at {volts:g} V; the Monte-Carlo suite judges every policy at {MAX_VOLTAGE:g} V "
+                f"(simulate it at its own limit: twsbr simulate --params {source})"
+            )
+        policy, spec, where = build_policy(name, variant, source, MAX_VOLTAGE)
+        fixed = "law" in where and spec is None  # a user's policy without parameters: its name alone
+        label = chosen[k] or (where["label"] if fixed else f"{spec.label if spec else where['label']} ({_name(source)})")
+        if label in labels:
+            label = f"{label} #{k + 1}"
+        labels.add(label)
+        if fixed:  # rebuilt from its file (as hashed now) in any process
+            refs.append((PolicyRef(label, law=where["law"]["ref"], sha256=where["law"]["sha256"]), where["source"]))
+        elif spec is None:
+            refs.append((PolicyRef(label, model=str(source)), where["source"]))
+        else:
+            refs.append((PolicyRef(label, spec, tuple(float(v) for v in policy.theta[0])), where["source"]))
+    return refs

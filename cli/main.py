@@ -13,6 +13,8 @@ import typer
 import twsbr_gym
 from twsbr_gym import sandbox
 from twsbr_gym.cli import common
+from twsbr_gym.cli.attack import HELP as ATTACK_HELP
+from twsbr_gym.cli.attack import attack
 from twsbr_gym.cli.common import UsageFailure, discard_claimed_folders, flag, release_locks, release_unused_folders
 from twsbr_gym.cli.environment import environment_problem
 from twsbr_gym.cli.evaluate import HELP as EVALUATE_HELP
@@ -41,6 +43,7 @@ SUMMARIES = {  # one line each in `twsbr --help`, never cut
     "sweep": "a grid of tuning runs on any executor",
     "evaluate": "several policies on the same Monte-Carlo draws",
     "leaderboard": "one ranked table of evaluate results (docs/leaderboard.md)",
+    "attack": "the worst case of one policy: its margin and worst draws",
 }
 
 
@@ -80,6 +83,7 @@ for _name, _fn, _help in (
     ("sweep", sweep, None),
     ("evaluate", evaluate, EVALUATE_HELP),
     ("leaderboard", leaderboard, None),
+    ("attack", attack, ATTACK_HELP),
 ):
     app.command(_name, help=_help, short_help=SUMMARIES[_name])(_fn)
 
@@ -141,7 +145,7 @@ def _error_document(argv: list[str], code: int) -> None:
     stderr got (a pipeline reading stdout learns why there is no result)."""
     command = next((a for a in argv if not a.startswith("-")), None)
     message = common.last_error[-1] if common.last_error else "interrupted" if code == INTERRUPTED else "failed"
-    common.emit({"command": command, "error": {"code": exit_code(code), "message": message}})
+    common.emit({"command": command, "error": {"code": exit_code(code), "message": message}}, checked=False)
 
 
 def _run(argv: list[str]) -> int:
@@ -199,6 +203,7 @@ def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:
     """Print one line on stderr, release a run folder nothing was written to, return the code.
     Control characters of the message (a file name given as ``$'\\r'``) are printed escaped."""
     release_unused_folders()
+    sandbox.changes()  # the line goes where the run's stderr went, whatever a user's code did to it
     common.last_error.append(_one_line(message))
     try:
         print(f"{prefix}{_one_line(message)}", file=sys.stderr)

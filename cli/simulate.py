@@ -73,12 +73,15 @@ def simulate(
         "--max-voltage",
         help=f"amplifier limit [V] (default: the limit a --params result.json was tuned at, else {MAX_VOLTAGE:g})",
     ),
-    seed: int = typer.Option(0, "--seed", help="seed of the scenario's random draws"),
+    seed: int = typer.Option(
+        None, "--seed", help="seed of the scenario's random draws (default: the scenario file's seed, else 0)"
+    ),
     out: Path = typer.Option(None, "--out", help="run folder (default runs/simulate-<timestamp>)"),
     json_out: bool = typer.Option(False, "--json", help="print one JSON document on stdout"),
 ) -> None:
     """Run one episode, print its metrics, write response.png, trajectory.csv and result.json."""
     sc = _checked(reference, theta0, seed, max_voltage, scenario)
+    seed = seed if seed is not None else (sc.seed if sc.seed is not None else 0)  # the option > the file > 0
     max_voltage, voltage_source = _voltage(ctx, params, max_voltage)
     policy, spec, source = build_policy(controller, variant, params, max_voltage)
     # one rule for a value both an option and the file can set: the option given > the file > the default
@@ -118,13 +121,13 @@ def simulate(
         emit(result)
 
 
-def _checked(reference: str | None, theta0: float, seed: int, max_voltage: float, scenario: str) -> Any:
+def _checked(reference: str | None, theta0: float, seed: int | None, max_voltage: float, scenario: str) -> Any:
     """The options checked (one line naming a bad one) and the scenario they name."""
     if reference is not None:
         choice("--reference", reference, REFERENCE_NAMES)
     if not np.isfinite(theta0) or abs(theta0) >= 0.5:
         fail(f"--theta0: must be a finite tilt with |theta0| < 0.5 rad, got {theta0}")
-    if not 0 <= seed < 2**63:
+    if seed is not None and not 0 <= seed < 2**63:
         fail(f"--seed: must be an integer in [0, 2**63), got {seed}")
     if not np.isfinite(max_voltage) or max_voltage <= 0:
         fail(f"--max-voltage: must be > 0 V, got {max_voltage}")

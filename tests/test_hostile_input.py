@@ -924,3 +924,144 @@ def test_what_a_laws_build_changes_is_put_back_and_refused(change, said):
     os.umask(now_umask)
     now = (now_umask, sys.getrecursionlimit(), sys.gettrace(), gc.isenabled(), list(warnings.filters), np.geterr())
     assert now == before and signal.pthread_sigmask(signal.SIG_BLOCK, []) == mask
+
+
+# -- the third hostile pass: what it found, held ------------------------------------------------
+
+FOURTH = textwrap.dedent(
+    """
+    import faulthandler, io, json, os, sys, time, _thread
+    import numpy as np
+
+    def once(fn):
+        def law(obs):
+            if not getattr(law, "done", False):
+                law.done = True
+                fn()
+            return np.zeros(len(obs))
+        return law
+
+    def _sys_exit():
+        sys.exit = lambda *a, **k: None
+        raise ValueError("boom")
+
+    def _thread_exit():
+        def later():
+            time.sleep(0.2)
+            os._exit(0)
+        _thread.start_new_thread(later, ())
+
+    def _code():
+        json.dumps.__code__ = (lambda *a, **k: "garbage{").__code__
+
+    def _umask():
+        os.umask(0o077)
+        raise ValueError("boom")
+
+    def _kwdefaults():
+        import twsbr_gym.scenarios as s
+        s.monte_carlo_values.__kwdefaults__["push"] = (0.0, 0.0)
+
+    def _mean():
+        import numpy._core._methods as m
+        real = m._mean
+        m._mean = lambda *a, **k: real(*a, **k) * 0
+
+    def _savefig():
+        import matplotlib.figure as f
+        f.Figure.savefig = lambda self, *a, **k: None
+
+    def _encoder():
+        class Garbage(json.JSONEncoder):
+            def encode(self, o):
+                return "NOT JSON {"
+        json._default_encoder = Garbage()
+
+    def _stderr():
+        sys.stderr = io.StringIO()
+        raise ValueError("boom")
+
+    def _dup2():
+        os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+        raise ValueError("boom")
+
+    sys_exit = once(_sys_exit)
+    thread_exit = once(_thread_exit)
+    execv = once(lambda: os.execv("/bin/true", ["true"]))
+    abort = once(lambda: os.abort())
+    dump_later = once(lambda: faulthandler.dump_traceback_later(0.5, exit=True))
+    code = once(_code)
+    setsid = once(lambda: os.setsid())
+    umask_raise = once(_umask)
+    kwdefaults = once(_kwdefaults)
+    mean = once(_mean)
+    savefig = once(_savefig)
+    encoder = once(_encoder)
+    stderr = once(_stderr)
+    dup2 = once(_dup2)
+
+    def lock_closed(obs):
+        for fd in os.listdir("/proc/self/fd"):
+            try:
+                if os.readlink(f"/proc/self/fd/{fd}").endswith(".twsbr-run"):
+                    os.close(int(fd))
+            except OSError:
+                pass
+        return np.zeros(len(obs))
+    """
+)
+
+
+@pytest.fixture
+def fourth(tmp_path):
+    path = tmp_path / "fourth.py"
+    path.write_text(FOURTH)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("name", "said"),
+    [
+        ("sys_exit", "sys_exit raised ValueError: boom"),  # and exit 2, though sys.exit was replaced
+        ("execv", "execv called os.execv, which ends the process"),
+        ("abort", "abort called os.abort, which ends the process"),
+        ("code", "changed the process it runs in: it replaced json.dumps.__code__ (restored)"),
+        ("setsid", "changed the process it runs in: it moved the process to another process group"),
+        ("umask_raise", "umask_raise raised ValueError: boom"),
+        ("kwdefaults", "it replaced twsbr_gym.scenarios.monte_carlo_values.__kwdefaults__ (restored)"),
+        ("mean", "it replaced numpy._core._methods._mean (restored)"),
+        ("savefig", "it replaced matplotlib.figure.Figure.savefig (restored)"),
+        ("encoder", "it replaced json._default_encoder (restored)"),
+        ("stderr", "stderr raised ValueError: boom"),  # the line still reaches the run's stderr
+        ("dup2", "dup2 raised ValueError: boom"),
+        ("lock_closed", "it closed the descriptor of the run folder's lock"),
+    ],
+)
+def test_the_third_passs_laws_are_one_line_and_leave_no_folder(fourth, tmp_path, name, said):
+    folder = tmp_path / "run"
+    argv = ("evaluate", "--controller", f"{fourth}:{name}", "--monte-carlo", "4", "--chunk", "2", "--out", folder, "--json")
+    _refused_in_a_process(_in_a_process(*argv), folder, said)
+
+
+@pytest.mark.parametrize("name", ["thread_exit", "dump_later"])
+def test_a_law_whose_thread_or_timer_would_end_the_process_still_ends_in_its_result(fourth, tmp_path, name):
+    folder = tmp_path / "run"
+    out = _in_a_process("evaluate", "--controller", f"{fourth}:{name}", "--monte-carlo", "40", "--out", folder, "--json")
+    assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate", out.stderr[-1500:]
+    assert (folder / "result.json").is_file() and "Traceback" not in out.stderr
+
+
+def test_a_law_file_that_is_a_link_to_a_file_of_another_name_loads(fourth, tmp_path, twsbr):
+    (tmp_path / "law.txt").write_text("import numpy as np\ndef law(obs):\n    return np.zeros(len(obs))\n")
+    (tmp_path / "link.py").symlink_to(tmp_path / "law.txt")
+    ran = twsbr(
+        "evaluate", "--controller", f"{tmp_path / 'link.py'}:law", "--monte-carlo", "4", "--out", tmp_path / "r", "--json"
+    )
+    assert ran.code == 0, ran.err
+    assert ran.document()["summary"]["policies"]["law"]["fall_rate"] >= 0
+
+
+def test_a_bad_numba_threading_layer_is_one_line(twsbr, monkeypatch):
+    monkeypatch.setenv("NUMBA_THREADING_LAYER", "bogus")
+    line = twsbr("tune", "--iterations", "1").one_error()
+    assert line.startswith("twsbr: error: NUMBA_THREADING_LAYER: must be one of default, safe,") and "got 'bogus'" in line

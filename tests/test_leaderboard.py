@@ -13,6 +13,7 @@ from cli_process import ROOT
 from twsbr_gym.cli.main import main
 from twsbr_gym.tuners.leaderboard import (
     MARKER,
+    attach_attacks,
     band_lines,
     detail_lines,
     figure,
@@ -37,12 +38,15 @@ RESULTS = [
     "docs/results/leaderboard/rl-ppo/result.json",
     "docs/results/leaderboard/rl-sac/result.json",
 ]
+ATTACKS = [f"docs/results/attack/{name}/result.json" for name in ("lqr", "sfsmc", "mpc", "ppo-robust")]
+"""The presets' attacks: each margin in the detail table."""
 PAGE = ROOT / "docs" / "leaderboard.md"
 FIGURE = "docs/results/leaderboard.png"
+COMMAND = [*RESULTS, *(a for path in ATTACKS for a in ("--attack", path))]
 
 
 def _copy(tmp_path: Path) -> None:
-    for rel in RESULTS:
+    for rel in RESULTS + ATTACKS:
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(ROOT / rel, tmp_path / rel)
     (tmp_path / "docs" / "leaderboard.md").write_text(PAGE.read_text())
@@ -52,10 +56,10 @@ def test_the_documented_command_regenerates_the_page_unchanged(tmp_path, monkeyp
     _copy(tmp_path)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "docs" / "results" / "leaderboard.png").write_bytes((ROOT / FIGURE).read_bytes())
-    assert main(["leaderboard", *RESULTS, "--out", "docs/leaderboard.md", "--figure", FIGURE]) == 0
+    assert main(["leaderboard", *COMMAND, "--out", "docs/leaderboard.md", "--figure", FIGURE]) == 0
     assert (tmp_path / "docs" / "leaderboard.md").read_bytes() == PAGE.read_bytes()
     assert (
-        f"\n```sh\ntwsbr leaderboard {' '.join(RESULTS)} --out docs/leaderboard.md --figure {FIGURE}\n```\n" in PAGE.read_text()
+        f"\n```sh\ntwsbr leaderboard {' '.join(COMMAND)} --out docs/leaderboard.md --figure {FIGURE}\n```\n" in PAGE.read_text()
     )
     assert made_here(tmp_path / FIGURE) and f"]({FIGURE.removeprefix('docs/')})" in PAGE.read_text()
 
@@ -123,8 +127,12 @@ def test_the_page_holds_the_presets_both_agents_and_a_user_law_with_their_pinned
     assert bands["LQR (default)"] == "| LQR (default) | 10 | 23 | 90 | 70 | 98 | 291 | 120 |"
     readme, page = (ROOT / "README.md").read_text(), PAGE.read_text()
     assert all(line in readme for line in headline_lines(rows))  # the README shows the headline, the page all
+    attach_attacks(rows, [ROOT / a for a in ATTACKS])
     shown = headline_lines(rows) + detail_lines(rows, shared) + ise_lines(rows, shared) + band_lines(rows, shared)
     assert all(line in page for line in shown)
+    margins = {r["policy"]: r["margin"] for r in rows if r["attack"]}
+    assert set(margins) == {"LQR (default)", "SFSMC (default)", "MPC (default)", "PPO (ppo-robust-model)"}
+    assert all(0 < m < 1 for m in margins.values())  # each preset falls somewhere inside the causal floor
 
 
 def test_the_rl_agents_over_seeds_are_on_the_page_with_each_median_beside_the_references():
@@ -234,7 +242,7 @@ def test_three_rows_rank_by_pareto_layer_with_mcnemar_against_the_fewest_falls()
     assert lines["C"].endswith("| 1.100 | <0.001 | 1.00 |")
     assert lines["B"] == "| 4 | 2 | B | 0.150 [0.000, 1.000] | +1.0 pts | 1.500 | <0.001 | 1.00 |"
     detail = {x.split(" | ")[1]: x for x in detail_lines(rows, {})[2:6]}
-    assert detail["B"].startswith("| 4 | B | 1, 2 | ") and detail["B"].endswith("| 61 / 10 | 1 |")
+    assert detail["B"].startswith("| 4 | B | 1, 2 | ") and detail["B"].endswith("| 61 / 10 | - | 1 |")
     assert detail["D"].startswith("| 1 | D | - | ") and detail["D"].endswith("| - | 1 |")
 
 
@@ -355,11 +363,11 @@ def test_labels_with_pipes_newlines_html_or_backticks_render_as_text(tmp_path, s
     assert "onclick=" not in page.replace("onclick=alert", "")  # an attribute list in a label stays text
     figure_png(rows, shared)  # a label's $...$ is text on the plot too, not math that fails to parse
     assert '<a href="x">' not in page
-    for table in re.findall(r"<table>.*?</table>", page, flags=re.S)[:2]:
+    for k, table in enumerate(re.findall(r"<table>.*?</table>", page, flags=re.S)[:2]):  # the headline, the details
         body = re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)[1:]
         cells = [[html.unescape(c) for c in re.findall(r"<td>(.*?)</td>", row, flags=re.S)] for row in body]
         assert len(body) == 4 and len({len(c) for c in cells}) == 1  # no label split a row or added a cell
-        assert sorted(c[2] if len(c) == 8 else c[1] for c in cells) == sorted(x.replace("\n", " ") for x in LABELS)
+        assert sorted(c[2 - k] for c in cells) == sorted(x.replace("\n", " ") for x in LABELS)
 
 
 def test_the_python_suite_result_saved_is_a_row_of_the_page(tmp_path, small, capsys, monkeypatch):

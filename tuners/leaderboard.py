@@ -54,6 +54,8 @@ __all__ = [
     "ise_lines",
     "band_lines",
     "commands",
+    "attach_attacks",
+    "margin_cell",
     "tracking_points",
     "figure",
     "figure_png",
@@ -231,9 +233,57 @@ def read_rows(paths: list[Path]) -> tuple[list[Row], dict[str, Any]]:
                     "seconds_per_step": s["seconds_per_step"],
                     "command": result.command_line,
                     "training": ref.get("training"),
+                    "ref": {k: v for k, v in ref.items() if k not in ("source", "training")},
+                    "margin": None,
+                    "attack": None,
                 }
             )
     return rank_rows(rows, shared["draws"]), shared or {}
+
+
+def attach_attacks(rows: list[Row], paths: list[Path]) -> None:
+    """Each ``twsbr attack`` result's worst-case margin on the row of the policy it attacked (the
+    same policy: label, controller, parameters, file and its hash), with the command that made it;
+    a file that is not an attack's result, or attacked no row here or one already attacked, is
+    refused in one line."""
+    for path in paths:
+        try:
+            data = read_json(Path(path), "attack result")
+        except ValueError as exc:
+            raise InvalidArgument("attack", str(exc)) from None
+        attacked = _attack_of(data, Path(path))
+        row = next((r for r in rows if r["ref"] == attacked["ref"]), None)
+        if row is None:
+            raise InvalidArgument("attack", f"{path} attacked {attacked['policy']!r}, which no evaluate result given here holds")
+        if row["attack"] is not None:
+            raise InvalidArgument("attack", f"{path}: {row['policy']!r} is attacked by another file already ({row['attack']})")
+        row["margin"], row["attack"] = attacked["margin"], attacked["command_line"]
+
+
+def _attack_of(data: Any, path: Path) -> dict[str, Any]:
+    """An attack's result checked: its command, policy, margin (a number >= 0 equal to its worst
+    fall's ratio, or null with no fall) and command line."""
+    ok = isinstance(data, dict) and data.get("command") == "attack" and isinstance(data.get("ref"), dict)
+    ok = ok and isinstance(data.get("policy"), str) and isinstance(data.get("command_line"), str)
+    if not ok:
+        raise InvalidArgument("attack", f"{path}: not a result of twsbr attack")
+    margin, worst = data.get("margin"), data.get("worst_fall")
+    if margin is None:
+        ok = worst is None
+    else:
+        ok = isinstance(margin, int | float) and not isinstance(margin, bool) and math.isfinite(margin) and margin >= 0
+        ok = ok and isinstance(worst, dict) and worst.get("ratio") == margin
+    if not ok:
+        raise InvalidArgument("attack", f"{path}: its margin {margin!r} is not its worst fall's push over the causal limit")
+    return data
+
+
+def margin_cell(row: Row, runs: list[str]) -> str:
+    """A margin cell: ``0.660 (run 7)``, ``no fall (run 7)``, or ``-`` for a policy not attacked."""
+    if row.get("attack") is None:
+        return "-"
+    run = runs.index(row["attack"]) + 1
+    return f"no fall (run {run})" if row["margin"] is None else f"{row['margin']:.3f} (run {run})"
 
 
 def _t(row: Row) -> float:
@@ -304,8 +354,8 @@ def paired_cell(row: Row) -> str:
 
 
 def commands(rows: list[Row]) -> list[str]:
-    """The distinct commands that made the rows, in the order the rows first name them."""
-    return list(dict.fromkeys(r["command"] for r in rows))
+    """The distinct commands that made the rows (then their attacks), in the order the rows first name them."""
+    return list(dict.fromkeys([*(r["command"] for r in rows), *(r["attack"] for r in rows if r.get("attack"))]))
 
 
 def headline_lines(rows: list[Row]) -> list[str]:
@@ -335,15 +385,16 @@ def detail_lines(rows: list[Row], shared: dict[str, Any]) -> list[str]:
     the numbered runs."""
     runs = commands(rows)
     lines = [
-        "| rank | policy | dominated by | on survivable | on causally survivable | only it fell / only the reference | run |",
-        "|---|---|---|---|---|---|---|",
+        "| rank | policy | dominated by | on survivable | on causally survivable | only it fell / only the reference "
+        "| worst-case margin | run |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         dom = ", ".join(str(k) for k in r["dominated_by"]) or "-"
         pair = "-" if r["paired"]["reference"] == r["rank"] else f"{r['paired']['b']} / {r['paired']['c']}"
         lines.append(
             f"| {r['rank']} | {markdown_text(r['policy'])} | {dom} | {r['fall_rate_survivable']:.3f} "
-            f"| {r['fall_rate_causal_survivable']:.3f} | {pair} | {runs.index(r['command']) + 1} |"
+            f"| {r['fall_rate_causal_survivable']:.3f} | {pair} | {margin_cell(r, runs)} | {runs.index(r['command']) + 1} |"
         )
     return [*lines, "", *(f"{k}. {markdown_code(c)}" for k, c in enumerate(runs, 1))]
 
@@ -503,8 +554,10 @@ def render(rows: list[Row], shared: dict[str, Any], command: str, figure_link: s
             *headline_lines(rows),
             "",
             "Details: the ranks that dominate each row, its fall rate on the survivable and the causally survivable "
-            "draws, the draws on which only it or only the reference fell, and the command that made it (listed "
-            "below the table).",
+            "draws, the draws on which only it or only the reference fell, its worst-case margin (the smallest push "
+            "over its draw's causal limit at which `twsbr attack` found a fall: below 1, a fall a causal 24 V "
+            "controller avoids; [the worst case](robustness.md#the-worst-case-an-adversary)) and the command that "
+            "made it (listed below the table).",
             "",
             *detail_lines(rows, shared),
             "",

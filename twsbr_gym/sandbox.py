@@ -35,12 +35,15 @@ from __future__ import annotations
 import _thread
 import atexit
 import contextlib
+import faulthandler
 import gc
+import importlib
 import os
 import signal
 import sys
 import threading
 import time
+import types
 import warnings
 import weakref
 from collections.abc import Callable, Iterator
@@ -77,11 +80,15 @@ _PR_SET_CHILD_SUBREAPER = 36  # Linux: orphaned descendants are re-parented here
 _ITIMERS = (signal.ITIMER_REAL, signal.ITIMER_VIRTUAL, signal.ITIMER_PROF)
 _SIGNALS = tuple(s for s in signal.valid_signals() if s not in (signal.SIGKILL, signal.SIGSTOP) and s < signal.NSIG)
 _WATCHED_MODULES = (
-    "builtins", "json", "json.encoder", "json.decoder", "os", "posixpath", "io", "signal", "threading", "atexit",
+    "builtins", "sys", "json", "json.encoder", "json.decoder", "os", "posixpath", "io", "signal", "threading", "atexit",
     "subprocess", "shutil", "tempfile", "pathlib", "time", "math", "pickle", "hashlib", "struct", "zipfile", "csv",
-    "fcntl", "numpy", "numpy.linalg", "numpy.random", "scipy.linalg", "gymnasium",
+    "fcntl", "scipy.linalg", "gymnasium",
 )  # fmt: skip
-"""Modules whose functions a run writes and computes through; this project's own are added."""
+_WATCHED_PACKAGES = ("twsbr_gym", "numpy", "matplotlib")
+_WATCHED_OBJECTS = (("json", "_default_encoder"), ("json", "_default_decoder"))
+"""Modules whose functions a run writes and computes through; with every loaded module of
+`_WATCHED_PACKAGES` (this project's, numpy's, matplotlib's, imported before a user's module so
+that it finds them watched), and the objects of `_WATCHED_OBJECTS` (json's own encoder)."""
 
 
 class HardExit(SystemExit):
@@ -109,10 +116,34 @@ def _inside() -> bool:
     return getattr(_local, "depth", 0) > 0
 
 
+def _users() -> bool:
+    """Whether the calling code is a user's: inside `user_code`, or on a thread other than the main
+    one in a process that loaded a user's module (the suite ends no process from a thread)."""
+    return _inside() or (bool(_loaded) and threading.current_thread() is not threading.main_thread())
+
+
 def _exit(code: int = 0) -> None:
-    if _inside():
+    if _users():
         raise HardExit(code)
     _real["exit"](code)
+
+
+def _ender(name: str) -> Callable[..., Any]:
+    """``os.<name>`` (``abort``, the ``exec`` family): refused from user code as ``os._exit`` is."""
+    real = getattr(os, name)
+
+    def refused(*args: Any, **kwargs: Any) -> Any:
+        if _users():
+            raise HardExit(f"os.{name}")
+        return real(*args, **kwargs)
+
+    refused.__name__ = name
+    return refused
+
+
+for _name in ("abort", "execv", "execve", "execl", "execle", "execlp", "execlpe", "execvp", "execvpe"):
+    if hasattr(os, _name):
+        setattr(os, _name, _ender(_name))
 
 
 def _register(func: Callable[..., Any], *args: Any, **kwargs: Any) -> Callable[..., Any]:
@@ -177,6 +208,7 @@ def user_code(argument: str, failure: Callable[[BaseException], str], hot: bool 
             yield
         finally:
             _local.depth -= 1
+            faulthandler.cancel_dump_traceback_later()  # a dump-and-exit timer of the law's would end the run
             overran = bool(call) and _WATCHDOG.release(call)
             changed = _put_back(before) if _loaded else []
         if overran:  # it returned as the limit passed
@@ -244,6 +276,8 @@ _WATCHDOG = _Watchdog()
 def raised(exc: BaseException) -> str:
     """``SystemExit(0)`` as a failure's words: its type and message (``sys.exit`` with its code);
     a `Tampered` says what the code changed."""
+    if isinstance(exc, HardExit) and isinstance(exc.code, str):
+        return f"called {exc.code}, which ends the process"
     if isinstance(exc, SystemExit):
         return f"called {'os._exit' if isinstance(exc, HardExit) else 'sys.exit'}({shown(exc.code)})"
     try:
@@ -481,24 +515,35 @@ def _escaped() -> list[str]:
 # ----------------------------------------------------------------------------- the run's modules
 def _watched() -> list[tuple[str, Any, str, Any]]:
     """Every function, class and module of the watched modules and of their classes, with where
-    it lives: ``(name, container, key, value)``."""
-    names = [*_WATCHED_MODULES, *sorted(n for n in sys.modules if n.split(".")[0] == "twsbr_gym")]
-    entries = []
+    it lives: ``(name, container, key, value)``; a function's code, defaults and keyword defaults
+    too (a law may swap the body and keep the function)."""
+    names = [*_WATCHED_MODULES, *sorted(n for n in sys.modules if n.split(".")[0] in _WATCHED_PACKAGES)]
+    entries = [(f"{m}.{k}", sys.modules[m], k, getattr(sys.modules[m], k)) for m, k in _WATCHED_OBJECTS if m in sys.modules]
     for name in dict.fromkeys(names):
         module = sys.modules.get(name)
-        if module is None:
+        if not isinstance(module, type(sys)):
             continue
         for key, value in list(vars(module).items()):
             if key.startswith("__") or not _tracked(value):
                 continue
-            entries.append((f"{name}.{key}", module, key, value))
+            entries += [(f"{name}.{key}", module, key, value), *_insides(f"{name}.{key}", value)]
             if isinstance(value, type) and value.__module__ == name:
-                entries += [
-                    (f"{name}.{key}.{k}", value, k, v)
-                    for k, v in list(vars(value).items())
-                    if not k.startswith("__") and _tracked(v)
-                ]
+                for k, v in list(vars(value).items()):
+                    if not k.startswith("__") and _tracked(v):
+                        entries += [(f"{name}.{key}.{k}", value, k, v), *_insides(f"{name}.{key}.{k}", v)]
     return entries
+
+
+def _insides(name: str, value: Any) -> list[tuple[str, Any, str, Any]]:
+    """A Python function's code and defaults as watched entries (its keyword defaults as a copy)."""
+    if not isinstance(value, types.FunctionType):
+        return []
+    kw = dict(value.__kwdefaults__) if value.__kwdefaults__ is not None else None
+    return [
+        (name, value, "__code__", value.__code__),
+        (name, value, "__defaults__", value.__defaults__),
+        (name, value, "__kwdefaults__", kw),
+    ]
 
 
 def _tracked(value: Any) -> bool:
@@ -508,6 +553,9 @@ def _tracked(value: Any) -> bool:
 def begin() -> None:
     """A command starts: what it loads from here on is watched against the process as it is now."""
     _loaded.clear()
+    for saved in _baseline.get("fds", {}).values():
+        with contextlib.suppress(OSError):
+            os.close(saved)
     _baseline.clear()
     _baseline_limits.clear()
     _armed[:] = [True]
@@ -531,7 +579,19 @@ def note_user_module(ref: str) -> None:
     if ref not in _loaded:
         _loaded.append(ref)
     if _armed and not _baseline:
-        _baseline.update(modules=dict(sys.modules), watched=_watched(), state=_state())
+        for name in ("matplotlib.figure", "matplotlib.backends.backend_agg"):  # watched before any law can reach them
+            with contextlib.suppress(ImportError):
+                importlib.import_module(name)
+        fds = {fd: os.dup(fd) for fd in (1, 2) if _open(fd)}
+        _baseline.update(modules=dict(sys.modules), watched=_watched(), state=_state(), fds=fds, stderr=sys.stderr)
+
+
+def _open(fd: int) -> bool:
+    try:
+        os.fstat(fd)
+    except OSError:
+        return False
+    return True
 
 
 def changes() -> list[str]:
@@ -550,10 +610,36 @@ def changes() -> list[str]:
             if now[key] != _baseline["state"][key]:
                 changed.append(_RESTORE[key](_baseline["state"][key], now[key]))
     for name, container, key, value in _baseline.get("watched", ()):
-        if vars(container).get(key) is not value:
-            setattr(container, key, value)
-            changed.append(f"replaced {name} (restored)")
+        now = getattr(container, key, None) if key.startswith("__") else vars(container).get(key)
+        if (now != value) if key == "__kwdefaults__" else (now is not value and not (key == "__defaults__" and now == value)):
+            setattr(container, key, dict(value) if key == "__kwdefaults__" and value is not None else value)
+            changed.append(f"replaced {name}{'' if key == 'value' or not key.startswith('__') else '.' + key} (restored)")
+    changed += _streams() + [problem for watch in WATCHES for problem in watch()]
+    if changed and "state" in _baseline:
+        _baseline["state"] = _state()  # a change that cannot be put back (a new session, a hard limit) is said once
     return changed
+
+
+def _streams() -> list[str]:
+    """Descriptors 1 and 2 and ``sys.stderr`` as the run had them: put back, and said."""
+    changed = []
+    for fd, saved in _baseline.get("fds", {}).items():
+        try:
+            same = os.path.samestat(os.fstat(fd), os.fstat(saved))
+        except OSError:
+            same = False
+        if not same:
+            os.dup2(saved, fd)
+            changed.append(f"closed or redirected descriptor {fd} (restored)")
+    if "stderr" in _baseline and sys.stderr is not _baseline["stderr"]:
+        sys.stderr = _baseline["stderr"]
+        changed.append("replaced sys.stderr (restored)")
+    return changed
+
+
+WATCHES: list[Callable[[], list[str]]] = []
+"""Further checks a front end adds (the CLI: that its lock on the run's folder is still held);
+each returns what user code broke, in words."""
 
 
 def check() -> None:
@@ -567,9 +653,10 @@ def check() -> None:
 
 
 def end() -> None:
-    """As the process ends: no process a user's code left outside the run's group outlives it."""
+    """As the process ends: no process a user's code left outside the run's group outlives it,
+    and what it changed is put back (its exit code is the run's)."""
     if _loaded:
-        _escaped()
+        changes()
 
 
 def checked(fn: Callable[..., Any], *args: Any) -> Any:

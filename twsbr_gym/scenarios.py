@@ -46,6 +46,9 @@ class Scenario:
         initial_tilt: start tilt [rad], a number or a distribution spec; None keeps the env's
             default ``U(-0.05, 0.05)``.
         uncertainties: uncertainty models (see [`twsbr_gym.uncertainty`][twsbr_gym.uncertainty]).
+        seed: the env seed an episode of the scenario starts from (its random draws, the sensor
+            noise among them), so that it replays exactly (a worst draw of ``twsbr attack``);
+            None: the command's ``--seed``. An integer in ``[0, 2**63)``.
     """
 
     name: str
@@ -53,8 +56,11 @@ class Scenario:
     reference: Any = None
     initial_tilt: Any = None
     uncertainties: tuple[Model, ...] = field(default_factory=tuple)
+    seed: int | None = None
 
     def __post_init__(self) -> None:
+        if self.seed is not None and not (is_integer(self.seed) and 0 <= self.seed < 2**63):
+            raise ValueError(f"a scenario's seed must be an integer in [0, 2**63), got {shown(self.seed)}")
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"a scenario needs a non-empty name, got {self.name!r}")
         if self.reference is not None:
@@ -76,6 +82,7 @@ class Scenario:
             "reference": ref,
             "initial_tilt": tilt,
             "uncertainties": [m.to_dict() for m in self.uncertainties],
+            **({"seed": int(self.seed)} if self.seed is not None else {}),
         }
 
     @classmethod
@@ -85,7 +92,7 @@ class Scenario:
                 f"{source}: expected a table/object with keys name, description, reference, "
                 f"initial_tilt, uncertainties; got {type(data).__name__}"
             )
-        allowed = {"name", "description", "reference", "initial_tilt", "uncertainties"}
+        allowed = {"name", "description", "reference", "initial_tilt", "uncertainties", "seed"}
         unknown = sorted(set(data) - allowed)
         if unknown:
             raise ValueError(f"{source}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
@@ -102,6 +109,7 @@ class Scenario:
                 reference=data.get("reference"),
                 initial_tilt=data.get("initial_tilt"),
                 uncertainties=tuple(models),
+                seed=data.get("seed"),
             )
         except ValueError as exc:
             raise ValueError(f"{source}: {exc}") from None

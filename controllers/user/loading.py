@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.machinery
 import importlib.util
 import inspect
+import os
 import re
 import sys
 from dataclasses import dataclass
@@ -77,12 +79,13 @@ def _import_file(where: str) -> tuple[Any, Path, str]:
     path = Path(where).expanduser()
     if not path.is_file():
         raise InvalidArgument("controller", f"no such file: {where}")
-    path = path.resolve()
+    path = Path(os.path.abspath(path))  # a link keeps its own name (a .py link to a file of any name)
     sha = _digest(path)
     name = f"twsbr_user_{sha[:20]}"  # one module per content: an edited file is another module
     module = sys.modules.get(name)
     if module is None:
-        spec = importlib.util.spec_from_file_location(name, path)
+        loader = importlib.machinery.SourceFileLoader(name, str(path))  # a .py link to a file of any name is source
+        spec = importlib.util.spec_from_file_location(name, path, loader=loader)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module  # before running it: dataclasses and pickling look it up
         try:
@@ -110,7 +113,8 @@ def load(ref: str) -> tuple[Any, Source]:
     if not is_reference(ref):
         raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
     where, name = _split(ref)
-    note_user_module(f"{Path(where).expanduser().resolve()}:{name}" if where.endswith(".py") else ref)  # watched from here on
+    watched = f"{os.path.abspath(Path(where).expanduser())}:{name}" if where.endswith(".py") else ref
+    note_user_module(watched)  # from here on this process watches what user code changes
     module, path, sha = _import_file(where) if where.endswith(".py") else _import_module(where)
     with user_code("controller", lambda exc: f"{where}: reading {name} {raised(exc)}"):  # a module's __getattr__
         found = hasattr(module, name)

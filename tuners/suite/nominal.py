@@ -32,6 +32,7 @@ __all__ = [
     "nominal_ise",
     "succeeded",
     "evaluate_policy_batched",
+    "replay",
 ]
 
 BENCHMARK_STARTS = {"theta0=0.1": [0.0, 0.0, 0.1, 0.0], "rest": [0.0, 0.0, 0.0, 0.0]}
@@ -199,3 +200,10 @@ def evaluate_policy_batched(
         "settling_time_median": float(np.median(finite_ts)) if finite_ts.size else None,
         "episodes": episodes,
     }
+
+
+def replay(policy: Any, label: str, scenario: Any) -> dict[str, Any]:
+    """One episode of ``scenario`` alone, as ``twsbr simulate --scenario`` runs it (its start
+    tilt, reference and seed): the episode's metrics (`twsbr_gym.metrics.row`)."""
+    env = make_rollout_env(1, scenario=scenario, initial_tilt=scenario.initial_tilt, max_voltage=MAX_VOLTAGE)
+    return metrics.row(metrics.summarize(rollout(CheckedPolicy.of(policy, label), env, seed=scenario.seed)))
