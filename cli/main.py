@@ -212,8 +212,13 @@ def _error(message: str, code: int = 2, prefix: str = "twsbr: error: ") -> int:
     return code
 
 
+MAX_LINE = 1_000
+"""The longest error line [characters]: a value of megabytes in a file is cut, with its length."""
+
+
 def _one_line(text: str) -> str:
-    return "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
+    line = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text)
+    return line if len(line) <= MAX_LINE else f"{line[: MAX_LINE - 40]}... (a line of {len(line):,} characters, cut)"
 
 
 if __name__ == "__main__":

@@ -11,6 +11,8 @@ import textwrap
 
 import pytest
 
+from twsbr_gym.errors import InvalidArgument as InvalidArgumentError
+
 LAWS = textwrap.dedent(
     """
     import sys
@@ -1065,3 +1067,50 @@ def test_a_bad_numba_threading_layer_is_one_line(twsbr, monkeypatch):
     monkeypatch.setenv("NUMBA_THREADING_LAYER", "bogus")
     line = twsbr("tune", "--iterations", "1").one_error()
     assert line.startswith("twsbr: error: NUMBA_THREADING_LAYER: must be one of default, safe,") and "got 'bogus'" in line
+
+
+@pytest.mark.parametrize(
+    ("command", "option", "content"),
+    [
+        ("simulate", "--scenario", '{"name": "n", "initial_tilt": 0.05, "initial_tilt": 0.3}'),
+        ("simulate", "--params", '{"controller": "lqr", "best_params": {"q_x": 1}, "best_params": {"q_x": 2}}'),
+    ],
+)
+def test_a_json_file_that_gives_a_key_twice_is_one_line(twsbr, tmp_path, command, option, content):
+    path = tmp_path / "twice.json"
+    path.write_text(content)
+    ran = twsbr(command, "--controller", "lqr", option, path, "--out", tmp_path / "run")
+    line = ran.one_error()
+    assert ran.code == 2 and line.startswith(f"twsbr: error: {option}: ") and "twice (JSON keeps the last one silently)" in line
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_yaml_file_that_gives_a_key_twice_is_refused_and_a_merge_key_is_not(tmp_path):
+    pytest.importorskip("yaml")
+    from twsbr_gym.tuners.rl.zoo import read_hyperparams
+
+    twice = tmp_path / "twice.yml"
+    twice.write_text("TWSBR-v0:\n  gamma: 0.9\n  gamma: 0.99\n")
+    with pytest.raises(InvalidArgumentError, match="gives the key 'gamma' twice"):
+        read_hyperparams(twice, "sac")
+    merged = tmp_path / "merged.yml"
+    merged.write_text("base: &base\n  gamma: 0.9\nTWSBR-v0:\n  <<: *base\n  gamma: 0.99\n")
+    assert read_hyperparams(merged, "sac")["gamma"] == 0.99  # an anchor's key set again is YAML's own override
+
+
+def test_an_error_line_of_megabytes_is_cut_with_its_length(twsbr, tmp_path):
+    path = tmp_path / "long.json"
+    path.write_text(json.dumps({"controller": "x" * 100_000, "best_params": {"q_x": 1}}))
+    line = twsbr("simulate", "--controller", "lqr", "--params", path, "--out", tmp_path / "run").one_error()
+    assert len(line.removeprefix("twsbr: error: ")) <= 1_000 and line.endswith("characters, cut)")
+
+
+def test_a_resumed_folder_whose_tasks_are_a_link_is_refused(twsbr, tmp_path):
+    folder = tmp_path / "ev"
+    assert twsbr("evaluate", "--controller", "lqr", "--monte-carlo", "4", "--chunk", "2", "--out", folder).code == 0
+    (folder / "result.json").unlink()  # an interrupted run, as far as resume can tell
+    elsewhere = tmp_path / "victim"
+    (folder / "tasks").rename(elsewhere)
+    (folder / "tasks").symlink_to(elsewhere)
+    line = twsbr("evaluate", "--resume", folder).one_error()
+    assert "tasks is a link; a run folder's tasks/ must be a folder of its own" in line

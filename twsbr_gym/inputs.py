@@ -10,6 +10,8 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from twsbr_gym.errors import shown
+
 __all__ = ["MAX_INPUT_BYTES", "read_input", "read_text", "read_json", "read_document"]
 
 MAX_INPUT_BYTES = 16 * 1024 * 1024
@@ -61,14 +63,30 @@ def read_document(path: str | Path, what: str) -> Any:
         raise ValueError(f"{path}: {what} nests too deep") from None
 
 
+class _TwiceGiven(ValueError):
+    """A JSON object that names one key twice."""
+
+
+def _once_each(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object's pairs as a dict, each key given once (values are taken as given)."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _TwiceGiven(shown(key))
+        out[key] = value
+    return out
+
+
 def read_json(path: str | Path, what: str) -> Any:
     """A JSON document from a regular UTF-8 file (`read_input`); ``ValueError`` for bytes
-    that are not UTF-8 JSON or nest too deep."""
+    that are not UTF-8 JSON, nest too deep or give one key of an object twice."""
     data = read_input(path, what)
     if data[:4] == b"PK\x03\x04":
         raise ValueError(f"{path}: is a zip archive, not a JSON {what} (a PPO model.zip goes with --controller ppo)")
     try:
-        return json.loads(data.decode("utf-8"))
+        return json.loads(data.decode("utf-8"), object_pairs_hook=_once_each)
+    except _TwiceGiven as exc:
+        raise ValueError(f"{path}: {what} gives the key {exc} twice (JSON keeps the last one silently)") from None
     except UnicodeDecodeError:
         raise ValueError(f"{path}: {what} is not UTF-8 text") from None
     except json.JSONDecodeError as exc:

@@ -110,6 +110,7 @@ _loaded: list[str] = []
 _baseline: dict[str, Any] = {}  # the modules and the process's state when the first user module loaded
 _baseline_limits: list[Any] = []  # the starving limits then: by name, and as `_hot_limits` reads them
 _armed: list[bool] = []  # whether this process checks its modules (a command, or a worker of one)
+_baseline_clocks: list[tuple] = []  # the interval timers then (a test runner's may be running)
 
 
 def _inside() -> bool:
@@ -170,6 +171,7 @@ def _forked_child() -> None:
     _loaded.clear()
     _baseline.clear()
     _baseline_limits.clear()
+    _baseline_clocks.clear()
     _armed.clear()
 
 
@@ -198,6 +200,7 @@ def user_code(argument: str, failure: Callable[[BaseException], str], hot: bool 
     law's failure too, not the option's. ``hot``: a call made every control step (the cheap
     checks only, and no time limit)."""
     folder = _cwd()
+    clocks = _clocks() if _loaded else ()  # the timers as the call finds them (a test runner's may run)
     before = None if hot or not _loaded else _state()
     outermost = not _inside() and threading.current_thread() is threading.main_thread()
     call, seconds = _WATCHDOG.watch() if outermost and not hot else (0, 0.0)
@@ -210,7 +213,7 @@ def user_code(argument: str, failure: Callable[[BaseException], str], hot: bool 
             _local.depth -= 1
             faulthandler.cancel_dump_traceback_later()  # a dump-and-exit timer of the law's would end the run
             overran = bool(call) and _WATCHDOG.release(call)
-            changed = _put_back(before) if _loaded else []
+            changed = _put_back(before, clocks) if _loaded else []
         if overran:  # it returned as the limit passed
             raise Overran(f"{seconds:g} s")
         if changed:
@@ -350,12 +353,13 @@ def _state() -> dict[str, Any]:
     }
 
 
-def _put_back(before: dict[str, Any] | None) -> list[str]:
-    """What the call changed, each put back where that is possible: always its timers and
-    threads; with ``before`` (not a hot call) the rest of `_state` and its escaped processes."""
+def _put_back(before: dict[str, Any] | None, clocks: tuple) -> list[str]:
+    """What the call changed, each put back where that is possible: always its timers (against
+    ``clocks``, `_clocks` before the call) and threads; with ``before`` (not a hot call) the rest
+    of `_state` and its escaped processes."""
     if before is None:
-        return _put_back_hot()
-    changed = _timers() + _threads()
+        return _put_back_hot(clocks)
+    changed = _timers(clocks) + _threads()
     after = _state()
     for key, restore in _RESTORE.items():
         if after[key] != before[key]:
@@ -363,11 +367,9 @@ def _put_back(before: dict[str, Any] | None) -> list[str]:
     return changed + _escaped()
 
 
-def _put_back_hot() -> list[str]:
+def _put_back_hot(clocks: tuple) -> list[str]:
     """`_put_back` of a hot call, a few microseconds: timers, threads, the starving limits."""
-    getitimer, changed = signal.getitimer, []
-    if getitimer(signal.ITIMER_REAL)[0] or getitimer(signal.ITIMER_VIRTUAL)[0] or getitimer(signal.ITIMER_PROF)[0]:
-        changed += _timers()
+    changed = _timers(clocks) if _clocks() != clocks else []
     if _user_threads:
         changed += _threads()
     if _baseline_limits and _hot_limits() != _baseline_limits[1]:
@@ -382,12 +384,23 @@ def _hot_limits() -> list[tuple[int, int]]:
 _STARVING_RESOURCES = [getattr(resource, n) for n in _STARVING_LIMITS if hasattr(resource, n)] if resource else []
 
 
-def _timers() -> list[str]:
+def _clocks() -> tuple[tuple[float, float], ...]:
+    """The three interval timers: ``(seconds left, interval)`` each."""
+    return tuple(signal.getitimer(which) for which in _ITIMERS)
+
+
+def _timers(before: tuple, since_load: bool = False) -> list[str]:
+    """The timers set, re-armed or stopped since ``before`` (`_clocks`), each put back as it was
+    (a countdown only shrinks: one that grew was set again). ``since_load``: only a timer set
+    where there was none (between calls, another's timer may be re-armed by its owner)."""
     changed = []
-    for which in _ITIMERS:
-        if signal.getitimer(which) != (0.0, 0.0):
-            signal.setitimer(which, 0.0)
-            changed.append("set a timer (signal.alarm or setitimer), now cancelled")
+    for which, (was, every), (now, now_every) in zip(_ITIMERS, before, _clocks(), strict=True):
+        new = now > 0 and was == 0
+        if new or (not since_load and (now_every != every or now > was or (was > 0 and now == 0))):
+            signal.setitimer(which, was, every)
+            changed.append(
+                "set a timer (signal.alarm or setitimer), now cancelled" if new else "changed a timer it did not set (put back)"
+            )
     return changed[:1]
 
 
@@ -558,6 +571,7 @@ def begin() -> None:
             os.close(saved)
     _baseline.clear()
     _baseline_limits.clear()
+    _baseline_clocks.clear()
     _armed[:] = [True]
 
 
@@ -576,6 +590,7 @@ def note_user_module(ref: str) -> None:
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1)
     if not _baseline_limits:
         _baseline_limits[:] = [_limits(_STARVING_LIMITS), _hot_limits()]
+        _baseline_clocks[:] = [_clocks()]
     if ref not in _loaded:
         _loaded.append(ref)
     if _armed and not _baseline:
@@ -599,7 +614,8 @@ def changes() -> list[str]:
     watched modules' functions, ``sys.modules``, timers, threads, escaped processes."""
     if not _loaded:
         return []
-    changed = _timers() + _threads() + _escaped()
+    changed = _timers(_baseline_clocks[0], since_load=True) if _baseline_clocks else []
+    changed += _threads() + _escaped()
     for name, module in _baseline.get("modules", {}).items():
         if sys.modules.get(name) is not module:
             sys.modules[name] = module

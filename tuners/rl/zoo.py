@@ -92,6 +92,27 @@ def within_size(data: Any, budget: int) -> bool:
     return True
 
 
+class _TwiceGiven(ValueError):
+    """A YAML mapping that names one key twice."""
+
+
+def _once_each_loader(yaml: Any) -> Any:
+    """PyYAML's ``SafeLoader`` refusing a mapping that gives one key twice (a merge key ``<<``
+    may still bring keys the mapping then sets)."""
+
+    class OnceEach(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            seen: set[str] = set()
+            for key, _ in node.value:
+                if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge":
+                    if key.value in seen:
+                        raise _TwiceGiven(repr(key.value))
+                    seen.add(key.value)
+            return super().construct_mapping(node, deep)
+
+    return OnceEach
+
+
 def read_hyperparams(path: str | Path, algo: str) -> dict[str, Any]:
     """The ``TWSBR-v0`` entry of an rl-zoo3 file, checked for ``algo`` (`check_entry`); an
     `InvalidArgument` of ``hyperparams`` names the first thing wrong."""
@@ -108,7 +129,11 @@ def read_hyperparams(path: str | Path, algo: str) -> dict[str, Any]:
     except ValueError as exc:
         raise InvalidArgument("hyperparams", str(exc)) from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_once_each_loader(yaml))  # noqa: S506 - a SafeLoader that refuses twin keys
+    except _TwiceGiven as exc:
+        raise InvalidArgument(
+            "hyperparams", f"{path} gives the key {exc} twice (YAML would keep the last one silently)"
+        ) from None
     except yaml.YAMLError as exc:
         raise InvalidArgument("hyperparams", f"{path} is not YAML ({str(exc).splitlines()[0]})") from None
     except RecursionError:

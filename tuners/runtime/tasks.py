@@ -50,7 +50,7 @@ def run_saved_tasks(
 ) -> list[dict[str, Any]]:
     """Run the tasks (dicts with an ``id``) not yet in ``folder/tasks/``; write each result to
     ``tasks/<id>.json`` as it lands (``on_done(result)`` after); return all results in task order."""
-    done_dir = Path(folder) / "tasks"
+    done_dir = _tasks_folder(folder)
     done_dir.mkdir(parents=True, exist_ok=True)
     pending = [t for t in tasks if not (done_dir / f"{t['id']}.json").exists()]
     if len(pending) < len(tasks):
@@ -72,10 +72,20 @@ def check_saved(tasks: list[dict[str, Any]], folder: Path) -> int:
     """How many of ``tasks`` ``folder/tasks/`` holds the results of; a file there that is not the
     answer to its task (another policy's of the same id, an edited one) is refused by name, before
     anything runs."""
+    _tasks_folder(folder)
     found = [t for t in tasks if (Path(folder) / "tasks" / f"{t['id']}.json").exists()]
     for task in found:
         _saved(Path(folder) / "tasks" / f"{task['id']}.json", task)
     return len(found)
+
+
+def _tasks_folder(folder: Path) -> Path:
+    """``folder/tasks``, refused if it is a link: a resumed folder writes inside itself, never
+    where a link points."""
+    done = Path(folder) / "tasks"
+    if done.is_symlink():
+        raise InvalidArgument("resume", f"{done} is a link; a run folder's tasks/ must be a folder of its own")
+    return done
 
 
 def _saved(path: Path, task: dict[str, Any]) -> dict[str, Any]:
