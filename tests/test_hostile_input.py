@@ -809,14 +809,22 @@ def third(tmp_path):
     return path
 
 
-def _in_a_process(*argv, env=None, timeout=180):
+def _in_a_process(*argv, env=None, timeout=180, preexec_fn=None):
     """The command in a process of its own (what these laws change would outlive a test's process)."""
     import os
     import subprocess
     import sys
 
     command = [sys.executable, "-m", "twsbr_gym.cli.main", *map(str, argv)]
-    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})})
+    environ = {**os.environ, **(env or {})}
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=environ, preexec_fn=preexec_fn)
+
+
+def _ctrl_c_ignored() -> None:
+    """In the child before exec: SIGINT ignored, as a job started in the background or by a scheduler has it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _refused_in_a_process(out, folder, *words):
@@ -875,7 +883,8 @@ def test_a_timer_set_in_build_is_cancelled_and_refused(third, tmp_path):
 
 def test_a_build_that_never_returns_is_stopped_after_the_time_limit(third, tmp_path):
     folder = tmp_path / "run"
-    out = _in_a_process(*TINY, "--controller", f"{third}:Loops", "--out", folder, "--json", env={"TWSBR_USER_CODE_SECONDS": "2"})
+    env = {"TWSBR_USER_CODE_SECONDS": "2"}
+    out = _in_a_process(*TINY, "--controller", f"{third}:Loops", "--out", folder, "--json", env=env, preexec_fn=_ctrl_c_ignored)
     _refused_in_a_process(
         out, folder, "Loops.build ran 2 s without returning, and was stopped (the limit is TWSBR_USER_CODE_SECONDS)"
     )

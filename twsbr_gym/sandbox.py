@@ -241,10 +241,16 @@ class _Watchdog:
         self._ready = threading.Condition()
         self._deadline: float | None = None
         self._call, self._fired, self._pid = 0, 0, 0
+        self._ignored: Any = None
 
     def watch(self) -> tuple[int, float]:
-        """Start watching a call: its token and its limit in seconds."""
+        """Start watching a call: its token and its limit in seconds. Where Ctrl-C is ignored (a job
+        started in the background, under nohup or a scheduler) Python's own handler stands in for
+        the call, so that the interrupt lands; `release` puts the ignoring back."""
         seconds = time_limit()
+        self._ignored = signal.getsignal(signal.SIGINT)
+        if not callable(self._ignored):
+            signal.signal(signal.SIGINT, signal.default_int_handler)
         with self._ready:
             if self._pid != os.getpid():  # the first call here (or in a forked child): the thread starts
                 self._pid = os.getpid()
@@ -259,7 +265,10 @@ class _Watchdog:
         with self._ready:
             if self._call == call:
                 self._deadline = None
-            return self._fired == call
+            fired = self._fired == call
+        if not callable(self._ignored):
+            signal.signal(signal.SIGINT, self._ignored if self._ignored is not None else signal.SIG_DFL)
+        return fired
 
     def _run(self) -> None:
         with self._ready:

@@ -347,12 +347,16 @@ class AttackRun:
 
     def _confirmed(self, order: np.ndarray, xs: np.ndarray, falls: bool, name: str) -> tuple[int, Scenario, dict] | None:
         """The first of ``order``'s candidates (at most ten) whose episode replayed alone falls
-        (``falls``) or stays upright as it did in its batch: its index, scenario and metrics."""
+        (``falls``, and its twin without the push stays upright) or stays upright as it did in
+        its batch: its index, scenario and metrics."""
         for i in order[:10]:
             values, sign = draw_of(xs[i])
             scenario = attack_scenario(values, sign, self.noise_seed, name, f"twsbr attack of {self.ref.label}")
             row = replay(self.policy(), self.ref.label, scenario)
-            if bool(row["fell"]) == falls:
+            if bool(row["fell"]) != falls:
+                continue
+            twin = attack_scenario({**values, "push": 0.0}, sign, self.noise_seed, "twin")
+            if not falls or not replay(self.policy(), self.ref.label, twin)["fell"]:
                 return int(i), scenario, row
         return None
 
@@ -374,10 +378,11 @@ class AttackRun:
             scenarios["worst-fall.json"] = scenario
             scaled = {**values, "push": values["push"] * scale}
             scenarios["worst-fall-survivable.json"] = attack_scenario(scaled, sign, self.noise_seed, "worst-fall-survivable")
+            causal = draw_floor(scenario, MAX_VOLTAGE)["causal"]  # from the draw itself, not from a record
             worst = {
-                "ratio": float(t["ratio"][i]),
+                "ratio": abs(values["push"]) / causal,
                 "push": float(values["push"]),
-                "causal_limit": float(t["causal"][i]),
+                "causal_limit": float(causal),
                 "reference_sign": sign,
                 "values": values,
                 "survivable_scale": scale,
