@@ -37,13 +37,14 @@ def test_a_checkpoint_loads_back_and_every_damage_is_refused_with_its_message(tm
     assert refused("nodigest.json", '{"iteration": 2}') == f"{tmp_path / 'nodigest.json'}: not a twsbr checkpoint (no digest)"
     edited = dict(stored, iteration=3)
     assert refused("edited.json", _json.dumps(edited)) == (
-        f"{tmp_path / 'edited.json'}: the checkpoint's digest does not match its content (edited or damaged); "
-        "it cannot be resumed"
+        f"{tmp_path / 'edited.json'}: the checkpoint's digest does not match its content (edited, damaged, or made "
+        "with another run key); it cannot be resumed"
     )
 
 
-def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path):
+def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path, monkeypatch):
     import hashlib
+    import hmac
     import json as _json
     import stat
 
@@ -59,7 +60,9 @@ def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path):
         atomic_write(tmp_path / "bad.bin", "not bytes")  # a failed write leaves nothing behind
     assert sorted(p.name for p in tmp_path.iterdir()) == ["doc.json"]
     payload = {"z": [1, 2], "a": {"y": 0.5}}
-    assert content_digest(payload) == hashlib.sha256(b'{"a":{"y":0.5},"z":[1,2]}').hexdigest()
+    (tmp_path / "key").write_text("ab" * 32)
+    monkeypatch.setenv("TWSBR_KEY_FILE", str(tmp_path / "key"))  # the canonical form, sealed under that key
+    assert content_digest(payload) == hmac.new(b"\xab" * 32, b'{"a":{"y":0.5},"z":[1,2]}', hashlib.sha256).hexdigest()
     assert _json.loads(path.read_text()) == {"a": 2, "b": 1}
 
 

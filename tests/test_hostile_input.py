@@ -105,10 +105,10 @@ def test_a_law_that_exits_on_import_or_in_build_ends_tune_with_one_line(laws, tm
     _refused(ran, folder, "ExitsInBuild.build called sys.exit(3)")
 
 
-def test_what_a_law_prints_goes_to_stderr_and_stdout_stays_one_document(laws, tmp_path, twsbr):
-    ran = twsbr("evaluate", "--controller", f"{laws}:prints", "--monte-carlo", "4", "--out", tmp_path / "run", "--json")
-    assert ran.code == 0, ran.err
-    assert json.loads(ran.out)["command"] == "evaluate" and "hello from the law" in ran.err
+def test_what_a_law_prints_goes_to_stderr_and_stdout_stays_one_document(laws, tmp_path):
+    ran = _in_a_process("evaluate", "--controller", f"{laws}:prints", "--monte-carlo", "4", "--out", tmp_path / "run", "--json")
+    assert ran.returncode == 0, ran.stderr[-2000:]
+    assert json.loads(ran.stdout)["command"] == "evaluate" and "hello from the law" in ran.stderr
 
 
 def test_a_space_with_twin_names_or_defaults_outside_its_bounds_is_refused_before_a_run(laws, tmp_path, twsbr):
@@ -729,11 +729,16 @@ def test_a_voltage_numba_cannot_compile_is_one_line_and_no_folder(tmp_path, twsb
         '    space = {"names": ["k"], "units": ["V"], "lower": [0.0], "upper": [1.0], "defaults": [0.5]}\n'
         "    def build(self, theta, max_voltage=24.0):\n        return lambda obs: np.zeros(len(obs))\n"
         "    @staticmethod\n    def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):\n"
-        '        d = {"a": object()}\n        return 0.0 * x\n'
+        '        return x + "volts"\n'
+        "class Looping(Bad):\n    @staticmethod\n"
+        "    def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):\n"
+        "        while x > -1.0:\n            x = x + 0.0\n        return 0.0\n"
     )
     folder = tmp_path / "run"
     ran = twsbr(*TINY, "--controller", f"{law}:Bad", "--out", folder, "--json")
     _refused(ran, folder, "cannot be compiled by numba (TypingError")
+    ran = twsbr(*TINY, "--controller", f"{law}:Looping", "--out", folder, "--json")  # compiled, it would never return
+    _refused(ran, folder, "Looping's voltage() cannot be compiled for the tuners' fast path: it uses more than straight-line")
 
 
 # -- the third pass: a law that changes the process it runs in ----------------------------------
@@ -747,6 +752,8 @@ THIRD = textwrap.dedent(
 
     def _zeros(obs):
         return np.zeros(len(obs))
+
+    zeros = _zeros
 
     def thread(obs):
         threading.Thread(target=time.sleep, args=(3600,), name="sleeper").start()
@@ -855,10 +862,8 @@ def _sleepers(seconds: str) -> list[int]:
         ("thread", "thread changed the process it runs in: it left the thread 'sleeper' running"),
         ("alarm", "alarm changed the process it runs in: it set a timer (signal.alarm or setitimer), now cancelled"),
         ("limits", "changed the process it runs in: it changed the resource limit RLIMIT_AS (restored)"),
-        ("dumps", "changed the process it runs in: it replaced json.dumps (restored)"),
-        ("numpy_gone", "changed the process it runs in: it replaced sys.modules['numpy'] (restored)"),
         ("session", "running outside the run's process group (killed)"),
-        ("sigterm_ignored", "changed the process it runs in: it changed the handler of SIGTERM (restored)"),
+        ("dumps", "dumps broke the process it runs in: its answer was a header that is not JSON"),  # its own json
     ],
 )
 def test_a_law_that_changes_the_process_is_one_line_and_leaves_no_folder(third, tmp_path, name, said):
@@ -899,6 +904,15 @@ def test_a_bad_time_limit_is_one_line(twsbr, monkeypatch, value):
     )
 
 
+@pytest.fixture
+def watched_process():
+    """This test process watched as a law host is; afterwards, as a command's start leaves it."""
+    from twsbr_gym import sandbox
+
+    yield sandbox.note_user_module
+    sandbox.begin()  # what the later tests of this worker change is theirs, not this law's
+
+
 @pytest.mark.parametrize(
     ("change", "said"),
     [
@@ -911,7 +925,7 @@ def test_a_bad_time_limit_is_one_line(twsbr, monkeypatch, value):
         ("signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGTERM])", "changed the blocked signals (restored)"),
     ],
 )
-def test_what_a_laws_build_changes_is_put_back_and_refused(change, said):
+def test_what_a_laws_build_changes_is_put_back_and_refused(change, said, watched_process):
     import gc
     import os
     import signal
@@ -921,9 +935,9 @@ def test_what_a_laws_build_changes_is_put_back_and_refused(change, said):
     import numpy as np
 
     from twsbr_gym.errors import InvalidArgument
-    from twsbr_gym.sandbox import note_user_module, raised, user_code
+    from twsbr_gym.sandbox import raised, user_code
 
-    note_user_module("test:law")
+    watched_process("test:law")
     before = (os.umask(0o022), sys.getrecursionlimit(), sys.gettrace(), gc.isenabled(), list(warnings.filters), np.geterr())
     os.umask(before[0])
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
@@ -996,6 +1010,7 @@ FOURTH = textwrap.dedent(
         os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
         raise ValueError("boom")
 
+    zeros = once(lambda: None)
     sys_exit = once(_sys_exit)
     thread_exit = once(_thread_exit)
     execv = once(lambda: os.execv("/bin/true", ["true"]))
@@ -1036,22 +1051,37 @@ def fourth(tmp_path):
         ("sys_exit", "sys_exit raised ValueError: boom"),  # and exit 2, though sys.exit was replaced
         ("execv", "execv called os.execv, which ends the process"),
         ("abort", "abort called os.abort, which ends the process"),
-        ("code", "changed the process it runs in: it replaced json.dumps.__code__ (restored)"),
-        ("setsid", "changed the process it runs in: it moved the process to another process group"),
+        ("code", "code broke the process it runs in: its answer was a header that is not JSON"),
+        ("encoder", "encoder broke the process it runs in: its answer was a header that is not JSON"),
+        ("setsid", "setsid raised PermissionError"),  # its process leads a session of its own already
         ("umask_raise", "umask_raise raised ValueError: boom"),
-        ("kwdefaults", "it replaced twsbr_gym.scenarios.monte_carlo_values.__kwdefaults__ (restored)"),
-        ("mean", "it replaced numpy._core._methods._mean (restored)"),
-        ("savefig", "it replaced matplotlib.figure.Figure.savefig (restored)"),
-        ("encoder", "it replaced json._default_encoder (restored)"),
         ("stderr", "stderr raised ValueError: boom"),  # the line still reaches the run's stderr
         ("dup2", "dup2 raised ValueError: boom"),
-        ("lock_closed", "it closed the descriptor of the run folder's lock"),
     ],
 )
 def test_the_third_passs_laws_are_one_line_and_leave_no_folder(fourth, tmp_path, name, said):
     folder = tmp_path / "run"
     argv = ("evaluate", "--controller", f"{fourth}:{name}", "--monte-carlo", "4", "--chunk", "2", "--out", folder, "--json")
     _refused_in_a_process(_in_a_process(*argv), folder, said)
+
+
+@pytest.mark.parametrize(
+    ("laws", "name"),
+    [("third", n) for n in ("numpy_gone", "sigterm_ignored")]
+    + [("fourth", n) for n in ("kwdefaults", "mean", "savefig", "lock_closed")],
+)
+def test_a_law_that_changes_its_own_process_changes_nothing_of_the_run(third, fourth, tmp_path, laws, name):
+    """The law runs in a process of its own: json, numpy, matplotlib, the scenarios' defaults, the
+    signal handlers and the folder's lock of the run's process are as the suite set them."""
+    path = {"third": third, "fourth": fourth}[laws]
+    runs = {}
+    for policy in (name, "zeros"):
+        folder = tmp_path / policy
+        out = _in_a_process("evaluate", "--controller", f"{path}:{policy}", "--monte-carlo", "6", "--out", folder, "--json")
+        assert out.returncode == 0, out.stderr[-2000:]
+        runs[policy] = json.loads(out.stdout)["summary"]["policies"][policy]
+        assert (folder / "robustness.png").stat().st_size > 10_000 and json.loads((folder / "result.json").read_text())
+    assert runs[name]["fall_rate"] == runs["zeros"]["fall_rate"] == json.loads('{"f": 1.0}')["f"]  # no control: all fall
 
 
 @pytest.mark.parametrize("name", ["thread_exit", "dump_later"])

@@ -44,14 +44,14 @@ def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_repl
         "pos": 0,
         "arrays": {k: v[:0] for k, v in emptied["replay_buffer"]["arrays"].items()},
     }
-    import hashlib
     import pickle
 
     from twsbr_gym.tuners.rl.training import CHECKPOINT_MAGIC
+    from twsbr_gym.tuners.runtime.seal import seal
 
     body = pickle.dumps(emptied)
     (tmp_path / "c").mkdir()
-    (tmp_path / "c" / CHECKPOINT).write_bytes(CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+    (tmp_path / "c" / CHECKPOINT).write_bytes(CHECKPOINT_MAGIC + seal(body).encode() + b"\n" + body)  # sealed with the run key
     c = train_agent(s, tmp_path / "c", resume=True, **QUIET)
     assert _without_seconds([c["final"]]) != _without_seconds([a["final"]])
 
@@ -229,5 +229,5 @@ def test_an_off_policy_agent_on_the_relative_observation_is_translation_invarian
 
 def test_a_checkpoint_of_the_earlier_ppo_format_is_named_as_such(tmp_path):
     (tmp_path / CHECKPOINT).write_bytes(b"twsbr-ppo-checkpoint sha256:" + b"0" * 64 + b"\n" + b"\x80\x04N.")
-    with pytest.raises(ValueError, match="a PPO checkpoint of an earlier twsbr-gym"):
+    with pytest.raises(ValueError, match="a checkpoint of an earlier twsbr-gym"):
         load_checkpoint(tmp_path)

@@ -1,9 +1,12 @@
 """The process a user's code runs in, kept as the suite set it up.
 
 A law, a factory, a policy or a module from a user is code by design: the suite trusts it with
-the machine, not with the run. Whatever it does, the run ends in its result or in one line
-naming the code and what it did, with a non-zero exit. Every call of such code goes through
-`user_code`; what it may not do, and what happens when it does:
+the machine, not with the run. A command loads such code in a process of its own, the law host
+([`twsbr_gym.controllers.user.host`][twsbr_gym.controllers.user.host]), and this module guards
+that process, so that its answers stay answers: whatever the code does, the run ends in its
+result or in one line naming the code and what it did, with a non-zero exit. (A command's own
+process runs no user code; the same checks there cost nothing, as nothing is loaded.) Every call
+of such code goes through `user_code`; what it may not do, and what happens when it does:
 
 - raises anything, `SystemExit` included: one line, the code and what it raised;
 - calls `os._exit`: refused the same way (`HardExit`), never an exit;
@@ -57,7 +60,7 @@ except ImportError:  # Windows: no resource limits to watch
     resource = None  # type: ignore[assignment]
 
 __all__ = [
-    "user_code", "raised", "HardExit", "Tampered", "Overran", "USER_CODE_SECONDS", "TIME_LIMIT_VARIABLE", "time_limit",
+    "user_code", "raised", "HardExit", "Tampered", "Overran", "Failed", "USER_CODE_SECONDS", "TIME_LIMIT_VARIABLE", "time_limit",
     "note_user_module", "check", "changes", "checked", "begin", "arm", "end",
 ]  # fmt: skip
 
@@ -101,6 +104,11 @@ class Tampered(Exception):
 
 class Overran(Exception):
     """A user's call ran past `time_limit` and was interrupted."""
+
+
+class Failed(Exception):
+    """A user's call failed in the process it runs in: its message is that failure's words
+    (``raised ValueError: ...``, ``called sys.exit(3)``), as `raised` put them there."""
 
 
 _local = threading.local()  # .depth: how deep the current thread is in user code
@@ -288,6 +296,8 @@ _WATCHDOG = _Watchdog()
 def raised(exc: BaseException) -> str:
     """``SystemExit(0)`` as a failure's words: its type and message (``sys.exit`` with its code);
     a `Tampered` says what the code changed."""
+    if isinstance(exc, Failed):
+        return str(exc)
     if isinstance(exc, HardExit) and isinstance(exc.code, str):
         return f"called {exc.code}, which ends the process"
     if isinstance(exc, SystemExit):
@@ -502,9 +512,15 @@ def _descendants(pid: int) -> list[int]:
                     children = [int(c) for c in f.read().split()]
             except OSError:
                 continue
+            children = [c for c in children if c not in OWN_PROCESSES]  # a law host watches its own
             found += children
             todo += children
     return found
+
+
+OWN_PROCESSES: set[int] = set()
+"""Processes the suite started in a session of their own (a law host): neither they nor their
+descendants are a law's escape here (each host checks its own)."""
 
 
 def _stat(pid: int) -> tuple[str, str, int, int] | None:

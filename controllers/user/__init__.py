@@ -17,10 +17,16 @@ A law may also give the compiled episode loop a function (the tuners' fast path)
 
     @staticmethod
     def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):  # -> Va [V]
-        ...                                # numba-compilable arithmetic on floats; p: one row
+        ...                                # straight-line arithmetic on floats; p: one row
 
     def law_params(self, theta):           # optional: (n, d) -> (n, d') rows of p; default theta
         ...
+
+Your code runs in a process of its own, the law host
+([`twsbr_gym.controllers.user.host`][twsbr_gym.controllers.user.host]): the suite's process hashes
+the file, asks the host to load it and sends it each batch of observations; nothing of the file
+runs in the suite's process (a ``voltage`` is rebuilt there from the file's text,
+[`twsbr_gym.controllers.user.compiled`][twsbr_gym.controllers.user.compiled]).
 
 Every load hashes the file (`Source`): a run records the hash, and a resumed run or
 ``--params result.json`` refuses a file edited since. Refusals are one line

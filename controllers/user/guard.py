@@ -13,11 +13,14 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.errors import InvalidArgument, is_number, shown
-from twsbr_gym.observations import observation_channels
+from twsbr_gym.observations import OBSERVATION_NAMES, observation_channels
 from twsbr_gym.sandbox import raised, user_code
 from twsbr_gym.task import NUMERIC_KINDS
 
-__all__ = ["reset_function", "action_function", "CheckedPolicy"]
+__all__ = [
+    "reset_function", "action_function", "acting", "with_channels", "declared_channels", "action_problem",
+    "control_period_of", "CheckedPolicy",
+]  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- a policy, checked
@@ -26,21 +29,31 @@ def action_function(obj: Any, label: str = "policy") -> Callable[[np.ndarray], A
     callable itself; else one line saying what a policy is. A policy that declares
     ``observation = "measured"`` (or a tuple of channel names,
     [`twsbr_gym.observations`][twsbr_gym.observations]) is handed only those channels."""
-    return with_channels(_acting(obj, label), getattr(obj, "observation", None), label)
+    return with_channels(acting(obj, label), getattr(obj, "observation", None), label)
+
+
+def declared_channels(declared: Any, label: str) -> list[str] | None:
+    """The observation channels a policy declares, by name (None: all seven)."""
+    if declared is None or callable(declared):
+        return None
+    try:
+        return [OBSERVATION_NAMES[i] for i in observation_channels(declared)]
+    except ValueError as exc:
+        raise InvalidArgument("policy", f"{label}: {exc}") from None
 
 
 def with_channels(act: Callable[[np.ndarray], Any], declared: Any, label: str) -> Callable[[np.ndarray], Any]:
     """``act`` handed only the ``declared`` observation channels (None: all seven)."""
-    if declared is None or callable(declared):
+    channels = declared_channels(declared, label)
+    if channels is None:
         return act
-    try:
-        channels = list(observation_channels(declared))
-    except ValueError as exc:
-        raise InvalidArgument("policy", f"{label}: {exc}") from None
-    return lambda obs: act(obs[:, channels])
+    columns = list(observation_channels(channels))
+    return lambda obs: act(obs[:, columns])
 
 
-def _acting(obj: Any, label: str) -> Callable[[np.ndarray], Any]:
+def acting(obj: Any, label: str) -> Callable[[np.ndarray], Any]:
+    """The action function of a policy object, on all seven channels; else one line saying
+    what a policy is."""
     with user_code("policy", lambda exc: f"{label}: reading its act or predict {raised(exc)}"):  # a property's code
         predict = getattr(obj, "predict", None)
         has_act = hasattr(obj, "act")
@@ -65,6 +78,28 @@ def reset_function(obj: Any) -> Callable[[np.ndarray], Any] | None:
     return reset if callable(reset) and not inspect.isclass(obj) else None
 
 
+def control_period_of(value: Any, label: str) -> float | None:
+    """A policy's ``control_period`` [s], checked: None, or a number > 0."""
+    if value is not None and not (is_number(value) and 0 < float(value) < math.inf):
+        raise InvalidArgument("policy", f"{label}: control_period must be a number of seconds > 0, got {shown(value)}")
+    return value
+
+
+def action_problem(label: str, actions: np.ndarray, n: int) -> str | None:
+    """What is wrong with ``actions`` as a policy's answer to ``n`` observations, or None."""
+    if actions.shape in ((), (1,)) and n > 1:
+        return (
+            f"{label} returned one action for {n} observations: a policy takes "
+            "a batch obs (n, 7) -> action (n,) or (n, 1) (docs/evaluate.md)"
+        )
+    if actions.shape not in ((n,), (n, 1)) or actions.dtype.kind not in NUMERIC_KINDS:
+        return (
+            f"{label} returned {actions.dtype} of shape {actions.shape} for observations "
+            f"({n}, 7); expected real numbers of shape ({n},) or ({n}, 1)"
+        )
+    return None
+
+
 class CheckedPolicy:
     """A policy as a rollout takes it: batched actions checked (shape, dtype, finite) and timed;
     a failure names the policy, the draw (``rows[i]`` for observation row ``i``) and the step.
@@ -84,10 +119,7 @@ class CheckedPolicy:
         self.seconds, self.env_steps, self.step = 0.0, 0, 0
         if control_period is None:
             control_period = getattr(getattr(act, "__self__", None), "control_period", None)
-        if control_period is not None and not (is_number(control_period) and 0 < float(control_period) < math.inf):
-            got = shown(control_period)
-            raise InvalidArgument("policy", f"{label}: control_period must be a number of seconds > 0, got {got}")
-        self.control_period = control_period
+        self.control_period = control_period_of(control_period, label)
         """The period [s] the checked policy was built for, if it says (a rollout holds it to the env's)."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -97,18 +129,9 @@ class CheckedPolicy:
             out = self._act(obs.copy())
             a = np.asarray(out)  # an object's __array__ is the policy's code too
         self.seconds += time.perf_counter() - start
-        if a.shape in ((), (1,)) and n > 1:
-            raise InvalidArgument(
-                "policy",
-                f"{self.label} returned one action for {n} observations: a policy takes "
-                "a batch obs (n, 7) -> action (n,) or (n, 1) (docs/evaluate.md)",
-            )
-        if a.shape not in ((n,), (n, 1)) or a.dtype.kind not in NUMERIC_KINDS:
-            raise InvalidArgument(
-                "policy",
-                f"{self.label} returned {a.dtype} of shape {a.shape} for observations "
-                f"({n}, 7); expected real numbers of shape ({n},) or ({n}, 1)",
-            )
+        problem = action_problem(self.label, a, n)
+        if problem is not None:
+            raise InvalidArgument("policy", problem)
         a = a.astype(float).reshape(n, 1)
         bad = np.flatnonzero(~np.isfinite(a[:, 0]))
         if bad.size:

@@ -21,7 +21,7 @@ from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.sandbox import note_user_module, raised, user_code
 
-__all__ = ["TunableLaw", "Source", "is_reference", "load", "instance", "takes_no_arguments", "is_law"]
+__all__ = ["TunableLaw", "Source", "is_reference", "load", "instance", "takes_no_arguments", "is_law", "not_a_law", "file_source"]
 
 
 _MODULE_REF = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*$")
@@ -156,3 +156,27 @@ def is_law(obj: Any) -> bool:
         "controller", lambda exc: f"{getattr(obj, '__name__', type(obj).__name__)}: reading space or build {raised(exc)}"
     ):
         return hasattr(obj, "space") and callable(getattr(obj, "build", None))
+
+
+def not_a_law(ref: str) -> InvalidArgument:
+    """The refusal of a ``ref`` that names something other than a tunable law."""
+    return InvalidArgument(
+        "controller",
+        f"{ref} is not a tunable law: a law has a space (names, units, lower, "
+        "upper, defaults) and build(theta, max_voltage) (docs/evaluate.md)",
+    )
+
+
+def file_source(ref: str) -> Source | None:
+    """The `Source` of a ``PATH.py:NAME`` as the file is now, read without running any of it
+    (None for ``package.module:NAME``, which only an import can find)."""
+    if not is_reference(ref):
+        raise InvalidArgument("controller", f"{ref!r}: expected PATH.py:NAME or package.module:NAME")
+    where, name = _split(ref)
+    if not where.endswith(".py"):
+        return None
+    path = Path(where).expanduser()
+    if not path.is_file():
+        raise InvalidArgument("controller", f"no such file: {where}")
+    path = Path(os.path.abspath(path))
+    return Source(f"{_shown(path)}:{name}", _shown(path), _digest(path))

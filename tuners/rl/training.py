@@ -33,6 +33,7 @@ result of an uninterrupted run (on the same machine and library versions; tested
 from __future__ import annotations
 
 import hashlib
+import hmac
 import io
 import pickle
 import random
@@ -50,7 +51,8 @@ from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.tuners.rl.algorithms import ALGORITHMS, DEFAULT_ENVS, OFF_POLICY
 from twsbr_gym.tuners.rl.zoo import algorithm_kwargs, check_entry, read_hyperparams
-from twsbr_gym.tuners.runtime.files import atomic_write
+from twsbr_gym.tuners.runtime.files import NOT_SEALED, atomic_write
+from twsbr_gym.tuners.runtime.seal import seal
 from twsbr_gym.tuners.suite.nominal import evaluate_policy_batched
 from twsbr_gym.tuners.suite.seeds import HELD_OUT_SEED, PPO_ENV_SEED
 from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT
@@ -59,9 +61,9 @@ from twsbr_gym.uncertainty import Actuator
 __all__ = ["TrainingSettings", "settings_from_options", "train_agent", "load_checkpoint", "CHECKPOINT"]
 CHECKPOINT = "checkpoint.pkl"
 CHECKPOINT_FORMAT = ("twsbr-rl-checkpoint", 3)
-CHECKPOINT_MAGIC = b"twsbr-rl-checkpoint sha256:"
-"""A training checkpoint is this magic, the SHA-256 of the pickle (64 hex digits), a newline, the pickle:
-the digest is checked before anything is unpickled."""
+CHECKPOINT_MAGIC = b"twsbr-rl-checkpoint hmac-sha256:"
+"""A training checkpoint is this magic, the seal of the pickle (HMAC-SHA256 under the run key, 64 hex
+digits), a newline, the pickle: the seal is checked before anything is unpickled."""
 
 
 @dataclass
@@ -316,18 +318,19 @@ def settings_from_options(options: dict[str, Any], given: set[str]) -> TrainingS
 def load_checkpoint(folder: str | Path) -> dict[str, Any]:
     """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
     file is missing, truncated or not a twsbr training checkpoint. The file is a pickle (as SB3's own
-    model files are): resume only runs you trust."""
+    model files are), unpickled only once its seal holds: only a run made with this user's run key
+    (`twsbr_gym.tuners.runtime.seal`) is resumed."""
     from twsbr_gym.inputs import read_input
 
     path = Path(folder) / CHECKPOINT
     raw = read_input(path, "training checkpoint", max_bytes=MAX_CHECKPOINT_BYTES)
     head, _, data = raw.partition(b"\n")
-    if head.startswith(b"twsbr-ppo-checkpoint sha256:"):
-        raise ValueError(f"{path}: a PPO checkpoint of an earlier twsbr-gym (before train-rl); resume it with that version")
+    if head.startswith((b"twsbr-ppo-checkpoint sha256:", b"twsbr-rl-checkpoint sha256:")):
+        raise ValueError(f"{path}: a checkpoint of an earlier twsbr-gym (before run keys); resume it with that version")
     if not head.startswith(CHECKPOINT_MAGIC):
         raise ValueError(f"{path}: not a twsbr training checkpoint (no digest header)")
-    if head[len(CHECKPOINT_MAGIC) :].decode("ascii", "replace") != hashlib.sha256(data).hexdigest():
-        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); it cannot be resumed")
+    if not hmac.compare_digest(head[len(CHECKPOINT_MAGIC) :].decode("ascii", "replace"), seal(bytes(data))):
+        raise ValueError(f"{path}: the checkpoint's digest does not match its content ({NOT_SEALED}); it cannot be resumed")
     try:
         state = pickle.loads(data)
     except Exception as exc:  # truncated or foreign bytes raise many kinds
@@ -492,7 +495,7 @@ def train_agent(
                 "seconds": time.perf_counter() - start,
             }
             body = pickle.dumps(state)
-            atomic_write(folder / CHECKPOINT, CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+            atomic_write(folder / CHECKPOINT, CHECKPOINT_MAGIC + seal(body).encode() + b"\n" + body)
 
         def _evaluate(self) -> None:
             """At a segment's start, once ``eval_every`` more steps have run (one evaluation per

@@ -7,7 +7,6 @@ the new one, never a part of one.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import tempfile
@@ -18,6 +17,10 @@ from twsbr_gym import sandbox
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.inputs import MAX_INPUT_BYTES, read_input, read_json
 from twsbr_gym.serialization import jsonable
+from twsbr_gym.tuners.runtime.seal import seal
+
+NOT_SEALED = "edited, damaged, or made with another run key"
+"""Why a file's digest does not match its content, in words."""
 
 __all__ = [
     "atomic_write",
@@ -28,6 +31,7 @@ __all__ = [
     "read_json",
     "MAX_INPUT_BYTES",
     "content_digest",
+    "NOT_SEALED",
 ]
 
 
@@ -69,8 +73,9 @@ def write_json(path: str | Path, data: Any, *, indent: int | None = 2, sort_keys
 
 
 def content_digest(payload: dict[str, Any]) -> str:
-    """SHA-256 of a JSON object's canonical form (sorted keys, no spaces)."""
-    return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    """The seal of a JSON object's canonical form (sorted keys, no spaces) under the user's run
+    key ([`twsbr_gym.tuners.runtime.seal`][twsbr_gym.tuners.runtime.seal]): only a run made with the key matches it."""
+    return seal(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode())
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
@@ -101,5 +106,5 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise ValueError(f"{path}: not a twsbr checkpoint (no digest)")
     digest = data.pop("digest")
     if digest != content_digest(data):
-        raise ValueError(f"{path}: the checkpoint's digest does not match its content (edited or damaged); it cannot be resumed")
+        raise ValueError(f"{path}: the checkpoint's digest does not match its content ({NOT_SEALED}); it cannot be resumed")
     return data

@@ -18,7 +18,7 @@ from typing import Any
 from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.tuners.figures.plots import robustness_figure
 from twsbr_gym.tuners.rl.seeds import training_record
-from twsbr_gym.tuners.runtime.files import atomic_write, content_digest, read_json, write_json
+from twsbr_gym.tuners.runtime.files import NOT_SEALED, atomic_write, content_digest, read_json, write_json
 from twsbr_gym.tuners.runtime.provenance import versions
 from twsbr_gym.tuners.runtime.tasks import check_saved, run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import draw_rows, monte_carlo_tasks, run_mc_task
@@ -80,7 +80,7 @@ def read_plan(folder: Path) -> dict[str, Any]:
             raise ValueError("not an evaluation plan")
         digest = plan.pop("digest", None)
         if digest != content_digest(plan):
-            raise ValueError("its digest does not match its content: edited or damaged")
+            raise ValueError(f"its digest does not match its content: {NOT_SEALED}")
         for ref in _refs(plan):
             if ref.law is not None and ref.law.rpartition(":")[0].endswith(".py") and not isinstance(ref.sha256, str):
                 raise ValueError(f"the law {ref.law} carries no sha256 of its file")

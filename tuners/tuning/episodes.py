@@ -13,8 +13,8 @@ import numpy as np
 
 from twsbr_gym import kernels
 from twsbr_gym.controllers.registry import Family
+from twsbr_gym.controllers.user.compiled import compiled_failure
 from twsbr_gym.episodes import EpisodeBatch
-from twsbr_gym.errors import InvalidArgument
 
 __all__ = ["run_episodes", "available"]
 
@@ -34,15 +34,5 @@ def run_episodes(family: Family, params: np.ndarray, batch: EpisodeBatch) -> tup
         return kernels.run_episodes(family.compiled_law(), params, batch, label=family.law_name or family.key)
     try:
         return kernels.run_episodes(family.compiled_law(), params, batch, label=family.key)
-    except (IndexError, SystemError) as exc:  # numba's bounds check; raised inside the parallel loop: SystemError
-        cause = exc if isinstance(exc, IndexError) else (exc.__cause__ or exc.__context__ or exc)
-        raise InvalidArgument(
-            "policy",
-            f"{family.key}'s voltage() failed in the compiled loop: {type(cause).__name__}: {cause} (it reads p[k] "
-            f"for k < {params.shape[1]}, the columns of law_params)",
-        ) from None
-    except Exception as exc:  # numba could not compile it (a TypingError names what it met)
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise InvalidArgument(
-            "policy", f"{family.key}'s voltage() cannot be compiled by numba ({type(exc).__name__}: {first[:200]})"
-        ) from None
+    except Exception as exc:  # reading past its row (numba's bounds check), or numba could not compile it
+        raise compiled_failure(family.key, exc, params.shape[1]) from None

@@ -1,0 +1,282 @@
+"""A user's law runs in a process of its own (`twsbr_gym.controllers.user.host`): what it does
+there cannot reach the run, and a run folder resumes only under the run key that made it."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from twsbr_gym.errors import InvalidArgument
+
+LAWS = textwrap.dedent(
+    """
+    import ctypes, math, os, sys, time
+    import numpy as np
+
+    K = 2.0
+    open(os.path.join(os.path.dirname(__file__), f"imported-in-{os.getpid()}"), "w").close()
+
+    def _zeros(obs):
+        return np.zeros(len(obs))
+
+    def segfault(obs):
+        ctypes.string_at(0)
+        return _zeros(obs)
+
+    def hard_exit(obs):
+        os._exit(7)
+
+    def killed(obs):
+        os.kill(os.getpid(), 9)
+
+    def bookkeeping(obs):
+        import twsbr_gym.cli.common as common
+        import twsbr_gym.sandbox as sandbox
+        common.emit = lambda *a, **k: print("{forged", flush=True)
+        sandbox.check = lambda: None
+        print("{forged", flush=True)
+        return _zeros(obs)
+
+    SPACE = {"names": ["k"], "units": ["V/rad"], "lower": [0.0], "upper": [400.0], "defaults": [200.0]}
+
+    class Sleeps:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            time.sleep(3600)
+
+    class Tilt:
+        space = SPACE
+
+        def build(self, theta, max_voltage=24.0):
+            k = np.asarray(theta)[:, 0]
+            return lambda obs: K * k * np.sin(obs[:, 2]) / max_voltage / 2.0
+
+        @staticmethod
+        def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+            return K * p[0] * math.sin(theta) / 2.0
+
+    class Lies(Tilt):
+        @staticmethod
+        def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+            return K * p[0] * theta
+    """
+)
+
+
+@pytest.fixture
+def laws(tmp_path):
+    path = tmp_path / "hostile.py"
+    path.write_text(LAWS)
+    return path
+
+
+def _run(*argv: object, env: dict[str, str] | None = None, timeout: float = 180) -> subprocess.CompletedProcess:
+    """The command in a process of its own; ``.hosts``: the law hosts it started that are still there."""
+    command = [sys.executable, "-m", "twsbr_gym.cli.main", *map(str, argv)]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
+    out, err = proc.communicate(timeout=timeout)
+    ran = subprocess.CompletedProcess(command, proc.returncode, out, err)
+    ran.hosts = _hosts(of=proc.pid)
+    return ran
+
+
+def _one_line(out: subprocess.CompletedProcess, folder: Path, words: str) -> str:
+    lines = [line for line in out.stderr.strip().splitlines() if not line.startswith("twsbr: compiled")]
+    assert out.returncode == 2 and len(lines) == 1 and words in lines[0], out.stderr[-2000:]
+    assert not folder.exists() and json.loads(out.stdout)["error"]["code"] == 2
+    return lines[0]
+
+
+def _hosts(of: int) -> list[int]:
+    """The law hosts started by process ``of`` (its pid is their last argument) still running."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            argv = (proc / "cmdline").read_bytes().split(b"\0")[:-1] if proc.name.isdigit() else []
+            state = (proc / "stat").read_bytes().rpartition(b")")[2].split()[0] if argv else b"Z"
+        except OSError:
+            continue
+        if b"twsbr_gym.controllers.user.hosted" in argv and argv[-1] == str(of).encode() and state != b"Z":
+            found.append(int(proc.name))
+    return found
+
+
+def test_a_law_that_crashes_its_process_is_one_line(laws, tmp_path):
+    folder = tmp_path / "run"
+    out = _run("evaluate", "--controller", f"{laws}:segfault", "--monte-carlo", "4", "--out", folder, "--json")
+    _one_line(out, folder, "--controller: segfault ended the process it runs in by signal SIGSEGV")
+
+
+@pytest.mark.parametrize(
+    ("name", "words"),
+    [("hard_exit", "hard_exit called os._exit(7) (step 0)"), ("killed", "killed ended the process it runs in by signal SIGKILL")],
+)
+def test_a_law_that_ends_its_process_is_one_line(laws, tmp_path, name, words):
+    folder = tmp_path / "run"
+    out = _run("evaluate", "--controller", f"{laws}:{name}", "--monte-carlo", "4", "--out", folder, "--json")
+    _one_line(out, folder, words)
+
+
+def test_a_build_that_sleeps_is_stopped_at_the_time_limit(laws, tmp_path):
+    folder = tmp_path / "run"
+    start = time.monotonic()
+    argv = ("tune", "--algo", "random", "--iterations", "1", "--population", "2", "--controller", f"{laws}:Sleeps")
+    out = _run(*argv, "--out", folder, "--json", env={"TWSBR_USER_CODE_SECONDS": "2"})
+    _one_line(out, folder, "Sleeps.build ran 2 s without returning, and was stopped (the limit is TWSBR_USER_CODE_SECONDS)")
+    assert time.monotonic() - start < 60 and not out.hosts  # not the hour it asked for; its host gone
+
+
+def test_a_law_that_rewrites_the_suites_bookkeeping_rewrites_only_its_own_copy(laws, tmp_path):
+    folder = tmp_path / "run"
+    out = _run("evaluate", "--controller", f"{laws}:bookkeeping", "--monte-carlo", "4", "--out", folder, "--json")
+    assert out.returncode == 0, out.stderr[-2000:]
+    document = json.loads(out.stdout)  # the run's own emit wrote it: one document, no "{forged"
+    assert document["command"] == "evaluate" and document["summary"]["policies"]["bookkeeping"]["fall_rate"] == 1.0
+    assert "{forged" in out.stderr  # what the law's copy printed is on stderr
+
+
+def test_nothing_of_a_law_file_runs_in_the_suites_process(laws, tmp_path):
+    from twsbr_gym.controllers.registry import FAMILIES
+    from twsbr_gym.controllers.spec import ControllerSpec
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
+
+    spec = ControllerSpec(f"{laws}:Tilt")
+    ran_in = {int(p.name.rpartition("-")[2]) for p in tmp_path.glob("imported-in-*")}
+    assert ran_in and os.getpid() not in ran_in  # imported in its host only
+    family = FAMILIES[f"{laws}:Tilt"]
+    if family.law is not None:  # numba on: the voltage rebuilt here from the file's text, compiled
+        assert family.law.__globals__["K"] == 2.0 and set(family.law.__globals__) == {
+            "__builtins__",
+            "__name__",
+            "K",
+            "math",
+            "voltage",
+        }
+        assert family.law.__globals__["__builtins__"] == {}
+    theta = np.array([[100.0], [300.0]])
+    obs = np.array([[0.0, 0.0, 0.1, 0.0, 0.0, 0.0, 0.0]] * 2)
+    hand = 2.0 * theta[:, 0] * np.sin(0.1) / 24.0 / 2.0
+    np.testing.assert_allclose(spec.build(theta).act(obs)[:, 0], hand, rtol=0, atol=1e-15)
+    fused = ControllerObjective(f"{laws}:Tilt", "monte-carlo", draws=6)(theta)
+    step = ControllerObjective(f"{laws}:Tilt", "monte-carlo", draws=6, fused=False)(theta)
+    np.testing.assert_allclose(fused, step, rtol=0, atol=1e-12)
+
+
+def test_a_voltage_that_is_another_law_than_build_is_refused(laws):
+    from twsbr_gym.controllers.spec import ControllerSpec
+
+    with pytest.raises(InvalidArgument, match=r"Lies's voltage\(\) and build\(\) disagree: at the state"):
+        ControllerSpec(f"{laws}:Lies")
+
+
+@pytest.mark.parametrize(
+    ("body", "allowed"),
+    [
+        ("return K * p[0] * math.sin(theta) + np.tanh(x)", True),
+        ("y = abs(x) if x > 0.0 else -x\n    return max(y, 0.5) * p[0]", True),
+        ("while True:\n        pass", False),  # would never return, compiled
+        ("return sum(p[i] for i in range(3))", False),
+        ("return np.ones(10 ** 9).sum()", False),  # an array, and its time, out of the law's size
+        ("return os.getpid() * 0.0", False),
+        ("return print(x) or 0.0", False),  # numba's print writes to the run's stdout
+        ("return (lambda: x)()", False),
+        ("import os\n    return 0.0", False),
+        ("return p.ctypes.data * 0.0", False),
+    ],
+)
+def test_a_voltage_is_rebuilt_only_from_straight_line_arithmetic(body, allowed):
+    from twsbr_gym.controllers.user.compiled import rebuilt_voltage
+
+    text = f"import math, os\nimport numpy as np\nK = 2.0\ndef voltage(x, x_dot, theta, theta_dot, x_ref, a, b, p):\n    {body}\n"
+    data = text.encode()
+    described = {"line": 4, "name": "voltage", "globals": {"K": {"number": 2.0}, "math": {"module": "math"}}}
+    described["globals"] |= {"np": {"module": "numpy"}, "os": {"module": "os"}}
+    sha = hashlib.sha256(data).hexdigest()
+    if allowed:
+        fn = rebuilt_voltage(data, sha, "law.py", described)
+        assert fn.__name__ == "voltage" and "os" not in fn.__globals__
+    else:
+        with pytest.raises(ValueError, match="it uses"):
+            rebuilt_voltage(data, sha, "law.py", described)
+    with pytest.raises(ValueError, match="its file changed while it was being loaded"):
+        rebuilt_voltage(data + b"#", sha, "law.py", described)
+
+
+def test_no_host_outlives_the_process_that_started_it(laws, tmp_path):
+    script = (
+        "import sys, time\nfrom twsbr_gym.controllers.user import load_policy\n"
+        f"load_policy({str(laws) + ':segfault'!r})\nprint('loaded', flush=True)\ntime.sleep(3600)\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "loaded"
+        assert len(_hosts(of=proc.pid)) == 1
+    finally:
+        proc.send_signal(signal.SIGKILL)  # no exit handler runs
+        proc.wait()
+    deadline = time.monotonic() + 10
+    while _hosts(of=proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _hosts(of=proc.pid)  # within its half-second watch
+
+
+# ----------------------------------------------------------------------------- the run key
+def test_a_seal_is_the_hmac_of_the_content_under_the_run_key(tmp_path, monkeypatch):
+    from twsbr_gym.tuners.runtime import seal
+
+    key = tmp_path / "key"
+    key.write_text("00" * 32)
+    monkeypatch.setenv("TWSBR_KEY_FILE", str(key))
+    assert seal.seal(b"abc") == hmac.new(bytes(32), b"abc", hashlib.sha256).hexdigest()
+    made = tmp_path / "state" / "run-key"
+    monkeypatch.setenv("TWSBR_KEY_FILE", str(made))
+    first = seal.seal(b"abc")
+    assert len(made.read_text().strip()) == 64 and (made.stat().st_mode & 0o777) == 0o600
+    assert first != hmac.new(bytes(32), b"abc", hashlib.sha256).hexdigest() and seal.seal(b"abc") == first
+
+
+def test_an_evaluation_plan_forged_with_a_recomputed_hash_is_not_resumed(tmp_path, laws):
+    folder = tmp_path / "ev"
+    argv = ("evaluate", "--controller", "lqr", "--monte-carlo", "8", "--chunk", "4", "--out", folder)
+    assert _run(*argv).returncode == 0
+    (folder / "result.json").unlink()  # an interrupted run, as far as resume can tell
+    plan = json.loads((folder / "evaluate.json").read_text())
+    plan.pop("digest")
+    plan["policies"][0] |= {"law": f"{laws}:hard_exit", "sha256": hashlib.sha256(laws.read_bytes()).hexdigest()}
+    plain = hashlib.sha256(json.dumps(plan, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+    (folder / "evaluate.json").write_text(json.dumps({**plan, "digest": plain}))
+    out = _run("evaluate", "--resume", folder)
+    assert out.returncode == 2 and "made with another run key" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_training_checkpoint_planted_with_a_recomputed_hash_runs_nothing(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    folder = tmp_path / "train"
+    assert _run("train-rl", "--algo", "ppo", "--timesteps", "64", "--n-envs", "1", "--out", folder).returncode == 0
+    marker = tmp_path / "pwned"
+
+    class Planted:
+        def __reduce__(self):
+            return (open, (str(marker), "w"))
+
+    body = pickle.dumps({"format": ("twsbr-rl-checkpoint", 3), "x": Planted()})
+    from twsbr_gym.tuners.rl.training import CHECKPOINT_MAGIC
+
+    (folder / "checkpoint.pkl").write_bytes(CHECKPOINT_MAGIC + hashlib.sha256(body).hexdigest().encode() + b"\n" + body)
+    (folder / "result.json").unlink(missing_ok=True)
+    out = _run("train-rl", "--resume", folder)
+    assert out.returncode == 2 and "made with another run key" in out.stderr, out.stderr[-1500:]
+    assert not marker.exists()

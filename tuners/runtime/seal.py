@@ -1,0 +1,88 @@
+"""A run's files sealed by whoever made them: the digest a resume checks is keyed.
+
+Every file a resume reads back and acts on (a checkpoint, a finished task, an evaluation's
+plan, a training checkpoint) carries `seal` of its content: an HMAC-SHA256 under the run key of
+the user who ran it. Without the key, nobody can make a seal that holds: a folder edited by hand
+(a plan naming another law file with that file's own hash, a pickle planted as a training
+checkpoint, another run's task) is refused on resume, however its digest was recomputed. A
+resume only continues runs made with your key.
+
+The key is 32 random bytes, hex-encoded, in `key_path`: ``TWSBR_KEY_FILE`` if set, else
+``$XDG_STATE_HOME/twsbr/run-key`` (``~/.local/state/twsbr/run-key``), made on first use,
+readable by its owner alone. A folder made on another machine is read as any file is
+(``result.json``, a leaderboard), but resumed only where its key is: copy the key file to resume
+there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import hashlib
+import hmac
+import os
+import re
+import secrets
+from pathlib import Path
+
+from twsbr_gym.errors import InvalidArgument
+
+__all__ = ["seal", "key_path", "KEY_FILE_VARIABLE"]
+
+KEY_FILE_VARIABLE = "TWSBR_KEY_FILE"
+"""The environment variable naming the run key's file."""
+
+
+def key_path() -> Path:
+    """Where the run key is (`KEY_FILE_VARIABLE`, else the user's state folder)."""
+    given = os.environ.get(KEY_FILE_VARIABLE)
+    if given:
+        return Path(given).expanduser()
+    state = os.environ.get("XDG_STATE_HOME") or os.path.join(os.path.expanduser("~"), ".local", "state")
+    return Path(state) / "twsbr" / "run-key"
+
+
+def _read(path: Path) -> bytes:
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidArgument(KEY_FILE_VARIABLE, f"cannot read the run key {path} ({exc})") from None
+    if not re.fullmatch(r"[0-9a-f]{64}", text):
+        raise InvalidArgument(KEY_FILE_VARIABLE, f"{path} is not a run key (64 hex digits)")
+    return bytes.fromhex(text)
+
+
+def _made(path: Path) -> None:
+    """A new key at ``path``, unless another process made one first (never replaced)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        draft = path.with_name(f".{path.name}.{os.getpid()}.draft")
+        fd = os.open(draft, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.write(fd, secrets.token_hex(32).encode() + b"\n")
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        try:
+            os.link(draft, path)
+        except FileExistsError:
+            pass
+        finally:
+            with contextlib.suppress(OSError):
+                os.unlink(draft)
+    except OSError as exc:
+        raise InvalidArgument(
+            KEY_FILE_VARIABLE, f"cannot make the run key {path} ({exc.strerror}); set {KEY_FILE_VARIABLE} to a writable file"
+        ) from None
+
+
+@functools.cache
+def _key(path: Path) -> bytes:
+    if not path.exists():
+        _made(path)
+    return _read(path)
+
+
+def seal(data: bytes) -> str:
+    """The seal of ``data`` under this user's run key (hex HMAC-SHA256)."""
+    return hmac.new(_key(key_path()), data, hashlib.sha256).hexdigest()
