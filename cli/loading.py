@@ -43,6 +43,9 @@ def load_params_file(path: Path) -> dict[str, Any]:
         fail(f"--params: {path}: its parameters must be a table of name: value (or a list), got {values!r}")
     if "switching" in data and not isinstance(data["switching"], bool):
         fail(f"--params: {path}: switching must be true or false, got {data['switching']!r}")
+    vector = data.get("best_vector")
+    if isinstance(values, dict) and "best_vector" in data and (not isinstance(vector, list) or vector != list(values.values())):
+        fail(f"--params: {path}: its best_params and best_vector disagree (a tune writes them equal: the file was edited)")
     return data
 
 

@@ -1153,3 +1153,28 @@ def test_a_resumed_folder_whose_tasks_are_a_link_is_refused(twsbr, tmp_path):
     (folder / "tasks").symlink_to(elsewhere)
     line = twsbr("evaluate", "--resume", folder).one_error()
     assert "tasks is a link; a run folder's tasks/ must be a folder of its own" in line
+
+
+def test_a_result_whose_best_params_and_best_vector_disagree_is_refused(twsbr, tmp_path):
+    folder = tmp_path / "tuned"
+    assert twsbr("tune", "--algo", "random", "--iterations", "1", "--population", "2", "--out", folder).code == 0
+    result = json.loads((folder / "result.json").read_text())
+    assert twsbr("simulate", "--controller", "sfsmc", "--params", folder / "result.json", "--out", tmp_path / "a").code == 0
+    first = next(iter(result["best_params"]))
+    result["best_params"][first] *= 2  # the vector a resume or a study reads says otherwise
+    (folder / "result.json").write_text(json.dumps(result))
+    line = twsbr("simulate", "--controller", "sfsmc", "--params", folder / "result.json", "--out", tmp_path / "b").one_error()
+    assert line.endswith("its best_params and best_vector disagree (a tune writes them equal: the file was edited)")
+    assert not (tmp_path / "b").exists()
+
+
+def test_a_scenario_file_of_a_hundred_thousand_pushes_is_refused_at_once(twsbr, tmp_path):
+    from twsbr_gym.uncertainty import MAX_MODELS
+
+    push = {"type": "force", "profile": "pulse", "amplitude": 1.0, "start": 1.0, "duration": 0.1}
+    path = tmp_path / "many.json"
+    path.write_text(json.dumps({"name": "many", "uncertainties": [push] * 100_000}))
+    line = twsbr("simulate", "--controller", "lqr", "--scenario", path, "--out", tmp_path / "run").one_error()
+    assert line.endswith(f"uncertainties: at most {MAX_MODELS} models, got 100000") and MAX_MODELS == 256
+    path.write_text(json.dumps({"name": "some", "uncertainties": [push] * 256}))
+    assert twsbr("simulate", "--controller", "lqr", "--scenario", path, "--out", tmp_path / "ok").code == 0

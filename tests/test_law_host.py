@@ -280,3 +280,16 @@ def test_a_training_checkpoint_planted_with_a_recomputed_hash_runs_nothing(tmp_p
     out = _run("train-rl", "--resume", folder)
     assert out.returncode == 2 and "made with another run key" in out.stderr, out.stderr[-1500:]
     assert not marker.exists()
+
+
+def test_a_law_that_prints_to_a_stderr_nobody_reads_still_ends_in_its_result(laws, tmp_path):
+    (tmp_path / "chatty.py").write_text(
+        "import numpy as np\ndef chatty(obs):\n    print('x' * 100_000)\n    return obs[:, 2] * 10.0\n"
+    )
+    command = [sys.executable, "-m", "twsbr_gym.cli.main", "evaluate", "--controller", f"{tmp_path / 'chatty.py'}:chatty"]
+    command += ["--monte-carlo", "4", "--out", str(tmp_path / "run"), "--json"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stderr.close()  # its reader gone: every write to it fails with EPIPE
+    out, _ = proc.communicate(timeout=180)
+    assert proc.returncode == 0 and json.loads(out)["command"] == "evaluate"
+    assert (tmp_path / "run" / "result.json").is_file()

@@ -38,6 +38,7 @@ from twsbr_gym.observations import OBSERVATION_NAMES
 from twsbr_gym.params import DEFAULT_DT, PlantParams
 
 __all__ = [
+    "MAX_MODELS",
     "Payload",
     "Force",
     "ParameterMismatch",
@@ -417,6 +418,11 @@ def model_from_dict(data: dict[str, Any]) -> Model:
 
 
 # ---------------------------------------------------------------- the set, and where values act
+MAX_MODELS = 256
+"""The most uncertainty models a scenario file may list (100,000 pushes would make every step of
+every episode sum 100,000 terms)."""
+
+
 class UncertaintySet:
     """An ordered collection of registered models: at most one of each unique kind (payload,
     mismatch, noise, actuator), any number of forces. ``sample_episode`` draws them in the
@@ -490,8 +496,11 @@ class UncertaintySet:
 
     @classmethod
     def from_list(cls, data: list[dict[str, Any]]) -> UncertaintySet:
+        """The models a file lists (at most `MAX_MODELS`: each force is a term every step sums)."""
         if not isinstance(data, list):
             raise ValueError(f"uncertainties must be a list of models, got {data!r}")
+        if len(data) > MAX_MODELS:
+            raise ValueError(f"uncertainties: at most {MAX_MODELS} models, got {len(data)}")
         return cls([model_from_dict(d) for d in data])
 
 

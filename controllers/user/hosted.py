@@ -17,6 +17,7 @@ import contextlib
 import hashlib
 import importlib
 import inspect
+import io
 import itertools
 import math
 import os
@@ -205,13 +206,30 @@ def _watch_parent(parent: int) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+class _Said(io.TextIOBase):
+    """What a law prints, on the run's stderr as it is printed; a stderr that is closed or whose
+    reader is gone drops it (a law's ``print`` never fails the run)."""
+
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    def writable(self) -> bool:
+        return True
+
+    def fileno(self) -> int:
+        return self.fd
+
+    def write(self, text: str) -> int:
+        with contextlib.suppress(OSError):
+            os.write(self.fd, str(text).encode("utf-8", "backslashreplace"))
+        return len(text)
+
+
 def main(argv: list[str] | None = None) -> int:
     requests, replies, parent = (int(a) for a in (sys.argv[1:] if argv is None else argv))
     with contextlib.suppress(OSError):
         os.dup2(2, 1)  # what a law prints is the run's stderr, never its stdout
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(AttributeError, ValueError):
-            stream.reconfigure(line_buffering=True, write_through=True)  # said as it is printed
+    sys.stdout, sys.stderr = _Said(1), _Said(2)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     send(replies, {"ready": os.getpid()})
     while True:
