@@ -87,7 +87,10 @@ def command_line() -> str:
 
 
 def flag(argument: str) -> str:
-    """The command-line spelling of a library argument: ``max_voltage`` -> ``--max-voltage``."""
+    """The command-line spelling of a library argument: ``max_voltage`` -> ``--max-voltage``;
+    an environment variable's name stays itself."""
+    if argument.isupper():  # an environment variable (TWSBR_KEY_FILE) is named as it is set
+        return argument
     return _FLAGS.get(argument, "--" + argument.replace("_", "-"))
 
 

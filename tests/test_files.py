@@ -61,6 +61,7 @@ def test_json_files_are_written_in_the_documented_form_and_never_half(tmp_path, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["doc.json"]
     payload = {"z": [1, 2], "a": {"y": 0.5}}
     (tmp_path / "key").write_text("ab" * 32)
+    (tmp_path / "key").chmod(0o600)
     monkeypatch.setenv("TWSBR_KEY_FILE", str(tmp_path / "key"))  # the canonical form, sealed under that key
     assert content_digest(payload) == hmac.new(b"\xab" * 32, b'{"a":{"y":0.5},"z":[1,2]}', hashlib.sha256).hexdigest()
     assert _json.loads(path.read_text()) == {"a": 2, "b": 1}

@@ -239,6 +239,7 @@ def test_a_seal_is_the_hmac_of_the_content_under_the_run_key(tmp_path, monkeypat
 
     key = tmp_path / "key"
     key.write_text("00" * 32)
+    key.chmod(0o600)
     monkeypatch.setenv("TWSBR_KEY_FILE", str(key))
     assert seal.seal(b"abc") == hmac.new(bytes(32), b"abc", hashlib.sha256).hexdigest()
     made = tmp_path / "state" / "run-key"
@@ -293,3 +294,68 @@ def test_a_law_that_prints_to_a_stderr_nobody_reads_still_ends_in_its_result(law
     out, _ = proc.communicate(timeout=180)
     assert proc.returncode == 0 and json.loads(out)["command"] == "evaluate"
     assert (tmp_path / "run" / "result.json").is_file()
+
+
+PARTLY = """
+import numpy as np
+
+class Partly:
+    space = {"names": ["k"], "units": ["V/rad"], "lower": [0.0], "upper": [400.0], "defaults": [200.0]}
+
+    def build(self, theta, max_voltage=24.0):
+        k = np.asarray(theta)[:, 0]
+        return lambda obs: (k * obs[:, 2] + 20.0 * obs[:, 3] + 10.0 * (obs[:, 0] - obs[:, 4])) / max_voltage
+
+    @staticmethod
+    def voltage(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p):
+        if p[0] > 300.0 and theta != 0.0:  # above the probes' parameters (100, 200, 300): some rows only
+            return p[10]
+        return p[0] * theta + 20.0 * theta_dot + 10.0 * (x - x_ref)
+"""
+
+
+def test_a_compiled_voltage_that_fails_in_some_runs_only_is_refused_not_garbage(tmp_path):
+    """numba's parallel loop drops an exception raised in some of its rows only: those rows'
+    costs would be whatever memory held. Here the candidate k = 350 reads past its row, k = 100
+    does not."""
+    pytest.importorskip("numba")
+    from twsbr_gym import kernels
+    from twsbr_gym.tuners.tuning.objective import ControllerObjective
+
+    if not kernels.use_numba():
+        pytest.skip("the compiled path is off")
+    (tmp_path / "partly.py").write_text(PARTLY)
+    objective = ControllerObjective(f"{tmp_path}/partly.py:Partly", "monte-carlo", draws=8)
+    assert np.all(np.isfinite(objective(np.array([[100.0], [200.0]]))))
+    with pytest.raises(InvalidArgument, match=r"Partly's voltage\(\) failed in the compiled loop: (RuntimeError|IndexError)"):
+        objective(np.array([[100.0], [350.0]]))
+
+
+def test_a_voltage_too_long_to_compile_quickly_is_refused(tmp_path):
+    from twsbr_gym.controllers.user.compiled import MAX_NODES, rebuilt_voltage
+
+    lines = "".join(f"    a{i} = x * {i}.5 + theta\n" for i in range(400))
+    data = f"def voltage(x, x_dot, theta, theta_dot, x_ref, a, b, p):\n{lines}    return a0\n".encode()
+    described = {"line": 1, "name": "voltage", "globals": {}}
+    with pytest.raises(ValueError, match=f"syntax nodes long \\(at most {MAX_NODES}: numba's compile time grows"):
+        rebuilt_voltage(data, hashlib.sha256(data).hexdigest(), "law.py", described)
+    store = b"def voltage(x, x_dot, theta, theta_dot, x_ref, a, b, p):\n    p[0] = 1.0\n    return x\n"
+    with pytest.raises(ValueError, match="write into p"):
+        rebuilt_voltage(store, hashlib.sha256(store).hexdigest(), "law.py", described)
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device", "readable", "long"])
+def test_a_run_key_that_is_not_a_private_file_of_a_key_is_one_line(tmp_path, kind):
+    key = tmp_path / "key"
+    if kind == "fifo":
+        os.mkfifo(key)
+    elif kind == "device":
+        key = Path("/dev/zero")
+    else:
+        key.write_text("ab" * 32 + ("\n" if kind == "readable" else "0" * 10_000))
+        key.chmod(0o644 if kind == "readable" else 0o600)
+    argv = ("tune", "--algo", "random", "--iterations", "1", "--population", "2", "--out", tmp_path / "run", "--json")
+    out = _run(*argv, env={"TWSBR_KEY_FILE": str(key)}, timeout=60)  # a FIFO with no writer does not block it
+    regular = "is not a run key: not a regular file"
+    said = {"fifo": regular, "device": regular, "readable": "is readable by others (mode 644)"}
+    _one_line(out, tmp_path / "run", f"TWSBR_KEY_FILE: {key} " + said.get(kind, "is not a run key (64 hex digits)"))

@@ -374,14 +374,14 @@ def run_episodes(law: Any, params: np.ndarray, batch: Any, label: str = "episode
     ``law(x, x_dot, theta, theta_dot, x_ref, x_ref_dot, x_ref_ddot, p) -> voltage [V]`` with one
     parameter row ``params[i]`` per run: row ``i`` runs episode ``i % m`` of the ``m`` in the batch
     (a population of candidates on common episodes, candidate-major). A non-finite voltage
-    applies 0 V."""
+    applies 0 V; a law that raises in any run is a ``RuntimeError`` (or its own exception)."""
     if law not in _fused:
         _fused[law] = _build_fused(law)
     n = params.shape[0]
     if n % batch.num_envs:
         raise ValueError(f"{n} parameter rows do not tile the batch's {batch.num_envs} episodes")
-    out_ise = np.empty(n)
-    out_steps = np.empty(n, dtype=np.int64)
+    out_ise = np.full(n, np.nan)
+    out_steps = np.full(n, -1, dtype=np.int64)  # a row a failing law never finished stays so
     with PARALLEL_LOCK:  # numba's default threading layer is not thread-safe
         tables = (
             batch.state,
@@ -403,4 +403,7 @@ def run_episodes(law: Any, params: np.ndarray, batch: Any, label: str = "episode
             out_ise,
             out_steps,
         )
+    unfinished = int(np.count_nonzero(out_steps < 0))
+    if unfinished:  # numba's parallel loop drops an exception raised in some of its rows, not all
+        raise RuntimeError(f"the law failed in {unfinished} of {n} runs of the parallel loop")
     return out_ise, out_steps

@@ -225,7 +225,7 @@ def _direct(family: Family, law: HostedLaw, state: np.ndarray, rows: np.ndarray)
         voltage = family.compiled_law()
         return np.array([float(voltage(*(float(v) for v in state), row)) for row in rows])
     except Exception as exc:  # reading past its row (numba's bounds check), or numba could not compile it
-        raise compiled_failure(family.key, exc, rows.shape[1]) from None
+        raise compiled_failure(family.label, exc, rows.shape[1]) from None
 
 
 _laws: dict[str, HostedLaw] = {}  # the law behind each registered family of a user's, as its host holds it

@@ -31,7 +31,7 @@ import numpy as np
 
 from twsbr_gym.errors import InvalidArgument
 
-__all__ = ["rebuilt_voltage", "compiled_failure", "BUILTINS", "MODULES", "FUNCTIONS"]
+__all__ = ["rebuilt_voltage", "compiled_failure", "BUILTINS", "MODULES", "FUNCTIONS", "MAX_NODES"]
 
 MODULES = {"math": math, "cmath": cmath, "numpy": np}
 """The modules a compiled ``voltage`` may read, by name."""
@@ -44,6 +44,8 @@ _NUMPY += " maximum fmin fmax clip deg2rad rad2deg pi e inf nan float64"
 FUNCTIONS = {"math": frozenset(_MATH.split()), "cmath": frozenset(_MATH.split()), "numpy": frozenset(_NUMPY.split())}
 """What a compiled ``voltage`` may use of each module: functions of numbers and constants, each
 taking a time bounded by its arguments' size (no array is made, no loop runs long)."""
+MAX_NODES = 2000
+"""The longest compiled ``voltage``, in syntax nodes (the example law's is 65)."""
 BUILTINS = frozenset({"abs", "min", "max", "float", "int", "bool", "round", "pow", "divmod"})
 """The builtins a compiled ``voltage`` may call."""
 _ALLOWED = (ast.Return, ast.Assign, ast.AugAssign, ast.AnnAssign, ast.If, ast.Pass, ast.Expr, ast.BoolOp, ast.BinOp)
@@ -92,6 +94,8 @@ def _names_allowed(node: ast.FunctionDef, globals_: dict[str, Any]) -> bool:
         return False
     if not all(_attribute_allowed(n, globals_) for n in body if isinstance(n, ast.Attribute)):
         return False
+    if any(isinstance(n, ast.Subscript) and not isinstance(n.ctx, ast.Load) for n in body):
+        return False  # writing into its parameter row: a state build() does not have
     known |= {n.id for n in body if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Store)}
     defaults = node.args.defaults + [d for d in node.args.kw_defaults if d is not None]
     if not all(isinstance(d, ast.Constant) and type(d.value) in (int, float, bool) for d in defaults):
@@ -111,10 +115,15 @@ def rebuilt_voltage(source: bytes, sha256: str, path: str, described: Any) -> An
         raise ValueError("it is not a plain function defined in the law's own file (no closure, no other module's)")
     try:
         node = _definition(ast.parse(source, filename=path), name, line)
-    except (SyntaxError, ValueError, RecursionError, MemoryError):
+    except (RecursionError, MemoryError):
+        raise ValueError("it nests too deep to compile") from None
+    except (SyntaxError, ValueError):
         node = None
     if node is None:
         raise ValueError(f"its definition was not found at line {line} of {path}")
+    size = sum(1 for _ in ast.walk(node))
+    if size > MAX_NODES:
+        raise ValueError(f"it is {size} syntax nodes long (at most {MAX_NODES}: numba's compile time grows with it)")
     read = {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
     globals_ = {k: _value(given[k]) for k in read if k in given}
     unusable = sorted(k for k, v in globals_.items() if v is None)
@@ -125,26 +134,30 @@ def rebuilt_voltage(source: bytes, sha256: str, path: str, described: Any) -> An
     for argument in node.args.posonlyargs + node.args.args + node.args.kwonlyargs:
         argument.annotation = None
     namespace: dict[str, Any] = {"__builtins__": {}, "__name__": f"twsbr_user_{sha256[:20]}", **globals_}
-    exec(compile(ast.fix_missing_locations(ast.Module([node], [])), path, "exec", dont_inherit=True), namespace)  # noqa: S102 - a bare def
+    try:
+        code = compile(ast.fix_missing_locations(ast.Module([node], [])), path, "exec", dont_inherit=True)
+    except (RecursionError, MemoryError, SyntaxError, ValueError):
+        raise ValueError("it nests too deep to compile") from None
+    exec(code, namespace)  # noqa: S102 - a bare def, its defaults constants: nothing of the file runs
     return namespace[name]
 
 
 _SYNTAX = (
     "more than straight-line arithmetic: a compiled voltage() takes its arguments, locals, numbers, if/else, the "
     "arithmetic builtins and math or numpy functions of numbers (no loop, comprehension, other global, attribute, "
-    "import, with or try)"
+    "import, with, try or write into p)"
 )
 
 
 def compiled_failure(key: str, exc: Exception, columns: int) -> InvalidArgument:
     """A user's compiled ``voltage`` failing, in one line: reading past its parameter row (numba's
     bounds check; raised inside a parallel loop it is a ``SystemError``) or not compiling."""
-    if isinstance(exc, IndexError | SystemError):
-        cause = exc if isinstance(exc, IndexError) else (exc.__cause__ or exc.__context__ or exc)
+    if isinstance(exc, IndexError | SystemError | RuntimeError | MemoryError):
+        cause = exc if not isinstance(exc, SystemError) else (exc.__cause__ or exc.__context__ or exc)
         return InvalidArgument(
             "policy",
             f"{key}'s voltage() failed in the compiled loop: {type(cause).__name__}: {cause} (it reads p[k] "
-            f"for k < {columns}, the columns of law_params)",
+            f"for k < {columns}, the columns of law_params, and makes nothing large)",
         )
     first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
     return InvalidArgument("policy", f"{key}'s voltage() cannot be compiled by numba ({type(exc).__name__}: {first[:200]})")

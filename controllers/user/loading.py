@@ -177,6 +177,6 @@ def file_source(ref: str) -> Source | None:
         return None
     path = Path(where).expanduser()
     if not path.is_file():
-        raise InvalidArgument("controller", f"no such file: {where}")
+        raise InvalidArgument("controller", f"not a regular file: {where}" if path.exists() else f"no such file: {where}")
     path = Path(os.path.abspath(path))
     return Source(f"{_shown(path)}:{name}", _shown(path), _digest(path))

@@ -23,11 +23,12 @@ import hmac
 import os
 import re
 import secrets
+import stat
 from pathlib import Path
 
 from twsbr_gym.errors import InvalidArgument
 
-__all__ = ["seal", "key_path", "KEY_FILE_VARIABLE"]
+__all__ = ["seal", "key_path", "KEY_FILE_VARIABLE", "KEY_BYTES"]
 
 KEY_FILE_VARIABLE = "TWSBR_KEY_FILE"
 """The environment variable naming the run key's file."""
@@ -42,12 +43,29 @@ def key_path() -> Path:
     return Path(state) / "twsbr" / "run-key"
 
 
+KEY_BYTES = 65
+"""The most a run key's file holds: 64 hex digits and a newline (a FIFO or a device never is one)."""
+
+
 def _read(path: Path) -> bytes:
+    """The key in ``path``: a regular file of 64 hex digits, readable by its owner alone."""
     try:
-        text = path.read_text(encoding="ascii").strip()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidArgument(KEY_FILE_VARIABLE, f"cannot read the run key {path} ({exc})") from None
-    if not re.fullmatch(r"[0-9a-f]{64}", text):
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO does not block the run
+    except OSError as exc:
+        raise InvalidArgument(KEY_FILE_VARIABLE, f"cannot read the run key {path} ({exc.strerror})") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise InvalidArgument(KEY_FILE_VARIABLE, f"{path} is not a run key: not a regular file")
+        if info.st_mode & 0o077:
+            raise InvalidArgument(
+                KEY_FILE_VARIABLE, f"{path} is readable by others (mode {info.st_mode & 0o777:o}): chmod 600 it, or make another"
+            )
+        raw = os.read(fd, KEY_BYTES + 1)
+    finally:
+        os.close(fd)
+    text = raw.decode("ascii", "replace").strip()
+    if len(raw) > KEY_BYTES or not re.fullmatch(r"[0-9a-f]{64}", text):
         raise InvalidArgument(KEY_FILE_VARIABLE, f"{path} is not a run key (64 hex digits)")
     return bytes.fromhex(text)
 

@@ -35,4 +35,4 @@ def run_episodes(family: Family, params: np.ndarray, batch: EpisodeBatch) -> tup
     try:
         return kernels.run_episodes(family.compiled_law(), params, batch, label=family.key)
     except Exception as exc:  # reading past its row (numba's bounds check), or numba could not compile it
-        raise compiled_failure(family.key, exc, params.shape[1]) from None
+        raise compiled_failure(family.label, exc, params.shape[1]) from None
