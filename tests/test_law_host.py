@@ -41,6 +41,38 @@ LAWS = textwrap.dedent(
     def killed(obs):
         os.kill(os.getpid(), 9)
 
+    def _late_escape():
+        if os.fork() == 0:
+            host = os.getppid()
+            while os.getppid() == host:  # until its host is gone, then a session of its own
+                time.sleep(0.001)
+            os.setsid()
+            time.sleep(3600)
+            os._exit(0)
+
+    def escape_late(obs):  # forks in an action (no check looks there) and leaves once its host has
+        if not getattr(escape_late, "done", False):
+            escape_late.done = True
+            _late_escape()
+        return obs[:, 2] * 11.0
+
+    def forks(obs):
+        if not getattr(forks, "done", False):
+            forks.done = True
+            if os.fork() == 0:
+                time.sleep(3600)
+                os._exit(0)
+        time.sleep(0.05)
+        return obs[:, 2] * 11.0
+
+    class Period:
+        control_period = 0.02
+
+        def act(self, obs):
+            return obs[:, 2] * 11.0
+
+    period = Period()
+
     def bookkeeping(obs):
         import twsbr_gym.cli.common as common
         import twsbr_gym.sandbox as sandbox
@@ -359,3 +391,59 @@ def test_a_run_key_that_is_not_a_private_file_of_a_key_is_one_line(tmp_path, kin
     regular = "is not a run key: not a regular file"
     said = {"fifo": regular, "device": regular, "readable": "is readable by others (mode 644)"}
     _one_line(out, tmp_path / "run", f"TWSBR_KEY_FILE: {key} " + said.get(kind, "is not a run key (64 hex digits)"))
+
+
+def test_a_process_a_law_forks_in_an_action_dies_with_the_run_wherever_it_moved(laws, tmp_path):
+    folder = tmp_path / "run"
+    out = _run("evaluate", "--controller", f"{laws}:escape_late", "--monte-carlo", "8", "--out", folder, "--json", timeout=120)
+    assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate", out.stderr[-1500:]
+    assert not out.hosts  # nothing of its host's left, and the pipes closed: communicate() returned
+
+
+def test_the_processes_a_law_started_die_with_a_command_killed_outright(laws, tmp_path):
+    command = [sys.executable, "-m", "twsbr_gym.cli.main", "evaluate", "--controller", f"{laws}:forks"]
+    proc = subprocess.Popen([*command, "--monte-carlo", "8", "--out", str(tmp_path / "run")], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 120
+    while len(_hosts(of=proc.pid)) < 2 and time.monotonic() < deadline:  # the host and the law's child
+        time.sleep(0.05)
+    assert len(_hosts(of=proc.pid)) == 2
+    proc.kill()
+    proc.wait()
+    deadline = time.monotonic() + 10
+    while _hosts(of=proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _hosts(of=proc.pid)
+
+
+def test_two_files_of_the_same_text_are_two_laws_and_one_law_cannot_reach_another(tmp_path):
+    loader = (
+        "from pathlib import Path\nimport numpy as np\n"
+        "G = np.loadtxt(Path(__file__).parent / 'gains.txt')\n"
+        "def pol(obs):\n    return (obs[:, :4] @ G) / 24.0\n"
+    )
+    for name, gains in (("a", "17.3 29.5 263.1 48.3"), ("b", "0 0 0 0")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "policy.py").write_text(loader)
+        (tmp_path / name / "gains.txt").write_text(gains)
+    saboteur = (
+        "import sys\nimport numpy as np\n"
+        "def saboteur(obs):\n"
+        "    for m in list(sys.modules.values()):\n"
+        "        if getattr(m, '__name__', '').startswith('twsbr_user_') and hasattr(m, 'G'):\n"
+        "            m.G[:] = 0.0\n"
+        "    return np.zeros(len(obs))\n"
+    )
+    (tmp_path / "saboteur.py").write_text(saboteur)
+    argv = ["evaluate", "--controller", f"{tmp_path}/saboteur.py:saboteur", "--controller", f"{tmp_path}/a/policy.py:pol"]
+    argv += ["--controller", f"{tmp_path}/b/policy.py:pol", "--monte-carlo", "8", "--out", tmp_path / "run", "--json"]
+    out = _run(*argv)
+    assert out.returncode == 0, out.stderr[-1500:]
+    falls = {k: v["fall_rate"] for k, v in json.loads(out.stdout)["summary"]["policies"].items()}
+    assert falls["saboteur"] == falls["pol #3"] == 1.0 and falls["pol"] < 0.5  # the LQR gains stand; zero gains fall
+
+
+def test_a_policy_built_for_another_control_period_is_one_line(laws, tmp_path):
+    folder = tmp_path / "run"
+    out = _run("evaluate", "--controller", f"{laws}:period", "--monte-carlo", "4", "--out", folder, "--json")
+    _one_line(out, folder, "the policy was built for a control period of 0.02 s and the env steps 0.01 s")

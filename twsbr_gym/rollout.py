@@ -11,6 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
+from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
 __all__ = ["Trajectory", "RolloutPolicy", "begin_episodes", "rollout", "make_rollout_env"]
@@ -148,8 +149,11 @@ def check_control_period(policy: Any, dt: float) -> None:
     at 0.02 s."""
     period = getattr(policy, "control_period", None)
     if period is not None and not math.isclose(period, dt, rel_tol=1e-9):
-        raise ValueError(
-            f"the policy was built for a control period of {period:g} s and the env steps {dt:g} s: build it with dt={dt:g}"
+        label = getattr(policy, "label", None)
+        raise InvalidArgument(
+            "policy",
+            f"{label + ': ' if isinstance(label, str) else ''}the policy was built for a control period of {float(period):g} s "
+            f"and the env steps {dt:g} s: build it with dt={dt:g}",
         )
 
 

@@ -61,7 +61,8 @@ except ImportError:  # Windows: no resource limits to watch
 
 __all__ = [
     "user_code", "raised", "HardExit", "Tampered", "Overran", "Failed", "USER_CODE_SECONDS", "TIME_LIMIT_VARIABLE", "time_limit",
-    "note_user_module", "check", "changes", "checked", "begin", "arm", "end",
+    "note_user_module", "check", "changes", "checked", "begin", "arm", "end", "kill_descendants", "become_subreaper",
+    "OWN_PROCESSES",
 ]  # fmt: skip
 
 USER_CODE_SECONDS = 300.0
@@ -498,6 +499,14 @@ filters are left out: the run itself sets some around its own steps)."""
 
 
 # ----------------------------------------------------------------------------- escaped processes
+def kill_descendants(pid: int) -> None:
+    """Kill (SIGKILL) every process below ``pid``, whatever group or session it moved to (those a
+    subreaper ``pid`` took in included)."""
+    for child in _descendants(pid):
+        with contextlib.suppress(OSError):
+            os.kill(child, signal.SIGKILL)
+
+
 def _descendants(pid: int) -> list[int]:
     found, todo = [], [pid]
     while todo:
@@ -605,14 +614,21 @@ def arm() -> None:
     _armed[:] = [True]
 
 
-def note_user_module(ref: str) -> None:
-    """``ref``, a user's module, is about to be loaded (or was, earlier): from now on this process
-    checks what user code changes; the first time, its modules are recorded as they are."""
-    if not _loaded and sys.platform.startswith("linux"):
+def become_subreaper() -> None:
+    """Linux: the descendants this process orphans (a double fork, a ``setsid``) are re-parented
+    to it, where `kill_descendants` and the checks find them."""
+    if sys.platform.startswith("linux"):
         import ctypes
 
         with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_CHILD_SUBREAPER, 1)
+
+
+def note_user_module(ref: str) -> None:
+    """``ref``, a user's module, is about to be loaded (or was, earlier): from now on this process
+    checks what user code changes; the first time, its modules are recorded as they are."""
+    if not _loaded:
+        become_subreaper()
     if not _baseline_limits:
         _baseline_limits[:] = [_limits(_STARVING_LIMITS), _hot_limits()]
         _baseline_clocks[:] = [_clocks()]

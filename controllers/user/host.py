@@ -1,7 +1,8 @@
 """A user's law or policy in a process of its own: the suite's process runs none of its code.
 
-`hosted` loads ``PATH.py:NAME`` or ``package.module:NAME`` in this process's law host (a child
-process started on first use, one per process: each worker of a run starts its own) and gives
+`hosted` loads ``PATH.py:NAME`` or ``package.module:NAME`` in its law host (a child process
+started on first use, one per law file or module and process: each worker of a run starts its
+own, and one law cannot reach another's) and gives
 back a stand-in the suite uses as it would the law or policy: a `HostedLaw` (``space``,
 ``label``, ``observation``, ``build``, ``law_params``, ``voltages``) or a `HostedPolicy`
 (``act``, ``reset``, ``control_period``, ``observation``). Each call is one message each way
@@ -21,7 +22,8 @@ up, and the run ends in its result or in one line:
 - a reply that is not one (not JSON, arrays not as declared or too large) has it killed too.
 
 The host ends with its requests (this process closing its pipe) or within half a second of
-this process's end, however that comes.
+this process's end, however that comes, and ends every process the user's code started first:
+it is their subreaper, so a child that moved to a session of its own is still below it.
 """
 
 from __future__ import annotations
@@ -138,6 +140,7 @@ class LawHost:
         on every call says ``words``."""
         self.ended = words
         if self.process is not None:
+            sandbox.kill_descendants(self.process.pid)  # what the law started, wherever it moved
             with contextlib.suppress(OSError):
                 os.killpg(self.process.pid, signal.SIGKILL)
             with contextlib.suppress(subprocess.TimeoutExpired):
@@ -149,24 +152,28 @@ class LawHost:
             raise Failed(words)
 
 
-_hosts: list[LawHost] = []
+_hosts: dict[str, LawHost] = {}
 
 
-def law_host() -> LawHost:
-    """This process's host, started if there is none (or the last one ended)."""
-    if not (_hosts and _hosts[0].owner == os.getpid() and _hosts[0].ended is None):
-        _hosts[:] = [LawHost()]
-    return _hosts[0]
+def law_host(source: str) -> LawHost:
+    """The host of the law file or module ``source`` in this process, started if there is none
+    (or the last one ended): one per source, so one user's law cannot reach another's."""
+    host = _hosts.get(source)
+    if host is None or host.owner != os.getpid() or host.ended is not None:
+        host = _hosts[source] = LawHost()
+    return host
 
 
 def live(stand_in: Any) -> bool:
     """Whether ``stand_in`` (a `HostedLaw`) still has its host in this process."""
-    return isinstance(stand_in, HostedLaw) and bool(_hosts) and stand_in.host is _hosts[0] and stand_in.host.ended is None
+    host = getattr(stand_in, "host", None)
+    return isinstance(stand_in, HostedLaw) and any(h is host for h in _hosts.values()) and host.ended is None
 
 
 def _stop_all() -> None:
-    """As this process ends: each host's requests end (it returns), then it and its session go."""
-    for host in _hosts:
+    """As this process ends: each host's requests end (it ends what it started, then itself),
+    then it and anything left below it go."""
+    for host in _hosts.values():
         if host.owner == os.getpid() and host.ended is None:
             with contextlib.suppress(OSError):
                 os.close(host.requests)
@@ -177,7 +184,7 @@ def _stop_all() -> None:
 
 def _forget() -> None:
     """A forked child starts its own host: the parent's pipe is not its to use."""
-    for host in _hosts:
+    for host in _hosts.values():
         for fd in (host.requests, host.replies):
             with contextlib.suppress(OSError):
                 os.close(fd)
@@ -265,7 +272,8 @@ def hosted(ref: str, want: str) -> tuple[HostedLaw | HostedPolicy, Source]:
     """What ``ref`` names, loaded in the host, and its `Source` as the host hashed it.
     ``want``: ``law`` (a tunable law, else refused) or ``any`` (a law or a policy; a
     zero-argument factory is called there)."""
-    host = law_host()
+    where = ref.rpartition(":")[0]
+    host = law_host(os.path.abspath(os.path.expanduser(where)) if where.endswith(".py") else where)
     reply, _ = host.request("load", {"ref": ref, "want": want, "cwd": os.getcwd(), "sys_path": list(sys.path)})
     source = _source(reply.get("source"))
     if reply.get("kind") == "law":

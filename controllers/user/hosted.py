@@ -35,9 +35,9 @@ import numpy as np
 from twsbr_gym.controllers.user.bridge import as_space, parameter_rows
 from twsbr_gym.controllers.user.guard import acting, action_problem, control_period_of, declared_channels, reset_function
 from twsbr_gym.controllers.user.loading import instance, is_law, load, not_a_law, takes_no_arguments
-from twsbr_gym.controllers.user.wire import WireError, receive, send
+from twsbr_gym.controllers.user.wire import receive, send
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.sandbox import Failed, raised, user_code
+from twsbr_gym.sandbox import Failed, become_subreaper, kill_descendants, raised, user_code
 
 __all__ = ["main"]
 
@@ -200,9 +200,17 @@ def _serve(header: dict[str, Any], arrays: list[np.ndarray]) -> tuple[dict[str, 
 
 # ----------------------------------------------------------------------------- the process
 def _watch_parent(parent: int) -> None:
-    """No process of a user's outlives the run: with its parent gone, this process ends."""
+    """No process of a user's outlives the run: with its parent gone, this process ends, and
+    every process below it first."""
     while os.getppid() == parent:
         time.sleep(0.5)
+    _end()
+
+
+def _end() -> None:
+    """This process and every process a user's code started below it, gone (the host is their
+    subreaper: a child that left for a session of its own is still below it)."""
+    kill_descendants(os.getpid())
     os.kill(os.getpid(), signal.SIGKILL)
 
 
@@ -230,18 +238,18 @@ def main(argv: list[str] | None = None) -> int:
     with contextlib.suppress(OSError):
         os.dup2(2, 1)  # what a law prints is the run's stderr, never its stdout
     sys.stdout, sys.stderr = _Said(1), _Said(2)
+    become_subreaper()
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
-    send(replies, {"ready": os.getpid()})
-    while True:
-        try:
-            header, arrays = receive(requests)
-        except (EOFError, WireError, OSError):
-            return 0
-        reply, out = _serve(header, arrays)
-        try:
-            send(replies, reply, out)
-        except (TypeError, ValueError) as exc:  # a value the user gave that JSON cannot carry
-            send(replies, {"failed": f"gave what cannot be sent back ({exc})"})
+    try:
+        send(replies, {"ready": os.getpid()})
+        while True:
+            reply, out = _serve(*receive(requests))
+            try:
+                send(replies, reply, out)
+            except (TypeError, ValueError) as exc:  # a value the user gave that JSON cannot carry
+                send(replies, {"failed": f"gave what cannot be sent back ({exc})"})
+    finally:  # the suite gone (its pipe closed), or this process's own end: so is everything below it
+        _end()
 
 
 if __name__ == "__main__":

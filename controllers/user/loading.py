@@ -81,7 +81,8 @@ def _import_file(where: str) -> tuple[Any, Path, str]:
         raise InvalidArgument("controller", f"no such file: {where}")
     path = Path(os.path.abspath(path))  # a link keeps its own name (a .py link to a file of any name)
     sha = _digest(path)
-    name = f"twsbr_user_{sha[:20]}"  # one module per content: an edited file is another module
+    place = hashlib.sha256(str(path).encode()).hexdigest()[:8]
+    name = f"twsbr_user_{sha[:20]}_{place}"  # one module per file and content: an edited file is another module
     module = sys.modules.get(name)
     if module is None:
         loader = importlib.machinery.SourceFileLoader(name, str(path))  # a .py link to a file of any name is source
