@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 
-from twsbr_gym.sandbox import TIME_LIMIT_VARIABLE
+from twsbr_gym.sandbox import LONGEST_TIME_LIMIT, TIME_LIMIT_VARIABLE
 
 __all__ = ["environment_problem"]
 
@@ -30,10 +30,11 @@ def _backend(value: str) -> str | None:
 
 def _seconds(value: str) -> str | None:
     try:
-        ok = 0 < float(value) < float("inf")
+        ok = 0 < float(value) <= LONGEST_TIME_LIMIT
     except ValueError:
         ok = False
-    return None if ok else f"{TIME_LIMIT_VARIABLE}: must be a number of seconds > 0 (a law's longest build), got {value!r}"
+    allowed = f"a number of seconds > 0 and at most {LONGEST_TIME_LIMIT:g} (a law's longest call)"
+    return None if ok else f"{TIME_LIMIT_VARIABLE}: must be {allowed}, got {value!r}"
 
 
 NUMBA_LAYERS = ("default", "safe", "threadsafe", "forksafe", "workqueue", "omp", "tbb")

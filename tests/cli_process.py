@@ -238,3 +238,10 @@ class Ran:
         """The one JSON document of ``--json``."""
         assert self.code == 0, self.err
         return json.loads(self.out)
+
+
+def namespaces() -> bool:
+    """Whether this machine lets a process move into a user and PID namespace of its own (where
+    it does, the law host runs in one: `twsbr_gym.controllers.user.boot`)."""
+    code = "import ctypes, sys; sys.exit(ctypes.CDLL(None).unshare(0x10000000 | 0x20000000) != 0)"
+    return os.environ.get("TWSBR_LAW_NAMESPACE") != "0" and subprocess.run([sys.executable, "-c", code]).returncode == 0

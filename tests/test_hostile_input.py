@@ -10,6 +10,7 @@ import re
 import textwrap
 
 import pytest
+from cli_process import namespaces
 
 from twsbr_gym.errors import InvalidArgument as InvalidArgumentError
 
@@ -862,7 +863,6 @@ def _sleepers(seconds: str) -> list[int]:
         ("thread", "thread changed the process it runs in: it left the thread 'sleeper' running"),
         ("alarm", "alarm changed the process it runs in: it set a timer (signal.alarm or setitimer), now cancelled"),
         ("limits", "changed the process it runs in: it changed the resource limit RLIMIT_AS (restored)"),
-        ("session", "running outside the run's process group (killed)"),
         ("dumps", "dumps broke the process it runs in: its answer was a header that is not JSON"),  # its own json
     ],
 )
@@ -871,7 +871,18 @@ def test_a_law_that_changes_the_process_is_one_line_and_leaves_no_folder(third, 
     out = _in_a_process("evaluate", "--controller", f"{third}:{name}", "--monte-carlo", "4", "--out", folder, "--json")
     line = _refused_in_a_process(out, folder, said)
     assert line.startswith("twsbr: error: --controller: ")
-    assert not _sleepers("3607")  # the process it started in a session of its own did not outlive the run
+
+
+def test_a_process_a_law_starts_in_a_session_of_its_own_does_not_outlive_the_run(third, tmp_path):
+    """In the law host's namespace it ends with the namespace (the run ends in its result); without
+    one, the host's checks find it (killed, the law refused)."""
+    folder = tmp_path / "run"
+    out = _in_a_process("evaluate", "--controller", f"{third}:session", "--monte-carlo", "4", "--out", folder, "--json")
+    if namespaces():
+        assert out.returncode == 0 and json.loads(out.stdout)["command"] == "evaluate", out.stderr[-1500:]
+    else:
+        _refused_in_a_process(out, folder, "running outside the run's process group (killed)")
+    assert not _sleepers("3607")
 
 
 def test_an_exit_handler_a_law_registers_is_dropped(third, tmp_path):
@@ -895,13 +906,12 @@ def test_a_build_that_never_returns_is_stopped_after_the_time_limit(third, tmp_p
     )
 
 
-@pytest.mark.parametrize("value", ["abc", "0", "-1", "inf", "nan"])
+@pytest.mark.parametrize("value", ["abc", "0", "-1", "inf", "nan", "1e10"])
 def test_a_bad_time_limit_is_one_line(twsbr, monkeypatch, value):
     monkeypatch.setenv("TWSBR_USER_CODE_SECONDS", value)
     line = twsbr("tune", "--controller", "lqr", "--iterations", "1").one_error()
-    assert (
-        line == f"twsbr: error: TWSBR_USER_CODE_SECONDS: must be a number of seconds > 0 (a law's longest build), got {value!r}"
-    )
+    allowed = "a number of seconds > 0 and at most 1e+09 (a law's longest call)"
+    assert line == f"twsbr: error: TWSBR_USER_CODE_SECONDS: must be {allowed}, got {value!r}"
 
 
 @pytest.fixture
@@ -1053,11 +1063,11 @@ def fourth(tmp_path):
         ("abort", "abort called os.abort, which ends the process"),
         ("code", "code broke the process it runs in: its answer was a header that is not JSON"),
         ("encoder", "encoder broke the process it runs in: its answer was a header that is not JSON"),
-        ("setsid", "setsid raised PermissionError"),  # its process leads a session of its own already
         ("umask_raise", "umask_raise raised ValueError: boom"),
         ("stderr", "stderr raised ValueError: boom"),  # the line still reaches the run's stderr
         ("dup2", "dup2 raised ValueError: boom"),
-    ],
+    ]
+    + ([] if namespaces() else [("setsid", "setsid raised PermissionError")]),  # in a namespace: its own session, nothing else
 )
 def test_the_third_passs_laws_are_one_line_and_leave_no_folder(fourth, tmp_path, name, said):
     folder = tmp_path / "run"
@@ -1068,7 +1078,7 @@ def test_the_third_passs_laws_are_one_line_and_leave_no_folder(fourth, tmp_path,
 @pytest.mark.parametrize(
     ("laws", "name"),
     [("third", n) for n in ("numpy_gone", "sigterm_ignored")]
-    + [("fourth", n) for n in ("kwdefaults", "mean", "savefig", "lock_closed")],
+    + [("fourth", n) for n in ("kwdefaults", "mean", "savefig", "lock_closed", *(("setsid",) if namespaces() else ()))],
 )
 def test_a_law_that_changes_its_own_process_changes_nothing_of_the_run(third, fourth, tmp_path, laws, name):
     """The law runs in a process of its own: json, numpy, matplotlib, the scenarios' defaults, the

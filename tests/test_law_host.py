@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_process import namespaces as _namespaces
 
 from twsbr_gym.errors import InvalidArgument
 
@@ -38,8 +39,17 @@ LAWS = textwrap.dedent(
     def hard_exit(obs):
         os._exit(7)
 
-    def killed(obs):
-        os.kill(os.getpid(), 9)
+    def kills_the_command(obs):  # the twsbr process above it, found through /proc
+        pid = "self"  # its number as /proc has it (in a namespace of its own, getpid() is 1)
+        try:
+            for _ in range(4):
+                pid = int(open(f"/proc/{pid}/stat").read().rpartition(")")[2].split()[1])
+                if b"twsbr_gym.cli.main" in open(f"/proc/{pid}/cmdline", "rb").read():
+                    os.kill(pid, 9)
+                    break
+        except OSError:
+            pass  # in its namespace, the command is no process it can see or name
+        return _zeros(obs)
 
     def _late_escape():
         if os.fork() == 0:
@@ -55,6 +65,14 @@ LAWS = textwrap.dedent(
             escape_late.done = True
             _late_escape()
         return obs[:, 2] * 11.0
+
+    def fork_then_crash(obs):  # a child that keeps its host's pipe open, in a session of its own
+        if os.fork() == 0:
+            os.setsid()
+            time.sleep(3600)
+            os._exit(0)
+        time.sleep(0.3)
+        ctypes.string_at(0)
 
     def forks(obs):
         if not getattr(forks, "done", False):
@@ -133,7 +151,8 @@ def _one_line(out: subprocess.CompletedProcess, folder: Path, words: str) -> str
 
 
 def _hosts(of: int) -> list[int]:
-    """The law hosts started by process ``of`` (its pid is their last argument) still running."""
+    """The law hosts started by process ``of`` (its pid is their last argument) still running: the
+    host, its namespace's waiter where it has one, and what they forked."""
     found = []
     for proc in Path("/proc").iterdir():
         try:
@@ -141,7 +160,7 @@ def _hosts(of: int) -> list[int]:
             state = (proc / "stat").read_bytes().rpartition(b")")[2].split()[0] if argv else b"Z"
         except OSError:
             continue
-        if b"twsbr_gym.controllers.user.hosted" in argv and argv[-1] == str(of).encode() and state != b"Z":
+        if len(argv) > 1 and argv[1].endswith(b"controllers/user/boot.py") and argv[-1] == str(of).encode() and state != b"Z":
             found.append(int(proc.name))
     return found
 
@@ -152,14 +171,19 @@ def test_a_law_that_crashes_its_process_is_one_line(laws, tmp_path):
     _one_line(out, folder, "--controller: segfault ended the process it runs in by signal SIGSEGV")
 
 
-@pytest.mark.parametrize(
-    ("name", "words"),
-    [("hard_exit", "hard_exit called os._exit(7) (step 0)"), ("killed", "killed ended the process it runs in by signal SIGKILL")],
-)
-def test_a_law_that_ends_its_process_is_one_line(laws, tmp_path, name, words):
+def test_a_law_that_ends_its_process_is_one_line(laws, tmp_path):
     folder = tmp_path / "run"
-    out = _run("evaluate", "--controller", f"{laws}:{name}", "--monte-carlo", "4", "--out", folder, "--json")
-    _one_line(out, folder, words)
+    out = _run("evaluate", "--controller", f"{laws}:hard_exit", "--monte-carlo", "4", "--out", folder, "--json")
+    _one_line(out, folder, "hard_exit called os._exit(7) (step 0)")
+
+
+def test_a_law_in_its_namespace_cannot_signal_the_command(laws, tmp_path):
+    if not _namespaces():
+        pytest.skip("no user and PID namespaces here: the law host runs as a plain child process")
+    folder = tmp_path / "run"
+    out = _run("evaluate", "--controller", f"{laws}:kills_the_command", "--monte-carlo", "4", "--out", folder, "--json")
+    assert out.returncode == 0, out.stderr[-1500:]  # without the namespace: killed, -9, nothing on stdout
+    assert json.loads(out.stdout)["summary"]["policies"]["kills_the_command"]["fall_rate"] == 1.0
 
 
 def test_a_build_that_sleeps_is_stopped_at_the_time_limit(laws, tmp_path):
@@ -255,7 +279,7 @@ def test_no_host_outlives_the_process_that_started_it(laws, tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout.readline().strip() == "loaded"
-        assert len(_hosts(of=proc.pid)) == 1
+        assert len(_hosts(of=proc.pid)) in (1, 2)  # the host, and its namespace's waiter where it has one
     finally:
         proc.send_signal(signal.SIGKILL)  # no exit handler runs
         proc.wait()
@@ -405,9 +429,10 @@ def test_the_processes_a_law_started_die_with_a_command_killed_outright(laws, tm
     proc = subprocess.Popen([*command, "--monte-carlo", "8", "--out", str(tmp_path / "run")], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)  # fmt: skip
     deadline = time.monotonic() + 120
-    while len(_hosts(of=proc.pid)) < 2 and time.monotonic() < deadline:  # the host and the law's child
+    while len(_hosts(of=proc.pid)) < 2 and time.monotonic() < deadline:  # the host and the law's child (and a waiter)
         time.sleep(0.05)
-    assert len(_hosts(of=proc.pid)) == 2
+    time.sleep(1.0)
+    assert len(_hosts(of=proc.pid)) >= 2
     proc.kill()
     proc.wait()
     deadline = time.monotonic() + 10
@@ -447,3 +472,16 @@ def test_a_policy_built_for_another_control_period_is_one_line(laws, tmp_path):
     folder = tmp_path / "run"
     out = _run("evaluate", "--controller", f"{laws}:period", "--monte-carlo", "4", "--out", folder, "--json")
     _one_line(out, folder, "the policy was built for a control period of 0.02 s and the env steps 0.01 s")
+
+
+@pytest.mark.parametrize("namespace", ["1", "0"])
+def test_a_law_that_forks_then_crashes_its_host_is_one_line_at_once(laws, tmp_path, namespace):
+    """Its child holds the reply pipe open after the host died: the command sees the host gone
+    within a second, not at the time limit, and the child ends with the run (with the namespace,
+    or taken in by the command as the subreaper it becomes)."""
+    folder = tmp_path / "run"
+    start = time.monotonic()
+    argv = ("evaluate", "--controller", f"{laws}:fork_then_crash", "--monte-carlo", "4", "--out", folder, "--json")
+    out = _run(*argv, env={"TWSBR_LAW_NAMESPACE": namespace}, timeout=120)
+    _one_line(out, folder, "fork_then_crash ended the process it runs in by signal SIGSEGV")
+    assert time.monotonic() - start < 60 and not out.hosts

@@ -62,7 +62,7 @@ except ImportError:  # Windows: no resource limits to watch
 __all__ = [
     "user_code", "raised", "HardExit", "Tampered", "Overran", "Failed", "USER_CODE_SECONDS", "TIME_LIMIT_VARIABLE", "time_limit",
     "note_user_module", "check", "changes", "checked", "begin", "arm", "end", "kill_descendants", "become_subreaper",
-    "OWN_PROCESSES",
+    "OWN_PROCESSES", "contain", "LONGEST_TIME_LIMIT",
 ]  # fmt: skip
 
 USER_CODE_SECONDS = 300.0
@@ -77,7 +77,11 @@ def time_limit() -> float:
         seconds = float(os.environ[TIME_LIMIT_VARIABLE])
     except (KeyError, ValueError):
         return USER_CODE_SECONDS
-    return seconds if 0 < seconds < float("inf") else USER_CODE_SECONDS
+    return seconds if 0 < seconds <= LONGEST_TIME_LIMIT else USER_CODE_SECONDS
+
+
+LONGEST_TIME_LIMIT = 1e9
+"""The longest `TIME_LIMIT_VARIABLE` may ask for [s] (32 years; the platform's timers end near 9e9 s)."""
 
 
 _PR_SET_CHILD_SUBREAPER = 36  # Linux: orphaned descendants are re-parented here, where the checks see them
@@ -507,7 +511,18 @@ def kill_descendants(pid: int) -> None:
             os.kill(child, signal.SIGKILL)
 
 
+_contained: list[bool] = []
+
+
+def contain() -> None:
+    """This process is the first of a PID namespace of its own (a law host): whatever it starts
+    ends with it, so no process is looked for below it (and ``/proc`` numbers another namespace's)."""
+    _contained[:] = [True]
+
+
 def _descendants(pid: int) -> list[int]:
+    if _contained:
+        return []
     found, todo = [], [pid]
     while todo:
         parent = todo.pop()

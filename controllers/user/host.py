@@ -73,7 +73,7 @@ class LawHost:
         self.replies, replies = os.pipe()
         path = os.environ.get("PYTHONPATH")
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (_ROOT, path) if p)}
-        command = [sys.executable, "-m", "twsbr_gym.controllers.user.hosted", str(requests), str(replies), str(os.getpid())]
+        command = [sys.executable, str(Path(__file__).with_name("boot.py")), str(requests), str(replies), str(os.getpid())]
         self.owner, self.ended, self.dropped, self.lock = os.getpid(), None, [], threading.Lock()
         self.process: subprocess.Popen | None = None
         try:
@@ -87,6 +87,7 @@ class LawHost:
             os.close(requests)
             os.close(replies)
         sandbox.OWN_PROCESSES.add(self.process.pid)  # a session of its own by design, not a law's escape
+        sandbox.become_subreaper()  # what a dead host's law left running comes here, where _stop_all ends it
         reply, _ = self._exchange(None, {}, ())
         if not isinstance(reply.get("ready"), int):
             self.end("had a process that did not start as one")
@@ -115,7 +116,7 @@ class LawHost:
             if op is not None:
                 drop, self.dropped = self.dropped, []
                 send(self.requests, {"op": op, "drop": drop, **header}, arrays)
-            return receive(self.replies, time.monotonic() + time_limit())
+            return receive(self.replies, time.monotonic() + time_limit(), alive=lambda: self.process.poll() is None)
         except TimeoutError:
             self.end(f"ran {time_limit():g} s without returning, and was stopped (the limit is {TIME_LIMIT_VARIABLE})")
         except (EOFError, OSError):
@@ -180,6 +181,8 @@ def _stop_all() -> None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 host.process.wait(timeout=1)
             host.end("was stopped as the run ended", raising=False)
+    if any(host.owner == os.getpid() for host in _hosts.values()):
+        sandbox.kill_descendants(os.getpid())  # a process a host's law left when its host died, taken in here
 
 
 def _forget() -> None:

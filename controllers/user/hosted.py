@@ -1,6 +1,8 @@
 """The process a user's code runs in, the other end of
 [`twsbr_gym.controllers.user.host`][twsbr_gym.controllers.user.host]:
-``python -m twsbr_gym.controllers.user.hosted REQUESTS REPLIES PARENT``.
+``python -m twsbr_gym.controllers.user.hosted REQUESTS REPLIES PARENT MODE``, started by
+[`twsbr_gym.controllers.user.boot`][twsbr_gym.controllers.user.boot] (``MODE``: ``contained`` in a
+namespace of its own, else ``plain``).
 
 It loads the law or policy a request names, keeps what it made under a handle, and answers each
 request with one message ([`twsbr_gym.controllers.user.wire`][twsbr_gym.controllers.user.wire]):
@@ -21,6 +23,7 @@ import io
 import itertools
 import math
 import os
+import posix
 import signal
 import sys
 import threading
@@ -37,7 +40,7 @@ from twsbr_gym.controllers.user.guard import acting, action_problem, control_per
 from twsbr_gym.controllers.user.loading import instance, is_law, load, not_a_law, takes_no_arguments
 from twsbr_gym.controllers.user.wire import receive, send
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.sandbox import Failed, become_subreaper, kill_descendants, raised, user_code
+from twsbr_gym.sandbox import Failed, become_subreaper, contain, kill_descendants, raised, user_code
 
 __all__ = ["main"]
 
@@ -209,9 +212,13 @@ def _watch_parent(parent: int) -> None:
 
 def _end() -> None:
     """This process and every process a user's code started below it, gone (the host is their
-    subreaper: a child that left for a session of its own is still below it)."""
+    subreaper: a child that left for a session of its own is still below it; in a PID namespace
+    of its own, its end takes the namespace's every process with it)."""
     kill_descendants(os.getpid())
-    os.kill(os.getpid(), signal.SIGKILL)
+    posix._exit(0) if _contained else os.kill(os.getpid(), signal.SIGKILL)
+
+
+_contained: list[bool] = []  # this host is the first process of a PID namespace of its own (boot.py)
 
 
 class _Said(io.TextIOBase):
@@ -234,12 +241,17 @@ class _Said(io.TextIOBase):
 
 
 def main(argv: list[str] | None = None) -> int:
-    requests, replies, parent = (int(a) for a in (sys.argv[1:] if argv is None else argv))
+    *fds, mode = sys.argv[1:] if argv is None else argv
+    requests, replies, parent = (int(a) for a in fds)
+    if mode == "contained":
+        _contained.append(True)
+        contain()
     with contextlib.suppress(OSError):
         os.dup2(2, 1)  # what a law prints is the run's stderr, never its stdout
     sys.stdout, sys.stderr = _Said(1), _Said(2)
     become_subreaper()
-    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if not _contained:  # in a namespace, its waiter watches the command
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
     try:
         send(replies, {"ready": os.getpid()})
         while True:

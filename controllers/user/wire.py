@@ -9,12 +9,14 @@ against `HEADER_BYTES` and `ARRAY_BYTES` before a byte of it is read.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import select
 import struct
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -53,19 +55,23 @@ def _write(fd: int, data: bytes | memoryview) -> None:
         view = view[os.write(fd, view) :]
 
 
-def receive(fd: int, deadline: float | None = None) -> tuple[dict[str, Any], list[np.ndarray]]:
+def receive(
+    fd: int, deadline: float | None = None, alive: Callable[[], bool] | None = None
+) -> tuple[dict[str, Any], list[np.ndarray]]:
     """Read one message: its header (a dict) and arrays. ``deadline`` (``time.monotonic``): past it,
-    `TimeoutError`; the writer gone, `EOFError`; anything malformed, `WireError`."""
-    (length,) = _LENGTH.unpack(_read(fd, _LENGTH.size, deadline))
+    `TimeoutError`; the writer gone (or ``alive()`` False, asked twice a second: a process of the
+    writer's may hold the pipe open after it died), `EOFError`; anything malformed, `WireError`."""
+    read = functools.partial(_read, deadline=deadline, alive=alive)
+    (length,) = _LENGTH.unpack(read(fd, _LENGTH.size))
     if length > HEADER_BYTES:
         raise WireError(f"a header of {length} bytes (the limit is {HEADER_BYTES})")
     try:
-        header = json.loads(_read(fd, length, deadline))
+        header = json.loads(read(fd, length))
     except (ValueError, RecursionError) as exc:
         raise WireError(f"a header that is not JSON ({type(exc).__name__})") from None
     if not isinstance(header, dict):
         raise WireError("a header that is not a JSON object")
-    return header, [_array(fd, spec, deadline) for spec in _declared(header.pop("arrays", None))]
+    return header, [_array(read, fd, spec) for spec in _declared(header.pop("arrays", None))]
 
 
 def _declared(specs: Any) -> list[tuple[np.dtype, tuple[int, ...]]]:
@@ -84,19 +90,27 @@ def _declared(specs: Any) -> list[tuple[np.dtype, tuple[int, ...]]]:
     return out
 
 
-def _array(fd: int, spec: tuple[np.dtype, tuple[int, ...]], deadline: float | None) -> np.ndarray:
+def _array(read: Callable[[int, int], bytearray], fd: int, spec: tuple[np.dtype, tuple[int, ...]]) -> np.ndarray:
     dtype, shape = spec
-    data = _read(fd, math.prod(shape) * dtype.itemsize, deadline)
-    return np.frombuffer(data, dtype=dtype).reshape(shape)
+    return np.frombuffer(read(fd, math.prod(shape) * dtype.itemsize), dtype=dtype).reshape(shape)
 
 
-def _read(fd: int, size: int, deadline: float | None) -> bytearray:
+def _ready(fd: int, deadline: float | None, alive: Callable[[], bool] | None) -> None:
+    """Wait until ``fd`` can be read: `TimeoutError` past ``deadline``, `EOFError` once not ``alive()``."""
+    while deadline is not None or alive is not None:
+        left = math.inf if deadline is None else deadline - time.monotonic()
+        if left <= 0:
+            raise TimeoutError
+        if select.select([fd], [], [], min(left, 0.5) if alive is not None else left)[0]:
+            return
+        if alive is not None and not alive():
+            raise EOFError
+
+
+def _read(fd: int, size: int, deadline: float | None = None, alive: Callable[[], bool] | None = None) -> bytearray:
     data = bytearray()
     while len(data) < size:
-        if deadline is not None:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([fd], [], [], left)[0]:
-                raise TimeoutError
+        _ready(fd, deadline, alive)
         chunk = os.read(fd, min(size - len(data), 1 << 20))
         if not chunk:
             raise EOFError
