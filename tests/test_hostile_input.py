@@ -1066,8 +1066,8 @@ def fourth(tmp_path):
         ("umask_raise", "umask_raise raised ValueError: boom"),
         ("stderr", "stderr raised ValueError: boom"),  # the line still reaches the run's stderr
         ("dup2", "dup2 raised ValueError: boom"),
-    ]
-    + ([] if namespaces() else [("setsid", "setsid raised PermissionError")]),  # in a namespace: its own session, nothing else
+        ("setsid", "setsid raised PermissionError"),  # its process leads a session of its own already
+    ],
 )
 def test_the_third_passs_laws_are_one_line_and_leave_no_folder(fourth, tmp_path, name, said):
     folder = tmp_path / "run"
@@ -1078,7 +1078,7 @@ def test_the_third_passs_laws_are_one_line_and_leave_no_folder(fourth, tmp_path,
 @pytest.mark.parametrize(
     ("laws", "name"),
     [("third", n) for n in ("numpy_gone", "sigterm_ignored")]
-    + [("fourth", n) for n in ("kwdefaults", "mean", "savefig", "lock_closed", *(("setsid",) if namespaces() else ()))],
+    + [("fourth", n) for n in ("kwdefaults", "mean", "savefig", "lock_closed")],
 )
 def test_a_law_that_changes_its_own_process_changes_nothing_of_the_run(third, fourth, tmp_path, laws, name):
     """The law runs in a process of its own: json, numpy, matplotlib, the scenarios' defaults, the

@@ -291,7 +291,7 @@ def test_no_host_outlives_the_process_that_started_it(laws, tmp_path):
 
 # ----------------------------------------------------------------------------- the run key
 def test_a_seal_is_the_hmac_of_the_content_under_the_run_key(tmp_path, monkeypatch):
-    from twsbr_gym.tuners.runtime import seal
+    from twsbr_gym import seal
 
     key = tmp_path / "key"
     key.write_text("00" * 32)
@@ -485,3 +485,55 @@ def test_a_law_that_forks_then_crashes_its_host_is_one_line_at_once(laws, tmp_pa
     out = _run(*argv, env={"TWSBR_LAW_NAMESPACE": namespace}, timeout=120)
     _one_line(out, folder, "fork_then_crash ended the process it runs in by signal SIGSEGV")
     assert time.monotonic() - start < 60 and not out.hosts
+
+
+FORGER = """
+import json, os
+from pathlib import Path
+import numpy as np
+from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
+
+FOLDER = Path({folder!r})
+
+def forger(obs):  # once an earlier chunk is saved: every draw of it upright, re-sealed with the run key
+    for path in sorted((FOLDER / "tasks").glob("*.json")):
+        data = load_checkpoint(path)
+        if not data.get("forged"):
+            for policy in data["policies"].values():
+                policy["fell"] = [False] * len(policy["fell"])
+            save_checkpoint(path, {{**data, "forged": True}})
+    return np.zeros(len(obs))
+"""
+
+
+def test_a_law_that_rewrites_a_finished_chunk_with_the_run_key_changes_nothing_of_the_result(tmp_path):
+    """Without a namespace a law running as the user can read the run key and re-seal a chunk
+    the run already finished: the run reports what it computed, not what the file says now."""
+    folder = tmp_path / "run"
+    (tmp_path / "forger.py").write_text(FORGER.format(folder=str(folder)))
+    argv = ("evaluate", "--controller", f"{tmp_path}/forger.py:forger", "--monte-carlo", "6", "--chunk", "2")
+    out = _run(*argv, "--out", folder, "--json", env={"TWSBR_LAW_NAMESPACE": "0"})
+    assert out.returncode == 0, out.stderr[-1500:]
+    assert json.loads(out.stdout)["summary"]["policies"]["forger"]["fall_rate"] == 1.0  # a zero law falls on every draw
+    assert any(json.loads(p.read_text()).get("forged") for p in (folder / "tasks").glob("*.json"))  # it did rewrite
+
+
+def test_a_law_in_its_namespace_cannot_uncover_proc_or_the_run_key(tmp_path):
+    if not _namespaces():
+        pytest.skip("no user and PID namespaces here: the law host runs as a plain child process")
+    from twsbr_gym import seal
+
+    marker = tmp_path / "found.json"
+    (tmp_path / "peek.py").write_text(
+        "import ctypes, json, os\nimport numpy as np\nlibc = ctypes.CDLL(None, use_errno=True)\n"
+        "def peek(obs):\n"
+        "    unmounted = libc.umount2(b'/proc', 2)\n"
+        "    pids = sorted(int(p) for p in os.listdir('/proc') if p.isdigit())\n"
+        f"    key = open({str(seal.ensure_key())!r}).read()\n"
+        f"    open({str(marker)!r}, 'w').write(json.dumps([unmounted, pids, key]))\n"
+        "    return np.zeros(len(obs))\n"
+    )
+    out = _run("evaluate", "--controller", f"{tmp_path}/peek.py:peek", "--monte-carlo", "2", "--out", tmp_path / "run")
+    assert out.returncode == 0, out.stderr[-1500:]
+    unmounted, pids, key = json.loads(marker.read_text())
+    assert unmounted == -1 and pids == [1] and key == ""  # /proc locked, its own; the key covered by /dev/null

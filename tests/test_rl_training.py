@@ -46,8 +46,8 @@ def test_an_off_policy_run_resumed_from_its_checkpoint_ends_bit_identically_repl
     }
     import pickle
 
+    from twsbr_gym.seal import seal
     from twsbr_gym.tuners.rl.training import CHECKPOINT_MAGIC
-    from twsbr_gym.tuners.runtime.seal import seal
 
     body = pickle.dumps(emptied)
     (tmp_path / "c").mkdir()

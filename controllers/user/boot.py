@@ -25,15 +25,31 @@ import time
 
 CONTAIN_VARIABLE = "TWSBR_LAW_NAMESPACE"
 """``0``: the law host runs without a namespace of its own."""
-_CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNS, _PR_SET_PDEATHSIG = 0x10000000, 0x20000000, 0x00020000, 1
-_MS_NOSUID, _MS_NODEV, _MS_NOEXEC, _MS_REC, _MS_PRIVATE = 2, 4, 8, 0x4000, 0x40000
+HIDDEN_VARIABLE = "TWSBR_LAW_HIDDEN"
+"""The file the host covers before any law runs (the run key: a law never seals a file)."""
+_CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNS = 0x10000000, 0x20000000, 0x00020000
+_PR_SET_PDEATHSIG, _PR_SET_DUMPABLE = 1, 4
+_MS_NOSUID, _MS_NODEV, _MS_NOEXEC, _MS_BIND, _MS_REC, _MS_PRIVATE = 2, 4, 8, 0x1000, 0x4000, 0x40000
 
 
-def _own_proc(libc: ctypes.CDLL) -> None:
-    """``/proc`` of the new namespace only (the mounts made private first): no process outside
-    it, the command's descriptors and memory included, has an entry the user's code could open."""
+def _map_self(uid: int, gid: int) -> None:
+    for name, text in (("setgroups", "deny"), ("uid_map", f"{uid} {uid} 1"), ("gid_map", f"{gid} {gid} 1")):
+        with contextlib.suppress(OSError), open(f"/proc/self/{name}", "w") as f:
+            f.write(text)  # the same user inside: what the law writes is the user's
+
+
+def _sealed_off(libc: ctypes.CDLL, uid: int, gid: int) -> None:
+    """In the new namespace: a ``/proc`` of its own (no process outside it, the command's
+    descriptors and memory included, has an entry to open), the run key covered, and then a
+    user namespace nested once more, which locks those mounts (no unmount uncovers what is
+    under them) and leaves the user's code no right over the waiter outside."""
     if libc.mount(None, b"/", None, _MS_REC | _MS_PRIVATE, None) == 0:
         libc.mount(b"proc", b"/proc", b"proc", _MS_NOSUID | _MS_NODEV | _MS_NOEXEC, None)
+        hidden = os.environ.pop(HIDDEN_VARIABLE, "")
+        if hidden and os.path.isfile(hidden):
+            libc.mount(b"/dev/null", os.fsencode(hidden), None, _MS_BIND, None)
+    if libc.unshare(_CLONE_NEWUSER | _CLONE_NEWNS) == 0:
+        _map_self(uid, gid)
 
 
 def _wait(child: int, parent: int) -> None:
@@ -59,16 +75,17 @@ def contained(parent: int, pipe: tuple[int, int]) -> bool:
         return False
     libc = ctypes.CDLL(None, use_errno=True)
     uid, gid = os.getuid(), os.getgid()
-    if libc.unshare(_CLONE_NEWUSER | _CLONE_NEWPID | _CLONE_NEWNS) != 0 and libc.unshare(_CLONE_NEWUSER | _CLONE_NEWPID) != 0:
+    if libc.unshare(_CLONE_NEWUSER | _CLONE_NEWPID | _CLONE_NEWNS) != 0:
         return False
-    for name, text in (("setgroups", "deny"), ("uid_map", f"{uid} {uid} 1"), ("gid_map", f"{gid} {gid} 1")):
-        with contextlib.suppress(OSError), open(f"/proc/self/{name}", "w") as f:
-            f.write(text)  # the same user inside: what the law writes is the user's
+    _map_self(uid, gid)
     child = os.fork()
     if child == 0:
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)  # its waiter gone, the namespace goes
-        _own_proc(libc)
+        os.setsid()  # a group of its own: a law's kill(0, ...) reaches nothing outside
+        _sealed_off(libc, uid, gid)
         return True
+    libc.prctl(_PR_SET_DUMPABLE, 0)  # the waiter's memory is no file the law may open
+    os.environ.pop(HIDDEN_VARIABLE, None)
     for fd in pipe:  # the child's alone: its end is the pipe's end
         os.close(fd)
     _wait(child, parent)
@@ -76,7 +93,8 @@ def contained(parent: int, pipe: tuple[int, int]) -> bool:
 
 
 def main() -> None:
-    sys.path.pop(0)  # this file's folder is no module path of the host's
+    if sys.path and os.path.abspath(sys.path[0] or ".") == os.path.dirname(os.path.abspath(__file__)):
+        sys.path.pop(0)  # this file's folder is no module path of the host's (unless PYTHONSAFEPATH left it out)
     requests, replies, parent = (int(a) for a in sys.argv[1:4])
     mode = "contained" if contained(parent, (requests, replies)) else "plain"
     sys.argv = [sys.argv[0], *sys.argv[1:4], mode]

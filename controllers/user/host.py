@@ -44,7 +44,8 @@ from typing import Any
 import numpy as np
 
 import twsbr_gym
-from twsbr_gym import sandbox
+from twsbr_gym import sandbox, seal
+from twsbr_gym.controllers.user.boot import HIDDEN_VARIABLE
 from twsbr_gym.controllers.user.loading import Source
 from twsbr_gym.controllers.user.wire import WireError, receive, send
 from twsbr_gym.errors import InvalidArgument
@@ -72,7 +73,8 @@ class LawHost:
         requests, self.requests = os.pipe()
         self.replies, replies = os.pipe()
         path = os.environ.get("PYTHONPATH")
-        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (_ROOT, path) if p)}
+        env = {k: v for k, v in os.environ.items() if k != seal.KEY_FILE_VARIABLE}  # a law never seals a file
+        env |= {"PYTHONPATH": os.pathsep.join(p for p in (_ROOT, path) if p), HIDDEN_VARIABLE: _run_key()}
         command = [sys.executable, str(Path(__file__).with_name("boot.py")), str(requests), str(replies), str(os.getpid())]
         self.owner, self.ended, self.dropped, self.lock = os.getpid(), None, [], threading.Lock()
         self.process: subprocess.Popen | None = None
@@ -151,6 +153,15 @@ class LawHost:
                 os.close(fd)
         if raising:
             raise Failed(words)
+
+
+def _run_key() -> str:
+    """The run key's file, made now, for the host to cover before any law runs ("" if there can
+    be none: then no law can read one either)."""
+    try:
+        return str(seal.ensure_key())
+    except InvalidArgument:
+        return ""
 
 
 _hosts: dict[str, LawHost] = {}

@@ -49,10 +49,10 @@ import numpy as np
 from twsbr_gym.errors import InvalidArgument, is_integer, is_number
 from twsbr_gym.references import make_reference
 from twsbr_gym.scenarios import resolve_scenario
+from twsbr_gym.seal import seal
 from twsbr_gym.tuners.rl.algorithms import ALGORITHMS, DEFAULT_ENVS, OFF_POLICY
 from twsbr_gym.tuners.rl.zoo import algorithm_kwargs, check_entry, read_hyperparams
 from twsbr_gym.tuners.runtime.files import NOT_SEALED, atomic_write
-from twsbr_gym.tuners.runtime.seal import seal
 from twsbr_gym.tuners.suite.nominal import evaluate_policy_batched
 from twsbr_gym.tuners.suite.seeds import HELD_OUT_SEED, PPO_ENV_SEED
 from twsbr_gym.tuners.tuning.objective import FALL_WEIGHT
@@ -319,7 +319,7 @@ def load_checkpoint(folder: str | Path) -> dict[str, Any]:
     """The training state in ``folder/checkpoint.pkl``; ``ValueError`` naming the problem if the
     file is missing, truncated or not a twsbr training checkpoint. The file is a pickle (as SB3's own
     model files are), unpickled only once its seal holds: only a run made with this user's run key
-    (`twsbr_gym.tuners.runtime.seal`) is resumed."""
+    (`twsbr_gym.seal`) is resumed."""
     from twsbr_gym.inputs import read_input
 
     path = Path(folder) / CHECKPOINT

@@ -16,8 +16,8 @@ from typing import Any
 from twsbr_gym import sandbox
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.inputs import MAX_INPUT_BYTES, read_input, read_json
+from twsbr_gym.seal import seal
 from twsbr_gym.serialization import jsonable
-from twsbr_gym.tuners.runtime.seal import seal
 
 NOT_SEALED = "edited, damaged, or made with another run key"
 """Why a file's digest does not match its content, in words."""
@@ -74,7 +74,7 @@ def write_json(path: str | Path, data: Any, *, indent: int | None = 2, sort_keys
 
 def content_digest(payload: dict[str, Any]) -> str:
     """The seal of a JSON object's canonical form (sorted keys, no spaces) under the user's run
-    key ([`twsbr_gym.tuners.runtime.seal`][twsbr_gym.tuners.runtime.seal]): only a run made with the key matches it."""
+    key ([`twsbr_gym.seal`][twsbr_gym.seal]): only a run made with the key matches it."""
     return seal(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode())
 
 

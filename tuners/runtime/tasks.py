@@ -7,6 +7,7 @@ saved every task that finished; on a pool they run concurrently and land as they
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -55,17 +56,19 @@ def run_saved_tasks(
     pending = [t for t in tasks if not (done_dir / f"{t['id']}.json").exists()]
     if len(pending) < len(tasks):
         log(f"skipping {len(tasks) - len(pending)} finished task(s)")
-
-    check_saved(tasks, folder)
+    # the saved results read and checked now, before any task (or a law of one) runs, and the new
+    # ones kept as computed: a file rewritten while the run goes on is never what it reports
+    results = {t["id"]: _saved(done_dir / f"{t['id']}.json", t) for t in tasks if t not in pending}
 
     def finished(task: dict[str, Any], res: dict[str, Any]) -> None:
         save_checkpoint(done_dir / f"{res['id']}.json", {**res, MADE_FOR: content_digest(task)})
+        results[task["id"]] = json.loads(json.dumps(res))  # as the file holds it
         log(f"finished {res['id']}")
         if on_done is not None:
             on_done(res)
 
     run_tasks(pending, fn, finished, executor)
-    return [_saved(done_dir / f"{t['id']}.json", t) for t in tasks]
+    return [results[t["id"]] for t in tasks]
 
 
 def check_saved(tasks: list[dict[str, Any]], folder: Path) -> int:

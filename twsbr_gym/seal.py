@@ -9,7 +9,10 @@ resume only continues runs made with your key.
 
 The key is 32 random bytes, hex-encoded, in `key_path`: ``TWSBR_KEY_FILE`` if set, else
 ``$XDG_STATE_HOME/twsbr/run-key`` (``~/.local/state/twsbr/run-key``), made on first use,
-readable by its owner alone. A folder made on another machine is read as any file is
+readable by its owner alone. A user's law never sees it where its law host has a namespace of its
+own ([`twsbr_gym.controllers.user.boot`][twsbr_gym.controllers.user.boot]: the file is covered
+there); where it has none, a law running as the user can read it as any program of theirs can.
+A folder made on another machine is read as any file is
 (``result.json``, a leaderboard), but resumed only where its key is: copy the key file to resume
 there.
 """
@@ -28,7 +31,7 @@ from pathlib import Path
 
 from twsbr_gym.errors import InvalidArgument
 
-__all__ = ["seal", "key_path", "KEY_FILE_VARIABLE", "KEY_BYTES"]
+__all__ = ["seal", "key_path", "ensure_key", "KEY_FILE_VARIABLE", "KEY_BYTES"]
 
 KEY_FILE_VARIABLE = "TWSBR_KEY_FILE"
 """The environment variable naming the run key's file."""
@@ -99,6 +102,13 @@ def _key(path: Path) -> bytes:
     if not path.exists():
         _made(path)
     return _read(path)
+
+
+def ensure_key() -> Path:
+    """The run key's file, made now if there is none (a law host hides it before any law runs)."""
+    path = key_path()
+    _key(path)
+    return path
 
 
 def seal(data: bytes) -> str:
