@@ -62,7 +62,7 @@ except ImportError:  # Windows: no resource limits to watch
 __all__ = [
     "user_code", "raised", "HardExit", "Tampered", "Overran", "Failed", "USER_CODE_SECONDS", "TIME_LIMIT_VARIABLE", "time_limit",
     "note_user_module", "check", "changes", "checked", "begin", "arm", "end", "kill_descendants", "become_subreaper",
-    "OWN_PROCESSES", "contain", "LONGEST_TIME_LIMIT",
+    "OWN_PROCESSES", "contain", "LONGEST_TIME_LIMIT", "exit_now",
 ]  # fmt: skip
 
 USER_CODE_SECONDS = 300.0
@@ -139,6 +139,11 @@ def _users() -> bool:
 def _exit(code: int = 0) -> None:
     if _users():
         raise HardExit(code)
+    _real["exit"](code)
+
+
+def exit_now(code: int = 0) -> None:
+    """End this process at once with ``code``: ``os._exit`` as the suite calls it (never refused)."""
     _real["exit"](code)
 
 

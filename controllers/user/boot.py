@@ -65,7 +65,7 @@ def _wait(child: int, parent: int) -> None:
     if os.WIFSIGNALED(status):
         signal.signal(os.WTERMSIG(status), signal.SIG_DFL)
         os.kill(os.getpid(), os.WTERMSIG(status))
-    os._exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 1)
+    sys.exit(os.WEXITSTATUS(status) if os.WIFEXITED(status) else 1)
 
 
 def contained(parent: int, pipe: tuple[int, int]) -> bool:

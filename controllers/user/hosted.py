@@ -23,7 +23,6 @@ import io
 import itertools
 import math
 import os
-import posix
 import signal
 import sys
 import threading
@@ -40,7 +39,7 @@ from twsbr_gym.controllers.user.guard import acting, action_problem, control_per
 from twsbr_gym.controllers.user.loading import instance, is_law, load, not_a_law, takes_no_arguments
 from twsbr_gym.controllers.user.wire import receive, send
 from twsbr_gym.errors import InvalidArgument
-from twsbr_gym.sandbox import Failed, become_subreaper, contain, kill_descendants, raised, user_code
+from twsbr_gym.sandbox import Failed, become_subreaper, contain, exit_now, kill_descendants, raised, user_code
 
 __all__ = ["main"]
 
@@ -215,7 +214,7 @@ def _end() -> None:
     subreaper: a child that left for a session of its own is still below it; in a PID namespace
     of its own, its end takes the namespace's every process with it)."""
     kill_descendants(os.getpid())
-    posix._exit(0) if _contained else os.kill(os.getpid(), signal.SIGKILL)
+    exit_now(0) if _contained else os.kill(os.getpid(), signal.SIGKILL)
 
 
 _contained: list[bool] = []  # this host is the first process of a PID namespace of its own (boot.py)
