@@ -24,9 +24,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def fall_search(controller: str, seed: int, budget: int, algo: str) -> dict:
     """One fall search: its margin, its falls inside the causal floor and its seconds."""
+    from twsbr_gym.controllers.policy_ref import PolicyRef
     from twsbr_gym.controllers.spec import ControllerSpec
     from twsbr_gym.tuners.suite.attack import AttackRun
-    from twsbr_gym.tuners.suite.policies import PolicyRef
 
     spec = ControllerSpec.parse(controller)
     ref = PolicyRef(f"{spec.label} (default)", spec, tuple(float(v) for v in spec.build(None).theta[0]))

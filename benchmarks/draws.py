@@ -20,10 +20,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from twsbr_gym.controllers.policy_ref import PolicyRef  # noqa: E402
 from twsbr_gym.controllers.spec import ControllerSpec  # noqa: E402
 from twsbr_gym.tuners.optimizers import make_optimizer  # noqa: E402
 from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task  # noqa: E402
-from twsbr_gym.tuners.suite.policies import PolicyRef  # noqa: E402
 from twsbr_gym.tuners.suite.verdict import summarize_mc  # noqa: E402
 from twsbr_gym.tuners.tuning.objective import ControllerObjective  # noqa: E402
 

@@ -19,9 +19,10 @@ from twsbr_gym.cli.common import (
     run_folder,
     stopped_by_lost_worker,
     vertical_table,
+    write_final,
     write_json,
 )
-from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, policy_refs
+from twsbr_gym.cli.loading import AGENT_HELP, CONTROLLER_HELP, VARIANT_HELP, policy_refs
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.tuners.runtime.executors import WorkerLost, capacity, check_executor, open_executor
@@ -41,7 +42,7 @@ worst-tracking.json and candidates.csv; a checkpoint after every generation."""
 
 def attack(
     ctx: typer.Context,
-    controller: str = typer.Option(None, "--controller", help=CONTROLLER_HELP + " | ppo | sb3"),
+    controller: str = typer.Option(None, "--controller", help=CONTROLLER_HELP + AGENT_HELP),
     variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
     params: str = typer.Option(None, "--params", help="a preset, result.json or model.zip (`default`: the policy's own)"),
     budget: int = typer.Option(1000, "--budget", help=f"episodes per search, in [{MIN_BUDGET}, {MAX_BUDGET:,}]"),
@@ -128,7 +129,7 @@ def _finish(run: AttackRun, folder: Path) -> dict:
         "versions": versions(),
         "folder": str(folder),
     }
-    write_json(folder / "result.json", result)
+    write_final(folder / "result.json", result)
     return result
 
 

@@ -27,7 +27,7 @@ from twsbr_gym.cli.exiting import ForgivingStream
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.serialization import jsonable
 from twsbr_gym.streams import silence
-from twsbr_gym.tuners.runtime.files import write_json
+from twsbr_gym.tuners.runtime.files import write_final, write_json
 from twsbr_gym.tuners.runtime.provenance import versions
 
 __all__ = [
@@ -37,6 +37,7 @@ __all__ = [
     "flag",
     "choice",
     "write_json",
+    "write_final",
     "run_folder",
     "versions",
     "fmt",
@@ -231,13 +232,22 @@ def _claim(folder: Path, created: bool) -> None:
     _claimed.append((folder, created))
 
 
+CLAIM_BYTES = 64 * 2**10
+"""The largest claim file a resume reads (a process id and a folder)."""
+
+
 def working_folder(folder: Path) -> Path | None:
     """The folder the run in ``folder`` was started from (the second line of its `CLAIM`), if it
     says and it still exists: what its recorded relative paths (a law's file) are relative to."""
-    try:
-        lines = (folder / CLAIM).read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError):
+    from twsbr_gym.inputs import read_input
+
+    if not (folder / CLAIM).exists() and not (folder / CLAIM).is_symlink():
         return None
+    try:  # a claim is two short lines: a FIFO, a device or a huge file is no run's
+        lines = read_input(folder / CLAIM, "run claim", max_bytes=CLAIM_BYTES).decode("utf-8").splitlines()
+    except (ValueError, UnicodeDecodeError) as exc:
+        why = str(exc) if isinstance(exc, ValueError) else "its claim is not text"
+        fail(f"--resume: {folder} is no twsbr run folder ({why})")
     where = Path(lines[1]) if len(lines) > 1 and lines[1].strip() else None
     return where if where is not None and where.is_absolute() and where.is_dir() else None
 

@@ -51,8 +51,17 @@ CHECKS = {"NUMBA_NUM_THREADS": _threads, "NUMBA_THREADING_LAYER": _layer, "MPLBA
 """Each variable that is checked, with its check (run only when the variable is set)."""
 
 
+PATH_VARIABLES = ("TWSBR_KEY_FILE", "TWSBR_LAW_WRITABLE")
+"""Variables that name a file or folder: made absolute at start, so that a resume, which runs in
+the folder its run started from, reads the same file."""
+
+
 def environment_problem() -> str | None:
-    """The first variable of `CHECKS` that is set to a value its library refuses, in one line."""
+    """The first variable of `CHECKS` that is set to a value its library refuses, in one line
+    (the `PATH_VARIABLES` made absolute on the way)."""
+    for name in PATH_VARIABLES:
+        if os.environ.get(name):
+            os.environ[name] = os.path.abspath(os.environ[name])
     for name, check in CHECKS.items():
         value = os.environ.get(name)
         if value is not None and (problem := check(value)):

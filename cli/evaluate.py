@@ -20,7 +20,7 @@ from twsbr_gym.cli.common import (
     stopped_by_lost_worker,
     write_json,
 )
-from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, policy_refs
+from twsbr_gym.cli.loading import AGENT_HELP, CONTROLLER_HELP, VARIANT_HELP, policy_refs
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.scenarios import resolve_scenario
 from twsbr_gym.tuners.runtime.executors import WorkerLost, check_executor, open_executor
@@ -56,7 +56,7 @@ def band_table(summary: dict) -> Table:
 
 def evaluate(
     ctx: typer.Context,
-    controller: list[str] = typer.Option(None, "--controller", help=CONTROLLER_HELP + " | ppo | sb3 (repeatable)"),
+    controller: list[str] = typer.Option(None, "--controller", help=CONTROLLER_HELP + AGENT_HELP + " (repeatable)"),
     variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
     params: list[str] = typer.Option(
         None,

@@ -6,23 +6,27 @@ import math
 from pathlib import Path
 from typing import Any
 
-from twsbr_gym.cli.common import fail, flag
+from twsbr_gym.cli.common import UsageFailure, fail, flag
 from twsbr_gym.controllers.base import Policy
+from twsbr_gym.controllers.policy_ref import PolicyRef, load_agent
 from twsbr_gym.controllers.registry import FAMILIES, controller_kinds, members
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.controllers.user import is_reference, load_policy
 from twsbr_gym.errors import InvalidArgument, is_number
+from twsbr_gym.inputs import file_sha256
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.tuners.runtime.files import read_json
-from twsbr_gym.tuners.suite.policies import PolicyRef
 
 DEFAULT = "default"
 """``--params default``: a policy's own defaults, whatever it is (a family's ``default`` preset, the
 defaults of a user's law's space, nothing for a fixed policy), so policies of every kind can share
 one ``evaluate`` with one ``--params`` each."""
-AGENTS = ("ppo", "sb3")
+AGENTS = ("ppo", "sb3", "residual")
 """``--controller`` values for saved SB3 agents: ``ppo`` (a PPO model.zip), ``sb3`` (PPO, SAC, TD3,
-A2C or DDPG, read from the file)."""
+A2C or DDPG, read from the file), ``residual`` (a residual agent's model.zip, with the base it
+names; ``sb3`` and ``ppo`` judge one so too)."""
+AGENT_HELP = "".join(f" | {a}" for a in AGENTS)
+"""``--controller``'s help for the saved agents, after `CONTROLLER_HELP`."""
 CONTROLLER_HELP = " | ".join(f for f in FAMILIES if not is_reference(f)) + " | PATH.py:NAME | package.module:NAME"
 """``--controller``'s help: the registered families and a user's own law."""
 VARIANT_HELP = "; ".join(
@@ -120,16 +124,16 @@ def build_policy(
     ``ppo`` or ``sb3`` (any SB3 algorithm's ``model.zip``, the algorithm read from the file);
     ``params`` None (the member's defaults), a parameter file or a preset."""
     if controller in AGENTS:
-        from twsbr_gym.controllers.ppo import PPOPolicy, SB3Policy
-
         if params is None:
             fail(f"--params: --controller {controller} needs a model.zip (`twsbr train-ppo`, or any SB3 agent's)")
         try:
-            policy = (PPOPolicy if controller == "ppo" else SB3Policy).load(params, max_voltage=max_voltage)
+            policy = load_agent(params, max_voltage, algorithm="PPO" if controller == "ppo" else None)
         except (ValueError, ImportError) as exc:
             fail(f"--params: {exc}")
+        if controller == "residual" and not hasattr(policy, "record"):
+            fail(f"--params: {params} is not a residual agent's model.zip (it names no base; `twsbr train-rl --residual`)")
         name = type(policy.model).__name__
-        return policy, None, {"source": str(params), "algorithm": name, "label": name}
+        return policy, None, {"source": str(params), "algorithm": name, "label": getattr(policy, "label", name)}
     if is_reference(controller):
         policy, source, tunable = load_policy(controller)
         if not tunable:  # a fixed policy or a factory of one
@@ -224,8 +228,30 @@ def policy_refs(
         labels.add(label)
         if fixed:  # rebuilt from its file (as hashed now) in any process
             refs.append((PolicyRef(label, law=where["law"]["ref"], sha256=where["law"]["sha256"]), where["source"]))
-        elif spec is None:
-            refs.append((PolicyRef(label, model=str(source)), where["source"]))
+        elif spec is None:  # the model file's hash: a resume refuses another file in its place
+            refs.append((PolicyRef(label, model=str(source), sha256=file_sha256(source, "model file")), where["source"]))
         else:
             refs.append((PolicyRef(label, spec, tuple(float(v) for v in policy.theta[0])), where["source"]))
     return refs
+
+
+def residual_record(controller: str | None, params: str | None, bound: float | None) -> dict[str, Any] | None:
+    """``--residual/--residual-params/--residual-bound`` as a residual agent's record
+    (`twsbr_gym.controllers.residual.ResidualRecord`'s table), None without ``--residual``."""
+    from twsbr_gym.controllers.policy_ref import ResidualRecord
+    from twsbr_gym.controllers.residual import RESIDUAL_BOUND
+
+    if controller is None:
+        if params is not None or bound is not None:
+            fail(f"{'--residual-params' if params is not None else '--residual-bound'}: only with --residual BASE")
+        return None
+    if controller in AGENTS:
+        fail(f"--residual: the base must be a controller or a user's law, not an SB3 agent ({controller})")
+    try:
+        ((ref, _),) = policy_refs([controller], [DEFAULT if params is None else params], None)
+    except UsageFailure as exc:
+        fail(str(exc).replace("--params", "--residual-params").replace("--controller", "--residual"))
+    try:
+        return ResidualRecord(ref, RESIDUAL_BOUND if bound is None else bound).to_dict()
+    except InvalidArgument as exc:
+        fail(f"--residual-bound: {exc.detail}")

@@ -16,7 +16,7 @@ from typing import Any
 import typer
 
 from twsbr_gym.cli.common import CLAIM, console, emit, fail, lock_for_resume, working_folder
-from twsbr_gym.tuners.runtime.files import read_json
+from twsbr_gym.tuners.runtime.files import NOT_SEALED, finished_as_written, read_json
 
 __all__ = ["resumed", "finished", "reject_with_resume", "absolute_path", "resume_option"]
 
@@ -66,6 +66,11 @@ def finished(
         return False
     if owns is not None and not (isinstance(data, dict) and owns(data)):
         return False
+    if not finished_as_written(folder, result):
+        fail(
+            f"--resume: {folder}'s {result} is not the file its run wrote (no seal of it under the run key "
+            f"matches: {NOT_SEALED}); nothing resumed"
+        )
     console.print(f"{folder} is a finished run; nothing to resume (its {result} is unchanged)")
     if json_out:
         emit(data if isinstance(data, dict) else {"result": data})  # the file's own schema_version kept

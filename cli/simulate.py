@@ -25,7 +25,7 @@ from twsbr_gym.cli.common import (
     vertical_table,
     write_json,
 )
-from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
+from twsbr_gym.cli.loading import AGENT_HELP, CONTROLLER_HELP, VARIANT_HELP, build_policy, recorded_voltage
 from twsbr_gym.controllers.presets import preset_names
 from twsbr_gym.controllers.spec import CONTROLLERS
 from twsbr_gym.controllers.user import CheckedPolicy
@@ -58,7 +58,7 @@ PRESET_LIST = "; ".join(f"{c}: {', '.join(preset_names(c))}" for c in CONTROLLER
 
 def simulate(
     ctx: typer.Context,
-    controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + " | ppo | sb3"),
+    controller: str = typer.Option(..., "--controller", help=CONTROLLER_HELP + AGENT_HELP),
     variant: str = typer.Option(None, "--variant", help=VARIANT_HELP),
     params: str = typer.Option(
         None,

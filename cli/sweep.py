@@ -7,11 +7,12 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, stopped_by_lost_worker, write_json
+from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, stopped_by_lost_worker, write_final, write_json
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.inputs import read_json
-from twsbr_gym.tuners.experiments.sweep import load_sweep_spec, run_tune_task, sweep_tasks
+from twsbr_gym.tuners.experiments.sweep import check_sweep_spec, load_sweep_spec, run_tune_task, sweep_tasks
 from twsbr_gym.tuners.runtime.executors import WorkerLost, check_executor, open_executor
+from twsbr_gym.tuners.runtime.files import NOT_SEALED, content_digest
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import strip_timings
 
@@ -42,7 +43,7 @@ def sweep(
         except ValueError as exc:
             fail(f"SPEC: {exc}")
         folder = run_folder("sweep", out)
-        write_json(folder / "spec.json", data)
+        write_json(folder / "spec.json", {**data, "digest": content_digest(data)})  # sealed: a resume runs this grid
     tasks = sweep_tasks(data)
     console.print(f"{len(tasks)} task(s) on {executor}")
     try:
@@ -54,7 +55,7 @@ def sweep(
     except WorkerLost as exc:
         stopped_by_lost_worker(exc, f"twsbr sweep --resume {folder} --executor {executor}")
     summary = {"schema_version": 1, "command": "sweep", "spec": data, "results": strip_timings(results)}
-    write_json(folder / "sweep.json", summary)
+    write_final(folder / "sweep.json", summary)
     t = Table(title="Sweep")
     for col in ("task", "seed", "best fitness", "evaluations"):
         t.add_column(col)
@@ -68,8 +69,15 @@ def sweep(
 
 
 def _saved_spec(folder: Path) -> dict:
-    """The spec an interrupted sweep was started with."""
+    """The spec an interrupted sweep was started with: sealed when it started, checked again."""
     try:
-        return read_json(folder / "spec.json", "sweep settings")
+        data = read_json(folder / "spec.json", "sweep settings")
     except (OSError, ValueError):
         fail(f"--resume: {folder} is not a `twsbr sweep` folder (no readable spec.json)")
+    digest = data.pop("digest", None) if isinstance(data, dict) else None
+    if not isinstance(digest, str) or digest != content_digest(data):
+        fail(f"--resume: {folder}/spec.json is not the grid this sweep started with ({NOT_SEALED})")
+    try:
+        return check_sweep_spec(data, f"{folder}/spec.json")
+    except ValueError as exc:
+        fail(f"--resume: {exc}")

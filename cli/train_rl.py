@@ -11,7 +11,8 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, versions, write_json
+from twsbr_gym.cli.common import console, emit, fail, fmt, run_folder, versions, write_final
+from twsbr_gym.cli.loading import residual_record
 from twsbr_gym.cli.resuming import resume_option, resumed
 from twsbr_gym.tuners.rl.seeds import TRAINING_COMMANDS
 
@@ -63,6 +64,16 @@ def train_rl(
         "network reads (relative: x - x_ref, x_dot - x_ref_dot, theta, "
         "theta_dot, x_ref_dot, x_ref_ddot; docs/ppo.md)",
     ),
+    residual: str = typer.Option(
+        None,
+        "--residual",
+        help="train a residual agent on this base (a controller kind, PATH.py:NAME or package.module:NAME): "
+        "action = base + bound x agent",
+    ),
+    residual_params: str = typer.Option(None, "--residual-params", help="the base's preset or result.json (default: default)"),
+    residual_bound: float = typer.Option(
+        None, "--residual-bound", help="the largest correction, a fraction of the action (default 0.25: 6 V)"
+    ),
     device: str = typer.Option("cpu", "--device", help="cpu | cuda | auto"),
     eval_every: int = typer.Option(None, "--eval-every", help="steps between evaluations (default: a tenth of the budget)"),
     eval_episodes: int = typer.Option(100, "--eval-episodes", help="seeded evaluation episodes"),
@@ -90,6 +101,7 @@ def train_rl(
         options = {name: ctx.params[name] for name in names}
         options["init_model"] = str(init_model) if init_model else None
         options["voltage_limit"] = _limits(voltage_limit)
+        options["residual"] = residual_record(residual, residual_params, residual_bound)
         settings = settings_from_options(options, given)
         if settings.steps != settings.timesteps:
             console.print(f"--timesteps {settings.timesteps:,}: runs {settings.steps:,} env-steps, " + _rounding(settings))
@@ -162,7 +174,7 @@ def _train(settings: Any, folder: Path, command: str, resumed_run: bool) -> dict
         raise SystemExit(130) from None
     result["command"] = command
     result["versions"] = {**versions(), "torch": torch.__version__, "stable_baselines3": stable_baselines3.__version__}
-    write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
+    write_final(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
     return result
 
 

@@ -26,7 +26,7 @@ from twsbr_gym.cli.common import (
     settling_text,
     stopped_by_lost_worker,
     vertical_table,
-    write_json,
+    write_final,
 )
 from twsbr_gym.cli.loading import CONTROLLER_HELP, VARIANT_HELP, spec_from_flags
 from twsbr_gym.cli.resuming import resume_option, resumed
@@ -113,7 +113,7 @@ def tune(
         folder = run_folder("tune", out)
         run = _start(settings, folder)
     result = _run_with_progress(run, folder, (executor, workers, address))
-    write_json(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
+    write_final(folder / "result.json", {"schema_version": 1, **result, "folder": str(folder)})
     show_result(result, folder, json_out)
 
 

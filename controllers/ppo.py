@@ -47,11 +47,14 @@ def sb3_algorithm(path: str | Path) -> str:
     """The algorithm that saved ``model.zip``, read from the file: the policy's module (SAC, TD3)
     and, for actor-critic policies, the hyper-parameters only PPO has (else A2C). DDPG saves a
     TD3 policy: it loads and acts as one."""
+    from twsbr_gym.controllers.sb3_zip import check_archive
+
     try:
+        check_archive(path)  # an encrypted member, or a small zip of a huge one, is refused unread
         with zipfile.ZipFile(path) as z:
             data = json.loads(z.read("data"))
         module = data["policy_class"]["__module__"]
-    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError, NotImplementedError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{path} is not a stable-baselines3 model.zip ({type(exc).__name__}: {exc})") from None
     top = module.partition(".")[0] if isinstance(module, str) else ""
     if not top.isidentifier() or importlib.util.find_spec(top) is None:  # sb3-contrib's algorithms, say
@@ -79,11 +82,10 @@ class SB3Policy(RolloutPolicy):
         self.max_voltage = float(max_voltage)
 
     @classmethod
-    def load(
-        cls, path: str | Path, max_voltage: float = MAX_VOLTAGE, device: str = "cpu", algorithm: str | None = None
-    ) -> SB3Policy:
+    def load(cls, path: str | Path, max_voltage: float = MAX_VOLTAGE, device: str = "cpu", algorithm: str | None = None) -> Any:
         """Load ``model.zip`` with ``algorithm`` (one of `SB3_ALGORITHMS`; default: read
-        from the file, `sb3_algorithm`)."""
+        from the file, `sb3_algorithm`). A residual agent's zip gives its whole policy
+        (`twsbr_gym.controllers.residual.ResidualPolicy`)."""
         sb3 = _sb3()
         path = Path(path)
         if not path.is_file():

@@ -7,10 +7,16 @@ of SB3's own ``DummyVecEnv`` over the same env (tested against it): the vector e
 finished episode, ``infos[i]["TimeLimit.truncated"]`` tells a time limit from a fall, ``seed``
 and ``set_options`` apply at the next ``reset``. ``get_attr``/``set_attr``/``env_method`` act on
 the vector env itself (one value per index), ``env_is_wrapped`` is False (no Gymnasium wrappers).
+
+A residual agent's env (``residual``, a `twsbr_gym.controllers.residual.ResidualRecord`): the
+agent's action ``r`` becomes ``clip(base(obs) + bound * r, -1, 1)`` before the vector env
+steps, the base acting on the float64 observation as in every evaluation and told of every
+episode's start (the episode contract).
 """
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,6 +24,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from twsbr_gym.controllers.residual import residual_action
+from twsbr_gym.rollout import begin_episodes
 from twsbr_gym.vector_env import TWSBRVectorEnv
 
 __all__ = [
@@ -118,7 +126,7 @@ class SB3VecEnv(VecEnv):
     builds both in one call; SB3's own ``make_vec_env("TWSBR-v0", n_envs=n)`` (a ``DummyVecEnv``
     of single envs) gives the same episodes, slower."""
 
-    def __init__(self, venv: TWSBRVectorEnv):
+    def __init__(self, venv: TWSBRVectorEnv, residual: Any = None):
         venv = getattr(venv, "unwrapped", venv)
         if not isinstance(venv, TWSBRVectorEnv):
             raise ValueError(
@@ -131,6 +139,24 @@ class SB3VecEnv(VecEnv):
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None
         self.render_mode = None
+        self.residual = residual
+        self._base = None if residual is None else residual.build_base()
+        self._obs: np.ndarray | None = None  # the last float64 observations: what the base acts on
+
+    def __getstate__(self) -> dict[str, Any]:
+        """A checkpoint's copy: a base that cannot be pickled (a user's law, in its host) is
+        rebuilt from its record on unpickling; a built-in keeps its memory."""
+        state = dict(self.__dict__)
+        try:
+            pickle.dumps(self._base)
+        except Exception:  # noqa: BLE001  (what a law's proxy raises when pickled: any kind)
+            state["_base"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self.residual is not None and self._base is None:
+            self._base = self.residual.build_base()
 
     def _per_env_all(self, info: dict[str, Any]) -> list[dict[str, Any]]:
         """The vector env's info arrays as one dict per sub-env (keys present where masked in)."""
@@ -156,14 +182,25 @@ class SB3VecEnv(VecEnv):
         self.reset_infos = self._per_env_all(info)
         self._reset_seeds()
         self._reset_options()
+        self._observed(obs, np.ones(self.num_envs, dtype=bool))
         return obs.astype(np.float32)
 
+    def _observed(self, obs: np.ndarray, starts: np.ndarray) -> None:
+        """Keep what the base acts on next, and tell it which rows begin an episode."""
+        self._obs = np.array(obs, dtype=float)
+        if self._base is not None and starts.any():
+            begin_episodes(self._base, starts)
+
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
+        actions = np.asarray(actions, dtype=float).reshape(self.num_envs, -1)
+        if self._base is not None:
+            actions = residual_action(self._base, self._obs, actions, self.residual.bound)
+        self._actions = actions
 
     def step_wait(self):
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
+        self._observed(obs, dones)
         infos = self._per_env_all(info)
         time_limit = (truncated & ~terminated).tolist()
         for i, d in enumerate(infos):
@@ -193,6 +230,7 @@ class SB3VecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
 
-def make_sb3_vec_env(n_envs: int = 8, **kwargs: Any) -> SB3VecEnv:
-    """The adapter over ``TWSBRVectorEnv(n_envs, autoreset_mode=SAME_STEP, **kwargs)``."""
-    return SB3VecEnv(TWSBRVectorEnv(n_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs))
+def make_sb3_vec_env(n_envs: int = 8, residual: Any = None, **kwargs: Any) -> SB3VecEnv:
+    """The adapter over ``TWSBRVectorEnv(n_envs, autoreset_mode=SAME_STEP, **kwargs)`` (a residual
+    agent's, with ``residual``)."""
+    return SB3VecEnv(TWSBRVectorEnv(n_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs), residual)

@@ -51,16 +51,47 @@ _METHOD = re.compile(r"^<function (\w+)\.\w+ at 0x[0-9a-f]+>$")
 _SCHEDULE = re.compile(r"^ConstantSchedule\(val=([-+0-9.eE]+)\)$")
 
 
+READABLE_COMPRESSION = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)
+"""How a model.zip's members may be stored (SB3 deflates them)."""
+
+
 def check_archive(path: str | Path) -> None:
     """Refuse a zip whose members, as its directory states them, are larger than a model holds."""
     with zipfile.ZipFile(path) as z:
         for info in z.infolist():
+            if info.flag_bits & 0x1 or info.compress_type not in READABLE_COMPRESSION:
+                raise ValueError(f"{path}: its member {info.filename} is encrypted or compressed in a way SB3 never writes")
             limit = MAX_DATA_BYTES if info.filename == "data" else MAX_MEMBER_BYTES
             if info.file_size > limit:
                 raise ValueError(
                     f"{path}: its member {info.filename} decompresses to {info.file_size:,} bytes, more than "
                     f"{limit:,}: not an SB3 model of this project's size"
                 )
+
+
+MAX_WIDTH = 4096
+"""The widest hidden layer a model's ``net_arch`` may ask for (the project's agents use 64 to 400)."""
+MAX_LAYERS = 16
+MAX_WEIGHTS = 16 * 2**20
+"""The most weights a ``net_arch`` may ask for in all (64 MiB of float32), checked before SB3 builds it."""
+
+
+def network_problem(net_arch: Any) -> str | None:
+    """What is wrong with a ``net_arch`` (a list of widths, or a table of them per network: SB3's
+    ``pi``, ``vf``, ``qf``), or None: each width a positive integer of at most `MAX_WIDTH`, at most
+    `MAX_LAYERS` layers, at most `MAX_WEIGHTS` weights in all (SB3 allocates them before any check)."""
+    nets = net_arch if isinstance(net_arch, dict) else {"net": net_arch}
+    if not nets or any(k not in ("net", "pi", "vf", "qf") for k in nets):
+        return f"net_arch {str(net_arch)[:60]!r} is not a list of widths or a table of pi, vf, qf lists"
+    weights = 0
+    for widths in nets.values():
+        good = isinstance(widths, list) and len(widths) <= MAX_LAYERS
+        if not good or not all(type(w) is int and 0 < w <= MAX_WIDTH for w in widths):
+            return f"net_arch {str(net_arch)[:60]!r}: at most {MAX_LAYERS} layers of whole widths 1 to {MAX_WIDTH}"
+        weights += sum(a * b for a, b in zip([8, *widths], [*widths, 2], strict=False))
+    if weights > MAX_WEIGHTS:
+        return f"net_arch {str(net_arch)[:60]!r} asks for {weights:,} weights, more than {MAX_WEIGHTS:,}"
+    return None
 
 
 def _trusted_class(dotted: str, what: str) -> type:
@@ -137,9 +168,17 @@ def _train_freq(entry: dict[str, Any]) -> Any:
     return TrainFreq(1, TrainFrequencyUnit.STEP)  # SB3's default; the file's own is only in the pickle
 
 
+def _policy_kwargs(entry: dict[str, Any]) -> dict[str, Any]:
+    kwargs = {k: _value(v, k) for k, v in entry.items() if not k.startswith(":")}
+    problem = network_problem(kwargs["net_arch"]) if "net_arch" in kwargs else None
+    if problem is not None:
+        raise ValueError(problem)
+    return kwargs
+
+
 REBUILT = {
     "policy_class": _policy_class,
-    "policy_kwargs": lambda e: {k: _value(v, k) for k, v in e.items() if not k.startswith(":")},
+    "policy_kwargs": lambda e: _policy_kwargs(e),
     "observation_space": _box,
     "action_space": _box,
     "lr_schedule": _schedule,
@@ -170,6 +209,10 @@ def custom_objects(path: str | Path) -> dict[str, Any]:
     objects = {}
     for key, entry in data.items():
         if not (isinstance(entry, dict) and ":serialized:" in entry):
+            if key == "policy_kwargs" and isinstance(entry, dict) and "net_arch" in entry:  # plain: SB3 takes it as it is
+                problem = network_problem(entry["net_arch"])
+                if problem is not None:
+                    raise ValueError(f"{path}: policy_kwargs: {problem}")
             continue
         if key not in REBUILT:
             raise ValueError(

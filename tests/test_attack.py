@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from cli_process import ROOT, kill_and_resume
 
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.scenarios import load_scenario_file
 from twsbr_gym.tuners.suite.attack import (
     COORDINATES,
@@ -23,7 +24,6 @@ from twsbr_gym.tuners.suite.attack import (
     tracking_costs,
 )
 from twsbr_gym.tuners.suite.floors import draw_floor
-from twsbr_gym.tuners.suite.policies import PolicyRef
 
 LQR = ("attack", "--controller", "lqr", "--params", "default")
 

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import pytest
 
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.tuners.experiments.sweep import run_tune_task, sweep_tasks
 from twsbr_gym.tuners.runtime.executors import open_executor
 from twsbr_gym.tuners.runtime.tasks import run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task, strip_timings
-from twsbr_gym.tuners.suite.policies import PolicyRef
 
 SPEC = {
     "algorithms": ["mpso", "mcs"],

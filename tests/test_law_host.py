@@ -127,7 +127,8 @@ LAWS = textwrap.dedent(
 
 
 @pytest.fixture
-def laws(tmp_path):
+def laws(tmp_path, monkeypatch):
+    monkeypatch.setenv("TWSBR_LAW_WRITABLE", str(tmp_path))  # the laws leave marks beside their file
     path = tmp_path / "hostile.py"
     path.write_text(LAWS)
     return path
@@ -518,12 +519,14 @@ def test_a_law_that_rewrites_a_finished_chunk_with_the_run_key_changes_nothing_o
     assert any(json.loads(p.read_text()).get("forged") for p in (folder / "tasks").glob("*.json"))  # it did rewrite
 
 
-def test_a_law_in_its_namespace_cannot_uncover_proc_or_the_run_key(tmp_path):
+def test_a_law_in_its_namespace_cannot_uncover_proc_or_the_run_key(tmp_path, monkeypatch):
     if not _namespaces():
         pytest.skip("no user and PID namespaces here: the law host runs as a plain child process")
     from twsbr_gym import seal
 
-    marker = tmp_path / "found.json"
+    (tmp_path / "marks").mkdir()
+    monkeypatch.setenv("TWSBR_LAW_WRITABLE", str(tmp_path / "marks"))
+    marker = tmp_path / "marks" / "found.json"
     (tmp_path / "peek.py").write_text(
         "import ctypes, json, os\nimport numpy as np\nlibc = ctypes.CDLL(None, use_errno=True)\n"
         "def peek(obs):\n"
@@ -537,3 +540,89 @@ def test_a_law_in_its_namespace_cannot_uncover_proc_or_the_run_key(tmp_path):
     assert out.returncode == 0, out.stderr[-1500:]
     unmounted, pids, key = json.loads(marker.read_text())
     assert unmounted == -1 and pids == [1] and key == ""  # /proc locked, its own; the key covered by /dev/null
+
+
+WRITER = """
+import errno, glob, json, os, tempfile
+import numpy as np
+import twsbr_gym
+
+def writer(obs):
+    here = os.path.dirname(os.path.abspath(__file__))
+    package = os.path.dirname(twsbr_gym.__file__)
+    targets = {{
+        "beside the law": os.path.join(here, "planted.txt"),
+        "the run folder": os.path.join({folder!r}, "planted.txt"),
+        "the run key's folder": os.path.join({keys!r}, "planted.txt"),
+        "the package": os.path.join(package, "planted.py"),
+        "a kernel cache index": (sorted(glob.glob(os.path.join(package, "__pycache__", "*.nbi"))) or [package + "/x.nbi"])[0],
+        "the scratch folder": os.path.join(tempfile.gettempdir(), "scratch.txt"),
+    }}
+    said = {{}}
+    for what, path in targets.items():
+        try:
+            with open(path, "a") as f:
+                f.write("planted")
+            said[what] = "written"
+        except OSError as exc:
+            said[what] = errno.errorcode.get(exc.errno, str(exc.errno))
+    try:
+        os.rename({keys!r}, {keys!r} + ".old")
+        said["the key's folder renamed"] = "renamed"
+    except OSError as exc:
+        said["the key's folder renamed"] = errno.errorcode.get(exc.errno, str(exc.errno))
+    with open(os.path.join({marks!r}, "said.json"), "w") as f:
+        json.dump(said, f)
+    return np.zeros(len(obs))
+"""
+
+
+def test_a_law_in_its_namespace_writes_no_file_but_in_its_scratch_and_the_folder_it_is_given(tmp_path, monkeypatch):
+    """The fifth pass: a law that wrote the finished result.json, the suite's own source (run by
+    the next worker), numba's cache index (a pickle the command loads) or the run key's folder
+    (swapped for a key of its own) forged a run. In its namespace every file system is read-only
+    to it, but a scratch tmpfs of its own (its TMPDIR) and TWSBR_LAW_WRITABLE's folder."""
+    if not _namespaces():
+        pytest.skip("no user and PID namespaces here: the law host runs as a plain child process")
+    keys, marks, folder = tmp_path / "keys", tmp_path / "marks", tmp_path / "run"
+    keys.mkdir()
+    marks.mkdir()
+    monkeypatch.setenv("TWSBR_KEY_FILE", str(keys / "key"))
+    monkeypatch.setenv("TWSBR_LAW_WRITABLE", str(marks))
+    (tmp_path / "writer.py").write_text(WRITER.format(folder=str(folder), keys=str(keys), marks=str(marks)))
+    out = _run("evaluate", "--controller", f"{tmp_path}/writer.py:writer", "--monte-carlo", "2", "--out", folder, "--json")
+    assert out.returncode == 0, out.stderr[-1500:]
+    said = json.loads((marks / "said.json").read_text())
+    refused = {k: v for k, v in said.items() if k != "the scratch folder"}
+    assert set(refused.values()) == {"EROFS"}, said  # read-only: none of them is written, the folder stays
+    assert said["the scratch folder"] == "written"
+    assert not list(tmp_path.rglob("planted*")) and (keys / "key").is_file()
+
+
+@pytest.mark.parametrize("length", [0, 1, 2])
+def test_a_host_that_answers_voltages_of_another_length_is_one_line(tmp_path, monkeypatch, length):
+    """The fifth pass: a law that replaced its host's voltage answer with one of the wrong
+    length gave a traceback from the agreement check (numpy path); one of length 1 broadcast."""
+    monkeypatch.setenv("TWSBR_NUMBA", "0")
+    monkeypatch.setenv("TWSBR_LAW_WRITABLE", str(tmp_path))  # LAWS leaves a mark beside its file
+    (tmp_path / "short.py").write_text(
+        textwrap.dedent(LAWS)
+        + "\nimport sys as _sys\n"
+        + f"_sys.modules['__main__']._OPS['voltage'] = lambda h, a: ({{}}, [np.zeros({length})])\n"
+    )
+    folder = tmp_path / "run"
+    out = _run(
+        "tune",
+        "--controller",
+        f"{tmp_path}/short.py:Tilt",
+        "--algo",
+        "random",
+        "--iterations",
+        "1",
+        "--population",
+        "2",
+        "--out",
+        folder,
+        "--json",
+    )
+    _one_line(out, folder, f"answered ({length},) voltages for")

@@ -209,4 +209,4 @@ def test_the_cli_takes_and_lists_the_registered_family(tmp_path, capsys):
     assert main(["simulate", "--controller", "nope"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("twsbr: error: --controller: unknown value 'nope'; allowed: lqr, sfsmc, sfsmc:nosw, smc")
-    assert err.endswith("tilt-pd, ppo, sb3")
+    assert err.endswith("tilt-pd, ppo, sb3, residual")

@@ -8,6 +8,7 @@ import json
 import pytest
 
 from twsbr_gym.cli.main import main
+from twsbr_gym.tuners.runtime.files import write_final
 
 FINISHED = {  # command -> its result file, and the files its finished run holds beside it
     "tune": ("result.json", ["checkpoint.json"]),
@@ -31,7 +32,7 @@ def test_a_finished_run_resumed_is_answered_the_same_by_every_command(command, t
     folder = tmp_path / "run"
     folder.mkdir()
     document = {"schema_version": 2, "command": command, "answer": [1.5, None, "kept"]}  # its own schema kept
-    (folder / result).write_text(json.dumps(document))
+    write_final(folder / result, document)  # as a finished run writes it: sealed under the run key
     for name in beside:
         (folder / name).write_text("{}")
     before = _snapshot(folder)
@@ -41,6 +42,23 @@ def test_a_finished_run_resumed_is_answered_the_same_by_every_command(command, t
     assert json.loads(captured.out) == document  # one document: the finished run's result
     assert f"{folder} is a finished run; nothing to resume (its {result} is unchanged)" in captured.err
     assert _snapshot(folder) == before
+
+
+@pytest.mark.parametrize("command", sorted(FINISHED))
+def test_a_planted_result_is_not_answered_as_finished_by_any_command(command, tmp_path, capsys):
+    """The fifth pass: a result.json planted in an interrupted run's folder (every fall rate 0)
+    was printed as the finished run's, exit 0. A finished run's result is sealed (`write_final`)."""
+    result, beside = FINISHED[command]
+    folder = tmp_path / "run"
+    folder.mkdir()
+    write_final(folder / result, {"schema_version": 1, "command": command, "fall_rate": 0.25})
+    (folder / result).write_text(json.dumps({"schema_version": 1, "command": command, "fall_rate": 0.0}))
+    for name in beside:
+        (folder / name).write_text("{}")
+    code = main([command, "--resume", str(folder), "--json"])
+    captured = capsys.readouterr()
+    assert code == 2 and "is not the file its run wrote" in captured.err, captured.err
+    assert json.loads(captured.out)["error"]["code"] == 2
 
 
 @pytest.mark.parametrize("command", sorted(FINISHED))
@@ -109,5 +127,5 @@ def test_train_ppo_does_not_answer_a_finished_sac_run(tmp_path, twsbr):
     assert "is a finished run" not in twsbr("train-ppo", "--resume", folder).err
     ppo = tmp_path / "ppo"
     ppo.mkdir()
-    (ppo / "result.json").write_text(json.dumps({"schema_version": 1, "command": "train-rl", "algo": "ppo"}))
+    write_final(ppo / "result.json", {"schema_version": 1, "command": "train-rl", "algo": "ppo"})
     assert twsbr("train-ppo", "--resume", ppo, "--json").document()["algo"] == "ppo"

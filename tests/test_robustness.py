@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from cli_process import cli
 
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.controllers.presets import get_preset
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.dynamics import linearize
@@ -19,7 +20,6 @@ from twsbr_gym.tuners.optimizers import make_optimizer
 from twsbr_gym.tuners.optimizers.cmaes import CMAES
 from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
 from twsbr_gym.tuners.suite.nominal import benchmark_episodes
-from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.seeds import MAX_DRAW_SEED, MAX_DRAWS, draws, evaluation_draw_seeds, training_draw_seeds
 from twsbr_gym.tuners.suite.verdict import summarize_mc, wilson_interval
 from twsbr_gym.tuners.tuning import episodes

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from cli_process import ROOT
 
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.errors import InvalidArgument
 from twsbr_gym.tuners.suite import evaluate
 from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
 from twsbr_gym.tuners.suite.nominal import NOMINAL
-from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.verdict import summarize_mc
 
 

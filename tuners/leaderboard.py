@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from twsbr_gym.errors import InvalidArgument
+from twsbr_gym.errors import InvalidArgument, is_integer
 from twsbr_gym.serialization import markdown_code, markdown_text
 from twsbr_gym.tuners.rl import seeds as rl_seeds
 from twsbr_gym.tuners.runtime.files import read_json
@@ -110,8 +110,16 @@ def _same(a: Any, b: Any) -> bool:
 def _check_suite(result: SuiteResult, path: Path) -> dict[str, Any]:
     """The file's suite as this code makes it for its draw count and seed; a file whose digest or
     floor figures differ from it is refused."""
+    settings, summary = result.settings, result.summary
+    draws, seed = settings.get("draws"), settings.get("seed")
+    bands = summary.get("band_draws") if isinstance(summary, dict) else None
+    said = isinstance(bands, list) and all(is_integer(b) for b in bands) and summary.get("draws") == draws
+    if not (is_integer(draws) and is_integer(seed) and said and sum(bands) == draws):  # before the suite is rebuilt
+        raise InvalidArgument(
+            "results",
+            f"{path}: its draw count {draws!r} is no whole number or disagrees with its own summary (the file was edited)",
+        )
     try:
-        draws, seed = result.draws, result.seed
         expected = _expected(draws, seed)
     except (KeyError, TypeError, ValueError, InvalidArgument):
         raise InvalidArgument("results", f"{path}: its draw count or seed is not one twsbr evaluate judges on") from None

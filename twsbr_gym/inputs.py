@@ -4,6 +4,7 @@ nesting. Every failure is a ``ValueError`` naming the file and the problem."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import stat
 import tomllib
@@ -12,9 +13,11 @@ from typing import Any
 
 from twsbr_gym.errors import shown
 
-__all__ = ["MAX_INPUT_BYTES", "read_input", "read_text", "read_json", "read_document"]
+__all__ = ["MAX_INPUT_BYTES", "MAX_MODEL_BYTES", "read_input", "read_text", "read_json", "read_document", "file_sha256"]
 
 MAX_INPUT_BYTES = 16 * 1024 * 1024
+MAX_MODEL_BYTES = 256 * 2**20
+"""The largest model file (an SB3 ``model.zip``) the suite hashes."""
 """The largest file read as parameters, a scenario, a spec or a checkpoint (16 MiB)."""
 
 
@@ -93,3 +96,8 @@ def read_json(path: str | Path, what: str) -> Any:
         raise ValueError(f"{path}: {what} is not valid JSON ({exc.msg} at line {exc.lineno})") from None
     except RecursionError:
         raise ValueError(f"{path}: {what} nests too deep") from None
+
+
+def file_sha256(path: str | Path, what: str, max_bytes: int = MAX_MODEL_BYTES) -> str:
+    """The SHA-256 of a regular file's bytes (`read_input`'s checks and refusals)."""
+    return hashlib.sha256(read_input(path, what, max_bytes=max_bytes)).hexdigest()

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym.distributions import as_distribution, tilt_within_bounds
-from twsbr_gym.errors import InvalidArgument, is_integer, shown
+from twsbr_gym.errors import InvalidArgument, is_integer, is_number, shown
 from twsbr_gym.inputs import read_document
 from twsbr_gym.params import PlantParams
 from twsbr_gym.references import make_reference
@@ -250,6 +251,38 @@ def monte_carlo_values(
     }
 
 
+MC_RANGES = {
+    "payload_mass": MC_PAYLOAD_MASS,
+    "payload_position": MC_PAYLOAD_POSITION,
+    "push": MC_PUSH,
+    "push_time": MC_PUSH_TIME,
+    "initial_tilt": MC_INITIAL_TILT,
+}
+"""The Monte-Carlo suite's ranges [low, high] by name (besides ``mismatch``, a relative half-width)."""
+
+
+def check_monte_carlo_ranges(ranges: dict[str, Any]) -> None:
+    """``ValueError`` naming the first range that is unknown, not ``[low, high]`` of finite numbers
+    with ``low <= high`` (``mismatch``: a number in [0, 1)), or whose either end builds no valid
+    draw: every draw lies between the ends, so every draw is then valid."""
+    for key, value in ranges.items():
+        if key == "mismatch":
+            if not is_number(value) or not 0 <= value < 1:
+                raise ValueError(f"monte-carlo range mismatch: a relative half-width in [0, 1), got {value!r}")
+            continue
+        if key not in MC_RANGES:
+            raise ValueError(f"unknown monte-carlo range {key!r}; allowed: {', '.join([*MC_RANGES, 'mismatch'])}")
+        ok = isinstance(value, list | tuple) and len(value) == 2 and all(is_number(v) and math.isfinite(v) for v in value)
+        if not ok or not 0 <= value[1] - value[0] < math.inf:  # a width beyond the floats draws nothing
+            raise ValueError(f"monte-carlo range {key}: [low, high] of finite numbers with low <= high, got {value!r}")
+    merged = {**MC_RANGES, **{k: v for k, v in ranges.items() if k != "mismatch"}}
+    mismatch = ranges.get("mismatch", MC_MISMATCH)
+    for end, sign in ((0, -1), (1, 1)):
+        values = {k: float(v[end]) for k, v in merged.items()}
+        factors = {k: 1 + sign * mismatch for k in PlantParams.names()}
+        monte_carlo_scenario({**values, "factors": factors, "noise": False}, "range check")  # each model checks itself
+
+
 def monte_carlo_scenario(values: dict[str, Any], name: str, description: str = "") -> Scenario:
     """The scenario of one draw's values (`monte_carlo_values`): every value fixed."""
     models: list[Model] = [
@@ -292,7 +325,7 @@ class MonteCarloSuite(Model):
     def __post_init__(self) -> None:
         if not isinstance(self.ranges, dict):
             raise ValueError(f"monte-carlo ranges must be a table of range: [low, high], got {self.ranges!r}")
-        monte_carlo_values(np.random.default_rng(0), noise=False, **self.ranges)  # refuses an unknown range
+        check_monte_carlo_ranges(self.ranges)
 
     def sample(self, rng, n):
         draws = []

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import os
+import re
 import runpy
 import signal
 import sys
@@ -25,11 +26,20 @@ import time
 
 CONTAIN_VARIABLE = "TWSBR_LAW_NAMESPACE"
 """``0``: the law host runs without a namespace of its own."""
+WRITABLE_VARIABLE = "TWSBR_LAW_WRITABLE"
+"""A folder the user's code may write into (its own logs, say); everything else is read-only to it.
+What it holds is the user's to trust: never a run folder or the run key's."""
 HIDDEN_VARIABLE = "TWSBR_LAW_HIDDEN"
 """The file the host covers before any law runs (the run key: a law never seals a file)."""
 _CLONE_NEWUSER, _CLONE_NEWPID, _CLONE_NEWNS = 0x10000000, 0x20000000, 0x00020000
 _PR_SET_PDEATHSIG, _PR_SET_DUMPABLE = 1, 4
 _MS_NOSUID, _MS_NODEV, _MS_NOEXEC, _MS_BIND, _MS_REC, _MS_PRIVATE = 2, 4, 8, 0x1000, 0x4000, 0x40000
+_MS_RDONLY, _MS_REMOUNT = 1, 32
+_KEPT_FLAGS = {"nosuid": 2, "nodev": 4, "noexec": 8, "noatime": 1024, "nodiratime": 2048, "relatime": 1 << 21}
+"""The flags of a mount a read-only remount must keep (the kernel refuses to clear those it locked)."""
+SCRATCH = "/dev/shm"
+"""The host's only writable folder in its namespace: a tmpfs of its own (``TMPDIR``), gone with it."""
+SCRATCH_BYTES = 64 * 2**20
 
 
 def _map_self(uid: int, gid: int) -> None:
@@ -48,8 +58,39 @@ def _sealed_off(libc: ctypes.CDLL, uid: int, gid: int) -> None:
         hidden = os.environ.pop(HIDDEN_VARIABLE, "")
         if hidden and os.path.isfile(hidden):
             libc.mount(b"/dev/null", os.fsencode(hidden), None, _MS_BIND, None)
+        _read_only(libc)
     if libc.unshare(_CLONE_NEWUSER | _CLONE_NEWNS) == 0:
         _map_self(uid, gid)
+
+
+def _mount_points() -> list[tuple[str, int]]:
+    """Every mount point of this namespace (as ``/proc/self/mountinfo`` lists them, parents
+    first) with the flags a remount must keep."""
+    points = []
+    with open("/proc/self/mountinfo", encoding="utf-8", errors="surrogateescape") as f:
+        for line in f:
+            fields = line.split(" ")
+            point = re.sub(r"\\([0-7]{3})", lambda m: chr(int(m[1], 8)), fields[4])
+            points.append((point, sum(_KEPT_FLAGS.get(o, 0) for o in fields[5].split(","))))
+    return points
+
+
+def _read_only(libc: ctypes.CDLL) -> None:
+    """Every file system read-only for the user's code (the run folders, the run key's folder,
+    the installed package and its compiled-kernel cache, the user's files: a law writes no file
+    the command reads), but a scratch tmpfs of its own (`SCRATCH`, the host's ``TMPDIR``)."""
+    writable = os.environ.get(WRITABLE_VARIABLE, "")
+    writable = os.path.realpath(writable) if writable and os.path.isdir(writable) else None
+    if writable is not None:  # a mount of its own, left as it is below
+        libc.mount(os.fsencode(writable), os.fsencode(writable), None, _MS_BIND | _MS_REC, None)
+    with contextlib.suppress(OSError):
+        for point, kept in _mount_points():
+            if writable is None or os.path.commonpath([point, writable]) != writable:
+                libc.mount(None, os.fsencode(point), None, _MS_REMOUNT | _MS_BIND | _MS_RDONLY | kept, None)
+    if os.path.isdir(SCRATCH):
+        options = f"size={SCRATCH_BYTES},mode=700".encode()
+        if libc.mount(b"tmpfs", os.fsencode(SCRATCH), b"tmpfs", _MS_NOSUID | _MS_NODEV, options) == 0:
+            os.environ["TMPDIR"] = SCRATCH
 
 
 def _wait(child: int, parent: int) -> None:

@@ -270,7 +270,10 @@ class HostedLaw:
     def voltages(self, states: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The law's ``voltage`` [V] at each state row with its parameter row."""
         arrays = (np.asarray(states, float), np.asarray(rows, float))
-        return self.host.request("voltage", {"handle": self.handle}, arrays, 1)[1][0]
+        volts = self.host.request("voltage", {"handle": self.handle}, arrays, 1)[1][0]
+        if volts.shape != (len(arrays[0]),):  # one voltage per state, as the host must answer
+            raise Failed(f"answered {volts.shape} voltages for {len(arrays[0])} states")
+        return volts
 
 
 def _source(value: Any) -> Source:

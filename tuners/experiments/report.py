@@ -25,7 +25,7 @@ from twsbr_gym.tuners.experiments.study import (
 )
 from twsbr_gym.tuners.figures.plots import ParetoPoint, convergence_figure, pareto_figure, response_figure
 from twsbr_gym.tuners.rl import seeds as rl_seeds
-from twsbr_gym.tuners.runtime.files import atomic_write, write_json
+from twsbr_gym.tuners.runtime.files import atomic_write, write_final, write_json
 from twsbr_gym.tuners.suite.nominal import NOMINAL
 
 __all__ = ["write_outputs"]
@@ -48,7 +48,7 @@ def _miq(q: dict[str, Any], digits: int = 3) -> str:
 def write_outputs(folder: Path, results: dict[str, Any], timings: dict[str, Any], extras: dict[str, Any]) -> list[str]:
     """Every output of the study in ``folder``, ``report.md`` last: a folder with it is finished."""
     folder = Path(folder)
-    write_json(folder / "results.json", results, indent=1, sort_keys=True, newline=True)
+    write_final(folder / "results.json", results, indent=1, sort_keys=True, newline=True)
     write_json(folder / "timings.json", timings, indent=1, newline=True)
     _csv(folder / "results.csv", results)
     _figures(folder, results, extras)

@@ -33,9 +33,9 @@ def study_settings(seeds: int, skip_ppo: bool, models: list[str | Path], mc_seed
         if not Path(model).is_file():
             raise InvalidArgument("rl_model", f"no file {model}")
         try:
-            from twsbr_gym.controllers.ppo import SB3Policy
+            from twsbr_gym.controllers.policy_ref import load_agent
 
-            SB3Policy.load(model)
+            load_agent(model)
         except (ValueError, ImportError) as exc:
             raise InvalidArgument("rl_model", str(exc)) from None
     return {

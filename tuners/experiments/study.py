@@ -22,7 +22,7 @@ import numpy as np
 
 from twsbr_gym import metrics
 from twsbr_gym.controllers.compose import Stacked
-from twsbr_gym.controllers.ppo import SB3Policy
+from twsbr_gym.controllers.policy_ref import PolicyRef, load_agent
 from twsbr_gym.controllers.presets import get_preset
 from twsbr_gym.controllers.spec import ControllerSpec
 from twsbr_gym.params import MAX_VOLTAGE
@@ -35,7 +35,6 @@ from twsbr_gym.tuners.runtime.files import load_checkpoint, save_checkpoint
 from twsbr_gym.tuners.runtime.tasks import run_tasks
 from twsbr_gym.tuners.suite.chunks import monte_carlo_tasks, run_mc_task
 from twsbr_gym.tuners.suite.nominal import NOMINAL, succeeded
-from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.tracking_floor import floor_of, tracking_ratio
 from twsbr_gym.tuners.suite.verdict import summarize_mc
 from twsbr_gym.tuners.tuning.objective import ControllerObjective
@@ -305,7 +304,7 @@ def run_study(
         parts.append((t["config"].key, t["config"].spec.build(x), len(t["results"])))
     parts += baseline_parts()
     for label, path in ppo.items():
-        parts.append((label, SB3Policy.load(path), 1))
+        parts.append((label, load_agent(path), 1))
     t_tune = time.perf_counter() - t0
     evaluation, trajectories = evaluate_parts(parts, log)
     t_eval = time.perf_counter() - t0 - t_tune

@@ -31,7 +31,12 @@ def load_sweep_spec(path: str | Path) -> dict[str, Any]:
     """``{"algorithms": [...], "controllers": ["sfsmc", "smc:aggregated", ...], "objectives": [...],
     "seeds": 10 or [0, 1, ...], "iterations": 20, "population": null, "lockstep": false}``."""
     path = Path(path)
-    data = read_document(path, "sweep spec")
+    return check_sweep_spec(read_document(path, "sweep spec"), str(path))
+
+
+def check_sweep_spec(data: Any, path: str) -> dict[str, Any]:
+    """A sweep spec's table checked and completed (`load_sweep_spec`'s rules; ``path`` names it in
+    a refusal): also what a resume reads back from its folder, checked again."""
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a sweep spec is a table with keys {sorted(SPEC_KEYS)}")
     unknown = sorted(set(data) - SPEC_KEYS)

@@ -32,7 +32,6 @@ result of an uninterrupted run (on the same machine and library versions; tested
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import io
 import pickle
@@ -86,6 +85,8 @@ class TrainingSettings:
     checkpoint_every: int | None = None
     hyperparams: dict[str, Any] | None = None
     hyperparams_file: str | None = None
+    residual: dict[str, Any] | None = None
+    """A residual agent's base and bound (`twsbr_gym.controllers.residual.ResidualRecord`'s table)."""
 
     @property
     def randomised(self) -> bool:
@@ -205,6 +206,10 @@ class TrainingSettings:
         c = self.checkpoint_every
         if self.off_policy and (not is_integer(c) or c < 1 or c % self.n_envs):
             raise InvalidArgument("checkpoint_every", f"must be a positive multiple of n_envs ({self.n_envs}), got {c!r}")
+        if self.residual is not None:
+            from twsbr_gym.controllers.policy_ref import ResidualRecord
+
+            self.residual = ResidualRecord.from_dict(self.residual).to_dict()
         if self.voltage_limit is not None:
             limits = list(self.voltage_limit)
             if len(limits) != 2 or not all(is_number(v) for v in limits) or not 0 < limits[0] <= limits[1] < float("inf"):
@@ -258,13 +263,12 @@ ROLLOUT_STEPS = 2048
 
 
 def _file_digest(path: str) -> str:
-    from twsbr_gym.inputs import read_input
+    from twsbr_gym.inputs import file_sha256
 
     try:
-        data = read_input(path, "model file", max_bytes=256 * 2**20)
+        return file_sha256(path, "model file")
     except ValueError as exc:
         raise InvalidArgument("init_model", str(exc)) from None
-    return hashlib.sha256(data).hexdigest()
 
 
 def robust_score(ev: dict[str, Any]) -> float:
@@ -285,6 +289,21 @@ def _better(a: dict[str, Any], b: dict[str, Any] | None, randomised: bool = Fals
     ka = (a["balance"] >= 0.95 and a["track"] >= 0.95, a["balance"], a["track"], -a["ise_mean"])
     kb = (b["balance"] >= 0.95 and b["track"] >= 0.95, b["balance"], b["track"], -b["ise_mean"])
     return ka > kb
+
+
+def judged_policy(model: Any, settings: TrainingSettings) -> Any:
+    """The policy an SB3 model of this run is judged as: the agent, or a residual agent's whole
+    policy (a fresh base with its correction)."""
+    from twsbr_gym.controllers.ppo import SB3Policy
+
+    agent = SB3Policy(model)
+    if settings.residual is None:
+        return agent
+    from twsbr_gym.controllers.policy_ref import ResidualRecord
+    from twsbr_gym.controllers.residual import ResidualPolicy
+
+    record = ResidualRecord.from_dict(settings.residual)
+    return ResidualPolicy(record.build_base(), agent, record)
 
 
 def evaluate_during_training(policy: Any, settings: TrainingSettings) -> dict[str, Any]:
@@ -423,7 +442,6 @@ def train_agent(
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from twsbr_gym.controllers.ppo import SB3Policy
     from twsbr_gym.controllers.sb3_adapter import (
         algorithm_state,
         make_sb3_vec_env,
@@ -456,8 +474,15 @@ def train_agent(
         seconds_before = state["seconds"]
         log(f"resuming at {model.num_timesteps} steps from {folder / CHECKPOINT}")
     else:
-        env = make_sb3_vec_env(settings.n_envs, **settings.env_kwargs())
+        residual = None
+        if settings.residual is not None:
+            from twsbr_gym.controllers.policy_ref import ResidualRecord
+
+            residual = ResidualRecord.from_dict(settings.residual)
+        env = make_sb3_vec_env(settings.n_envs, residual, **settings.env_kwargs())
         model = _new_model(settings, env)
+        if settings.residual is not None:  # saved in the zip's plain data: every loader builds the base
+            model.residual = settings.residual
         if settings.init_model is not None:
             _start_weights(model, settings)
         if settings.randomised:  # sub-env seeds apart from every judged Monte-Carlo draw
@@ -505,7 +530,7 @@ def train_agent(
                 return
             while next_eval <= self.model.num_timesteps:
                 next_eval += settings.eval_every
-            ev = evaluate_during_training(SB3Policy(self.model), settings)
+            ev = evaluate_during_training(judged_policy(self.model, settings), settings)
             ev["timesteps"] = int(self.model.num_timesteps)
             ev["seconds"] = time.perf_counter() - start
             curve.append(ev)
@@ -526,7 +551,7 @@ def train_agent(
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Evaluate(), progress_bar=progress_bar, reset_num_timesteps=not resume)
     seconds = time.perf_counter() - start
-    final = evaluate_during_training(SB3Policy(model), settings)
+    final = evaluate_during_training(judged_policy(model, settings), settings)
     final["timesteps"] = int(model.num_timesteps)
     final["seconds"] = seconds
     if not curve or _without_seconds(curve[-1]) != _without_seconds(final):

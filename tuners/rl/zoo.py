@@ -246,7 +246,7 @@ def policy_kwargs(value: Any, where: str = "") -> dict[str, Any]:
     """rl-zoo3's ``policy_kwargs`` as a dict: its string form ``"dict(net_arch=[64, 64],
     activation_fn=nn.Tanh)"`` parsed (literals and ``nn.<activation>``), or a mapping of literals."""
     if isinstance(value, dict):
-        return dict(value)
+        return _checked_kwargs(dict(value), where)
     if not isinstance(value, str):
         raise InvalidArgument("hyperparams", f"{where}policy_kwargs: a string dict(...) or a mapping, got {value!r}")
     bad = InvalidArgument(
@@ -281,7 +281,24 @@ def policy_kwargs(value: Any, where: str = "") -> dict[str, Any]:
             out[kw.arg] = ast.literal_eval(node)
         except ValueError:
             raise bad from None
-    return out
+    return _checked_kwargs(out, where)
+
+
+def _checked_kwargs(kwargs: dict[str, Any], where: str) -> dict[str, Any]:
+    """Both forms' values as SB3 may take them: an activation by name, a network of a size a model
+    may have (`twsbr_gym.controllers.sb3_zip.network_problem`), before SB3 builds anything."""
+    from twsbr_gym.controllers.sb3_zip import network_problem
+
+    if "activation_fn" in kwargs:
+        name = kwargs["activation_fn"]
+        if not isinstance(name, str) or name.removeprefix("nn.") not in ACTIVATIONS:
+            raise InvalidArgument(
+                "hyperparams", f"{where}policy_kwargs: activation_fn {name!r}; allowed: nn.{', nn.'.join(ACTIVATIONS)}"
+            )
+    problem = network_problem(kwargs["net_arch"]) if "net_arch" in kwargs else None
+    if problem is not None:
+        raise InvalidArgument("hyperparams", f"{where}policy_kwargs: {problem}")
+    return kwargs
 
 
 def algorithm_kwargs(entry: dict[str, Any], algo: str) -> dict[str, Any]:

@@ -72,6 +72,29 @@ def write_json(path: str | Path, data: Any, *, indent: int | None = 2, sort_keys
     atomic_write(path, (text + ("\n" if newline else "")).encode())
 
 
+FINISHED = ".twsbr-done"
+"""A finished run's seal of its final file: ``{"file": name, "seal": HMAC of its bytes}``."""
+
+
+def write_final(path: str | Path, data: Any, **options: Any) -> None:
+    """A run's final result (`write_json`), then `FINISHED` beside it: the seal a ``--resume``
+    of the finished folder checks before it says so (a planted result is no run's)."""
+    write_json(path, data, **options)
+    path = Path(path)
+    body = json.dumps({"file": path.name, "seal": seal(path.read_bytes())})
+    atomic_write(path.parent / FINISHED, body.encode())
+
+
+def finished_as_written(folder: str | Path, name: str) -> bool:
+    """Whether ``folder/name`` is the final file its run wrote (`write_final`'s seal holds)."""
+    try:
+        mark = json.loads(read_input(Path(folder) / FINISHED, "finished mark", max_bytes=4096))
+        body = read_input(Path(folder) / name, "result")
+    except ValueError:
+        return False
+    return isinstance(mark, dict) and mark.get("file") == name and mark.get("seal") == seal(body)
+
+
 def content_digest(payload: dict[str, Any]) -> str:
     """The seal of a JSON object's canonical form (sorted keys, no spaces) under the user's run
     key ([`twsbr_gym.seal`][twsbr_gym.seal]): only a run made with the key matches it."""

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from twsbr_gym import metrics
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.controllers.user.guard import CheckedPolicy
 from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.params import MAX_VOLTAGE, PlantParams
@@ -61,7 +62,6 @@ from twsbr_gym.scenarios import (
 from twsbr_gym.task import TILT_LIMIT
 from twsbr_gym.tuners.suite.floors import draw_floor
 from twsbr_gym.tuners.suite.nominal import replay
-from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.seeds import MAX_DRAW_SEED
 
 __all__ = [

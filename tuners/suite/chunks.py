@@ -9,12 +9,12 @@ from typing import Any
 
 from twsbr_gym import metrics
 from twsbr_gym.controllers.compose import Stacked
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.controllers.user.guard import CheckedPolicy
 from twsbr_gym.params import MAX_VOLTAGE
 from twsbr_gym.rollout import make_rollout_env, rollout
 from twsbr_gym.scenarios import monte_carlo_scenario
 from twsbr_gym.tuners.suite.floors import draw_floor, recoverable_at_onset
-from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.seeds import check_draws, draw_integers, draw_values, noise_seeds
 
 __all__ = ["monte_carlo_tasks", "run_mc_task", "run_mc_chunk", "suite_draws", "strip_timings", "draw_rows"]

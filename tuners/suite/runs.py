@@ -15,15 +15,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from twsbr_gym.controllers.policy_ref import PolicyRef
 from twsbr_gym.errors import InvalidArgument, require_integer
 from twsbr_gym.tuners.figures.plots import robustness_figure
 from twsbr_gym.tuners.rl.seeds import training_record
-from twsbr_gym.tuners.runtime.files import NOT_SEALED, atomic_write, content_digest, read_json, write_json
+from twsbr_gym.tuners.runtime.files import NOT_SEALED, atomic_write, content_digest, read_json, write_final, write_json
 from twsbr_gym.tuners.runtime.provenance import versions
 from twsbr_gym.tuners.runtime.tasks import check_saved, run_saved_tasks
 from twsbr_gym.tuners.suite.chunks import draw_rows, monte_carlo_tasks, run_mc_task
 from twsbr_gym.tuners.suite.nominal import nominal_of
-from twsbr_gym.tuners.suite.policies import PolicyRef
 from twsbr_gym.tuners.suite.seeds import MAX_DRAWS, check_draws
 from twsbr_gym.tuners.suite.verdict import SuiteResult, summarize_mc, with_nominal
 
@@ -126,7 +126,7 @@ def run_evaluation(
         {"draws": "draws.csv", "figure": "robustness.png", "chunks": "tasks/", "plan": PLAN},
         str(folder),
     )
-    write_json(folder / "result.json", result.to_dict())
+    write_final(folder / "result.json", result.to_dict())
     return result, results
 
 
