@@ -11,6 +11,7 @@ from typing import Any
 
 from twsbr_gym.controllers.residual import RESIDUAL_BOUND
 from twsbr_gym.controllers.spec import ControllerSpec
+from twsbr_gym.controllers.user import is_reference
 from twsbr_gym.controllers.user.bridge import load_policy
 from twsbr_gym.errors import InvalidArgument, is_number
 from twsbr_gym.inputs import file_sha256
@@ -101,6 +102,12 @@ class ResidualRecord:
         for key in ("label", "law", "sha256", "model"):
             if base.get(key) is not None and not isinstance(base[key], str):
                 raise InvalidArgument(where, f"its base's {key} must be text, got {base[key]!r}")
+        spec = base["spec"] if isinstance(base["spec"], dict) else {}
+        if base.get("law") is not None and base["spec"] is not None:
+            raise InvalidArgument(where, "its base is either a controller (spec) or a user's law, not both")
+        unpinned = base.get("law") is not None and base.get("sha256") is None
+        if unpinned or (is_reference(spec.get("controller")) and spec.get("sha256") is None):
+            raise InvalidArgument(where, "its base is a user's law without the SHA-256 its file must have")
         try:
             return cls(PolicyRef.from_dict(base), data["bound"])
         except (TypeError, ValueError) as exc:  # InvalidArgument is a ValueError: say where it came from

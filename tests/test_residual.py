@@ -142,3 +142,34 @@ def test_the_residual_kind_in_the_command_line(trained, tmp_path, twsbr):
     said = twsbr("train-rl", "--residual", "lqr", "--residual-params", "nope", "--out", plain).one_error()
     assert said.startswith("twsbr: error: --residual-params: 'nope' is neither a file nor a preset of lqr")
     assert not plain.exists()
+
+
+@pytest.mark.parametrize(
+    ("base", "words"),
+    [
+        ({"law": "/tmp/law.py:law"}, "a user's law without the SHA-256 its file must have"),
+        ({"spec": {"controller": "/tmp/law.py:Law"}}, "a user's law without the SHA-256"),
+        ({"spec": {"controller": "lqr"}, "law": "/tmp/law.py:law", "sha256": "0" * 64}, "not both"),
+    ],
+)
+def test_a_law_as_the_base_is_pinned_to_its_files_hash(base, words):
+    """The sixth pass: a zip naming a law base without its hash was judged on whatever the file
+    held at each chunk: a resumed evaluation mixed two laws."""
+    record = {"base": {"label": "x", "spec": None, "params": None, "model": None, **base}, "bound": 0.2}
+    with pytest.raises(InvalidArgument, match="residual") as err:
+        ResidualRecord.from_dict(record)
+    assert words in str(err.value)
+
+
+def test_fine_tuning_keeps_what_the_weights_are(trained, tmp_path, twsbr):
+    """The sixth pass: a residual zip as --init-model trained a whole agent from a correction's
+    weights, exit 0, the base dropped."""
+    folder, _ = trained
+    argv = ("train-rl", "--timesteps", "2048", "--n-envs", "1", "--eval-episodes", "1", "--out", tmp_path / "t")
+    said = twsbr(*argv, "--init-model", folder / "model.zip").one_error()
+    assert "is a residual agent's correction; fine-tune it with the same --residual" in said
+    said = twsbr(*argv, "--init-model", folder / "model.zip", "--residual", "lqr", "--residual-bound", "0.5").one_error()
+    assert "is a residual agent's correction on another base or bound than this run's" in said
+    said = twsbr(*argv, "--init-model", "docs/results/ppo-model.zip", "--residual", "lqr").one_error()
+    assert "is a whole agent; a residual agent starts afresh" in said
+    assert not (tmp_path / "t").exists()

@@ -129,3 +129,21 @@ def test_train_ppo_does_not_answer_a_finished_sac_run(tmp_path, twsbr):
     ppo.mkdir()
     write_final(ppo / "result.json", {"schema_version": 1, "command": "train-rl", "algo": "ppo"})
     assert twsbr("train-ppo", "--resume", ppo, "--json").document()["algo"] == "ppo"
+
+
+def test_a_result_and_its_seal_copied_from_another_finished_run_are_not_this_runs(tuned, tmp_path, twsbr):
+    """The sixth pass: another finished run's result.json and .twsbr-done, copied (or linked)
+    into an interrupted folder, were answered as its result, exit 0."""
+    import shutil
+
+    finished, _ = tuned
+    for link in (False, True):
+        other = tmp_path / f"other-{link}"
+        other.mkdir()
+        (other / "checkpoint.json").write_text("{}")
+        shutil.copy(finished / ".twsbr-done", other / ".twsbr-done")
+        if link:
+            (other / "result.json").symlink_to(finished / "result.json")
+        else:
+            shutil.copy(finished / "result.json", other / "result.json")
+        assert "is not the file its run wrote" in twsbr("tune", "--resume", other).one_error()

@@ -407,6 +407,26 @@ TD3_NOISE = 0.1
 """TD3's Gaussian exploration noise on the normalised action (rl-zoo's setting for continuous control)."""
 
 
+def _check_same_residual(start_from: Any, settings: TrainingSettings) -> None:
+    """Fine-tuning keeps what the weights are: a residual agent's correction only on the same base
+    and bound, a whole agent's only as a whole agent."""
+    theirs = getattr(start_from, "residual", None)
+    if theirs is None and settings.residual is None:
+        return
+    from twsbr_gym.controllers.policy_ref import ResidualRecord
+
+    theirs = None if theirs is None else ResidualRecord.from_dict(theirs, "init_model").to_dict()
+    if theirs == settings.residual:
+        return
+    if theirs is None:
+        why = "is a whole agent; a residual agent starts afresh or from a residual agent's zip on the same base"
+    elif settings.residual is None:
+        why = "is a residual agent's correction; fine-tune it with the same --residual, --residual-params, --residual-bound"
+    else:
+        why = "is a residual agent's correction on another base or bound than this run's"
+    raise InvalidArgument("init_model", f"{settings.init_model} {why}")
+
+
 def _start_weights(model: Any, settings: TrainingSettings) -> None:
     """Fine-tuning: ``settings.init_model``'s weights into ``model`` (same algorithm and observation)."""
     from twsbr_gym.controllers.relative import is_relative
@@ -423,6 +443,7 @@ def _start_weights(model: Any, settings: TrainingSettings) -> None:
         raise InvalidArgument(
             "init_model", f"{settings.init_model} is not an SB3 {name} model.zip ({type(exc).__name__})"
         ) from None
+    _check_same_residual(start_from, settings)
     if is_relative(start_from) != (settings.observation == "relative"):
         raise InvalidArgument(
             "init_model",

@@ -81,18 +81,27 @@ def write_final(path: str | Path, data: Any, **options: Any) -> None:
     of the finished folder checks before it says so (a planted result is no run's)."""
     write_json(path, data, **options)
     path = Path(path)
-    body = json.dumps({"file": path.name, "seal": seal(path.read_bytes())})
+    body = json.dumps({"file": path.name, "seal": _final_seal(path.parent, path.read_bytes())})
     atomic_write(path.parent / FINISHED, body.encode())
 
 
+def _final_seal(folder: Path, body: bytes) -> str:
+    """The seal of a final file's bytes in its folder (its absolute path is sealed with it: the
+    result and mark of another finished run, copied in, are no run's of this folder)."""
+    return seal(os.fsencode(str(Path(folder).resolve())) + b"\0" + body)
+
+
 def finished_as_written(folder: str | Path, name: str) -> bool:
-    """Whether ``folder/name`` is the final file its run wrote (`write_final`'s seal holds)."""
+    """Whether ``folder/name`` is the final file its run wrote there (`write_final`'s seal holds;
+    a link is never a file a run wrote)."""
+    path = Path(folder) / name
     try:
         mark = json.loads(read_input(Path(folder) / FINISHED, "finished mark", max_bytes=4096))
-        body = read_input(Path(folder) / name, "result")
+        body = read_input(path, "result")
     except ValueError:
         return False
-    return isinstance(mark, dict) and mark.get("file") == name and mark.get("seal") == seal(body)
+    fits = isinstance(mark, dict) and mark.get("file") == name
+    return fits and not path.is_symlink() and mark.get("seal") == _final_seal(Path(folder), body)
 
 
 def content_digest(payload: dict[str, Any]) -> str:
