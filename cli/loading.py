@@ -237,7 +237,7 @@ def policy_refs(
 
 def residual_record(controller: str | None, params: str | None, bound: float | None) -> dict[str, Any] | None:
     """``--residual/--residual-params/--residual-bound`` as a residual agent's record
-    (`twsbr_gym.controllers.residual.ResidualRecord`'s table), None without ``--residual``."""
+    (`twsbr_gym.controllers.policy_ref.ResidualRecord`'s table), None without ``--residual``."""
     from twsbr_gym.controllers.policy_ref import ResidualRecord
     from twsbr_gym.controllers.residual import RESIDUAL_BOUND
 

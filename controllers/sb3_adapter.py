@@ -8,7 +8,7 @@ finished episode, ``infos[i]["TimeLimit.truncated"]`` tells a time limit from a 
 and ``set_options`` apply at the next ``reset``. ``get_attr``/``set_attr``/``env_method`` act on
 the vector env itself (one value per index), ``env_is_wrapped`` is False (no Gymnasium wrappers).
 
-A residual agent's env (``residual``, a `twsbr_gym.controllers.residual.ResidualRecord`): the
+A residual agent's env (``residual``, a `twsbr_gym.controllers.policy_ref.ResidualRecord`): the
 agent's action ``r`` becomes ``clip(base(obs) + bound * r, -1, 1)`` before the vector env
 steps, the base acting on the float64 observation as in every evaluation and told of every
 episode's start (the episode contract).

@@ -80,8 +80,8 @@ def network_problem(net_arch: Any) -> str | None:
     """What is wrong with a ``net_arch`` (a list of widths, or a table of them per network: SB3's
     ``pi``, ``vf``, ``qf``), or None: each width a positive integer of at most `MAX_WIDTH`, at most
     `MAX_LAYERS` layers, at most `MAX_WEIGHTS` weights in all (SB3 allocates them before any check)."""
-    nets = net_arch if isinstance(net_arch, dict) else {"net": net_arch}
-    if not nets or any(k not in ("net", "pi", "vf", "qf") for k in nets):
+    nets = net_arch if isinstance(net_arch, dict) else {"": net_arch}
+    if not nets or (isinstance(net_arch, dict) and not set(net_arch) <= {"pi", "vf", "qf"}):
         return f"net_arch {str(net_arch)[:60]!r} is not a list of widths or a table of pi, vf, qf lists"
     weights = 0
     for widths in nets.values():

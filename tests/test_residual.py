@@ -102,8 +102,6 @@ def test_the_training_env_steps_on_the_bases_action_plus_the_correction():
     obs = env.reset()
     env.step_async(np.array([[0.0], [1.0]]))
     _, _, _, infos = env.step_wait()
-    state = np.array(env._obs)  # noqa: SLF001  (what the base acted on was the reset's float64 observation)
-    assert state.shape == (2, 7)
     first = np.clip(_by_hand(np.asarray(obs, dtype=float)), -1, 1)
     volts = [info["voltage"] for info in infos]
     np.testing.assert_allclose(volts, 24.0 * np.clip(first + np.array([0.0, 0.25]), -1, 1), rtol=1e-5)

@@ -86,7 +86,7 @@ class TrainingSettings:
     hyperparams: dict[str, Any] | None = None
     hyperparams_file: str | None = None
     residual: dict[str, Any] | None = None
-    """A residual agent's base and bound (`twsbr_gym.controllers.residual.ResidualRecord`'s table)."""
+    """A residual agent's base and bound (`twsbr_gym.controllers.policy_ref.ResidualRecord`'s table)."""
 
     @property
     def randomised(self) -> bool:
